@@ -1,0 +1,51 @@
+cmake_minimum_required(VERSION 3.25)
+# C is enabled because Debian's VTK exports an MPI C target (see docs/vtk notes).
+project(hilbench VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(GTest REQUIRED)
+find_package(benchmark REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+
+find_path(GEOGRAPHICLIB_INCLUDE_DIR GeographicLib/MagneticModel.hpp REQUIRED)
+find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib REQUIRED)
+add_library(GeographicLib::GeographicLib UNKNOWN IMPORTED)
+set_target_properties(GeographicLib::GeographicLib PROPERTIES
+  IMPORTED_LOCATION ${GEOGRAPHICLIB_LIBRARY}
+  INTERFACE_INCLUDE_DIRECTORIES ${GEOGRAPHICLIB_INCLUDE_DIR})
+
+# Where the run-time data lives: the checked-in fixtures, and the build's converted WMM model.
+set(HILBENCH_FIXTURES_DIR ${CMAKE_SOURCE_DIR}/fixtures)
+set(HILBENCH_MAGNETIC_DIR ${CMAKE_BINARY_DIR}/share/magnetic)
+
+# Git describe, taken at configure time and refreshed on every build.
+add_custom_target(hilbench_version ALL
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/hilbench/version.hpp
+          -P ${CMAKE_SOURCE_DIR}/cmake/version.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/hilbench/version.hpp)
+
+add_subdirectory(bench/core)
+add_subdirectory(analysis)
+add_subdirectory(turntable)
+add_subdirectory(sensors)
+add_subdirectory(bench)
+
+enable_testing()
+add_subdirectory(tests)

@@ -1,0 +1,26 @@
+#pragma once
+// Attitude from the turntable and from the paper's equations (Li et al. 2023, eqs 1-3).
+#include <Eigen/Dense>
+
+namespace hilbench::analysis {
+
+/// Body-to-navigation (NED) rotation for the gimbal order yaw (outer), pitch (middle), roll (inner):
+/// R_nb = Rz(yaw) * Ry(pitch) * Rx(roll). The body field is R_nb^T * h_n (eq 1 with the full DCM).
+Eigen::Matrix3d rotation_nb(double roll_deg, double pitch_deg, double yaw_deg);
+
+/// Eq 3: roll from the body field's y and z components, given yaw and pitch and the navigation-frame
+/// field h_n (any unit). Returns degrees in (-180, 180].
+double roll_from_field(const Eigen::Vector3d& h_b, const Eigen::Vector3d& h_n, double pitch_deg,
+                       double yaw_deg);
+
+/// Eq 2: flight-path pitch (up positive) and heading from NED velocity.
+struct FlightPath {
+  double pitch_deg;
+  double heading_deg;
+};
+FlightPath flight_path_from_velocity(double vn_mps, double ve_mps, double vd_mps);
+
+/// Wraps an angle difference into (-180, 180].
+double wrap_deg(double a);
+
+}  // namespace hilbench::analysis

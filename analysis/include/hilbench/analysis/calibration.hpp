@@ -1,0 +1,85 @@
+#pragma once
+// Magnetometer calibration: hard iron (offset) and soft iron (matrix), calibrated = matrix * (raw - offset).
+//  - paper:     Li et al. 2023 eqs 7-15 with the corrected formulas (docs: paper-notes.md)
+//  - ellipsoid: general quadric, scale-free constraint on normalised data (origin-independent),
+//               definiteness check, trimming of jump points
+//  - truth:     m = A * R_nb^T * h_n + b solved for the full A and b (soft iron and misalignment)
+#include <Eigen/Dense>
+#include <array>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace hilbench::analysis {
+
+class CalibrationError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct QualityGate {
+  std::string name;
+  double value;
+  double limit;
+  std::string rule;  // "<=" or ">="
+  std::string unit;
+  bool pass;
+};
+
+struct Calibration {
+  std::string method;
+  size_t n_samples = 0;
+  size_t n_used = 0;
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d matrix = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d radii = Eigen::Vector3d::Zero();  // semi-axes, i-th nearest sensor axis i
+  double field_magnitude = 0;    // radius of the sphere calibrated samples lie on
+  double residual_rms_pct = 0;   // RMS of |calibrated| - field_magnitude, % of field_magnitude
+  double condition = 0;          // condition number of the (normalised) design matrix
+  bool definite = true;
+  std::vector<double> coefficients;              // paper: a1..a9 of eq 7 (right-hand side 1)
+  std::optional<Eigen::Vector3d> misalignment_deg;  // truth: roll, pitch, yaw of the sensor on the table
+  std::vector<QualityGate> quality;
+
+  Eigen::Vector3d apply(const Eigen::Vector3d& raw) const { return matrix * (raw - offset); }
+  bool passed() const;
+};
+
+/// Limits of the quality gates, in the units of the data unless said. Defaults documented in
+/// docs/calibration.md.
+struct QualityLimits {
+  double min_coverage = 0.70;            // fraction of 48 equal-area cells holding a sample
+  double max_residual_pct = 1.5;         // residual RMS, % of the field
+  double max_radius_error_pct = 15.0;    // fitted field magnitude against the expected, %
+  double max_condition = 1e7;
+  double max_offset = 1.0;               // |offset| per axis, same unit as data (gauss: half the +/-2 G range)
+  double expected_field = 0;             // 0: not known, gate skipped
+};
+
+/// Eq 8 geometry from published coefficients a1..a9 with right-hand side `rhs` (+1 as eq 7 is
+/// printed; the paper's published numbers follow rhs = -1, see paper-notes.md).
+struct EllipsoidGeometry {
+  Eigen::Vector3d centre;
+  Eigen::Vector3d radii;  // ordered to the nearest sensor axes
+  Eigen::Matrix3d shape;  // A with (x - c)^T A (x - c) = 1, symmetric positive definite
+};
+EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, double rhs);
+
+Calibration fit_paper(const std::vector<Eigen::Vector3d>& m);
+/// field_magnitude: radius to map onto (e.g. |WMM field| in the data's unit); 0 = fitted mean radius.
+Calibration fit_ellipsoid(const std::vector<Eigen::Vector3d>& m, double field_magnitude = 0);
+/// R_nb: body-to-NED rotation of each sample (turntable truth); h_n: reference field, NED.
+Calibration fit_truth(const std::vector<Eigen::Vector3d>& m, const std::vector<Eigen::Matrix3d>& R_nb,
+                      const Eigen::Vector3d& h_n);
+
+/// Adds the quality gates (coverage, residual, radius, condition, offset, definiteness).
+void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m, const QualityLimits& lim);
+/// Fraction of 48 equal-area cells on the unit sphere hit by the calibrated directions.
+double sphere_coverage(const std::vector<Eigen::Vector3d>& directions);
+
+nlohmann::json to_json(const Calibration& cal);
+Calibration calibration_from_json(const nlohmann::json& j);
+
+}  // namespace hilbench::analysis

@@ -1,0 +1,63 @@
+#pragma once
+// Kinematic Kalman filters on one scalar signal, state [x, x', x''] (fixed-size Eigen):
+//  - current: Zhou's "current" statistical model (Li et al. 2023 eqs 17-23): Singer dynamics with the
+//             current mean acceleration as input and an adaptive acceleration variance
+//  - singer:  Singer model, fixed acceleration variance
+//  - ca:      constant acceleration (white jerk)
+//  - cv:      constant velocity (white acceleration), acceleration held at zero
+// Exact discrete matrices with the small alpha*T limit handled, Joseph-form update, sample intervals
+// from the timestamps, an innovation gate for jump points, and gaps that restart the filter.
+#include <Eigen/Dense>
+#include <string>
+#include <vector>
+
+namespace hilbench::analysis {
+
+enum class Model { kCurrent, kSinger, kCa, kCv };
+Model parse_model(const std::string& name);  // current | singer | ca | cv
+const char* model_name(Model m);
+
+struct FilterParams {
+  Model model = Model::kCurrent;
+  double alpha_hz = 0;     // maneuver frequency (1/s); 0: default (see estimate_params)
+  double a_max = 0;        // maximum |x''|, signal unit / s^2; 0: estimated from the data
+  double sigma = 0;        // measurement noise std, signal unit; 0: estimated from the data
+  double gate_sigma = 4.0; // innovation gate: |nu| > gate_sigma * sqrt(S) is a jump point
+  int max_rejects = 3;     // this many rejections in a row is a real step: accept and re-converge
+  double gap_factor = 10;  // an interval above gap_factor x the median interval restarts the filter
+};
+
+struct FilterResult {
+  std::vector<double> x;        // filtered value, one per input sample
+  std::vector<double> var;      // its variance
+  std::vector<char> rejected;   // 1 where the innovation gate rejected the measurement
+  size_t n_rejected = 0;
+  size_t n_restarts = 0;        // gaps that restarted the filter
+  FilterParams used;            // with every estimated value filled in
+  std::vector<std::string> notes;  // what was estimated and why (for the user)
+  double mean_nis = 0;          // mean normalised innovation squared over accepted samples
+};
+
+/// Fills in sigma, a_max and alpha when zero: sigma from third differences (robust MAD), a_max from
+/// the heavily smoothed second derivative, alpha = 1/s default. Throws std::invalid_argument on bad
+/// input (sizes, too few samples, non-increasing or non-finite time).
+FilterParams estimate_params(const std::vector<double>& t_s, const std::vector<double>& z,
+                             FilterParams p, std::vector<std::string>* notes = nullptr);
+
+/// Runs the causal filter. NaN measurements are skipped (prediction only), never propagated.
+FilterResult run_filter(const std::vector<double>& t_s, const std::vector<double>& z,
+                        const FilterParams& params);
+
+/// Rauch-Tung-Striebel smoother over the same model (offline, after a run).
+FilterResult run_smoother(const std::vector<double>& t_s, const std::vector<double>& z,
+                          const FilterParams& params);
+
+// Exposed for tests: the discrete Singer matrices.
+struct SingerDiscrete {
+  Eigen::Matrix3d F;
+  Eigen::Matrix3d Q;  // Q_singer: multiply by 2 * alpha * sigma_a^2
+  Eigen::Vector3d U;  // input vector of the current model
+};
+SingerDiscrete singer_discrete(double alpha, double T);
+
+}  // namespace hilbench::analysis

@@ -1,0 +1,39 @@
+#include "hilbench/analysis/attitude.hpp"
+
+#include <cmath>
+
+namespace hilbench::analysis {
+
+namespace {
+constexpr double kRad = 0.017453292519943295;
+}
+
+Eigen::Matrix3d rotation_nb(double roll_deg, double pitch_deg, double yaw_deg) {
+  using Eigen::AngleAxisd;
+  using Eigen::Vector3d;
+  return (AngleAxisd(yaw_deg * kRad, Vector3d::UnitZ()) * AngleAxisd(pitch_deg * kRad, Vector3d::UnitY()) *
+          AngleAxisd(roll_deg * kRad, Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+double roll_from_field(const Eigen::Vector3d& h_b, const Eigen::Vector3d& h_n, double pitch_deg,
+                       double yaw_deg) {
+  const double sp = std::sin(pitch_deg * kRad), cp = std::cos(pitch_deg * kRad);
+  const double sy = std::sin(yaw_deg * kRad), cy = std::cos(yaw_deg * kRad);
+  const double m = -sy * h_n.x() + cy * h_n.y();
+  const double n = cy * sp * h_n.x() + sy * sp * h_n.y() + cp * h_n.z();
+  return std::atan2(n * h_b.y() - m * h_b.z(), m * h_b.y() + n * h_b.z()) / kRad;
+}
+
+FlightPath flight_path_from_velocity(double vn, double ve, double vd) {
+  // NED: down is positive, so climbing is -vd.
+  return {std::atan2(-vd, std::hypot(vn, ve)) / kRad, std::atan2(ve, vn) / kRad};
+}
+
+double wrap_deg(double a) {
+  a = std::fmod(a + 180.0, 360.0);
+  if (a <= 0) a += 360.0;
+  return a - 180.0;
+}
+
+}  // namespace hilbench::analysis

@@ -1,0 +1,403 @@
+#include "hilbench/analysis/calibration.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <unsupported/Eigen/NonLinearOptimization>
+#include <unsupported/Eigen/NumericalDiff>
+
+namespace hilbench::analysis {
+
+using Eigen::Matrix3d;
+using Eigen::MatrixXd;
+using Eigen::Vector3d;
+using Eigen::VectorXd;
+
+namespace {
+
+constexpr double kDeg = 57.29577951308232;
+
+void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char* method) {
+  if (m.size() < min_samples)
+    throw CalibrationError(std::string(method) + ": " + std::to_string(m.size()) +
+                           " samples, at least " + std::to_string(min_samples) + " are needed");
+  for (size_t i = 0; i < m.size(); ++i)
+    if (!m[i].allFinite())
+      throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) + " is not finite");
+  // All samples in a plane (or on a line) leave the quadric undetermined.
+  Vector3d mean = Vector3d::Zero();
+  for (const auto& v : m) mean += v;
+  mean /= static_cast<double>(m.size());
+  Matrix3d cov = Matrix3d::Zero();
+  for (const auto& v : m) cov += (v - mean) * (v - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Matrix3d> es(cov);
+  const Vector3d ev = es.eigenvalues();
+  if (!(ev(0) > 1e-6 * ev(2)))
+    throw CalibrationError(std::string(method) +
+                           ": the samples lie in a plane (or on a line): rotate the sensor through more "
+                           "orientations");
+}
+
+// Order semi-axes so the i-th belongs to the principal axis nearest sensor axis i.
+Vector3d ordered_radii(const Matrix3d& shape) {
+  Eigen::SelfAdjointEigenSolver<Matrix3d> es(shape);
+  const Matrix3d V = es.eigenvectors();
+  const Vector3d lam = es.eigenvalues();
+  Vector3d r = Vector3d::Zero();
+  std::array<bool, 3> used{false, false, false};
+  for (int pass = 0; pass < 3; ++pass) {
+    // Greedy: the largest remaining |V(i,k)| assigns eigenvector k to sensor axis i.
+    double best = -1;
+    int bi = 0, bk = 0;
+    for (int i = 0; i < 3; ++i) {
+      if (r(i) != 0) continue;
+      for (int k = 0; k < 3; ++k)
+        if (!used[k] && std::abs(V(i, k)) > best) best = std::abs(V(i, k)), bi = i, bk = k;
+    }
+    used[bk] = true;
+    r(bi) = 1.0 / std::sqrt(lam(bk));
+  }
+  return r;
+}
+
+Matrix3d sqrtm_spd(const Matrix3d& a) {
+  Eigen::SelfAdjointEigenSolver<Matrix3d> es(a);
+  return es.eigenvectors() * es.eigenvalues().cwiseSqrt().asDiagonal() * es.eigenvectors().transpose();
+}
+
+bool positive_definite(const Matrix3d& a) {
+  Eigen::SelfAdjointEigenSolver<Matrix3d> es(a);
+  return es.eigenvalues().minCoeff() > 0;
+}
+
+double radial_rms_pct(const Calibration& c, const std::vector<Vector3d>& m,
+                      const std::vector<char>* keep = nullptr) {
+  double s = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < m.size(); ++i) {
+    if (keep && !(*keep)[i]) continue;
+    const double e = c.apply(m[i]).norm() - c.field_magnitude;
+    s += e * e;
+    ++n;
+  }
+  return n ? 100.0 * std::sqrt(s / static_cast<double>(n)) / c.field_magnitude : 0;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  auto mid = v.begin() + static_cast<long>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+Matrix3d quadric_matrix(const VectorXd& q) {  // q: A B C D E F over u^2 v^2 w^2 2uv 2uw 2vw
+  Matrix3d M;
+  M << q(0), q(3), q(4), q(3), q(1), q(5), q(4), q(5), q(2);
+  return M;
+}
+
+// Geometric refinement in the normalised frame: parameters centre (3) and the lower Cholesky factor
+// L of the shape (6); residual = |L^T (u - c)| - 1, the radial distance in units of the radius.
+struct RadialFunctor {
+  using Scalar = double;
+  using InputType = VectorXd;
+  using ValueType = VectorXd;
+  using JacobianType = MatrixXd;
+  enum { InputsAtCompileTime = Eigen::Dynamic, ValuesAtCompileTime = Eigen::Dynamic };
+  const std::vector<Vector3d>* u;
+  int inputs() const { return 9; }
+  int values() const { return static_cast<int>(u->size()); }
+  static Matrix3d lower(const VectorXd& p) {
+    Matrix3d L = Matrix3d::Zero();
+    L(0, 0) = p(3), L(1, 0) = p(4), L(1, 1) = p(5), L(2, 0) = p(6), L(2, 1) = p(7), L(2, 2) = p(8);
+    return L;
+  }
+  int operator()(const VectorXd& p, VectorXd& f) const {
+    const Vector3d c = p.head<3>();
+    const Matrix3d Lt = lower(p).transpose();
+    for (size_t i = 0; i < u->size(); ++i) f(static_cast<long>(i)) = (Lt * ((*u)[i] - c)).norm() - 1.0;
+    return 0;
+  }
+};
+
+}  // namespace
+
+bool Calibration::passed() const {
+  return std::all_of(quality.begin(), quality.end(), [](const QualityGate& g) { return g.pass; });
+}
+
+EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, double rhs) {
+  Matrix3d M;
+  M << a[0], a[3] / 2, a[4] / 2, a[3] / 2, a[1], a[5] / 2, a[4] / 2, a[5] / 2, a[2];
+  const Vector3d b(a[6], a[7], a[8]);
+  // x^T M x + b^T x = rhs  =>  (x - C)^T M (x - C) = rhs + C^T M C with C = -M^-1 b / 2.
+  const Vector3d C = -0.5 * M.fullPivLu().solve(b);
+  const double ss = rhs + C.dot(M * C);
+  const Matrix3d shape = M / ss;
+  if (!positive_definite(shape))
+    throw CalibrationError("the coefficients describe no ellipsoid (shape matrix not definite)");
+  return {C, ordered_radii(shape), shape};
+}
+
+Calibration fit_paper(const std::vector<Vector3d>& m) {
+  check_input(m, 9, "paper");
+  const auto n = static_cast<long>(m.size());
+  MatrixXd H(n, 9);
+  for (long i = 0; i < n; ++i) {
+    const Vector3d& v = m[static_cast<size_t>(i)];
+    H.row(i) << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(),
+        v.y() * v.z(), v.x(), v.y(), v.z();
+  }
+  // Eq 13, corrected: k = argmin |H k - 1|, solved by QR rather than the normal equations.
+  const VectorXd k = H.colPivHouseholderQr().solve(VectorXd::Ones(n));
+  Calibration c;
+  c.method = "paper";
+  c.n_samples = c.n_used = m.size();
+  c.coefficients.assign(k.data(), k.data() + 9);
+  Eigen::JacobiSVD<MatrixXd> svd(H);
+  const VectorXd sv = svd.singularValues();
+  c.condition = sv(0) / sv(sv.size() - 1);
+  std::array<double, 9> a{};
+  std::copy(k.data(), k.data() + 9, a.begin());
+  EllipsoidGeometry g;
+  try {
+    g = geometry_from_coefficients(a, 1.0);
+  } catch (const CalibrationError&) {
+    throw CalibrationError(
+        "paper: the fit is degenerate (no ellipsoid): too few orientations or the ellipsoid passes "
+        "through the origin; use --method ellipsoid");
+  }
+  c.offset = g.centre;
+  c.radii = g.radii;
+  // Eq 14/15: scale onto the Y axis's radius; with cross terms the per-axis factors become r_y * A^1/2.
+  c.field_magnitude = g.radii.y();
+  c.matrix = c.field_magnitude * sqrtm_spd(g.shape);
+  c.residual_rms_pct = radial_rms_pct(c, m);
+  return c;
+}
+
+Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude) {
+  check_input(m, 10, "ellipsoid");
+  // Normalise: the fit must not depend on where the origin is, nor on the unit.
+  Vector3d mu = Vector3d::Zero();
+  for (const auto& v : m) mu += v;
+  mu /= static_cast<double>(m.size());
+  double s = 0;
+  for (const auto& v : m) s += (v - mu).squaredNorm();
+  s = std::sqrt(s / static_cast<double>(m.size()));
+  std::vector<Vector3d> u(m.size());
+  for (size_t i = 0; i < m.size(); ++i) u[i] = (m[i] - mu) / s;
+
+  std::vector<char> keep(m.size(), 1);
+  Vector3d centre = Vector3d::Zero();
+  Matrix3d shape = Matrix3d::Identity();
+  double condition = 0;
+  for (int iter = 0; iter < 4; ++iter) {
+    // Algebraic fit of the general quadric: smallest eigenvector of D^T D, |q| = 1 (scale-free).
+    Eigen::Matrix<double, 10, 10> DtD = Eigen::Matrix<double, 10, 10>::Zero();
+    for (size_t i = 0; i < u.size(); ++i) {
+      if (!keep[i]) continue;
+      const Vector3d& p = u[i];
+      Eigen::Matrix<double, 10, 1> d;
+      d << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(), 2 * p.x() * p.z(),
+          2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
+      DtD.selfadjointView<Eigen::Lower>().rankUpdate(d);
+    }
+    DtD = DtD.selfadjointView<Eigen::Lower>();
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 10, 10>> es(DtD);
+    const VectorXd q = es.eigenvectors().col(0);
+    condition = std::sqrt(es.eigenvalues()(9) / std::max(es.eigenvalues()(1), 1e-300));
+    const Matrix3d M = quadric_matrix(q);
+    const Vector3d p(q(6), q(7), q(8));
+    centre = -M.fullPivLu().solve(p);
+    const double kk = centre.dot(M * centre) - q(9);
+    shape = M / kk;
+    if (!shape.allFinite() || !positive_definite(shape))
+      throw CalibrationError(
+          "ellipsoid: the best-fitting quadric is not an ellipsoid (shape matrix not definite): "
+          "the samples do not cover enough orientations, or the data are not one sensor's field");
+    // Trim jump points: radial residuals beyond 3.5 robust sigmas.
+    std::vector<double> r(u.size());
+    const Matrix3d Ls = sqrtm_spd(shape);
+    for (size_t i = 0; i < u.size(); ++i) r[i] = (Ls * (u[i] - centre)).norm() - 1.0;
+    std::vector<double> kept_r;
+    for (size_t i = 0; i < u.size(); ++i)
+      if (keep[i]) kept_r.push_back(r[i]);
+    const double med = median(kept_r);
+    std::vector<double> dev;
+    for (double x : kept_r) dev.push_back(std::abs(x - med));
+    const double sigma = std::max(1.4826 * median(dev), 1e-12);
+    size_t changed = 0;
+    for (size_t i = 0; i < u.size(); ++i) {
+      const char k2 = std::abs(r[i] - med) <= 3.5 * sigma ? 1 : 0;
+      if (k2 != keep[i]) ++changed;
+      keep[i] = k2;
+    }
+    if (changed == 0) break;
+  }
+  // Geometric refinement (Levenberg-Marquardt) on the kept samples.
+  std::vector<Vector3d> ku;
+  for (size_t i = 0; i < u.size(); ++i)
+    if (keep[i]) ku.push_back(u[i]);
+  if (ku.size() < 10) throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
+  {
+    Eigen::LLT<Matrix3d> llt(shape);
+    const Matrix3d L = llt.matrixL();
+    VectorXd p(9);
+    p << centre, L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    RadialFunctor f{&ku};
+    Eigen::NumericalDiff<RadialFunctor> nd(f);
+    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<RadialFunctor>> lm(nd);
+    lm.parameters.maxfev = 400;
+    lm.minimize(p);
+    const Matrix3d Lr = RadialFunctor::lower(p);
+    const Matrix3d shape_r = Lr * Lr.transpose();
+    if (p.allFinite() && positive_definite(shape_r)) {
+      centre = p.head<3>();
+      shape = shape_r;
+    }
+  }
+  Calibration c;
+  c.method = "ellipsoid";
+  c.n_samples = m.size();
+  c.n_used = ku.size();
+  c.condition = condition;
+  c.offset = mu + s * centre;
+  const Matrix3d shape_x = shape / (s * s);
+  c.radii = ordered_radii(shape_x);
+  c.field_magnitude = field_magnitude > 0 ? field_magnitude : std::cbrt(c.radii.prod());
+  c.matrix = c.field_magnitude * sqrtm_spd(shape_x);
+  c.residual_rms_pct = radial_rms_pct(c, m, &keep);
+  return c;
+}
+
+Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d>& R_nb,
+                      const Vector3d& h_n) {
+  check_input(m, 12, "truth");
+  if (R_nb.size() != m.size())
+    throw CalibrationError("truth: " + std::to_string(m.size()) + " samples but " +
+                           std::to_string(R_nb.size()) + " attitudes");
+  if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
+  const auto n = static_cast<long>(m.size());
+  MatrixXd X(n, 4);
+  MatrixXd Y(n, 3);
+  for (long i = 0; i < n; ++i) {
+    const Vector3d r = R_nb[static_cast<size_t>(i)].transpose() * h_n;
+    X.row(i) << r.transpose(), 1.0;
+    Y.row(i) = m[static_cast<size_t>(i)].transpose();
+  }
+  // m = A r + b: three linear least-squares problems sharing one design matrix.
+  const auto qr = X.colPivHouseholderQr();
+  const MatrixXd sol = qr.solve(Y);  // 4 x 3: rows A^T, last row b^T
+  const Matrix3d A = sol.topRows<3>().transpose();
+  Calibration c;
+  c.method = "truth";
+  c.n_samples = c.n_used = m.size();
+  c.offset = sol.row(3).transpose();
+  Eigen::JacobiSVD<MatrixXd> svdX(X);
+  c.condition = svdX.singularValues()(0) / svdX.singularValues()(3);
+  if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || c.condition > 1e10)
+    throw CalibrationError("truth: the attitudes do not determine the calibration (singular design): "
+                           "the profile needs more distinct orientations");
+  c.matrix = A.inverse();
+  c.field_magnitude = h_n.norm();
+  // Polar decomposition A = R S: R is the sensor's misalignment on the table, S its soft iron.
+  Eigen::JacobiSVD<Matrix3d> svd(A, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
+  const Matrix3d S = svd.matrixV() * svd.singularValues().asDiagonal() * svd.matrixV().transpose();
+  c.definite = R.determinant() > 0;
+  // Semi-axes of the raw ellipsoid: (m - b) = A r with |r| = |h|.
+  c.radii = ordered_radii((A * A.transpose()).inverse() / (h_n.norm() * h_n.norm()));
+  (void)S;
+  const double roll = std::atan2(R(2, 1), R(2, 2)) * kDeg;
+  const double pitch = std::asin(std::clamp(-R(2, 0), -1.0, 1.0)) * kDeg;
+  const double yaw = std::atan2(R(1, 0), R(0, 0)) * kDeg;
+  c.misalignment_deg = Vector3d(roll, pitch, yaw);
+  // Residual against truth, per sample vector: stricter than the radial residual.
+  double ss = 0;
+  for (long i = 0; i < n; ++i) {
+    const Vector3d r = X.row(i).head<3>().transpose();
+    ss += (c.apply(m[static_cast<size_t>(i)]) - r).squaredNorm();
+  }
+  c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(n)) / c.field_magnitude;
+  return c;
+}
+
+double sphere_coverage(const std::vector<Vector3d>& directions) {
+  // 6 bands of equal height in z are of equal area (Archimedes); 8 sectors each: 48 cells.
+  std::array<bool, 48> hit{};
+  for (const auto& d : directions) {
+    const double nrm = d.norm();
+    if (!(nrm > 0)) continue;
+    const Vector3d u = d / nrm;
+    const int band = std::clamp(static_cast<int>((u.z() + 1.0) / 2.0 * 6.0), 0, 5);
+    const double az = std::atan2(u.y(), u.x()) + M_PI;
+    const int sector = std::clamp(static_cast<int>(az / (2 * M_PI) * 8.0), 0, 7);
+    hit[static_cast<size_t>(band * 8 + sector)] = true;
+  }
+  return static_cast<double>(std::count(hit.begin(), hit.end(), true)) / 48.0;
+}
+
+void evaluate_quality(Calibration& c, const std::vector<Vector3d>& m, const QualityLimits& lim) {
+  c.quality.clear();
+  auto gate = [&](const std::string& name, double value, double limit, const std::string& rule,
+                  const std::string& unit) {
+    const bool pass = rule == "<=" ? value <= limit : value >= limit;
+    c.quality.push_back({name, value, limit, rule, unit, pass});
+  };
+  std::vector<Vector3d> dirs;
+  dirs.reserve(m.size());
+  for (const auto& v : m) dirs.push_back(c.apply(v));
+  gate("sphere_coverage", sphere_coverage(dirs), lim.min_coverage, ">=", "fraction of 48 cells");
+  gate("residual_rms", c.residual_rms_pct, lim.max_residual_pct, "<=", "% of field");
+  if (lim.expected_field > 0) {
+    const double fitted = c.method == "truth" ? c.field_magnitude : std::cbrt(c.radii.prod());
+    gate("radius_vs_expected", 100.0 * std::abs(fitted / lim.expected_field - 1.0), lim.max_radius_error_pct,
+         "<=", "%");
+  }
+  gate("condition", c.condition, lim.max_condition, "<=", "");
+  gate("offset_in_range", c.offset.cwiseAbs().maxCoeff(), lim.max_offset, "<=", "data unit");
+  gate("definite", c.definite ? 1.0 : 0.0, 1.0, ">=", "bool");
+}
+
+nlohmann::json to_json(const Calibration& c) {
+  nlohmann::json j;
+  j["method"] = c.method;
+  j["n_samples"] = c.n_samples;
+  j["n_used"] = c.n_used;
+  j["offset"] = {c.offset.x(), c.offset.y(), c.offset.z()};
+  j["matrix"] = nlohmann::json::array();
+  for (int i = 0; i < 3; ++i) j["matrix"].push_back({c.matrix(i, 0), c.matrix(i, 1), c.matrix(i, 2)});
+  j["radii"] = {c.radii.x(), c.radii.y(), c.radii.z()};
+  j["field_magnitude"] = c.field_magnitude;
+  j["residual_rms_pct"] = c.residual_rms_pct;
+  j["condition"] = c.condition;
+  if (!c.coefficients.empty()) j["coefficients"] = c.coefficients;
+  if (c.misalignment_deg)
+    j["misalignment_deg"] = {{"roll", c.misalignment_deg->x()},
+                             {"pitch", c.misalignment_deg->y()},
+                             {"yaw", c.misalignment_deg->z()}};
+  nlohmann::json q = nlohmann::json::object();
+  for (const auto& g : c.quality)
+    q[g.name] = {{"value", g.value}, {"limit", g.limit}, {"rule", g.rule}, {"unit", g.unit}, {"pass", g.pass}};
+  j["quality"] = q;
+  j["pass"] = c.passed();
+  return j;
+}
+
+Calibration calibration_from_json(const nlohmann::json& j) {
+  Calibration c;
+  c.method = j.at("method").get<std::string>();
+  for (int i = 0; i < 3; ++i) {
+    c.offset(i) = j.at("offset").at(i).get<double>();
+    c.radii(i) = j.at("radii").at(i).get<double>();
+    for (int k = 0; k < 3; ++k) c.matrix(i, k) = j.at("matrix").at(i).at(k).get<double>();
+  }
+  c.field_magnitude = j.at("field_magnitude").get<double>();
+  c.residual_rms_pct = j.value("residual_rms_pct", 0.0);
+  c.n_samples = j.value("n_samples", size_t{0});
+  c.n_used = j.value("n_used", size_t{0});
+  return c;
+}
+
+}  // namespace hilbench::analysis

@@ -1,0 +1,367 @@
+#include "hilbench/analysis/filter.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+
+namespace hilbench::analysis {
+
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+
+Model parse_model(const std::string& name) {
+  if (name == "current") return Model::kCurrent;
+  if (name == "singer") return Model::kSinger;
+  if (name == "ca") return Model::kCa;
+  if (name == "cv") return Model::kCv;
+  throw std::invalid_argument("model '" + name + "': expected current, singer, ca or cv");
+}
+
+const char* model_name(Model m) {
+  switch (m) {
+    case Model::kCurrent: return "current";
+    case Model::kSinger: return "singer";
+    case Model::kCa: return "ca";
+    case Model::kCv: return "cv";
+  }
+  return "?";
+}
+
+namespace {
+
+constexpr double kFourMinusPiOverPi = (4.0 - M_PI) / M_PI;
+
+// Series in x = alpha*T that stay exact where the closed forms cancel catastrophically.
+// g1 = (1 - e^-x)/x, g2 = (x - 1 + e^-x)/x^2, g3 = (g1 - 1 + x/2)/x^2.
+void phi_functions(double x, double& g1, double& g2, double& g3) {
+  if (x > 0.5) {
+    const double em = std::exp(-x);
+    g1 = (1 - em) / x;
+    g2 = (x - 1 + em) / (x * x);
+    g3 = (g1 - 1 + x / 2) / (x * x);
+    return;
+  }
+  // sum_k (-x)^k / (k+j)!
+  double term1 = 1.0, term2 = 0.5, term3 = 1.0 / 6.0;
+  g1 = g2 = g3 = 0;
+  for (int k = 0; k < 24; ++k) {
+    g1 += term1, g2 += term2, g3 += term3;
+    term1 *= -x / (k + 2), term2 *= -x / (k + 3), term3 *= -x / (k + 4);
+  }
+}
+
+// Gauss-Legendre, 8 points on [-1, 1].
+constexpr double kGlX[4] = {0.1834346424956498, 0.5255324099163290, 0.7966664774136267, 0.9602898564975363};
+constexpr double kGlW[4] = {0.3626837833783620, 0.3137066458778873, 0.2223810344533745, 0.1012285362903763};
+
+Matrix3d white_jerk_q(double T) {
+  const double T2 = T * T, T3 = T2 * T, T4 = T3 * T, T5 = T4 * T;
+  Matrix3d Q;
+  Q << T5 / 20, T4 / 8, T3 / 6, T4 / 8, T3 / 3, T2 / 2, T3 / 6, T2 / 2, T;
+  return Q;
+}
+
+double median_of(std::vector<double> v) {
+  if (v.empty()) return 0;
+  auto mid = v.begin() + static_cast<long>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  auto it = v.begin() + static_cast<long>(p * static_cast<double>(v.size() - 1));
+  std::nth_element(v.begin(), it, v.end());
+  return *it;
+}
+
+// One step's matrices, cached on T (the common case is a uniform sample interval).
+struct StepModel {
+  double T = -1;
+  SingerDiscrete s;
+  Matrix3d Fca, Qca, Fcv, Qcv;
+  void update(double T_new, double alpha) {
+    if (T_new == T) return;
+    T = T_new;
+    s = singer_discrete(alpha, T);
+    Fca << 1, T, T * T / 2, 0, 1, T, 0, 0, 1;
+    Qca = white_jerk_q(T);
+    Fcv << 1, T, 0, 0, 1, 0, 0, 0, 0;
+    Qcv << T * T * T / 3, T * T / 2, 0, T * T / 2, T, 0, 0, 0, 0;
+  }
+};
+
+struct StepRecord {
+  Vector3d x_pred, x_post;
+  Matrix3d P_pred, P_post, F;
+  bool restart;
+};
+
+// The forward pass; `records` (optional) keeps what the smoother needs.
+FilterResult forward(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& p,
+                     std::vector<StepRecord>* records) {
+  const size_t n = t.size();
+  FilterResult res;
+  res.used = p;
+  res.x.assign(n, std::nan(""));
+  res.var.assign(n, std::nan(""));
+  res.rejected.assign(n, 0);
+  const double R = p.sigma * p.sigma;
+  const double sig_m2 = p.a_max * p.a_max / 3.0;  // Singer: uniform acceleration on +/- a_max
+  std::vector<double> dts;
+  for (size_t i = 1; i < n; ++i) dts.push_back(t[i] - t[i - 1]);
+  const double gap_s = p.gap_factor * std::max(median_of(dts), 1e-12);
+
+  Vector3d x = Vector3d::Zero();
+  Matrix3d P = Matrix3d::Zero();
+  bool initialised = false;
+  int rejects_in_row = 0;
+  StepModel sm;
+  double nis_sum = 0;
+  size_t nis_n = 0;
+  auto init_at = [&](double zi) {
+    x << zi, 0, 0;
+    const double v0 = p.a_max / std::max(p.alpha_hz, 0.1);
+    P = Vector3d(R, v0 * v0, p.a_max * p.a_max).asDiagonal();
+    if (p.model == Model::kCv) P(2, 2) = 0;
+    initialised = true;
+    rejects_in_row = 0;
+  };
+  for (size_t k = 0; k < n; ++k) {
+    const bool have = std::isfinite(z[k]);
+    bool restart = false;
+    Matrix3d F = Matrix3d::Identity();
+    Vector3d x_pred = x;
+    Matrix3d P_pred = P;
+    if (!initialised) {
+      if (have) {
+        init_at(z[k]);
+        restart = k > 0;
+        x_pred = x;
+        P_pred = P;
+      }
+    } else {
+      const double T = t[k] - t[k - 1];
+      if (T > gap_s) {
+        ++res.n_restarts;
+        initialised = false;
+        if (have) {
+          init_at(z[k]);
+          restart = true;
+          x_pred = x;
+          P_pred = P;
+        }
+      } else {
+        sm.update(T, p.alpha_hz);
+        Matrix3d Q;
+        switch (p.model) {
+          case Model::kCurrent: {
+            // Current mean acceleration = last estimate; adaptive variance from its distance to a_max,
+            // floored at 20 % of a_max so the filter never becomes certain of its acceleration.
+            const double abar = x(2);
+            const double room = std::max(p.a_max - std::abs(abar), 0.2 * p.a_max);
+            const double sig_a2 = kFourMinusPiOverPi * room * room;
+            F = sm.s.F;
+            F.col(2) += sm.s.U;  // x_k+1 = F x_k + U abar with abar = x_k(2)
+            Q = 2 * p.alpha_hz * sig_a2 * sm.s.Q;
+            break;
+          }
+          case Model::kSinger:
+            F = sm.s.F;
+            Q = 2 * p.alpha_hz * sig_m2 * sm.s.Q;
+            break;
+          case Model::kCa:
+            F = sm.Fca;
+            Q = 2 * p.alpha_hz * sig_m2 * sm.Qca;
+            break;
+          case Model::kCv:
+            F = sm.Fcv;
+            Q = (sig_m2 / std::max(p.alpha_hz, 1e-6)) * sm.Qcv;
+            break;
+        }
+        x_pred = F * x;
+        P_pred = F * P * F.transpose() + Q;
+        x = x_pred;
+        P = P_pred;
+        if (have) {
+          const double nu = z[k] - x(0);
+          const double S = P(0, 0) + R;
+          const double nis = nu * nu / S;
+          if (nis > p.gate_sigma * p.gate_sigma && rejects_in_row < p.max_rejects) {
+            res.rejected[k] = 1;
+            ++res.n_rejected;
+            ++rejects_in_row;
+          } else if (nis > p.gate_sigma * p.gate_sigma) {
+            // A real step, not a spike: start again from the measurement.
+            ++res.n_restarts;
+            init_at(z[k]);
+            restart = true;
+            x_pred = x;
+            P_pred = P;
+          } else {
+            rejects_in_row = 0;
+            const Vector3d K = P.col(0) / S;
+            Matrix3d IKH = Matrix3d::Identity();
+            IKH.col(0) -= K;
+            x += K * nu;
+            P = IKH * P * IKH.transpose() + K * R * K.transpose();  // Joseph form
+            nis_sum += nis;
+            ++nis_n;
+          }
+        }
+      }
+    }
+    if (initialised) {
+      res.x[k] = x(0);
+      res.var[k] = P(0, 0);
+    } else {
+      res.x[k] = std::nan("");
+    }
+    if (records) records->push_back({x_pred, x, P_pred, P, F, restart || !initialised});
+  }
+  res.mean_nis = nis_n ? nis_sum / static_cast<double>(nis_n) : 0;
+  return res;
+}
+
+void check_series(const std::vector<double>& t, const std::vector<double>& z) {
+  if (t.size() != z.size()) throw std::invalid_argument("time and value columns differ in length");
+  if (t.size() < 10) throw std::invalid_argument("at least 10 samples are needed, got " + std::to_string(t.size()));
+  for (size_t i = 0; i < t.size(); ++i) {
+    if (!std::isfinite(t[i])) throw std::invalid_argument("row " + std::to_string(i + 1) + ": time is not finite");
+    if (i && !(t[i] > t[i - 1])) {
+      char b[160];
+      std::snprintf(b, sizeof b, "row %zu: time %.9g s is not after the previous row's %.9g s "
+                    "(timestamps must increase strictly)", i + 1, t[i], t[i - 1]);
+      throw std::invalid_argument(b);
+    }
+  }
+}
+
+}  // namespace
+
+SingerDiscrete singer_discrete(double alpha, double T) {
+  SingerDiscrete d;
+  const double x = alpha * T;
+  double g1, g2, g3;
+  phi_functions(x, g1, g2, g3);
+  d.F << 1, T, T * T * g2, 0, 1, T * g1, 0, 0, std::exp(-x);
+  d.U << T * T * x * g3, T * x * g2, -std::expm1(-x);
+  if (x > 0.5) {
+    // Closed forms (paper-notes.md, "Filter").
+    const double a = alpha, e1 = std::exp(-x), e2 = std::exp(-2 * x);
+    const double a2 = a * a, a3 = a2 * a, a4 = a3 * a, a5 = a4 * a;
+    const double q11 = (1 - e2 + 2 * x + 2 * x * x * x / 3 - 2 * x * x - 4 * x * e1) / (2 * a5);
+    const double q12 = (x - (1 - e1)) * (x - (1 - e1)) / (2 * a4);
+    const double q13 = (1 - e2 - 2 * x * e1) / (2 * a3);
+    const double q22 = (2 * x - 4 * (1 - e1) + (1 - e2)) / (2 * a3);
+    const double q23 = (1 - e1) * (1 - e1) / (2 * a2);
+    const double q33 = (1 - e2) / (2 * a);
+    d.Q << q11, q12, q13, q12, q22, q23, q13, q23, q33;
+    return d;
+  }
+  // Q = integral over [0, T] of phi phi^T, phi(tau) = [tau^2 g2(a tau), tau g1(a tau), e^(-a tau)]:
+  // smooth on the interval, so 8-point Gauss-Legendre is exact to rounding for a*T <= 0.5.
+  d.Q.setZero();
+  for (int i = 0; i < 4; ++i)
+    for (int sgn = -1; sgn <= 1; sgn += 2) {
+      const double tau = 0.5 * T * (1 + sgn * kGlX[i]);
+      double h1, h2, h3;
+      phi_functions(alpha * tau, h1, h2, h3);
+      const Vector3d phi(tau * tau * h2, tau * h1, std::exp(-alpha * tau));
+      d.Q += (0.5 * T * kGlW[i]) * phi * phi.transpose();
+    }
+  return d;
+}
+
+FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z, FilterParams p,
+                             std::vector<std::string>* notes) {
+  check_series(t, z);
+  char b[200];
+  if (p.alpha_hz <= 0) {
+    p.alpha_hz = 1.0;
+    if (notes) notes->push_back("alpha = 1.0 1/s (default maneuver frequency)");
+  }
+  std::vector<double> dts;
+  for (size_t i = 1; i < t.size(); ++i) dts.push_back(t[i] - t[i - 1]);
+  const double dt = median_of(dts);
+  if (p.sigma <= 0) {
+    // Third differences cancel a smooth signal; white noise gives var = 20 sigma^2. MAD ignores spikes.
+    std::vector<double> d3;
+    for (size_t i = 3; i < z.size(); ++i) {
+      const double d = z[i] - 3 * z[i - 1] + 3 * z[i - 2] - z[i - 3];
+      if (std::isfinite(d)) d3.push_back(d);
+    }
+    const double med = median_of(d3);
+    for (auto& v : d3) v = std::abs(v - med);
+    p.sigma = std::max(1.4826 * median_of(d3) / std::sqrt(20.0), 1e-12);
+    std::snprintf(b, sizeof b, "sigma = %.6g (estimated: robust third differences)", p.sigma);
+    if (notes) notes->push_back(b);
+  }
+  if (p.a_max <= 0) {
+    // Second derivative of the signal averaged over ~0.1 s windows; a_max = 1.5 x its 99th percentile.
+    const auto w = static_cast<size_t>(std::max(3.0, std::round(0.1 / std::max(dt, 1e-9))));
+    std::vector<double> s(z.size(), std::nan(""));
+    double acc = 0;
+    size_t cnt = 0;
+    std::vector<double> zz = z;
+    for (auto& v : zz)
+      if (!std::isfinite(v)) v = 0;
+    for (size_t i = 0; i < z.size(); ++i) {
+      acc += zz[i];
+      ++cnt;
+      if (cnt > w) acc -= zz[i - w], --cnt;
+      if (cnt == w) s[i - w / 2] = acc / static_cast<double>(w);
+    }
+    std::vector<double> a;
+    const double L = static_cast<double>(w) * dt;
+    for (size_t i = w; i + w < s.size(); ++i)
+      if (std::isfinite(s[i - w]) && std::isfinite(s[i + w]) && std::isfinite(s[i]))
+        a.push_back(std::abs(s[i + w] - 2 * s[i] + s[i - w]) / (L * L));
+    p.a_max = std::max(1.5 * percentile(a, 0.99), 10 * p.sigma);
+    std::snprintf(b, sizeof b, "a_max = %.6g per s^2 (estimated: 1.5 x 99th percentile of the smoothed "
+                  "second derivative)", p.a_max);
+    if (notes) notes->push_back(b);
+  }
+  return p;
+}
+
+FilterResult run_filter(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& params) {
+  std::vector<std::string> notes;
+  const FilterParams p = estimate_params(t, z, params, &notes);
+  FilterResult r = forward(t, z, p, nullptr);
+  r.notes = std::move(notes);
+  return r;
+}
+
+FilterResult run_smoother(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& params) {
+  std::vector<std::string> notes;
+  const FilterParams p = estimate_params(t, z, params, &notes);
+  std::vector<StepRecord> rec;
+  rec.reserve(t.size());
+  FilterResult r = forward(t, z, p, &rec);
+  r.notes = std::move(notes);
+  const size_t n = rec.size();
+  if (n < 2) return r;
+  Vector3d xs = rec[n - 1].x_post;
+  Matrix3d Ps = rec[n - 1].P_post;
+  for (size_t k = n - 1; k-- > 0;) {
+    if (rec[k + 1].restart) {  // never smooth across a restart: segments are independent
+      xs = rec[k].x_post;
+      Ps = rec[k].P_post;
+    } else {
+      const Matrix3d& Pp = rec[k + 1].P_pred;
+      const Matrix3d C = rec[k].P_post * rec[k + 1].F.transpose() *
+                         Pp.completeOrthogonalDecomposition().pseudoInverse();
+      xs = rec[k].x_post + C * (xs - rec[k + 1].x_pred);
+      Ps = rec[k].P_post + C * (Ps - Pp) * C.transpose();
+    }
+    if (std::isfinite(r.x[k])) {
+      r.x[k] = xs(0);
+      r.var[k] = Ps(0, 0);
+    }
+  }
+  return r;
+}
+
+}  // namespace hilbench::analysis

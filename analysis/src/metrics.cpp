@@ -1,0 +1,63 @@
+#include "hilbench/analysis/metrics.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace hilbench::analysis {
+
+ErrorStats error_stats(const std::vector<double>& est, const std::vector<double>& truth) {
+  ErrorStats s;
+  double sum_abs = 0, sum_sq = 0, sum_truth = 0;
+  for (size_t i = 0; i < std::min(est.size(), truth.size()); ++i) {
+    if (!std::isfinite(est[i]) || !std::isfinite(truth[i])) continue;
+    const double e = std::abs(est[i] - truth[i]);
+    sum_abs += e;
+    sum_sq += e * e;
+    sum_truth += std::abs(truth[i]);
+    s.max_abs = std::max(s.max_abs, e);
+    ++s.n;
+  }
+  if (!s.n) return s;
+  const double n = static_cast<double>(s.n);
+  s.mae = sum_abs / n;
+  s.rms = std::sqrt(sum_sq / n);
+  s.mae_pct = sum_truth > 0 ? 100.0 * sum_abs / sum_truth : 0;
+  return s;
+}
+
+double estimate_delay_s(const std::vector<double>& sig, const std::vector<double>& ref, double dt_s,
+                        double max_lag_s) {
+  const size_t n = std::min(sig.size(), ref.size());
+  if (n < 4 || dt_s <= 0) return 0;
+  auto mean = [n](const std::vector<double>& v) {
+    double s = 0;
+    for (size_t i = 0; i < n; ++i) s += v[i];
+    return s / static_cast<double>(n);
+  };
+  const double ms = mean(sig), mr = mean(ref);
+  const int L = static_cast<int>(std::min<double>(max_lag_s / dt_s, static_cast<double>(n / 4)));
+  auto corr = [&](int lag) {  // sig[i] ~ ref[i - lag]
+    double c = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const long j = static_cast<long>(i) - lag;
+      if (j < 0 || j >= static_cast<long>(n)) continue;
+      c += (sig[i] - ms) * (ref[static_cast<size_t>(j)] - mr);
+    }
+    return c;
+  };
+  int best = 0;
+  double best_c = -1e300;
+  for (int lag = -L; lag <= L; ++lag) {
+    const double c = corr(lag);
+    if (c > best_c) best_c = c, best = lag;
+  }
+  double frac = 0;
+  if (best > -L && best < L) {
+    const double cm = corr(best - 1), cp = corr(best + 1);
+    const double den = cm - 2 * best_c + cp;
+    if (den < 0) frac = 0.5 * (cm - cp) / den;
+  }
+  return (best + frac) * dt_s;
+}
+
+}  // namespace hilbench::analysis

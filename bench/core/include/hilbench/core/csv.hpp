@@ -1,0 +1,24 @@
+#pragma once
+// Numeric CSV tables: a header row, then rows of numbers. Errors name the file, line and column.
+#include <map>
+#include <string>
+#include <vector>
+
+namespace hilbench::core {
+
+struct Table {
+  std::vector<std::string> columns;
+  std::vector<std::vector<double>> rows;  // rows[i][j]: row i, column j
+
+  /// Index of a column; throws std::runtime_error naming the column and those that exist.
+  size_t column(const std::string& name) const;
+  bool has(const std::string& name) const;
+  std::vector<double> values(const std::string& name) const;
+};
+
+/// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
+Table read_csv(const std::string& path);
+/// Writes a table; numbers with up to 10 significant digits, NaN as an empty cell.
+void write_csv(const std::string& path, const Table& table);
+
+}  // namespace hilbench::core

@@ -1,0 +1,68 @@
+#pragma once
+// Test profiles (YAML): sensor settings, a list of motion steps, and acceptance limits. Parsed and
+// validated completely before anything moves; every error is "file:line: message".
+#include <array>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "hilbench/turntable/axis.hpp"
+
+namespace hilbench::bench {
+
+class ProfileError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// One acceptance limit on a measurement (OpenHTF-style): pass when low <= value <= high; a value
+/// within `marginal` of a bound passes but is flagged MARGINAL.
+struct Limit {
+  std::string name;
+  std::string unit;
+  std::optional<double> low, high;
+  double marginal = 0;
+  int line = 0;
+};
+
+/// An expanded step: what the table does, at which profile line it was written.
+struct Step {
+  enum class Kind { kMove, kHold, kSine } kind = Kind::kHold;
+  std::array<double, 3> target_deg{};  // move: roll, pitch, yaw
+  double rate_dps = 0, accel_dps2 = 0;
+  double duration_s = 0;  // hold, sine
+  int axis = 0;           // sine
+  double amplitude_deg = 0, frequency_hz = 0, offset_deg = 0;
+  int line = 0;
+  std::string label;
+};
+
+struct Profile {
+  std::string file;
+  std::string name;
+  std::string description;
+  std::string hmr_format = "binary";
+  int hmr_rate_hz = 154;
+  int gnss_rate_hz = 1;
+  std::vector<Step> steps;
+  std::vector<Limit> limits;
+  std::string sha256;  // of the file's bytes
+
+  /// Simulated seconds the steps take at most (moves at their trapezoid time).
+  double nominal_duration_s() const;
+};
+
+/// Parses and validates syntax, keys, types and ranges; throws ProfileError("file:line: ...").
+Profile load_profile(const std::string& path);
+
+/// Checks every step against the table's limits before anything moves; throws ProfileError naming
+/// the offending step's line, the axis, the value and the limit.
+void check_against_limits(const Profile& p, const turntable::TableLimits& limits);
+
+/// Time a trapezoidal move of `distance_deg` takes at rate and acceleration limits.
+double move_time_s(double distance_deg, double rate_dps, double accel_dps2);
+
+std::string sha256_hex(const std::string& bytes);
+
+}  // namespace hilbench::bench

@@ -1,0 +1,67 @@
+#pragma once
+// The simulated world: one model from which every simulated device speaks its real wire protocol.
+// Turntable axis angles -> body attitude -> WMM field at the site rotated into the body -> soft iron,
+// hard iron, noise and jump points -> HMR2300R counts on a pty. The GNSS receiver reports the same
+// site on another pty; the table is served over Modbus TCP on 127.0.0.1.
+#include <Eigen/Dense>
+#include <memory>
+#include <mutex>
+#include <random>
+#include <string>
+
+#include "hilbench/analysis/field.hpp"
+#include "hilbench/core/clock.hpp"
+#include "hilbench/sensors/bn250.hpp"
+#include "hilbench/sensors/hmr2300r.hpp"
+#include "hilbench/turntable/sim.hpp"
+
+namespace hilbench::bench {
+
+struct SimConfig {
+  Eigen::Vector3d hard_iron_gauss{0.12, -0.08, 0.05};
+  Eigen::Matrix3d soft_iron = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d misalignment_deg{0, 0, 0};  // sensor frame relative to the table's inner axis
+  double noise_gauss = 0.004;
+  double jump_rate = 0.01;      // fraction of samples thrown off
+  double jump_gauss = 0.12;     // by this much (random direction)
+  sensors::bn250::Site site;
+  turntable::TableLimits table = turntable::default_table_limits();
+  std::string file;  // where it came from, for the manifest
+};
+
+/// Reads a sim config YAML (keys in fixtures/sim/default.yaml); errors are "file:line: message".
+SimConfig load_sim_config(const std::string& path);
+
+class SimWorld {
+ public:
+  SimWorld(const SimConfig& cfg, const core::SimClock& clock, const analysis::ReferenceField& field,
+           uint64_t seed);
+  ~SimWorld();
+  void start();
+  void stop();
+
+  std::string turntable_uri() const { return server_->uri(); }
+  std::string hmr2300r_path() const { return hmr_->device_path(); }
+  std::string bn250_path() const { return gnss_->device_path(); }
+  turntable::ModbusTableServer& server() { return *server_; }
+  sensors::hmr2300r::Simulator& hmr() { return *hmr_; }
+  sensors::bn250::Simulator& gnss() { return *gnss_; }
+  /// The site's field (NED, gauss) the simulated magnetometer sees.
+  const Eigen::Vector3d& field_ned_gauss() const { return h_n_gauss_; }
+
+ private:
+  std::array<double, 3> sensor_field(double t_s);
+
+  SimConfig cfg_;
+  const core::SimClock& clock_;
+  Eigen::Vector3d h_n_gauss_;
+  Eigen::Matrix3d mis_;
+  std::mutex rng_mutex_;
+  std::mt19937_64 rng_;
+  std::unique_ptr<turntable::SimulatedTable> table_;
+  std::unique_ptr<turntable::ModbusTableServer> server_;
+  std::unique_ptr<sensors::hmr2300r::Simulator> hmr_;
+  std::unique_ptr<sensors::bn250::Simulator> gnss_;
+};
+
+}  // namespace hilbench::bench

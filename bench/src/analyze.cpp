@@ -1,0 +1,312 @@
+// Analysis of a run folder: knows nothing of devices, only the files a run leaves.
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "hilbench/analysis/attitude.hpp"
+#include "hilbench/analysis/calibration.hpp"
+#include "hilbench/analysis/field.hpp"
+#include "hilbench/analysis/filter.hpp"
+#include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/run.hpp"
+#include "hilbench/core/csv.hpp"
+#include "hilbench/core/paths.hpp"
+
+namespace hilbench::bench {
+
+namespace fs = std::filesystem;
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+
+namespace {
+
+struct GnssSite {
+  double lat = 0, lon = 0, alt_hae = 0;
+  std::string date;
+  size_t fixes = 0;
+};
+
+// The first valid fix of gnss.csv gives the site and the date for the reference field.
+GnssSite site_from_gnss(const fs::path& p) {
+  std::ifstream in(p);
+  std::string line;
+  std::getline(in, line);
+  GnssSite s;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) f.push_back(c);
+    if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty()) continue;
+    if (s.fixes++ == 0) {
+      s.lat = std::stod(f[2]);
+      s.lon = std::stod(f[3]);
+      s.alt_hae = std::stod(f[5]);
+      s.date = f[1].substr(0, 10);
+    }
+  }
+  if (!s.fixes) throw std::runtime_error(p.string() + ": no valid GNSS fix: the reference field needs the site");
+  if (s.date.size() != 10 || s.date[4] != '-') throw std::runtime_error(p.string() + ": the fixes carry no date (no RMC)");
+  return s;
+}
+
+nlohmann::json stats_json(const analysis::ErrorStats& e) {
+  return {{"mae_pct", e.mae_pct}, {"mae", e.mae}, {"rms", e.rms}, {"max", e.max_abs}, {"n", e.n}};
+}
+
+std::vector<double> interp(const std::vector<double>& tx, const std::vector<double>& vx, const std::vector<double>& t) {
+  std::vector<double> out(t.size(), std::nan(""));
+  size_t j = 0;
+  for (size_t i = 0; i < t.size(); ++i) {
+    while (j + 1 < tx.size() && tx[j + 1] < t[i]) ++j;
+    if (j + 1 < tx.size() && tx[j] <= t[i]) {
+      const double w = (t[i] - tx[j]) / (tx[j + 1] - tx[j]);
+      out[i] = vx[j] + w * (vx[j + 1] - vx[j]);
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile, const nlohmann::json& manifest) {
+  const fs::path dir(run_dir);
+  const core::Table mag = core::read_csv((dir / "mag.csv").string());
+  const core::Table tab = core::read_csv((dir / "table.csv").string());
+  if (mag.rows.size() < 100) throw std::runtime_error("mag.csv: only " + std::to_string(mag.rows.size()) + " samples");
+  if (tab.rows.size() < 10) throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
+  const GnssSite site = site_from_gnss(dir / "gnss.csv");
+  const analysis::ReferenceField wmm(core::magnetic_dir());
+  const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
+  const Vector3d h_n = Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // gauss
+
+  const auto t = mag.values("t_s");
+  const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
+  const auto tt = tab.values("t_s");
+  std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"), tab.values("yaw_deg")};
+
+  // Truth at the samples, shifted by the sensor's latency against the table (estimated below).
+  auto truth_at = [&](double delay_s, std::vector<Matrix3d>& R, std::vector<char>& ok,
+                      std::array<std::vector<double>, 3>& ang) {
+    std::vector<double> ts(t.size());
+    for (size_t i = 0; i < t.size(); ++i) ts[i] = t[i] - delay_s;
+    for (int a = 0; a < 3; ++a) ang[a] = interp(tt, ang_tab[a], ts);
+    R.assign(t.size(), Matrix3d::Identity());
+    ok.assign(t.size(), 0);
+    for (size_t i = 0; i < t.size(); ++i) {
+      ok[i] = std::isfinite(ang[0][i]) && std::isfinite(ang[1][i]) && std::isfinite(ang[2][i]);
+      if (ok[i]) R[i] = analysis::rotation_nb(ang[0][i], ang[1][i], ang[2][i]);
+    }
+  };
+
+  std::vector<Vector3d> m_all;
+  for (size_t i = 0; i < t.size(); ++i) m_all.emplace_back(mx[i], my[i], mz[i]);
+
+  std::vector<Matrix3d> R;
+  std::vector<char> ok;
+  std::array<std::vector<double>, 3> ang;
+  truth_at(0.0, R, ok, ang);
+
+  analysis::QualityLimits ql;
+  ql.expected_field = h_n.norm();
+  auto fit_truth_now = [&] {
+    std::vector<Vector3d> m;
+    std::vector<Matrix3d> Rs;
+    for (size_t i = 0; i < t.size(); ++i)
+      if (ok[i]) m.push_back(m_all[i]), Rs.push_back(R[i]);
+    return std::make_pair(analysis::fit_truth(m, Rs, h_n), m);
+  };
+  // Latency of the magnetometer against the table: a first truth fit, then the delay that best
+  // aligns the calibrated x axis with the expected one; refit at that delay.
+  auto [cal0, m0] = fit_truth_now();
+  double delay_s = 0;
+  {
+    const double dt = 1.0 / profile.hmr_rate_hz;
+    std::vector<double> meas, expv;
+    for (size_t i = 0; i < t.size(); ++i) {
+      if (!ok[i]) continue;
+      const Vector3d c = cal0.apply(m_all[i]);
+      const Vector3d e = R[i].transpose() * h_n;
+      meas.push_back(c.x() + c.y() + c.z());
+      expv.push_back(e.x() + e.y() + e.z());
+    }
+    delay_s = analysis::estimate_delay_s(meas, expv, dt, 0.25);
+    truth_at(delay_s, R, ok, ang);
+  }
+  auto [cal_truth, m_used] = fit_truth_now();
+  analysis::evaluate_quality(cal_truth, m_used, ql);
+
+  nlohmann::json methods;
+  methods["truth"] = analysis::to_json(cal_truth);
+  try {
+    auto c = analysis::fit_ellipsoid(m_all, h_n.norm());
+    analysis::evaluate_quality(c, m_all, ql);
+    methods["ellipsoid"] = analysis::to_json(c);
+  } catch (const std::exception& e) {
+    methods["ellipsoid"] = {{"error", e.what()}};
+  }
+  try {
+    auto c = analysis::fit_paper(m_all);
+    analysis::QualityLimits qp = ql;
+    qp.expected_field = 0;  // the paper scales onto the Y radius, not onto the field
+    analysis::evaluate_quality(c, m_all, qp);
+    methods["paper"] = analysis::to_json(c);
+  } catch (const std::exception& e) {
+    methods["paper"] = {{"error", e.what()}};
+  }
+  const analysis::Calibration& best = cal_truth;
+  nlohmann::json cal_json = analysis::to_json(best);
+  cal_json["reference_field_gauss"] = {h_n.x(), h_n.y(), h_n.z()};
+  {
+    std::ofstream o(dir / "calibration.json");
+    o << cal_json.dump(2) << '\n';
+  }
+
+  // ---- filter each calibrated axis; compare with the expected body field from truth
+  std::vector<double> ts;
+  std::array<std::vector<double>, 3> raw_c, expect;
+  std::vector<double> roll_truth, pitch_truth, yaw_truth;
+  for (size_t i = 0; i < t.size(); ++i) {
+    if (!ok[i]) continue;
+    const Vector3d c = best.apply(m_all[i]);
+    const Vector3d e = R[i].transpose() * h_n;
+    ts.push_back(t[i]);
+    for (int k = 0; k < 3; ++k) raw_c[k].push_back(c(k)), expect[k].push_back(e(k));
+    roll_truth.push_back(ang[0][i]);
+    pitch_truth.push_back(ang[1][i]);
+    yaw_truth.push_back(ang[2][i]);
+  }
+  analysis::FilterParams fp;
+  fp.model = analysis::Model::kCurrent;
+  std::array<analysis::FilterResult, 3> filt;
+  nlohmann::json axes_json = nlohmann::json::object();
+  double mae_raw_sum = 0, mae_f_sum = 0;
+  size_t rejected = 0;
+  const char* an[3] = {"x", "y", "z"};
+  for (int k = 0; k < 3; ++k) {
+    filt[k] = analysis::run_filter(ts, raw_c[k], fp);
+    const auto er = analysis::error_stats(raw_c[k], expect[k]);
+    const auto ef = analysis::error_stats(filt[k].x, expect[k]);
+    mae_raw_sum += er.mae_pct;
+    mae_f_sum += ef.mae_pct;
+    rejected += filt[k].n_rejected;
+    axes_json[an[k]] = {{"raw", stats_json(er)}, {"filtered", stats_json(ef)},
+                        {"sigma", filt[k].used.sigma}, {"a_max", filt[k].used.a_max},
+                        {"alpha_hz", filt[k].used.alpha_hz}, {"rejected", filt[k].n_rejected},
+                        {"mean_nis", filt[k].mean_nis}};
+  }
+  std::vector<double> norm_raw, norm_f, norm_e, roll_raw, roll_f;
+  for (size_t i = 0; i < ts.size(); ++i) {
+    const Vector3d r(raw_c[0][i], raw_c[1][i], raw_c[2][i]);
+    const Vector3d fv(filt[0].x[i], filt[1].x[i], filt[2].x[i]);
+    norm_raw.push_back(r.norm());
+    norm_f.push_back(fv.norm());
+    norm_e.push_back(h_n.norm());
+    roll_raw.push_back(analysis::roll_from_field(r, h_n, pitch_truth[i], yaw_truth[i]));
+    roll_f.push_back(analysis::roll_from_field(fv, h_n, pitch_truth[i], yaw_truth[i]));
+  }
+  auto roll_err = [&](const std::vector<double>& est) {
+    std::vector<double> e, z(est.size(), 0.0);
+    for (size_t i = 0; i < est.size(); ++i) e.push_back(analysis::wrap_deg(est[i] - roll_truth[i]));
+    return analysis::error_stats(e, z);
+  };
+  const auto er_roll = roll_err(roll_raw), ef_roll = roll_err(roll_f);
+  const auto er_norm = analysis::error_stats(norm_raw, norm_e), ef_norm = analysis::error_stats(norm_f, norm_e);
+
+  {  // filtered.csv: the filter's input and output per sample
+    core::Table out{{"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered", "x_expected",
+                     "y_expected", "z_expected", "x_rejected", "y_rejected", "z_rejected", "roll_truth_deg",
+                     "roll_raw_deg", "roll_filtered_deg"}, {}};
+    for (size_t i = 0; i < ts.size(); ++i)
+      out.rows.push_back({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i], filt[2].x[i],
+                          expect[0][i], expect[1][i], expect[2][i], double(filt[0].rejected[i]),
+                          double(filt[1].rejected[i]), double(filt[2].rejected[i]), roll_truth[i], roll_raw[i], roll_f[i]});
+    core::write_csv((dir / "filtered.csv").string(), out);
+  }
+
+  // ---- measurements and verdict
+  const double duration_s = t.back() - t.front();
+  struct M {
+    std::string name;
+    double value;
+    std::string unit;
+  };
+  const auto& counts = manifest.at("counts");
+  std::vector<M> ms = {
+      {"mag_mae_raw_pct", mae_raw_sum / 3, "%"},
+      {"mag_mae_filtered_pct", mae_f_sum / 3, "%"},
+      {"filter_improvement", (mae_f_sum > 0 ? mae_raw_sum / mae_f_sum : 0), "x"},
+      {"field_norm_mae_filtered_pct", ef_norm.mae_pct, "%"},
+      {"roll_rms_raw_deg", er_roll.rms, "deg"},
+      {"roll_rms_filtered_deg", ef_roll.rms, "deg"},
+      {"cal_residual_rms_pct", best.residual_rms_pct, "%"},
+      {"cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value, "fraction"},
+      {"hard_iron_gauss", best.offset.norm(), "gauss"},
+      {"misalignment_max_deg", best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0, "deg"},
+      {"mag_rate_hz", static_cast<double>(mag.rows.size() - 1) / duration_s, "Hz"},
+      {"mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>(), "bytes"},
+      {"mag_samples", static_cast<double>(mag.rows.size()), "samples"},
+      {"filter_rejected", static_cast<double>(rejected), "samples"},
+      {"gnss_fixes", static_cast<double>(site.fixes), "fixes"},
+      {"mag_latency_ms", delay_s * 1000, "ms"},
+  };
+  if (counts.contains("mag_samples_sent"))
+    ms.push_back({"mag_samples_lost",
+                  counts.at("mag_samples_sent").get<double>() - static_cast<double>(mag.rows.size()), "samples"});
+  nlohmann::json meas = nlohmann::json::array();
+  bool all_pass = true;
+  std::string reason;
+  for (const auto& m : ms) {
+    nlohmann::json j = {{"name", m.name}, {"value", m.value}, {"unit", m.unit}, {"outcome", "UNCHECKED"}};
+    for (const auto& lim : profile.limits) {
+      if (lim.name != m.name) continue;
+      if (lim.low) j["low"] = *lim.low;
+      if (lim.high) j["high"] = *lim.high;
+      j["marginal"] = lim.marginal;
+      const bool pass = (!lim.low || m.value >= *lim.low) && (!lim.high || m.value <= *lim.high);
+      const bool marginal = pass && ((lim.low && m.value < *lim.low + lim.marginal) ||
+                                     (lim.high && m.value > *lim.high - lim.marginal));
+      j["outcome"] = !pass ? "FAIL" : marginal ? "MARGINAL" : "PASS";
+      if (!pass) {
+        all_pass = false;
+        char b[200];
+        std::snprintf(b, sizeof b, "%s = %.4g %s outside [%s, %s]", m.name.c_str(), m.value, m.unit.c_str(),
+                      lim.low ? std::to_string(*lim.low).c_str() : "-inf",
+                      lim.high ? std::to_string(*lim.high).c_str() : "+inf");
+        reason += (reason.empty() ? "" : "; ") + std::string(b);
+      }
+    }
+    meas.push_back(j);
+  }
+  for (const auto& lim : profile.limits) {
+    bool known = false;
+    for (const auto& m : ms) known = known || m.name == lim.name;
+    if (!known) {
+      all_pass = false;
+      reason += (reason.empty() ? "" : "; ") + profile.file + ":" + std::to_string(lim.line) + ": limit on unknown measurement '" + lim.name + "'";
+    }
+  }
+
+  nlohmann::json res;
+  res["verdict"] = all_pass ? "PASS" : "FAIL";
+  res["reason"] = all_pass ? "all measurements within limits" : reason;
+  for (const char* k : {"unit", "station", "operator", "code_version", "seed", "profile", "mode"})
+    if (manifest.contains(k)) res[k] = manifest[k];
+  res["measurements"] = meas;
+  res["reference_field"] = {{"model", wmm.model_name()}, {"lat_deg", site.lat}, {"lon_deg", site.lon},
+                            {"alt_hae_m", site.alt_hae}, {"date", site.date}, {"north_nT", f.north_nT},
+                            {"east_nT", f.east_nT}, {"down_nT", f.down_nT}, {"total_nT", f.total_nT()}};
+  res["calibration"] = {{"best", best.method}, {"methods", methods}};
+  res["filter"] = {{"model", "current"}, {"axes", axes_json},
+                   {"field_norm", {{"raw", stats_json(er_norm)}, {"filtered", stats_json(ef_norm)}}},
+                   {"roll_deg", {{"raw", stats_json(er_roll)}, {"filtered", stats_json(ef_roll)}}},
+                   {"latency_s", delay_s}};
+  {
+    std::ofstream o(dir / "results.json");
+    o << res.dump(2) << '\n';
+  }
+  return res;
+}
+
+}  // namespace hilbench::bench

@@ -1,0 +1,280 @@
+#include "hilbench/bench/profile.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+namespace hilbench::bench {
+
+namespace {
+
+constexpr double kPi = 3.141592653589793;
+
+struct Ctx {
+  std::string file;
+  [[noreturn]] void fail(const YAML::Node& n, const std::string& msg) const {
+    throw ProfileError(file + ":" + std::to_string(n.Mark().line + 1) + ": " + msg);
+  }
+  void keys(const YAML::Node& n, const std::string& where, const std::set<std::string>& allowed) const {
+    if (!n.IsMap()) fail(n, where + ": expected a mapping");
+    for (auto it = n.begin(); it != n.end(); ++it) {
+      const std::string k = it->first.as<std::string>();
+      if (!allowed.count(k)) {
+        std::string list;
+        for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+        fail(it->first, where + ": unknown key '" + k + "' (allowed: " + list + ")");
+      }
+    }
+  }
+  double number(const YAML::Node& n, const std::string& what) const {
+    if (!n.IsScalar()) fail(n, what + ": expected a number");
+    try {
+      return n.as<double>();
+    } catch (const YAML::Exception&) {
+      fail(n, what + ": expected a number, got '" + n.Scalar() + "'");
+    }
+  }
+  double positive(const YAML::Node& n, const std::string& what) const {
+    const double v = number(n, what);
+    if (!(v > 0)) fail(n, what + ": must be > 0, got " + n.Scalar());
+    return v;
+  }
+  std::string text(const YAML::Node& n, const std::string& what) const {
+    if (!n.IsScalar()) fail(n, what + ": expected a string");
+    return n.Scalar();
+  }
+  const YAML::Node need(const YAML::Node& map, const std::string& key, const std::string& where) const {
+    const YAML::Node v = map[key];
+    if (!v) fail(map, where + ": missing '" + key + "'");
+    return v;
+  }
+};
+
+int axis_index(const Ctx& c, const YAML::Node& n) {
+  const std::string s = c.text(n, "sine axis");
+  for (int a = 0; a < 3; ++a)
+    if (s == turntable::kAxisNames[a]) return a;
+  c.fail(n, "sine axis: '" + s + "' is not roll, pitch or yaw");
+}
+
+void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate, double accel) {
+  if (!steps.IsSequence()) c.fail(steps, "steps: expected a list");
+  std::array<double, 3> last{0, 0, 0};
+  for (const auto& item : steps) {
+    if (!item.IsMap() || item.size() != 1)
+      c.fail(item, "step: expected one of 'move', 'hold', 'sine', 'sphere_coverage' with its settings");
+    const std::string kind = item.begin()->first.as<std::string>();
+    const YAML::Node s = item.begin()->second;
+    const int line = item.Mark().line + 1;
+    if (kind == "move") {
+      c.keys(s, "move", {"roll_deg", "pitch_deg", "yaw_deg", "rate_dps", "accel_dps2"});
+      Step st;
+      st.kind = Step::Kind::kMove;
+      st.line = line;
+      st.target_deg = last;
+      const char* names[3] = {"roll_deg", "pitch_deg", "yaw_deg"};
+      for (int a = 0; a < 3; ++a)
+        if (s[names[a]]) st.target_deg[a] = c.number(s[names[a]], std::string("move ") + names[a]);
+      st.rate_dps = s["rate_dps"] ? c.positive(s["rate_dps"], "move rate_dps") : rate;
+      st.accel_dps2 = s["accel_dps2"] ? c.positive(s["accel_dps2"], "move accel_dps2") : accel;
+      last = st.target_deg;
+      p.steps.push_back(st);
+    } else if (kind == "hold") {
+      c.keys(s, "hold", {"duration_s"});
+      Step st;
+      st.kind = Step::Kind::kHold;
+      st.line = line;
+      st.duration_s = c.positive(c.need(s, "duration_s", "hold"), "hold duration_s");
+      p.steps.push_back(st);
+    } else if (kind == "sine") {
+      c.keys(s, "sine", {"axis", "amplitude_deg", "frequency_hz", "duration_s", "offset_deg"});
+      Step st;
+      st.kind = Step::Kind::kSine;
+      st.line = line;
+      st.axis = axis_index(c, c.need(s, "axis", "sine"));
+      st.amplitude_deg = c.positive(c.need(s, "amplitude_deg", "sine"), "sine amplitude_deg");
+      st.frequency_hz = c.positive(c.need(s, "frequency_hz", "sine"), "sine frequency_hz");
+      st.duration_s = c.positive(c.need(s, "duration_s", "sine"), "sine duration_s");
+      st.offset_deg = s["offset_deg"] ? c.number(s["offset_deg"], "sine offset_deg") : last[st.axis];
+      p.steps.push_back(st);
+    } else if (kind == "sphere_coverage") {
+      // Attitudes whose body x axis points along a Fibonacci lattice, roll advancing by the golden
+      // angle: an even spread of orientations, so the field covers the sensor's sphere.
+      c.keys(s, "sphere_coverage", {"points", "hold_s", "rate_dps", "accel_dps2", "max_pitch_deg"});
+      const double npts = c.positive(c.need(s, "points", "sphere_coverage"), "sphere_coverage points");
+      if (npts < 6 || npts > 500 || npts != std::floor(npts))
+        c.fail(s["points"], "sphere_coverage points: a whole number from 6 to 500");
+      const double hold = s["hold_s"] ? c.positive(s["hold_s"], "sphere_coverage hold_s") : 0.5;
+      const double r = s["rate_dps"] ? c.positive(s["rate_dps"], "sphere_coverage rate_dps") : rate;
+      const double acc = s["accel_dps2"] ? c.positive(s["accel_dps2"], "sphere_coverage accel_dps2") : accel;
+      const double max_pitch = s["max_pitch_deg"] ? c.positive(s["max_pitch_deg"], "sphere_coverage max_pitch_deg") : 80.0;
+      const int n = static_cast<int>(npts);
+      const double golden = kPi * (3.0 - std::sqrt(5.0));
+      for (int k = 0; k < n; ++k) {
+        const double z = 1.0 - 2.0 * (k + 0.5) / n;
+        const double yaw = std::remainder(golden * k * 180.0 / kPi, 360.0);
+        const double pitch = std::clamp(std::asin(z) * 180.0 / kPi, -max_pitch, max_pitch);
+        const double roll = std::remainder(k * 137.50776405, 360.0);
+        Step mv;
+        mv.kind = Step::Kind::kMove;
+        mv.line = line;
+        mv.target_deg = {roll, pitch, yaw};
+        mv.rate_dps = r;
+        mv.accel_dps2 = acc;
+        mv.label = "sphere point " + std::to_string(k + 1) + "/" + std::to_string(n);
+        p.steps.push_back(mv);
+        Step h;
+        h.kind = Step::Kind::kHold;
+        h.line = line;
+        h.duration_s = hold;
+        h.label = mv.label;
+        p.steps.push_back(h);
+        last = mv.target_deg;
+      }
+    } else {
+      c.fail(item, "unknown step '" + kind + "' (steps: move, hold, sine, sphere_coverage)");
+    }
+  }
+  if (p.steps.empty()) c.fail(steps, "steps: the profile has no steps");
+}
+
+}  // namespace
+
+
+double move_time_s(double d, double v, double a) {
+  d = std::abs(d);
+  if (d <= 0) return 0;
+  if (d < v * v / a) return 2 * std::sqrt(d / a);  // triangular
+  return d / v + v / a;
+}
+
+double Profile::nominal_duration_s() const {
+  double t = 0;
+  std::array<double, 3> at{0, 0, 0};
+  for (const auto& s : steps) {
+    switch (s.kind) {
+      case Step::Kind::kMove: {
+        double m = 0;
+        for (int a = 0; a < 3; ++a) m = std::max(m, move_time_s(s.target_deg[a] - at[a], s.rate_dps, s.accel_dps2));
+        t += m;
+        at = s.target_deg;
+        break;
+      }
+      case Step::Kind::kHold: t += s.duration_s; break;
+      case Step::Kind::kSine: t += s.duration_s + 1.0; break;
+    }
+  }
+  return t;
+}
+
+Profile load_profile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw ProfileError(path + ": cannot open");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string bytes = ss.str();
+  Ctx c{path};
+  YAML::Node root;
+  try {
+    root = YAML::Load(bytes);
+  } catch (const YAML::ParserException& e) {
+    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
+  }
+  if (!root || !root.IsMap()) throw ProfileError(path + ":1: expected a mapping with name, steps, limits");
+  c.keys(root, "profile", {"name", "description", "sensors", "defaults", "steps", "limits"});
+  Profile p;
+  p.file = path;
+  p.sha256 = sha256_hex(bytes);
+  p.name = c.text(c.need(root, "name", "profile"), "name");
+  if (root["description"]) p.description = c.text(root["description"], "description");
+  if (const auto s = root["sensors"]) {
+    c.keys(s, "sensors", {"hmr2300r", "bn250"});
+    if (const auto h = s["hmr2300r"]) {
+      c.keys(h, "sensors.hmr2300r", {"format", "rate_hz"});
+      if (h["format"]) {
+        p.hmr_format = c.text(h["format"], "hmr2300r format");
+        if (p.hmr_format != "ascii" && p.hmr_format != "binary")
+          c.fail(h["format"], "hmr2300r format: '" + p.hmr_format + "' is not ascii or binary");
+      }
+      if (h["rate_hz"]) {
+        const double r = c.number(h["rate_hz"], "hmr2300r rate_hz");
+        const std::array<int, 10> ok = {10, 20, 25, 30, 40, 50, 60, 100, 123, 154};
+        if (std::find(ok.begin(), ok.end(), static_cast<int>(r)) == ok.end() || r != std::floor(r))
+          c.fail(h["rate_hz"], "hmr2300r rate_hz: " + h["rate_hz"].Scalar() +
+                                   " is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
+        p.hmr_rate_hz = static_cast<int>(r);
+      }
+      // Datasheet: the highest rates sent intact (binary 154/s at 19200 baud, ASCII 50/s).
+      if (p.hmr_format == "ascii" && p.hmr_rate_hz > 50)
+        c.fail(h, "hmr2300r: ASCII output carries at most 50 samples/s at 19200 baud; use binary");
+    }
+    if (const auto g = s["bn250"]) {
+      c.keys(g, "sensors.bn250", {"rate_hz"});
+      if (g["rate_hz"]) {
+        const double r = c.number(g["rate_hz"], "bn250 rate_hz");
+        if (r < 1 || r > 10 || r != std::floor(r)) c.fail(g["rate_hz"], "bn250 rate_hz: a whole number from 1 to 10");
+        p.gnss_rate_hz = static_cast<int>(r);
+      }
+    }
+  }
+  double rate = 50, accel = 100;
+  if (const auto d = root["defaults"]) {
+    c.keys(d, "defaults", {"rate_dps", "accel_dps2"});
+    if (d["rate_dps"]) rate = c.positive(d["rate_dps"], "defaults rate_dps");
+    if (d["accel_dps2"]) accel = c.positive(d["accel_dps2"], "defaults accel_dps2");
+  }
+  parse_steps(c, c.need(root, "steps", "profile"), p, rate, accel);
+  if (const auto l = root["limits"]) {
+    if (!l.IsSequence()) c.fail(l, "limits: expected a list");
+    for (const auto& e : l) {
+      c.keys(e, "limit", {"name", "unit", "low", "high", "marginal"});
+      Limit lim;
+      lim.line = e.Mark().line + 1;
+      lim.name = c.text(c.need(e, "name", "limit"), "limit name");
+      if (e["unit"]) lim.unit = c.text(e["unit"], "limit unit");
+      if (e["low"]) lim.low = c.number(e["low"], "limit low");
+      if (e["high"]) lim.high = c.number(e["high"], "limit high");
+      if (e["marginal"]) lim.marginal = c.number(e["marginal"], "limit marginal");
+      if (!lim.low && !lim.high) c.fail(e, "limit '" + lim.name + "': give low, high or both");
+      if (lim.low && lim.high && *lim.low > *lim.high) c.fail(e, "limit '" + lim.name + "': low is above high");
+      p.limits.push_back(lim);
+    }
+  }
+  return p;
+}
+
+void check_against_limits(const Profile& p, const turntable::TableLimits& limits) {
+  std::array<double, 3> at{0, 0, 0};
+  for (size_t i = 0; i < p.steps.size(); ++i) {
+    const Step& s = p.steps[i];
+    auto where = [&] {
+      return p.file + ":" + std::to_string(s.line) + ": step " + std::to_string(i + 1) +
+             (s.label.empty() ? "" : " (" + s.label + ")") + ": ";
+    };
+    if (s.kind == Step::Kind::kMove) {
+      for (int a = 0; a < 3; ++a) {
+        turntable::AxisCommand cmd;
+        cmd.command = turntable::regs::Command::kMove;
+        cmd.target_deg = s.target_deg[a];
+        cmd.rate_dps = s.rate_dps;
+        cmd.accel_dps2 = s.accel_dps2;
+        if (auto v = turntable::check_command(limits[a], a, cmd)) throw ProfileError(where() + v->message);
+      }
+      at = s.target_deg;
+    } else if (s.kind == Step::Kind::kSine) {
+      turntable::AxisCommand cmd;
+      cmd.command = turntable::regs::Command::kSine;
+      cmd.target_deg = s.offset_deg;
+      cmd.amplitude_deg = s.amplitude_deg;
+      cmd.frequency_hz = s.frequency_hz;
+      if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd)) throw ProfileError(where() + v->message);
+    }
+  }
+}
+
+}  // namespace hilbench::bench

@@ -1,0 +1,530 @@
+#include "hilbench/bench/run.hpp"
+
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "hilbench/analysis/field.hpp"
+#include "hilbench/bench/simworld.hpp"
+#include "hilbench/core/csv.hpp"
+#include "hilbench/core/paths.hpp"
+#include "hilbench/sensors/bn250.hpp"
+#include "hilbench/sensors/hmr2300r.hpp"
+#include "hilbench/turntable/client.hpp"
+#include "hilbench/version.hpp"
+
+namespace hilbench::bench {
+
+namespace fs = std::filesystem;
+using turntable::AxisCommand;
+using turntable::regs::Command;
+
+namespace {
+
+std::atomic<bool> g_abort{false};
+std::mutex g_abort_mutex;
+std::string g_abort_reason;
+
+std::string utc_now() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char b[32];
+  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return b;
+}
+
+/// A run that must stop now: the reason becomes the ABORTED record.
+struct Abort : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+/// Raw capture: the exact bytes in one file, receipt times of each chunk in an index beside it.
+class RawRecorder {
+ public:
+  RawRecorder(const fs::path& dir, const std::string& name)
+      : bytes_(dir / (name + ".bin"), std::ios::binary), index_(dir / (name + ".idx.csv")) {
+    index_ << "offset,t_s\n";
+  }
+  void write(const uint8_t* d, size_t n, double t_s) {
+    std::lock_guard<std::mutex> g(m_);
+    index_ << offset_ << ',' << std::setprecision(12) << t_s << '\n';
+    bytes_.write(reinterpret_cast<const char*>(d), static_cast<std::streamsize>(n));
+    bytes_.flush();  // a crash keeps every byte received so far
+    offset_ += n;
+  }
+  uint64_t bytes() const { return offset_; }
+
+ private:
+  std::mutex m_;
+  std::ofstream bytes_, index_;
+  uint64_t offset_ = 0;
+};
+
+struct TableSample {
+  double t_rx_s, t_ctrl_s;
+  std::array<double, 3> pos_deg, rate_dps, target_deg;
+  uint16_t status[3];
+};
+
+// Everything the logger threads collect.
+struct Collected {
+  std::mutex m;
+  std::vector<sensors::hmr2300r::TimedSample> mag;
+  std::vector<sensors::bn250::Fix> fixes;
+  std::vector<TableSample> table;
+  std::optional<turntable::TableState> latest;
+  std::string failure;  // first device failure, ends the run as ABORTED
+  void fail(const std::string& why) {
+    std::lock_guard<std::mutex> g(m);
+    if (failure.empty()) failure = why;
+  }
+  std::string failed() {
+    std::lock_guard<std::mutex> g(m);
+    return failure;
+  }
+};
+
+// Sample times on the device's own grid: t_k = t0 + k / rate, t0 from the least-delayed sample
+// (receipt times carry pty/USB and scheduling delay). A drop in the residual means frames were lost:
+// a new segment starts there.
+std::vector<double> reconstruct_sample_times(const std::vector<double>& t_rx, double rate_hz) {
+  std::vector<double> t(t_rx.size());
+  const double period = 1.0 / rate_hz;
+  size_t seg = 0;
+  while (seg < t_rx.size()) {
+    double mn = t_rx[seg];
+    size_t end = seg + 1;
+    for (; end < t_rx.size(); ++end) {
+      const double r = t_rx[end] - static_cast<double>(end - seg) * period;
+      if (r < mn - 0.5 * period) break;
+      mn = std::min(mn, r);
+    }
+    for (size_t k = seg; k < end; ++k) t[k] = mn + static_cast<double>(k - seg) * period;
+    seg = end;
+  }
+  return t;
+}
+
+void write_json(const fs::path& p, const nlohmann::json& j) {
+  std::ofstream o(p);
+  o << j.dump(2) << '\n';
+}
+
+class Progress {
+ public:
+  Progress(bool quiet, size_t steps) : quiet_(quiet), tty_(isatty(STDERR_FILENO)), steps_(steps) {}
+  void step(size_t i, const std::string& what, double t_s, double total_s, size_t mag, uint64_t dropped) {
+    if (quiet_) return;
+    char b[200];
+    std::snprintf(b, sizeof b, "step %zu/%zu %-28s t=%6.1f/%.0f s  mag %zu samples, %llu dropped bytes", i,
+                  steps_, what.c_str(), t_s, total_s, mag, static_cast<unsigned long long>(dropped));
+    if (tty_) std::fprintf(stderr, "\r%s\033[K", b);
+    else std::fprintf(stderr, "%s\n", b);
+  }
+  void line(const std::string& s) {
+    if (quiet_) return;
+    if (tty_) std::fprintf(stderr, "\r\033[K");
+    std::fprintf(stderr, "%s\n", s.c_str());
+  }
+  void done() {
+    if (!quiet_ && tty_) std::fprintf(stderr, "\n");
+  }
+
+ private:
+  bool quiet_, tty_;
+  size_t steps_;
+};
+
+}  // namespace
+
+void request_abort(const std::string& reason) {
+  // Called from a signal handler: keep it to an atomic store when the reason is already set.
+  if (!g_abort.exchange(true)) {
+    std::lock_guard<std::mutex> g(g_abort_mutex);
+    g_abort_reason = reason;
+  }
+}
+
+RunResult run_profile(const RunOptions& opt) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  g_abort = false;
+  Profile profile = load_profile(opt.profile_path);
+  const fs::path dir(opt.out_dir);
+  if (fs::exists(dir)) throw ProfileError(opt.out_dir + ": the run folder already exists (never overwritten)");
+  fs::create_directories(dir / "raw");
+  RunResult result;
+  result.run_dir = fs::absolute(dir).string();
+
+  nlohmann::json manifest;
+  manifest["hilbench_version"] = kCodeVersion;
+  manifest["code_version"] = kCodeVersion;
+  manifest["profile"] = {{"file", fs::absolute(opt.profile_path).string()}, {"name", profile.name}, {"sha256", profile.sha256}};
+  manifest["mode"] = opt.sim ? "simulated" : "hardware";
+  manifest["seed"] = opt.seed;
+  manifest["unit"] = opt.unit;
+  manifest["station"] = opt.station;
+  manifest["operator"] = opt.operator_name;
+  manifest["start_utc"] = utc_now();
+  manifest["outcome"] = "RUNNING";
+  write_json(dir / "manifest.json", manifest);
+
+  Progress progress(opt.quiet, profile.steps.size());
+  core::SimClock clock(opt.sim ? opt.time_scale : 1.0);
+  Collected col;
+  std::string outcome = "PASS", reason;
+  std::unique_ptr<analysis::ReferenceField> field;
+  std::unique_ptr<SimWorld> world;
+  std::unique_ptr<turntable::TurntableClient> table;
+  std::unique_ptr<turntable::Heartbeat> heartbeat;
+  std::unique_ptr<sensors::hmr2300r::Driver> hmr;
+  std::unique_ptr<sensors::bn250::Driver> gnss;
+  RawRecorder raw_hmr(dir / "raw", "hmr2300r"), raw_gnss(dir / "raw", "bn250");
+  std::atomic<bool> logging{true};
+  std::vector<std::thread> threads;
+  uint64_t hmr_stream_start = 0;
+  sensors::hmr2300r::DecoderStats hmr_stats;
+  sensors::bn250::ParserStats gnss_stats;
+
+  auto check_abort = [&] {
+    if (g_abort) {
+      std::lock_guard<std::mutex> g(g_abort_mutex);
+      throw Abort(g_abort_reason.empty() ? "aborted by the operator" : g_abort_reason);
+    }
+    if (auto f = col.failed(); !f.empty()) throw Abort(f);
+    if (heartbeat && heartbeat->failed()) throw Abort("turntable link lost: " + heartbeat->error());
+  };
+  auto latest = [&] {
+    std::lock_guard<std::mutex> g(col.m);
+    return col.latest;
+  };
+  auto wait_until_s = [&](double t_end) {
+    while (clock.now_s() < t_end) {
+      check_abort();
+      std::this_thread::sleep_for(std::min(clock.wall_for_s(t_end - clock.now_s()), std::chrono::nanoseconds(10'000'000)));
+    }
+  };
+  auto wait_in_position = [&](const std::array<double, 3>& target, double timeout_s, const std::string& what) {
+    const double t_end = clock.now_s() + timeout_s;
+    const double t_min = clock.now_s() + 0.02;  // let the first poll after the command arrive
+    while (true) {
+      check_abort();
+      const auto s = latest();
+      if (s && clock.now_s() > t_min) {
+        bool ok = true;
+        for (int a = 0; a < 3; ++a)
+          ok = ok && s->axes[a].in_position() && std::abs(s->axes[a].position_deg - target[a]) < 0.01;
+        if (ok) return;
+      }
+      if (clock.now_s() > t_end) throw Abort(what + ": the table did not reach its target within " + std::to_string(timeout_s) + " s");
+      std::this_thread::sleep_for(clock.wall_for_s(0.005));
+    }
+  };
+
+  try {
+    // ---- connect
+    field = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+    std::string turntable_uri = opt.turntable_uri, hmr_dev = opt.hmr2300r_dev, gnss_dev = opt.bn250_dev;
+    if (opt.sim) {
+      const std::string cfg_path = opt.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : opt.sim_config;
+      const SimConfig cfg = load_sim_config(cfg_path);
+      manifest["sim_config"] = fs::absolute(cfg_path).string();
+      manifest["time_scale"] = opt.time_scale;
+      world = std::make_unique<SimWorld>(cfg, clock, *field, opt.seed);
+      world->start();
+      turntable_uri = world->turntable_uri();
+      hmr_dev = world->hmr2300r_path();
+      gnss_dev = world->bn250_path();
+    }
+    manifest["devices"] = {{"turntable", turntable_uri}, {"hmr2300r", hmr_dev}, {"bn250", gnss_dev}};
+    progress.line("connecting: turntable " + turntable_uri + ", HMR2300R " + hmr_dev + ", BN-250 " + gnss_dev);
+    table = turntable::make_turntable_client(turntable_uri);
+    table->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
+    heartbeat = std::make_unique<turntable::Heartbeat>(*table, clock, 0.2);
+    // Limits are checked before anything moves: a profile beyond them is refused with its step.
+    check_against_limits(profile, table->limits());
+
+    // ---- identify and configure the sensors
+    hmr = std::make_unique<sensors::hmr2300r::Driver>(
+        hmr_dev, opt.hmr2300r_baud, clock, [&](const uint8_t* d, size_t n, double t) { raw_hmr.write(d, n, t); });
+    const int hmr_id = hmr->identify();
+    hmr->configure(sensors::hmr2300r::parse_format(profile.hmr_format), profile.hmr_rate_hz);
+    manifest["hmr2300r"] = {{"id", hmr_id}, {"format", profile.hmr_format}, {"rate_hz", profile.hmr_rate_hz}};
+    gnss = std::make_unique<sensors::bn250::Driver>(
+        gnss_dev, opt.bn250_baud, clock, [&](const uint8_t* d, size_t n, double t) { raw_gnss.write(d, n, t); });
+
+    // ---- logging threads
+    threads.emplace_back([&] {  // turntable poll: the truth
+      while (logging) {
+        try {
+          const auto s = table->poll();
+          const double t_rx = clock.now_s();
+          TableSample ts{t_rx, s.controller_time_s, {}, {}, {}, {}};
+          for (int a = 0; a < 3; ++a) {
+            ts.pos_deg[a] = s.axes[a].position_deg;
+            ts.rate_dps[a] = s.axes[a].rate_dps;
+            ts.target_deg[a] = s.axes[a].target_deg;
+            ts.status[a] = s.axes[a].status;
+            if (s.axes[a].faulted())
+              col.fail(std::string("turntable ") + turntable::kAxisNames[a] + " axis fault: " +
+                       turntable::regs::fault_name(s.axes[a].fault));
+          }
+          std::lock_guard<std::mutex> g(col.m);
+          col.table.push_back(ts);
+          col.latest = s;
+        } catch (const std::exception& e) {
+          col.fail(std::string("turntable link lost: ") + e.what());
+          return;
+        }
+        std::this_thread::sleep_for(clock.wall_for_s(0.005));
+      }
+    });
+    threads.emplace_back([&] {  // GNSS
+      std::vector<sensors::bn250::Fix> fx;
+      while (logging) {
+        try {
+          gnss->poll(20, fx);
+        } catch (const std::exception& e) {
+          col.fail(std::string("BN-250 lost: ") + e.what());
+          return;
+        }
+        if (!fx.empty()) {
+          std::lock_guard<std::mutex> g(col.m);
+          col.fixes.insert(col.fixes.end(), fx.begin(), fx.end());
+          fx.clear();
+        }
+      }
+    });
+    hmr->start_continuous();
+    hmr_stream_start = hmr->stream_start_offset();
+    threads.emplace_back([&] {  // magnetometer
+      std::vector<sensors::hmr2300r::TimedSample> got;
+      while (logging) {
+        try {
+          hmr->poll(20, got);
+        } catch (const std::exception& e) {
+          col.fail(std::string("HMR2300R lost: ") + e.what());
+          return;
+        }
+        if (!got.empty()) {
+          std::lock_guard<std::mutex> g(col.m);
+          col.mag.insert(col.mag.end(), got.begin(), got.end());
+          got.clear();
+        } else if (hmr->seconds_since_last_sample() > 1.0) {
+          col.fail("HMR2300R silent for more than 1 s (simulated time) on " + hmr_dev);
+          return;
+        }
+      }
+    });
+
+    // ---- home
+    progress.line("homing");
+    for (int a = 0; a < 3; ++a) {
+      AxisCommand c;
+      c.command = Command::kHome;
+      table->command(a, c);
+    }
+    {
+      double home_t = 2;
+      const auto s = latest();
+      for (int a = 0; a < 3; ++a)
+        home_t = std::max(home_t, 2 * turntable::default_table_limits()[a].max_rate_dps);
+      wait_in_position({0, 0, 0}, 60.0, "homing");
+      (void)s;
+      (void)home_t;
+    }
+
+    // ---- steps
+    const double total_s = profile.nominal_duration_s();
+    std::array<double, 3> at{0, 0, 0};
+    for (size_t i = 0; i < profile.steps.size(); ++i) {
+      const Step& st = profile.steps[i];
+      size_t nmag;
+      {
+        std::lock_guard<std::mutex> g(col.m);
+        nmag = col.mag.size();
+      }
+      const std::string label = st.label.empty() ? (st.kind == Step::Kind::kMove ? "move" : st.kind == Step::Kind::kHold ? "hold" : "sine") : st.label;
+      progress.step(i + 1, label, clock.now_s(), total_s, nmag, hmr->stats().dropped_bytes);
+      check_abort();
+      switch (st.kind) {
+        case Step::Kind::kMove: {
+          double t_move = 0;
+          for (int a = 0; a < 3; ++a) {
+            AxisCommand c;
+            c.command = Command::kMove;
+            c.target_deg = st.target_deg[a];
+            c.rate_dps = st.rate_dps;
+            c.accel_dps2 = st.accel_dps2;
+            table->command(a, c);
+            t_move = std::max(t_move, move_time_s(st.target_deg[a] - at[a], st.rate_dps, st.accel_dps2));
+          }
+          wait_in_position(st.target_deg, 1.5 * t_move + 2.0, profile.file + ":" + std::to_string(st.line) + ": move");
+          at = st.target_deg;
+          break;
+        }
+        case Step::Kind::kHold:
+          wait_until_s(clock.now_s() + st.duration_s);
+          break;
+        case Step::Kind::kSine: {
+          AxisCommand c;
+          c.command = Command::kSine;
+          c.target_deg = st.offset_deg;
+          c.amplitude_deg = st.amplitude_deg;
+          c.frequency_hz = st.frequency_hz;
+          table->command(st.axis, c);
+          wait_until_s(clock.now_s() + st.duration_s);
+          // Back to the offset so the next step starts from a known place.
+          AxisCommand back;
+          back.command = Command::kMove;
+          back.target_deg = st.offset_deg;
+          back.rate_dps = table->limits()[st.axis].max_rate_dps;
+          back.accel_dps2 = table->limits()[st.axis].max_accel_dps2;
+          table->command(st.axis, back);
+          std::array<double, 3> tgt = at;
+          tgt[st.axis] = st.offset_deg;
+          wait_in_position(tgt, 10.0, profile.file + ":" + std::to_string(st.line) + ": sine return");
+          at = tgt;
+          break;
+        }
+      }
+    }
+    progress.done();
+  } catch (const Abort& e) {
+    outcome = "ABORTED";
+    reason = e.what();
+  } catch (const ProfileError& e) {
+    outcome = "ERROR";
+    reason = e.what();
+  } catch (const std::exception& e) {
+    // A device that could not be set up, or a link lost mid-command.
+    outcome = col.failed().empty() ? "ERROR" : "ABORTED";
+    reason = col.failed().empty() ? e.what() : col.failed();
+  }
+
+  // ---- teardown: always
+  if (table) table->stop_all();
+  if (hmr) hmr->stop();
+  logging = false;
+  for (auto& t : threads) t.join();
+  heartbeat.reset();
+  if (hmr) hmr_stats = hmr->stats();
+  if (gnss) gnss_stats = gnss->stats();
+  const double simulated_s = clock.now_s();
+  if (world) world->stop();
+  progress.done();
+
+  // ---- files
+  const double rate = profile.hmr_rate_hz;
+  std::vector<double> t_rx;
+  for (const auto& s : col.mag) t_rx.push_back(s.t_s);
+  const auto t_mag = reconstruct_sample_times(t_rx, rate);
+  core::Table mag{{"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"}, {}};
+  for (size_t i = 0; i < col.mag.size(); ++i) {
+    const auto g = sensors::hmr2300r::gauss_from_counts(col.mag[i].counts);
+    mag.rows.push_back({t_mag[i], g[0], g[1], g[2], t_rx[i]});
+  }
+  core::write_csv((dir / "mag.csv").string(), mag);
+  // Table truth on the host's time base: controller time + the least observed link delay.
+  double ctrl_offset = 0;
+  if (!col.table.empty()) {
+    ctrl_offset = 1e300;
+    for (const auto& s : col.table) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
+  }
+  core::Table tab{{"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
+                   "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"}, {}};
+  for (const auto& s : col.table)
+    tab.rows.push_back({s.t_ctrl_s + ctrl_offset, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2], s.rate_dps[0], s.rate_dps[1],
+                        s.rate_dps[2], s.target_deg[0], s.target_deg[1], s.target_deg[2], s.t_rx_s});
+  // Controller time is quantised to 1 ms: keep strictly increasing rows only.
+  core::Table tab_u{tab.columns, {}};
+  for (const auto& r : tab.rows)
+    if (tab_u.rows.empty() || r[0] > tab_u.rows.back()[0]) tab_u.rows.push_back(r);
+  core::write_csv((dir / "table.csv").string(), tab_u);
+  // Truth at every magnetometer sample (linear interpolation of the table's angles).
+  core::Table truth{{"t_s", "roll_deg", "pitch_deg", "yaw_deg"}, {}};
+  {
+    size_t j = 0;
+    for (size_t i = 0; i < t_mag.size(); ++i) {
+      const double t = t_mag[i];
+      while (j + 1 < tab_u.rows.size() && tab_u.rows[j + 1][0] < t) ++j;
+      std::array<double, 3> a{std::nan(""), std::nan(""), std::nan("")};
+      if (j + 1 < tab_u.rows.size() && tab_u.rows[j][0] <= t) {
+        const auto& r0 = tab_u.rows[j];
+        const auto& r1 = tab_u.rows[j + 1];
+        const double w = (t - r0[0]) / (r1[0] - r0[0]);
+        for (int k = 0; k < 3; ++k) a[k] = r0[1 + k] + w * (r1[1 + k] - r0[1 + k]);
+      }
+      truth.rows.push_back({t, a[0], a[1], a[2]});
+    }
+  }
+  core::write_csv((dir / "truth.csv").string(), truth);
+  {
+    std::ofstream g(dir / "gnss.csv");
+    g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,hdop\n";
+    g << std::setprecision(10);
+    auto cell = [&](double v) {
+      if (std::isfinite(v)) g << v;
+    };
+    for (const auto& f : col.fixes) {
+      g << f.t_s << ',' << f.time_utc << ',';
+      cell(f.lat_deg), g << ',', cell(f.lon_deg), g << ',', cell(f.alt_msl_m), g << ',', cell(f.alt_hae_m()), g << ',';
+      cell(f.speed_mps), g << ',', cell(f.course_deg), g << ',' << f.fix_quality << ',' << f.num_sats << ',', cell(f.hdop);
+      g << '\n';
+    }
+  }
+
+  manifest["simulated_seconds"] = simulated_s;
+  manifest["raw"] = {{"hmr2300r", {{"file", "raw/hmr2300r.bin"}, {"bytes", raw_hmr.bytes()}, {"stream_start_offset", hmr_stream_start}}},
+                     {"bn250", {{"file", "raw/bn250.bin"}, {"bytes", raw_gnss.bytes()}}}};
+  manifest["counts"] = {{"mag_samples", col.mag.size()},
+                        {"mag_dropped_bytes", hmr_stats.dropped_bytes},
+                        {"mag_resyncs", hmr_stats.resyncs},
+                        {"mag_lines_skipped", hmr_stats.lines_skipped},
+                        {"gnss_fixes", col.fixes.size()},
+                        {"gnss_bad_checksum", gnss_stats.bad_checksum},
+                        {"table_polls", col.table.size()}};
+  if (world) manifest["counts"]["mag_samples_sent"] = world->hmr().samples_sent();
+
+  // ---- analysis and verdict
+  if (outcome == "PASS") {
+    try {
+      manifest["outcome"] = "ANALYSING";
+      const nlohmann::json res = analyze_run_dir(dir.string(), profile, manifest);
+      outcome = res.at("verdict").get<std::string>();
+      reason = res.value("reason", "");
+    } catch (const std::exception& e) {
+      outcome = "ERROR";
+      reason = std::string("analysis: ") + e.what();
+    }
+  }
+  if (outcome == "ERROR" || outcome == "ABORTED") {
+    // results.json exists on every path, with what is known.
+    nlohmann::json res = {{"verdict", outcome}, {"reason", reason}, {"measurements", nlohmann::json::array()}};
+    if (!fs::exists(dir / "results.json")) write_json(dir / "results.json", res);
+  }
+  manifest["outcome"] = outcome;
+  manifest["reason"] = reason;
+  manifest["end_utc"] = utc_now();
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  manifest["wall_seconds"] = wall_s;
+  write_json(dir / "manifest.json", manifest);
+  result.outcome = outcome;
+  result.reason = reason;
+  result.simulated_seconds = simulated_s;
+  result.wall_seconds = wall_s;
+  return result;
+}
+
+}  // namespace hilbench::bench

@@ -1,0 +1,146 @@
+#include "hilbench/bench/simworld.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <set>
+
+#include "hilbench/analysis/attitude.hpp"
+#include "hilbench/bench/profile.hpp"
+
+namespace hilbench::bench {
+
+namespace {
+
+[[noreturn]] void fail(const std::string& file, const YAML::Node& n, const std::string& msg) {
+  throw ProfileError(file + ":" + std::to_string(n.Mark().line + 1) + ": " + msg);
+}
+
+void check_keys(const std::string& file, const YAML::Node& n, const std::string& where,
+                const std::set<std::string>& allowed) {
+  if (!n.IsMap()) fail(file, n, where + ": expected a mapping");
+  for (auto it = n.begin(); it != n.end(); ++it)
+    if (!allowed.count(it->first.as<std::string>()))
+      fail(file, it->first, where + ": unknown key '" + it->first.as<std::string>() + "'");
+}
+
+double num(const std::string& file, const YAML::Node& n, const std::string& what) {
+  try {
+    return n.as<double>();
+  } catch (const YAML::Exception&) {
+    fail(file, n, what + ": expected a number");
+  }
+}
+
+Eigen::Vector3d vec3(const std::string& file, const YAML::Node& n, const std::string& what) {
+  if (!n.IsSequence() || n.size() != 3) fail(file, n, what + ": expected a list of 3 numbers");
+  return {num(file, n[0], what), num(file, n[1], what), num(file, n[2], what)};
+}
+
+}  // namespace
+
+SimConfig load_sim_config(const std::string& path) {
+  SimConfig c;
+  c.file = path;
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw ProfileError(path + ": cannot open");
+  } catch (const YAML::ParserException& e) {
+    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
+  }
+  check_keys(path, root, "sim config", {"magnetometer", "site", "turntable"});
+  if (const auto m = root["magnetometer"]) {
+    check_keys(path, m, "magnetometer",
+               {"hard_iron_gauss", "soft_iron", "misalignment_deg", "noise_gauss", "jump_rate", "jump_gauss",
+                "format", "rate_hz"});
+    if (m["hard_iron_gauss"]) c.hard_iron_gauss = vec3(path, m["hard_iron_gauss"], "hard_iron_gauss");
+    if (m["soft_iron"]) {
+      const auto s = m["soft_iron"];
+      if (!s.IsSequence() || s.size() != 3) fail(path, s, "soft_iron: expected 3 rows of 3 numbers");
+      for (int i = 0; i < 3; ++i) c.soft_iron.row(i) = vec3(path, s[i], "soft_iron row").transpose();
+      if (!(std::abs(c.soft_iron.determinant()) > 1e-6)) fail(path, s, "soft_iron: the matrix is singular");
+    }
+    if (m["misalignment_deg"]) c.misalignment_deg = vec3(path, m["misalignment_deg"], "misalignment_deg");
+    if (m["noise_gauss"]) c.noise_gauss = num(path, m["noise_gauss"], "noise_gauss");
+    if (m["jump_rate"]) c.jump_rate = num(path, m["jump_rate"], "jump_rate");
+    if (m["jump_gauss"]) c.jump_gauss = num(path, m["jump_gauss"], "jump_gauss");
+    if (c.noise_gauss < 0 || c.jump_rate < 0 || c.jump_rate > 1 || c.jump_gauss < 0)
+      fail(path, m, "magnetometer: noise_gauss, jump_gauss >= 0 and 0 <= jump_rate <= 1");
+    // format and rate_hz are accepted for the record; the profile's sensor settings command them.
+  }
+  if (const auto s = root["site"]) {
+    check_keys(path, s, "site", {"lat_deg", "lon_deg", "alt_m", "geoid_sep_m", "date"});
+    if (s["lat_deg"]) c.site.lat_deg = num(path, s["lat_deg"], "lat_deg");
+    if (s["lon_deg"]) c.site.lon_deg = num(path, s["lon_deg"], "lon_deg");
+    if (s["alt_m"]) c.site.alt_msl_m = num(path, s["alt_m"], "alt_m");
+    if (s["geoid_sep_m"]) c.site.geoid_sep_m = num(path, s["geoid_sep_m"], "geoid_sep_m");
+    if (s["date"]) c.site.date = s["date"].as<std::string>();
+    if (std::abs(c.site.lat_deg) > 90 || std::abs(c.site.lon_deg) > 180) fail(path, s, "site: latitude or longitude out of range");
+    if (c.site.date.size() != 10) fail(path, s["date"], "site date: expected YYYY-MM-DD");
+  }
+  if (const auto t = root["turntable"]) {
+    check_keys(path, t, "turntable", {"roll", "pitch", "yaw"});
+    const char* names[3] = {"roll", "pitch", "yaw"};
+    for (int a = 0; a < 3; ++a) {
+      const auto ax = t[names[a]];
+      if (!ax) continue;
+      check_keys(path, ax, names[a], {"min_deg", "max_deg", "continuous", "max_rate_dps", "max_accel_dps2"});
+      auto& l = c.table[a];
+      if (ax["min_deg"]) l.min_deg = num(path, ax["min_deg"], "min_deg");
+      if (ax["max_deg"]) l.max_deg = num(path, ax["max_deg"], "max_deg");
+      if (ax["continuous"]) l.continuous = ax["continuous"].as<bool>();
+      if (ax["max_rate_dps"]) l.max_rate_dps = num(path, ax["max_rate_dps"], "max_rate_dps");
+      if (ax["max_accel_dps2"]) l.max_accel_dps2 = num(path, ax["max_accel_dps2"], "max_accel_dps2");
+    }
+  }
+  return c;
+}
+
+SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock, const analysis::ReferenceField& field,
+                   uint64_t seed)
+    : cfg_(cfg), clock_(clock), rng_(seed) {
+  const double year = analysis::fractional_year(cfg.site.date);
+  const auto f = field.at(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.alt_msl_m + cfg.site.geoid_sep_m, year);
+  h_n_gauss_ = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // 1 gauss = 1e5 nT
+  mis_ = analysis::rotation_nb(cfg.misalignment_deg.x(), cfg.misalignment_deg.y(), cfg.misalignment_deg.z());
+  table_ = std::make_unique<turntable::SimulatedTable>(cfg.table, clock);
+  server_ = std::make_unique<turntable::ModbusTableServer>(*table_);
+  hmr_ = std::make_unique<sensors::hmr2300r::Simulator>(
+      clock, [this](double t) { return sensor_field(t); }, sensors::hmr2300r::Simulator::Config{});
+  gnss_ = std::make_unique<sensors::bn250::Simulator>(clock, cfg.site, 1);
+}
+
+SimWorld::~SimWorld() { stop(); }
+
+void SimWorld::start() {
+  server_->start();
+  hmr_->start();
+  gnss_->start();
+}
+
+void SimWorld::stop() {
+  if (hmr_) hmr_->stop();
+  if (gnss_) gnss_->stop();
+  if (server_) server_->stop();
+}
+
+std::array<double, 3> SimWorld::sensor_field(double t_s) {
+  const auto att = table_->attitude_deg(t_s);
+  const Eigen::Matrix3d R_nb = analysis::rotation_nb(att[0], att[1], att[2]);
+  // Sensor frame = table body frame turned by the mounting misalignment.
+  const Eigen::Vector3d h_sensor = mis_.transpose() * (R_nb.transpose() * h_n_gauss_);
+  Eigen::Vector3d m = cfg_.soft_iron * h_sensor + cfg_.hard_iron_gauss;
+  std::lock_guard<std::mutex> g(rng_mutex_);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (int i = 0; i < 3; ++i) m(i) += cfg_.noise_gauss * unit(rng_);
+  if (u01(rng_) < cfg_.jump_rate) {
+    Eigen::Vector3d d(unit(rng_), unit(rng_), unit(rng_));
+    if (d.norm() == 0) d = Eigen::Vector3d::UnitX();
+    m += cfg_.jump_gauss * d.normalized();
+  }
+  return {m.x(), m.y(), m.z()};
+}
+
+}  // namespace hilbench::bench

@@ -1,0 +1,116 @@
+#pragma once
+// BN-250 GNSS receiver (a u-blox M8 module): NMEA 0183 framing and parsing, the line reader used by
+// the driver and by replay, and the simulator that serves a static site on a pty.
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "hilbench/core/clock.hpp"
+#include "hilbench/sensors/serial.hpp"
+
+namespace hilbench::sensors::bn250 {
+
+/// XOR of every byte between '$' and '*'.
+uint8_t nmea_checksum(const std::string& body);
+/// "$" + body + "*HH\r\n".
+std::string nmea_sentence(const std::string& body);
+
+/// A navigation solution, merged from the sentences of one epoch. NaN where the stream is silent.
+struct Fix {
+  std::string time_utc;  // ISO 8601, e.g. 2026-06-01T08:00:01.00Z (date from RMC/ZDA when known)
+  double t_s = 0;        // host receipt time on the shared clock
+  double lat_deg = std::numeric_limits<double>::quiet_NaN();
+  double lon_deg = std::numeric_limits<double>::quiet_NaN();
+  double alt_msl_m = std::numeric_limits<double>::quiet_NaN();
+  double geoid_sep_m = std::numeric_limits<double>::quiet_NaN();
+  double speed_mps = std::numeric_limits<double>::quiet_NaN();
+  double course_deg = std::numeric_limits<double>::quiet_NaN();
+  int fix_quality = 0;  // GGA quality: 0 none, 1 GPS, 2 DGPS, ...
+  int num_sats = 0;
+  double hdop = std::numeric_limits<double>::quiet_NaN();
+  double alt_hae_m() const { return alt_msl_m + geoid_sep_m; }
+  bool valid() const { return fix_quality > 0; }
+};
+
+struct ParserStats {
+  uint64_t bytes = 0;
+  uint64_t sentences = 0;      // with a good checksum
+  uint64_t bad_checksum = 0;   // counted, not used
+  uint64_t unknown = 0;        // good checksum, sentence type not used
+  uint64_t dropped_bytes = 0;  // bytes outside any sentence
+  uint64_t fixes = 0;
+};
+
+/// Line reader + parser: feed bytes, get one Fix per GGA epoch (RMC/VTG of the same epoch merge in).
+class NmeaParser {
+ public:
+  void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
+  const ParserStats& stats() const { return stats_; }
+  /// Date (YYYY-MM-DD) of the last RMC, empty before one arrived.
+  const std::string& date() const { return date_; }
+
+ private:
+  void sentence(const std::string& s, double t_s, std::vector<Fix>& out);
+  std::string line_;
+  bool in_sentence_ = false;
+  std::string date_;
+  Fix pending_;
+  bool have_pending_ = false;
+  ParserStats stats_;
+  static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
+};
+
+/// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
+class Driver {
+ public:
+  using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
+  Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw);
+  void poll(int timeout_ms, std::vector<Fix>& out);
+  const ParserStats& stats() const { return parser_.stats(); }
+
+ private:
+  SerialPort port_;
+  const core::SimClock& clock_;
+  RawSink raw_;
+  NmeaParser parser_;
+};
+
+struct Site {
+  double lat_deg = 39.9906;   // default: a lab roof in Beijing
+  double lon_deg = 116.3093;
+  double alt_msl_m = 52.0;
+  double geoid_sep_m = -9.6;
+  std::string date = "2026-06-01";  // UTC date of the simulated day
+  double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0
+};
+
+/// Simulator: GGA, RMC and VTG of a static site at rate_hz (1..10) on the shared clock.
+class Simulator {
+ public:
+  Simulator(const core::SimClock& clock, Site site, int rate_hz = 1);
+  ~Simulator();
+  void start();
+  void stop();
+  const std::string& device_path() const { return pty_.slave_path(); }
+  void inject_dead(bool dead) { dead_ = dead; }
+
+ private:
+  void run();
+  const core::SimClock& clock_;
+  Site site_;
+  int rate_hz_;
+  PtyPair pty_;
+  std::thread thread_;
+  std::atomic<bool> running_{false};
+  std::atomic<bool> dead_{false};
+};
+
+/// Epoch sentences for the site at simulated time t_s (exposed for tests and golden files).
+std::string epoch_sentences(const Site& site, double t_s);
+
+}  // namespace hilbench::sensors::bn250

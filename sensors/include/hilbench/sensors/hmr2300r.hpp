@@ -1,0 +1,171 @@
+#pragma once
+// Honeywell HMR2300R: the wire format (one definition, used by the driver, the simulator and replay),
+// the stream decoder, the driver and the simulator. Facts from the datasheet, see docs/protocols.md.
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "hilbench/core/clock.hpp"
+#include "hilbench/sensors/serial.hpp"
+
+namespace hilbench::sensors::hmr2300r {
+
+inline constexpr double kCountsPerGauss = 15000.0;  // datasheet: 15,000 counts = 1 gauss
+inline constexpr int kMaxCounts = 30000;            // +/-2 gauss range
+inline constexpr size_t kBinaryFrameBytes = 7;      // XH XL YH YL ZH ZL CR
+inline constexpr size_t kAsciiFrameBytes = 28;      // "-02,456  +01,234  -00,234  " CR
+inline constexpr uint8_t kCR = 0x0D;
+inline constexpr uint8_t kEsc = 0x1B;
+inline constexpr std::array<int, 10> kRatesHz = {10, 20, 25, 30, 40, 50, 60, 100, 123, 154};
+
+enum class Format { kAscii, kBinary };
+const char* format_name(Format f);
+Format parse_format(const std::string& s);  // "ascii" | "binary"
+
+struct Counts {
+  int16_t x = 0, y = 0, z = 0;
+};
+
+/// Counts from a field in gauss, rounded and saturated at the +/-2 G range.
+Counts counts_from_gauss(const std::array<double, 3>& field_gauss);
+std::array<double, 3> gauss_from_counts(const Counts& c);
+
+std::string encode_binary(const Counts& c);
+std::string encode_ascii(const Counts& c);
+
+struct DecoderStats {
+  uint64_t bytes = 0;          // bytes fed
+  uint64_t frames = 0;         // samples decoded
+  uint64_t dropped_bytes = 0;  // bytes that belonged to no sample (garbage, torn frames, replies)
+  uint64_t resyncs = 0;        // times frame sync was lost and searched for again
+  uint64_t lines_skipped = 0;  // ASCII lines that were no sample (command replies)
+};
+
+struct DecodedSample {
+  Counts counts;
+  uint64_t end_offset;  // stream offset one past the sample's last byte
+};
+
+/// Stream decoder. Binary: a CR every 7 bytes is the rhythm it locks onto (a data byte may be 0x0D,
+/// so a lone CR proves nothing); it needs three frames in rhythm to lock and resynchronises after a
+/// torn frame. ASCII: CR-terminated lines, sign '+', '-' or ' ', leading zeros or spaces.
+class Decoder {
+ public:
+  explicit Decoder(Format format) : format_(format) {}
+  void feed(const uint8_t* data, size_t n, std::vector<DecodedSample>& out);
+  const DecoderStats& stats() const { return stats_; }
+  Format format() const { return format_; }
+
+ private:
+  void feed_binary(std::vector<DecodedSample>& out);
+  void feed_ascii(std::vector<DecodedSample>& out);
+  bool frame_plausible(size_t at) const;
+
+  Format format_;
+  std::vector<uint8_t> buf_;
+  uint64_t buf_start_ = 0;  // stream offset of buf_[0]
+  bool locked_ = false;
+  DecoderStats stats_;
+  static constexpr size_t kMaxLine = 128;  // an ASCII line longer than this is garbage
+};
+
+/// Parses one ASCII sample line (without its CR); nullopt if it is not a sample.
+std::optional<Counts> parse_ascii_sample(const std::string& line);
+
+/// A sample with its host receipt time on the shared clock.
+struct TimedSample {
+  double t_s;
+  Counts counts;
+};
+
+/// Receives every byte read from the port with its receipt time (raw capture).
+using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
+
+class DeviceError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// The driver: identifies and configures the device, then streams samples.
+class Driver {
+ public:
+  Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw);
+
+  /// Stops any output (ESC) and asks for the device ID; throws DeviceError when nothing answers.
+  int identify();
+  /// Sets the output format and sample rate, each checked against the device's reply.
+  void configure(Format format, int rate_hz);
+  /// Starts continuous output.
+  void start_continuous();
+  /// Stops continuous output (ESC).
+  void stop();
+  /// Reads what arrived within timeout_ms and appends decoded samples. Throws SerialError when the
+  /// port has gone.
+  void poll(int timeout_ms, std::vector<TimedSample>& out);
+  const DecoderStats& stats() const { return decoder_.stats(); }
+  /// Stream offset (bytes received so far) at which continuous output was started.
+  uint64_t stream_start_offset() const { return stream_start_; }
+  double seconds_since_last_sample() const;
+
+ private:
+  std::string command(const std::string& cmd, int timeout_ms = 500);
+  size_t read_some(uint8_t* buf, size_t n, int timeout_ms);
+
+  SerialPort port_;
+  const core::SimClock& clock_;
+  RawSink raw_;
+  Decoder decoder_{Format::kAscii};
+  int id_ = 99;
+  int rate_hz_ = 20;
+  uint64_t received_ = 0;
+  uint64_t stream_start_ = 0;
+  double last_sample_t_s_ = 0;
+};
+
+/// The simulator: answers the command set on a pty and streams samples of field_gauss(t) (sensor
+/// frame, gauss) at the configured rate on the shared clock.
+class Simulator {
+ public:
+  using FieldFn = std::function<std::array<double, 3>(double t_s)>;
+  struct Config {
+    int device_id = 0;
+    std::string serial_number = "2300R-00417";
+    Format format = Format::kAscii;  // power-up defaults
+    int rate_hz = 20;
+  };
+  Simulator(const core::SimClock& clock, FieldFn field, Config config);
+  ~Simulator();
+  void start();
+  void stop();
+  const std::string& device_path() const { return pty_.slave_path(); }
+  uint64_t samples_sent() const { return samples_sent_.load(); }
+  /// Stops answering and sending: a dead device, for fault tests.
+  void inject_dead(bool dead) { dead_ = dead; }
+
+ private:
+  void run();
+  void handle_line(const std::string& line, double now_s);
+  void send(const std::string& bytes);
+
+  const core::SimClock& clock_;
+  FieldFn field_;
+  Config cfg_;
+  PtyPair pty_;
+  std::thread thread_;
+  std::atomic<bool> running_{false};
+  std::atomic<bool> dead_{false};
+  std::atomic<uint64_t> samples_sent_{0};
+  bool write_enabled_ = false;
+  bool continuous_ = false;
+  double next_sample_s_ = 0;
+  uint64_t sample_index_ = 0;
+  double stream_t0_s_ = 0;
+  std::string line_;
+};
+
+}  // namespace hilbench::sensors::hmr2300r

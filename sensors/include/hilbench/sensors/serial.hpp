@@ -1,0 +1,55 @@
+#pragma once
+// Serial lines: a termios port (8N1, raw, no flow control) and the pseudo-terminal pair that the
+// simulators serve, so the driver code that runs in CI is the code that opens /dev/ttyUSB0 in the lab.
+#include <cstddef>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+namespace hilbench::sensors {
+
+class SerialError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class SerialPort {
+ public:
+  /// Opens `path` raw 8N1 at `baud` (one of the standard termios rates). Throws SerialError.
+  SerialPort(const std::string& path, int baud);
+  ~SerialPort();
+  SerialPort(const SerialPort&) = delete;
+  SerialPort& operator=(const SerialPort&) = delete;
+
+  /// Reads up to n bytes, waiting at most timeout_ms. Returns 0 on timeout; throws SerialError when
+  /// the port has gone (adapter pulled, pty closed).
+  size_t read(uint8_t* buf, size_t n, int timeout_ms);
+  void write(const std::string& bytes);
+  void set_baud(int baud);
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+};
+
+/// A pseudo-terminal pair: the simulator holds the master, the driver opens slave_path().
+class PtyPair {
+ public:
+  PtyPair();
+  ~PtyPair();
+  PtyPair(const PtyPair&) = delete;
+  PtyPair& operator=(const PtyPair&) = delete;
+  int master_fd() const { return master_; }
+  const std::string& slave_path() const { return slave_path_; }
+
+ private:
+  int master_ = -1;
+  int slave_keepalive_ = -1;  // keeps the slave side open so the master never reads EIO
+  std::string slave_path_;
+};
+
+/// termios speed constant for a baud rate; throws SerialError for a non-standard rate.
+unsigned baud_constant(int baud);
+
+}  // namespace hilbench::sensors

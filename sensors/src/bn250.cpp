@@ -1,0 +1,227 @@
+#include "hilbench/sensors/bn250.hpp"
+
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+
+namespace hilbench::sensors::bn250 {
+
+uint8_t nmea_checksum(const std::string& body) {
+  uint8_t c = 0;
+  for (char ch : body) c ^= static_cast<uint8_t>(ch);
+  return c;
+}
+
+std::string nmea_sentence(const std::string& body) {
+  char tail[8];
+  std::snprintf(tail, sizeof tail, "*%02X\r\n", nmea_checksum(body));
+  return "$" + body + tail;
+}
+
+namespace {
+
+std::vector<std::string> fields(const std::string& s) {
+  std::vector<std::string> f;
+  std::string cur;
+  for (char c : s) {
+    if (c == ',') {
+      f.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  f.push_back(cur);
+  return f;
+}
+
+double num(const std::string& s) {
+  if (s.empty()) return std::nan("");
+  char* end = nullptr;
+  const double v = std::strtod(s.c_str(), &end);
+  return (end && *end == '\0') ? v : std::nan("");
+}
+
+// ddmm.mmmm + hemisphere -> signed degrees
+double latlon(const std::string& v, const std::string& hemi) {
+  const double x = num(v);
+  if (std::isnan(x)) return x;
+  const double deg = std::floor(x / 100.0);
+  const double val = deg + (x - deg * 100.0) / 60.0;
+  return (hemi == "S" || hemi == "W") ? -val : val;
+}
+
+int hexval(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  return -1;
+}
+
+std::string iso_time(const std::string& date, const std::string& hhmmss) {
+  if (hhmmss.size() < 6) return "";
+  std::string t = hhmmss.substr(0, 2) + ":" + hhmmss.substr(2, 2) + ":" + hhmmss.substr(4);
+  return (date.empty() ? std::string() : date + "T") + t + "Z";
+}
+
+}  // namespace
+
+void NmeaParser::feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out) {
+  stats_.bytes += n;
+  for (size_t i = 0; i < n; ++i) {
+    const char c = static_cast<char>(data[i]);
+    if (c == '$') {
+      if (in_sentence_) stats_.dropped_bytes += line_.size();  // a torn sentence
+      line_.clear();
+      in_sentence_ = true;
+    } else if (!in_sentence_) {
+      ++stats_.dropped_bytes;
+    } else if (c == '\r' || c == '\n') {
+      sentence(line_, t_s, out);
+      line_.clear();
+      in_sentence_ = false;
+    } else if (line_.size() >= kMaxSentence) {
+      stats_.dropped_bytes += line_.size() + 1;
+      line_.clear();
+      in_sentence_ = false;
+    } else {
+      line_ += c;
+    }
+  }
+}
+
+void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& out) {
+  const auto star = s.rfind('*');
+  if (star == std::string::npos || star + 3 != s.size() || hexval(s[star + 1]) < 0 ||
+      hexval(s[star + 2]) < 0 || nmea_checksum(s.substr(0, star)) != hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
+    ++stats_.bad_checksum;
+    return;
+  }
+  ++stats_.sentences;
+  const auto f = fields(s.substr(0, star));
+  if (f[0].size() != 5) {
+    ++stats_.unknown;
+    return;
+  }
+  const std::string type = f[0].substr(2);  // any talker: GN, GP, GL, GA, GB
+  auto flush = [&] {
+    if (have_pending_) {
+      out.push_back(pending_);
+      ++stats_.fixes;
+      have_pending_ = false;
+    }
+  };
+  if (type == "GGA" && f.size() >= 12) {
+    flush();
+    pending_ = Fix{};
+    pending_.t_s = t_s;
+    pending_.time_utc = iso_time(date_, f[1]);
+    pending_.lat_deg = latlon(f[2], f[3]);
+    pending_.lon_deg = latlon(f[4], f[5]);
+    pending_.fix_quality = std::atoi(f[6].c_str());
+    pending_.num_sats = std::atoi(f[7].c_str());
+    pending_.hdop = num(f[8]);
+    pending_.alt_msl_m = num(f[9]);
+    pending_.geoid_sep_m = num(f[11]);
+    have_pending_ = true;
+  } else if (type == "RMC" && f.size() >= 10) {
+    if (f[9].size() == 6)
+      date_ = "20" + f[9].substr(4, 2) + "-" + f[9].substr(2, 2) + "-" + f[9].substr(0, 2);
+    if (have_pending_) {
+      pending_.speed_mps = num(f[7]) * 0.514444;  // knots
+      pending_.course_deg = num(f[8]);
+      if (pending_.time_utc.find('T') == std::string::npos) pending_.time_utc = iso_time(date_, f[1]);
+    }
+  } else if (type == "VTG" && f.size() >= 8) {
+    if (have_pending_) {
+      const double kmh = num(f[7]);
+      if (!std::isnan(kmh)) pending_.speed_mps = kmh / 3.6;
+      const double course = num(f[1]);
+      if (!std::isnan(course)) pending_.course_deg = course;
+      flush();  // VTG closes the epoch on this receiver's GGA, RMC, VTG order
+    }
+  } else {
+    ++stats_.unknown;
+  }
+}
+
+Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
+    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
+
+void Driver::poll(int timeout_ms, std::vector<Fix>& out) {
+  uint8_t b[2048];
+  const size_t n = port_.read(b, sizeof b, timeout_ms);
+  if (!n) return;
+  const double t = clock_.now_s();
+  if (raw_) raw_(b, n, t);
+  parser_.feed(b, n, t, out);
+}
+
+std::string epoch_sentences(const Site& site, double t_s) {
+  const double tod = std::fmod(site.start_utc_s + t_s, 86400.0);
+  const int hh = static_cast<int>(tod / 3600), mm = static_cast<int>(std::fmod(tod, 3600) / 60);
+  const double ss = std::fmod(tod, 60.0);
+  char time[16];
+  std::snprintf(time, sizeof time, "%02d%02d%05.2f", hh, mm, ss);
+  auto dm = [](double deg, int width) {
+    const double a = std::abs(deg);
+    const int d = static_cast<int>(a);
+    char b[24];
+    std::snprintf(b, sizeof b, "%0*d%08.5f", width, d, (a - d) * 60.0);
+    return std::string(b);
+  };
+  const std::string lat = dm(site.lat_deg, 2) + (site.lat_deg < 0 ? ",S" : ",N");
+  const std::string lon = dm(site.lon_deg, 3) + (site.lon_deg < 0 ? ",W" : ",E");
+  const std::string ddmmyy = site.date.substr(8, 2) + site.date.substr(5, 2) + site.date.substr(2, 2);
+  char b[160];
+  std::string out;
+  std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(), lon.c_str(),
+                site.alt_msl_m, site.geoid_sep_m);
+  out += nmea_sentence(b);
+  std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,0.000,,%s,,,A", time, lat.c_str(), lon.c_str(),
+                ddmmyy.c_str());
+  out += nmea_sentence(b);
+  out += nmea_sentence("GNVTG,,T,,M,0.000,N,0.000,K,A");
+  return out;
+}
+
+Simulator::Simulator(const core::SimClock& clock, Site site, int rate_hz)
+    : clock_(clock), site_(std::move(site)), rate_hz_(rate_hz) {}
+
+Simulator::~Simulator() { stop(); }
+
+void Simulator::start() {
+  running_ = true;
+  thread_ = std::thread([this] { run(); });
+}
+
+void Simulator::stop() {
+  running_ = false;
+  if (thread_.joinable()) thread_.join();
+}
+
+void Simulator::run() {
+  uint64_t k = 0;
+  while (running_) {
+    const double t_next = static_cast<double>(k) / rate_hz_;
+    while (running_ && clock_.now_s() < t_next)
+      std::this_thread::sleep_for(std::min(clock_.wall_for_s(t_next - clock_.now_s()),
+                                           std::chrono::nanoseconds(5'000'000)));
+    if (!running_) break;
+    if (!dead_) {
+      const std::string s = epoch_sentences(site_, t_next);
+      size_t done = 0;
+      while (done < s.size() && running_) {
+        const ssize_t w = ::write(pty_.master_fd(), s.data() + done, s.size() - done);
+        if (w > 0) done += static_cast<size_t>(w);
+        else std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+    }
+    ++k;
+  }
+}
+
+}  // namespace hilbench::sensors::bn250

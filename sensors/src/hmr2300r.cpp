@@ -1,0 +1,401 @@
+#include "hilbench/sensors/hmr2300r.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+
+namespace hilbench::sensors::hmr2300r {
+
+const char* format_name(Format f) { return f == Format::kBinary ? "binary" : "ascii"; }
+
+Format parse_format(const std::string& s) {
+  if (s == "binary") return Format::kBinary;
+  if (s == "ascii") return Format::kAscii;
+  throw std::invalid_argument("HMR2300R format '" + s + "': expected ascii or binary");
+}
+
+Counts counts_from_gauss(const std::array<double, 3>& g) {
+  auto c = [](double v) {
+    const long r = std::lround(v * kCountsPerGauss);
+    return static_cast<int16_t>(std::clamp<long>(r, -kMaxCounts, kMaxCounts));
+  };
+  return {c(g[0]), c(g[1]), c(g[2])};
+}
+
+std::array<double, 3> gauss_from_counts(const Counts& c) {
+  return {c.x / kCountsPerGauss, c.y / kCountsPerGauss, c.z / kCountsPerGauss};
+}
+
+std::string encode_binary(const Counts& c) {
+  std::string s(kBinaryFrameBytes, '\0');
+  const int16_t v[3] = {c.x, c.y, c.z};
+  for (int i = 0; i < 3; ++i) {  // 16-bit two's complement, high byte first (datasheet examples)
+    const auto u = static_cast<uint16_t>(v[i]);
+    s[2 * i] = static_cast<char>(u >> 8);
+    s[2 * i + 1] = static_cast<char>(u & 0xFF);
+  }
+  s[6] = static_cast<char>(kCR);
+  return s;
+}
+
+std::string encode_ascii(const Counts& c) {
+  std::string s;
+  const int16_t v[3] = {c.x, c.y, c.z};
+  char field[16];
+  for (int i = 0; i < 3; ++i) {
+    const int a = std::abs(static_cast<int>(v[i]));
+    std::snprintf(field, sizeof field, "%c%02d,%03d  ", v[i] < 0 ? '-' : '+', a / 1000, a % 1000);
+    s += field;
+  }
+  s += static_cast<char>(kCR);
+  return s;
+}
+
+std::optional<Counts> parse_ascii_sample(const std::string& line) {
+  // Tokens: an optional sign, then digits with at most one comma; spaces stand for '+' or zeros.
+  int vals[3];
+  int nvals = 0;
+  size_t i = 0;
+  const size_t n = line.size();
+  while (i < n) {
+    while (i < n && line[i] == ' ') ++i;
+    if (i >= n) break;
+    int sign = 1;
+    if (line[i] == '+' || line[i] == '-') {
+      sign = line[i] == '-' ? -1 : 1;
+      ++i;
+      while (i < n && line[i] == ' ') ++i;  // "- 2,456": sign, then leading zeros sent as spaces
+    }
+    int digits = 0, commas = 0;
+    long v = 0;
+    while (i < n && (std::isdigit(static_cast<unsigned char>(line[i])) || line[i] == ',')) {
+      if (line[i] == ',') {
+        if (++commas > 1) return std::nullopt;
+      } else {
+        v = v * 10 + (line[i] - '0');
+        if (++digits > 6) return std::nullopt;
+      }
+      ++i;
+    }
+    if (digits == 0 || nvals == 3) return std::nullopt;
+    if (i < n && line[i] != ' ') return std::nullopt;
+    if (v > 32767) return std::nullopt;
+    vals[nvals++] = static_cast<int>(sign * v);
+  }
+  if (nvals != 3) return std::nullopt;
+  return Counts{static_cast<int16_t>(vals[0]), static_cast<int16_t>(vals[1]),
+                static_cast<int16_t>(vals[2])};
+}
+
+bool Decoder::frame_plausible(size_t at) const {
+  if (buf_[at + 6] != kCR) return false;
+  for (int k = 0; k < 3; ++k) {
+    const auto v = static_cast<int16_t>((buf_[at + 2 * k] << 8) | buf_[at + 2 * k + 1]);
+    if (std::abs(static_cast<int>(v)) > kMaxCounts) return false;
+  }
+  return true;
+}
+
+void Decoder::feed(const uint8_t* data, size_t n, std::vector<DecodedSample>& out) {
+  stats_.bytes += n;
+  buf_.insert(buf_.end(), data, data + n);
+  if (format_ == Format::kBinary) feed_binary(out);
+  else feed_ascii(out);
+}
+
+void Decoder::feed_binary(std::vector<DecodedSample>& out) {
+  constexpr size_t F = kBinaryFrameBytes;
+  size_t pos = 0;
+  for (;;) {
+    if (locked_) {
+      if (buf_.size() - pos < F) break;
+      if (frame_plausible(pos)) {
+        const uint8_t* b = buf_.data() + pos;
+        Counts c{static_cast<int16_t>((b[0] << 8) | b[1]), static_cast<int16_t>((b[2] << 8) | b[3]),
+                 static_cast<int16_t>((b[4] << 8) | b[5])};
+        pos += F;
+        out.push_back({c, buf_start_ + pos});
+        ++stats_.frames;
+        continue;
+      }
+      locked_ = false;  // torn frame: search the rhythm again from the next byte
+      ++stats_.resyncs;
+    }
+    // Unlocked: three plausible frames in a row at some offset 0..6 re-establish the rhythm.
+    if (buf_.size() - pos < 3 * F) break;
+    bool found = false;
+    for (size_t k = 0; k < F && buf_.size() - pos - k >= 3 * F; ++k) {
+      if (frame_plausible(pos + k) && frame_plausible(pos + k + F) && frame_plausible(pos + k + 2 * F)) {
+        stats_.dropped_bytes += k;
+        pos += k;
+        locked_ = true;
+        found = true;
+        break;
+      }
+    }
+    if (!found) {
+      ++stats_.dropped_bytes;
+      ++pos;
+    }
+  }
+  buf_.erase(buf_.begin(), buf_.begin() + static_cast<long>(pos));
+  buf_start_ += pos;
+}
+
+void Decoder::feed_ascii(std::vector<DecodedSample>& out) {
+  size_t pos = 0;
+  for (;;) {
+    auto it = std::find_if(buf_.begin() + static_cast<long>(pos), buf_.end(),
+                           [](uint8_t b) { return b == kCR || b == '\n'; });
+    if (it == buf_.end()) {
+      if (buf_.size() - pos > kMaxLine) {  // no line end in sight: garbage, keep the tail only
+        stats_.dropped_bytes += buf_.size() - pos - kMaxLine;
+        pos = buf_.size() - kMaxLine;
+        ++stats_.resyncs;
+      }
+      break;
+    }
+    const size_t end = static_cast<size_t>(it - buf_.begin());
+    std::string line(buf_.begin() + static_cast<long>(pos), it);
+    const size_t consumed = end + 1 - pos;
+    pos = end + 1;
+    if (line.empty()) {  // the LF of a CR LF pair
+      stats_.dropped_bytes += consumed;
+      continue;
+    }
+    if (auto c = parse_ascii_sample(line)) {
+      out.push_back({*c, buf_start_ + pos});
+      ++stats_.frames;
+    } else {
+      ++stats_.lines_skipped;
+      stats_.dropped_bytes += consumed;
+    }
+  }
+  buf_.erase(buf_.begin(), buf_.begin() + static_cast<long>(pos));
+  buf_start_ += pos;
+}
+
+// ---------------------------------------------------------------- driver
+
+Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
+    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
+
+size_t Driver::read_some(uint8_t* buf, size_t n, int timeout_ms) {
+  const size_t got = port_.read(buf, n, timeout_ms);
+  if (got && raw_) raw_(buf, got, clock_.now_s());
+  received_ += got;
+  return got;
+}
+
+std::string Driver::command(const std::string& cmd, int timeout_ms) {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, "*%02d", id_);
+  port_.write(prefix + cmd + "\r");
+  std::string line;
+  uint8_t b[64];
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  while (std::chrono::steady_clock::now() < deadline) {
+    const size_t n = read_some(b, sizeof b, 20);
+    for (size_t i = 0; i < n; ++i) {
+      if (b[i] == kCR || b[i] == '\n') {
+        if (!line.empty()) return line;
+      } else {
+        line += static_cast<char>(b[i]);
+      }
+    }
+  }
+  throw DeviceError("HMR2300R on " + port_.path() + ": no reply to '" + std::string(prefix) + cmd +
+                    "' within " + std::to_string(timeout_ms) + " ms");
+}
+
+int Driver::identify() {
+  port_.write(std::string(1, static_cast<char>(kEsc)));  // stop any continuous output
+  uint8_t b[256];
+  const auto quiet_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(50);
+  while (std::chrono::steady_clock::now() < quiet_until) read_some(b, sizeof b, 10);  // drain
+  id_ = 99;
+  const std::string reply = command("ID=");
+  int id = -1;
+  if (std::sscanf(reply.c_str(), "ID= %d", &id) != 1 || id < 0 || id > 98)
+    throw DeviceError("HMR2300R on " + port_.path() + ": unexpected ID reply '" + reply + "'");
+  id_ = id;
+  return id;
+}
+
+void Driver::configure(Format format, int rate_hz) {
+  if (std::find(kRatesHz.begin(), kRatesHz.end(), rate_hz) == kRatesHz.end())
+    throw DeviceError("HMR2300R: sample rate " + std::to_string(rate_hz) +
+                      " Hz is not one the device offers (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
+  auto expect = [&](const std::string& cmd, const std::string& want) {
+    const std::string we = command("WE");
+    if (we != "OK")
+      throw DeviceError("HMR2300R on " + port_.path() + ": write enable answered '" + we + "'");
+    const std::string r = command(cmd);
+    if (r != want) {
+      std::string why = r == "WE_OFF"     ? " (write enable was not accepted)"
+                        : r == "Re-enter" ? " (the device did not understand the command)"
+                                          : "";
+      throw DeviceError("HMR2300R on " + port_.path() + ": '" + cmd + "' answered '" + r +
+                        "', expected '" + want + "'" + why);
+    }
+  };
+  expect(format == Format::kBinary ? "B" : "A", format == Format::kBinary ? "BINARY_ON" : "ASCII_ON");
+  expect("R=" + std::to_string(rate_hz), "OK");
+  decoder_ = Decoder(format);
+  rate_hz_ = rate_hz;
+}
+
+void Driver::start_continuous() {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, "*%02d", id_);
+  stream_start_ = received_;
+  port_.write(std::string(prefix) + "C\r");
+  last_sample_t_s_ = clock_.now_s();
+}
+
+void Driver::stop() {
+  try {
+    port_.write(std::string(1, static_cast<char>(kEsc)));
+  } catch (...) {
+  }
+}
+
+double Driver::seconds_since_last_sample() const { return clock_.now_s() - last_sample_t_s_; }
+
+void Driver::poll(int timeout_ms, std::vector<TimedSample>& out) {
+  uint8_t b[4096];
+  const size_t n = read_some(b, sizeof b, timeout_ms);
+  if (!n) return;
+  const double t_s = clock_.now_s();
+  std::vector<DecodedSample> dec;
+  decoder_.feed(b, n, dec);
+  // Samples in one chunk arrived back to back: spread them back from the receipt time at the rate.
+  const double period_s = 1.0 / rate_hz_;
+  for (size_t i = 0; i < dec.size(); ++i)
+    out.push_back({t_s - static_cast<double>(dec.size() - 1 - i) * period_s, dec[i].counts});
+  if (!dec.empty()) last_sample_t_s_ = t_s;
+}
+
+// ---------------------------------------------------------------- simulator
+
+Simulator::Simulator(const core::SimClock& clock, FieldFn field, Config config)
+    : clock_(clock), field_(std::move(field)), cfg_(config) {}
+
+Simulator::~Simulator() { stop(); }
+
+void Simulator::start() {
+  running_ = true;
+  thread_ = std::thread([this] { run(); });
+}
+
+void Simulator::stop() {
+  running_ = false;
+  if (thread_.joinable()) thread_.join();
+}
+
+void Simulator::send(const std::string& bytes) {
+  size_t done = 0;
+  while (done < bytes.size() && running_) {
+    const ssize_t w = ::write(pty_.master_fd(), bytes.data() + done, bytes.size() - done);
+    if (w > 0) done += static_cast<size_t>(w);
+    else std::this_thread::sleep_for(std::chrono::microseconds(200));  // the line is full
+  }
+}
+
+void Simulator::handle_line(const std::string& raw_line, double now_s) {
+  // "*ddCMD": dd is this unit's ID or 99 (all units).
+  if (raw_line.size() < 3 || raw_line[0] != '*') {
+    send("Re-enter\r");
+    return;
+  }
+  const int id = std::atoi(raw_line.substr(1, 2).c_str());
+  if (id != cfg_.device_id && id != 99) return;  // another unit's command
+  std::string cmd = raw_line.substr(3);
+  for (auto& ch : cmd) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  const bool we = write_enabled_;
+  write_enabled_ = false;  // write enable holds for the next command only
+  auto needs_we = [&](const char* ok_reply) {
+    send(we ? std::string(ok_reply) + "\r" : std::string("WE_OFF\r"));
+    return we;
+  };
+  char buf[64];
+  if (cmd == "WE") {
+    write_enabled_ = true;
+    send("OK\r");
+  } else if (cmd == "ID=") {
+    std::snprintf(buf, sizeof buf, "ID= %02d\r", cfg_.device_id);
+    send(buf);
+  } else if (cmd == "A") {
+    if (needs_we("ASCII_ON")) cfg_.format = Format::kAscii;
+  } else if (cmd == "B") {
+    if (needs_we("BINARY_ON")) cfg_.format = Format::kBinary;
+  } else if (cmd.rfind("R=", 0) == 0) {
+    const int r = std::atoi(cmd.c_str() + 2);
+    if (std::find(kRatesHz.begin(), kRatesHz.end(), r) == kRatesHz.end()) {
+      send("Re-enter\r");
+    } else if (needs_we("OK")) {
+      cfg_.rate_hz = r;
+    }
+  } else if (cmd == "C") {
+    continuous_ = true;
+    stream_t0_s_ = now_s;
+    sample_index_ = 0;
+    next_sample_s_ = now_s;
+  } else if (cmd == "P") {
+    const Counts c = counts_from_gauss(field_(now_s));
+    send(cfg_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c));
+  } else if (cmd == "#") {
+    send("SER# " + cfg_.serial_number + "\r");
+  } else if (cmd == "Q") {
+    std::snprintf(buf, sizeof buf, "%s R=%d\r", cfg_.format == Format::kBinary ? "BINARY" : "ASCII",
+                  cfg_.rate_hz);
+    send(buf);
+  } else {
+    send("Re-enter\r");
+  }
+}
+
+void Simulator::run() {
+  uint8_t b[256];
+  while (running_) {
+    if (dead_) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      continue;
+    }
+    const ssize_t n = ::read(pty_.master_fd(), b, sizeof b);
+    const double now = clock_.now_s();
+    for (ssize_t i = 0; i < n; ++i) {
+      if (b[i] == kEsc) {
+        continuous_ = false;
+        line_.clear();
+      } else if (b[i] == kCR) {
+        handle_line(line_, now);
+        line_.clear();
+      } else if (line_.size() < 64) {
+        line_ += static_cast<char>(b[i]);
+      }
+    }
+    if (continuous_) {
+      // Samples fall on the device's own sample grid; emit every one that is due.
+      std::string out;
+      while (next_sample_s_ <= now) {
+        const Counts c = counts_from_gauss(field_(next_sample_s_));
+        out += cfg_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c);
+        ++sample_index_;
+        next_sample_s_ = stream_t0_s_ + static_cast<double>(sample_index_) / cfg_.rate_hz;
+        samples_sent_.fetch_add(1);
+      }
+      if (!out.empty()) send(out);
+      const double wait_s = std::max(0.0, next_sample_s_ - clock_.now_s());
+      std::this_thread::sleep_for(std::min(clock_.wall_for_s(wait_s), std::chrono::nanoseconds(1'000'000)));
+    } else {
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+  }
+}
+
+}  // namespace hilbench::sensors::hmr2300r

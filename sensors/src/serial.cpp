@@ -1,0 +1,118 @@
+#include "hilbench/sensors/serial.hpp"
+
+#include <fcntl.h>
+#include <poll.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+
+namespace hilbench::sensors {
+
+namespace {
+std::string errstr() { return std::strerror(errno); }
+
+void make_raw(int fd, unsigned speed) {
+  termios t{};
+  if (::tcgetattr(fd, &t) < 0) throw SerialError(std::string("tcgetattr: ") + errstr());
+  ::cfmakeraw(&t);
+  t.c_cflag |= CLOCAL | CREAD;
+  t.c_cflag &= ~static_cast<tcflag_t>(CSTOPB | PARENB | CRTSCTS);
+  t.c_cflag = (t.c_cflag & ~static_cast<tcflag_t>(CSIZE)) | CS8;
+  t.c_cc[VMIN] = 0;
+  t.c_cc[VTIME] = 0;
+  ::cfsetispeed(&t, speed);
+  ::cfsetospeed(&t, speed);
+  if (::tcsetattr(fd, TCSANOW, &t) < 0) throw SerialError(std::string("tcsetattr: ") + errstr());
+}
+}  // namespace
+
+unsigned baud_constant(int baud) {
+  switch (baud) {
+    case 4800: return B4800;
+    case 9600: return B9600;
+    case 19200: return B19200;
+    case 38400: return B38400;
+    case 57600: return B57600;
+    case 115200: return B115200;
+    case 230400: return B230400;
+    case 460800: return B460800;
+    case 921600: return B921600;
+    default: throw SerialError("unsupported baud rate " + std::to_string(baud));
+  }
+}
+
+SerialPort::SerialPort(const std::string& path, int baud) : path_(path) {
+  fd_ = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+  if (fd_ < 0) throw SerialError(path + ": cannot open: " + errstr());
+  try {
+    make_raw(fd_, baud_constant(baud));
+  } catch (const SerialError& e) {
+    ::close(fd_);
+    throw SerialError(path + ": " + e.what());
+  }
+}
+
+SerialPort::~SerialPort() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void SerialPort::set_baud(int baud) { make_raw(fd_, baud_constant(baud)); }
+
+size_t SerialPort::read(uint8_t* buf, size_t n, int timeout_ms) {
+  pollfd p{fd_, POLLIN, 0};
+  const int r = ::poll(&p, 1, timeout_ms);
+  if (r < 0) {
+    if (errno == EINTR) return 0;
+    throw SerialError(path_ + ": poll: " + errstr());
+  }
+  if (r == 0) return 0;
+  if (p.revents & (POLLHUP | POLLERR | POLLNVAL))
+    if (!(p.revents & POLLIN)) throw SerialError(path_ + ": port closed (device gone)");
+  const ssize_t got = ::read(fd_, buf, n);
+  if (got < 0) {
+    if (errno == EAGAIN || errno == EINTR) return 0;
+    throw SerialError(path_ + ": read: " + errstr());
+  }
+  return static_cast<size_t>(got);
+}
+
+void SerialPort::write(const std::string& bytes) {
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t w = ::write(fd_, bytes.data() + done, bytes.size() - done);
+    if (w < 0) {
+      if (errno == EAGAIN || errno == EINTR) {
+        pollfd p{fd_, POLLOUT, 0};
+        ::poll(&p, 1, 100);
+        continue;
+      }
+      throw SerialError(path_ + ": write: " + errstr());
+    }
+    done += static_cast<size_t>(w);
+  }
+}
+
+PtyPair::PtyPair() {
+  master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
+  if (master_ < 0 || ::grantpt(master_) < 0 || ::unlockpt(master_) < 0)
+    throw SerialError(std::string("pseudo-terminal: ") + errstr());
+  char name[128];
+  if (::ptsname_r(master_, name, sizeof name) != 0)
+    throw SerialError(std::string("ptsname: ") + errstr());
+  slave_path_ = name;
+  slave_keepalive_ = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
+  if (slave_keepalive_ < 0) throw SerialError(slave_path_ + ": " + errstr());
+  // Raw from the start: no echo, no CR/LF translation of binary frames.
+  make_raw(slave_keepalive_, B19200);
+  ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
+}
+
+PtyPair::~PtyPair() {
+  if (slave_keepalive_ >= 0) ::close(slave_keepalive_);
+  if (master_ >= 0) ::close(master_);
+}
+
+}  // namespace hilbench::sensors

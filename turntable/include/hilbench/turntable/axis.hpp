@@ -1,0 +1,88 @@
+#pragma once
+// Axis model shared by every turntable end: the limits a command is checked against (by the client
+// before sending and by the simulated controller on receipt), and the simulated axis dynamics.
+#include <array>
+#include <optional>
+#include <string>
+
+#include "hilbench/turntable/registers.hpp"
+
+namespace hilbench::turntable {
+
+inline constexpr std::array<const char*, regs::kAxes> kAxisNames = {"roll", "pitch", "yaw"};
+
+struct AxisLimits {
+  double min_deg = -180.0;
+  double max_deg = 180.0;
+  bool continuous = false;  // slip-ring axis: no position window
+  double max_rate_dps = 200.0;
+  double max_accel_dps2 = 400.0;
+};
+
+using TableLimits = std::array<AxisLimits, regs::kAxes>;
+
+/// A motion command for one axis, in engineering units.
+struct AxisCommand {
+  regs::Command command = regs::Command::kNone;
+  double target_deg = 0;      // move target, or sine offset
+  double rate_dps = 0;        // move peak rate, or rate-mode rate
+  double accel_dps2 = 0;      // acceleration used by move/rate/stop
+  double amplitude_deg = 0;   // sine
+  double frequency_hz = 0;    // sine
+  double phase_deg = 0;       // sine
+};
+
+/// A refusal: which limit, the value asked for and the limit, in a sentence.
+struct LimitViolation {
+  regs::FaultCode code;
+  std::string message;
+};
+
+/// Checks a command against an axis's limits. `axis` only names the axis in the message.
+std::optional<LimitViolation> check_command(const AxisLimits& limits, int axis,
+                                            const AxisCommand& cmd);
+
+/// Simulated axis: position, rate and acceleration saturation, trapezoidal moves, rate and sine
+/// modes, a watchdog-driven controlled stop and fault injection (stuck axis). Time is the shared
+/// simulated clock in seconds; advance() integrates with a fixed 1 ms step.
+class AxisDynamics {
+ public:
+  explicit AxisDynamics(const AxisLimits& limits) : limits_(limits) {}
+
+  const AxisLimits& limits() const { return limits_; }
+  /// Applies a command at time t_s. Returns the violation and does nothing if it is refused.
+  std::optional<LimitViolation> apply(const AxisCommand& cmd, double t_s, int axis);
+  /// Integrates the motion up to t_s (no-op if t_s is not later than the last call).
+  void advance(double t_s);
+  /// Controlled stop with a latched fault (watchdog, following error).
+  void fault_stop(regs::FaultCode code);
+  /// Makes the axis ignore motion commands (it stays where it is): a stuck-axis fault for tests.
+  void inject_stuck(bool stuck) { stuck_ = stuck; }
+
+  double position_deg() const { return pos_deg_; }
+  double rate_dps() const { return rate_dps_; }
+  double target_deg() const { return target_deg_; }
+  regs::AxisMode mode() const { return mode_; }
+  regs::FaultCode fault() const { return fault_; }
+  uint16_t status_bits() const;
+
+ private:
+  void step(double dt_s);
+  void start_stop(double decel_dps2);
+
+  AxisLimits limits_;
+  double t_s_ = 0;
+  double pos_deg_ = 0;
+  double rate_dps_ = 0;
+  double target_deg_ = 0;
+  double cmd_rate_dps_ = 0;
+  double cmd_accel_dps2_ = 0;
+  double sine_amp_deg_ = 0, sine_freq_hz_ = 0, sine_phase_deg_ = 0, sine_t0_s_ = 0;
+  regs::AxisMode mode_ = regs::AxisMode::kIdle;
+  regs::FaultCode fault_ = regs::FaultCode::kNone;
+  bool enabled_ = true;
+  bool homed_ = false;
+  bool stuck_ = false;
+};
+
+}  // namespace hilbench::turntable

@@ -1,0 +1,95 @@
+#pragma once
+// The turntable as the bench sees it: one interface whatever the wire (Modbus TCP now; RTU and CAN
+// fill the same interface). Every command is checked against the table's limits before it is sent.
+#include <array>
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+#include "hilbench/core/clock.hpp"
+#include "hilbench/turntable/axis.hpp"
+
+namespace hilbench::turntable {
+
+/// A device or link failure, with the device, the register or object and what was said.
+class TurntableError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// A command refused before it was sent, because it is beyond a limit.
+class LimitError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct AxisState {
+  double position_deg = 0;
+  double rate_dps = 0;
+  double target_deg = 0;
+  uint16_t status = 0;  // regs::AxisStatus bits
+  regs::FaultCode fault = regs::FaultCode::kNone;
+  regs::AxisMode mode = regs::AxisMode::kIdle;
+
+  bool in_position() const { return (status & regs::kStInPosition) != 0; }
+  bool faulted() const { return (status & regs::kStFault) != 0; }
+};
+
+struct TableState {
+  double controller_time_s = 0;
+  uint16_t global_status = 0;
+  std::array<AxisState, regs::kAxes> axes{};
+};
+
+/// Parsed turntable URI: modbus-tcp://HOST:PORT?unit=N (and later modbus-rtu://, can://).
+struct TurntableUri {
+  std::string scheme;
+  std::string host;
+  int port = 502;
+  int unit = 1;
+  std::string text;
+};
+TurntableUri parse_turntable_uri(const std::string& uri);
+
+class TurntableClient {
+ public:
+  virtual ~TurntableClient() = default;
+  /// Opens the link, identifies the controller, reads its limits, takes remote control and arms the
+  /// controller's watchdog (timeout_s of simulated/controller time; 0 leaves it off).
+  virtual void connect(double watchdog_timeout_s) = 0;
+  virtual const TableLimits& limits() const = 0;
+  /// One full poll of the three axes.
+  virtual TableState poll() = 0;
+  /// Sends a command; throws LimitError (not sent) or TurntableError (sent, failed or refused).
+  virtual void command(int axis, const AxisCommand& cmd) = 0;
+  /// Keeps the controller's watchdog fed.
+  virtual void heartbeat() = 0;
+  /// Best effort controlled stop of every axis; never throws (used in teardown).
+  virtual void stop_all() noexcept = 0;
+  virtual std::string describe() const = 0;
+};
+
+std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri);
+
+/// Feeds a client's heartbeat every period_s of `clock` time from a thread of its own. A failure
+/// is kept (error()) so the run can stop on it.
+class Heartbeat {
+ public:
+  Heartbeat(TurntableClient& client, const core::SimClock& clock, double period_s);
+  ~Heartbeat();
+  bool failed() const { return failed_.load(); }
+  std::string error() const;
+
+ private:
+  TurntableClient& client_;
+  std::atomic<bool> running_{true};
+  std::atomic<bool> failed_{false};
+  mutable std::mutex mutex_;
+  std::string error_;
+  std::thread thread_;
+};
+
+}  // namespace hilbench::turntable

@@ -1,0 +1,83 @@
+#pragma once
+// The simulated 3-axis table and the libmodbus TCP server that exposes it with the register map of
+// registers.hpp. The table is also the truth source of the simulated world: the simulated sensors ask
+// it for the attitude at their sample times, so every device sees the same motion.
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "hilbench/core/clock.hpp"
+#include "hilbench/turntable/axis.hpp"
+
+namespace hilbench::turntable {
+
+/// Table limits of the default simulated table (also fixtures/sim/default.yaml's defaults).
+TableLimits default_table_limits();
+
+class SimulatedTable {
+ public:
+  SimulatedTable(const TableLimits& limits, const core::SimClock& clock);
+
+  /// Attitude (roll, pitch, yaw) in degrees at simulated time t_s; time only moves forward.
+  std::array<double, regs::kAxes> attitude_deg(double t_s);
+  const core::SimClock& clock() const { return clock_; }
+  const TableLimits& limits() const { return limits_; }
+
+  // Everything below is used by the server with the lock held via the Access guard.
+  struct Access {
+    explicit Access(SimulatedTable& t) : lock(t.mutex_), table(t) { t.advance_locked(t.clock_.now_s()); }
+    std::unique_lock<std::mutex> lock;
+    SimulatedTable& table;
+    AxisDynamics& axis(int a) { return table.axes_[a]; }
+  };
+
+ private:
+  void advance_locked(double t_s);
+
+  TableLimits limits_;
+  const core::SimClock& clock_;
+  std::mutex mutex_;
+  std::array<AxisDynamics, regs::kAxes> axes_;
+};
+
+/// Fault injection for tests: what the simulated controller does wrong, on purpose.
+struct ServerFaults {
+  std::atomic<bool> silent{false};         // stop answering (requests are read and dropped)
+  std::atomic<int> exception_code{0};      // answer every request with this Modbus exception
+  std::atomic<int> stuck_axis{-1};         // this axis ignores motion commands
+};
+
+/// Modbus TCP server of the simulated table on host:port (port 0: a free one, see port()).
+class ModbusTableServer {
+ public:
+  ModbusTableServer(SimulatedTable& table, std::string host = "127.0.0.1", int port = 0);
+  ~ModbusTableServer();
+  ModbusTableServer(const ModbusTableServer&) = delete;
+  ModbusTableServer& operator=(const ModbusTableServer&) = delete;
+
+  /// Binds and starts serving; returns once the socket listens.
+  void start();
+  void stop();
+  int port() const { return port_; }
+  std::string uri() const;
+  ServerFaults& faults() { return faults_; }
+  /// Requests answered so far (for tests and the progress display).
+  uint64_t requests() const { return requests_.load(); }
+
+ private:
+  void serve();
+
+  SimulatedTable& table_;
+  std::string host_;
+  int port_;
+  int listen_fd_ = -1;
+  std::atomic<bool> running_{false};
+  std::atomic<uint64_t> requests_{0};
+  std::thread thread_;
+  ServerFaults faults_;
+};
+
+}  // namespace hilbench::turntable

@@ -1,0 +1,236 @@
+#include "hilbench/turntable/client.hpp"
+
+#include <modbus/modbus.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <vector>
+
+namespace hilbench::turntable {
+
+using namespace regs;
+
+TurntableUri parse_turntable_uri(const std::string& uri) {
+  TurntableUri u;
+  u.text = uri;
+  const auto sep = uri.find("://");
+  if (sep == std::string::npos)
+    throw std::invalid_argument("turntable URI '" + uri + "': expected SCHEME://..., e.g. modbus-tcp://127.0.0.1:1502?unit=1");
+  u.scheme = uri.substr(0, sep);
+  std::string rest = uri.substr(sep + 3);
+  std::string query;
+  if (auto q = rest.find('?'); q != std::string::npos) {
+    query = rest.substr(q + 1);
+    rest = rest.substr(0, q);
+  }
+  if (u.scheme != "modbus-tcp")
+    throw std::invalid_argument("turntable URI '" + uri + "': unsupported scheme '" + u.scheme +
+                                "' (supported: modbus-tcp)");
+  if (auto c = rest.rfind(':'); c != std::string::npos) {
+    u.host = rest.substr(0, c);
+    try {
+      u.port = std::stoi(rest.substr(c + 1));
+    } catch (...) {
+      throw std::invalid_argument("turntable URI '" + uri + "': bad port '" + rest.substr(c + 1) + "'");
+    }
+  } else {
+    u.host = rest;
+  }
+  if (u.host.empty()) throw std::invalid_argument("turntable URI '" + uri + "': no host");
+  size_t pos = 0;
+  while (pos < query.size()) {
+    auto amp = query.find('&', pos);
+    std::string kv = query.substr(pos, amp == std::string::npos ? std::string::npos : amp - pos);
+    pos = amp == std::string::npos ? query.size() : amp + 1;
+    auto eq = kv.find('=');
+    std::string k = kv.substr(0, eq), v = eq == std::string::npos ? "" : kv.substr(eq + 1);
+    if (k == "unit") u.unit = std::atoi(v.c_str());
+    else throw std::invalid_argument("turntable URI '" + uri + "': unknown option '" + k + "'");
+  }
+  return u;
+}
+
+namespace {
+
+std::string hex4(int v) {
+  char b[8];
+  std::snprintf(b, sizeof b, "0x%04X", v);
+  return b;
+}
+
+int32_t mdeg(double v) { return static_cast<int32_t>(std::lround(v * 1000.0)); }
+
+class ModbusTcpClient final : public TurntableClient {
+ public:
+  explicit ModbusTcpClient(TurntableUri uri) : uri_(std::move(uri)) {}
+  ~ModbusTcpClient() override {
+    if (ctx_) {
+      modbus_close(ctx_);
+      modbus_free(ctx_);
+    }
+  }
+
+  void connect(double watchdog_timeout_s) override {
+    std::lock_guard<std::mutex> g(mutex_);
+    ctx_ = modbus_new_tcp(uri_.host.c_str(), uri_.port);
+    if (!ctx_) throw TurntableError(uri_.text + ": cannot create Modbus context");
+    modbus_set_slave(ctx_, uri_.unit);
+    modbus_set_response_timeout(ctx_, 0, 500000);
+    if (modbus_connect(ctx_) < 0)
+      throw TurntableError(uri_.text + ": cannot connect: " + modbus_strerror(errno));
+    uint16_t id[kInHeaderCount];
+    read_input(kInMagic, kInHeaderCount, id, "controller identity");
+    if (id[kInMagic] != kMagic || id[kInVersion] != kMapVersion)
+      throw TurntableError(uri_.text + ": not a hilbench register map v" + std::to_string(kMapVersion) +
+                           " controller (identity " + hex4(id[kInMagic]) + ", version " +
+                           std::to_string(id[kInVersion]) + ")");
+    for (int a = 0; a < kAxes; ++a) {
+      uint16_t r[kLimUsed];
+      read_input(kInLimitBase + a * kInLimitStride, kLimUsed, r, std::string(kAxisNames[a]) + " limits");
+      AxisLimits& l = limits_[a];
+      l.min_deg = get_i32(r + kLimMinPos) / 1000.0;
+      l.max_deg = get_i32(r + kLimMaxPos) / 1000.0;
+      l.max_rate_dps = get_i32(r + kLimMaxRate) / 1000.0;
+      l.max_accel_dps2 = get_i32(r + kLimMaxAccel) / 1000.0;
+      l.continuous = r[kLimContinuous] != 0;
+    }
+    const uint16_t setup[3] = {heartbeat_counter_,
+                               static_cast<uint16_t>(std::lround(watchdog_timeout_s * 1000.0)), 1};
+    write_holding(kHoldHeartbeat, 3, setup, "heartbeat, watchdog timeout and remote mode");
+  }
+
+  const TableLimits& limits() const override { return limits_; }
+
+  TableState poll() override {
+    std::lock_guard<std::mutex> g(mutex_);
+    uint16_t head[kInHeaderCount];
+    uint16_t r[kInPollCount];
+    read_input(kInMagic, kInHeaderCount, head, "controller status");
+    read_input(kInAxisBase, kInPollCount, r, "axis status");
+    TableState s;
+    s.controller_time_s = ((static_cast<uint32_t>(head[kInControllerTimeMs]) << 16) |
+                           head[kInControllerTimeMs + 1]) / 1000.0;
+    s.global_status = head[kInGlobalStatus];
+    for (int a = 0; a < kAxes; ++a) {
+      const uint16_t* b = r + a * kInAxisStride;
+      AxisState& ax = s.axes[a];
+      ax.status = b[kInStatus];
+      ax.fault = static_cast<FaultCode>(b[kInFault]);
+      ax.mode = static_cast<AxisMode>(b[kInMode]);
+      ax.position_deg = get_i32(b + kInPosition) / 1000.0;
+      ax.rate_dps = get_i32(b + kInRate) / 1000.0;
+      ax.target_deg = get_i32(b + kInTarget) / 1000.0;
+    }
+    return s;
+  }
+
+  void command(int axis, const AxisCommand& cmd) override {
+    if (axis < 0 || axis >= kAxes) throw LimitError("no axis " + std::to_string(axis));
+    if (auto v = check_command(limits_[axis], axis, cmd)) throw LimitError(v->message);
+    uint16_t h[kCmdCount] = {};
+    put_i32(h + kCmdTarget, mdeg(cmd.target_deg));
+    put_i32(h + kCmdRate, mdeg(cmd.rate_dps));
+    put_i32(h + kCmdAccel, mdeg(cmd.accel_dps2));
+    put_i32(h + kCmdAmplitude, mdeg(cmd.amplitude_deg));
+    put_i32(h + kCmdFrequency, mdeg(cmd.frequency_hz));
+    put_i32(h + kCmdPhase, mdeg(cmd.phase_deg));
+    h[kCmdCommand] = static_cast<uint16_t>(cmd.command);
+    std::lock_guard<std::mutex> g(mutex_);
+    // Parameters and command in one request: the controller never sees a half-written command.
+    write_holding(static_cast<uint16_t>(kHoldAxisBase + axis * kHoldAxisStride), kCmdCount, h,
+                  std::string(kAxisNames[axis]) + " command");
+  }
+
+  void heartbeat() override {
+    std::lock_guard<std::mutex> g(mutex_);
+    ++heartbeat_counter_;
+    write_holding(kHoldHeartbeat, 1, &heartbeat_counter_, "heartbeat");
+  }
+
+  void stop_all() noexcept override {
+    for (int a = 0; a < kAxes; ++a) {
+      try {
+        AxisCommand c;
+        c.command = Command::kStop;
+        command(a, c);
+      } catch (...) {  // teardown: the link may be the thing that failed
+      }
+    }
+  }
+
+  std::string describe() const override { return uri_.text; }
+
+ private:
+  // Retries a transaction on a timeout; other errors (exception replies) are final.
+  template <typename F>
+  void transact(F&& f, const std::string& what, uint16_t addr, int count) {
+    constexpr int kTries = 3;
+    for (int attempt = 1;; ++attempt) {
+      if (f() >= 0) return;
+      const int err = errno;
+      const bool timeout = err == ETIMEDOUT || err == EAGAIN;
+      if (timeout && attempt < kTries) continue;
+      throw TurntableError(uri_.text + ": " + what + " (registers " + hex4(addr) + ".." +
+                           hex4(addr + count - 1) + "): " + modbus_strerror(err) +
+                           (timeout ? " after " + std::to_string(kTries) + " tries" : ""));
+    }
+  }
+  void read_input(uint16_t addr, int count, uint16_t* dst, const std::string& what) {
+    transact([&] { return modbus_read_input_registers(ctx_, addr, count, dst); }, "reading " + what,
+             addr, count);
+  }
+  void write_holding(uint16_t addr, int count, const uint16_t* src, const std::string& what) {
+    transact([&] { return modbus_write_registers(ctx_, addr, count, src); }, "writing " + what, addr,
+             count);
+  }
+
+  TurntableUri uri_;
+  modbus_t* ctx_ = nullptr;
+  std::mutex mutex_;  // libmodbus contexts are not thread-safe; the heartbeat thread shares this one
+  TableLimits limits_{};
+  uint16_t heartbeat_counter_ = 0;
+};
+
+}  // namespace
+
+std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri) {
+  TurntableUri u = parse_turntable_uri(uri);
+  return std::make_unique<ModbusTcpClient>(std::move(u));
+}
+
+Heartbeat::Heartbeat(TurntableClient& client, const core::SimClock& clock, double period_s)
+    : client_(client) {
+  thread_ = std::thread([this, &clock, period_s] {
+    double next = clock.now_s();
+    while (running_) {
+      next += period_s;
+      // Sleep in short wall slices so the destructor never waits long.
+      while (running_ && clock.now_s() < next)
+        std::this_thread::sleep_for(std::min(clock.wall_for_s(next - clock.now_s()),
+                                             std::chrono::nanoseconds(20'000'000)));
+      if (!running_) break;
+      try {
+        client_.heartbeat();
+      } catch (const std::exception& e) {
+        std::lock_guard<std::mutex> g(mutex_);
+        error_ = e.what();
+        failed_ = true;
+        return;
+      }
+    }
+  });
+}
+
+Heartbeat::~Heartbeat() {
+  running_ = false;
+  if (thread_.joinable()) thread_.join();
+}
+
+std::string Heartbeat::error() const {
+  std::lock_guard<std::mutex> g(mutex_);
+  return error_;
+}
+
+}  // namespace hilbench::turntable

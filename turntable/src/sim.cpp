@@ -1,0 +1,278 @@
+#include "hilbench/turntable/sim.hpp"
+
+#include <arpa/inet.h>
+#include <modbus/modbus.h>
+#include <netinet/in.h>
+#include <sys/select.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <set>
+#include <stdexcept>
+#include <vector>
+
+namespace hilbench::turntable {
+
+using namespace regs;
+
+TableLimits default_table_limits() {
+  TableLimits l;
+  l[0] = AxisLimits{-180, 180, true, 300, 600};  // inner/roll: slip ring
+  l[1] = AxisLimits{-90, 90, false, 200, 400};   // middle/pitch
+  l[2] = AxisLimits{-180, 180, true, 200, 400};  // outer/yaw: slip ring
+  return l;
+}
+
+SimulatedTable::SimulatedTable(const TableLimits& limits, const core::SimClock& clock)
+    : limits_(limits),
+      clock_(clock),
+      axes_{AxisDynamics(limits[0]), AxisDynamics(limits[1]), AxisDynamics(limits[2])} {}
+
+void SimulatedTable::advance_locked(double t_s) {
+  for (auto& a : axes_) a.advance(t_s);
+}
+
+std::array<double, kAxes> SimulatedTable::attitude_deg(double t_s) {
+  std::lock_guard<std::mutex> g(mutex_);
+  advance_locked(t_s);
+  return {axes_[0].position_deg(), axes_[1].position_deg(), axes_[2].position_deg()};
+}
+
+namespace {
+
+int32_t mdeg(double deg) { return static_cast<int32_t>(std::lround(deg * 1000.0)); }
+
+struct MappingDeleter {
+  void operator()(modbus_mapping_t* m) const { modbus_mapping_free(m); }
+};
+struct CtxDeleter {
+  void operator()(modbus_t* c) const { modbus_free(c); }
+};
+
+AxisCommand decode_command(const uint16_t* h) {
+  AxisCommand c;
+  c.command = static_cast<Command>(h[kCmdCommand]);
+  c.target_deg = get_i32(h + kCmdTarget) / 1000.0;
+  c.rate_dps = get_i32(h + kCmdRate) / 1000.0;
+  c.accel_dps2 = get_i32(h + kCmdAccel) / 1000.0;
+  c.amplitude_deg = get_i32(h + kCmdAmplitude) / 1000.0;
+  c.frequency_hz = get_i32(h + kCmdFrequency) / 1000.0;
+  c.phase_deg = get_i32(h + kCmdPhase) / 1000.0;
+  return c;
+}
+
+// The controller's state between requests (not part of the table's physics).
+struct ControllerState {
+  double last_heartbeat_s = 0;
+  bool watchdog_tripped = false;
+};
+
+void refresh_inputs(modbus_mapping_t* map, SimulatedTable::Access& acc, double now_s,
+                    const ControllerState& cs) {
+  uint16_t* in = map->tab_input_registers;
+  in[kInMagic] = kMagic;
+  in[kInVersion] = kMapVersion;
+  const auto ms = static_cast<uint32_t>(now_s * 1000.0);
+  in[kInControllerTimeMs] = static_cast<uint16_t>(ms >> 16);
+  in[kInControllerTimeMs + 1] = static_cast<uint16_t>(ms & 0xFFFF);
+  uint16_t gs = 0;
+  if (map->tab_registers[kHoldRemote]) gs |= kGsRemote;
+  if (cs.watchdog_tripped) gs |= kGsWatchdogTripped;
+  in[kInGlobalStatus] = gs;
+  for (int a = 0; a < kAxes; ++a) {
+    const AxisDynamics& ax = acc.axis(a);
+    uint16_t* r = in + kInAxisBase + a * kInAxisStride;
+    r[kInStatus] = ax.status_bits();
+    r[kInFault] = static_cast<uint16_t>(ax.fault());
+    r[kInMode] = static_cast<uint16_t>(ax.mode());
+    put_i32(r + kInPosition, mdeg(ax.position_deg()));
+    put_i32(r + kInRate, mdeg(ax.rate_dps()));
+    put_i32(r + kInTarget, mdeg(ax.target_deg()));
+    const AxisLimits& l = ax.limits();
+    uint16_t* lim = in + kInLimitBase + a * kInLimitStride;
+    put_i32(lim + kLimMinPos, mdeg(l.min_deg));
+    put_i32(lim + kLimMaxPos, mdeg(l.max_deg));
+    put_i32(lim + kLimMaxRate, mdeg(l.max_rate_dps));
+    put_i32(lim + kLimMaxAccel, mdeg(l.max_accel_dps2));
+    lim[kLimContinuous] = l.continuous ? 1 : 0;
+  }
+}
+
+// The holding registers a write request would leave (applied to a copy), or false if it is no write.
+bool written_range(const uint8_t* q, int hl, int len, int& addr, std::vector<uint16_t>& values) {
+  const int fn = q[hl];
+  addr = (q[hl + 1] << 8) | q[hl + 2];
+  values.clear();
+  if (fn == MODBUS_FC_WRITE_SINGLE_REGISTER && len >= hl + 5) {
+    values.push_back(static_cast<uint16_t>((q[hl + 3] << 8) | q[hl + 4]));
+    return true;
+  }
+  if (fn == MODBUS_FC_WRITE_MULTIPLE_REGISTERS && len >= hl + 6) {
+    const int count = (q[hl + 3] << 8) | q[hl + 4];
+    if (len < hl + 6 + 2 * count) return false;
+    for (int i = 0; i < count; ++i)
+      values.push_back(static_cast<uint16_t>((q[hl + 6 + 2 * i] << 8) | q[hl + 7 + 2 * i]));
+    return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+ModbusTableServer::ModbusTableServer(SimulatedTable& table, std::string host, int port)
+    : table_(table), host_(std::move(host)), port_(port) {}
+
+ModbusTableServer::~ModbusTableServer() { stop(); }
+
+std::string ModbusTableServer::uri() const {
+  return "modbus-tcp://" + host_ + ":" + std::to_string(port_) + "?unit=1";
+}
+
+void ModbusTableServer::start() {
+  // Bind ourselves so port 0 can pick a free port; libmodbus serves the accepted sockets.
+  listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (listen_fd_ < 0) throw std::runtime_error(std::string("socket: ") + std::strerror(errno));
+  int yes = 1;
+  ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port_));
+  if (::inet_pton(AF_INET, host_.c_str(), &addr.sin_addr) != 1)
+    throw std::runtime_error("simulated turntable: bad listen address " + host_);
+  if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0 ||
+      ::listen(listen_fd_, 4) < 0) {
+    const std::string err = std::strerror(errno);
+    ::close(listen_fd_);
+    throw std::runtime_error("simulated turntable: cannot listen on " + host_ + ":" +
+                             std::to_string(port_) + ": " + err);
+  }
+  socklen_t alen = sizeof addr;
+  ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &alen);
+  port_ = ntohs(addr.sin_port);
+  running_ = true;
+  thread_ = std::thread([this] { serve(); });
+}
+
+void ModbusTableServer::stop() {
+  if (!running_.exchange(false)) return;
+  if (thread_.joinable()) thread_.join();
+  if (listen_fd_ >= 0) ::close(listen_fd_);
+  listen_fd_ = -1;
+}
+
+void ModbusTableServer::serve() {
+  std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(host_.c_str(), port_));
+  std::unique_ptr<modbus_mapping_t, MappingDeleter> map(
+      modbus_mapping_new(0, 0, kHoldAxisBase + kAxes * kHoldAxisStride,
+                         kInLimitBase + kAxes * kInLimitStride));
+  if (!ctx || !map) return;
+  const int hl = modbus_get_header_length(ctx.get());
+  ControllerState cs;
+  cs.last_heartbeat_s = table_.clock().now_s();
+  std::set<int> clients;
+  std::vector<uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
+  std::vector<uint16_t> values;
+
+  while (running_) {
+    fd_set fds;
+    FD_ZERO(&fds);
+    FD_SET(listen_fd_, &fds);
+    int maxfd = listen_fd_;
+    for (int c : clients) {
+      FD_SET(c, &fds);
+      maxfd = std::max(maxfd, c);
+    }
+    timeval tv{0, 5000};  // wall time; the watchdog is checked at least this often
+    const int n = ::select(maxfd + 1, &fds, nullptr, nullptr, &tv);
+
+    {  // Watchdog, in controller (simulated) time.
+      SimulatedTable::Access acc(table_);
+      const double now = table_.clock().now_s();
+      const double timeout_s = map->tab_registers[kHoldWatchdogTimeoutMs] / 1000.0;
+      if (timeout_s > 0 && !cs.watchdog_tripped && now - cs.last_heartbeat_s > timeout_s) {
+        cs.watchdog_tripped = true;
+        for (int a = 0; a < kAxes; ++a) acc.axis(a).fault_stop(FaultCode::kWatchdog);
+      }
+      const int stuck = faults_.stuck_axis.load();
+      for (int a = 0; a < kAxes; ++a) acc.axis(a).inject_stuck(a == stuck);
+    }
+    if (n <= 0) continue;
+
+    if (FD_ISSET(listen_fd_, &fds)) {
+      const int c = ::accept(listen_fd_, nullptr, nullptr);
+      if (c >= 0) clients.insert(c);
+    }
+    for (auto it = clients.begin(); it != clients.end();) {
+      const int c = *it;
+      if (!FD_ISSET(c, &fds)) {
+        ++it;
+        continue;
+      }
+      modbus_set_socket(ctx.get(), c);
+      const int len = modbus_receive(ctx.get(), query.data());
+      if (len < 0) {  // closed or broken: drop this client
+        ::close(c);
+        it = clients.erase(it);
+        continue;
+      }
+      ++it;
+      if (len == 0 || faults_.silent) continue;
+      ++requests_;
+      if (const int ex = faults_.exception_code.load(); ex != 0) {
+        modbus_reply_exception(ctx.get(), query.data(), static_cast<unsigned>(ex));
+        continue;
+      }
+      SimulatedTable::Access acc(table_);
+      const double now = table_.clock().now_s();
+      int addr = 0;
+      int exception = 0;
+      std::vector<std::pair<int, AxisCommand>> to_apply;
+      if (written_range(query.data(), hl, len, addr, values)) {
+        const int end = addr + static_cast<int>(values.size());
+        if (addr <= kHoldHeartbeat && end > kHoldHeartbeat) {
+          cs.last_heartbeat_s = now;
+          if (cs.watchdog_tripped) cs.watchdog_tripped = false;  // link back; axes stay faulted
+        }
+        for (int a = 0; a < kAxes; ++a) {
+          const int base = kHoldAxisBase + a * kHoldAxisStride;
+          if (!(addr <= base + kCmdCommand && end > base + kCmdCommand)) continue;
+          // The axis's holding block as this request would leave it.
+          uint16_t h[kCmdCount];
+          std::memcpy(h, map->tab_registers + base, sizeof h);
+          for (int r = std::max(addr, base); r < std::min(end, base + kCmdCount); ++r)
+            h[r - base] = values[r - addr];
+          const AxisCommand cmd = decode_command(h);
+          const bool motion = cmd.command == Command::kMove || cmd.command == Command::kRate ||
+                              cmd.command == Command::kSine || cmd.command == Command::kHome;
+          const bool remote = (addr <= kHoldRemote && end > kHoldRemote)
+                                  ? values[kHoldRemote - addr] != 0
+                                  : map->tab_registers[kHoldRemote] != 0;
+          if (motion && !remote) {
+            exception = MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE;  // local mode: bus motion refused
+          } else if (cmd.command != Command::kNone) {
+            // Validate against the limits before anything is written: a refused command changes nothing.
+            AxisDynamics probe = acc.axis(a);
+            if (probe.apply(cmd, now, a)) exception = MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE;
+            else to_apply.emplace_back(a, cmd);
+          }
+        }
+      }
+      if (exception) {
+        modbus_reply_exception(ctx.get(), query.data(), static_cast<unsigned>(exception));
+        continue;
+      }
+      for (auto& [a, cmd] : to_apply) acc.axis(a).apply(cmd, now, a);
+      refresh_inputs(map.get(), acc, now, cs);
+      modbus_reply(ctx.get(), query.data(), len, map.get());
+      // A command register reads back 0 once taken, so a repeated write is a new command.
+      for (auto& [a, cmd] : to_apply)
+        map->tab_registers[kHoldAxisBase + a * kHoldAxisStride + kCmdCommand] = 0;
+    }
+  }
+  for (int c : clients) ::close(c);
+}
+
+}  // namespace hilbench::turntable
