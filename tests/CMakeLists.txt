@@ -1,2 +1,15 @@
-add_executable(unit_tests unit/test_main.cpp)
-target_link_libraries(unit_tests PRIVATE hilbench_bench GTest::gtest GTest::gtest_main)
+include(GoogleTest)
+
+add_executable(unit_tests unit/test_analysis.cpp unit/test_sensors.cpp unit/test_turntable.cpp unit/test_profile.cpp)
+target_link_libraries(unit_tests PRIVATE hilbench_bench PkgConfig::MODBUS GTest::gtest GTest::gtest_main)
+gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+
+add_executable(integration_tests integration/test_run.cpp)
+target_link_libraries(integration_tests PRIVATE hilbench_bench GTest::gtest GTest::gtest_main)
+gtest_discover_tests(integration_tests PROPERTIES LABELS integration RUN_SERIAL TRUE DISCOVERY_TIMEOUT 30)
+
+# The CLI itself: the demo's path, end to end, and a malformed profile refused before anything moves.
+add_test(NAME cli_field_json COMMAND hilbench field --lat 80 --lon 0 --alt 0 --date 2025-01-01)
+set_tests_properties(cli_field_json PROPERTIES PASS_REGULAR_EXPRESSION "\"north_nT\": 6521\\.[56]")
+add_test(NAME cli_bad_profile_refused COMMAND hilbench run ${CMAKE_SOURCE_DIR}/tests/data/bad_profile.yaml --sim --out ${CMAKE_BINARY_DIR}/bad_run)
+set_tests_properties(cli_bad_profile_refused PROPERTIES PASS_REGULAR_EXPRESSION "bad_profile.yaml:5: move: unknown key 'pitch'")

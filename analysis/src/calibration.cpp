@@ -122,6 +122,28 @@ struct RadialFunctor {
 
 }  // namespace
 
+namespace {
+
+// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the median.
+size_t trim(const std::vector<double>& r, std::vector<char>& keep) {
+  std::vector<double> kept;
+  for (size_t i = 0; i < r.size(); ++i)
+    if (keep[i]) kept.push_back(r[i]);
+  const double med = median(kept);
+  std::vector<double> dev;
+  for (double x : kept) dev.push_back(std::abs(x - med));
+  const double sigma = std::max(1.4826 * median(dev), 1e-12);
+  size_t changed = 0;
+  for (size_t i = 0; i < r.size(); ++i) {
+    const char k = std::abs(r[i] - med) <= 3.5 * sigma ? 1 : 0;
+    if (k != keep[i]) ++changed;
+    keep[i] = k;
+  }
+  return changed;
+}
+
+}  // namespace
+
 bool Calibration::passed() const {
   return std::all_of(quality.begin(), quality.end(), [](const QualityGate& g) { return g.pass; });
 }
@@ -220,19 +242,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
     std::vector<double> r(u.size());
     const Matrix3d Ls = sqrtm_spd(shape);
     for (size_t i = 0; i < u.size(); ++i) r[i] = (Ls * (u[i] - centre)).norm() - 1.0;
-    std::vector<double> kept_r;
-    for (size_t i = 0; i < u.size(); ++i)
-      if (keep[i]) kept_r.push_back(r[i]);
-    const double med = median(kept_r);
-    std::vector<double> dev;
-    for (double x : kept_r) dev.push_back(std::abs(x - med));
-    const double sigma = std::max(1.4826 * median(dev), 1e-12);
-    size_t changed = 0;
-    for (size_t i = 0; i < u.size(); ++i) {
-      const char k2 = std::abs(r[i] - med) <= 3.5 * sigma ? 1 : 0;
-      if (k2 != keep[i]) ++changed;
-      keep[i] = k2;
-    }
+    const size_t changed = trim(r, keep);
     if (changed == 0) break;
   }
   // Geometric refinement (Levenberg-Marquardt) on the kept samples.
@@ -278,48 +288,64 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
     throw CalibrationError("truth: " + std::to_string(m.size()) + " samples but " +
                            std::to_string(R_nb.size()) + " attitudes");
   if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
-  const auto n = static_cast<long>(m.size());
-  MatrixXd X(n, 4);
-  MatrixXd Y(n, 3);
-  for (long i = 0; i < n; ++i) {
-    const Vector3d r = R_nb[static_cast<size_t>(i)].transpose() * h_n;
-    X.row(i) << r.transpose(), 1.0;
-    Y.row(i) = m[static_cast<size_t>(i)].transpose();
+  const size_t n = m.size();
+  std::vector<Vector3d> r(n);
+  for (size_t i = 0; i < n; ++i) r[i] = R_nb[i].transpose() * h_n;
+  std::vector<char> keep(n, 1);
+  Matrix3d A = Matrix3d::Identity();
+  Vector3d b = Vector3d::Zero();
+  double condition = 0;
+  size_t used = n;
+  for (int iter = 0; iter < 4; ++iter) {
+    used = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
+    if (used < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
+    MatrixXd X(static_cast<long>(used), 4);
+    MatrixXd Y(static_cast<long>(used), 3);
+    long row = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (!keep[i]) continue;
+      X.row(row) << r[i].transpose(), 1.0;
+      Y.row(row) = m[i].transpose();
+      ++row;
+    }
+    // m = A r + b: three linear least-squares problems sharing one design matrix.
+    const MatrixXd sol = X.colPivHouseholderQr().solve(Y);  // 4 x 3: rows A^T, last row b^T
+    A = sol.topRows<3>().transpose();
+    b = sol.row(3).transpose();
+    Eigen::JacobiSVD<MatrixXd> svdX(X);
+    condition = svdX.singularValues()(0) / svdX.singularValues()(3);
+    if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || condition > 1e10)
+      throw CalibrationError("truth: the attitudes do not determine the calibration (singular design): "
+                             "the profile needs more distinct orientations");
+    // Trim jump points on the vector residual of the model.
+    std::vector<double> res(n);
+    for (size_t i = 0; i < n; ++i) res[i] = (m[i] - (A * r[i] + b)).norm();
+    if (trim(res, keep) == 0) break;
   }
-  // m = A r + b: three linear least-squares problems sharing one design matrix.
-  const auto qr = X.colPivHouseholderQr();
-  const MatrixXd sol = qr.solve(Y);  // 4 x 3: rows A^T, last row b^T
-  const Matrix3d A = sol.topRows<3>().transpose();
   Calibration c;
   c.method = "truth";
-  c.n_samples = c.n_used = m.size();
-  c.offset = sol.row(3).transpose();
-  Eigen::JacobiSVD<MatrixXd> svdX(X);
-  c.condition = svdX.singularValues()(0) / svdX.singularValues()(3);
-  if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || c.condition > 1e10)
-    throw CalibrationError("truth: the attitudes do not determine the calibration (singular design): "
-                           "the profile needs more distinct orientations");
+  c.n_samples = n;
+  c.n_used = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
+  c.offset = b;
+  c.condition = condition;
   c.matrix = A.inverse();
   c.field_magnitude = h_n.norm();
   // Polar decomposition A = R S: R is the sensor's misalignment on the table, S its soft iron.
   Eigen::JacobiSVD<Matrix3d> svd(A, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
-  const Matrix3d S = svd.matrixV() * svd.singularValues().asDiagonal() * svd.matrixV().transpose();
+  const Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
   c.definite = R.determinant() > 0;
   // Semi-axes of the raw ellipsoid: (m - b) = A r with |r| = |h|.
   c.radii = ordered_radii((A * A.transpose()).inverse() / (h_n.norm() * h_n.norm()));
-  (void)S;
-  const double roll = std::atan2(R(2, 1), R(2, 2)) * kDeg;
-  const double pitch = std::asin(std::clamp(-R(2, 0), -1.0, 1.0)) * kDeg;
-  const double yaw = std::atan2(R(1, 0), R(0, 0)) * kDeg;
-  c.misalignment_deg = Vector3d(roll, pitch, yaw);
-  // Residual against truth, per sample vector: stricter than the radial residual.
+  // R maps table-body vectors to sensor vectors: R = Rmis^T with Rmis = rotation_nb(roll, pitch, yaw).
+  const Matrix3d Rm = R.transpose();
+  c.misalignment_deg = Vector3d(std::atan2(Rm(2, 1), Rm(2, 2)) * kDeg,
+                                std::asin(std::clamp(-Rm(2, 0), -1.0, 1.0)) * kDeg,
+                                std::atan2(Rm(1, 0), Rm(0, 0)) * kDeg);
+  // Residual against truth per sample vector (stricter than the radial residual), kept samples.
   double ss = 0;
-  for (long i = 0; i < n; ++i) {
-    const Vector3d r = X.row(i).head<3>().transpose();
-    ss += (c.apply(m[static_cast<size_t>(i)]) - r).squaredNorm();
-  }
-  c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(n)) / c.field_magnitude;
+  for (size_t i = 0; i < n; ++i)
+    if (keep[i]) ss += (c.apply(m[i]) - r[i]).squaredNorm();
+  c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(c.n_used)) / c.field_magnitude;
   return c;
 }
 

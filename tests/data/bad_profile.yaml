@@ -1,0 +1,5 @@
+name: bad
+steps:
+  - move: {roll_deg: 0}
+  - hold: {duration_s: 1}
+  - move: {pitch: 10}

@@ -1,0 +1,90 @@
+// End to end in simulated mode: the real run engine against simulated devices on their real wires.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "hilbench/bench/run.hpp"
+#include "hilbench/core/csv.hpp"
+#include "hilbench/core/paths.hpp"
+
+using namespace hilbench;
+namespace fs = std::filesystem;
+
+namespace {
+bench::RunOptions short_run(const std::string& name) {
+  bench::RunOptions o;
+  o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
+  o.out_dir = ::testing::TempDir() + "/hilbench_it_" + name + "_" + std::to_string(::getpid());
+  fs::remove_all(o.out_dir);
+  o.sim = true;
+  o.seed = 5;
+  o.quiet = true;
+  o.unit = "SN-42";
+  o.station = "ci";
+  return o;
+}
+nlohmann::json load(const fs::path& p) { return nlohmann::json::parse(std::ifstream(p)); }
+}  // namespace
+
+TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
+  const auto o = short_run("pass");
+  const auto r = bench::run_profile(o);
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const fs::path d(r.run_dir);
+  for (const char* f : {"manifest.json", "mag.csv", "gnss.csv", "truth.csv", "table.csv", "calibration.json",
+                        "results.json", "filtered.csv", "raw/hmr2300r.bin", "raw/hmr2300r.idx.csv", "raw/bn250.bin"})
+    EXPECT_TRUE(fs::exists(d / f)) << f;
+  const auto man = load(d / "manifest.json");
+  EXPECT_EQ(man["outcome"], "PASS");
+  EXPECT_EQ(man["unit"], "SN-42");
+  EXPECT_GT(man["simulated_seconds"].get<double>(), 10.0);
+  EXPECT_EQ(man["counts"]["mag_samples"], man["counts"]["mag_samples_sent"]);  // nothing lost
+  // The simulated seconds ran at least 10x faster than the wall clock.
+  EXPECT_GT(r.simulated_seconds / r.wall_seconds, 10.0);
+  const auto res = load(d / "results.json");
+  EXPECT_EQ(res["verdict"], "PASS");
+  const auto cal = load(d / "calibration.json");
+  EXPECT_EQ(cal["method"], "truth");
+  // fixtures/sim/default.yaml's hard iron and misalignment, recovered through the whole chain.
+  EXPECT_NEAR(cal["offset"][0].get<double>(), 0.12, 0.003);
+  EXPECT_NEAR(cal["offset"][1].get<double>(), -0.08, 0.003);
+  EXPECT_NEAR(cal["misalignment_deg"]["yaw"].get<double>(), 1.2, 0.15);
+  // mag.csv and truth.csv: one truth row per magnetometer sample.
+  const auto mag = core::read_csv((d / "mag.csv").string());
+  const auto truth = core::read_csv((d / "truth.csv").string());
+  EXPECT_EQ(mag.rows.size(), truth.rows.size());
+  EXPECT_EQ(mag.columns[0], "t_s");
+  EXPECT_EQ(mag.columns[1], "x_gauss");
+  // Raw bytes kept: a multiple of the 7-byte binary frame after the configuration replies.
+  const auto raw_bytes = fs::file_size(d / "raw/hmr2300r.bin");
+  EXPECT_EQ((raw_bytes - man["raw"]["hmr2300r"]["stream_start_offset"].get<uint64_t>()) % 7, 0u);
+  EXPECT_GE(raw_bytes / 7, mag.rows.size());
+}
+
+TEST(EndToEnd, InterruptedRunIsAbortedWithTheTableStoppedAndLogsKept) {
+  const auto o = short_run("abort");
+  std::thread stopper([] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(700));
+    bench::request_abort("interrupted (test)");
+  });
+  const auto r = bench::run_profile(o);
+  stopper.join();
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.reason, "interrupted (test)");
+  const auto man = load(fs::path(r.run_dir) / "manifest.json");
+  EXPECT_EQ(man["outcome"], "ABORTED");
+  EXPECT_GT(man["counts"]["mag_samples"].get<int>(), 100);
+  EXPECT_GT(fs::file_size(fs::path(r.run_dir) / "raw/hmr2300r.bin"), 700u);
+  EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+}
+
+TEST(EndToEnd, ExistingRunFolderIsNeverOverwritten) {
+  auto o = short_run("exists");
+  fs::create_directories(o.out_dir);
+  std::ofstream(o.out_dir + "/keep.txt") << "x";
+  EXPECT_THROW(bench::run_profile(o), bench::ProfileError);
+  EXPECT_TRUE(fs::exists(o.out_dir + "/keep.txt"));
+}

@@ -1,0 +1,193 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "hilbench/analysis/attitude.hpp"
+#include "hilbench/analysis/calibration.hpp"
+#include "hilbench/analysis/field.hpp"
+#include "hilbench/analysis/filter.hpp"
+#include "hilbench/analysis/metrics.hpp"
+#include "hilbench/core/paths.hpp"
+
+using namespace hilbench::analysis;
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+
+namespace {
+// Li et al. 2023, section 4.2: published coefficients (divided by 2565.811247). paper-notes.md: they
+// follow right-hand side -1.
+std::array<double, 9> paper_coefficients() {
+  const double d = 2565.811247;
+  return {1 / d, 1.837615 / d, 1.877370 / d, 0, 0, 0, 101.157957 / d, 47.310269 / d, -93.622268 / d};
+}
+}  // namespace
+
+TEST(PaperCalibration, DerivesPublishedCentreAndRadiiFromPublishedCoefficients) {
+  const auto g = geometry_from_coefficients(paper_coefficients(), -1.0);
+  EXPECT_NEAR(g.centre.x(), -50.5790, 5e-5);
+  EXPECT_NEAR(g.centre.y(), -12.8727, 5e-5);
+  EXPECT_NEAR(g.centre.z(), 24.9344, 5e-5);
+  EXPECT_NEAR(g.radii.x(), 38.2640, 5e-5);
+  EXPECT_NEAR(g.radii.y(), 28.2269, 5e-5);
+  EXPECT_NEAR(g.radii.z(), 27.9265, 5e-5);
+}
+
+TEST(PaperCalibration, FitRecoversEllipsoidWhoseInteriorExcludesTheOrigin) {
+  const Vector3d c(-50.5790, -12.8727, 24.9344), r(38.2640, 28.2269, 27.9265);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<Vector3d> m;
+  for (int i = 0; i < 4250; ++i) {
+    Vector3d u(n(rng), n(rng), n(rng));
+    u.normalize();
+    m.push_back(c + r.cwiseProduct(u));
+  }
+  const Calibration cal = fit_paper(m);
+  EXPECT_NEAR((cal.offset - c).norm(), 0, 1e-6);
+  EXPECT_NEAR((cal.radii - r).norm(), 0, 1e-6);
+  // Eq 14/15: scaled onto the Y radius.
+  EXPECT_NEAR(cal.field_magnitude, r.y(), 1e-6);
+  EXPECT_NEAR(cal.matrix(0, 0), r.y() / r.x(), 1e-6);
+  EXPECT_LT(cal.residual_rms_pct, 1e-6);
+}
+
+TEST(EllipsoidCalibration, RobustToFullSoftIronLargeHardIronNoiseAndJumps) {
+  // Issue 6's target case: cross-axis soft iron, hard iron larger than the field, 0.5 % noise,
+  // 1 % of samples thrown off by 25 % of the field.
+  const double B = 0.5;
+  Matrix3d S;
+  S << 1.10, 0.06, -0.04, 0.06, 0.92, 0.05, -0.04, 0.05, 1.03;
+  const Vector3d hard(0.7, -0.4, 0.3);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0, 1);
+  std::uniform_real_distribution<double> u01(0, 1);
+  std::vector<Vector3d> m;
+  for (int i = 0; i < 5000; ++i) {
+    Vector3d u(n(rng), n(rng), n(rng));
+    u.normalize();
+    Vector3d v = S * (B * u) + hard + 0.005 * B * Vector3d(n(rng), n(rng), n(rng));
+    if (u01(rng) < 0.01) v += 0.25 * B * Vector3d(n(rng), n(rng), n(rng)).normalized();
+    m.push_back(v);
+  }
+  const Calibration cal = fit_ellipsoid(m, B);
+  EXPECT_LT((cal.offset - hard).norm(), 0.005 * B);
+  EXPECT_LT(cal.n_used, m.size());  // the jumps were trimmed
+  // Calibrated |B| spread (trimmed samples) under 0.3 % would need lower noise; at 0.5 % noise per
+  // axis the floor is about 0.5 %: check it reaches the floor.
+  EXPECT_LT(cal.residual_rms_pct, 0.6);
+}
+
+TEST(EllipsoidCalibration, RefusesSamplesInAPlane) {
+  std::vector<Vector3d> m;
+  for (int i = 0; i < 100; ++i) m.emplace_back(std::cos(i * 0.1), std::sin(i * 0.1), 0.0);
+  EXPECT_THROW(fit_ellipsoid(m), CalibrationError);
+  EXPECT_THROW(fit_paper(m), CalibrationError);
+}
+
+TEST(TruthCalibration, RecoversSoftIronHardIronAndMisalignment) {
+  const Vector3d h_n(0.28, -0.07, 0.47);
+  const Matrix3d mis = rotation_nb(0.8, -0.5, 1.2);
+  Matrix3d S;
+  S << 1.05, 0.03, -0.02, 0.03, 0.97, 0.01, -0.02, 0.01, 1.02;
+  const Vector3d b(0.12, -0.08, 0.05);
+  std::vector<Vector3d> m;
+  std::vector<Matrix3d> R;
+  for (int i = 0; i < 300; ++i) {
+    const Matrix3d Ri = rotation_nb(i * 37.0, std::fmod(i * 23.0, 160.0) - 80, i * 71.0);
+    R.push_back(Ri);
+    m.push_back(S * (mis.transpose() * (Ri.transpose() * h_n)) + b);
+  }
+  const Calibration cal = fit_truth(m, R, h_n);
+  EXPECT_LT((cal.offset - b).norm(), 1e-9);
+  ASSERT_TRUE(cal.misalignment_deg.has_value());
+  EXPECT_NEAR(cal.misalignment_deg->x(), 0.8, 0.05);
+  EXPECT_NEAR(cal.misalignment_deg->y(), -0.5, 0.05);
+  EXPECT_NEAR(cal.misalignment_deg->z(), 1.2, 0.05);
+  for (size_t i = 0; i < m.size(); ++i) EXPECT_LT((cal.apply(m[i]) - R[i].transpose() * h_n).norm(), 1e-9);
+}
+
+TEST(ReferenceField, MatchesNoaaWmm2025TestValues) {
+  // fixtures/wmm/WMM2025_test_values.csv: NOAA's published WMM2025 test values (see its header).
+  std::ifstream in(hilbench::core::fixtures_dir() + "/wmm/WMM2025_test_values.csv");
+  ASSERT_TRUE(in.good());
+  const ReferenceField wmm(hilbench::core::magnetic_dir());
+  std::string line;
+  int rows = 0;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#' || line[0] == 'y') continue;
+    std::stringstream ss(line);
+    double year, h_km, lat, lon, x, y, z, decl;
+    char c;
+    ss >> year >> c >> h_km >> c >> lat >> c >> lon >> c >> x >> c >> y >> c >> z >> c >> decl;
+    const auto f = wmm.at(lat, lon, h_km * 1000, year);
+    // NOAA prints 0.1 nT; the model agrees to well under 1 nT.
+    EXPECT_NEAR(f.north_nT, x, 0.5) << line;
+    EXPECT_NEAR(f.east_nT, y, 0.5) << line;
+    EXPECT_NEAR(f.down_nT, z, 0.5) << line;
+    EXPECT_NEAR(f.declination_deg(), decl, 0.01) << line;
+    ++rows;
+  }
+  EXPECT_EQ(rows, 12);
+}
+
+TEST(Attitude, Eq3RecoversRollFromBodyField) {
+  const Vector3d h_n(0.28, -0.07, 0.47);
+  for (double roll : {-170.0, -60.0, 0.0, 33.0, 179.0})
+    for (double pitch : {-40.0, 0.0, 25.0})
+      for (double yaw : {-120.0, 10.0, 95.0}) {
+        const Vector3d h_b = rotation_nb(roll, pitch, yaw).transpose() * h_n;
+        EXPECT_NEAR(wrap_deg(roll_from_field(h_b, h_n, pitch, yaw) - roll), 0, 1e-9);
+      }
+}
+
+TEST(Filter, SingerSeriesAndClosedFormAgreeAtTheSwitchPoint) {
+  // alpha*T = 0.5 is where the exact closed forms take over from the series/quadrature.
+  const auto lo = singer_discrete(1.0, 0.5 - 1e-9), hi = singer_discrete(1.0, 0.5 + 1e-9);
+  EXPECT_LT((lo.F - hi.F).norm(), 1e-8);
+  EXPECT_LT((lo.Q - hi.Q).norm() / hi.Q.norm(), 1e-7);
+  EXPECT_LT((lo.U - hi.U).norm(), 1e-8);
+}
+
+TEST(Filter, SmallAlphaTTendsToWhiteJerk) {
+  const double T = 0.01;
+  const auto d = singer_discrete(1e-6, T);
+  EXPECT_NEAR(d.Q(0, 0), std::pow(T, 5) / 20, 1e-6 * std::pow(T, 5));
+  EXPECT_NEAR(d.Q(2, 2), T, 1e-6 * T);
+  EXPECT_NEAR(d.F(0, 2), T * T / 2, 1e-9);
+}
+
+TEST(Filter, CurrentModelCutsNoiseRejectsSpikesAndNeverDiverges) {
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n(0, 1);
+  std::uniform_real_distribution<double> u01(0, 1);
+  std::vector<double> t, z, truth;
+  for (int i = 0; i < 3000; ++i) {
+    const double ti = i * 0.01;
+    const double x = std::sin(2 * M_PI * 0.3 * ti) + 0.5 * std::sin(2 * M_PI * 0.7 * ti);
+    double zi = x + 0.03 * n(rng);
+    if (u01(rng) < 0.01) zi += (u01(rng) < 0.5 ? -1 : 1) * 0.5;
+    t.push_back(ti), z.push_back(zi), truth.push_back(x);
+  }
+  const auto f = run_filter(t, z, FilterParams{});
+  const auto raw = error_stats(z, truth), fil = error_stats(f.x, truth);
+  EXPECT_GT(f.n_rejected, 15u);
+  EXPECT_LT(fil.mae, raw.mae / 2);
+  for (double v : f.x) ASSERT_TRUE(std::isfinite(v));
+  const auto s = run_smoother(t, z, FilterParams{});
+  EXPECT_LT(error_stats(s.x, truth).mae, fil.mae);
+}
+
+TEST(Filter, RefusesTimestampsThatDoNotIncrease) {
+  std::vector<double> t(20), z(20, 1.0);
+  for (int i = 0; i < 20; ++i) t[i] = i * 0.01;
+  t[7] = t[6];
+  try {
+    run_filter(t, z, FilterParams{});
+    FAIL() << "expected an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("row 8"), std::string::npos) << e.what();
+  }
+}

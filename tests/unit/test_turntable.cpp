@@ -1,0 +1,124 @@
+#include <gtest/gtest.h>
+#include <modbus/modbus.h>
+
+#include <cerrno>
+#include <thread>
+
+#include "hilbench/turntable/client.hpp"
+#include "hilbench/turntable/registers.hpp"
+#include "hilbench/turntable/sim.hpp"
+
+using namespace hilbench;
+using namespace hilbench::turntable;
+using regs::Command;
+
+namespace {
+AxisCommand move(double target, double rate, double accel) {
+  AxisCommand c;
+  c.command = Command::kMove;
+  c.target_deg = target, c.rate_dps = rate, c.accel_dps2 = accel;
+  return c;
+}
+}  // namespace
+
+TEST(AxisLimitsCheck, RefusalNamesAxisValueAndLimit) {
+  const auto lim = default_table_limits();
+  const auto v = check_command(lim[1], 1, move(95, 50, 100));
+  ASSERT_TRUE(v.has_value());
+  EXPECT_EQ(v->code, regs::FaultCode::kPositionLimit);
+  EXPECT_NE(v->message.find("pitch"), std::string::npos);
+  EXPECT_NE(v->message.find("95.000"), std::string::npos);
+  EXPECT_NE(v->message.find("90.000"), std::string::npos);
+  EXPECT_TRUE(check_command(lim[0], 0, move(1000, 50, 100)) == std::nullopt);  // roll is continuous
+  EXPECT_TRUE(check_command(lim[2], 2, move(0, 250, 100)).has_value());        // rate
+}
+
+TEST(AxisDynamics, TrapezoidalMoveObeysRateAndAccelerationLimits) {
+  AxisDynamics ax(default_table_limits()[1]);
+  ASSERT_FALSE(ax.apply(move(60, 50, 100), 0, 1).has_value());
+  double last_rate = 0, t = 0, max_rate = 0;
+  for (; t < 5; t += 0.001) {
+    ax.advance(t);
+    max_rate = std::max(max_rate, std::abs(ax.rate_dps()));
+    EXPECT_LE(std::abs(ax.rate_dps() - last_rate), 100 * 0.001 * 2.6);
+    last_rate = ax.rate_dps();
+  }
+  EXPECT_LE(max_rate, 50 + 1e-9);
+  EXPECT_DOUBLE_EQ(ax.position_deg(), 60);
+  EXPECT_EQ(ax.mode(), regs::AxisMode::kIdle);
+}
+
+class ModbusTable : public ::testing::Test {
+ protected:
+  core::SimClock clock{20.0};
+  SimulatedTable table{default_table_limits(), clock};
+  ModbusTableServer server{table};
+  void SetUp() override { server.start(); }
+};
+
+TEST_F(ModbusTable, ClientMovesTheTableAndReadsItBack) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  EXPECT_DOUBLE_EQ(c->limits()[1].max_deg, 90);
+  c->command(1, move(30, 100, 200));
+  c->command(2, move(-45, 100, 200));
+  TableState s;
+  for (int i = 0; i < 400; ++i) {
+    s = c->poll();
+    if (s.axes[1].in_position() && s.axes[2].in_position() && s.axes[2].position_deg == -45) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  EXPECT_DOUBLE_EQ(s.axes[1].position_deg, 30);
+  EXPECT_DOUBLE_EQ(s.axes[2].position_deg, -45);
+  EXPECT_THROW(c->command(1, move(120, 50, 100)), LimitError);  // refused before sending
+}
+
+TEST_F(ModbusTable, ServerRefusesACommandBeyondLimitsFromAnyClient) {
+  // A bare libmodbus client, writing the register map by hand (REGISTERS.md), bypassing our checks.
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", server.port());
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  uint16_t remote = 1;
+  ASSERT_EQ(modbus_write_registers(ctx, regs::kHoldRemote, 1, &remote), 1);
+  uint16_t h[regs::kCmdCount] = {};
+  regs::put_i32(h + regs::kCmdTarget, 120000);  // pitch to 120 deg: beyond +/-90
+  regs::put_i32(h + regs::kCmdRate, 50000);
+  regs::put_i32(h + regs::kCmdAccel, 100000);
+  h[regs::kCmdCommand] = static_cast<uint16_t>(Command::kMove);
+  const uint16_t base = regs::kHoldAxisBase + 1 * regs::kHoldAxisStride;
+  EXPECT_EQ(modbus_write_registers(ctx, base, regs::kCmdCount, h), -1);
+  EXPECT_EQ(errno, EMBXILVAL);  // exception 03, illegal data value
+  regs::put_i32(h + regs::kCmdTarget, 20000);
+  EXPECT_EQ(modbus_write_registers(ctx, base, regs::kCmdCount, h), regs::kCmdCount);
+  modbus_close(ctx);
+  modbus_free(ctx);
+}
+
+TEST_F(ModbusTable, WatchdogStopsTheTableWhenTheHeartbeatStops) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0.5);
+  c->command(0, move(170, 20, 100));  // long move, no heartbeat
+  TableState s;
+  for (int i = 0; i < 300; ++i) {
+    s = c->poll();
+    if (s.axes[0].faulted()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_TRUE(s.axes[0].faulted());
+  EXPECT_EQ(s.axes[0].fault, regs::FaultCode::kWatchdog);
+  EXPECT_TRUE(s.global_status & regs::kGsWatchdogTripped);
+  EXPECT_THROW(c->command(0, move(0, 20, 100)), TurntableError);  // refused while faulted
+}
+
+TEST_F(ModbusTable, SilentControllerIsAClearTimeout) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  server.faults().silent = true;
+  try {
+    c->poll();
+    FAIL() << "expected TurntableError";
+  } catch (const TurntableError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("0x0000"), std::string::npos) << m;
+    EXPECT_NE(m.find("3 tries"), std::string::npos) << m;
+  }
+}
