@@ -11,7 +11,8 @@ constexpr double kRad = 0.017453292519943295;
 Eigen::Matrix3d rotation_nb(double roll_deg, double pitch_deg, double yaw_deg) {
   using Eigen::AngleAxisd;
   using Eigen::Vector3d;
-  return (AngleAxisd(yaw_deg * kRad, Vector3d::UnitZ()) * AngleAxisd(pitch_deg * kRad, Vector3d::UnitY()) *
+  return (AngleAxisd(yaw_deg * kRad, Vector3d::UnitZ()) *
+          AngleAxisd(pitch_deg * kRad, Vector3d::UnitY()) *
           AngleAxisd(roll_deg * kRad, Vector3d::UnitX()))
       .toRotationMatrix();
 }

@@ -23,7 +23,8 @@ void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char*
                            " samples, at least " + std::to_string(min_samples) + " are needed");
   for (size_t i = 0; i < m.size(); ++i)
     if (!m[i].allFinite())
-      throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) + " is not finite");
+      throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) +
+                             " is not finite");
   // All samples in a plane (or on a line) leave the quadric undetermined.
   Vector3d mean = Vector3d::Zero();
   for (const auto& v : m) mean += v;
@@ -33,9 +34,10 @@ void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char*
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(cov);
   const Vector3d ev = es.eigenvalues();
   if (!(ev(0) > 1e-6 * ev(2)))
-    throw CalibrationError(std::string(method) +
-                           ": the samples lie in a plane (or on a line): rotate the sensor through more "
-                           "orientations");
+    throw CalibrationError(
+        std::string(method) +
+        ": the samples lie in a plane (or on a line): rotate the sensor through more "
+        "orientations");
 }
 
 // Order semi-axes so the i-th belongs to the principal axis nearest sensor axis i.
@@ -62,7 +64,8 @@ Vector3d ordered_radii(const Matrix3d& shape) {
 
 Matrix3d sqrtm_spd(const Matrix3d& a) {
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(a);
-  return es.eigenvectors() * es.eigenvalues().cwiseSqrt().asDiagonal() * es.eigenvectors().transpose();
+  return es.eigenvectors() * es.eigenvalues().cwiseSqrt().asDiagonal() *
+         es.eigenvectors().transpose();
 }
 
 bool positive_definite(const Matrix3d& a) {
@@ -115,7 +118,8 @@ struct RadialFunctor {
   int operator()(const VectorXd& p, VectorXd& f) const {
     const Vector3d c = p.head<3>();
     const Matrix3d Lt = lower(p).transpose();
-    for (size_t i = 0; i < u->size(); ++i) f(static_cast<long>(i)) = (Lt * ((*u)[i] - c)).norm() - 1.0;
+    for (size_t i = 0; i < u->size(); ++i)
+      f(static_cast<long>(i)) = (Lt * ((*u)[i] - c)).norm() - 1.0;
     return 0;
   }
 };
@@ -124,7 +128,8 @@ struct RadialFunctor {
 
 namespace {
 
-// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the median.
+// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the
+// median.
 size_t trim(const std::vector<double>& r, std::vector<char>& keep) {
   std::vector<double> kept;
   for (size_t i = 0; i < r.size(); ++i)
@@ -191,7 +196,8 @@ Calibration fit_paper(const std::vector<Vector3d>& m) {
   }
   c.offset = g.centre;
   c.radii = g.radii;
-  // Eq 14/15: scale onto the Y axis's radius; with cross terms the per-axis factors become r_y * A^1/2.
+  // Eq 14/15: scale onto the Y axis's radius; with cross terms the per-axis factors become r_y *
+  // A^1/2.
   c.field_magnitude = g.radii.y();
   c.matrix = c.field_magnitude * sqrtm_spd(g.shape);
   c.residual_rms_pct = radial_rms_pct(c, m);
@@ -249,7 +255,8 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
   std::vector<Vector3d> ku;
   for (size_t i = 0; i < u.size(); ++i)
     if (keep[i]) ku.push_back(u[i]);
-  if (ku.size() < 10) throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
+  if (ku.size() < 10)
+    throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
   {
     Eigen::LLT<Matrix3d> llt(shape);
     const Matrix3d L = llt.matrixL();
@@ -315,8 +322,9 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
     Eigen::JacobiSVD<MatrixXd> svdX(X);
     condition = svdX.singularValues()(0) / svdX.singularValues()(3);
     if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || condition > 1e10)
-      throw CalibrationError("truth: the attitudes do not determine the calibration (singular design): "
-                             "the profile needs more distinct orientations");
+      throw CalibrationError(
+          "truth: the attitudes do not determine the calibration (singular design): "
+          "the profile needs more distinct orientations");
     // Trim jump points on the vector residual of the model.
     std::vector<double> res(n);
     for (size_t i = 0; i < n; ++i) res[i] = (m[i] - (A * r[i] + b)).norm();
@@ -336,7 +344,8 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   c.definite = R.determinant() > 0;
   // Semi-axes of the raw ellipsoid: (m - b) = A r with |r| = |h|.
   c.radii = ordered_radii((A * A.transpose()).inverse() / (h_n.norm() * h_n.norm()));
-  // R maps table-body vectors to sensor vectors: R = Rmis^T with Rmis = rotation_nb(roll, pitch, yaw).
+  // R maps table-body vectors to sensor vectors: R = Rmis^T with Rmis = rotation_nb(roll, pitch,
+  // yaw).
   const Matrix3d Rm = R.transpose();
   c.misalignment_deg = Vector3d(std::atan2(Rm(2, 1), Rm(2, 2)) * kDeg,
                                 std::asin(std::clamp(-Rm(2, 0), -1.0, 1.0)) * kDeg,
@@ -378,8 +387,8 @@ void evaluate_quality(Calibration& c, const std::vector<Vector3d>& m, const Qual
   gate("residual_rms", c.residual_rms_pct, lim.max_residual_pct, "<=", "% of field");
   if (lim.expected_field > 0) {
     const double fitted = c.method == "truth" ? c.field_magnitude : std::cbrt(c.radii.prod());
-    gate("radius_vs_expected", 100.0 * std::abs(fitted / lim.expected_field - 1.0), lim.max_radius_error_pct,
-         "<=", "%");
+    gate("radius_vs_expected", 100.0 * std::abs(fitted / lim.expected_field - 1.0),
+         lim.max_radius_error_pct, "<=", "%");
   }
   gate("condition", c.condition, lim.max_condition, "<=", "");
   gate("offset_in_range", c.offset.cwiseAbs().maxCoeff(), lim.max_offset, "<=", "data unit");
@@ -393,7 +402,8 @@ nlohmann::json to_json(const Calibration& c) {
   j["n_used"] = c.n_used;
   j["offset"] = {c.offset.x(), c.offset.y(), c.offset.z()};
   j["matrix"] = nlohmann::json::array();
-  for (int i = 0; i < 3; ++i) j["matrix"].push_back({c.matrix(i, 0), c.matrix(i, 1), c.matrix(i, 2)});
+  for (int i = 0; i < 3; ++i)
+    j["matrix"].push_back({c.matrix(i, 0), c.matrix(i, 1), c.matrix(i, 2)});
   j["radii"] = {c.radii.x(), c.radii.y(), c.radii.z()};
   j["field_magnitude"] = c.field_magnitude;
   j["residual_rms_pct"] = c.residual_rms_pct;
@@ -405,7 +415,11 @@ nlohmann::json to_json(const Calibration& c) {
                              {"yaw", c.misalignment_deg->z()}};
   nlohmann::json q = nlohmann::json::object();
   for (const auto& g : c.quality)
-    q[g.name] = {{"value", g.value}, {"limit", g.limit}, {"rule", g.rule}, {"unit", g.unit}, {"pass", g.pass}};
+    q[g.name] = {{"value", g.value},
+                 {"limit", g.limit},
+                 {"rule", g.rule},
+                 {"unit", g.unit},
+                 {"pass", g.pass}};
   j["quality"] = q;
   j["pass"] = c.passed();
   return j;

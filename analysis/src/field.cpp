@@ -12,10 +12,18 @@ namespace {
 constexpr double kDeg = 57.29577951308232;
 }
 
-double FieldNed::total_nT() const { return std::sqrt(north_nT * north_nT + east_nT * east_nT + down_nT * down_nT); }
-double FieldNed::horizontal_nT() const { return std::hypot(north_nT, east_nT); }
-double FieldNed::declination_deg() const { return std::atan2(east_nT, north_nT) * kDeg; }
-double FieldNed::inclination_deg() const { return std::atan2(down_nT, horizontal_nT()) * kDeg; }
+double FieldNed::total_nT() const {
+  return std::sqrt(north_nT * north_nT + east_nT * east_nT + down_nT * down_nT);
+}
+double FieldNed::horizontal_nT() const {
+  return std::hypot(north_nT, east_nT);
+}
+double FieldNed::declination_deg() const {
+  return std::atan2(east_nT, north_nT) * kDeg;
+}
+double FieldNed::inclination_deg() const {
+  return std::atan2(down_nT, horizontal_nT()) * kDeg;
+}
 
 ReferenceField::ReferenceField(const std::string& dir, const std::string& name) {
   try {
@@ -33,9 +41,15 @@ FieldNed ReferenceField::at(double lat_deg, double lon_deg, double alt_hae_m, do
   return FieldNed{by, bx, -bz};
 }
 
-std::string ReferenceField::model_name() const { return model_->MagneticModelName(); }
-double ReferenceField::min_year() const { return model_->MinTime(); }
-double ReferenceField::max_year() const { return model_->MaxTime(); }
+std::string ReferenceField::model_name() const {
+  return model_->MagneticModelName();
+}
+double ReferenceField::min_year() const {
+  return model_->MinTime();
+}
+double ReferenceField::max_year() const {
+  return model_->MaxTime();
+}
 
 double fractional_year(const std::string& date) {
   try {

@@ -20,10 +20,14 @@ Model parse_model(const std::string& name) {
 
 const char* model_name(Model m) {
   switch (m) {
-    case Model::kCurrent: return "current";
-    case Model::kSinger: return "singer";
-    case Model::kCa: return "ca";
-    case Model::kCv: return "cv";
+    case Model::kCurrent:
+      return "current";
+    case Model::kSinger:
+      return "singer";
+    case Model::kCa:
+      return "ca";
+    case Model::kCv:
+      return "cv";
   }
   return "?";
 }
@@ -52,8 +56,10 @@ void phi_functions(double x, double& g1, double& g2, double& g3) {
 }
 
 // Gauss-Legendre, 8 points on [-1, 1].
-constexpr double kGlX[4] = {0.1834346424956498, 0.5255324099163290, 0.7966664774136267, 0.9602898564975363};
-constexpr double kGlW[4] = {0.3626837833783620, 0.3137066458778873, 0.2223810344533745, 0.1012285362903763};
+constexpr double kGlX[4] = {0.1834346424956498, 0.5255324099163290, 0.7966664774136267,
+                            0.9602898564975363};
+constexpr double kGlW[4] = {0.3626837833783620, 0.3137066458778873, 0.2223810344533745,
+                            0.1012285362903763};
 
 Matrix3d white_jerk_q(double T) {
   const double T2 = T * T, T3 = T2 * T, T4 = T3 * T, T5 = T4 * T;
@@ -99,8 +105,8 @@ struct StepRecord {
 };
 
 // The forward pass; `records` (optional) keeps what the smoother needs.
-FilterResult forward(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& p,
-                     std::vector<StepRecord>* records) {
+FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
+                     const FilterParams& p, std::vector<StepRecord>* records) {
   const size_t n = t.size();
   FilterResult res;
   res.used = p;
@@ -157,8 +163,9 @@ FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
         Matrix3d Q;
         switch (p.model) {
           case Model::kCurrent: {
-            // Current mean acceleration = last estimate; adaptive variance from its distance to a_max,
-            // floored at 20 % of a_max so the filter never becomes certain of its acceleration.
+            // Current mean acceleration = last estimate; adaptive variance from its distance to
+            // a_max, floored at 20 % of a_max so the filter never becomes certain of its
+            // acceleration.
             const double abar = x(2);
             const double room = std::max(p.a_max - std::abs(abar), 0.2 * p.a_max);
             const double sig_a2 = kFourMinusPiOverPi * room * room;
@@ -226,13 +233,17 @@ FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
 
 void check_series(const std::vector<double>& t, const std::vector<double>& z) {
   if (t.size() != z.size()) throw std::invalid_argument("time and value columns differ in length");
-  if (t.size() < 10) throw std::invalid_argument("at least 10 samples are needed, got " + std::to_string(t.size()));
+  if (t.size() < 10)
+    throw std::invalid_argument("at least 10 samples are needed, got " + std::to_string(t.size()));
   for (size_t i = 0; i < t.size(); ++i) {
-    if (!std::isfinite(t[i])) throw std::invalid_argument("row " + std::to_string(i + 1) + ": time is not finite");
+    if (!std::isfinite(t[i]))
+      throw std::invalid_argument("row " + std::to_string(i + 1) + ": time is not finite");
     if (i && !(t[i] > t[i - 1])) {
       char b[160];
-      std::snprintf(b, sizeof b, "row %zu: time %.9g s is not after the previous row's %.9g s "
-                    "(timestamps must increase strictly)", i + 1, t[i], t[i - 1]);
+      std::snprintf(b, sizeof b,
+                    "row %zu: time %.9g s is not after the previous row's %.9g s "
+                    "(timestamps must increase strictly)",
+                    i + 1, t[i], t[i - 1]);
       throw std::invalid_argument(b);
     }
   }
@@ -274,8 +285,8 @@ SingerDiscrete singer_discrete(double alpha, double T) {
   return d;
 }
 
-FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z, FilterParams p,
-                             std::vector<std::string>* notes) {
+FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z,
+                             FilterParams p, std::vector<std::string>* notes) {
   check_series(t, z);
   char b[200];
   if (p.alpha_hz <= 0) {
@@ -286,7 +297,8 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
   for (size_t i = 1; i < t.size(); ++i) dts.push_back(t[i] - t[i - 1]);
   const double dt = median_of(dts);
   if (p.sigma <= 0) {
-    // Third differences cancel a smooth signal; white noise gives var = 20 sigma^2. MAD ignores spikes.
+    // Third differences cancel a smooth signal; white noise gives var = 20 sigma^2. MAD ignores
+    // spikes.
     std::vector<double> d3;
     for (size_t i = 3; i < z.size(); ++i) {
       const double d = z[i] - 3 * z[i - 1] + 3 * z[i - 2] - z[i - 3];
@@ -299,7 +311,8 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
     if (notes) notes->push_back(b);
   }
   if (p.a_max <= 0) {
-    // Second derivative of the signal averaged over ~0.1 s windows; a_max = 1.5 x its 99th percentile.
+    // Second derivative of the signal averaged over ~0.1 s windows; a_max = 1.5 x its 99th
+    // percentile.
     const auto w = static_cast<size_t>(std::max(3.0, std::round(0.1 / std::max(dt, 1e-9))));
     std::vector<double> s(z.size(), std::nan(""));
     double acc = 0;
@@ -319,14 +332,17 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
       if (std::isfinite(s[i - w]) && std::isfinite(s[i + w]) && std::isfinite(s[i]))
         a.push_back(std::abs(s[i + w] - 2 * s[i] + s[i - w]) / (L * L));
     p.a_max = std::max(1.5 * percentile(a, 0.99), 10 * p.sigma);
-    std::snprintf(b, sizeof b, "a_max = %.6g per s^2 (estimated: 1.5 x 99th percentile of the smoothed "
-                  "second derivative)", p.a_max);
+    std::snprintf(b, sizeof b,
+                  "a_max = %.6g per s^2 (estimated: 1.5 x 99th percentile of the smoothed "
+                  "second derivative)",
+                  p.a_max);
     if (notes) notes->push_back(b);
   }
   return p;
 }
 
-FilterResult run_filter(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& params) {
+FilterResult run_filter(const std::vector<double>& t, const std::vector<double>& z,
+                        const FilterParams& params) {
   std::vector<std::string> notes;
   const FilterParams p = estimate_params(t, z, params, &notes);
   FilterResult r = forward(t, z, p, nullptr);
@@ -334,7 +350,8 @@ FilterResult run_filter(const std::vector<double>& t, const std::vector<double>&
   return r;
 }
 
-FilterResult run_smoother(const std::vector<double>& t, const std::vector<double>& z, const FilterParams& params) {
+FilterResult run_smoother(const std::vector<double>& t, const std::vector<double>& z,
+                          const FilterParams& params) {
   std::vector<std::string> notes;
   const FilterParams p = estimate_params(t, z, params, &notes);
   std::vector<StepRecord> rec;

@@ -1,8 +1,8 @@
 // Converts NOAA's WMM .COF coefficient file into GeographicLib's magnetic model format: a `.wmm`
 // metadata file and a `.wmm.cof` binary (8-byte ID, then per model: int32 N, M and the C and S
-// coefficients as little-endian doubles in column-major order, m outer and n inner). Two models: the
-// main field at the epoch and its secular variation (nT/year), as GeographicLib's linear models.
-// Run at build time: wmm_cof_convert IN.COF OUT_DIR NAME
+// coefficients as little-endian doubles in column-major order, m outer and n inner). Two models:
+// the main field at the epoch and its secular variation (nT/year), as GeographicLib's linear
+// models. Run at build time: wmm_cof_convert IN.COF OUT_DIR NAME
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -41,7 +41,8 @@ int main(int argc, char** argv) {
     if (line.find("9999") != std::string::npos) break;
     int n, m;
     double a, b, c, d;
-    if (!(std::istringstream(line) >> n >> m >> a >> b >> c >> d) || n < 1 || n > N || m < 0 || m > n) {
+    if (!(std::istringstream(line) >> n >> m >> a >> b >> c >> d) || n < 1 || n > N || m < 0 ||
+        m > n) {
       std::cerr << argv[1] << ":" << line_no << ": expected 'n m g h g_dot h_dot'\n";
       return 1;
     }
@@ -53,9 +54,10 @@ int main(int argc, char** argv) {
     return 1;
   }
   // MM/DD/YYYY -> YYYY-MM-DD
-  const std::string date = release.size() == 10
-                               ? release.substr(6, 4) + "-" + release.substr(0, 2) + "-" + release.substr(3, 2)
-                               : release;
+  const std::string date =
+      release.size() == 10
+          ? release.substr(6, 4) + "-" + release.substr(0, 2) + "-" + release.substr(3, 2)
+          : release;
   const std::string id = "WMM" + std::to_string(static_cast<int>(epoch)) + "A";
   std::ofstream meta(dir + "/" + name + ".wmm");
   meta << "WMMF-1\n"
@@ -82,7 +84,8 @@ int main(int argc, char** argv) {
   auto put_model = [&](const std::vector<double>& c, const std::vector<double>& s) {
     const int32_t nm[2] = {N, N};
     cof.write(reinterpret_cast<const char*>(nm), sizeof nm);
-    cof.write(reinterpret_cast<const char*>(c.data()), static_cast<std::streamsize>(c.size() * sizeof(double)));
+    cof.write(reinterpret_cast<const char*>(c.data()),
+              static_cast<std::streamsize>(c.size() * sizeof(double)));
     // S has no m = 0 column: it starts at index(1, 1) = N + 1.
     cof.write(reinterpret_cast<const char*>(s.data() + N + 1),
               static_cast<std::streamsize>((s.size() - (N + 1)) * sizeof(double)));

@@ -38,7 +38,8 @@ GnssSite site_from_gnss(const fs::path& p) {
     std::stringstream ss(line);
     std::string c;
     while (std::getline(ss, c, ',')) f.push_back(c);
-    if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty()) continue;
+    if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty())
+      continue;
     if (s.fixes++ == 0) {
       s.lat = std::stod(f[2]);
       s.lon = std::stod(f[3]);
@@ -46,8 +47,11 @@ GnssSite site_from_gnss(const fs::path& p) {
       s.date = f[1].substr(0, 10);
     }
   }
-  if (!s.fixes) throw std::runtime_error(p.string() + ": no valid GNSS fix: the reference field needs the site");
-  if (s.date.size() != 10 || s.date[4] != '-') throw std::runtime_error(p.string() + ": the fixes carry no date (no RMC)");
+  if (!s.fixes)
+    throw std::runtime_error(p.string() +
+                             ": no valid GNSS fix: the reference field needs the site");
+  if (s.date.size() != 10 || s.date[4] != '-')
+    throw std::runtime_error(p.string() + ": the fixes carry no date (no RMC)");
   return s;
 }
 
@@ -55,7 +59,8 @@ nlohmann::json stats_json(const analysis::ErrorStats& e) {
   return {{"mae_pct", e.mae_pct}, {"mae", e.mae}, {"rms", e.rms}, {"max", e.max_abs}, {"n", e.n}};
 }
 
-std::vector<double> interp(const std::vector<double>& tx, const std::vector<double>& vx, const std::vector<double>& t) {
+std::vector<double> interp(const std::vector<double>& tx, const std::vector<double>& vx,
+                           const std::vector<double>& t) {
   std::vector<double> out(t.size(), std::nan(""));
   size_t j = 0;
   for (size_t i = 0; i < t.size(); ++i) {
@@ -70,12 +75,15 @@ std::vector<double> interp(const std::vector<double>& tx, const std::vector<doub
 
 }  // namespace
 
-nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile, const nlohmann::json& manifest) {
+nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
+                               const nlohmann::json& manifest) {
   const fs::path dir(run_dir);
   const core::Table mag = core::read_csv((dir / "mag.csv").string());
   const core::Table tab = core::read_csv((dir / "table.csv").string());
-  if (mag.rows.size() < 100) throw std::runtime_error("mag.csv: only " + std::to_string(mag.rows.size()) + " samples");
-  if (tab.rows.size() < 10) throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
+  if (mag.rows.size() < 100)
+    throw std::runtime_error("mag.csv: only " + std::to_string(mag.rows.size()) + " samples");
+  if (tab.rows.size() < 10)
+    throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
   const GnssSite site = site_from_gnss(dir / "gnss.csv");
   const analysis::ReferenceField wmm(core::magnetic_dir());
   const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
@@ -84,7 +92,8 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
   const auto t = mag.values("t_s");
   const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
   const auto tt = tab.values("t_s");
-  std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"), tab.values("yaw_deg")};
+  std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"),
+                                                tab.values("yaw_deg")};
 
   // Truth at the samples, shifted by the sensor's latency against the table (estimated below).
   auto truth_at = [&](double delay_s, std::vector<Matrix3d>& R, std::vector<char>& ok,
@@ -191,9 +200,12 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
     mae_raw_sum += er.mae_pct;
     mae_f_sum += ef.mae_pct;
     rejected += filt[k].n_rejected;
-    axes_json[an[k]] = {{"raw", stats_json(er)}, {"filtered", stats_json(ef)},
-                        {"sigma", filt[k].used.sigma}, {"a_max", filt[k].used.a_max},
-                        {"alpha_hz", filt[k].used.alpha_hz}, {"rejected", filt[k].n_rejected},
+    axes_json[an[k]] = {{"raw", stats_json(er)},
+                        {"filtered", stats_json(ef)},
+                        {"sigma", filt[k].used.sigma},
+                        {"a_max", filt[k].used.a_max},
+                        {"alpha_hz", filt[k].used.alpha_hz},
+                        {"rejected", filt[k].n_rejected},
                         {"mean_nis", filt[k].mean_nis}};
   }
   std::vector<double> norm_raw, norm_f, norm_e, roll_raw, roll_f;
@@ -212,16 +224,19 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
     return analysis::error_stats(e, z);
   };
   const auto er_roll = roll_err(roll_raw), ef_roll = roll_err(roll_f);
-  const auto er_norm = analysis::error_stats(norm_raw, norm_e), ef_norm = analysis::error_stats(norm_f, norm_e);
+  const auto er_norm = analysis::error_stats(norm_raw, norm_e),
+             ef_norm = analysis::error_stats(norm_f, norm_e);
 
   {  // filtered.csv: the filter's input and output per sample
-    core::Table out{{"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered", "x_expected",
-                     "y_expected", "z_expected", "x_rejected", "y_rejected", "z_rejected", "roll_truth_deg",
-                     "roll_raw_deg", "roll_filtered_deg"}, {}};
+    core::Table out{{"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
+                     "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
+                     "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
+                    {}};
     for (size_t i = 0; i < ts.size(); ++i)
-      out.rows.push_back({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i], filt[2].x[i],
-                          expect[0][i], expect[1][i], expect[2][i], double(filt[0].rejected[i]),
-                          double(filt[1].rejected[i]), double(filt[2].rejected[i]), roll_truth[i], roll_raw[i], roll_f[i]});
+      out.rows.push_back({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i],
+                          filt[2].x[i], expect[0][i], expect[1][i], expect[2][i],
+                          double(filt[0].rejected[i]), double(filt[1].rejected[i]),
+                          double(filt[2].rejected[i]), roll_truth[i], roll_raw[i], roll_f[i]});
     core::write_csv((dir / "filtered.csv").string(), out);
   }
 
@@ -241,9 +256,11 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
       {"roll_rms_raw_deg", er_roll.rms, "deg"},
       {"roll_rms_filtered_deg", ef_roll.rms, "deg"},
       {"cal_residual_rms_pct", best.residual_rms_pct, "%"},
-      {"cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value, "fraction"},
+      {"cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value,
+       "fraction"},
       {"hard_iron_gauss", best.offset.norm(), "gauss"},
-      {"misalignment_max_deg", best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0, "deg"},
+      {"misalignment_max_deg",
+       best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0, "deg"},
       {"mag_rate_hz", static_cast<double>(mag.rows.size() - 1) / duration_s, "Hz"},
       {"mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>(), "bytes"},
       {"mag_samples", static_cast<double>(mag.rows.size()), "samples"},
@@ -252,13 +269,16 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
       {"mag_latency_ms", delay_s * 1000, "ms"},
   };
   if (counts.contains("mag_samples_sent"))
-    ms.push_back({"mag_samples_lost",
-                  counts.at("mag_samples_sent").get<double>() - static_cast<double>(mag.rows.size()), "samples"});
+    ms.push_back(
+        {"mag_samples_lost",
+         counts.at("mag_samples_sent").get<double>() - static_cast<double>(mag.rows.size()),
+         "samples"});
   nlohmann::json meas = nlohmann::json::array();
   bool all_pass = true;
   std::string reason;
   for (const auto& m : ms) {
-    nlohmann::json j = {{"name", m.name}, {"value", m.value}, {"unit", m.unit}, {"outcome", "UNCHECKED"}};
+    nlohmann::json j = {
+        {"name", m.name}, {"value", m.value}, {"unit", m.unit}, {"outcome", "UNCHECKED"}};
     for (const auto& lim : profile.limits) {
       if (lim.name != m.name) continue;
       if (lim.low) j["low"] = *lim.low;
@@ -271,8 +291,8 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
       if (!pass) {
         all_pass = false;
         char b[200];
-        std::snprintf(b, sizeof b, "%s = %.4g %s outside [%s, %s]", m.name.c_str(), m.value, m.unit.c_str(),
-                      lim.low ? std::to_string(*lim.low).c_str() : "-inf",
+        std::snprintf(b, sizeof b, "%s = %.4g %s outside [%s, %s]", m.name.c_str(), m.value,
+                      m.unit.c_str(), lim.low ? std::to_string(*lim.low).c_str() : "-inf",
                       lim.high ? std::to_string(*lim.high).c_str() : "+inf");
         reason += (reason.empty() ? "" : "; ") + std::string(b);
       }
@@ -284,7 +304,8 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
     for (const auto& m : ms) known = known || m.name == lim.name;
     if (!known) {
       all_pass = false;
-      reason += (reason.empty() ? "" : "; ") + profile.file + ":" + std::to_string(lim.line) + ": limit on unknown measurement '" + lim.name + "'";
+      reason += (reason.empty() ? "" : "; ") + profile.file + ":" + std::to_string(lim.line) +
+                ": limit on unknown measurement '" + lim.name + "'";
     }
   }
 
@@ -294,14 +315,17 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
   for (const char* k : {"unit", "station", "operator", "code_version", "seed", "profile", "mode"})
     if (manifest.contains(k)) res[k] = manifest[k];
   res["measurements"] = meas;
-  res["reference_field"] = {{"model", wmm.model_name()}, {"lat_deg", site.lat}, {"lon_deg", site.lon},
-                            {"alt_hae_m", site.alt_hae}, {"date", site.date}, {"north_nT", f.north_nT},
-                            {"east_nT", f.east_nT}, {"down_nT", f.down_nT}, {"total_nT", f.total_nT()}};
+  res["reference_field"] = {
+      {"model", wmm.model_name()}, {"lat_deg", site.lat},  {"lon_deg", site.lon},
+      {"alt_hae_m", site.alt_hae}, {"date", site.date},    {"north_nT", f.north_nT},
+      {"east_nT", f.east_nT},      {"down_nT", f.down_nT}, {"total_nT", f.total_nT()}};
   res["calibration"] = {{"best", best.method}, {"methods", methods}};
-  res["filter"] = {{"model", "current"}, {"axes", axes_json},
-                   {"field_norm", {{"raw", stats_json(er_norm)}, {"filtered", stats_json(ef_norm)}}},
-                   {"roll_deg", {{"raw", stats_json(er_roll)}, {"filtered", stats_json(ef_roll)}}},
-                   {"latency_s", delay_s}};
+  res["filter"] = {
+      {"model", "current"},
+      {"axes", axes_json},
+      {"field_norm", {{"raw", stats_json(er_norm)}, {"filtered", stats_json(ef_norm)}}},
+      {"roll_deg", {{"raw", stats_json(er_roll)}, {"filtered", stats_json(ef_roll)}}},
+      {"latency_s", delay_s}};
   {
     std::ofstream o(dir / "results.json");
     o << res.dump(2) << '\n';

@@ -9,15 +9,15 @@
 #include <iostream>
 #include <thread>
 
+#include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
-#include "hilbench/analysis/attitude.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/turntable/client.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/turntable/client.hpp"
 #include "hilbench/version.hpp"
 
 namespace fs = std::filesystem;
@@ -25,7 +25,9 @@ using namespace hilbench;
 
 namespace {
 
-void on_signal(int) { bench::request_abort("interrupted (Ctrl-C)"); }
+void on_signal(int) {
+  bench::request_abort("interrupted (Ctrl-C)");
+}
 
 std::string fresh_run_dir(const std::string& root) {
   const std::time_t t = std::time(nullptr);
@@ -40,22 +42,26 @@ std::string fresh_run_dir(const std::string& root) {
 }
 
 int print_result(const bench::RunResult& r) {
-  std::printf("verdict: %s%s%s\n", r.outcome.c_str(), r.reason.empty() ? "" : " - ", r.reason.c_str());
+  std::printf("verdict: %s%s%s\n", r.outcome.c_str(), r.reason.empty() ? "" : " - ",
+              r.reason.c_str());
   std::printf("run folder: %s\n", r.run_dir.c_str());
   if (r.wall_seconds > 0)
-    std::printf("simulated %.1f s in %.1f s wall (%.1fx real time)\n", r.simulated_seconds, r.wall_seconds,
-                r.simulated_seconds / r.wall_seconds);
+    std::printf("simulated %.1f s in %.1f s wall (%.1fx real time)\n", r.simulated_seconds,
+                r.wall_seconds, r.simulated_seconds / r.wall_seconds);
   return r.outcome == "PASS" ? 0 : r.outcome == "FAIL" ? 1 : 2;
 }
 
 int cmd_calibrate(const std::string& input, const std::string& method, const std::string& output,
-                  const std::string& field_ned, double lat, double lon, double alt, const std::string& date) {
+                  const std::string& field_ned, double lat, double lon, double alt,
+                  const std::string& date) {
   const core::Table t = core::read_csv(input);
   const auto mx = t.values("mx"), my = t.values("my"), mz = t.values("mz");
   std::vector<Eigen::Vector3d> m;
   for (size_t i = 0; i < mx.size(); ++i) {
     const Eigen::Vector3d v(mx[i], my[i], mz[i]);
-    if (!v.allFinite()) throw std::runtime_error(input + ": row " + std::to_string(i + 2) + ": mx, my or mz is empty or NaN");
+    if (!v.allFinite())
+      throw std::runtime_error(input + ": row " + std::to_string(i + 2) +
+                               ": mx, my or mz is empty or NaN");
     m.push_back(v);
   }
   analysis::Calibration c;
@@ -75,9 +81,11 @@ int cmd_calibrate(const std::string& input, const std::string& method, const std
       const analysis::ReferenceField wmm(core::magnetic_dir());
       const auto f = wmm.at(lat, lon, alt, analysis::fractional_year(date));
       h = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;
-      std::fprintf(stderr, "reference field (WMM2025, gauss): N %.5f E %.5f D %.5f\n", h.x(), h.y(), h.z());
+      std::fprintf(stderr, "reference field (WMM2025, gauss): N %.5f E %.5f D %.5f\n", h.x(), h.y(),
+                   h.z());
     } else {
-      throw std::runtime_error("--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date");
+      throw std::runtime_error(
+          "--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date");
     }
     const auto r = t.values("roll_deg"), p = t.values("pitch_deg"), y = t.values("yaw_deg");
     std::vector<Eigen::Matrix3d> R;
@@ -93,15 +101,15 @@ int cmd_calibrate(const std::string& input, const std::string& method, const std
   o << j.dump(2) << '\n';
   for (const auto& g : c.quality)
     if (!g.pass)
-      std::fprintf(stderr, "quality gate %s failed: %.4g %s (limit %s %.4g)\n", g.name.c_str(), g.value, g.unit.c_str(),
-                   g.rule.c_str(), g.limit);
-  std::fprintf(stderr, "%s: %zu samples, %zu used, residual %.3f %%\n", method.c_str(), c.n_samples, c.n_used,
-               c.residual_rms_pct);
+      std::fprintf(stderr, "quality gate %s failed: %.4g %s (limit %s %.4g)\n", g.name.c_str(),
+                   g.value, g.unit.c_str(), g.rule.c_str(), g.limit);
+  std::fprintf(stderr, "%s: %zu samples, %zu used, residual %.3f %%\n", method.c_str(), c.n_samples,
+               c.n_used, c.residual_rms_pct);
   return 0;
 }
 
-int cmd_filter(const std::string& input, const std::string& column, const std::string& model, double sigma,
-               double alpha, double amax, bool smooth, const std::string& output) {
+int cmd_filter(const std::string& input, const std::string& column, const std::string& model,
+               double sigma, double alpha, double amax, bool smooth, const std::string& output) {
   core::Table t = core::read_csv(input);
   const auto ts = t.values("t");
   const auto z = t.values(column);
@@ -118,9 +126,11 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
     t.rows[i].push_back(r.rejected[i]);
   }
   core::write_csv(output, t);
-  std::fprintf(stderr, "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu restarts\n",
-               model.c_str(), smooth ? " + RTS smoother" : "", r.used.sigma, r.used.alpha_hz, r.used.a_max,
-               r.n_rejected, r.n_restarts);
+  std::fprintf(stderr,
+               "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu "
+               "restarts\n",
+               model.c_str(), smooth ? " + RTS smoother" : "", r.used.sigma, r.used.alpha_hz,
+               r.used.a_max, r.n_rejected, r.n_restarts);
   for (const auto& n : r.notes) std::fprintf(stderr, "  %s\n", n.c_str());
   return 0;
 }
@@ -129,25 +139,36 @@ int cmd_field(double lat, double lon, double alt, const std::string& date) {
   const analysis::ReferenceField wmm(core::magnetic_dir());
   const double year = analysis::fractional_year(date);
   if (year < wmm.min_year() || year > wmm.max_year())
-    std::fprintf(stderr, "warning: %s is outside the model's validity %.1f..%.1f\n", date.c_str(), wmm.min_year(),
-                 wmm.max_year());
+    std::fprintf(stderr, "warning: %s is outside the model's validity %.1f..%.1f\n", date.c_str(),
+                 wmm.min_year(), wmm.max_year());
   const auto f = wmm.at(lat, lon, alt, year);
-  nlohmann::json j = {{"north_nT", f.north_nT}, {"east_nT", f.east_nT}, {"down_nT", f.down_nT},
-                      {"total_nT", f.total_nT()}, {"horizontal_nT", f.horizontal_nT()},
-                      {"declination_deg", f.declination_deg()}, {"inclination_deg", f.inclination_deg()},
-                      {"model", "WMM2025"}, {"date", date}, {"lat_deg", lat}, {"lon_deg", lon}, {"alt_m", alt}};
+  nlohmann::json j = {{"north_nT", f.north_nT},
+                      {"east_nT", f.east_nT},
+                      {"down_nT", f.down_nT},
+                      {"total_nT", f.total_nT()},
+                      {"horizontal_nT", f.horizontal_nT()},
+                      {"declination_deg", f.declination_deg()},
+                      {"inclination_deg", f.inclination_deg()},
+                      {"model", "WMM2025"},
+                      {"date", date},
+                      {"lat_deg", lat},
+                      {"lon_deg", lon},
+                      {"alt_m", alt}};
   std::cout << j.dump(2) << '\n';
   return 0;
 }
 
 int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, double time_scale) {
-  const bench::SimConfig cfg = bench::load_sim_config(sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config);
+  const bench::SimConfig cfg = bench::load_sim_config(
+      sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config);
   const auto u = turntable::parse_turntable_uri(listen);
   core::SimClock clock(time_scale);
   turntable::SimulatedTable table(cfg.table, clock);
   turntable::ModbusTableServer server(table, u.host, u.port);
   server.start();
-  std::printf("simulated turntable serving %s (register map: turntable/REGISTERS.md); Ctrl-C stops\n", server.uri().c_str());
+  std::printf(
+      "simulated turntable serving %s (register map: turntable/REGISTERS.md); Ctrl-C stops\n",
+      server.uri().c_str());
   std::fflush(stdout);
   std::signal(SIGINT, [](int) { std::_Exit(0); });
   std::signal(SIGTERM, [](int) { std::_Exit(0); });
@@ -163,20 +184,33 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string(kCodeVersion));
 
   bench::RunOptions ro;
-  auto* demo = app.add_subcommand("demo", "Simulated acceptance run into a fresh folder under runs/; prints the verdict");
+  auto* demo = app.add_subcommand(
+      "demo", "Simulated acceptance run into a fresh folder under runs/; prints the verdict");
   demo->add_option("--seed", ro.seed, "Random seed of the simulation")->default_val(1);
 
-  auto* run = app.add_subcommand("run", "Run a profile, on simulated devices (--sim) or on the bench's hardware");
-  run->add_option("profile", ro.profile_path, "Profile YAML (see fixtures/profiles/README.md)")->required()->check(CLI::ExistingFile);
+  auto* run = app.add_subcommand(
+      "run", "Run a profile, on simulated devices (--sim) or on the bench's hardware");
+  run->add_option("profile", ro.profile_path, "Profile YAML (see fixtures/profiles/README.md)")
+      ->required()
+      ->check(CLI::ExistingFile);
   run->add_option("--out", ro.out_dir, "Run folder to create (never overwritten)")->required();
-  auto* sim_flag = run->add_flag("--sim", ro.sim, "Simulated turntable and sensors (Modbus on 127.0.0.1, sensors on ptys)");
-  run->add_option("--sim-config", ro.sim_config, "Simulator config YAML (default fixtures/sim/default.yaml)")->needs(sim_flag);
+  auto* sim_flag = run->add_flag(
+      "--sim", ro.sim, "Simulated turntable and sensors (Modbus on 127.0.0.1, sensors on ptys)");
+  run->add_option("--sim-config", ro.sim_config,
+                  "Simulator config YAML (default fixtures/sim/default.yaml)")
+      ->needs(sim_flag);
   run->add_option("--seed", ro.seed, "Random seed of the simulation")->default_val(1);
-  run->add_option("--time-scale", ro.time_scale, "Simulated seconds per wall second")->default_val(20)->check(CLI::Range(0.1, 200.0));
-  auto* tt = run->add_option("--turntable", ro.turntable_uri, "Turntable URI, e.g. modbus-tcp://10.0.0.5:502?unit=1")->excludes(sim_flag);
-  auto* hm = run->add_option("--hmr2300r", ro.hmr2300r_dev, "HMR2300R serial device")->excludes(sim_flag);
+  run->add_option("--time-scale", ro.time_scale, "Simulated seconds per wall second")
+      ->default_val(20)
+      ->check(CLI::Range(0.1, 200.0));
+  auto* tt = run->add_option("--turntable", ro.turntable_uri,
+                             "Turntable URI, e.g. modbus-tcp://10.0.0.5:502?unit=1")
+                 ->excludes(sim_flag);
+  auto* hm =
+      run->add_option("--hmr2300r", ro.hmr2300r_dev, "HMR2300R serial device")->excludes(sim_flag);
   auto* bn = run->add_option("--bn250", ro.bn250_dev, "BN-250 serial device")->excludes(sim_flag);
-  run->add_option("--unit", ro.unit, "Serial number of the unit under test")->default_val("unknown");
+  run->add_option("--unit", ro.unit, "Serial number of the unit under test")
+      ->default_val("unknown");
   run->add_option("--station", ro.station, "Test station ID")->default_val("unknown");
   run->add_option("--operator", ro.operator_name, "Operator name")->default_val("unknown");
   run->add_flag("--quiet", ro.quiet, "No progress display");
@@ -184,9 +218,14 @@ int main(int argc, char** argv) {
   std::string input, method = "truth", output, field_ned, date, column, model = "current";
   double lat = 0, lon = 0, alt = 0, sigma = 0, alpha = 0, amax = 0, time_scale = 1;
   bool smooth = false;
-  auto* cal = app.add_subcommand("calibrate", "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)");
-  cal->add_option("--input", input, "CSV with mx,my,mz (and roll_deg,pitch_deg,yaw_deg for truth)")->required()->check(CLI::ExistingFile);
-  cal->add_option("--method", method, "paper | ellipsoid | truth")->required()->check(CLI::IsMember({"paper", "ellipsoid", "truth"}));
+  auto* cal = app.add_subcommand("calibrate",
+                                 "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)");
+  cal->add_option("--input", input, "CSV with mx,my,mz (and roll_deg,pitch_deg,yaw_deg for truth)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cal->add_option("--method", method, "paper | ellipsoid | truth")
+      ->required()
+      ->check(CLI::IsMember({"paper", "ellipsoid", "truth"}));
   cal->add_option("--output", output, "Calibration JSON to write")->required();
   cal->add_option("--field-ned", field_ned, "Reference field N,E,D in the data's unit (truth)");
   cal->add_option("--lat", lat, "Site latitude, degrees (truth, with --date)");
@@ -197,7 +236,9 @@ int main(int argc, char** argv) {
   auto* fil = app.add_subcommand("filter", "Filter one column of a CSV (header with t in seconds)");
   fil->add_option("--input", input, "Input CSV")->required()->check(CLI::ExistingFile);
   fil->add_option("--column", column, "Column to filter")->required();
-  fil->add_option("--model", model, "current | singer | ca | cv")->default_val("current")->check(CLI::IsMember({"current", "singer", "ca", "cv"}));
+  fil->add_option("--model", model, "current | singer | ca | cv")
+      ->default_val("current")
+      ->check(CLI::IsMember({"current", "singer", "ca", "cv"}));
   fil->add_option("--sigma", sigma, "Measurement noise std (default: estimated from the data)");
   fil->add_option("--alpha", alpha, "Maneuver frequency, 1/s (default 1)");
   fil->add_option("--amax", amax, "Maximum acceleration, unit/s^2 (default: estimated)");

@@ -20,7 +20,8 @@ struct Ctx {
   [[noreturn]] void fail(const YAML::Node& n, const std::string& msg) const {
     throw ProfileError(file + ":" + std::to_string(n.Mark().line + 1) + ": " + msg);
   }
-  void keys(const YAML::Node& n, const std::string& where, const std::set<std::string>& allowed) const {
+  void keys(const YAML::Node& n, const std::string& where,
+            const std::set<std::string>& allowed) const {
     if (!n.IsMap()) fail(n, where + ": expected a mapping");
     for (auto it = n.begin(); it != n.end(); ++it) {
       const std::string k = it->first.as<std::string>();
@@ -48,7 +49,8 @@ struct Ctx {
     if (!n.IsScalar()) fail(n, what + ": expected a string");
     return n.Scalar();
   }
-  const YAML::Node need(const YAML::Node& map, const std::string& key, const std::string& where) const {
+  const YAML::Node need(const YAML::Node& map, const std::string& key,
+                        const std::string& where) const {
     const YAML::Node v = map[key];
     if (!v) fail(map, where + ": missing '" + key + "'");
     return v;
@@ -67,7 +69,8 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
   std::array<double, 3> last{0, 0, 0};
   for (const auto& item : steps) {
     if (!item.IsMap() || item.size() != 1)
-      c.fail(item, "step: expected one of 'move', 'hold', 'sine', 'sphere_coverage' with its settings");
+      c.fail(item,
+             "step: expected one of 'move', 'hold', 'sine', 'sphere_coverage' with its settings");
     const std::string kind = item.begin()->first.as<std::string>();
     const YAML::Node s = item.begin()->second;
     const int line = item.Mark().line + 1;
@@ -100,19 +103,24 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       st.amplitude_deg = c.positive(c.need(s, "amplitude_deg", "sine"), "sine amplitude_deg");
       st.frequency_hz = c.positive(c.need(s, "frequency_hz", "sine"), "sine frequency_hz");
       st.duration_s = c.positive(c.need(s, "duration_s", "sine"), "sine duration_s");
-      st.offset_deg = s["offset_deg"] ? c.number(s["offset_deg"], "sine offset_deg") : last[st.axis];
+      st.offset_deg =
+          s["offset_deg"] ? c.number(s["offset_deg"], "sine offset_deg") : last[st.axis];
       p.steps.push_back(st);
     } else if (kind == "sphere_coverage") {
       // Attitudes whose body x axis points along a Fibonacci lattice, roll advancing by the golden
       // angle: an even spread of orientations, so the field covers the sensor's sphere.
       c.keys(s, "sphere_coverage", {"points", "hold_s", "rate_dps", "accel_dps2", "max_pitch_deg"});
-      const double npts = c.positive(c.need(s, "points", "sphere_coverage"), "sphere_coverage points");
+      const double npts =
+          c.positive(c.need(s, "points", "sphere_coverage"), "sphere_coverage points");
       if (npts < 6 || npts > 500 || npts != std::floor(npts))
         c.fail(s["points"], "sphere_coverage points: a whole number from 6 to 500");
       const double hold = s["hold_s"] ? c.positive(s["hold_s"], "sphere_coverage hold_s") : 0.5;
       const double r = s["rate_dps"] ? c.positive(s["rate_dps"], "sphere_coverage rate_dps") : rate;
-      const double acc = s["accel_dps2"] ? c.positive(s["accel_dps2"], "sphere_coverage accel_dps2") : accel;
-      const double max_pitch = s["max_pitch_deg"] ? c.positive(s["max_pitch_deg"], "sphere_coverage max_pitch_deg") : 80.0;
+      const double acc =
+          s["accel_dps2"] ? c.positive(s["accel_dps2"], "sphere_coverage accel_dps2") : accel;
+      const double max_pitch = s["max_pitch_deg"]
+                                   ? c.positive(s["max_pitch_deg"], "sphere_coverage max_pitch_deg")
+                                   : 80.0;
       const int n = static_cast<int>(npts);
       const double golden = kPi * (3.0 - std::sqrt(5.0));
       for (int k = 0; k < n; ++k) {
@@ -145,7 +153,6 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
 
 }  // namespace
 
-
 double move_time_s(double d, double v, double a) {
   d = std::abs(d);
   if (d <= 0) return 0;
@@ -160,13 +167,18 @@ double Profile::nominal_duration_s() const {
     switch (s.kind) {
       case Step::Kind::kMove: {
         double m = 0;
-        for (int a = 0; a < 3; ++a) m = std::max(m, move_time_s(s.target_deg[a] - at[a], s.rate_dps, s.accel_dps2));
+        for (int a = 0; a < 3; ++a)
+          m = std::max(m, move_time_s(s.target_deg[a] - at[a], s.rate_dps, s.accel_dps2));
         t += m;
         at = s.target_deg;
         break;
       }
-      case Step::Kind::kHold: t += s.duration_s; break;
-      case Step::Kind::kSine: t += s.duration_s + 1.0; break;
+      case Step::Kind::kHold:
+        t += s.duration_s;
+        break;
+      case Step::Kind::kSine:
+        t += s.duration_s + 1.0;
+        break;
     }
   }
   return t;
@@ -185,7 +197,8 @@ Profile load_profile(const std::string& path) {
   } catch (const YAML::ParserException& e) {
     throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
   }
-  if (!root || !root.IsMap()) throw ProfileError(path + ":1: expected a mapping with name, steps, limits");
+  if (!root || !root.IsMap())
+    throw ProfileError(path + ":1: expected a mapping with name, steps, limits");
   c.keys(root, "profile", {"name", "description", "sensors", "defaults", "steps", "limits"});
   Profile p;
   p.file = path;
@@ -205,8 +218,9 @@ Profile load_profile(const std::string& path) {
         const double r = c.number(h["rate_hz"], "hmr2300r rate_hz");
         const std::array<int, 10> ok = {10, 20, 25, 30, 40, 50, 60, 100, 123, 154};
         if (std::find(ok.begin(), ok.end(), static_cast<int>(r)) == ok.end() || r != std::floor(r))
-          c.fail(h["rate_hz"], "hmr2300r rate_hz: " + h["rate_hz"].Scalar() +
-                                   " is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
+          c.fail(h["rate_hz"],
+                 "hmr2300r rate_hz: " + h["rate_hz"].Scalar() +
+                     " is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
         p.hmr_rate_hz = static_cast<int>(r);
       }
       // Datasheet: the highest rates sent intact (binary 154/s at 19200 baud, ASCII 50/s).
@@ -217,7 +231,8 @@ Profile load_profile(const std::string& path) {
       c.keys(g, "sensors.bn250", {"rate_hz"});
       if (g["rate_hz"]) {
         const double r = c.number(g["rate_hz"], "bn250 rate_hz");
-        if (r < 1 || r > 10 || r != std::floor(r)) c.fail(g["rate_hz"], "bn250 rate_hz: a whole number from 1 to 10");
+        if (r < 1 || r > 10 || r != std::floor(r))
+          c.fail(g["rate_hz"], "bn250 rate_hz: a whole number from 1 to 10");
         p.gnss_rate_hz = static_cast<int>(r);
       }
     }
@@ -241,7 +256,8 @@ Profile load_profile(const std::string& path) {
       if (e["high"]) lim.high = c.number(e["high"], "limit high");
       if (e["marginal"]) lim.marginal = c.number(e["marginal"], "limit marginal");
       if (!lim.low && !lim.high) c.fail(e, "limit '" + lim.name + "': give low, high or both");
-      if (lim.low && lim.high && *lim.low > *lim.high) c.fail(e, "limit '" + lim.name + "': low is above high");
+      if (lim.low && lim.high && *lim.low > *lim.high)
+        c.fail(e, "limit '" + lim.name + "': low is above high");
       p.limits.push_back(lim);
     }
   }
@@ -263,7 +279,8 @@ void check_against_limits(const Profile& p, const turntable::TableLimits& limits
         cmd.target_deg = s.target_deg[a];
         cmd.rate_dps = s.rate_dps;
         cmd.accel_dps2 = s.accel_dps2;
-        if (auto v = turntable::check_command(limits[a], a, cmd)) throw ProfileError(where() + v->message);
+        if (auto v = turntable::check_command(limits[a], a, cmd))
+          throw ProfileError(where() + v->message);
       }
       at = s.target_deg;
     } else if (s.kind == Step::Kind::kSine) {
@@ -272,7 +289,8 @@ void check_against_limits(const Profile& p, const turntable::TableLimits& limits
       cmd.target_deg = s.offset_deg;
       cmd.amplitude_deg = s.amplitude_deg;
       cmd.frequency_hz = s.frequency_hz;
-      if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd)) throw ProfileError(where() + v->message);
+      if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd))
+        throw ProfileError(where() + v->message);
     }
   }
 }

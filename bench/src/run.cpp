@@ -97,8 +97,8 @@ struct Collected {
 };
 
 // Sample times on the device's own grid: t_k = t0 + k / rate, t0 from the least-delayed sample
-// (receipt times carry pty/USB and scheduling delay). A drop in the residual means frames were lost:
-// a new segment starts there.
+// (receipt times carry pty/USB and scheduling delay). A drop in the residual means frames were
+// lost: a new segment starts there.
 std::vector<double> reconstruct_sample_times(const std::vector<double>& t_rx, double rate_hz) {
   std::vector<double> t(t_rx.size());
   const double period = 1.0 / rate_hz;
@@ -125,13 +125,17 @@ void write_json(const fs::path& p, const nlohmann::json& j) {
 class Progress {
  public:
   Progress(bool quiet, size_t steps) : quiet_(quiet), tty_(isatty(STDERR_FILENO)), steps_(steps) {}
-  void step(size_t i, const std::string& what, double t_s, double total_s, size_t mag, uint64_t dropped) {
+  void step(size_t i, const std::string& what, double t_s, double total_s, size_t mag,
+            uint64_t dropped) {
     if (quiet_) return;
     char b[200];
-    std::snprintf(b, sizeof b, "step %zu/%zu %-28s t=%6.1f/%.0f s  mag %zu samples, %llu dropped bytes", i,
-                  steps_, what.c_str(), t_s, total_s, mag, static_cast<unsigned long long>(dropped));
-    if (tty_) std::fprintf(stderr, "\r%s\033[K", b);
-    else std::fprintf(stderr, "%s\n", b);
+    std::snprintf(
+        b, sizeof b, "step %zu/%zu %-28s t=%6.1f/%.0f s  mag %zu samples, %llu dropped bytes", i,
+        steps_, what.c_str(), t_s, total_s, mag, static_cast<unsigned long long>(dropped));
+    if (tty_)
+      std::fprintf(stderr, "\r%s\033[K", b);
+    else
+      std::fprintf(stderr, "%s\n", b);
   }
   void line(const std::string& s) {
     if (quiet_) return;
@@ -162,7 +166,8 @@ RunResult run_profile(const RunOptions& opt) {
   g_abort = false;
   Profile profile = load_profile(opt.profile_path);
   const fs::path dir(opt.out_dir);
-  if (fs::exists(dir)) throw ProfileError(opt.out_dir + ": the run folder already exists (never overwritten)");
+  if (fs::exists(dir))
+    throw ProfileError(opt.out_dir + ": the run folder already exists (never overwritten)");
   fs::create_directories(dir / "raw");
   RunResult result;
   result.run_dir = fs::absolute(dir).string();
@@ -170,7 +175,9 @@ RunResult run_profile(const RunOptions& opt) {
   nlohmann::json manifest;
   manifest["hilbench_version"] = kCodeVersion;
   manifest["code_version"] = kCodeVersion;
-  manifest["profile"] = {{"file", fs::absolute(opt.profile_path).string()}, {"name", profile.name}, {"sha256", profile.sha256}};
+  manifest["profile"] = {{"file", fs::absolute(opt.profile_path).string()},
+                         {"name", profile.name},
+                         {"sha256", profile.sha256}};
   manifest["mode"] = opt.sim ? "simulated" : "hardware";
   manifest["seed"] = opt.seed;
   manifest["unit"] = opt.unit;
@@ -212,10 +219,12 @@ RunResult run_profile(const RunOptions& opt) {
   auto wait_until_s = [&](double t_end) {
     while (clock.now_s() < t_end) {
       check_abort();
-      std::this_thread::sleep_for(std::min(clock.wall_for_s(t_end - clock.now_s()), std::chrono::nanoseconds(10'000'000)));
+      std::this_thread::sleep_for(
+          std::min(clock.wall_for_s(t_end - clock.now_s()), std::chrono::nanoseconds(10'000'000)));
     }
   };
-  auto wait_in_position = [&](const std::array<double, 3>& target, double timeout_s, const std::string& what) {
+  auto wait_in_position = [&](const std::array<double, 3>& target, double timeout_s,
+                              const std::string& what) {
     const double t_end = clock.now_s() + timeout_s;
     const double t_min = clock.now_s() + 0.02;  // let the first poll after the command arrive
     while (true) {
@@ -224,10 +233,13 @@ RunResult run_profile(const RunOptions& opt) {
       if (s && clock.now_s() > t_min) {
         bool ok = true;
         for (int a = 0; a < 3; ++a)
-          ok = ok && s->axes[a].in_position() && std::abs(s->axes[a].position_deg - target[a]) < 0.01;
+          ok = ok && s->axes[a].in_position() &&
+               std::abs(s->axes[a].position_deg - target[a]) < 0.01;
         if (ok) return;
       }
-      if (clock.now_s() > t_end) throw Abort(what + ": the table did not reach its target within " + std::to_string(timeout_s) + " s");
+      if (clock.now_s() > t_end)
+        throw Abort(what + ": the table did not reach its target within " +
+                    std::to_string(timeout_s) + " s");
       std::this_thread::sleep_for(clock.wall_for_s(0.005));
     }
   };
@@ -235,9 +247,11 @@ RunResult run_profile(const RunOptions& opt) {
   try {
     // ---- connect
     field = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
-    std::string turntable_uri = opt.turntable_uri, hmr_dev = opt.hmr2300r_dev, gnss_dev = opt.bn250_dev;
+    std::string turntable_uri = opt.turntable_uri, hmr_dev = opt.hmr2300r_dev,
+                gnss_dev = opt.bn250_dev;
     if (opt.sim) {
-      const std::string cfg_path = opt.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : opt.sim_config;
+      const std::string cfg_path =
+          opt.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : opt.sim_config;
       const SimConfig cfg = load_sim_config(cfg_path);
       manifest["sim_config"] = fs::absolute(cfg_path).string();
       manifest["time_scale"] = opt.time_scale;
@@ -247,8 +261,10 @@ RunResult run_profile(const RunOptions& opt) {
       hmr_dev = world->hmr2300r_path();
       gnss_dev = world->bn250_path();
     }
-    manifest["devices"] = {{"turntable", turntable_uri}, {"hmr2300r", hmr_dev}, {"bn250", gnss_dev}};
-    progress.line("connecting: turntable " + turntable_uri + ", HMR2300R " + hmr_dev + ", BN-250 " + gnss_dev);
+    manifest["devices"] = {
+        {"turntable", turntable_uri}, {"hmr2300r", hmr_dev}, {"bn250", gnss_dev}};
+    progress.line("connecting: turntable " + turntable_uri + ", HMR2300R " + hmr_dev + ", BN-250 " +
+                  gnss_dev);
     table = turntable::make_turntable_client(turntable_uri);
     table->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
     heartbeat = std::make_unique<turntable::Heartbeat>(*table, clock, 0.2);
@@ -257,12 +273,15 @@ RunResult run_profile(const RunOptions& opt) {
 
     // ---- identify and configure the sensors
     hmr = std::make_unique<sensors::hmr2300r::Driver>(
-        hmr_dev, opt.hmr2300r_baud, clock, [&](const uint8_t* d, size_t n, double t) { raw_hmr.write(d, n, t); });
+        hmr_dev, opt.hmr2300r_baud, clock,
+        [&](const uint8_t* d, size_t n, double t) { raw_hmr.write(d, n, t); });
     const int hmr_id = hmr->identify();
     hmr->configure(sensors::hmr2300r::parse_format(profile.hmr_format), profile.hmr_rate_hz);
-    manifest["hmr2300r"] = {{"id", hmr_id}, {"format", profile.hmr_format}, {"rate_hz", profile.hmr_rate_hz}};
+    manifest["hmr2300r"] = {
+        {"id", hmr_id}, {"format", profile.hmr_format}, {"rate_hz", profile.hmr_rate_hz}};
     gnss = std::make_unique<sensors::bn250::Driver>(
-        gnss_dev, opt.bn250_baud, clock, [&](const uint8_t* d, size_t n, double t) { raw_gnss.write(d, n, t); });
+        gnss_dev, opt.bn250_baud, clock,
+        [&](const uint8_t* d, size_t n, double t) { raw_gnss.write(d, n, t); });
 
     // ---- logging threads
     threads.emplace_back([&] {  // turntable poll: the truth
@@ -277,8 +296,8 @@ RunResult run_profile(const RunOptions& opt) {
             ts.target_deg[a] = s.axes[a].target_deg;
             ts.status[a] = s.axes[a].status;
             if (s.axes[a].faulted())
-              col.fail(std::string("turntable ") + turntable::kAxisNames[a] + " axis fault: " +
-                       turntable::regs::fault_name(s.axes[a].fault));
+              col.fail(std::string("turntable ") + turntable::kAxisNames[a] +
+                       " axis fault: " + turntable::regs::fault_name(s.axes[a].fault));
           }
           std::lock_guard<std::mutex> g(col.m);
           col.table.push_back(ts);
@@ -336,13 +355,15 @@ RunResult run_profile(const RunOptions& opt) {
       table->command(a, c);
     }
     {
-      double home_t = 2;
+      // Homing runs at half the maximum rate and acceleration of each axis.
+      double home_s = 2.0;
       const auto s = latest();
-      for (int a = 0; a < 3; ++a)
-        home_t = std::max(home_t, 2 * turntable::default_table_limits()[a].max_rate_dps);
-      wait_in_position({0, 0, 0}, 60.0, "homing");
-      (void)s;
-      (void)home_t;
+      for (int a = 0; a < 3; ++a) {
+        const auto& l = table->limits()[a];
+        const double from = s ? s->axes[a].position_deg : 0.0;
+        home_s = std::max(home_s, move_time_s(from, l.max_rate_dps / 2, l.max_accel_dps2 / 2));
+      }
+      wait_in_position({0, 0, 0}, 1.5 * home_s + 2.0, "homing");
     }
 
     // ---- steps
@@ -355,7 +376,10 @@ RunResult run_profile(const RunOptions& opt) {
         std::lock_guard<std::mutex> g(col.m);
         nmag = col.mag.size();
       }
-      const std::string label = st.label.empty() ? (st.kind == Step::Kind::kMove ? "move" : st.kind == Step::Kind::kHold ? "hold" : "sine") : st.label;
+      const std::string label = st.label.empty() ? (st.kind == Step::Kind::kMove   ? "move"
+                                                    : st.kind == Step::Kind::kHold ? "hold"
+                                                                                   : "sine")
+                                                 : st.label;
       progress.step(i + 1, label, clock.now_s(), total_s, nmag, hmr->stats().dropped_bytes);
       check_abort();
       switch (st.kind) {
@@ -368,9 +392,11 @@ RunResult run_profile(const RunOptions& opt) {
             c.rate_dps = st.rate_dps;
             c.accel_dps2 = st.accel_dps2;
             table->command(a, c);
-            t_move = std::max(t_move, move_time_s(st.target_deg[a] - at[a], st.rate_dps, st.accel_dps2));
+            t_move =
+                std::max(t_move, move_time_s(st.target_deg[a] - at[a], st.rate_dps, st.accel_dps2));
           }
-          wait_in_position(st.target_deg, 1.5 * t_move + 2.0, profile.file + ":" + std::to_string(st.line) + ": move");
+          wait_in_position(st.target_deg, 1.5 * t_move + 2.0,
+                           profile.file + ":" + std::to_string(st.line) + ": move");
           at = st.target_deg;
           break;
         }
@@ -394,7 +420,8 @@ RunResult run_profile(const RunOptions& opt) {
           table->command(st.axis, back);
           std::array<double, 3> tgt = at;
           tgt[st.axis] = st.offset_deg;
-          wait_in_position(tgt, 10.0, profile.file + ":" + std::to_string(st.line) + ": sine return");
+          wait_in_position(tgt, 10.0,
+                           profile.file + ":" + std::to_string(st.line) + ": sine return");
           at = tgt;
           break;
         }
@@ -442,11 +469,14 @@ RunResult run_profile(const RunOptions& opt) {
     ctrl_offset = 1e300;
     for (const auto& s : col.table) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
   }
-  core::Table tab{{"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
-                   "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"}, {}};
+  core::Table tab{
+      {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
+       "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
+      {}};
   for (const auto& s : col.table)
-    tab.rows.push_back({s.t_ctrl_s + ctrl_offset, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2], s.rate_dps[0], s.rate_dps[1],
-                        s.rate_dps[2], s.target_deg[0], s.target_deg[1], s.target_deg[2], s.t_rx_s});
+    tab.rows.push_back({s.t_ctrl_s + ctrl_offset, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2],
+                        s.rate_dps[0], s.rate_dps[1], s.rate_dps[2], s.target_deg[0],
+                        s.target_deg[1], s.target_deg[2], s.t_rx_s});
   // Controller time is quantised to 1 ms: keep strictly increasing rows only.
   core::Table tab_u{tab.columns, {}};
   for (const auto& r : tab.rows)
@@ -472,29 +502,33 @@ RunResult run_profile(const RunOptions& opt) {
   core::write_csv((dir / "truth.csv").string(), truth);
   {
     std::ofstream g(dir / "gnss.csv");
-    g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,hdop\n";
+    g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,"
+         "hdop\n";
     g << std::setprecision(10);
     auto cell = [&](double v) {
       if (std::isfinite(v)) g << v;
     };
     for (const auto& f : col.fixes) {
       g << f.t_s << ',' << f.time_utc << ',';
-      cell(f.lat_deg), g << ',', cell(f.lon_deg), g << ',', cell(f.alt_msl_m), g << ',', cell(f.alt_hae_m()), g << ',';
-      cell(f.speed_mps), g << ',', cell(f.course_deg), g << ',' << f.fix_quality << ',' << f.num_sats << ',', cell(f.hdop);
+      cell(f.lat_deg), g << ',', cell(f.lon_deg), g << ',', cell(f.alt_msl_m), g << ',',
+          cell(f.alt_hae_m()), g << ',';
+      cell(f.speed_mps), g << ',', cell(f.course_deg),
+          g << ',' << f.fix_quality << ',' << f.num_sats << ',', cell(f.hdop);
       g << '\n';
     }
   }
 
   manifest["simulated_seconds"] = simulated_s;
-  manifest["raw"] = {{"hmr2300r", {{"file", "raw/hmr2300r.bin"}, {"bytes", raw_hmr.bytes()}, {"stream_start_offset", hmr_stream_start}}},
+  manifest["raw"] = {{"hmr2300r",
+                      {{"file", "raw/hmr2300r.bin"},
+                       {"bytes", raw_hmr.bytes()},
+                       {"stream_start_offset", hmr_stream_start}}},
                      {"bn250", {{"file", "raw/bn250.bin"}, {"bytes", raw_gnss.bytes()}}}};
-  manifest["counts"] = {{"mag_samples", col.mag.size()},
-                        {"mag_dropped_bytes", hmr_stats.dropped_bytes},
-                        {"mag_resyncs", hmr_stats.resyncs},
-                        {"mag_lines_skipped", hmr_stats.lines_skipped},
-                        {"gnss_fixes", col.fixes.size()},
-                        {"gnss_bad_checksum", gnss_stats.bad_checksum},
-                        {"table_polls", col.table.size()}};
+  manifest["counts"] = {
+      {"mag_samples", col.mag.size()},    {"mag_dropped_bytes", hmr_stats.dropped_bytes},
+      {"mag_resyncs", hmr_stats.resyncs}, {"mag_lines_skipped", hmr_stats.lines_skipped},
+      {"gnss_fixes", col.fixes.size()},   {"gnss_bad_checksum", gnss_stats.bad_checksum},
+      {"table_polls", col.table.size()}};
   if (world) manifest["counts"]["mag_samples_sent"] = world->hmr().samples_sent();
 
   // ---- analysis and verdict
@@ -511,13 +545,15 @@ RunResult run_profile(const RunOptions& opt) {
   }
   if (outcome == "ERROR" || outcome == "ABORTED") {
     // results.json exists on every path, with what is known.
-    nlohmann::json res = {{"verdict", outcome}, {"reason", reason}, {"measurements", nlohmann::json::array()}};
+    nlohmann::json res = {
+        {"verdict", outcome}, {"reason", reason}, {"measurements", nlohmann::json::array()}};
     if (!fs::exists(dir / "results.json")) write_json(dir / "results.json", res);
   }
   manifest["outcome"] = outcome;
   manifest["reason"] = reason;
   manifest["end_utc"] = utc_now();
-  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  const double wall_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   manifest["wall_seconds"] = wall_s;
   write_json(dir / "manifest.json", manifest);
   result.outcome = outcome;

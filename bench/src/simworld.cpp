@@ -52,16 +52,21 @@ SimConfig load_sim_config(const std::string& path) {
   check_keys(path, root, "sim config", {"magnetometer", "site", "turntable"});
   if (const auto m = root["magnetometer"]) {
     check_keys(path, m, "magnetometer",
-               {"hard_iron_gauss", "soft_iron", "misalignment_deg", "noise_gauss", "jump_rate", "jump_gauss",
-                "format", "rate_hz"});
-    if (m["hard_iron_gauss"]) c.hard_iron_gauss = vec3(path, m["hard_iron_gauss"], "hard_iron_gauss");
+               {"hard_iron_gauss", "soft_iron", "misalignment_deg", "noise_gauss", "jump_rate",
+                "jump_gauss", "format", "rate_hz"});
+    if (m["hard_iron_gauss"])
+      c.hard_iron_gauss = vec3(path, m["hard_iron_gauss"], "hard_iron_gauss");
     if (m["soft_iron"]) {
       const auto s = m["soft_iron"];
-      if (!s.IsSequence() || s.size() != 3) fail(path, s, "soft_iron: expected 3 rows of 3 numbers");
-      for (int i = 0; i < 3; ++i) c.soft_iron.row(i) = vec3(path, s[i], "soft_iron row").transpose();
-      if (!(std::abs(c.soft_iron.determinant()) > 1e-6)) fail(path, s, "soft_iron: the matrix is singular");
+      if (!s.IsSequence() || s.size() != 3)
+        fail(path, s, "soft_iron: expected 3 rows of 3 numbers");
+      for (int i = 0; i < 3; ++i)
+        c.soft_iron.row(i) = vec3(path, s[i], "soft_iron row").transpose();
+      if (!(std::abs(c.soft_iron.determinant()) > 1e-6))
+        fail(path, s, "soft_iron: the matrix is singular");
     }
-    if (m["misalignment_deg"]) c.misalignment_deg = vec3(path, m["misalignment_deg"], "misalignment_deg");
+    if (m["misalignment_deg"])
+      c.misalignment_deg = vec3(path, m["misalignment_deg"], "misalignment_deg");
     if (m["noise_gauss"]) c.noise_gauss = num(path, m["noise_gauss"], "noise_gauss");
     if (m["jump_rate"]) c.jump_rate = num(path, m["jump_rate"], "jump_rate");
     if (m["jump_gauss"]) c.jump_gauss = num(path, m["jump_gauss"], "jump_gauss");
@@ -76,7 +81,8 @@ SimConfig load_sim_config(const std::string& path) {
     if (s["alt_m"]) c.site.alt_msl_m = num(path, s["alt_m"], "alt_m");
     if (s["geoid_sep_m"]) c.site.geoid_sep_m = num(path, s["geoid_sep_m"], "geoid_sep_m");
     if (s["date"]) c.site.date = s["date"].as<std::string>();
-    if (std::abs(c.site.lat_deg) > 90 || std::abs(c.site.lon_deg) > 180) fail(path, s, "site: latitude or longitude out of range");
+    if (std::abs(c.site.lat_deg) > 90 || std::abs(c.site.lon_deg) > 180)
+      fail(path, s, "site: latitude or longitude out of range");
     if (c.site.date.size() != 10) fail(path, s["date"], "site date: expected YYYY-MM-DD");
   }
   if (const auto t = root["turntable"]) {
@@ -85,25 +91,29 @@ SimConfig load_sim_config(const std::string& path) {
     for (int a = 0; a < 3; ++a) {
       const auto ax = t[names[a]];
       if (!ax) continue;
-      check_keys(path, ax, names[a], {"min_deg", "max_deg", "continuous", "max_rate_dps", "max_accel_dps2"});
+      check_keys(path, ax, names[a],
+                 {"min_deg", "max_deg", "continuous", "max_rate_dps", "max_accel_dps2"});
       auto& l = c.table[a];
       if (ax["min_deg"]) l.min_deg = num(path, ax["min_deg"], "min_deg");
       if (ax["max_deg"]) l.max_deg = num(path, ax["max_deg"], "max_deg");
       if (ax["continuous"]) l.continuous = ax["continuous"].as<bool>();
       if (ax["max_rate_dps"]) l.max_rate_dps = num(path, ax["max_rate_dps"], "max_rate_dps");
-      if (ax["max_accel_dps2"]) l.max_accel_dps2 = num(path, ax["max_accel_dps2"], "max_accel_dps2");
+      if (ax["max_accel_dps2"])
+        l.max_accel_dps2 = num(path, ax["max_accel_dps2"], "max_accel_dps2");
     }
   }
   return c;
 }
 
-SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock, const analysis::ReferenceField& field,
-                   uint64_t seed)
+SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
+                   const analysis::ReferenceField& field, uint64_t seed)
     : cfg_(cfg), clock_(clock), rng_(seed) {
   const double year = analysis::fractional_year(cfg.site.date);
-  const auto f = field.at(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.alt_msl_m + cfg.site.geoid_sep_m, year);
+  const auto f =
+      field.at(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.alt_msl_m + cfg.site.geoid_sep_m, year);
   h_n_gauss_ = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // 1 gauss = 1e5 nT
-  mis_ = analysis::rotation_nb(cfg.misalignment_deg.x(), cfg.misalignment_deg.y(), cfg.misalignment_deg.z());
+  mis_ = analysis::rotation_nb(cfg.misalignment_deg.x(), cfg.misalignment_deg.y(),
+                               cfg.misalignment_deg.z());
   table_ = std::make_unique<turntable::SimulatedTable>(cfg.table, clock);
   server_ = std::make_unique<turntable::ModbusTableServer>(*table_);
   hmr_ = std::make_unique<sensors::hmr2300r::Simulator>(
@@ -111,7 +121,9 @@ SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock, const anal
   gnss_ = std::make_unique<sensors::bn250::Simulator>(clock, cfg.site, 1);
 }
 
-SimWorld::~SimWorld() { stop(); }
+SimWorld::~SimWorld() {
+  stop();
+}
 
 void SimWorld::start() {
   server_->start();

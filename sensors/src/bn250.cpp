@@ -96,7 +96,8 @@ void NmeaParser::feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix
 void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& out) {
   const auto star = s.rfind('*');
   if (star == std::string::npos || star + 3 != s.size() || hexval(s[star + 1]) < 0 ||
-      hexval(s[star + 2]) < 0 || nmea_checksum(s.substr(0, star)) != hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
+      hexval(s[star + 2]) < 0 ||
+      nmea_checksum(s.substr(0, star)) != hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
     ++stats_.bad_checksum;
     return;
   }
@@ -133,7 +134,8 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
     if (have_pending_) {
       pending_.speed_mps = num(f[7]) * 0.514444;  // knots
       pending_.course_deg = num(f[8]);
-      if (pending_.time_utc.find('T') == std::string::npos) pending_.time_utc = iso_time(date_, f[1]);
+      if (pending_.time_utc.find('T') == std::string::npos)
+        pending_.time_utc = iso_time(date_, f[1]);
     }
   } else if (type == "VTG" && f.size() >= 8) {
     if (have_pending_) {
@@ -175,11 +177,12 @@ std::string epoch_sentences(const Site& site, double t_s) {
   };
   const std::string lat = dm(site.lat_deg, 2) + (site.lat_deg < 0 ? ",S" : ",N");
   const std::string lon = dm(site.lon_deg, 3) + (site.lon_deg < 0 ? ",W" : ",E");
-  const std::string ddmmyy = site.date.substr(8, 2) + site.date.substr(5, 2) + site.date.substr(2, 2);
+  const std::string ddmmyy =
+      site.date.substr(8, 2) + site.date.substr(5, 2) + site.date.substr(2, 2);
   char b[160];
   std::string out;
-  std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(), lon.c_str(),
-                site.alt_msl_m, site.geoid_sep_m);
+  std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(),
+                lon.c_str(), site.alt_msl_m, site.geoid_sep_m);
   out += nmea_sentence(b);
   std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,0.000,,%s,,,A", time, lat.c_str(), lon.c_str(),
                 ddmmyy.c_str());
@@ -191,7 +194,9 @@ std::string epoch_sentences(const Site& site, double t_s) {
 Simulator::Simulator(const core::SimClock& clock, Site site, int rate_hz)
     : clock_(clock), site_(std::move(site)), rate_hz_(rate_hz) {}
 
-Simulator::~Simulator() { stop(); }
+Simulator::~Simulator() {
+  stop();
+}
 
 void Simulator::start() {
   running_ = true;
@@ -216,8 +221,10 @@ void Simulator::run() {
       size_t done = 0;
       while (done < s.size() && running_) {
         const ssize_t w = ::write(pty_.master_fd(), s.data() + done, s.size() - done);
-        if (w > 0) done += static_cast<size_t>(w);
-        else std::this_thread::sleep_for(std::chrono::microseconds(200));
+        if (w > 0)
+          done += static_cast<size_t>(w);
+        else
+          std::this_thread::sleep_for(std::chrono::microseconds(200));
       }
     }
     ++k;

@@ -10,7 +10,9 @@
 
 namespace hilbench::sensors::hmr2300r {
 
-const char* format_name(Format f) { return f == Format::kBinary ? "binary" : "ascii"; }
+const char* format_name(Format f) {
+  return f == Format::kBinary ? "binary" : "ascii";
+}
 
 Format parse_format(const std::string& s) {
   if (s == "binary") return Format::kBinary;
@@ -103,8 +105,10 @@ bool Decoder::frame_plausible(size_t at) const {
 void Decoder::feed(const uint8_t* data, size_t n, std::vector<DecodedSample>& out) {
   stats_.bytes += n;
   buf_.insert(buf_.end(), data, data + n);
-  if (format_ == Format::kBinary) feed_binary(out);
-  else feed_ascii(out);
+  if (format_ == Format::kBinary)
+    feed_binary(out);
+  else
+    feed_ascii(out);
 }
 
 void Decoder::feed_binary(std::vector<DecodedSample>& out) {
@@ -129,7 +133,8 @@ void Decoder::feed_binary(std::vector<DecodedSample>& out) {
     if (buf_.size() - pos < 3 * F) break;
     bool found = false;
     for (size_t k = 0; k < F && buf_.size() - pos - k >= 3 * F; ++k) {
-      if (frame_plausible(pos + k) && frame_plausible(pos + k + F) && frame_plausible(pos + k + 2 * F)) {
+      if (frame_plausible(pos + k) && frame_plausible(pos + k + F) &&
+          frame_plausible(pos + k + 2 * F)) {
         stats_.dropped_bytes += k;
         pos += k;
         locked_ = true;
@@ -228,8 +233,9 @@ int Driver::identify() {
 
 void Driver::configure(Format format, int rate_hz) {
   if (std::find(kRatesHz.begin(), kRatesHz.end(), rate_hz) == kRatesHz.end())
-    throw DeviceError("HMR2300R: sample rate " + std::to_string(rate_hz) +
-                      " Hz is not one the device offers (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
+    throw DeviceError(
+        "HMR2300R: sample rate " + std::to_string(rate_hz) +
+        " Hz is not one the device offers (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
   auto expect = [&](const std::string& cmd, const std::string& want) {
     const std::string we = command("WE");
     if (we != "OK")
@@ -243,7 +249,8 @@ void Driver::configure(Format format, int rate_hz) {
                         "', expected '" + want + "'" + why);
     }
   };
-  expect(format == Format::kBinary ? "B" : "A", format == Format::kBinary ? "BINARY_ON" : "ASCII_ON");
+  expect(format == Format::kBinary ? "B" : "A",
+         format == Format::kBinary ? "BINARY_ON" : "ASCII_ON");
   expect("R=" + std::to_string(rate_hz), "OK");
   decoder_ = Decoder(format);
   rate_hz_ = rate_hz;
@@ -264,7 +271,9 @@ void Driver::stop() {
   }
 }
 
-double Driver::seconds_since_last_sample() const { return clock_.now_s() - last_sample_t_s_; }
+double Driver::seconds_since_last_sample() const {
+  return clock_.now_s() - last_sample_t_s_;
+}
 
 void Driver::poll(int timeout_ms, std::vector<TimedSample>& out) {
   uint8_t b[4096];
@@ -285,7 +294,9 @@ void Driver::poll(int timeout_ms, std::vector<TimedSample>& out) {
 Simulator::Simulator(const core::SimClock& clock, FieldFn field, Config config)
     : clock_(clock), field_(std::move(field)), cfg_(config) {}
 
-Simulator::~Simulator() { stop(); }
+Simulator::~Simulator() {
+  stop();
+}
 
 void Simulator::start() {
   running_ = true;
@@ -301,8 +312,10 @@ void Simulator::send(const std::string& bytes) {
   size_t done = 0;
   while (done < bytes.size() && running_) {
     const ssize_t w = ::write(pty_.master_fd(), bytes.data() + done, bytes.size() - done);
-    if (w > 0) done += static_cast<size_t>(w);
-    else std::this_thread::sleep_for(std::chrono::microseconds(200));  // the line is full
+    if (w > 0)
+      done += static_cast<size_t>(w);
+    else
+      std::this_thread::sleep_for(std::chrono::microseconds(200));  // the line is full
   }
 }
 
@@ -391,7 +404,8 @@ void Simulator::run() {
       }
       if (!out.empty()) send(out);
       const double wait_s = std::max(0.0, next_sample_s_ - clock_.now_s());
-      std::this_thread::sleep_for(std::min(clock_.wall_for_s(wait_s), std::chrono::nanoseconds(1'000'000)));
+      std::this_thread::sleep_for(
+          std::min(clock_.wall_for_s(wait_s), std::chrono::nanoseconds(1'000'000)));
     } else {
       std::this_thread::sleep_for(std::chrono::microseconds(500));
     }

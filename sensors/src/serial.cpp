@@ -12,7 +12,9 @@
 namespace hilbench::sensors {
 
 namespace {
-std::string errstr() { return std::strerror(errno); }
+std::string errstr() {
+  return std::strerror(errno);
+}
 
 void make_raw(int fd, unsigned speed) {
   termios t{};
@@ -31,16 +33,26 @@ void make_raw(int fd, unsigned speed) {
 
 unsigned baud_constant(int baud) {
   switch (baud) {
-    case 4800: return B4800;
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 921600: return B921600;
-    default: throw SerialError("unsupported baud rate " + std::to_string(baud));
+    case 4800:
+      return B4800;
+    case 9600:
+      return B9600;
+    case 19200:
+      return B19200;
+    case 38400:
+      return B38400;
+    case 57600:
+      return B57600;
+    case 115200:
+      return B115200;
+    case 230400:
+      return B230400;
+    case 460800:
+      return B460800;
+    case 921600:
+      return B921600;
+    default:
+      throw SerialError("unsupported baud rate " + std::to_string(baud));
   }
 }
 
@@ -59,7 +71,9 @@ SerialPort::~SerialPort() {
   if (fd_ >= 0) ::close(fd_);
 }
 
-void SerialPort::set_baud(int baud) { make_raw(fd_, baud_constant(baud)); }
+void SerialPort::set_baud(int baud) {
+  make_raw(fd_, baud_constant(baud));
+}
 
 size_t SerialPort::read(uint8_t* buf, size_t n, int timeout_ms) {
   pollfd p{fd_, POLLIN, 0};

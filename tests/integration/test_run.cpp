@@ -26,7 +26,9 @@ bench::RunOptions short_run(const std::string& name) {
   o.station = "ci";
   return o;
 }
-nlohmann::json load(const fs::path& p) { return nlohmann::json::parse(std::ifstream(p)); }
+nlohmann::json load(const fs::path& p) {
+  return nlohmann::json::parse(std::ifstream(p));
+}
 }  // namespace
 
 TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
@@ -34,8 +36,9 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
   const fs::path d(r.run_dir);
-  for (const char* f : {"manifest.json", "mag.csv", "gnss.csv", "truth.csv", "table.csv", "calibration.json",
-                        "results.json", "filtered.csv", "raw/hmr2300r.bin", "raw/hmr2300r.idx.csv", "raw/bn250.bin"})
+  for (const char* f : {"manifest.json", "mag.csv", "gnss.csv", "truth.csv", "table.csv",
+                        "calibration.json", "results.json", "filtered.csv", "raw/hmr2300r.bin",
+                        "raw/hmr2300r.idx.csv", "raw/bn250.bin"})
     EXPECT_TRUE(fs::exists(d / f)) << f;
   const auto man = load(d / "manifest.json");
   EXPECT_EQ(man["outcome"], "PASS");

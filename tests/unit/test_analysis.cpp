@@ -17,11 +17,12 @@ using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
 namespace {
-// Li et al. 2023, section 4.2: published coefficients (divided by 2565.811247). paper-notes.md: they
-// follow right-hand side -1.
+// Li et al. 2023, section 4.2: published coefficients (divided by 2565.811247). paper-notes.md:
+// they follow right-hand side -1.
 std::array<double, 9> paper_coefficients() {
   const double d = 2565.811247;
-  return {1 / d, 1.837615 / d, 1.877370 / d, 0, 0, 0, 101.157957 / d, 47.310269 / d, -93.622268 / d};
+  return {1 / d,          1.837615 / d,  1.877370 / d,  0, 0, 0,
+          101.157957 / d, 47.310269 / d, -93.622268 / d};
 }
 }  // namespace
 
@@ -106,7 +107,8 @@ TEST(TruthCalibration, RecoversSoftIronHardIronAndMisalignment) {
   EXPECT_NEAR(cal.misalignment_deg->x(), 0.8, 0.05);
   EXPECT_NEAR(cal.misalignment_deg->y(), -0.5, 0.05);
   EXPECT_NEAR(cal.misalignment_deg->z(), 1.2, 0.05);
-  for (size_t i = 0; i < m.size(); ++i) EXPECT_LT((cal.apply(m[i]) - R[i].transpose() * h_n).norm(), 1e-9);
+  for (size_t i = 0; i < m.size(); ++i)
+    EXPECT_LT((cal.apply(m[i]) - R[i].transpose() * h_n).norm(), 1e-9);
 }
 
 TEST(ReferenceField, MatchesNoaaWmm2025TestValues) {

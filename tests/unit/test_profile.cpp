@@ -44,8 +44,9 @@ TEST(Profile, ErrorsNameTheLineAndTheField) {
             ":3: hold duration_s: expected a number, got 'fast'");
   EXPECT_EQ(error_of("name: x\nsteps:\n  - spin: {}\n"),
             ":3: unknown step 'spin' (steps: move, hold, sine, sphere_coverage)");
-  EXPECT_EQ(error_of("name: x\nsensors:\n  hmr2300r: {rate_hz: 77}\nsteps:\n  - hold: {duration_s: 1}\n"),
-            ":3: hmr2300r rate_hz: 77 is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
+  EXPECT_EQ(
+      error_of("name: x\nsensors:\n  hmr2300r: {rate_hz: 77}\nsteps:\n  - hold: {duration_s: 1}\n"),
+      ":3: hmr2300r rate_hz: 77 is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
   EXPECT_EQ(error_of("name: x\nsteps: [\n"), error_of("name: x\nsteps: [\n"));  // syntax errors too
   EXPECT_NE(error_of("name: x\nsteps: [\n").find("YAML syntax"), std::string::npos);
 }
@@ -59,6 +60,8 @@ TEST(Profile, StepBeyondTheTableIsRefusedWithItsLine) {
     FAIL() << "expected a refusal";
   } catch (const ProfileError& e) {
     const std::string m = e.what();
-    EXPECT_NE(m.find(p + ":4: step 2: pitch: target 100.000 deg is outside the window"), std::string::npos) << m;
+    EXPECT_NE(m.find(p + ":4: step 2: pitch: target 100.000 deg is outside the window"),
+              std::string::npos)
+        << m;
   }
 }

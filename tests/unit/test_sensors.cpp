@@ -22,7 +22,8 @@ TEST(Hmr2300rFrame, DatasheetValuesAreTwosComplementHighByteFirst) {
 TEST(Hmr2300rDecoder, KeepsSyncWhenDataBytesAreCarriageReturnsAndResyncsAfterGarbage) {
   // 0x0D0D in every axis: a decoder that trusts CR alone loses these frames.
   std::string s;
-  for (int i = 0; i < 10; ++i) s += hmr2300r::encode_binary({0x0D0D, static_cast<int16_t>(i), -0x0D0D});
+  for (int i = 0; i < 10; ++i)
+    s += hmr2300r::encode_binary({0x0D0D, static_cast<int16_t>(i), -0x0D0D});
   s += "BINARY_ON\r";  // a command reply mixed into the stream
   // A torn frame. (Garbage that happens to form an in-range 7-byte frame in rhythm is, by the wire
   // format, a frame: "\x12\x34" here would make "_ON\r\x12\x34\r" one. 0x7FFF is beyond +/-2 G.)
@@ -44,8 +45,8 @@ TEST(Hmr2300rDecoder, KeepsSyncWhenDataBytesAreCarriageReturnsAndResyncsAfterGar
 }
 
 TEST(Hmr2300rDecoder, AcceptsEveryAsciiVariantTheDatasheetLeavesOpen) {
-  for (const char* line : {"-02,456  +01,234  -00,234  ", "-02,456   01,234  -00,234  ", "- 2,456    1,234  -   234  ",
-                           "-2,456 +1,234 -234"}) {
+  for (const char* line : {"-02,456  +01,234  -00,234  ", "-02,456   01,234  -00,234  ",
+                           "- 2,456    1,234  -   234  ", "-2,456 +1,234 -234"}) {
     const auto c = hmr2300r::parse_ascii_sample(line);
     ASSERT_TRUE(c.has_value()) << line;
     EXPECT_EQ(c->x, -2456) << line;
@@ -104,7 +105,7 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
     line += "\r\n";
     p.feed(reinterpret_cast<const uint8_t*>(line.data()), line.size(), 0, fixes);
   }
-  const std::string flush = "$GNGGA,000000.00,,,,,0,00,99.99,,,,,,*" ;  // ends the last epoch
+  const std::string flush = "$GNGGA,000000.00,,,,,0,00,99.99,,,,,,*";  // ends the last epoch
   std::vector<nlohmann::json> tpv;
   std::ifstream chk(dir + "neo-m8n.log.chk");
   while (std::getline(chk, line))

@@ -34,26 +34,40 @@ std::optional<LimitViolation> violation(FaultCode code, int axis, const std::str
 
 const char* regs::fault_name(FaultCode code) {
   switch (code) {
-    case FaultCode::kNone: return "none";
-    case FaultCode::kPositionLimit: return "position limit";
-    case FaultCode::kRateLimit: return "rate limit";
-    case FaultCode::kAccelLimit: return "acceleration limit";
-    case FaultCode::kWatchdog: return "watchdog timeout";
-    case FaultCode::kEmergencyStop: return "emergency stop";
-    case FaultCode::kFollowingError: return "following error (axis stuck)";
-    case FaultCode::kNotEnabled: return "axis not enabled";
+    case FaultCode::kNone:
+      return "none";
+    case FaultCode::kPositionLimit:
+      return "position limit";
+    case FaultCode::kRateLimit:
+      return "rate limit";
+    case FaultCode::kAccelLimit:
+      return "acceleration limit";
+    case FaultCode::kWatchdog:
+      return "watchdog timeout";
+    case FaultCode::kEmergencyStop:
+      return "emergency stop";
+    case FaultCode::kFollowingError:
+      return "following error (axis stuck)";
+    case FaultCode::kNotEnabled:
+      return "axis not enabled";
   }
   return "unknown fault";
 }
 
 const char* regs::mode_name(AxisMode mode) {
   switch (mode) {
-    case AxisMode::kIdle: return "idle";
-    case AxisMode::kPosition: return "position";
-    case AxisMode::kRate: return "rate";
-    case AxisMode::kSine: return "sine";
-    case AxisMode::kHoming: return "homing";
-    case AxisMode::kStopping: return "stopping";
+    case AxisMode::kIdle:
+      return "idle";
+    case AxisMode::kPosition:
+      return "position";
+    case AxisMode::kRate:
+      return "rate";
+    case AxisMode::kSine:
+      return "sine";
+    case AxisMode::kHoming:
+      return "homing";
+    case AxisMode::kStopping:
+      return "stopping";
   }
   return "unknown";
 }
@@ -64,27 +78,32 @@ std::optional<LimitViolation> check_command(const AxisLimits& lim, int axis,
     return lim.continuous || (p >= lim.min_deg - 1e-9 && p <= lim.max_deg + 1e-9);
   };
   auto check_accel = [&](double a) -> std::optional<LimitViolation> {
-    if (!(a > 0)) return violation(FaultCode::kAccelLimit, axis, fmt("acceleration %.3f deg/s^2 must be > 0", a));
-    if (a > lim.max_accel_dps2 + 1e-9)
+    if (!(a > 0))
       return violation(FaultCode::kAccelLimit, axis,
-                       fmt("acceleration %.3f deg/s^2 exceeds the limit %.3f deg/s^2", a, lim.max_accel_dps2));
+                       fmt("acceleration %.3f deg/s^2 must be > 0", a));
+    if (a > lim.max_accel_dps2 + 1e-9)
+      return violation(
+          FaultCode::kAccelLimit, axis,
+          fmt("acceleration %.3f deg/s^2 exceeds the limit %.3f deg/s^2", a, lim.max_accel_dps2));
     return std::nullopt;
   };
   switch (cmd.command) {
     case Command::kMove: {
       if (!in_window(cmd.target_deg))
         return violation(FaultCode::kPositionLimit, axis,
-                         fmt("target %.3f deg is outside the window [%.3f, %.3f] deg", cmd.target_deg,
-                             lim.min_deg, lim.max_deg));
+                         fmt("target %.3f deg is outside the window [%.3f, %.3f] deg",
+                             cmd.target_deg, lim.min_deg, lim.max_deg));
       if (!(cmd.rate_dps > 0) || cmd.rate_dps > lim.max_rate_dps + 1e-9)
-        return violation(FaultCode::kRateLimit, axis,
-                         fmt("rate %.3f deg/s is outside (0, %.3f] deg/s", cmd.rate_dps, lim.max_rate_dps));
+        return violation(
+            FaultCode::kRateLimit, axis,
+            fmt("rate %.3f deg/s is outside (0, %.3f] deg/s", cmd.rate_dps, lim.max_rate_dps));
       return check_accel(cmd.accel_dps2);
     }
     case Command::kRate: {
       if (std::abs(cmd.rate_dps) > lim.max_rate_dps + 1e-9)
-        return violation(FaultCode::kRateLimit, axis,
-                         fmt("rate %.3f deg/s exceeds the limit %.3f deg/s", cmd.rate_dps, lim.max_rate_dps));
+        return violation(
+            FaultCode::kRateLimit, axis,
+            fmt("rate %.3f deg/s exceeds the limit %.3f deg/s", cmd.rate_dps, lim.max_rate_dps));
       if (!lim.continuous && cmd.rate_dps != 0)
         return violation(FaultCode::kPositionLimit, axis,
                          "rate mode needs a continuous (slip-ring) axis");
@@ -96,7 +115,8 @@ std::optional<LimitViolation> check_command(const AxisLimits& lim, int axis,
         return violation(FaultCode::kRateLimit, axis,
                          fmt("sine needs frequency > 0 and amplitude >= 0 (got %.3f Hz, %.3f deg)",
                              cmd.frequency_hz, cmd.amplitude_deg));
-      if (!in_window(cmd.target_deg - cmd.amplitude_deg) || !in_window(cmd.target_deg + cmd.amplitude_deg))
+      if (!in_window(cmd.target_deg - cmd.amplitude_deg) ||
+          !in_window(cmd.target_deg + cmd.amplitude_deg))
         return violation(FaultCode::kPositionLimit, axis,
                          fmt("sine swing %.3f +/- %.3f deg leaves the window [%.3f, %.3f] deg",
                              cmd.target_deg, cmd.amplitude_deg, lim.min_deg, lim.max_deg));
@@ -131,7 +151,8 @@ uint16_t AxisDynamics::status_bits() const {
 std::optional<LimitViolation> AxisDynamics::apply(const AxisCommand& cmd, double t_s, int axis) {
   advance(t_s);
   switch (cmd.command) {
-    case Command::kNone: return std::nullopt;
+    case Command::kNone:
+      return std::nullopt;
     case Command::kEnable:
       enabled_ = true;
       return std::nullopt;
@@ -150,12 +171,14 @@ std::optional<LimitViolation> AxisDynamics::apply(const AxisCommand& cmd, double
       if (auto v = check_command(limits_, axis, cmd)) return v;
       start_stop(cmd.accel_dps2 > 0 ? cmd.accel_dps2 : limits_.max_accel_dps2);
       return std::nullopt;
-    default: break;
+    default:
+      break;
   }
   // Motion commands: refused while faulted or disabled, and when beyond the limits.
   if (fault_ != FaultCode::kNone)
-    return violation(fault_, axis, std::string("fault latched (") + regs::fault_name(fault_) +
-                                       "): reset it before commanding motion");
+    return violation(fault_, axis,
+                     std::string("fault latched (") + regs::fault_name(fault_) +
+                         "): reset it before commanding motion");
   if (!enabled_) return violation(FaultCode::kNotEnabled, axis, "axis is disabled");
   AxisCommand c = cmd;
   if (c.command == Command::kHome) {
@@ -184,7 +207,8 @@ std::optional<LimitViolation> AxisDynamics::apply(const AxisCommand& cmd, double
       sine_t0_s_ = t_s_;
       mode_ = AxisMode::kSine;
       break;
-    default: break;
+    default:
+      break;
   }
   return std::nullopt;
 }

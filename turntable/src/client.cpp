@@ -17,7 +17,9 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
   u.text = uri;
   const auto sep = uri.find("://");
   if (sep == std::string::npos)
-    throw std::invalid_argument("turntable URI '" + uri + "': expected SCHEME://..., e.g. modbus-tcp://127.0.0.1:1502?unit=1");
+    throw std::invalid_argument(
+        "turntable URI '" + uri +
+        "': expected SCHEME://..., e.g. modbus-tcp://127.0.0.1:1502?unit=1");
   u.scheme = uri.substr(0, sep);
   std::string rest = uri.substr(sep + 3);
   std::string query;
@@ -33,7 +35,8 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
     try {
       u.port = std::stoi(rest.substr(c + 1));
     } catch (...) {
-      throw std::invalid_argument("turntable URI '" + uri + "': bad port '" + rest.substr(c + 1) + "'");
+      throw std::invalid_argument("turntable URI '" + uri + "': bad port '" + rest.substr(c + 1) +
+                                  "'");
     }
   } else {
     u.host = rest;
@@ -46,8 +49,10 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
     pos = amp == std::string::npos ? query.size() : amp + 1;
     auto eq = kv.find('=');
     std::string k = kv.substr(0, eq), v = eq == std::string::npos ? "" : kv.substr(eq + 1);
-    if (k == "unit") u.unit = std::atoi(v.c_str());
-    else throw std::invalid_argument("turntable URI '" + uri + "': unknown option '" + k + "'");
+    if (k == "unit")
+      u.unit = std::atoi(v.c_str());
+    else
+      throw std::invalid_argument("turntable URI '" + uri + "': unknown option '" + k + "'");
   }
   return u;
 }
@@ -60,7 +65,9 @@ std::string hex4(int v) {
   return b;
 }
 
-int32_t mdeg(double v) { return static_cast<int32_t>(std::lround(v * 1000.0)); }
+int32_t mdeg(double v) {
+  return static_cast<int32_t>(std::lround(v * 1000.0));
+}
 
 class ModbusTcpClient final : public TurntableClient {
  public:
@@ -83,12 +90,14 @@ class ModbusTcpClient final : public TurntableClient {
     uint16_t id[kInHeaderCount];
     read_input(kInMagic, kInHeaderCount, id, "controller identity");
     if (id[kInMagic] != kMagic || id[kInVersion] != kMapVersion)
-      throw TurntableError(uri_.text + ": not a hilbench register map v" + std::to_string(kMapVersion) +
-                           " controller (identity " + hex4(id[kInMagic]) + ", version " +
-                           std::to_string(id[kInVersion]) + ")");
+      throw TurntableError(uri_.text + ": not a hilbench register map v" +
+                           std::to_string(kMapVersion) + " controller (identity " +
+                           hex4(id[kInMagic]) + ", version " + std::to_string(id[kInVersion]) +
+                           ")");
     for (int a = 0; a < kAxes; ++a) {
       uint16_t r[kLimUsed];
-      read_input(kInLimitBase + a * kInLimitStride, kLimUsed, r, std::string(kAxisNames[a]) + " limits");
+      read_input(kInLimitBase + a * kInLimitStride, kLimUsed, r,
+                 std::string(kAxisNames[a]) + " limits");
       AxisLimits& l = limits_[a];
       l.min_deg = get_i32(r + kLimMinPos) / 1000.0;
       l.max_deg = get_i32(r + kLimMaxPos) / 1000.0;
@@ -110,8 +119,9 @@ class ModbusTcpClient final : public TurntableClient {
     read_input(kInMagic, kInHeaderCount, head, "controller status");
     read_input(kInAxisBase, kInPollCount, r, "axis status");
     TableState s;
-    s.controller_time_s = ((static_cast<uint32_t>(head[kInControllerTimeMs]) << 16) |
-                           head[kInControllerTimeMs + 1]) / 1000.0;
+    s.controller_time_s =
+        ((static_cast<uint32_t>(head[kInControllerTimeMs]) << 16) | head[kInControllerTimeMs + 1]) /
+        1000.0;
     s.global_status = head[kInGlobalStatus];
     for (int a = 0; a < kAxes; ++a) {
       const uint16_t* b = r + a * kInAxisStride;
@@ -182,13 +192,14 @@ class ModbusTcpClient final : public TurntableClient {
              addr, count);
   }
   void write_holding(uint16_t addr, int count, const uint16_t* src, const std::string& what) {
-    transact([&] { return modbus_write_registers(ctx_, addr, count, src); }, "writing " + what, addr,
-             count);
+    transact([&] { return modbus_write_registers(ctx_, addr, count, src); }, "writing " + what,
+             addr, count);
   }
 
   TurntableUri uri_;
   modbus_t* ctx_ = nullptr;
-  std::mutex mutex_;  // libmodbus contexts are not thread-safe; the heartbeat thread shares this one
+  std::mutex
+      mutex_;  // libmodbus contexts are not thread-safe; the heartbeat thread shares this one
   TableLimits limits_{};
   uint16_t heartbeat_counter_ = 0;
 };
@@ -208,8 +219,8 @@ Heartbeat::Heartbeat(TurntableClient& client, const core::SimClock& clock, doubl
       next += period_s;
       // Sleep in short wall slices so the destructor never waits long.
       while (running_ && clock.now_s() < next)
-        std::this_thread::sleep_for(std::min(clock.wall_for_s(next - clock.now_s()),
-                                             std::chrono::nanoseconds(20'000'000)));
+        std::this_thread::sleep_for(
+            std::min(clock.wall_for_s(next - clock.now_s()), std::chrono::nanoseconds(20'000'000)));
       if (!running_) break;
       try {
         client_.heartbeat();

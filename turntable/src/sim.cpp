@@ -43,7 +43,9 @@ std::array<double, kAxes> SimulatedTable::attitude_deg(double t_s) {
 
 namespace {
 
-int32_t mdeg(double deg) { return static_cast<int32_t>(std::lround(deg * 1000.0)); }
+int32_t mdeg(double deg) {
+  return static_cast<int32_t>(std::lround(deg * 1000.0));
+}
 
 struct MappingDeleter {
   void operator()(modbus_mapping_t* m) const { modbus_mapping_free(m); }
@@ -101,7 +103,8 @@ void refresh_inputs(modbus_mapping_t* map, SimulatedTable::Access& acc, double n
   }
 }
 
-// The holding registers a write request would leave (applied to a copy), or false if it is no write.
+// The holding registers a write request would leave (applied to a copy), or false if it is no
+// write.
 bool written_range(const uint8_t* q, int hl, int len, int& addr, std::vector<uint16_t>& values) {
   const int fn = q[hl];
   addr = (q[hl + 1] << 8) | q[hl + 2];
@@ -125,7 +128,9 @@ bool written_range(const uint8_t* q, int hl, int len, int& addr, std::vector<uin
 ModbusTableServer::ModbusTableServer(SimulatedTable& table, std::string host, int port)
     : table_(table), host_(std::move(host)), port_(port) {}
 
-ModbusTableServer::~ModbusTableServer() { stop(); }
+ModbusTableServer::~ModbusTableServer() {
+  stop();
+}
 
 std::string ModbusTableServer::uri() const {
   return "modbus-tcp://" + host_ + ":" + std::to_string(port_) + "?unit=1";
@@ -165,9 +170,8 @@ void ModbusTableServer::stop() {
 
 void ModbusTableServer::serve() {
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(host_.c_str(), port_));
-  std::unique_ptr<modbus_mapping_t, MappingDeleter> map(
-      modbus_mapping_new(0, 0, kHoldAxisBase + kAxes * kHoldAxisStride,
-                         kInLimitBase + kAxes * kInLimitStride));
+  std::unique_ptr<modbus_mapping_t, MappingDeleter> map(modbus_mapping_new(
+      0, 0, kHoldAxisBase + kAxes * kHoldAxisStride, kInLimitBase + kAxes * kInLimitStride));
   if (!ctx || !map) return;
   const int hl = modbus_get_header_length(ctx.get());
   ControllerState cs;
@@ -253,10 +257,13 @@ void ModbusTableServer::serve() {
           if (motion && !remote) {
             exception = MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE;  // local mode: bus motion refused
           } else if (cmd.command != Command::kNone) {
-            // Validate against the limits before anything is written: a refused command changes nothing.
+            // Validate against the limits before anything is written: a refused command changes
+            // nothing.
             AxisDynamics probe = acc.axis(a);
-            if (probe.apply(cmd, now, a)) exception = MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE;
-            else to_apply.emplace_back(a, cmd);
+            if (probe.apply(cmd, now, a))
+              exception = MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE;
+            else
+              to_apply.emplace_back(a, cmd);
           }
         }
       }

@@ -25,6 +25,8 @@ void SimClock::sleep_until_s(double t_s) const {
   std::this_thread::sleep_until(wall_target);
 }
 
-void SimClock::sleep_for_s(double dt_s) const { std::this_thread::sleep_for(wall_for_s(dt_s)); }
+void SimClock::sleep_for_s(double dt_s) const {
+  std::this_thread::sleep_for(wall_for_s(dt_s));
+}
 
 }  // namespace hilbench::core

@@ -11,7 +11,11 @@ std::string env_or(const char* name, const char* fallback) {
 }
 }  // namespace
 
-std::string fixtures_dir() { return env_or("HILBENCH_FIXTURES", HILBENCH_FIXTURES_DIR); }
-std::string magnetic_dir() { return env_or("HILBENCH_MAGNETIC", HILBENCH_MAGNETIC_DIR); }
+std::string fixtures_dir() {
+  return env_or("HILBENCH_FIXTURES", HILBENCH_FIXTURES_DIR);
+}
+std::string magnetic_dir() {
+  return env_or("HILBENCH_MAGNETIC", HILBENCH_MAGNETIC_DIR);
+}
 
 }  // namespace hilbench::core

@@ -4,12 +4,13 @@
 
 namespace hilbench::analysis {
 
-/// Body-to-navigation (NED) rotation for the gimbal order yaw (outer), pitch (middle), roll (inner):
-/// R_nb = Rz(yaw) * Ry(pitch) * Rx(roll). The body field is R_nb^T * h_n (eq 1 with the full DCM).
+/// Body-to-navigation (NED) rotation for the gimbal order yaw (outer), pitch (middle), roll
+/// (inner): R_nb = Rz(yaw) * Ry(pitch) * Rx(roll). The body field is R_nb^T * h_n (eq 1 with the
+/// full DCM).
 Eigen::Matrix3d rotation_nb(double roll_deg, double pitch_deg, double yaw_deg);
 
-/// Eq 3: roll from the body field's y and z components, given yaw and pitch and the navigation-frame
-/// field h_n (any unit). Returns degrees in (-180, 180].
+/// Eq 3: roll from the body field's y and z components, given yaw and pitch and the
+/// navigation-frame field h_n (any unit). Returns degrees in (-180, 180].
 double roll_from_field(const Eigen::Vector3d& h_b, const Eigen::Vector3d& h_n, double pitch_deg,
                        double yaw_deg);
 

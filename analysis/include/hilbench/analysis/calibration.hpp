@@ -1,5 +1,6 @@
 #pragma once
-// Magnetometer calibration: hard iron (offset) and soft iron (matrix), calibrated = matrix * (raw - offset).
+// Magnetometer calibration: hard iron (offset) and soft iron (matrix), calibrated = matrix * (raw -
+// offset).
 //  - paper:     Li et al. 2023 eqs 7-15 with the corrected formulas (docs: paper-notes.md)
 //  - ellipsoid: general quadric, scale-free constraint on normalised data (origin-independent),
 //               definiteness check, trimming of jump points
@@ -35,12 +36,13 @@ struct Calibration {
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();
   Eigen::Matrix3d matrix = Eigen::Matrix3d::Identity();
   Eigen::Vector3d radii = Eigen::Vector3d::Zero();  // semi-axes, i-th nearest sensor axis i
-  double field_magnitude = 0;    // radius of the sphere calibrated samples lie on
-  double residual_rms_pct = 0;   // RMS of |calibrated| - field_magnitude, % of field_magnitude
-  double condition = 0;          // condition number of the (normalised) design matrix
+  double field_magnitude = 0;   // radius of the sphere calibrated samples lie on
+  double residual_rms_pct = 0;  // RMS of |calibrated| - field_magnitude, % of field_magnitude
+  double condition = 0;         // condition number of the (normalised) design matrix
   bool definite = true;
-  std::vector<double> coefficients;              // paper: a1..a9 of eq 7 (right-hand side 1)
-  std::optional<Eigen::Vector3d> misalignment_deg;  // truth: roll, pitch, yaw of the sensor on the table
+  std::vector<double> coefficients;  // paper: a1..a9 of eq 7 (right-hand side 1)
+  std::optional<Eigen::Vector3d>
+      misalignment_deg;  // truth: roll, pitch, yaw of the sensor on the table
   std::vector<QualityGate> quality;
 
   Eigen::Vector3d apply(const Eigen::Vector3d& raw) const { return matrix * (raw - offset); }
@@ -50,12 +52,12 @@ struct Calibration {
 /// Limits of the quality gates, in the units of the data unless said. Defaults documented in
 /// docs/calibration.md.
 struct QualityLimits {
-  double min_coverage = 0.70;            // fraction of 48 equal-area cells holding a sample
-  double max_residual_pct = 1.5;         // residual RMS, % of the field
-  double max_radius_error_pct = 15.0;    // fitted field magnitude against the expected, %
+  double min_coverage = 0.70;          // fraction of 48 equal-area cells holding a sample
+  double max_residual_pct = 1.5;       // residual RMS, % of the field
+  double max_radius_error_pct = 15.0;  // fitted field magnitude against the expected, %
   double max_condition = 1e7;
-  double max_offset = 1.0;               // |offset| per axis, same unit as data (gauss: half the +/-2 G range)
-  double expected_field = 0;             // 0: not known, gate skipped
+  double max_offset = 1.0;    // |offset| per axis, same unit as data (gauss: half the +/-2 G range)
+  double expected_field = 0;  // 0: not known, gate skipped
 };
 
 /// Eq 8 geometry from published coefficients a1..a9 with right-hand side `rhs` (+1 as eq 7 is
@@ -68,14 +70,16 @@ struct EllipsoidGeometry {
 EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, double rhs);
 
 Calibration fit_paper(const std::vector<Eigen::Vector3d>& m);
-/// field_magnitude: radius to map onto (e.g. |WMM field| in the data's unit); 0 = fitted mean radius.
+/// field_magnitude: radius to map onto (e.g. |WMM field| in the data's unit); 0 = fitted mean
+/// radius.
 Calibration fit_ellipsoid(const std::vector<Eigen::Vector3d>& m, double field_magnitude = 0);
 /// R_nb: body-to-NED rotation of each sample (turntable truth); h_n: reference field, NED.
-Calibration fit_truth(const std::vector<Eigen::Vector3d>& m, const std::vector<Eigen::Matrix3d>& R_nb,
-                      const Eigen::Vector3d& h_n);
+Calibration fit_truth(const std::vector<Eigen::Vector3d>& m,
+                      const std::vector<Eigen::Matrix3d>& R_nb, const Eigen::Vector3d& h_n);
 
 /// Adds the quality gates (coverage, residual, radius, condition, offset, definiteness).
-void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m, const QualityLimits& lim);
+void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m,
+                      const QualityLimits& lim);
 /// Fraction of 48 equal-area cells on the unit sphere hit by the calibrated directions.
 double sphere_coverage(const std::vector<Eigen::Vector3d>& directions);
 

@@ -20,7 +20,8 @@ struct FieldNed {
 
 class ReferenceField {
  public:
-  /// Loads model `name` (GeographicLib format) from `dir`; throws std::runtime_error naming the file.
+  /// Loads model `name` (GeographicLib format) from `dir`; throws std::runtime_error naming the
+  /// file.
   explicit ReferenceField(const std::string& dir, const std::string& name = "wmm2025");
   ~ReferenceField();
   /// lat_deg, lon_deg geodetic; alt_hae_m above the WGS84 ellipsoid; t_year fractional year.

@@ -1,12 +1,14 @@
 #pragma once
 // Kinematic Kalman filters on one scalar signal, state [x, x', x''] (fixed-size Eigen):
-//  - current: Zhou's "current" statistical model (Li et al. 2023 eqs 17-23): Singer dynamics with the
+//  - current: Zhou's "current" statistical model (Li et al. 2023 eqs 17-23): Singer dynamics with
+//  the
 //             current mean acceleration as input and an adaptive acceleration variance
 //  - singer:  Singer model, fixed acceleration variance
 //  - ca:      constant acceleration (white jerk)
 //  - cv:      constant velocity (white acceleration), acceleration held at zero
-// Exact discrete matrices with the small alpha*T limit handled, Joseph-form update, sample intervals
-// from the timestamps, an innovation gate for jump points, and gaps that restart the filter.
+// Exact discrete matrices with the small alpha*T limit handled, Joseph-form update, sample
+// intervals from the timestamps, an innovation gate for jump points, and gaps that restart the
+// filter.
 #include <Eigen/Dense>
 #include <string>
 #include <vector>
@@ -19,23 +21,23 @@ const char* model_name(Model m);
 
 struct FilterParams {
   Model model = Model::kCurrent;
-  double alpha_hz = 0;     // maneuver frequency (1/s); 0: default (see estimate_params)
-  double a_max = 0;        // maximum |x''|, signal unit / s^2; 0: estimated from the data
-  double sigma = 0;        // measurement noise std, signal unit; 0: estimated from the data
-  double gate_sigma = 4.0; // innovation gate: |nu| > gate_sigma * sqrt(S) is a jump point
-  int max_rejects = 3;     // this many rejections in a row is a real step: accept and re-converge
+  double alpha_hz = 0;      // maneuver frequency (1/s); 0: default (see estimate_params)
+  double a_max = 0;         // maximum |x''|, signal unit / s^2; 0: estimated from the data
+  double sigma = 0;         // measurement noise std, signal unit; 0: estimated from the data
+  double gate_sigma = 4.0;  // innovation gate: |nu| > gate_sigma * sqrt(S) is a jump point
+  int max_rejects = 3;      // this many rejections in a row is a real step: accept and re-converge
   double gap_factor = 10;  // an interval above gap_factor x the median interval restarts the filter
 };
 
 struct FilterResult {
-  std::vector<double> x;        // filtered value, one per input sample
-  std::vector<double> var;      // its variance
-  std::vector<char> rejected;   // 1 where the innovation gate rejected the measurement
+  std::vector<double> x;       // filtered value, one per input sample
+  std::vector<double> var;     // its variance
+  std::vector<char> rejected;  // 1 where the innovation gate rejected the measurement
   size_t n_rejected = 0;
-  size_t n_restarts = 0;        // gaps that restarted the filter
-  FilterParams used;            // with every estimated value filled in
+  size_t n_restarts = 0;           // gaps that restarted the filter
+  FilterParams used;               // with every estimated value filled in
   std::vector<std::string> notes;  // what was estimated and why (for the user)
-  double mean_nis = 0;          // mean normalised innovation squared over accepted samples
+  double mean_nis = 0;             // mean normalised innovation squared over accepted samples
 };
 
 /// Fills in sigma, a_max and alpha when zero: sigma from third differences (robust MAD), a_max from

@@ -32,13 +32,14 @@ struct RunResult {
 };
 
 /// Runs a profile end to end. Never throws for device or analysis failures: they become ERROR or
-/// ABORTED with the reason (a bad profile or an existing run folder is thrown as ProfileError before
-/// anything starts).
+/// ABORTED with the reason (a bad profile or an existing run folder is thrown as ProfileError
+/// before anything starts).
 RunResult run_profile(const RunOptions& opt);
 
 /// Recomputes calibration, filter, measurements and verdict from a run folder's CSV files.
 /// Writes calibration.json, filtered.csv and results.json; returns the results document.
-nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile, const nlohmann::json& manifest);
+nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
+                               const nlohmann::json& manifest);
 
 /// Asks the run to stop (Ctrl-C): the engine tears down and records ABORTED.
 void request_abort(const std::string& reason);

@@ -1,8 +1,8 @@
 #pragma once
 // The simulated world: one model from which every simulated device speaks its real wire protocol.
-// Turntable axis angles -> body attitude -> WMM field at the site rotated into the body -> soft iron,
-// hard iron, noise and jump points -> HMR2300R counts on a pty. The GNSS receiver reports the same
-// site on another pty; the table is served over Modbus TCP on 127.0.0.1.
+// Turntable axis angles -> body attitude -> WMM field at the site rotated into the body -> soft
+// iron, hard iron, noise and jump points -> HMR2300R counts on a pty. The GNSS receiver reports the
+// same site on another pty; the table is served over Modbus TCP on 127.0.0.1.
 #include <Eigen/Dense>
 #include <memory>
 #include <mutex>
@@ -22,8 +22,8 @@ struct SimConfig {
   Eigen::Matrix3d soft_iron = Eigen::Matrix3d::Identity();
   Eigen::Vector3d misalignment_deg{0, 0, 0};  // sensor frame relative to the table's inner axis
   double noise_gauss = 0.004;
-  double jump_rate = 0.01;      // fraction of samples thrown off
-  double jump_gauss = 0.12;     // by this much (random direction)
+  double jump_rate = 0.01;   // fraction of samples thrown off
+  double jump_gauss = 0.12;  // by this much (random direction)
   sensors::bn250::Site site;
   turntable::TableLimits table = turntable::default_table_limits();
   std::string file;  // where it came from, for the manifest

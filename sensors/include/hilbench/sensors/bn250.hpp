@@ -46,7 +46,8 @@ struct ParserStats {
   uint64_t fixes = 0;
 };
 
-/// Line reader + parser: feed bytes, get one Fix per GGA epoch (RMC/VTG of the same epoch merge in).
+/// Line reader + parser: feed bytes, get one Fix per GGA epoch (RMC/VTG of the same epoch merge
+/// in).
 class NmeaParser {
  public:
   void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
@@ -81,7 +82,7 @@ class Driver {
 };
 
 struct Site {
-  double lat_deg = 39.9906;   // default: a lab roof in Beijing
+  double lat_deg = 39.9906;  // default: a lab roof in Beijing
   double lon_deg = 116.3093;
   double alt_msl_m = 52.0;
   double geoid_sep_m = -9.6;

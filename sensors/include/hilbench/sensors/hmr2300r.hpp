@@ -1,6 +1,7 @@
 #pragma once
-// Honeywell HMR2300R: the wire format (one definition, used by the driver, the simulator and replay),
-// the stream decoder, the driver and the simulator. Facts from the datasheet, see docs/protocols.md.
+// Honeywell HMR2300R: the wire format (one definition, used by the driver, the simulator and
+// replay), the stream decoder, the driver and the simulator. Facts from the datasheet, see
+// docs/protocols.md.
 #include <array>
 #include <cstdint>
 #include <functional>

@@ -1,6 +1,7 @@
 #pragma once
 // Serial lines: a termios port (8N1, raw, no flow control) and the pseudo-terminal pair that the
-// simulators serve, so the driver code that runs in CI is the code that opens /dev/ttyUSB0 in the lab.
+// simulators serve, so the driver code that runs in CI is the code that opens /dev/ttyUSB0 in the
+// lab.
 #include <cstddef>
 #include <cstdint>
 #include <stdexcept>

@@ -24,12 +24,12 @@ using TableLimits = std::array<AxisLimits, regs::kAxes>;
 /// A motion command for one axis, in engineering units.
 struct AxisCommand {
   regs::Command command = regs::Command::kNone;
-  double target_deg = 0;      // move target, or sine offset
-  double rate_dps = 0;        // move peak rate, or rate-mode rate
-  double accel_dps2 = 0;      // acceleration used by move/rate/stop
-  double amplitude_deg = 0;   // sine
-  double frequency_hz = 0;    // sine
-  double phase_deg = 0;       // sine
+  double target_deg = 0;     // move target, or sine offset
+  double rate_dps = 0;       // move peak rate, or rate-mode rate
+  double accel_dps2 = 0;     // acceleration used by move/rate/stop
+  double amplitude_deg = 0;  // sine
+  double frequency_hz = 0;   // sine
+  double phase_deg = 0;      // sine
 };
 
 /// A refusal: which limit, the value asked for and the limit, in a sentence.

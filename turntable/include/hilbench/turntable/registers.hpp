@@ -1,11 +1,12 @@
 #pragma once
-// The hilbench turntable Modbus register map, version 1: the one definition that both the client and
-// the simulated controller include. turntable/REGISTERS.md documents it for third parties; keep the
-// two in step.
+// The hilbench turntable Modbus register map, version 1: the one definition that both the client
+// and the simulated controller include. turntable/REGISTERS.md documents it for third parties; keep
+// the two in step.
 //
-// Conventions: register addresses are 0-based protocol addresses. 32-bit values take two consecutive
-// registers, HIGH word first (big-endian word order, as Modbus itself is big-endian per register).
-// Angles are signed millidegrees (mdeg), rates mdeg/s, accelerations mdeg/s^2, frequencies mHz.
+// Conventions: register addresses are 0-based protocol addresses. 32-bit values take two
+// consecutive registers, HIGH word first (big-endian word order, as Modbus itself is big-endian per
+// register). Angles are signed millidegrees (mdeg), rates mdeg/s, accelerations mdeg/s^2,
+// frequencies mHz.
 #include <cstdint>
 
 namespace hilbench::turntable::regs {
@@ -24,13 +25,13 @@ inline constexpr uint16_t kInHeaderCount = 5;
 inline constexpr uint16_t kInAxisBase = 0x0100;  // axis a starts at kInAxisBase + a * kInAxisStride
 inline constexpr uint16_t kInAxisStride = 0x0010;
 enum AxisInput : uint16_t {
-  kInStatus = 0,       // AxisStatus bits
-  kInFault = 1,        // FaultCode of the latched fault, 0 when none
-  kInMode = 2,         // AxisMode
-  kInPosition = 4,     // int32 mdeg, encoder position (quantised to 1 mdeg)
-  kInRate = 6,         // int32 mdeg/s
-  kInTarget = 8,       // int32 mdeg, the active position target (moves) or sine offset
-  kInAxisUsed = 10,    // registers of the stride in use
+  kInStatus = 0,     // AxisStatus bits
+  kInFault = 1,      // FaultCode of the latched fault, 0 when none
+  kInMode = 2,       // AxisMode
+  kInPosition = 4,   // int32 mdeg, encoder position (quantised to 1 mdeg)
+  kInRate = 6,       // int32 mdeg/s
+  kInTarget = 8,     // int32 mdeg, the active position target (moves) or sine offset
+  kInAxisUsed = 10,  // registers of the stride in use
 };
 /// One full poll: every axis's status block in a single read of this many registers.
 inline constexpr uint16_t kInPollCount = kInAxisStride * (kAxes - 1) + kInAxisUsed;
@@ -49,18 +50,18 @@ enum AxisLimitInput : uint16_t {
 // ---- Holding registers (functions 03, 06, 16) ----
 inline constexpr uint16_t kHoldHeartbeat = 0x0000;          // client writes any changing value
 inline constexpr uint16_t kHoldWatchdogTimeoutMs = 0x0001;  // 0 disables the watchdog
-inline constexpr uint16_t kHoldRemote = 0x0002;             // 1 remote (bus commands obeyed), 0 local
+inline constexpr uint16_t kHoldRemote = 0x0002;  // 1 remote (bus commands obeyed), 0 local
 
 inline constexpr uint16_t kHoldAxisBase = 0x0200;  // axis a at kHoldAxisBase + a * kHoldAxisStride
 inline constexpr uint16_t kHoldAxisStride = 0x0010;
 enum AxisHolding : uint16_t {
-  kCmdTarget = 0,      // int32 mdeg: move target, or sine offset
-  kCmdRate = 2,        // int32 mdeg/s: move's peak rate, or rate mode's rate
-  kCmdAccel = 4,       // int32 mdeg/s^2: acceleration for move, rate and stop
-  kCmdAmplitude = 6,   // int32 mdeg: sine amplitude
-  kCmdFrequency = 8,   // int32 mHz: sine frequency
-  kCmdPhase = 10,      // int32 mdeg: sine phase
-  kCmdCommand = 15,    // Command: write last; the parameters above are read when it is written
+  kCmdTarget = 0,     // int32 mdeg: move target, or sine offset
+  kCmdRate = 2,       // int32 mdeg/s: move's peak rate, or rate mode's rate
+  kCmdAccel = 4,      // int32 mdeg/s^2: acceleration for move, rate and stop
+  kCmdAmplitude = 6,  // int32 mdeg: sine amplitude
+  kCmdFrequency = 8,  // int32 mHz: sine frequency
+  kCmdPhase = 10,     // int32 mdeg: sine phase
+  kCmdCommand = 15,   // Command: write last; the parameters above are read when it is written
   kCmdCount = 16,
 };
 
@@ -69,15 +70,22 @@ enum class Command : uint16_t {
   kMove = 1,
   kRate = 2,
   kSine = 3,
-  kStop = 4,        // controlled stop at the commanded (or maximum) deceleration
+  kStop = 4,           // controlled stop at the commanded (or maximum) deceleration
   kEmergencyStop = 5,  // stop at maximum deceleration, latches fault kEmergencyStop
-  kHome = 6,        // move to 0 at half the maximum rate, sets the homed bit
+  kHome = 6,           // move to 0 at half the maximum rate, sets the homed bit
   kEnable = 7,
   kDisable = 8,
   kFaultReset = 9,
 };
 
-enum class AxisMode : uint16_t { kIdle = 0, kPosition = 1, kRate = 2, kSine = 3, kHoming = 4, kStopping = 5 };
+enum class AxisMode : uint16_t {
+  kIdle = 0,
+  kPosition = 1,
+  kRate = 2,
+  kSine = 3,
+  kHoming = 4,
+  kStopping = 5
+};
 
 enum AxisStatus : uint16_t {
   kStEnabled = 1u << 0,

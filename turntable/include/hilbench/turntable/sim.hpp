@@ -1,7 +1,7 @@
 #pragma once
 // The simulated 3-axis table and the libmodbus TCP server that exposes it with the register map of
-// registers.hpp. The table is also the truth source of the simulated world: the simulated sensors ask
-// it for the attitude at their sample times, so every device sees the same motion.
+// registers.hpp. The table is also the truth source of the simulated world: the simulated sensors
+// ask it for the attitude at their sample times, so every device sees the same motion.
 #include <array>
 #include <atomic>
 #include <cstdint>
@@ -28,7 +28,9 @@ class SimulatedTable {
 
   // Everything below is used by the server with the lock held via the Access guard.
   struct Access {
-    explicit Access(SimulatedTable& t) : lock(t.mutex_), table(t) { t.advance_locked(t.clock_.now_s()); }
+    explicit Access(SimulatedTable& t) : lock(t.mutex_), table(t) {
+      t.advance_locked(t.clock_.now_s());
+    }
     std::unique_lock<std::mutex> lock;
     SimulatedTable& table;
     AxisDynamics& axis(int a) { return table.axes_[a]; }
@@ -45,9 +47,9 @@ class SimulatedTable {
 
 /// Fault injection for tests: what the simulated controller does wrong, on purpose.
 struct ServerFaults {
-  std::atomic<bool> silent{false};         // stop answering (requests are read and dropped)
-  std::atomic<int> exception_code{0};      // answer every request with this Modbus exception
-  std::atomic<int> stuck_axis{-1};         // this axis ignores motion commands
+  std::atomic<bool> silent{false};     // stop answering (requests are read and dropped)
+  std::atomic<int> exception_code{0};  // answer every request with this Modbus exception
+  std::atomic<int> stuck_axis{-1};     // this axis ignores motion commands
 };
 
 /// Modbus TCP server of the simulated table on host:port (port 0: a free one, see port()).

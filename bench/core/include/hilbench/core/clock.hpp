@@ -1,6 +1,6 @@
 #pragma once
-// One clock shared by the simulators and the logger. In the lab it is the monotonic clock (scale 1);
-// in simulation it runs `scale` times faster than the host's monotonic clock.
+// One clock shared by the simulators and the logger. In the lab it is the monotonic clock (scale
+// 1); in simulation it runs `scale` times faster than the host's monotonic clock.
 #include <chrono>
 #include <cstdint>
 

@@ -1,6 +1,6 @@
 #pragma once
-// Where hilbench finds its data. Environment variables override the build's defaults so an installed
-// or relocated binary still finds them.
+// Where hilbench finds its data. Environment variables override the build's defaults so an
+// installed or relocated binary still finds them.
 #include <string>
 
 namespace hilbench::core {
