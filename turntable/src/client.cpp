@@ -96,7 +96,7 @@ class ModbusTcpClient final : public TurntableClient {
                            ")");
     for (int a = 0; a < kAxes; ++a) {
       uint16_t r[kLimUsed];
-      read_input(kInLimitBase + a * kInLimitStride, kLimUsed, r,
+      read_input(static_cast<uint16_t>(kInLimitBase + a * kInLimitStride), kLimUsed, r,
                  std::string(kAxisNames[a]) + " limits");
       AxisLimits& l = limits_[a];
       l.min_deg = get_i32(r + kLimMinPos) / 1000.0;
