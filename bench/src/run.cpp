@@ -143,11 +143,13 @@ class Progress {
     std::fprintf(stderr, "%s\n", s.c_str());
   }
   void done() {
-    if (!quiet_ && tty_) std::fprintf(stderr, "\n");
+    if (!quiet_ && tty_ && !done_) std::fprintf(stderr, "\n");
+    done_ = true;
   }
 
  private:
   bool quiet_, tty_;
+  bool done_ = false;
   size_t steps_;
 };
 
