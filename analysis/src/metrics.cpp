@@ -60,4 +60,27 @@ double estimate_delay_s(const std::vector<double>& sig, const std::vector<double
   return (best + frac) * dt_s;
 }
 
+std::vector<double> grid_sample_times(const std::vector<double>& t_rx, double rate_hz) {
+  const size_t n = t_rx.size();
+  std::vector<double> t(n);
+  if (n == 0) return t;
+  const double period = 1.0 / rate_hz;
+  // Residual of each receipt against the grid; lost frames raise it for good, a late delivery only
+  // for that sample. The suffix minimum keeps the first and drops the second.
+  std::vector<double> r(n), suffix_min(n);
+  for (size_t k = 0; k < n; ++k) r[k] = t_rx[k] - static_cast<double>(k) * period;
+  suffix_min[n - 1] = r[n - 1];
+  for (size_t k = n - 1; k-- > 0;) suffix_min[k] = std::min(r[k], suffix_min[k + 1]);
+  size_t seg = 0;
+  while (seg < n) {
+    size_t end = seg + 1;
+    while (end < n && suffix_min[end] - suffix_min[end - 1] <= 0.5 * period) ++end;
+    double t0 = r[seg];
+    for (size_t k = seg; k < end; ++k) t0 = std::min(t0, r[k]);
+    for (size_t k = seg; k < end; ++k) t[k] = t0 + static_cast<double>(k) * period;
+    seg = end;
+  }
+  return t;
+}
+
 }  // namespace hilbench::analysis

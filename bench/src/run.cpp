@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/analysis/metrics.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
@@ -95,27 +96,6 @@ struct Collected {
     return failure;
   }
 };
-
-// Sample times on the device's own grid: t_k = t0 + k / rate, t0 from the least-delayed sample
-// (receipt times carry pty/USB and scheduling delay). A drop in the residual means frames were
-// lost: a new segment starts there.
-std::vector<double> reconstruct_sample_times(const std::vector<double>& t_rx, double rate_hz) {
-  std::vector<double> t(t_rx.size());
-  const double period = 1.0 / rate_hz;
-  size_t seg = 0;
-  while (seg < t_rx.size()) {
-    double mn = t_rx[seg];
-    size_t end = seg + 1;
-    for (; end < t_rx.size(); ++end) {
-      const double r = t_rx[end] - static_cast<double>(end - seg) * period;
-      if (r < mn - 0.5 * period) break;
-      mn = std::min(mn, r);
-    }
-    for (size_t k = seg; k < end; ++k) t[k] = mn + static_cast<double>(k - seg) * period;
-    seg = end;
-  }
-  return t;
-}
 
 void write_json(const fs::path& p, const nlohmann::json& j) {
   std::ofstream o(p);
@@ -458,7 +438,7 @@ RunResult run_profile(const RunOptions& opt) {
   const double rate = profile.hmr_rate_hz;
   std::vector<double> t_rx;
   for (const auto& s : col.mag) t_rx.push_back(s.t_s);
-  const auto t_mag = reconstruct_sample_times(t_rx, rate);
+  const auto t_mag = analysis::grid_sample_times(t_rx, rate);
   core::Table mag{{"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"}, {}};
   for (size_t i = 0; i < col.mag.size(); ++i) {
     const auto g = sensors::hmr2300r::gauss_from_counts(col.mag[i].counts);

@@ -216,17 +216,7 @@ void Simulator::run() {
       std::this_thread::sleep_for(std::min(clock_.wall_for_s(t_next - clock_.now_s()),
                                            std::chrono::nanoseconds(5'000'000)));
     if (!running_) break;
-    if (!dead_) {
-      const std::string s = epoch_sentences(site_, t_next);
-      size_t done = 0;
-      while (done < s.size() && running_) {
-        const ssize_t w = ::write(pty_.master_fd(), s.data() + done, s.size() - done);
-        if (w > 0)
-          done += static_cast<size_t>(w);
-        else
-          std::this_thread::sleep_for(std::chrono::microseconds(200));
-      }
-    }
+    if (!dead_) pty_.write_all(epoch_sentences(site_, t_next), running_);
     ++k;
   }
 }

@@ -309,14 +309,7 @@ void Simulator::stop() {
 }
 
 void Simulator::send(const std::string& bytes) {
-  size_t done = 0;
-  while (done < bytes.size() && running_) {
-    const ssize_t w = ::write(pty_.master_fd(), bytes.data() + done, bytes.size() - done);
-    if (w > 0)
-      done += static_cast<size_t>(w);
-    else
-      std::this_thread::sleep_for(std::chrono::microseconds(200));  // the line is full
-  }
+  pty_.write_all(bytes, running_);
 }
 
 void Simulator::handle_line(const std::string& raw_line, double now_s) {

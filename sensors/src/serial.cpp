@@ -124,6 +124,17 @@ PtyPair::PtyPair() {
   ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
 }
 
+void PtyPair::write_all(const std::string& bytes, const std::atomic<bool>& keep_going) const {
+  size_t done = 0;
+  while (done < bytes.size() && keep_going) {
+    const ssize_t w = ::write(master_, bytes.data() + done, bytes.size() - done);
+    if (w > 0)
+      done += static_cast<size_t>(w);
+    else
+      ::usleep(200);  // the line is full: the reader has not caught up
+  }
+}
+
 PtyPair::~PtyPair() {
   if (slave_keepalive_ >= 0) ::close(slave_keepalive_);
   if (master_ >= 0) ::close(master_);

@@ -193,3 +193,33 @@ TEST(Filter, RefusesTimestampsThatDoNotIncrease) {
     EXPECT_NE(std::string(e.what()).find("row 8"), std::string::npos) << e.what();
   }
 }
+
+TEST(TimeBase, GridSampleTimesUndoReceiptJitterAndSurviveLostFrames) {
+  // 100 Hz device; receipts late by 1..5 ms; frames 50..52 lost on the way.
+  std::vector<double> rx, want;
+  std::mt19937 rng(2);
+  std::uniform_real_distribution<double> late(0.001, 0.005);
+  for (int k = 0; k < 100; ++k) {
+    if (k >= 50 && k <= 52) continue;
+    want.push_back(3.0 + k * 0.01);
+    rx.push_back(want.back() + late(rng));
+  }
+  const auto t = grid_sample_times(rx, 100.0);
+  ASSERT_EQ(t.size(), want.size());
+  // What is left is the least delay in each segment: a constant offset, no jitter.
+  const double off_a = t[0] - want[0], off_b = t[60] - want[60];
+  EXPECT_GE(off_a, 0.001);
+  EXPECT_LT(off_a, 0.002);
+  EXPECT_GE(off_b, 0.001);
+  EXPECT_LT(off_b, 0.002);
+  for (size_t i = 0; i < t.size(); ++i)
+    EXPECT_NEAR(t[i] - want[i], i < 50 ? off_a : off_b, 1e-9) << i;
+}
+
+TEST(TimeBase, OneLateDeliveryDoesNotShiftTheGrid) {
+  std::vector<double> rx;
+  for (int k = 0; k < 100; ++k) rx.push_back(1.0 + k * 0.01 + 0.002);
+  rx[40] += 0.05;  // a scheduling hiccup: 5 periods late, then back to normal
+  const auto t = grid_sample_times(rx, 100.0);
+  for (int k = 0; k < 100; ++k) EXPECT_NEAR(t[k], 1.002 + k * 0.01, 1e-9) << k;
+}

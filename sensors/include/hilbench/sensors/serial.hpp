@@ -2,6 +2,7 @@
 // Serial lines: a termios port (8N1, raw, no flow control) and the pseudo-terminal pair that the
 // simulators serve, so the driver code that runs in CI is the code that opens /dev/ttyUSB0 in the
 // lab.
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <stdexcept>
@@ -42,6 +43,9 @@ class PtyPair {
   PtyPair(const PtyPair&) = delete;
   PtyPair& operator=(const PtyPair&) = delete;
   int master_fd() const { return master_; }
+  /// Writes all of `bytes` to the master (the simulator's end), waiting while the line is full;
+  /// gives up when `keep_going` turns false (the simulator is stopping).
+  void write_all(const std::string& bytes, const std::atomic<bool>& keep_going) const;
   const std::string& slave_path() const { return slave_path_; }
 
  private:
