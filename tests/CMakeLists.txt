@@ -13,3 +13,13 @@ add_test(NAME cli_field_json COMMAND hilbench field --lat 80 --lon 0 --alt 0 --d
 set_tests_properties(cli_field_json PROPERTIES PASS_REGULAR_EXPRESSION "\"north_nT\": 6521\\.[56]")
 add_test(NAME cli_bad_profile_refused COMMAND hilbench run ${CMAKE_SOURCE_DIR}/tests/data/bad_profile.yaml --sim --out ${CMAKE_BINARY_DIR}/bad_run)
 set_tests_properties(cli_bad_profile_refused PROPERTIES PASS_REGULAR_EXPRESSION "bad_profile.yaml:5: move: unknown key 'pitch'")
+
+# An independent Modbus peer (mbpoll) against the simulated controller, from REGISTERS.md alone.
+add_test(NAME peer_mbpoll COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/peer/mbpoll_peer.sh $<TARGET_FILE:hilbench>)
+set_tests_properties(peer_mbpoll PROPERTIES LABELS peer TIMEOUT 60)
+
+# Benchmarks: figures, never pass/fail on timing. ctest runs each briefly so they keep working.
+add_executable(bench_turntable bench/bench_turntable.cpp)
+target_link_libraries(bench_turntable PRIVATE hilbench_turntable PkgConfig::MODBUS benchmark::benchmark benchmark::benchmark_main)
+add_test(NAME bench_turntable_smoke COMMAND bench_turntable --benchmark_min_time=0.05)
+set_tests_properties(bench_turntable_smoke PROPERTIES LABELS benchmark)

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <thread>
 
 #include "hilbench/analysis/attitude.hpp"
@@ -17,7 +18,9 @@
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/sensors/serial.hpp"
 #include "hilbench/turntable/client.hpp"
+#include "hilbench/turntable/sim.hpp"
 #include "hilbench/version.hpp"
 
 namespace fs = std::filesystem;
@@ -161,18 +164,105 @@ int cmd_field(double lat, double lon, double alt, const std::string& date) {
 int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, double time_scale) {
   const bench::SimConfig cfg = bench::load_sim_config(
       sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config);
-  const auto u = turntable::parse_turntable_uri(listen);
+  auto u = turntable::parse_turntable_uri(listen);
+  // modbus-rtu://pty: a pseudo-terminal pair; the simulator takes one end, a person the other.
+  std::unique_ptr<sensors::NullModem> cable;
+  std::string peer;
+  if (u.rtu() && u.device == "pty") {
+    cable = std::make_unique<sensors::NullModem>();
+    u.device = cable->path_a();
+    peer = cable->path_b();
+  }
   core::SimClock clock(time_scale);
   turntable::SimulatedTable table(cfg.table, clock);
-  turntable::ModbusTableServer server(table, u.host, u.port);
+  turntable::ModbusTableServer server(table, u);
   server.start();
+  std::string where = server.uri();
+  if (!peer.empty()) where = "modbus-rtu://" + peer + where.substr(where.find('?'));
   std::printf(
       "simulated turntable serving %s (register map: turntable/REGISTERS.md); Ctrl-C stops\n",
-      server.uri().c_str());
+      where.c_str());
   std::fflush(stdout);
   std::signal(SIGINT, [](int) { std::_Exit(0); });
   std::signal(SIGTERM, [](int) { std::_Exit(0); });
   for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
+}
+
+void print_table_state(const turntable::TableState& s) {
+  std::printf("controller time %.3f s%s%s%s\n", s.controller_time_s,
+              (s.global_status & turntable::regs::kGsRemote) ? ", remote" : ", LOCAL",
+              (s.global_status & turntable::regs::kGsWatchdogTripped) ? ", WATCHDOG TRIPPED" : "",
+              (s.global_status & turntable::regs::kGsEmergencyStop) ? ", EMERGENCY STOP" : "");
+  std::printf("%-6s %12s %12s %12s %-9s %-8s %s\n", "axis", "position_deg", "rate_dps",
+              "target_deg", "mode", "state", "fault");
+  for (int a = 0; a < turntable::regs::kAxes; ++a) {
+    const auto& x = s.axes[a];
+    std::string st = (x.status & turntable::regs::kStEnabled) ? "" : "disabled ";
+    if (x.in_position())
+      st += "in-pos";
+    else if (x.status & turntable::regs::kStMoving)
+      st += "moving";
+    if (x.status & turntable::regs::kStHomed) st += " homed";
+    std::printf(
+        "%-6s %12.3f %12.3f %12.3f %-9s %-8s %s\n", turntable::kAxisNames[a], x.position_deg,
+        x.rate_dps, x.target_deg, turntable::regs::mode_name(x.mode), st.c_str(),
+        x.fault == turntable::regs::FaultCode::kNone ? "-" : turntable::regs::fault_name(x.fault));
+  }
+}
+
+struct ManualCommand {
+  std::string uri, action, axis = "all";
+  double target = 0, rate = 0, accel = 0, amplitude = 0, frequency = 0, phase = 0;
+  bool wait = false;
+};
+
+int cmd_turntable(const ManualCommand& m) {
+  using turntable::regs::Command;
+  auto table = turntable::make_turntable_client(m.uri);
+  table->connect(0);  // manual work: no watchdog between invocations
+  std::vector<int> axes;
+  for (int a = 0; a < turntable::regs::kAxes; ++a)
+    if (m.axis == "all" || m.axis == turntable::kAxisNames[a]) axes.push_back(a);
+  if (axes.empty())
+    throw std::runtime_error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
+  static const std::map<std::string, Command> kActions = {
+      {"move", Command::kMove},           {"rate", Command::kRate},
+      {"sine", Command::kSine},           {"stop", Command::kStop},
+      {"estop", Command::kEmergencyStop}, {"home", Command::kHome},
+      {"reset", Command::kFaultReset},    {"enable", Command::kEnable},
+      {"disable", Command::kDisable}};
+  if (m.action != "status") {
+    const auto it = kActions.find(m.action);
+    if (it == kActions.end()) throw std::runtime_error("unknown action '" + m.action + "'");
+    const bool per_axis = it->second == Command::kMove || it->second == Command::kRate ||
+                          it->second == Command::kSine;
+    if (per_axis && axes.size() != 1)
+      throw std::runtime_error(m.action + " needs --axis roll|pitch|yaw");
+    for (int a : axes) {
+      const auto& lim = table->limits()[a];
+      turntable::AxisCommand c;
+      c.command = it->second;
+      c.target_deg = m.target;
+      c.rate_dps = m.rate != 0 ? m.rate : (it->second == Command::kMove ? lim.max_rate_dps / 2 : 0);
+      c.accel_dps2 = m.accel > 0 ? m.accel : lim.max_accel_dps2 / 2;
+      if (it->second == Command::kStop && m.accel <= 0)
+        c.accel_dps2 = 0;  // the controller's maximum
+      c.amplitude_deg = m.amplitude;
+      c.frequency_hz = m.frequency;
+      c.phase_deg = m.phase;
+      table->command(a, c);
+    }
+    if (m.wait && (it->second == Command::kMove || it->second == Command::kHome))
+      for (int i = 0; i < 6000; ++i) {
+        const auto s = table->poll();
+        bool done = true;
+        for (int a : axes) done = done && s.axes[a].in_position();
+        if (done) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+  }
+  print_table_state(table->poll());
+  return 0;
 }
 
 }  // namespace
@@ -256,9 +346,37 @@ int main(int argc, char** argv) {
   std::string listen;
   std::string sim_config;
   auto* simt = sim->add_subcommand("turntable", "Simulated 3-axis table over Modbus TCP");
-  simt->add_option("--listen", listen, "URI, e.g. modbus-tcp://127.0.0.1:1502")->required();
+  simt->add_option(
+          "--listen", listen,
+          "URI: modbus-tcp://127.0.0.1:1502 (port 0: a free one), "
+          "modbus-rtu:///dev/X?baud=B&parity=N&unit=N, or modbus-rtu://pty (a new pseudo-terminal)")
+      ->required();
   simt->add_option("--sim-config", sim_config, "Simulator config YAML (its turntable limits)");
   simt->add_option("--time-scale", time_scale, "Simulated seconds per wall second")->default_val(1);
+
+  ManualCommand mc;
+  auto* ttc =
+      app.add_subcommand("turntable", "Manual turntable work: print the state or send one command");
+  ttc->add_option("--connect", mc.uri,
+                  "Turntable URI (modbus-tcp://HOST:PORT?unit=N, "
+                  "modbus-rtu:///dev/X?baud=B&parity=N&unit=N)")
+      ->required();
+  ttc->add_option("action", mc.action,
+                  "status | move | rate | sine | stop | estop | home | reset | enable | disable")
+      ->required()
+      ->check(CLI::IsMember({"status", "move", "rate", "sine", "stop", "estop", "home", "reset",
+                             "enable", "disable"}));
+  ttc->add_option("--axis", mc.axis, "roll | pitch | yaw | all")->default_val("all");
+  ttc->add_option("--target", mc.target, "move: target; sine: offset (deg)");
+  ttc->add_option(
+      "--rate", mc.rate,
+      "move: peak rate; rate: the rate (deg/s; default half the axis maximum for move)");
+  ttc->add_option("--accel", mc.accel,
+                  "acceleration, deg/s^2 (default half the axis maximum; stop: the maximum)");
+  ttc->add_option("--amplitude", mc.amplitude, "sine amplitude, deg");
+  ttc->add_option("--frequency", mc.frequency, "sine frequency, Hz");
+  ttc->add_option("--phase", mc.phase, "sine phase, deg");
+  ttc->add_flag("--wait", mc.wait, "move/home: wait until in position");
 
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);
@@ -283,6 +401,7 @@ int main(int argc, char** argv) {
     if (fil->parsed()) return cmd_filter(input, column, model, sigma, alpha, amax, smooth, output);
     if (fld->parsed()) return cmd_field(lat, lon, alt, date);
     if (simt->parsed()) return cmd_sim_turntable(listen, sim_config, time_scale);
+    if (ttc->parsed()) return cmd_turntable(mc);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: %s\n", e.what());
     return 2;

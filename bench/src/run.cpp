@@ -86,7 +86,8 @@ struct Collected {
   std::vector<sensors::bn250::Fix> fixes;
   std::vector<TableSample> table;
   std::optional<turntable::TableState> latest;
-  std::string failure;  // first device failure, ends the run as ABORTED
+  double last_poll_ok_s = 0;  // when the table last answered a poll
+  std::string failure;        // first device failure, ends the run as ABORTED
   void fail(const std::string& why) {
     std::lock_guard<std::mutex> g(m);
     if (failure.empty()) failure = why;
@@ -186,6 +187,17 @@ RunResult run_profile(const RunOptions& opt) {
   sensors::hmr2300r::DecoderStats hmr_stats;
   sensors::bn250::ParserStats gnss_stats;
 
+  // A silent controller: the client's own timeouts run on the wall clock, so judge staleness here
+  // too.
+  auto link_silence_s = [&] {
+    std::lock_guard<std::mutex> g(col.m);
+    return col.table.empty() ? 0.0 : clock.now_s() - col.last_poll_ok_s;
+  };
+  auto link_lost = [&](double silent_s) {
+    char b[64];
+    std::snprintf(b, sizeof b, "%.1f", silent_s);
+    return Abort("turntable link lost: no reply from " + table->describe() + " for " + b + " s");
+  };
   auto check_abort = [&] {
     if (g_abort) {
       std::lock_guard<std::mutex> g(g_abort_mutex);
@@ -193,6 +205,9 @@ RunResult run_profile(const RunOptions& opt) {
     }
     if (auto f = col.failed(); !f.empty()) throw Abort(f);
     if (heartbeat && heartbeat->failed()) throw Abort("turntable link lost: " + heartbeat->error());
+    // 1 s of simulated time, and never less than 0.25 s of wall time (a busy host must not abort).
+    if (const double silent = link_silence_s(); silent > std::max(1.0, 0.25 * clock.scale()))
+      throw link_lost(silent);
   };
   auto latest = [&] {
     std::lock_guard<std::mutex> g(col.m);
@@ -219,9 +234,12 @@ RunResult run_profile(const RunOptions& opt) {
                std::abs(s->axes[a].position_deg - target[a]) < 0.01;
         if (ok) return;
       }
-      if (clock.now_s() > t_end)
-        throw Abort(what + ": the table did not reach its target within " +
-                    std::to_string(timeout_s) + " s");
+      if (clock.now_s() > t_end) {
+        if (const double silent = link_silence_s(); silent > 0.1) throw link_lost(silent);
+        char b[200];
+        std::snprintf(b, sizeof b, ": the table did not reach its target within %.1f s", timeout_s);
+        throw Abort(what + b);
+      }
       std::this_thread::sleep_for(clock.wall_for_s(0.005));
     }
   };
@@ -239,6 +257,7 @@ RunResult run_profile(const RunOptions& opt) {
       manifest["time_scale"] = opt.time_scale;
       world = std::make_unique<SimWorld>(cfg, clock, *field, opt.seed);
       world->start();
+      if (opt.on_sim_started) opt.on_sim_started(*world);
       turntable_uri = world->turntable_uri();
       hmr_dev = world->hmr2300r_path();
       gnss_dev = world->bn250_path();
@@ -282,6 +301,7 @@ RunResult run_profile(const RunOptions& opt) {
                        " axis fault: " + turntable::regs::fault_name(s.axes[a].fault));
           }
           std::lock_guard<std::mutex> g(col.m);
+          col.last_poll_ok_s = t_rx;
           col.table.push_back(ts);
           col.latest = s;
         } catch (const std::exception& e) {

@@ -140,4 +140,27 @@ PtyPair::~PtyPair() {
   if (master_ >= 0) ::close(master_);
 }
 
+NullModem::NullModem() {
+  thread_ = std::thread([this] {
+    uint8_t buf[512];
+    pollfd p[2] = {{a_.master_fd(), POLLIN, 0}, {b_.master_fd(), POLLIN, 0}};
+    while (running_) {
+      if (::poll(p, 2, 10) <= 0) continue;
+      for (int i = 0; i < 2; ++i) {
+        if (!(p[i].revents & POLLIN)) continue;
+        const ssize_t n = ::read(p[i].fd, buf, sizeof buf);
+        if (n <= 0) continue;
+        (i == 0 ? b_ : a_)
+            .write_all(std::string(reinterpret_cast<char*>(buf), static_cast<size_t>(n)), running_);
+        carried_ += static_cast<uint64_t>(n);
+      }
+    }
+  });
+}
+
+NullModem::~NullModem() {
+  running_ = false;
+  if (thread_.joinable()) thread_.join();
+}
+
 }  // namespace hilbench::sensors

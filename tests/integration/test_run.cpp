@@ -7,6 +7,7 @@
 #include <thread>
 
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
 
@@ -90,4 +91,33 @@ TEST(EndToEnd, ExistingRunFolderIsNeverOverwritten) {
   std::ofstream(o.out_dir + "/keep.txt") << "x";
   EXPECT_THROW(bench::run_profile(o), bench::ProfileError);
   EXPECT_TRUE(fs::exists(o.out_dir + "/keep.txt"));
+}
+
+TEST(EndToEnd, ControllerFallingSilentAbortsTheRunAndKeepsTheLogs) {
+  auto o = short_run("silent");
+  std::thread injector;
+  o.on_sim_started = [&injector](bench::SimWorld& w) {
+    injector = std::thread([&w] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(600));
+      w.server().faults().silent = true;
+    });
+  };
+  const auto r = bench::run_profile(o);
+  injector.join();
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_NE(r.reason.find("turntable link lost"), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("no reply from modbus-tcp://127.0.0.1:"), std::string::npos) << r.reason;
+  const auto man = load(fs::path(r.run_dir) / "manifest.json");
+  EXPECT_EQ(man["outcome"], "ABORTED");
+  EXPECT_GT(man["counts"]["mag_samples"].get<int>(), 100);
+  EXPECT_GT(man["counts"]["table_polls"].get<int>(), 10);
+  EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+}
+
+TEST(EndToEnd, StuckAxisAbortsWithTheAxisAndTheFault) {
+  auto o = short_run("stuck");
+  o.on_sim_started = [](bench::SimWorld& w) { w.server().faults().stuck_axis = 1; };
+  const auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_NE(r.reason.find("pitch axis fault: following error"), std::string::npos) << r.reason;
 }

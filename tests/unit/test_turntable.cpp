@@ -4,6 +4,7 @@
 #include <cerrno>
 #include <thread>
 
+#include "hilbench/sensors/serial.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/registers.hpp"
 #include "hilbench/turntable/sim.hpp"
@@ -118,7 +119,102 @@ TEST_F(ModbusTable, SilentControllerIsAClearTimeout) {
     FAIL() << "expected TurntableError";
   } catch (const TurntableError& e) {
     const std::string m = e.what();
-    EXPECT_NE(m.find("0x0000"), std::string::npos) << m;
+    EXPECT_NE(m.find("registers 0x00FC..0x0129"), std::string::npos) << m;
     EXPECT_NE(m.find("3 tries"), std::string::npos) << m;
+  }
+}
+
+TEST(ModbusRtu, ClientDrivesTheSimulatorOverAPtyPairWithRealFraming) {
+  core::SimClock clock{20.0};
+  SimulatedTable table{default_table_limits(), clock};
+  sensors::NullModem cable;
+  ModbusTableServer server(table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
+                                                      "?baud=115200&parity=E&unit=7"));
+  server.start();
+  auto c = make_turntable_client("modbus-rtu://" + cable.path_b() + "?baud=115200&parity=E&unit=7");
+  c->connect(0);
+  c->command(1, move(-25, 100, 200));
+  TableState s;
+  for (int i = 0; i < 400; ++i) {
+    s = c->poll();
+    if (s.axes[1].in_position() && s.axes[1].position_deg == -25) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  EXPECT_DOUBLE_EQ(s.axes[1].position_deg, -25);
+  EXPECT_GT(cable.bytes_carried(), 500u);
+  // A master addressing another unit gets no answer: the slave ID is on the wire.
+  c.reset();  // one master on the line at a time
+  auto other =
+      make_turntable_client("modbus-rtu://" + cable.path_b() + "?baud=115200&parity=E&unit=8");
+  try {
+    other->connect(0);
+    FAIL() << "unit 8 answered";
+  } catch (const TurntableError& e) {
+    EXPECT_NE(std::string(e.what()).find("timed out"), std::string::npos) << e.what();
+  }
+}
+
+TEST(TurntableUri, ParsesBothTransportsAndNamesWhatIsWrong) {
+  const auto t = parse_turntable_uri("modbus-tcp://10.1.2.3:1502?unit=3");
+  EXPECT_EQ(t.host, "10.1.2.3");
+  EXPECT_EQ(t.port, 1502);
+  EXPECT_EQ(t.unit, 3);
+  const auto r = parse_turntable_uri("modbus-rtu:///dev/ttyUSB0?baud=115200&parity=N&unit=1");
+  EXPECT_TRUE(r.rtu());
+  EXPECT_EQ(r.device, "/dev/ttyUSB0");
+  EXPECT_EQ(r.baud, 115200);
+  EXPECT_THROW(parse_turntable_uri("modbus-rtu:///dev/ttyUSB0?parity=X"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("can://vcan0"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("modbus-tcp://host:12x"), std::invalid_argument);
+}
+
+TEST_F(ModbusTable, StuckAxisLatchesAFollowingError) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  server.faults().stuck_axis = 2;
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  c->command(2, move(90, 100, 200));
+  TableState s;
+  for (int i = 0; i < 200 && !s.axes[2].faulted(); ++i) {
+    s = c->poll();
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_EQ(s.axes[2].fault, regs::FaultCode::kFollowingError);
+  EXPECT_DOUBLE_EQ(s.axes[2].position_deg, 0);
+}
+
+TEST(AxisDynamics, SettlesBeforeReportingInPosition) {
+  AxisDynamics ax(default_table_limits()[1]);
+  ASSERT_FALSE(ax.apply(move(10, 50, 100), 0, 1).has_value());
+  bool seen_settling = false;
+  for (double t = 0; t < 2; t += 0.001) {
+    ax.advance(t);
+    if (ax.mode() == regs::AxisMode::kPosition && std::abs(ax.position_deg() - 10) < 0.01) {
+      seen_settling = true;
+      EXPECT_FALSE(ax.status_bits() & regs::kStInPosition);
+    }
+  }
+  EXPECT_TRUE(seen_settling);
+  EXPECT_TRUE(ax.status_bits() & regs::kStInPosition);
+}
+
+TEST_F(ModbusTable, StopAllBringsEveryMovingAxisToRestShortOfItsTarget) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  c->command(0, move(170, 100, 200));
+  c->command(2, move(-170, 100, 200));
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));  // 0.4 s simulated: under way
+  c->stop_all();
+  TableState s;
+  for (int i = 0; i < 200; ++i) {
+    s = c->poll();
+    if (s.axes[0].mode == regs::AxisMode::kIdle && s.axes[2].mode == regs::AxisMode::kIdle) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  for (int a : {0, 2}) {
+    EXPECT_EQ(s.axes[a].mode, regs::AxisMode::kIdle) << a;
+    EXPECT_EQ(s.axes[a].rate_dps, 0) << a;
+    EXPECT_LT(std::abs(s.axes[a].position_deg), 120) << a;  // stopped, not arrived
+    EXPECT_GT(std::abs(s.axes[a].position_deg), 5) << a;
   }
 }

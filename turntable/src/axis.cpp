@@ -14,6 +14,13 @@ using regs::FaultCode;
 namespace {
 constexpr double kStepS = 1e-3;
 constexpr double kTwoPi = 6.283185307179586;
+// Servo settling after a move: a damped oscillation that starts with the arrival rate (so position
+// and rate stay continuous) and is cut off, in position, after kSettleS.
+constexpr double kSettleOmega = 2 * 3.141592653589793 * 25.0;  // rad/s
+constexpr double kSettleTau = 0.015;                           // s
+constexpr double kSettleS = 0.08;
+// A commanded axis that does not move for this long latches a following error.
+constexpr double kFollowingErrorS = 0.5;
 // Gain of the tracking loop that follows a sine reference (1/s): settles in a few 1/kp.
 constexpr double kTrackGain = 25.0;
 
@@ -189,6 +196,8 @@ std::optional<LimitViolation> AxisDynamics::apply(const AxisCommand& cmd, double
   }
   if (auto v = check_command(limits_, axis, c)) return v;
   cmd_accel_dps2_ = c.accel_dps2;
+  settling_ = false;
+  stuck_s_ = 0;
   switch (c.command) {
     case Command::kMove:
       target_deg_ = c.target_deg;
@@ -215,6 +224,8 @@ std::optional<LimitViolation> AxisDynamics::apply(const AxisCommand& cmd, double
 
 void AxisDynamics::start_stop(double decel_dps2) {
   cmd_accel_dps2_ = decel_dps2;
+  if (settling_) rate_dps_ = 0;
+  settling_ = false;
   mode_ = (rate_dps_ == 0) ? AxisMode::kIdle : AxisMode::kStopping;
   if (mode_ == AxisMode::kIdle) target_deg_ = pos_deg_;
 }
@@ -234,6 +245,29 @@ void AxisDynamics::advance(double t_s) {
 void AxisDynamics::step(double dt) {
   if (stuck_) {
     rate_dps_ = 0;
+    if (mode_ == AxisMode::kIdle || mode_ == AxisMode::kStopping) {
+      mode_ = AxisMode::kIdle;
+      stuck_s_ = 0;
+    } else if ((stuck_s_ += dt) > kFollowingErrorS) {
+      fault_stop(FaultCode::kFollowingError);
+    }
+    return;
+  }
+  if (settling_) {
+    settle_s_ += dt;
+    if (settle_s_ >= kSettleS) {
+      settling_ = false;
+      pos_deg_ = target_deg_;
+      rate_dps_ = 0;
+      if (mode_ == AxisMode::kHoming) homed_ = true;
+      mode_ = AxisMode::kIdle;
+      return;
+    }
+    const double env = std::exp(-settle_s_ / kSettleTau);
+    const double e = settle_v0_ / kSettleOmega * env * std::sin(kSettleOmega * settle_s_);
+    const double prev = pos_deg_;
+    pos_deg_ = target_deg_ + e;
+    rate_dps_ = (pos_deg_ - prev) / dt;
     return;
   }
   const double a = std::min(cmd_accel_dps2_ > 0 ? cmd_accel_dps2_ : limits_.max_accel_dps2,
@@ -254,9 +288,9 @@ void AxisDynamics::step(double dt) {
       const double d = target_deg_ - pos_deg_;
       if (std::abs(d) <= 2 * a * dt * dt && std::abs(rate_dps_) <= 2.5 * a * dt) {
         pos_deg_ = target_deg_;
-        rate_dps_ = 0;
-        if (mode_ == AxisMode::kHoming) homed_ = true;
-        mode_ = AxisMode::kIdle;
+        settling_ = true;
+        settle_s_ = 0;
+        settle_v0_ = rate_dps_;
         return;
       }
       // Time-optimal approach: the fastest rate from which the axis can still stop at the target.

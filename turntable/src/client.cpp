@@ -12,51 +12,6 @@ namespace hilbench::turntable {
 
 using namespace regs;
 
-TurntableUri parse_turntable_uri(const std::string& uri) {
-  TurntableUri u;
-  u.text = uri;
-  const auto sep = uri.find("://");
-  if (sep == std::string::npos)
-    throw std::invalid_argument(
-        "turntable URI '" + uri +
-        "': expected SCHEME://..., e.g. modbus-tcp://127.0.0.1:1502?unit=1");
-  u.scheme = uri.substr(0, sep);
-  std::string rest = uri.substr(sep + 3);
-  std::string query;
-  if (auto q = rest.find('?'); q != std::string::npos) {
-    query = rest.substr(q + 1);
-    rest = rest.substr(0, q);
-  }
-  if (u.scheme != "modbus-tcp")
-    throw std::invalid_argument("turntable URI '" + uri + "': unsupported scheme '" + u.scheme +
-                                "' (supported: modbus-tcp)");
-  if (auto c = rest.rfind(':'); c != std::string::npos) {
-    u.host = rest.substr(0, c);
-    try {
-      u.port = std::stoi(rest.substr(c + 1));
-    } catch (...) {
-      throw std::invalid_argument("turntable URI '" + uri + "': bad port '" + rest.substr(c + 1) +
-                                  "'");
-    }
-  } else {
-    u.host = rest;
-  }
-  if (u.host.empty()) throw std::invalid_argument("turntable URI '" + uri + "': no host");
-  size_t pos = 0;
-  while (pos < query.size()) {
-    auto amp = query.find('&', pos);
-    std::string kv = query.substr(pos, amp == std::string::npos ? std::string::npos : amp - pos);
-    pos = amp == std::string::npos ? query.size() : amp + 1;
-    auto eq = kv.find('=');
-    std::string k = kv.substr(0, eq), v = eq == std::string::npos ? "" : kv.substr(eq + 1);
-    if (k == "unit")
-      u.unit = std::atoi(v.c_str());
-    else
-      throw std::invalid_argument("turntable URI '" + uri + "': unknown option '" + k + "'");
-  }
-  return u;
-}
-
 namespace {
 
 std::string hex4(int v) {
@@ -69,10 +24,10 @@ int32_t mdeg(double v) {
   return static_cast<int32_t>(std::lround(v * 1000.0));
 }
 
-class ModbusTcpClient final : public TurntableClient {
+class ModbusClient final : public TurntableClient {
  public:
-  explicit ModbusTcpClient(TurntableUri uri) : uri_(std::move(uri)) {}
-  ~ModbusTcpClient() override {
+  explicit ModbusClient(TurntableUri uri) : uri_(std::move(uri)) {}
+  ~ModbusClient() override {
     if (ctx_) {
       modbus_close(ctx_);
       modbus_free(ctx_);
@@ -81,7 +36,9 @@ class ModbusTcpClient final : public TurntableClient {
 
   void connect(double watchdog_timeout_s) override {
     std::lock_guard<std::mutex> g(mutex_);
-    ctx_ = modbus_new_tcp(uri_.host.c_str(), uri_.port);
+    // Protocol split from transport: everything below is the same for TCP and RTU.
+    ctx_ = uri_.rtu() ? modbus_new_rtu(uri_.device.c_str(), uri_.baud, uri_.parity, 8, 1)
+                      : modbus_new_tcp(uri_.host.c_str(), uri_.port);
     if (!ctx_) throw TurntableError(uri_.text + ": cannot create Modbus context");
     modbus_set_slave(ctx_, uri_.unit);
     modbus_set_response_timeout(ctx_, 0, 500000);
@@ -114,17 +71,15 @@ class ModbusTcpClient final : public TurntableClient {
 
   TableState poll() override {
     std::lock_guard<std::mutex> g(mutex_);
-    uint16_t head[kInHeaderCount];
     uint16_t r[kInPollCount];
-    read_input(kInMagic, kInHeaderCount, head, "controller status");
-    read_input(kInAxisBase, kInPollCount, r, "axis status");
+    read_input(kInPollBase, kInPollCount, r, "axis status");
     TableState s;
-    s.controller_time_s =
-        ((static_cast<uint32_t>(head[kInControllerTimeMs]) << 16) | head[kInControllerTimeMs + 1]) /
-        1000.0;
-    s.global_status = head[kInGlobalStatus];
+    s.controller_time_s = ((static_cast<uint32_t>(r[kInPollTimeMs - kInPollBase]) << 16) |
+                           r[kInPollTimeMs - kInPollBase + 1]) /
+                          1000.0;
+    s.global_status = r[kInPollGlobal - kInPollBase];
     for (int a = 0; a < kAxes; ++a) {
-      const uint16_t* b = r + a * kInAxisStride;
+      const uint16_t* b = r + (kInAxisBase - kInPollBase) + a * kInAxisStride;
       AxisState& ax = s.axes[a];
       ax.status = b[kInStatus];
       ax.fault = static_cast<FaultCode>(b[kInFault]);
@@ -160,13 +115,15 @@ class ModbusTcpClient final : public TurntableClient {
   }
 
   void stop_all() noexcept override {
-    for (int a = 0; a < kAxes; ++a) {
-      try {
-        AxisCommand c;
-        c.command = Command::kStop;
-        command(a, c);
-      } catch (...) {  // teardown: the link may be the thing that failed
-      }
+    // One request for all three axes (their command blocks are contiguous): no axis waits on the
+    // others' timeouts when the link is failing. Acceleration 0: the controller's maximum.
+    uint16_t h[kAxes * kHoldAxisStride] = {};
+    for (int a = 0; a < kAxes; ++a)
+      h[a * kHoldAxisStride + kCmdCommand] = static_cast<uint16_t>(Command::kStop);
+    try {
+      std::lock_guard<std::mutex> g(mutex_);
+      write_holding(kHoldAxisBase, kAxes * kHoldAxisStride, h, "stop of every axis");
+    } catch (...) {  // teardown: the link may be the thing that failed
     }
   }
 
@@ -208,7 +165,7 @@ class ModbusTcpClient final : public TurntableClient {
 
 std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri) {
   TurntableUri u = parse_turntable_uri(uri);
-  return std::make_unique<ModbusTcpClient>(std::move(u));
+  return std::make_unique<ModbusClient>(std::move(u));
 }
 
 Heartbeat::Heartbeat(TurntableClient& client, const core::SimClock& clock, double period_s)

@@ -84,6 +84,9 @@ void refresh_inputs(modbus_mapping_t* map, SimulatedTable::Access& acc, double n
   if (map->tab_registers[kHoldRemote]) gs |= kGsRemote;
   if (cs.watchdog_tripped) gs |= kGsWatchdogTripped;
   in[kInGlobalStatus] = gs;
+  in[kInPollTimeMs] = in[kInControllerTimeMs];
+  in[kInPollTimeMs + 1] = in[kInControllerTimeMs + 1];
+  in[kInPollGlobal] = gs;
   for (int a = 0; a < kAxes; ++a) {
     const AxisDynamics& ax = acc.axis(a);
     uint16_t* r = in + kInAxisBase + a * kInAxisStride;
@@ -125,18 +128,125 @@ bool written_range(const uint8_t* q, int hl, int len, int& addr, std::vector<uin
 
 }  // namespace
 
+// The controller's Modbus side, whatever the transport: one request in, one reply out.
+struct ModbusTableServer::Controller {
+  SimulatedTable& table;
+  ServerFaults& faults;
+  std::unique_ptr<modbus_mapping_t, MappingDeleter> map{modbus_mapping_new(
+      0, 0, kHoldAxisBase + kAxes * kHoldAxisStride, kInLimitBase + kAxes * kInLimitStride)};
+  ControllerState cs;
+  std::vector<uint16_t> values;
+
+  Controller(SimulatedTable& t, ServerFaults& f) : table(t), faults(f) {
+    if (!map) throw std::runtime_error("simulated turntable: cannot allocate the register map");
+    cs.last_heartbeat_s = table.clock().now_s();
+  }
+
+  // Watchdog (in controller time) and fault injection; called between requests.
+  void tick() {
+    SimulatedTable::Access acc(table);
+    const double now = table.clock().now_s();
+    const double timeout_s = map->tab_registers[kHoldWatchdogTimeoutMs] / 1000.0;
+    if (timeout_s > 0 && !cs.watchdog_tripped && now - cs.last_heartbeat_s > timeout_s) {
+      cs.watchdog_tripped = true;
+      for (int a = 0; a < kAxes; ++a) acc.axis(a).fault_stop(FaultCode::kWatchdog);
+    }
+    const int stuck = faults.stuck_axis.load();
+    for (int a = 0; a < kAxes; ++a) acc.axis(a).inject_stuck(a == stuck);
+    if (const int a = faults.fault_axis.exchange(-1); a >= 0 && a < kAxes)
+      acc.axis(a).fault_stop(static_cast<FaultCode>(faults.fault_code.load()));
+  }
+
+  void handle(modbus_t* ctx, const uint8_t* query, int len) {
+    if (const int ex = faults.exception_code.load(); ex != 0) {
+      modbus_reply_exception(ctx, query, static_cast<unsigned>(ex));
+      return;
+    }
+    const int hl = modbus_get_header_length(ctx);
+    SimulatedTable::Access acc(table);
+    const double now = table.clock().now_s();
+    int addr = 0;
+    int exception = 0;
+    std::vector<std::pair<int, AxisCommand>> to_apply;
+    if (written_range(query, hl, len, addr, values)) {
+      const int end = addr + static_cast<int>(values.size());
+      if (addr <= kHoldHeartbeat && end > kHoldHeartbeat) {
+        cs.last_heartbeat_s = now;
+        cs.watchdog_tripped = false;  // the link is back; the axes stay faulted until reset
+      }
+      for (int a = 0; a < kAxes; ++a) {
+        const int base = kHoldAxisBase + a * kHoldAxisStride;
+        if (!(addr <= base + kCmdCommand && end > base + kCmdCommand)) continue;
+        // The axis's holding block as this request would leave it.
+        uint16_t h[kCmdCount];
+        std::memcpy(h, map->tab_registers + base, sizeof h);
+        for (int r = std::max(addr, base); r < std::min(end, base + kCmdCount); ++r)
+          h[r - base] = values[r - addr];
+        const AxisCommand cmd = decode_command(h);
+        const bool motion = cmd.command == Command::kMove || cmd.command == Command::kRate ||
+                            cmd.command == Command::kSine || cmd.command == Command::kHome;
+        const bool remote = (addr <= kHoldRemote && end > kHoldRemote)
+                                ? values[kHoldRemote - addr] != 0
+                                : map->tab_registers[kHoldRemote] != 0;
+        if (motion && !remote) {
+          exception = MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE;  // local mode: bus motion refused
+        } else if (cmd.command != Command::kNone) {
+          // Validate before anything is written: a refused command changes nothing.
+          AxisDynamics probe = acc.axis(a);
+          if (probe.apply(cmd, now, a))
+            exception = MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE;
+          else
+            to_apply.emplace_back(a, cmd);
+        }
+      }
+    }
+    if (exception) {
+      modbus_reply_exception(ctx, query, static_cast<unsigned>(exception));
+      return;
+    }
+    for (auto& [a, cmd] : to_apply) acc.axis(a).apply(cmd, now, a);
+    refresh_inputs(map.get(), acc, now, cs);
+    modbus_reply(ctx, query, len, map.get());
+    // A command register reads back 0 once taken, so a repeated write is a new command.
+    for (auto& [a, cmd] : to_apply)
+      map->tab_registers[kHoldAxisBase + a * kHoldAxisStride + kCmdCommand] = 0;
+  }
+};
+
 ModbusTableServer::ModbusTableServer(SimulatedTable& table, std::string host, int port)
-    : table_(table), host_(std::move(host)), port_(port) {}
+    : table_(table) {
+  listen_.scheme = "modbus-tcp";
+  listen_.host = std::move(host);
+  listen_.port = port;
+}
+
+ModbusTableServer::ModbusTableServer(SimulatedTable& table, const TurntableUri& listen)
+    : table_(table), listen_(listen) {}
 
 ModbusTableServer::~ModbusTableServer() {
   stop();
 }
 
 std::string ModbusTableServer::uri() const {
-  return "modbus-tcp://" + host_ + ":" + std::to_string(port_) + "?unit=1";
+  if (listen_.rtu())
+    return "modbus-rtu://" + listen_.device + "?baud=" + std::to_string(listen_.baud) +
+           "&parity=" + std::string(1, listen_.parity) + "&unit=" + std::to_string(listen_.unit);
+  return "modbus-tcp://" + listen_.host + ":" + std::to_string(listen_.port) +
+         "?unit=" + std::to_string(listen_.unit);
 }
 
 void ModbusTableServer::start() {
+  controller_ = std::make_unique<Controller>(table_, faults_);
+  if (listen_.rtu()) {
+    rtu_ = modbus_new_rtu(listen_.device.c_str(), listen_.baud, listen_.parity, 8, 1);
+    if (!rtu_ || modbus_set_slave(rtu_, listen_.unit) < 0 || modbus_connect(rtu_) < 0)
+      throw std::runtime_error("simulated turntable: cannot open " + listen_.device + ": " +
+                               modbus_strerror(errno));
+    modbus_set_indication_timeout(rtu_, 0, 5000);  // wall time; the watchdog is checked this often
+    running_ = true;
+    thread_ = std::thread([this] { serve_rtu(); });
+    return;
+  }
   // Bind ourselves so port 0 can pick a free port; libmodbus serves the accepted sockets.
   listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
   if (listen_fd_ < 0) throw std::runtime_error(std::string("socket: ") + std::strerror(errno));
@@ -144,21 +254,22 @@ void ModbusTableServer::start() {
   ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port_));
-  if (::inet_pton(AF_INET, host_.c_str(), &addr.sin_addr) != 1)
-    throw std::runtime_error("simulated turntable: bad listen address " + host_);
+  addr.sin_port = htons(static_cast<uint16_t>(listen_.port));
+  if (::inet_pton(AF_INET, listen_.host.c_str(), &addr.sin_addr) != 1)
+    throw std::runtime_error("simulated turntable: bad listen address " + listen_.host);
   if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0 ||
       ::listen(listen_fd_, 4) < 0) {
     const std::string err = std::strerror(errno);
     ::close(listen_fd_);
-    throw std::runtime_error("simulated turntable: cannot listen on " + host_ + ":" +
-                             std::to_string(port_) + ": " + err);
+    listen_fd_ = -1;
+    throw std::runtime_error("simulated turntable: cannot listen on " + listen_.host + ":" +
+                             std::to_string(listen_.port) + ": " + err);
   }
   socklen_t alen = sizeof addr;
   ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &alen);
-  port_ = ntohs(addr.sin_port);
+  listen_.port = ntohs(addr.sin_port);
   running_ = true;
-  thread_ = std::thread([this] { serve(); });
+  thread_ = std::thread([this] { serve_tcp(); });
 }
 
 void ModbusTableServer::stop() {
@@ -166,20 +277,32 @@ void ModbusTableServer::stop() {
   if (thread_.joinable()) thread_.join();
   if (listen_fd_ >= 0) ::close(listen_fd_);
   listen_fd_ = -1;
+  if (rtu_) {
+    modbus_close(rtu_);
+    modbus_free(rtu_);
+    rtu_ = nullptr;
+  }
 }
 
-void ModbusTableServer::serve() {
-  std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(host_.c_str(), port_));
-  std::unique_ptr<modbus_mapping_t, MappingDeleter> map(modbus_mapping_new(
-      0, 0, kHoldAxisBase + kAxes * kHoldAxisStride, kInLimitBase + kAxes * kInLimitStride));
-  if (!ctx || !map) return;
-  const int hl = modbus_get_header_length(ctx.get());
-  ControllerState cs;
-  cs.last_heartbeat_s = table_.clock().now_s();
+void ModbusTableServer::serve_rtu() {
+  std::vector<uint8_t> query(MODBUS_RTU_MAX_ADU_LENGTH);
+  while (running_) {
+    controller_->tick();
+    const int len = modbus_receive(rtu_, query.data());
+    if (len <= 0) {  // timeout, a frame for another unit, or a bad CRC (libmodbus flushes it)
+      continue;
+    }
+    if (faults_.silent) continue;
+    ++requests_;
+    controller_->handle(rtu_, query.data(), len);
+  }
+}
+
+void ModbusTableServer::serve_tcp() {
+  std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(listen_.host.c_str(), listen_.port));
+  if (!ctx) return;
   std::set<int> clients;
   std::vector<uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
-  std::vector<uint16_t> values;
-
   while (running_) {
     fd_set fds;
     FD_ZERO(&fds);
@@ -191,20 +314,8 @@ void ModbusTableServer::serve() {
     }
     timeval tv{0, 5000};  // wall time; the watchdog is checked at least this often
     const int n = ::select(maxfd + 1, &fds, nullptr, nullptr, &tv);
-
-    {  // Watchdog, in controller (simulated) time.
-      SimulatedTable::Access acc(table_);
-      const double now = table_.clock().now_s();
-      const double timeout_s = map->tab_registers[kHoldWatchdogTimeoutMs] / 1000.0;
-      if (timeout_s > 0 && !cs.watchdog_tripped && now - cs.last_heartbeat_s > timeout_s) {
-        cs.watchdog_tripped = true;
-        for (int a = 0; a < kAxes; ++a) acc.axis(a).fault_stop(FaultCode::kWatchdog);
-      }
-      const int stuck = faults_.stuck_axis.load();
-      for (int a = 0; a < kAxes; ++a) acc.axis(a).inject_stuck(a == stuck);
-    }
+    controller_->tick();
     if (n <= 0) continue;
-
     if (FD_ISSET(listen_fd_, &fds)) {
       const int c = ::accept(listen_fd_, nullptr, nullptr);
       if (c >= 0) clients.insert(c);
@@ -225,58 +336,7 @@ void ModbusTableServer::serve() {
       ++it;
       if (len == 0 || faults_.silent) continue;
       ++requests_;
-      if (const int ex = faults_.exception_code.load(); ex != 0) {
-        modbus_reply_exception(ctx.get(), query.data(), static_cast<unsigned>(ex));
-        continue;
-      }
-      SimulatedTable::Access acc(table_);
-      const double now = table_.clock().now_s();
-      int addr = 0;
-      int exception = 0;
-      std::vector<std::pair<int, AxisCommand>> to_apply;
-      if (written_range(query.data(), hl, len, addr, values)) {
-        const int end = addr + static_cast<int>(values.size());
-        if (addr <= kHoldHeartbeat && end > kHoldHeartbeat) {
-          cs.last_heartbeat_s = now;
-          if (cs.watchdog_tripped) cs.watchdog_tripped = false;  // link back; axes stay faulted
-        }
-        for (int a = 0; a < kAxes; ++a) {
-          const int base = kHoldAxisBase + a * kHoldAxisStride;
-          if (!(addr <= base + kCmdCommand && end > base + kCmdCommand)) continue;
-          // The axis's holding block as this request would leave it.
-          uint16_t h[kCmdCount];
-          std::memcpy(h, map->tab_registers + base, sizeof h);
-          for (int r = std::max(addr, base); r < std::min(end, base + kCmdCount); ++r)
-            h[r - base] = values[r - addr];
-          const AxisCommand cmd = decode_command(h);
-          const bool motion = cmd.command == Command::kMove || cmd.command == Command::kRate ||
-                              cmd.command == Command::kSine || cmd.command == Command::kHome;
-          const bool remote = (addr <= kHoldRemote && end > kHoldRemote)
-                                  ? values[kHoldRemote - addr] != 0
-                                  : map->tab_registers[kHoldRemote] != 0;
-          if (motion && !remote) {
-            exception = MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE;  // local mode: bus motion refused
-          } else if (cmd.command != Command::kNone) {
-            // Validate against the limits before anything is written: a refused command changes
-            // nothing.
-            AxisDynamics probe = acc.axis(a);
-            if (probe.apply(cmd, now, a))
-              exception = MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE;
-            else
-              to_apply.emplace_back(a, cmd);
-          }
-        }
-      }
-      if (exception) {
-        modbus_reply_exception(ctx.get(), query.data(), static_cast<unsigned>(exception));
-        continue;
-      }
-      for (auto& [a, cmd] : to_apply) acc.axis(a).apply(cmd, now, a);
-      refresh_inputs(map.get(), acc, now, cs);
-      modbus_reply(ctx.get(), query.data(), len, map.get());
-      // A command register reads back 0 once taken, so a repeated write is a new command.
-      for (auto& [a, cmd] : to_apply)
-        map->tab_registers[kHoldAxisBase + a * kHoldAxisStride + kCmdCommand] = 0;
+      controller_->handle(ctx.get(), query.data(), len);
     }
   }
   for (int c : clients) ::close(c);

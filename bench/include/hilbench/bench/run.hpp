@@ -2,6 +2,7 @@
 // The run engine: connect -> identify and configure devices -> home -> steps -> safe stop ->
 // analysis -> verdict. Teardown (table stopped, streams stopped, files closed) runs on every path.
 #include <cstdint>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -21,6 +22,8 @@ struct RunOptions {
   int hmr2300r_baud = 19200, bn250_baud = 9600;
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   bool quiet = false;
+  /// Sim mode: called once the simulated devices serve (tests inject faults through it).
+  std::function<void(class SimWorld&)> on_sim_started;
 };
 
 struct RunResult {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <thread>
 
 namespace hilbench::sensors {
 
@@ -52,6 +53,24 @@ class PtyPair {
   int master_ = -1;
   int slave_keepalive_ = -1;  // keeps the slave side open so the master never reads EIO
   std::string slave_path_;
+};
+
+/// A null-modem cable between two pseudo-terminals: what one end writes, the other reads. Lets two
+/// programs that each want a serial device path (a Modbus RTU master and slave) talk over real
+/// ttys.
+class NullModem {
+ public:
+  NullModem();
+  ~NullModem();
+  const std::string& path_a() const { return a_.slave_path(); }
+  const std::string& path_b() const { return b_.slave_path(); }
+  uint64_t bytes_carried() const { return carried_.load(); }
+
+ private:
+  PtyPair a_, b_;
+  std::atomic<bool> running_{true};
+  std::atomic<uint64_t> carried_{0};
+  std::thread thread_;
 };
 
 /// termios speed constant for a baud rate; throws SerialError for a non-standard rate.

@@ -83,6 +83,9 @@ class AxisDynamics {
   bool enabled_ = true;
   bool homed_ = false;
   bool stuck_ = false;
+  double stuck_s_ = 0;  // time commanded while stuck
+  bool settling_ = false;
+  double settle_s_ = 0, settle_v0_ = 0;
 };
 
 }  // namespace hilbench::turntable

@@ -11,6 +11,7 @@
 
 #include "hilbench/core/clock.hpp"
 #include "hilbench/turntable/axis.hpp"
+#include "hilbench/turntable/uri.hpp"
 
 namespace hilbench::turntable {
 
@@ -43,16 +44,6 @@ struct TableState {
   uint16_t global_status = 0;
   std::array<AxisState, regs::kAxes> axes{};
 };
-
-/// Parsed turntable URI: modbus-tcp://HOST:PORT?unit=N (and later modbus-rtu://, can://).
-struct TurntableUri {
-  std::string scheme;
-  std::string host;
-  int port = 502;
-  int unit = 1;
-  std::string text;
-};
-TurntableUri parse_turntable_uri(const std::string& uri);
 
 class TurntableClient {
  public:

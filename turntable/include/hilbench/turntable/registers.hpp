@@ -33,8 +33,13 @@ enum AxisInput : uint16_t {
   kInTarget = 8,     // int32 mdeg, the active position target (moves) or sine offset
   kInAxisUsed = 10,  // registers of the stride in use
 };
-/// One full poll: every axis's status block in a single read of this many registers.
-inline constexpr uint16_t kInPollCount = kInAxisStride * (kAxes - 1) + kInAxisUsed;
+/// One full poll is a single read from kInPollBase: controller time and global status (copies of
+/// 0x0002..0x0004), one reserved register, then every axis's status block.
+inline constexpr uint16_t kInPollBase = 0x00FC;
+inline constexpr uint16_t kInPollTimeMs = 0x00FC;  // uint32, same as kInControllerTimeMs
+inline constexpr uint16_t kInPollGlobal = 0x00FE;  // same as kInGlobalStatus
+inline constexpr uint16_t kInPollCount =
+    (kInAxisBase - kInPollBase) + kInAxisStride * (kAxes - 1) + kInAxisUsed;  // 46
 
 inline constexpr uint16_t kInLimitBase = 0x0180;  // axis a at kInLimitBase + a * kInLimitStride
 inline constexpr uint16_t kInLimitStride = 0x0010;

@@ -5,12 +5,16 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <thread>
 
 #include "hilbench/core/clock.hpp"
 #include "hilbench/turntable/axis.hpp"
+#include "hilbench/turntable/uri.hpp"
+
+typedef struct _modbus modbus_t;
 
 namespace hilbench::turntable {
 
@@ -49,32 +53,39 @@ class SimulatedTable {
 struct ServerFaults {
   std::atomic<bool> silent{false};     // stop answering (requests are read and dropped)
   std::atomic<int> exception_code{0};  // answer every request with this Modbus exception
-  std::atomic<int> stuck_axis{-1};     // this axis ignores motion commands
+  std::atomic<int> stuck_axis{-1};     // this axis ignores motion commands (-> following error)
+  std::atomic<int> fault_axis{-1};     // latch fault_code on this axis once (then back to -1)
+  std::atomic<int> fault_code{static_cast<int>(regs::FaultCode::kFollowingError)};
 };
 
-/// Modbus TCP server of the simulated table on host:port (port 0: a free one, see port()).
+/// Modbus server of the simulated table: TCP on host:port (port 0: a free one, see port()), or RTU
+/// on a serial device (the unit ID, baud and parity of the URI).
 class ModbusTableServer {
  public:
   ModbusTableServer(SimulatedTable& table, std::string host = "127.0.0.1", int port = 0);
+  ModbusTableServer(SimulatedTable& table, const TurntableUri& listen);
   ~ModbusTableServer();
   ModbusTableServer(const ModbusTableServer&) = delete;
   ModbusTableServer& operator=(const ModbusTableServer&) = delete;
 
-  /// Binds and starts serving; returns once the socket listens.
+  /// Binds (or opens the serial device) and starts serving; returns once it listens.
   void start();
   void stop();
-  int port() const { return port_; }
+  int port() const { return listen_.port; }
   std::string uri() const;
   ServerFaults& faults() { return faults_; }
   /// Requests answered so far (for tests and the progress display).
   uint64_t requests() const { return requests_.load(); }
 
  private:
-  void serve();
+  struct Controller;
+  void serve_tcp();
+  void serve_rtu();
 
   SimulatedTable& table_;
-  std::string host_;
-  int port_;
+  TurntableUri listen_;
+  std::unique_ptr<Controller> controller_;
+  modbus_t* rtu_ = nullptr;
   int listen_fd_ = -1;
   std::atomic<bool> running_{false};
   std::atomic<uint64_t> requests_{0};
