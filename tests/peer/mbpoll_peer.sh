@@ -45,4 +45,13 @@ if refused="$(mbw -t 4 -r 543 -- 1 2>&1)"; then fail "a 120 deg pitch move was a
 grep -q 'Illegal data value' <<<"$refused" || fail "refusal not exception 03: $refused"
 pos="$(mb -t 3:int -B -r 276 -c 1 | sed -n 's/^\[276\]:[[:space:]]*//p')"
 [ "$pos" = "20000" ] || fail "the table moved after a refused command: $pos"
-echo "mbpoll peer: identity, move, in-position and refusal as REGISTERS.md says"
+# hilbench's manual command against the same controller: a move, waited for, and the state printed.
+out="$("$HB" turntable --connect "modbus-tcp://127.0.0.1:$PORT" move --axis yaw --target -30 --wait)"
+grep -Eq '^yaw +-30\.000 +0\.000 +-30\.000 +idle +in-pos' <<<"$out" || fail "hilbench turntable move: $out"
+grep -Eq '^pitch +20\.000' <<<"$out" || fail "hilbench turntable status: $out"
+if "$HB" turntable --connect "modbus-tcp://127.0.0.1:$PORT" move --axis pitch --target 95 2>"$OUT.err"; then
+  fail "hilbench turntable sent a move beyond the window"
+fi
+grep -q 'pitch: target 95.000 deg is outside the window \[-90.000, 90.000\] deg' "$OUT.err" || fail "$(cat "$OUT.err")"
+rm -f "$OUT.err"
+echo "mbpoll peer: identity, move, in-position and refusal as REGISTERS.md says; hilbench turntable too"

@@ -218,3 +218,35 @@ TEST_F(ModbusTable, StopAllBringsEveryMovingAxisToRestShortOfItsTarget) {
     EXPECT_GT(std::abs(s.axes[a].position_deg), 5) << a;
   }
 }
+
+TEST_F(ModbusTable, ExceptionRepliesAreNamedWithTheRegisters) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  server.faults().exception_code = MODBUS_EXCEPTION_SLAVE_OR_SERVER_BUSY;
+  try {
+    c->command(1, move(10, 50, 100));
+    FAIL() << "expected TurntableError";
+  } catch (const TurntableError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("writing pitch command"), std::string::npos) << m;
+    EXPECT_NE(m.find("0x0210..0x021F"), std::string::npos) << m;
+    EXPECT_NE(m.find("Slave device or server is busy"), std::string::npos) << m;
+  }
+}
+
+TEST_F(ModbusTable, InjectedFaultBitLatchesUntilReset) {
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  server.faults().fault_code = static_cast<int>(regs::FaultCode::kRateLimit);
+  server.faults().fault_axis = 0;
+  TableState s;
+  for (int i = 0; i < 100 && !s.axes[0].faulted(); ++i) {
+    s = c->poll();
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  EXPECT_EQ(s.axes[0].fault, regs::FaultCode::kRateLimit);
+  AxisCommand reset;
+  reset.command = Command::kFaultReset;
+  c->command(0, reset);
+  EXPECT_FALSE(c->poll().axes[0].faulted());
+}
