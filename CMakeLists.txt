@@ -12,6 +12,13 @@ endif()
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+# ./hilbench builds on the machine that runs it, so the vector units it has are used (fits of 10^6
+# samples run ~1.5x faster). AVX-512 stays off: GCC 12's avx512 intrinsics header raises hundreds of
+# false -Wmaybe-uninitialized warnings through Eigen.
+option(HILBENCH_NATIVE "Optimise for this machine's CPU" ON)
+if(HILBENCH_NATIVE)
+  add_compile_options(-march=native -mno-avx512f)
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

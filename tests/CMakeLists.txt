@@ -23,3 +23,8 @@ add_executable(bench_turntable bench/bench_turntable.cpp)
 target_link_libraries(bench_turntable PRIVATE hilbench_turntable PkgConfig::MODBUS benchmark::benchmark benchmark::benchmark_main)
 add_test(NAME bench_turntable_smoke COMMAND bench_turntable --benchmark_min_time=0.05)
 set_tests_properties(bench_turntable_smoke PROPERTIES LABELS benchmark)
+
+add_executable(bench_calibration bench/bench_calibration.cpp)
+target_link_libraries(bench_calibration PRIVATE hilbench_analysis benchmark::benchmark benchmark::benchmark_main)
+add_test(NAME bench_calibration_smoke COMMAND bench_calibration --benchmark_min_time=0.01)
+set_tests_properties(bench_calibration_smoke PROPERTIES LABELS benchmark)

@@ -1,6 +1,7 @@
 #include "hilbench/analysis/calibration.hpp"
 
 #include <algorithm>
+#include <limits>
 #include <cmath>
 #include <numeric>
 #include <unsupported/Eigen/NonLinearOptimization>
@@ -25,12 +26,15 @@ void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char*
     if (!m[i].allFinite())
       throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) +
                              " is not finite");
-  // All samples in a plane (or on a line) leave the quadric undetermined.
+  // All samples in a plane (or on a line) leave the quadric undetermined. An even subsample of at most
+  // 100k samples decides that as well as all of them.
+  const size_t stride = std::max<size_t>(1, m.size() / 100000);
   Vector3d mean = Vector3d::Zero();
-  for (const auto& v : m) mean += v;
-  mean /= static_cast<double>(m.size());
+  size_t k = 0;
+  for (size_t i = 0; i < m.size(); i += stride, ++k) mean += m[i];
+  mean /= static_cast<double>(k);
   Matrix3d cov = Matrix3d::Zero();
-  for (const auto& v : m) cov += (v - mean) * (v - mean).transpose();
+  for (size_t i = 0; i < m.size(); i += stride) cov.noalias() += (m[i] - mean) * (m[i] - mean).transpose();
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(cov);
   const Vector3d ev = es.eigenvalues();
   if (!(ev(0) > 1e-6 * ev(2)))
@@ -68,6 +72,47 @@ Matrix3d sqrtm_spd(const Matrix3d& a) {
          es.eigenvectors().transpose();
 }
 
+// Least squares by a streaming QR (TSQR): rows are folded block by block into a small upper-triangular
+// R, so the data stay in cache and nothing of size n is kept. Numerically it is a QR of the whole
+// matrix (orthogonal transformations only), not the normal equations. Columns: p unknowns, then the
+// right-hand sides.
+class StreamingQr {
+ public:
+  StreamingQr(int unknowns, int rhs)
+      : p_(unknowns), cols_(unknowns + rhs), buf_(kBlock + cols_, cols_), R_(MatrixXd::Zero(cols_, cols_)) {}
+  /// Appends one row; `fill` writes its p + rhs entries.
+  template <typename Fill>
+  void add(Fill&& fill) {
+    fill(buf_.row(cols_ + fill_));
+    if (++fill_ == kBlock) fold();
+  }
+  /// Solution (p x rhs) of min |A X - B| and the condition number of A.
+  MatrixXd solve(double* condition) {
+    fold();
+    const MatrixXd R11 = R_.topLeftCorner(p_, p_).triangularView<Eigen::Upper>();
+    if (condition) {
+      Eigen::JacobiSVD<MatrixXd> svd(R11);
+      const VectorXd sv = svd.singularValues();
+      *condition = sv(sv.size() - 1) > 0 ? sv(0) / sv(sv.size() - 1) : std::numeric_limits<double>::infinity();
+    }
+    return R11.triangularView<Eigen::Upper>().solve(R_.topRightCorner(p_, cols_ - p_));
+  }
+
+ private:
+  static constexpr int kBlock = 256;
+  void fold() {
+    if (!fill_) return;
+    buf_.topRows(cols_) = R_;
+    Eigen::Ref<MatrixXd> blk = buf_.topRows(cols_ + fill_);
+    Eigen::HouseholderQR<Eigen::Ref<MatrixXd>> qr(blk);  // in place
+    R_ = blk.topRows(cols_).triangularView<Eigen::Upper>();
+    fill_ = 0;
+  }
+  int p_, cols_;
+  int fill_ = 0;
+  MatrixXd buf_, R_;
+};
+
 bool positive_definite(const Matrix3d& a) {
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(a);
   return es.eigenvalues().minCoeff() > 0;
@@ -86,7 +131,7 @@ double radial_rms_pct(const Calibration& c, const std::vector<Vector3d>& m,
   return n ? 100.0 * std::sqrt(s / static_cast<double>(n)) / c.field_magnitude : 0;
 }
 
-double median(std::vector<double> v) {
+double median(std::vector<double>& v) {  // reorders v
   if (v.empty()) return 0;
   auto mid = v.begin() + static_cast<long>(v.size() / 2);
   std::nth_element(v.begin(), mid, v.end());
@@ -128,16 +173,20 @@ struct RadialFunctor {
 
 namespace {
 
-// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the
-// median.
-size_t trim(const std::vector<double>& r, std::vector<char>& keep) {
-  std::vector<double> kept;
+// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the median.
+// Median and MAD come from an even subsample of at most 100k kept residuals (ample for a 3.5 sigma cut);
+// `scratch` is reused across calls so large fits do not allocate per pass.
+size_t trim(const std::vector<double>& r, std::vector<char>& keep, std::vector<double>& scratch) {
+  constexpr size_t kStatSamples = 100000;
+  const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
+  const size_t stride = std::max<size_t>(1, kept / kStatSamples);
+  scratch.clear();
+  size_t seen = 0;
   for (size_t i = 0; i < r.size(); ++i)
-    if (keep[i]) kept.push_back(r[i]);
-  const double med = median(kept);
-  std::vector<double> dev;
-  for (double x : kept) dev.push_back(std::abs(x - med));
-  const double sigma = std::max(1.4826 * median(dev), 1e-12);
+    if (keep[i] && seen++ % stride == 0) scratch.push_back(r[i]);
+  const double med = median(scratch);
+  for (auto& x : scratch) x = std::abs(x - med);
+  const double sigma = std::max(1.4826 * median(scratch), 1e-12);
   size_t changed = 0;
   for (size_t i = 0; i < r.size(); ++i) {
     const char k = std::abs(r[i] - med) <= 3.5 * sigma ? 1 : 0;
@@ -168,22 +217,18 @@ EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, dou
 
 Calibration fit_paper(const std::vector<Vector3d>& m) {
   check_input(m, 9, "paper");
-  const auto n = static_cast<long>(m.size());
-  MatrixXd H(n, 9);
-  for (long i = 0; i < n; ++i) {
-    const Vector3d& v = m[static_cast<size_t>(i)];
-    H.row(i) << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(),
-        v.y() * v.z(), v.x(), v.y(), v.z();
-  }
   // Eq 13, corrected: k = argmin |H k - 1|, solved by QR rather than the normal equations.
-  const VectorXd k = H.colPivHouseholderQr().solve(VectorXd::Ones(n));
+  StreamingQr qr(9, 1);
+  for (const Vector3d& v : m)
+    qr.add([&](auto row) {
+      row << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(), v.y() * v.z(), v.x(), v.y(),
+          v.z(), 1.0;
+    });
   Calibration c;
   c.method = "paper";
   c.n_samples = c.n_used = m.size();
+  const VectorXd k = qr.solve(&c.condition).col(0);
   c.coefficients.assign(k.data(), k.data() + 9);
-  Eigen::JacobiSVD<MatrixXd> svd(H);
-  const VectorXd sv = svd.singularValues();
-  c.condition = sv(0) / sv(sv.size() - 1);
   std::array<double, 9> a{};
   std::copy(k.data(), k.data() + 9, a.begin());
   EllipsoidGeometry g;
@@ -217,21 +262,29 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
   for (size_t i = 0; i < m.size(); ++i) u[i] = (m[i] - mu) / s;
 
   std::vector<char> keep(m.size(), 1);
+  std::vector<double> r(u.size()), scratch;
   Vector3d centre = Vector3d::Zero();
   Matrix3d shape = Matrix3d::Identity();
   double condition = 0;
   for (int iter = 0; iter < 4; ++iter) {
     // Algebraic fit of the general quadric: smallest eigenvector of D^T D, |q| = 1 (scale-free).
+    // Scatter matrix D^T D, accumulated a block of rows at a time (one small matrix product each).
+    constexpr int kBlock = 256;
     Eigen::Matrix<double, 10, 10> DtD = Eigen::Matrix<double, 10, 10>::Zero();
+    Eigen::Matrix<double, kBlock, 10> B;
+    int fill = 0;
+    auto flush = [&] {
+      DtD.noalias() += B.topRows(fill).transpose() * B.topRows(fill);
+      fill = 0;
+    };
     for (size_t i = 0; i < u.size(); ++i) {
       if (!keep[i]) continue;
       const Vector3d& p = u[i];
-      Eigen::Matrix<double, 10, 1> d;
-      d << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(), 2 * p.x() * p.z(),
+      B.row(fill) << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(), 2 * p.x() * p.z(),
           2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
-      DtD.selfadjointView<Eigen::Lower>().rankUpdate(d);
+      if (++fill == kBlock) flush();
     }
-    DtD = DtD.selfadjointView<Eigen::Lower>();
+    if (fill) flush();
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 10, 10>> es(DtD);
     const VectorXd q = es.eigenvectors().col(0);
     condition = std::sqrt(es.eigenvalues()(9) / std::max(es.eigenvalues()(1), 1e-300));
@@ -245,23 +298,29 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
           "ellipsoid: the best-fitting quadric is not an ellipsoid (shape matrix not definite): "
           "the samples do not cover enough orientations, or the data are not one sensor's field");
     // Trim jump points: radial residuals beyond 3.5 robust sigmas.
-    std::vector<double> r(u.size());
     const Matrix3d Ls = sqrtm_spd(shape);
     for (size_t i = 0; i < u.size(); ++i) r[i] = (Ls * (u[i] - centre)).norm() - 1.0;
-    const size_t changed = trim(r, keep);
-    if (changed == 0) break;
+    const size_t changed = trim(r, keep, scratch);
+    if (changed <= u.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
   }
   // Geometric refinement (Levenberg-Marquardt) on the kept samples.
+  // The algebraic fit used every sample; the geometric refinement is a small correction on top of it,
+  // so an even subsample of at most kRefineSamples kept samples carries it (sigma/sqrt(20000)).
+  constexpr size_t kRefineSamples = 20000;
+  const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
+  const size_t stride = std::max<size_t>(1, kept / kRefineSamples);
   std::vector<Vector3d> ku;
+  size_t seen = 0;
   for (size_t i = 0; i < u.size(); ++i)
-    if (keep[i]) ku.push_back(u[i]);
+    if (keep[i] && seen++ % stride == 0) ku.push_back(u[i]);
   if (ku.size() < 10)
     throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
   {
     Eigen::LLT<Matrix3d> llt(shape);
     const Matrix3d L = llt.matrixL();
     VectorXd p(9);
-    p << centre, L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    p.head<3>() = centre;
+    p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
     RadialFunctor f{&ku};
     Eigen::NumericalDiff<RadialFunctor> nd(f);
     Eigen::LevenbergMarquardt<Eigen::NumericalDiff<RadialFunctor>> lm(nd);
@@ -277,7 +336,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
   Calibration c;
   c.method = "ellipsoid";
   c.n_samples = m.size();
-  c.n_used = ku.size();
+  c.n_used = kept;
   c.condition = condition;
   c.offset = mu + s * centre;
   const Matrix3d shape_x = shape / (s * s);
@@ -296,39 +355,54 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
                            std::to_string(R_nb.size()) + " attitudes");
   if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
   const size_t n = m.size();
-  std::vector<Vector3d> r(n);
-  for (size_t i = 0; i < n; ++i) r[i] = R_nb[i].transpose() * h_n;
+  // The reference field in the body frame, R_nb^T h_n, is recomputed where needed (9 multiplies) rather
+  // than stored: at 10^6 samples the array costs more in page faults than it saves.
+  auto r = [&](size_t i) -> Vector3d { return R_nb[i].transpose() * h_n; };
   std::vector<char> keep(n, 1);
   Matrix3d A = Matrix3d::Identity();
   Vector3d b = Vector3d::Zero();
   double condition = 0;
-  size_t used = n;
-  for (int iter = 0; iter < 4; ++iter) {
-    used = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
-    if (used < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
-    MatrixXd X(static_cast<long>(used), 4);
-    MatrixXd Y(static_cast<long>(used), 3);
-    long row = 0;
-    for (size_t i = 0; i < n; ++i) {
-      if (!keep[i]) continue;
-      X.row(row) << r[i].transpose(), 1.0;
-      Y.row(row) = m[i].transpose();
-      ++row;
-    }
-    // m = A r + b: three linear least-squares problems sharing one design matrix.
-    const MatrixXd sol = X.colPivHouseholderQr().solve(Y);  // 4 x 3: rows A^T, last row b^T
+  std::vector<double> res(n), scratch;
+  // m = A r + b: three linear least-squares problems sharing one design matrix. While the trimming
+  // settles, fit an even subsample (at most ~65k rows) and judge every sample by its residual; the
+  // last fit takes every kept sample.
+  const size_t stride = std::max<size_t>(1, n / 65536);
+  auto fit = [&](size_t step) {
+    StreamingQr qr(4, 3);
+    size_t rows = 0;
+    for (size_t i = 0; i < n; i += step)
+      if (keep[i]) qr.add([&](auto row) { row << r(i).transpose(), 1.0, m[i].transpose(); }), ++rows;
+    if (rows < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
+    const MatrixXd sol = qr.solve(&condition);  // 4 x 3: rows A^T, last row b^T
     A = sol.topRows<3>().transpose();
     b = sol.row(3).transpose();
-    Eigen::JacobiSVD<MatrixXd> svdX(X);
-    condition = svdX.singularValues()(0) / svdX.singularValues()(3);
     if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || condition > 1e10)
       throw CalibrationError(
           "truth: the attitudes do not determine the calibration (singular design): "
           "the profile needs more distinct orientations");
-    // Trim jump points on the vector residual of the model.
-    std::vector<double> res(n);
-    for (size_t i = 0; i < n; ++i) res[i] = (m[i] - (A * r[i] + b)).norm();
-    if (trim(res, keep) == 0) break;
+  };
+  // Residual of the current model for sample i: the jump-point criterion.
+  auto residuals = [&](size_t step) {
+    for (size_t i = 0; i < n; i += step) res[i] = (m[i] - (A * r(i) + b)).norm();
+  };
+  // Trimming settles on the subsample (samples off it keep res = 0 and are never judged there) ...
+  std::vector<double> sub_res;
+  std::vector<char> sub_keep;
+  for (int iter = 0; iter < 4; ++iter) {
+    fit(stride);
+    residuals(stride);
+    sub_res.clear();
+    sub_keep.clear();
+    for (size_t i = 0; i < n; i += stride) sub_res.push_back(res[i]), sub_keep.push_back(keep[i]);
+    const size_t changed = trim(sub_res, sub_keep, scratch);
+    for (size_t i = 0, k = 0; i < n; i += stride, ++k) keep[i] = sub_keep[k];
+    if (changed <= sub_res.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
+  }
+  // ... then every sample is judged once by that model, and the last fit takes every kept sample.
+  if (stride > 1) {
+    residuals(1);
+    trim(res, keep, scratch);
+    fit(1);
   }
   Calibration c;
   c.method = "truth";
@@ -353,7 +427,7 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   // Residual against truth per sample vector (stricter than the radial residual), kept samples.
   double ss = 0;
   for (size_t i = 0; i < n; ++i)
-    if (keep[i]) ss += (c.apply(m[i]) - r[i]).squaredNorm();
+    if (keep[i]) ss += (c.apply(m[i]) - r(i)).squaredNorm();
   c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(c.n_used)) / c.field_magnitude;
   return c;
 }
