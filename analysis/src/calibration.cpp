@@ -1,9 +1,10 @@
 #include "hilbench/analysis/calibration.hpp"
 
 #include <algorithm>
-#include <limits>
 #include <cmath>
+#include <limits>
 #include <numeric>
+#include <thread>
 #include <unsupported/Eigen/NonLinearOptimization>
 #include <unsupported/Eigen/NumericalDiff>
 
@@ -26,15 +27,16 @@ void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char*
     if (!m[i].allFinite())
       throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) +
                              " is not finite");
-  // All samples in a plane (or on a line) leave the quadric undetermined. An even subsample of at most
-  // 100k samples decides that as well as all of them.
+  // All samples in a plane (or on a line) leave the quadric undetermined. An even subsample of at
+  // most 100k samples decides that as well as all of them.
   const size_t stride = std::max<size_t>(1, m.size() / 100000);
   Vector3d mean = Vector3d::Zero();
   size_t k = 0;
   for (size_t i = 0; i < m.size(); i += stride, ++k) mean += m[i];
   mean /= static_cast<double>(k);
   Matrix3d cov = Matrix3d::Zero();
-  for (size_t i = 0; i < m.size(); i += stride) cov.noalias() += (m[i] - mean) * (m[i] - mean).transpose();
+  for (size_t i = 0; i < m.size(); i += stride)
+    cov.noalias() += (m[i] - mean) * (m[i] - mean).transpose();
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(cov);
   const Vector3d ev = es.eigenvalues();
   if (!(ev(0) > 1e-6 * ev(2)))
@@ -72,19 +74,27 @@ Matrix3d sqrtm_spd(const Matrix3d& a) {
          es.eigenvectors().transpose();
 }
 
-// Least squares by a streaming QR (TSQR): rows are folded block by block into a small upper-triangular
-// R, so the data stay in cache and nothing of size n is kept. Numerically it is a QR of the whole
-// matrix (orthogonal transformations only), not the normal equations. Columns: p unknowns, then the
-// right-hand sides.
+// Least squares by a streaming QR (TSQR): rows are folded block by block into a small
+// upper-triangular R, so the data stay in cache and nothing of size n is kept. Numerically it is a
+// QR of the whole matrix (orthogonal transformations only), not the normal equations. Columns: p
+// unknowns, then the right-hand sides.
 class StreamingQr {
  public:
   StreamingQr(int unknowns, int rhs)
-      : p_(unknowns), cols_(unknowns + rhs), buf_(kBlock + cols_, cols_), R_(MatrixXd::Zero(cols_, cols_)) {}
+      : p_(unknowns),
+        cols_(unknowns + rhs),
+        buf_(kBlock + cols_, cols_),
+        R_(MatrixXd::Zero(cols_, cols_)) {}
   /// Appends one row; `fill` writes its p + rhs entries.
   template <typename Fill>
   void add(Fill&& fill) {
     fill(buf_.row(cols_ + fill_));
     if (++fill_ == kBlock) fold();
+  }
+  /// Folds in another accumulator's rows (through its R): TSQR's combine step, for split passes.
+  void merge(StreamingQr& other) {
+    other.fold();
+    for (int i = 0; i < cols_; ++i) add([&](auto row) { row = other.R_.row(i); });
   }
   /// Solution (p x rhs) of min |A X - B| and the condition number of A.
   MatrixXd solve(double* condition) {
@@ -93,7 +103,8 @@ class StreamingQr {
     if (condition) {
       Eigen::JacobiSVD<MatrixXd> svd(R11);
       const VectorXd sv = svd.singularValues();
-      *condition = sv(sv.size() - 1) > 0 ? sv(0) / sv(sv.size() - 1) : std::numeric_limits<double>::infinity();
+      *condition = sv(sv.size() - 1) > 0 ? sv(0) / sv(sv.size() - 1)
+                                         : std::numeric_limits<double>::infinity();
     }
     return R11.triangularView<Eigen::Upper>().solve(R_.topRightCorner(p_, cols_ - p_));
   }
@@ -112,6 +123,20 @@ class StreamingQr {
   int fill_ = 0;
   MatrixXd buf_, R_;
 };
+
+// Runs body(begin, end) over [0, n) split in two halves on two threads when n is large (the bench
+// PC and CI have 2 cores); below that, inline.
+template <typename Body>
+void split_in_two(size_t n, Body&& body) {
+  if (n < 200000) {
+    body(size_t{0}, n);
+    return;
+  }
+  const size_t mid = n / 2;
+  std::thread other([&] { body(mid, n); });
+  body(size_t{0}, mid);
+  other.join();
+}
 
 bool positive_definite(const Matrix3d& a) {
   Eigen::SelfAdjointEigenSolver<Matrix3d> es(a);
@@ -173,9 +198,9 @@ struct RadialFunctor {
 
 namespace {
 
-// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the median.
-// Median and MAD come from an even subsample of at most 100k kept residuals (ample for a 3.5 sigma cut);
-// `scratch` is reused across calls so large fits do not allocate per pass.
+// Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the
+// median. Median and MAD come from an even subsample of at most 100k kept residuals (ample for
+// a 3.5 sigma cut); `scratch` is reused across calls so large fits do not allocate per pass.
 size_t trim(const std::vector<double>& r, std::vector<char>& keep, std::vector<double>& scratch) {
   constexpr size_t kStatSamples = 100000;
   const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
@@ -218,12 +243,18 @@ EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, dou
 Calibration fit_paper(const std::vector<Vector3d>& m) {
   check_input(m, 9, "paper");
   // Eq 13, corrected: k = argmin |H k - 1|, solved by QR rather than the normal equations.
-  StreamingQr qr(9, 1);
-  for (const Vector3d& v : m)
-    qr.add([&](auto row) {
-      row << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(), v.y() * v.z(), v.x(), v.y(),
-          v.z(), 1.0;
-    });
+  StreamingQr qr(9, 1), qr_hi(9, 1);
+  split_in_two(m.size(), [&](size_t i0, size_t i1) {
+    StreamingQr& q = i0 == 0 ? qr : qr_hi;
+    for (size_t i = i0; i < i1; ++i) {
+      const Vector3d& v = m[i];
+      q.add([&](auto row) {
+        row << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(),
+            v.y() * v.z(), v.x(), v.y(), v.z(), 1.0;
+      });
+    }
+  });
+  qr.merge(qr_hi);
   Calibration c;
   c.method = "paper";
   c.n_samples = c.n_used = m.size();
@@ -280,8 +311,8 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
     for (size_t i = 0; i < u.size(); ++i) {
       if (!keep[i]) continue;
       const Vector3d& p = u[i];
-      B.row(fill) << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(), 2 * p.x() * p.z(),
-          2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
+      B.row(fill) << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(),
+          2 * p.x() * p.z(), 2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
       if (++fill == kBlock) flush();
     }
     if (fill) flush();
@@ -304,8 +335,8 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
     if (changed <= u.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
   }
   // Geometric refinement (Levenberg-Marquardt) on the kept samples.
-  // The algebraic fit used every sample; the geometric refinement is a small correction on top of it,
-  // so an even subsample of at most kRefineSamples kept samples carries it (sigma/sqrt(20000)).
+  // The algebraic fit used every sample; the geometric refinement is a small correction on top of
+  // it, so an even subsample of at most kRefineSamples kept samples carries it (sigma/sqrt(20000)).
   constexpr size_t kRefineSamples = 20000;
   const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
   const size_t stride = std::max<size_t>(1, kept / kRefineSamples);
@@ -355,8 +386,8 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
                            std::to_string(R_nb.size()) + " attitudes");
   if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
   const size_t n = m.size();
-  // The reference field in the body frame, R_nb^T h_n, is recomputed where needed (9 multiplies) rather
-  // than stored: at 10^6 samples the array costs more in page faults than it saves.
+  // The reference field in the body frame, R_nb^T h_n, is recomputed where needed (9 multiplies)
+  // rather than stored: at 10^6 samples the array costs more in page faults than it saves.
   auto r = [&](size_t i) -> Vector3d { return R_nb[i].transpose() * h_n; };
   std::vector<char> keep(n, 1);
   Matrix3d A = Matrix3d::Identity();
@@ -368,10 +399,20 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   // last fit takes every kept sample.
   const size_t stride = std::max<size_t>(1, n / 65536);
   auto fit = [&](size_t step) {
-    StreamingQr qr(4, 3);
-    size_t rows = 0;
-    for (size_t i = 0; i < n; i += step)
-      if (keep[i]) qr.add([&](auto row) { row << r(i).transpose(), 1.0, m[i].transpose(); }), ++rows;
+    StreamingQr qr(4, 3), qr_hi(4, 3);
+    size_t rows = 0, rows_hi = 0;
+    const size_t count = (n + step - 1) / step;  // rows on the grid i = k * step
+    split_in_two(count, [&](size_t k0, size_t k1) {
+      StreamingQr& q = k0 == 0 ? qr : qr_hi;
+      size_t nr = 0;  // local: two threads bumping neighbouring counters would share a cache line
+      for (size_t k = k0; k < k1; ++k) {
+        const size_t i = k * step;
+        if (keep[i]) q.add([&](auto row) { row << r(i).transpose(), 1.0, m[i].transpose(); }), ++nr;
+      }
+      (k0 == 0 ? rows : rows_hi) = nr;
+    });
+    qr.merge(qr_hi);
+    rows += rows_hi;
     if (rows < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
     const MatrixXd sol = qr.solve(&condition);  // 4 x 3: rows A^T, last row b^T
     A = sol.topRows<3>().transpose();
@@ -383,7 +424,9 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   };
   // Residual of the current model for sample i: the jump-point criterion.
   auto residuals = [&](size_t step) {
-    for (size_t i = 0; i < n; i += step) res[i] = (m[i] - (A * r(i) + b)).norm();
+    split_in_two((n + step - 1) / step, [&](size_t k0, size_t k1) {
+      for (size_t k = k0; k < k1; ++k) res[k * step] = (m[k * step] - (A * r(k * step) + b)).norm();
+    });
   };
   // Trimming settles on the subsample (samples off it keep res = 0 and are never judged there) ...
   std::vector<double> sub_res;

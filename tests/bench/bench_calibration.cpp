@@ -1,5 +1,6 @@
-// Fitting 10^6 samples with each calibration method (issue 6: target <= 0.1 s each and >= 5x numpy's
-// lstsq on the same design matrix; tests/bench/numpy_lstsq.py times numpy on it). Figures only.
+// Fitting 10^6 samples with each calibration method (issue 6: target <= 0.1 s each and >= 5x
+// numpy's lstsq on the same design matrix; tests/bench/numpy_lstsq.py times numpy on it). Figures
+// only.
 #include <benchmark/benchmark.h>
 
 #include <random>
@@ -12,7 +13,8 @@ using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
 namespace {
-// The bench's situation: attitudes spread over the sphere, WMM-like field, soft and hard iron, noise.
+// The bench's situation: attitudes spread over the sphere, WMM-like field, soft and hard iron,
+// noise.
 struct Data {
   std::vector<Vector3d> m;
   std::vector<Matrix3d> R;
@@ -28,7 +30,8 @@ struct Data {
     R.reserve(n);
     for (size_t i = 0; i < n; ++i) {
       R.push_back(rotation_nb(u(rng), p(rng), u(rng)));
-      m.push_back(S * (R.back().transpose() * h_n) + b + Vector3d(noise(rng), noise(rng), noise(rng)));
+      m.push_back(S * (R.back().transpose() * h_n) + b +
+                  Vector3d(noise(rng), noise(rng), noise(rng)));
     }
   }
 };
