@@ -28,3 +28,13 @@ add_executable(bench_calibration bench/bench_calibration.cpp)
 target_link_libraries(bench_calibration PRIVATE hilbench_analysis benchmark::benchmark benchmark::benchmark_main)
 add_test(NAME bench_calibration_smoke COMMAND bench_calibration --benchmark_min_time=0.01)
 set_tests_properties(bench_calibration_smoke PROPERTIES LABELS benchmark)
+
+# hilbench calibrate: the JSON contract of issue 6, and a CSV with text in it refused with its line.
+add_test(NAME cli_calibrate_ellipsoid COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_sphere.csv
+         --method ellipsoid --output ${CMAKE_BINARY_DIR}/cal_ellipsoid.json)
+add_test(NAME cli_calibrate_json_contract COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_calibration_json.py
+         ${CMAKE_BINARY_DIR}/cal_ellipsoid.json)
+set_tests_properties(cli_calibrate_json_contract PROPERTIES DEPENDS cli_calibrate_ellipsoid)
+add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_bad.csv
+         --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json)
+set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")

@@ -1,5 +1,6 @@
 #include "hilbench/analysis/attitude.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace hilbench::analysis {
@@ -29,6 +30,33 @@ double roll_from_field(const Eigen::Vector3d& h_b, const Eigen::Vector3d& h_n, d
 FlightPath flight_path_from_velocity(double vn, double ve, double vd) {
   // NED: down is positive, so climbing is -vd.
   return {std::atan2(-vd, std::hypot(vn, ve)) / kRad, std::atan2(ve, vn) / kRad};
+}
+
+double spin_rate_dps(const std::vector<double>& t, const std::vector<double>& y,
+                     const std::vector<double>& z) {
+  const size_t n = std::min({t.size(), y.size(), z.size()});
+  if (n < 3) return std::nan("");
+  // Unwrap the phase, then fit phase = c + w t by least squares (centred sums).
+  std::vector<double> ph(n);
+  double prev = 0, offset = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double p = std::atan2(y[i], z[i]);
+    if (i) {
+      const double d = p - prev;
+      if (d > M_PI) offset -= 2 * M_PI;
+      if (d < -M_PI) offset += 2 * M_PI;
+    }
+    prev = p;
+    ph[i] = p + offset;
+  }
+  double mt = 0, mp = 0;
+  for (size_t i = 0; i < n; ++i) mt += t[i], mp += ph[i];
+  mt /= static_cast<double>(n), mp /= static_cast<double>(n);
+  double stt = 0, stp = 0;
+  for (size_t i = 0; i < n; ++i)
+    stt += (t[i] - mt) * (t[i] - mt), stp += (t[i] - mt) * (ph[i] - mp);
+  // With eq 3's m, n: h_by = rho sin(roll + a), h_bz = rho cos(roll + a), so the phase is roll + a.
+  return (stp / stt) / kRad;
 }
 
 double wrap_deg(double a) {

@@ -76,8 +76,8 @@ TEST(EllipsoidCalibration, RobustToFullSoftIronLargeHardIronNoiseAndJumps) {
   const Calibration cal = fit_ellipsoid(m, B);
   EXPECT_LT((cal.offset - hard).norm(), 0.005 * B);
   EXPECT_LT(cal.n_used, m.size());  // the jumps were trimmed
-  // Calibrated |B| spread (trimmed samples) under 0.3 % would need lower noise; at 0.5 % noise per
-  // axis the floor is about 0.5 %: check it reaches the floor.
+  // On the noisy samples themselves the spread cannot go below the 0.5 % noise: it reaches that
+  // floor. (The 0.3 % target on the true field: MeetsIssueSixTargetOnTheTrueField.)
   EXPECT_LT(cal.residual_rms_pct, 0.6);
 }
 
@@ -222,4 +222,85 @@ TEST(TimeBase, OneLateDeliveryDoesNotShiftTheGrid) {
   rx[40] += 0.05;  // a scheduling hiccup: 5 periods late, then back to normal
   const auto t = grid_sample_times(rx, 100.0);
   for (int k = 0; k < 100; ++k) EXPECT_NEAR(t[k], 1.002 + k * 0.01, 1e-9) << k;
+}
+
+TEST(EllipsoidCalibration, MeetsIssueSixTargetOnTheTrueField) {
+  // Issue 6's case: full soft iron, hard iron larger than the field, 0.5 % noise per axis, 1 % of
+  // samples thrown off by 25 % of the field. The spread the calibration leaves is measured on the
+  // true field (noise-free samples through the calibration): noise itself cannot be calibrated
+  // away.
+  const double B = 0.5;
+  Matrix3d S;
+  S << 1.10, 0.06, -0.04, 0.06, 0.92, 0.05, -0.04, 0.05, 1.03;
+  const Vector3d hard(0.7, -0.4, 0.3);  // |hard| = 0.86 > B
+  std::mt19937 rng(19);
+  std::normal_distribution<double> n(0, 1);
+  std::uniform_real_distribution<double> u01(0, 1);
+  std::vector<Vector3d> noisy, clean;
+  for (int i = 0; i < 20000; ++i) {
+    Vector3d u(n(rng), n(rng), n(rng));
+    u.normalize();
+    clean.push_back(S * (B * u) + hard);
+    Vector3d v = clean.back() + 0.005 * B * Vector3d(n(rng), n(rng), n(rng));
+    if (u01(rng) < 0.01) v += 0.25 * B * Vector3d(n(rng), n(rng), n(rng)).normalized();
+    noisy.push_back(v);
+  }
+  const Calibration cal = fit_ellipsoid(noisy, B);
+  EXPECT_LT((cal.offset - hard).norm(), 0.005 * B);
+  double ss = 0;
+  for (const auto& c : clean) ss += std::pow(cal.apply(c).norm() / B - 1, 2);
+  EXPECT_LT(100 * std::sqrt(ss / static_cast<double>(clean.size())), 0.3);
+}
+
+TEST(Attitude, Eq2FlightPathFromNedVelocity) {
+  const auto fp = flight_path_from_velocity(100, 100, -50);  // north-east, climbing (down negative)
+  EXPECT_NEAR(fp.heading_deg, 45, 1e-12);
+  EXPECT_NEAR(fp.pitch_deg, std::atan2(50, std::hypot(100, 100)) * 180 / M_PI, 1e-12);
+  EXPECT_NEAR(flight_path_from_velocity(-1, 0, 0).heading_deg, 180, 1e-12);
+}
+
+TEST(Attitude, Eqs4To6SpinRateFromTheFieldsRotation) {
+  const Vector3d h_n(0.28, -0.07, 0.47);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, 0.002);
+  for (double rate_dps : {-1800.0, 360.0, 1080.0}) {
+    std::vector<double> t, y, z;
+    for (int i = 0; i < 1000; ++i) {  // 1 s at 1 kHz
+      const double ti = i * 1e-3;
+      const Vector3d h_b = rotation_nb(rate_dps * ti, 15, 40).transpose() * h_n;
+      t.push_back(ti), y.push_back(h_b.y() + noise(rng)), z.push_back(h_b.z() + noise(rng));
+    }
+    EXPECT_NEAR(spin_rate_dps(t, y, z), rate_dps, 0.002 * std::abs(rate_dps)) << rate_dps;
+  }
+}
+
+TEST(Attitude, RollWithinHalfADegreeAfterTruthCalibrationAtHmr2300rNoise) {
+  // HMR2300R: 1 count = 66.7 uG (datasheet resolution); noise taken as 70 uG per axis, quantised to
+  // counts. Table attitudes over the sphere (pitch within +/-60, where eq 3 is well conditioned).
+  const Vector3d h_n(0.2818, -0.0719, 0.4710);  // WMM2025 at the default sim site, gauss
+  Matrix3d S;
+  S << 1.05, 0.03, -0.02, 0.03, 0.97, 0.01, -0.02, 0.01, 1.02;
+  const Matrix3d mis = rotation_nb(0.8, -0.5, 1.2);
+  const Vector3d hard(0.12, -0.08, 0.05);
+  std::mt19937 rng(23);
+  std::normal_distribution<double> noise(0, 70e-6);
+  std::uniform_real_distribution<double> ang(-180, 180), pitch(-60, 60);
+  std::vector<Vector3d> m;
+  std::vector<Matrix3d> R;
+  std::vector<std::array<double, 3>> att;
+  auto counts = [](double g) { return std::round(g * 15000.0) / 15000.0; };
+  for (int i = 0; i < 3000; ++i) {
+    att.push_back({ang(rng), pitch(rng), ang(rng)});
+    R.push_back(rotation_nb(att.back()[0], att.back()[1], att.back()[2]));
+    const Vector3d v = S * (mis.transpose() * (R.back().transpose() * h_n)) + hard;
+    m.emplace_back(counts(v.x() + noise(rng)), counts(v.y() + noise(rng)),
+                   counts(v.z() + noise(rng)));
+  }
+  const Calibration cal = fit_truth(m, R, h_n);
+  double ss = 0;
+  for (size_t i = 0; i < m.size(); ++i) {
+    const double roll = roll_from_field(cal.apply(m[i]), h_n, att[i][1], att[i][2]);
+    ss += std::pow(wrap_deg(roll - att[i][0]), 2);
+  }
+  EXPECT_LT(std::sqrt(ss / static_cast<double>(m.size())), 0.5);
 }

@@ -1,6 +1,7 @@
 #pragma once
 // Attitude from the turntable and from the paper's equations (Li et al. 2023, eqs 1-3).
 #include <Eigen/Dense>
+#include <vector>
 
 namespace hilbench::analysis {
 
@@ -20,6 +21,13 @@ struct FlightPath {
   double heading_deg;
 };
 FlightPath flight_path_from_velocity(double vn_mps, double ve_mps, double vd_mps);
+
+/// Eqs 4-6: a body spinning about its x axis sees h_by = A sin(g + a), h_bz = A cos(g + a); the
+/// spin rate is the rate of that phase. Least-squares slope of the unwrapped phase atan2(h_by,
+/// h_bz) over the samples (t_s strictly increasing), in degrees per second, signed as eq 3's roll
+/// (the phase is roll + a).
+double spin_rate_dps(const std::vector<double>& t_s, const std::vector<double>& h_by,
+                     const std::vector<double>& h_bz);
 
 /// Wraps an angle difference into (-180, 180].
 double wrap_deg(double a);
