@@ -88,7 +88,9 @@ struct StepModel {
   SingerDiscrete s;
   Matrix3d Fca, Qca, Fcv, Qcv;
   void update(double T_new, double alpha) {
-    if (T_new == T) return;
+    // Intervals from timestamps differ in their last bits; within 1e-9 relative the matrices are
+    // the same to rounding, so the cache holds (otherwise every step would recompute them).
+    if (std::abs(T_new - T) <= 1e-9 * T) return;
     T = T_new;
     s = singer_discrete(alpha, T);
     Fca << 1, T, T * T / 2, 0, 1, T, 0, 0, 1;
@@ -102,6 +104,7 @@ struct StepRecord {
   Vector3d x_pred, x_post;
   Matrix3d P_pred, P_post, F;
   bool restart;
+  bool valid;  // the filter held an estimate after this step
 };
 
 // The forward pass; `records` (optional) keeps what the smoother needs.
@@ -225,9 +228,19 @@ FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
     } else {
       res.x[k] = std::nan("");
     }
-    if (records) records->push_back({x_pred, x, P_pred, P, F, restart || !initialised});
+    if (records)
+      records->push_back({x_pred, x, P_pred, P, F, restart || !initialised, initialised});
   }
   res.mean_nis = nis_n ? nis_sum / static_cast<double>(nis_n) : 0;
+  // Never NaN out: rows with no estimate (before the first finite measurement, or after a gap until
+  // the next one) take the nearest estimate, earlier first.
+  size_t first = 0;
+  while (first < n && !std::isfinite(res.x[first])) ++first;
+  if (first == n)
+    throw std::invalid_argument("no finite measurement in the column: nothing to filter");
+  for (size_t k = 0; k < first; ++k) res.x[k] = res.x[first], res.var[k] = res.var[first];
+  for (size_t k = first + 1; k < n; ++k)
+    if (!std::isfinite(res.x[k])) res.x[k] = res.x[k - 1], res.var[k] = res.var[k - 1];
   return res;
 }
 
@@ -373,7 +386,7 @@ FilterResult run_smoother(const std::vector<double>& t, const std::vector<double
       xs = rec[k].x_post + C * (xs - rec[k + 1].x_pred);
       Ps = rec[k].P_post + C * (Ps - Pp) * C.transpose();
     }
-    if (std::isfinite(r.x[k])) {
+    if (rec[k].valid) {
       r.x[k] = xs(0);
       r.var[k] = Ps(0, 0);
     }

@@ -190,7 +190,7 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
   fp.model = analysis::Model::kCurrent;
   std::array<analysis::FilterResult, 3> filt;
   nlohmann::json axes_json = nlohmann::json::object();
-  double mae_raw_sum = 0, mae_f_sum = 0;
+  double mae_raw_sum = 0, mae_f_sum = 0, nis_sum = 0, nees_sum = 0;
   size_t rejected = 0;
   const char* an[3] = {"x", "y", "z"};
   for (int k = 0; k < 3; ++k) {
@@ -200,13 +200,22 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
     mae_raw_sum += er.mae_pct;
     mae_f_sum += ef.mae_pct;
     rejected += filt[k].n_rejected;
+    // NEES of the filtered value against the expected field (truth known on the bench): ~1 when the
+    // filter's variance is honest; NIS the same for the innovations.
+    double nees = 0;
+    for (size_t i = 0; i < ts.size(); ++i)
+      nees += std::pow(filt[k].x[i] - expect[k][i], 2) / filt[k].var[i];
+    nees /= static_cast<double>(ts.size());
+    nis_sum += filt[k].mean_nis;
+    nees_sum += nees;
     axes_json[an[k]] = {{"raw", stats_json(er)},
                         {"filtered", stats_json(ef)},
                         {"sigma", filt[k].used.sigma},
                         {"a_max", filt[k].used.a_max},
                         {"alpha_hz", filt[k].used.alpha_hz},
                         {"rejected", filt[k].n_rejected},
-                        {"mean_nis", filt[k].mean_nis}};
+                        {"mean_nis", filt[k].mean_nis},
+                        {"mean_nees", nees}};
   }
   std::vector<double> norm_raw, norm_f, norm_e, roll_raw, roll_f;
   for (size_t i = 0; i < ts.size(); ++i) {
@@ -265,6 +274,8 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
       {"mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>(), "bytes"},
       {"mag_samples", static_cast<double>(mag.rows.size()), "samples"},
       {"filter_rejected", static_cast<double>(rejected), "samples"},
+      {"filter_nis_mean", nis_sum / 3, ""},
+      {"filter_nees_mean", nees_sum / 3, ""},
       {"gnss_fixes", static_cast<double>(site.fixes), "fixes"},
       {"mag_latency_ms", delay_s * 1000, "ms"},
   };

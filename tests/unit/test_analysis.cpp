@@ -304,3 +304,56 @@ TEST(Attitude, RollWithinHalfADegreeAfterTruthCalibrationAtHmr2300rNoise) {
   }
   EXPECT_LT(std::sqrt(ss / static_cast<double>(m.size())), 0.5);
 }
+
+TEST(Filter, NoNaNOutEvenWithNaNInputGapsAndALeadingHole) {
+  std::vector<double> t, z;
+  for (int i = 0; i < 500; ++i) {
+    t.push_back(i < 300 ? i * 0.01 : 10.0 + i * 0.01);  // a 7 s gap restarts the filter
+    z.push_back(std::sin(t.back()));
+  }
+  for (int i = 0; i < 5; ++i) z[i] = std::nan("");  // nothing to start from
+  z[100] = z[301] = std::nan("");
+  for (bool smooth : {false, true}) {
+    const auto r = smooth ? run_smoother(t, z, FilterParams{}) : run_filter(t, z, FilterParams{});
+    for (size_t i = 0; i < r.x.size(); ++i)
+      ASSERT_TRUE(std::isfinite(r.x[i])) << i << (smooth ? " smoothed" : "");
+    EXPECT_GE(r.n_restarts, 1u);
+    EXPECT_NEAR(r.x[0], z[5], 0.05);
+  }
+  std::vector<double> all_nan(50, std::nan("")), tt(50);
+  for (int i = 0; i < 50; ++i) tt[i] = i;
+  EXPECT_THROW(run_filter(tt, all_nan, FilterParams{}), std::invalid_argument);
+}
+
+TEST(Filter, SingerFilterIsConsistentOnSingerData) {
+  // Monte Carlo NEES (position, 1 dof): 50 runs drawn from the Singer model with the exact discrete
+  // F and Q, filtered with the true parameters and no gate. The run-averaged NEES at each step must
+  // lie in the 95 % interval of chi2(50)/50, [32.357, 71.420] / 50, at about 95 % of the steps.
+  const double alpha = 1.0, a_max = 5.0, sigma = 0.01, T = 0.01;
+  const int runs = 50, steps = 600;
+  const auto d = singer_discrete(alpha, T);
+  const Eigen::Matrix3d Q = 2 * alpha * (a_max * a_max / 3) * d.Q;
+  const Eigen::Matrix3d L = Q.llt().matrixL();
+  std::mt19937 rng(31);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<double> nees_sum(steps, 0.0);
+  FilterParams p;
+  p.model = Model::kSinger;
+  p.alpha_hz = alpha, p.a_max = a_max, p.sigma = sigma, p.gate_sigma = 1e9;
+  for (int r = 0; r < runs; ++r) {
+    Eigen::Vector3d x(0, 0, 0);
+    std::vector<double> t, z, truth;
+    for (int k = 0; k < steps; ++k) {
+      x = d.F * x + L * Eigen::Vector3d(n(rng), n(rng), n(rng));
+      t.push_back(k * T), truth.push_back(x(0)), z.push_back(x(0) + sigma * n(rng));
+    }
+    const auto f = run_filter(t, z, p);
+    for (int k = 0; k < steps; ++k) nees_sum[k] += std::pow(f.x[k] - truth[k], 2) / f.var[k];
+  }
+  int inside = 0, counted = 0;
+  for (int k = 100; k < steps; ++k, ++counted) {  // after the initial transient
+    const double m = nees_sum[k] / runs;
+    if (m >= 32.357 / runs && m <= 71.420 / runs) ++inside;
+  }
+  EXPECT_GE(static_cast<double>(inside) / counted, 0.90);
+}

@@ -1,0 +1,83 @@
+// Filter updates per second (issue 7: >= 2e7/s for the 3-state filter), the library's fixed-size
+// filters side by side with the same "current" model step on dynamic-size Eigen matrices.
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <random>
+
+#include "hilbench/analysis/filter.hpp"
+
+using namespace hilbench::analysis;
+
+namespace {
+constexpr size_t kN = 200000;
+struct Signal {
+  std::vector<double> t, z;
+  Signal() {
+    std::mt19937 rng(1);
+    std::normal_distribution<double> n(0, 0.01);
+    for (size_t i = 0; i < kN; ++i) {
+      t.push_back(static_cast<double>(i) * 0.01);
+      z.push_back(std::sin(0.5 * t.back()) + n(rng));
+    }
+  }
+};
+const Signal& signal() {
+  static Signal s;
+  return s;
+}
+FilterParams params(Model m) {
+  FilterParams p;
+  p.model = m, p.alpha_hz = 1, p.a_max = 2, p.sigma = 0.01;  // given: no estimation in the loop
+  return p;
+}
+}  // namespace
+
+static void BM_FixedSize(benchmark::State& state) {
+  const auto m = static_cast<Model>(state.range(0));
+  const auto& s = signal();
+  for (auto _ : state) benchmark::DoNotOptimize(run_filter(s.t, s.z, params(m)));
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
+  state.SetLabel(model_name(m));
+}
+BENCHMARK(BM_FixedSize)
+    ->Arg(static_cast<int>(Model::kCurrent))
+    ->Arg(static_cast<int>(Model::kSinger))
+    ->Arg(static_cast<int>(Model::kCa))
+    ->Arg(static_cast<int>(Model::kCv))
+    ->Unit(benchmark::kMillisecond);
+
+// The baseline: the current model's predict + Joseph update on dynamic-size matrices (same matrices
+// from singer_discrete, same adaptive variance; no gate, uniform T).
+static void BM_DynamicSizeCurrent(benchmark::State& state) {
+  const auto& s = signal();
+  const FilterParams p = params(Model::kCurrent);
+  const auto d = singer_discrete(p.alpha_hz, 0.01);
+  const Eigen::MatrixXd F0 = d.F, Qs = d.Q;
+  const Eigen::VectorXd U = d.U;
+  std::vector<double> out(kN);
+  for (auto _ : state) {
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(3);
+    x(0) = s.z[0];
+    Eigen::MatrixXd P = Eigen::MatrixXd::Identity(3, 3);
+    const double R = p.sigma * p.sigma;
+    for (size_t k = 1; k < kN; ++k) {
+      const double room = std::max(p.a_max - std::abs(x(2)), 0.2 * p.a_max);
+      Eigen::MatrixXd F = F0;
+      F.col(2) += U;
+      const Eigen::MatrixXd Q = 2 * p.alpha_hz * ((4 - M_PI) / M_PI * room * room) * Qs;
+      x = F * x;
+      P = F * P * F.transpose() + Q;
+      const double S = P(0, 0) + R;
+      const Eigen::VectorXd K = P.col(0) / S;
+      Eigen::MatrixXd IKH = Eigen::MatrixXd::Identity(3, 3);
+      IKH.col(0) -= K;
+      x += K * (s.z[k] - x(0));
+      P = IKH * P * IKH.transpose() + K * R * K.transpose();
+      out[k] = x(0);
+    }
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
+}
+BENCHMARK(BM_DynamicSizeCurrent)->Unit(benchmark::kMillisecond);
