@@ -82,24 +82,6 @@ double percentile(std::vector<double> v, double p) {
   return *it;
 }
 
-// One step's matrices, cached on T (the common case is a uniform sample interval).
-struct StepModel {
-  double T = -1;
-  SingerDiscrete s;
-  Matrix3d Fca, Qca, Fcv, Qcv;
-  void update(double T_new, double alpha) {
-    // Intervals from timestamps differ in their last bits; within 1e-9 relative the matrices are
-    // the same to rounding, so the cache holds (otherwise every step would recompute them).
-    if (std::abs(T_new - T) <= 1e-9 * T) return;
-    T = T_new;
-    s = singer_discrete(alpha, T);
-    Fca << 1, T, T * T / 2, 0, 1, T, 0, 0, 1;
-    Qca = white_jerk_q(T);
-    Fcv << 1, T, 0, 0, 1, 0, 0, 0, 0;
-    Qcv << T * T * T / 3, T * T / 2, 0, T * T / 2, T, 0, 0, 0, 0;
-  }
-};
-
 struct StepRecord {
   Vector3d x_pred, x_post;
   Matrix3d P_pred, P_post, F;
@@ -107,135 +89,36 @@ struct StepRecord {
   bool valid;  // the filter held an estimate after this step
 };
 
-// The forward pass; `records` (optional) keeps what the smoother needs.
+// The forward pass over a series; `records` (optional) keeps what the smoother needs.
 FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
                      const FilterParams& p, std::vector<StepRecord>* records) {
   const size_t n = t.size();
   FilterResult res;
   res.used = p;
-  res.x.assign(n, std::nan(""));
-  res.var.assign(n, std::nan(""));
+  res.x.resize(n);
+  res.var.resize(n);
   res.rejected.assign(n, 0);
-  const double R = p.sigma * p.sigma;
-  const double sig_m2 = p.a_max * p.a_max / 3.0;  // Singer: uniform acceleration on +/- a_max
   std::vector<double> dts;
+  dts.reserve(n);
   for (size_t i = 1; i < n; ++i) dts.push_back(t[i] - t[i - 1]);
-  const double gap_s = p.gap_factor * std::max(median_of(dts), 1e-12);
-
-  Vector3d x = Vector3d::Zero();
-  Matrix3d P = Matrix3d::Zero();
-  bool initialised = false;
-  int rejects_in_row = 0;
-  StepModel sm;
-  double nis_sum = 0;
-  size_t nis_n = 0;
-  auto init_at = [&](double zi) {
-    x << zi, 0, 0;
-    const double v0 = p.a_max / std::max(p.alpha_hz, 0.1);
-    P = Vector3d(R, v0 * v0, p.a_max * p.a_max).asDiagonal();
-    if (p.model == Model::kCv) P(2, 2) = 0;
-    initialised = true;
-    rejects_in_row = 0;
-  };
+  CausalFilter f(p, p.gap_factor * std::max(median_of(dts), 1e-12));
+  size_t first = n;
   for (size_t k = 0; k < n; ++k) {
-    const bool have = std::isfinite(z[k]);
-    bool restart = false;
-    Matrix3d F = Matrix3d::Identity();
-    Vector3d x_pred = x;
-    Matrix3d P_pred = P;
-    if (!initialised) {
-      if (have) {
-        init_at(z[k]);
-        restart = k > 0;
-        x_pred = x;
-        P_pred = P;
-      }
-    } else {
-      const double T = t[k] - t[k - 1];
-      if (T > gap_s) {
-        ++res.n_restarts;
-        initialised = false;
-        if (have) {
-          init_at(z[k]);
-          restart = true;
-          x_pred = x;
-          P_pred = P;
-        }
-      } else {
-        sm.update(T, p.alpha_hz);
-        Matrix3d Q;
-        switch (p.model) {
-          case Model::kCurrent: {
-            // Current mean acceleration = last estimate; adaptive variance from its distance to
-            // a_max, floored at 20 % of a_max so the filter never becomes certain of its
-            // acceleration.
-            const double abar = x(2);
-            const double room = std::max(p.a_max - std::abs(abar), 0.2 * p.a_max);
-            const double sig_a2 = kFourMinusPiOverPi * room * room;
-            F = sm.s.F;
-            F.col(2) += sm.s.U;  // x_k+1 = F x_k + U abar with abar = x_k(2)
-            Q = 2 * p.alpha_hz * sig_a2 * sm.s.Q;
-            break;
-          }
-          case Model::kSinger:
-            F = sm.s.F;
-            Q = 2 * p.alpha_hz * sig_m2 * sm.s.Q;
-            break;
-          case Model::kCa:
-            F = sm.Fca;
-            Q = 2 * p.alpha_hz * sig_m2 * sm.Qca;
-            break;
-          case Model::kCv:
-            F = sm.Fcv;
-            Q = (sig_m2 / std::max(p.alpha_hz, 1e-6)) * sm.Qcv;
-            break;
-        }
-        x_pred = F * x;
-        P_pred = F * P * F.transpose() + Q;
-        x = x_pred;
-        P = P_pred;
-        if (have) {
-          const double nu = z[k] - x(0);
-          const double S = P(0, 0) + R;
-          const double nis = nu * nu / S;
-          if (nis > p.gate_sigma * p.gate_sigma && rejects_in_row < p.max_rejects) {
-            res.rejected[k] = 1;
-            ++res.n_rejected;
-            ++rejects_in_row;
-          } else if (nis > p.gate_sigma * p.gate_sigma) {
-            // A real step, not a spike: start again from the measurement.
-            ++res.n_restarts;
-            init_at(z[k]);
-            restart = true;
-            x_pred = x;
-            P_pred = P;
-          } else {
-            rejects_in_row = 0;
-            const Vector3d K = P.col(0) / S;
-            Matrix3d IKH = Matrix3d::Identity();
-            IKH.col(0) -= K;
-            x += K * nu;
-            P = IKH * P * IKH.transpose() + K * R * K.transpose();  // Joseph form
-            nis_sum += nis;
-            ++nis_n;
-          }
-        }
-      }
-    }
-    if (initialised) {
-      res.x[k] = x(0);
-      res.var[k] = P(0, 0);
-    } else {
-      res.x[k] = std::nan("");
-    }
+    const CausalFilter::Output o = f.update(t[k], z[k]);
+    res.x[k] = o.x;
+    res.var[k] = o.var;
+    res.rejected[k] = o.rejected;
+    if (o.valid && first == n) first = k;
+    if (!o.valid) res.x[k] = std::nan("");
     if (records)
-      records->push_back({x_pred, x, P_pred, P, F, restart || !initialised, initialised});
+      records->push_back({f.x_pred(), f.x_post(), f.P_pred(), f.P_post(), f.F(),
+                          o.restarted || !o.valid, o.valid});
   }
-  res.mean_nis = nis_n ? nis_sum / static_cast<double>(nis_n) : 0;
+  res.n_rejected = f.rejected();
+  res.n_restarts = f.restarts();
+  res.mean_nis = f.mean_nis();
   // Never NaN out: rows with no estimate (before the first finite measurement, or after a gap until
   // the next one) take the nearest estimate, earlier first.
-  size_t first = 0;
-  while (first < n && !std::isfinite(res.x[first])) ++first;
   if (first == n)
     throw std::invalid_argument("no finite measurement in the column: nothing to filter");
   for (size_t k = 0; k < first; ++k) res.x[k] = res.x[first], res.var[k] = res.var[first];
@@ -296,6 +179,120 @@ SingerDiscrete singer_discrete(double alpha, double T) {
       d.Q += (0.5 * T * kGlW[i]) * phi * phi.transpose();
     }
   return d;
+}
+
+CausalFilter::CausalFilter(const FilterParams& params, double gap_s)
+    : p_(params),
+      gap_s_(gap_s),
+      R_(params.sigma * params.sigma),
+      sig_m2_(params.a_max * params.a_max / 3.0) {}
+
+void CausalFilter::init_at(double z) {
+  x_ << z, 0, 0;
+  const double v0 = p_.a_max / std::max(p_.alpha_hz, 0.1);
+  P_ = Vector3d(R_, v0 * v0, p_.a_max * p_.a_max).asDiagonal();
+  if (p_.model == Model::kCv) P_(2, 2) = 0;
+  initialised_ = true;
+  rejects_in_row_ = 0;
+}
+
+// The step matrices for interval T, cached: intervals from timestamps differ in their last bits,
+// and within 1e-9 relative the matrices are the same to rounding.
+void CausalFilter::set_step(double T) {
+  if (std::abs(T - T_) <= 1e-9 * T_) return;
+  T_ = T;
+  switch (p_.model) {
+    case Model::kCurrent: {
+      const SingerDiscrete s = singer_discrete(p_.alpha_hz, T);
+      F_ = s.F;
+      F_.col(2) += s.U;  // x_k+1 = F x_k + U abar with abar = x_k(2): the input folds into F
+      Q_unit_ = s.Q;
+      q_scale_ = 2 * p_.alpha_hz;  // times the adaptive variance, per step
+      break;
+    }
+    case Model::kSinger: {
+      const SingerDiscrete s = singer_discrete(p_.alpha_hz, T);
+      F_ = s.F;
+      Q_unit_ = s.Q;
+      q_scale_ = 2 * p_.alpha_hz * sig_m2_;
+      break;
+    }
+    case Model::kCa:
+      F_ << 1, T, T * T / 2, 0, 1, T, 0, 0, 1;
+      Q_unit_ = white_jerk_q(T);
+      q_scale_ = 2 * p_.alpha_hz * sig_m2_;
+      break;
+    case Model::kCv:
+      F_ << 1, T, 0, 0, 1, 0, 0, 0, 0;
+      Q_unit_ << T * T * T / 3, T * T / 2, 0, T * T / 2, T, 0, 0, 0, 0;
+      q_scale_ = sig_m2_ / std::max(p_.alpha_hz, 1e-6);
+      break;
+  }
+}
+
+CausalFilter::Output CausalFilter::update(double t_s, double z) {
+  Output o;
+  const bool have = std::isfinite(z);
+  const double T = t_s - t_last_;
+  t_last_ = t_s;
+  if (initialised_ && T > gap_s_) {
+    ++n_restarts_;
+    initialised_ = false;
+    o.restarted = true;
+  }
+  if (!initialised_) {
+    if (have) init_at(z);
+    x_pred_ = x_;
+    P_pred_ = P_;
+    o.valid = initialised_;
+    o.x = x_(0);
+    o.var = P_(0, 0);
+    return o;
+  }
+  set_step(T);
+  double q = q_scale_;
+  if (p_.model == Model::kCurrent) {
+    // Current mean acceleration = last estimate; adaptive variance from its distance to a_max,
+    // floored at 20 % of a_max so the filter never becomes certain of its acceleration.
+    const double room = std::max(p_.a_max - std::abs(x_(2)), 0.2 * p_.a_max);
+    q *= kFourMinusPiOverPi * room * room;
+  }
+  x_pred_.noalias() = F_ * x_;
+  P_pred_.noalias() = F_ * P_ * F_.transpose();
+  P_pred_ += q * Q_unit_;
+  x_ = x_pred_;
+  P_ = P_pred_;
+  o.valid = true;
+  if (have) {
+    const double nu = z - x_(0);
+    const double S = P_(0, 0) + R_;
+    const double nis = nu * nu / S;
+    const double gate2 = p_.gate_sigma * p_.gate_sigma;
+    if (nis > gate2 && rejects_in_row_ < p_.max_rejects) {
+      o.rejected = true;
+      ++n_rejected_;
+      ++rejects_in_row_;
+    } else if (nis > gate2) {
+      // A real step, not a spike: start again from the measurement.
+      ++n_restarts_;
+      init_at(z);
+      o.restarted = true;
+    } else {
+      rejects_in_row_ = 0;
+      const Vector3d p0 = P_.col(0);
+      const Vector3d K = p0 / S;
+      x_ += K * nu;
+      // Joseph form (I - K H) P (I - K H)^T + K R K^T with H = e1, expanded: no 3x3 products
+      // formed.
+      P_ -= K * p0.transpose() + p0 * K.transpose();
+      P_ += S * (K * K.transpose());
+      nis_sum_ += nis;
+      ++nis_n_;
+    }
+  }
+  o.x = x_(0);
+  o.var = P_(0, 0);
+  return o;
 }
 
 FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z,

@@ -33,14 +33,35 @@ FilterParams params(Model m) {
 }
 }  // namespace
 
-static void BM_FixedSize(benchmark::State& state) {
+// Updates through the library's filter (fixed-size Eigen), one sample at a time.
+static void BM_FixedSizeUpdate(benchmark::State& state) {
+  const auto m = static_cast<Model>(state.range(0));
+  const auto& s = signal();
+  std::vector<double> out(kN);
+  for (auto _ : state) {
+    CausalFilter f(params(m), 1.0);
+    for (size_t k = 0; k < kN; ++k) out[k] = f.update(s.t[k], s.z[k]).x;
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
+  state.SetLabel(model_name(m));
+}
+BENCHMARK(BM_FixedSizeUpdate)
+    ->Arg(static_cast<int>(Model::kCurrent))
+    ->Arg(static_cast<int>(Model::kSinger))
+    ->Arg(static_cast<int>(Model::kCa))
+    ->Arg(static_cast<int>(Model::kCv))
+    ->Unit(benchmark::kMillisecond);
+
+// The whole batch call (interval checks, gap detection, result arrays) for comparison.
+static void BM_RunFilterBatch(benchmark::State& state) {
   const auto m = static_cast<Model>(state.range(0));
   const auto& s = signal();
   for (auto _ : state) benchmark::DoNotOptimize(run_filter(s.t, s.z, params(m)));
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
   state.SetLabel(model_name(m));
 }
-BENCHMARK(BM_FixedSize)
+BENCHMARK(BM_RunFilterBatch)
     ->Arg(static_cast<int>(Model::kCurrent))
     ->Arg(static_cast<int>(Model::kSinger))
     ->Arg(static_cast<int>(Model::kCa))

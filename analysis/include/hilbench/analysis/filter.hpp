@@ -40,6 +40,50 @@ struct FilterResult {
   double mean_nis = 0;             // mean normalised innovation squared over accepted samples
 };
 
+/// The causal filter, one sample at a time (online use; run_filter drives it over a series).
+/// `params` must be complete (see estimate_params); an interval longer than gap_s restarts the
+/// filter.
+class CausalFilter {
+ public:
+  CausalFilter(const FilterParams& params, double gap_s);
+
+  struct Output {
+    double x = 0, var = 0;   // estimate and its variance (valid only when `valid`)
+    bool valid = false;      // the filter holds an estimate (false before the first finite sample)
+    bool rejected = false;   // the innovation gate rejected this measurement (a jump point)
+    bool restarted = false;  // a gap or a real step restarted the filter here
+  };
+  /// One sample at t_s (strictly after the previous one); z NaN predicts only.
+  Output update(double t_s, double z);
+
+  size_t rejected() const { return n_rejected_; }
+  size_t restarts() const { return n_restarts_; }
+  double mean_nis() const { return nis_n_ ? nis_sum_ / static_cast<double>(nis_n_) : 0; }
+
+  // The last update's prediction and posterior, for the smoother.
+  const Eigen::Vector3d& x_pred() const { return x_pred_; }
+  const Eigen::Matrix3d& P_pred() const { return P_pred_; }
+  const Eigen::Matrix3d& F() const { return F_; }
+  const Eigen::Vector3d& x_post() const { return x_; }
+  const Eigen::Matrix3d& P_post() const { return P_; }
+
+ private:
+  void init_at(double z);
+  void set_step(double T);
+
+  FilterParams p_;
+  double gap_s_, R_, sig_m2_;
+  Eigen::Vector3d x_ = Eigen::Vector3d::Zero(), x_pred_ = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero(), P_pred_ = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d F_ = Eigen::Matrix3d::Identity(), Q_unit_ = Eigen::Matrix3d::Zero();
+  double T_ = -1, q_scale_ = 0;  // Q = q_scale * Q_unit (current: times its adaptive variance)
+  double t_last_ = 0;
+  bool initialised_ = false;
+  int rejects_in_row_ = 0;
+  size_t n_rejected_ = 0, n_restarts_ = 0, nis_n_ = 0;
+  double nis_sum_ = 0;
+};
+
 /// Fills in sigma, a_max and alpha when zero: sigma from third differences (robust MAD), a_max from
 /// the heavily smoothed second derivative, alpha = 1/s default. Throws std::invalid_argument on bad
 /// input (sizes, too few samples, non-increasing or non-finite time).
