@@ -1,8 +1,8 @@
 find_package(OpenSSL REQUIRED)
-add_library(hilbench_bench STATIC src/profile.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/hash.cpp)
+add_library(hilbench_bench STATIC src/profile.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/hash.cpp src/records.cpp)
 target_include_directories(hilbench_bench PUBLIC include)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_analysis hilbench_turntable hilbench_sensors
-  nlohmann_json::nlohmann_json PRIVATE yaml-cpp OpenSSL::Crypto)
+  nlohmann_json::nlohmann_json PRIVATE yaml-cpp OpenSSL::Crypto SQLite::SQLite3)
 
 add_executable(hilbench src/main.cpp)
 target_link_libraries(hilbench PRIVATE hilbench_bench CLI11::CLI11)

@@ -14,6 +14,7 @@
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
@@ -48,6 +49,8 @@ int print_result(const bench::RunResult& r) {
   std::printf("verdict: %s%s%s\n", r.outcome.c_str(), r.reason.empty() ? "" : " - ",
               r.reason.c_str());
   std::printf("run folder: %s\n", r.run_dir.c_str());
+  if (r.db_row > 0)
+    std::printf("recorded as run %lld (hilbench history)\n", static_cast<long long>(r.db_row));
   if (r.wall_seconds > 0)
     std::printf("simulated %.1f s in %.1f s wall (%.1fx real time)\n", r.simulated_seconds,
                 r.wall_seconds, r.simulated_seconds / r.wall_seconds);
@@ -304,6 +307,17 @@ int main(int argc, char** argv) {
   run->add_option("--station", ro.station, "Test station ID")->default_val("unknown");
   run->add_option("--operator", ro.operator_name, "Operator name")->default_val("unknown");
   run->add_flag("--quiet", ro.quiet, "No progress display");
+  run->add_option("--db", ro.db_path, "Results database (SQLite, WAL); empty: none")
+      ->default_val("runs/hilbench.db");
+  demo->add_option("--db", ro.db_path, "Results database (SQLite, WAL)")
+      ->default_val("runs/hilbench.db");
+
+  std::string hist_unit, hist_db = "runs/hilbench.db";
+  int hist_limit = 50;
+  auto* hist = app.add_subcommand("history", "List recorded runs, newest first");
+  hist->add_option("--unit", hist_unit, "Only this unit's runs");
+  hist->add_option("--db", hist_db, "Results database")->default_val("runs/hilbench.db");
+  hist->add_option("--limit", hist_limit, "At most this many runs")->default_val(50);
 
   std::string input, method = "truth", output, field_ned, date, column, model = "current";
   double lat = 0, lon = 0, alt = 0, sigma = 0, alpha = 0, amax = 0, time_scale = 1;
@@ -402,6 +416,22 @@ int main(int argc, char** argv) {
     if (fld->parsed()) return cmd_field(lat, lon, alt, date);
     if (simt->parsed()) return cmd_sim_turntable(listen, sim_config, time_scale);
     if (ttc->parsed()) return cmd_turntable(mc);
+    if (hist->parsed()) {
+      if (!fs::exists(hist_db))
+        throw std::runtime_error(hist_db + ": no results database (no run recorded yet)");
+      const auto rows = bench::run_history(hist_db, hist_unit, hist_limit);
+      std::printf("%-5s %-20s %-14s %-10s %-12s %-8s %-7s %s\n", "id", "start_utc", "unit",
+                  "station", "profile", "outcome", "failed", "run folder / reason");
+      for (const auto& r : rows)
+        std::printf("%-5lld %-20s %-14s %-10s %-12s %-8s %3d/%-3d %s%s%s\n",
+                    static_cast<long long>(r.id), r.start_utc.c_str(), r.unit.c_str(),
+                    r.station.c_str(), r.profile.c_str(), r.outcome.c_str(), r.failed,
+                    r.measurements, r.run_dir.c_str(), r.reason.empty() ? "" : " - ",
+                    r.reason.c_str());
+      if (rows.empty())
+        std::printf("(no runs%s)\n", hist_unit.empty() ? "" : (" of unit " + hist_unit).c_str());
+      return 0;
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: %s\n", e.what());
     return 2;

@@ -16,6 +16,7 @@
 
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
@@ -558,6 +559,18 @@ RunResult run_profile(const RunOptions& opt) {
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   manifest["wall_seconds"] = wall_s;
   write_json(dir / "manifest.json", manifest);
+  // Records: junit.xml and the database row, on every path. A record that cannot be written is
+  // reported, never a reason to lose the run folder.
+  try {
+    const nlohmann::json results = nlohmann::json::parse(std::ifstream(dir / "results.json"));
+    write_junit((dir / "junit.xml").string(), manifest, results);
+    if (!opt.db_path.empty()) {
+      fs::create_directories(fs::absolute(opt.db_path).parent_path());
+      result.db_row = record_run(opt.db_path, result.run_dir, manifest, results);
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hilbench: warning: run record not written: %s\n", e.what());
+  }
   result.outcome = outcome;
   result.reason = reason;
   result.simulated_seconds = simulated_s;

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
@@ -25,6 +26,7 @@ bench::RunOptions short_run(const std::string& name) {
   o.quiet = true;
   o.unit = "SN-42";
   o.station = "ci";
+  o.db_path = ::testing::TempDir() + "/hilbench_it_" + std::to_string(::getpid()) + ".db";
   return o;
 }
 nlohmann::json load(const fs::path& p) {
@@ -56,6 +58,20 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   EXPECT_NEAR(cal["offset"][0].get<double>(), 0.12, 0.003);
   EXPECT_NEAR(cal["offset"][1].get<double>(), -0.08, 0.003);
   EXPECT_NEAR(cal["misalignment_deg"]["yaw"].get<double>(), 1.2, 0.15);
+  // The production record: a database row with every measurement, and junit.xml.
+  ASSERT_GT(r.db_row, 0);
+  const auto hist = bench::run_history(o.db_path, "SN-42");
+  ASSERT_FALSE(hist.empty());
+  EXPECT_EQ(hist.front().id, r.db_row);
+  EXPECT_EQ(hist.front().outcome, "PASS");
+  EXPECT_EQ(hist.front().station, "ci");
+  EXPECT_EQ(hist.front().measurements, static_cast<int>(res["measurements"].size()));
+  EXPECT_EQ(hist.front().failed, 0);
+  std::ifstream junit(d / "junit.xml");
+  const std::string jx((std::istreambuf_iterator<char>(junit)), std::istreambuf_iterator<char>());
+  EXPECT_NE(jx.find("<testsuite name=\"hilbench.short\""), std::string::npos);
+  EXPECT_NE(jx.find("failures=\"0\""), std::string::npos);
+  EXPECT_NE(jx.find("<property name=\"unit\" value=\"SN-42\"/>"), std::string::npos);
   // mag.csv and truth.csv: one truth row per magnetometer sample.
   const auto mag = core::read_csv((d / "mag.csv").string());
   const auto truth = core::read_csv((d / "truth.csv").string());
@@ -112,6 +128,16 @@ TEST(EndToEnd, ControllerFallingSilentAbortsTheRunAndKeepsTheLogs) {
   EXPECT_GT(man["counts"]["mag_samples"].get<int>(), 100);
   EXPECT_GT(man["counts"]["table_polls"].get<int>(), 10);
   EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+  // The database row is written for an aborted run too, with its reason; junit.xml reports the
+  // error.
+  const auto hist = bench::run_history(o.db_path, "SN-42");
+  ASSERT_FALSE(hist.empty());
+  EXPECT_EQ(hist.front().id, r.db_row);
+  EXPECT_EQ(hist.front().outcome, "ABORTED");
+  EXPECT_NE(hist.front().reason.find("turntable link lost"), std::string::npos);
+  std::ifstream junit(fs::path(r.run_dir) / "junit.xml");
+  const std::string jx((std::istreambuf_iterator<char>(junit)), std::istreambuf_iterator<char>());
+  EXPECT_NE(jx.find("errors=\"1\""), std::string::npos) << jx;
 }
 
 TEST(EndToEnd, StuckAxisAbortsWithTheAxisAndTheFault) {

@@ -22,6 +22,7 @@ struct RunOptions {
   int hmr2300r_baud = 19200, bn250_baud = 9600;
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   bool quiet = false;
+  std::string db_path = "runs/hilbench.db";  // results database; empty: none
   /// Sim mode: called once the simulated devices serve (tests inject faults through it).
   std::function<void(class SimWorld&)> on_sim_started;
 };
@@ -32,6 +33,7 @@ struct RunResult {
   std::string run_dir;
   double simulated_seconds = 0;
   double wall_seconds = 0;
+  int64_t db_row = 0;  // id of the run in the results database (0: not recorded)
 };
 
 /// Runs a profile end to end. Never throws for device or analysis failures: they become ERROR or

@@ -1,0 +1,30 @@
+#pragma once
+// Production records: every run (whatever its outcome) in an SQLite database (WAL mode) with its
+// unit, station, code version and every measurement; and a JUnit XML file per run for CI systems.
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace hilbench::bench {
+
+/// Appends a run to the database at db_path (created with its schema if new). `manifest` and
+/// `results` are the run folder's documents. Returns the run's row id. Throws std::runtime_error
+/// naming the file.
+int64_t record_run(const std::string& db_path, const std::string& run_dir,
+                   const nlohmann::json& manifest, const nlohmann::json& results);
+
+struct HistoryRow {
+  int64_t id;
+  std::string start_utc, unit, station, profile, outcome, reason, run_dir;
+  int measurements, failed;
+};
+/// Runs in the database, newest first; unit empty = all units.
+std::vector<HistoryRow> run_history(const std::string& db_path, const std::string& unit,
+                                    int limit = 50);
+
+/// Writes junit.xml: one test case per measurement (failure when outside its limits), and one for
+/// the run itself when it ended ERROR or ABORTED.
+void write_junit(const std::string& path, const nlohmann::json& manifest,
+                 const nlohmann::json& results);
+
+}  // namespace hilbench::bench
