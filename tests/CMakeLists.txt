@@ -43,3 +43,9 @@ add_executable(bench_filter bench/bench_filter.cpp)
 target_link_libraries(bench_filter PRIVATE hilbench_analysis benchmark::benchmark benchmark::benchmark_main)
 add_test(NAME bench_filter_smoke COMMAND bench_filter --benchmark_min_time=0.01)
 set_tests_properties(bench_filter_smoke PROPERTIES LABELS benchmark)
+
+# hilbench decode on gpsd's real capture. Its '#' header lines are no NMEA; one of them reads
+# "$GLGSV  for GLONASS sats, and $GPGSV for GNSS sats": one torn and one bad sentence, and no more.
+add_test(NAME cli_decode_bn250_capture COMMAND hilbench decode --sensor bn250 --input ${HILBENCH_FIXTURES_DIR}/gnss/neo-m8n.log
+         --output ${CMAKE_BINARY_DIR}/neo-m8n.csv)
+set_tests_properties(cli_decode_bn250_capture PROPERTIES PASS_REGULAR_EXPRESSION "293 sentences with a good checksum, 1 bad checksums \\(not used\\).* 22 fixes")

@@ -60,6 +60,20 @@ double estimate_delay_s(const std::vector<double>& sig, const std::vector<double
   return (best + frac) * dt_s;
 }
 
+std::vector<double> interpolate(const std::vector<double>& tx, const std::vector<double>& vx,
+                                const std::vector<double>& t) {
+  std::vector<double> out(t.size(), std::nan(""));
+  size_t j = 0;
+  for (size_t i = 0; i < t.size(); ++i) {
+    while (j + 1 < tx.size() && tx[j + 1] < t[i]) ++j;
+    if (j + 1 < tx.size() && tx[j] <= t[i]) {
+      const double w = (t[i] - tx[j]) / (tx[j + 1] - tx[j]);
+      out[i] = vx[j] + w * (vx[j + 1] - vx[j]);
+    }
+  }
+  return out;
+}
+
 std::vector<double> grid_sample_times(const std::vector<double>& t_rx, double rate_hz) {
   const size_t n = t_rx.size();
   std::vector<double> t(n);

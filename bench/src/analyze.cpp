@@ -59,20 +59,6 @@ nlohmann::json stats_json(const analysis::ErrorStats& e) {
   return {{"mae_pct", e.mae_pct}, {"mae", e.mae}, {"rms", e.rms}, {"max", e.max_abs}, {"n", e.n}};
 }
 
-std::vector<double> interp(const std::vector<double>& tx, const std::vector<double>& vx,
-                           const std::vector<double>& t) {
-  std::vector<double> out(t.size(), std::nan(""));
-  size_t j = 0;
-  for (size_t i = 0; i < t.size(); ++i) {
-    while (j + 1 < tx.size() && tx[j + 1] < t[i]) ++j;
-    if (j + 1 < tx.size() && tx[j] <= t[i]) {
-      const double w = (t[i] - tx[j]) / (tx[j + 1] - tx[j]);
-      out[i] = vx[j] + w * (vx[j + 1] - vx[j]);
-    }
-  }
-  return out;
-}
-
 }  // namespace
 
 nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
@@ -100,7 +86,7 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
                       std::array<std::vector<double>, 3>& ang) {
     std::vector<double> ts(t.size());
     for (size_t i = 0; i < t.size(); ++i) ts[i] = t[i] - delay_s;
-    for (int a = 0; a < 3; ++a) ang[a] = interp(tt, ang_tab[a], ts);
+    for (int a = 0; a < 3; ++a) ang[a] = analysis::interpolate(tt, ang_tab[a], ts);
     R.assign(t.size(), Matrix3d::Identity());
     ok.assign(t.size(), 0);
     for (size_t i = 0; i < t.size(); ++i) {

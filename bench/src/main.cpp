@@ -1,11 +1,13 @@
 // hilbench: the command line.
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <map>
 #include <thread>
@@ -16,9 +18,11 @@
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/sensors/capture.hpp"
 #include "hilbench/sensors/serial.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/sim.hpp"
@@ -213,6 +217,77 @@ void print_table_state(const turntable::TableState& s) {
   }
 }
 
+int cmd_decode(const std::string& sensor, const std::string& format, const std::string& in,
+               const std::string& out, long long skip) {
+  const std::string bytes = sensors::read_capture_bytes(in);
+  std::string idx = in;
+  if (idx.size() > 4 && idx.substr(idx.size() - 4) == ".bin") idx = idx.substr(0, idx.size() - 4);
+  idx += ".idx.csv";
+  const auto chunks = sensors::read_capture_index(fs::exists(idx) ? idx : "");
+  std::ofstream o(out);
+  if (!o) throw std::runtime_error(out + ": cannot write");
+  o << std::setprecision(10);
+  if (sensor == "hmr2300r") {
+    const auto fmt = format.empty() ? sensors::detect_hmr2300r_format(bytes)
+                                    : sensors::hmr2300r::parse_format(format);
+    sensors::hmr2300r::DecoderStats st;
+    // Rate only spreads samples within a read chunk; 154/s is the binary maximum.
+    // A run's capture starts with the configuration replies: decode from the stream start its
+    // manifest recorded (garbage before a stream can itself look like a frame in rhythm).
+    uint64_t from = skip >= 0 ? static_cast<uint64_t>(skip) : 0;
+    const fs::path man = fs::path(in).parent_path().parent_path() / "manifest.json";
+    if (skip < 0 && fs::exists(man)) {
+      from = nlohmann::json::parse(std::ifstream(man))["raw"]["hmr2300r"].value(
+          "stream_start_offset", uint64_t{0});
+      std::fprintf(stderr, "decoding from byte %llu, the stream start recorded in %s\n",
+                   static_cast<unsigned long long>(from), man.c_str());
+    }
+    const auto samples = sensors::replay_hmr2300r(bytes, chunks, from, fmt, 154, &st);
+    o << "t_rx_s,x_counts,y_counts,z_counts,x_gauss,y_gauss,z_gauss\n";
+    for (const auto& s : samples) {
+      const auto g = sensors::hmr2300r::gauss_from_counts(s.counts);
+      o << s.t_s << ',' << s.counts.x << ',' << s.counts.y << ',' << s.counts.z << ',' << g[0]
+        << ',' << g[1] << ',' << g[2] << '\n';
+    }
+    std::fprintf(stderr,
+                 "HMR2300R %s: %llu bytes read, %llu samples decoded, %llu bytes dropped (%llu "
+                 "resyncs, %llu lines "
+                 "that were no sample, e.g. command replies)\n",
+                 sensors::hmr2300r::format_name(fmt), static_cast<unsigned long long>(st.bytes),
+                 static_cast<unsigned long long>(st.frames),
+                 static_cast<unsigned long long>(st.dropped_bytes),
+                 static_cast<unsigned long long>(st.resyncs),
+                 static_cast<unsigned long long>(st.lines_skipped));
+    return 0;
+  }
+  sensors::bn250::ParserStats st;
+  const auto fixes = sensors::replay_bn250(bytes, chunks, &st);
+  o << "t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,vd_"
+       "mps,fix,num_sats\n";
+  auto cell = [&](double v) {
+    if (std::isfinite(v)) o << v;
+    o << ',';
+  };
+  for (const auto& f : fixes) {
+    o << f.t_s << ',' << f.time_utc << ',';
+    cell(f.lat_deg), cell(f.lon_deg), cell(f.alt_msl_m), cell(f.alt_hae_m()), cell(f.speed_mps),
+        cell(f.course_deg);
+    // NED velocity from speed over ground and course (NMEA carries no vertical speed: vd empty).
+    const double c = f.course_deg * M_PI / 180;
+    cell(f.speed_mps * std::cos(c)), cell(f.speed_mps * std::sin(c));
+    o << ',' << f.fix_quality << ',' << f.num_sats << '\n';
+  }
+  std::fprintf(
+      stderr,
+      "BN-250: %llu bytes read, %llu sentences with a good checksum, %llu bad checksums (not "
+      "used), %llu of "
+      "types not used, %llu bytes outside sentences, %llu fixes\n",
+      static_cast<unsigned long long>(st.bytes), static_cast<unsigned long long>(st.sentences),
+      static_cast<unsigned long long>(st.bad_checksum), static_cast<unsigned long long>(st.unknown),
+      static_cast<unsigned long long>(st.dropped_bytes), static_cast<unsigned long long>(st.fixes));
+  return 0;
+}
+
 struct ManualCommand {
   std::string uri, action, axis = "all";
   double target = 0, rate = 0, accel = 0, amplitude = 0, frequency = 0, phase = 0;
@@ -392,6 +467,30 @@ int main(int argc, char** argv) {
   ttc->add_option("--phase", mc.phase, "sine phase, deg");
   ttc->add_flag("--wait", mc.wait, "move/home: wait until in position");
 
+  std::string an_dir, an_out;
+  auto* ana = app.add_subcommand(
+      "analyze", "Recompute a run's analysis from its raw captures (same numbers as the live run)");
+  ana->add_option("run_dir", an_dir, "Run folder")->required()->check(CLI::ExistingDirectory);
+  ana->add_option("--out", an_out,
+                  "Folder to write (default RUN_DIR/reanalysis; never overwritten)");
+
+  std::string dec_sensor, dec_format, dec_in, dec_out;
+  auto* dec = app.add_subcommand("decode", "Decode a raw capture (a run's raw/*.bin) into CSV");
+  dec->add_option("--sensor", dec_sensor, "hmr2300r | bn250")
+      ->required()
+      ->check(CLI::IsMember({"hmr2300r", "bn250"}));
+  dec->add_option("--format", dec_format, "HMR2300R: ascii | binary (default: detected)")
+      ->check(CLI::IsMember({"ascii", "binary"}));
+  dec->add_option("--input", dec_in,
+                  "Raw capture; its receipt times are read from the .idx.csv beside it if present")
+      ->required()
+      ->check(CLI::ExistingFile);
+  dec->add_option("--output", dec_out, "CSV to write")->required();
+  long long dec_skip = -1;
+  dec->add_option(
+      "--skip", dec_skip,
+      "HMR2300R: start at this byte (default: the stream start from the run's manifest, else 0)");
+
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
@@ -416,6 +515,15 @@ int main(int argc, char** argv) {
     if (fld->parsed()) return cmd_field(lat, lon, alt, date);
     if (simt->parsed()) return cmd_sim_turntable(listen, sim_config, time_scale);
     if (ttc->parsed()) return cmd_turntable(mc);
+    if (ana->parsed()) {
+      const std::string out = an_out.empty() ? (fs::path(an_dir) / "reanalysis").string() : an_out;
+      const auto res = bench::reanalyze(an_dir, out);
+      std::printf("verdict: %s - %s\nreanalysis folder: %s\n",
+                  res.at("verdict").get<std::string>().c_str(), res.value("reason", "").c_str(),
+                  fs::absolute(out).c_str());
+      return res.at("verdict") == "PASS" ? 0 : 1;
+    }
+    if (dec->parsed()) return cmd_decode(dec_sensor, dec_format, dec_in, dec_out, dec_skip);
     if (hist->parsed()) {
       if (!fs::exists(hist_db))
         throw std::runtime_error(hist_db + ": no results database (no run recorded yet)");

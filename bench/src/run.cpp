@@ -17,6 +17,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/metrics.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
@@ -61,7 +62,7 @@ class RawRecorder {
   }
   void write(const uint8_t* d, size_t n, double t_s) {
     std::lock_guard<std::mutex> g(m_);
-    index_ << offset_ << ',' << std::setprecision(12) << t_s << '\n';
+    index_ << offset_ << ',' << std::setprecision(17) << t_s << '\n';  // exact: replay must match
     bytes_.write(reinterpret_cast<const char*>(d), static_cast<std::streamsize>(n));
     bytes_.flush();  // a crash keeps every byte received so far
     offset_ += n;
@@ -456,69 +457,29 @@ RunResult run_profile(const RunOptions& opt) {
   progress.done();
 
   // ---- files
-  const double rate = profile.hmr_rate_hz;
-  std::vector<double> t_rx;
-  for (const auto& s : col.mag) t_rx.push_back(s.t_s);
-  const auto t_mag = analysis::grid_sample_times(t_rx, rate);
-  core::Table mag{{"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"}, {}};
-  for (size_t i = 0; i < col.mag.size(); ++i) {
-    const auto g = sensors::hmr2300r::gauss_from_counts(col.mag[i].counts);
-    mag.rows.push_back({t_mag[i], g[0], g[1], g[2], t_rx[i]});
-  }
-  core::write_csv((dir / "mag.csv").string(), mag);
-  // Table truth on the host's time base: controller time + the least observed link delay.
-  double ctrl_offset = 0;
-  if (!col.table.empty()) {
-    ctrl_offset = 1e300;
-    for (const auto& s : col.table) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
-  }
-  core::Table tab{
-      {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
-       "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
-      {}};
-  for (const auto& s : col.table)
-    tab.rows.push_back({s.t_ctrl_s + ctrl_offset, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2],
-                        s.rate_dps[0], s.rate_dps[1], s.rate_dps[2], s.target_deg[0],
-                        s.target_deg[1], s.target_deg[2], s.t_rx_s});
-  // Controller time is quantised to 1 ms: keep strictly increasing rows only.
-  core::Table tab_u{tab.columns, {}};
-  for (const auto& r : tab.rows)
-    if (tab_u.rows.empty() || r[0] > tab_u.rows.back()[0]) tab_u.rows.push_back(r);
-  core::write_csv((dir / "table.csv").string(), tab_u);
-  // Truth at every magnetometer sample (linear interpolation of the table's angles).
-  core::Table truth{{"t_s", "roll_deg", "pitch_deg", "yaw_deg"}, {}};
   {
-    size_t j = 0;
-    for (size_t i = 0; i < t_mag.size(); ++i) {
-      const double t = t_mag[i];
-      while (j + 1 < tab_u.rows.size() && tab_u.rows[j + 1][0] < t) ++j;
-      std::array<double, 3> a{std::nan(""), std::nan(""), std::nan("")};
-      if (j + 1 < tab_u.rows.size() && tab_u.rows[j][0] <= t) {
-        const auto& r0 = tab_u.rows[j];
-        const auto& r1 = tab_u.rows[j + 1];
-        const double w = (t - r0[0]) / (r1[0] - r0[0]);
-        for (int k = 0; k < 3; ++k) a[k] = r0[1 + k] + w * (r1[1 + k] - r0[1 + k]);
-      }
-      truth.rows.push_back({t, a[0], a[1], a[2]});
+    // Table truth on the host's time base: controller time + the least observed link delay.
+    double ctrl_offset = 0;
+    if (!col.table.empty()) {
+      ctrl_offset = 1e300;
+      for (const auto& s : col.table) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
     }
-  }
-  core::write_csv((dir / "truth.csv").string(), truth);
-  {
-    std::ofstream g(dir / "gnss.csv");
-    g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,"
-         "hdop\n";
-    g << std::setprecision(10);
-    auto cell = [&](double v) {
-      if (std::isfinite(v)) g << v;
-    };
-    for (const auto& f : col.fixes) {
-      g << f.t_s << ',' << f.time_utc << ',';
-      cell(f.lat_deg), g << ',', cell(f.lon_deg), g << ',', cell(f.alt_msl_m), g << ',',
-          cell(f.alt_hae_m()), g << ',';
-      cell(f.speed_mps), g << ',', cell(f.course_deg),
-          g << ',' << f.fix_quality << ',' << f.num_sats << ',', cell(f.hdop);
-      g << '\n';
+    core::Table tab{
+        {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps",
+         "yaw_rate_dps", "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
+        {}};
+    for (const auto& s : col.table) {
+      // Controller time is quantised to 1 ms: keep strictly increasing rows only.
+      const double t = s.t_ctrl_s + ctrl_offset;
+      if (!tab.rows.empty() && !(t > tab.rows.back()[0])) continue;
+      tab.rows.push_back({t, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2], s.rate_dps[0], s.rate_dps[1],
+                          s.rate_dps[2], s.target_deg[0], s.target_deg[1], s.target_deg[2],
+                          s.t_rx_s});
     }
+    core::write_csv((dir / "table.csv").string(), tab);
+    // The analysis reads table.csv back: use it as written, so a re-analysis sees the same numbers.
+    write_sensor_files(dir.string(), col.mag, profile.hmr_rate_hz,
+                       core::read_csv((dir / "table.csv").string()), col.fixes);
   }
 
   manifest["simulated_seconds"] = simulated_s;

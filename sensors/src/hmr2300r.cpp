@@ -189,11 +189,21 @@ void Decoder::feed_ascii(std::vector<DecodedSample>& out) {
 Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
     : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
 
-size_t Driver::read_some(uint8_t* buf, size_t n, int timeout_ms) {
+size_t Driver::read_some(uint8_t* buf, size_t n, int timeout_ms, double* t_s) {
   const size_t got = port_.read(buf, n, timeout_ms);
-  if (got && raw_) raw_(buf, got, clock_.now_s());
+  const double t = clock_.now_s();
+  if (got && raw_) raw_(buf, got, t);  // the capture and the samples carry the same receipt time
+  if (t_s) *t_s = t;
   received_ += got;
   return got;
+}
+
+void stamp_chunk(const std::vector<DecodedSample>& dec, double t_s, double rate_hz,
+                 std::vector<TimedSample>& out) {
+  // Samples in one chunk arrived back to back: spread them back from the receipt time at the rate.
+  const double period_s = 1.0 / rate_hz;
+  for (size_t i = 0; i < dec.size(); ++i)
+    out.push_back({t_s - static_cast<double>(dec.size() - 1 - i) * period_s, dec[i].counts});
 }
 
 std::string Driver::command(const std::string& cmd, int timeout_ms) {
@@ -204,7 +214,7 @@ std::string Driver::command(const std::string& cmd, int timeout_ms) {
   uint8_t b[64];
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
   while (std::chrono::steady_clock::now() < deadline) {
-    const size_t n = read_some(b, sizeof b, 20);
+    const size_t n = read_some(b, sizeof b, 20, nullptr);
     for (size_t i = 0; i < n; ++i) {
       if (b[i] == kCR || b[i] == '\n') {
         if (!line.empty()) return line;
@@ -221,7 +231,8 @@ int Driver::identify() {
   port_.write(std::string(1, static_cast<char>(kEsc)));  // stop any continuous output
   uint8_t b[256];
   const auto quiet_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(50);
-  while (std::chrono::steady_clock::now() < quiet_until) read_some(b, sizeof b, 10);  // drain
+  while (std::chrono::steady_clock::now() < quiet_until)
+    read_some(b, sizeof b, 10, nullptr);  // drain
   id_ = 99;
   const std::string reply = command("ID=");
   int id = -1;
@@ -277,15 +288,12 @@ double Driver::seconds_since_last_sample() const {
 
 void Driver::poll(int timeout_ms, std::vector<TimedSample>& out) {
   uint8_t b[4096];
-  const size_t n = read_some(b, sizeof b, timeout_ms);
+  double t_s = 0;
+  const size_t n = read_some(b, sizeof b, timeout_ms, &t_s);
   if (!n) return;
-  const double t_s = clock_.now_s();
   std::vector<DecodedSample> dec;
   decoder_.feed(b, n, dec);
-  // Samples in one chunk arrived back to back: spread them back from the receipt time at the rate.
-  const double period_s = 1.0 / rate_hz_;
-  for (size_t i = 0; i < dec.size(); ++i)
-    out.push_back({t_s - static_cast<double>(dec.size() - 1 - i) * period_s, dec[i].counts});
+  stamp_chunk(dec, t_s, rate_hz_, out);
   if (!dec.empty()) last_sample_t_s_ = t_s;
 }
 

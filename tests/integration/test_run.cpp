@@ -8,6 +8,7 @@
 
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
@@ -72,6 +73,14 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   EXPECT_NE(jx.find("<testsuite name=\"hilbench.short\""), std::string::npos);
   EXPECT_NE(jx.find("failures=\"0\""), std::string::npos);
   EXPECT_NE(jx.find("<property name=\"unit\" value=\"SN-42\"/>"), std::string::npos);
+  // Re-analysis from the raw captures alone reproduces the live run's numbers exactly.
+  const auto re = bench::reanalyze(r.run_dir, (d / "reanalysis").string());
+  ASSERT_EQ(re["measurements"].size(), res["measurements"].size());
+  for (size_t i = 0; i < res["measurements"].size(); ++i)
+    EXPECT_EQ(re["measurements"][i]["value"], res["measurements"][i]["value"])
+        << res["measurements"][i]["name"];
+  EXPECT_THROW(bench::reanalyze(r.run_dir, (d / "reanalysis").string()),
+               std::runtime_error);  // never overwritten
   // mag.csv and truth.csv: one truth row per magnetometer sample.
   const auto mag = core::read_csv((d / "mag.csv").string());
   const auto truth = core::read_csv((d / "truth.csv").string());

@@ -41,7 +41,8 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
     if (u.host.empty()) throw std::invalid_argument("turntable URI '" + uri + "': no host");
   } else if (u.scheme == "modbus-rtu") {
     u.device = rest;
-    if (u.device.empty()) throw std::invalid_argument("turntable URI '" + uri + "': no serial device");
+    if (u.device.empty())
+      throw std::invalid_argument("turntable URI '" + uri + "': no serial device");
   } else {
     throw std::invalid_argument("turntable URI '" + uri + "': unsupported scheme '" + u.scheme +
                                 "' (supported: modbus-tcp, modbus-rtu)");
@@ -49,13 +50,15 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
   size_t pos = 0;
   while (pos < query.size()) {
     const auto amp = query.find('&', pos);
-    const std::string kv = query.substr(pos, amp == std::string::npos ? std::string::npos : amp - pos);
+    const std::string kv =
+        query.substr(pos, amp == std::string::npos ? std::string::npos : amp - pos);
     pos = amp == std::string::npos ? query.size() : amp + 1;
     const auto eq = kv.find('=');
     const std::string k = kv.substr(0, eq), v = eq == std::string::npos ? "" : kv.substr(eq + 1);
     if (k == "unit") {
       u.unit = to_int(uri, "unit", v);
-      if (u.unit < 0 || u.unit > 247) throw std::invalid_argument("turntable URI '" + uri + "': unit must be 0..247");
+      if (u.unit < 0 || u.unit > 247)
+        throw std::invalid_argument("turntable URI '" + uri + "': unit must be 0..247");
     } else if (k == "baud" && u.rtu()) {
       u.baud = to_int(uri, "baud", v);
     } else if (k == "parity" && u.rtu()) {

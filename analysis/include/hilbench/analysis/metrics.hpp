@@ -20,6 +20,11 @@ ErrorStats error_stats(const std::vector<double>& est, const std::vector<double>
 double estimate_delay_s(const std::vector<double>& sig, const std::vector<double>& ref, double dt_s,
                         double max_lag_s);
 
+/// Linear interpolation of (tx, vx) at times t (tx increasing); NaN outside [tx.front(),
+/// tx.back()].
+std::vector<double> interpolate(const std::vector<double>& tx, const std::vector<double>& vx,
+                                const std::vector<double>& t);
+
 /// Sample times of a device that samples on its own clock at rate_hz, from the host's receipt
 /// times: t_k = t0 + k / rate with t0 from the least-delayed sample (receipt carries link and
 /// scheduling delay). A drop of the residual by over half a period means frames were lost: a new

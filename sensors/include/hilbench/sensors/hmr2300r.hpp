@@ -84,6 +84,11 @@ struct TimedSample {
   Counts counts;
 };
 
+/// Receipt times of the samples decoded from one chunk received at t_s (the driver's rule, shared
+/// with replay so a capture decodes to exactly the samples the live run logged).
+void stamp_chunk(const std::vector<DecodedSample>& dec, double t_s, double rate_hz,
+                 std::vector<TimedSample>& out);
+
 /// Receives every byte read from the port with its receipt time (raw capture).
 using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
 
@@ -115,7 +120,7 @@ class Driver {
 
  private:
   std::string command(const std::string& cmd, int timeout_ms = 500);
-  size_t read_some(uint8_t* buf, size_t n, int timeout_ms);
+  size_t read_some(uint8_t* buf, size_t n, int timeout_ms, double* t_s);
 
   SerialPort port_;
   const core::SimClock& clock_;

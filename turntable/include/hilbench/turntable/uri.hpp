@@ -1,7 +1,8 @@
 #pragma once
 // Turntable URIs, one form for every wire:
 //   modbus-tcp://HOST:PORT?unit=N
-//   modbus-rtu:///dev/ttyUSB0?baud=115200&parity=N&unit=N   (parity N, E or O; 8 data bits, 1 stop bit)
+//   modbus-rtu:///dev/ttyUSB0?baud=115200&parity=N&unit=N   (parity N, E or O; 8 data bits, 1 stop
+//   bit)
 #include <string>
 
 namespace hilbench::turntable {

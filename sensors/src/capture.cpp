@@ -1,0 +1,96 @@
+#include "hilbench/sensors/capture.hpp"
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace hilbench::sensors {
+
+std::string read_capture_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path + ": cannot open");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::vector<CaptureChunk> read_capture_index(const std::string& path) {
+  std::vector<CaptureChunk> chunks;
+  std::ifstream in(path);
+  if (path.empty() || !in) return {{0, 0.0}};
+  std::string line;
+  int line_no = 0;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line_no == 1 || line.empty()) continue;  // header
+    CaptureChunk c{};
+    char comma = 0;
+    std::istringstream row(line);
+    if (!(row >> c.offset >> comma >> c.t_s) || comma != ',' ||
+        (!chunks.empty() && c.offset < chunks.back().offset))
+      throw std::runtime_error(path + ":" + std::to_string(line_no) +
+                               ": expected 'offset,t_s' with offsets increasing");
+    chunks.push_back(c);
+  }
+  if (chunks.empty()) chunks.push_back({0, 0.0});
+  return chunks;
+}
+
+namespace {
+// Calls f(begin, end, t_s) for each chunk's byte range, clipped to [from, size).
+template <typename F>
+void for_each_chunk(const std::string& bytes, const std::vector<CaptureChunk>& chunks,
+                    uint64_t from, F&& f) {
+  for (size_t i = 0; i < chunks.size(); ++i) {
+    uint64_t b = chunks[i].offset;
+    uint64_t e = i + 1 < chunks.size() ? chunks[i + 1].offset : bytes.size();
+    e = std::min<uint64_t>(e, bytes.size());
+    b = std::max(b, from);
+    if (b < e)
+      f(reinterpret_cast<const uint8_t*>(bytes.data()) + b, static_cast<size_t>(e - b),
+        chunks[i].t_s);
+  }
+}
+}  // namespace
+
+std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
+                                                   const std::vector<CaptureChunk>& chunks,
+                                                   uint64_t from_offset, hmr2300r::Format format,
+                                                   double rate_hz, hmr2300r::DecoderStats* stats) {
+  hmr2300r::Decoder dec(format);
+  std::vector<hmr2300r::TimedSample> out;
+  std::vector<hmr2300r::DecodedSample> got;
+  for_each_chunk(bytes, chunks, from_offset, [&](const uint8_t* p, size_t n, double t_s) {
+    got.clear();
+    dec.feed(p, n, got);
+    hmr2300r::stamp_chunk(got, t_s, rate_hz, out);
+  });
+  if (stats) *stats = dec.stats();
+  return out;
+}
+
+std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
+                                     const std::vector<CaptureChunk>& chunks,
+                                     bn250::ParserStats* stats) {
+  bn250::NmeaParser parser;
+  std::vector<bn250::Fix> out;
+  for_each_chunk(bytes, chunks, 0,
+                 [&](const uint8_t* p, size_t n, double t_s) { parser.feed(p, n, t_s, out); });
+  if (stats) *stats = parser.stats();
+  return out;
+}
+
+hmr2300r::Format detect_hmr2300r_format(const std::string& bytes) {
+  const auto* p = reinterpret_cast<const uint8_t*>(bytes.data());
+  const size_t n = std::min<size_t>(bytes.size(), 4096);
+  std::vector<hmr2300r::DecodedSample> a, b;
+  hmr2300r::Decoder bin(hmr2300r::Format::kBinary), asc(hmr2300r::Format::kAscii);
+  bin.feed(p, n, a);
+  asc.feed(p, n, b);
+  // An ASCII sample is 4x longer: compare decoded bytes, not counts.
+  return a.size() * hmr2300r::kBinaryFrameBytes > b.size() * hmr2300r::kAsciiFrameBytes
+             ? hmr2300r::Format::kBinary
+             : hmr2300r::Format::kAscii;
+}
+
+}  // namespace hilbench::sensors
