@@ -17,6 +17,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/bench/report.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
@@ -49,10 +50,21 @@ std::string fresh_run_dir(const std::string& root) {
   return dir;
 }
 
+// The report never costs a run its result: a failure to draw is a warning.
+void report(const std::string& dir) {
+  try {
+    const auto pngs = bench::write_report(dir);
+    std::printf("report: %s/report.html (%zu plots)\n", dir.c_str(), pngs.size());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hilbench: warning: report not written: %s\n", e.what());
+  }
+}
+
 int print_result(const bench::RunResult& r) {
   std::printf("verdict: %s%s%s\n", r.outcome.c_str(), r.reason.empty() ? "" : " - ",
               r.reason.c_str());
   std::printf("run folder: %s\n", r.run_dir.c_str());
+  report(r.run_dir);
   if (r.db_row > 0)
     std::printf("recorded as run %lld (hilbench history)\n", static_cast<long long>(r.db_row));
   if (r.wall_seconds > 0)
@@ -521,6 +533,7 @@ int main(int argc, char** argv) {
       std::printf("verdict: %s - %s\nreanalysis folder: %s\n",
                   res.at("verdict").get<std::string>().c_str(), res.value("reason", "").c_str(),
                   fs::absolute(out).c_str());
+      report(fs::absolute(out).string());
       return res.at("verdict") == "PASS" ? 0 : 1;
     }
     if (dec->parsed()) return cmd_decode(dec_sensor, dec_format, dec_in, dec_out, dec_skip);

@@ -107,8 +107,8 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
           s["offset_deg"] ? c.number(s["offset_deg"], "sine offset_deg") : last[st.axis];
       p.steps.push_back(st);
     } else if (kind == "sphere_coverage") {
-      // Attitudes whose body x axis points along a Fibonacci lattice, roll advancing by the golden
-      // angle: an even spread of orientations, so the field covers the sensor's sphere.
+      // Attitudes whose body x axis points along a Fibonacci lattice, roll from an independent
+      // low-discrepancy sequence: an even spread of orientations, so the field covers the sensor's sphere.
       c.keys(s, "sphere_coverage", {"points", "hold_s", "rate_dps", "accel_dps2", "max_pitch_deg"});
       const double npts =
           c.positive(c.need(s, "points", "sphere_coverage"), "sphere_coverage points");
@@ -127,7 +127,9 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
         const double z = 1.0 - 2.0 * (k + 0.5) / n;
         const double yaw = std::remainder(golden * k * 180.0 / kPi, 360.0);
         const double pitch = std::clamp(std::asin(z) * 180.0 / kPi, -max_pitch, max_pitch);
-        const double roll = std::remainder(k * 137.50776405, 360.0);
+        // Roll from a sequence independent of the golden angle (that one already sets the azimuth):
+        // the R2 sequence's second coordinate, 1/rho^2 with rho the plastic number.
+        const double roll = std::remainder(360.0 * k * 0.5698402909980532, 360.0);
         Step mv;
         mv.kind = Step::Kind::kMove;
         mv.line = line;

@@ -65,3 +65,16 @@ TEST(Profile, StepBeyondTheTableIsRefusedWithItsLine) {
         << m;
   }
 }
+
+TEST(Profile, SphereCoverageAttitudesAreNotCorrelated) {
+  // Roll and yaw once followed the same golden-angle sequence: every point had roll == yaw.
+  const Profile p = load_profile(core::fixtures_dir() + "/profiles/calibration.yaml");
+  int equal = 0, moves = 0;
+  for (const auto& s : p.steps)
+    if (s.kind == Step::Kind::kMove && !s.label.empty()) {
+      ++moves;
+      if (std::abs(s.target_deg[0] - s.target_deg[2]) < 1.0) ++equal;
+    }
+  EXPECT_EQ(moves, 60);
+  EXPECT_LE(equal, 2);
+}

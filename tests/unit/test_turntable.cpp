@@ -250,3 +250,22 @@ TEST_F(ModbusTable, InjectedFaultBitLatchesUntilReset) {
   c->command(0, reset);
   EXPECT_FALSE(c->poll().axes[0].faulted());
 }
+
+TEST(AxisDynamics, SineTracksItsAmplitudeNearTheAccelerationLimit) {
+  // 60 deg at 0.5 Hz needs 592 deg/s^2 of the roll axis's 600: the demanding case of the acceptance
+  // profile. After the one-period amplitude ramp the axis must follow the commanded swing.
+  AxisDynamics ax(default_table_limits()[0]);
+  AxisCommand c;
+  c.command = Command::kSine;
+  c.amplitude_deg = 60, c.frequency_hz = 0.5;
+  ASSERT_FALSE(ax.apply(c, 0, 0).has_value());
+  double hi = -1e9, lo = 1e9, peak = 0;
+  for (double t = 0; t < 12; t += 0.001) {
+    ax.advance(t);
+    peak = std::max(peak, std::abs(ax.position_deg()));
+    if (t > 6) hi = std::max(hi, ax.position_deg()), lo = std::min(lo, ax.position_deg());
+  }
+  EXPECT_NEAR(hi, 60, 0.6);
+  EXPECT_NEAR(lo, -60, 0.6);
+  EXPECT_LT(peak, 61);  // no start-up overshoot
+}

@@ -299,9 +299,16 @@ void AxisDynamics::step(double dt) {
     }
     case AxisMode::kSine: {
       const double w = kTwoPi * sine_freq_hz_;
-      const double ph = w * (t_s_ + dt - sine_t0_s_) + sine_phase_deg_ * kTwoPi / 360.0;
-      const double ref = target_deg_ + sine_amp_deg_ * std::sin(ph);
-      const double ref_rate = sine_amp_deg_ * w * std::cos(ph);
+      const double tau = t_s_ + dt - sine_t0_s_;
+      const double ph = w * tau + sine_phase_deg_ * kTwoPi / 360.0;
+      // The amplitude ramps in over the first period, as a table starts a sinusoid: started at full
+      // amplitude from rest, the rate- and acceleration-limited loop overshoots and (near the
+      // acceleration limit) settles into a larger limit cycle.
+      const double ramp_s = 1.0 / sine_freq_hz_;
+      const double env = std::min(1.0, tau / ramp_s);
+      const double denv = tau < ramp_s ? 1.0 / ramp_s : 0.0;
+      const double ref = target_deg_ + sine_amp_deg_ * env * std::sin(ph);
+      const double ref_rate = sine_amp_deg_ * (env * w * std::cos(ph) + denv * std::sin(ph));
       v_des = ref_rate + kTrackGain * (ref - pos_deg_);
       break;
     }

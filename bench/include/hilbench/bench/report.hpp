@@ -1,0 +1,14 @@
+#pragma once
+// The run report: report.html beside PNG plots rendered offscreen by VTK (under an X server: Debian's
+// VTK draws through GLX only; ./hilbench runs under xvfb-run when there is no display).
+#include <string>
+#include <vector>
+
+namespace hilbench::bench {
+
+/// Renders the plots of run_dir (mag.csv, calibration.json, filtered.csv, table.csv) and writes
+/// report.html. Returns the PNG files written; with no X display it writes the report without plots
+/// and says why in it. Throws std::runtime_error when an input file is unreadable.
+std::vector<std::string> write_report(const std::string& run_dir);
+
+}  // namespace hilbench::bench

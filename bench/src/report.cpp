@@ -1,0 +1,224 @@
+#include "hilbench/bench/report.hpp"
+
+#include <vtkAxis.h>
+#include <vtkChartLegend.h>
+#include <vtkChartXY.h>
+#include <vtkContextScene.h>
+#include <vtkContextView.h>
+#include <vtkFloatArray.h>
+#include <vtkNew.h>
+#include <vtkPNGWriter.h>
+#include <vtkPen.h>
+#include <vtkPlot.h>
+#include <vtkRenderWindow.h>
+#include <vtkRenderer.h>
+#include <vtkTable.h>
+#include <vtkTextProperty.h>
+#include <vtkWindowToImageFilter.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "hilbench/analysis/calibration.hpp"
+#include "hilbench/core/csv.hpp"
+
+namespace hilbench::bench {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kFont = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";  // brackets render right
+constexpr int kWidth = 1200, kHeight = 900;
+
+struct Series {
+  std::string name;
+  std::vector<double> x, y;
+  unsigned char r, g, b;
+  bool points = true;
+};
+
+void font(vtkTextProperty* p, int size) {
+  p->SetFontFamily(VTK_FONT_FILE);
+  p->SetFontFile(kFont);
+  p->SetFontSize(size);
+}
+
+// One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
+void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel, const std::string& ylabel,
+               const std::vector<Series>& series, bool equal) {
+  vtkNew<vtkContextView> view;
+  view->GetRenderWindow()->SetOffScreenRendering(1);
+  view->GetRenderWindow()->SetSize(kWidth, kHeight);
+  view->GetRenderer()->SetBackground(1, 1, 1);
+  vtkNew<vtkChartXY> chart;
+  view->GetScene()->AddItem(chart);
+  chart->SetTitle(title);
+  font(chart->GetTitleProperties(), 26);
+  chart->SetShowLegend(true);
+  font(chart->GetLegend()->GetLabelProperties(), 20);
+  double lo = 1e300, hi = -1e300;
+  for (const auto& s : series) {
+    vtkNew<vtkTable> t;
+    vtkNew<vtkFloatArray> ax, ay;
+    ax->SetName((s.name + " x").c_str());
+    ay->SetName(s.name.c_str());
+    t->AddColumn(ax);
+    t->AddColumn(ay);
+    // Thin long series: a chart shows at most ~20k points.
+    const size_t stride = std::max<size_t>(1, s.x.size() / 20000);
+    t->SetNumberOfRows(static_cast<vtkIdType>((s.x.size() + stride - 1) / stride));
+    vtkIdType row = 0;
+    for (size_t i = 0; i < s.x.size(); i += stride, ++row) {
+      t->SetValue(row, 0, s.x[i]);
+      t->SetValue(row, 1, s.y[i]);
+      if (std::isfinite(s.x[i]) && std::isfinite(s.y[i]))
+        lo = std::min({lo, s.x[i], s.y[i]}), hi = std::max({hi, s.x[i], s.y[i]});
+    }
+    vtkPlot* p = chart->AddPlot(s.points ? vtkChart::POINTS : vtkChart::LINE);
+    p->SetInputData(t, 0, 1);
+    p->SetColor(s.r, s.g, s.b, 255);
+    p->SetWidth(s.points ? 1.5f : 2.0f);
+    p->SetLabel(s.name);
+  }
+  for (int a : {vtkAxis::BOTTOM, vtkAxis::LEFT}) {
+    vtkAxis* axis = chart->GetAxis(a);
+    axis->SetTitle(a == vtkAxis::BOTTOM ? xlabel : ylabel);
+    font(axis->GetTitleProperties(), 22);
+    font(axis->GetLabelProperties(), 18);
+    if (equal && hi > lo) {
+      const double pad = 0.05 * (hi - lo);
+      axis->SetBehavior(vtkAxis::FIXED);
+      axis->SetRange(lo - pad, hi + pad);
+    }
+  }
+  view->GetRenderWindow()->Render();
+  vtkNew<vtkWindowToImageFilter> grab;
+  grab->SetInput(view->GetRenderWindow());
+  grab->Update();
+  vtkNew<vtkPNGWriter> w;
+  w->SetFileName(png.string().c_str());
+  w->SetInputConnection(grab->GetOutputPort());
+  w->Write();
+}
+
+std::string esc(const std::string& s) {
+  std::string o;
+  for (char c : s) o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
+  return o;
+}
+
+std::string num(const nlohmann::json& v) {
+  if (!v.is_number()) return v.is_null() ? "" : esc(v.dump());
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g", v.get<double>());
+  return b;
+}
+
+}  // namespace
+
+std::vector<std::string> write_report(const std::string& run_dir_s) {
+  const fs::path dir(run_dir_s);
+  const auto man = nlohmann::json::parse(std::ifstream(dir / "manifest.json"));
+  const auto res = nlohmann::json::parse(std::ifstream(dir / "results.json"));
+  std::vector<std::string> pngs;
+  std::string why_no_plots;
+  const char* display = std::getenv("DISPLAY");
+  if (!display || !*display) {
+    why_no_plots = "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
+  } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") && fs::exists(dir / "filtered.csv")) {
+    const auto mag = core::read_csv((dir / "mag.csv").string());
+    const auto cal = analysis::calibration_from_json(nlohmann::json::parse(std::ifstream(dir / "calibration.json")));
+    const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
+    Series raw_xy{"raw", mx, my, 200, 60, 40}, raw_yz{"raw", my, mz, 200, 60, 40};
+    Series cal_xy{"calibrated", {}, {}, 30, 90, 200}, cal_yz{"calibrated", {}, {}, 30, 90, 200};
+    for (size_t i = 0; i < mx.size(); ++i) {
+      const Eigen::Vector3d c = cal.apply(Eigen::Vector3d(mx[i], my[i], mz[i]));
+      cal_xy.x.push_back(c.x()), cal_xy.y.push_back(c.y()), cal_yz.x.push_back(c.y()), cal_yz.y.push_back(c.z());
+    }
+    chart_png(dir / "cloud_xy.png", "Magnetometer samples, x-y plane (method: " + cal.method + ")", "x (gauss)",
+              "y (gauss)", {raw_xy, cal_xy}, true);
+    chart_png(dir / "cloud_yz.png", "Magnetometer samples, y-z plane", "y (gauss)", "z (gauss)", {raw_yz, cal_yz}, true);
+    const auto f = core::read_csv((dir / "filtered.csv").string());
+    const auto t = f.values("t_s");
+    Series meas{"calibrated (input)", t, f.values("y_cal"), 150, 150, 150};
+    Series filt{"filtered (current model)", t, f.values("y_filtered"), 30, 90, 200, false};
+    Series expd{"expected from table truth", t, f.values("y_expected"), 20, 160, 60, false};
+    chart_png(dir / "filter_y.png", "Filter on the y axis (the spin shows here): before and after", "t (s)", "y (gauss)", {meas, expd, filt},
+              false);
+    Series err_raw{"calibrated - expected", t, {}, 150, 150, 150}, err_f{"filtered - expected", t, {}, 30, 90, 200, false};
+    const auto xc = f.values("y_cal"), xf = f.values("y_filtered"), xe = f.values("y_expected");
+    for (size_t i = 0; i < t.size(); ++i) err_raw.y.push_back(xc[i] - xe[i]), err_f.y.push_back(xf[i] - xe[i]);
+    chart_png(dir / "filter_y_error.png", "Filter error on the y axis", "t (s)", "error (gauss)", {err_raw, err_f}, false);
+    if (fs::exists(dir / "table.csv")) {
+      const auto tab = core::read_csv((dir / "table.csv").string());
+      const auto tt = tab.values("t_s");
+      chart_png(dir / "table.png", "Turntable: commanded target and actual angle", "t (s)", "angle (deg)",
+                {{"roll actual", tt, tab.values("roll_deg"), 200, 60, 40, false},
+                 {"roll target", tt, tab.values("roll_target_deg"), 240, 170, 150, false},
+                 {"pitch actual", tt, tab.values("pitch_deg"), 30, 90, 200, false},
+                 {"pitch target", tt, tab.values("pitch_target_deg"), 150, 180, 240, false},
+                 {"yaw actual", tt, tab.values("yaw_deg"), 20, 140, 60, false},
+                 {"yaw target", tt, tab.values("yaw_target_deg"), 150, 220, 160, false}},
+                false);
+      pngs.push_back("table.png");
+    }
+    pngs.insert(pngs.begin(), {"cloud_xy.png", "cloud_yz.png", "filter_y.png", "filter_y_error.png"});
+  } else {
+    why_no_plots = "the run ended before its analysis: nothing to plot";
+  }
+
+  std::ofstream h(dir / "report.html");
+  const std::string verdict = res.value("verdict", man.value("outcome", "?"));
+  const char* colour = verdict == "PASS" ? "#1a7f37" : verdict == "FAIL" ? "#cf222e" : "#9a6700";
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run " << esc(man.value("unit", ""))
+    << "</title><style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
+       "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+       "th{background:#f3f3f3}td:first-child{text-align:left}.FAIL{color:#cf222e;font-weight:bold}"
+       ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}</style></head><body>\n"
+    << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict) << "</span></h1>\n<p>"
+    << esc(res.value("reason", man.value("reason", ""))) << "</p>\n<table>\n";
+  for (const char* k : {"unit", "station", "operator", "start_utc", "end_utc", "code_version", "seed", "mode",
+                        "simulated_seconds"})
+    if (man.contains(k)) h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
+  if (man.contains("profile"))
+    h << "<tr><td>profile</td><td>" << esc(man["profile"].value("name", "")) << " (sha256 "
+      << esc(man["profile"].value("sha256", "").substr(0, 12)) << "…)</td></tr>\n";
+  h << "</table>\n<h2>Measurements</h2>\n<table><tr><th>measurement</th><th>value</th><th>unit</th><th>low</th>"
+       "<th>high</th><th>outcome</th></tr>\n";
+  for (const auto& m : res.value("measurements", nlohmann::json::array()))
+    h << "<tr><td>" << esc(m.value("name", "")) << "</td><td>" << num(m["value"]) << "</td><td>"
+      << esc(m.value("unit", "")) << "</td><td>" << (m.contains("low") ? num(m["low"]) : "") << "</td><td>"
+      << (m.contains("high") ? num(m["high"]) : "") << "</td><td class=\"" << esc(m.value("outcome", "")) << "\">"
+      << esc(m.value("outcome", "")) << "</td></tr>\n";
+  h << "</table>\n";
+  if (res.contains("calibration")) {
+    h << "<h2>Calibration</h2>\n<table><tr><th>method</th><th>residual RMS (%)</th><th>offset (gauss)</th>"
+         "<th>quality gates</th></tr>\n";
+    for (const auto& [name, c] : res["calibration"]["methods"].items()) {
+      h << "<tr><td>" << esc(name) << (name == res["calibration"].value("best", "") ? " (used)" : "") << "</td>";
+      if (c.contains("error")) {
+        h << "<td colspan=3>" << esc(c["error"].get<std::string>()) << "</td></tr>\n";
+        continue;
+      }
+      h << "<td>" << num(c["residual_rms_pct"]) << "</td><td>" << num(c["offset"][0]) << ", " << num(c["offset"][1])
+        << ", " << num(c["offset"][2]) << "</td><td>";
+      for (const auto& [g, v] : c["quality"].items())
+        h << "<span class=\"" << (v.value("pass", false) ? "" : "FAIL") << "\">" << esc(g) << " " << num(v["value"])
+          << " " << esc(v.value("rule", "")) << " " << num(v["limit"]) << "</span><br>";
+      h << "</td></tr>\n";
+    }
+    h << "</table>\n";
+  }
+  h << "<h2>Plots</h2>\n";
+  if (!why_no_plots.empty()) h << "<p><em>No plots: " << esc(why_no_plots) << ".</em></p>\n";
+  for (const auto& p : pngs) h << "<img src=\"" << p << "\" alt=\"" << p << "\">\n";
+  h << "</body></html>\n";
+  return pngs;
+}
+
+}  // namespace hilbench::bench
