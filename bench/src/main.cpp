@@ -380,8 +380,7 @@ int main(int argc, char** argv) {
                   "Simulator config YAML (default fixtures/sim/default.yaml)")
       ->needs(sim_flag);
   run->add_option("--seed", ro.seed, "Random seed of the simulation")->default_val(1);
-  run->add_option("--time-scale", ro.time_scale, "Simulated seconds per wall second")
-      ->default_val(20)
+  run->add_option("--time-scale", ro.time_scale, "Simulated seconds per wall second (default 100: every sample kept up to 150 on a 2-core machine)")->default_val(100)
       ->check(CLI::Range(0.1, 200.0));
   auto* tt = run->add_option("--turntable", ro.turntable_uri,
                              "Turntable URI, e.g. modbus-tcp://10.0.0.5:502?unit=1")

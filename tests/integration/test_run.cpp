@@ -25,6 +25,7 @@ bench::RunOptions short_run(const std::string& name) {
   o.sim = true;
   o.seed = 5;
   o.quiet = true;
+  o.time_scale = 20;  // the fault tests inject at fixed wall times: keep the run long enough for them
   o.unit = "SN-42";
   o.station = "ci";
   o.db_path = ::testing::TempDir() + "/hilbench_it_" + std::to_string(::getpid()) + ".db";

@@ -17,7 +17,7 @@ struct RunOptions {
   bool sim = false;
   std::string sim_config;  // empty: fixtures/sim/default.yaml
   uint64_t seed = 1;
-  double time_scale = 20;  // simulated seconds per wall second (sim mode)
+  double time_scale = 100;  // simulated seconds per wall second (sim mode); see docs/method.md
   std::string turntable_uri, hmr2300r_dev, bn250_dev;
   int hmr2300r_baud = 19200, bn250_baud = 9600;
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
