@@ -1,6 +1,7 @@
 // hilbench: the command line.
 #include <CLI/CLI.hpp>
 
+#include <unistd.h>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -380,7 +381,10 @@ int main(int argc, char** argv) {
                   "Simulator config YAML (default fixtures/sim/default.yaml)")
       ->needs(sim_flag);
   run->add_option("--seed", ro.seed, "Random seed of the simulation")->default_val(1);
-  run->add_option("--time-scale", ro.time_scale, "Simulated seconds per wall second (default 100: every sample kept up to 150 on a 2-core machine)")->default_val(100)
+  run->add_option("--time-scale", ro.time_scale,
+                  "Simulated seconds per wall second (default 100: every sample kept up to 150 on "
+                  "a 2-core machine)")
+      ->default_val(100)
       ->check(CLI::Range(0.1, 200.0));
   auto* tt = run->add_option("--turntable", ro.turntable_uri,
                              "Turntable URI, e.g. modbus-tcp://10.0.0.5:502?unit=1")
@@ -393,6 +397,11 @@ int main(int argc, char** argv) {
   run->add_option("--station", ro.station, "Test station ID")->default_val("unknown");
   run->add_option("--operator", ro.operator_name, "Operator name")->default_val("unknown");
   run->add_flag("--quiet", ro.quiet, "No progress display");
+  run->add_option("--table-config", ro.table_config,
+                  "Hardware: the table's limits (YAML, see fixtures/tables/)")
+      ->excludes(sim_flag);
+  bool yes = false;
+  run->add_flag("--yes", yes, "Hardware: move without asking for confirmation")->excludes(sim_flag);
   run->add_option("--db", ro.db_path, "Results database (SQLite, WAL); empty: none")
       ->default_val("runs/hilbench.db");
   demo->add_option("--db", ro.db_path, "Results database (SQLite, WAL)")
@@ -519,6 +528,23 @@ int main(int argc, char** argv) {
     if (run->parsed()) {
       if (!ro.sim && (tt->empty() || hm->empty() || bn->empty()))
         throw std::runtime_error("run: give --sim, or all of --turntable, --hmr2300r and --bn250");
+      ro.confirm_motion = [yes](const bench::Profile& p, const std::string& uri) {
+        if (yes) return true;
+        if (!isatty(STDIN_FILENO)) {
+          std::fprintf(
+              stderr,
+              "hilbench: real motion needs confirmation: run at a terminal, or pass --yes\n");
+          return false;
+        }
+        std::fprintf(
+            stderr,
+            "About to move the turntable at %s through %zu steps of profile '%s' (about %.0f s).\n"
+            "Is the table clear and the unit mounted? Type yes to move: ",
+            uri.c_str(), p.steps.size(), p.name.c_str(), p.nominal_duration_s());
+        std::string answer;
+        std::getline(std::cin, answer);
+        return answer == "yes";
+      };
       return print_result(bench::run_profile(ro));
     }
     if (cal->parsed()) return cmd_calibrate(input, method, output, field_ned, lat, lon, alt, date);

@@ -108,7 +108,8 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       p.steps.push_back(st);
     } else if (kind == "sphere_coverage") {
       // Attitudes whose body x axis points along a Fibonacci lattice, roll from an independent
-      // low-discrepancy sequence: an even spread of orientations, so the field covers the sensor's sphere.
+      // low-discrepancy sequence: an even spread of orientations, so the field covers the sensor's
+      // sphere.
       c.keys(s, "sphere_coverage", {"points", "hold_s", "rate_dps", "accel_dps2", "max_pitch_deg"});
       const double npts =
           c.positive(c.need(s, "points", "sphere_coverage"), "sphere_coverage points");

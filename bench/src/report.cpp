@@ -32,7 +32,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr const char* kFont = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";  // brackets render right
+constexpr const char* kFont =
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";  // brackets render right
 constexpr int kWidth = 1200, kHeight = 900;
 
 struct Series {
@@ -49,8 +50,8 @@ void font(vtkTextProperty* p, int size) {
 }
 
 // One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
-void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel, const std::string& ylabel,
-               const std::vector<Series>& series, bool equal) {
+void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
+               const std::string& ylabel, const std::vector<Series>& series, bool equal) {
   vtkNew<vtkContextView> view;
   view->GetRenderWindow()->SetOffScreenRendering(1);
   view->GetRenderWindow()->SetSize(kWidth, kHeight);
@@ -108,7 +109,8 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
 
 std::string esc(const std::string& s) {
   std::string o;
-  for (char c : s) o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
+  for (char c : s)
+    o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
   return o;
 }
 
@@ -129,35 +131,44 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   std::string why_no_plots;
   const char* display = std::getenv("DISPLAY");
   if (!display || !*display) {
-    why_no_plots = "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
-  } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") && fs::exists(dir / "filtered.csv")) {
+    why_no_plots =
+        "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
+  } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") &&
+             fs::exists(dir / "filtered.csv")) {
     const auto mag = core::read_csv((dir / "mag.csv").string());
-    const auto cal = analysis::calibration_from_json(nlohmann::json::parse(std::ifstream(dir / "calibration.json")));
+    const auto cal = analysis::calibration_from_json(
+        nlohmann::json::parse(std::ifstream(dir / "calibration.json")));
     const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
     Series raw_xy{"raw", mx, my, 200, 60, 40}, raw_yz{"raw", my, mz, 200, 60, 40};
     Series cal_xy{"calibrated", {}, {}, 30, 90, 200}, cal_yz{"calibrated", {}, {}, 30, 90, 200};
     for (size_t i = 0; i < mx.size(); ++i) {
       const Eigen::Vector3d c = cal.apply(Eigen::Vector3d(mx[i], my[i], mz[i]));
-      cal_xy.x.push_back(c.x()), cal_xy.y.push_back(c.y()), cal_yz.x.push_back(c.y()), cal_yz.y.push_back(c.z());
+      cal_xy.x.push_back(c.x()), cal_xy.y.push_back(c.y()), cal_yz.x.push_back(c.y()),
+          cal_yz.y.push_back(c.z());
     }
-    chart_png(dir / "cloud_xy.png", "Magnetometer samples, x-y plane (method: " + cal.method + ")", "x (gauss)",
-              "y (gauss)", {raw_xy, cal_xy}, true);
-    chart_png(dir / "cloud_yz.png", "Magnetometer samples, y-z plane", "y (gauss)", "z (gauss)", {raw_yz, cal_yz}, true);
+    chart_png(dir / "cloud_xy.png", "Magnetometer samples, x-y plane (method: " + cal.method + ")",
+              "x (gauss)", "y (gauss)", {raw_xy, cal_xy}, true);
+    chart_png(dir / "cloud_yz.png", "Magnetometer samples, y-z plane", "y (gauss)", "z (gauss)",
+              {raw_yz, cal_yz}, true);
     const auto f = core::read_csv((dir / "filtered.csv").string());
     const auto t = f.values("t_s");
     Series meas{"calibrated (input)", t, f.values("y_cal"), 150, 150, 150};
     Series filt{"filtered (current model)", t, f.values("y_filtered"), 30, 90, 200, false};
     Series expd{"expected from table truth", t, f.values("y_expected"), 20, 160, 60, false};
-    chart_png(dir / "filter_y.png", "Filter on the y axis (the spin shows here): before and after", "t (s)", "y (gauss)", {meas, expd, filt},
-              false);
-    Series err_raw{"calibrated - expected", t, {}, 150, 150, 150}, err_f{"filtered - expected", t, {}, 30, 90, 200, false};
+    chart_png(dir / "filter_y.png", "Filter on the y axis (the spin shows here): before and after",
+              "t (s)", "y (gauss)", {meas, expd, filt}, false);
+    Series err_raw{"calibrated - expected", t, {}, 150, 150, 150},
+        err_f{"filtered - expected", t, {}, 30, 90, 200, false};
     const auto xc = f.values("y_cal"), xf = f.values("y_filtered"), xe = f.values("y_expected");
-    for (size_t i = 0; i < t.size(); ++i) err_raw.y.push_back(xc[i] - xe[i]), err_f.y.push_back(xf[i] - xe[i]);
-    chart_png(dir / "filter_y_error.png", "Filter error on the y axis", "t (s)", "error (gauss)", {err_raw, err_f}, false);
+    for (size_t i = 0; i < t.size(); ++i)
+      err_raw.y.push_back(xc[i] - xe[i]), err_f.y.push_back(xf[i] - xe[i]);
+    chart_png(dir / "filter_y_error.png", "Filter error on the y axis", "t (s)", "error (gauss)",
+              {err_raw, err_f}, false);
     if (fs::exists(dir / "table.csv")) {
       const auto tab = core::read_csv((dir / "table.csv").string());
       const auto tt = tab.values("t_s");
-      chart_png(dir / "table.png", "Turntable: commanded target and actual angle", "t (s)", "angle (deg)",
+      chart_png(dir / "table.png", "Turntable: commanded target and actual angle", "t (s)",
+                "angle (deg)",
                 {{"roll actual", tt, tab.values("roll_deg"), 200, 60, 40, false},
                  {"roll target", tt, tab.values("roll_target_deg"), 240, 170, 150, false},
                  {"pitch actual", tt, tab.values("pitch_deg"), 30, 90, 200, false},
@@ -167,7 +178,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
                 false);
       pngs.push_back("table.png");
     }
-    pngs.insert(pngs.begin(), {"cloud_xy.png", "cloud_yz.png", "filter_y.png", "filter_y_error.png"});
+    pngs.insert(pngs.begin(),
+                {"cloud_xy.png", "cloud_yz.png", "filter_y.png", "filter_y_error.png"});
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }
@@ -175,41 +187,49 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   std::ofstream h(dir / "report.html");
   const std::string verdict = res.value("verdict", man.value("outcome", "?"));
   const char* colour = verdict == "PASS" ? "#1a7f37" : verdict == "FAIL" ? "#cf222e" : "#9a6700";
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run " << esc(man.value("unit", ""))
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run "
+    << esc(man.value("unit", ""))
     << "</title><style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
-       "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+       "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px "
+       "8px;text-align:right}"
        "th{background:#f3f3f3}td:first-child{text-align:left}.FAIL{color:#cf222e;font-weight:bold}"
-       ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}</style></head><body>\n"
-    << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict) << "</span></h1>\n<p>"
-    << esc(res.value("reason", man.value("reason", ""))) << "</p>\n<table>\n";
-  for (const char* k : {"unit", "station", "operator", "start_utc", "end_utc", "code_version", "seed", "mode",
-                        "simulated_seconds"})
+       ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px "
+       "0}</style></head><body>\n"
+    << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict)
+    << "</span></h1>\n<p>" << esc(res.value("reason", man.value("reason", "")))
+    << "</p>\n<table>\n";
+  for (const char* k : {"unit", "station", "operator", "start_utc", "end_utc", "code_version",
+                        "seed", "mode", "simulated_seconds"})
     if (man.contains(k)) h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
   if (man.contains("profile"))
     h << "<tr><td>profile</td><td>" << esc(man["profile"].value("name", "")) << " (sha256 "
       << esc(man["profile"].value("sha256", "").substr(0, 12)) << "…)</td></tr>\n";
-  h << "</table>\n<h2>Measurements</h2>\n<table><tr><th>measurement</th><th>value</th><th>unit</th><th>low</th>"
+  h << "</table>\n<h2>Measurements</h2>\n<table><tr><th>measurement</th><th>value</th><th>unit</"
+       "th><th>low</th>"
        "<th>high</th><th>outcome</th></tr>\n";
   for (const auto& m : res.value("measurements", nlohmann::json::array()))
     h << "<tr><td>" << esc(m.value("name", "")) << "</td><td>" << num(m["value"]) << "</td><td>"
-      << esc(m.value("unit", "")) << "</td><td>" << (m.contains("low") ? num(m["low"]) : "") << "</td><td>"
-      << (m.contains("high") ? num(m["high"]) : "") << "</td><td class=\"" << esc(m.value("outcome", "")) << "\">"
-      << esc(m.value("outcome", "")) << "</td></tr>\n";
+      << esc(m.value("unit", "")) << "</td><td>" << (m.contains("low") ? num(m["low"]) : "")
+      << "</td><td>" << (m.contains("high") ? num(m["high"]) : "") << "</td><td class=\""
+      << esc(m.value("outcome", "")) << "\">" << esc(m.value("outcome", "")) << "</td></tr>\n";
   h << "</table>\n";
   if (res.contains("calibration")) {
-    h << "<h2>Calibration</h2>\n<table><tr><th>method</th><th>residual RMS (%)</th><th>offset (gauss)</th>"
+    h << "<h2>Calibration</h2>\n<table><tr><th>method</th><th>residual RMS (%)</th><th>offset "
+         "(gauss)</th>"
          "<th>quality gates</th></tr>\n";
     for (const auto& [name, c] : res["calibration"]["methods"].items()) {
-      h << "<tr><td>" << esc(name) << (name == res["calibration"].value("best", "") ? " (used)" : "") << "</td>";
+      h << "<tr><td>" << esc(name)
+        << (name == res["calibration"].value("best", "") ? " (used)" : "") << "</td>";
       if (c.contains("error")) {
         h << "<td colspan=3>" << esc(c["error"].get<std::string>()) << "</td></tr>\n";
         continue;
       }
-      h << "<td>" << num(c["residual_rms_pct"]) << "</td><td>" << num(c["offset"][0]) << ", " << num(c["offset"][1])
-        << ", " << num(c["offset"][2]) << "</td><td>";
+      h << "<td>" << num(c["residual_rms_pct"]) << "</td><td>" << num(c["offset"][0]) << ", "
+        << num(c["offset"][1]) << ", " << num(c["offset"][2]) << "</td><td>";
       for (const auto& [g, v] : c["quality"].items())
-        h << "<span class=\"" << (v.value("pass", false) ? "" : "FAIL") << "\">" << esc(g) << " " << num(v["value"])
-          << " " << esc(v.value("rule", "")) << " " << num(v["limit"]) << "</span><br>";
+        h << "<span class=\"" << (v.value("pass", false) ? "" : "FAIL") << "\">" << esc(g) << " "
+          << num(v["value"]) << " " << esc(v.value("rule", "")) << " " << num(v["limit"])
+          << "</span><br>";
       h << "</td></tr>\n";
     }
     h << "</table>\n";

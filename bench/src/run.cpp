@@ -268,11 +268,21 @@ RunResult run_profile(const RunOptions& opt) {
         {"turntable", turntable_uri}, {"hmr2300r", hmr_dev}, {"bn250", gnss_dev}};
     progress.line("connecting: turntable " + turntable_uri + ", HMR2300R " + hmr_dev + ", BN-250 " +
                   gnss_dev);
+    if (!opt.sim) {
+      // Real hardware: the lab's own envelope first, before even connecting.
+      if (opt.table_config.empty())
+        throw ProfileError("a run on real hardware needs --table-config FILE (the table's limits)");
+      const turntable::TableLimits lab = load_table_config(opt.table_config);
+      check_against_limits(profile, lab);
+      manifest["table_config"] = fs::absolute(opt.table_config).string();
+    }
     table = turntable::make_turntable_client(turntable_uri);
     table->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
     heartbeat = std::make_unique<turntable::Heartbeat>(*table, clock, 0.2);
     // Limits are checked before anything moves: a profile beyond them is refused with its step.
     check_against_limits(profile, table->limits());
+    if (!opt.sim && !opt.confirm_motion(profile, turntable_uri))
+      throw Abort("motion not confirmed by the operator: nothing moved");
 
     // ---- identify and configure the sensors
     hmr = std::make_unique<sensors::hmr2300r::Driver>(

@@ -105,6 +105,26 @@ SimConfig load_sim_config(const std::string& path) {
   return c;
 }
 
+turntable::TableLimits load_table_config(const std::string& path) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw ProfileError(path + ": cannot open");
+  } catch (const YAML::ParserException& e) {
+    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
+  }
+  if (!root || !root.IsMap() || !root["turntable"])
+    throw ProfileError(
+        path + ":1: a table config needs a 'turntable:' section with roll, pitch and yaw limits");
+  for (const char* axis : {"roll", "pitch", "yaw"})
+    if (!root["turntable"][axis])
+      throw ProfileError(path + ":" + std::to_string(root["turntable"].Mark().line + 1) +
+                         ": turntable: no '" + axis +
+                         "' limits (every axis must be stated for real hardware)");
+  return load_sim_config(path).table;
+}
+
 SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
                    const analysis::ReferenceField& field, uint64_t seed)
     : cfg_(cfg), clock_(clock), rng_(seed) {

@@ -1,6 +1,6 @@
-// The acceptance profile end to end in simulated mode (issue 8: >= 50x real time on 2 cores, 0 samples
-// lost), at the default time scale and above it. Counters: x_real_time (simulated / wall seconds,
-// connection and analysis included) and samples_lost.
+// The acceptance profile end to end in simulated mode (issue 8: >= 50x real time on 2 cores, 0
+// samples lost), at the default time scale and above it. Counters: x_real_time (simulated / wall
+// seconds, connection and analysis included) and samples_lost.
 #include <benchmark/benchmark.h>
 #include <unistd.h>
 
@@ -32,4 +32,9 @@ static void BM_AcceptanceRun(benchmark::State& state) {
     std::filesystem::remove_all(o.out_dir);
   }
 }
-BENCHMARK(BM_AcceptanceRun)->Arg(100)->Arg(150)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_AcceptanceRun)
+    ->Arg(100)
+    ->Arg(150)
+    ->Iterations(1)
+    ->Unit(benchmark::kSecond)
+    ->UseRealTime();

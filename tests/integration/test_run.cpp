@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -25,7 +26,8 @@ bench::RunOptions short_run(const std::string& name) {
   o.sim = true;
   o.seed = 5;
   o.quiet = true;
-  o.time_scale = 20;  // the fault tests inject at fixed wall times: keep the run long enough for them
+  o.time_scale =
+      20;  // the fault tests inject at fixed wall times: keep the run long enough for them
   o.unit = "SN-42";
   o.station = "ci";
   o.db_path = ::testing::TempDir() + "/hilbench_it_" + std::to_string(::getpid()) + ".db";
@@ -156,4 +158,80 @@ TEST(EndToEnd, StuckAxisAbortsWithTheAxisAndTheFault) {
   const auto r = bench::run_profile(o);
   EXPECT_EQ(r.outcome, "ABORTED");
   EXPECT_NE(r.reason.find("pitch axis fault: following error"), std::string::npos) << r.reason;
+}
+
+namespace {
+// Simulated devices outside the run: the run sees them only through --turntable/--hmr2300r/--bn250,
+// as it would see real hardware.
+struct ExternalDevices {
+  core::SimClock clock{1.0};
+  analysis::ReferenceField field{core::magnetic_dir()};
+  bench::SimWorld world{bench::load_sim_config(core::fixtures_dir() + "/sim/default.yaml"), clock,
+                        field, 3};
+  ExternalDevices() { world.start(); }
+  bench::RunOptions options(const std::string& name) {
+    auto o = short_run(name);
+    o.sim = false;
+    o.turntable_uri = world.turntable_uri();
+    o.hmr2300r_dev = world.hmr2300r_path();
+    o.bn250_dev = world.bn250_path();
+    o.table_config =
+        core::fixtures_dir() + "/sim/default.yaml";  // the simulated table's own limits
+    return o;
+  }
+};
+std::string write_file(const std::string& name, const std::string& text) {
+  const std::string p = ::testing::TempDir() + "/" + name;
+  std::ofstream(p) << text;
+  return p;
+}
+}  // namespace
+
+TEST(HardwareMode, NothingMovesWithoutConfirmation) {
+  ExternalDevices dev;
+  auto o = dev.options("hw_noconfirm");
+  bool asked = false;
+  o.confirm_motion = [&](const bench::Profile& p, const std::string& uri) {
+    asked = true;
+    EXPECT_EQ(p.name, "short");
+    EXPECT_EQ(uri, dev.world.turntable_uri());
+    return false;
+  };
+  const auto r = bench::run_profile(o);
+  EXPECT_TRUE(asked);
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.reason, "motion not confirmed by the operator: nothing moved");
+  const auto att = dev.world.server().requests();
+  EXPECT_GT(att, 0u);  // it talked to the controller (identity, limits) ...
+  const auto table = core::read_csv((fs::path(r.run_dir) / "table.csv").string());
+  EXPECT_TRUE(table.rows.empty());  // ... but never started polling, homing or moving
+}
+
+TEST(HardwareMode, TableConfigTighterThanTheProfileRefusesBeforeConnecting) {
+  ExternalDevices dev;
+  auto o = dev.options("hw_tight");
+  o.table_config =
+      write_file("tight_table.yaml",
+                 "turntable:\n"
+                 "  roll:  {continuous: true, max_rate_dps: 300, max_accel_dps2: 600}\n"
+                 "  pitch: {min_deg: -45, max_deg: 45, max_rate_dps: 200, max_accel_dps2: 400}\n"
+                 "  yaw:   {continuous: true, max_rate_dps: 200, max_accel_dps2: 400}\n");
+  o.confirm_motion = [](const bench::Profile&, const std::string&) { return true; };
+  const auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ERROR");
+  EXPECT_NE(r.reason.find("short.yaml:9: step 1 (sphere point 1/16): pitch: target"),
+            std::string::npos)
+      << r.reason;
+  EXPECT_NE(r.reason.find("outside the window [-45.000, 45.000] deg"), std::string::npos)
+      << r.reason;
+  EXPECT_EQ(dev.world.server().requests(), 0u);  // refused before the controller heard anything
+}
+
+TEST(HardwareMode, NeedsATableConfig) {
+  ExternalDevices dev;
+  auto o = dev.options("hw_noconfig");
+  o.table_config.clear();
+  const auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ERROR");
+  EXPECT_NE(r.reason.find("needs --table-config"), std::string::npos) << r.reason;
 }

@@ -1,6 +1,6 @@
 #pragma once
-// The run report: report.html beside PNG plots rendered offscreen by VTK (under an X server: Debian's
-// VTK draws through GLX only; ./hilbench runs under xvfb-run when there is no display).
+// The run report: report.html beside PNG plots rendered offscreen by VTK (under an X server:
+// Debian's VTK draws through GLX only; ./hilbench runs under xvfb-run when there is no display).
 #include <string>
 #include <vector>
 

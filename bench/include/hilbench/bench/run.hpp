@@ -23,6 +23,11 @@ struct RunOptions {
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   bool quiet = false;
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
+  /// Hardware mode: the table's limits (YAML, the `turntable:` section of a sim config).
+  std::string table_config;
+  /// Hardware mode: asked once limits are checked and before anything moves; false aborts the run.
+  std::function<bool(const Profile&, const std::string& turntable_uri)> confirm_motion =
+      [](const Profile&, const std::string&) { return false; };
   /// Sim mode: called once the simulated devices serve (tests inject faults through it).
   std::function<void(class SimWorld&)> on_sim_started;
 };

@@ -32,6 +32,9 @@ struct SimConfig {
 /// Reads a sim config YAML (keys in fixtures/sim/default.yaml); errors are "file:line: message".
 SimConfig load_sim_config(const std::string& path);
 
+/// A table config: the limits of a real table, as the `turntable:` section of a sim config YAML.
+turntable::TableLimits load_table_config(const std::string& path);
+
 class SimWorld {
  public:
   SimWorld(const SimConfig& cfg, const core::SimClock& clock, const analysis::ReferenceField& field,
