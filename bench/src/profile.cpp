@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -64,13 +65,17 @@ int axis_index(const Ctx& c, const YAML::Node& n) {
   c.fail(n, "sine axis: '" + s + "' is not roll, pitch or yaw");
 }
 
-void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate, double accel) {
+constexpr size_t kMaxSteps =
+    100000;  // after expansion: a typo in a repeat count must not eat the machine
+
+void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate, double accel,
+                 std::array<double, 3>& last, int depth) {
   if (!steps.IsSequence()) c.fail(steps, "steps: expected a list");
-  std::array<double, 3> last{0, 0, 0};
   for (const auto& item : steps) {
     if (!item.IsMap() || item.size() != 1)
       c.fail(item,
-             "step: expected one of 'move', 'hold', 'sine', 'sphere_coverage' with its settings");
+             "step: expected one of 'move', 'hold', 'sine', 'rate', 'sweep', 'repeat', "
+             "'sphere_coverage' with its settings");
     const std::string kind = item.begin()->first.as<std::string>();
     const YAML::Node s = item.begin()->second;
     const int line = item.Mark().line + 1;
@@ -147,11 +152,83 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
         p.steps.push_back(h);
         last = mv.target_deg;
       }
+    } else if (kind == "rate") {
+      c.keys(s, "rate", {"axis", "rate_dps", "duration_s", "accel_dps2"});
+      Step st;
+      st.kind = Step::Kind::kRate;
+      st.line = line;
+      st.axis = axis_index(c, c.need(s, "axis", "rate"));
+      st.rate_dps = c.number(c.need(s, "rate_dps", "rate"), "rate rate_dps");
+      st.duration_s = c.positive(c.need(s, "duration_s", "rate"), "rate duration_s");
+      st.accel_dps2 = s["accel_dps2"] ? c.positive(s["accel_dps2"], "rate accel_dps2") : accel;
+      p.steps.push_back(st);
+    } else if (kind == "sweep") {
+      // A stepped-frequency sine sweep: `steps` sines from f_start to f_end (geometric), `cycles`
+      // each.
+      c.keys(s, "sweep",
+             {"axis", "amplitude_deg", "f_start_hz", "f_end_hz", "steps", "cycles", "offset_deg"});
+      const int axis = axis_index(c, c.need(s, "axis", "sweep"));
+      const double amp = c.positive(c.need(s, "amplitude_deg", "sweep"), "sweep amplitude_deg");
+      const double f0 = c.positive(c.need(s, "f_start_hz", "sweep"), "sweep f_start_hz");
+      const double f1 = c.positive(c.need(s, "f_end_hz", "sweep"), "sweep f_end_hz");
+      const double n = s["steps"] ? c.positive(s["steps"], "sweep steps") : 5;
+      const double cycles = s["cycles"] ? c.positive(s["cycles"], "sweep cycles") : 3;
+      if (n != std::floor(n) || n > 100)
+        c.fail(s["steps"], "sweep steps: a whole number from 1 to 100");
+      const double offset =
+          s["offset_deg"] ? c.number(s["offset_deg"], "sweep offset_deg") : last[axis];
+      for (int k = 0; k < static_cast<int>(n); ++k) {
+        Step st;
+        st.kind = Step::Kind::kSine;
+        st.line = line;
+        st.axis = axis;
+        st.amplitude_deg = amp;
+        st.offset_deg = offset;
+        st.frequency_hz = n > 1 ? f0 * std::pow(f1 / f0, k / (n - 1)) : f0;
+        st.duration_s = cycles / st.frequency_hz;
+        char lbl[64];
+        std::snprintf(lbl, sizeof lbl, "sweep %d/%d, %.3g Hz", k + 1, static_cast<int>(n),
+                      st.frequency_hz);
+        st.label = lbl;
+        p.steps.push_back(st);
+      }
+    } else if (kind == "repeat") {
+      c.keys(s, "repeat", {"count", "steps"});
+      const double count = c.positive(c.need(s, "count", "repeat"), "repeat count");
+      if (count != std::floor(count) || count > 10000)
+        c.fail(s["count"], "repeat count: a whole number from 1 to 10000");
+      if (depth >= 4) c.fail(item, "repeat: nested more than 4 deep");
+      for (int k = 0; k < static_cast<int>(count); ++k) {
+        parse_steps(c, c.need(s, "steps", "repeat"), p, rate, accel, last, depth + 1);
+        if (p.steps.size() > kMaxSteps)
+          c.fail(item, "repeat: the profile expands to more than " + std::to_string(kMaxSteps) +
+                           " steps");
+      }
     } else {
-      c.fail(item, "unknown step '" + kind + "' (steps: move, hold, sine, sphere_coverage)");
+      c.fail(item, "unknown step '" + kind +
+                       "' (steps: move, hold, sine, rate, sweep, repeat, sphere_coverage)");
     }
   }
   if (p.steps.empty()) c.fail(steps, "steps: the profile has no steps");
+}
+
+void parse_limits(const Ctx& c, const YAML::Node& l, Profile& p) {
+  if (!l.IsSequence()) c.fail(l, "limits: expected a list");
+  for (const auto& e : l) {
+    c.keys(e, "limit", {"name", "unit", "low", "high", "marginal"});
+    Limit lim;
+    lim.file = c.file;
+    lim.line = e.Mark().line + 1;
+    lim.name = c.text(c.need(e, "name", "limit"), "limit name");
+    if (e["unit"]) lim.unit = c.text(e["unit"], "limit unit");
+    if (e["low"]) lim.low = c.number(e["low"], "limit low");
+    if (e["high"]) lim.high = c.number(e["high"], "limit high");
+    if (e["marginal"]) lim.marginal = c.number(e["marginal"], "limit marginal");
+    if (!lim.low && !lim.high) c.fail(e, "limit '" + lim.name + "': give low, high or both");
+    if (lim.low && lim.high && *lim.low > *lim.high)
+      c.fail(e, "limit '" + lim.name + "': low is above high");
+    p.limits.push_back(lim);
+  }
 }
 
 }  // namespace
@@ -182,6 +259,9 @@ double Profile::nominal_duration_s() const {
       case Step::Kind::kSine:
         t += s.duration_s + 1.0;
         break;
+      case Step::Kind::kRate:
+        t += s.duration_s + 2 * std::abs(s.rate_dps) / s.accel_dps2;
+        break;
     }
   }
   return t;
@@ -202,7 +282,8 @@ Profile load_profile(const std::string& path) {
   }
   if (!root || !root.IsMap())
     throw ProfileError(path + ":1: expected a mapping with name, steps, limits");
-  c.keys(root, "profile", {"name", "description", "sensors", "defaults", "steps", "limits"});
+  c.keys(root, "profile",
+         {"name", "description", "sensors", "defaults", "steps", "limits", "limits_file"});
   Profile p;
   p.file = path;
   p.sha256 = sha256_hex(bytes);
@@ -246,23 +327,27 @@ Profile load_profile(const std::string& path) {
     if (d["rate_dps"]) rate = c.positive(d["rate_dps"], "defaults rate_dps");
     if (d["accel_dps2"]) accel = c.positive(d["accel_dps2"], "defaults accel_dps2");
   }
-  parse_steps(c, c.need(root, "steps", "profile"), p, rate, accel);
-  if (const auto l = root["limits"]) {
-    if (!l.IsSequence()) c.fail(l, "limits: expected a list");
-    for (const auto& e : l) {
-      c.keys(e, "limit", {"name", "unit", "low", "high", "marginal"});
-      Limit lim;
-      lim.line = e.Mark().line + 1;
-      lim.name = c.text(c.need(e, "name", "limit"), "limit name");
-      if (e["unit"]) lim.unit = c.text(e["unit"], "limit unit");
-      if (e["low"]) lim.low = c.number(e["low"], "limit low");
-      if (e["high"]) lim.high = c.number(e["high"], "limit high");
-      if (e["marginal"]) lim.marginal = c.number(e["marginal"], "limit marginal");
-      if (!lim.low && !lim.high) c.fail(e, "limit '" + lim.name + "': give low, high or both");
-      if (lim.low && lim.high && *lim.low > *lim.high)
-        c.fail(e, "limit '" + lim.name + "': low is above high");
-      p.limits.push_back(lim);
+  std::array<double, 3> last{0, 0, 0};
+  parse_steps(c, c.need(root, "steps", "profile"), p, rate, accel, last, 0);
+  if (const auto l = root["limits"]) parse_limits(c, l, p);
+  if (const auto lf = root["limits_file"]) {
+    // Relative to the profile's folder, so a profile and its limits travel together.
+    std::filesystem::path lp = c.text(lf, "limits_file");
+    if (lp.is_relative()) lp = std::filesystem::path(path).parent_path() / lp;
+    YAML::Node lroot;
+    try {
+      lroot = YAML::LoadFile(lp.string());
+    } catch (const YAML::BadFile&) {
+      c.fail(lf, "limits_file: cannot open " + lp.string());
+    } catch (const YAML::ParserException& e) {
+      throw ProfileError(lp.string() + ":" + std::to_string(e.mark.line + 1) +
+                         ": YAML syntax: " + e.msg);
     }
+    const Ctx lc{lp.string()};
+    if (!lroot.IsMap() || !lroot["limits"])
+      throw ProfileError(lp.string() + ":1: expected 'limits:' with a list");
+    lc.keys(lroot, "limits file", {"limits"});
+    parse_limits(lc, lroot["limits"], p);
   }
   return p;
 }
@@ -286,6 +371,13 @@ void check_against_limits(const Profile& p, const turntable::TableLimits& limits
           throw ProfileError(where() + v->message);
       }
       at = s.target_deg;
+    } else if (s.kind == Step::Kind::kRate) {
+      turntable::AxisCommand cmd;
+      cmd.command = turntable::regs::Command::kRate;
+      cmd.rate_dps = s.rate_dps;
+      cmd.accel_dps2 = s.accel_dps2;
+      if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd))
+        throw ProfileError(where() + v->message);
     } else if (s.kind == Step::Kind::kSine) {
       turntable::AxisCommand cmd;
       cmd.command = turntable::regs::Command::kSine;

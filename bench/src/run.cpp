@@ -100,6 +100,20 @@ struct Collected {
   }
 };
 
+const char* step_kind_name(Step::Kind k) {
+  switch (k) {
+    case Step::Kind::kMove:
+      return "move";
+    case Step::Kind::kHold:
+      return "hold";
+    case Step::Kind::kSine:
+      return "sine";
+    case Step::Kind::kRate:
+      return "rate";
+  }
+  return "step";
+}
+
 void write_json(const fs::path& p, const nlohmann::json& j) {
   std::ofstream o(p);
   o << j.dump(2) << '\n';
@@ -390,10 +404,7 @@ RunResult run_profile(const RunOptions& opt) {
         std::lock_guard<std::mutex> g(col.m);
         nmag = col.mag.size();
       }
-      const std::string label = st.label.empty() ? (st.kind == Step::Kind::kMove   ? "move"
-                                                    : st.kind == Step::Kind::kHold ? "hold"
-                                                                                   : "sine")
-                                                 : st.label;
+      const std::string label = st.label.empty() ? step_kind_name(st.kind) : st.label;
       progress.step(i + 1, label, clock.now_s(), total_s, nmag, hmr->stats().dropped_bytes);
       check_abort();
       switch (st.kind) {
@@ -417,6 +428,34 @@ RunResult run_profile(const RunOptions& opt) {
         case Step::Kind::kHold:
           wait_until_s(clock.now_s() + st.duration_s);
           break;
+        case Step::Kind::kRate: {
+          AxisCommand c;
+          c.command = Command::kRate;
+          c.rate_dps = st.rate_dps;
+          c.accel_dps2 = st.accel_dps2;
+          table->command(st.axis, c);
+          wait_until_s(clock.now_s() + st.duration_s);
+          AxisCommand stop;
+          stop.command = Command::kStop;
+          stop.accel_dps2 = st.accel_dps2;
+          table->command(st.axis, stop);
+          // At rest where it stopped; the next move is absolute.
+          const double t_end = clock.now_s() + std::abs(st.rate_dps) / st.accel_dps2 + 2.0;
+          while (true) {
+            check_abort();
+            const auto s = latest();
+            if (s && s->axes[st.axis].mode == turntable::regs::AxisMode::kIdle &&
+                s->axes[st.axis].rate_dps == 0) {
+              at[st.axis] = s->axes[st.axis].position_deg;
+              break;
+            }
+            if (clock.now_s() > t_end)
+              throw Abort(profile.file + ":" + std::to_string(st.line) +
+                          ": rate: the axis did not stop");
+            std::this_thread::sleep_for(clock.wall_for_s(0.005));
+          }
+          break;
+        }
         case Step::Kind::kSine: {
           AxisCommand c;
           c.command = Command::kSine;

@@ -42,8 +42,9 @@ TEST(Profile, ErrorsNameTheLineAndTheField) {
             ":3: hold: unknown key 'speed' (allowed: duration_s)");
   EXPECT_EQ(error_of("name: x\nsteps:\n  - hold: {duration_s: fast}\n"),
             ":3: hold duration_s: expected a number, got 'fast'");
-  EXPECT_EQ(error_of("name: x\nsteps:\n  - spin: {}\n"),
-            ":3: unknown step 'spin' (steps: move, hold, sine, sphere_coverage)");
+  EXPECT_EQ(
+      error_of("name: x\nsteps:\n  - spin: {}\n"),
+      ":3: unknown step 'spin' (steps: move, hold, sine, rate, sweep, repeat, sphere_coverage)");
   EXPECT_EQ(
       error_of("name: x\nsensors:\n  hmr2300r: {rate_hz: 77}\nsteps:\n  - hold: {duration_s: 1}\n"),
       ":3: hmr2300r rate_hz: 77 is not a device rate (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
@@ -77,4 +78,52 @@ TEST(Profile, SphereCoverageAttitudesAreNotCorrelated) {
     }
   EXPECT_EQ(moves, 60);
   EXPECT_LE(equal, 2);
+}
+
+TEST(Profile, RateSweepRepeatAndALimitsFile) {
+  const std::string dir = ::testing::TempDir();
+  std::ofstream(dir + "/lim.yaml")
+      << "limits:\n  - {name: mag_samples_lost, unit: samples, high: 0}\n";
+  const std::string p = write_tmp(
+      "name: x\n"
+      "steps:\n"
+      "  - rate: {axis: yaw, rate_dps: 90, duration_s: 2}\n"
+      "  - repeat:\n"
+      "      count: 3\n"
+      "      steps:\n"
+      "        - move: {pitch_deg: 10}\n"
+      "        - hold: {duration_s: 0.5}\n"
+      "  - sweep: {axis: roll, amplitude_deg: 3, f_start_hz: 0.5, f_end_hz: 2, steps: 3, cycles: "
+      "2}\n"
+      "limits_file: " +
+      dir + "/lim.yaml\n");
+  const Profile prof = load_profile(p);
+  ASSERT_EQ(prof.steps.size(), 1u + 6u + 3u);
+  EXPECT_EQ(prof.steps[0].kind, Step::Kind::kRate);
+  EXPECT_EQ(prof.steps[5].kind, Step::Kind::kMove);
+  EXPECT_NEAR(prof.steps[8].frequency_hz, 1.0, 1e-12);  // geometric: 0.5, 1, 2
+  EXPECT_NEAR(prof.steps[9].duration_s, 1.0, 1e-12);    // 2 cycles at 2 Hz
+  ASSERT_EQ(prof.limits.size(), 1u);
+  EXPECT_EQ(prof.limits[0].file, dir + "/lim.yaml");
+  EXPECT_NO_THROW(check_against_limits(prof, turntable::default_table_limits()));
+}
+
+TEST(Profile, RateOnAWindowedAxisAndARunawayRepeatAreRefused) {
+  const Profile prof = load_profile(
+      write_tmp("name: x\nsteps:\n  - rate: {axis: pitch, rate_dps: 10, duration_s: 1}\n"));
+  try {
+    check_against_limits(prof, turntable::default_table_limits());
+    FAIL() << "a rate on the pitch axis (window +/-90) was accepted";
+  } catch (const ProfileError& e) {
+    EXPECT_NE(std::string(e.what()).find(
+                  ":3: step 1: pitch: rate mode needs a continuous (slip-ring) axis"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_NE(
+      error_of(
+          "name: x\nsteps:\n  - repeat:\n      count: 10000\n      steps:\n        - repeat:\n"
+          "            count: 10000\n            steps:\n              - hold: {duration_s: 1}\n")
+          .find("expands to more than 100000 steps"),
+      std::string::npos);
 }

@@ -23,16 +23,17 @@ struct Limit {
   std::string unit;
   std::optional<double> low, high;
   double marginal = 0;
+  std::string file;  // where it was written (the profile or its limits_file)
   int line = 0;
 };
 
 /// An expanded step: what the table does, at which profile line it was written.
 struct Step {
-  enum class Kind { kMove, kHold, kSine } kind = Kind::kHold;
+  enum class Kind { kMove, kHold, kSine, kRate } kind = Kind::kHold;
   std::array<double, 3> target_deg{};  // move: roll, pitch, yaw
   double rate_dps = 0, accel_dps2 = 0;
-  double duration_s = 0;  // hold, sine
-  int axis = 0;           // sine
+  double duration_s = 0;  // hold, sine, rate
+  int axis = 0;           // sine, rate
   double amplitude_deg = 0, frequency_hz = 0, offset_deg = 0;
   int line = 0;
   std::string label;
