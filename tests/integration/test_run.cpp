@@ -181,7 +181,7 @@ struct ExternalDevices {
   }
 };
 std::string write_file(const std::string& name, const std::string& text) {
-  const std::string p = ::testing::TempDir() + "/" + name;
+  const std::string p = ::testing::TempDir() + "/" + std::to_string(::getpid()) + "_" + name;
   std::ofstream(p) << text;
   return p;
 }

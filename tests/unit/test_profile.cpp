@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -13,7 +14,9 @@ using namespace hilbench::bench;
 namespace {
 std::string write_tmp(const std::string& text) {
   static int n = 0;
-  const std::string p = ::testing::TempDir() + "/profile_" + std::to_string(n++) + ".yaml";
+  // ctest runs each test in a process of its own, in parallel: names must not collide across them.
+  const std::string p = ::testing::TempDir() + "/profile_" + std::to_string(::getpid()) + "_" +
+                        std::to_string(n++) + ".yaml";
   std::ofstream(p) << text;
   return p;
 }
@@ -82,8 +85,8 @@ TEST(Profile, SphereCoverageAttitudesAreNotCorrelated) {
 
 TEST(Profile, RateSweepRepeatAndALimitsFile) {
   const std::string dir = ::testing::TempDir();
-  std::ofstream(dir + "/lim.yaml")
-      << "limits:\n  - {name: mag_samples_lost, unit: samples, high: 0}\n";
+  const std::string lim = dir + "/lim_" + std::to_string(::getpid()) + ".yaml";
+  std::ofstream(lim) << "limits:\n  - {name: mag_samples_lost, unit: samples, high: 0}\n";
   const std::string p = write_tmp(
       "name: x\n"
       "steps:\n"
@@ -96,7 +99,7 @@ TEST(Profile, RateSweepRepeatAndALimitsFile) {
       "  - sweep: {axis: roll, amplitude_deg: 3, f_start_hz: 0.5, f_end_hz: 2, steps: 3, cycles: "
       "2}\n"
       "limits_file: " +
-      dir + "/lim.yaml\n");
+      lim + "\n");
   const Profile prof = load_profile(p);
   ASSERT_EQ(prof.steps.size(), 1u + 6u + 3u);
   EXPECT_EQ(prof.steps[0].kind, Step::Kind::kRate);
@@ -104,7 +107,7 @@ TEST(Profile, RateSweepRepeatAndALimitsFile) {
   EXPECT_NEAR(prof.steps[8].frequency_hz, 1.0, 1e-12);  // geometric: 0.5, 1, 2
   EXPECT_NEAR(prof.steps[9].duration_s, 1.0, 1e-12);    // 2 cycles at 2 Hz
   ASSERT_EQ(prof.limits.size(), 1u);
-  EXPECT_EQ(prof.limits[0].file, dir + "/lim.yaml");
+  EXPECT_EQ(prof.limits[0].file, lim);
   EXPECT_NO_THROW(check_against_limits(prof, turntable::default_table_limits()));
 }
 
