@@ -1,7 +1,9 @@
 // Analysis of a run folder: knows nothing of devices, only the files a run leaves.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "hilbench/analysis/attitude.hpp"
@@ -151,6 +153,39 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
     methods["paper"] = {{"error", e.what()}};
   }
   const analysis::Calibration& best = cal_truth;
+  // Second pass: a calibration from an earlier run applied to these samples, judged against truth.
+  std::optional<std::pair<double, double>> verify;  // vector residual, |B| error: RMS % of |h_n|
+  if (manifest.contains("verify_with")) {
+    const std::string vpath = manifest["verify_with"].get<std::string>();
+    std::ifstream vin(vpath);
+    if (!vin) throw std::runtime_error(vpath + ": cannot open the calibration to verify");
+    const analysis::Calibration vc = analysis::calibration_from_json(nlohmann::json::parse(vin));
+    // Jump points are excluded as the fits exclude them: beyond 3.5 robust sigmas (MAD) of the
+    // residual.
+    std::vector<double> rv, rn;
+    for (size_t i = 0; i < t.size(); ++i) {
+      if (!ok[i]) continue;
+      const Vector3d c = vc.apply(m_all[i]);
+      const Vector3d e = R[i].transpose() * h_n;
+      rv.push_back((c - e).norm());
+      rn.push_back(c.norm() - h_n.norm());
+    }
+    auto median = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+      return v.empty() ? 0.0 : v[v.size() / 2];
+    };
+    const double med = median(rv);
+    std::vector<double> dev;
+    for (double x : rv) dev.push_back(std::abs(x - med));
+    const double cut = med + 3.5 * 1.4826 * median(dev);
+    double ss_vec = 0, ss_norm = 0;
+    size_t nv = 0;
+    for (size_t i = 0; i < rv.size(); ++i)
+      if (rv[i] <= cut) ss_vec += rv[i] * rv[i], ss_norm += rn[i] * rn[i], ++nv;
+    const double d = static_cast<double>(std::max<size_t>(nv, 1));
+    verify = std::make_pair(100 * std::sqrt(ss_vec / d) / h_n.norm(),
+                            100 * std::sqrt(ss_norm / d) / h_n.norm());
+  }
   nlohmann::json cal_json = analysis::to_json(best);
   cal_json["reference_field_gauss"] = {h_n.x(), h_n.y(), h_n.z()};
   {
@@ -265,6 +300,10 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
       {"gnss_fixes", static_cast<double>(site.fixes), "fixes"},
       {"mag_latency_ms", delay_s * 1000, "ms"},
   };
+  if (verify) {
+    ms.push_back({"verify_residual_rms_pct", verify->first, "%"});
+    ms.push_back({"verify_norm_error_rms_pct", verify->second, "%"});
+  }
   if (counts.contains("mag_samples_sent"))
     ms.push_back(
         {"mag_samples_lost",

@@ -397,6 +397,10 @@ int main(int argc, char** argv) {
   run->add_option("--station", ro.station, "Test station ID")->default_val("unknown");
   run->add_option("--operator", ro.operator_name, "Operator name")->default_val("unknown");
   run->add_flag("--quiet", ro.quiet, "No progress display");
+  run->add_option("--verify-with", ro.verify_with,
+                  "Second pass: apply this calibration.json (e.g. a calibration run's) and report "
+                  "its residual")
+      ->check(CLI::ExistingFile);
   run->add_option("--table-config", ro.table_config,
                   "Hardware: the table's limits (YAML, see fixtures/tables/)")
       ->excludes(sim_flag);

@@ -183,6 +183,11 @@ RunResult run_profile(const RunOptions& opt) {
   manifest["station"] = opt.station;
   manifest["operator"] = opt.operator_name;
   manifest["start_utc"] = utc_now();
+  if (!opt.verify_with.empty()) {
+    if (!fs::exists(opt.verify_with))
+      throw ProfileError(opt.verify_with + ": no such calibration file");
+    manifest["verify_with"] = fs::absolute(opt.verify_with).string();
+  }
   manifest["outcome"] = "RUNNING";
   write_json(dir / "manifest.json", manifest);
 

@@ -72,7 +72,13 @@ SimConfig load_sim_config(const std::string& path) {
     if (m["jump_gauss"]) c.jump_gauss = num(path, m["jump_gauss"], "jump_gauss");
     if (c.noise_gauss < 0 || c.jump_rate < 0 || c.jump_rate > 1 || c.jump_gauss < 0)
       fail(path, m, "magnetometer: noise_gauss, jump_gauss >= 0 and 0 <= jump_rate <= 1");
-    // format and rate_hz are accepted for the record; the profile's sensor settings command them.
+    // The device's power-up state; the driver then commands what the profile asks.
+    if (m["format"]) {
+      c.format = m["format"].as<std::string>();
+      if (c.format != "ascii" && c.format != "binary")
+        fail(path, m["format"], "format: ascii or binary");
+    }
+    if (m["rate_hz"]) c.rate_hz = static_cast<int>(num(path, m["rate_hz"], "rate_hz"));
   }
   if (const auto s = root["site"]) {
     check_keys(path, s, "site", {"lat_deg", "lon_deg", "alt_m", "geoid_sep_m", "date"});
@@ -137,7 +143,9 @@ SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
   table_ = std::make_unique<turntable::SimulatedTable>(cfg.table, clock);
   server_ = std::make_unique<turntable::ModbusTableServer>(*table_);
   hmr_ = std::make_unique<sensors::hmr2300r::Simulator>(
-      clock, [this](double t) { return sensor_field(t); }, sensors::hmr2300r::Simulator::Config{});
+      clock, [this](double t) { return sensor_field(t); },
+      sensors::hmr2300r::Simulator::Config{
+          0, "2300R-00417", sensors::hmr2300r::parse_format(cfg.format), cfg.rate_hz});
   gnss_ = std::make_unique<sensors::bn250::Simulator>(clock, cfg.site, 1);
 }
 

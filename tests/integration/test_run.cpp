@@ -235,3 +235,33 @@ TEST(HardwareMode, NeedsATableConfig) {
   EXPECT_EQ(r.outcome, "ERROR");
   EXPECT_NE(r.reason.find("needs --table-config"), std::string::npos) << r.reason;
 }
+
+TEST(EndToEnd, SecondPassVerifiesACalibrationAgainstTruth) {
+  const auto first = bench::run_profile(short_run("cal_first"));
+  ASSERT_EQ(first.outcome, "PASS") << first.reason;
+  auto o = short_run("cal_verify");
+  o.seed = 6;
+  o.verify_with = first.run_dir + "/calibration.json";
+  const auto second = bench::run_profile(o);
+  ASSERT_EQ(second.outcome, "PASS") << second.reason;
+  const auto res = load(fs::path(second.run_dir) / "results.json");
+  auto value = [&](const nlohmann::json& r, const std::string& name) {
+    for (const auto& m : r["measurements"])
+      if (m["name"] == name) return m["value"].get<double>();
+    ADD_FAILURE() << "no measurement " << name;
+    return 0.0;
+  };
+  // The first run's calibration holds on the second run's data: its residual is this run's own
+  // floor.
+  EXPECT_NEAR(value(res, "verify_residual_rms_pct"), value(res, "cal_residual_rms_pct"), 0.15);
+  // A wrong calibration shows: 20 mG more hard iron on x (3.7 % of the field).
+  auto bad = load(fs::path(first.run_dir) / "calibration.json");
+  bad["offset"][0] = bad["offset"][0].get<double>() + 0.020;
+  const std::string bad_path = first.run_dir + "/bad_calibration.json";
+  std::ofstream(bad_path) << bad.dump();
+  auto o3 = short_run("cal_verify_bad");
+  o3.verify_with = bad_path;
+  const auto third = bench::run_profile(o3);
+  const auto res3 = load(fs::path(third.run_dir) / "results.json");
+  EXPECT_GT(value(res3, "verify_residual_rms_pct"), 2 * value(res3, "cal_residual_rms_pct"));
+}

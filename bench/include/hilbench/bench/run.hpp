@@ -23,6 +23,9 @@ struct RunOptions {
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   bool quiet = false;
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
+  /// Second pass: an earlier run's calibration.json, applied to this run's samples and judged
+  /// against the table's truth (measurements verify_residual_rms_pct, verify_norm_error_rms_pct).
+  std::string verify_with;
   /// Hardware mode: the table's limits (YAML, the `turntable:` section of a sim config).
   std::string table_config;
   /// Hardware mode: asked once limits are checked and before anything moves; false aborts the run.

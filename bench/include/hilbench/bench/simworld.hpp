@@ -24,6 +24,9 @@ struct SimConfig {
   double noise_gauss = 0.004;
   double jump_rate = 0.01;   // fraction of samples thrown off
   double jump_gauss = 0.12;  // by this much (random direction)
+  std::string format =
+      "ascii";       // the simulated HMR2300R's power-up output (the driver sets the profile's)
+  int rate_hz = 20;  // and its power-up sample rate
   sensors::bn250::Site site;
   turntable::TableLimits table = turntable::default_table_limits();
   std::string file;  // where it came from, for the manifest
