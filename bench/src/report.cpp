@@ -1,18 +1,27 @@
 #include "hilbench/bench/report.hpp"
 
+#include <vtkActor.h>
 #include <vtkAxis.h>
+#include <vtkCamera.h>
+#include <vtkCellArray.h>
 #include <vtkChartLegend.h>
 #include <vtkChartXY.h>
 #include <vtkContextScene.h>
 #include <vtkContextView.h>
+#include <vtkCubeAxesActor.h>
 #include <vtkFloatArray.h>
 #include <vtkNew.h>
 #include <vtkPNGWriter.h>
 #include <vtkPen.h>
 #include <vtkPlot.h>
+#include <vtkPoints.h>
+#include <vtkPolyData.h>
+#include <vtkPolyDataMapper.h>
+#include <vtkProperty.h>
 #include <vtkRenderWindow.h>
 #include <vtkRenderer.h>
 #include <vtkTable.h>
+#include <vtkTextActor.h>
 #include <vtkTextProperty.h>
 #include <vtkWindowToImageFilter.h>
 
@@ -107,6 +116,79 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
   w->Write();
 }
 
+// Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
+void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
+                 const std::vector<Eigen::Vector3d>& cal, const std::string& title) {
+  vtkNew<vtkRenderer> ren;
+  ren->SetBackground(1, 1, 1);
+  double bounds[6] = {1e300, -1e300, 1e300, -1e300, 1e300, -1e300};
+  auto cloud = [&](const std::vector<Eigen::Vector3d>& pts, double r, double g, double b) {
+    vtkNew<vtkPoints> points;
+    vtkNew<vtkCellArray> verts;
+    const size_t stride = std::max<size_t>(1, pts.size() / 20000);
+    for (size_t i = 0; i < pts.size(); i += stride) {
+      const vtkIdType id = points->InsertNextPoint(pts[i].x(), pts[i].y(), pts[i].z());
+      verts->InsertNextCell(1, &id);
+      for (int k = 0; k < 3; ++k)
+        bounds[2 * k] = std::min(bounds[2 * k], pts[i](k)),
+                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], pts[i](k));
+    }
+    vtkNew<vtkPolyData> poly;
+    poly->SetPoints(points);
+    poly->SetVerts(verts);
+    vtkNew<vtkPolyDataMapper> mapper;
+    mapper->SetInputData(poly);
+    vtkNew<vtkActor> actor;
+    actor->SetMapper(mapper);
+    actor->GetProperty()->SetColor(r, g, b);
+    actor->GetProperty()->SetPointSize(2.5f);
+    ren->AddActor(actor);
+  };
+  cloud(raw, 0.78, 0.24, 0.16);
+  cloud(cal, 0.12, 0.35, 0.78);
+  vtkNew<vtkCubeAxesActor> axes;
+  axes->SetBounds(bounds);
+  axes->SetCamera(ren->GetActiveCamera());
+  axes->SetXTitle("x (gauss)");
+  axes->SetYTitle("y (gauss)");
+  axes->SetZTitle("z (gauss)");
+  axes->SetFlyModeToOuterEdges();
+  axes->SetXAxisMinorTickVisibility(0), axes->SetYAxisMinorTickVisibility(0),
+      axes->SetZAxisMinorTickVisibility(0);
+  for (int i = 0; i < 3; ++i) {
+    axes->GetTitleTextProperty(i)->SetColor(0.1, 0.1, 0.1);
+    font(axes->GetTitleTextProperty(i), 22);
+    axes->GetLabelTextProperty(i)->SetColor(0.2, 0.2, 0.2);
+    font(axes->GetLabelTextProperty(i), 16);
+  }
+  axes->GetXAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
+  axes->GetYAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
+  axes->GetZAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
+  ren->AddActor(axes);
+  vtkNew<vtkTextActor> caption;
+  caption->SetInput((title + "   red: raw   blue: calibrated").c_str());
+  font(caption->GetTextProperty(), 24);
+  caption->GetTextProperty()->SetColor(0.1, 0.1, 0.1);
+  caption->SetDisplayPosition(20, kHeight - 40);
+  ren->AddActor2D(caption);
+  ren->ResetCamera();
+  ren->GetActiveCamera()->Azimuth(35);
+  ren->GetActiveCamera()->Elevation(25);
+  ren->GetActiveCamera()->Zoom(0.85);
+  vtkNew<vtkRenderWindow> win;
+  win->SetOffScreenRendering(1);
+  win->SetSize(kWidth, kHeight);
+  win->AddRenderer(ren);
+  win->Render();
+  vtkNew<vtkWindowToImageFilter> grab;
+  grab->SetInput(win);
+  grab->Update();
+  vtkNew<vtkPNGWriter> w;
+  w->SetFileName(png.string().c_str());
+  w->SetInputConnection(grab->GetOutputPort());
+  w->Write();
+}
+
 std::string esc(const std::string& s) {
   std::string o;
   for (char c : s)
@@ -146,6 +228,15 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
       cal_xy.x.push_back(c.x()), cal_xy.y.push_back(c.y()), cal_yz.x.push_back(c.y()),
           cal_yz.y.push_back(c.z());
     }
+    {
+      std::vector<Eigen::Vector3d> raw3, cal3;
+      for (size_t i = 0; i < mx.size(); ++i) {
+        raw3.emplace_back(mx[i], my[i], mz[i]);
+        cal3.push_back(cal.apply(raw3.back()));
+      }
+      cloud3d_png(dir / "cloud_3d.png", raw3, cal3,
+                  "Magnetometer samples in 3D (method: " + cal.method + ")");
+    }
     chart_png(dir / "cloud_xy.png", "Magnetometer samples, x-y plane (method: " + cal.method + ")",
               "x (gauss)", "y (gauss)", {raw_xy, cal_xy}, true);
     chart_png(dir / "cloud_yz.png", "Magnetometer samples, y-z plane", "y (gauss)", "z (gauss)",
@@ -178,8 +269,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
                 false);
       pngs.push_back("table.png");
     }
-    pngs.insert(pngs.begin(),
-                {"cloud_xy.png", "cloud_yz.png", "filter_y.png", "filter_y_error.png"});
+    pngs.insert(pngs.begin(), {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "filter_y.png",
+                               "filter_y_error.png"});
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }

@@ -126,9 +126,11 @@ class Progress {
             uint64_t dropped) {
     if (quiet_) return;
     char b[200];
-    std::snprintf(
-        b, sizeof b, "step %zu/%zu %-28s t=%6.1f/%.0f s  mag %zu samples, %llu dropped bytes", i,
-        steps_, what.c_str(), t_s, total_s, mag, static_cast<unsigned long long>(dropped));
+    // Time left in simulated (profile) seconds, from the profile's nominal duration.
+    std::snprintf(b, sizeof b,
+                  "step %zu/%zu %-28s t=%6.1f s, ~%.0f s left  mag %zu samples, %llu dropped bytes",
+                  i, steps_, what.c_str(), t_s, std::max(0.0, total_s - t_s), mag,
+                  static_cast<unsigned long long>(dropped));
     if (tty_)
       std::fprintf(stderr, "\r%s\033[K", b);
     else
