@@ -60,3 +60,9 @@ set_tests_properties(cli_run_report PROPERTIES FIXTURES_REQUIRED cli_run RUN_SER
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)
+
+# Fuzz targets (clang libFuzzer + ASan/UBSan, built apart): a short run here, a longer one by hand
+# (tests/fuzz/run.sh 600).
+add_test(NAME fuzz_decoders_short COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh 10)
+set_tests_properties(fuzz_decoders_short PROPERTIES LABELS fuzz TIMEOUT 600
+                     ENVIRONMENT HILBENCH_FUZZ_BUILD=${CMAKE_BINARY_DIR}/fuzz)

@@ -45,12 +45,19 @@ double num(const std::string& s) {
   return (end && *end == '\0') ? v : std::nan("");
 }
 
-// ddmm.mmmm + hemisphere -> signed degrees
-double latlon(const std::string& v, const std::string& hemi) {
+// ddmm.mmmm + hemisphere -> signed degrees; NaN when the field is no angle (minutes >= 60, beyond
+// max_deg, a wrong hemisphere letter): a checksum proves the bytes arrived, not that they make
+// sense.
+double latlon(const std::string& v, const std::string& hemi, double max_deg) {
   const double x = num(v);
-  if (std::isnan(x)) return x;
+  if (std::isnan(x) || x < 0) return std::nan("");
+  const bool lat = max_deg == 90.0;
+  if (!(lat ? (hemi == "N" || hemi == "S") : (hemi == "E" || hemi == "W"))) return std::nan("");
   const double deg = std::floor(x / 100.0);
-  const double val = deg + (x - deg * 100.0) / 60.0;
+  const double minutes = x - deg * 100.0;
+  if (minutes >= 60.0) return std::nan("");
+  const double val = deg + minutes / 60.0;
+  if (val > max_deg) return std::nan("");
   return (hemi == "S" || hemi == "W") ? -val : val;
 }
 
@@ -120,8 +127,8 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
     pending_ = Fix{};
     pending_.t_s = t_s;
     pending_.time_utc = iso_time(date_, f[1]);
-    pending_.lat_deg = latlon(f[2], f[3]);
-    pending_.lon_deg = latlon(f[4], f[5]);
+    pending_.lat_deg = latlon(f[2], f[3], 90.0);
+    pending_.lon_deg = latlon(f[4], f[5], 180.0);
     pending_.fix_quality = std::atoi(f[6].c_str());
     pending_.num_sats = std::atoi(f[7].c_str());
     pending_.hdop = num(f[8]);

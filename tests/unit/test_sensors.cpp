@@ -136,3 +136,25 @@ TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
   EXPECT_NEAR(fixes[0].lat_deg, bn250::Site{}.lat_deg, 1e-7);
   EXPECT_EQ(fixes[0].time_utc, "2026-06-01T08:00:01.00Z");
 }
+
+TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {
+  // Found by the fuzzer: "9959.99" was read as a latitude of 100 deg.
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  std::string s =
+      bn250::nmea_sentence("GNGGA,120000.00,9959.99,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  s += bn250::nmea_sentence(
+      "GNGGA,120001.00,4404.14063,N,12175.00000,W,1,12,0.91,1147.2,M,-21.3,M,,");  // 75 min
+  s += bn250::nmea_sentence(
+      "GNGGA,120002.00,4404.14063,X,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  s += bn250::nmea_sentence(
+      "GNGGA,120003.00,4404.14063,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  s = bn250::nmea_sentence("GNVTG,,T,,M,0.1,N,0.2,K,A");
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  ASSERT_EQ(fixes.size(), 4u);
+  EXPECT_TRUE(std::isnan(fixes[0].lat_deg));
+  EXPECT_TRUE(std::isnan(fixes[1].lon_deg));
+  EXPECT_TRUE(std::isnan(fixes[2].lat_deg));
+  EXPECT_NEAR(fixes[3].lat_deg, 44.0690105, 1e-7);
+}
