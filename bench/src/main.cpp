@@ -274,7 +274,8 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
     return 0;
   }
   sensors::bn250::ParserStats st;
-  const auto fixes = sensors::replay_bn250(bytes, chunks, &st);
+  sensors::bn250::UbxStats ust;
+  const auto fixes = sensors::replay_bn250(bytes, chunks, &st, &ust);
   o << "t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,vd_"
        "mps,fix,num_sats\n";
   auto cell = [&](double v) {
@@ -285,10 +286,13 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
     o << f.t_s << ',' << f.time_utc << ',';
     cell(f.lat_deg), cell(f.lon_deg), cell(f.alt_msl_m), cell(f.alt_hae_m()), cell(f.speed_mps),
         cell(f.course_deg);
-    // NED velocity from speed over ground and course (NMEA carries no vertical speed: vd empty).
+    // NED velocity: UBX reports it; from NMEA, speed over ground and course (no vertical speed).
     const double c = f.course_deg * M_PI / 180;
-    cell(f.speed_mps * std::cos(c)), cell(f.speed_mps * std::sin(c));
-    o << ',' << f.fix_quality << ',' << f.num_sats << '\n';
+    if (std::isfinite(f.vn_mps))
+      cell(f.vn_mps), cell(f.ve_mps), cell(f.vd_mps);
+    else
+      cell(f.speed_mps * std::cos(c)), cell(f.speed_mps * std::sin(c)), o << ',';
+    o << f.fix_quality << ',' << f.num_sats << '\n';
   }
   std::fprintf(
       stderr,
@@ -298,6 +302,17 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
       static_cast<unsigned long long>(st.bytes), static_cast<unsigned long long>(st.sentences),
       static_cast<unsigned long long>(st.bad_checksum), static_cast<unsigned long long>(st.unknown),
       static_cast<unsigned long long>(st.dropped_bytes), static_cast<unsigned long long>(st.fixes));
+  if (ust.frames + ust.bad_checksum + ust.too_long)
+    std::fprintf(
+        stderr,
+        "UBX: %llu frames with a good checksum (%llu NAV-PVT, %llu NAV-POSLLH, %llu ACK, %llu NAK, "
+        "%llu other), "
+        "%llu bad checksums, %llu false syncs\n",
+        static_cast<unsigned long long>(ust.frames), static_cast<unsigned long long>(ust.nav_pvt),
+        static_cast<unsigned long long>(ust.nav_posllh), static_cast<unsigned long long>(ust.ack),
+        static_cast<unsigned long long>(ust.nak), static_cast<unsigned long long>(ust.other),
+        static_cast<unsigned long long>(ust.bad_checksum),
+        static_cast<unsigned long long>(ust.too_long));
   return 0;
 }
 

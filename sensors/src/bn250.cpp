@@ -157,6 +157,127 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
   }
 }
 
+std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload) {
+  std::string f = {'\xB5',
+                   '\x62',
+                   static_cast<char>(cls),
+                   static_cast<char>(id),
+                   static_cast<char>(payload.size() & 0xFF),
+                   static_cast<char>(payload.size() >> 8)};
+  f += payload;
+  uint8_t a = 0, b = 0;
+  for (size_t i = 2; i < f.size(); ++i)
+    a = static_cast<uint8_t>(a + static_cast<uint8_t>(f[i])), b = static_cast<uint8_t>(b + a);
+  f += static_cast<char>(a);
+  f += static_cast<char>(b);
+  return f;
+}
+
+namespace {
+template <typename T>
+T le(const std::vector<uint8_t>& p, size_t at) {  // little-endian field of a UBX payload
+  uint64_t v = 0;
+  for (size_t i = 0; i < sizeof(T); ++i) v |= static_cast<uint64_t>(p[at + i]) << (8 * i);
+  return static_cast<T>(static_cast<std::make_unsigned_t<T>>(v));
+}
+}  // namespace
+
+void GnssStreamParser::feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out) {
+  for (size_t i = 0; i < n; ++i) {
+    const uint8_t c = data[i];
+    if (buf_.empty()) {
+      if (sync1_) {
+        sync1_ = false;
+        if (c == 0x62) {
+          buf_ = {0xB5, 0x62};
+          continue;
+        }
+        const uint8_t b5 = 0xB5;  // not a frame after all: both bytes belong to the text stream
+        nmea_.feed(&b5, 1, t_s, out);
+      }
+      if (c == 0xB5) {
+        sync1_ = true;
+        continue;
+      }
+      nmea_.feed(&c, 1, t_s, out);
+      continue;
+    }
+    buf_.push_back(c);
+    if (buf_.size() == 6) {
+      const size_t len = buf_[4] | (buf_[5] << 8);
+      if (len > kMaxPayload) {  // a false sync in garbage: drop it and go on
+        ++ubx_.too_long;
+        buf_.clear();
+        continue;
+      }
+    }
+    if (buf_.size() < 8) continue;
+    const size_t len = buf_[4] | (buf_[5] << 8);
+    if (buf_.size() < 8 + len) continue;
+    uint8_t a = 0, b = 0;
+    for (size_t k = 2; k < 6 + len; ++k)
+      a = static_cast<uint8_t>(a + buf_[k]), b = static_cast<uint8_t>(b + a);
+    if (a == buf_[6 + len] && b == buf_[7 + len]) {
+      ++ubx_.frames;
+      frame(buf_[2], buf_[3],
+            std::vector<uint8_t>(buf_.begin() + 6, buf_.begin() + 6 + static_cast<long>(len)), t_s,
+            out);
+    } else {
+      ++ubx_.bad_checksum;
+    }
+    buf_.clear();
+  }
+}
+
+void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
+                             std::vector<Fix>& out) {
+  if (cls == 0x01 && id == 0x07 && p.size() >= 92) {  // NAV-PVT
+    ++ubx_.nav_pvt;
+    Fix f;
+    f.t_s = t_s;
+    char b[40];
+    const int nano = le<int32_t>(p, 16);
+    // UTC from the date/time fields; nano may be negative (the second not yet complete).
+    double sec = p[10] + nano * 1e-9;
+    std::snprintf(b, sizeof b, "%04u-%02u-%02uT%02u:%02u:%05.2fZ", le<uint16_t>(p, 4), p[6], p[7],
+                  p[8], p[9], sec);
+    f.time_utc = b;
+    const uint8_t fix_type = p[20];
+    const bool ok = (p[21] & 0x01) != 0;  // gnssFixOK
+    f.fix_quality = ok && fix_type >= 2 && fix_type <= 4 ? 1 : 0;
+    f.num_sats = p[23];
+    f.lon_deg = le<int32_t>(p, 24) * 1e-7;
+    f.lat_deg = le<int32_t>(p, 28) * 1e-7;
+    f.alt_hae_direct_m = le<int32_t>(p, 32) * 1e-3;
+    f.alt_msl_m = le<int32_t>(p, 36) * 1e-3;
+    f.geoid_sep_m = f.alt_hae_direct_m - f.alt_msl_m;
+    f.vn_mps = le<int32_t>(p, 48) * 1e-3;
+    f.ve_mps = le<int32_t>(p, 52) * 1e-3;
+    f.vd_mps = le<int32_t>(p, 56) * 1e-3;
+    f.speed_mps = le<int32_t>(p, 60) * 1e-3;
+    f.course_deg = le<int32_t>(p, 64) * 1e-5;
+    f.pdop = le<uint16_t>(p, 76) * 0.01;
+    out.push_back(f);
+  } else if (cls == 0x01 && id == 0x02 &&
+             p.size() >= 28) {  // NAV-POSLLH: a position, no time or fix type
+    ++ubx_.nav_posllh;
+    Fix f;
+    f.t_s = t_s;
+    f.lon_deg = le<int32_t>(p, 4) * 1e-7;
+    f.lat_deg = le<int32_t>(p, 8) * 1e-7;
+    f.alt_hae_direct_m = le<int32_t>(p, 12) * 1e-3;
+    f.alt_msl_m = le<int32_t>(p, 16) * 1e-3;
+    f.fix_quality = 1;
+    out.push_back(f);
+  } else if (cls == 0x05 && id == 0x01) {
+    ++ubx_.ack;
+  } else if (cls == 0x05 && id == 0x00) {
+    ++ubx_.nak;
+  } else {
+    ++ubx_.other;
+  }
+}
+
 Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
     : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
 

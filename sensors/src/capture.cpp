@@ -71,12 +71,13 @@ std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
 
 std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
                                      const std::vector<CaptureChunk>& chunks,
-                                     bn250::ParserStats* stats) {
-  bn250::NmeaParser parser;
+                                     bn250::ParserStats* stats, bn250::UbxStats* ubx) {
+  bn250::GnssStreamParser parser;
   std::vector<bn250::Fix> out;
   for_each_chunk(bytes, chunks, 0,
                  [&](const uint8_t* p, size_t n, double t_s) { parser.feed(p, n, t_s, out); });
-  if (stats) *stats = parser.stats();
+  if (stats) *stats = parser.nmea_stats();
+  if (ubx) *ubx = parser.ubx_stats();
   return out;
 }
 

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -157,4 +158,60 @@ TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {
   EXPECT_TRUE(std::isnan(fixes[1].lon_deg));
   EXPECT_TRUE(std::isnan(fixes[2].lat_deg));
   EXPECT_NEAR(fixes[3].lat_deg, 44.0690105, 1e-7);
+}
+
+TEST(Ubx, RealNeoM8nCaptureDecodesToGpsdFixes) {
+  // gpsd regression capture of a NEO-M8N in UBX (fixtures/gnss, BSD-2-Clause): every NAV-PVT fix
+  // against gpsd's TPV of the same UTC time (lat/lon 1e-6 deg, altMSL 0.1 m).
+  std::ifstream log(core::fixtures_dir() + "/gnss/ublox-neo-m8n.log", std::ios::binary);
+  ASSERT_TRUE(log.good());
+  const std::string bytes((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  bn250::GnssStreamParser p;
+  std::vector<bn250::Fix> fixes;
+  p.feed(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), 0, fixes);
+  EXPECT_EQ(p.ubx_stats().bad_checksum, 0u);
+  EXPECT_EQ(p.ubx_stats().nav_pvt, 24u);
+  std::map<std::string, nlohmann::json> tpv;  // by time of day, to the 10 ms the fixes carry
+  std::ifstream chk(core::fixtures_dir() + "/gnss/ublox-neo-m8n.log.chk");
+  std::string line;
+  while (std::getline(chk, line))
+    if (line.rfind("{\"class\":\"TPV\"", 0) == 0) {
+      auto j = nlohmann::json::parse(line);
+      if (j.contains("altMSL") && j.contains("time"))
+        tpv[j["time"].get<std::string>().substr(11, 11)] = j;
+    }
+  ASSERT_GE(tpv.size(), 20u);
+  size_t matched = 0;
+  for (const auto& f : fixes) {
+    const auto it = tpv.find(f.time_utc.substr(11, 11));  // "08:50:01.00"
+    if (it == tpv.end()) continue;
+    ++matched;
+    EXPECT_NEAR(f.lat_deg, it->second["lat"].get<double>(), 1e-6) << f.time_utc;
+    EXPECT_NEAR(f.lon_deg, it->second["lon"].get<double>(), 1e-6) << f.time_utc;
+    EXPECT_NEAR(f.alt_msl_m, it->second["altMSL"].get<double>(), 0.1) << f.time_utc;
+    EXPECT_NEAR(f.alt_hae_m(), it->second["altHAE"].get<double>(), 0.1) << f.time_utc;
+  }
+  EXPECT_GE(matched, 20u);
+}
+
+TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
+  std::string payload(28, '\0');  // NAV-POSLLH: lon, lat 1e-7 deg at offsets 4, 8
+  const int32_t lat = 440690105, lon = -1213142463;
+  for (int i = 0; i < 4; ++i) payload[8 + i] = static_cast<char>((lat >> (8 * i)) & 0xFF);
+  for (int i = 0; i < 4; ++i) payload[4 + i] = static_cast<char>((lon >> (8 * i)) & 0xFF);
+  std::string bad = bn250::ubx_frame(0x01, 0x02, payload);
+  bad[10] ^= 0x55;  // corrupt the payload
+  std::string s = "\xB5junk" + bad + bn250::epoch_sentences(bn250::Site{}, 0) +
+                  "\xB5\x62\xFF\xFF\xFF\xFF" + bn250::ubx_frame(0x01, 0x02, payload) +
+                  bn250::ubx_frame(0x05, 0x01, std::string("\x06\x08", 2));
+  bn250::GnssStreamParser p;
+  std::vector<bn250::Fix> fixes;
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  EXPECT_EQ(p.ubx_stats().bad_checksum, 1u);
+  EXPECT_EQ(p.ubx_stats().too_long, 1u);
+  EXPECT_EQ(p.ubx_stats().ack, 1u);
+  EXPECT_EQ(p.nmea_stats().sentences, 3u);  // the NMEA epoch between the frames survives
+  ASSERT_EQ(fixes.size(), 2u);              // the GGA epoch and the good POSLLH
+  EXPECT_NEAR(fixes[1].lat_deg, 44.0690105, 1e-7);
+  EXPECT_NEAR(fixes[1].lon_deg, -121.3142463, 1e-7);
 }

@@ -2,6 +2,7 @@
 // BN-250 GNSS receiver (a u-blox M8 module): NMEA 0183 framing and parsing, the line reader used by
 // the driver and by replay, and the simulator that serves a static site on a pty.
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -33,7 +34,14 @@ struct Fix {
   int fix_quality = 0;  // GGA quality: 0 none, 1 GPS, 2 DGPS, ...
   int num_sats = 0;
   double hdop = std::numeric_limits<double>::quiet_NaN();
-  double alt_hae_m() const { return alt_msl_m + geoid_sep_m; }
+  double pdop = std::numeric_limits<double>::quiet_NaN();
+  double vn_mps = std::numeric_limits<double>::quiet_NaN();  // NED velocity (UBX NAV-PVT)
+  double ve_mps = std::numeric_limits<double>::quiet_NaN();
+  double vd_mps = std::numeric_limits<double>::quiet_NaN();
+  double alt_hae_direct_m = std::numeric_limits<double>::quiet_NaN();  // UBX reports HAE itself
+  double alt_hae_m() const {
+    return std::isfinite(alt_hae_direct_m) ? alt_hae_direct_m : alt_msl_m + geoid_sep_m;
+  }
   bool valid() const { return fix_quality > 0; }
 };
 
@@ -66,19 +74,49 @@ class NmeaParser {
   static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
 };
 
+/// UBX: 0xB5 0x62, class, id, length (LE), payload, CK_A CK_B over class..payload (8-bit Fletcher).
+std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload);
+
+struct UbxStats {
+  uint64_t frames = 0;        // good checksum
+  uint64_t bad_checksum = 0;  // counted, not used
+  uint64_t too_long = 0;      // declared length beyond kMaxPayload: a false sync
+  uint64_t nav_pvt = 0, nav_posllh = 0, ack = 0, nak = 0, other = 0;
+};
+
+/// One parser for a mixed stream: UBX frames where the 0xB5 0x62 sync starts one, NMEA elsewhere.
+/// NAV-PVT gives a full fix (UTC time, lat/lon, HAE and MSL, NED velocity, fix type, satellites,
+/// pDOP); NAV-POSLLH a position; ACK/NAK are counted (last_ack() says for which message).
+class GnssStreamParser {
+ public:
+  void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
+  const ParserStats& nmea_stats() const { return nmea_.stats(); }
+  const UbxStats& ubx_stats() const { return ubx_; }
+
+ private:
+  void frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
+             std::vector<Fix>& out);
+  static constexpr size_t kMaxPayload = 1024;  // NAV-SAT with many satellites stays well under this
+  NmeaParser nmea_;
+  UbxStats ubx_;
+  std::vector<uint8_t> buf_;  // a UBX frame being assembled (from its sync bytes on)
+  bool sync1_ = false;
+};
+
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
 class Driver {
  public:
   using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
   Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw);
   void poll(int timeout_ms, std::vector<Fix>& out);
-  const ParserStats& stats() const { return parser_.stats(); }
+  const ParserStats& stats() const { return parser_.nmea_stats(); }
+  const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
 
  private:
   SerialPort port_;
   const core::SimClock& clock_;
   RawSink raw_;
-  NmeaParser parser_;
+  GnssStreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
 };
 
 struct Site {

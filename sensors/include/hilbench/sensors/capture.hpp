@@ -28,10 +28,10 @@ std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
                                                    const std::vector<CaptureChunk>& chunks,
                                                    uint64_t from_offset, hmr2300r::Format format,
                                                    double rate_hz, hmr2300r::DecoderStats* stats);
-/// The BN-250 fixes a capture holds.
+/// The BN-250 fixes a capture holds (NMEA, UBX or both mixed).
 std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
                                      const std::vector<CaptureChunk>& chunks,
-                                     bn250::ParserStats* stats);
+                                     bn250::ParserStats* stats, bn250::UbxStats* ubx = nullptr);
 
 /// Guesses an HMR2300R capture's format: binary when the 7-byte CR rhythm decodes more samples.
 hmr2300r::Format detect_hmr2300r_format(const std::string& bytes);
