@@ -316,6 +316,13 @@ RunResult run_profile(const RunOptions& opt) {
     gnss = std::make_unique<sensors::bn250::Driver>(
         gnss_dev, opt.bn250_baud, clock,
         [&](const uint8_t* d, size_t n, double t) { raw_gnss.write(d, n, t); });
+    {
+      // The profile's navigation rate, over UBX (CFG-RATE), checked against the receiver's ACK.
+      std::vector<sensors::bn250::Fix> during;
+      gnss->configure_rate(profile.gnss_rate_hz, during);
+      col.fixes.insert(col.fixes.end(), during.begin(), during.end());
+      manifest["bn250"] = {{"rate_hz", profile.gnss_rate_hz}};
+    }
 
     // ---- logging threads
     threads.emplace_back([&] {  // turntable poll: the truth

@@ -269,10 +269,9 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
     f.alt_msl_m = le<int32_t>(p, 16) * 1e-3;
     f.fix_quality = 1;
     out.push_back(f);
-  } else if (cls == 0x05 && id == 0x01) {
-    ++ubx_.ack;
-  } else if (cls == 0x05 && id == 0x00) {
-    ++ubx_.nak;
+  } else if (cls == 0x05 && (id == 0x01 || id == 0x00) && p.size() >= 2) {
+    ++(id == 0x01 ? ubx_.ack : ubx_.nak);
+    last_ack_ = {p[0], p[1], id == 0x01, last_ack_.seq + 1};
   } else {
     ++ubx_.other;
   }
@@ -280,6 +279,30 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
 
 Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
     : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
+
+void Driver::configure_rate(int rate_hz, std::vector<Fix>& out) {
+  if (rate_hz < 1 || rate_hz > 10)
+    throw DeviceError("BN-250: rate " + std::to_string(rate_hz) + " Hz is not 1..10");
+  const auto ms = static_cast<uint16_t>(1000 / rate_hz);
+  const std::string payload = {
+      static_cast<char>(ms & 0xFF), static_cast<char>(ms >> 8), 1, 0, 0, 0};  // navRate 1, UTC
+  const uint64_t before = parser_.last_ack().seq;
+  port_.write(ubx_frame(0x06, 0x08, payload));
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(1000);
+  while (std::chrono::steady_clock::now() < deadline) {
+    poll(20, out);
+    const auto& a = parser_.last_ack();
+    if (a.seq != before && a.cls == 0x06 && a.id == 0x08) {
+      if (!a.ack)
+        throw DeviceError("BN-250 on " + port_.path() + ": CFG-RATE " + std::to_string(rate_hz) +
+                          " Hz refused (NAK)");
+      return;
+    }
+  }
+  throw DeviceError("BN-250 on " + port_.path() + ": no ACK to CFG-RATE " +
+                    std::to_string(rate_hz) +
+                    " Hz within 1 s (is it a u-blox receiver, and is UBX input enabled?)");
+}
 
 void Driver::poll(int timeout_ms, std::vector<Fix>& out) {
   uint8_t b[2048];
@@ -336,16 +359,60 @@ void Simulator::stop() {
   if (thread_.joinable()) thread_.join();
 }
 
+// The receiver's UBX input: CFG-RATE changes the rate (ACK), other CFG messages are acknowledged,
+// a bad checksum is ignored (as the receiver does).
+void Simulator::handle_input(std::vector<uint8_t>& in) {
+  for (;;) {
+    size_t i = 0;
+    while (i + 1 < in.size() && !(in[i] == 0xB5 && in[i + 1] == 0x62)) ++i;
+    in.erase(in.begin(), in.begin() + static_cast<long>(i));
+    if (in.size() < 8) return;
+    const size_t len = in[4] | (in[5] << 8);
+    if (len > 512) {  // no CFG message is this long: a false sync
+      in.erase(in.begin());
+      continue;
+    }
+    if (in.size() < 8 + len) return;
+    uint8_t a = 0, b = 0;
+    for (size_t k = 2; k < 6 + len; ++k)
+      a = static_cast<uint8_t>(a + in[k]), b = static_cast<uint8_t>(b + a);
+    const uint8_t cls = in[2], id = in[3];
+    if (a == in[6 + len] && b == in[7 + len] && cls == 0x06) {
+      bool ok = true;
+      if (id == 0x08 && len >= 6) {
+        const int ms = in[6] | (in[7] << 8);
+        ok = ms >= 100 && ms <= 1000;  // 1..10 Hz
+        if (ok) rate_hz_ = 1000 / ms, rate_changed_ = true;
+      }
+      pty_.write_all(ubx_frame(0x05, ok ? 0x01 : 0x00,
+                               std::string{static_cast<char>(cls), static_cast<char>(id)}),
+                     running_);
+    }
+    in.erase(in.begin(), in.begin() + static_cast<long>(8 + len));
+  }
+}
+
 void Simulator::run() {
-  uint64_t k = 0;
+  double t_next = 0;
+  std::vector<uint8_t> in;
   while (running_) {
-    const double t_next = static_cast<double>(k) / rate_hz_;
-    while (running_ && clock_.now_s() < t_next)
+    while (running_ && clock_.now_s() < t_next) {
+      if (rate_changed_.exchange(false)) {  // the next epoch on the new rate's grid
+        t_next = std::ceil(clock_.now_s() * rate_hz_) / rate_hz_;
+        continue;
+      }
+      uint8_t buf[256];
+      const ssize_t n = ::read(pty_.master_fd(), buf, sizeof buf);
+      if (n > 0 && !dead_) {
+        in.insert(in.end(), buf, buf + n);
+        handle_input(in);
+      }
       std::this_thread::sleep_for(std::min(clock_.wall_for_s(t_next - clock_.now_s()),
-                                           std::chrono::nanoseconds(5'000'000)));
+                                           std::chrono::nanoseconds(2'000'000)));
+    }
     if (!running_) break;
     if (!dead_) pty_.write_all(epoch_sentences(site_, t_next), running_);
-    ++k;
+    t_next += 1.0 / rate_hz_;  // epochs on the current rate's grid
   }
 }
 

@@ -215,3 +215,34 @@ TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
   EXPECT_NEAR(fixes[1].lat_deg, 44.0690105, 1e-7);
   EXPECT_NEAR(fixes[1].lon_deg, -121.3142463, 1e-7);
 }
+
+TEST(Bn250Driver, CfgRateIsAcknowledgedAndTheReceiverFollowsIt) {
+  core::SimClock clock(10.0);
+  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  sim.start();
+  bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  std::vector<bn250::Fix> fixes;
+  drv.configure_rate(10, fixes);
+  EXPECT_EQ(drv.ubx_stats().ack, 1u);
+  fixes.clear();
+  const double t0 = clock.now_s();
+  while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);  // 3 simulated seconds
+  EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 3.0);
+  EXPECT_THROW(drv.configure_rate(20, fixes),
+               bn250::DeviceError);  // beyond the M8's 10 Hz: not sent
+}
+
+TEST(Bn250Driver, SilenceToCfgRateIsAClearError) {
+  core::SimClock clock(1.0);
+  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  sim.inject_dead(true);
+  sim.start();
+  bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  std::vector<bn250::Fix> fixes;
+  try {
+    drv.configure_rate(5, fixes);
+    FAIL() << "expected DeviceError";
+  } catch (const bn250::DeviceError& e) {
+    EXPECT_NE(std::string(e.what()).find("no ACK to CFG-RATE 5 Hz"), std::string::npos) << e.what();
+  }
+}

@@ -7,6 +7,7 @@
 #include <functional>
 #include <limits>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -92,6 +93,13 @@ class GnssStreamParser {
   void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
   const ParserStats& nmea_stats() const { return nmea_.stats(); }
   const UbxStats& ubx_stats() const { return ubx_; }
+  /// The last ACK or NAK seen: the class and id it answers, and which (sequence counts them).
+  struct Ack {
+    uint8_t cls = 0, id = 0;
+    bool ack = false;
+    uint64_t seq = 0;
+  };
+  const Ack& last_ack() const { return last_ack_; }
 
  private:
   void frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
@@ -101,14 +109,23 @@ class GnssStreamParser {
   UbxStats ubx_;
   std::vector<uint8_t> buf_;  // a UBX frame being assembled (from its sync bytes on)
   bool sync1_ = false;
+  Ack last_ack_;
 };
 
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
+class DeviceError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 class Driver {
  public:
   using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
   Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw);
   void poll(int timeout_ms, std::vector<Fix>& out);
+  /// UBX CFG-RATE to rate_hz (1..10), checked against the receiver's ACK; throws DeviceError naming
+  /// a NAK or silence. Fixes that arrive meanwhile go to `out`.
+  void configure_rate(int rate_hz, std::vector<Fix>& out);
   const ParserStats& stats() const { return parser_.nmea_stats(); }
   const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
 
@@ -140,9 +157,11 @@ class Simulator {
 
  private:
   void run();
+  void handle_input(std::vector<uint8_t>& in);
   const core::SimClock& clock_;
   Site site_;
-  int rate_hz_;
+  std::atomic<int> rate_hz_;
+  std::atomic<bool> rate_changed_{false};
   PtyPair pty_;
   std::thread thread_;
   std::atomic<bool> running_{false};
