@@ -233,6 +233,16 @@ void parse_limits(const Ctx& c, const YAML::Node& l, Profile& p) {
 
 }  // namespace
 
+YAML::Node load_yaml_file(const std::string& path) {
+  try {
+    return YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw ProfileError(path + ": cannot open");
+  } catch (const YAML::ParserException& e) {
+    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
+  }
+}
+
 double move_time_s(double d, double v, double a) {
   d = std::abs(d);
   if (d <= 0) return 0;
@@ -334,15 +344,8 @@ Profile load_profile(const std::string& path) {
     // Relative to the profile's folder, so a profile and its limits travel together.
     std::filesystem::path lp = c.text(lf, "limits_file");
     if (lp.is_relative()) lp = std::filesystem::path(path).parent_path() / lp;
-    YAML::Node lroot;
-    try {
-      lroot = YAML::LoadFile(lp.string());
-    } catch (const YAML::BadFile&) {
-      c.fail(lf, "limits_file: cannot open " + lp.string());
-    } catch (const YAML::ParserException& e) {
-      throw ProfileError(lp.string() + ":" + std::to_string(e.mark.line + 1) +
-                         ": YAML syntax: " + e.msg);
-    }
+    if (!std::filesystem::exists(lp)) c.fail(lf, "limits_file: cannot open " + lp.string());
+    const YAML::Node lroot = load_yaml_file(lp.string());
     const Ctx lc{lp.string()};
     if (!lroot.IsMap() || !lroot["limits"])
       throw ProfileError(lp.string() + ":1: expected 'limits:' with a list");

@@ -41,14 +41,7 @@ Eigen::Vector3d vec3(const std::string& file, const YAML::Node& n, const std::st
 SimConfig load_sim_config(const std::string& path) {
   SimConfig c;
   c.file = path;
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw ProfileError(path + ": cannot open");
-  } catch (const YAML::ParserException& e) {
-    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
-  }
+  const YAML::Node root = load_yaml_file(path);
   check_keys(path, root, "sim config", {"magnetometer", "site", "turntable"});
   if (const auto m = root["magnetometer"]) {
     check_keys(path, m, "magnetometer",
@@ -112,14 +105,7 @@ SimConfig load_sim_config(const std::string& path) {
 }
 
 turntable::TableLimits load_table_config(const std::string& path) {
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw ProfileError(path + ": cannot open");
-  } catch (const YAML::ParserException& e) {
-    throw ProfileError(path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax: " + e.msg);
-  }
+  const YAML::Node root = load_yaml_file(path);
   if (!root || !root.IsMap() || !root["turntable"])
     throw ProfileError(
         path + ":1: a table config needs a 'turntable:' section with roll, pitch and yaw limits");

@@ -67,3 +67,14 @@ double move_time_s(double distance_deg, double rate_dps, double accel_dps2);
 std::string sha256_hex(const std::string& bytes);
 
 }  // namespace hilbench::bench
+
+namespace YAML {
+class Node;
+}
+
+namespace hilbench::bench {
+
+/// Loads a YAML file; a missing file or a syntax error is a ProfileError "file[:line]: ...".
+YAML::Node load_yaml_file(const std::string& path);
+
+}  // namespace hilbench::bench
