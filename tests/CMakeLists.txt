@@ -66,3 +66,18 @@ target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benc
 add_test(NAME fuzz_decoders_short COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh 10)
 set_tests_properties(fuzz_decoders_short PROPERTIES LABELS fuzz TIMEOUT 600
                      ENVIRONMENT HILBENCH_FUZZ_BUILD=${CMAKE_BINARY_DIR}/fuzz)
+
+# SocketCAN on a real kernel: test_can (and the can-utils peer, and the CAN benchmark) run inside a
+# QEMU guest booting Debian's kernel (tests/canvm/canvm.sh), or on this host's vcan0 when it has CAN.
+add_executable(test_can can/test_can.cpp)
+target_link_libraries(test_can PRIVATE hilbench_bench GTest::gtest GTest::gtest_main)
+add_executable(hilbench_cansim can/cansim.cpp)
+target_link_libraries(hilbench_cansim PRIVATE hilbench_turntable)
+add_executable(bench_can bench/bench_can.cpp)
+target_link_libraries(bench_can PRIVATE hilbench_turntable benchmark::benchmark)
+add_test(NAME can_kernel_vm
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/canvm/canvm.sh ${CMAKE_BINARY_DIR}/canvm
+                 ${CMAKE_CURRENT_SOURCE_DIR}/can/guest.sh
+                 $<TARGET_FILE:test_can> $<TARGET_FILE:hilbench_cansim> $<TARGET_FILE:bench_can>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/can/peer.sh ${HILBENCH_FIXTURES_DIR} ${HILBENCH_MAGNETIC_DIR})
+set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN_CODE 77)

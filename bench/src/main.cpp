@@ -26,6 +26,7 @@
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/capture.hpp"
 #include "hilbench/sensors/serial.hpp"
+#include "hilbench/turntable/cia402_sim.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/sim.hpp"
 #include "hilbench/version.hpp"
@@ -195,6 +196,17 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
   }
   core::SimClock clock(time_scale);
   turntable::SimulatedTable table(cfg.table, clock);
+  if (u.can()) {
+    turntable::CanTableServer drives(table, u.interface, u.nodes);
+    drives.start();
+    std::printf("simulated CiA 402 drives serving %s (objects and PDOs: turntable/CANOPEN.md); "
+                "Ctrl-C stops\n",
+                drives.uri().c_str());
+    std::fflush(stdout);
+    std::signal(SIGINT, [](int) { std::_Exit(0); });
+    std::signal(SIGTERM, [](int) { std::_Exit(0); });
+    for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
+  }
   turntable::ModbusTableServer server(table, u);
   server.start();
   std::string where = server.uri();
@@ -401,9 +413,11 @@ int main(int argc, char** argv) {
                   "a 2-core machine)")
       ->default_val(100)
       ->check(CLI::Range(0.1, 200.0));
-  auto* tt = run->add_option("--turntable", ro.turntable_uri,
-                             "Turntable URI, e.g. modbus-tcp://10.0.0.5:502?unit=1")
-                 ->excludes(sim_flag);
+  auto* tt = run->add_option(
+      "--turntable", ro.turntable_uri,
+      "Turntable URI: modbus-tcp://HOST:PORT?unit=N, "
+      "modbus-rtu:///dev/ttyUSB0?baud=B&parity=N|E|O&unit=N or can://can0?nodes=1,2,3 (CiA 402 "
+      "drives of roll, pitch, yaw). With --sim only can://IF: the simulated drives serve there");
   auto* hm =
       run->add_option("--hmr2300r", ro.hmr2300r_dev, "HMR2300R serial device")->excludes(sim_flag);
   auto* bn = run->add_option("--bn250", ro.bn250_dev, "BN-250 serial device")->excludes(sim_flag);
@@ -477,7 +491,8 @@ int main(int argc, char** argv) {
   simt->add_option(
           "--listen", listen,
           "URI: modbus-tcp://127.0.0.1:1502 (port 0: a free one), "
-          "modbus-rtu:///dev/X?baud=B&parity=N&unit=N, or modbus-rtu://pty (a new pseudo-terminal)")
+          "modbus-rtu:///dev/X?baud=B&parity=N&unit=N, modbus-rtu://pty (a new pseudo-terminal), "
+          "or can://vcan0?nodes=1,2,3 (simulated CiA 402 drives on a SocketCAN bus)")
       ->required();
   simt->add_option("--sim-config", sim_config, "Simulator config YAML (its turntable limits)");
   simt->add_option("--time-scale", time_scale, "Simulated seconds per wall second")->default_val(1);

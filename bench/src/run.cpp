@@ -278,7 +278,8 @@ RunResult run_profile(const RunOptions& opt) {
       const SimConfig cfg = load_sim_config(cfg_path);
       manifest["sim_config"] = fs::absolute(cfg_path).string();
       manifest["time_scale"] = opt.time_scale;
-      world = std::make_unique<SimWorld>(cfg, clock, *field, opt.seed);
+      // --sim with --turntable can://IF: the simulated drives serve on that CAN bus.
+      world = std::make_unique<SimWorld>(cfg, clock, *field, opt.seed, opt.turntable_uri);
       world->start();
       if (opt.on_sim_started) opt.on_sim_started(*world);
       turntable_uri = world->turntable_uri();
@@ -297,7 +298,7 @@ RunResult run_profile(const RunOptions& opt) {
       check_against_limits(profile, lab);
       manifest["table_config"] = fs::absolute(opt.table_config).string();
     }
-    table = turntable::make_turntable_client(turntable_uri);
+    table = turntable::make_turntable_client(turntable_uri, &clock);
     table->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
     heartbeat = std::make_unique<turntable::Heartbeat>(*table, clock, 0.2);
     // Limits are checked before anything moves: a profile beyond them is refused with its step.
@@ -337,15 +338,19 @@ RunResult run_profile(const RunOptions& opt) {
             ts.target_deg[a] = s.axes[a].target_deg;
             ts.status[a] = s.axes[a].status;
             if (s.axes[a].faulted())
+            {
+              const std::string detail = table->fault_detail(a);
               col.fail(std::string("turntable ") + turntable::kAxisNames[a] +
-                       " axis fault: " + turntable::regs::fault_name(s.axes[a].fault));
+                       " axis fault: " + turntable::regs::fault_name(s.axes[a].fault) +
+                       (detail.empty() ? "" : " (" + detail + ")"));
+            }
           }
           std::lock_guard<std::mutex> g(col.m);
           col.last_poll_ok_s = t_rx;
           col.table.push_back(ts);
           col.latest = s;
         } catch (const std::exception& e) {
-          col.fail(std::string("turntable link lost: ") + e.what());
+          col.fail(std::string("turntable: ") + e.what());
           return;
         }
         std::this_thread::sleep_for(clock.wall_for_s(0.005));

@@ -118,7 +118,8 @@ turntable::TableLimits load_table_config(const std::string& path) {
 }
 
 SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
-                   const analysis::ReferenceField& field, uint64_t seed)
+                   const analysis::ReferenceField& field, uint64_t seed,
+                   const std::string& table_listen)
     : cfg_(cfg), clock_(clock), rng_(seed) {
   const double year = analysis::fractional_year(cfg.site.date);
   const auto f =
@@ -127,7 +128,16 @@ SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
   mis_ = analysis::rotation_nb(cfg.misalignment_deg.x(), cfg.misalignment_deg.y(),
                                cfg.misalignment_deg.z());
   table_ = std::make_unique<turntable::SimulatedTable>(cfg.table, clock);
-  server_ = std::make_unique<turntable::ModbusTableServer>(*table_);
+  if (!table_listen.empty()) {
+    const auto u = turntable::parse_turntable_uri(table_listen);
+    if (!u.can())
+      throw std::invalid_argument("simulated table: " + table_listen +
+                                  ": with --sim only can://INTERFACE can be chosen (the Modbus table serves on "
+                                  "127.0.0.1 by itself)");
+    can_ = std::make_unique<turntable::CanTableServer>(*table_, u.interface, u.nodes);
+  } else {
+    server_ = std::make_unique<turntable::ModbusTableServer>(*table_);
+  }
   hmr_ = std::make_unique<sensors::hmr2300r::Simulator>(
       clock, [this](double t) { return sensor_field(t); },
       sensors::hmr2300r::Simulator::Config{
@@ -140,7 +150,10 @@ SimWorld::~SimWorld() {
 }
 
 void SimWorld::start() {
-  server_->start();
+  if (can_)
+    can_->start();
+  else
+    server_->start();
   hmr_->start();
   gnss_->start();
 }
@@ -149,6 +162,7 @@ void SimWorld::stop() {
   if (hmr_) hmr_->stop();
   if (gnss_) gnss_->stop();
   if (server_) server_->stop();
+  if (can_) can_->stop();
 }
 
 std::array<double, 3> SimWorld::sensor_field(double t_s) {

@@ -164,7 +164,16 @@ TEST(TurntableUri, ParsesBothTransportsAndNamesWhatIsWrong) {
   EXPECT_EQ(r.device, "/dev/ttyUSB0");
   EXPECT_EQ(r.baud, 115200);
   EXPECT_THROW(parse_turntable_uri("modbus-rtu:///dev/ttyUSB0?parity=X"), std::invalid_argument);
-  EXPECT_THROW(parse_turntable_uri("can://vcan0"), std::invalid_argument);
+  const auto c = parse_turntable_uri("can://can1?nodes=4,5,6");
+  EXPECT_TRUE(c.can());
+  EXPECT_EQ(c.interface, "can1");
+  EXPECT_EQ(c.nodes, (std::array<int, 3>{4, 5, 6}));
+  EXPECT_EQ(parse_turntable_uri("can://vcan0").nodes, (std::array<int, 3>{1, 2, 3}));
+  EXPECT_THROW(parse_turntable_uri("can://vcan0?nodes=1,2"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("can://vcan0?nodes=1,1,2"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("can://vcan0?nodes=1,2,127"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("can://"), std::invalid_argument);
+  EXPECT_THROW(parse_turntable_uri("serial://x"), std::invalid_argument);
   EXPECT_THROW(parse_turntable_uri("modbus-tcp://host:12x"), std::invalid_argument);
 }
 
@@ -268,4 +277,77 @@ TEST(AxisDynamics, SineTracksItsAmplitudeNearTheAccelerationLimit) {
   EXPECT_NEAR(hi, 60, 0.6);
   EXPECT_NEAR(lo, -60, 0.6);
   EXPECT_LT(peak, 61);  // no start-up overshoot
+}
+
+// ---- CANopen framing (no bus needed): bytes as CiA 301 and CiA 402 define them ----
+#include "hilbench/turntable/canopen.hpp"
+
+TEST(CanOpen, SdoFramesHaveTheCia301Layout) {
+  using namespace hilbench::turntable::canopen;
+  using hilbench::turntable::can::to_string;
+  // Upload request of 0x6041:00 to node 5; expedited downloads of 1, 2 and 4 bytes.
+  EXPECT_EQ(to_string(sdo_upload(5, 0x6041, 0)), "605#4041600000000000");
+  EXPECT_EQ(to_string(sdo_download(1, 0x6060, 0, 0x01, 1)), "601#2F60600001000000");
+  EXPECT_EQ(to_string(sdo_download(1, 0x6040, 0, 0x000F, 2)), "601#2B4060000F000000");
+  EXPECT_EQ(to_string(sdo_download(1, 0x607A, 0, 0xFFFFFC18u, 4)), "601#237A600018FCFFFF");
+  EXPECT_EQ(to_string(sdo_abort(2, 0x2001, 0, 0x06090031)), "582#8001200031000906");
+  // Replies parse back, including the unused-byte count of a 2-byte upload.
+  const auto up = parse_sdo_reply(sdo_upload_reply(3, 0x6041, 0, 0x1237, 2));
+  ASSERT_TRUE(up);
+  EXPECT_EQ(up->kind, SdoReply::Kind::kUploaded);
+  EXPECT_EQ(up->size, 2);
+  EXPECT_EQ(up->value, 0x1237u);
+  const auto ab = parse_sdo_reply(sdo_abort(3, 0x1000, 0, 0x06020000));
+  ASSERT_TRUE(ab);
+  EXPECT_EQ(ab->kind, SdoReply::Kind::kAbort);
+  EXPECT_STREQ(sdo_abort_name(ab->value), "object does not exist in the object dictionary");
+  const auto rq = parse_sdo_request(sdo_download(1, 0x6040, 0, 0x000F, 2));
+  ASSERT_TRUE(rq);
+  EXPECT_FALSE(rq->upload);
+  EXPECT_EQ(rq->size, 2);
+  EXPECT_EQ(rq->value, 0x000Fu);
+  hilbench::turntable::can::Frame seven = sdo_upload(1, 0x1000, 0);
+  seven.len = 7;  // SDOs are always 8 bytes: a short one is refused, not guessed at
+  EXPECT_FALSE(parse_sdo_request(seven));
+}
+
+TEST(CanOpen, Cia402StateMachineFollowsTheStandardPath) {
+  using namespace hilbench::turntable::canopen;
+  DriveState s = DriveState::kSwitchOnDisabled;
+  EXPECT_FALSE(next_state(s, cw::kEnableOperationCmd, 0));  // no shortcut from switch on disabled
+  s = *next_state(s, cw::kShutdown, 0);
+  EXPECT_EQ(s, DriveState::kReadyToSwitchOn);
+  s = *next_state(s, cw::kSwitchOnCmd, cw::kShutdown);
+  EXPECT_EQ(s, DriveState::kSwitchedOn);
+  s = *next_state(s, cw::kEnableOperationCmd, cw::kSwitchOnCmd);
+  EXPECT_EQ(s, DriveState::kOperationEnabled);
+  EXPECT_EQ(*next_state(s, cw::kQuickStopCmd, 0x0F), DriveState::kQuickStopActive);
+  EXPECT_EQ(*next_state(s, cw::kDisableVoltage, 0x0F), DriveState::kSwitchOnDisabled);
+  // Fault reset acts on the rising edge of bit 7 only.
+  EXPECT_EQ(*next_state(DriveState::kFault, cw::kFaultReset, 0), DriveState::kSwitchOnDisabled);
+  EXPECT_FALSE(next_state(DriveState::kFault, cw::kFaultReset, cw::kFaultReset));
+  // Statusword patterns of CiA 402 (bits 0-3, 5, 6) decode to their states, whatever else is set.
+  EXPECT_EQ(drive_state(0x0250), DriveState::kSwitchOnDisabled);
+  EXPECT_EQ(drive_state(0x0231), DriveState::kReadyToSwitchOn);
+  EXPECT_EQ(drive_state(0x0233), DriveState::kSwitchedOn);
+  EXPECT_EQ(drive_state(0x1637), DriveState::kOperationEnabled);
+  EXPECT_EQ(drive_state(0x0217), DriveState::kQuickStopActive);
+  EXPECT_EQ(drive_state(0x0608), DriveState::kFault);
+  for (DriveState d :
+       {DriveState::kSwitchOnDisabled, DriveState::kReadyToSwitchOn, DriveState::kSwitchedOn,
+        DriveState::kOperationEnabled, DriveState::kQuickStopActive, DriveState::kFault})
+    EXPECT_EQ(drive_state(state_bits(d)), d) << drive_state_name(d);
+}
+
+TEST(CanOpen, EmcyAndFrameText) {
+  using namespace hilbench::turntable;
+  const auto f = canopen::emcy(7, {0x8611, 0x01});
+  EXPECT_EQ(can::to_string(f), "087#1186010000000000");
+  EXPECT_EQ(canopen::parse_emcy(f)->code, 0x8611);
+  EXPECT_EQ(canopen::fault_for_emcy(0x8611), regs::FaultCode::kFollowingError);
+  EXPECT_EQ(canopen::fault_for_emcy(0x1234), regs::FaultCode::kDriveError);
+  EXPECT_EQ(can::to_string(can::parse_frame("601#4000100000000000")), "601#4000100000000000");
+  EXPECT_THROW(can::parse_frame("6010#00"), std::invalid_argument);
+  EXPECT_THROW(can::parse_frame("601#0"), std::invalid_argument);
+  EXPECT_THROW(can::parse_frame("601#zz"), std::invalid_argument);
 }

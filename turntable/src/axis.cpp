@@ -57,6 +57,8 @@ const char* regs::fault_name(FaultCode code) {
       return "following error (axis stuck)";
     case FaultCode::kNotEnabled:
       return "axis not enabled";
+    case FaultCode::kDriveError:
+      return "drive error";
   }
   return "unknown fault";
 }

@@ -163,8 +163,10 @@ class ModbusClient final : public TurntableClient {
 
 }  // namespace
 
-std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri) {
+std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri,
+                                                       const core::SimClock* clock) {
   TurntableUri u = parse_turntable_uri(uri);
+  if (u.can()) return make_can_client(u, clock);
   return std::make_unique<ModbusClient>(std::move(u));
 }
 

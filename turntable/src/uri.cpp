@@ -22,8 +22,9 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
   const auto sep = uri.find("://");
   if (sep == std::string::npos)
     throw std::invalid_argument("turntable URI '" + uri +
-                                "': expected modbus-tcp://HOST:PORT?unit=N or "
-                                "modbus-rtu:///dev/DEVICE?baud=B&parity=N&unit=N");
+                                "': expected modbus-tcp://HOST:PORT?unit=N, "
+                                "modbus-rtu:///dev/DEVICE?baud=B&parity=N&unit=N or "
+                                "can://INTERFACE?nodes=1,2,3");
   u.scheme = uri.substr(0, sep);
   std::string rest = uri.substr(sep + 3);
   std::string query;
@@ -43,9 +44,15 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
     u.device = rest;
     if (u.device.empty())
       throw std::invalid_argument("turntable URI '" + uri + "': no serial device");
+  } else if (u.scheme == "can") {
+    u.interface = rest;
+    if (u.interface.empty() || u.interface.size() > 15 ||
+        u.interface.find('/') != std::string::npos)
+      throw std::invalid_argument("turntable URI '" + uri +
+                                  "': expected can://INTERFACE (e.g. can0)");
   } else {
     throw std::invalid_argument("turntable URI '" + uri + "': unsupported scheme '" + u.scheme +
-                                "' (supported: modbus-tcp, modbus-rtu)");
+                                "' (supported: modbus-tcp, modbus-rtu, can)");
   }
   size_t pos = 0;
   while (pos < query.size()) {
@@ -59,6 +66,23 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
       u.unit = to_int(uri, "unit", v);
       if (u.unit < 0 || u.unit > 247)
         throw std::invalid_argument("turntable URI '" + uri + "': unit must be 0..247");
+    } else if (k == "nodes" && u.can()) {
+      size_t at = 0;
+      for (int a = 0; a < 3; ++a) {
+        const auto comma = v.find(',', at);
+        if ((a < 2) != (comma != std::string::npos))
+          throw std::invalid_argument("turntable URI '" + uri +
+                                      "': nodes needs three IDs, e.g. nodes=1,2,3");
+        u.nodes[a] =
+            to_int(uri, "node ID",
+                   v.substr(at, comma == std::string::npos ? std::string::npos : comma - at));
+        if (u.nodes[a] < 1 || u.nodes[a] > 127 || u.nodes[a] == 0x7F)
+          throw std::invalid_argument("turntable URI '" + uri +
+                                      "': node IDs are 1..126 (127 is the bench's own heartbeat)");
+        at = comma + 1;
+      }
+      if (u.nodes[0] == u.nodes[1] || u.nodes[1] == u.nodes[2] || u.nodes[0] == u.nodes[2])
+        throw std::invalid_argument("turntable URI '" + uri + "': node IDs must differ");
     } else if (k == "baud" && u.rtu()) {
       u.baud = to_int(uri, "baud", v);
     } else if (k == "parity" && u.rtu()) {

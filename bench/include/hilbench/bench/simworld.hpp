@@ -13,6 +13,7 @@
 #include "hilbench/core/clock.hpp"
 #include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
+#include "hilbench/turntable/cia402_sim.hpp"
 #include "hilbench/turntable/sim.hpp"
 
 namespace hilbench::bench {
@@ -40,16 +41,21 @@ turntable::TableLimits load_table_config(const std::string& path);
 
 class SimWorld {
  public:
+  /// table_listen: where the simulated table serves: empty for Modbus TCP on 127.0.0.1 (a free
+  /// port), or can://INTERFACE?nodes=... for simulated CiA 402 drives on that SocketCAN bus.
   SimWorld(const SimConfig& cfg, const core::SimClock& clock, const analysis::ReferenceField& field,
-           uint64_t seed);
+           uint64_t seed, const std::string& table_listen = "");
   ~SimWorld();
   void start();
   void stop();
 
-  std::string turntable_uri() const { return server_->uri(); }
+  std::string turntable_uri() const { return can_ ? can_->uri() : server_->uri(); }
   std::string hmr2300r_path() const { return hmr_->device_path(); }
   std::string bn250_path() const { return gnss_->device_path(); }
   turntable::ModbusTableServer& server() { return *server_; }
+  /// The CiA 402 drives (null unless the table serves on CAN).
+  turntable::CanTableServer* can_server() { return can_.get(); }
+  turntable::SimulatedTable& table() { return *table_; }
   sensors::hmr2300r::Simulator& hmr() { return *hmr_; }
   sensors::bn250::Simulator& gnss() { return *gnss_; }
   /// The site's field (NED, gauss) the simulated magnetometer sees.
@@ -66,6 +72,7 @@ class SimWorld {
   std::mt19937_64 rng_;
   std::unique_ptr<turntable::SimulatedTable> table_;
   std::unique_ptr<turntable::ModbusTableServer> server_;
+  std::unique_ptr<turntable::CanTableServer> can_;
   std::unique_ptr<sensors::hmr2300r::Simulator> hmr_;
   std::unique_ptr<sensors::bn250::Simulator> gnss_;
 };

@@ -61,9 +61,17 @@ class TurntableClient {
   /// Best effort controlled stop of every axis; never throws (used in teardown).
   virtual void stop_all() noexcept = 0;
   virtual std::string describe() const = 0;
+  /// What the device said about an axis's latched fault beyond its code (CAN: the EMCY), or "".
+  virtual std::string fault_detail(int /*axis*/) const { return ""; }
 };
 
-std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri);
+/// A client for the URI's wire. `clock` is the bench's time base (heartbeat supervision on CAN);
+/// null: real time.
+std::unique_ptr<TurntableClient> make_turntable_client(const std::string& uri,
+                                                       const core::SimClock* clock = nullptr);
+/// The CiA 402 client (can_client.cpp).
+std::unique_ptr<TurntableClient> make_can_client(const TurntableUri& uri,
+                                                 const core::SimClock* clock);
 
 /// Feeds a client's heartbeat every period_s of `clock` time from a thread of its own. A failure
 /// is kept (error()) so the run can stop on it.

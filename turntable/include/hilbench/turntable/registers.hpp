@@ -115,6 +115,7 @@ enum class FaultCode : uint16_t {
   kEmergencyStop = 5,
   kFollowingError = 6,  // the axis did not follow its command (stuck)
   kNotEnabled = 7,
+  kDriveError = 8,  // a drive reported an error of its own (CAN: the EMCY code says which)
 };
 
 const char* fault_name(FaultCode code);

@@ -1,0 +1,65 @@
+#pragma once
+// Raw SocketCAN (AF_CAN, CAN_RAW, linux/can.h): classic CAN frames on a named interface, with the
+// kernel's error frames (bus-off, error passive, ...) delivered as errors rather than dropped.
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+
+namespace hilbench::turntable::can {
+
+/// A classic CAN 2.0A data frame (11-bit identifier, 0..8 data bytes).
+struct Frame {
+  uint32_t id = 0;
+  uint8_t len = 0;
+  std::array<uint8_t, 8> data{};
+};
+
+/// "601#4000100000000000" (can-utils' cansend notation), for logs and tests.
+std::string to_string(const Frame& f);
+/// Parses cansend notation; throws std::invalid_argument naming the text.
+Frame parse_frame(const std::string& text);
+
+class CanError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// What receive() found.
+struct Received {
+  enum class Kind { kFrame, kTimeout, kBusError } kind = Kind::kTimeout;
+  Frame frame;
+  bool bus_off = false;     // the controller went bus-off (kBusError)
+  std::string bus_message;  // what the error frame says (kBusError)
+};
+
+/// One CAN_RAW socket bound to an interface. Thread-safe for one sender and one receiver.
+class Socket {
+ public:
+  /// Opens and binds; throws CanError naming the interface and the system's reason (this kernel
+  /// has no CAN, no such interface, interface down).
+  explicit Socket(const std::string& ifname);
+  ~Socket();
+  Socket(const Socket&) = delete;
+  Socket& operator=(const Socket&) = delete;
+
+  const std::string& interface() const { return ifname_; }
+  /// Sends one frame; throws CanError (e.g. ENOBUFS when the bus is saturated, ENETDOWN).
+  void send(const Frame& f);
+  /// Puts a kernel-style error frame on the bus (error class bits of linux/can/error.h, e.g.
+  /// CAN_ERR_BUSOFF): how the simulated bus injects a bus-off on vcan, which has no controller.
+  void send_error_frame(uint32_t error_class);
+  /// Waits up to timeout_us (wall time) for a frame or an error frame.
+  Received receive(int timeout_us);
+
+ private:
+  std::string ifname_;
+  int fd_ = -1;
+};
+
+/// Describes the error classes of a kernel error frame (linux/can/error.h), e.g. "bus-off".
+std::string describe_error_frame(uint32_t can_id, const std::array<uint8_t, 8>& data,
+                                 bool* bus_off);
+
+}  // namespace hilbench::turntable::can

@@ -1,0 +1,463 @@
+#include "hilbench/turntable/canopen.hpp"
+
+#include <cstdio>
+
+namespace hilbench::turntable::canopen {
+
+namespace {
+can::Frame make(uint32_t id, uint8_t len) {
+  can::Frame f;
+  f.id = id;
+  f.len = len;
+  return f;
+}
+std::string hex(uint32_t v, int digits) {
+  char b[16];
+  std::snprintf(b, sizeof b, "0x%0*X", digits, v);
+  return b;
+}
+}  // namespace
+
+const char* nmt_state_name(uint8_t state) {
+  switch (static_cast<NmtState>(state & 0x7F)) {
+    case NmtState::kBootUp:
+      return "boot-up";
+    case NmtState::kStopped:
+      return "stopped";
+    case NmtState::kOperational:
+      return "operational";
+    case NmtState::kPreOperational:
+      return "pre-operational";
+  }
+  return "unknown NMT state";
+}
+
+can::Frame nmt(NmtCommand cmd, int node) {
+  can::Frame f = make(kNmt, 2);
+  f.data[0] = static_cast<uint8_t>(cmd);
+  f.data[1] = static_cast<uint8_t>(node);
+  return f;
+}
+
+can::Frame heartbeat(int node, NmtState state) {
+  can::Frame f = make(kHeartbeat + static_cast<uint32_t>(node), 1);
+  f.data[0] = static_cast<uint8_t>(state);
+  return f;
+}
+
+can::Frame sync() {
+  return make(kSync, 0);
+}
+
+std::string object_name(uint16_t index, uint8_t sub) {
+  const char* name = "object";
+  switch (index) {
+    case od::kDeviceType:
+      name = "device type";
+      break;
+    case od::kErrorRegister:
+      name = "error register";
+      break;
+    case od::kConsumerHeartbeat:
+      name = "consumer heartbeat time";
+      break;
+    case od::kProducerHeartbeat:
+      name = "producer heartbeat time";
+      break;
+    case od::kIdentity:
+      name = "identity";
+      break;
+    case od::kErrorCode:
+      name = "error code";
+      break;
+    case od::kControlword:
+      name = "controlword";
+      break;
+    case od::kStatusword:
+      name = "statusword";
+      break;
+    case od::kModesOfOperation:
+      name = "modes of operation";
+      break;
+    case od::kModesDisplay:
+      name = "modes of operation display";
+      break;
+    case od::kPositionActual:
+      name = "position actual value";
+      break;
+    case od::kVelocityActual:
+      name = "velocity actual value";
+      break;
+    case od::kTargetPosition:
+      name = "target position";
+      break;
+    case od::kSoftwareLimit:
+      name = sub == 1 ? "software position limit min" : "software position limit max";
+      break;
+    case od::kMaxProfileVelocity:
+      name = "max profile velocity";
+      break;
+    case od::kProfileVelocity:
+      name = "profile velocity";
+      break;
+    case od::kProfileAcceleration:
+      name = "profile acceleration";
+      break;
+    case od::kProfileDeceleration:
+      name = "profile deceleration";
+      break;
+    case od::kMaxAcceleration:
+      name = "max acceleration";
+      break;
+    case od::kTargetVelocity:
+      name = "target velocity";
+      break;
+    case od::kSineAmplitude:
+      name = "sine amplitude";
+      break;
+    case od::kSineFrequency:
+      name = "sine frequency";
+      break;
+    case od::kSinePhase:
+      name = "sine phase";
+      break;
+    case od::kContinuousAxis:
+      name = "continuous axis";
+      break;
+    default:
+      break;
+  }
+  return hex(index, 4) + ":" + hex(sub, 2).substr(2) + " " + name;
+}
+
+const char* mode_name(int8_t mode) {
+  switch (static_cast<Mode>(mode)) {
+    case Mode::kNone:
+      return "no mode";
+    case Mode::kProfilePosition:
+      return "profile position";
+    case Mode::kProfileVelocity:
+      return "profile velocity";
+    case Mode::kHoming:
+      return "homing";
+    case Mode::kSine:
+      return "sine (manufacturer-specific)";
+  }
+  return "unsupported mode";
+}
+
+DriveState drive_state(uint16_t s) {
+  if ((s & 0x4F) == 0x00) return DriveState::kNotReadyToSwitchOn;
+  if ((s & 0x4F) == 0x40) return DriveState::kSwitchOnDisabled;
+  if ((s & 0x6F) == 0x21) return DriveState::kReadyToSwitchOn;
+  if ((s & 0x6F) == 0x23) return DriveState::kSwitchedOn;
+  if ((s & 0x6F) == 0x27) return DriveState::kOperationEnabled;
+  if ((s & 0x6F) == 0x07) return DriveState::kQuickStopActive;
+  if ((s & 0x4F) == 0x0F) return DriveState::kFaultReactionActive;
+  if ((s & 0x4F) == 0x08) return DriveState::kFault;
+  return DriveState::kNotReadyToSwitchOn;
+}
+
+const char* drive_state_name(DriveState s) {
+  switch (s) {
+    case DriveState::kNotReadyToSwitchOn:
+      return "not ready to switch on";
+    case DriveState::kSwitchOnDisabled:
+      return "switch on disabled";
+    case DriveState::kReadyToSwitchOn:
+      return "ready to switch on";
+    case DriveState::kSwitchedOn:
+      return "switched on";
+    case DriveState::kOperationEnabled:
+      return "operation enabled";
+    case DriveState::kQuickStopActive:
+      return "quick stop active";
+    case DriveState::kFaultReactionActive:
+      return "fault reaction active";
+    case DriveState::kFault:
+      return "fault";
+  }
+  return "?";
+}
+
+uint16_t state_bits(DriveState s) {
+  switch (s) {
+    case DriveState::kNotReadyToSwitchOn:
+      return 0x0000;
+    case DriveState::kSwitchOnDisabled:
+      return 0x0040;
+    case DriveState::kReadyToSwitchOn:
+      return 0x0031;  // with voltage enabled (bit 4)
+    case DriveState::kSwitchedOn:
+      return 0x0033;
+    case DriveState::kOperationEnabled:
+      return 0x0037;
+    case DriveState::kQuickStopActive:
+      return 0x0017;
+    case DriveState::kFaultReactionActive:
+      return 0x001F;
+    case DriveState::kFault:
+      return 0x0008;
+  }
+  return 0;
+}
+
+std::optional<DriveState> next_state(DriveState from, uint16_t c, uint16_t previous) {
+  using S = DriveState;
+  const bool fault_reset_edge = (c & cw::kFaultReset) && !(previous & cw::kFaultReset);
+  const bool shutdown = (c & 0x87) == 0x06;
+  const bool switch_on = (c & 0x8F) == 0x07;
+  const bool enable_op = (c & 0x8F) == 0x0F;
+  const bool disable_voltage = (c & 0x82) == 0x00;
+  const bool quick_stop = (c & 0x86) == 0x02;
+  switch (from) {
+    case S::kFault:
+      if (fault_reset_edge) return S::kSwitchOnDisabled;
+      return std::nullopt;
+    case S::kSwitchOnDisabled:
+      if (shutdown) return S::kReadyToSwitchOn;
+      return std::nullopt;
+    case S::kReadyToSwitchOn:
+      if (enable_op) return S::kOperationEnabled;  // transitions 3 and 4 at once
+      if (switch_on) return S::kSwitchedOn;
+      if (disable_voltage || quick_stop) return S::kSwitchOnDisabled;
+      return std::nullopt;
+    case S::kSwitchedOn:
+      if (enable_op) return S::kOperationEnabled;
+      if (shutdown) return S::kReadyToSwitchOn;
+      if (disable_voltage || quick_stop) return S::kSwitchOnDisabled;
+      return std::nullopt;
+    case S::kOperationEnabled:
+      if (switch_on) return S::kSwitchedOn;
+      if (shutdown) return S::kReadyToSwitchOn;
+      if (disable_voltage) return S::kSwitchOnDisabled;
+      if (quick_stop) return S::kQuickStopActive;
+      return std::nullopt;
+    case S::kQuickStopActive:
+      if (disable_voltage) return S::kSwitchOnDisabled;
+      if (enable_op) return S::kOperationEnabled;
+      return std::nullopt;
+    case S::kNotReadyToSwitchOn:
+    case S::kFaultReactionActive:
+      return std::nullopt;  // left automatically, never by a controlword
+  }
+  return std::nullopt;
+}
+
+// ---- SDO ----
+// Command byte: ccs/scs in bits 7..5, n (unused bytes) in 3..2, e (expedited) bit 1, s (size) bit
+// 0.
+can::Frame sdo_upload(int node, uint16_t index, uint8_t sub) {
+  can::Frame f = make(kSdoRx + static_cast<uint32_t>(node), 8);
+  f.data[0] = 0x40;
+  put_u16(&f.data[1], index);
+  f.data[3] = sub;
+  return f;
+}
+
+namespace {
+uint8_t expedited_byte(uint8_t specifier, uint8_t size) {
+  const uint8_t n = static_cast<uint8_t>(4 - size);
+  return static_cast<uint8_t>(specifier | (n << 2) | 0x03);
+}
+}  // namespace
+
+can::Frame sdo_download(int node, uint16_t index, uint8_t sub, uint32_t value, uint8_t size) {
+  can::Frame f = make(kSdoRx + static_cast<uint32_t>(node), 8);
+  f.data[0] = expedited_byte(0x20, size);
+  put_u16(&f.data[1], index);
+  f.data[3] = sub;
+  put_u32(&f.data[4], size == 4 ? value : value & ((1u << (8 * size)) - 1));
+  return f;
+}
+
+can::Frame sdo_upload_reply(int node, uint16_t index, uint8_t sub, uint32_t value, uint8_t size) {
+  can::Frame f = make(kSdoTx + static_cast<uint32_t>(node), 8);
+  f.data[0] = expedited_byte(0x40, size);
+  put_u16(&f.data[1], index);
+  f.data[3] = sub;
+  put_u32(&f.data[4], size == 4 ? value : value & ((1u << (8 * size)) - 1));
+  return f;
+}
+
+can::Frame sdo_download_reply(int node, uint16_t index, uint8_t sub) {
+  can::Frame f = make(kSdoTx + static_cast<uint32_t>(node), 8);
+  f.data[0] = 0x60;
+  put_u16(&f.data[1], index);
+  f.data[3] = sub;
+  return f;
+}
+
+can::Frame sdo_abort(int node, uint16_t index, uint8_t sub, uint32_t code, bool from_server) {
+  can::Frame f = make((from_server ? kSdoTx : kSdoRx) + static_cast<uint32_t>(node), 8);
+  f.data[0] = 0x80;
+  put_u16(&f.data[1], index);
+  f.data[3] = sub;
+  put_u32(&f.data[4], code);
+  return f;
+}
+
+std::optional<SdoRequest> parse_sdo_request(const can::Frame& f) {
+  if (f.len != 8) return std::nullopt;  // CiA 301: SDO frames always carry 8 bytes
+  SdoRequest r;
+  r.index = get_u16(&f.data[1]);
+  r.sub = f.data[3];
+  const uint8_t ccs = f.data[0] >> 5;
+  if (ccs == 2) {
+    r.upload = true;
+    return r;
+  }
+  if (ccs == 1 && (f.data[0] & 0x02)) {  // expedited download
+    r.size = (f.data[0] & 0x01) ? static_cast<uint8_t>(4 - ((f.data[0] >> 2) & 0x03)) : 0;
+    r.value = get_u32(&f.data[4]);
+    if (r.size && r.size < 4) r.value &= (1u << (8 * r.size)) - 1;
+    return r;
+  }
+  return std::nullopt;
+}
+
+std::optional<SdoReply> parse_sdo_reply(const can::Frame& f) {
+  if (f.len != 8) return std::nullopt;
+  SdoReply r;
+  r.index = get_u16(&f.data[1]);
+  r.sub = f.data[3];
+  const uint8_t scs = f.data[0] >> 5;
+  if (f.data[0] == 0x80) {
+    r.kind = SdoReply::Kind::kAbort;
+    r.value = get_u32(&f.data[4]);
+    return r;
+  }
+  if (scs == 3) {
+    r.kind = SdoReply::Kind::kDownloaded;
+    return r;
+  }
+  if (scs == 2 && (f.data[0] & 0x02)) {
+    r.kind = SdoReply::Kind::kUploaded;
+    r.size = (f.data[0] & 0x01) ? static_cast<uint8_t>(4 - ((f.data[0] >> 2) & 0x03)) : 4;
+    r.value = get_u32(&f.data[4]);
+    if (r.size < 4) r.value &= (1u << (8 * r.size)) - 1;
+    return r;
+  }
+  return std::nullopt;  // segmented transfers are not used by this bench
+}
+
+const char* sdo_abort_name(uint32_t code) {
+  switch (code) {
+    case 0x05030000:
+      return "toggle bit not alternated";
+    case 0x05040000:
+      return "SDO protocol timed out";
+    case 0x05040001:
+      return "client/server command specifier not valid or unknown";
+    case 0x05040005:
+      return "out of memory";
+    case 0x06010000:
+      return "unsupported access to an object";
+    case 0x06010001:
+      return "attempt to read a write only object";
+    case 0x06010002:
+      return "attempt to write a read only object";
+    case 0x06020000:
+      return "object does not exist in the object dictionary";
+    case 0x06040041:
+      return "object cannot be mapped to the PDO";
+    case 0x06040043:
+      return "general parameter incompatibility";
+    case 0x06060000:
+      return "access failed due to a hardware error";
+    case 0x06070010:
+      return "data type does not match, length of service parameter does not match";
+    case 0x06090011:
+      return "sub-index does not exist";
+    case 0x06090030:
+      return "invalid value for parameter (download only)";
+    case 0x06090031:
+      return "value of parameter written too high (download only)";
+    case 0x06090032:
+      return "value of parameter written too low (download only)";
+    case 0x08000000:
+      return "general error";
+    case 0x08000020:
+      return "data cannot be transferred or stored to the application";
+    case 0x08000021:
+      return "data cannot be transferred or stored because of local control";
+    case 0x08000022:
+      return "data cannot be transferred or stored because of the present device state";
+    default:
+      return "unknown abort code";
+  }
+}
+
+// ---- EMCY ----
+can::Frame emcy(int node, const Emcy& e) {
+  can::Frame f = make(kEmcy + static_cast<uint32_t>(node), 8);
+  put_u16(&f.data[0], e.code);
+  f.data[2] = e.error_register;
+  return f;
+}
+
+std::optional<Emcy> parse_emcy(const can::Frame& f) {
+  if (f.len != 8) return std::nullopt;
+  return Emcy{get_u16(&f.data[0]), f.data[2]};
+}
+
+const char* emcy_name(uint16_t code) {
+  switch (code) {
+    case 0x0000:
+      return "error reset or no error";
+    case 0x8130:
+      return "life guard error or heartbeat error";
+    case 0x8611:
+      return "following error";
+    case 0x8612:
+      return "reference limit";
+    case 0x8400:
+      return "velocity speed controller";
+    case 0x8100:
+      return "communication";
+    case 0xFF05:
+      return "emergency stop (device specific)";
+    case 0xFF07:
+      return "axis not enabled (device specific)";
+    default:
+      break;
+  }
+  if ((code & 0xFF00) == 0xFF00) return "device specific";
+  if ((code & 0xF000) == 0x8000) return "monitoring";
+  return "generic error";
+}
+
+uint16_t emcy_for_fault(regs::FaultCode f) {
+  using F = regs::FaultCode;
+  switch (f) {
+    case F::kNone:
+      return 0x0000;
+    case F::kPositionLimit:
+      return 0x8612;
+    case F::kRateLimit:
+      return 0x8400;
+    case F::kAccelLimit:
+      return 0xFF03;
+    case F::kWatchdog:
+      return 0x8130;
+    case F::kEmergencyStop:
+      return 0xFF05;
+    case F::kFollowingError:
+      return 0x8611;
+    case F::kNotEnabled:
+      return 0xFF07;
+    case F::kDriveError:
+      return 0xFF08;
+  }
+  return 0xFF00;
+}
+
+regs::FaultCode fault_for_emcy(uint16_t code) {
+  using F = regs::FaultCode;
+  for (F f : {F::kNone, F::kPositionLimit, F::kRateLimit, F::kAccelLimit, F::kWatchdog,
+              F::kEmergencyStop, F::kFollowingError, F::kNotEnabled})
+    if (emcy_for_fault(f) == code) return f;
+  return F::kDriveError;
+}
+
+}  // namespace hilbench::turntable::canopen

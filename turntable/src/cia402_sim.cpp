@@ -1,0 +1,506 @@
+#include "hilbench/turntable/cia402_sim.hpp"
+
+#include <linux/can/error.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "hilbench/turntable/canopen.hpp"
+
+namespace hilbench::turntable {
+
+using namespace canopen;
+using regs::Command;
+using regs::FaultCode;
+
+namespace {
+int32_t mdeg(double v) {
+  return static_cast<int32_t>(std::lround(v * 1000.0));
+}
+uint32_t umdeg(double v) {
+  return static_cast<uint32_t>(std::lround(std::abs(v) * 1000.0));
+}
+}  // namespace
+
+// One drive: its NMT and CiA 402 state and the object dictionary entries it keeps; the motion is
+// the shared AxisDynamics of its axis.
+struct CanTableServer::Node {
+  int id = 0;
+  int axis = 0;
+  NmtState nmt = NmtState::kPreOperational;
+  DriveState state = DriveState::kSwitchOnDisabled;
+  uint16_t controlword = 0;
+  int8_t mode = 0;
+  int32_t target_inc = 0;
+  uint32_t profile_velocity = 10'000, profile_acceleration = 10'000, profile_deceleration = 0;
+  int32_t target_velocity = 0;
+  int32_t sine_amplitude = 0, sine_phase = 0;
+  uint32_t sine_frequency = 0;
+  uint16_t producer_ms = 0;
+  uint32_t consumer = 0;  // producer node << 16 | ms
+  double last_master_hb_s = 0, next_hb_s = 0;
+  bool watchdog_tripped = false;
+  bool set_point_ack = false, internal_limit = false;
+  uint16_t error_code = 0;
+  FaultCode reported = FaultCode::kNone;
+};
+
+CanTableServer::CanTableServer(SimulatedTable& table, std::string ifname,
+                               std::array<int, regs::kAxes> node_ids)
+    : table_(table), ifname_(std::move(ifname)), node_ids_(node_ids) {}
+
+CanTableServer::~CanTableServer() {
+  stop();
+}
+
+std::string CanTableServer::uri() const {
+  std::string u = "can://" + ifname_ + "?nodes=";
+  for (int a = 0; a < regs::kAxes; ++a) {
+    if (a) u += ',';
+    u += std::to_string(node_ids_[a]);
+  }
+  return u;
+}
+
+void CanTableServer::start() {
+  socket_ = std::make_unique<can::Socket>(ifname_);
+  {
+    SimulatedTable::Access acc(table_);
+    const double now = table_.clock().now_s();
+    for (int a = 0; a < regs::kAxes; ++a) {
+      nodes_[a] = std::make_unique<Node>();
+      nodes_[a]->id = node_ids_[a];
+      nodes_[a]->axis = a;
+      nodes_[a]->last_master_hb_s = now;
+      // A drive powers up in "switch on disabled": the axis holds no torque until enabled.
+      acc.axis(a).apply(AxisCommand{Command::kDisable}, now, a);
+    }
+  }
+  for (auto& n : nodes_) socket_->send(heartbeat(n->id, NmtState::kBootUp));
+  running_ = true;
+  thread_ = std::thread([this] { serve(); });
+}
+
+void CanTableServer::stop() {
+  if (!running_.exchange(false)) return;
+  if (thread_.joinable()) thread_.join();
+  socket_.reset();
+}
+
+void CanTableServer::serve() {
+  auto send = [&](const Node& n, const can::Frame& f) {
+    if (faults_.silent_node.load() == n.id) return;
+    try {
+      socket_->send(f);
+      ++frames_tx_;
+    } catch (const can::CanError&) {  // a full queue: the frame is lost, as on a real bus
+    }
+  };
+  auto emit_emcy = [&](Node& n, uint16_t code) {
+    n.error_code = code;
+    send(n, emcy(n.id, Emcy{code, static_cast<uint8_t>(code ? 0x01 : 0x00)}));
+  };
+
+  // The statusword as the drive shows it now (the state bits plus the motion bits).
+  auto statusword = [&](Node& n, const AxisDynamics& ax) {
+    uint16_t s = state_bits(n.state) | sw::kRemote;
+    const uint16_t st = ax.status_bits();
+    if (st & regs::kStInPosition) s |= sw::kTargetReached;
+    if (n.mode == static_cast<int8_t>(Mode::kProfileVelocity) &&
+        std::abs(ax.rate_dps() * 1000.0 - n.target_velocity) < 1.0)
+      s |= sw::kTargetReached;  // profile velocity: the velocity is reached
+    if (n.set_point_ack) s |= sw::kSetPointAck;
+    if (n.internal_limit) s |= sw::kInternalLimit;
+    if (ax.fault() == FaultCode::kFollowingError) s |= sw::kFollowingError;
+    if (st & regs::kStMoving) s |= 1u << 14;  // manufacturer-specific: moving
+    if (st & regs::kStHomed) s |= sw::kHomed;
+    return s;
+  };
+
+  // Starts what the mode asks for; a refusal sets "internal limit active" and is not acknowledged.
+  auto start_motion = [&](Node& n, AxisDynamics& ax, double now) {
+    AxisCommand c;
+    switch (static_cast<Mode>(n.mode)) {
+      case Mode::kProfilePosition:
+        c = {Command::kMove, n.target_inc / 1000.0, n.profile_velocity / 1000.0,
+             n.profile_acceleration / 1000.0};
+        break;
+      case Mode::kHoming:
+        c.command = Command::kHome;
+        break;
+      case Mode::kSine:
+        c.command = Command::kSine;
+        c.target_deg = n.target_inc / 1000.0;
+        c.amplitude_deg = n.sine_amplitude / 1000.0;
+        c.frequency_hz = n.sine_frequency / 1000.0;
+        c.phase_deg = n.sine_phase / 1000.0;
+        break;
+      case Mode::kProfileVelocity:
+        c = {Command::kRate, 0, n.target_velocity / 1000.0, n.profile_acceleration / 1000.0};
+        break;
+      default:
+        n.internal_limit = true;
+        return false;
+    }
+    const bool ok = !ax.apply(c, now, n.axis);
+    n.internal_limit = !ok;
+    return ok;
+  };
+
+  auto on_controlword = [&](Node& n, AxisDynamics& ax, uint16_t c, int8_t mode, double now) {
+    const uint16_t prev = n.controlword;
+    n.controlword = c;
+    if (auto next = next_state(n.state, c, prev)) {
+      const DriveState from = n.state;
+      n.state = *next;
+      if (from == DriveState::kFault) {
+        ax.apply(AxisCommand{Command::kFaultReset}, now, n.axis);
+        if (ax.fault() != FaultCode::kNone) {
+          n.state = DriveState::kFault;  // still moving or still faulty: stays in fault
+        } else {
+          n.reported = FaultCode::kNone;
+          emit_emcy(n, 0x0000);  // error reset
+        }
+      }
+      if (n.state == DriveState::kOperationEnabled && from != DriveState::kOperationEnabled)
+        ax.apply(AxisCommand{Command::kEnable}, now, n.axis);
+      if (n.state == DriveState::kQuickStopActive) {
+        AxisCommand s{Command::kStop};
+        ax.apply(s, now, n.axis);  // 0: the axis's maximum deceleration
+      } else if (from == DriveState::kOperationEnabled || from == DriveState::kQuickStopActive) {
+        if (n.state != DriveState::kOperationEnabled)
+          ax.apply(AxisCommand{Command::kDisable}, now, n.axis);
+      }
+    }
+    if (n.state != DriveState::kOperationEnabled) {
+      n.mode = mode;
+      return;
+    }
+    const bool mode_changed = mode != n.mode;
+    n.mode = mode;
+    if ((c & cw::kHalt) && !(prev & cw::kHalt)) {
+      AxisCommand s{Command::kStop};
+      s.accel_dps2 = n.profile_deceleration / 1000.0;
+      ax.apply(s, now, n.axis);
+      return;
+    }
+    if (c & cw::kHalt) return;
+    if ((c & cw::kNewSetPoint) && !(prev & cw::kNewSetPoint)) {
+      n.set_point_ack = start_motion(n, ax, now);
+    } else if (!(c & cw::kNewSetPoint)) {
+      n.set_point_ack = false;
+    }
+    if (mode_changed && mode == static_cast<int8_t>(Mode::kProfileVelocity))
+      start_motion(n, ax, now);  // profile velocity follows its target without a set-point
+  };
+
+  auto on_sdo = [&](Node& n, AxisDynamics& ax, const can::Frame& f, double now) {
+    const auto rq = parse_sdo_request(f);
+    const uint16_t index = canopen::get_u16(&f.data[1]);
+    const uint8_t sub = f.data[3];
+    if (!rq) {
+      send(n, sdo_abort(n.id, index, sub, abort_code::kCommandInvalid));
+      return;
+    }
+    if (faults_.sdo_abort_node.load() == n.id && faults_.sdo_abort_index.load() == rq->index) {
+      send(n, sdo_abort(n.id, rq->index, rq->sub, faults_.sdo_abort_code.load()));
+      return;
+    }
+    const AxisLimits& lim = ax.limits();
+    struct Entry {
+      uint32_t value;
+      uint8_t size;
+      bool writable;
+    };
+    std::optional<Entry> e;
+    const uint16_t sw_now = statusword(n, ax);
+    switch (rq->index) {
+      case od::kDeviceType:
+        if (sub == 0) e = Entry{0x00020192, 4, false};
+        break;  // CiA 402 servo
+      case od::kErrorRegister:
+        if (sub == 0) e = Entry{n.error_code ? 1u : 0u, 1, false};
+        break;
+      case od::kIdentity:
+        if (sub == 1) e = Entry{0x00000A7B, 4, false};  // vendor: hilbench simulator
+        if (sub == 2) e = Entry{0x00000402, 4, false};
+        if (sub == 4) e = Entry{static_cast<uint32_t>(1000 + n.id), 4, false};
+        break;
+      case od::kConsumerHeartbeat:
+        if (sub == 1) e = Entry{n.consumer, 4, true};
+        break;
+      case od::kProducerHeartbeat:
+        if (sub == 0) e = Entry{n.producer_ms, 2, true};
+        break;
+      case od::kErrorCode:
+        if (sub == 0) e = Entry{n.error_code, 2, false};
+        break;
+      case od::kControlword:
+        if (sub == 0) e = Entry{n.controlword, 2, true};
+        break;
+      case od::kStatusword:
+        if (sub == 0) e = Entry{sw_now, 2, false};
+        break;
+      case od::kModesOfOperation:
+      case od::kModesDisplay:
+        if (sub == 0)
+          e = Entry{static_cast<uint8_t>(n.mode), 1, rq->index == od::kModesOfOperation};
+        break;
+      case od::kPositionActual:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(mdeg(ax.position_deg())), 4, false};
+        break;
+      case od::kVelocityActual:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(mdeg(ax.rate_dps())), 4, false};
+        break;
+      case od::kTargetPosition:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(n.target_inc), 4, true};
+        break;
+      case od::kSoftwareLimit:
+        if (sub == 1) e = Entry{static_cast<uint32_t>(mdeg(lim.min_deg)), 4, false};
+        if (sub == 2) e = Entry{static_cast<uint32_t>(mdeg(lim.max_deg)), 4, false};
+        break;
+      case od::kMaxProfileVelocity:
+        if (sub == 0) e = Entry{umdeg(lim.max_rate_dps), 4, false};
+        break;
+      case od::kMaxAcceleration:
+        if (sub == 0) e = Entry{umdeg(lim.max_accel_dps2), 4, false};
+        break;
+      case od::kProfileVelocity:
+        if (sub == 0) e = Entry{n.profile_velocity, 4, true};
+        break;
+      case od::kProfileAcceleration:
+        if (sub == 0) e = Entry{n.profile_acceleration, 4, true};
+        break;
+      case od::kProfileDeceleration:
+        if (sub == 0) e = Entry{n.profile_deceleration, 4, true};
+        break;
+      case od::kTargetVelocity:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(n.target_velocity), 4, true};
+        break;
+      case od::kSineAmplitude:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(n.sine_amplitude), 4, true};
+        break;
+      case od::kSineFrequency:
+        if (sub == 0) e = Entry{n.sine_frequency, 4, true};
+        break;
+      case od::kSinePhase:
+        if (sub == 0) e = Entry{static_cast<uint32_t>(n.sine_phase), 4, true};
+        break;
+      case od::kContinuousAxis:
+        if (sub == 0) e = Entry{lim.continuous ? 1u : 0u, 1, false};
+        break;
+      default:
+        send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kNoObject));
+        return;
+    }
+    if (!e) {
+      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kNoSubindex));
+      return;
+    }
+    if (rq->upload) {
+      send(n, sdo_upload_reply(n.id, rq->index, rq->sub, e->value, e->size));
+      return;
+    }
+    if (!e->writable) {
+      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kReadOnly));
+      return;
+    }
+    if (rq->size && rq->size != e->size) {
+      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kLengthMismatch));
+      return;
+    }
+    const uint32_t v = rq->value;
+    const auto too_high = [&](double value, double limit) { return value > limit * 1000.0 + 0.5; };
+    uint32_t refuse = 0;
+    switch (rq->index) {
+      case od::kConsumerHeartbeat:
+        n.consumer = v;
+        n.last_master_hb_s = now;
+        break;
+      case od::kProducerHeartbeat:
+        n.producer_ms = static_cast<uint16_t>(v);
+        n.next_hb_s = now;
+        break;
+      case od::kControlword:
+        on_controlword(n, ax, static_cast<uint16_t>(v), n.mode, now);
+        break;
+      case od::kModesOfOperation:
+        n.mode = static_cast<int8_t>(v);
+        break;
+      case od::kTargetPosition:
+        n.target_inc = static_cast<int32_t>(v);
+        break;
+      case od::kProfileVelocity:
+        if (too_high(v, lim.max_rate_dps))
+          refuse = abort_code::kValueTooHigh;
+        else
+          n.profile_velocity = v;
+        break;
+      case od::kProfileAcceleration:
+      case od::kProfileDeceleration:
+        if (too_high(v, lim.max_accel_dps2))
+          refuse = abort_code::kValueTooHigh;
+        else
+          (rq->index == od::kProfileAcceleration ? n.profile_acceleration
+                                                 : n.profile_deceleration) = v;
+        break;
+      case od::kTargetVelocity:
+        if (too_high(std::abs(static_cast<double>(static_cast<int32_t>(v))), lim.max_rate_dps))
+          refuse = abort_code::kValueTooHigh;
+        else
+          n.target_velocity = static_cast<int32_t>(v);
+        break;
+      case od::kSineAmplitude:
+        if (static_cast<int32_t>(v) < 0)
+          refuse = abort_code::kValueTooLow;
+        else
+          n.sine_amplitude = static_cast<int32_t>(v);
+        break;
+      case od::kSineFrequency:
+        if (v == 0)
+          refuse = abort_code::kValueTooLow;
+        else
+          n.sine_frequency = v;
+        break;
+      case od::kSinePhase:
+        n.sine_phase = static_cast<int32_t>(v);
+        break;
+      default:
+        break;
+    }
+    send(n, refuse ? sdo_abort(n.id, rq->index, rq->sub, refuse)
+                   : sdo_download_reply(n.id, rq->index, rq->sub));
+  };
+
+  auto send_tpdos = [&](Node& n, AxisDynamics& ax) {
+    can::Frame t1;
+    t1.id = kTpdo1 + static_cast<uint32_t>(n.id);
+    t1.len = kTpdo1Len;
+    put_u16(&t1.data[0], statusword(n, ax));
+    t1.data[2] = static_cast<uint8_t>(n.mode);
+    put_u16(&t1.data[3], n.error_code);
+    send(n, t1);
+    can::Frame t2;
+    t2.id = kTpdo2 + static_cast<uint32_t>(n.id);
+    t2.len = faults_.short_tpdo_node.load() == n.id ? 6 : kTpdo2Len;
+    put_u32(&t2.data[0], static_cast<uint32_t>(mdeg(ax.position_deg())));
+    put_u32(&t2.data[4], static_cast<uint32_t>(mdeg(ax.rate_dps())));
+    send(n, t2);
+  };
+
+  auto tick = [&](SimulatedTable::Access& acc, double now) {
+    const int stuck = faults_.stuck_axis.load();
+    if (const int a = faults_.fault_axis.exchange(-1); a >= 0 && a < regs::kAxes)
+      acc.axis(a).fault_stop(static_cast<FaultCode>(faults_.fault_code.load()));
+    if (faults_.bus_off.exchange(false)) socket_->send_error_frame(CAN_ERR_BUSOFF);
+    for (auto& np : nodes_) {
+      Node& n = *np;
+      AxisDynamics& ax = acc.axis(n.axis);
+      ax.inject_stuck(n.axis == stuck);
+      // Heartbeat consumer: the bench's heartbeat is the drive's watchdog.
+      const double consumer_s = (n.consumer & 0xFFFF) / 1000.0;
+      if (consumer_s > 0 && !n.watchdog_tripped && now - n.last_master_hb_s > consumer_s) {
+        n.watchdog_tripped = true;
+        ax.fault_stop(FaultCode::kWatchdog);
+      }
+      // A new latched fault: the drive goes to "fault" and says why in an EMCY.
+      if (ax.fault() != FaultCode::kNone && n.reported != ax.fault()) {
+        n.reported = ax.fault();
+        n.state = DriveState::kFault;
+        emit_emcy(n, emcy_for_fault(ax.fault()));
+      }
+      // Quick stop active ends in "switch on disabled" once the axis stands (option code 2).
+      if (n.state == DriveState::kQuickStopActive && ax.rate_dps() == 0) {
+        n.state = DriveState::kSwitchOnDisabled;
+        ax.apply(AxisCommand{Command::kDisable}, now, n.axis);
+      }
+      if (n.producer_ms > 0 && now >= n.next_hb_s) {
+        n.next_hb_s = now + n.producer_ms / 1000.0;
+        send(n, heartbeat(n.id, n.nmt));
+      }
+    }
+  };
+
+  while (running_) {
+    can::Received r;
+    try {
+      r = socket_->receive(1000);
+    } catch (const can::CanError&) {
+      break;
+    }
+    SimulatedTable::Access acc(table_);
+    const double now = table_.clock().now_s();
+    tick(acc, now);
+    if (r.kind != can::Received::Kind::kFrame) continue;
+    ++frames_rx_;
+    const can::Frame& f = r.frame;
+    const uint32_t fn = function_of(f.id);
+    const int node_id = node_of(f.id);
+    if (f.id == kNmt) {
+      if (f.len != 2) continue;
+      for (auto& np : nodes_) {
+        Node& n = *np;
+        if (f.data[1] != 0 && f.data[1] != n.id) continue;
+        switch (static_cast<NmtCommand>(f.data[0])) {
+          case NmtCommand::kStart:
+            n.nmt = NmtState::kOperational;
+            break;
+          case NmtCommand::kStop:
+            n.nmt = NmtState::kStopped;
+            break;
+          case NmtCommand::kPreOperational:
+            n.nmt = NmtState::kPreOperational;
+            break;
+          case NmtCommand::kResetNode:
+          case NmtCommand::kResetCommunication:
+            n.nmt = NmtState::kPreOperational;
+            send(n, heartbeat(n.id, NmtState::kBootUp));
+            break;
+        }
+      }
+      continue;
+    }
+    if (f.id == kSync) {
+      for (auto& np : nodes_)
+        if (np->nmt == NmtState::kOperational) send_tpdos(*np, acc.axis(np->axis));
+      continue;
+    }
+    if (f.id == kHeartbeat + kMasterNodeId) {
+      for (auto& np : nodes_) {
+        np->last_master_hb_s = now;
+        np->watchdog_tripped = false;  // the link is back; the axis stays faulted until reset
+      }
+      continue;
+    }
+    for (auto& np : nodes_) {
+      Node& n = *np;
+      if (n.id != node_id || faults_.silent_node.load() == n.id) continue;
+      AxisDynamics& ax = acc.axis(n.axis);
+      if (fn == kSdoRx) {
+        if (n.nmt != NmtState::kStopped) on_sdo(n, ax, f, now);
+        continue;
+      }
+      if (n.nmt != NmtState::kOperational) continue;
+      const uint8_t want = fn == kRpdo1 ? kRpdo1Len : (fn == kRpdo2 ? kRpdo2Len : kRpdo3Len);
+      if (fn != kRpdo1 && fn != kRpdo2 && fn != kRpdo3) continue;
+      if (f.len != want) {
+        emit_emcy(n, 0x8210);  // CiA 301: PDO not processed due to length error
+        continue;
+      }
+      if (fn == kRpdo1) {
+        on_controlword(n, ax, get_u16(&f.data[0]), static_cast<int8_t>(f.data[2]), now);
+      } else if (fn == kRpdo2) {
+        n.target_inc = static_cast<int32_t>(get_u32(&f.data[0]));
+        n.profile_velocity = get_u32(&f.data[4]);
+      } else {
+        n.target_velocity = static_cast<int32_t>(get_u32(&f.data[0]));
+        n.profile_acceleration = get_u32(&f.data[4]);
+        if (n.state == DriveState::kOperationEnabled &&
+            n.mode == static_cast<int8_t>(Mode::kProfileVelocity) && !(n.controlword & cw::kHalt))
+          start_motion(n, ax, now);
+      }
+    }
+  }
+}
+
+}  // namespace hilbench::turntable
