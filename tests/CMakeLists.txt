@@ -80,4 +80,5 @@ add_test(NAME can_kernel_vm
                  ${CMAKE_CURRENT_SOURCE_DIR}/can/guest.sh
                  $<TARGET_FILE:test_can> $<TARGET_FILE:hilbench_cansim> $<TARGET_FILE:bench_can>
                  ${CMAKE_CURRENT_SOURCE_DIR}/can/peer.sh ${HILBENCH_FIXTURES_DIR} ${HILBENCH_MAGNETIC_DIR})
-set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN_CODE 77)
+# RUN_SERIAL: the emulated guest takes a whole core, and its tests run the table at 10x real time.
+set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)

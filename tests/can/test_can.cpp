@@ -156,6 +156,26 @@ TEST(CanBus, ProfileVelocitySineAndHalt) {
   ASSERT_TRUE(wait_for([&] { return b.axis(0).rate_dps == 0 && b.axis(2).rate_dps == 0; }, 5));
 }
 
+TEST(CanBus, StopAllHaltsEveryAxis) {
+  Bench b({49, 50, 51});
+  AxisCommand rate;
+  rate.command = regs::Command::kRate;
+  rate.rate_dps = 40;
+  rate.accel_dps2 = 300;
+  b.client->command(0, rate);
+  b.client->command(2, rate);
+  b.client->command(1, move(60.0, 20.0));
+  ASSERT_TRUE(wait_for([&] { return std::abs(b.axis(0).rate_dps - 40.0) < 0.01; }, 5));
+  b.client->stop_all();
+  ASSERT_TRUE(wait_for(
+      [&] {
+        const auto s = b.client->poll();
+        return s.axes[0].rate_dps == 0 && s.axes[1].rate_dps == 0 && s.axes[2].rate_dps == 0;
+      },
+      5));
+  EXPECT_LT(b.axis(1).position_deg, 59.0);  // the move was cut short, not finished
+}
+
 TEST(CanBus, LimitsAreCheckedBeforeSendingAndAgainByTheDrive) {
   // No heartbeat (and so no watchdog): nothing else from the client on the bus while the drives'
   // receipts are counted.
@@ -358,4 +378,20 @@ TEST(CanRun, EmcyAbortsTheRunWithTheAxisAndTheCode) {
   EXPECT_EQ(r.outcome, "ABORTED");
   EXPECT_NE(r.reason.find("pitch axis fault: following error"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find("(node 47 EMCY 0x8611 following error"), std::string::npos) << r.reason;
+}
+
+TEST(CanRun, BusOffAbortsTheRun) {
+  auto o = can_run("busoff", {52, 53, 54});
+  std::thread injector;
+  o.on_sim_started = [&](bench::SimWorld& w) {
+    injector = std::thread([&w] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+      w.can_server()->faults().bus_off = true;
+    });
+  };
+  const auto r = bench::run_profile(o);
+  injector.join();
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_NE(r.reason.find("bus-off"), std::string::npos) << r.reason;
+  EXPECT_TRUE(fs::exists(fs::path(r.run_dir) / "table.csv"));
 }

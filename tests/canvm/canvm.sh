@@ -39,8 +39,12 @@ if have_native_can; then
     fi
   fi
   echo "canvm: this kernel has CAN: running on the host's vcan0"
-  cd "$(dirname "$guest_script")"
-  HILBENCH_GUEST_BIN="$(dirname "${files[0]:-$guest_script}")" exec sh "$guest_script"
+  # The same layout as in the guest: every FILE side by side in one folder.
+  stage="$work/native"
+  rm -rf "$stage" && mkdir -p "$stage"
+  for f in "${files[@]}"; do ln -s "$f" "$stage/$(basename "$f")"; done
+  cd "$stage"
+  HILBENCH_GUEST_BIN="$stage" exec sh "$guest_script"
 fi
 
 qemu=$(command -v qemu-system-x86_64 || true)
