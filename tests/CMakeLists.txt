@@ -46,9 +46,10 @@ set_tests_properties(bench_filter_smoke PROPERTIES LABELS benchmark)
 
 # hilbench decode on gpsd's real capture. Its '#' header lines are no NMEA; one of them reads
 # "$GLGSV  for GLONASS sats, and $GPGSV for GNSS sats": one torn and one bad sentence, and no more.
+# 24 fixes: the 23 whole epochs and the one the capture starts in the middle of (GSV and GLL only).
 add_test(NAME cli_decode_bn250_capture COMMAND hilbench decode --sensor bn250 --input ${HILBENCH_FIXTURES_DIR}/gnss/neo-m8n.log
          --output ${CMAKE_BINARY_DIR}/neo-m8n.csv)
-set_tests_properties(cli_decode_bn250_capture PROPERTIES PASS_REGULAR_EXPRESSION "293 sentences with a good checksum, 1 bad checksums \\(not used\\).* 22 fixes")
+set_tests_properties(cli_decode_bn250_capture PROPERTIES PASS_REGULAR_EXPRESSION "293 sentences with a good checksum \\(GGA 23, GLL 23, GSA 44, GSV 157, RMC 23, VTG 23\\), 1 bad checksums \\(not used\\).* 24 fixes")
 
 # The CLI run end to end with its report (ctest runs under xvfb-run: VTK needs an X server).
 add_test(NAME cli_run_clean COMMAND ${CMAKE_COMMAND} -E rm -rf ${CMAKE_BINARY_DIR}/cli_run)

@@ -199,9 +199,10 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
   if (u.can()) {
     turntable::CanTableServer drives(table, u.interface, u.nodes);
     drives.start();
-    std::printf("simulated CiA 402 drives serving %s (objects and PDOs: turntable/CANOPEN.md); "
-                "Ctrl-C stops\n",
-                drives.uri().c_str());
+    std::printf(
+        "simulated CiA 402 drives serving %s (objects and PDOs: turntable/CANOPEN.md); "
+        "Ctrl-C stops\n",
+        drives.uri().c_str());
     std::fflush(stdout);
     std::signal(SIGINT, [](int) { std::_Exit(0); });
     std::signal(SIGTERM, [](int) { std::_Exit(0); });
@@ -289,7 +290,7 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
   sensors::bn250::UbxStats ust;
   const auto fixes = sensors::replay_bn250(bytes, chunks, &st, &ust);
   o << "t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,vd_"
-       "mps,fix,num_sats\n";
+       "mps,fix,num_sats,fix_type,sats_in_view,hdop,vdop,pdop\n";
   auto cell = [&](double v) {
     if (std::isfinite(v)) o << v;
     o << ',';
@@ -304,15 +305,23 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
       cell(f.vn_mps), cell(f.ve_mps), cell(f.vd_mps);
     else
       cell(f.speed_mps * std::cos(c)), cell(f.speed_mps * std::sin(c)), o << ',';
-    o << f.fix_quality << ',' << f.num_sats << '\n';
+    o << f.fix_quality << ',' << f.num_sats << ',';
+    if (f.fix_type) o << f.fix_type;
+    o << ',';
+    if (f.sats_in_view) o << f.sats_in_view;
+    o << ',';
+    cell(f.hdop), cell(f.vdop);
+    if (std::isfinite(f.pdop)) o << f.pdop;
+    o << '\n';
   }
   std::fprintf(
       stderr,
-      "BN-250: %llu bytes read, %llu sentences with a good checksum, %llu bad checksums (not "
-      "used), %llu of "
-      "types not used, %llu bytes outside sentences, %llu fixes\n",
+      "BN-250: %llu bytes read, %llu sentences with a good checksum (%s), %llu bad checksums (not "
+      "used), %llu malformed (not used), %llu of types not used, %llu bytes outside sentences, "
+      "%llu fixes\n",
       static_cast<unsigned long long>(st.bytes), static_cast<unsigned long long>(st.sentences),
-      static_cast<unsigned long long>(st.bad_checksum), static_cast<unsigned long long>(st.unknown),
+      st.summary().c_str(), static_cast<unsigned long long>(st.bad_checksum),
+      static_cast<unsigned long long>(st.malformed), static_cast<unsigned long long>(st.unknown),
       static_cast<unsigned long long>(st.dropped_bytes), static_cast<unsigned long long>(st.fixes));
   if (ust.frames + ust.bad_checksum + ust.too_long)
     std::fprintf(

@@ -100,6 +100,31 @@ void NmeaParser::feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix
   }
 }
 
+std::string ParserStats::summary() const {
+  std::string s;
+  for (const auto& [type, n] : by_type)
+    s += (s.empty() ? "" : ", ") + type + " " + std::to_string(n);
+  return s.empty() ? "none" : s;
+}
+
+void NmeaParser::flush(std::vector<Fix>& out) {
+  close_epoch(out);
+}
+
+void NmeaParser::close_epoch(std::vector<Fix>& out) {
+  if (epoch_open_ && epoch_position_) {
+    if (!fix_.time_utc.empty() && fix_.time_utc.find('T') == std::string::npos && !date_.empty())
+      fix_.time_utc = date_ + "T" + fix_.time_utc;
+    out.push_back(fix_);
+    ++stats_.fixes;
+  }
+  epoch_open_ = false;
+  epoch_time_.clear();
+  epoch_position_ = epoch_gga_ = false;
+  epoch_gsv_talkers_.clear();
+  fix_ = Fix{};
+}
+
 void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& out) {
   const auto star = s.rfind('*');
   if (star == std::string::npos || star + 3 != s.size() || hexval(s[star + 1]) < 0 ||
@@ -110,51 +135,103 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
   }
   ++stats_.sentences;
   const auto f = fields(s.substr(0, star));
-  if (f[0].size() != 5) {
+  const std::string& key = f[0];           // talker + type, e.g. GNGGA
+  if (key.size() != 5 || key[0] == 'P') {  // proprietary ($PUBX, ...) or no talker
     ++stats_.unknown;
     return;
   }
-  const std::string type = f[0].substr(2);  // any talker: GN, GP, GL, GA, GB
-  auto flush = [&] {
-    if (have_pending_) {
-      out.push_back(pending_);
-      ++stats_.fixes;
-      have_pending_ = false;
-    }
+  const std::string type = key.substr(2);
+  // Field counts: the 4.0 layout, and the fields 4.10/4.11 add (RMC nav status, GSA system ID,
+  // GSV signal ID) accepted.
+  const std::map<std::string, std::pair<size_t, size_t>> kFields = {
+      {"GGA", {15, 15}}, {"RMC", {12, 14}}, {"VTG", {9, 10}}, {"GSA", {18, 19}},
+      {"GSV", {4, 21}},  {"GLL", {7, 8}},   {"ZDA", {7, 7}},  {"TXT", {5, 5}}};
+  const auto known = kFields.find(type);
+  if (known == kFields.end()) {
+    ++stats_.unknown;
+    return;
+  }
+  if (f.size() < known->second.first || f.size() > known->second.second ||
+      (type == "GSV" && (f.size() - 4) % 4 > 1)) {
+    ++stats_.malformed;
+    return;
+  }
+  ++stats_.by_type[type];
+  if (type == "TXT") {  // not part of any epoch
+    texts_.push_back(f[3] + " " + f[4]);
+    if (texts_.size() > 32) texts_.pop_front();
+    return;
+  }
+  // The epoch: a new time tag ends the one being assembled.
+  std::string tag = type == "GLL"                                       ? f[5]
+                    : (type == "VTG" || type == "GSA" || type == "GSV") ? ""
+                                                                        : f[1];
+  if (!tag.empty() && epoch_open_ && !epoch_time_.empty() && tag != epoch_time_) {
+    epoch_closer_ = epoch_last_;
+    close_epoch(out);
+  }
+  if (!epoch_open_) {
+    epoch_open_ = true;
+    fix_.t_s = t_s;
+  }
+  if (!tag.empty() && epoch_time_.empty()) {
+    epoch_time_ = tag;
+    fix_.time_utc = iso_time(date_, tag);
+  }
+  auto position = [&](const std::string& lat, const std::string& ns, const std::string& lon,
+                      const std::string& ew) {
+    epoch_position_ = true;
+    if (epoch_gga_) return;  // GGA's position (with its altitude) is the one kept
+    fix_.lat_deg = latlon(lat, ns, 90.0);
+    fix_.lon_deg = latlon(lon, ew, 180.0);
   };
-  if (type == "GGA" && f.size() >= 12) {
-    flush();
-    pending_ = Fix{};
-    pending_.t_s = t_s;
-    pending_.time_utc = iso_time(date_, f[1]);
-    pending_.lat_deg = latlon(f[2], f[3], 90.0);
-    pending_.lon_deg = latlon(f[4], f[5], 180.0);
-    pending_.fix_quality = std::atoi(f[6].c_str());
-    pending_.num_sats = std::atoi(f[7].c_str());
-    pending_.hdop = num(f[8]);
-    pending_.alt_msl_m = num(f[9]);
-    pending_.geoid_sep_m = num(f[11]);
-    have_pending_ = true;
-  } else if (type == "RMC" && f.size() >= 10) {
+  bool last_part = true;
+  if (type == "GGA") {
+    epoch_gga_ = false;  // GGA's position replaces one from RMC or GLL
+    position(f[2], f[3], f[4], f[5]);
+    epoch_gga_ = true;
+    fix_.fix_quality = std::atoi(f[6].c_str());
+    fix_.num_sats = std::atoi(f[7].c_str());
+    fix_.hdop = num(f[8]);
+    fix_.alt_msl_m = num(f[9]);
+    fix_.geoid_sep_m = num(f[11]);
+  } else if (type == "RMC") {
     if (f[9].size() == 6)
       date_ = "20" + f[9].substr(4, 2) + "-" + f[9].substr(2, 2) + "-" + f[9].substr(0, 2);
-    if (have_pending_) {
-      pending_.speed_mps = num(f[7]) * 0.514444;  // knots
-      pending_.course_deg = num(f[8]);
-      if (pending_.time_utc.find('T') == std::string::npos)
-        pending_.time_utc = iso_time(date_, f[1]);
-    }
-  } else if (type == "VTG" && f.size() >= 8) {
-    if (have_pending_) {
-      const double kmh = num(f[7]);
-      if (!std::isnan(kmh)) pending_.speed_mps = kmh / 3.6;
-      const double course = num(f[1]);
-      if (!std::isnan(course)) pending_.course_deg = course;
-      flush();  // VTG closes the epoch on this receiver's GGA, RMC, VTG order
-    }
-  } else {
-    ++stats_.unknown;
+    if (fix_.time_utc.find('T') == std::string::npos) fix_.time_utc = iso_time(date_, epoch_time_);
+    position(f[3], f[4], f[5], f[6]);
+    if (!epoch_gga_) fix_.fix_quality = f[2] == "A" ? 1 : 0;  // A valid, V warning
+    const double kn = num(f[7]);
+    if (!std::isnan(kn)) fix_.speed_mps = kn * 0.514444;
+    const double course = num(f[8]);
+    if (!std::isnan(course)) fix_.course_deg = course;
+  } else if (type == "GLL") {
+    position(f[1], f[2], f[3], f[4]);
+    if (!epoch_gga_) fix_.fix_quality = f[6] == "A" ? 1 : 0;  // A valid, V not
+  } else if (type == "VTG") {
+    const double kmh = num(f[7]);
+    if (!std::isnan(kmh)) fix_.speed_mps = kmh / 3.6;
+    const double course = num(f[1]);
+    if (!std::isnan(course)) fix_.course_deg = course;
+  } else if (type == "GSA") {
+    const int ft = std::atoi(f[2].c_str());
+    if (ft >= 1 && ft <= 3) fix_.fix_type = ft;
+    if (std::isnan(fix_.pdop)) fix_.pdop = num(f[15]);
+    if (std::isnan(fix_.hdop)) fix_.hdop = num(f[16]);
+    if (std::isnan(fix_.vdop)) fix_.vdop = num(f[17]);
+  } else if (type == "GSV") {
+    // One count per constellation (4.10 may repeat a constellation once per signal).
+    if (f[2] == "1" && epoch_gsv_talkers_.insert(key.substr(0, 2)).second)
+      fix_.sats_in_view += std::atoi(f[3].c_str());
+    last_part = f[1] == f[2];
+  } else if (type == "ZDA") {
+    if (f[4].size() == 4 && f[3].size() == 2 && f[2].size() == 2)
+      date_ = f[4] + "-" + f[3] + "-" + f[2];
+    if (fix_.time_utc.find('T') == std::string::npos) fix_.time_utc = iso_time(date_, epoch_time_);
   }
+  epoch_last_ = last_part ? key : "";
+  // The sentence that ended the last epoch ends this one too: no waiting for the next.
+  if (last_part && key == epoch_closer_ && !epoch_time_.empty()) close_epoch(out);
 }
 
 std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload) {
@@ -245,6 +322,7 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
     const uint8_t fix_type = p[20];
     const bool ok = (p[21] & 0x01) != 0;  // gnssFixOK
     f.fix_quality = ok && fix_type >= 2 && fix_type <= 4 ? 1 : 0;
+    f.fix_type = fix_type == 2 ? 2 : (fix_type == 3 || fix_type == 4) ? 3 : 1;
     f.num_sats = p[23];
     f.lon_deg = le<int32_t>(p, 24) * 1e-7;
     f.lat_deg = le<int32_t>(p, 28) * 1e-7;

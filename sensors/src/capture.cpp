@@ -76,6 +76,7 @@ std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
   std::vector<bn250::Fix> out;
   for_each_chunk(bytes, chunks, 0,
                  [&](const uint8_t* p, size_t n, double t_s) { parser.feed(p, n, t_s, out); });
+  parser.flush(out);
   if (stats) *stats = parser.nmea_stats();
   if (ubx) *ubx = parser.ubx_stats();
   return out;

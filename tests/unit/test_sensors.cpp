@@ -94,7 +94,9 @@ TEST(Hmr2300rDriver, DeadDeviceIsAClearError) {
 }
 
 TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
-  // gpsd regression capture (fixtures/gnss, BSD-2-Clause): every GGA fix against gpsd's TPV.
+  // gpsd regression capture (fixtures/gnss, BSD-2-Clause): every fix against gpsd's TPV of the
+  // same time of day (gpsd's replay shifts the date). This receiver sends RMC and VTG before GGA
+  // in an epoch, so the speed gpsd reports is the same epoch's RMC: a check of the epoch merging.
   const std::string dir = core::fixtures_dir() + "/gnss/";
   std::ifstream log(dir + "neo-m8n.log");
   ASSERT_TRUE(log.good());
@@ -106,23 +108,131 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
     line += "\r\n";
     p.feed(reinterpret_cast<const uint8_t*>(line.data()), line.size(), 0, fixes);
   }
-  const std::string flush = "$GNGGA,000000.00,,,,,0,00,99.99,,,,,,*";  // ends the last epoch
-  std::vector<nlohmann::json> tpv;
+  p.flush(fixes);
+  std::map<std::string, nlohmann::json> tpv;  // by hh:mm:ss
   std::ifstream chk(dir + "neo-m8n.log.chk");
   while (std::getline(chk, line))
     if (line.rfind("{\"class\":\"TPV\"", 0) == 0) {
       auto j = nlohmann::json::parse(line);
-      if (j.contains("altMSL")) tpv.push_back(j);
+      if (j.contains("altMSL")) tpv[j["time"].get<std::string>().substr(11, 8)] = j;
     }
   EXPECT_EQ(p.stats().bad_checksum, 0u);
-  ASSERT_GE(tpv.size(), 10u);
-  ASSERT_GE(fixes.size() + 1, tpv.size());
-  for (size_t i = 0; i < std::min(fixes.size(), tpv.size()); ++i) {
-    EXPECT_NEAR(fixes[i].lat_deg, tpv[i]["lat"].get<double>(), 1e-6) << i;
-    EXPECT_NEAR(fixes[i].lon_deg, tpv[i]["lon"].get<double>(), 1e-6) << i;
-    EXPECT_NEAR(fixes[i].alt_msl_m, tpv[i]["altMSL"].get<double>(), 0.1) << i;
-    EXPECT_NEAR(fixes[i].alt_hae_m(), tpv[i]["altHAE"].get<double>(), 0.1) << i;
+  EXPECT_EQ(p.stats().malformed, 0u);
+  EXPECT_EQ(p.stats().unknown, 0u);
+  EXPECT_EQ(p.stats().by_type.at("GSV"), 157u);  // 88 GPGSV + 69 GLGSV
+  EXPECT_EQ(p.stats().by_type.at("GSA"), 44u);
+  ASSERT_GE(tpv.size(), 20u);
+  size_t matched = 0;
+  size_t undated = 0;
+  for (const auto& f : fixes) {
+    if (f.time_utc.size() < 19) {  // the capture starts mid-epoch, before any RMC gave the date
+      ++undated;
+      continue;
+    }
+    EXPECT_EQ(f.time_utc.substr(0, 10), "2015-03-18");  // RMC's date
+    const auto it = tpv.find(f.time_utc.substr(11, 8));
+    if (it == tpv.end()) continue;
+    const auto& t = it->second;
+    ++matched;
+    EXPECT_NEAR(f.lat_deg, t["lat"].get<double>(), 1e-6) << f.time_utc;
+    EXPECT_NEAR(f.lon_deg, t["lon"].get<double>(), 1e-6) << f.time_utc;
+    EXPECT_NEAR(f.alt_msl_m, t["altMSL"].get<double>(), 0.1) << f.time_utc;
+    EXPECT_NEAR(f.alt_hae_m(), t["altHAE"].get<double>(), 0.1) << f.time_utc;
+    EXPECT_NEAR(f.speed_mps, t["speed"].get<double>(), 0.0015) << f.time_utc;
+    EXPECT_EQ(f.fix_type, t["mode"].get<int>()) << f.time_utc;
+    // GSA's DOPs (the epoch's own: they change through the capture) and GSV's satellites.
+    EXPECT_GE(f.pdop, f.hdop) << f.time_utc;
+    EXPECT_GT(f.vdop, 0.5) << f.time_utc;
+    EXPECT_GE(f.sats_in_view, f.num_sats) << f.time_utc;
   }
+  EXPECT_LE(undated, 1u);
+  EXPECT_EQ(matched, tpv.size());  // every fix gpsd made, made here too
+}
+
+TEST(Nmea, Nmea410LayoutsEverySentenceTypeAndTalker) {
+  // An NMEA 4.10 epoch as a u-blox M8 with protocol 4.10 sends it (RMC nav status, GSA system ID,
+  // GSV signal ID), GGA last; ZDA gives the date, TXT is kept as text.
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  std::string s;
+  for (const char* body : {
+           "GNZDA,082710.00,16,09,2026,00,00",
+           "GNRMC,082710.00,A,5109.0262,N,11401.8407,W,0.004,77.52,160926,,,A,V",
+           "GNVTG,77.52,T,,M,0.004,N,0.008,K,A",
+           "GNGSA,A,3,10,23,16,26,,,,,,,,,1.94,1.18,1.54,1",
+           "GNGSA,A,3,77,66,,,,,,,,,,,1.94,1.18,1.54,2",
+           "GPGSV,2,1,06,10,64,222,42,16,53,067,45,23,31,159,37,26,43,298,44,1",
+           "GPGSV,2,2,06,20,12,038,,27,03,312,,1",
+           "GLGSV,1,1,02,66,38,105,31,77,66,045,40,1",
+           "GAGSV,1,1,01,02,45,100,33,7",
+           "GBGSV,1,1,00,1",
+           "GNGLL,5109.0262,N,11401.8407,W,082710.00,A,A",
+           "GNTXT,01,01,02,ANTSTATUS=OK",
+           "GNGGA,082710.00,5109.0262,N,11401.8407,W,1,06,1.18,1105.0,M,-17.0,M,,",
+       })
+    s += bn250::nmea_sentence(body);
+  // A lower-case checksum is accepted; a GSA with a field missing is counted as malformed.
+  std::string lower = bn250::nmea_sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com");
+  const auto star = lower.find('*');
+  for (size_t k = star + 1; k < star + 3; ++k)
+    lower[k] = static_cast<char>(std::tolower(static_cast<unsigned char>(lower[k])));
+  ASSERT_NE(lower.substr(star),
+            bn250::nmea_sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com").substr(star));
+  s += lower;
+  s += bn250::nmea_sentence("GNGSA,A,3,10,23,,,,,,,,,,1.94,1.18,1.54");  // 17 fields
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  p.flush(fixes);
+  EXPECT_EQ(p.stats().bad_checksum, 0u);
+  EXPECT_EQ(p.stats().malformed, 1u);
+  ASSERT_EQ(fixes.size(), 1u);
+  const auto& f = fixes[0];
+  EXPECT_EQ(f.time_utc, "2026-09-16T08:27:10.00Z");
+  EXPECT_NEAR(f.lat_deg, 51.150437, 1e-6);
+  EXPECT_NEAR(f.lon_deg, -114.030678, 1e-6);
+  EXPECT_NEAR(f.alt_msl_m, 1105.0, 1e-9);
+  EXPECT_NEAR(f.alt_hae_m(), 1088.0, 1e-9);
+  EXPECT_NEAR(f.speed_mps, 0.008 / 3.6, 1e-9);  // VTG's km/h, the finer figure
+  EXPECT_NEAR(f.course_deg, 77.52, 1e-9);
+  EXPECT_EQ(f.fix_type, 3);
+  EXPECT_DOUBLE_EQ(f.pdop, 1.94);
+  EXPECT_DOUBLE_EQ(f.vdop, 1.54);
+  EXPECT_EQ(f.sats_in_view, 6 + 2 + 1 + 0);
+  EXPECT_EQ(f.num_sats, 6);
+  ASSERT_EQ(p.texts().size(), 2u);
+  EXPECT_EQ(p.texts().front(), "02 ANTSTATUS=OK");
+  EXPECT_EQ(p.texts().back(), "02 u-blox AG - www.u-blox.com");
+  EXPECT_EQ(p.stats().summary(), "GGA 1, GLL 1, GSA 2, GSV 5, RMC 1, TXT 2, VTG 1, ZDA 1");
+}
+
+TEST(Nmea, EpochsAreSplitByTimeTagWhateverTheOrder) {
+  // RMC/VTG before GGA (a NEO-M8N), and a receiver that sends only GLL: each epoch keeps its own
+  // sentences, and from the second epoch on a fix is out as soon as its last sentence is in.
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  auto feed = [&](const std::string& body) {
+    const std::string s = bn250::nmea_sentence(body);
+    p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  };
+  feed("GNRMC,100000.00,A,4000.0000,N,11600.0000,E,1.000,90.0,010626,,,A");
+  feed("GNGGA,100000.00,4000.0000,N,11600.0000,E,1,10,0.9,50.0,M,-9.6,M,,");
+  feed("GNRMC,100001.00,A,4000.0010,N,11600.0000,E,2.000,90.0,010626,,,A");
+  ASSERT_EQ(fixes.size(), 1u);  // the first epoch ended by the next time tag
+  EXPECT_NEAR(fixes[0].speed_mps, 1.000 * 0.514444, 1e-9);
+  feed("GNGGA,100001.00,4000.0010,N,11600.0000,E,1,10,0.9,51.0,M,-9.6,M,,");
+  ASSERT_EQ(fixes.size(), 2u);  // GGA ended the first epoch, so it ends this one at once
+  EXPECT_NEAR(fixes[1].speed_mps, 2.000 * 0.514444, 1e-9);
+  EXPECT_NEAR(fixes[1].alt_msl_m, 51.0, 1e-9);
+  EXPECT_EQ(fixes[1].time_utc, "2026-06-01T10:00:01.00Z");
+  bn250::NmeaParser gll;
+  std::vector<bn250::Fix> g;
+  for (const char* b : {"GPGLL,4000.0000,N,11600.0000,E,100000.00,A,A",
+                        "GPGLL,4000.0000,N,11600.0000,E,100001.00,V,N"}) {
+    const std::string s = bn250::nmea_sentence(b);
+    gll.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, g);
+  }
+  ASSERT_EQ(g.size(), 2u);
+  EXPECT_EQ(g[0].fix_quality, 1);
+  EXPECT_EQ(g[1].fix_quality, 0);  // status V: no valid position
 }
 
 TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
@@ -133,9 +243,15 @@ TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
   s += bn250::epoch_sentences(bn250::Site{}, 1);
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   EXPECT_EQ(p.stats().bad_checksum, 1u);
-  ASSERT_EQ(fixes.size(), 1u);
+  // Epoch 0 keeps what arrived intact (RMC's position and speed) and has no altitude: the GGA
+  // that carried it was not used. Epoch 1 is whole.
+  ASSERT_EQ(fixes.size(), 2u);
   EXPECT_NEAR(fixes[0].lat_deg, bn250::Site{}.lat_deg, 1e-7);
-  EXPECT_EQ(fixes[0].time_utc, "2026-06-01T08:00:01.00Z");
+  EXPECT_TRUE(std::isnan(fixes[0].alt_msl_m));
+  EXPECT_EQ(fixes[0].time_utc, "2026-06-01T08:00:00.00Z");
+  EXPECT_NEAR(fixes[1].lat_deg, bn250::Site{}.lat_deg, 1e-7);
+  EXPECT_NEAR(fixes[1].alt_msl_m, bn250::Site{}.alt_msl_m, 0.05);
+  EXPECT_EQ(fixes[1].time_utc, "2026-06-01T08:00:01.00Z");
 }
 
 TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {
@@ -207,13 +323,15 @@ TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
   bn250::GnssStreamParser p;
   std::vector<bn250::Fix> fixes;
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  p.flush(fixes);
   EXPECT_EQ(p.ubx_stats().bad_checksum, 1u);
   EXPECT_EQ(p.ubx_stats().too_long, 1u);
   EXPECT_EQ(p.ubx_stats().ack, 1u);
   EXPECT_EQ(p.nmea_stats().sentences, 3u);  // the NMEA epoch between the frames survives
-  ASSERT_EQ(fixes.size(), 2u);              // the GGA epoch and the good POSLLH
-  EXPECT_NEAR(fixes[1].lat_deg, 44.0690105, 1e-7);
-  EXPECT_NEAR(fixes[1].lon_deg, -121.3142463, 1e-7);
+  ASSERT_EQ(fixes.size(), 2u);  // the good POSLLH, and the NMEA epoch (ended by the flush)
+  EXPECT_NEAR(fixes[0].lat_deg, 44.0690105, 1e-7);
+  EXPECT_NEAR(fixes[0].lon_deg, -121.3142463, 1e-7);
+  EXPECT_NEAR(fixes[1].lat_deg, bn250::Site{}.lat_deg, 1e-7);
 }
 
 TEST(Bn250Driver, CfgRateIsAcknowledgedAndTheReceiverFollowsIt) {

@@ -4,9 +4,12 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <limits>
+#include <map>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -40,6 +43,9 @@ struct Fix {
   double ve_mps = std::numeric_limits<double>::quiet_NaN();
   double vd_mps = std::numeric_limits<double>::quiet_NaN();
   double alt_hae_direct_m = std::numeric_limits<double>::quiet_NaN();  // UBX reports HAE itself
+  double vdop = std::numeric_limits<double>::quiet_NaN();
+  int fix_type = 0;      // GSA / UBX: 1 no fix, 2 2D, 3 3D; 0 not said
+  int sats_in_view = 0;  // GSV, summed over the constellations (GP, GL, GA, GB)
   double alt_hae_m() const {
     return std::isfinite(alt_hae_direct_m) ? alt_hae_direct_m : alt_msl_m + geoid_sep_m;
   }
@@ -51,26 +57,45 @@ struct ParserStats {
   uint64_t sentences = 0;      // with a good checksum
   uint64_t bad_checksum = 0;   // counted, not used
   uint64_t unknown = 0;        // good checksum, sentence type not used
+  uint64_t malformed = 0;      // good checksum, known type, fields that make no sense (not used)
   uint64_t dropped_bytes = 0;  // bytes outside any sentence
   uint64_t fixes = 0;
+  std::map<std::string, uint64_t> by_type;  // good sentences by type (GGA, RMC, ...), any talker
+  std::string summary() const;              // "GGA 23, GLL 23, GSA 44, ..."
 };
 
-/// Line reader + parser: feed bytes, get one Fix per GGA epoch (RMC/VTG of the same epoch merge
-/// in).
+/// Line reader + parser for NMEA 0183 4.0 and 4.10/4.11: GGA, RMC, VTG, GSA, GSV, GLL, ZDA, TXT
+/// from any talker (GN, GP, GL, GA, GB, ...). Sentences are merged into one Fix per epoch by their
+/// time tag (GGA, RMC, GLL, ZDA carry one; VTG, GSA, GSV join the epoch they arrive in): receivers
+/// differ in their order (a u-blox M8 sends RMC, VTG, GGA, GSA, GSV, GLL), so an epoch ends when a
+/// new time tag arrives, or at once on the sentence that ended the previous epoch.
 class NmeaParser {
  public:
   void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
+  /// Ends the epoch being assembled (end of a capture).
+  void flush(std::vector<Fix>& out);
   const ParserStats& stats() const { return stats_; }
-  /// Date (YYYY-MM-DD) of the last RMC, empty before one arrived.
+  /// Date (YYYY-MM-DD) of the last RMC or ZDA, empty before one arrived.
   const std::string& date() const { return date_; }
+  /// TXT messages received (the last 32), e.g. "02 ANTSTATUS=OK".
+  const std::deque<std::string>& texts() const { return texts_; }
 
  private:
   void sentence(const std::string& s, double t_s, std::vector<Fix>& out);
+  void close_epoch(std::vector<Fix>& out);
   std::string line_;
   bool in_sentence_ = false;
   std::string date_;
-  Fix pending_;
-  bool have_pending_ = false;
+  // The epoch being assembled.
+  bool epoch_open_ = false;
+  std::string epoch_time_;  // hhmmss.ss of its time tag, empty before one arrived
+  bool epoch_position_ = false;
+  bool epoch_gga_ = false;
+  std::string epoch_last_;    // key of its last sentence, e.g. "GNGLL"
+  std::string epoch_closer_;  // key of the sentence that ended the previous epoch
+  std::set<std::string> epoch_gsv_talkers_;
+  Fix fix_;
+  std::deque<std::string> texts_;
   ParserStats stats_;
   static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
 };
@@ -91,7 +116,10 @@ struct UbxStats {
 class GnssStreamParser {
  public:
   void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
+  /// Ends the NMEA epoch being assembled (end of a capture).
+  void flush(std::vector<Fix>& out) { nmea_.flush(out); }
   const ParserStats& nmea_stats() const { return nmea_.stats(); }
+  const NmeaParser& nmea() const { return nmea_; }
   const UbxStats& ubx_stats() const { return ubx_; }
   /// The last ACK or NAK seen: the class and id it answers, and which (sequence counts them).
   struct Ack {
