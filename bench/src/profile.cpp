@@ -322,12 +322,26 @@ Profile load_profile(const std::string& path) {
         c.fail(h, "hmr2300r: ASCII output carries at most 50 samples/s at 19200 baud; use binary");
     }
     if (const auto g = s["bn250"]) {
-      c.keys(g, "sensors.bn250", {"rate_hz"});
+      c.keys(g, "sensors.bn250", {"rate_hz", "baud", "output"});
       if (g["rate_hz"]) {
         const double r = c.number(g["rate_hz"], "bn250 rate_hz");
         if (r < 1 || r > 10 || r != std::floor(r))
           c.fail(g["rate_hz"], "bn250 rate_hz: a whole number from 1 to 10");
         p.gnss_rate_hz = static_cast<int>(r);
+      }
+      if (g["baud"]) {
+        const double b = c.number(g["baud"], "bn250 baud");
+        if (b != 9600 && b != 19200 && b != 38400 && b != 57600 && b != 115200 && b != 230400 &&
+            b != 460800 && b != 921600)
+          c.fail(g["baud"],
+                 "bn250 baud: one of 9600, 19200, 38400, 57600, 115200, 230400, "
+                 "460800, 921600");
+        p.gnss_baud = static_cast<int>(b);
+      }
+      if (g["output"]) {
+        p.gnss_output = c.text(g["output"], "bn250 output");
+        if (p.gnss_output != "nmea" && p.gnss_output != "ubx")
+          c.fail(g["output"], "bn250 output: '" + p.gnss_output + "' is not nmea or ubx");
       }
     }
   }

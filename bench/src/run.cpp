@@ -319,10 +319,17 @@ RunResult run_profile(const RunOptions& opt) {
         [&](const uint8_t* d, size_t n, double t) { raw_gnss.write(d, n, t); });
     {
       // The profile's navigation rate, over UBX (CFG-RATE), checked against the receiver's ACK.
+      // First the line's speed (CFG-PRT), then the output (CFG-MSG) and the rate (CFG-RATE).
       std::vector<sensors::bn250::Fix> during;
+      const int baud = profile.gnss_baud ? profile.gnss_baud
+                                         : (profile.gnss_rate_hz > 1 ? 115200 : gnss->baud());
+      if (baud != gnss->baud()) gnss->set_baud(baud, during);
+      if (profile.gnss_output == "ubx") gnss->use_ubx(during);
       gnss->configure_rate(profile.gnss_rate_hz, during);
       col.fixes.insert(col.fixes.end(), during.begin(), during.end());
-      manifest["bn250"] = {{"rate_hz", profile.gnss_rate_hz}};
+      manifest["bn250"] = {{"rate_hz", profile.gnss_rate_hz},
+                           {"baud", gnss->baud()},
+                           {"output", profile.gnss_output}};
     }
 
     // ---- logging threads
@@ -337,8 +344,7 @@ RunResult run_profile(const RunOptions& opt) {
             ts.rate_dps[a] = s.axes[a].rate_dps;
             ts.target_deg[a] = s.axes[a].target_deg;
             ts.status[a] = s.axes[a].status;
-            if (s.axes[a].faulted())
-            {
+            if (s.axes[a].faulted()) {
               const std::string detail = table->fault_detail(a);
               col.fail(std::string("turntable ") + turntable::kAxisNames[a] +
                        " axis fault: " + turntable::regs::fault_name(s.axes[a].fault) +

@@ -131,9 +131,10 @@ SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
   if (!table_listen.empty()) {
     const auto u = turntable::parse_turntable_uri(table_listen);
     if (!u.can())
-      throw std::invalid_argument("simulated table: " + table_listen +
-                                  ": with --sim only can://INTERFACE can be chosen (the Modbus table serves on "
-                                  "127.0.0.1 by itself)");
+      throw std::invalid_argument(
+          "simulated table: " + table_listen +
+          ": with --sim only can://INTERFACE can be chosen (the Modbus table serves on "
+          "127.0.0.1 by itself)");
     can_ = std::make_unique<turntable::CanTableServer>(*table_, u.interface, u.nodes);
   } else {
     server_ = std::make_unique<turntable::ModbusTableServer>(*table_);

@@ -7,6 +7,8 @@
 #include <cstdlib>
 #include <sstream>
 
+#include <GeographicLib/Geocentric.hpp>
+
 namespace hilbench::sensors::bn250 {
 
 uint8_t nmea_checksum(const std::string& body) {
@@ -67,6 +69,38 @@ int hexval(char c) {
   if (c >= 'a' && c <= 'f') return c - 'a' + 10;
   return -1;
 }
+
+// Days since 1970-01-01 of a civil date, and back (H. Hinnant's algorithms).
+int64_t days_from_civil(int y, unsigned m, unsigned d) {
+  y -= m <= 2;
+  const int64_t era = (y >= 0 ? y : y - 399) / 400;
+  const auto yoe = static_cast<unsigned>(y - era * 400);
+  const unsigned doy = (153 * (m + (m > 2 ? -3 : 9)) + 2) / 5 + d - 1;
+  const unsigned doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+  return era * 146097 + static_cast<int64_t>(doe) - 719468;
+}
+std::string civil_date(int64_t days) {
+  days += 719468;
+  const int64_t era = (days >= 0 ? days : days - 146096) / 146097;
+  const auto doe = static_cast<unsigned>(days - era * 146097);
+  const unsigned yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+  const unsigned doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+  const unsigned mp = (5 * doy + 2) / 153;
+  const unsigned d = doy - (153 * mp + 2) / 5 + 1;
+  const unsigned m = mp < 10 ? mp + 3 : mp - 9;
+  const int64_t y = static_cast<int64_t>(yoe) + era * 400 + (m <= 2);
+  char b[48];
+  std::snprintf(b, sizeof b, "%04lld-%02u-%02u", static_cast<long long>(y), m, d);
+  return b;
+}
+std::string hms(double tod_s) {
+  char b[16];
+  std::snprintf(b, sizeof b, "%02d:%02d:%05.2f", static_cast<int>(tod_s / 3600),
+                static_cast<int>(std::fmod(tod_s, 3600) / 60), std::fmod(tod_s, 60.0));
+  return b;
+}
+constexpr int kGpsUtcLeapSeconds = 18;   // GPS - UTC since 2017-01-01 (none announced since)
+constexpr int64_t kGpsEpochDays = 3657;  // 1980-01-06 in days since 1970-01-01
 
 std::string iso_time(const std::string& date, const std::string& hhmmss) {
   if (hhmmss.size() < 6) return "";
@@ -347,6 +381,42 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
     f.alt_msl_m = le<int32_t>(p, 16) * 1e-3;
     f.fix_quality = 1;
     out.push_back(f);
+  } else if (cls == 0x01 && id == 0x06 && p.size() >= 52) {  // NAV-SOL: ECEF, GPS time
+    ++ubx_.nav_sol;
+    Fix f;
+    f.t_s = t_s;
+    const bool ok = (p[11] & 0x01) != 0;  // gpsFixOK
+    const uint8_t fix_type = p[10];
+    f.fix_quality = ok && fix_type >= 2 && fix_type <= 4 ? 1 : 0;
+    f.fix_type = fix_type == 2 ? 2 : (fix_type == 3 || fix_type == 4) ? 3 : 1;
+    const double x = le<int32_t>(p, 12) * 0.01, y = le<int32_t>(p, 16) * 0.01,
+                 z = le<int32_t>(p, 20) * 0.01;
+    double lat, lon, h;
+    std::vector<double> M(9);
+    GeographicLib::Geocentric::WGS84().Reverse(x, y, z, lat, lon, h, M);
+    f.lat_deg = lat;
+    f.lon_deg = lon;
+    f.alt_hae_direct_m = h;
+    // Velocity: ECEF -> local east, north, up with the rotation Reverse gives (M maps ENU to ECEF).
+    const double vx = le<int32_t>(p, 28) * 0.01, vy = le<int32_t>(p, 32) * 0.01,
+                 vz = le<int32_t>(p, 36) * 0.01;
+    const double ve = M[0] * vx + M[3] * vy + M[6] * vz, vn = M[1] * vx + M[4] * vy + M[7] * vz,
+                 vu = M[2] * vx + M[5] * vy + M[8] * vz;
+    f.vn_mps = vn, f.ve_mps = ve, f.vd_mps = -vu;
+    f.speed_mps = std::hypot(vn, ve);
+    f.pdop = le<uint16_t>(p, 44) * 0.01;
+    f.num_sats = p[47];
+    if (p[11] & 0x0C) {  // week and time of week valid: UTC = GPS - leap seconds
+      const int64_t gps_ms = static_cast<int64_t>(le<int16_t>(p, 8)) * 604'800'000 +
+                             le<uint32_t>(p, 0) - kGpsUtcLeapSeconds * 1000;
+      const int64_t days = gps_ms / 86'400'000 + kGpsEpochDays;
+      const double tod = static_cast<double>(gps_ms % 86'400'000) / 1000.0;
+      f.time_utc = civil_date(days) + "T" + hms(tod) + "Z";
+    }
+    out.push_back(f);
+  } else if (cls == 0x06 && id == 0x00 && p.size() >= 20) {  // CFG-PRT (a poll's answer)
+    ++ubx_.other;
+    last_port_ = {p[0], le<uint32_t>(p, 8), last_port_.seq + 1};
   } else if (cls == 0x05 && (id == 0x01 || id == 0x00) && p.size() >= 2) {
     ++(id == 0x01 ? ubx_.ack : ubx_.nak);
     last_ack_ = {p[0], p[1], id == 0x01, last_ack_.seq + 1};
@@ -356,7 +426,25 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
 }
 
 Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
-    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
+    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)), baud_(baud) {}
+
+void Driver::send_cfg(uint8_t id, const std::string& payload, const std::string& what,
+                      std::vector<Fix>& out) {
+  const uint64_t before = parser_.last_ack().seq;
+  port_.write(ubx_frame(0x06, id, payload));
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(1000);
+  while (std::chrono::steady_clock::now() < deadline) {
+    poll(20, out);
+    const auto& a = parser_.last_ack();
+    if (a.seq != before && a.cls == 0x06 && a.id == id) {
+      if (!a.ack) throw DeviceError("BN-250 on " + port_.path() + ": " + what + " refused (NAK)");
+      return;
+    }
+  }
+  throw DeviceError("BN-250 on " + port_.path() + ": no ACK to " + what + " within 1 s at " +
+                    std::to_string(baud_) +
+                    " baud (is it a u-blox receiver, at this baud rate, with UBX input enabled?)");
+}
 
 void Driver::configure_rate(int rate_hz, std::vector<Fix>& out) {
   if (rate_hz < 1 || rate_hz > 10)
@@ -364,22 +452,53 @@ void Driver::configure_rate(int rate_hz, std::vector<Fix>& out) {
   const auto ms = static_cast<uint16_t>(1000 / rate_hz);
   const std::string payload = {
       static_cast<char>(ms & 0xFF), static_cast<char>(ms >> 8), 1, 0, 0, 0};  // navRate 1, UTC
-  const uint64_t before = parser_.last_ack().seq;
-  port_.write(ubx_frame(0x06, 0x08, payload));
+  send_cfg(0x08, payload, "CFG-RATE " + std::to_string(rate_hz) + " Hz", out);
+}
+
+void Driver::enable_message(uint8_t cls, uint8_t id, uint8_t rate, std::vector<Fix>& out) {
+  char what[40];
+  std::snprintf(what, sizeof what, "CFG-MSG %02X %02X rate %u", cls, id, rate);
+  send_cfg(0x01,
+           std::string{static_cast<char>(cls), static_cast<char>(id), static_cast<char>(rate)},
+           what, out);
+}
+
+void Driver::use_ubx(std::vector<Fix>& out) {
+  enable_message(0x01, 0x07, 1, out);  // NAV-PVT every epoch
+  // NMEA off (GGA, GLL, GSA, GSV, RMC, VTG): one solution per epoch, in a quarter of the bytes.
+  for (uint8_t nmea_id = 0x00; nmea_id <= 0x05; ++nmea_id) enable_message(0xF0, nmea_id, 0, out);
+}
+
+void Driver::set_baud(int baud, std::vector<Fix>& out) {
+  baud_constant(baud);  // a rate termios knows, or SerialError
+  std::string p(20, '\0');
+  p[0] = 1;  // UART1
+  auto put32 = [&](size_t at, uint32_t v) {
+    for (int k = 0; k < 4; ++k) p[at + k] = static_cast<char>((v >> (8 * k)) & 0xFF);
+  };
+  put32(4, 0x000008D0);  // 8N1
+  put32(8, static_cast<uint32_t>(baud));
+  p[12] = 0x03, p[14] = 0x03;  // in and out: UBX + NMEA
+  // The ACK comes at the old rate; then both ends move, and a poll at the new rate proves it.
+  send_cfg(0x00, p, "CFG-PRT " + std::to_string(baud) + " baud", out);
+  port_.set_baud(baud);
+  const int old_baud = baud_;
+  baud_ = baud;
+  const uint64_t before = parser_.last_port().seq;
+  port_.write(ubx_frame(0x06, 0x00, std::string(1, '\x01')));
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(1000);
   while (std::chrono::steady_clock::now() < deadline) {
     poll(20, out);
-    const auto& a = parser_.last_ack();
-    if (a.seq != before && a.cls == 0x06 && a.id == 0x08) {
-      if (!a.ack)
-        throw DeviceError("BN-250 on " + port_.path() + ": CFG-RATE " + std::to_string(rate_hz) +
-                          " Hz refused (NAK)");
+    const auto& port = parser_.last_port();
+    if (port.seq != before) {
+      if (port.baud != static_cast<uint32_t>(baud))
+        throw DeviceError("BN-250 on " + port_.path() + ": after CFG-PRT the port reports " +
+                          std::to_string(port.baud) + " baud, not " + std::to_string(baud));
       return;
     }
   }
-  throw DeviceError("BN-250 on " + port_.path() + ": no ACK to CFG-RATE " +
-                    std::to_string(rate_hz) +
-                    " Hz within 1 s (is it a u-blox receiver, and is UBX input enabled?)");
+  throw DeviceError("BN-250 on " + port_.path() + ": no answer at " + std::to_string(baud) +
+                    " baud after CFG-PRT (it acknowledged at " + std::to_string(old_baud) + ")");
 }
 
 void Driver::poll(int timeout_ms, std::vector<Fix>& out) {
@@ -391,12 +510,42 @@ void Driver::poll(int timeout_ms, std::vector<Fix>& out) {
   parser_.feed(b, n, t, out);
 }
 
-std::string epoch_sentences(const Site& site, double t_s) {
-  const double tod = std::fmod(site.start_utc_s + t_s, 86400.0);
-  const int hh = static_cast<int>(tod / 3600), mm = static_cast<int>(std::fmod(tod, 3600) / 60);
-  const double ss = std::fmod(tod, 60.0);
+namespace {
+
+struct SiteTime {
+  int year, month, day, hh, mm;
+  double ss, tod_s;
+  int64_t gps_ms;  // GPS time since the GPS epoch, ms
+};
+
+SiteTime site_time(const Site& site, double t_s) {
+  SiteTime st{};
+  st.year = std::atoi(site.date.substr(0, 4).c_str());
+  st.month = std::atoi(site.date.substr(5, 2).c_str());
+  st.day = std::atoi(site.date.substr(8, 2).c_str());
+  st.tod_s = std::fmod(site.start_utc_s + t_s, 86400.0);
+  st.hh = static_cast<int>(st.tod_s / 3600);
+  st.mm = static_cast<int>(std::fmod(st.tod_s, 3600) / 60);
+  st.ss = std::fmod(st.tod_s, 60.0);
+  const int64_t days =
+      days_from_civil(st.year, static_cast<unsigned>(st.month), static_cast<unsigned>(st.day)) -
+      kGpsEpochDays;
+  st.gps_ms = days * 86'400'000 + std::llround((st.tod_s + kGpsUtcLeapSeconds) * 1000.0);
+  return st;
+}
+
+template <typename T>
+void put_le(std::string& p, size_t at, T v) {
+  const auto u = static_cast<std::make_unsigned_t<T>>(v);
+  for (size_t i = 0; i < sizeof(T); ++i) p[at + i] = static_cast<char>((u >> (8 * i)) & 0xFF);
+}
+
+}  // namespace
+
+std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set) {
+  const SiteTime st = site_time(site, t_s);
   char time[16];
-  std::snprintf(time, sizeof time, "%02d%02d%05.2f", hh, mm, ss);
+  std::snprintf(time, sizeof time, "%02d%02d%05.2f", st.hh, st.mm, st.ss);
   auto dm = [](double deg, int width) {
     const double a = std::abs(deg);
     const int d = static_cast<int>(a);
@@ -410,14 +559,79 @@ std::string epoch_sentences(const Site& site, double t_s) {
       site.date.substr(8, 2) + site.date.substr(5, 2) + site.date.substr(2, 2);
   char b[160];
   std::string out;
-  std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(),
-                lon.c_str(), site.alt_msl_m, site.geoid_sep_m);
-  out += nmea_sentence(b);
-  std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,0.000,,%s,,,A", time, lat.c_str(), lon.c_str(),
-                ddmmyy.c_str());
-  out += nmea_sentence(b);
-  out += nmea_sentence("GNVTG,,T,,M,0.000,N,0.000,K,A");
+  if (set.gga) {
+    std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(),
+                  lon.c_str(), site.alt_msl_m, site.geoid_sep_m);
+    out += nmea_sentence(b);
+  }
+  if (set.rmc) {
+    std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,0.000,,%s,,,A", time, lat.c_str(), lon.c_str(),
+                  ddmmyy.c_str());
+    out += nmea_sentence(b);
+  }
+  if (set.vtg) out += nmea_sentence("GNVTG,,T,,M,0.000,N,0.000,K,A");
+  if (set.gsa) {
+    out += nmea_sentence("GNGSA,A,3,02,05,12,13,15,18,20,25,29,,,,1.52,0.91,1.22");
+    out += nmea_sentence("GNGSA,A,3,66,67,76,,,,,,,,,,1.52,0.91,1.22");
+  }
+  if (set.gsv) {
+    out += nmea_sentence("GPGSV,3,1,10,02,38,284,41,05,71,033,45,12,26,097,38,13,45,207,43");
+    out += nmea_sentence("GPGSV,3,2,10,15,30,156,40,18,12,318,33,20,55,121,44,25,20,045,36");
+    out += nmea_sentence("GPGSV,3,3,10,29,64,288,46,31,05,190,");
+    out += nmea_sentence("GLGSV,1,1,03,66,35,070,35,67,58,342,40,76,41,058,37");
+  }
+  if (set.gll) {
+    std::snprintf(b, sizeof b, "GNGLL,%s,%s,%s,A,A", lat.c_str(), lon.c_str(), time);
+    out += nmea_sentence(b);
+  }
+  if (set.zda) {
+    std::snprintf(b, sizeof b, "GNZDA,%s,%02d,%02d,%04d,00,00", time, st.day, st.month, st.year);
+    out += nmea_sentence(b);
+  }
   return out;
+}
+
+std::string nav_pvt_payload(const Site& site, double t_s) {
+  const SiteTime st = site_time(site, t_s);
+  std::string p(92, '\0');
+  put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));  // iTOW
+  put_le<uint16_t>(p, 4, static_cast<uint16_t>(st.year));
+  p[6] = static_cast<char>(st.month);
+  p[7] = static_cast<char>(st.day);
+  p[8] = static_cast<char>(st.hh);
+  p[9] = static_cast<char>(st.mm);
+  const int whole_s = static_cast<int>(st.ss);
+  p[10] = static_cast<char>(whole_s);
+  p[11] = 0x07;  // validDate, validTime, fullyResolved
+  put_le<int32_t>(p, 16, static_cast<int32_t>(std::lround((st.ss - whole_s) * 1e9)));  // nano
+  p[20] = 3;                                                                           // 3D fix
+  p[21] = 0x01;                                                                        // gnssFixOK
+  p[23] = 12;                                                                          // numSV
+  put_le<int32_t>(p, 24, static_cast<int32_t>(std::lround(site.lon_deg * 1e7)));
+  put_le<int32_t>(p, 28, static_cast<int32_t>(std::lround(site.lat_deg * 1e7)));
+  put_le<int32_t>(p, 32,
+                  static_cast<int32_t>(std::lround((site.alt_msl_m + site.geoid_sep_m) * 1e3)));
+  put_le<int32_t>(p, 36, static_cast<int32_t>(std::lround(site.alt_msl_m * 1e3)));
+  put_le<uint16_t>(p, 76, 152);  // pDOP 1.52
+  return p;
+}
+
+std::string nav_sol_payload(const Site& site, double t_s) {
+  const SiteTime st = site_time(site, t_s);
+  std::string p(52, '\0');
+  put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));
+  put_le<int16_t>(p, 8, static_cast<int16_t>(st.gps_ms / 604'800'000));  // GPS week
+  p[10] = 3;                                                             // 3D fix
+  p[11] = 0x0D;                                                          // gpsFixOK, WKNSET, TOWSET
+  double x, y, z;
+  GeographicLib::Geocentric::WGS84().Forward(site.lat_deg, site.lon_deg,
+                                             site.alt_msl_m + site.geoid_sep_m, x, y, z);
+  put_le<int32_t>(p, 12, static_cast<int32_t>(std::lround(x * 100)));  // cm
+  put_le<int32_t>(p, 16, static_cast<int32_t>(std::lround(y * 100)));
+  put_le<int32_t>(p, 20, static_cast<int32_t>(std::lround(z * 100)));
+  put_le<uint16_t>(p, 44, 152);  // pDOP
+  p[47] = 12;                    // numSV
+  return p;
 }
 
 Simulator::Simulator(const core::SimClock& clock, Site site, int rate_hz)
@@ -437,8 +651,14 @@ void Simulator::stop() {
   if (thread_.joinable()) thread_.join();
 }
 
-// The receiver's UBX input: CFG-RATE changes the rate (ACK), other CFG messages are acknowledged,
-// a bad checksum is ignored (as the receiver does).
+void Simulator::send(const std::string& bytes) {
+  // As the far end receives it at its line rate (garbage when the rates disagree).
+  pty_.write_all(pty_.as_received(bytes, line_.baud()), running_);
+}
+
+// The receiver's UBX input. CFG-RATE changes the rate, CFG-MSG switches messages on and off,
+// CFG-PRT polls or sets the port (a new baud rate after the ACK, which goes out at the old one);
+// every valid CFG message is answered ACK or NAK; a bad checksum is ignored, as the receiver does.
 void Simulator::handle_input(std::vector<uint8_t>& in) {
   for (;;) {
     size_t i = 0;
@@ -454,20 +674,90 @@ void Simulator::handle_input(std::vector<uint8_t>& in) {
     uint8_t a = 0, b = 0;
     for (size_t k = 2; k < 6 + len; ++k)
       a = static_cast<uint8_t>(a + in[k]), b = static_cast<uint8_t>(b + a);
+    const bool good = a == in[6 + len] && b == in[7 + len];
     const uint8_t cls = in[2], id = in[3];
-    if (a == in[6 + len] && b == in[7 + len] && cls == 0x06) {
-      bool ok = true;
-      if (id == 0x08 && len >= 6) {
-        const int ms = in[6] | (in[7] << 8);
-        ok = ms >= 100 && ms <= 1000;  // 1..10 Hz
-        if (ok) rate_hz_ = 1000 / ms, rate_changed_ = true;
-      }
-      pty_.write_all(ubx_frame(0x05, ok ? 0x01 : 0x00,
-                               std::string{static_cast<char>(cls), static_cast<char>(id)}),
-                     running_);
-    }
+    const std::vector<uint8_t> p(in.begin() + 6, in.begin() + 6 + static_cast<long>(len));
     in.erase(in.begin(), in.begin() + static_cast<long>(8 + len));
+    if (!good || cls != 0x06) continue;
+    bool ok = true;
+    int new_baud = 0;
+    if (id == 0x08) {  // CFG-RATE
+      const int ms = len >= 6 ? p[0] | (p[1] << 8) : 0;
+      ok = ms >= 100 && ms <= 1000;  // 1..10 Hz
+      if (ok) rate_hz_ = 1000 / ms, rate_changed_ = true;
+    } else if (id == 0x01) {  // CFG-MSG: class, id, rate (3 bytes: this port; 8: ports 0..5)
+      ok = len == 3 || len == 8;
+      if (ok) {
+        const uint8_t rate = len == 3 ? p[2] : p[3];  // port 1 = UART1
+        std::lock_guard<std::mutex> g(out_mutex_);
+        if (p[0] == 0xF0) {
+          switch (p[1]) {
+            case 0x00:
+              nmea_.gga = rate != 0;
+              break;
+            case 0x01:
+              nmea_.gll = rate != 0;
+              break;
+            case 0x02:
+              nmea_.gsa = rate != 0;
+              break;
+            case 0x03:
+              nmea_.gsv = rate != 0;
+              break;
+            case 0x04:
+              nmea_.rmc = rate != 0;
+              break;
+            case 0x05:
+              nmea_.vtg = rate != 0;
+              break;
+            case 0x08:
+              nmea_.zda = rate != 0;
+              break;
+            default:
+              break;
+          }
+        } else if (p[0] == 0x01 && p[1] == 0x07) {
+          nav_pvt_ = rate != 0;
+        } else if (p[0] == 0x01 && p[1] == 0x06) {
+          nav_sol_ = rate != 0;
+        }
+      }
+    } else if (id == 0x00) {  // CFG-PRT
+      if (len == 1) {         // poll
+        ok = p[0] == 1;
+        if (ok) send(ubx_frame(0x06, 0x00, port_payload(line_.baud())));
+      } else if (len == 20) {
+        const uint32_t baud =
+            p[8] | (p[9] << 8) | (p[10] << 16) | (static_cast<uint32_t>(p[11]) << 24);
+        ok = p[0] == 1 && baud_from_constant_ok(static_cast<int>(baud));
+        if (ok) new_baud = static_cast<int>(baud);
+      } else {
+        ok = false;
+      }
+    }
+    send(ubx_frame(0x05, ok ? 0x01 : 0x00,
+                   std::string{static_cast<char>(cls), static_cast<char>(id)}));
+    if (new_baud) line_.set_baud(new_baud);
   }
+}
+
+bool Simulator::baud_from_constant_ok(int baud) {
+  try {
+    baud_constant(baud);
+    return baud >= 4800;
+  } catch (const SerialError&) {
+    return false;
+  }
+}
+
+std::string Simulator::port_payload(int baud) {
+  std::string p(20, '\0');
+  p[0] = 1;                            // UART1
+  put_le<uint32_t>(p, 4, 0x000008D0);  // 8N1
+  put_le<uint32_t>(p, 8, static_cast<uint32_t>(baud));
+  put_le<uint16_t>(p, 12, 0x0003);  // in: UBX + NMEA
+  put_le<uint16_t>(p, 14, 0x0003);  // out: UBX + NMEA
+  return p;
 }
 
 void Simulator::run() {
@@ -489,7 +779,29 @@ void Simulator::run() {
                                            std::chrono::nanoseconds(2'000'000)));
     }
     if (!running_) break;
-    if (!dead_) pty_.write_all(epoch_sentences(site_, t_next), running_);
+    if (!dead_) {
+      std::vector<std::string> messages;
+      {
+        std::lock_guard<std::mutex> g(out_mutex_);
+        // One message at a time through the line's budget: a receiver whose output outruns its
+        // baud rate loses whole messages, not bytes.
+        NmeaSet one{};
+        one.gga = one.rmc = one.vtg = one.gsa = one.gsv = one.gll = one.zda = false;
+        for (bool NmeaSet::*m : {&NmeaSet::gga, &NmeaSet::rmc, &NmeaSet::vtg, &NmeaSet::gsa,
+                                 &NmeaSet::gsv, &NmeaSet::gll, &NmeaSet::zda}) {
+          if (!(nmea_.*m)) continue;
+          NmeaSet only = one;
+          only.*m = true;
+          messages.push_back(epoch_sentences(site_, t_next, only));
+        }
+        if (nav_pvt_) messages.push_back(ubx_frame(0x01, 0x07, nav_pvt_payload(site_, t_next)));
+        if (nav_sol_) messages.push_back(ubx_frame(0x01, 0x06, nav_sol_payload(site_, t_next)));
+      }
+      std::string out;
+      for (const auto& m : messages)
+        if (line_.take(m.size(), t_next)) out += m;
+      if (!out.empty()) send(out);
+    }
     t_next += 1.0 / rate_hz_;  // epochs on the current rate's grid
   }
 }

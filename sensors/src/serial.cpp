@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <poll.h>
+#include <sys/stat.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -33,6 +34,10 @@ void make_raw(int fd, unsigned speed) {
 
 unsigned baud_constant(int baud) {
   switch (baud) {
+    case 1200:
+      return B1200;
+    case 2400:
+      return B2400;
     case 4800:
       return B4800;
     case 9600:
@@ -58,6 +63,8 @@ unsigned baud_constant(int baud) {
 
 SerialPort::SerialPort(const std::string& path, int baud) : path_(path) {
   fd_ = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+  struct stat st {};
+  if (fd_ >= 0 && ::fstat(fd_, &st) == 0) rdev_ = st.st_rdev;
   if (fd_ < 0) throw SerialError(path + ": cannot open: " + errstr());
   try {
     make_raw(fd_, baud_constant(baud));
@@ -82,14 +89,24 @@ size_t SerialPort::read(uint8_t* buf, size_t n, int timeout_ms) {
     if (errno == EINTR) return 0;
     throw SerialError(path_ + ": poll: " + errstr());
   }
-  if (r == 0) return 0;
+  if (r == 0) {
+    // Silence: is the device still there? A pulled USB adapter's node goes away (udev), and a
+    // node that came back belongs to a new device this descriptor no longer reaches.
+    struct stat now {};
+    if (::stat(path_.c_str(), &now) < 0)
+      throw SerialError(path_ + ": device vanished (" + errstr() + ")");
+    if (now.st_rdev != rdev_)
+      throw SerialError(path_ + ": device vanished (the node now belongs to another device)");
+    return 0;
+  }
   if (p.revents & (POLLHUP | POLLERR | POLLNVAL))
     if (!(p.revents & POLLIN)) throw SerialError(path_ + ": port closed (device gone)");
   const ssize_t got = ::read(fd_, buf, n);
   if (got < 0) {
     if (errno == EAGAIN || errno == EINTR) return 0;
-    throw SerialError(path_ + ": read: " + errstr());
+    throw SerialError(path_ + ": read: " + errstr() + (errno == EIO ? " (device gone)" : ""));
   }
+  if (got == 0) throw SerialError(path_ + ": end of file (hang-up: device gone)");
   return static_cast<size_t>(got);
 }
 
@@ -107,6 +124,47 @@ void SerialPort::write(const std::string& bytes) {
     }
     done += static_cast<size_t>(w);
   }
+}
+
+int baud_from_constant(unsigned speed) {
+  for (int b : {1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600})
+    if (baud_constant(b) == speed) return b;
+  return 0;
+}
+
+int PtyPair::line_baud() const {
+  termios t{};
+  if (::tcgetattr(master_, &t) < 0) return 0;  // the slave's settings, as Linux reports them
+  return baud_from_constant(static_cast<unsigned>(::cfgetospeed(&t)));
+}
+
+std::string PtyPair::as_received(const std::string& bytes, int device_baud) const {
+  const int line = line_baud();
+  if (line == device_baud || line == 0) return bytes;
+  // A UART at the wrong rate samples the wrong bits: about one byte per byte-time of the slower
+  // side, none of them the sent ones.
+  std::string out;
+  const double ratio = static_cast<double>(line) / device_baud;
+  double acc = 0;
+  for (char c : bytes) {
+    acc += ratio;
+    while (acc >= 1.0) {
+      out += static_cast<char>((static_cast<uint8_t>(c) * 0x6D + 0x3B) | 0x80);
+      acc -= 1.0;
+    }
+  }
+  return out;
+}
+
+bool LineBudget::take(size_t n, double t_s) {
+  const double byte_s = 10.0 / baud_;  // 8N1: start + 8 data + stop bits
+  free_at_s_ = std::max(free_at_s_, t_s);
+  if (free_at_s_ - t_s + static_cast<double>(n) * byte_s > static_cast<double>(buffer_) * byte_s) {
+    dropped_bytes_ += n;
+    return false;
+  }
+  free_at_s_ += static_cast<double>(n) * byte_s;
+  return true;
 }
 
 PtyPair::PtyPair() {

@@ -12,7 +12,8 @@ target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/b
 target_compile_options(sensors_fuzz PRIVATE -g -O1 -fsanitize=fuzzer-no-link,address,undefined)
 target_link_options(sensors_fuzz PUBLIC -fsanitize=address,undefined)
 find_package(Threads REQUIRED)
-target_link_libraries(sensors_fuzz PUBLIC Threads::Threads)
+find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib REQUIRED)  # NAV-SOL's ECEF -> geodetic
+target_link_libraries(sensors_fuzz PUBLIC Threads::Threads ${GEOGRAPHICLIB_LIBRARY})
 foreach(t fuzz_hmr2300r fuzz_nmea)
   add_executable(${t} ${t}.cpp)
   target_compile_options(${t} PRIVATE ${FLAGS})

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+#include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -327,14 +330,14 @@ TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
   EXPECT_EQ(p.ubx_stats().bad_checksum, 1u);
   EXPECT_EQ(p.ubx_stats().too_long, 1u);
   EXPECT_EQ(p.ubx_stats().ack, 1u);
-  EXPECT_EQ(p.nmea_stats().sentences, 3u);  // the NMEA epoch between the frames survives
+  EXPECT_EQ(p.nmea_stats().sentences, 10u);  // the NMEA epoch between the frames survives
   ASSERT_EQ(fixes.size(), 2u);  // the good POSLLH, and the NMEA epoch (ended by the flush)
   EXPECT_NEAR(fixes[0].lat_deg, 44.0690105, 1e-7);
   EXPECT_NEAR(fixes[0].lon_deg, -121.3142463, 1e-7);
   EXPECT_NEAR(fixes[1].lat_deg, bn250::Site{}.lat_deg, 1e-7);
 }
 
-TEST(Bn250Driver, CfgRateIsAcknowledgedAndTheReceiverFollowsIt) {
+TEST(Bn250Driver, CfgRateAndCfgPrtAreAcknowledgedAndTheLineCarriesWhatItsBaudAllows) {
   core::SimClock clock(10.0);
   bn250::Simulator sim(clock, bn250::Site{}, 1);
   sim.start();
@@ -342,12 +345,126 @@ TEST(Bn250Driver, CfgRateIsAcknowledgedAndTheReceiverFollowsIt) {
   std::vector<bn250::Fix> fixes;
   drv.configure_rate(10, fixes);
   EXPECT_EQ(drv.ubx_stats().ack, 1u);
+  // 10 Hz of GGA, RMC, VTG, GSA, GSV, GLL (~630 bytes an epoch) is 6.6x what 9600 baud carries.
   fixes.clear();
-  const double t0 = clock.now_s();
+  double t0 = clock.now_s();
+  while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);
+  EXPECT_GT(sim.bytes_lost_to_line(), 10'000u);
+  drv.set_baud(115200, fixes);
+  EXPECT_EQ(drv.baud(), 115200);
+  EXPECT_EQ(sim.baud(), 115200);
+  const uint64_t lost = sim.bytes_lost_to_line();
+  fixes.clear();
+  t0 = clock.now_s();
   while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);  // 3 simulated seconds
   EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 3.0);
+  EXPECT_EQ(sim.bytes_lost_to_line(), lost);  // nothing lost at 115200
+  // Whole epochs (GSA's 3D fix in each), but for the one under way at the switch.
+  EXPECT_GE(
+      std::count_if(fixes.begin(), fixes.end(), [](const auto& f) { return f.fix_type == 3; }) + 1,
+      static_cast<long>(fixes.size()));
   EXPECT_THROW(drv.configure_rate(20, fixes),
                bn250::DeviceError);  // beyond the M8's 10 Hz: not sent
+}
+
+TEST(Bn250Driver, AWrongBaudRateIsGarbageAndAClearError) {
+  core::SimClock clock(10.0);
+  bn250::Simulator sim(clock, bn250::Site{}, 1);  // powers up at 9600
+  sim.start();
+  bn250::Driver drv(sim.device_path(), 38400, clock, nullptr);
+  std::vector<bn250::Fix> fixes;
+  const double t0 = clock.now_s();
+  while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);
+  EXPECT_TRUE(fixes.empty());
+  EXPECT_EQ(drv.stats().sentences, 0u);
+  EXPECT_GT(drv.stats().dropped_bytes, 100u);  // bytes came, none of them NMEA
+  try {
+    drv.configure_rate(5, fixes);
+    FAIL() << "expected DeviceError";
+  } catch (const bn250::DeviceError& e) {
+    EXPECT_NE(std::string(e.what()).find("at 38400 baud"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Bn250Driver, CfgMsgSwitchesToUbxNavPvt) {
+  core::SimClock clock(10.0);
+  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  sim.start();
+  bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  std::vector<bn250::Fix> fixes;
+  drv.use_ubx(fixes);
+  EXPECT_EQ(drv.ubx_stats().ack, 7u);  // NAV-PVT on, six NMEA messages off
+  const uint64_t sentences = drv.stats().sentences;
+  fixes.clear();
+  const double t0 = clock.now_s();
+  while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);
+  ASSERT_GE(fixes.size(), 2u);
+  EXPECT_LE(drv.stats().sentences, sentences + 6);  // at most the epoch under way when it switched
+  const auto& f = fixes.back();
+  EXPECT_NEAR(f.lat_deg, bn250::Site{}.lat_deg, 1e-7);
+  EXPECT_NEAR(f.alt_hae_m(), bn250::Site{}.alt_msl_m + bn250::Site{}.geoid_sep_m, 1e-3);
+  EXPECT_DOUBLE_EQ(f.vn_mps, 0.0);  // NED velocity: only UBX says it
+  EXPECT_EQ(f.time_utc.substr(0, 11), "2026-06-01T");
+}
+
+TEST(Ubx, NavSolDecodesEcefAndGpsTime) {
+  // The first epoch of gpsd's ublox-neo-m8n capture: position from gpsd's TPV, turned to ECEF
+  // here with the WGS84 formulas (independently of the GeographicLib code under test); time from
+  // the capture's own NAV-PVT (iTOW 291018800 ms, UTC 2017-07-19 08:50:00.8) in GPS week 1958
+  // (2017-07-16 is 13706 days after 1980-01-06); gpsd's TPV says leapseconds 18.
+  const double lat = -34.9062266, lon = 138.6081199, h = 25.378;
+  const double a = 6378137.0, f = 1 / 298.257223563, e2 = f * (2 - f);
+  const double phi = lat * M_PI / 180, lam = lon * M_PI / 180;
+  const double N = a / std::sqrt(1 - e2 * std::sin(phi) * std::sin(phi));
+  const double x = (N + h) * std::cos(phi) * std::cos(lam),
+               y = (N + h) * std::cos(phi) * std::sin(lam), z = (N * (1 - e2) + h) * std::sin(phi);
+  std::string p(52, '\0');
+  auto put = [&](size_t at, int64_t v, int n) {
+    for (int k = 0; k < n; ++k) p[at + k] = static_cast<char>((v >> (8 * k)) & 0xFF);
+  };
+  put(0, 291018800, 4);
+  put(8, 1958, 2);
+  p[10] = 3, p[11] = 0x0D;
+  put(12, std::llround(x * 100), 4), put(16, std::llround(y * 100), 4),
+      put(20, std::llround(z * 100), 4);
+  put(28, 100, 4);  // 1 m/s along ECEF X
+  put(44, 152, 2);
+  p[47] = 14;
+  const std::string frame = bn250::ubx_frame(0x01, 0x06, p);
+  bn250::GnssStreamParser parser;
+  std::vector<bn250::Fix> fixes;
+  parser.feed(reinterpret_cast<const uint8_t*>(frame.data()), frame.size(), 0, fixes);
+  ASSERT_EQ(fixes.size(), 1u);
+  EXPECT_EQ(parser.ubx_stats().nav_sol, 1u);
+  const auto& fx = fixes[0];
+  EXPECT_NEAR(fx.lat_deg, lat, 2e-7);  // 1 cm of ECEF rounding
+  EXPECT_NEAR(fx.lon_deg, lon, 2e-7);
+  EXPECT_NEAR(fx.alt_hae_m(), h, 0.02);
+  EXPECT_EQ(fx.time_utc, "2017-07-19T08:50:00.80Z");
+  EXPECT_EQ(fx.num_sats, 14);
+  EXPECT_EQ(fx.fix_type, 3);
+  // ECEF X at this place: east = -sin(lon), north = -sin(lat)cos(lon), up = cos(lat)cos(lon).
+  EXPECT_NEAR(fx.ve_mps, -std::sin(lam), 1e-9);
+  EXPECT_NEAR(fx.vn_mps, -std::sin(phi) * std::cos(lam), 1e-9);
+  EXPECT_NEAR(fx.vd_mps, -std::cos(phi) * std::cos(lam), 1e-9);
+}
+
+TEST(SerialPort, AVanishedDeviceNodeIsAnErrorNotSilence) {
+  // A USB adapter pulled: udev removes its node. Here a symlink stands for /dev/ttyUSB0.
+  PtyPair pty;
+  const std::string link = ::testing::TempDir() + "/hilbench_ttyUSB_" + std::to_string(::getpid());
+  std::remove(link.c_str());
+  ASSERT_EQ(::symlink(pty.slave_path().c_str(), link.c_str()), 0);
+  SerialPort port(link, 9600);
+  uint8_t b[16];
+  EXPECT_EQ(port.read(b, sizeof b, 10), 0u);  // silence while the node is there
+  std::remove(link.c_str());
+  try {
+    port.read(b, sizeof b, 10);
+    FAIL() << "expected SerialError";
+  } catch (const SerialError& e) {
+    EXPECT_NE(std::string(e.what()).find("device vanished"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Bn250Driver, SilenceToCfgRateIsAClearError) {

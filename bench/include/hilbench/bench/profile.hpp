@@ -46,6 +46,10 @@ struct Profile {
   std::string hmr_format = "binary";
   int hmr_rate_hz = 154;
   int gnss_rate_hz = 1;
+  /// Receiver baud rate set over CFG-PRT; 0: 115200 when rate_hz > 1 (an M8's default NMEA set,
+  /// ~630 bytes an epoch, fits 9600 baud only at 1 Hz), else left as it is.
+  int gnss_baud = 0;
+  std::string gnss_output = "nmea";  // or "ubx": NAV-PVT on, NMEA position messages off
   std::vector<Step> steps;
   std::vector<Limit> limits;
   std::string sha256;  // of the file's bytes

@@ -8,6 +8,7 @@
 #include <functional>
 #include <limits>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <stdexcept>
@@ -107,12 +108,13 @@ struct UbxStats {
   uint64_t frames = 0;        // good checksum
   uint64_t bad_checksum = 0;  // counted, not used
   uint64_t too_long = 0;      // declared length beyond kMaxPayload: a false sync
-  uint64_t nav_pvt = 0, nav_posllh = 0, ack = 0, nak = 0, other = 0;
+  uint64_t nav_pvt = 0, nav_sol = 0, nav_posllh = 0, ack = 0, nak = 0, other = 0;
 };
 
 /// One parser for a mixed stream: UBX frames where the 0xB5 0x62 sync starts one, NMEA elsewhere.
 /// NAV-PVT gives a full fix (UTC time, lat/lon, HAE and MSL, NED velocity, fix type, satellites,
-/// pDOP); NAV-POSLLH a position; ACK/NAK are counted (last_ack() says for which message).
+/// pDOP); NAV-SOL one from ECEF position and velocity (GPS time less 18 leap seconds; no MSL
+/// height); NAV-POSLLH a position; ACK/NAK are counted (last_ack() says for which message).
 class GnssStreamParser {
  public:
   void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
@@ -128,6 +130,13 @@ class GnssStreamParser {
     uint64_t seq = 0;
   };
   const Ack& last_ack() const { return last_ack_; }
+  /// The last CFG-PRT seen (the answer to a poll): its port and baud rate.
+  struct Port {
+    uint8_t port_id = 0;
+    uint32_t baud = 0;
+    uint64_t seq = 0;
+  };
+  const Port& last_port() const { return last_port_; }
 
  private:
   void frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
@@ -138,6 +147,7 @@ class GnssStreamParser {
   std::vector<uint8_t> buf_;  // a UBX frame being assembled (from its sync bytes on)
   bool sync1_ = false;
   Ack last_ack_;
+  Port last_port_;
 };
 
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
@@ -154,13 +164,24 @@ class Driver {
   /// UBX CFG-RATE to rate_hz (1..10), checked against the receiver's ACK; throws DeviceError naming
   /// a NAK or silence. Fixes that arrive meanwhile go to `out`.
   void configure_rate(int rate_hz, std::vector<Fix>& out);
+  /// UBX CFG-PRT: the receiver's UART1 to `baud` (ACK at the old rate), then this port, then a
+  /// CFG-PRT poll answered at the new rate; throws DeviceError naming what did not happen.
+  void set_baud(int baud, std::vector<Fix>& out);
+  /// UBX CFG-MSG: message cls/id every `rate` epochs (0: off), ACK checked.
+  void enable_message(uint8_t cls, uint8_t id, uint8_t rate, std::vector<Fix>& out);
+  /// NAV-PVT on, the NMEA position messages off.
+  void use_ubx(std::vector<Fix>& out);
+  int baud() const { return baud_; }
   const ParserStats& stats() const { return parser_.nmea_stats(); }
   const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
 
  private:
+  void send_cfg(uint8_t id, const std::string& payload, const std::string& what,
+                std::vector<Fix>& out);
   SerialPort port_;
   const core::SimClock& clock_;
   RawSink raw_;
+  int baud_;
   GnssStreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
 };
 
@@ -173,7 +194,16 @@ struct Site {
   double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0
 };
 
-/// Simulator: GGA, RMC and VTG of a static site at rate_hz (1..10) on the shared clock.
+/// The messages a receiver sends each epoch (CFG-MSG class 0xF0 switches the NMEA ones).
+struct NmeaSet {
+  bool gga = true, rmc = true, vtg = true, gsa = true, gsv = true, gll = true, zda = false;
+};
+
+/// Simulator of a u-blox M8 receiver at a static site: NMEA (GGA, RMC, VTG, GSA, GSV, GLL at
+/// power-up; ZDA on request) and UBX NAV-PVT / NAV-SOL when CFG-MSG enables them, at 1..10 Hz
+/// (CFG-RATE), on a pty at 9600 baud until CFG-PRT sets another rate. The line's throughput is
+/// that of its baud rate in simulated time (messages beyond it are lost, as from a real receiver),
+/// and a driver whose port is set to another rate receives garbage.
 class Simulator {
  public:
   Simulator(const core::SimClock& clock, Site site, int rate_hz = 1);
@@ -182,21 +212,35 @@ class Simulator {
   void stop();
   const std::string& device_path() const { return pty_.slave_path(); }
   void inject_dead(bool dead) { dead_ = dead; }
+  int baud() const { return line_.baud(); }
+  /// Bytes that did not fit the line (whole messages).
+  uint64_t bytes_lost_to_line() const { return line_.dropped_bytes(); }
 
  private:
   void run();
   void handle_input(std::vector<uint8_t>& in);
+  void send(const std::string& bytes);
+  static bool baud_from_constant_ok(int baud);
+  static std::string port_payload(int baud);
   const core::SimClock& clock_;
   Site site_;
   std::atomic<int> rate_hz_;
   std::atomic<bool> rate_changed_{false};
   PtyPair pty_;
+  LineBudget line_{9600, 4096};  // the M8's power-up baud rate; a 4 kB transmit buffer
+  std::mutex out_mutex_;
+  NmeaSet nmea_;
+  bool nav_pvt_ = false, nav_sol_ = false;
   std::thread thread_;
   std::atomic<bool> running_{false};
   std::atomic<bool> dead_{false};
 };
 
-/// Epoch sentences for the site at simulated time t_s (exposed for tests and golden files).
-std::string epoch_sentences(const Site& site, double t_s);
+/// Epoch sentences for the site at simulated time t_s, in the order GGA, RMC, VTG, GSA, GSV, GLL,
+/// ZDA (exposed for tests and golden files).
+std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set = {});
+/// UBX NAV-PVT (92 bytes) and NAV-SOL (52 bytes) payloads for the site at t_s.
+std::string nav_pvt_payload(const Site& site, double t_s);
+std::string nav_sol_payload(const Site& site, double t_s);
 
 }  // namespace hilbench::sensors::bn250

@@ -34,6 +34,7 @@ class SerialPort {
  private:
   std::string path_;
   int fd_ = -1;
+  unsigned long rdev_ = 0;  // the device the node named when opened
 };
 
 /// A pseudo-terminal pair: the simulator holds the master, the driver opens slave_path().
@@ -48,6 +49,11 @@ class PtyPair {
   /// gives up when `keep_going` turns false (the simulator is stopping).
   void write_all(const std::string& bytes, const std::atomic<bool>& keep_going) const;
   const std::string& slave_path() const { return slave_path_; }
+  /// The baud rate the far end (the driver) has set on the line; 0 if not a standard one.
+  int line_baud() const;
+  /// `bytes` sent by a device at device_baud as the far end receives them: unchanged when the
+  /// rates agree, garbage of about the right length when they do not (a simulated mismatch).
+  std::string as_received(const std::string& bytes, int device_baud) const;
 
  private:
   int master_ = -1;
@@ -75,5 +81,29 @@ class NullModem {
 
 /// termios speed constant for a baud rate; throws SerialError for a non-standard rate.
 unsigned baud_constant(int baud);
+int baud_from_constant(unsigned speed);
+
+/// A serial line's capacity as a transmitting device sees it: baud/10 bytes per second of
+/// (simulated) time, and a transmit buffer of buffer_bytes. What does not fit is lost and counted,
+/// as in a device whose output outruns its line.
+class LineBudget {
+ public:
+  LineBudget(int baud, size_t buffer_bytes) : baud_(baud), buffer_(buffer_bytes) {}
+  /// A new rate resets the UART: whatever waited in its transmit buffer is gone.
+  void set_baud(int baud) {
+    baud_ = baud;
+    free_at_s_ = 0;
+  }
+  int baud() const { return baud_; }
+  /// Queues n bytes at t_s if they fit; false (and counted) if not.
+  bool take(size_t n, double t_s);
+  uint64_t dropped_bytes() const { return dropped_bytes_; }
+
+ private:
+  int baud_;
+  size_t buffer_;
+  double free_at_s_ = 0;
+  uint64_t dropped_bytes_ = 0;
+};
 
 }  // namespace hilbench::sensors
