@@ -46,7 +46,7 @@ SimConfig load_sim_config(const std::string& path) {
   if (const auto m = root["magnetometer"]) {
     check_keys(path, m, "magnetometer",
                {"hard_iron_gauss", "soft_iron", "misalignment_deg", "noise_gauss", "jump_rate",
-                "jump_gauss", "format", "rate_hz"});
+                "jump_gauss", "format", "rate_hz", "baud"});
     if (m["hard_iron_gauss"])
       c.hard_iron_gauss = vec3(path, m["hard_iron_gauss"], "hard_iron_gauss");
     if (m["soft_iron"]) {
@@ -72,6 +72,10 @@ SimConfig load_sim_config(const std::string& path) {
         fail(path, m["format"], "format: ascii or binary");
     }
     if (m["rate_hz"]) c.rate_hz = static_cast<int>(num(path, m["rate_hz"], "rate_hz"));
+    if (m["baud"]) {
+      c.baud = static_cast<int>(num(path, m["baud"], "baud"));
+      if (c.baud != 9600 && c.baud != 19200) fail(path, m["baud"], "baud: 9600 or 19200");
+    }
   }
   if (const auto s = root["site"]) {
     check_keys(path, s, "site", {"lat_deg", "lon_deg", "alt_m", "geoid_sep_m", "date"});
@@ -142,7 +146,7 @@ SimWorld::SimWorld(const SimConfig& cfg, const core::SimClock& clock,
   hmr_ = std::make_unique<sensors::hmr2300r::Simulator>(
       clock, [this](double t) { return sensor_field(t); },
       sensors::hmr2300r::Simulator::Config{
-          0, "2300R-00417", sensors::hmr2300r::parse_format(cfg.format), cfg.rate_hz});
+          0, "2300R-00417", sensors::hmr2300r::parse_format(cfg.format), cfg.rate_hz, cfg.baud});
   gnss_ = std::make_unique<sensors::bn250::Simulator>(clock, cfg.site, 1);
 }
 

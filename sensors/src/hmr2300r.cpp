@@ -187,7 +187,7 @@ void Decoder::feed_ascii(std::vector<DecodedSample>& out) {
 // ---------------------------------------------------------------- driver
 
 Driver::Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw)
-    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)) {}
+    : port_(device_path, baud), clock_(clock), raw_(std::move(raw)), baud_(baud) {}
 
 size_t Driver::read_some(uint8_t* buf, size_t n, int timeout_ms, double* t_s) {
   const size_t got = port_.read(buf, n, timeout_ms);
@@ -228,18 +228,65 @@ std::string Driver::command(const std::string& cmd, int timeout_ms) {
 }
 
 int Driver::identify() {
-  port_.write(std::string(1, static_cast<char>(kEsc)));  // stop any continuous output
-  uint8_t b[256];
-  const auto quiet_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(50);
-  while (std::chrono::steady_clock::now() < quiet_until)
-    read_some(b, sizeof b, 10, nullptr);  // drain
-  id_ = 99;
+  // The stored baud rate is 9600 or 19200: try the port's rate, then the other one.
+  const int first = baud_, other = baud_ == 19200 ? 9600 : 19200;
+  for (const int baud : {first, other}) {
+    if (baud != baud_) {
+      port_.set_baud(baud);
+      baud_ = baud;
+    }
+    port_.write(std::string(1, static_cast<char>(kEsc)));  // stop any continuous output
+    uint8_t b[256];
+    const auto quiet_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(50);
+    while (std::chrono::steady_clock::now() < quiet_until)
+      read_some(b, sizeof b, 10, nullptr);  // drain
+    id_ = 99;
+    std::string reply;
+    try {
+      reply = command("ID=", 300);
+    } catch (const DeviceError&) {
+      continue;  // silence (or garbage without a CR) at this rate
+    }
+    int id = -1;
+    if (std::sscanf(reply.c_str(), "ID= %d", &id) == 1 && id >= 0 && id <= 98) {
+      id_ = id;
+      return id;
+    }
+    if (baud == other)
+      throw DeviceError("HMR2300R on " + port_.path() + ": unexpected ID reply '" + reply + "'");
+  }
+  throw DeviceError("HMR2300R on " + port_.path() + ": no reply to '*99ID=' at " +
+                    std::to_string(first) + " or " + std::to_string(other) + " baud");
+}
+
+std::string Driver::write_command(const std::string& cmd, const std::string& want) {
+  const std::string we = command("WE");
+  if (we != "OK")
+    throw DeviceError("HMR2300R on " + port_.path() + ": write enable answered '" + we + "'");
+  const std::string r = command(cmd);
+  if (!want.empty() && r != want) {
+    const std::string why = r == "WE_OFF"     ? " (write enable was not accepted)"
+                            : r == "Re-enter" ? " (the device did not understand the command)"
+                                              : "";
+    throw DeviceError("HMR2300R on " + port_.path() + ": '" + cmd + "' answered '" + r +
+                      "', expected '" + want + "'" + why);
+  }
+  return r;
+}
+
+void Driver::set_baud(int baud) {
+  if (baud != 9600 && baud != 19200)
+    throw DeviceError("HMR2300R: " + std::to_string(baud) + " baud is not offered (9600 or 19200)");
+  if (baud == baud_) return;
+  // The reply comes at the old rate; then both ends move, and an ID query proves it.
+  write_command(baud == 19200 ? "!BR=F" : "!BR=S", baud == 19200 ? "BAUD=19,200" : "BAUD= 9600");
+  port_.set_baud(baud);
+  baud_ = baud;
+  std::this_thread::sleep_for(std::chrono::milliseconds(5));
   const std::string reply = command("ID=");
-  int id = -1;
-  if (std::sscanf(reply.c_str(), "ID= %d", &id) != 1 || id < 0 || id > 98)
-    throw DeviceError("HMR2300R on " + port_.path() + ": unexpected ID reply '" + reply + "'");
-  id_ = id;
-  return id;
+  if (reply.rfind("ID=", 0) != 0)
+    throw DeviceError("HMR2300R on " + port_.path() + ": at " + std::to_string(baud) +
+                      " baud after !BR the ID query answered '" + reply + "'");
 }
 
 void Driver::configure(Format format, int rate_hz) {
@@ -247,24 +294,55 @@ void Driver::configure(Format format, int rate_hz) {
     throw DeviceError(
         "HMR2300R: sample rate " + std::to_string(rate_hz) +
         " Hz is not one the device offers (10, 20, 25, 30, 40, 50, 60, 100, 123, 154)");
-  auto expect = [&](const std::string& cmd, const std::string& want) {
-    const std::string we = command("WE");
-    if (we != "OK")
-      throw DeviceError("HMR2300R on " + port_.path() + ": write enable answered '" + we + "'");
-    const std::string r = command(cmd);
-    if (r != want) {
-      std::string why = r == "WE_OFF"     ? " (write enable was not accepted)"
-                        : r == "Re-enter" ? " (the device did not understand the command)"
-                                          : "";
-      throw DeviceError("HMR2300R on " + port_.path() + ": '" + cmd + "' answered '" + r +
-                        "', expected '" + want + "'" + why);
-    }
-  };
-  expect(format == Format::kBinary ? "B" : "A",
-         format == Format::kBinary ? "BINARY_ON" : "ASCII_ON");
-  expect("R=" + std::to_string(rate_hz), "OK");
+  // The datasheet's highest rates sent intact: ASCII 30/s at 9600 baud, 50/s at 19200; binary
+  // 100/s at 9600, 154/s at 19200.
+  const int max_9600 = format == Format::kBinary ? 100 : 30;
+  const int max_19200 = format == Format::kBinary ? 154 : 50;
+  if (rate_hz > max_19200)
+    throw DeviceError("HMR2300R: " + std::string(format_name(format)) + " output at " +
+                      std::to_string(rate_hz) + " Hz is more than 19200 baud carries intact (" +
+                      std::to_string(max_19200) + " Hz)");
+  if (rate_hz > max_9600) set_baud(19200);
+  write_command(format == Format::kBinary ? "B" : "A",
+                format == Format::kBinary ? "BINARY_ON" : "ASCII_ON");
+  write_command("R=" + std::to_string(rate_hz), "OK");
   decoder_ = Decoder(format);
   rate_hz_ = rate_hz;
+}
+
+void Driver::set_reset() {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, "*%02d", id_);
+  port_.write(std::string(prefix) + "]\r");  // no reply (datasheet)
+  discard_ = 3;  // the first three samples after a set/reset pulse are not valid
+}
+
+void Driver::set_zero(bool on) {
+  write_command(on ? "ZN" : "ZF", "OK");
+}
+void Driver::set_averaging(bool on) {
+  write_command(on ? "VN" : "VF", "OK");
+}
+void Driver::set_auto_set_reset(bool on) {
+  write_command(on ? "TN" : "TF", "OK");
+}
+void Driver::restore_defaults() {
+  write_command("D", "OK");
+}
+void Driver::store_settings() {
+  write_command("SP", "OK");
+}
+std::string Driver::query_settings() {
+  return command("Q");
+}
+
+std::string Driver::serial_number() {
+  const std::string r = command("#");
+  if (r.rfind("SER#", 0) != 0)
+    throw DeviceError("HMR2300R on " + port_.path() + ": serial number query answered '" + r + "'");
+  std::string sn = r.substr(4);
+  sn.erase(0, sn.find_first_not_of(' '));
+  return sn;
 }
 
 void Driver::start_continuous() {
@@ -293,14 +371,25 @@ void Driver::poll(int timeout_ms, std::vector<TimedSample>& out) {
   if (!n) return;
   std::vector<DecodedSample> dec;
   decoder_.feed(b, n, dec);
-  stamp_chunk(dec, t_s, rate_hz_, out);
   if (!dec.empty()) last_sample_t_s_ = t_s;
+  const size_t skip = std::min<size_t>(discard_, dec.size());
+  if (skip) {  // settling after a set/reset pulse
+    dec.erase(dec.begin(), dec.begin() + static_cast<long>(skip));
+    discard_ -= static_cast<int>(skip);
+    discarded_ += skip;
+  }
+  stamp_chunk(dec, t_s, rate_hz_, out);
 }
 
 // ---------------------------------------------------------------- simulator
 
 Simulator::Simulator(const core::SimClock& clock, FieldFn field, Config config)
-    : clock_(clock), field_(std::move(field)), cfg_(config) {}
+    : clock_(clock),
+      field_(std::move(field)),
+      cfg_(config),
+      cur_{config.format, config.rate_hz, config.baud},
+      stored_(cur_),
+      line_(config.baud, 64) {}
 
 Simulator::~Simulator() {
   stop();
@@ -317,11 +406,34 @@ void Simulator::stop() {
 }
 
 void Simulator::send(const std::string& bytes) {
-  pty_.write_all(bytes, running_);
+  // As the far end receives it at its line rate (garbage when the rates disagree).
+  pty_.write_all(pty_.as_received(bytes, line_.baud()), running_);
+}
+
+Counts Simulator::sample(double t_s) {
+  std::array<double, 3> f = field_(t_s);
+  if (pulse_bad_ > 0) {  // settling after a set/reset pulse: not a valid reading
+    for (auto& v : f) v += 0.25;
+    --pulse_bad_;
+  }
+  Counts c = counts_from_gauss(f);
+  if (cur_.averaging) {  // the simulator's averaging: the mean of this and the previous reading
+    const Counts now = c;
+    c.x = static_cast<int16_t>((c.x + prev_.x) / 2);
+    c.y = static_cast<int16_t>((c.y + prev_.y) / 2);
+    c.z = static_cast<int16_t>((c.z + prev_.z) / 2);
+    prev_ = now;
+  }
+  if (cur_.zero) {
+    c.x = static_cast<int16_t>(std::clamp(c.x - zero_.x, -kMaxCounts, kMaxCounts));
+    c.y = static_cast<int16_t>(std::clamp(c.y - zero_.y, -kMaxCounts, kMaxCounts));
+    c.z = static_cast<int16_t>(std::clamp(c.z - zero_.z, -kMaxCounts, kMaxCounts));
+  }
+  return c;
 }
 
 void Simulator::handle_line(const std::string& raw_line, double now_s) {
-  // "*ddCMD": dd is this unit's ID or 99 (all units).
+  // "*ddCMD": dd is this unit's ID or 99 (all units); upper or lower case.
   if (raw_line.size() < 3 || raw_line[0] != '*') {
     send("Re-enter\r");
     return;
@@ -332,42 +444,89 @@ void Simulator::handle_line(const std::string& raw_line, double now_s) {
   for (auto& ch : cmd) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
   const bool we = write_enabled_;
   write_enabled_ = false;  // write enable holds for the next command only
-  auto needs_we = [&](const char* ok_reply) {
-    send(we ? std::string(ok_reply) + "\r" : std::string("WE_OFF\r"));
+  // A command that needs write enable: WE_OFF without it, else its reply.
+  auto protected_cmd = [&](const char* reply) {
+    send(we ? std::string(reply) + "\r" : std::string("WE_OFF\r"));
     return we;
   };
-  char buf[64];
+  char buf[96];
   if (cmd == "WE") {
     write_enabled_ = true;
     send("OK\r");
   } else if (cmd == "ID=") {
     std::snprintf(buf, sizeof buf, "ID= %02d\r", cfg_.device_id);
     send(buf);
+  } else if (cmd.rfind("ID=", 0) == 0) {
+    const int n = std::atoi(cmd.c_str() + 3);
+    if (n < 0 || n > 98) {
+      send("Re-enter\r");
+    } else if (protected_cmd("OK")) {
+      cfg_.device_id = n;
+    }
   } else if (cmd == "A") {
-    if (needs_we("ASCII_ON")) cfg_.format = Format::kAscii;
+    if (protected_cmd("ASCII_ON")) cur_.format = Format::kAscii;
   } else if (cmd == "B") {
-    if (needs_we("BINARY_ON")) cfg_.format = Format::kBinary;
+    if (protected_cmd("BINARY_ON")) cur_.format = Format::kBinary;
   } else if (cmd.rfind("R=", 0) == 0) {
     const int r = std::atoi(cmd.c_str() + 2);
     if (std::find(kRatesHz.begin(), kRatesHz.end(), r) == kRatesHz.end()) {
       send("Re-enter\r");
-    } else if (needs_we("OK")) {
-      cfg_.rate_hz = r;
+    } else if (protected_cmd("OK")) {
+      cur_.rate_hz = r;
     }
+  } else if (cmd == "!BR=F" || cmd == "!BR=S") {
+    // The reply at the old rate, then the new one.
+    if (protected_cmd(cmd == "!BR=F" ? "BAUD=19,200" : "BAUD= 9600")) {
+      cur_.baud = cmd == "!BR=F" ? 19200 : 9600;
+      line_.set_baud(cur_.baud);
+    }
+  } else if (cmd == "TN" || cmd == "TF" || cmd == "T") {
+    if (protected_cmd("OK"))
+      cur_.auto_set_reset = cmd == "TN" || (cmd == "T" && !cur_.auto_set_reset);
+  } else if (cmd == "ZN" || cmd == "ZR") {
+    if (protected_cmd("OK")) {  // this reading becomes zero
+      cur_.zero = false;
+      const bool avg = cur_.averaging;
+      cur_.averaging = false;
+      zero_ = sample(now_s);
+      cur_.averaging = avg;
+      cur_.zero = true;
+    }
+  } else if (cmd == "ZF") {
+    if (protected_cmd("OK")) cur_.zero = false;
+  } else if (cmd == "VN" || cmd == "VF" || cmd == "V") {
+    if (protected_cmd("OK")) cur_.averaging = cmd == "VN" || (cmd == "V" && !cur_.averaging);
+  } else if (cmd == "Y" || cmd == "N") {
+    protected_cmd("OK");  // not confirmed what these switch: accepted, nothing modelled
+  } else if (cmd == "D") {
+    if (protected_cmd("OK")) cur_ = Settings{Format::kAscii, 20, cur_.baud};  // volatile until SP
+  } else if (cmd == "RST") {
+    if (protected_cmd("OK")) {
+      cur_ = stored_;
+      line_.set_baud(cur_.baud);
+    }
+  } else if (cmd == "SP") {
+    if (protected_cmd("OK")) stored_ = cur_;
   } else if (cmd == "C") {
     continuous_ = true;
     stream_t0_s_ = now_s;
     sample_index_ = 0;
     next_sample_s_ = now_s;
   } else if (cmd == "P") {
-    const Counts c = counts_from_gauss(field_(now_s));
-    send(cfg_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c));
+    const Counts c = sample(now_s);
+    send(cur_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c));
+  } else if (cmd == "]" || cmd == "]S" || cmd == "]R") {
+    pulse_bad_ = 3;  // no reply; the next three readings are not valid
   } else if (cmd == "#") {
     send("SER# " + cfg_.serial_number + "\r");
   } else if (cmd == "Q") {
-    std::snprintf(buf, sizeof buf, "%s R=%d\r", cfg_.format == Format::kBinary ? "BINARY" : "ASCII",
-                  cfg_.rate_hz);
+    std::snprintf(buf, sizeof buf, "%s, R=%d, S/R %s, ZERO %s, AVG %s, BAUD %d\r",
+                  cur_.format == Format::kBinary ? "BINARY" : "ASCII", cur_.rate_hz,
+                  cur_.auto_set_reset ? "ON" : "OFF", cur_.zero ? "ON" : "OFF",
+                  cur_.averaging ? "ON" : "OFF", cur_.baud);
     send(buf);
+  } else if (cmd == "F" || cmd == "H") {
+    send("OK\r");  // replies not confirmed by the datasheet: an opaque line
   } else {
     send("Re-enter\r");
   }
@@ -382,26 +541,33 @@ void Simulator::run() {
     }
     const ssize_t n = ::read(pty_.master_fd(), b, sizeof b);
     const double now = clock_.now_s();
-    for (ssize_t i = 0; i < n; ++i) {
+    // A command reaches the device only when the driver's port runs at the device's rate.
+    const bool heard = pty_.line_baud() == line_.baud() || pty_.line_baud() == 0;
+    for (ssize_t i = 0; i < n && heard; ++i) {
       if (b[i] == kEsc) {
         continuous_ = false;
-        line_.clear();
+        line_text_.clear();
       } else if (b[i] == kCR) {
-        handle_line(line_, now);
-        line_.clear();
-      } else if (line_.size() < 64) {
-        line_ += static_cast<char>(b[i]);
+        handle_line(line_text_, now);
+        line_text_.clear();
+      } else if (line_text_.size() < 64) {
+        line_text_ += static_cast<char>(b[i]);
       }
     }
     if (continuous_) {
-      // Samples fall on the device's own sample grid; emit every one that is due.
+      // Samples fall on the device's own sample grid; each is sent if the line has room for it.
       std::string out;
+      const size_t frame = cur_.format == Format::kBinary ? kBinaryFrameBytes : kAsciiFrameBytes;
       while (next_sample_s_ <= now) {
-        const Counts c = counts_from_gauss(field_(next_sample_s_));
-        out += cfg_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c);
+        const Counts c = sample(next_sample_s_);
+        if (line_.take(frame, next_sample_s_)) {
+          out += cur_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c);
+          samples_sent_.fetch_add(1);
+        } else {
+          samples_lost_.fetch_add(1);
+        }
         ++sample_index_;
-        next_sample_s_ = stream_t0_s_ + static_cast<double>(sample_index_) / cfg_.rate_hz;
-        samples_sent_.fetch_add(1);
+        next_sample_s_ = stream_t0_s_ + static_cast<double>(sample_index_) / cur_.rate_hz;
       }
       if (!out.empty()) send(out);
       const double wait_s = std::max(0.0, next_sample_s_ - clock_.now_s());

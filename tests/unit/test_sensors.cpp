@@ -82,6 +82,126 @@ TEST(Hmr2300rDriver, ConfiguresAndStreamsFromTheSimulatorOverAPty) {
   EXPECT_THROW(drv.configure(hmr2300r::Format::kBinary, 77), hmr2300r::DeviceError);
 }
 
+namespace {
+// Sends one raw command line and returns the reply line (for the protocol-level checks).
+std::string raw_command(SerialPort& port, const std::string& cmd) {
+  port.write(cmd + "\r");
+  std::string line;
+  uint8_t b[64];
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+  while (std::chrono::steady_clock::now() < until) {
+    const size_t n = port.read(b, sizeof b, 20);
+    for (size_t i = 0; i < n; ++i) {
+      if (b[i] == '\r') return line;
+      line += static_cast<char>(b[i]);
+    }
+  }
+  return "(silence)";
+}
+}  // namespace
+
+TEST(Hmr2300rSimulator, AnswersTheCommandSetLikeTheDatasheet) {
+  core::SimClock clock(1.0);
+  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  sim.start();
+  SerialPort port(sim.device_path(), 9600);
+  EXPECT_EQ(raw_command(port, "*99ID="), "ID= 00");
+  EXPECT_EQ(raw_command(port, "*00B"), "WE_OFF");  // no write enable
+  EXPECT_EQ(raw_command(port, "*00WE"), "OK");
+  EXPECT_EQ(raw_command(port, "*00b"), "BINARY_ON");    // lower case too
+  EXPECT_EQ(raw_command(port, "*00R=77"), "Re-enter");  // no such rate
+  EXPECT_EQ(raw_command(port, "*00XYZ"), "Re-enter");
+  EXPECT_EQ(raw_command(port, "*00#"), "SER# 2300R-00417");
+  EXPECT_EQ(raw_command(port, "*00Q"), "BINARY, R=20, S/R ON, ZERO OFF, AVG OFF, BAUD 9600");
+  EXPECT_EQ(raw_command(port, "*07ID="), "(silence)");  // another unit's ID: not answered
+  EXPECT_EQ(raw_command(port, "*00WE"), "OK");
+  EXPECT_EQ(raw_command(port, "*00!BR=F"), "BAUD=19,200");  // at the old rate
+  EXPECT_EQ(raw_command(port, "*99ID="), "(silence)");      // not heard at 9600 any more
+  port.set_baud(19200);
+  EXPECT_EQ(raw_command(port, "*99ID="), "ID= 00");
+}
+
+TEST(Hmr2300rDriver, ZeroAveragingStoreDefaultsQueryAndSerial) {
+  core::SimClock clock(1.0);
+  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  sim.start();
+  hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  drv.identify();
+  EXPECT_EQ(drv.serial_number(), "2300R-00417");
+  drv.configure(hmr2300r::Format::kAscii, 20);
+  drv.set_zero(true);
+  drv.set_averaging(true);
+  drv.set_auto_set_reset(false);
+  EXPECT_EQ(drv.query_settings(), "ASCII, R=20, S/R OFF, ZERO ON, AVG ON, BAUD 9600");
+  drv.start_continuous();
+  std::vector<hmr2300r::TimedSample> got;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(300);
+  while (std::chrono::steady_clock::now() < until) drv.poll(20, got);
+  drv.stop();
+  ASSERT_GE(got.size(), 3u);
+  EXPECT_EQ(got.back().counts.x, 0);  // zeroed at the present field
+  EXPECT_EQ(got.back().counts.z, 0);
+  drv.store_settings();
+  drv.restore_defaults();
+  EXPECT_EQ(drv.query_settings(), "ASCII, R=20, S/R ON, ZERO OFF, AVG OFF, BAUD 9600");
+}
+
+TEST(Hmr2300rDriver, ThreeSamplesAfterASetResetPulseAreDiscarded) {
+  core::SimClock clock(1.0);
+  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  sim.start();
+  std::string raw;
+  hmr2300r::Driver drv(sim.device_path(), 19200, clock, [&](const uint8_t* d, size_t n, double) {
+    raw.append(reinterpret_cast<const char*>(d), n);
+  });
+  drv.identify();
+  drv.configure(hmr2300r::Format::kBinary, 100);
+  drv.start_continuous();
+  std::vector<hmr2300r::TimedSample> got;
+  auto run_ms = [&](int ms) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
+    while (std::chrono::steady_clock::now() < until) drv.poll(20, got);
+  };
+  run_ms(150);
+  const size_t raw_before = raw.size();
+  drv.set_reset();
+  run_ms(150);
+  drv.stop();
+  EXPECT_EQ(drv.discarded_after_set_reset(), 3u);
+  for (const auto& g : got) EXPECT_EQ(g.counts.x, 3000);  // no settling sample got through
+  // The device did send them: the raw capture holds three readings 0.25 G off.
+  hmr2300r::Decoder dec(hmr2300r::Format::kBinary);
+  std::vector<hmr2300r::DecodedSample> all;
+  dec.feed(reinterpret_cast<const uint8_t*>(raw.data()) + raw_before, raw.size() - raw_before, all);
+  EXPECT_EQ(std::count_if(all.begin(), all.end(),
+                          [](const auto& d) { return d.counts.x == 3000 + 3750; }),
+            3);
+}
+
+TEST(Hmr2300rDriver, RatesBeyondTheLineAreRefusedOrLost) {
+  core::SimClock clock(1.0);
+  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  sim.start();
+  hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  drv.identify();
+  // ASCII at 100 Hz: 2800 bytes/s; not even 19200 baud carries it intact (datasheet: 50/s).
+  EXPECT_THROW(drv.configure(hmr2300r::Format::kAscii, 100), hmr2300r::DeviceError);
+  EXPECT_EQ(drv.baud(), 9600);
+  // A device set up by hand beyond its line: binary 154/s needs 1078 bytes/s, 9600 baud carries
+  // 960. The simulator loses what does not fit.
+  SerialPort port(sim.device_path(), 9600);
+  for (const char* c : {"*00WE", "*00B", "*00WE", "*00R=154"}) raw_command(port, c);
+  port.write("*00C\r");
+  hmr2300r::Decoder dec(hmr2300r::Format::kBinary);
+  std::vector<hmr2300r::DecodedSample> got;
+  uint8_t b[512];
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(1000);
+  while (std::chrono::steady_clock::now() < until) dec.feed(b, port.read(b, sizeof b, 20), got);
+  port.write("\x1b");
+  EXPECT_GT(sim.samples_lost_to_line(), 5u);
+  EXPECT_NEAR(static_cast<double>(got.size()), 137.0, 15.0);  // 960 / 7 per second
+}
+
 TEST(Hmr2300rDriver, DeadDeviceIsAClearError) {
   core::SimClock clock(1.0);
   hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0, 0, 0}; }, {});

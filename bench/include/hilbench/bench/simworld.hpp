@@ -28,6 +28,7 @@ struct SimConfig {
   std::string format =
       "ascii";       // the simulated HMR2300R's power-up output (the driver sets the profile's)
   int rate_hz = 20;  // and its power-up sample rate
+  int baud = 19200;  // and its stored baud rate (the datasheet's power-up default is 9600)
   sensors::bn250::Site site;
   turntable::TableLimits table = turntable::default_table_limits();
   std::string file;  // where it came from, for the manifest

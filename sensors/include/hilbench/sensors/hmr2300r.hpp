@@ -102,10 +102,26 @@ class Driver {
  public:
   Driver(const std::string& device_path, int baud, const core::SimClock& clock, RawSink raw);
 
-  /// Stops any output (ESC) and asks for the device ID; throws DeviceError when nothing answers.
+  /// Stops any output (ESC) and asks for the device ID, at the port's baud rate and then at the
+  /// other one the device offers (9600 / 19200); throws DeviceError when nothing answers.
   int identify();
-  /// Sets the output format and sample rate, each checked against the device's reply.
+  /// Sets the output format and sample rate, each checked against the device's reply; first
+  /// 19200 baud when the rate needs it, and a refusal when even 19200 cannot carry it intact.
   void configure(Format format, int rate_hz);
+  /// !BR=F (19200) or !BR=S (9600), then this port, then an ID query at the new rate.
+  void set_baud(int baud);
+  int baud() const { return baud_; }
+  /// A set/reset pulse (]); the next three samples are discarded (not valid, datasheet).
+  void set_reset();
+  void set_zero(bool on);            // ZN / ZF
+  void set_averaging(bool on);       // VN / VF
+  void set_auto_set_reset(bool on);  // TN / TF
+  void restore_defaults();           // D (volatile until store_settings)
+  void store_settings();             // SP
+  std::string query_settings();      // Q: the device's text, not interpreted
+  std::string serial_number();       // #
+  /// Samples discarded after set/reset pulses so far.
+  uint64_t discarded_after_set_reset() const { return discarded_; }
   /// Starts continuous output.
   void start_continuous();
   /// Stops continuous output (ESC).
@@ -120,6 +136,8 @@ class Driver {
 
  private:
   std::string command(const std::string& cmd, int timeout_ms = 500);
+  /// WE, then cmd, its reply checked against `want` (empty: any); WE_OFF / Re-enter named.
+  std::string write_command(const std::string& cmd, const std::string& want);
   size_t read_some(uint8_t* buf, size_t n, int timeout_ms, double* t_s);
 
   SerialPort port_;
@@ -127,22 +145,30 @@ class Driver {
   RawSink raw_;
   Decoder decoder_{Format::kAscii};
   int id_ = 99;
+  int baud_;
   int rate_hz_ = 20;
+  int discard_ = 0;
+  uint64_t discarded_ = 0;
   uint64_t received_ = 0;
   uint64_t stream_start_ = 0;
   double last_sample_t_s_ = 0;
 };
 
-/// The simulator: answers the command set on a pty and streams samples of field_gauss(t) (sensor
-/// frame, gauss) at the configured rate on the shared clock.
+/// The simulator: interprets the command set (write enable, A/B, R=, !BR=, T, Z, V, Y/N, D, RST,
+/// SP, P, C, ESC, set/reset pulses, ID, Q, #) with the replies, and streams samples of
+/// field_gauss(t) (sensor frame, gauss) on its own sample grid on the shared clock. The line
+/// carries baud/10 bytes per simulated second: a sample that does not fit is lost (counted), as
+/// from a device configured beyond what its line carries; a driver at the wrong baud rate is not
+/// heard and receives garbage.
 class Simulator {
  public:
   using FieldFn = std::function<std::array<double, 3>(double t_s)>;
   struct Config {
     int device_id = 0;
     std::string serial_number = "2300R-00417";
-    Format format = Format::kAscii;  // power-up defaults
+    Format format = Format::kAscii;  // stored settings (what it powers up with)
     int rate_hz = 20;
+    int baud = 9600;
   };
   Simulator(const core::SimClock& clock, FieldFn field, Config config);
   ~Simulator();
@@ -150,28 +176,41 @@ class Simulator {
   void stop();
   const std::string& device_path() const { return pty_.slave_path(); }
   uint64_t samples_sent() const { return samples_sent_.load(); }
+  /// Samples the line had no room for.
+  uint64_t samples_lost_to_line() const { return samples_lost_.load(); }
   /// Stops answering and sending: a dead device, for fault tests.
   void inject_dead(bool dead) { dead_ = dead; }
 
  private:
+  struct Settings {
+    Format format = Format::kAscii;
+    int rate_hz = 20;
+    int baud = 9600;
+    bool zero = false, averaging = false, auto_set_reset = true;
+  };
   void run();
   void handle_line(const std::string& line, double now_s);
   void send(const std::string& bytes);
+  Counts sample(double t_s);
 
   const core::SimClock& clock_;
   FieldFn field_;
   Config cfg_;
+  Settings cur_, stored_;  // volatile and EEPROM settings
+  LineBudget line_;        // a 64-byte transmit buffer
   PtyPair pty_;
   std::thread thread_;
   std::atomic<bool> running_{false};
   std::atomic<bool> dead_{false};
-  std::atomic<uint64_t> samples_sent_{0};
+  std::atomic<uint64_t> samples_sent_{0}, samples_lost_{0};
   bool write_enabled_ = false;
   bool continuous_ = false;
   double next_sample_s_ = 0;
   uint64_t sample_index_ = 0;
   double stream_t0_s_ = 0;
-  std::string line_;
+  Counts zero_, prev_;
+  int pulse_bad_ = 0;
+  std::string line_text_;
 };
 
 }  // namespace hilbench::sensors::hmr2300r
