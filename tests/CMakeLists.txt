@@ -2,6 +2,7 @@ include(GoogleTest)
 
 add_executable(unit_tests unit/test_analysis.cpp unit/test_sensors.cpp unit/test_turntable.cpp unit/test_profile.cpp)
 target_link_libraries(unit_tests PRIVATE hilbench_bench PkgConfig::MODBUS GTest::gtest GTest::gtest_main)
+target_compile_definitions(unit_tests PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
 
 add_executable(integration_tests integration/test_run.cpp)
@@ -83,3 +84,15 @@ add_test(NAME can_kernel_vm
                  ${CMAKE_CURRENT_SOURCE_DIR}/can/peer.sh ${HILBENCH_FIXTURES_DIR} ${HILBENCH_MAGNETIC_DIR})
 # RUN_SERIAL: the emulated guest takes a whole core, and its tests run the table at 10x real time.
 set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+
+# hilbench decode on the golden HMR2300R streams (tests/data/hmr2300r/make_golden.py), format
+# detected, output compared with the expected samples.
+foreach(fmt binary ascii)
+  add_test(NAME cli_decode_hmr2300r_golden_${fmt}
+           COMMAND hilbench decode --sensor hmr2300r --input ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.bin
+                   --output ${CMAKE_BINARY_DIR}/golden_${fmt}.csv)
+  add_test(NAME cli_decode_hmr2300r_golden_${fmt}_compare
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/compare.py
+                   ${CMAKE_BINARY_DIR}/golden_${fmt}.csv ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.csv)
+  set_tests_properties(cli_decode_hmr2300r_golden_${fmt}_compare PROPERTIES DEPENDS cli_decode_hmr2300r_golden_${fmt})
+endforeach()

@@ -102,6 +102,18 @@ bool Decoder::frame_plausible(size_t at) const {
   return true;
 }
 
+// A command reply ("OK\r", "BINARY_ON\r") can line up with the 7-byte rhythm: text ending in CR
+// 7 bytes back from a frame. Locking onto such a window would make a sample of it, so a lock is
+// never taken on a frame made of printable characters and CRs only. A real frame looks like that
+// with a probability of (96/256)^6 ~ 0.3 %: then the lock comes one frame later.
+bool Decoder::text_like(size_t at) const {
+  for (int k = 0; k < 6; ++k) {
+    const uint8_t b = buf_[at + k];
+    if (!(b == kCR || (b >= 0x20 && b <= 0x7E))) return false;
+  }
+  return true;
+}
+
 void Decoder::feed(const uint8_t* data, size_t n, std::vector<DecodedSample>& out) {
   stats_.bytes += n;
   buf_.insert(buf_.end(), data, data + n);
@@ -134,7 +146,8 @@ void Decoder::feed_binary(std::vector<DecodedSample>& out) {
     bool found = false;
     for (size_t k = 0; k < F && buf_.size() - pos - k >= 3 * F; ++k) {
       if (frame_plausible(pos + k) && frame_plausible(pos + k + F) &&
-          frame_plausible(pos + k + 2 * F)) {
+          frame_plausible(pos + k + 2 * F) && !text_like(pos + k) && !text_like(pos + k + F) &&
+          !text_like(pos + k + 2 * F)) {
         stats_.dropped_bytes += k;
         pos += k;
         locked_ = true;

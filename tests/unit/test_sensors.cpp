@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
@@ -60,6 +61,39 @@ TEST(Hmr2300rDecoder, AcceptsEveryAsciiVariantTheDatasheetLeavesOpen) {
   EXPECT_FALSE(hmr2300r::parse_ascii_sample("OK").has_value());
   EXPECT_FALSE(hmr2300r::parse_ascii_sample("ID= 00").has_value());
 }
+
+// Golden streams written from the datasheet by tests/data/hmr2300r/make_golden.py (independently
+// of the C++ codec): the decoder must give exactly the samples listed, whatever the chunking.
+class Hmr2300rGolden : public ::testing::TestWithParam<std::tuple<std::string, size_t>> {};
+
+TEST_P(Hmr2300rGolden, DecodesToTheExpectedSamples) {
+  const auto& [name, chunk] = GetParam();
+  const std::string dir = std::string(HILBENCH_TEST_DATA) + "/hmr2300r/";
+  std::ifstream in(dir + name + ".bin", std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_FALSE(bytes.empty());
+  const auto table = core::read_csv(dir + name + ".csv");
+  hmr2300r::Decoder dec(name == "binary" ? hmr2300r::Format::kBinary : hmr2300r::Format::kAscii);
+  std::vector<hmr2300r::DecodedSample> got;
+  for (size_t at = 0; at < bytes.size(); at += chunk)
+    dec.feed(reinterpret_cast<const uint8_t*>(bytes.data()) + at,
+             std::min(chunk, bytes.size() - at), got);
+  ASSERT_EQ(got.size(), table.rows.size()) << name << " in chunks of " << chunk;
+  for (size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(got[i].counts.x, table.rows[i][table.column("x_counts")]) << i;
+    EXPECT_EQ(got[i].counts.y, table.rows[i][table.column("y_counts")]) << i;
+    EXPECT_EQ(got[i].counts.z, table.rows[i][table.column("z_counts")]) << i;
+    const auto g = hmr2300r::gauss_from_counts(got[i].counts);
+    EXPECT_NEAR(g[0], table.rows[i][table.column("x_gauss")], 5e-7) << i;
+    EXPECT_NEAR(g[2], table.rows[i][table.column("z_gauss")], 5e-7) << i;
+  }
+  EXPECT_GT(dec.stats().dropped_bytes, 0u);  // the replies, the torn frame, the garbage
+}
+
+INSTANTIATE_TEST_SUITE_P(Streams, Hmr2300rGolden,
+                         ::testing::Combine(::testing::Values("binary", "ascii"),
+                                            ::testing::Values(size_t{1}, size_t{7}, size_t{64},
+                                                              size_t{4096})));
 
 TEST(Hmr2300rDriver, ConfiguresAndStreamsFromTheSimulatorOverAPty) {
   core::SimClock clock(1.0);

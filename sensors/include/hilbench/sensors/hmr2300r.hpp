@@ -66,6 +66,7 @@ class Decoder {
   void feed_binary(std::vector<DecodedSample>& out);
   void feed_ascii(std::vector<DecodedSample>& out);
   bool frame_plausible(size_t at) const;
+  bool text_like(size_t at) const;
 
   Format format_;
   std::vector<uint8_t> buf_;
