@@ -40,6 +40,11 @@ add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_C
          --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json)
 set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")
 
+add_executable(bench_decoders bench/bench_decoders.cpp)
+target_link_libraries(bench_decoders PRIVATE hilbench_sensors benchmark::benchmark)
+add_test(NAME bench_decoders_smoke COMMAND bench_decoders --benchmark_min_time=0.01)
+set_tests_properties(bench_decoders_smoke PROPERTIES LABELS benchmark)
+
 add_executable(bench_filter bench/bench_filter.cpp)
 target_link_libraries(bench_filter PRIVATE hilbench_analysis benchmark::benchmark benchmark::benchmark_main)
 add_test(NAME bench_filter_smoke COMMAND bench_filter --benchmark_min_time=0.01)

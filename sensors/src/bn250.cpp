@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <numeric>
 #include <sstream>
 
 #include <GeographicLib/Geocentric.hpp>
@@ -25,19 +27,16 @@ std::string nmea_sentence(const std::string& body) {
 
 namespace {
 
-std::vector<std::string> fields(const std::string& s) {
-  std::vector<std::string> f;
-  std::string cur;
-  for (char c : s) {
-    if (c == ',') {
-      f.push_back(cur);
-      cur.clear();
-    } else {
-      cur += c;
-    }
+// The comma-separated fields of s[0, end), into f (its strings' storage is reused).
+void split_fields(const std::string& s, size_t end, std::vector<std::string>& f) {
+  size_t n = 0, start = 0;
+  for (size_t i = 0; i <= end; ++i) {
+    if (i < end && s[i] != ',') continue;
+    if (f.size() <= n) f.emplace_back();
+    f[n++].assign(s, start, i - start);
+    start = i + 1;
   }
-  f.push_back(cur);
-  return f;
+  f.resize(n);
 }
 
 double num(const std::string& s) {
@@ -129,7 +128,12 @@ void NmeaParser::feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix
       line_.clear();
       in_sentence_ = false;
     } else {
-      line_ += c;
+      // The sentence's body up to its end (or the limit), in one append.
+      size_t j = i;
+      const size_t limit = std::min(n, i + (kMaxSentence - line_.size()));
+      while (j < limit && data[j] != '$' && data[j] != '\r' && data[j] != '\n') ++j;
+      line_.append(reinterpret_cast<const char*>(data + i), j - i);
+      i = j - 1;
     }
   }
 }
@@ -163,12 +167,15 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
   const auto star = s.rfind('*');
   if (star == std::string::npos || star + 3 != s.size() || hexval(s[star + 1]) < 0 ||
       hexval(s[star + 2]) < 0 ||
-      nmea_checksum(s.substr(0, star)) != hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
+      std::accumulate(s.begin(), s.begin() + static_cast<long>(star), uint8_t{0},
+                      [](uint8_t c, char ch) { return static_cast<uint8_t>(c ^ static_cast<uint8_t>(ch)); }) !=
+          hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
     ++stats_.bad_checksum;
     return;
   }
   ++stats_.sentences;
-  const auto f = fields(s.substr(0, star));
+  split_fields(s, star, fields_);
+  const auto& f = fields_;
   const std::string& key = f[0];           // talker + type, e.g. GNGGA
   if (key.size() != 5 || key[0] == 'P') {  // proprietary ($PUBX, ...) or no talker
     ++stats_.unknown;
@@ -177,7 +184,7 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
   const std::string type = key.substr(2);
   // Field counts: the 4.0 layout, and the fields 4.10/4.11 add (RMC nav status, GSA system ID,
   // GSV signal ID) accepted.
-  const std::map<std::string, std::pair<size_t, size_t>> kFields = {
+  static const std::map<std::string, std::pair<size_t, size_t>> kFields = {
       {"GGA", {15, 15}}, {"RMC", {12, 14}}, {"VTG", {9, 10}}, {"GSA", {18, 19}},
       {"GSV", {4, 21}},  {"GLL", {7, 8}},   {"ZDA", {7, 7}},  {"TXT", {5, 5}}};
   const auto known = kFields.find(type);
@@ -285,6 +292,11 @@ std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload) {
 }
 
 namespace {
+// A checksum proves the bytes arrived, not that they make sense: no angle beyond its range.
+double checked_angle(double deg, double max_deg) {
+  return std::abs(deg) <= max_deg ? deg : std::nan("");
+}
+
 template <typename T>
 T le(const std::vector<uint8_t>& p, size_t at) {  // little-endian field of a UBX payload
   uint64_t v = 0;
@@ -310,7 +322,11 @@ void GnssStreamParser::feed(const uint8_t* data, size_t n, double t_s, std::vect
         sync1_ = true;
         continue;
       }
-      nmea_.feed(&c, 1, t_s, out);
+      // Text up to the next possible UBX sync goes to the NMEA reader in one piece.
+      const auto* next = static_cast<const uint8_t*>(std::memchr(data + i, 0xB5, n - i));
+      const size_t run = next ? static_cast<size_t>(next - (data + i)) : n - i;
+      nmea_.feed(data + i, run, t_s, out);
+      i += run - 1;
       continue;
     }
     buf_.push_back(c);
@@ -350,16 +366,22 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
     const int nano = le<int32_t>(p, 16);
     // UTC from the date/time fields; nano may be negative (the second not yet complete).
     double sec = p[10] + nano * 1e-9;
-    std::snprintf(b, sizeof b, "%04u-%02u-%02uT%02u:%02u:%05.2fZ", le<uint16_t>(p, 4), p[6], p[7],
-                  p[8], p[9], sec);
-    f.time_utc = b;
+    // Only a date and time the receiver marks valid (validDate, validTime) and that exist.
+    const bool time_ok = (p[11] & 0x03) == 0x03 && p[6] >= 1 && p[6] <= 12 && p[7] >= 1 &&
+                         p[7] <= 31 && p[8] < 24 && p[9] < 60 && p[10] <= 60 &&
+                         std::abs(nano) <= 1'000'000'000;
+    if (time_ok) {
+      std::snprintf(b, sizeof b, "%04u-%02u-%02uT%02u:%02u:%05.2fZ", le<uint16_t>(p, 4), p[6],
+                    p[7], p[8], p[9], sec);
+      f.time_utc = b;
+    }
     const uint8_t fix_type = p[20];
     const bool ok = (p[21] & 0x01) != 0;  // gnssFixOK
     f.fix_quality = ok && fix_type >= 2 && fix_type <= 4 ? 1 : 0;
     f.fix_type = fix_type == 2 ? 2 : (fix_type == 3 || fix_type == 4) ? 3 : 1;
     f.num_sats = p[23];
-    f.lon_deg = le<int32_t>(p, 24) * 1e-7;
-    f.lat_deg = le<int32_t>(p, 28) * 1e-7;
+    f.lon_deg = checked_angle(le<int32_t>(p, 24) * 1e-7, 180.0);
+    f.lat_deg = checked_angle(le<int32_t>(p, 28) * 1e-7, 90.0);
     f.alt_hae_direct_m = le<int32_t>(p, 32) * 1e-3;
     f.alt_msl_m = le<int32_t>(p, 36) * 1e-3;
     f.geoid_sep_m = f.alt_hae_direct_m - f.alt_msl_m;
@@ -375,8 +397,8 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
     ++ubx_.nav_posllh;
     Fix f;
     f.t_s = t_s;
-    f.lon_deg = le<int32_t>(p, 4) * 1e-7;
-    f.lat_deg = le<int32_t>(p, 8) * 1e-7;
+    f.lon_deg = checked_angle(le<int32_t>(p, 4) * 1e-7, 180.0);
+    f.lat_deg = checked_angle(le<int32_t>(p, 8) * 1e-7, 90.0);
     f.alt_hae_direct_m = le<int32_t>(p, 12) * 1e-3;
     f.alt_msl_m = le<int32_t>(p, 16) * 1e-3;
     f.fix_quality = 1;

@@ -14,7 +14,7 @@ target_link_options(sensors_fuzz PUBLIC -fsanitize=address,undefined)
 find_package(Threads REQUIRED)
 find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib REQUIRED)  # NAV-SOL's ECEF -> geodetic
 target_link_libraries(sensors_fuzz PUBLIC Threads::Threads ${GEOGRAPHICLIB_LIBRARY})
-foreach(t fuzz_hmr2300r fuzz_nmea)
+foreach(t fuzz_hmr2300r fuzz_nmea fuzz_ubx)
   add_executable(${t} ${t}.cpp)
   target_compile_options(${t} PRIVATE ${FLAGS})
   target_link_options(${t} PRIVATE ${FLAGS})

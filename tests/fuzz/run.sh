@@ -7,7 +7,7 @@ HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 OUT="${HILBENCH_FUZZ_BUILD:-$HERE/../../build/fuzz}"
 cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ >/dev/null
 cmake --build "$OUT" >/dev/null
-for t in fuzz_hmr2300r fuzz_nmea; do
+for t in fuzz_hmr2300r fuzz_nmea fuzz_ubx; do
   mkdir -p "$OUT/corpus_$t"
   seeds="$HERE/seeds/${t#fuzz_}"  # real streams to start from: a run's capture, gpsd's log
   [ "$t" = fuzz_nmea ] && seeds="$HERE/seeds/nmea"

@@ -561,6 +561,22 @@ TEST(Bn250Driver, CfgMsgSwitchesToUbxNavPvt) {
   EXPECT_EQ(f.time_utc.substr(0, 11), "2026-06-01T");
 }
 
+TEST(Ubx, AChecksumValidNavPvtWithImpossibleFieldsGivesNoPositionOrTime) {
+  // Found by fuzz_ubx: a NAV-PVT whose latitude field said 214 deg and whose month said 88.
+  std::string p = bn250::nav_pvt_payload(bn250::Site{}, 0);
+  const int32_t lat = 2140000000;
+  for (int i = 0; i < 4; ++i) p[28 + i] = static_cast<char>((lat >> (8 * i)) & 0xFF);
+  p[6] = 88;
+  const std::string frame = bn250::ubx_frame(0x01, 0x07, p);
+  bn250::GnssStreamParser parser;
+  std::vector<bn250::Fix> fixes;
+  parser.feed(reinterpret_cast<const uint8_t*>(frame.data()), frame.size(), 0, fixes);
+  ASSERT_EQ(fixes.size(), 1u);
+  EXPECT_TRUE(std::isnan(fixes[0].lat_deg));
+  EXPECT_NEAR(fixes[0].lon_deg, bn250::Site{}.lon_deg, 1e-7);  // the sane fields are kept
+  EXPECT_TRUE(fixes[0].time_utc.empty());
+}
+
 TEST(Ubx, NavSolDecodesEcefAndGpsTime) {
   // The first epoch of gpsd's ublox-neo-m8n capture: position from gpsd's TPV, turned to ECEF
   // here with the WGS84 formulas (independently of the GeographicLib code under test); time from

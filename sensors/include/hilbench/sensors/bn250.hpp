@@ -97,6 +97,7 @@ class NmeaParser {
   std::set<std::string> epoch_gsv_talkers_;
   Fix fix_;
   std::deque<std::string> texts_;
+  std::vector<std::string> fields_;  // the sentence being parsed
   ParserStats stats_;
   static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
 };
