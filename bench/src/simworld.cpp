@@ -78,7 +78,14 @@ SimConfig load_sim_config(const std::string& path) {
     }
   }
   if (const auto s = root["site"]) {
-    check_keys(path, s, "site", {"lat_deg", "lon_deg", "alt_m", "geoid_sep_m", "date"});
+    check_keys(
+        path, s, "site",
+        {"lat_deg", "lon_deg", "alt_m", "geoid_sep_m", "date", "vn_mps", "ve_mps", "vu_mps"});
+    // A moving receiver (constant velocity from the site); the turntable's field model keeps the
+    // site's field.
+    if (s["vn_mps"]) c.site.vn_mps = num(path, s["vn_mps"], "vn_mps");
+    if (s["ve_mps"]) c.site.ve_mps = num(path, s["ve_mps"], "ve_mps");
+    if (s["vu_mps"]) c.site.vu_mps = num(path, s["vu_mps"], "vu_mps");
     if (s["lat_deg"]) c.site.lat_deg = num(path, s["lat_deg"], "lat_deg");
     if (s["lon_deg"]) c.site.lon_deg = num(path, s["lon_deg"], "lon_deg");
     if (s["alt_m"]) c.site.alt_msl_m = num(path, s["alt_m"], "alt_m");

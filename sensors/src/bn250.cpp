@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include <GeographicLib/Geocentric.hpp>
+#include <GeographicLib/LocalCartesian.hpp>
 
 namespace hilbench::sensors::bn250 {
 
@@ -168,8 +169,9 @@ void NmeaParser::sentence(const std::string& s, double t_s, std::vector<Fix>& ou
   if (star == std::string::npos || star + 3 != s.size() || hexval(s[star + 1]) < 0 ||
       hexval(s[star + 2]) < 0 ||
       std::accumulate(s.begin(), s.begin() + static_cast<long>(star), uint8_t{0},
-                      [](uint8_t c, char ch) { return static_cast<uint8_t>(c ^ static_cast<uint8_t>(ch)); }) !=
-          hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
+                      [](uint8_t c, char ch) {
+                        return static_cast<uint8_t>(c ^ static_cast<uint8_t>(ch));
+                      }) != hexval(s[star + 1]) * 16 + hexval(s[star + 2])) {
     ++stats_.bad_checksum;
     return;
   }
@@ -371,8 +373,8 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
                          p[7] <= 31 && p[8] < 24 && p[9] < 60 && p[10] <= 60 &&
                          std::abs(nano) <= 1'000'000'000;
     if (time_ok) {
-      std::snprintf(b, sizeof b, "%04u-%02u-%02uT%02u:%02u:%05.2fZ", le<uint16_t>(p, 4), p[6],
-                    p[7], p[8], p[9], sec);
+      std::snprintf(b, sizeof b, "%04u-%02u-%02uT%02u:%02u:%05.2fZ", le<uint16_t>(p, 4), p[6], p[7],
+                    p[8], p[9], sec);
       f.time_utc = b;
     }
     const uint8_t fix_type = p[20];
@@ -564,8 +566,36 @@ void put_le(std::string& p, size_t at, T v) {
 
 }  // namespace
 
-std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set) {
-  const SiteTime st = site_time(site, t_s);
+Position position_at(const Site& site, double t_s) {
+  if (site.vn_mps == 0 && site.ve_mps == 0 && site.vu_mps == 0)
+    return {site.lat_deg, site.lon_deg, site.alt_msl_m};
+  const GeographicLib::LocalCartesian enu(site.lat_deg, site.lon_deg,
+                                          site.alt_msl_m + site.geoid_sep_m);
+  Position p{};
+  double h = 0;
+  enu.Reverse(site.ve_mps * t_s, site.vn_mps * t_s, site.vu_mps * t_s, p.lat_deg, p.lon_deg, h);
+  p.alt_msl_m = h - site.geoid_sep_m;  // the geoid separation of the site, over a short track
+  return p;
+}
+
+namespace {
+double speed_mps(const Site& s) {
+  return std::hypot(s.vn_mps, s.ve_mps);
+}
+double course_deg(const Site& s) {
+  const double c = std::atan2(s.ve_mps, s.vn_mps) * 180.0 / M_PI;
+  return c < 0 ? c + 360.0 : c;
+}
+}  // namespace
+
+std::string epoch_sentences(const Site& site_at_0, double t_s, const NmeaSet& set) {
+  const SiteTime st = site_time(site_at_0, t_s);
+  const Position pos = position_at(site_at_0, t_s);
+  Site site = site_at_0;
+  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
+  const double kn = speed_mps(site) / 0.514444, kmh = speed_mps(site) * 3.6;
+  char course[16] = "";
+  if (speed_mps(site) > 0) std::snprintf(course, sizeof course, "%.2f", course_deg(site));
   char time[16];
   std::snprintf(time, sizeof time, "%02d%02d%05.2f", st.hh, st.mm, st.ss);
   auto dm = [](double deg, int width) {
@@ -587,11 +617,14 @@ std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set) {
     out += nmea_sentence(b);
   }
   if (set.rmc) {
-    std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,0.000,,%s,,,A", time, lat.c_str(), lon.c_str(),
-                  ddmmyy.c_str());
+    std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,%.3f,%s,%s,,,A", time, lat.c_str(), lon.c_str(),
+                  kn, course, ddmmyy.c_str());
     out += nmea_sentence(b);
   }
-  if (set.vtg) out += nmea_sentence("GNVTG,,T,,M,0.000,N,0.000,K,A");
+  if (set.vtg) {
+    std::snprintf(b, sizeof b, "GNVTG,%s,T,,M,%.3f,N,%.3f,K,A", course, kn, kmh);
+    out += nmea_sentence(b);
+  }
   if (set.gsa) {
     out += nmea_sentence("GNGSA,A,3,02,05,12,13,15,18,20,25,29,,,,1.52,0.91,1.22");
     out += nmea_sentence("GNGSA,A,3,66,67,76,,,,,,,,,,1.52,0.91,1.22");
@@ -613,8 +646,11 @@ std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set) {
   return out;
 }
 
-std::string nav_pvt_payload(const Site& site, double t_s) {
-  const SiteTime st = site_time(site, t_s);
+std::string nav_pvt_payload(const Site& site_at_0, double t_s) {
+  const SiteTime st = site_time(site_at_0, t_s);
+  const Position pos = position_at(site_at_0, t_s);
+  Site site = site_at_0;
+  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
   std::string p(92, '\0');
   put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));  // iTOW
   put_le<uint16_t>(p, 4, static_cast<uint16_t>(st.year));
@@ -634,20 +670,34 @@ std::string nav_pvt_payload(const Site& site, double t_s) {
   put_le<int32_t>(p, 32,
                   static_cast<int32_t>(std::lround((site.alt_msl_m + site.geoid_sep_m) * 1e3)));
   put_le<int32_t>(p, 36, static_cast<int32_t>(std::lround(site.alt_msl_m * 1e3)));
+  put_le<int32_t>(p, 48, static_cast<int32_t>(std::lround(site.vn_mps * 1e3)));  // mm/s
+  put_le<int32_t>(p, 52, static_cast<int32_t>(std::lround(site.ve_mps * 1e3)));
+  put_le<int32_t>(p, 56, static_cast<int32_t>(std::lround(-site.vu_mps * 1e3)));
+  put_le<int32_t>(p, 60, static_cast<int32_t>(std::lround(speed_mps(site) * 1e3)));
+  put_le<int32_t>(p, 64, static_cast<int32_t>(std::lround(course_deg(site) * 1e5)));
   put_le<uint16_t>(p, 76, 152);  // pDOP 1.52
   return p;
 }
 
-std::string nav_sol_payload(const Site& site, double t_s) {
-  const SiteTime st = site_time(site, t_s);
+std::string nav_sol_payload(const Site& site_at_0, double t_s) {
+  const SiteTime st = site_time(site_at_0, t_s);
+  const Position pos = position_at(site_at_0, t_s);
+  Site site = site_at_0;
+  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
   std::string p(52, '\0');
   put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));
   put_le<int16_t>(p, 8, static_cast<int16_t>(st.gps_ms / 604'800'000));  // GPS week
   p[10] = 3;                                                             // 3D fix
   p[11] = 0x0D;                                                          // gpsFixOK, WKNSET, TOWSET
   double x, y, z;
+  std::vector<double> M(9);  // ENU -> ECEF at the position
   GeographicLib::Geocentric::WGS84().Forward(site.lat_deg, site.lon_deg,
-                                             site.alt_msl_m + site.geoid_sep_m, x, y, z);
+                                             site.alt_msl_m + site.geoid_sep_m, x, y, z, M);
+  const double v[3] = {site.ve_mps, site.vn_mps, site.vu_mps};
+  for (int r = 0; r < 3; ++r)
+    put_le<int32_t>(p, 28 + 4 * static_cast<size_t>(r),
+                    static_cast<int32_t>(std::lround(
+                        (M[3 * r] * v[0] + M[3 * r + 1] * v[1] + M[3 * r + 2] * v[2]) * 100)));
   put_le<int32_t>(p, 12, static_cast<int32_t>(std::lround(x * 100)));  // cm
   put_le<int32_t>(p, 16, static_cast<int32_t>(std::lround(y * 100)));
   put_le<int32_t>(p, 20, static_cast<int32_t>(std::lround(z * 100)));

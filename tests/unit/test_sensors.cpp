@@ -577,6 +577,39 @@ TEST(Ubx, AChecksumValidNavPvtWithImpossibleFieldsGivesNoPositionOrTime) {
   EXPECT_TRUE(fixes[0].time_utc.empty());
 }
 
+TEST(Bn250Simulator, AMovingReceiverReportsItsTrackInNmeaNavPvtAndNavSol) {
+  bn250::Site site;
+  site.vn_mps = 10, site.ve_mps = 5, site.vu_mps = 0.5;
+  const double t = 20;
+  const auto pos = bn250::position_at(site, t);
+  // 200 m north, 100 m east of the site (WGS84 at 40 deg: 111.03 km per degree of latitude,
+  // 85.39 km per degree of longitude).
+  EXPECT_NEAR((pos.lat_deg - site.lat_deg) * 111'030, 200, 0.5);
+  EXPECT_NEAR((pos.lon_deg - site.lon_deg) * 85'390, 100, 0.5);
+  EXPECT_NEAR(pos.alt_msl_m - site.alt_msl_m, 10, 0.05);
+  std::string stream = bn250::epoch_sentences(site, t) +
+                       bn250::ubx_frame(0x01, 0x07, bn250::nav_pvt_payload(site, t)) +
+                       bn250::ubx_frame(0x01, 0x06, bn250::nav_sol_payload(site, t));
+  bn250::GnssStreamParser p;
+  std::vector<bn250::Fix> fixes;
+  p.feed(reinterpret_cast<const uint8_t*>(stream.data()), stream.size(), 0, fixes);
+  p.flush(fixes);
+  ASSERT_EQ(fixes.size(), 3u);  // NAV-PVT, NAV-SOL as they arrive; the NMEA epoch at the flush
+  for (const auto& f : fixes) {
+    EXPECT_NEAR(f.lat_deg, pos.lat_deg, 2e-7);
+    EXPECT_NEAR(f.lon_deg, pos.lon_deg, 2e-7);
+    EXPECT_NEAR(f.speed_mps, std::hypot(10.0, 5.0), 0.01);
+  }
+  EXPECT_NEAR(fixes[2].course_deg, std::atan2(5.0, 10.0) * 180 / M_PI, 0.01);  // NMEA
+  for (int i = 0; i < 2; ++i) {  // UBX: NED velocity, NAV-SOL's through ECEF
+    EXPECT_NEAR(fixes[i].vn_mps, 10, 0.01);
+    EXPECT_NEAR(fixes[i].ve_mps, 5, 0.01);
+    EXPECT_NEAR(fixes[i].vd_mps, -0.5, 0.01);
+  }
+  EXPECT_EQ(fixes[0].time_utc, "2026-06-01T08:00:20.00Z");
+  EXPECT_EQ(fixes[1].time_utc, fixes[0].time_utc);  // GPS time less the leap seconds
+}
+
 TEST(Ubx, NavSolDecodesEcefAndGpsTime) {
   // The first epoch of gpsd's ublox-neo-m8n capture: position from gpsd's TPV, turned to ECEF
   // here with the WGS84 formulas (independently of the GeographicLib code under test); time from

@@ -193,7 +193,16 @@ struct Site {
   double geoid_sep_m = -9.6;
   std::string date = "2026-06-01";  // UTC date of the simulated day
   double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0
+  // A moving receiver: constant velocity from the site (a straight line in the site's local
+  // east-north-up frame); all zero for a static site.
+  double vn_mps = 0, ve_mps = 0, vu_mps = 0;
 };
+
+/// Where the receiver of `site` is at simulated time t_s.
+struct Position {
+  double lat_deg, lon_deg, alt_msl_m;
+};
+Position position_at(const Site& site, double t_s);
 
 /// The messages a receiver sends each epoch (CFG-MSG class 0xF0 switches the NMEA ones).
 struct NmeaSet {
