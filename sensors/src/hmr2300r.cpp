@@ -330,6 +330,40 @@ void Driver::set_reset() {
   discard_ = 3;  // the first three samples after a set/reset pulse are not valid
 }
 
+Counts Driver::read_one() {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, "*%02d", id_);
+  port_.write(std::string(prefix) + "P\r");
+  // One sample, outside the stream: a binary frame is exactly 7 bytes ending in CR (too short
+  // to lock the stream decoder's rhythm), an ASCII one a line.
+  const size_t want = decoder_.format() == Format::kBinary ? kBinaryFrameBytes : kAsciiFrameBytes;
+  std::string got;
+  uint8_t b[64];
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+  while (std::chrono::steady_clock::now() < deadline && got.size() < want) {
+    const size_t n = read_some(b, std::min(sizeof b, want - got.size()), 20, nullptr);
+    got.append(reinterpret_cast<const char*>(b), n);
+  }
+  if (got.size() == want && static_cast<uint8_t>(got.back()) == kCR) {
+    if (decoder_.format() == Format::kBinary) {
+      const auto* u = reinterpret_cast<const uint8_t*>(got.data());
+      return {static_cast<int16_t>((u[0] << 8) | u[1]), static_cast<int16_t>((u[2] << 8) | u[3]),
+              static_cast<int16_t>((u[4] << 8) | u[5])};
+    }
+    if (auto c = parse_ascii_sample(got.substr(0, got.size() - 1))) return *c;
+  }
+  throw DeviceError("HMR2300R on " + port_.path() + ": no valid sample in reply to '" + prefix +
+                    "P' (" + std::to_string(got.size()) + " bytes)");
+}
+
+void Driver::set_id(int id) {
+  if (id < 0 || id > 98) throw DeviceError("HMR2300R: device IDs are 00..98");
+  char cmd[16];
+  std::snprintf(cmd, sizeof cmd, "ID=%02d", id);
+  write_command(cmd, "OK");
+  id_ = id;
+}
+
 void Driver::set_zero(bool on) {
   write_command(on ? "ZN" : "ZF", "OK");
 }

@@ -175,6 +175,10 @@ TEST(Hmr2300rDriver, ZeroAveragingStoreDefaultsQueryAndSerial) {
   ASSERT_GE(got.size(), 3u);
   EXPECT_EQ(got.back().counts.x, 0);  // zeroed at the present field
   EXPECT_EQ(got.back().counts.z, 0);
+  const auto one = drv.read_one();  // polled, in the zeroed, averaged ASCII output
+  EXPECT_EQ(one.y, 0);
+  drv.set_id(42);
+  EXPECT_EQ(drv.identify(), 42);
   drv.store_settings();
   drv.restore_defaults();
   EXPECT_EQ(drv.query_settings(), "ASCII, R=20, S/R ON, ZERO OFF, AVG OFF, BAUD 9600");

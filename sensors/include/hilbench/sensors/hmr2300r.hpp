@@ -114,6 +114,10 @@ class Driver {
   int baud() const { return baud_; }
   /// A set/reset pulse (]); the next three samples are discarded (not valid, datasheet).
   void set_reset();
+  /// One sample on request (P), outside continuous output.
+  Counts read_one();
+  /// ID=nn: the unit answers to nn from now on.
+  void set_id(int id);
   void set_zero(bool on);            // ZN / ZF
   void set_averaging(bool on);       // VN / VF
   void set_auto_set_reset(bool on);  // TN / TF
