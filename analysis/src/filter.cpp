@@ -185,13 +185,100 @@ CausalFilter::CausalFilter(const FilterParams& params, double gap_s)
     : p_(params),
       gap_s_(gap_s),
       R_(params.sigma * params.sigma),
-      sig_m2_(params.a_max * params.a_max / 3.0) {}
+      sig_m2_(params.a_max * params.a_max / 3.0),
+      imm_(params.model == Model::kCurrent && params.hold_mode) {}
+
+namespace {
+// Hold-mode IMM constants, chosen on bench-like signals (docs/method.md): mean sojourn of a hold
+// and of a move, and the stationary model's position random walk (per second, in units of the
+// measurement variance: slow enough to average a whole hold).
+constexpr double kHoldSojournS = 20.0, kMoveSojournS = 2.0, kHoldWalk = 1e-3;
+}  // namespace
+
+// Two modes mixed each step (IMM): the stationary hold model (x constant, no velocity) and the
+// current model. The gate and the output use their mixture.
+CausalFilter::Output CausalFilter::update_hold_imm(double T, double z, bool have) {
+  Output o;
+  o.valid = true;
+  const double p_hh = std::exp(-T / kHoldSojournS), p_mm = std::exp(-T / kMoveSojournS);
+  const double mu_m = 1 - mu_hold_;
+  const double c_h = p_hh * mu_hold_ + (1 - p_mm) * mu_m, c_m = 1 - c_h;
+  // Mixing: each mode starts from the weighted blend of both posteriors.
+  auto mix = [&](double w_from_hold) {
+    const Vector3d x0 = w_from_hold * xh_ + (1 - w_from_hold) * x_;
+    const Vector3d dh = xh_ - x0, dm = x_ - x0;
+    const Matrix3d P0 =
+        w_from_hold * (Ph_ + dh * dh.transpose()) + (1 - w_from_hold) * (P_ + dm * dm.transpose());
+    return std::make_pair(x0, P0);
+  };
+  const auto [x0h, P0h] = mix(p_hh * mu_hold_ / c_h);
+  const auto [x0m, P0m] = mix((1 - p_hh) * mu_hold_ / c_m);
+  // Predictions: the hold model keeps the position and forgets velocity and acceleration.
+  Vector3d xh(x0h(0), 0, 0);
+  Matrix3d Ph = Matrix3d::Zero();
+  Ph(0, 0) = P0h(0, 0) + kHoldWalk * R_ * T;
+  const double room = std::max(p_.a_max - std::abs(x0m(2)), 0.2 * p_.a_max);
+  x_pred_.noalias() = F_ * x0m;
+  P_pred_.noalias() = F_ * P0m * F_.transpose();
+  P_pred_ += (q_scale_ * kFourMinusPiOverPi * room * room) * Q_unit_;
+  Vector3d xm = x_pred_;
+  Matrix3d Pm = P_pred_;
+  const double xc = c_h * xh(0) + c_m * xm(0);
+  const double Sc = R_ + c_h * (Ph(0, 0) + (xh(0) - xc) * (xh(0) - xc)) +
+                    c_m * (Pm(0, 0) + (xm(0) - xc) * (xm(0) - xc));
+  double w_h = c_h;
+  if (have) {
+    const double nu = z - xc;
+    const double nis = nu * nu / Sc;
+    const double gate2 = p_.gate_sigma * p_.gate_sigma;
+    if (nis > gate2 && rejects_in_row_ < p_.max_rejects) {
+      o.rejected = true;
+      ++n_rejected_;
+      ++rejects_in_row_;
+    } else if (nis > gate2) {
+      ++n_restarts_;
+      init_at(z);
+      o.restarted = true;
+      o.x = x_(0);
+      o.var = P_(0, 0);
+      return o;
+    } else {
+      rejects_in_row_ = 0;
+      nis_sum_ += nis;
+      ++nis_n_;
+      // Both modes updated; their weights from their innovations' likelihoods.
+      const double Sh = Ph(0, 0) + R_, nuh = z - xh(0);
+      const double Kh = Ph(0, 0) / Sh;
+      xh(0) += Kh * nuh;
+      Ph(0, 0) *= 1 - Kh;
+      const double Sm = Pm(0, 0) + R_, num = z - xm(0);
+      const Vector3d p0 = Pm.col(0);
+      const Vector3d K = p0 / Sm;
+      xm += K * num;
+      Pm -= K * p0.transpose() + p0 * K.transpose();
+      Pm += Sm * (K * K.transpose());
+      const double lh = c_h * std::exp(-0.5 * nuh * nuh / Sh) / std::sqrt(Sh);
+      const double lm = c_m * std::exp(-0.5 * num * num / Sm) / std::sqrt(Sm);
+      if (lh + lm > 0 && std::isfinite(lh + lm)) w_h = lh / (lh + lm);
+    }
+  }
+  mu_hold_ = std::clamp(w_h, 1e-6, 1 - 1e-6);
+  xh_ = xh, Ph_ = Ph, x_ = xm, P_ = Pm;
+  o.x = mu_hold_ * xh(0) + (1 - mu_hold_) * xm(0);
+  o.var = mu_hold_ * (Ph(0, 0) + (xh(0) - o.x) * (xh(0) - o.x)) +
+          (1 - mu_hold_) * (Pm(0, 0) + (xm(0) - o.x) * (xm(0) - o.x));
+  return o;
+}
 
 void CausalFilter::init_at(double z) {
   x_ << z, 0, 0;
   const double v0 = p_.a_max / std::max(p_.alpha_hz, 0.1);
   P_ = Vector3d(R_, v0 * v0, p_.a_max * p_.a_max).asDiagonal();
   if (p_.model == Model::kCv) P_(2, 2) = 0;
+  xh_ << z, 0, 0;
+  Ph_ = Matrix3d::Zero();
+  Ph_(0, 0) = R_;
+  mu_hold_ = 0.5;
   initialised_ = true;
   rejects_in_row_ = 0;
 }
@@ -250,6 +337,7 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
     return o;
   }
   set_step(T);
+  if (imm_) return update_hold_imm(T, z, have);
   double q = q_scale_;
   if (p_.model == Model::kCurrent) {
     // Current mean acceleration = last estimate; adaptive variance from its distance to a_max,
@@ -300,8 +388,12 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
   check_series(t, z);
   char b[200];
   if (p.alpha_hz <= 0) {
-    p.alpha_hz = 1.0;
-    if (notes) notes->push_back("alpha = 1.0 1/s (default maneuver frequency)");
+    // current: 0.3/s, chosen on bench-like signals (docs/method.md); the others keep 1/s.
+    p.alpha_hz = p.model == Model::kCurrent ? 0.3 : 1.0;
+    if (notes)
+      notes->push_back(p.model == Model::kCurrent
+                           ? "alpha = 0.3 1/s (default maneuver frequency of the current model)"
+                           : "alpha = 1.0 1/s (default maneuver frequency)");
   }
   std::vector<double> dts;
   for (size_t i = 1; i < t.size(); ++i) dts.push_back(t[i] - t[i - 1]);
@@ -363,7 +455,8 @@ FilterResult run_filter(const std::vector<double>& t, const std::vector<double>&
 FilterResult run_smoother(const std::vector<double>& t, const std::vector<double>& z,
                           const FilterParams& params) {
   std::vector<std::string> notes;
-  const FilterParams p = estimate_params(t, z, params, &notes);
+  FilterParams p = estimate_params(t, z, params, &notes);
+  p.hold_mode = false;  // RTS over the single current model (the IMM has no plain RTS pass)
   std::vector<StepRecord> rec;
   rec.reserve(t.size());
   FilterResult r = forward(t, z, p, &rec);

@@ -133,7 +133,8 @@ int cmd_calibrate(const std::string& input, const std::string& method, const std
 }
 
 int cmd_filter(const std::string& input, const std::string& column, const std::string& model,
-               double sigma, double alpha, double amax, bool smooth, const std::string& output) {
+               double sigma, double alpha, double amax, bool smooth, bool no_hold,
+               const std::string& output) {
   core::Table t = core::read_csv(input);
   const auto ts = t.values("t");
   const auto z = t.values(column);
@@ -142,6 +143,7 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
   p.sigma = sigma;
   p.alpha_hz = alpha;
   p.a_max = amax;
+  p.hold_mode = !no_hold;
   const auto r = smooth ? analysis::run_smoother(ts, z, p) : analysis::run_filter(ts, z, p);
   t.columns.push_back("filtered");
   t.columns.push_back("rejected");
@@ -153,8 +155,11 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
   std::fprintf(stderr,
                "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu "
                "restarts\n",
-               model.c_str(), smooth ? " + RTS smoother" : "", r.used.sigma, r.used.alpha_hz,
-               r.used.a_max, r.n_rejected, r.n_restarts);
+               model.c_str(),
+               smooth                                               ? " + RTS smoother"
+               : (p.model == analysis::Model::kCurrent && !no_hold) ? " with hold mode (IMM)"
+                                                                    : "",
+               r.used.sigma, r.used.alpha_hz, r.used.a_max, r.n_rejected, r.n_restarts);
   for (const auto& n : r.notes) std::fprintf(stderr, "  %s\n", n.c_str());
   return 0;
 }
@@ -458,7 +463,7 @@ int main(int argc, char** argv) {
 
   std::string input, method = "truth", output, field_ned, date, column, model = "current";
   double lat = 0, lon = 0, alt = 0, sigma = 0, alpha = 0, amax = 0, time_scale = 1;
-  bool smooth = false;
+  bool smooth = false, no_hold = false;
   auto* cal = app.add_subcommand("calibrate",
                                  "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)");
   cal->add_option("--input", input, "CSV with mx,my,mz (and roll_deg,pitch_deg,yaw_deg for truth)")
@@ -481,9 +486,11 @@ int main(int argc, char** argv) {
       ->default_val("current")
       ->check(CLI::IsMember({"current", "singer", "ca", "cv"}));
   fil->add_option("--sigma", sigma, "Measurement noise std (default: estimated from the data)");
-  fil->add_option("--alpha", alpha, "Maneuver frequency, 1/s (default 1)");
+  fil->add_option("--alpha", alpha, "Maneuver frequency, 1/s (default 0.3 for current, else 1)");
   fil->add_option("--amax", amax, "Maximum acceleration, unit/s^2 (default: estimated)");
-  fil->add_flag("--smooth", smooth, "Rauch-Tung-Striebel smoother (offline)");
+  fil->add_flag("--smooth", smooth, "Rauch-Tung-Striebel smoother (offline; single current model)");
+  fil->add_flag("--no-hold", no_hold,
+                "current: the paper's single-model filter, without the stationary hold mode (IMM)");
   fil->add_option("--output", output, "Output CSV")->required();
 
   auto* fld = app.add_subcommand("field", "Reference field (WMM2025) at a site and date, as JSON");
@@ -591,7 +598,8 @@ int main(int argc, char** argv) {
       return print_result(bench::run_profile(ro));
     }
     if (cal->parsed()) return cmd_calibrate(input, method, output, field_ned, lat, lon, alt, date);
-    if (fil->parsed()) return cmd_filter(input, column, model, sigma, alpha, amax, smooth, output);
+    if (fil->parsed())
+      return cmd_filter(input, column, model, sigma, alpha, amax, smooth, no_hold, output);
     if (fld->parsed()) return cmd_field(lat, lon, alt, date);
     if (simt->parsed()) return cmd_sim_turntable(listen, sim_config, time_scale);
     if (ttc->parsed()) return cmd_turntable(mc);

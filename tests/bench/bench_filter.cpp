@@ -26,9 +26,10 @@ const Signal& signal() {
   static Signal s;
   return s;
 }
-FilterParams params(Model m) {
+FilterParams params(Model m, bool hold_mode = false) {
   FilterParams p;
   p.model = m, p.alpha_hz = 1, p.a_max = 2, p.sigma = 0.01;  // given: no estimation in the loop
+  p.hold_mode = hold_mode;  // the 3-state filter alone unless asked for the two-mode IMM
   return p;
 }
 }  // namespace
@@ -46,6 +47,21 @@ static void BM_FixedSizeUpdate(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
   state.SetLabel(model_name(m));
 }
+// The default current filter: the two-mode IMM (stationary hold + current), two 3-state filters
+// and their mixing per sample.
+static void BM_FixedSizeUpdateHoldImm(benchmark::State& state) {
+  const auto& s = signal();
+  std::vector<double> out(kN);
+  for (auto _ : state) {
+    CausalFilter f(params(Model::kCurrent, true), 1.0);
+    for (size_t k = 0; k < kN; ++k) out[k] = f.update(s.t[k], s.z[k]).x;
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
+  state.SetLabel("current + hold (IMM)");
+}
+BENCHMARK(BM_FixedSizeUpdateHoldImm)->Unit(benchmark::kMillisecond);
+
 BENCHMARK(BM_FixedSizeUpdate)
     ->Arg(static_cast<int>(Model::kCurrent))
     ->Arg(static_cast<int>(Model::kSinger))

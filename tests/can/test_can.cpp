@@ -47,8 +47,10 @@ bool wait_for(const std::function<bool()>& pred, double wall_s) {
 
 // Simulated drives and a connected client on the bus; the client's heartbeat runs.
 struct Bench {
+  // The guest is emulated (TCG): its timing wanders with the host's load, so the drives' watchdog
+  // gets 0.5 s of wall time unless a test is about the watchdog itself.
   explicit Bench(std::array<int, 3> nodes, double time_scale = 10, bool heartbeat = true,
-                 double watchdog_s = 1.0)
+                 double watchdog_s = 5.0)
       : clock(time_scale), table(default_table_limits(), clock), drives(table, can_if(), nodes) {
     drives.start();
     client = make_turntable_client(uri_for(nodes), &clock);
@@ -304,7 +306,7 @@ TEST(CanBus, BusOffStopsTheClient) {
 }
 
 TEST(CanBus, DrivesStopTheTableWhenTheBenchHeartbeatStops) {
-  Bench b({31, 32, 33}, 10, /*heartbeat=*/false);  // connect(1.0): 1 s of drive time
+  Bench b({31, 32, 33}, 10, /*heartbeat=*/false, /*watchdog_s=*/1.0);  // 1 s of drive time
   b.client->heartbeat();
   AxisCommand rate;
   rate.command = regs::Command::kRate;
@@ -328,7 +330,7 @@ bench::RunOptions can_run(const std::string& name, std::array<int, 3> nodes) {
   o.turntable_uri = uri_for(nodes);
   o.seed = 5;
   o.quiet = true;
-  o.time_scale = 10;
+  o.time_scale = 5;  // the engine's drive watchdog is 1 s of sim time: 0.2 s of wall time here
   o.unit = "SN-CAN";
   o.station = "canvm";
   o.db_path = "/tmp/hilbench_can.db";

@@ -357,3 +357,93 @@ TEST(Filter, SingerFilterIsConsistentOnSingerData) {
   }
   EXPECT_GE(static_cast<double>(inside) / counted, 0.90);
 }
+
+// ---- Issue 7's target on bench-like signals ----
+namespace {
+// A magnetometer axis on the turntable: random trapezoidal moves of all three axes (20..100 deg/s,
+// 50..200 deg/s^2, pitch within +-60 deg) with holds of 0.5..3 s between them, 100 Hz, the WMM-like
+// field of a mid-latitude site; white noise set for a raw MAE of 2.5 % with 1 % jump points of 25 %
+// of |B|. The defaults were tuned on seeds 1..3 of this generator (docs/method.md); the test uses
+// others.
+struct BenchSignal {
+  std::vector<double> t, z, truth;
+};
+BenchSignal bench_like_signal(uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  const double dt = 0.01;
+  std::array<double, 3> pos{0, 0, 0}, tgt{0, 0, 0}, vel{0, 0, 0};
+  double hold_until = 1, rate = 0, acc = 0;
+  bool moving = false;
+  const Vector3d b_n(0.28, -0.03, 0.47);
+  BenchSignal s;
+  for (int i = 0; i < 30000; ++i) {
+    const double t = i * dt;
+    if (!moving && t >= hold_until) {
+      moving = true;
+      tgt = {-180 + 360 * u(rng), -60 + 120 * u(rng), -180 + 360 * u(rng)};
+      rate = 20 + 80 * u(rng);
+      acc = 50 + 150 * u(rng);
+    }
+    if (moving) {
+      bool done = true;
+      for (int a = 0; a < 3; ++a) {
+        const double d = tgt[a] - pos[a];
+        if (std::abs(d) < 1e-6 && std::abs(vel[a]) < 1e-6) {
+          vel[a] = 0;
+          continue;
+        }
+        done = false;
+        const double want =
+            std::abs(d) <= vel[a] * vel[a] / (2 * acc) + 1e-9 ? 0 : (d > 0 ? rate : -rate);
+        vel[a] += std::clamp(want - vel[a], -acc * dt, acc * dt);
+        pos[a] += vel[a] * dt;
+        if ((d > 0) != (tgt[a] - pos[a] > 0)) pos[a] = tgt[a], vel[a] = 0;
+      }
+      if (done) moving = false, hold_until = t + 0.5 + 2.5 * u(rng);
+    }
+    s.t.push_back(t);
+    s.truth.push_back((rotation_nb(pos[0], pos[1], pos[2]).transpose() * b_n)(0));
+  }
+  double mean_abs = 0;
+  for (double v : s.truth) mean_abs += std::abs(v) / static_cast<double>(s.truth.size());
+  const double sigma = (0.025 * mean_abs - 0.01 * 0.25 * b_n.norm()) / (0.99 * std::sqrt(2 / M_PI));
+  std::normal_distribution<double> noise(0, sigma);
+  for (double v : s.truth)
+    s.z.push_back(u(rng) < 0.01 ? v + (u(rng) < 0.5 ? -0.25 : 0.25) * b_n.norm() : v + noise(rng));
+  return s;
+}
+double mae_pct(const std::vector<double>& x, const std::vector<double>& truth) {
+  double e = 0, m = 0;
+  for (size_t i = 0; i < x.size(); ++i) e += std::abs(x[i] - truth[i]), m += std::abs(truth[i]);
+  return 100 * e / m;
+}
+}  // namespace
+
+TEST(Filter, BeatsThePaperOnBenchLikeSignals) {
+  // Li et al. 2023: 2.3661 % -> 0.5926 % (x3.99). Issue 7: causal current >= 3x, smoother >= 4x.
+  for (uint64_t seed : {11, 12, 13}) {
+    const auto s = bench_like_signal(seed);
+    const double raw = mae_pct(s.z, s.truth);
+    EXPECT_NEAR(raw, 2.5, 0.15) << seed;
+    const auto causal = run_filter(s.t, s.z, FilterParams{});
+    const auto smooth = run_smoother(s.t, s.z, FilterParams{});
+    FilterParams single;
+    single.hold_mode = false;
+    const auto paper = run_filter(s.t, s.z, single);
+    const double r_causal = raw / mae_pct(causal.x, s.truth);
+    const double r_smooth = raw / mae_pct(smooth.x, s.truth);
+    const double r_single = raw / mae_pct(paper.x, s.truth);
+    EXPECT_GE(r_causal, 3.0) << seed;
+    EXPECT_GE(r_smooth, 4.0) << seed;
+    EXPECT_GT(r_causal, r_single + 0.5) << seed;  // the hold mode is what carries it past 3x
+    EXPECT_EQ(causal.n_restarts, 0u) << seed;     // never lost: no gate-driven restart
+    EXPECT_NEAR(causal.mean_nis, 1.0, 0.25) << seed;
+    double worst = 0;
+    for (size_t i = 0; i < s.t.size(); ++i)
+      worst = std::max(worst, std::abs(causal.x[i] - s.truth[i]));
+    EXPECT_LT(worst, 0.1) << seed;  // gauss: never diverges
+    std::printf("seed %llu: raw %.3f %%, causal %.2fx, smoother %.2fx, single current %.2fx\n",
+                static_cast<unsigned long long>(seed), raw, r_causal, r_smooth, r_single);
+  }
+}

@@ -1,8 +1,8 @@
 #pragma once
 // Kinematic Kalman filters on one scalar signal, state [x, x', x''] (fixed-size Eigen):
 //  - current: Zhou's "current" statistical model (Li et al. 2023 eqs 17-23): Singer dynamics with
-//  the
-//             current mean acceleration as input and an adaptive acceleration variance
+//             the current mean acceleration as input and an adaptive acceleration variance; by
+//             default mixed (IMM) with a stationary model for the table's holds
 //  - singer:  Singer model, fixed acceleration variance
 //  - ca:      constant acceleration (white jerk)
 //  - cv:      constant velocity (white acceleration), acceleration held at zero
@@ -27,6 +27,10 @@ struct FilterParams {
   double gate_sigma = 4.0;  // innovation gate: |nu| > gate_sigma * sqrt(S) is a jump point
   int max_rejects = 3;      // this many rejections in a row is a real step: accept and re-converge
   double gap_factor = 10;  // an interval above gap_factor x the median interval restarts the filter
+  /// current only: run it as a two-mode IMM with a stationary "hold" model beside it (a turntable
+  /// alternates holds and moves); false: the paper's single current-model filter. The RTS smoother
+  /// always runs the single current model.
+  bool hold_mode = true;
 };
 
 struct FilterResult {
@@ -76,7 +80,14 @@ class CausalFilter {
   Eigen::Vector3d x_ = Eigen::Vector3d::Zero(), x_pred_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero(), P_pred_ = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d F_ = Eigen::Matrix3d::Identity(), Q_unit_ = Eigen::Matrix3d::Zero();
+  Output update_hold_imm(double T, double z, bool have);
+
   double T_ = -1, q_scale_ = 0;  // Q = q_scale * Q_unit (current: times its adaptive variance)
+  // Hold mode (current with hold_mode): the stationary model's state and the two modes' weights.
+  bool imm_ = false;
+  Eigen::Vector3d xh_ = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d Ph_ = Eigen::Matrix3d::Zero();
+  double mu_hold_ = 0.5;
   double t_last_ = 0;
   bool initialised_ = false;
   int rejects_in_row_ = 0;
