@@ -191,8 +191,9 @@ CausalFilter::CausalFilter(const FilterParams& params, double gap_s)
 namespace {
 // Hold-mode IMM constants, chosen on bench-like signals (docs/method.md): mean sojourn of a hold
 // and of a move, and the stationary model's position random walk (per second, in units of the
-// measurement variance: slow enough to average a whole hold).
-constexpr double kHoldSojournS = 20.0, kMoveSojournS = 2.0, kHoldWalk = 1e-3;
+// measurement variance): slow enough to average a whole hold, fast enough that the variance stays
+// honest (NEES ~1; at 1e-3 the error is 3 % smaller but the variance understated 1.6x).
+constexpr double kHoldSojournS = 20.0, kMoveSojournS = 2.0, kHoldWalk = 1e-1;
 }  // namespace
 
 // Two modes mixed each step (IMM): the stationary hold model (x constant, no velocity) and the

@@ -439,11 +439,21 @@ TEST(Filter, BeatsThePaperOnBenchLikeSignals) {
     EXPECT_GT(r_causal, r_single + 0.5) << seed;  // the hold mode is what carries it past 3x
     EXPECT_EQ(causal.n_restarts, 0u) << seed;     // never lost: no gate-driven restart
     EXPECT_NEAR(causal.mean_nis, 1.0, 0.25) << seed;
-    double worst = 0;
-    for (size_t i = 0; i < s.t.size(); ++i)
+    double worst = 0, nees = 0, nees_single = 0;
+    for (size_t i = 0; i < s.t.size(); ++i) {
       worst = std::max(worst, std::abs(causal.x[i] - s.truth[i]));
-    EXPECT_LT(worst, 0.1) << seed;  // gauss: never diverges
-    std::printf("seed %llu: raw %.3f %%, causal %.2fx, smoother %.2fx, single current %.2fx\n",
-                static_cast<unsigned long long>(seed), raw, r_causal, r_smooth, r_single);
+      nees += std::pow(causal.x[i] - s.truth[i], 2) / causal.var[i];
+      nees_single += std::pow(paper.x[i] - s.truth[i], 2) / paper.var[i];
+    }
+    nees /= static_cast<double>(s.t.size());
+    nees_single /= static_cast<double>(s.t.size());
+    EXPECT_LT(worst, 0.1) << seed;        // gauss: never diverges
+    EXPECT_NEAR(nees, 1.0, 0.2) << seed;  // its variance is honest against the truth
+    EXPECT_NEAR(nees_single, 1.0, 0.3) << seed;
+    std::printf(
+        "seed %llu: raw %.3f %%, causal %.2fx (NEES %.2f), smoother %.2fx, single current %.2fx "
+        "(NEES %.2f)\n",
+        static_cast<unsigned long long>(seed), raw, r_causal, nees, r_smooth, r_single,
+        nees_single);
   }
 }
