@@ -196,6 +196,29 @@ namespace {
 constexpr double kHoldSojournS = 20.0, kMoveSojournS = 2.0, kHoldWalk = 1e-1;
 }  // namespace
 
+// The innovation gate: a jump point is rejected (counted); max_rejects in a row are a real step,
+// and the filter starts again from the measurement (o then holds the restart's output).
+CausalFilter::Gate CausalFilter::gate(double nis, double z, Output& o) {
+  if (nis <= p_.gate_sigma * p_.gate_sigma) {
+    rejects_in_row_ = 0;
+    nis_sum_ += nis;
+    ++nis_n_;
+    return Gate::kAccept;
+  }
+  if (rejects_in_row_ < p_.max_rejects) {
+    o.rejected = true;
+    ++n_rejected_;
+    ++rejects_in_row_;
+    return Gate::kReject;
+  }
+  ++n_restarts_;
+  init_at(z);
+  o.restarted = true;
+  o.x = x_(0);
+  o.var = P_(0, 0);
+  return Gate::kRestart;
+}
+
 // Two modes mixed each step (IMM): the stationary hold model (x constant, no velocity) and the
 // current model. The gate and the output use their mixture.
 CausalFilter::Output CausalFilter::update_hold_imm(double T, double z, bool have) {
@@ -231,22 +254,9 @@ CausalFilter::Output CausalFilter::update_hold_imm(double T, double z, bool have
   if (have) {
     const double nu = z - xc;
     const double nis = nu * nu / Sc;
-    const double gate2 = p_.gate_sigma * p_.gate_sigma;
-    if (nis > gate2 && rejects_in_row_ < p_.max_rejects) {
-      o.rejected = true;
-      ++n_rejected_;
-      ++rejects_in_row_;
-    } else if (nis > gate2) {
-      ++n_restarts_;
-      init_at(z);
-      o.restarted = true;
-      o.x = x_(0);
-      o.var = P_(0, 0);
-      return o;
-    } else {
-      rejects_in_row_ = 0;
-      nis_sum_ += nis;
-      ++nis_n_;
+    const Gate g = gate(nis, z, o);
+    if (g == Gate::kRestart) return o;
+    if (g == Gate::kAccept) {
       // Both modes updated; their weights from their innovations' likelihoods.
       const double Sh = Ph(0, 0) + R_, nuh = z - xh(0);
       const double Kh = Ph(0, 0) / Sh;
@@ -356,18 +366,7 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
     const double nu = z - x_(0);
     const double S = P_(0, 0) + R_;
     const double nis = nu * nu / S;
-    const double gate2 = p_.gate_sigma * p_.gate_sigma;
-    if (nis > gate2 && rejects_in_row_ < p_.max_rejects) {
-      o.rejected = true;
-      ++n_rejected_;
-      ++rejects_in_row_;
-    } else if (nis > gate2) {
-      // A real step, not a spike: start again from the measurement.
-      ++n_restarts_;
-      init_at(z);
-      o.restarted = true;
-    } else {
-      rejects_in_row_ = 0;
+    if (gate(nis, z, o) == Gate::kAccept) {
       const Vector3d p0 = P_.col(0);
       const Vector3d K = p0 / S;
       x_ += K * nu;
@@ -375,8 +374,6 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
       // formed.
       P_ -= K * p0.transpose() + p0 * K.transpose();
       P_ += S * (K * K.transpose());
-      nis_sum_ += nis;
-      ++nis_n_;
     }
   }
   o.x = x_(0);

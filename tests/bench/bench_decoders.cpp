@@ -77,8 +77,8 @@ void BM_Hmr2300rAscii(benchmark::State& st) {
 }
 BENCHMARK(BM_Hmr2300rAscii);
 
-void BM_Bn250Nmea(benchmark::State& st) {
-  const std::string s = nmea_stream();
+// The GNSS parser over a stream in serial-read-sized chunks.
+void decode_gnss(benchmark::State& st, const std::string& s) {
   std::vector<bn250::Fix> out;
   for (auto _ : st) {
     bn250::GnssStreamParser p;
@@ -90,20 +90,14 @@ void BM_Bn250Nmea(benchmark::State& st) {
   }
   report(st, s.size(), 92160.0);
 }
+
+void BM_Bn250Nmea(benchmark::State& st) {
+  decode_gnss(st, nmea_stream());
+}
 BENCHMARK(BM_Bn250Nmea);
 
 void BM_Bn250Ubx(benchmark::State& st) {
-  const std::string s = ubx_stream();
-  std::vector<bn250::Fix> out;
-  for (auto _ : st) {
-    bn250::GnssStreamParser p;
-    out.clear();
-    for (size_t at = 0; at < s.size(); at += 256)
-      p.feed(reinterpret_cast<const uint8_t*>(s.data()) + at, std::min<size_t>(256, s.size() - at),
-             0, out);
-    benchmark::DoNotOptimize(out.data());
-  }
-  report(st, s.size(), 92160.0);
+  decode_gnss(st, ubx_stream());
 }
 BENCHMARK(BM_Bn250Ubx);
 

@@ -248,6 +248,21 @@ TEST(CanBus, SilentNodeIsNamed) {
   EXPECT_NE(e.find("node 17 (pitch)"), std::string::npos) << e;
 }
 
+TEST(CanBus, NmtStopSilencesTheNodesPdosAndThePollNamesIt) {
+  Bench b({55, 56, 57});
+  b.client->poll();
+  can::Socket peer(can_if());
+  peer.send(canopen::nmt(canopen::NmtCommand::kStop, 56));  // stopped: no PDOs, no SDO
+  const std::string e = error_of([&] {
+    for (int i = 0; i < 5; ++i) b.client->poll();
+  });
+  // Named by its heartbeat's NMT state, or by the missing TPDOs if the SYNC comes first.
+  EXPECT_NE(e.find("node 56 (pitch)"), std::string::npos) << e;
+  EXPECT_TRUE(e.find("NMT state 'stopped'") != std::string::npos ||
+              e.find("no TPDO after SYNC") != std::string::npos)
+      << e;
+}
+
 TEST(CanBus, HeartbeatLossIsNamedEvenWhilePdosFlow) {
   // Only the heartbeat stops (the node answers SYNC): the consumer side must notice on its own.
   Bench b({19, 20, 21});
@@ -339,6 +354,19 @@ bench::RunOptions can_run(const std::string& name, std::array<int, 3> nodes) {
 nlohmann::json load(const fs::path& p) {
   return nlohmann::json::parse(std::ifstream(p));
 }
+// Runs the profile and, 1.5 s of wall time in (7.5 s of the run at 5x), injects a fault.
+bench::RunResult run_with_fault(bench::RunOptions o, const std::function<void(CanFaults&)>& fault) {
+  std::thread injector;
+  o.on_sim_started = [&](bench::SimWorld& w) {
+    injector = std::thread([&w, &fault] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+      fault(w.can_server()->faults());
+    });
+  };
+  const auto r = bench::run_profile(o);
+  if (injector.joinable()) injector.join();
+  return r;
+}
 }  // namespace
 
 TEST(CanRun, ShortProfilePassesOverCan) {
@@ -349,19 +377,10 @@ TEST(CanRun, ShortProfilePassesOverCan) {
   EXPECT_GT(man["counts"]["table_polls"].get<int>(), 100);
 }
 
-TEST(CanRun, NodeFallingSilentAbortsTheRunStopsTheTableAndKeepsTheLogs) {
-  auto o = can_run("silent", {43, 44, 45});
-  std::thread injector;
-  bench::SimWorld* world = nullptr;
-  o.on_sim_started = [&](bench::SimWorld& w) {
-    world = &w;
-    injector = std::thread([&w] {
-      std::this_thread::sleep_for(std::chrono::milliseconds(1500));
-      w.can_server()->faults().silent_node = 45;
-    });
-  };
-  const auto r = bench::run_profile(o);
-  injector.join();
+TEST(CanRun, NodeFallingSilentAbortsTheRunAndKeepsTheLogs) {
+  // (The stop that the engine's teardown sends is StopAllHaltsEveryAxis above.)
+  const auto o = can_run("silent", {43, 44, 45});
+  const auto r = run_with_fault(o, [](CanFaults& f) { f.silent_node = 45; });
   EXPECT_EQ(r.outcome, "ABORTED");
   EXPECT_NE(r.reason.find("node 45 (yaw)"), std::string::npos) << r.reason;
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
@@ -383,16 +402,8 @@ TEST(CanRun, EmcyAbortsTheRunWithTheAxisAndTheCode) {
 }
 
 TEST(CanRun, BusOffAbortsTheRun) {
-  auto o = can_run("busoff", {52, 53, 54});
-  std::thread injector;
-  o.on_sim_started = [&](bench::SimWorld& w) {
-    injector = std::thread([&w] {
-      std::this_thread::sleep_for(std::chrono::milliseconds(1500));
-      w.can_server()->faults().bus_off = true;
-    });
-  };
-  const auto r = bench::run_profile(o);
-  injector.join();
+  const auto r =
+      run_with_fault(can_run("busoff", {52, 53, 54}), [](CanFaults& f) { f.bus_off = true; });
   EXPECT_EQ(r.outcome, "ABORTED");
   EXPECT_NE(r.reason.find("bus-off"), std::string::npos) << r.reason;
   EXPECT_TRUE(fs::exists(fs::path(r.run_dir) / "table.csv"));

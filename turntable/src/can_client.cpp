@@ -19,18 +19,6 @@ using regs::FaultCode;
 
 namespace {
 
-int32_t mdeg(double v) {
-  return static_cast<int32_t>(std::lround(v * 1000.0));
-}
-uint32_t umdeg(double v) {
-  return static_cast<uint32_t>(std::lround(std::abs(v) * 1000.0));
-}
-std::string hex(uint32_t v, int digits) {
-  char b[16];
-  std::snprintf(b, sizeof b, "0x%0*X", digits, v);
-  return b;
-}
-
 constexpr auto kSdoTimeout = std::chrono::milliseconds(200);  // wall time per try
 // Seven frames on a 500 kbit/s bus take ~1 ms; 3 tries of 30 ms name a lost node before the run
 // engine's own silence check (0.25 s of wall time at the least) fires.
@@ -142,8 +130,8 @@ class CanClient final : public TurntableClient {
     constexpr uint16_t kOp = cw::kEnableOperationCmd | cw::kChangeImmediately;
     switch (cmd.command) {
       case Command::kMove:
-        send_rpdo3(axis, 0, umdeg(cmd.accel_dps2));
-        send_rpdo2(axis, mdeg(cmd.target_deg), umdeg(cmd.rate_dps));
+        send_rpdo3(axis, 0, to_uinc(cmd.accel_dps2));
+        send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(cmd.rate_dps));
         set_point(axis, Mode::kProfilePosition, kOp, "move");
         target_deg_[axis] = cmd.target_deg;
         break;
@@ -152,15 +140,15 @@ class CanClient final : public TurntableClient {
         target_deg_[axis] = 0;
         break;
       case Command::kSine:
-        sdo_write(axis, od::kSineAmplitude, 0, static_cast<uint32_t>(mdeg(cmd.amplitude_deg)), 4);
-        sdo_write(axis, od::kSineFrequency, 0, umdeg(cmd.frequency_hz), 4);
-        sdo_write(axis, od::kSinePhase, 0, static_cast<uint32_t>(mdeg(cmd.phase_deg)), 4);
-        send_rpdo2(axis, mdeg(cmd.target_deg), umdeg(limits_[axis].max_rate_dps));
+        sdo_write(axis, od::kSineAmplitude, 0, static_cast<uint32_t>(to_inc(cmd.amplitude_deg)), 4);
+        sdo_write(axis, od::kSineFrequency, 0, to_uinc(cmd.frequency_hz), 4);
+        sdo_write(axis, od::kSinePhase, 0, static_cast<uint32_t>(to_inc(cmd.phase_deg)), 4);
+        send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(limits_[axis].max_rate_dps));
         set_point(axis, Mode::kSine, kOp, "sine");
         target_deg_[axis] = cmd.target_deg;
         break;
       case Command::kRate: {
-        send_rpdo3(axis, mdeg(cmd.rate_dps), umdeg(cmd.accel_dps2));
+        send_rpdo3(axis, to_inc(cmd.rate_dps), to_uinc(cmd.accel_dps2));
         send_rpdo1(axis, kOp, Mode::kProfileVelocity);
         sync_round();
         std::lock_guard<std::mutex> g(m_);
@@ -170,7 +158,7 @@ class CanClient final : public TurntableClient {
         break;
       }
       case Command::kStop:
-        sdo_write(axis, od::kProfileDeceleration, 0, umdeg(cmd.accel_dps2), 4);
+        sdo_write(axis, od::kProfileDeceleration, 0, to_uinc(cmd.accel_dps2), 4);
         send_rpdo1(axis, kOp | cw::kHalt, mode_[axis]);
         break;
       case Command::kEmergencyStop:
@@ -233,6 +221,7 @@ class CanClient final : public TurntableClient {
     uint64_t tpdo1_seq = 0, tpdo2_seq = 0;
     double last_heartbeat_s = 0;
     uint8_t nmt = 0;
+    bool seen_operational = false;  // NMT states are judged once it was seen operational
     std::optional<SdoReply> sdo;
     std::string emcy;  // the last EMCY that reported an error, as text
   };
@@ -262,21 +251,22 @@ class CanClient final : public TurntableClient {
     mode_[a] = mode;
     send(f);
   }
-  void send_rpdo2(int a, int32_t target_inc, uint32_t velocity) {
+  // RPDO2 (target position, profile velocity) and RPDO3 (target velocity, profile acceleration):
+  // two 32-bit objects each.
+  void send_rpdo_pair(uint32_t function, int a, uint32_t first, uint32_t second) {
     can::Frame f;
-    f.id = kRpdo2 + static_cast<uint32_t>(uri_.nodes[a]);
-    f.len = kRpdo2Len;
-    put_u32(&f.data[0], static_cast<uint32_t>(target_inc));
-    put_u32(&f.data[4], velocity);
+    f.id = function + static_cast<uint32_t>(uri_.nodes[a]);
+    static_assert(kRpdo2Len == 8 && kRpdo3Len == 8);
+    f.len = 8;
+    put_u32(&f.data[0], first);
+    put_u32(&f.data[4], second);
     send(f);
   }
+  void send_rpdo2(int a, int32_t target_inc, uint32_t velocity) {
+    send_rpdo_pair(kRpdo2, a, static_cast<uint32_t>(target_inc), velocity);
+  }
   void send_rpdo3(int a, int32_t target_velocity, uint32_t acceleration) {
-    can::Frame f;
-    f.id = kRpdo3 + static_cast<uint32_t>(uri_.nodes[a]);
-    f.len = kRpdo3Len;
-    put_u32(&f.data[0], static_cast<uint32_t>(target_velocity));
-    put_u32(&f.data[4], acceleration);
-    send(f);
+    send_rpdo_pair(kRpdo3, a, static_cast<uint32_t>(target_velocity), acceleration);
   }
 
   // The CiA 402 set-point handshake: raise "new set-point", wait for the drive's acknowledge
@@ -306,9 +296,7 @@ class CanClient final : public TurntableClient {
                          " set-point after 10 SYNC cycles");
   }
 
-  uint16_t read_statusword(int a) {
-    return static_cast<uint16_t>(sdo_read(a, od::kStatusword, 0));
-  }
+  uint16_t read_statusword(int a) { return static_cast<uint16_t>(sdo_read(a, od::kStatusword, 0)); }
   void write_controlword(int a, uint16_t c) { sdo_write(a, od::kControlword, 0, c, 2); }
 
   // Walks the device-control state machine to "operation enabled", checking each step.
@@ -485,6 +473,11 @@ class CanClient final : public TurntableClient {
         n.last_heartbeat_s = clock_->now_s();
         if (supervising_ && f.data[0] == static_cast<uint8_t>(NmtState::kBootUp))
           latch(node_name(a) + ": the drive restarted (boot-up message): its state is lost");
+        if (f.data[0] == static_cast<uint8_t>(NmtState::kOperational))
+          n.seen_operational = true;
+        else if (n.seen_operational && f.data[0] != static_cast<uint8_t>(NmtState::kBootUp))
+          latch(node_name(a) + ": NMT state '" + nmt_state_name(f.data[0]) +
+                "' (heartbeat), expected operational: its PDOs have stopped");
       } else if (fn == kEmcy && f.id != kSync) {
         if (const auto e = parse_emcy(f)) {
           if (e->code == 0x8210)

@@ -11,12 +11,13 @@ can::Frame make(uint32_t id, uint8_t len) {
   f.len = len;
   return f;
 }
+}  // namespace
+
 std::string hex(uint32_t v, int digits) {
   char b[16];
   std::snprintf(b, sizeof b, "0x%0*X", digits, v);
   return b;
 }
-}  // namespace
 
 const char* nmt_state_name(uint8_t state) {
   switch (static_cast<NmtState>(state & 0x7F)) {

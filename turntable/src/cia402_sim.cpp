@@ -13,14 +13,7 @@ using namespace canopen;
 using regs::Command;
 using regs::FaultCode;
 
-namespace {
-int32_t mdeg(double v) {
-  return static_cast<int32_t>(std::lround(v * 1000.0));
-}
-uint32_t umdeg(double v) {
-  return static_cast<uint32_t>(std::lround(std::abs(v) * 1000.0));
-}
-}  // namespace
+namespace {}  // namespace
 
 // One drive: its NMT and CiA 402 state and the object dictionary entries it keeps; the motion is
 // the shared AxisDynamics of its axis.
@@ -247,23 +240,23 @@ void CanTableServer::serve() {
           e = Entry{static_cast<uint8_t>(n.mode), 1, rq->index == od::kModesOfOperation};
         break;
       case od::kPositionActual:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(mdeg(ax.position_deg())), 4, false};
+        if (sub == 0) e = Entry{static_cast<uint32_t>(to_inc(ax.position_deg())), 4, false};
         break;
       case od::kVelocityActual:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(mdeg(ax.rate_dps())), 4, false};
+        if (sub == 0) e = Entry{static_cast<uint32_t>(to_inc(ax.rate_dps())), 4, false};
         break;
       case od::kTargetPosition:
         if (sub == 0) e = Entry{static_cast<uint32_t>(n.target_inc), 4, true};
         break;
       case od::kSoftwareLimit:
-        if (sub == 1) e = Entry{static_cast<uint32_t>(mdeg(lim.min_deg)), 4, false};
-        if (sub == 2) e = Entry{static_cast<uint32_t>(mdeg(lim.max_deg)), 4, false};
+        if (sub == 1) e = Entry{static_cast<uint32_t>(to_inc(lim.min_deg)), 4, false};
+        if (sub == 2) e = Entry{static_cast<uint32_t>(to_inc(lim.max_deg)), 4, false};
         break;
       case od::kMaxProfileVelocity:
-        if (sub == 0) e = Entry{umdeg(lim.max_rate_dps), 4, false};
+        if (sub == 0) e = Entry{to_uinc(lim.max_rate_dps), 4, false};
         break;
       case od::kMaxAcceleration:
-        if (sub == 0) e = Entry{umdeg(lim.max_accel_dps2), 4, false};
+        if (sub == 0) e = Entry{to_uinc(lim.max_accel_dps2), 4, false};
         break;
       case od::kProfileVelocity:
         if (sub == 0) e = Entry{n.profile_velocity, 4, true};
@@ -383,8 +376,8 @@ void CanTableServer::serve() {
     can::Frame t2;
     t2.id = kTpdo2 + static_cast<uint32_t>(n.id);
     t2.len = faults_.short_tpdo_node.load() == n.id ? 6 : kTpdo2Len;
-    put_u32(&t2.data[0], static_cast<uint32_t>(mdeg(ax.position_deg())));
-    put_u32(&t2.data[4], static_cast<uint32_t>(mdeg(ax.rate_dps())));
+    put_u32(&t2.data[0], static_cast<uint32_t>(to_inc(ax.position_deg())));
+    put_u32(&t2.data[4], static_cast<uint32_t>(to_inc(ax.rate_dps())));
     send(n, t2);
   };
 

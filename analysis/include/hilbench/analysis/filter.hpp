@@ -81,6 +81,8 @@ class CausalFilter {
   Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero(), P_pred_ = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d F_ = Eigen::Matrix3d::Identity(), Q_unit_ = Eigen::Matrix3d::Zero();
   Output update_hold_imm(double T, double z, bool have);
+  enum class Gate { kAccept, kReject, kRestart };
+  Gate gate(double nis, double z, Output& o);
 
   double T_ = -1, q_scale_ = 0;  // Q = q_scale * Q_unit (current: times its adaptive variance)
   // Hold mode (current with hold_mode): the stationary model's state and the two modes' weights.

@@ -5,6 +5,7 @@
 //
 // Scope: NMT, SYNC, EMCY, heartbeat, expedited SDO, and the fixed PDO mapping below. Units on the
 // wire: 1 increment = 1 mdeg, velocities mdeg/s, accelerations mdeg/s^2.
+#include <cmath>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -188,6 +189,16 @@ const char* emcy_name(uint16_t code);
 /// The EMCY code a drive sends for a latched axis fault, and back.
 uint16_t emcy_for_fault(regs::FaultCode f);
 regs::FaultCode fault_for_emcy(uint16_t code);
+
+// ---- Units: 1 increment = 1 mdeg ----
+inline int32_t to_inc(double deg) {
+  return static_cast<int32_t>(std::lround(deg * 1000.0));
+}
+inline uint32_t to_uinc(double deg) {  // magnitudes: profile velocity, acceleration, frequency
+  return static_cast<uint32_t>(std::lround(std::abs(deg) * 1000.0));
+}
+/// "0x1A2B" with `digits` hex digits, for messages.
+std::string hex(uint32_t v, int digits);
 
 // ---- Little-endian helpers (CANopen is little-endian) ----
 inline void put_u16(uint8_t* p, uint16_t v) {
