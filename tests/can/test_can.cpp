@@ -85,6 +85,18 @@ std::string error_of(F&& f) {
   return "";
 }
 
+// Polls until a poll fails (3 s of wall time at the most); its message, or "".
+std::string first_poll_error(Bench& b) {
+  std::string e;
+  wait_for(
+      [&] {
+        e = error_of([&] { b.client->poll(); });
+        return !e.empty();
+      },
+      3);
+  return e;
+}
+
 }  // namespace
 
 TEST(CanBus, KernelHasCanAndTheInterfaceIsUp) {
@@ -238,13 +250,8 @@ TEST(CanBus, SilentNodeIsNamed) {
   Bench b({16, 17, 18});
   b.client->poll();
   b.drives.faults().silent_node = 17;
-  std::string e;
-  ASSERT_TRUE(wait_for(
-      [&] {
-        e = error_of([&] { b.client->poll(); });
-        return !e.empty();
-      },
-      3));
+  const std::string e = first_poll_error(b);
+  ASSERT_FALSE(e.empty()) << "no poll failed within 3 s";
   EXPECT_NE(e.find("node 17 (pitch)"), std::string::npos) << e;
 }
 
@@ -253,9 +260,7 @@ TEST(CanBus, NmtStopSilencesTheNodesPdosAndThePollNamesIt) {
   b.client->poll();
   can::Socket peer(can_if());
   peer.send(canopen::nmt(canopen::NmtCommand::kStop, 56));  // stopped: no PDOs, no SDO
-  const std::string e = error_of([&] {
-    for (int i = 0; i < 5; ++i) b.client->poll();
-  });
+  const std::string e = first_poll_error(b);
   // Named by its heartbeat's NMT state, or by the missing TPDOs if the SYNC comes first.
   EXPECT_NE(e.find("node 56 (pitch)"), std::string::npos) << e;
   EXPECT_TRUE(e.find("NMT state 'stopped'") != std::string::npos ||
@@ -269,13 +274,8 @@ TEST(CanBus, HeartbeatLossIsNamedEvenWhilePdosFlow) {
   can::Socket peer(can_if());
   // Producer time 0 on node 20 stops its heartbeat, nothing else.
   peer.send(canopen::sdo_download(20, canopen::od::kProducerHeartbeat, 0, 0, 2));
-  std::string e;
-  ASSERT_TRUE(wait_for(
-      [&] {
-        e = error_of([&] { b.client->poll(); });
-        return !e.empty();
-      },
-      3));
+  const std::string e = first_poll_error(b);
+  ASSERT_FALSE(e.empty()) << "no poll failed within 3 s";
   EXPECT_NE(e.find("node 20 (pitch): heartbeat lost"), std::string::npos) << e;
 }
 
@@ -310,13 +310,8 @@ TEST(CanBus, UnexpectedPdoLengthIsNamed) {
 TEST(CanBus, BusOffStopsTheClient) {
   Bench b({28, 29, 30});
   b.drives.faults().bus_off = true;
-  std::string e;
-  ASSERT_TRUE(wait_for(
-      [&] {
-        e = error_of([&] { b.client->poll(); });
-        return !e.empty();
-      },
-      3));
+  const std::string e = first_poll_error(b);
+  ASSERT_FALSE(e.empty()) << "no poll failed within 3 s";
   EXPECT_NE(e.find("bus-off"), std::string::npos) << e;
 }
 
