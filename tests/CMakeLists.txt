@@ -86,7 +86,8 @@ add_test(NAME can_kernel_vm
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/canvm/canvm.sh ${CMAKE_BINARY_DIR}/canvm
                  ${CMAKE_CURRENT_SOURCE_DIR}/can/guest.sh
                  $<TARGET_FILE:test_can> $<TARGET_FILE:hilbench_cansim> $<TARGET_FILE:bench_can>
-                 ${CMAKE_CURRENT_SOURCE_DIR}/can/peer.sh ${HILBENCH_FIXTURES_DIR} ${HILBENCH_MAGNETIC_DIR})
+                 ${CMAKE_CURRENT_SOURCE_DIR}/can/peer.sh ${CMAKE_CURRENT_SOURCE_DIR}/can/cli.sh
+                 $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR} ${HILBENCH_MAGNETIC_DIR})
 # RUN_SERIAL: the emulated guest takes a whole core, and its tests run the table at 10x real time.
 set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 

@@ -503,7 +503,7 @@ int main(int argc, char** argv) {
   sim->require_subcommand(1);
   std::string listen;
   std::string sim_config;
-  auto* simt = sim->add_subcommand("turntable", "Simulated 3-axis table over Modbus TCP");
+  auto* simt = sim->add_subcommand("turntable", "Simulated 3-axis table: Modbus TCP or RTU, or CiA 402 drives on CAN");
   simt->add_option(
           "--listen", listen,
           "URI: modbus-tcp://127.0.0.1:1502 (port 0: a free one), "
