@@ -133,11 +133,11 @@ class CanClient final : public TurntableClient {
         send_rpdo3(axis, 0, to_uinc(cmd.accel_dps2));
         send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(cmd.rate_dps));
         set_point(axis, Mode::kProfilePosition, kOp, "move");
-        target_deg_[axis] = cmd.target_deg;
+        set_target(axis, cmd.target_deg);
         break;
       case Command::kHome:
         set_point(axis, Mode::kHoming, kOp, "home");
-        target_deg_[axis] = 0;
+        set_target(axis, 0);
         break;
       case Command::kSine:
         sdo_write(axis, od::kSineAmplitude, 0, static_cast<uint32_t>(to_inc(cmd.amplitude_deg)), 4);
@@ -145,7 +145,7 @@ class CanClient final : public TurntableClient {
         sdo_write(axis, od::kSinePhase, 0, static_cast<uint32_t>(to_inc(cmd.phase_deg)), 4);
         send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(limits_[axis].max_rate_dps));
         set_point(axis, Mode::kSine, kOp, "sine");
-        target_deg_[axis] = cmd.target_deg;
+        set_target(axis, cmd.target_deg);
         break;
       case Command::kRate: {
         send_rpdo3(axis, to_inc(cmd.rate_dps), to_uinc(cmd.accel_dps2));
@@ -228,6 +228,10 @@ class CanClient final : public TurntableClient {
 
   std::string node_name(int axis) const {
     return uri_.text + " node " + std::to_string(uri_.nodes[axis]) + " (" + kAxisNames[axis] + ")";
+  }
+  void set_target(int axis, double deg) {  // read by poll() on another thread
+    std::lock_guard<std::mutex> g(m_);
+    target_deg_[axis] = deg;
   }
   int axis_of_node(int node) const {
     for (int a = 0; a < regs::kAxes; ++a)

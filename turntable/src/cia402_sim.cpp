@@ -385,7 +385,12 @@ void CanTableServer::serve() {
     const int stuck = faults_.stuck_axis.load();
     if (const int a = faults_.fault_axis.exchange(-1); a >= 0 && a < regs::kAxes)
       acc.axis(a).fault_stop(static_cast<FaultCode>(faults_.fault_code.load()));
-    if (faults_.bus_off.exchange(false)) socket_->send_error_frame(CAN_ERR_BUSOFF);
+    if (faults_.bus_off.exchange(false)) {
+      try {
+        socket_->send_error_frame(CAN_ERR_BUSOFF);
+      } catch (const can::CanError&) {  // a test fault that could not be injected: nothing else
+      }
+    }
     for (auto& np : nodes_) {
       Node& n = *np;
       AxisDynamics& ax = acc.axis(n.axis);
