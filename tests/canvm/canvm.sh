@@ -62,8 +62,15 @@ fi
 kdir="$work/kernel"
 if [ ! -f "$kdir/vmlinux" ] || [ ! -d "$kdir/modules" ]; then
   mkdir -p "$kdir/dl"
-  pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-[0-9]/ {print $2; exit}')
-  [ -n "$pkg" ] || { echo "canvm: apt-cache does not know linux-image-amd64" >&2; exit 1; }
+  find_pkg() { apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/ {print $2; exit}'; }
+  pkg=$(find_pkg)
+  if [ -z "$pkg" ]; then  # empty package lists (a fresh container): read them once
+    sudo=""
+    [ "$(id -u)" = 0 ] || sudo="sudo -n"
+    $sudo apt-get update -qq >/dev/null 2>&1 || true
+    pkg=$(find_pkg)
+  fi
+  [ -n "$pkg" ] || { echo "canvm: apt-cache does not know linux-image-amd64 (apt-get update failed?)" >&2; exit 1; }
   echo "canvm: fetching $pkg (once)"
   (cd "$kdir/dl" && rm -f ./*.deb && apt-get download "$pkg" >/dev/null 2>"$kdir/dl/apt.err") || {
     echo "canvm: apt-get download $pkg failed:" >&2
