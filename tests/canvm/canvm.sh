@@ -62,7 +62,10 @@ fi
 kdir="$work/kernel"
 if [ ! -f "$kdir/vmlinux" ] || [ ! -d "$kdir/modules" ]; then
   mkdir -p "$kdir/dl"
-  find_pkg() { apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/ {print $2; exit}'; }
+  find_pkg() {
+    { apt-cache depends linux-image-amd64 2>/dev/null || true; } |
+      awk '/Depends: linux-image-[0-9]/ {print $2; exit}'
+  }
   pkg=$(find_pkg)
   if [ -z "$pkg" ]; then  # empty package lists (a fresh container): read them once
     sudo=""
