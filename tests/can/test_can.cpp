@@ -66,6 +66,14 @@ struct Bench {
   std::unique_ptr<Heartbeat> hb;
 };
 
+AxisCommand rate(double rate_dps, double accel_dps2 = 300) {
+  AxisCommand c;
+  c.command = regs::Command::kRate;
+  c.rate_dps = rate_dps;
+  c.accel_dps2 = accel_dps2;
+  return c;
+}
+
 AxisCommand move(double target_deg, double rate_dps = 100, double accel_dps2 = 300) {
   AxisCommand c;
   c.command = regs::Command::kMove;
@@ -138,11 +146,8 @@ TEST(CanBus, ProfilePositionMoveReachesItsTarget) {
 
 TEST(CanBus, ProfileVelocitySineAndHalt) {
   Bench b({7, 8, 9});
-  AxisCommand rate;
-  rate.command = regs::Command::kRate;
-  rate.rate_dps = 30;
-  rate.accel_dps2 = 300;
-  b.client->command(0, rate);
+  const AxisCommand spin = rate(30);
+  b.client->command(0, spin);
   ASSERT_TRUE(wait_for([&] { return std::abs(b.axis(0).rate_dps - 30.0) < 0.01; }, 5));
   EXPECT_EQ(b.axis(0).mode, regs::AxisMode::kRate);
   AxisCommand sine;
@@ -172,12 +177,9 @@ TEST(CanBus, ProfileVelocitySineAndHalt) {
 
 TEST(CanBus, StopAllHaltsEveryAxis) {
   Bench b({49, 50, 51});
-  AxisCommand rate;
-  rate.command = regs::Command::kRate;
-  rate.rate_dps = 40;
-  rate.accel_dps2 = 300;
-  b.client->command(0, rate);
-  b.client->command(2, rate);
+  const AxisCommand spin = rate(40);
+  b.client->command(0, spin);
+  b.client->command(2, spin);
   b.client->command(1, move(60.0, 20.0));
   ASSERT_TRUE(wait_for([&] { return std::abs(b.axis(0).rate_dps - 40.0) < 0.01; }, 5));
   b.client->stop_all();
@@ -318,11 +320,8 @@ TEST(CanBus, BusOffStopsTheClient) {
 TEST(CanBus, DrivesStopTheTableWhenTheBenchHeartbeatStops) {
   Bench b({31, 32, 33}, 10, /*heartbeat=*/false, /*watchdog_s=*/1.0);  // 1 s of drive time
   b.client->heartbeat();
-  AxisCommand rate;
-  rate.command = regs::Command::kRate;
-  rate.rate_dps = 50;
-  rate.accel_dps2 = 300;
-  b.client->command(0, rate);
+  const AxisCommand spin = rate(50);
+  b.client->command(0, spin);
   ASSERT_TRUE(wait_for([&] { return b.axis(0).faulted(); }, 3));
   EXPECT_EQ(b.axis(0).fault, regs::FaultCode::kWatchdog);
   EXPECT_NE(b.client->fault_detail(0).find("EMCY 0x8130"), std::string::npos);
