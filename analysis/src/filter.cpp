@@ -1,4 +1,5 @@
 #include "hilbench/analysis/filter.hpp"
+#include "hilbench/core/lookup.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -10,26 +11,17 @@ namespace hilbench::analysis {
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
+constexpr const char* const kModelNames[] = {"current", "singer", "ca", "cv"};
+static_assert(std::size(kModelNames) == static_cast<size_t>(Model::kCv) + 1,
+              "one entry per enumerator");
+
 Model parse_model(const std::string& name) {
-  if (name == "current") return Model::kCurrent;
-  if (name == "singer") return Model::kSinger;
-  if (name == "ca") return Model::kCa;
-  if (name == "cv") return Model::kCv;
+  if (auto m = core::index_of<Model>(kModelNames, name)) return *m;
   throw std::invalid_argument("model '" + name + "': expected current, singer, ca or cv");
 }
 
 const char* model_name(Model m) {
-  switch (m) {
-    case Model::kCurrent:
-      return "current";
-    case Model::kSinger:
-      return "singer";
-    case Model::kCa:
-      return "ca";
-    case Model::kCv:
-      return "cv";
-  }
-  return "?";
+  return core::at(kModelNames, m, "?");
 }
 
 namespace {

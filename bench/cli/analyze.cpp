@@ -7,18 +7,15 @@
 
 namespace hilbench::cli {
 
-namespace fs = std::filesystem;
-
 namespace {
 
 class AnalyzeCommand final : public Command {
  public:
-  explicit AnalyzeCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand(
-        "analyze",
-        "Recompute a run's analysis from its raw captures (same numbers as the live run)");
-    sub->add_option("run_dir", dir_, "Run folder")->required()->check(CLI::ExistingDirectory);
-    sub->add_option("--out", out_,
+  explicit AnalyzeCommand(CLI::App& app)
+      : Command(app, "analyze",
+                "Recompute a run's analysis from its raw captures (same numbers as the live run)") {
+    sub_.add_option("run_dir", dir_, "Run folder")->required()->check(CLI::ExistingDirectory);
+    sub_.add_option("--out", out_,
                     "Folder to write (default RUN_DIR/reanalysis; never overwritten)");
   }
   int run() override {
@@ -37,8 +34,8 @@ class AnalyzeCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_analyze(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<AnalyzeCommand>(app, sub);
+std::unique_ptr<Command> add_analyze(CLI::App& app) {
+  return std::make_unique<AnalyzeCommand>(app);
 }
 
 }  // namespace hilbench::cli

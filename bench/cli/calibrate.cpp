@@ -72,22 +72,21 @@ int cmd_calibrate(const std::string& input, const std::string& method, const std
 
 class CalibrateCommand final : public Command {
  public:
-  explicit CalibrateCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("calibrate",
-                             "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)");
-    sub->add_option("--input", input_,
+  explicit CalibrateCommand(CLI::App& app)
+      : Command(app, "calibrate", "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)") {
+    sub_.add_option("--input", input_,
                     "CSV with mx,my,mz (and roll_deg,pitch_deg,yaw_deg for truth)")
         ->required()
         ->check(CLI::ExistingFile);
-    sub->add_option("--method", method_, "paper | ellipsoid | truth")
+    sub_.add_option("--method", method_, "paper | ellipsoid | truth")
         ->required()
         ->check(CLI::IsMember({"paper", "ellipsoid", "truth"}));
-    sub->add_option("--output", output_, "Calibration JSON to write")->required();
-    sub->add_option("--field-ned", field_ned_, "Reference field N,E,D in the data's unit (truth)");
-    sub->add_option("--lat", lat_, "Site latitude, degrees (truth, with --date)");
-    sub->add_option("--lon", lon_, "Site longitude, degrees");
-    sub->add_option("--alt", alt_, "Site height above the ellipsoid, m");
-    sub->add_option("--date", date_, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
+    sub_.add_option("--output", output_, "Calibration JSON to write")->required();
+    sub_.add_option("--field-ned", field_ned_, "Reference field N,E,D in the data's unit (truth)");
+    sub_.add_option("--lat", lat_, "Site latitude, degrees (truth, with --date)");
+    sub_.add_option("--lon", lon_, "Site longitude, degrees");
+    sub_.add_option("--alt", alt_, "Site height above the ellipsoid, m");
+    sub_.add_option("--date", date_, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
   }
   int run() override {
     return cmd_calibrate(input_, method_, output_, field_ned_, lat_, lon_, alt_, date_);
@@ -100,8 +99,8 @@ class CalibrateCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_calibrate(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<CalibrateCommand>(app, sub);
+std::unique_ptr<Command> add_calibrate(CLI::App& app) {
+  return std::make_unique<CalibrateCommand>(app);
 }
 
 }  // namespace hilbench::cli

@@ -3,7 +3,7 @@
 // registers itself on the app and runs when it was the one parsed.
 #include <CLI/CLI.hpp>
 
-#include <functional>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
@@ -12,24 +12,32 @@
 
 namespace hilbench::cli {
 
+namespace fs = std::filesystem;
+
+/// A subcommand: its constructor adds it to the app with its options (on sub_).
 class Command {
  public:
+  Command(CLI::App& app, const std::string& name, const std::string& description)
+      : sub_(*app.add_subcommand(name, description)) {}
   virtual ~Command() = default;
+  bool parsed() const { return sub_.parsed(); }
   /// Runs the parsed subcommand; returns the process's exit code.
   virtual int run() = 0;
+
+ protected:
+  CLI::App& sub_;
 };
 
-
-std::unique_ptr<Command> add_run(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_demo(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_history(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_calibrate(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_filter(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_field(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_sim(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_turntable(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_analyze(CLI::App& app, CLI::App*& sub);
-std::unique_ptr<Command> add_decode(CLI::App& app, CLI::App*& sub);
+std::unique_ptr<Command> add_run(CLI::App& app);
+std::unique_ptr<Command> add_demo(CLI::App& app);
+std::unique_ptr<Command> add_history(CLI::App& app);
+std::unique_ptr<Command> add_calibrate(CLI::App& app);
+std::unique_ptr<Command> add_filter(CLI::App& app);
+std::unique_ptr<Command> add_field(CLI::App& app);
+std::unique_ptr<Command> add_sim(CLI::App& app);
+std::unique_ptr<Command> add_turntable(CLI::App& app);
+std::unique_ptr<Command> add_analyze(CLI::App& app);
+std::unique_ptr<Command> add_decode(CLI::App& app);
 
 // Shared by run, demo and analyze.
 /// A new run folder under root named by the UTC time (…-2, -3 when taken).

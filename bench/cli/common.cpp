@@ -9,7 +9,6 @@
 
 namespace hilbench::cli {
 
-namespace fs = std::filesystem;
 
 std::string fresh_run_dir(const std::string& root) {
   const std::time_t t = std::time(nullptr);

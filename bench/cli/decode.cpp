@@ -11,8 +11,6 @@
 
 namespace hilbench::cli {
 
-namespace fs = std::filesystem;
-
 namespace {
 
 // The stream start of a run's HMR2300R capture: in the run's manifest (the capture's folder's, or
@@ -131,20 +129,20 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
 
 class DecodeCommand final : public Command {
  public:
-  explicit DecodeCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("decode", "Decode a raw capture (a run's raw/*.bin) into CSV");
-    sub->add_option("--sensor", sensor_, "hmr2300r | bn250")
+  explicit DecodeCommand(CLI::App& app)
+      : Command(app, "decode", "Decode a raw capture (a run's raw/*.bin) into CSV") {
+    sub_.add_option("--sensor", sensor_, "hmr2300r | bn250")
         ->required()
         ->check(CLI::IsMember({"hmr2300r", "bn250"}));
-    sub->add_option("--format", format_, "HMR2300R: ascii | binary (default: detected)")
+    sub_.add_option("--format", format_, "HMR2300R: ascii | binary (default: detected)")
         ->check(CLI::IsMember({"ascii", "binary"}));
-    sub->add_option("--input", in_,
+    sub_.add_option("--input", in_,
                     "Raw capture; its receipt times are read from the .idx.csv beside it if "
                     "present")
         ->required()
         ->check(CLI::ExistingFile);
-    sub->add_option("--output", out_, "CSV to write")->required();
-    sub->add_option("--skip", skip_,
+    sub_.add_option("--output", out_, "CSV to write")->required();
+    sub_.add_option("--skip", skip_,
                     "HMR2300R: start at this byte (default: the stream start from the run's "
                     "manifest, else 0)");
   }
@@ -157,8 +155,8 @@ class DecodeCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_decode(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<DecodeCommand>(app, sub);
+std::unique_ptr<Command> add_decode(CLI::App& app) {
+  return std::make_unique<DecodeCommand>(app);
 }
 
 }  // namespace hilbench::cli

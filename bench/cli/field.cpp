@@ -36,14 +36,14 @@ int cmd_field(double lat, double lon, double alt, const std::string& date) {
 
 class FieldCommand final : public Command {
  public:
-  explicit FieldCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("field", "Reference field (WMM2025) at a site and date, as JSON");
-    sub->add_option("--lat", lat_, "Latitude, degrees")->required()->check(CLI::Range(-90.0, 90.0));
-    sub->add_option("--lon", lon_, "Longitude, degrees")
+  explicit FieldCommand(CLI::App& app)
+      : Command(app, "field", "Reference field (WMM2025) at a site and date, as JSON") {
+    sub_.add_option("--lat", lat_, "Latitude, degrees")->required()->check(CLI::Range(-90.0, 90.0));
+    sub_.add_option("--lon", lon_, "Longitude, degrees")
         ->required()
         ->check(CLI::Range(-180.0, 180.0));
-    sub->add_option("--alt", alt_, "Height above the WGS84 ellipsoid, m")->default_val(0);
-    sub->add_option("--date", date_, "Date, YYYY-MM-DD")->required();
+    sub_.add_option("--alt", alt_, "Height above the WGS84 ellipsoid, m")->default_val(0);
+    sub_.add_option("--date", date_, "Date, YYYY-MM-DD")->required();
   }
   int run() override { return cmd_field(lat_, lon_, alt_, date_); }
 
@@ -54,8 +54,8 @@ class FieldCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_field(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<FieldCommand>(app, sub);
+std::unique_ptr<Command> add_field(CLI::App& app) {
+  return std::make_unique<FieldCommand>(app);
 }
 
 }  // namespace hilbench::cli

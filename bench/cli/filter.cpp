@@ -43,22 +43,22 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
 
 class FilterCommand final : public Command {
  public:
-  explicit FilterCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("filter", "Filter one column of a CSV (header with t in seconds)");
-    sub->add_option("--input", input_, "Input CSV")->required()->check(CLI::ExistingFile);
-    sub->add_option("--column", column_, "Column to filter")->required();
-    sub->add_option("--model", model_, "current | singer | ca | cv")
+  explicit FilterCommand(CLI::App& app)
+      : Command(app, "filter", "Filter one column of a CSV (header with t in seconds)") {
+    sub_.add_option("--input", input_, "Input CSV")->required()->check(CLI::ExistingFile);
+    sub_.add_option("--column", column_, "Column to filter")->required();
+    sub_.add_option("--model", model_, "current | singer | ca | cv")
         ->default_val("current")
         ->check(CLI::IsMember({"current", "singer", "ca", "cv"}));
-    sub->add_option("--sigma", sigma_, "Measurement noise std (default: estimated from the data)");
-    sub->add_option("--alpha", alpha_, "Maneuver frequency, 1/s (default 0.3 for current, else 1)");
-    sub->add_option("--amax", amax_, "Maximum acceleration, unit/s^2 (default: estimated)");
-    sub->add_flag("--smooth", smooth_,
+    sub_.add_option("--sigma", sigma_, "Measurement noise std (default: estimated from the data)");
+    sub_.add_option("--alpha", alpha_, "Maneuver frequency, 1/s (default 0.3 for current, else 1)");
+    sub_.add_option("--amax", amax_, "Maximum acceleration, unit/s^2 (default: estimated)");
+    sub_.add_flag("--smooth", smooth_,
                   "Rauch-Tung-Striebel smoother (offline; single current model)");
-    sub->add_flag(
+    sub_.add_flag(
         "--no-hold", no_hold_,
         "current: the paper's single-model filter, without the stationary hold mode (IMM)");
-    sub->add_option("--output", output_, "Output CSV")->required();
+    sub_.add_option("--output", output_, "Output CSV")->required();
   }
   int run() override {
     return cmd_filter(input_, column_, model_, sigma_, alpha_, amax_, smooth_, no_hold_, output_);
@@ -72,8 +72,8 @@ class FilterCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_filter(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<FilterCommand>(app, sub);
+std::unique_ptr<Command> add_filter(CLI::App& app) {
+  return std::make_unique<FilterCommand>(app);
 }
 
 }  // namespace hilbench::cli

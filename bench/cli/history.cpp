@@ -7,17 +7,15 @@
 
 namespace hilbench::cli {
 
-namespace fs = std::filesystem;
-
 namespace {
 
 class HistoryCommand final : public Command {
  public:
-  explicit HistoryCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("history", "List recorded runs, newest first");
-    sub->add_option("--unit", unit_, "Only this unit's runs");
-    sub->add_option("--db", db_, "Results database")->default_val("runs/hilbench.db");
-    sub->add_option("--limit", limit_, "At most this many runs")->default_val(50);
+  explicit HistoryCommand(CLI::App& app)
+      : Command(app, "history", "List recorded runs, newest first") {
+    sub_.add_option("--unit", unit_, "Only this unit's runs");
+    sub_.add_option("--db", db_, "Results database")->default_val("runs/hilbench.db");
+    sub_.add_option("--limit", limit_, "At most this many runs")->default_val(50);
   }
   int run() override {
     if (!fs::exists(db_))
@@ -42,8 +40,8 @@ class HistoryCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_history(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<HistoryCommand>(app, sub);
+std::unique_ptr<Command> add_history(CLI::App& app) {
+  return std::make_unique<HistoryCommand>(app);
 }
 
 }  // namespace hilbench::cli

@@ -18,19 +18,16 @@ int main(int argc, char** argv) {
                std::string(hilbench::kCodeVersion) + ")"};
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(hilbench::kCodeVersion));
-  std::vector<std::pair<CLI::App*, std::unique_ptr<Command>>> commands;
+  std::vector<std::unique_ptr<Command>> commands;
   for (auto add : {add_demo, add_run, add_history, add_calibrate, add_filter, add_field, add_sim,
-                   add_turntable, add_analyze, add_decode}) {
-    CLI::App* sub = nullptr;
-    auto cmd = add(app, sub);
-    commands.emplace_back(sub, std::move(cmd));
-  }
+                   add_turntable, add_analyze, add_decode})
+    commands.push_back(add(app));
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   try {
-    for (auto& [sub, cmd] : commands)
-      if (sub->parsed()) return cmd->run();
+    for (auto& cmd : commands)
+      if (cmd->parsed()) return cmd->run();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: %s\n", e.what());
     return 2;

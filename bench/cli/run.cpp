@@ -10,60 +10,58 @@
 
 namespace hilbench::cli {
 
-namespace fs = std::filesystem;
-
 namespace {
 
 class RunCommand final : public Command {
  public:
-  explicit RunCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand(
-        "run", "Run a profile, on simulated devices (--sim) or on the bench's hardware");
-    sub->add_option("profile", ro_.profile_path, "Profile YAML (see fixtures/profiles/README.md)")
+  explicit RunCommand(CLI::App& app)
+      : Command(app, "run",
+                "Run a profile, on simulated devices (--sim) or on the bench's hardware") {
+    sub_.add_option("profile", ro_.profile_path, "Profile YAML (see fixtures/profiles/README.md)")
         ->required()
         ->check(CLI::ExistingFile);
-    sub->add_option("--out", ro_.out_dir, "Run folder to create (never overwritten)")->required();
-    auto* sim = sub->add_flag(
+    sub_.add_option("--out", ro_.out_dir, "Run folder to create (never overwritten)")->required();
+    auto* sim = sub_.add_flag(
         "--sim", ro_.sim,
         "Simulated turntable and sensors (Modbus on 127.0.0.1, sensors on ptys), in lockstep "
         "virtual time (docs/lockstep.md)");
-    sub->add_option("--sim-config", ro_.sim_config,
+    sub_.add_option("--sim-config", ro_.sim_config,
                     "Simulator config YAML (default fixtures/sim/default.yaml; "
                     "four_units.yaml: four units, rs485_bus.yaml: four on one RS-485 line)")
         ->needs(sim);
-    sub->add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
-    sub->add_option("--time-scale", ro_.time_scale,
+    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
+    sub_.add_option("--time-scale", ro_.time_scale,
                     "With --sim: pace the lockstep clock to at most K simulated seconds per wall "
                     "second, to watch a run (default 0: as fast as the host allows). Changes no "
                     "number of the run")
         ->default_val(0)
         ->check(CLI::Range(0.0, 1e6))
         ->needs(sim);
-    tt_ = sub->add_option(
+    tt_ = sub_.add_option(
         "--turntable", ro_.turntable_uri,
         "Turntable URI: modbus-tcp://HOST:PORT?unit=N, "
         "modbus-rtu:///dev/ttyUSB0?baud=B&parity=N|E|O&unit=N or can://can0?nodes=1,2,3 (CiA 402 "
         "drives of roll, pitch, yaw). With --sim only can://IF: the simulated drives serve there");
-    hm_ = sub->add_option("--hmr2300r", ro_.magnetometer_devs,
+    hm_ = sub_.add_option("--hmr2300r", ro_.magnetometer_devs,
                           "HMR2300R serial device (repeat for several units, each on its own port)")
               ->excludes(sim);
-    bn_ = sub->add_option("--bn250", ro_.bn250_dev, "BN-250 serial device")->excludes(sim);
-    sub->add_option("--unit", ro_.unit,
+    bn_ = sub_.add_option("--bn250", ro_.bn250_dev, "BN-250 serial device")->excludes(sim);
+    sub_.add_option("--unit", ro_.unit,
                     "Name of the unit under test in the record (default: the serial number the "
                     "magnetometer reports)")
         ->default_val("unknown");
-    sub->add_option("--station", ro_.station, "Test station ID")->default_val("unknown");
-    sub->add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
-    sub->add_flag("--quiet", ro_.quiet, "No progress display");
-    sub->add_option("--verify-with", ro_.verify_with,
+    sub_.add_option("--station", ro_.station, "Test station ID")->default_val("unknown");
+    sub_.add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
+    sub_.add_flag("--quiet", ro_.quiet, "No progress display");
+    sub_.add_option("--verify-with", ro_.verify_with,
                     "Second pass: apply this calibration.json (e.g. a calibration run's) and "
                     "report its residual")
         ->check(CLI::ExistingFile);
-    sub->add_option("--table-config", ro_.table_config,
+    sub_.add_option("--table-config", ro_.table_config,
                     "Hardware: the table's limits (YAML, see fixtures/tables/)")
         ->excludes(sim);
-    sub->add_flag("--yes", yes_, "Hardware: move without asking for confirmation")->excludes(sim);
-    st_ = sub->add_option("--station-config", ro_.station_config,
+    sub_.add_flag("--yes", yes_, "Hardware: move without asking for confirmation")->excludes(sim);
+    st_ = sub_.add_option("--station-config", ro_.station_config,
                           "Hardware: the station file naming the turntable, the units, the "
                           "receiver and the table's limits (fixtures/stations/example.yaml)")
               ->check(CLI::ExistingFile)
@@ -71,7 +69,7 @@ class RunCommand final : public Command {
               ->excludes(tt_)
               ->excludes(hm_)
               ->excludes(bn_);
-    sub->add_option("--db", ro_.db_path, "Results database (SQLite, WAL); empty: none")
+    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL); empty: none")
         ->default_val("runs/hilbench.db");
   }
 
@@ -106,11 +104,11 @@ class RunCommand final : public Command {
 
 class DemoCommand final : public Command {
  public:
-  explicit DemoCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand(
-        "demo", "Simulated acceptance run into a fresh folder under runs/; prints the verdict");
-    sub->add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
-    sub->add_option("--db", ro_.db_path, "Results database (SQLite, WAL)")
+  explicit DemoCommand(CLI::App& app)
+      : Command(app, "demo",
+                "Simulated acceptance run into a fresh folder under runs/; prints the verdict") {
+    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
+    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL)")
         ->default_val("runs/hilbench.db");
   }
   int run() override {
@@ -130,11 +128,11 @@ class DemoCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_run(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<RunCommand>(app, sub);
+std::unique_ptr<Command> add_run(CLI::App& app) {
+  return std::make_unique<RunCommand>(app);
 }
-std::unique_ptr<Command> add_demo(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<DemoCommand>(app, sub);
+std::unique_ptr<Command> add_demo(CLI::App& app) {
+  return std::make_unique<DemoCommand>(app);
 }
 
 }  // namespace hilbench::cli

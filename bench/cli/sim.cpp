@@ -56,10 +56,9 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
 
 class SimCommand final : public Command {
  public:
-  explicit SimCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("sim", "Serve a simulated device standalone");
-    sub->require_subcommand(1);
-    auto* t = sub->add_subcommand(
+  explicit SimCommand(CLI::App& app) : Command(app, "sim", "Serve a simulated device standalone") {
+    sub_.require_subcommand(1);
+    auto* t = sub_.add_subcommand(
         "turntable", "Simulated 3-axis table: Modbus TCP or RTU, or CiA 402 drives on CAN");
     t->add_option("--listen", listen_,
                   "URI: modbus-tcp://127.0.0.1:1502 (port 0: a free one), "
@@ -83,8 +82,8 @@ class SimCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_sim(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<SimCommand>(app, sub);
+std::unique_ptr<Command> add_sim(CLI::App& app) {
+  return std::make_unique<SimCommand>(app);
 }
 
 }  // namespace hilbench::cli

@@ -89,29 +89,28 @@ int cmd_turntable(const ManualCommand& m) {
 
 class TurntableCommand final : public Command {
  public:
-  explicit TurntableCommand(CLI::App& app, CLI::App*& sub) {
-    sub = app.add_subcommand("turntable",
-                             "Manual turntable work: print the state or send one command");
-    sub->add_option("--connect", mc_.uri,
+  explicit TurntableCommand(CLI::App& app)
+      : Command(app, "turntable", "Manual turntable work: print the state or send one command") {
+    sub_.add_option("--connect", mc_.uri,
                     "Turntable URI (modbus-tcp://HOST:PORT?unit=N, "
                     "modbus-rtu:///dev/X?baud=B&parity=N&unit=N or can://can0?nodes=1,2,3)")
         ->required();
-    sub->add_option("action", mc_.action,
+    sub_.add_option("action", mc_.action,
                     "status | move | rate | sine | stop | estop | home | reset | enable | disable")
         ->required()
         ->check(CLI::IsMember({"status", "move", "rate", "sine", "stop", "estop", "home", "reset",
                                "enable", "disable"}));
-    sub->add_option("--axis", mc_.axis, "roll | pitch | yaw | all")->default_val("all");
-    sub->add_option("--target", mc_.target, "move: target; sine: offset (deg)");
-    sub->add_option(
+    sub_.add_option("--axis", mc_.axis, "roll | pitch | yaw | all")->default_val("all");
+    sub_.add_option("--target", mc_.target, "move: target; sine: offset (deg)");
+    sub_.add_option(
         "--rate", mc_.rate,
         "move: peak rate; rate: the rate (deg/s; default half the axis maximum for move)");
-    sub->add_option("--accel", mc_.accel,
+    sub_.add_option("--accel", mc_.accel,
                     "acceleration, deg/s^2 (default half the axis maximum; stop: the maximum)");
-    sub->add_option("--amplitude", mc_.amplitude, "sine amplitude, deg");
-    sub->add_option("--frequency", mc_.frequency, "sine frequency, Hz");
-    sub->add_option("--phase", mc_.phase, "sine phase, deg");
-    sub->add_flag("--wait", mc_.wait, "move/home: wait until in position");
+    sub_.add_option("--amplitude", mc_.amplitude, "sine amplitude, deg");
+    sub_.add_option("--frequency", mc_.frequency, "sine frequency, Hz");
+    sub_.add_option("--phase", mc_.phase, "sine phase, deg");
+    sub_.add_flag("--wait", mc_.wait, "move/home: wait until in position");
   }
   int run() override { return cmd_turntable(mc_); }
 
@@ -121,8 +120,8 @@ class TurntableCommand final : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> add_turntable(CLI::App& app, CLI::App*& sub) {
-  return std::make_unique<TurntableCommand>(app, sub);
+std::unique_ptr<Command> add_turntable(CLI::App& app) {
+  return std::make_unique<TurntableCommand>(app);
 }
 
 }  // namespace hilbench::cli

@@ -19,6 +19,7 @@
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/core/lookup.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/version.hpp"
 
@@ -56,18 +57,12 @@ std::string utc_now() {
   return b;
 }
 
+constexpr const char* const kStepKindNames[] = {"move", "hold", "sine", "rate"};
+static_assert(std::size(kStepKindNames) == static_cast<size_t>(Step::Kind::kRate) + 1,
+              "one entry per enumerator");
+
 const char* step_kind_name(Step::Kind k) {
-  switch (k) {
-    case Step::Kind::kMove:
-      return "move";
-    case Step::Kind::kHold:
-      return "hold";
-    case Step::Kind::kSine:
-      return "sine";
-    case Step::Kind::kRate:
-      return "rate";
-  }
-  return "step";
+  return core::at(kStepKindNames, k, "step");
 }
 
 void write_json(const fs::path& p, const nlohmann::json& j) {

@@ -2,6 +2,7 @@
 #include <modbus/modbus.h>
 
 #include <cerrno>
+#include <set>
 #include <thread>
 
 #include "hilbench/sensors/serial.hpp"
@@ -350,6 +351,32 @@ TEST(CanOpen, EmcyAndFrameText) {
   EXPECT_THROW(can::parse_frame("6010#00"), std::invalid_argument);
   EXPECT_THROW(can::parse_frame("601#0"), std::invalid_argument);
   EXPECT_THROW(can::parse_frame("601#zz"), std::invalid_argument);
+}
+
+// The name and code tables: every enumerator has its own entry, a value outside the enum gets the
+// fallback, and each fault's EMCY code (CiA 402 / device-specific) names that fault back.
+TEST(ModelNames, EveryEnumeratorHasItsNameAndEmcyCodesRoundTrip) {
+  const Fault faults[] = {Fault::kNone,           Fault::kPositionLimit, Fault::kRateLimit,
+                          Fault::kAccelLimit,     Fault::kWatchdog,      Fault::kEmergencyStop,
+                          Fault::kFollowingError, Fault::kNotEnabled,    Fault::kDriveError};
+  std::set<std::string> names;
+  for (Fault f : faults) {
+    names.insert(fault_name(f));
+    EXPECT_EQ(canopen::fault_for_emcy(canopen::emcy_for_fault(f)), f) << fault_name(f);
+  }
+  EXPECT_EQ(names.size(), std::size(faults));
+  EXPECT_STREQ(fault_name(Fault::kAccelLimit), "acceleration limit");
+  EXPECT_STREQ(fault_name(static_cast<Fault>(42)), "unknown fault");
+  EXPECT_EQ(canopen::emcy_for_fault(Fault::kFollowingError), 0x8611);  // CiA 402 following error
+  EXPECT_STREQ(command_name(Command::kFaultReset), "fault reset");
+  EXPECT_STREQ(command_name(static_cast<Command>(-1)), "unknown command");
+  EXPECT_STREQ(mode_name(Mode::kStopping), "stopping");
+  EXPECT_STREQ(canopen::mode_name(-1), "sine (manufacturer-specific)");
+  EXPECT_STREQ(canopen::mode_name(2), "unsupported mode");
+  EXPECT_STREQ(canopen::drive_state_name(canopen::DriveState::kFault), "fault");
+  EXPECT_STREQ(canopen::sdo_abort_name(0x06020000),
+               "object does not exist in the object dictionary");
+  EXPECT_STREQ(canopen::emcy_name(0xFF42), "device specific");
 }
 
 // The Modbus map only encodes the model's words: every one goes to its register value and back,

@@ -1,4 +1,5 @@
 #include "hilbench/turntable/axis.hpp"
+#include "hilbench/core/lookup.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -35,72 +36,39 @@ std::optional<LimitViolation> violation(Fault code, int axis, const std::string&
 }
 }  // namespace
 
+constexpr const char* const kCommandNames[] = {"none",    "move",           "rate", "sine",
+                                               "stop",    "emergency stop", "home", "enable",
+                                               "disable", "fault reset"};
+static_assert(std::size(kCommandNames) == static_cast<size_t>(Command::kFaultReset) + 1,
+              "one entry per enumerator");
+
 const char* command_name(Command c) {
-  switch (c) {
-    case Command::kNone:
-      return "none";
-    case Command::kMove:
-      return "move";
-    case Command::kRate:
-      return "rate";
-    case Command::kSine:
-      return "sine";
-    case Command::kStop:
-      return "stop";
-    case Command::kEmergencyStop:
-      return "emergency stop";
-    case Command::kHome:
-      return "home";
-    case Command::kEnable:
-      return "enable";
-    case Command::kDisable:
-      return "disable";
-    case Command::kFaultReset:
-      return "fault reset";
-  }
-  return "unknown command";
+  return core::at(kCommandNames, c, "unknown command");
 }
+
+constexpr const char* const kFaultNames[] = {"none",
+                                             "position limit",
+                                             "rate limit",
+                                             "acceleration limit",
+                                             "watchdog timeout",
+                                             "emergency stop",
+                                             "following error (axis stuck)",
+                                             "axis not enabled",
+                                             "drive error"};
+static_assert(std::size(kFaultNames) == static_cast<size_t>(Fault::kDriveError) + 1,
+              "one entry per enumerator");
 
 const char* fault_name(Fault code) {
-  switch (code) {
-    case Fault::kNone:
-      return "none";
-    case Fault::kPositionLimit:
-      return "position limit";
-    case Fault::kRateLimit:
-      return "rate limit";
-    case Fault::kAccelLimit:
-      return "acceleration limit";
-    case Fault::kWatchdog:
-      return "watchdog timeout";
-    case Fault::kEmergencyStop:
-      return "emergency stop";
-    case Fault::kFollowingError:
-      return "following error (axis stuck)";
-    case Fault::kNotEnabled:
-      return "axis not enabled";
-    case Fault::kDriveError:
-      return "drive error";
-  }
-  return "unknown fault";
+  return core::at(kFaultNames, code, "unknown fault");
 }
 
+constexpr const char* const kModeNames[] = {"idle", "position", "rate",
+                                            "sine", "homing",   "stopping"};
+static_assert(std::size(kModeNames) == static_cast<size_t>(Mode::kStopping) + 1,
+              "one entry per enumerator");
+
 const char* mode_name(Mode mode) {
-  switch (mode) {
-    case Mode::kIdle:
-      return "idle";
-    case Mode::kPosition:
-      return "position";
-    case Mode::kRate:
-      return "rate";
-    case Mode::kSine:
-      return "sine";
-    case Mode::kHoming:
-      return "homing";
-    case Mode::kStopping:
-      return "stopping";
-  }
-  return "unknown";
+  return core::at(kModeNames, mode, "unknown");
 }
 
 std::optional<LimitViolation> check_command(const AxisLimits& lim, int axis,

@@ -1,4 +1,5 @@
 #include "hilbench/turntable/canopen.hpp"
+#include "hilbench/core/lookup.hpp"
 
 #include <cstdio>
 
@@ -19,18 +20,14 @@ std::string hex(uint32_t v, int digits) {
   return b;
 }
 
+constexpr std::pair<NmtState, const char*> kNmtStateNames[] = {
+    {NmtState::kBootUp, "boot-up"},
+    {NmtState::kStopped, "stopped"},
+    {NmtState::kOperational, "operational"},
+    {NmtState::kPreOperational, "pre-operational"}};
+
 const char* nmt_state_name(uint8_t state) {
-  switch (static_cast<NmtState>(state & 0x7F)) {
-    case NmtState::kBootUp:
-      return "boot-up";
-    case NmtState::kStopped:
-      return "stopped";
-    case NmtState::kOperational:
-      return "operational";
-    case NmtState::kPreOperational:
-      return "pre-operational";
-  }
-  return "unknown NMT state";
+  return core::lookup(kNmtStateNames, static_cast<NmtState>(state & 0x7F), "unknown NMT state");
 }
 
 can::Frame nmt(NmtCommand cmd, int node) {
@@ -131,20 +128,15 @@ std::string object_name(uint16_t index, uint8_t sub) {
   return hex(index, 4) + ":" + hex(sub, 2).substr(2) + " " + name;
 }
 
+constexpr std::pair<OpMode, const char*> kOpModeNames[] = {
+    {OpMode::kNone, "no mode"},
+    {OpMode::kProfilePosition, "profile position"},
+    {OpMode::kProfileVelocity, "profile velocity"},
+    {OpMode::kHoming, "homing"},
+    {OpMode::kSine, "sine (manufacturer-specific)"}};
+
 const char* mode_name(int8_t mode) {
-  switch (static_cast<OpMode>(mode)) {
-    case OpMode::kNone:
-      return "no mode";
-    case OpMode::kProfilePosition:
-      return "profile position";
-    case OpMode::kProfileVelocity:
-      return "profile velocity";
-    case OpMode::kHoming:
-      return "homing";
-    case OpMode::kSine:
-      return "sine (manufacturer-specific)";
-  }
-  return "unsupported mode";
+  return core::lookup(kOpModeNames, static_cast<OpMode>(mode), "unsupported mode");
 }
 
 DriveState drive_state(uint16_t s) {
@@ -159,48 +151,23 @@ DriveState drive_state(uint16_t s) {
   return DriveState::kNotReadyToSwitchOn;
 }
 
+constexpr const char* const kDriveStateNames[] = {
+    "not ready to switch on", "switch on disabled", "ready to switch on",    "switched on",
+    "operation enabled",      "quick stop active",  "fault reaction active", "fault"};
+static_assert(std::size(kDriveStateNames) == static_cast<size_t>(DriveState::kFault) + 1,
+              "one entry per enumerator");
+
 const char* drive_state_name(DriveState s) {
-  switch (s) {
-    case DriveState::kNotReadyToSwitchOn:
-      return "not ready to switch on";
-    case DriveState::kSwitchOnDisabled:
-      return "switch on disabled";
-    case DriveState::kReadyToSwitchOn:
-      return "ready to switch on";
-    case DriveState::kSwitchedOn:
-      return "switched on";
-    case DriveState::kOperationEnabled:
-      return "operation enabled";
-    case DriveState::kQuickStopActive:
-      return "quick stop active";
-    case DriveState::kFaultReactionActive:
-      return "fault reaction active";
-    case DriveState::kFault:
-      return "fault";
-  }
-  return "?";
+  return core::at(kDriveStateNames, s, "?");
 }
 
+constexpr uint16_t kDriveStateBits[] = {
+    0x0000, 0x0040, 0x0031 /* voltage enabled, bit 4 */, 0x0033, 0x0037, 0x0017, 0x001F, 0x0008};
+static_assert(std::size(kDriveStateBits) == static_cast<size_t>(DriveState::kFault) + 1,
+              "one entry per enumerator");
+
 uint16_t state_bits(DriveState s) {
-  switch (s) {
-    case DriveState::kNotReadyToSwitchOn:
-      return 0x0000;
-    case DriveState::kSwitchOnDisabled:
-      return 0x0040;
-    case DriveState::kReadyToSwitchOn:
-      return 0x0031;  // with voltage enabled (bit 4)
-    case DriveState::kSwitchedOn:
-      return 0x0033;
-    case DriveState::kOperationEnabled:
-      return 0x0037;
-    case DriveState::kQuickStopActive:
-      return 0x0017;
-    case DriveState::kFaultReactionActive:
-      return 0x001F;
-    case DriveState::kFault:
-      return 0x0008;
-  }
-  return 0;
+  return core::at(kDriveStateBits, s, uint16_t{0});
 }
 
 std::optional<DriveState> next_state(DriveState from, uint16_t c, uint16_t previous) {
@@ -342,51 +309,30 @@ std::optional<SdoReply> parse_sdo_reply(const can::Frame& f) {
   return std::nullopt;  // segmented transfers are not used by this bench
 }
 
+constexpr std::pair<uint32_t, const char*> kSdoAbortNames[] = {
+    {0x05030000, "toggle bit not alternated"},
+    {0x05040000, "SDO protocol timed out"},
+    {0x05040001, "client/server command specifier not valid or unknown"},
+    {0x05040005, "out of memory"},
+    {0x06010000, "unsupported access to an object"},
+    {0x06010001, "attempt to read a write only object"},
+    {0x06010002, "attempt to write a read only object"},
+    {0x06020000, "object does not exist in the object dictionary"},
+    {0x06040041, "object cannot be mapped to the PDO"},
+    {0x06040043, "general parameter incompatibility"},
+    {0x06060000, "access failed due to a hardware error"},
+    {0x06070010, "data type does not match, length of service parameter does not match"},
+    {0x06090011, "sub-index does not exist"},
+    {0x06090030, "invalid value for parameter (download only)"},
+    {0x06090031, "value of parameter written too high (download only)"},
+    {0x06090032, "value of parameter written too low (download only)"},
+    {0x08000000, "general error"},
+    {0x08000020, "data cannot be transferred or stored to the application"},
+    {0x08000021, "data cannot be transferred or stored because of local control"},
+    {0x08000022, "data cannot be transferred or stored because of the present device state"}};
+
 const char* sdo_abort_name(uint32_t code) {
-  switch (code) {
-    case 0x05030000:
-      return "toggle bit not alternated";
-    case 0x05040000:
-      return "SDO protocol timed out";
-    case 0x05040001:
-      return "client/server command specifier not valid or unknown";
-    case 0x05040005:
-      return "out of memory";
-    case 0x06010000:
-      return "unsupported access to an object";
-    case 0x06010001:
-      return "attempt to read a write only object";
-    case 0x06010002:
-      return "attempt to write a read only object";
-    case 0x06020000:
-      return "object does not exist in the object dictionary";
-    case 0x06040041:
-      return "object cannot be mapped to the PDO";
-    case 0x06040043:
-      return "general parameter incompatibility";
-    case 0x06060000:
-      return "access failed due to a hardware error";
-    case 0x06070010:
-      return "data type does not match, length of service parameter does not match";
-    case 0x06090011:
-      return "sub-index does not exist";
-    case 0x06090030:
-      return "invalid value for parameter (download only)";
-    case 0x06090031:
-      return "value of parameter written too high (download only)";
-    case 0x06090032:
-      return "value of parameter written too low (download only)";
-    case 0x08000000:
-      return "general error";
-    case 0x08000020:
-      return "data cannot be transferred or stored to the application";
-    case 0x08000021:
-      return "data cannot be transferred or stored because of local control";
-    case 0x08000022:
-      return "data cannot be transferred or stored because of the present device state";
-    default:
-      return "unknown abort code";
-  }
+  return core::lookup(kSdoAbortNames, code, "unknown abort code");
 }
 
 // ---- EMCY ----
@@ -402,63 +348,35 @@ std::optional<Emcy> parse_emcy(const can::Frame& f) {
   return Emcy{get_u16(&f.data[0]), f.data[2]};
 }
 
+constexpr std::pair<uint16_t, const char*> kEmcyNames[] = {
+    {0x0000, "error reset or no error"},
+    {0x8130, "life guard error or heartbeat error"},
+    {0x8611, "following error"},
+    {0x8612, "reference limit"},
+    {0x8400, "velocity speed controller"},
+    {0x8100, "communication"},
+    {0xFF05, "emergency stop (device specific)"},
+    {0xFF07, "axis not enabled (device specific)"}};
+
 const char* emcy_name(uint16_t code) {
-  switch (code) {
-    case 0x0000:
-      return "error reset or no error";
-    case 0x8130:
-      return "life guard error or heartbeat error";
-    case 0x8611:
-      return "following error";
-    case 0x8612:
-      return "reference limit";
-    case 0x8400:
-      return "velocity speed controller";
-    case 0x8100:
-      return "communication";
-    case 0xFF05:
-      return "emergency stop (device specific)";
-    case 0xFF07:
-      return "axis not enabled (device specific)";
-    default:
-      break;
-  }
+  if (const char* name = core::lookup(kEmcyNames, code, static_cast<const char*>(nullptr)))
+    return name;
   if ((code & 0xFF00) == 0xFF00) return "device specific";
   if ((code & 0xF000) == 0x8000) return "monitoring";
   return "generic error";
 }
 
+constexpr uint16_t kFaultEmcy[] = {0x0000, 0x8612, 0x8400, 0xFF03, 0x8130,
+                                   0xFF05, 0x8611, 0xFF07, 0xFF08};
+static_assert(std::size(kFaultEmcy) == static_cast<size_t>(turntable::Fault::kDriveError) + 1,
+              "one entry per enumerator");
+
 uint16_t emcy_for_fault(turntable::Fault f) {
-  using F = turntable::Fault;
-  switch (f) {
-    case F::kNone:
-      return 0x0000;
-    case F::kPositionLimit:
-      return 0x8612;
-    case F::kRateLimit:
-      return 0x8400;
-    case F::kAccelLimit:
-      return 0xFF03;
-    case F::kWatchdog:
-      return 0x8130;
-    case F::kEmergencyStop:
-      return 0xFF05;
-    case F::kFollowingError:
-      return 0x8611;
-    case F::kNotEnabled:
-      return 0xFF07;
-    case F::kDriveError:
-      return 0xFF08;
-  }
-  return 0xFF00;
+  return core::at(kFaultEmcy, f, uint16_t{0xFF00});
 }
 
 turntable::Fault fault_for_emcy(uint16_t code) {
-  using F = turntable::Fault;
-  for (F f : {F::kNone, F::kPositionLimit, F::kRateLimit, F::kAccelLimit, F::kWatchdog,
-              F::kEmergencyStop, F::kFollowingError, F::kNotEnabled})
-    if (emcy_for_fault(f) == code) return f;
-  return F::kDriveError;
+  return core::index_of<turntable::Fault>(kFaultEmcy, code).value_or(turntable::Fault::kDriveError);
 }
 
 namespace {
