@@ -286,10 +286,12 @@ void CausalFilter::init_at(double z) {
   rejects_in_row_ = 0;
 }
 
-// The step matrices for interval T, cached: intervals from timestamps differ in their last bits,
-// and within 1e-9 relative the matrices are the same to rounding.
+// The step matrices for interval T, cached: intervals between timestamps as written (10 significant
+// digits) jitter by up to ~2e-6 relative at 154 Hz, so a steady rate would miss an exact cache at
+// every step (a fifth of the analysis time). Matrices of intervals within 1e-5 relative differ by
+// as little, four orders of magnitude below the measurement noise's effect.
 void CausalFilter::set_step(double T) {
-  if (std::abs(T - T_) <= 1e-9 * T_) return;
+  if (std::abs(T - T_) <= 1e-5 * T_) return;
   T_ = T;
   switch (p_.model) {
     case Model::kCurrent: {

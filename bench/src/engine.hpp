@@ -31,19 +31,42 @@ struct Abort : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-/// One device's stream read into the run by a thread of its own, until stopped, until the device
-/// is silent for silence_s, or until its port goes (`fail` is told which, once).
-template <typename Sample>
+/// Devices' streams read into the run by one thread waiting on all their ports at once (one wake
+/// for the samples of an instant, not one a device). Each stream runs until stopped, until its
+/// device is silent for its silence_s, or until its port goes: its `fail` is told which, once, and
+/// the others go on.
 class StreamLogger {
  public:
-  using Poll = std::function<void(double deadline_s, std::vector<Sample>& out)>;
-  using Keep = std::function<void(std::vector<Sample>& got)>;
-  using Fail = std::function<void(const std::string& why)>;
-  StreamLogger(core::Clock& clock, std::string name, double silence_s, Poll poll, Keep keep,
-               Fail fail);
+  struct Stream {
+    std::string name;  // "HMR2300R 2300R-00917 on /dev/pts/3"
+    int fd = -1;       // readable when `read` has something
+    double silence_s = 1;
+    /// Reads what is there (waiting until deadline_s at most) and keeps it; true when it got
+    /// something. Throws when the port has gone.
+    std::function<bool(double deadline_s)> read;
+    std::function<void(const std::string& why)> fail;
+  };
+  /// A stream of a device whose poll_until(deadline_s, out) appends Samples, handed to keep.
+  template <typename Device, typename Sample>
+  static Stream of(std::string name, Device& device, double silence_s,
+                   std::function<void(std::vector<Sample>& got)> keep,
+                   std::function<void(const std::string& why)> fail) {
+    auto got = std::make_shared<std::vector<Sample>>();
+    return {std::move(name), device.wait_fd(), silence_s,
+            [&device, got, keep](double deadline_s) {
+              device.poll_until(deadline_s, *got);
+              if (got->empty()) return false;
+              keep(*got);
+              got->clear();
+              return true;
+            },
+            std::move(fail)};
+  }
+  StreamLogger(core::Clock& clock, std::vector<Stream> streams);
   void stop();
 
  private:
+  void loop(std::vector<Stream> streams);
   core::Clock& clock_;
   std::atomic<bool> running_{true};
   core::Thread thread_;
@@ -78,7 +101,6 @@ struct UnitRun {
   std::filesystem::path dir;
   std::unique_ptr<RawRecorder> raw;
   std::unique_ptr<sensors::Magnetometer> mag;
-  std::unique_ptr<StreamLogger<sensors::MagSample>> logger;
   std::vector<sensors::MagSample> samples;
   sensors::StreamStats stats;
   uint64_t stream_start = 0, sent = 0;
@@ -164,7 +186,7 @@ class Run {
   std::vector<std::unique_ptr<LineRun>> lines_;
   std::unique_ptr<RawRecorder> gnss_raw_;
   std::unique_ptr<sensors::Gnss> gnss_;
-  std::unique_ptr<StreamLogger<sensors::GnssFix>> gnss_logger_;
+  std::unique_ptr<StreamLogger> logger_;  // every streaming device
   core::Thread poller_;
   std::atomic<bool> logging_{true};
 

@@ -14,6 +14,7 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include "engine.hpp"
 #include "hilbench/bench/records.hpp"
@@ -31,6 +32,19 @@ using turntable::AxisCommand;
 using turntable::Command;
 
 namespace {
+
+/// fn(0..n-1) on up to one thread a core; fn must not throw.
+void for_each_unit_in_parallel(size_t n, const std::function<void(size_t)>& fn) {
+  const size_t workers = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t i; (i = next++) < n;) fn(i);
+  };
+  std::vector<std::thread> pool;
+  for (size_t w = 1; w < workers; ++w) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+}
 
 std::atomic<bool> g_abort{false};
 std::mutex g_abort_mutex;
@@ -169,43 +183,63 @@ class Records final : public RunObserver {
 
 // ---------------------------------------------------------------- StreamLogger
 
-template <typename Sample>
-StreamLogger<Sample>::StreamLogger(core::Clock& clock, std::string name, double silence_s,
-                                   Poll poll, Keep keep, Fail fail)
-    : clock_(clock) {
-  thread_ = core::Thread(clock, name + " logger", [this, name, silence_s, poll, keep, fail] {
-    std::vector<Sample> got;
-    double last_s = clock_.now_s();
-    while (running_) {
-      const double silent_at = last_s + silence_s;
-      try {
-        poll(silent_at, got);
-      } catch (const std::exception& e) {
-        fail(name + " lost: " + e.what());
-        return;
-      }
-      if (!got.empty()) {
-        last_s = clock_.now_s();
-        keep(got);
-        got.clear();
-      } else if (running_ && clock_.now_s() >= silent_at) {
-        char b[48];
-        std::snprintf(b, sizeof b, " silent for %g s", silence_s);
-        fail(name + b);
-        return;
-      }
-    }
+StreamLogger::StreamLogger(core::Clock& clock, std::vector<Stream> streams) : clock_(clock) {
+  thread_ = core::Thread(clock, "stream logger", [this, streams = std::move(streams)]() mutable {
+    loop(std::move(streams));
   });
 }
 
-template <typename Sample>
-void StreamLogger<Sample>::stop() {
+void StreamLogger::loop(std::vector<Stream> streams) {
+  std::vector<double> last_s(streams.size(), clock_.now_s());
+  std::vector<char> live(streams.size(), 1);
+  std::vector<pollfd> fds;
+  std::vector<size_t> of_fd;
+  auto read = [&](size_t i, double deadline_s) {
+    try {
+      if (streams[i].read(deadline_s)) last_s[i] = clock_.now_s();
+    } catch (const std::exception& e) {
+      live[i] = 0;
+      streams[i].fail(streams[i].name + " lost: " + e.what());
+    }
+  };
+  while (running_) {
+    fds.clear();
+    of_fd.clear();
+    double silent_at = core::kNever;
+    for (size_t i = 0; i < streams.size(); ++i) {
+      if (!live[i]) continue;
+      fds.push_back({streams[i].fd, POLLIN, 0});
+      of_fd.push_back(i);
+      silent_at = std::min(silent_at, last_s[i] + streams[i].silence_s);
+    }
+    if (fds.empty()) return;
+    const int r = clock_.wait_fds(fds.data(), fds.size(), silent_at);
+    if (r < 0 && errno != EINTR) {
+      for (size_t i : of_fd) streams[i].fail(streams[i].name + " lost: poll failed");
+      return;
+    }
+    const double now_s = clock_.now_s();
+    for (size_t k = 0; k < fds.size(); ++k) {
+      const size_t i = of_fd[k];
+      if (fds[k].revents) {
+        read(i, now_s);  // ready: one read that does not wait
+      } else if (running_ && now_s >= last_s[i] + streams[i].silence_s) {
+        read(i, now_s);  // a last look (and whether the port is still there)
+        if (live[i] && now_s >= last_s[i] + streams[i].silence_s) {
+          live[i] = 0;
+          char b[48];
+          std::snprintf(b, sizeof b, " silent for %g s", streams[i].silence_s);
+          streams[i].fail(streams[i].name + b);
+        }
+      }
+    }
+  }
+}
+
+void StreamLogger::stop() {
   running_ = false;
   thread_.join();
 }
-
-template class StreamLogger<sensors::MagSample>;
-template class StreamLogger<sensors::GnssFix>;
 
 // ---------------------------------------------------------------- RawRecorder
 
@@ -260,6 +294,10 @@ void Run::emit(const std::function<void(RunObserver&)>& f) {
 }
 
 void Run::stage(const std::string& name) {
+  std::fprintf(
+      stderr, "[%.3f] %s\n",
+      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(),
+      name.c_str());
   emit([&](RunObserver& o) { o.on_stage(name); });
 }
 
@@ -556,16 +594,6 @@ void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
-  gnss_logger_ = std::make_unique<StreamLogger<sensors::GnssFix>>(
-      clock, "BN-250", kGnssSilence_s,
-      [this](double deadline, std::vector<sensors::GnssFix>& out) {
-        gnss_->poll_until(deadline, out);
-      },
-      [this](std::vector<sensors::GnssFix>& got) {
-        std::lock_guard<std::mutex> g(m_);
-        fixes_.insert(fixes_.end(), got.begin(), got.end());
-      },
-      [this](const std::string& why) { fail(why); });
   for (auto& lp : lines_) {
     LineRun& line = *lp;
     line.bus->start();
@@ -574,25 +602,30 @@ void Run::start_logging() {
     line.poller =
         core::Thread(clock, "RS-485 poller " + line.device, [this, &line] { poll_line(line); });
   }
+  std::vector<StreamLogger::Stream> streams;
   for (auto& up : units_) {
     UnitRun& u = *up;
     if (!u.mag) continue;  // polled on its line
     u.mag->start();
     u.stream_start = u.mag->stream_start_offset();
-    u.logger = std::make_unique<StreamLogger<sensors::MagSample>>(
-        clock,
+    streams.push_back(StreamLogger::of<sensors::Magnetometer, sensors::MagSample>(
         sensors::magnetometer_model(profile_.mag.model).display + " " + u.serial + " on " +
             u.port.device,
-        kMagSilence_s,
-        [&u](double deadline, std::vector<sensors::MagSample>& out) {
-          u.mag->poll_until(deadline, out);
-        },
+        *u.mag, kMagSilence_s,
         [this, &u](std::vector<sensors::MagSample>& got) {
           std::lock_guard<std::mutex> g(m_);
           u.samples.insert(u.samples.end(), got.begin(), got.end());
         },
-        [this, &u](const std::string& why) { unit_failed(u, why); });
+        [this, &u](const std::string& why) { unit_failed(u, why); }));
   }
+  streams.push_back(StreamLogger::of<sensors::Gnss, sensors::GnssFix>(
+      "BN-250", *gnss_, kGnssSilence_s,
+      [this](std::vector<sensors::GnssFix>& got) {
+        std::lock_guard<std::mutex> g(m_);
+        fixes_.insert(fixes_.end(), got.begin(), got.end());
+      },
+      [this](const std::string& why) { fail(why); }));
+  logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
 }
 
 void Run::poll_table() {
@@ -880,10 +913,8 @@ void Run::teardown() {
   for (auto& u : units_)
     if (u->mag) u->mag->stop();
   logging_ = false;
-  for (auto& u : units_)
-    if (u->logger) u->logger->stop();
+  if (logger_) logger_->stop();
   for (auto& l : lines_) l->poller.join();
-  if (gnss_logger_) gnss_logger_->stop();
   poller_.join();
   heartbeat_.reset();
   sim_events_.clear();
@@ -931,11 +962,19 @@ void Run::write_files() {
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
-    for (auto& u : units_) {
-      if (u->serial.empty()) continue;  // never identified: nothing of it to write
-      fs::create_directories(u->dir);
-      u->mag_csv = write_mag_files(u->dir.string(), u->samples, u->rate_hz, table_csv_);
-    }
+    std::vector<std::string> errors(units_.size());
+    for_each_unit_in_parallel(units_.size(), [&](size_t i) {
+      UnitRun& u = *units_[i];
+      if (u.serial.empty()) return;  // never identified: nothing of it to write
+      try {
+        fs::create_directories(u.dir);
+        u.mag_csv = write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_);
+      } catch (const std::exception& e) {
+        errors[i] = e.what();
+      }
+    });
+    for (const auto& e : errors)
+      if (!e.empty()) throw std::runtime_error(e);
   } catch (const std::exception& e) {
     end("ERROR", std::string("writing the run's files: ") + e.what());
   }
@@ -972,9 +1011,11 @@ void Run::write_files() {
 void Run::analyse() {
   stage("analyse");
   const GnssSite site = site_of_fixes(fixes_);
-  for (size_t i = 0; i < units_.size(); ++i) {
+  // Units are independent: analysed side by side, their events then published in unit order.
+  std::vector<char> analysed(units_.size(), 0);
+  for_each_unit_in_parallel(units_.size(), [&](size_t i) {
     UnitRun& u = *units_[i];
-    if (u.serial.empty()) continue;
+    if (u.serial.empty()) return;
     if (outcome_ != "PASS" || !u.failure.empty()) {
       u.result.verdict = outcome_ != "PASS" ? outcome_ : "ABORTED";
       u.result.reason = outcome_ != "PASS" ? reason_ : u.failure;
@@ -982,22 +1023,18 @@ void Run::analyse() {
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
       if (!flat_) write_json(u.dir / "results.json", u.result.results);
-      emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.result.verdict, u.result.reason); });
-      continue;
+      return;
     }
     try {
       nlohmann::json ctx = manifest_;
       ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
       ctx["outcome"] = "ANALYSING";
-      const nlohmann::json res = analyze_unit(
+      u.result.results = analyze_unit(
           UnitInput{u.mag_csv, table_csv_, site, manifest_["units"][i]["counts"], u.rate_hz},
           profile_, ctx, u.dir.string());
-      u.result.verdict = res.at("verdict").get<std::string>();
-      u.result.reason = res.value("reason", "");
-      u.result.results = res;
-      for (const auto& m : res["measurements"])
-        emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
-      if (flat_) results_ = res;
+      u.result.verdict = u.result.results.at("verdict").get<std::string>();
+      u.result.reason = u.result.results.value("reason", "");
+      analysed[i] = 1;
     } catch (const std::exception& e) {
       u.result.verdict = "ERROR";
       u.result.reason = std::string("analysis: ") + e.what();
@@ -1005,7 +1042,14 @@ void Run::analyse() {
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
     }
+  });
+  for (size_t i = 0; i < units_.size(); ++i) {
+    UnitRun& u = *units_[i];
+    if (u.serial.empty()) continue;
+    for (const auto& m : u.result.results["measurements"])
+      emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
     emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.result.verdict, u.result.reason); });
+    if (flat_ && analysed[i]) results_ = u.result.results;
   }
   for (const auto& u : units_)
     if (!u->serial.empty()) result_.units.push_back(u->result);

@@ -186,6 +186,8 @@ class Driver {
   /// NAV-PVT on, the NMEA position messages off.
   void use_ubx(std::vector<Fix>& out);
   int baud() const { return baud_; }
+  /// The port's descriptor: readable when something arrived.
+  int fd() const { return port_.fd(); }
   const ParserStats& stats() const { return parser_.nmea_stats(); }
   const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
 

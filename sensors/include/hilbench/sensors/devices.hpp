@@ -60,6 +60,9 @@ class Magnetometer {
   /// Reads what arrives until deadline_s at the latest (one read) and appends the samples; throws
   /// when the port has gone.
   virtual void poll_until(double deadline_s, std::vector<MagSample>& out) = 0;
+  /// A descriptor that is readable when poll_until has something to read: one thread can wait on
+  /// many units (core::Clock::wait_fds).
+  virtual int wait_fd() const = 0;
   /// Receipt time of the last sample (or of start()).
   virtual double last_sample_s() const = 0;
   virtual StreamStats stats() const = 0;
@@ -163,6 +166,8 @@ class Gnss {
   /// `during`.
   virtual void configure(const GnssSettings& settings, std::vector<GnssFix>& during) = 0;
   virtual void poll_until(double deadline_s, std::vector<GnssFix>& out) = 0;
+  /// A descriptor that is readable when poll_until has something to read.
+  virtual int wait_fd() const = 0;
   virtual int baud() const = 0;
   virtual StreamStats stats() const = 0;
   virtual std::string describe() const = 0;

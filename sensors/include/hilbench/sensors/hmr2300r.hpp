@@ -167,6 +167,8 @@ class Driver {
   void poll(int timeout_ms, std::vector<TimedSample>& out);
   /// The same, waiting until deadline_s of the clock at the latest.
   void poll_until(double deadline_s, std::vector<TimedSample>& out);
+  /// The port's descriptor: readable when something arrived.
+  int fd() const { return port_->fd(); }
   const DecoderStats& stats() const { return decoder_.stats(); }
   /// Stream offset (bytes received so far) at which continuous output was started.
   uint64_t stream_start_offset() const { return stream_start_; }

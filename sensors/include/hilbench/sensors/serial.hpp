@@ -39,6 +39,8 @@ class SerialPort {
   void write(const std::string& bytes);
   void set_baud(int baud);
   const std::string& path() const { return path_; }
+  /// The open descriptor, to wait on several ports at once (core::Clock::wait_fds).
+  int fd() const { return fd_; }
   core::Clock& clock() { return *clock_; }
 
  private:
