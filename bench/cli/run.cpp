@@ -62,10 +62,10 @@ class RunCommand final : public Command {
         ->excludes(sim);
     sub_.add_flag("--yes", yes_, "Hardware: move without asking for confirmation")->excludes(sim);
     st_ = sub_.add_option("--station-config", ro_.station_config,
-                          "Hardware: the station file naming the turntable, the units, the "
-                          "receiver and the table's limits (fixtures/stations/example.yaml)")
+                          "The station file naming the turntable, the units, the receiver and the "
+                          "table's limits (fixtures/stations/example.yaml); with --sim: the "
+                          "station's ID and its places for units (the sim config's units must fit)")
               ->check(CLI::ExistingFile)
-              ->excludes(sim)
               ->excludes(tt_)
               ->excludes(hm_)
               ->excludes(bn_);

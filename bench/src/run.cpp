@@ -33,6 +33,26 @@ using turntable::Command;
 
 namespace {
 
+/// A simulated run on a station's layout: each simulated unit takes the station's next place, on
+/// its own port or on a shared line as that place is; a unit beyond the last place is refused.
+void check_units_fit_station(const SimConfig& sim, const StationConfig& st) {
+  for (size_t i = 0; i < sim.units.size(); ++i) {
+    const auto& u = sim.units[i];
+    const std::string where = sim.file + ":" + std::to_string(u.line) + ": unit " +
+                              std::to_string(i + 1) + " (" + u.serial_number + ")";
+    if (i >= st.magnetometers.size())
+      throw ProfileError(where + " is more units than the station declares (" +
+                         std::to_string(st.magnetometers.size()) + " magnetometers in " + st.file +
+                         ")");
+    const auto& m = st.magnetometers[i];
+    if (u.bus.empty() != (m.port.device_id < 0))
+      throw ProfileError(where +
+                         (u.bus.empty() ? " has a port of its own" : " is on a shared line") +
+                         " where the station's place at " + st.file + ":" + std::to_string(m.line) +
+                         (u.bus.empty() ? " is on a shared line" : " is a port of its own"));
+  }
+}
+
 /// fn(0..n-1) on up to one thread a core; fn must not throw.
 void for_each_unit_in_parallel(size_t n, const std::function<void(size_t)>& fn) {
   const size_t workers = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
@@ -294,10 +314,6 @@ void Run::emit(const std::function<void(RunObserver&)>& f) {
 }
 
 void Run::stage(const std::string& name) {
-  std::fprintf(
-      stderr, "[%.3f] %s\n",
-      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(),
-      name.c_str());
   emit([&](RunObserver& o) { o.on_stage(name); });
 }
 
@@ -403,23 +419,29 @@ void Run::connect() {
   std::vector<int> mag_bauds(mag_devs.size(), opt_.hmr2300r_baud);
   std::vector<int> mag_ids(mag_devs.size(), -1);  // a unit's ID on a shared line, -1: own port
   if (!opt_.station_config.empty()) {
-    // The station file names the bench's devices; flags given beside it are refused.
-    if (opt_.sim) throw ProfileError("--station-config is for hardware runs (not with --sim)");
+    // The station file names the bench's devices; flags given beside it are refused. With --sim
+    // the devices are simulated, and the sim config may not put more units on the table than the
+    // station has places for.
     const StationConfig st = load_station_config(opt_.station_config);
     if (!turntable_uri.empty() || !mag_devs.empty() || !gnss_dev.empty())
       throw ProfileError(opt_.station_config +
                          ": a station file names the devices; give no --turntable, --hmr2300r or "
                          "--bn250 beside it");
-    turntable_uri = st.turntable_uri;
-    gnss_dev = st.gnss_port;
-    table_config = table_config.empty() ? st.table_config : table_config;
-    for (const auto& m : st.magnetometers) {
+    for (const auto& m : st.magnetometers)
       if (m.model != profile_.mag.model)
         throw ProfileError(st.file + ":" + std::to_string(m.line) + ": a " + m.model +
                            " on a station whose profile configures a " + profile_.mag.model);
-      mag_devs.push_back(m.port.device);
-      mag_bauds.push_back(m.port.baud);
-      mag_ids.push_back(m.port.device_id);
+    if (opt_.sim) {
+      check_units_fit_station(sim_config_, st);
+    } else {
+      turntable_uri = st.turntable_uri;
+      gnss_dev = st.gnss_port;
+      table_config = table_config.empty() ? st.table_config : table_config;
+      for (const auto& m : st.magnetometers) {
+        mag_devs.push_back(m.port.device);
+        mag_bauds.push_back(m.port.baud);
+        mag_ids.push_back(m.port.device_id);
+      }
     }
     if (opt_.station == "unknown") manifest_["station"] = st.station;
     manifest_["station_config"] = st.file;

@@ -552,6 +552,50 @@ TEST(Station, MistakesInAStationFileAreRefusedWithTheirLine) {
             ":2: turntable");
 }
 
+// A simulated run on a station's layout: the sim config's units take the station's places in
+// order; one unit more than it declares, or a unit on a shared line where the station's place is a
+// port of its own, is refused before anything moves.
+TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
+  const std::string two_ports =
+      write_file("two_places.yaml",
+                 "station: line-3\nturntable: modbus-tcp://127.0.0.1:1502?unit=1\n"
+                 "table_config: " +
+                     core::fixtures_dir() + "/sim/default.yaml\n" +
+                     "magnetometers:\n  - {port: /dev/ttyUSB0}\n  - {port: /dev/ttyUSB1}\n"
+                     "gnss: {port: /dev/ttyUSB2}\n");
+  auto o = short_run("station_sim_ok");
+  o.station_config = two_ports;
+  o.station = "unknown";
+  o.db_path.clear();
+  auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "PASS") << r.reason;
+  EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["station"], "line-3");
+
+  o = short_run("station_sim_more");
+  o.station_config = two_ports;
+  o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+  o.db_path.clear();
+  r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ERROR");
+  EXPECT_NE(r.reason.find("four_units.yaml:"), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("unit 3 (2300R-00"), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("is more units than the station declares (2 magnetometers in"),
+            std::string::npos)
+      << r.reason;
+  EXPECT_EQ(r.simulated_seconds, 0.0);
+
+  o = short_run("station_sim_bus");
+  o.station_config = two_ports;
+  o.sim_config = core::fixtures_dir() + "/sim/rs485_bus.yaml";
+  o.db_path.clear();
+  r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ERROR");
+  EXPECT_NE(r.reason.find("unit 1 ("), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("is on a shared line where the station's place at " + two_ports + ":5"),
+            std::string::npos)
+      << r.reason;
+}
+
 TEST(Units, FourUnitRunsAreTheSameEveryTimeBesideBusyProcesses) {
   std::vector<bench::RunResult> runs;
   for (const char* name : {"four_a", "four_b"}) {

@@ -1,7 +1,8 @@
 #pragma once
 // A station file: what one bench is made of, for hardware runs (`hilbench run PROFILE
-// --station-config FILE`) instead of one flag per device. YAML, validated like profiles: every
-// error names file:line and the field.
+// --station-config FILE`) instead of one flag per device; with --sim, the station's ID and its places
+// for units, which the simulated units must fit. YAML, validated like profiles: every error names
+// file:line and the field.
 //
 //   station: line3-bench-a              # the record's station ID
 //   turntable: modbus-tcp://192.168.10.20:502?unit=1
