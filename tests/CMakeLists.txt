@@ -5,9 +5,12 @@ target_link_libraries(unit_tests PRIVATE hilbench_bench PkgConfig::MODBUS GTest:
 target_compile_definitions(unit_tests PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
 
-add_executable(integration_tests integration/test_run.cpp)
+add_executable(integration_tests integration/test_run.cpp integration/test_faults.cpp)
 target_link_libraries(integration_tests PRIVATE hilbench_bench GTest::gtest GTest::gtest_main)
 target_include_directories(integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+# Some tests drive the command line itself.
+target_compile_definitions(integration_tests PRIVATE HILBENCH_CLI="$<TARGET_FILE:hilbench>")
+add_dependencies(integration_tests hilbench)
 gtest_discover_tests(integration_tests PROPERTIES LABELS integration RUN_SERIAL TRUE DISCOVERY_TIMEOUT 30)
 
 # The CLI itself: the demo's path, end to end, and a malformed profile refused before anything moves.

@@ -39,6 +39,11 @@ std::unique_ptr<Command> add_turntable(CLI::App& app);
 std::unique_ptr<Command> add_analyze(CLI::App& app);
 std::unique_ptr<Command> add_decode(CLI::App& app);
 
+/// The signal (SIGINT, SIGTERM) that asked this process to stop, 0 while none came.
+int stop_signal();
+/// For the signal handler (async-signal-safe).
+void note_stop_signal(int sig) noexcept;
+
 // Shared by run, demo and analyze.
 /// A new run folder under root named by the UTC time (…-2, -3 when taken).
 std::string fresh_run_dir(const std::string& root);

@@ -1,5 +1,6 @@
 #include <unistd.h>
 
+#include <atomic>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -9,6 +10,17 @@
 
 namespace hilbench::cli {
 
+namespace {
+std::atomic<int> g_stop_signal{0};
+}  // namespace
+
+int stop_signal() {
+  return g_stop_signal.load();
+}
+
+void note_stop_signal(int sig) noexcept {
+  g_stop_signal = sig;
+}
 
 std::string fresh_run_dir(const std::string& root) {
   const std::time_t t = std::time(nullptr);

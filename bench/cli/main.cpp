@@ -7,8 +7,10 @@
 #include "hilbench/version.hpp"
 
 namespace {
-void on_signal(int) {
-  hilbench::bench::request_abort("interrupted (Ctrl-C)");
+void on_signal(int sig) {
+  hilbench::cli::note_stop_signal(sig);
+  hilbench::bench::request_abort_from_signal(sig == SIGINT ? "interrupted (SIGINT, Ctrl-C)"
+                                                           : "terminated (SIGTERM)");
 }
 }  // namespace
 

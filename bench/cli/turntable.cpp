@@ -1,5 +1,10 @@
 // hilbench turntable: manual work on the table, one command at a time.
+#include <unistd.h>
+
+#include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <map>
 #include <thread>
@@ -38,6 +43,105 @@ void print_table_state(const turntable::TableState& s) {
   }
 }
 
+// Why an axis cannot take a motion command now, in the operator's words ("" when it can).
+std::string not_ready(const turntable::TableState& s, int a) {
+  const std::string name = turntable::kAxisNames[a];
+  const auto& x = s.axes[a];
+  if (s.table.emergency_stop || x.fault == turntable::Fault::kEmergencyStop)
+    return name + " is e-stopped: reset first (turntable ... reset)";
+  if (x.faulted())
+    return name + " has a fault (" + turntable::fault_name(x.fault) +
+           "): reset first (turntable ... reset)";
+  if (!x.flags.enabled) return name + " is disabled: enable first (turntable ... enable)";
+  if (!s.table.remote) return "the controller is in LOCAL control: switch it to remote";
+  return "";
+}
+
+// How long a move (or homing) of these axes should take at most: its trapezoid, twice, plus 10 s.
+double expected_motion_s(const turntable::TableState& s, const turntable::TableLimits& lim,
+                         const std::vector<int>& axes, const turntable::AxisCommand& c) {
+  double longest_s = 0;
+  for (int a : axes) {
+    const double to = c.command == turntable::Command::kHome ? 0 : c.target_deg;
+    const double rate =
+        c.command == turntable::Command::kHome ? lim[a].max_rate_dps / 2 : c.rate_dps;
+    const double accel = c.accel_dps2 > 0 ? c.accel_dps2 : lim[a].max_accel_dps2;
+    if (rate > 0 && accel > 0)
+      longest_s = std::max(longest_s, std::abs(to - s.axes[a].position_deg) / rate + rate / accel);
+  }
+  return 2 * longest_s + 10;
+}
+
+// Brings the axes to rest at the controller's maximum deceleration and waits (30 s at most).
+bool stop_axes(turntable::TurntableClient& table, const std::vector<int>& axes) {
+  turntable::AxisCommand stop;
+  stop.command = turntable::Command::kStop;
+  stop.accel_dps2 = 0;
+  for (int a : axes) table.command(a, stop);
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (std::chrono::steady_clock::now() < until) {
+    const auto s = table.poll();
+    bool rest = true;
+    for (int a : axes) rest = rest && !s.axes[a].flags.moving && s.axes[a].rate_dps == 0;
+    if (rest) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
+
+// --wait: until the axes are in position, a fault, the time the motion should take, or a signal.
+// Progress on stderr. Every way out but arrival stops the axes first.
+int wait_for_motion(turntable::TurntableClient& table, const std::vector<int>& axes,
+                    double limit_s) {
+  const bool tty = isatty(STDERR_FILENO);
+  const auto t0 = std::chrono::steady_clock::now();
+  double next_report_s = 0;
+  auto stop_and = [&](int rc, const std::string& why) {
+    std::fprintf(stderr, "%s%s: stopping the axes\n", tty ? "\n" : "", why.c_str());
+    if (!stop_axes(table, axes)) {
+      std::fprintf(stderr,
+                   "hilbench: the axes did not come to rest within 30 s: check the table\n");
+      return 2;
+    }
+    return rc;
+  };
+  for (;;) {
+    const auto s = table.poll();
+    const double t_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    bool done = true;
+    for (int a : axes) {
+      if (s.axes[a].faulted())
+        return stop_and(2, std::string(turntable::kAxisNames[a]) + ": fault " +
+                               turntable::fault_name(s.axes[a].fault));
+      done = done && s.axes[a].in_position();
+    }
+    if (done) {
+      if (tty) std::fprintf(stderr, "\n");
+      return 0;
+    }
+    if (const int sig = stop_signal())
+      return stop_and(128 + sig, sig == SIGINT ? "interrupted (SIGINT)" : "terminated (SIGTERM)");
+    if (t_s > limit_s) {
+      char b[96];
+      std::snprintf(b, sizeof b, "still moving after %.0f s (the move should take less)", t_s);
+      return stop_and(2, b);
+    }
+    if (t_s >= next_report_s) {
+      std::string line;
+      char b[96];
+      for (int a : axes) {
+        std::snprintf(b, sizeof b, "%s%s %.2f deg -> %.2f deg at %.2f deg/s",
+                      line.empty() ? "" : ", ", turntable::kAxisNames[a], s.axes[a].position_deg,
+                      s.axes[a].target_deg, s.axes[a].rate_dps);
+        line += b;
+      }
+      std::fprintf(stderr, tty ? "\r%s (%.0f s)   " : "%s (%.0f s)\n", line.c_str(), t_s);
+      next_report_s = t_s + (tty ? 0.2 : 2.0);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
 int cmd_turntable(const ManualCommand& m) {
   using turntable::Command;
   auto table = turntable::make_turntable_client(m.uri);
@@ -56,32 +160,39 @@ int cmd_turntable(const ManualCommand& m) {
   if (m.action != "status") {
     const auto it = kActions.find(m.action);
     if (it == kActions.end()) throw std::runtime_error("unknown action '" + m.action + "'");
-    const bool per_axis = it->second == Command::kMove || it->second == Command::kRate ||
-                          it->second == Command::kSine;
+    const Command command = it->second;
+    const bool per_axis =
+        command == Command::kMove || command == Command::kRate || command == Command::kSine;
+    const bool motion = per_axis || command == Command::kHome;
     if (per_axis && axes.size() != 1)
       throw std::runtime_error(m.action + " needs --axis roll|pitch|yaw");
+    if (m.wait && motion && !(command == Command::kMove || command == Command::kHome))
+      throw std::runtime_error("--wait is for move and home (" + m.action + " does not end)");
+    const auto before = table->poll();
+    if (motion)
+      for (int a : axes)
+        if (const std::string why = not_ready(before, a); !why.empty())
+          throw std::runtime_error(why);
+    turntable::AxisCommand c;
     for (int a : axes) {
       const auto& lim = table->limits()[a];
-      turntable::AxisCommand c;
-      c.command = it->second;
+      c = {};
+      c.command = command;
       c.target_deg = m.target;
-      c.rate_dps = m.rate != 0 ? m.rate : (it->second == Command::kMove ? lim.max_rate_dps / 2 : 0);
+      c.rate_dps = m.rate != 0 ? m.rate : (command == Command::kMove ? lim.max_rate_dps / 2 : 0);
       c.accel_dps2 = m.accel > 0 ? m.accel : lim.max_accel_dps2 / 2;
-      if (it->second == Command::kStop && m.accel <= 0)
-        c.accel_dps2 = 0;  // the controller's maximum
+      if (command == Command::kStop && m.accel <= 0) c.accel_dps2 = 0;  // the controller's maximum
       c.amplitude_deg = m.amplitude;
       c.frequency_hz = m.frequency;
       c.phase_deg = m.phase;
       table->command(a, c);
     }
-    if (m.wait && (it->second == Command::kMove || it->second == Command::kHome))
-      for (int i = 0; i < 6000; ++i) {
-        const auto s = table->poll();
-        bool done = true;
-        for (int a : axes) done = done && s.axes[a].in_position();
-        if (done) break;
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      }
+    if (m.wait && motion) {
+      const int rc =
+          wait_for_motion(*table, axes, expected_motion_s(before, table->limits(), axes, c));
+      print_table_state(table->poll());
+      return rc;
+    }
   }
   print_table_state(table->poll());
   return 0;

@@ -67,6 +67,7 @@ void for_each_unit_in_parallel(size_t n, const std::function<void(size_t)>& fn) 
 }
 
 std::atomic<bool> g_abort{false};
+std::atomic<const char*> g_abort_signal_reason{nullptr};  // set from a signal handler
 std::mutex g_abort_mutex;
 std::string g_abort_reason;
 
@@ -357,6 +358,11 @@ void Run::end(const std::string& outcome, const std::string& reason) {
 
 void Run::prepare() {
   g_abort = false;
+  g_abort_signal_reason = nullptr;
+  {
+    std::lock_guard<std::mutex> g(g_abort_mutex);
+    g_abort_reason.clear();
+  }
   profile_ = load_profile(opt_.profile_path);
   dir_ = opt_.out_dir;
   if (fs::exists(dir_))
@@ -754,6 +760,7 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
 void Run::check_abort() {
   if (g_abort) {
     std::lock_guard<std::mutex> g(g_abort_mutex);
+    if (const char* s = g_abort_signal_reason.load(); s && g_abort_reason.empty()) throw Abort(s);
     throw Abort(g_abort_reason.empty() ? "aborted by the operator" : g_abort_reason);
   }
   if (auto f = failed(); !f.empty()) throw Abort(f);
@@ -1160,11 +1167,14 @@ RunResult run_profile(const RunOptions& opt) {
 }
 
 void request_abort(const std::string& reason) {
-  // Called from a signal handler: keep it to an atomic store when the reason is already set.
-  if (!g_abort.exchange(true)) {
-    std::lock_guard<std::mutex> g(g_abort_mutex);
-    g_abort_reason = reason;
-  }
+  std::lock_guard<std::mutex> g(g_abort_mutex);
+  if (!g_abort.exchange(true)) g_abort_reason = reason;
+}
+
+void request_abort_from_signal(const char* reason) noexcept {
+  const char* none = nullptr;
+  g_abort_signal_reason.compare_exchange_strong(none, reason);
+  g_abort = true;
 }
 
 }  // namespace hilbench::bench

@@ -121,7 +121,10 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
 /// reason naming the units that did not pass, and `units: [{serial, verdict, reason}]`.
 nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann::json& manifest);
 
-/// Asks the run to stop (Ctrl-C): the engine tears down and records ABORTED.
+/// Asks the run to stop: the engine tears down and records ABORTED with the reason.
 void request_abort(const std::string& reason);
+/// The same from a signal handler (async-signal-safe: one atomic store); `reason` must outlive the
+/// run (a string literal).
+void request_abort_from_signal(const char* reason) noexcept;
 
 }  // namespace hilbench::bench
