@@ -21,6 +21,7 @@ namespace {
 constexpr double kPi = 3.141592653589793;
 
 using Ctx = YamlChecker;
+namespace fs = std::filesystem;
 
 int axis_index(const Ctx& c, const YAML::Node& n) {
   const std::string s = c.text(n, "sine axis");
@@ -29,8 +30,22 @@ int axis_index(const Ctx& c, const YAML::Node& n) {
   c.fail(n, "sine axis: '" + s + "' is not roll, pitch or yaw");
 }
 
-constexpr size_t kMaxSteps =
-    100000;  // after expansion: a typo in a repeat count must not eat the machine
+// A typo must not make a run that never ends or eats the machine: at most this many steps after
+// expansion, this long a step, this far a target (100 turns of a continuous axis), this long a
+// profile in all, this large a profile file.
+constexpr size_t kMaxSteps = 100000;
+constexpr double kMaxStepS = 86400;
+constexpr double kMaxAngleDeg = 36000;
+constexpr double kMaxProfileS = 7 * 86400;
+constexpr uintmax_t kMaxProfileBytes = 8u << 20;
+
+double positive_duration(const Ctx& c, const YAML::Node& n, const std::string& what) {
+  const double v = c.positive(n, what);
+  if (v > kMaxStepS)
+    c.fail(n, what + ": " + n.Scalar() + " s is more than a day (" + Ctx::fmt(kMaxStepS) +
+                  " s); a longer soak is a repeat");
+  return v;
+}
 
 void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate, double accel,
                  std::array<double, 3>& last, int depth) {
@@ -51,7 +66,9 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       st.target_deg = last;
       const char* names[3] = {"roll_deg", "pitch_deg", "yaw_deg"};
       for (int a = 0; a < 3; ++a)
-        if (s[names[a]]) st.target_deg[a] = c.number(s[names[a]], std::string("move ") + names[a]);
+        if (s[names[a]])
+          st.target_deg[a] =
+              c.within(s[names[a]], std::string("move ") + names[a], -kMaxAngleDeg, kMaxAngleDeg);
       st.rate_dps = s["rate_dps"] ? c.positive(s["rate_dps"], "move rate_dps") : rate;
       st.accel_dps2 = s["accel_dps2"] ? c.positive(s["accel_dps2"], "move accel_dps2") : accel;
       last = st.target_deg;
@@ -61,7 +78,7 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       Step st;
       st.kind = Step::Kind::kHold;
       st.line = line;
-      st.duration_s = c.positive(c.need(s, "duration_s", "hold"), "hold duration_s");
+      st.duration_s = positive_duration(c, c.need(s, "duration_s", "hold"), "hold duration_s");
       p.steps.push_back(st);
     } else if (kind == "sine") {
       c.keys(s, "sine", {"axis", "amplitude_deg", "frequency_hz", "duration_s", "offset_deg"});
@@ -71,9 +88,9 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       st.axis = axis_index(c, c.need(s, "axis", "sine"));
       st.amplitude_deg = c.positive(c.need(s, "amplitude_deg", "sine"), "sine amplitude_deg");
       st.frequency_hz = c.positive(c.need(s, "frequency_hz", "sine"), "sine frequency_hz");
-      st.duration_s = c.positive(c.need(s, "duration_s", "sine"), "sine duration_s");
+      st.duration_s = positive_duration(c, c.need(s, "duration_s", "sine"), "sine duration_s");
       st.offset_deg =
-          s["offset_deg"] ? c.number(s["offset_deg"], "sine offset_deg") : last[st.axis];
+          s["offset_deg"] ? c.within(s["offset_deg"], "sine offset_deg", -kMaxAngleDeg, kMaxAngleDeg) : last[st.axis];
       p.steps.push_back(st);
     } else if (kind == "sphere_coverage") {
       // Attitudes whose body x axis points along a Fibonacci lattice, roll from an independent
@@ -123,7 +140,7 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       st.line = line;
       st.axis = axis_index(c, c.need(s, "axis", "rate"));
       st.rate_dps = c.number(c.need(s, "rate_dps", "rate"), "rate rate_dps");
-      st.duration_s = c.positive(c.need(s, "duration_s", "rate"), "rate duration_s");
+      st.duration_s = positive_duration(c, c.need(s, "duration_s", "rate"), "rate duration_s");
       st.accel_dps2 = s["accel_dps2"] ? c.positive(s["accel_dps2"], "rate accel_dps2") : accel;
       p.steps.push_back(st);
     } else if (kind == "sweep") {
@@ -140,7 +157,7 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       if (n != std::floor(n) || n > 100)
         c.fail(s["steps"], "sweep steps: a whole number from 1 to 100");
       const double offset =
-          s["offset_deg"] ? c.number(s["offset_deg"], "sweep offset_deg") : last[axis];
+          s["offset_deg"] ? c.within(s["offset_deg"], "sweep offset_deg", -kMaxAngleDeg, kMaxAngleDeg) : last[axis];
       for (int k = 0; k < static_cast<int>(n); ++k) {
         Step st;
         st.kind = Step::Kind::kSine;
@@ -172,6 +189,8 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       c.fail(item, "unknown step '" + kind +
                        "' (steps: move, hold, sine, rate, sweep, repeat, sphere_coverage)");
     }
+    if (depth == 0 && p.steps.size() > kMaxSteps)  // within a repeat, the repeat says so
+      c.fail(item, "the profile has more than " + std::to_string(kMaxSteps) + " steps");
   }
   if (p.steps.empty()) c.fail(steps, "steps: the profile has no steps");
 }
@@ -197,7 +216,20 @@ void parse_limits(const Ctx& c, const YAML::Node& l, Profile& p) {
 
 }  // namespace
 
+void check_regular_file(const std::string& path, uintmax_t max_bytes) {
+  std::error_code ec;
+  const auto st = fs::status(path, ec);
+  if (ec || !fs::exists(st)) throw ProfileError(path + ": cannot open (no such file)");
+  // A FIFO or a device would block the open or never end; nothing here reads one.
+  if (!fs::is_regular_file(st)) throw ProfileError(path + ": not a regular file");
+  const auto size = fs::file_size(path, ec);
+  if (!ec && size > max_bytes)
+    throw ProfileError(path + ": " + std::to_string(size) + " bytes, more than the " +
+                       std::to_string(max_bytes >> 20) + " MiB a configuration file may have");
+}
+
 YAML::Node load_yaml_file(const std::string& path) {
+  check_regular_file(path, kMaxProfileBytes);
   try {
     return YAML::LoadFile(path);
   } catch (const YAML::BadFile&) {
@@ -242,6 +274,7 @@ double Profile::nominal_duration_s() const {
 }
 
 Profile load_profile(const std::string& path) {
+  check_regular_file(path, kMaxProfileBytes);
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ProfileError(path + ": cannot open");
   std::stringstream ss;
@@ -325,6 +358,8 @@ Profile load_profile(const std::string& path) {
   }
   std::array<double, 3> last{0, 0, 0};
   parse_steps(c, c.need(root, "steps", "profile"), p, rate, accel, last, 0);
+  if (const double t_s = p.nominal_duration_s(); t_s > kMaxProfileS)
+    c.fail(root["steps"], "steps: the profile runs " + Ctx::fmt(t_s) + " s, more than 7 days");
   if (const auto l = root["limits"]) parse_limits(c, l, p);
   if (const auto lf = root["limits_file"]) {
     // Relative to the profile's folder, so a profile and its limits travel together.

@@ -3,6 +3,8 @@
 // one checker for profiles and station files.
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
+#include <cstdio>
 #include <set>
 #include <string>
 
@@ -27,13 +29,29 @@ struct YamlChecker {
       }
     }
   }
+  /// A finite number (.nan and .inf are refused: nothing here means "never" or "anything").
   double number(const YAML::Node& n, const std::string& what) const {
     if (!n.IsScalar()) fail(n, what + ": expected a number");
+    double v = 0;
     try {
-      return n.as<double>();
+      v = n.as<double>();
     } catch (const YAML::Exception&) {
       fail(n, what + ": expected a number, got '" + n.Scalar() + "'");
     }
+    if (!std::isfinite(v)) fail(n, what + ": expected a finite number, got '" + n.Scalar() + "'");
+    return v;
+  }
+  /// A number within [lo, hi] (the message gives the range and the unit's word).
+  double within(const YAML::Node& n, const std::string& what, double lo, double hi) const {
+    const double v = number(n, what);
+    if (v < lo || v > hi)
+      fail(n, what + ": " + n.Scalar() + " is outside [" + fmt(lo) + ", " + fmt(hi) + "]");
+    return v;
+  }
+  static std::string fmt(double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%g", v);
+    return b;
   }
   double positive(const YAML::Node& n, const std::string& what) const {
     const double v = number(n, what);

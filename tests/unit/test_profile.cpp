@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -131,4 +132,41 @@ TEST(Profile, RateOnAWindowedAxisAndARunawayRepeatAreRefused) {
           "            count: 10000\n            steps:\n              - hold: {duration_s: 1}\n")
           .find("expands to more than 100000 steps"),
       std::string::npos);
+}
+
+// Values that would make a run that never ends, or one whose failure would be misleading, are
+// refused with their line; so is a profile too big to be one (issue 16, point 2).
+TEST(Profile, NonFiniteHugeAndEndlessValuesAreRefusedWithTheirLine) {
+  const std::string head = "name: x\nsteps:\n";
+  EXPECT_EQ(error_of(head + "  - hold: {duration_s: .inf}\n"),
+            ":3: hold duration_s: expected a finite number, got '.inf'");
+  EXPECT_EQ(error_of(head + "  - move: {roll_deg: .nan}\n"),
+            ":3: move roll_deg: expected a finite number, got '.nan'");
+  EXPECT_EQ(error_of(head + "  - move: {roll_deg: 1e300}\n"),
+            ":3: move roll_deg: 1e300 is outside [-36000, 36000]");
+  EXPECT_EQ(error_of(head + "  - hold: {duration_s: 1e9}\n"),
+            ":3: hold duration_s: 1e9 s is more than a day (86400 s); a longer soak is a repeat");
+  EXPECT_EQ(error_of(head + "  - repeat:\n      count: 10000\n      steps:\n"
+                            "        - hold: {duration_s: 80000}\n"),
+            ":3: steps: the profile runs 8e+08 s, more than 7 days");
+  std::string flat = head;
+  for (int i = 0; i < 100001; ++i) flat += "  - hold: {duration_s: 1}\n";
+  EXPECT_EQ(error_of(flat), ":100003: the profile has more than 100000 steps");
+  std::string big = head + "  - hold: {duration_s: 1}\n# " + std::string(9 << 20, 'x') + "\n";
+  EXPECT_NE(error_of(big).find("more than the 8 MiB a configuration file may have"),
+            std::string::npos);
+}
+
+// A FIFO (or a device) given as the profile is refused at once instead of blocking the open.
+TEST(Profile, AFifoIsRefusedWithoutBlocking) {
+  const std::string fifo = ::testing::TempDir() + "/profile_fifo_" + std::to_string(::getpid());
+  std::filesystem::remove(fifo);
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  try {
+    load_profile(fifo);
+    FAIL() << "a FIFO was read as a profile";
+  } catch (const ProfileError& e) {
+    EXPECT_EQ(std::string(e.what()), fifo + ": not a regular file");
+  }
+  std::filesystem::remove(fifo);
 }

@@ -80,7 +80,10 @@ class Node;
 
 namespace hilbench::bench {
 
-/// Loads a YAML file; a missing file or a syntax error is a ProfileError "file[:line]: ...".
+/// Loads a YAML file; a missing file, one that is not a regular file (a FIFO, a device) or larger
+/// than 8 MiB, or a syntax error is a ProfileError "file[:line]: ...".
 YAML::Node load_yaml_file(const std::string& path);
+/// Throws ProfileError unless path is a regular file of at most max_bytes.
+void check_regular_file(const std::string& path, uintmax_t max_bytes);
 
 }  // namespace hilbench::bench
