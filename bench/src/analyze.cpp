@@ -144,9 +144,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   std::optional<std::pair<double, double>> verify;  // vector residual, |B| error: RMS % of |h_n|
   if (manifest.contains("verify_with")) {
     const std::string vpath = manifest["verify_with"].get<std::string>();
-    std::ifstream vin(vpath);
-    if (!vin) throw std::runtime_error(vpath + ": cannot open the calibration to verify");
-    const analysis::Calibration vc = analysis::calibration_from_json(nlohmann::json::parse(vin));
+    const analysis::Calibration vc = analysis::calibration_from_json(load_json_file(vpath));
     // Jump points are excluded as the fits exclude them: beyond 3.5 robust sigmas (MAD) of the
     // residual.
     std::vector<double> rv, rn;

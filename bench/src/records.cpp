@@ -2,9 +2,12 @@
 
 #include <sqlite3.h>
 
+#include <cerrno>
 #include <fstream>
 #include <memory>
 #include <stdexcept>
+
+#include "hilbench/core/io.hpp"
 
 namespace hilbench::bench {
 
@@ -191,8 +194,9 @@ std::vector<HistoryRow> run_history(const std::string& db_path, const std::strin
 
 void write_junit(const std::string& path, const nlohmann::json& man,
                  const std::vector<JunitSuite>& suites) {
+  errno = 0;
   std::ofstream o(path);
-  if (!o) throw std::runtime_error(path + ": cannot write");
+  if (!o) throw core::io_error(path, "cannot write");
   const std::string base =
       "hilbench." + str(man.value("profile", nlohmann::json::object()), "name", "run");
   o << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n";
@@ -238,6 +242,8 @@ void write_junit(const std::string& path, const nlohmann::json& man,
     o << "  </testsuite>\n";
   }
   o << "</testsuites>\n";
+  o.close();
+  if (!o) throw core::io_error(path, "write failed");
 }
 
 }  // namespace hilbench::bench

@@ -33,6 +33,7 @@
 #include <nlohmann/json.hpp>
 
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/csv.hpp"
 
 namespace hilbench::bench {
@@ -247,8 +248,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   const bool unit_dir =
       !fs::exists(dir / "manifest.json") && dir.parent_path().filename() == "units";
   const fs::path root = unit_dir ? dir.parent_path().parent_path() : dir;
-  auto man = nlohmann::json::parse(std::ifstream(root / "manifest.json"));
-  const auto res = nlohmann::json::parse(std::ifstream(dir / "results.json"));
+  auto man = load_json_file((root / "manifest.json").string());
+  const auto res = load_json_file((dir / "results.json").string());
   if (unit_dir) man["unit"] = dir.filename().string();
   if (!unit_dir && man.contains("units") && man["units"].size() > 1)
     return write_units_report(dir, man, res);
@@ -262,7 +263,7 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
              fs::exists(dir / "filtered.csv")) {
     const auto mag = core::read_csv((dir / "mag.csv").string());
     const auto cal = analysis::calibration_from_json(
-        nlohmann::json::parse(std::ifstream(dir / "calibration.json")));
+        load_json_file((dir / "calibration.json").string()));
     const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
     Series raw_xy{"raw", mx, my, 200, 60, 40}, raw_yz{"raw", my, mz, 200, 60, 40};
     Series cal_xy{"calibrated", {}, {}, 30, 90, 200}, cal_yz{"calibrated", {}, {}, 30, 90, 200};

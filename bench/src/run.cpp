@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -17,9 +18,11 @@
 #include <thread>
 
 #include "engine.hpp"
+#include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/core/io.hpp"
 #include "hilbench/core/lookup.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/version.hpp"
@@ -101,9 +104,11 @@ const char* step_kind_name(Step::Kind k) {
 }
 
 void write_json(const fs::path& p, const nlohmann::json& j) {
+  errno = 0;
   std::ofstream o(p);
   o << j.dump(2) << '\n';
-  if (!o) throw std::runtime_error(p.string() + ": write failed");
+  o.close();
+  if (!o) throw core::io_error(p.string(), "write failed");
 }
 
 int verdict_rank(const std::string& v) {
@@ -168,30 +173,34 @@ class Records final : public RunObserver {
   Records(std::string db_path, RunResult& result) : db_(std::move(db_path)), result_(result) {}
   void on_finished(const RunResult& r, const nlohmann::json& man,
                    const nlohmann::json& res) override {
-    try {
-      // One unit: the record names it as the run does (--unit, else the serial number it
-      // reports); several: each by the serial number it reports.
-      std::vector<JunitSuite> suites;
-      for (const auto& u : r.units)
-        suites.push_back({r.units.size() == 1 ? man.value("unit", u.serial) : u.serial, u.results});
-      if (suites.empty()) suites.push_back({man.value("unit", "unknown"), res});
-      write_junit((fs::path(r.run_dir) / "junit.xml").string(), man, suites);
-      if (db_.empty()) return;
-      fs::create_directories(fs::absolute(db_).parent_path());
-      for (size_t i = 0; i < suites.size(); ++i) {
-        nlohmann::json m = man;
-        m["unit"] = suites[i].unit;
-        if (r.units.size() > 1) {  // each unit's row has its own outcome
-          m["outcome"] = r.units[i].verdict;
-          m["reason"] = r.units[i].reason;
+    // One unit: the record names it as the run does (--unit, else the serial number it
+    // reports); several: each by the serial number it reports.
+    std::vector<JunitSuite> suites;
+    for (const auto& u : r.units)
+      suites.push_back({r.units.size() == 1 ? man.value("unit", u.serial) : u.serial, u.results});
+    if (suites.empty()) suites.push_back({man.value("unit", "unknown"), res});
+    // The database first and on its own: a run folder that cannot be written still gets its row.
+    if (!db_.empty()) try {
+        fs::create_directories(fs::absolute(db_).parent_path());
+        for (size_t i = 0; i < suites.size(); ++i) {
+          nlohmann::json m = man;
+          m["unit"] = suites[i].unit;
+          if (r.units.size() > 1) {  // each unit's row has its own outcome
+            m["outcome"] = r.units[i].verdict;
+            m["reason"] = r.units[i].reason;
+          }
+          const std::string dir = r.units.empty() ? r.run_dir : r.units[i].dir;
+          const int64_t row = record_run(db_, dir, m, suites[i].results);
+          if (i == 0) result_.db_row = row;
+          if (i < result_.units.size()) result_.units[i].db_row = row;
         }
-        const std::string dir = r.units.empty() ? r.run_dir : r.units[i].dir;
-        const int64_t row = record_run(db_, dir, m, suites[i].results);
-        if (i == 0) result_.db_row = row;
-        if (i < result_.units.size()) result_.units[i].db_row = row;
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "hilbench: warning: database record not written: %s\n", e.what());
       }
+    try {
+      write_junit((fs::path(r.run_dir) / "junit.xml").string(), man, suites);
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "hilbench: warning: run record not written: %s\n", e.what());
+      std::fprintf(stderr, "hilbench: warning: %s\n", e.what());
     }
   }
 
@@ -276,7 +285,7 @@ void RawRecorder::open(const fs::path& bin) {
   idx.replace_extension(".idx.csv");
   index_.open(idx);
   index_ << "offset,t_s\n";
-  if (!bytes_ || !index_) throw std::runtime_error(bin.string() + ": cannot write");
+  if (!bytes_ || !index_) throw core::io_error(bin.string(), "cannot write");
 }
 
 void RawRecorder::move_to(const fs::path& bin) {
@@ -301,6 +310,8 @@ void RawRecorder::write(const uint8_t* d, size_t n, double t_s) {
   bytes_.write(reinterpret_cast<const char*>(d), static_cast<std::streamsize>(n));
   bytes_.flush();  // a crash keeps every byte received so far
   index_.flush();
+  // A capture that cannot be kept stops the stream it records (its logger says why).
+  if (!bytes_ || !index_) throw core::io_error(bin_.string(), "write failed");
   offset_ += n;
 }
 
@@ -326,6 +337,7 @@ RunResult Run::execute() {
   for (RunObserver* o : opt_.observers) observers_.push_back(o);
   observers_.push_back(&records);
   try {
+    if (outcome_ != "PASS") throw Abort(reason_);  // no run folder: nothing may move
     connect();
     configure_sensors();
     start_logging();
@@ -367,15 +379,20 @@ void Run::prepare() {
   dir_ = opt_.out_dir;
   if (fs::exists(dir_))
     throw ProfileError(opt_.out_dir + ": the run folder already exists (never overwritten)");
-  if (!opt_.verify_with.empty() && !fs::exists(opt_.verify_with))
-    throw ProfileError(opt_.verify_with + ": no such calibration file");
+  if (!opt_.verify_with.empty()) {
+    // Checked now, not after the whole run: the file exists, is JSON and is a calibration.
+    try {
+      analysis::calibration_from_json(load_json_file(opt_.verify_with));
+    } catch (const std::exception& e) {
+      throw ProfileError(std::string("--verify-with: ") + e.what());
+    }
+  }
   if (opt_.sim) {
     const std::string cfg_path =
         opt_.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : opt_.sim_config;
     sim_config_ = load_sim_config(cfg_path);
     sim_config_.file = fs::absolute(cfg_path).string();
   }
-  fs::create_directories(dir_ / "raw");
   result_.run_dir = fs::absolute(dir_).string();
   manifest_["hilbench_version"] = kCodeVersion;
   manifest_["code_version"] = kCodeVersion;
@@ -392,8 +409,15 @@ void Run::prepare() {
   manifest_["host"] = host_;
   if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
   manifest_["outcome"] = "RUNNING";
-  write_json(dir_ / "manifest.json", manifest_);
   make_clock();
+  // A folder that cannot be written (a full disk, no permission) is the run's ERROR, recorded in
+  // the database; nothing moves without a place to keep what it logs.
+  try {
+    fs::create_directories(dir_ / "raw");
+    write_json(dir_ / "manifest.json", manifest_);
+  } catch (const std::exception& e) {
+    end("ERROR", std::string("the run folder cannot be written: ") + e.what());
+  }
 }
 
 // The time base: lockstep virtual time in simulation (the outcome depends on the inputs only), the

@@ -1,5 +1,6 @@
 #include "hilbench/bench/runfiles.hpp"
 
+#include <cerrno>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -9,6 +10,7 @@
 #include "hilbench/analysis/metrics.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/core/io.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::bench {
@@ -60,7 +62,8 @@ void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>
     g << f.fix_quality << ',' << f.num_sats << ',';
     cell(f.hdop, true);
   }
-  if (!g) throw std::runtime_error((fs::path(dir) / "gnss.csv").string() + ": write failed");
+  g.close();
+  if (!g) throw core::io_error((fs::path(dir) / "gnss.csv").string(), "write failed");
 }
 
 GnssSite read_gnss_site(const std::string& path) {
@@ -134,12 +137,29 @@ core::Table replay_unit(const fs::path& unit_dir, const nlohmann::json& unit,
 
 }  // namespace
 
+nlohmann::json load_json_file(const std::string& path) {
+  errno = 0;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw core::io_error(path, "cannot open");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string text = ss.str();
+  if (text.find_first_not_of(" \t\r\n") == std::string::npos)
+    throw std::runtime_error(path + ": empty (not written, or cut short)");
+  try {
+    return nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw std::runtime_error(path + ": not valid JSON at byte " + std::to_string(e.byte) +
+                             " (a file cut short, or not one of hilbench's)");
+  }
+}
+
 nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_dir_s) {
   const fs::path run_dir(run_dir_s), out(out_dir_s);
   const fs::path man_path = run_dir / "manifest.json";
   if (!fs::exists(man_path))
     throw std::runtime_error(run_dir_s + ": not a run folder (no manifest.json)");
-  nlohmann::json man = nlohmann::json::parse(std::ifstream(man_path));
+  nlohmann::json man = load_json_file(man_path.string());
   const std::string profile_file = man.at("profile").at("file").get<std::string>();
   const Profile profile = load_profile(profile_file);
   if (profile.sha256 != man["profile"]["sha256"].get<std::string>())

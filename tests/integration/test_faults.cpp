@@ -4,16 +4,21 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/mount.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "hilbench/bench/records.hpp"
+#include "hilbench/bench/run.hpp"
+#include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/sim.hpp"
 
@@ -90,7 +95,81 @@ struct ManualTable {
   }
 };
 
+// A small tmpfs of its own: a disk that fills. Needs CAP_SYS_ADMIN (CI runs as root).
+class SmallDisk {
+ public:
+  explicit SmallDisk(const std::string& size) {
+    dir_ = ::testing::TempDir() + "/hilbench_disk_" + std::to_string(::getpid());
+    std::filesystem::create_directories(dir_);
+    mounted_ = ::mount("tmpfs", dir_.c_str(), "tmpfs", 0, ("size=" + size).c_str()) == 0;
+  }
+  ~SmallDisk() {
+    if (mounted_) ::umount(dir_.c_str());
+    std::filesystem::remove_all(dir_);
+  }
+  bool mounted() const { return mounted_; }
+  const std::string& dir() const { return dir_; }
+  /// Fills what is left with one file.
+  void fill() {
+    std::ofstream f(dir_ + "/fill", std::ios::binary);
+    const std::string block(4096, 'x');
+    while (f.write(block.data(), block.size())) {
+    }
+  }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
+bench::RunOptions short_sim_run(const std::string& out, const std::string& db) {
+  bench::RunOptions o;
+  o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
+  o.out_dir = out;
+  o.sim = true;
+  o.seed = 5;
+  o.quiet = true;
+  o.db_path = db;
+  return o;
+}
+
 }  // namespace
+
+// A full disk (issue 16, point 3): a run folder that cannot be written is the run's ERROR, nothing
+// moves, and the database (on another disk) still gets the row; a disk that fills mid-run stops
+// the run with the system's reason, the table stopped, the manifest no longer RUNNING.
+TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
+  const std::string db =
+      ::testing::TempDir() + "/hilbench_full_" + std::to_string(::getpid()) + ".db";
+  std::filesystem::remove(db);
+  {
+    SmallDisk disk("16k");
+    if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs here (needs CAP_SYS_ADMIN)";
+    disk.fill();
+    const auto r = bench::run_profile(short_sim_run(disk.dir() + "/full_at_start", db));
+    EXPECT_EQ(r.outcome, "ERROR");
+    EXPECT_NE(r.reason.find("the run folder cannot be written"), std::string::npos) << r.reason;
+    EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
+    EXPECT_EQ(r.simulated_seconds, 0) << "the table moved without a place to log";
+  }
+  {
+    SmallDisk disk("200k");  // room for the start of the captures, not for the run
+    ASSERT_TRUE(disk.mounted());
+    const auto r = bench::run_profile(short_sim_run(disk.dir() + "/fills_mid_run", db));
+    EXPECT_TRUE(r.outcome == "ABORTED" || r.outcome == "ERROR") << r.outcome;
+    EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
+    std::ifstream man(disk.dir() + "/fills_mid_run/manifest.json");
+    std::stringstream text;
+    text << man.rdbuf();
+    EXPECT_EQ(text.str().find("\"RUNNING\""), std::string::npos) << text.str();
+  }
+  const auto rows = bench::run_history(db, "");
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].outcome, "ERROR");
+  EXPECT_NE(rows[1].reason.find("No space left on device"), std::string::npos);
+  EXPECT_NE(rows[0].reason.find("No space left on device"), std::string::npos);
+  std::filesystem::remove(db);
+}
 
 // Ctrl-C (or SIGTERM) while `turntable move --wait` waits stops the axis where it is and exits
 // 130 (143): the table never goes on to its target on its own.

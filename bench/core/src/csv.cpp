@@ -1,5 +1,9 @@
 #include "hilbench/core/csv.hpp"
 
+#include <cerrno>
+
+#include "hilbench/core/io.hpp"
+
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -99,8 +103,9 @@ Table as_written(Table table) {
 }
 
 void write_csv(const std::string& path, const Table& table) {
+  errno = 0;
   std::ofstream out(path);
-  if (!out) throw std::runtime_error(path + ": cannot write");
+  if (!out) throw io_error(path, "cannot write");
   for (size_t j = 0; j < table.columns.size(); ++j) out << (j ? "," : "") << table.columns[j];
   out << '\n';
   char buf[64];
@@ -112,7 +117,8 @@ void write_csv(const std::string& path, const Table& table) {
     }
     out << '\n';
   }
-  if (!out) throw std::runtime_error(path + ": write failed");
+  out.close();
+  if (!out) throw io_error(path, "write failed");
 }
 
 }  // namespace hilbench::core

@@ -25,6 +25,10 @@ GnssSite read_gnss_site(const std::string& gnss_csv);
 /// The same from fixes in memory, rounded as gnss.csv writes them (so both give the same field).
 GnssSite site_of_fixes(const std::vector<sensors::bn250::Fix>& fixes);
 
+/// A JSON file's document; throws naming the file and what is wrong with it (cannot open, empty,
+/// not JSON at byte N).
+nlohmann::json load_json_file(const std::string& path);
+
 /// `hilbench analyze`: decodes run_dir's raw captures again (chunk by chunk, at their receipt
 /// times), takes its table.csv, and writes mag.csv, gnss.csv, truth.csv, calibration.json,
 /// filtered.csv and results.json into out_dir (created; never an existing folder). Returns
