@@ -21,10 +21,10 @@ class HistoryCommand final : public Command {
     if (!fs::exists(db_))
       throw std::runtime_error(db_ + ": no results database (no run recorded yet)");
     const auto rows = bench::run_history(db_, unit_, limit_);
-    std::printf("%-5s %-20s %-14s %-10s %-12s %-8s %-7s %s\n", "id", "start_utc", "unit", "station",
+    std::printf("%-5s %-20s %-14s %-10s %-12s %-11s %-7s %s\n", "id", "start_utc", "unit", "station",
                 "profile", "outcome", "failed", "run folder / reason");
     for (const auto& r : rows)
-      std::printf("%-5lld %-20s %-14s %-10s %-12s %-8s %3d/%-3d %s%s%s\n",
+      std::printf("%-5lld %-20s %-14s %-10s %-12s %-11s %3d/%-3d %s%s%s\n",
                   static_cast<long long>(r.id), r.start_utc.c_str(), r.unit.c_str(),
                   r.station.c_str(), r.profile.c_str(), r.outcome.c_str(), r.failed, r.measurements,
                   r.run_dir.c_str(), r.reason.empty() ? "" : " - ", r.reason.c_str());

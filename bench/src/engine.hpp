@@ -18,6 +18,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/events.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/clock.hpp"
 #include "hilbench/core/csv.hpp"
@@ -118,10 +119,7 @@ struct LineRun {
   core::Thread poller;
 };
 
-struct TableSample {
-  double t_rx_s, t_ctrl_s;
-  std::array<double, 3> pos_deg, rate_dps, target_deg;
-};
+using TableSample = TablePoll;
 
 class Run {
  public:
@@ -139,6 +137,9 @@ class Run {
   void execute_step(size_t i);
   void teardown();
   void write_files();
+  void note_captures();
+  void hold_running_lock();
+  void release_running_lock();
   void analyse();
   void record();
 
@@ -193,6 +194,9 @@ class Run {
   // What the loggers collect, under m_.
   std::mutex m_;
   std::vector<TableSample> table_samples_;
+  std::unique_ptr<TablePollLog> poll_log_;
+  int running_fd_ = -1;  // the lock on RUN/.running while the run lives  // raw/table_polls.csv:
+                         // the truth, should the run die
   std::optional<turntable::TableState> latest_;
   std::vector<sensors::GnssFix> fixes_;
   double last_poll_ok_s_ = 0;

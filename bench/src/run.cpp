@@ -2,6 +2,8 @@
 // them as values; the files it writes are the replay artefacts. Observers hear of its progress.
 #include "hilbench/bench/run.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -319,7 +321,9 @@ void RawRecorder::write(const uint8_t* d, size_t n, double t_s) {
 
 Run::Run(const RunOptions& opt) : opt_(opt), wall_start_(std::chrono::steady_clock::now()) {}
 
-Run::~Run() = default;
+Run::~Run() {
+  release_running_lock();
+}
 
 void Run::emit(const std::function<void(RunObserver&)>& f) {
   for (RunObserver* o : observers_) f(*o);
@@ -406,6 +410,7 @@ void Run::prepare() {
   manifest_["operator"] = opt_.operator_name;
   // What is about the host, not the run, kept apart: it differs between identical runs.
   host_ = {{"start_utc", utc_now()}, {"name", host_name()}};
+  if (!opt_.db_path.empty()) host_["db"] = fs::absolute(opt_.db_path).string();
   manifest_["host"] = host_;
   if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
   manifest_["outcome"] = "RUNNING";
@@ -414,10 +419,27 @@ void Run::prepare() {
   // the database; nothing moves without a place to keep what it logs.
   try {
     fs::create_directories(dir_ / "raw");
+    hold_running_lock();
     write_json(dir_ / "manifest.json", manifest_);
   } catch (const std::exception& e) {
     end("ERROR", std::string("the run folder cannot be written: ") + e.what());
   }
+}
+
+// While the run lives it holds an exclusive lock on RUN/.running: a manifest that says RUNNING
+// with that lock free belongs to a process that was killed or crashed (run_was_interrupted).
+void Run::hold_running_lock() {
+  const fs::path p = dir_ / kRunningLockFile;
+  running_fd_ = ::open(p.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (running_fd_ < 0 || ::flock(running_fd_, LOCK_EX | LOCK_NB) != 0)
+    throw core::io_error(p.string(), "cannot hold the run's lock");
+}
+
+void Run::release_running_lock() {
+  if (running_fd_ < 0) return;
+  ::unlink((dir_ / kRunningLockFile).c_str());
+  ::close(running_fd_);
+  running_fd_ = -1;
 }
 
 // The time base: lockstep virtual time in simulation (the outcome depends on the inputs only), the
@@ -645,6 +667,7 @@ void Run::configure_sensors() {
 void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
+  poll_log_ = std::make_unique<TablePollLog>((dir_ / "raw/table_polls.csv").string());
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
   for (auto& lp : lines_) {
     LineRun& line = *lp;
@@ -678,6 +701,8 @@ void Run::start_logging() {
       },
       [this](const std::string& why) { fail(why); }));
   logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
+  note_captures();
+  write_json(dir_ / "manifest.json", manifest_);  // still RUNNING; names what to recover from
 }
 
 void Run::poll_table() {
@@ -707,6 +732,7 @@ void Run::poll_table() {
                (detail.empty() ? "" : " (" + detail + ")"));
         }
       }
+      if (poll_log_) poll_log_->write(ts);
       std::lock_guard<std::mutex> g(m_);
       last_poll_ok_s_ = t_rx;
       table_samples_.push_back(ts);
@@ -994,24 +1020,7 @@ void Run::write_files() {
   stage("write files");
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
-    double ctrl_offset = 0;
-    if (!table_samples_.empty()) {
-      ctrl_offset = 1e300;
-      for (const auto& s : table_samples_)
-        ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
-    }
-    core::Table tab{
-        {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps",
-         "yaw_rate_dps", "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
-        {}};
-    for (const auto& s : table_samples_) {
-      // Controller time is quantised to 1 ms: keep strictly increasing rows only.
-      const double t = s.t_ctrl_s + ctrl_offset;
-      if (!tab.rows.empty() && !(t > tab.rows.back()[0])) continue;
-      tab.rows.push_back({t, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2], s.rate_dps[0], s.rate_dps[1],
-                          s.rate_dps[2], s.target_deg[0], s.target_deg[1], s.target_deg[2],
-                          s.t_rx_s});
-    }
+    core::Table tab = table_of_polls(table_samples_);
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
@@ -1041,22 +1050,31 @@ void Run::write_files() {
                              {"mag_lines_skipped", u.stats.lines_skipped}};
     if (world_) counts["mag_samples_sent"] = u.sent;
     auto& mu = manifest_["units"][i];
-    mu["raw"] = {{"file", "raw/" + profile_.mag.model + ".bin"},
-                 {"bytes", u.raw->bytes()},
-                 {"stream_start_offset", u.stream_start}};
     mu["counts"] = counts;
     if (!u.failure.empty()) mu["failure"] = u.failure;
   }
-  manifest_["raw"] = {
-      {"bn250", {{"file", "raw/bn250.bin"}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}}};
+  note_captures();
   nlohmann::json counts = {{"gnss_fixes", fixes_.size()},
                            {"gnss_bad_checksum", gnss_stats_.bad_checksum},
                            {"table_polls", table_samples_.size()}};
-  if (flat_ && !manifest_["units"].empty()) {
-    manifest_["raw"][profile_.mag.model] = manifest_["units"][0]["raw"];
-    counts.update(manifest_["units"][0]["counts"]);
-  }
+  if (flat_ && !manifest_["units"].empty()) counts.update(manifest_["units"][0]["counts"]);
   manifest_["counts"] = counts;
+}
+
+// Where each capture is and where its stream starts: in the manifest from the start of logging on,
+// so that a run whose process dies can be recovered from what it names.
+void Run::note_captures() {
+  for (size_t i = 0; i < units_.size() && i < manifest_["units"].size(); ++i) {
+    const UnitRun& u = *units_[i];
+    manifest_["units"][i]["raw"] = {{"file", "raw/" + profile_.mag.model + ".bin"},
+                                    {"bytes", u.raw ? u.raw->bytes() : 0},
+                                    {"stream_start_offset", u.stream_start}};
+  }
+  manifest_["raw"] = {
+      {"bn250", {{"file", "raw/bn250.bin"}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
+      {"table_polls", {{"file", "raw/table_polls.csv"}}}};
+  if (flat_ && !manifest_["units"].empty())
+    manifest_["raw"][profile_.mag.model] = manifest_["units"][0]["raw"];
 }
 
 // ---- analyse: each unit on its own; the run's verdict is the worst unit's
@@ -1153,6 +1171,7 @@ void Run::record() {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: warning: %s\n", e.what());
   }
+  release_running_lock();
   result_.outcome = outcome_;
   result_.reason = reason_;
   result_.simulated_seconds = simulated_s_;

@@ -1,6 +1,11 @@
 #include "hilbench/bench/runfiles.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -9,9 +14,11 @@
 
 #include "hilbench/analysis/metrics.hpp"
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/sensors/capture.hpp"
+#include "hilbench/version.hpp"
 
 namespace hilbench::bench {
 
@@ -64,6 +71,85 @@ void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>
   }
   g.close();
   if (!g) throw core::io_error((fs::path(dir) / "gnss.csv").string(), "write failed");
+}
+
+core::Table table_of_polls(const std::vector<TablePoll>& polls) {
+  double ctrl_offset = 0;
+  if (!polls.empty()) {
+    ctrl_offset = 1e300;
+    for (const auto& s : polls) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
+  }
+  core::Table tab{
+      {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
+       "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
+      {}};
+  for (const auto& s : polls) {
+    const double t = s.t_ctrl_s + ctrl_offset;
+    if (!tab.rows.empty() && !(t > tab.rows.back()[0])) continue;
+    tab.rows.push_back({t, s.pos_deg[0], s.pos_deg[1], s.pos_deg[2], s.rate_dps[0], s.rate_dps[1],
+                        s.rate_dps[2], s.target_deg[0], s.target_deg[1], s.target_deg[2],
+                        s.t_rx_s});
+  }
+  return tab;
+}
+
+namespace {
+const char* const kPollColumns =
+    "t_rx_s,t_ctrl_s,roll_deg,pitch_deg,yaw_deg,roll_rate_dps,pitch_rate_dps,yaw_rate_dps,"
+    "roll_target_deg,pitch_target_deg,yaw_target_deg";
+}  // namespace
+
+TablePollLog::TablePollLog(const std::string& path) : path_(path) {
+  errno = 0;
+  out_.open(path);
+  out_ << kPollColumns << '\n';
+  out_.flush();
+  if (!out_) throw core::io_error(path, "cannot write");
+  out_ << std::setprecision(17);
+}
+
+void TablePollLog::write(const TablePoll& p) {
+  out_ << p.t_rx_s << ',' << p.t_ctrl_s;
+  for (const auto* v : {&p.pos_deg, &p.rate_dps, &p.target_deg})
+    for (double x : *v) out_ << ',' << x;
+  out_ << '\n';
+  out_.flush();
+  if (!out_) throw core::io_error(path_, "write failed");
+}
+
+std::vector<TablePoll> read_table_polls(const std::string& path) {
+  errno = 0;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw core::io_error(path, "cannot open");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string text = ss.str();
+  std::vector<TablePoll> polls;
+  size_t at = text.find('\n');
+  int line = 1;
+  while (at != std::string::npos && at + 1 < text.size()) {
+    const size_t begin = at + 1, end = text.find('\n', begin);
+    ++line;
+    if (end == std::string::npos) break;  // the last row, cut short by a crash: not a poll
+    double v[11];
+    const char* p = text.data() + begin;
+    const char* const stop = text.data() + end;
+    int n = 0;
+    for (; n < 11 && p < stop; ++n) {
+      const auto r = std::from_chars(p, stop, v[n]);
+      if (r.ec != std::errc()) break;
+      p = r.ptr < stop && *r.ptr == ',' ? r.ptr + 1 : r.ptr;
+    }
+    if (n != 11 || p != stop)
+      throw std::runtime_error(path + ":" + std::to_string(line) + ": expected " + kPollColumns);
+    TablePoll t;
+    t.t_rx_s = v[0], t.t_ctrl_s = v[1];
+    for (int a = 0; a < 3; ++a)
+      t.pos_deg[a] = v[2 + a], t.rate_dps[a] = v[5 + a], t.target_deg[a] = v[8 + a];
+    polls.push_back(t);
+    at = end;
+  }
+  return polls;
 }
 
 GnssSite read_gnss_site(const std::string& path) {
@@ -122,15 +208,14 @@ core::Table replay_unit(const fs::path& unit_dir, const nlohmann::json& unit,
                         sensors::StreamStats& stats) {
   const auto& model = sensors::magnetometer_model(unit.value("model", profile.mag.model));
   const fs::path raw = unit_dir / unit.at("raw").at("file").get<std::string>();
-  fs::path idx = raw;
-  idx.replace_extension(".idx.csv");
   // A polled unit's rate is its poll's, not the profile's (the manifest says which).
   const double rate_hz = unit.value("rate_hz", double(profile.mag.rate_hz));
   sensors::MagSettings settings = profile.mag;
   settings.rate_hz = static_cast<int>(std::lround(rate_hz));
-  const auto samples = model.replay(
-      sensors::read_capture_bytes(raw.string()), sensors::read_capture_index(idx.string()),
-      unit.at("raw").value("stream_start_offset", uint64_t{0}), settings, &stats);
+  const auto capture = sensors::read_run_capture(raw.string());
+  const auto samples =
+      model.replay(capture.bytes, capture.chunks,
+                   unit.at("raw").value("stream_start_offset", uint64_t{0}), settings, &stats);
   fs::create_directories(out);
   return write_mag_files(out.string(), samples, rate_hz, table);
 }
@@ -154,6 +239,11 @@ nlohmann::json load_json_file(const std::string& path) {
   }
 }
 
+namespace {
+nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nlohmann::json man,
+                              const Profile& profile);
+}  // namespace
+
 nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_dir_s) {
   const fs::path run_dir(run_dir_s), out(out_dir_s);
   const fs::path man_path = run_dir / "manifest.json";
@@ -168,11 +258,23 @@ nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_di
                              "would not be the run's");
   if (fs::exists(out)) throw std::runtime_error(out_dir_s + ": already exists (never overwritten)");
   fs::create_directories(out);
+  try {
+    return reanalyze_into(run_dir, out, man, profile);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(out, ec);  // a failed try leaves nothing that would block the next one
+    throw;
+  }
+}
+
+namespace {
+
+nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nlohmann::json man,
+                              const Profile& profile) {
   sensors::StreamStats gs;
+  const auto gnss_capture = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
   const auto fixes =
-      sensors::gnss_model(profile.gnss.model)
-          .replay(sensors::read_capture_bytes((run_dir / "raw/bn250.bin").string()),
-                  sensors::read_capture_index((run_dir / "raw/bn250.idx.csv").string()), &gs);
+      sensors::gnss_model(profile.gnss.model).replay(gnss_capture.bytes, gnss_capture.chunks, &gs);
   fs::copy_file(run_dir / "table.csv", out / "table.csv");
   const core::Table table = core::read_csv((out / "table.csv").string());
   write_gnss_file(out.string(), fixes);
@@ -216,6 +318,94 @@ nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_di
     std::ofstream(out / "results.json") << res.dump(2) << '\n';
   }
   std::ofstream(out / "manifest.json") << man.dump(2) << '\n';
+  return res;
+}
+
+}  // namespace
+
+bool run_was_interrupted(const std::string& run_dir) {
+  const nlohmann::json man = load_json_file((fs::path(run_dir) / "manifest.json").string());
+  if (man.value("outcome", "") != "RUNNING") return false;
+  const int fd = ::open((fs::path(run_dir) / kRunningLockFile).c_str(), O_RDWR | O_CLOEXEC);
+  if (fd < 0) return true;  // RUNNING without its lock file: its process is gone
+  const bool free = ::flock(fd, LOCK_EX | LOCK_NB) == 0;
+  ::close(fd);
+  return free;
+}
+
+nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::string& db_path) {
+  const fs::path run_dir(run_dir_s);
+  if (!run_was_interrupted(run_dir_s))
+    throw std::runtime_error(run_dir_s + ": not an interrupted run (finished, or still running)");
+  nlohmann::json man = load_json_file((run_dir / "manifest.json").string());
+  const Profile profile = load_profile(man.at("profile").at("file").get<std::string>());
+  // The truth as far as the table was polled, then each capture as far as it was written.
+  std::vector<TablePoll> polls;
+  if (fs::exists(run_dir / "raw/table_polls.csv"))
+    polls = read_table_polls((run_dir / "raw/table_polls.csv").string());
+  core::Table table = table_of_polls(polls);
+  core::write_csv((run_dir / "table.csv").string(), table);
+  table = core::as_written(std::move(table));
+  sensors::StreamStats gs;
+  std::vector<sensors::GnssFix> fixes;
+  if (fs::exists(run_dir / "raw/bn250.bin")) {
+    const auto c = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
+    fixes = sensors::gnss_model(profile.gnss.model).replay(c.bytes, c.chunks, &gs);
+  }
+  write_gnss_file(run_dir.string(), fixes);
+  const double reached_s = table.rows.empty() ? 0.0 : table.rows.back()[0];
+  char when[96];
+  std::snprintf(when, sizeof when, "%.1f s into the run", reached_s);
+  const std::string reason =
+      std::string("interrupted: the run's process ended before the run did (killed or crashed) ") +
+      (polls.empty() ? "before the table was first polled" : when) +
+      "; recovered from the raw captures, no verdict";
+  std::vector<UnitResult> units;
+  size_t samples = 0;
+  for (auto& unit : man["units"]) {
+    if (!unit.contains("raw")) continue;  // died before its stream started: nothing logged
+    const std::string serial = unit.value("serial", man.value("unit", "unknown"));
+    const std::string rel = unit.value("dir", ".");
+    const fs::path dir = rel == "." ? run_dir : run_dir / rel;
+    sensors::StreamStats hs;
+    const core::Table mag = replay_unit(dir, unit, profile, table, dir, hs);
+    samples += mag.rows.size();
+    unit["counts"] = {{"mag_samples", mag.rows.size()}, {"mag_dropped_bytes", hs.dropped_bytes}};
+    UnitResult u{serial,
+                 "INTERRUPTED",
+                 reason,
+                 fs::absolute(dir).string(),
+                 {{"verdict", "INTERRUPTED"},
+                  {"reason", reason},
+                  {"measurements", nlohmann::json::array()}}};
+    if (dir != run_dir) std::ofstream(dir / "results.json") << u.results.dump(2) << '\n';
+    units.push_back(u);
+  }
+  man["outcome"] = "INTERRUPTED";
+  man["reason"] = reason;
+  man["counts"] = {
+      {"mag_samples", samples}, {"gnss_fixes", fixes.size()}, {"table_polls", polls.size()}};
+  man["recovered"] = {{"code_version", kCodeVersion}};
+  nlohmann::json res = run_results(units, man);
+  res["verdict"] = "INTERRUPTED";
+  res["reason"] = reason;
+  std::ofstream(run_dir / "results.json") << res.dump(2) << '\n';
+  std::ofstream(run_dir / "manifest.json") << man.dump(2) << '\n';
+  std::error_code ec;
+  fs::remove(run_dir / kRunningLockFile, ec);
+  // The record the run never made, in the database the run was given (or the one asked for).
+  const std::string db =
+      !db_path.empty() ? db_path : man.value("host", nlohmann::json::object()).value("db", "");
+  if (!db.empty()) {
+    if (units.empty())
+      units.push_back({man.value("unit", "unknown"), "INTERRUPTED", reason,
+                       fs::absolute(run_dir).string(), res});
+    for (const auto& u : units) {
+      nlohmann::json m = man;
+      if (units.size() > 1 || m.value("unit", "unknown") == "unknown") m["unit"] = u.serial;
+      record_run(db, u.dir, m, u.results);
+    }
+  }
   return res;
 }
 

@@ -1,5 +1,6 @@
 #include "hilbench/sensors/capture.hpp"
 
+#include <algorithm>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -34,6 +35,41 @@ std::vector<CaptureChunk> read_capture_index(const std::string& path) {
   }
   if (chunks.empty()) chunks.push_back({0, 0.0});
   return chunks;
+}
+
+Capture read_run_capture(const std::string& bin_path) {
+  std::string idx = bin_path;
+  if (idx.size() > 4 && idx.compare(idx.size() - 4, 4, ".bin") == 0) idx.resize(idx.size() - 4);
+  idx += ".idx.csv";
+  Capture c{read_capture_bytes(bin_path), {}};
+  std::ifstream probe(idx);
+  if (!probe) throw std::runtime_error(idx + ": missing (the index of " + bin_path + ")");
+  c.chunks = read_capture_index(idx);
+  const uint64_t size = c.bytes.size();
+  auto bad = [&](const std::string& why) {
+    return std::runtime_error(idx + " does not fit " + bin_path + ": " + why);
+  };
+  if (size == 0) return c;
+  if (c.chunks.front().offset != 0) throw bad("the first chunk is not at byte 0");
+  uint64_t longest = 0;
+  for (size_t i = 0; i < c.chunks.size(); ++i) {
+    const auto& k = c.chunks[i];
+    if (k.offset > size)
+      throw bad("offset " + std::to_string(k.offset) + " is beyond the capture's " +
+                std::to_string(size) + " bytes");
+    if (i > 0 && !(k.offset > c.chunks[i - 1].offset))
+      throw bad("offset " + std::to_string(k.offset) + " repeats or goes back");
+    if (i > 0 && k.t_s < c.chunks[i - 1].t_s)
+      throw bad("time goes back at offset " + std::to_string(k.offset));
+    if (i > 0) longest = std::max(longest, k.offset - c.chunks[i - 1].offset);
+  }
+  // A read is at most a few kB; an index cut short leaves the rest of the capture on its last row.
+  const uint64_t tail = size - c.chunks.back().offset;
+  if (tail > std::max<uint64_t>(16 * longest, 4096))
+    throw bad(std::to_string(tail) + " bytes after the last row (offset " +
+              std::to_string(c.chunks.back().offset) +
+              ") have no receipt time: the index was cut short");
+  return c;
 }
 
 namespace {

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -18,7 +19,9 @@
 
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/sensors/hmr2300r.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/sim.hpp"
 
@@ -214,4 +217,91 @@ TEST(ManualMotion, AMoveOnAnEStoppedOrDisabledAxisSaysWhatToDoFirst) {
   EXPECT_NE(move2.output().find("roll is e-stopped: reset first"), std::string::npos)
       << move2.output();
   EXPECT_EQ(t.state().axes[0].position_deg, 0);
+}
+
+// SIGKILL at 20 moments of a simulated run (issue 16, point 4): each run is either not begun,
+// finished, or recoverable; `analyze` recovers it in place as INTERRUPTED (exit 2) with its
+// database row, and every complete sample frame written to the capture before the kill is in the
+// recovered mag.csv. The moments come from a fixed seed; where in the run each lands depends on
+// the host, which is the point.
+TEST(Crash, ARunKilledAtAnyMomentIsRecoveredWithEverySampleItLogged) {
+  const std::string base = ::testing::TempDir() + "/hilbench_kill_" + std::to_string(::getpid());
+  std::filesystem::remove_all(base);
+  std::filesystem::create_directories(base);
+  const std::string db = base + "/runs.db";
+  std::mt19937 rng(16);
+  std::uniform_real_distribution<double> moment_s(0.02, 1.9);  // the run takes about 2 s here
+  int recovered = 0;
+  for (int k = 0; k < 20; ++k) {
+    const std::string dir = base + "/run" + std::to_string(k);
+    Cli run({"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "20",
+             "--out", dir, "--db", db, "--quiet"});
+    ASSERT_TRUE(run.started());
+    std::this_thread::sleep_for(std::chrono::duration<double>(moment_s(rng)));
+    run.signal(SIGKILL);
+    run.wait();
+    const std::string man_path = dir + "/manifest.json";
+    if (!std::filesystem::exists(man_path) || std::filesystem::file_size(man_path) == 0)
+      continue;  // killed before the run began: nothing to recover
+    const auto man = bench::load_json_file(man_path);
+    if (man["outcome"] != "RUNNING") continue;  // it finished first
+    const uint64_t capture_bytes = std::filesystem::file_size(dir + "/raw/hmr2300r.bin");
+    Cli analyze({"analyze", dir});
+    ASSERT_EQ(analyze.wait(), 2) << "kill " << k << ": " << analyze.output();
+    const auto after = bench::load_json_file(man_path);
+    EXPECT_EQ(after["outcome"], "INTERRUPTED") << k;
+    EXPECT_EQ(bench::load_json_file(dir + "/results.json")["verdict"], "INTERRUPTED") << k;
+    EXPECT_EQ(std::filesystem::file_size(dir + "/raw/hmr2300r.bin"), capture_bytes) << k;
+    if (man["units"].size() == 1 && man["units"][0].contains("raw")) {
+      const uint64_t start = man["units"][0]["raw"].value("stream_start_offset", uint64_t{0});
+      const uint64_t frames = (capture_bytes - start) / sensors::hmr2300r::kBinaryFrameBytes;
+      std::ifstream mag(dir + "/mag.csv");
+      uint64_t samples = 0;
+      for (std::string line; std::getline(mag, line);) ++samples;
+      --samples;  // the header
+      // Every whole frame after the stream start, but the first: the decoder locks on its CR.
+      EXPECT_GE(samples + 1, frames) << "kill " << k << ": samples lost in recovery";
+    }
+    ++recovered;
+  }
+  EXPECT_GE(recovered, 10) << "too few kills landed mid-run to show anything";
+  int interrupted_rows = 0;
+  for (const auto& r : bench::run_history(db, "", 100))
+    interrupted_rows += r.outcome == "INTERRUPTED";
+  EXPECT_EQ(interrupted_rows, recovered);
+  std::filesystem::remove_all(base);
+}
+
+// A damaged run (issue 16, point 5): an index cut short no longer gives a false verdict; analyze
+// says which file does not fit which, and leaves no partial reanalysis/ behind to block the next
+// try.
+TEST(DamagedRun, ACutIndexIsFoundAndAFailedAnalyzeLeavesNothing) {
+  const std::string dir = ::testing::TempDir() + "/hilbench_damaged_" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  auto o = short_sim_run(dir, "");
+  const auto r = bench::run_profile(o);
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const std::string idx = dir + "/raw/hmr2300r.idx.csv";
+  std::ifstream in(idx);
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  in.close();
+  {
+    std::ofstream cut(idx, std::ios::trunc);
+    for (size_t i = 0; i < lines.size() / 2; ++i) cut << lines[i] << '\n';
+  }
+  Cli analyze({"analyze", dir});
+  EXPECT_EQ(analyze.wait(), 2);
+  EXPECT_NE(analyze.output().find("hmr2300r.idx.csv does not fit"), std::string::npos)
+      << analyze.output();
+  EXPECT_NE(analyze.output().find("the index was cut short"), std::string::npos)
+      << analyze.output();
+  EXPECT_FALSE(std::filesystem::exists(dir + "/reanalysis"));
+  {
+    std::ofstream whole(idx, std::ios::trunc);
+    for (const auto& l : lines) whole << l << '\n';
+  }
+  Cli again({"analyze", dir});
+  EXPECT_EQ(again.wait(), 0) << again.output();
+  std::filesystem::remove_all(dir);
 }

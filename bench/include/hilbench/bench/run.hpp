@@ -60,7 +60,7 @@ struct RunOptions {
 /// One unit's outcome in a run.
 struct UnitResult {
   std::string serial;   // as the device reported it
-  std::string verdict;  // PASS, FAIL, ERROR, ABORTED
+  std::string verdict;  // PASS, FAIL, ERROR, ABORTED (INTERRUPTED: recovered after a crash)
   std::string reason;
   std::string dir;         // its folder (the run folder itself for a one-unit run)
   nlohmann::json results;  // its results.json

@@ -2,6 +2,9 @@
 // The run folder's decoded files, written the same way by a live run and by a re-analysis from the
 // raw captures, so both give the same numbers.
 #include <nlohmann/json.hpp>
+
+#include <array>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -17,6 +20,27 @@ struct GnssSite;
 /// mag.csv's table as written (rounded as in the file).
 core::Table write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& mag,
                             double rate_hz, const core::Table& table);
+/// One poll of the table as the bench received it: its receipt time, the controller's time and the
+/// axes' positions, rates and targets.
+struct TablePoll {
+  double t_rx_s = 0, t_ctrl_s = 0;
+  std::array<double, 3> pos_deg{}, rate_dps{}, target_deg{};
+};
+/// table.csv's table from the polls: controller time moved onto the host's time base by the least
+/// observed link delay, strictly increasing rows only (controller time is quantised to 1 ms).
+core::Table table_of_polls(const std::vector<TablePoll>& polls);
+/// raw/table_polls.csv, written a row a poll while the run goes (exact: 17 digits) so that a run
+/// that was killed still has its truth.
+class TablePollLog {
+ public:
+  explicit TablePollLog(const std::string& path);
+  void write(const TablePoll& p);  // flushed: a crash keeps every poll written
+ private:
+  std::string path_;
+  std::ofstream out_;
+};
+std::vector<TablePoll> read_table_polls(const std::string& path);
+
 /// gnss.csv: one row per fix.
 void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>& fixes);
 
@@ -34,5 +58,16 @@ nlohmann::json load_json_file(const std::string& path);
 /// filtered.csv and results.json into out_dir (created; never an existing folder). Returns
 /// results.json's document.
 nlohmann::json reanalyze(const std::string& run_dir, const std::string& out_dir);
+
+/// The file a live run holds locked (flock) in its folder.
+inline constexpr const char* kRunningLockFile = ".running";
+/// True when run_dir's manifest says RUNNING but no live hilbench holds the run (its process was
+/// killed or crashed).
+bool run_was_interrupted(const std::string& run_dir);
+/// Recovers such a run in place: table.csv from raw/table_polls.csv, each unit's files from its
+/// raw capture (as a re-analysis would), gnss.csv, results.json and the manifest, both with the
+/// outcome INTERRUPTED, and the database row (db_path: the run's own database when empty, as its
+/// manifest names it; none when that is empty too). Returns results.json's document.
+nlohmann::json recover_interrupted(const std::string& run_dir, const std::string& db_path);
 
 }  // namespace hilbench::bench

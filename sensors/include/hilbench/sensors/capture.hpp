@@ -22,6 +22,15 @@ std::string read_capture_bytes(const std::string& bin_path);
 /// Reads a chunk index; an empty path or a missing file gives one chunk at t = 0 (a capture from
 /// elsewhere). Bad rows are errors naming the file and line.
 std::vector<CaptureChunk> read_capture_index(const std::string& idx_path);
+/// A run's capture and its index, checked against each other: the index starts at byte 0, its
+/// offsets rise and stay within the capture, its times never go back, and it covers the capture
+/// (no stretch at the end far longer than any chunk before it: an index cut short would stamp
+/// what follows with one time). Throws naming both files and what is wrong.
+struct Capture {
+  std::string bytes;
+  std::vector<CaptureChunk> chunks;
+};
+Capture read_run_capture(const std::string& bin_path);
 
 /// The HMR2300R samples a capture holds from byte `from_offset` on (the stream start).
 std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
