@@ -83,9 +83,11 @@ class CalibrateCommand final : public Command {
         ->check(CLI::IsMember({"paper", "ellipsoid", "truth"}));
     sub_.add_option("--output", output_, "Calibration JSON to write")->required();
     sub_.add_option("--field-ned", field_ned_, "Reference field N,E,D in the data's unit (truth)");
-    sub_.add_option("--lat", lat_, "Site latitude, degrees (truth, with --date)");
-    sub_.add_option("--lon", lon_, "Site longitude, degrees");
-    sub_.add_option("--alt", alt_, "Site height above the ellipsoid, m");
+    sub_.add_option("--lat", lat_, "Site latitude, degrees (truth, with --date)")
+        ->check(finite_in(-90, 90));
+    sub_.add_option("--lon", lon_, "Site longitude, degrees")->check(finite_in(-180, 180));
+    sub_.add_option("--alt", alt_, "Site height above the ellipsoid, m")
+        ->check(finite_in(-1e4, 1e6));
     sub_.add_option("--date", date_, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
   }
   int run() override {

@@ -39,6 +39,12 @@ std::unique_ptr<Command> add_turntable(CLI::App& app);
 std::unique_ptr<Command> add_analyze(CLI::App& app);
 std::unique_ptr<Command> add_decode(CLI::App& app);
 
+/// A finite number within [lo, hi]: CLI::Range lets NaN through (every comparison with it is
+/// false).
+CLI::Validator finite_in(double lo, double hi);
+/// A finite number >= 0 (0 where the help says it means "estimated" or "default").
+CLI::Validator finite_non_negative();
+
 /// The signal (SIGINT, SIGTERM) that asked this process to stop, 0 while none came.
 int stop_signal();
 /// For the signal handler (async-signal-safe).

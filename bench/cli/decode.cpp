@@ -144,7 +144,8 @@ class DecodeCommand final : public Command {
     sub_.add_option("--output", out_, "CSV to write")->required();
     sub_.add_option("--skip", skip_,
                     "HMR2300R: start at this byte (default: the stream start from the run's "
-                    "manifest, else 0)");
+                    "manifest, else 0)")
+        ->check(CLI::NonNegativeNumber);
   }
   int run() override { return cmd_decode(sensor_, format_, in_, out_, skip_); }
 

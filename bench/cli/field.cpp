@@ -13,10 +13,7 @@ namespace {
 
 int cmd_field(double lat, double lon, double alt, const std::string& date) {
   const analysis::ReferenceField wmm(core::magnetic_dir());
-  const double year = analysis::fractional_year(date);
-  if (year < wmm.min_year() || year > wmm.max_year())
-    std::fprintf(stderr, "warning: %s is outside the model's validity %.1f..%.1f\n", date.c_str(),
-                 wmm.min_year(), wmm.max_year());
+  const double year = analysis::fractional_year(date);  // at() refuses one outside the model
   const auto f = wmm.at(lat, lon, alt, year);
   nlohmann::json j = {{"north_nT", f.north_nT},
                       {"east_nT", f.east_nT},
@@ -38,11 +35,11 @@ class FieldCommand final : public Command {
  public:
   explicit FieldCommand(CLI::App& app)
       : Command(app, "field", "Reference field (WMM2025) at a site and date, as JSON") {
-    sub_.add_option("--lat", lat_, "Latitude, degrees")->required()->check(CLI::Range(-90.0, 90.0));
-    sub_.add_option("--lon", lon_, "Longitude, degrees")
-        ->required()
-        ->check(CLI::Range(-180.0, 180.0));
-    sub_.add_option("--alt", alt_, "Height above the WGS84 ellipsoid, m")->default_val(0);
+    sub_.add_option("--lat", lat_, "Latitude, degrees")->required()->check(finite_in(-90, 90));
+    sub_.add_option("--lon", lon_, "Longitude, degrees")->required()->check(finite_in(-180, 180));
+    sub_.add_option("--alt", alt_, "Height above the WGS84 ellipsoid, m")
+        ->default_val(0)
+        ->check(finite_in(-1e4, 1e6));
     sub_.add_option("--date", date_, "Date, YYYY-MM-DD")->required();
   }
   int run() override { return cmd_field(lat_, lon_, alt_, date_); }

@@ -50,9 +50,15 @@ class FilterCommand final : public Command {
     sub_.add_option("--model", model_, "current | singer | ca | cv")
         ->default_val("current")
         ->check(CLI::IsMember({"current", "singer", "ca", "cv"}));
-    sub_.add_option("--sigma", sigma_, "Measurement noise std (default: estimated from the data)");
-    sub_.add_option("--alpha", alpha_, "Maneuver frequency, 1/s (default 0.3 for current, else 1)");
-    sub_.add_option("--amax", amax_, "Maximum acceleration, unit/s^2 (default: estimated)");
+    sub_.add_option("--sigma", sigma_,
+                    "Measurement noise std, > 0 (default, or 0: estimated from the data)")
+        ->check(finite_non_negative());
+    sub_.add_option("--alpha", alpha_,
+                    "Maneuver frequency, 1/s, > 0 (default, or 0: 0.3 for current, else 1)")
+        ->check(finite_non_negative());
+    sub_.add_option("--amax", amax_,
+                    "Maximum acceleration, unit/s^2, > 0 (default, or 0: estimated)")
+        ->check(finite_non_negative());
     sub_.add_flag("--smooth", smooth_,
                   "Rauch-Tung-Striebel smoother (offline; single current model)");
     sub_.add_flag(

@@ -21,8 +21,8 @@ class HistoryCommand final : public Command {
     if (!fs::exists(db_))
       throw std::runtime_error(db_ + ": no results database (no run recorded yet)");
     const auto rows = bench::run_history(db_, unit_, limit_);
-    std::printf("%-5s %-20s %-14s %-10s %-12s %-11s %-7s %s\n", "id", "start_utc", "unit", "station",
-                "profile", "outcome", "failed", "run folder / reason");
+    std::printf("%-5s %-20s %-14s %-10s %-12s %-11s %-7s %s\n", "id", "start_utc", "unit",
+                "station", "profile", "outcome", "failed", "run folder / reason");
     for (const auto& r : rows)
       std::printf("%-5lld %-20s %-14s %-10s %-12s %-11s %3d/%-3d %s%s%s\n",
                   static_cast<long long>(r.id), r.start_utc.c_str(), r.unit.c_str(),

@@ -29,13 +29,15 @@ class RunCommand final : public Command {
                     "Simulator config YAML (default fixtures/sim/default.yaml; "
                     "four_units.yaml: four units, rs485_bus.yaml: four on one RS-485 line)")
         ->needs(sim);
-    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
+    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation (0 to 2^64-1)")
+        ->default_val(1)
+        ->check(CLI::NonNegativeNumber);
     sub_.add_option("--time-scale", ro_.time_scale,
                     "With --sim: pace the lockstep clock to at most K simulated seconds per wall "
                     "second, to watch a run (default 0: as fast as the host allows). Changes no "
                     "number of the run")
         ->default_val(0)
-        ->check(CLI::Range(0.0, 1e6))
+        ->check(finite_in(0, 1e6))
         ->needs(sim);
     tt_ = sub_.add_option(
         "--turntable", ro_.turntable_uri,
@@ -107,7 +109,9 @@ class DemoCommand final : public Command {
   explicit DemoCommand(CLI::App& app)
       : Command(app, "demo",
                 "Simulated acceptance run into a fresh folder under runs/; prints the verdict") {
-    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation")->default_val(1);
+    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation (0 to 2^64-1)")
+        ->default_val(1)
+        ->check(CLI::NonNegativeNumber);
     sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL)")
         ->default_val("runs/hilbench.db");
   }

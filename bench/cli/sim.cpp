@@ -71,7 +71,7 @@ class SimCommand final : public Command {
                   "Simulated seconds per wall second (its clients are not in lockstep with it: "
                   "the host's clock, scaled)")
         ->default_val(1)
-        ->check(CLI::Range(0.001, 1e6));
+        ->check(finite_in(0.001, 1e6));
   }
   int run() override { return cmd_sim_turntable(listen_, sim_config_, time_scale_); }
 

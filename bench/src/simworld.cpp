@@ -6,7 +6,9 @@
 #include <set>
 
 #include "hilbench/analysis/attitude.hpp"
+#include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/core/paths.hpp"
 
 namespace hilbench::bench {
 
@@ -25,11 +27,15 @@ void check_keys(const std::string& file, const YAML::Node& n, const std::string&
 }
 
 double num(const std::string& file, const YAML::Node& n, const std::string& what) {
+  double v = 0;
   try {
-    return n.as<double>();
+    v = n.as<double>();
   } catch (const YAML::Exception&) {
     fail(file, n, what + ": expected a number");
   }
+  if (!std::isfinite(v))
+    fail(file, n, what + ": expected a finite number, got '" + n.Scalar() + "'");
+  return v;
 }
 
 Eigen::Vector3d vec3(const std::string& file, const YAML::Node& n, const std::string& what) {
@@ -85,7 +91,18 @@ void read_unit(const std::string& path, const YAML::Node& m, const std::string& 
     if (c.format != "ascii" && c.format != "binary")
       fail(path, m["format"], "format: ascii or binary");
   }
-  if (m["rate_hz"]) c.rate_hz = static_cast<int>(num(path, m["rate_hz"], "rate_hz"));
+  if (m["rate_hz"]) {
+    const double r = num(path, m["rate_hz"], "rate_hz");
+    c.rate_hz = static_cast<int>(r);
+    // The simulated device offers what the real one does.
+    sensors::MagSettings want;
+    want.model = c.model;
+    want.format = c.format;
+    want.rate_hz = c.rate_hz;
+    const std::string why = r == std::floor(r) ? sensors::magnetometer_model(c.model).check(want)
+                                               : "rate_hz: a whole number";
+    if (!why.empty()) fail(path, m["rate_hz"], where + ": " + why);
+  }
   if (m["baud"]) {
     c.baud = static_cast<int>(num(path, m["baud"], "baud"));
     if (c.baud != 9600 && c.baud != 19200) fail(path, m["baud"], "baud: 9600 or 19200");
@@ -154,7 +171,15 @@ SimConfig load_sim_config(const std::string& path) {
     if (s["date"]) c.site.date = s["date"].as<std::string>();
     if (std::abs(c.site.lat_deg) > 90 || std::abs(c.site.lon_deg) > 180)
       fail(path, s, "site: latitude or longitude out of range");
-    if (c.site.date.size() != 10) fail(path, s["date"], "site date: expected YYYY-MM-DD");
+    try {
+      // The date within the magnetic model, as the run will need it.
+      const analysis::ReferenceField wmm(core::magnetic_dir());
+      const double year = analysis::fractional_year(c.site.date);
+      if (year < wmm.min_year() || year > wmm.max_year())
+        throw std::invalid_argument("outside " + wmm.model_name() + "'s validity");
+    } catch (const std::invalid_argument& e) {
+      fail(path, s["date"] ? s["date"] : s, "site date '" + c.site.date + "': " + e.what());
+    }
   }
   if (const auto t = root["turntable"]) {
     check_keys(path, t, "turntable", {"roll", "pitch", "yaw"});
@@ -171,6 +196,10 @@ SimConfig load_sim_config(const std::string& path) {
       if (ax["max_rate_dps"]) l.max_rate_dps = num(path, ax["max_rate_dps"], "max_rate_dps");
       if (ax["max_accel_dps2"])
         l.max_accel_dps2 = num(path, ax["max_accel_dps2"], "max_accel_dps2");
+      if (!(l.max_rate_dps > 0) || !(l.max_accel_dps2 > 0))
+        fail(path, ax, std::string(names[a]) + ": max_rate_dps and max_accel_dps2 must be > 0");
+      if (!l.continuous && !(l.min_deg < l.max_deg))
+        fail(path, ax, std::string(names[a]) + ": min_deg must be below max_deg");
     }
   }
   return c;

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -20,6 +21,8 @@
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/bench/simworld.hpp"
+#include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
 #include "hilbench/turntable/client.hpp"
@@ -304,4 +307,80 @@ TEST(DamagedRun, ACutIndexIsFoundAndAFailedAnalyzeLeavesNothing) {
   Cli again({"analyze", dir});
   EXPECT_EQ(again.wait(), 0) << again.output();
   std::filesystem::remove_all(dir);
+}
+
+// Parameters (issue 16, point 6): each mistake is refused with what was wrong, before anything
+// runs; none is silently replaced by a default.
+TEST(Parameters, BadCommandLineValuesAreRefusedWithTheirReason) {
+  const std::string csv =
+      ::testing::TempDir() + "/hilbench_params_" + std::to_string(::getpid()) + ".csv";
+  {
+    std::ofstream f(csv);
+    f << "t_s,x\n";
+    for (int i = 0; i < 200; ++i) f << i * 0.01 << ',' << std::sin(i * 0.05) << '\n';
+  }
+  const std::string out = csv + ".out.csv";
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"filter", "--input", csv, "--column", "x", "--output", out, "--sigma", "nan"}, "--sigma"},
+      {{"filter", "--input", csv, "--column", "x", "--output", out, "--alpha", "nan"}, "--alpha"},
+      {{"filter", "--input", csv, "--column", "x", "--output", out, "--amax", "inf"}, "--amax"},
+      {{"filter", "--input", csv, "--column", "x", "--output", out, "--sigma", "-1"}, "--sigma"},
+      {{"filter", "--input", csv, "--column", "x", "--output", out, "--amax", "-5"}, "--amax"},
+      {{"field", "--lat", "nan", "--lon", "0", "--date", "2026-06-01"}, "--lat"},
+      {{"field", "--lat", "0", "--lon", "0", "--date", "26-06-01"}, "expected YYYY-MM-DD"},
+      {{"field", "--lat", "0", "--lon", "0", "--date", "2031-06-01"}, "outside wmm2025's validity"},
+      {{"calibrate", "--input", csv, "--method", "truth", "--output", out, "--lat", "91"}, "--lat"},
+      {{"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--out", out + ".run",
+        "--seed", "-1"},
+       "--seed"},
+      {{"decode", "--sensor", "hmr2300r", "--input", csv, "--output", out, "--skip", "-5"},
+       "--skip"},
+      {{"sim", "turntable", "--listen", "modbus-tcp://127.0.0.1:80000"}, "outside 0-65535"},
+  };
+  for (const auto& [args, says] : cases) {
+    Cli cli(args);
+    const int rc = cli.wait(30);
+    std::string line;
+    for (const auto& a : args) line += a + " ";
+    EXPECT_NE(rc, 0) << line << "\n" << cli.output();
+    EXPECT_NE(rc, -1) << line << ": still running";
+    EXPECT_NE(cli.output().find(says), std::string::npos) << line << "\n" << cli.output();
+  }
+  EXPECT_FALSE(std::filesystem::exists(out + ".run")) << "a refused run made a folder";
+  std::filesystem::remove(csv);
+  std::filesystem::remove(out);
+}
+
+// The sim config refuses what no real device or table could be, with its line; a CSV saved as
+// "CSV UTF-8" by a spreadsheet (a byte-order mark first) reads like any other.
+TEST(Parameters, ImpossibleSimConfigsAreRefusedWithTheirLineAndABomIsRead) {
+  auto sim_error = [](const std::string& yaml) {
+    const std::string p =
+        ::testing::TempDir() + "/hilbench_simcfg_" + std::to_string(::getpid()) + ".yaml";
+    std::ofstream(p) << yaml;
+    try {
+      bench::load_sim_config(p);
+    } catch (const bench::ProfileError& e) {
+      return std::string(e.what()).substr(p.size());
+    }
+    return std::string("no error");
+  };
+  EXPECT_EQ(sim_error("magnetometer:\n  noise_gauss: .nan\n"),
+            ":2: noise_gauss: expected a finite number, got '.nan'");
+  EXPECT_EQ(sim_error("magnetometer:\n  rate_hz: 7\n"),
+            ":2: magnetometer: rate_hz 7 is not one the device offers (10, 20, 25, 30, 40, 50, 60, "
+            "100, 123, 154)");
+  EXPECT_EQ(sim_error("turntable:\n  yaw: {max_rate_dps: -5}\n"),
+            ":2: yaw: max_rate_dps and max_accel_dps2 must be > 0");
+  EXPECT_EQ(sim_error("turntable:\n  pitch: {min_deg: 30, max_deg: -30}\n"),
+            ":2: pitch: min_deg must be below max_deg");
+  EXPECT_NE(sim_error("site:\n  date: 2040-01-01\n").find(":2: site date '2040-01-01': outside "),
+            std::string::npos);
+  const std::string csv =
+      ::testing::TempDir() + "/hilbench_bom_" + std::to_string(::getpid()) + ".csv";
+  std::ofstream(csv) << "\xEF\xBB\xBFt_s,x\n0,1\n1,2\n";
+  const auto t = core::read_csv(csv);
+  EXPECT_EQ(t.columns.at(0), "t_s");
+  EXPECT_EQ(t.values("x").at(1), 2);
+  std::filesystem::remove(csv);
 }

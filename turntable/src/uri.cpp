@@ -36,6 +36,9 @@ TurntableUri parse_turntable_uri(const std::string& uri) {
     if (auto c = rest.rfind(':'); c != std::string::npos) {
       u.host = rest.substr(0, c);
       u.port = to_int(uri, "port", rest.substr(c + 1));
+      if (u.port < 0 || u.port > 65535)
+        throw std::invalid_argument("turntable URI '" + uri + "': port " + std::to_string(u.port) +
+                                    " is outside 0-65535");
     } else {
       u.host = rest;
     }

@@ -50,8 +50,9 @@ std::vector<double> Table::values(const std::string& name) const {
 }
 
 Table read_csv(const std::string& path) {
+  errno = 0;
   std::ifstream in(path);
-  if (!in) throw std::runtime_error(path + ": cannot open");
+  if (!in) throw io_error(path, "cannot open");
   Table t;
   std::string line;
   int line_no = 0;
@@ -59,6 +60,8 @@ Table read_csv(const std::string& path) {
     ++line_no;
     if (line.empty() || line == "\r") continue;
     if (t.columns.empty()) {
+      // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
+      if (line_no == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);
       t.columns = split(line);
       continue;
     }
