@@ -1,6 +1,11 @@
 #include <gtest/gtest.h>
 #include <modbus/modbus.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+
+#include <atomic>
 #include <cerrno>
 #include <set>
 #include <thread>
@@ -397,4 +402,60 @@ TEST(ModbusMap, EncodesTheModelsWordsAndBack) {
   const AxisFlags f{true, false, true, false, true};
   EXPECT_EQ(encode(f), kStEnabled | kStInPosition | kStHomed);
   EXPECT_EQ(decode_flags(encode(f)), f);
+}
+
+// The simulated controller (issue 16, point 7): a client that sends one byte every 0.4 s does not
+// starve the others (each client's frame is gathered on its own), and the command registers take
+// commands only through the map's function codes; an unknown command is exception 03.
+TEST(ModbusTableServer, ASlowClientStarvesNoOneAndOnlyTheMapsFunctionsWrite) {
+  // Real time: the slow client stays connected for the whole count (a partial frame is dropped
+  // after 2 s of the controller's time).
+  core::WallClock clock{1.0};
+  SimulatedTable table{default_table_limits(), clock};
+  ModbusTableServer server{table};
+  server.start();
+  std::atomic<bool> done{false};
+  std::thread slow([&] {
+    const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<uint16_t>(server.port()));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    const uint8_t frame[] = {0, 1, 0, 0, 0, 6, 1, 3, 0, 0, 0, 1};  // read 1 holding register
+    for (size_t i = 0; i < sizeof frame && !done; ++i) {
+      ::send(s, frame + i, 1, MSG_NOSIGNAL);
+      for (int k = 0; k < 40 && !done; ++k)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    ::close(s);
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the slow frame has begun
+  auto c = make_turntable_client(server.uri());
+  c->connect(0);
+  int polls = 0;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(1500);
+  while (std::chrono::steady_clock::now() < until) {
+    c->poll();
+    ++polls;
+  }
+  done = true;
+  slow.join();
+  EXPECT_GT(polls, 30) << "polls in 1.5 s beside a client sending a byte every 0.4 s";
+
+  modbus_t* m = modbus_new_tcp("127.0.0.1", server.port());
+  ASSERT_EQ(modbus_connect(m), 0);
+  const int command = regs::kHoldAxisBase + regs::kCmdCommand;
+  EXPECT_EQ(modbus_mask_write_register(m, command, 0, 1), -1);  // 0x16
+  EXPECT_EQ(errno, EMBXILFUN);
+  uint16_t back[1] = {0};
+  const uint16_t one[1] = {1};
+  EXPECT_EQ(modbus_write_and_read_registers(m, command, 1, one, command, 1, back), -1);  // 0x17
+  EXPECT_EQ(errno, EMBXILFUN);
+  EXPECT_EQ(modbus_write_register(m, command, 99), -1);
+  EXPECT_EQ(errno, EMBXILVAL);
+  ASSERT_EQ(modbus_read_registers(m, command, 1, back), 1);
+  EXPECT_EQ(back[0], 0) << "the command register took a write it should have refused";
+  modbus_close(m);
+  modbus_free(m);
 }

@@ -7,8 +7,10 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <set>
 #include <stdexcept>
@@ -173,6 +175,18 @@ struct ModbusTableServer::Controller {
       return;
     }
     const int hl = modbus_get_header_length(ctx);
+    // The map's function codes only (REGISTERS.md): no coils, no mask or read/write of the command
+    // registers behind the command check's back.
+    switch (query[hl]) {
+      case MODBUS_FC_READ_HOLDING_REGISTERS:
+      case MODBUS_FC_READ_INPUT_REGISTERS:
+      case MODBUS_FC_WRITE_SINGLE_REGISTER:
+      case MODBUS_FC_WRITE_MULTIPLE_REGISTERS:
+        break;
+      default:
+        modbus_reply_exception(ctx, query, MODBUS_EXCEPTION_ILLEGAL_FUNCTION);
+        return;
+    }
     SimulatedTable::Access acc(table);
     const double now = table.clock().now_s();
     int addr = 0;
@@ -314,51 +328,90 @@ void ModbusTableServer::serve_rtu() {
   }
 }
 
+// Each client's bytes are gathered on their own until a whole MBAP frame is there (its length is in
+// its header), so a client that sends slowly never holds up another (libmodbus's receive would
+// wait on the slow one). A frame left incomplete for kPartialFrameTimeout_s drops that client.
+namespace {
+constexpr double kPartialFrameTimeout_s = 2.0;
+struct TcpClient {
+  std::vector<uint8_t> buf;
+  double partial_since_s = 0;
+};
+}  // namespace
+
 void ModbusTableServer::serve_tcp() {
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(listen_.host.c_str(), listen_.port));
   if (!ctx) return;
-  std::set<int> clients;
-  std::vector<uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
+  std::map<int, TcpClient> clients;
   core::Clock& clock = table_.clock();
   std::vector<pollfd> fds;
-  std::set<int> ready;
+  uint8_t chunk[MODBUS_TCP_MAX_ADU_LENGTH];
   while (running_) {
     fds.assign(1, pollfd{listen_fd_, POLLIN, 0});
-    for (int c : clients) fds.push_back({c, POLLIN, 0});
-    // A request, or the instant the watchdog would trip; on a wall clock at least every 5 ms so
-    // fault injection is seen.
+    // A request, the instant the watchdog would trip, or a partial frame's timeout; on a wall
+    // clock at least every 5 ms so fault injection is seen.
     double deadline = controller_->watchdog_deadline_s();
+    for (const auto& [c, cl] : clients) {
+      fds.push_back({c, POLLIN, 0});
+      if (!cl.buf.empty())
+        deadline = std::min(deadline, cl.partial_since_s + kPartialFrameTimeout_s);
+    }
     if (!clock.is_virtual()) deadline = std::min(deadline, clock.now_s() + 0.005);
     const int n = clock.wait_fds(fds.data(), fds.size(), deadline);
     controller_->tick();
-    if (n <= 0) continue;
-    ready.clear();
-    for (const auto& p : fds)
-      if (p.revents) ready.insert(p.fd);
-    if (ready.count(listen_fd_)) {
-      const int c = ::accept(listen_fd_, nullptr, nullptr);
-      if (c >= 0) clients.insert(c);
-    }
+    const double now_s = clock.now_s();
     for (auto it = clients.begin(); it != clients.end();) {
-      const int c = *it;
-      if (!ready.count(c)) {
-        ++it;
-        continue;
-      }
-      modbus_set_socket(ctx.get(), c);
-      const int len = modbus_receive(ctx.get(), query.data());
-      if (len < 0) {  // closed or broken: drop this client
-        ::close(c);
+      if (!it->second.buf.empty() && now_s - it->second.partial_since_s >= kPartialFrameTimeout_s) {
+        ::close(it->first);  // a frame that never completes: the client is gone or broken
         it = clients.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    if (n <= 0) continue;
+    for (const auto& p : fds) {
+      if (!p.revents) continue;
+      if (p.fd == listen_fd_) {
+        const int c = ::accept(listen_fd_, nullptr, nullptr);
+        if (c >= 0) clients[c];
         continue;
       }
-      ++it;
-      if (len == 0 || faults_.silent) continue;
-      ++requests_;
-      controller_->handle(ctx.get(), query.data(), len);
+      auto it = clients.find(p.fd);
+      if (it == clients.end()) continue;
+      TcpClient& cl = it->second;
+      const ssize_t got = ::recv(p.fd, chunk, sizeof chunk, MSG_DONTWAIT);
+      if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) {
+        ::close(p.fd);  // closed or broken: drop this client
+        clients.erase(it);
+        continue;
+      }
+      if (got < 0) continue;
+      if (cl.buf.empty()) cl.partial_since_s = now_s;
+      cl.buf.insert(cl.buf.end(), chunk, chunk + got);
+      // Every whole frame: MBAP header (transaction, protocol, length, unit) then the PDU.
+      bool broken = false;
+      while (cl.buf.size() >= 7) {
+        const size_t frame = 6 + ((cl.buf[4] << 8) | cl.buf[5]);
+        if (frame < 8 || frame > MODBUS_TCP_MAX_ADU_LENGTH || cl.buf[2] || cl.buf[3]) {
+          broken = true;  // not Modbus TCP: no way to find the next frame
+          break;
+        }
+        if (cl.buf.size() < frame) break;
+        if (!faults_.silent) {
+          ++requests_;
+          modbus_set_socket(ctx.get(), p.fd);
+          controller_->handle(ctx.get(), cl.buf.data(), static_cast<int>(frame));
+        }
+        cl.buf.erase(cl.buf.begin(), cl.buf.begin() + static_cast<long>(frame));
+        cl.partial_since_s = now_s;
+      }
+      if (broken) {
+        ::close(p.fd);
+        clients.erase(it);
+      }
     }
   }
-  for (int c : clients) ::close(c);
+  for (const auto& [c, cl] : clients) ::close(c);
 }
 
 }  // namespace hilbench::turntable
