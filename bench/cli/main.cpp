@@ -3,12 +3,14 @@
 #include <cstdio>
 
 #include "command.hpp"
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/version.hpp"
 
 namespace {
 void on_signal(int sig) {
   hilbench::cli::note_stop_signal(sig);
+  hilbench::bench::stop_database_waits();
   hilbench::bench::request_abort_from_signal(sig == SIGINT ? "interrupted (SIGINT, Ctrl-C)"
                                                            : "terminated (SIGTERM)");
 }

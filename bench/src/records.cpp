@@ -2,10 +2,14 @@
 
 #include <sqlite3.h>
 
+#include <atomic>
 #include <cerrno>
+#include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <stdexcept>
+#include <thread>
 
 #include "hilbench/core/io.hpp"
 
@@ -37,12 +41,34 @@ CREATE TABLE IF NOT EXISTS measurements (
 CREATE INDEX IF NOT EXISTS runs_by_unit ON runs(unit, start_utc);
 )sql";
 
+std::atomic<int> g_stop_signals{0};  // signals so far: one during a wait ends that wait
+constexpr double kLockWait_s = 300;
+
 struct Db {
   sqlite3* db = nullptr;
   std::string path;
+  std::chrono::steady_clock::time_point busy_since;
+  double next_note_s = 0;
+  int signals_at_start = 0;
   explicit Db(const std::string& p) : path(p) {
     if (sqlite3_open(p.c_str(), &db) != SQLITE_OK) fail("cannot open");
-    sqlite3_busy_timeout(db, 5000);  // another station writing: wait rather than fail
+    sqlite3_busy_handler(db, &Db::on_busy, this);
+  }
+  // Another process writing (a second station, a tool) holds the lock: wait for it, saying so every
+  // 10 s, for up to kLockWait_s; a stop signal gives up at once.
+  static int on_busy(void* self, int attempt) {
+    Db& d = *static_cast<Db*>(self);
+    const auto now = std::chrono::steady_clock::now();
+    if (attempt == 0) d.busy_since = now, d.next_note_s = 2, d.signals_at_start = g_stop_signals;
+    const double waited_s = std::chrono::duration<double>(now - d.busy_since).count();
+    if (g_stop_signals != d.signals_at_start || waited_s > kLockWait_s) return 0;
+    if (waited_s >= d.next_note_s) {
+      std::fprintf(stderr, "hilbench: %s is locked by another process: waiting (%.0f s of %.0f)\n",
+                   d.path.c_str(), waited_s, kLockWait_s);
+      d.next_note_s += 10;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    return 1;
   }
   ~Db() { sqlite3_close(db); }
   [[noreturn]] void fail(const std::string& what) const {
@@ -111,6 +137,10 @@ std::string xml(const std::string& s) {
 }
 
 }  // namespace
+
+void stop_database_waits() noexcept {
+  ++g_stop_signals;
+}
 
 int64_t record_run(const std::string& db_path, const std::string& run_dir,
                    const nlohmann::json& man, const nlohmann::json& res) {

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sqlite3.h>
 #include <sys/mount.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -383,4 +384,72 @@ TEST(Parameters, ImpossibleSimConfigsAreRefusedWithTheirLineAndABomIsRead) {
   EXPECT_EQ(t.columns.at(0), "t_s");
   EXPECT_EQ(t.values("x").at(1), 2);
   std::filesystem::remove(csv);
+}
+
+// A database another process holds locked (issue 16, point 8) is waited for, not given up on
+// after 5 s: the record lands once the lock is released.
+TEST(Database, ARecordWaitsForALockHeldLongerThanFiveSeconds) {
+  const std::string db =
+      ::testing::TempDir() + "/hilbench_locked_" + std::to_string(::getpid()) + ".db";
+  std::filesystem::remove(db);
+  const nlohmann::json man = {{"unit", "SN-LOCK"},
+                              {"profile", {{"name", "p"}, {"sha256", "0"}}},
+                              {"outcome", "PASS"},
+                              {"host", {{"start_utc", "2026-12-15T00:00:00Z"}}}};
+  const nlohmann::json res = {{"verdict", "PASS"}, {"measurements", nlohmann::json::array()}};
+  bench::record_run(db, "/runs/first", man, res);  // the database and its schema exist
+  sqlite3* other = nullptr;
+  ASSERT_EQ(sqlite3_open(db.c_str(), &other), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr), SQLITE_OK);
+  std::thread release([other] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(6500));
+    sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr);
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_NO_THROW(bench::record_run(db, "/runs/second", man, res));
+  const double waited_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  release.join();
+  sqlite3_close(other);
+  EXPECT_GT(waited_s, 6);
+  EXPECT_EQ(bench::run_history(db, "SN-LOCK").size(), 2u);
+  std::filesystem::remove(db);
+}
+
+// Point 9: SIGTERM says SIGTERM (not Ctrl-C) and still ends in a clean ABORTED; a corrupt
+// --verify-with is refused before the run, not found after it.
+TEST(Signals, SigtermIsNamedAndACorruptVerifyFileIsRefusedFirst) {
+  const std::string base = ::testing::TempDir() + "/hilbench_sigterm_" + std::to_string(::getpid());
+  std::filesystem::remove_all(base);
+  Cli run({"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "5",
+           "--out", base, "--db", "", "--quiet"});
+  bool running = false;
+  for (int i = 0; i < 2000 && !running; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    running = std::filesystem::exists(base + "/raw/table_polls.csv");
+  }
+  ASSERT_TRUE(running) << run.output();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  run.signal(SIGTERM);
+  EXPECT_EQ(run.wait(), 2) << run.output();
+  const auto man = bench::load_json_file(base + "/manifest.json");
+  EXPECT_EQ(man["outcome"], "ABORTED");
+  EXPECT_EQ(man["reason"], "terminated (SIGTERM)");
+  std::filesystem::remove_all(base);
+
+  const std::string bad = base + ".calibration.json";
+  std::ofstream(bad) << "{\"offset\": [0, 0";
+  auto o = short_sim_run(base, "");
+  o.verify_with = bad;
+  try {
+    bench::run_profile(o);
+    ADD_FAILURE() << "a corrupt --verify-with was taken";
+  } catch (const bench::ProfileError& e) {  // a usage mistake: refused before any folder exists
+    EXPECT_NE(std::string(e.what()).find("--verify-with: " + bad + ": not valid JSON"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_FALSE(std::filesystem::exists(base));
+  std::filesystem::remove(bad);
+  std::filesystem::remove_all(base);
 }

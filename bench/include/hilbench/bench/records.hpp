@@ -7,6 +7,10 @@
 
 namespace hilbench::bench {
 
+/// A database locked by another process is waited for (up to 5 minutes, said on stderr every 10 s);
+/// this (async-signal-safe, from a signal handler) makes a wait under way give up at once.
+void stop_database_waits() noexcept;
+
 /// Appends a run to the database at db_path (created with its schema if new). `manifest` and
 /// `results` are the run folder's documents. Returns the run's row id. Throws std::runtime_error
 /// naming the file.
