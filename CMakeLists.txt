@@ -20,6 +20,15 @@ if(HILBENCH_NATIVE)
   add_compile_options(-march=native -mno-avx512f)
 endif()
 
+# The sanitizer pass of `./hilbench test` (build-asan/): the unit and integration tests under
+# AddressSanitizer and UndefinedBehaviorSanitizer, any report an error.
+option(HILBENCH_SANITIZE "Build with ASan and UBSan" OFF)
+if(HILBENCH_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)

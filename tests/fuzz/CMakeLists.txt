@@ -20,3 +20,32 @@ foreach(t fuzz_hmr2300r fuzz_nmea fuzz_ubx)
   target_link_options(${t} PRIVATE ${FLAGS})
   target_link_libraries(${t} PRIVATE sensors_fuzz)
 endforeach()
+
+# The configuration loaders and the simulated controller: the product's sources of those parts,
+# built here with the sanitizers.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+find_package(yaml-cpp REQUIRED)
+find_package(OpenSSL REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+add_library(config_fuzz STATIC
+  ${ROOT}/bench/core/src/csv.cpp ${ROOT}/bench/core/src/io.cpp ${ROOT}/bench/core/src/paths.cpp
+  ${ROOT}/analysis/src/field.cpp
+  ${ROOT}/turntable/src/axis.cpp ${ROOT}/turntable/src/uri.cpp ${ROOT}/turntable/src/sim.cpp
+  ${ROOT}/sensors/src/devices.cpp ${ROOT}/sensors/src/capture.cpp
+  ${ROOT}/bench/src/profile.cpp ${ROOT}/bench/src/station.cpp ${ROOT}/bench/src/simconfig.cpp
+  ${ROOT}/bench/src/hash.cpp)
+target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/bench/src
+  ${ROOT}/analysis/include ${ROOT}/turntable/include ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_compile_definitions(config_fuzz PRIVATE HILBENCH_FIXTURES_DIR="${ROOT}/fixtures"
+  HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}")
+target_compile_options(config_fuzz PRIVATE -g -O1 -fsanitize=fuzzer-no-link,address,undefined)
+target_link_libraries(config_fuzz PUBLIC sensors_fuzz yaml-cpp OpenSSL::Crypto PkgConfig::MODBUS
+  Eigen3::Eigen nlohmann_json::nlohmann_json)
+foreach(t fuzz_profile fuzz_sim_config fuzz_station fuzz_modbus_controller)
+  add_executable(${t} ${t}.cpp)
+  target_compile_options(${t} PRIVATE ${FLAGS})
+  target_link_options(${t} PRIVATE ${FLAGS})
+  target_link_libraries(${t} PRIVATE config_fuzz)
+endforeach()

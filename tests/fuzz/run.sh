@@ -1,17 +1,25 @@
 #!/usr/bin/env bash
-# Builds the fuzz targets with clang and runs each for SECONDS (default 10; ./hilbench test runs this).
-# A longer run: tests/fuzz/run.sh 600
+# Builds the fuzz targets with clang (libFuzzer + ASan/UBSan) and runs each for SECONDS (default 10;
+# ./hilbench test runs this), or until RUNS executions when a second argument is given.
+#   tests/fuzz/run.sh 600             ten minutes each
+#   tests/fuzz/run.sh 0 10000000      10^7 executions each (the figures in the README)
 set -euo pipefail
 SECONDS_EACH="${1:-10}"
+RUNS="${2:-}"
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 OUT="${HILBENCH_FUZZ_BUILD:-$HERE/../../build/fuzz}"
-cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ >/dev/null
+MAGNETIC="${HILBENCH_MAGNETIC:-$HERE/../../build/share/magnetic}"  # the sim config's site date
+cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DHILBENCH_MAGNETIC_DIR="$MAGNETIC" >/dev/null
 cmake --build "$OUT" >/dev/null
-for t in fuzz_hmr2300r fuzz_nmea fuzz_ubx; do
+limit=(-max_total_time="$SECONDS_EACH")
+[ -n "$RUNS" ] && limit=(-runs="$RUNS")
+for t in fuzz_hmr2300r fuzz_nmea fuzz_ubx fuzz_profile fuzz_sim_config fuzz_station fuzz_modbus_controller; do
   mkdir -p "$OUT/corpus_$t"
-  seeds="$HERE/seeds/${t#fuzz_}"  # real streams to start from: a run's capture, gpsd's log
-  [ "$t" = fuzz_nmea ] && seeds="$HERE/seeds/nmea"
-  "$OUT/$t" -max_total_time="$SECONDS_EACH" -max_len=4096 -rss_limit_mb=1024 -artifact_prefix="$OUT/" "$OUT/corpus_$t" "$seeds" 2>"$OUT/$t.log" ||
+  seeds="$HERE/seeds/${t#fuzz_}"  # real inputs to start from: a run's capture, gpsd's log, fixtures
+  [ "$t" = fuzz_modbus_controller ] && seeds="$HERE/seeds/modbus"
+  start=$(date +%s)
+  "$OUT/$t" "${limit[@]}" -max_len=4096 -rss_limit_mb=1024 -timeout=10 -artifact_prefix="$OUT/" \
+    "$OUT/corpus_$t" "$seeds" 2>"$OUT/$t.log" ||
     { tail -40 "$OUT/$t.log"; echo "FAIL: $t"; exit 1; }
-  echo "$t: $(grep -Eo 'Done [0-9]+ runs' "$OUT/$t.log" | tail -1) in ${SECONDS_EACH} s, no crash"
+  echo "$t: $(grep -Eo 'Done [0-9]+ runs' "$OUT/$t.log" | tail -1) in $(( $(date +%s) - start )) s, no crash"
 done

@@ -459,3 +459,24 @@ TEST(ModbusTableServer, ASlowClientStarvesNoOneAndOnlyTheMapsFunctionsWrite) {
   modbus_close(m);
   modbus_free(m);
 }
+
+// A request whose PDU is shorter than its function code says is refused with exception 03, never
+// handed to libmodbus's reply (which would read the registers it declares beyond the frame).
+TEST(ModbusTableServer, AShortPduIsExceptionThreeAndAWholeOneIsAnswered) {
+  core::WallClock clock{1.0};
+  SimulatedTable table{default_table_limits(), clock};
+  ModbusTableServer server{table};
+  // Write multiple registers: 100 declared, 200 bytes said, 2 sent.
+  const std::vector<uint8_t> short_write = {0,    7,    0, 0,   0,   9, 1, 0x10,
+                                            0x02, 0x00, 0, 100, 200, 0, 1};
+  const auto ex = server.answer(short_write);
+  ASSERT_EQ(ex.size(), 9u);
+  EXPECT_EQ(ex[7], 0x90);  // the function code with its exception bit
+  EXPECT_EQ(ex[8], MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
+  const std::vector<uint8_t> read = {0, 8, 0, 0, 0, 6, 1, 0x03, 0x00, 0x00, 0, 2};
+  const auto ok = server.answer(read);
+  ASSERT_EQ(ok.size(), 13u);  // MBAP 7 + fn + byte count + 2 registers
+  EXPECT_EQ(ok[1], 8);        // the transaction echoed
+  EXPECT_EQ(ok[8], 4);
+  EXPECT_TRUE(server.answer({0, 1, 0, 0}).empty()) << "no frame, no reply";
+}

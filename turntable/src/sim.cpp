@@ -337,7 +337,61 @@ struct TcpClient {
   std::vector<uint8_t> buf;
   double partial_since_s = 0;
 };
+
+// The length of the Modbus TCP frame at the start of buf: 0 while incomplete, -1 when it is no
+// frame at all (wrong protocol, impossible length: there is no way to find the next one).
+long mbap_frame_bytes(const std::vector<uint8_t>& buf) {
+  if (buf.size() < 7) return 0;
+  const long frame = 6 + ((buf[4] << 8) | buf[5]);
+  if (frame < 8 || frame > MODBUS_TCP_MAX_ADU_LENGTH || buf[2] || buf[3]) return -1;
+  return static_cast<long>(buf.size()) >= frame ? frame : 0;
+}
+
+// Whether the PDU's length is the one its function code implies: libmodbus's reply reads as many
+// registers as the request declares, so a short frame must never reach it.
+bool pdu_length_fits(const uint8_t* f, long frame) {
+  const long pdu = frame - 7;
+  switch (f[7]) {
+    case MODBUS_FC_READ_HOLDING_REGISTERS:
+    case MODBUS_FC_READ_INPUT_REGISTERS:
+    case MODBUS_FC_WRITE_SINGLE_REGISTER:
+      return pdu == 5;
+    case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
+      if (pdu < 6) return false;
+      const long count = (f[10] << 8) | f[11];
+      return f[12] == 2 * count && pdu == 6 + 2 * count;
+    }
+    default:
+      return true;  // refused by its code alone (no data read)
+  }
+}
 }  // namespace
+
+void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes) {
+  ++requests_;
+  if (!pdu_length_fits(frame, bytes)) {
+    modbus_reply_exception(ctx, frame, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
+    return;
+  }
+  controller_->handle(ctx, frame, static_cast<int>(bytes));
+}
+
+std::vector<uint8_t> ModbusTableServer::answer(const std::vector<uint8_t>& frame) {
+  if (!controller_) controller_ = std::make_unique<Controller>(table_, faults_);
+  if (mbap_frame_bytes(frame) != static_cast<long>(frame.size())) return {};
+  int sv[2];
+  if (::socketpair(AF_UNIX, SOCK_STREAM, 0, sv) != 0) return {};
+  std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp("127.0.0.1", 502));
+  modbus_set_socket(ctx.get(), sv[0]);
+  controller_->tick();
+  serve_frame(ctx.get(), frame.data(), static_cast<long>(frame.size()));
+  std::vector<uint8_t> reply(MODBUS_TCP_MAX_ADU_LENGTH);
+  const ssize_t n = ::recv(sv[1], reply.data(), reply.size(), MSG_DONTWAIT);
+  reply.resize(n > 0 ? static_cast<size_t>(n) : 0);
+  ::close(sv[0]);
+  ::close(sv[1]);
+  return reply;
+}
 
 void ModbusTableServer::serve_tcp() {
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(listen_.host.c_str(), listen_.port));
@@ -389,22 +443,16 @@ void ModbusTableServer::serve_tcp() {
       if (cl.buf.empty()) cl.partial_since_s = now_s;
       cl.buf.insert(cl.buf.end(), chunk, chunk + got);
       // Every whole frame: MBAP header (transaction, protocol, length, unit) then the PDU.
-      bool broken = false;
-      while (cl.buf.size() >= 7) {
-        const size_t frame = 6 + ((cl.buf[4] << 8) | cl.buf[5]);
-        if (frame < 8 || frame > MODBUS_TCP_MAX_ADU_LENGTH || cl.buf[2] || cl.buf[3]) {
-          broken = true;  // not Modbus TCP: no way to find the next frame
-          break;
-        }
-        if (cl.buf.size() < frame) break;
+      long frame = 0;
+      while ((frame = mbap_frame_bytes(cl.buf)) > 0) {
         if (!faults_.silent) {
-          ++requests_;
           modbus_set_socket(ctx.get(), p.fd);
-          controller_->handle(ctx.get(), cl.buf.data(), static_cast<int>(frame));
+          serve_frame(ctx.get(), cl.buf.data(), frame);
         }
-        cl.buf.erase(cl.buf.begin(), cl.buf.begin() + static_cast<long>(frame));
+        cl.buf.erase(cl.buf.begin(), cl.buf.begin() + frame);
         cl.partial_since_s = now_s;
       }
+      const bool broken = frame < 0;
       if (broken) {
         ::close(p.fd);
         clients.erase(it);

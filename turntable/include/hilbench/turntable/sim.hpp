@@ -9,6 +9,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "hilbench/core/clock.hpp"
 #include "hilbench/turntable/axis.hpp"
@@ -76,10 +77,15 @@ class ModbusTableServer {
   ServerFaults& faults() { return faults_; }
   /// Requests answered so far (for tests and the progress display).
   uint64_t requests() const { return requests_.load(); }
+  /// The controller's reply to one Modbus TCP request frame (MBAP header and PDU) as a client
+  /// would read it, without start() or a connection: for tests and the request fuzzer. What is no
+  /// frame gets no reply.
+  std::vector<uint8_t> answer(const std::vector<uint8_t>& frame);
 
  private:
   struct Controller;
   void serve_tcp();
+  void serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes);
   void serve_rtu();
 
   SimulatedTable& table_;
