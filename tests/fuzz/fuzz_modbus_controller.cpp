@@ -10,7 +10,9 @@
 using namespace hilbench;
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  static core::WallClock clock(1000.0);
+  // Time stands still (no participant ever waits): each request meets the same table, and no
+  // request pays for simulating the motion since the last.
+  static core::LockstepClock clock;
   static turntable::SimulatedTable table(turntable::default_table_limits(), clock);
   static turntable::ModbusTableServer server(table);
   if (size < 1) return 0;

@@ -1,5 +1,6 @@
 // libFuzzer target: the station file loader (turntable URI, units on ports and buses, receiver).
 #include "fuzz_file.hpp"
+#include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/station.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

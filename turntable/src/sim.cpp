@@ -347,19 +347,26 @@ long mbap_frame_bytes(const std::vector<uint8_t>& buf) {
   return static_cast<long>(buf.size()) >= frame ? frame : 0;
 }
 
-// Whether the PDU's length is the one its function code implies: libmodbus's reply reads as many
-// registers as the request declares, so a short frame must never reach it.
-bool pdu_length_fits(const uint8_t* f, long frame) {
+// Whether the PDU is as long as its function code implies and its register count one the protocol
+// allows. libmodbus's reply reads as many registers as the request declares (a short frame must
+// never reach it), and answers a count out of range only after sleeping its response timeout
+// (0.5 s in which no other client would be served).
+bool request_fits(const uint8_t* f, long frame) {
   const long pdu = frame - 7;
   switch (f[7]) {
     case MODBUS_FC_READ_HOLDING_REGISTERS:
-    case MODBUS_FC_READ_INPUT_REGISTERS:
+    case MODBUS_FC_READ_INPUT_REGISTERS: {
+      if (pdu != 5) return false;
+      const long count = (f[10] << 8) | f[11];
+      return count >= 1 && count <= MODBUS_MAX_READ_REGISTERS;
+    }
     case MODBUS_FC_WRITE_SINGLE_REGISTER:
       return pdu == 5;
     case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
       if (pdu < 6) return false;
       const long count = (f[10] << 8) | f[11];
-      return f[12] == 2 * count && pdu == 6 + 2 * count;
+      return count >= 1 && count <= MODBUS_MAX_WRITE_REGISTERS && f[12] == 2 * count &&
+             pdu == 6 + 2 * count;
     }
     default:
       return true;  // refused by its code alone (no data read)
@@ -369,7 +376,7 @@ bool pdu_length_fits(const uint8_t* f, long frame) {
 
 void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes) {
   ++requests_;
-  if (!pdu_length_fits(frame, bytes)) {
+  if (!request_fits(frame, bytes)) {
     modbus_reply_exception(ctx, frame, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
     return;
   }
@@ -378,7 +385,8 @@ void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long by
 
 std::vector<uint8_t> ModbusTableServer::answer(const std::vector<uint8_t>& frame) {
   if (!controller_) controller_ = std::make_unique<Controller>(table_, faults_);
-  if (mbap_frame_bytes(frame) != static_cast<long>(frame.size())) return {};
+  const long bytes = mbap_frame_bytes(frame);
+  if (bytes <= 0 || bytes != static_cast<long>(frame.size())) return {};
   int sv[2];
   if (::socketpair(AF_UNIX, SOCK_STREAM, 0, sv) != 0) return {};
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp("127.0.0.1", 502));
