@@ -118,12 +118,7 @@ void TablePollLog::write(const TablePoll& p) {
 }
 
 std::vector<TablePoll> read_table_polls(const std::string& path) {
-  errno = 0;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw core::io_error(path, "cannot open");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string text = ss.str();
+  const std::string text = core::read_file(path);
   std::vector<TablePoll> polls;
   size_t at = text.find('\n');
   int line = 1;
@@ -223,12 +218,7 @@ core::Table replay_unit(const fs::path& unit_dir, const nlohmann::json& unit,
 }  // namespace
 
 nlohmann::json load_json_file(const std::string& path) {
-  errno = 0;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw core::io_error(path, "cannot open");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string text = ss.str();
+  const std::string text = core::read_file(path);
   if (text.find_first_not_of(" \t\r\n") == std::string::npos)
     throw std::runtime_error(path + ": empty (not written, or cut short)");
   try {

@@ -571,29 +571,29 @@ TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
   EXPECT_EQ(r.outcome, "PASS") << r.reason;
   EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["station"], "line-3");
 
-  o = short_run("station_sim_more");
-  o.station_config = two_ports;
-  o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
-  o.db_path.clear();
-  r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ERROR");
-  EXPECT_NE(r.reason.find("four_units.yaml:"), std::string::npos) << r.reason;
-  EXPECT_NE(r.reason.find("unit 3 (2300R-00"), std::string::npos) << r.reason;
-  EXPECT_NE(r.reason.find("is more units than the station declares (2 magnetometers in"),
+  // The reason a sim config on this station is refused with, nothing having moved.
+  auto refusal = [&](const std::string& name, const std::string& sim_config) {
+    auto run = short_run(name);
+    run.station_config = two_ports;
+    run.sim_config = core::fixtures_dir() + "/sim/" + sim_config;
+    run.db_path.clear();
+    const auto res = bench::run_profile(run);
+    EXPECT_EQ(res.outcome, "ERROR") << sim_config;
+    EXPECT_EQ(res.simulated_seconds, 0.0) << sim_config;
+    return res.reason;
+  };
+  const std::string more = refusal("station_sim_more", "four_units.yaml");
+  EXPECT_NE(more.find("four_units.yaml:"), std::string::npos) << more;
+  EXPECT_NE(more.find("unit 3 (2300R-00"), std::string::npos) << more;
+  EXPECT_NE(more.find("is more units than the station declares (2 magnetometers in"),
             std::string::npos)
-      << r.reason;
-  EXPECT_EQ(r.simulated_seconds, 0.0);
+      << more;
 
-  o = short_run("station_sim_bus");
-  o.station_config = two_ports;
-  o.sim_config = core::fixtures_dir() + "/sim/rs485_bus.yaml";
-  o.db_path.clear();
-  r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ERROR");
-  EXPECT_NE(r.reason.find("unit 1 ("), std::string::npos) << r.reason;
-  EXPECT_NE(r.reason.find("is on a shared line where the station's place at " + two_ports + ":5"),
+  const std::string bus = refusal("station_sim_bus", "rs485_bus.yaml");
+  EXPECT_NE(bus.find("unit 1 ("), std::string::npos) << bus;
+  EXPECT_NE(bus.find("is on a shared line where the station's place at " + two_ports + ":5"),
             std::string::npos)
-      << r.reason;
+      << bus;
 }
 
 TEST(Units, FourUnitRunsAreTheSameEveryTimeBesideBusyProcesses) {

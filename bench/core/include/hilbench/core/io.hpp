@@ -8,5 +8,7 @@ namespace hilbench::core {
 
 /// "PATH: WHAT (the text of errno)", for the failure of a call that set errno.
 std::runtime_error io_error(const std::string& path, const std::string& what);
+/// A whole file's bytes; throws io_error naming it when it cannot be read.
+std::string read_file(const std::string& path);
 
 }  // namespace hilbench::core
