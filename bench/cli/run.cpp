@@ -12,6 +12,13 @@ namespace hilbench::cli {
 
 namespace {
 
+// The simulation's seed, for run and demo alike.
+void add_seed(CLI::App& sub, uint64_t& seed) {
+  sub.add_option("--seed", seed, "Random seed of the simulation (0 to 2^64-1)")
+      ->default_val(1)
+      ->check(CLI::NonNegativeNumber);
+}
+
 class RunCommand final : public Command {
  public:
   explicit RunCommand(CLI::App& app)
@@ -29,9 +36,7 @@ class RunCommand final : public Command {
                     "Simulator config YAML (default fixtures/sim/default.yaml; "
                     "four_units.yaml: four units, rs485_bus.yaml: four on one RS-485 line)")
         ->needs(sim);
-    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation (0 to 2^64-1)")
-        ->default_val(1)
-        ->check(CLI::NonNegativeNumber);
+    add_seed(sub_, ro_.seed);
     sub_.add_option("--time-scale", ro_.time_scale,
                     "With --sim: pace the lockstep clock to at most K simulated seconds per wall "
                     "second, to watch a run (default 0: as fast as the host allows). Changes no "
@@ -109,9 +114,7 @@ class DemoCommand final : public Command {
   explicit DemoCommand(CLI::App& app)
       : Command(app, "demo",
                 "Simulated acceptance run into a fresh folder under runs/; prints the verdict") {
-    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation (0 to 2^64-1)")
-        ->default_val(1)
-        ->check(CLI::NonNegativeNumber);
+    add_seed(sub_, ro_.seed);
     sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL)")
         ->default_val("runs/hilbench.db");
   }
