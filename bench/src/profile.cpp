@@ -89,8 +89,9 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       st.amplitude_deg = c.positive(c.need(s, "amplitude_deg", "sine"), "sine amplitude_deg");
       st.frequency_hz = c.positive(c.need(s, "frequency_hz", "sine"), "sine frequency_hz");
       st.duration_s = positive_duration(c, c.need(s, "duration_s", "sine"), "sine duration_s");
-      st.offset_deg =
-          s["offset_deg"] ? c.within(s["offset_deg"], "sine offset_deg", -kMaxAngleDeg, kMaxAngleDeg) : last[st.axis];
+      st.offset_deg = s["offset_deg"] ? c.within(s["offset_deg"], "sine offset_deg", -kMaxAngleDeg,
+                                                 kMaxAngleDeg)
+                                      : last[st.axis];
       p.steps.push_back(st);
     } else if (kind == "sphere_coverage") {
       // Attitudes whose body x axis points along a Fibonacci lattice, roll from an independent
@@ -156,8 +157,9 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
       const double cycles = s["cycles"] ? c.positive(s["cycles"], "sweep cycles") : 3;
       if (n != std::floor(n) || n > 100)
         c.fail(s["steps"], "sweep steps: a whole number from 1 to 100");
-      const double offset =
-          s["offset_deg"] ? c.within(s["offset_deg"], "sweep offset_deg", -kMaxAngleDeg, kMaxAngleDeg) : last[axis];
+      const double offset = s["offset_deg"] ? c.within(s["offset_deg"], "sweep offset_deg",
+                                                       -kMaxAngleDeg, kMaxAngleDeg)
+                                            : last[axis];
       for (int k = 0; k < static_cast<int>(n); ++k) {
         Step st;
         st.kind = Step::Kind::kSine;
@@ -273,7 +275,8 @@ double Profile::nominal_duration_s() const {
   return t;
 }
 
-Profile load_profile(const std::string& path) {
+namespace {
+Profile parse_profile_file(const std::string& path) {
   check_regular_file(path, kMaxProfileBytes);
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ProfileError(path + ": cannot open");
@@ -374,6 +377,11 @@ Profile load_profile(const std::string& path) {
     parse_limits(lc, lroot["limits"], p);
   }
   return p;
+}
+}  // namespace
+
+Profile load_profile(const std::string& path) {
+  return yaml_errors_named(path, [&] { return parse_profile_file(path); });
 }
 
 void check_against_limits(const Profile& p, const turntable::TableLimits& limits) {

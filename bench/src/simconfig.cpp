@@ -10,6 +10,7 @@
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/devices.hpp"
+#include "yaml_check.hpp"
 
 namespace hilbench::bench {
 
@@ -112,7 +113,8 @@ void read_unit(const std::string& path, const YAML::Node& m, const std::string& 
 
 }  // namespace
 
-SimConfig load_sim_config(const std::string& path) {
+namespace {
+SimConfig parse_sim_config_file(const std::string& path) {
   SimConfig c;
   c.file = path;
   const YAML::Node root = load_yaml_file(path);
@@ -204,6 +206,11 @@ SimConfig load_sim_config(const std::string& path) {
     }
   }
   return c;
+}
+}  // namespace
+
+SimConfig load_sim_config(const std::string& path) {
+  return yaml_errors_named(path, [&] { return parse_sim_config_file(path); });
 }
 
 turntable::TableLimits load_table_config(const std::string& path) {

@@ -48,7 +48,8 @@ struct Reader : YamlChecker {
 
 }  // namespace
 
-StationConfig load_station_config(const std::string& path) {
+namespace {
+StationConfig parse_station_file(const std::string& path) {
   const Reader r{{path}};
   const YAML::Node root = load_yaml_file(path);
   if (!root || !root.IsMap()) throw ProfileError(path + ":1: a station file is a mapping");
@@ -123,6 +124,11 @@ StationConfig load_station_config(const std::string& path) {
   if (g["model"]) s.gnss_model = r.model(g["model"], "gnss", sensors::gnss_model);
   if (g["baud"]) s.gnss_baud = r.baud(g["baud"], "gnss baud");
   return s;
+}
+}  // namespace
+
+StationConfig load_station_config(const std::string& path) {
+  return yaml_errors_named(path, [&] { return parse_station_file(path); });
 }
 
 }  // namespace hilbench::bench

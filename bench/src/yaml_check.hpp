@@ -12,6 +12,18 @@
 
 namespace hilbench::bench {
 
+/// Runs a loader: a yaml-cpp error it did not turn into a ProfileError itself (a key that is a
+/// list, a value of the wrong kind; found by fuzzing) becomes one with its file and line.
+template <typename Load>
+auto yaml_errors_named(const std::string& file, Load&& load) -> decltype(load()) {
+  try {
+    return load();
+  } catch (const YAML::Exception& e) {
+    throw ProfileError(file + (e.mark.is_null() ? "" : ":" + std::to_string(e.mark.line + 1)) +
+                       ": " + e.msg);
+  }
+}
+
 struct YamlChecker {
   std::string file;
   [[noreturn]] void fail(const YAML::Node& n, const std::string& msg) const {

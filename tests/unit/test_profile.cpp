@@ -170,3 +170,11 @@ TEST(Profile, AFifoIsRefusedWithoutBlocking) {
   }
   std::filesystem::remove(fifo);
 }
+
+// Found by fuzzing: a key that is a list or a mapping reached the user as a bare yaml-cpp "bad
+// conversion" without the file; now it is a ProfileError with the file and line like any other.
+TEST(Profile, AKeyThatIsNoNameIsAnErrorWithItsLine) {
+  EXPECT_EQ(error_of("name: x\nsteps:\n  - {[a, b]: 1}\n").substr(0, 4), ":3: ");
+  EXPECT_EQ(error_of("name: x\n? {a: 1}\n: 2\nsteps:\n  - hold: {duration_s: 1}\n").substr(0, 4),
+            ":2: ");
+}
