@@ -73,10 +73,10 @@ add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)
 target_include_directories(bench_run PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 
-# Fuzz targets (clang libFuzzer + ASan/UBSan, built apart): a short run here, a longer one by hand
-# (tests/fuzz/run.sh 600).
-add_test(NAME fuzz_decoders_short COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh 10)
-set_tests_properties(fuzz_decoders_short PROPERTIES LABELS fuzz TIMEOUT 600
+# Fuzz targets (decoders, loaders, the controller; clang libFuzzer + ASan/UBSan, built apart): a
+# short run here, a longer one by hand (tests/fuzz/run.sh 600, or tests/fuzz/run.sh 0 10000000).
+add_test(NAME fuzz_short COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh 10)
+set_tests_properties(fuzz_short PROPERTIES LABELS fuzz TIMEOUT 600
                      ENVIRONMENT HILBENCH_FUZZ_BUILD=${CMAKE_BINARY_DIR}/fuzz)
 
 # SocketCAN on a real kernel: test_can (and the can-utils peer, and the CAN benchmark) run inside a
