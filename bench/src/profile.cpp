@@ -2,6 +2,7 @@
 
 #include "yaml_check.hpp"
 
+#include "hilbench/core/io.hpp"
 #include "hilbench/sensors/devices.hpp"
 
 #include <yaml-cpp/yaml.h>
@@ -222,8 +223,11 @@ void check_regular_file(const std::string& path, uintmax_t max_bytes) {
   std::error_code ec;
   const auto st = fs::status(path, ec);
   if (ec || !fs::exists(st)) throw ProfileError(path + ": cannot open (no such file)");
-  // A FIFO or a device would block the open or never end; nothing here reads one.
-  if (!fs::is_regular_file(st)) throw ProfileError(path + ": not a regular file");
+  try {
+    core::require_regular_file(path);
+  } catch (const std::runtime_error& e) {
+    throw ProfileError(e.what());
+  }
   const auto size = fs::file_size(path, ec);
   if (!ec && size > max_bytes)
     throw ProfileError(path + ": " + std::to_string(size) + " bytes, more than the " +
@@ -278,11 +282,12 @@ double Profile::nominal_duration_s() const {
 namespace {
 Profile parse_profile_file(const std::string& path) {
   check_regular_file(path, kMaxProfileBytes);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw ProfileError(path + ": cannot open");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string bytes = ss.str();
+  std::string bytes;
+  try {
+    bytes = core::read_file(path);
+  } catch (const std::runtime_error& e) {
+    throw ProfileError(e.what());
+  }
   Ctx c{path};
   YAML::Node root;
   try {

@@ -16,8 +16,9 @@ namespace hilbench::bench {
 
 namespace {
 
+// The sim config's file:line checks are the profile's (yaml_check.hpp).
 [[noreturn]] void fail(const std::string& file, const YAML::Node& n, const std::string& msg) {
-  throw ProfileError(file + ":" + std::to_string(n.Mark().line + 1) + ": " + msg);
+  YamlChecker{file}.fail(n, msg);
 }
 
 void check_keys(const std::string& file, const YAML::Node& n, const std::string& where,
@@ -29,15 +30,7 @@ void check_keys(const std::string& file, const YAML::Node& n, const std::string&
 }
 
 double num(const std::string& file, const YAML::Node& n, const std::string& what) {
-  double v = 0;
-  try {
-    v = n.as<double>();
-  } catch (const YAML::Exception&) {
-    fail(file, n, what + ": expected a number");
-  }
-  if (!std::isfinite(v))
-    fail(file, n, what + ": expected a finite number, got '" + n.Scalar() + "'");
-  return v;
+  return YamlChecker{file}.number(n, what);
 }
 
 Eigen::Vector3d vec3(const std::string& file, const YAML::Node& n, const std::string& what) {

@@ -1,22 +1,16 @@
 #include "hilbench/sensors/capture.hpp"
 
 #include <algorithm>
-#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
 
+#include "hilbench/core/io.hpp"
+
 namespace hilbench::sensors {
 
 std::string read_capture_bytes(const std::string& path) {
-  if (std::error_code ec;
-      std::filesystem::exists(path, ec) && !std::filesystem::is_regular_file(path, ec))
-    throw std::runtime_error(path + ": not a regular file");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error(path + ": cannot open");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  return core::read_file(path);
 }
 
 std::vector<CaptureChunk> read_capture_index(const std::string& path) {

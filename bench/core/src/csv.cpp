@@ -51,10 +51,7 @@ std::vector<double> Table::values(const std::string& name) const {
 }
 
 Table read_csv(const std::string& path) {
-  // A FIFO or a device would block the open, and no signal could end the wait.
-  if (std::error_code ec;
-      std::filesystem::exists(path, ec) && !std::filesystem::is_regular_file(path, ec))
-    throw std::runtime_error(path + ": not a regular file");
+  require_regular_file(path);
   errno = 0;
   std::ifstream in(path);
   if (!in) throw io_error(path, "cannot open");

@@ -2,6 +2,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -13,7 +14,15 @@ std::runtime_error io_error(const std::string& path, const std::string& what) {
                             (e ? std::string(" (") + std::strerror(e) + ")" : ""));
 }
 
+void require_regular_file(const std::string& path) {
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  if (!ec && std::filesystem::exists(st) && !std::filesystem::is_regular_file(st))
+    throw std::runtime_error(path + ": not a regular file");
+}
+
 std::string read_file(const std::string& path) {
+  require_regular_file(path);
   errno = 0;
   std::ifstream in(path, std::ios::binary);
   if (!in) throw io_error(path, "cannot open");

@@ -8,7 +8,10 @@ namespace hilbench::core {
 
 /// "PATH: WHAT (the text of errno)", for the failure of a call that set errno.
 std::runtime_error io_error(const std::string& path, const std::string& what);
-/// A whole file's bytes; throws io_error naming it when it cannot be read.
+/// Throws unless path names a regular file: a FIFO or a device would block the open (or never
+/// end), and no signal could end that wait. A missing file passes (its open says so).
+void require_regular_file(const std::string& path);
+/// A whole regular file's bytes; throws io_error naming it when it cannot be read.
 std::string read_file(const std::string& path);
 
 }  // namespace hilbench::core
