@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
+#include <limits>
 
 #include "command.hpp"
 #include "hilbench/bench/report.hpp"
@@ -15,27 +16,27 @@ namespace {
 std::atomic<int> g_stop_signal{0};
 }  // namespace
 
-CLI::Validator finite_in(double lo, double hi) {
+namespace {
+// A finite number within [lo, hi]; `range` words the bound for the help and the refusal.
+CLI::Validator finite_within(double lo, double hi, const std::string& range) {
   return CLI::Validator(
-      [lo, hi](std::string& s) -> std::string {
+      [lo, hi, range](std::string& s) -> std::string {
         double v = 0;
         if (!CLI::detail::lexical_cast(s, v) || !std::isfinite(v) || v < lo || v > hi)
-          return "'" + s + "' is not a number within [" + CLI::detail::to_string(lo) + ", " +
-                 CLI::detail::to_string(hi) + "]";
+          return "'" + s + "' is not a finite number " + range;
         return "";
       },
-      "FINITE in [" + CLI::detail::to_string(lo) + ", " + CLI::detail::to_string(hi) + "]");
+      "FINITE " + range);
+}
+}  // namespace
+
+CLI::Validator finite_in(double lo, double hi) {
+  return finite_within(
+      lo, hi, "within [" + CLI::detail::to_string(lo) + ", " + CLI::detail::to_string(hi) + "]");
 }
 
 CLI::Validator finite_non_negative() {
-  return CLI::Validator(
-      [](std::string& s) -> std::string {
-        double v = 0;
-        if (!CLI::detail::lexical_cast(s, v) || !std::isfinite(v) || v < 0)
-          return "'" + s + "' is not a finite number >= 0";
-        return "";
-      },
-      "FINITE >= 0");
+  return finite_within(0, std::numeric_limits<double>::infinity(), ">= 0");
 }
 
 int stop_signal() {

@@ -81,11 +81,14 @@ class RawRecorder {
   /// The capture goes on under another name (a unit's folder, once its serial number is known).
   void move_to(const std::filesystem::path& bin);
   void write(const uint8_t* d, size_t n, double t_s);
-  uint64_t bytes() const { return offset_; }
+  uint64_t bytes() const {
+    std::lock_guard<std::mutex> g(m_);  // read while a logger writes (the interim manifest)
+    return offset_;
+  }
 
  private:
   void open(const std::filesystem::path& bin);
-  std::mutex m_;
+  mutable std::mutex m_;
   std::filesystem::path bin_;
   std::ofstream bytes_, index_;
   uint64_t offset_ = 0;
