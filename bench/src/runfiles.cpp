@@ -197,6 +197,13 @@ GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes) {
 
 namespace {
 
+// The receiver's fixes again from the run's capture.
+std::vector<sensors::GnssFix> replay_gnss(const fs::path& run_dir, const Profile& profile) {
+  const auto c = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
+  sensors::StreamStats stats;
+  return sensors::gnss_model(profile.gnss.model).replay(c.bytes, c.chunks, &stats);
+}
+
 // One unit's samples again from its raw capture, into out (mag.csv, truth.csv).
 core::Table replay_unit(const fs::path& unit_dir, const nlohmann::json& unit,
                         const Profile& profile, const core::Table& table, const fs::path& out,
@@ -261,10 +268,7 @@ namespace {
 
 nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nlohmann::json man,
                               const Profile& profile) {
-  sensors::StreamStats gs;
-  const auto gnss_capture = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
-  const auto fixes =
-      sensors::gnss_model(profile.gnss.model).replay(gnss_capture.bytes, gnss_capture.chunks, &gs);
+  const auto fixes = replay_gnss(run_dir, profile);
   fs::copy_file(run_dir / "table.csv", out / "table.csv");
   const core::Table table = core::read_csv((out / "table.csv").string());
   write_gnss_file(out.string(), fixes);
@@ -336,12 +340,8 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
   core::Table table = table_of_polls(polls);
   core::write_csv((run_dir / "table.csv").string(), table);
   table = core::as_written(std::move(table));
-  sensors::StreamStats gs;
   std::vector<sensors::GnssFix> fixes;
-  if (fs::exists(run_dir / "raw/bn250.bin")) {
-    const auto c = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
-    fixes = sensors::gnss_model(profile.gnss.model).replay(c.bytes, c.chunks, &gs);
-  }
+  if (fs::exists(run_dir / "raw/bn250.bin")) fixes = replay_gnss(run_dir, profile);
   write_gnss_file(run_dir.string(), fixes);
   const double reached_s = table.rows.empty() ? 0.0 : table.rows.back()[0];
   char when[96];
