@@ -480,3 +480,31 @@ TEST(ModbusTableServer, AShortPduIsExceptionThreeAndAWholeOneIsAnswered) {
   EXPECT_EQ(ok[8], 4);
   EXPECT_TRUE(server.answer({0, 1, 0, 0}).empty()) << "no frame, no reply";
 }
+
+// The RTU path checks the register count before libmodbus too: libmodbus would sleep its response
+// timeout and then flush the line, losing the request the master sent next.
+TEST(ModbusRtu, ACountOutOfRangeIsRefusedAtOnceAndTheNextRequestIsAnswered) {
+  core::WallClock clock{1.0};
+  SimulatedTable table{default_table_limits(), clock};
+  sensors::NullModem cable;
+  ModbusTableServer server(table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
+                                                      "?baud=115200&parity=E&unit=7"));
+  server.start();
+  modbus_t* m = modbus_new_rtu(cable.path_b().c_str(), 115200, 'E', 8, 1);
+  ASSERT_NE(m, nullptr);
+  ASSERT_EQ(modbus_set_slave(m, 7), 0);  // libmodbus drops replies from another unit
+  ASSERT_EQ(modbus_connect(m), 0);
+  modbus_set_response_timeout(m, 2, 0);
+  const uint8_t too_many[] = {7, MODBUS_FC_READ_HOLDING_REGISTERS, 0, 0, 0, 126};  // max 125
+  const uint8_t two[] = {7, MODBUS_FC_READ_HOLDING_REGISTERS, 0, 0, 0, 2};
+  ASSERT_GT(modbus_send_raw_request(m, too_many, sizeof too_many), 0);
+  ASSERT_GT(modbus_send_raw_request(m, two, sizeof two), 0);  // before the first is answered
+  uint8_t reply[MODBUS_RTU_MAX_ADU_LENGTH];
+  ASSERT_EQ(modbus_receive_confirmation(m, reply), 5);  // unit, fn|0x80, code, CRC
+  EXPECT_EQ(reply[1], 0x83);
+  EXPECT_EQ(reply[2], MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
+  ASSERT_EQ(modbus_receive_confirmation(m, reply), 9) << "the second request was lost";
+  EXPECT_EQ(reply[2], 4);  // byte count of two registers
+  modbus_close(m);
+  modbus_free(m);
+}

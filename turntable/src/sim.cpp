@@ -323,8 +323,7 @@ void ModbusTableServer::serve_rtu() {
       continue;
     }
     if (faults_.silent) continue;
-    ++requests_;
-    controller_->handle(rtu_, query.data(), len);
+    serve_frame(rtu_, query.data(), len);
   }
 }
 
@@ -347,26 +346,26 @@ long mbap_frame_bytes(const std::vector<uint8_t>& buf) {
   return static_cast<long>(buf.size()) >= frame ? frame : 0;
 }
 
-// Whether the PDU is as long as its function code implies and its register count one the protocol
-// allows. libmodbus's reply reads as many registers as the request declares (a short frame must
-// never reach it), and answers a count out of range only after sleeping its response timeout
-// (0.5 s in which no other client would be served).
-bool request_fits(const uint8_t* f, long frame) {
-  const long pdu = frame - 7;
-  switch (f[7]) {
+// Whether the PDU (function code onwards, no checksum) is as long as its function code implies and
+// its register count one the protocol allows. libmodbus's reply reads as many registers as the
+// request declares (a short frame must never reach it), and answers a count out of range only after
+// sleeping its response timeout (0.5 s in which no other client would be served and the watchdog
+// not ticked).
+bool request_fits(const uint8_t* pdu, long pdu_bytes) {
+  switch (pdu[0]) {
     case MODBUS_FC_READ_HOLDING_REGISTERS:
     case MODBUS_FC_READ_INPUT_REGISTERS: {
-      if (pdu != 5) return false;
-      const long count = (f[10] << 8) | f[11];
+      if (pdu_bytes != 5) return false;
+      const long count = (pdu[3] << 8) | pdu[4];
       return count >= 1 && count <= MODBUS_MAX_READ_REGISTERS;
     }
     case MODBUS_FC_WRITE_SINGLE_REGISTER:
-      return pdu == 5;
+      return pdu_bytes == 5;
     case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
-      if (pdu < 6) return false;
-      const long count = (f[10] << 8) | f[11];
-      return count >= 1 && count <= MODBUS_MAX_WRITE_REGISTERS && f[12] == 2 * count &&
-             pdu == 6 + 2 * count;
+      if (pdu_bytes < 6) return false;
+      const long count = (pdu[3] << 8) | pdu[4];
+      return count >= 1 && count <= MODBUS_MAX_WRITE_REGISTERS && pdu[5] == 2 * count &&
+             pdu_bytes == 6 + 2 * count;
     }
     default:
       return true;  // refused by its code alone (no data read)
@@ -376,7 +375,11 @@ bool request_fits(const uint8_t* f, long frame) {
 
 void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes) {
   ++requests_;
-  if (!request_fits(frame, bytes)) {
+  // Modbus TCP: a 7-byte MBAP header; RTU: the unit address before, a 2-byte CRC after.
+  const int header = modbus_get_header_length(ctx);
+  const long checksum = ctx == rtu_ ? 2 : 0;
+  if (bytes < header + 1 + checksum ||
+      !request_fits(frame + header, bytes - header - checksum)) {
     modbus_reply_exception(ctx, frame, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
     return;
   }
