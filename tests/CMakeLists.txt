@@ -1,6 +1,6 @@
 include(GoogleTest)
 
-add_executable(unit_tests unit/test_clock.cpp unit/test_analysis.cpp unit/test_sensors.cpp unit/test_turntable.cpp unit/test_profile.cpp)
+add_executable(unit_tests unit/test_clock.cpp unit/test_analysis.cpp unit/test_sensors.cpp unit/test_turntable.cpp unit/test_profile.cpp unit/test_verdict.cpp)
 target_link_libraries(unit_tests PRIVATE hilbench_bench PkgConfig::MODBUS GTest::gtest GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)

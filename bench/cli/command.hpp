@@ -55,8 +55,9 @@ void note_stop_signal(int sig) noexcept;
 std::string fresh_run_dir(const std::string& root);
 /// report.html and its plots; a failure to draw is a warning, never the run's result.
 void report(const std::string& dir);
-/// Prints the verdict, the folder, the report and the record; returns the exit code (0 PASS, 1
-/// FAIL, 2 ERROR or ABORTED).
+/// Prints the verdict, the folder, the report and the record; returns exit_code(outcome).
 int print_result(const bench::RunResult& r);
+/// Exit status of an outcome: 0 PASS or MARGINAL, 1 FAIL, 2 ERROR, ABORTED or INTERRUPTED.
+int exit_code(const std::string& outcome);
 
 }  // namespace hilbench::cli

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
 #include <filesystem>
 #include <limits>
@@ -63,7 +64,15 @@ std::string fresh_run_dir(const std::string& root) {
 void report(const std::string& dir) {
   try {
     const auto pngs = bench::write_report(dir);
-    std::printf("report: %s/report.html (%zu plots)\n", dir.c_str(), pngs.size());
+    if (!pngs.empty()) {
+      std::printf("report: %s/report.html (%zu plots)\n", dir.c_str(), pngs.size());
+    } else {
+      const char* display = std::getenv("DISPLAY");
+      std::printf("report: %s/report.html (no plots: %s)\n", dir.c_str(),
+                  display && *display ? "the run ended before its analysis"
+                                      : "no X display; VTK renders through GLX only: run under "
+                                        "xvfb-run, as ./hilbench does");
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: warning: report not written: %s\n", e.what());
   }
@@ -80,9 +89,11 @@ int print_result(const bench::RunResult& r) {
                   u.reason.empty() ? "" : " - ", u.reason.c_str());
   if (r.db_row > 0)
     std::printf("recorded as run %lld (hilbench history)\n", static_cast<long long>(r.db_row));
-  if (r.wall_seconds > 0)
+  if (r.wall_seconds > 0 && r.simulated)
     std::printf("simulated %.1f s in %.1f s wall (%.1fx real time)\n", r.simulated_seconds,
                 r.wall_seconds, r.simulated_seconds / r.wall_seconds);
+  else if (r.wall_seconds > 0)
+    std::printf("took %.1f s (motion and logging %.1f s)\n", r.wall_seconds, r.live_wall_seconds);
   return r.outcome == "PASS" ? 0 : r.outcome == "FAIL" ? 1 : 2;
 }
 

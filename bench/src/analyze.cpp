@@ -13,6 +13,7 @@
 #include "hilbench/analysis/metrics.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/bench/verdict.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
 
@@ -29,12 +30,6 @@ nlohmann::json stats_json(const analysis::ErrorStats& e) {
 }
 
 }  // namespace
-
-std::vector<Limit> default_timing_limits() {
-  Limit latency{"mag_latency_ms", "ms", -5.0, 50.0, 0, "default", 0};
-  Limit jitter{"mag_rx_jitter_ms", "ms", std::nullopt, 10.0, 0, "default", 0};
-  return {latency, jitter};
-}
 
 nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
                                const nlohmann::json& manifest) {
@@ -270,13 +265,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     const double n = static_cast<double>(t.size());
     rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / n - (sum / n) * (sum / n)));
   }
-  struct M {
-    std::string name;
-    double value;
-    std::string unit;
-  };
   const auto& counts = in.counts;
-  std::vector<M> ms = {
+  std::vector<Measurement> ms = {
       {"mag_mae_raw_pct", mae_raw_sum / 3, "%"},
       {"mag_mae_filtered_pct", mae_f_sum / 3, "%"},
       {"filter_improvement", (mae_f_sum > 0 ? mae_raw_sum / mae_f_sum : 0), "x"},
@@ -308,71 +298,18 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
         {"mag_samples_lost",
          counts.at("mag_samples_sent").get<double>() - static_cast<double>(mag.rows.size()),
          "samples"});
-  // Timing health has limits even where a profile states none: a run whose time bases disagree
-  // fails with that reason, not with the errors it causes elsewhere.
-  std::vector<Limit> limits = profile.limits;
-  std::vector<std::string> timing;
-  for (const Limit& d : default_timing_limits()) {
-    timing.push_back(d.name);
-    bool stated = false;
-    for (const auto& l : limits) stated = stated || l.name == d.name;
-    if (!stated) limits.push_back(d);
-  }
-  nlohmann::json meas = nlohmann::json::array();
-  bool all_pass = true;
-  std::string reason, timing_reason;
-  for (const auto& m : ms) {
-    nlohmann::json j = {
-        {"name", m.name}, {"value", m.value}, {"unit", m.unit}, {"outcome", "UNCHECKED"}};
-    for (const auto& lim : limits) {
-      if (lim.name != m.name) continue;
-      if (lim.low) j["low"] = *lim.low;
-      if (lim.high) j["high"] = *lim.high;
-      j["marginal"] = lim.marginal;
-      const bool pass = (!lim.low || m.value >= *lim.low) && (!lim.high || m.value <= *lim.high);
-      const bool marginal = pass && ((lim.low && m.value < *lim.low + lim.marginal) ||
-                                     (lim.high && m.value > *lim.high - lim.marginal));
-      j["outcome"] = !pass ? "FAIL" : marginal ? "MARGINAL" : "PASS";
-      if (!pass) {
-        all_pass = false;
-        char b[200];
-        std::snprintf(b, sizeof b, "%s = %.4g %s outside [%s, %s]", m.name.c_str(), m.value,
-                      m.unit.c_str(), lim.low ? std::to_string(*lim.low).c_str() : "-inf",
-                      lim.high ? std::to_string(*lim.high).c_str() : "+inf");
-        if (std::find(timing.begin(), timing.end(), m.name) != timing.end())
-          timing_reason += (timing_reason.empty() ? "" : "; ") + std::string(b);
-        else
-          reason += (reason.empty() ? "" : "; ") + std::string(b);
-      }
-    }
-    meas.push_back(j);
-  }
-  for (const auto& lim : profile.limits) {
-    bool known = false;
-    for (const auto& m : ms) known = known || m.name == lim.name;
-    if (!known) {
-      all_pass = false;
-      reason += (reason.empty() ? "" : "; ") + profile.file + ":" + std::to_string(lim.line) +
-                ": limit on unknown measurement '" + lim.name + "'";
-    }
-  }
-
-  if (!timing_reason.empty())
-    reason = "timing: " + timing_reason +
-             " (the magnetometer's and the table's time bases disagree: the other measurements of "
-             "this run are not to be trusted)" +
-             (reason.empty() ? "" : "; " + reason);
+  const Judgement judged = judge(ms, profile, best);
   nlohmann::json res;
-  res["verdict"] = all_pass ? "PASS" : "FAIL";
-  res["reason"] = all_pass ? "all measurements within limits" : reason;
+  res["verdict"] = judged.verdict;
+  res["reason"] = judged.reason;
   for (const char* k : {"unit", "station", "operator", "code_version", "seed", "profile", "mode"})
     if (manifest.contains(k)) res[k] = manifest[k];
-  res["measurements"] = meas;
+  res["measurements"] = judged.measurements;
   res["reference_field"] = {
       {"model", wmm.model_name()}, {"lat_deg", site.lat},  {"lon_deg", site.lon},
       {"alt_hae_m", site.alt_hae}, {"date", site.date},    {"north_nT", f.north_nT},
       {"east_nT", f.east_nT},      {"down_nT", f.down_nT}, {"total_nT", f.total_nT()}};
-  res["calibration"] = {{"best", best.method}, {"methods", methods}};
+  res["calibration"] = {{"best", best.method}, {"methods", methods}, {"gates", judged.gates}};
   res["filter"] = {
       {"model", "current"},
       {"axes", axes_json},

@@ -1,4 +1,5 @@
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/bench/verdict.hpp"
 
 #include "yaml_check.hpp"
 
@@ -299,7 +300,7 @@ Profile parse_profile_file(const std::string& path) {
     throw ProfileError(path + ":1: expected a mapping with name, steps, limits");
   c.keys(root, "profile",
          {"name", "description", "sensors", "defaults", "steps", "limits", "limits_file",
-          "on_unit_failure"});
+          "on_unit_failure", "informational_gates"});
   Profile p;
   p.file = path;
   p.sha256 = sha256_hex(bytes);
@@ -369,6 +370,19 @@ Profile parse_profile_file(const std::string& path) {
   if (const double t_s = p.nominal_duration_s(); t_s > kMaxProfileS)
     c.fail(root["steps"], "steps: the profile runs " + Ctx::fmt(t_s) + " s, more than 7 days");
   if (const auto l = root["limits"]) parse_limits(c, l, p);
+  if (const auto g = root["informational_gates"]) {
+    if (!g.IsSequence()) c.fail(g, "informational_gates: expected a list of gate names");
+    const auto& known = quality_gate_names();
+    for (const auto& e : g) {
+      const std::string name = c.text(e, "informational_gates entry");
+      if (std::find(known.begin(), known.end(), name) == known.end()) {
+        std::string list;
+        for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+        c.fail(e, "informational_gates: unknown gate '" + name + "' (gates: " + list + ")");
+      }
+      p.informational_gates.push_back(name);
+    }
+  }
   if (const auto lf = root["limits_file"]) {
     // Relative to the profile's folder, so a profile and its limits travel together.
     std::filesystem::path lp = c.text(lf, "limits_file");

@@ -239,34 +239,53 @@ void write_junit(const std::string& path, const nlohmann::json& man,
     for (const auto& m : meas) failures += str(m, "outcome") == "FAIL";
     // One unit: the suite keeps the profile's name; several: each unit's serial beside it.
     const std::string suite = suites.size() == 1 ? base : base + "." + su.unit;
+    int skipped = 0;
+    for (const auto& m : meas) skipped += str(m, "outcome") == "UNCHECKED";
+    // time: the bench's seconds of the run (the profile's motion, simulated or not). Measurements
+    // are computed from the logged samples after it: their own time is the analysis's, ~0.
+    const double bench_s = man.value("simulated_seconds", 0.0);
+    char secs[32];
+    std::snprintf(secs, sizeof secs, "%.3f", bench_s);
     o << "  <testsuite name=\"" << xml(suite) << "\" tests=\"" << meas.size() + (run_failed ? 1 : 0)
-      << "\" failures=\"" << failures << "\" errors=\"" << (run_failed ? 1 : 0) << "\" timestamp=\""
-      << xml(host_str(man, "start_utc")) << "\" hostname=\"" << xml(str(man, "station")) << "\">\n"
+      << "\" failures=\"" << failures << "\" errors=\"" << (run_failed ? 1 : 0) << "\" skipped=\""
+      << skipped << "\" time=\"" << secs << "\" timestamp=\"" << xml(host_str(man, "start_utc"))
+      << "\" hostname=\"" << xml(str(man, "station")) << "\">\n"
       << "    <properties>\n";
-    for (const char* k : {"unit", "station", "operator", "code_version", "seed", "mode"}) {
-      const std::string v = std::string(k) == "unit" ? su.unit : str(man, k);
+    const nlohmann::json profile = man.value("profile", nlohmann::json::object());
+    std::vector<std::pair<std::string, std::string>> props = {
+        {"unit", su.unit},
+        {"station", str(man, "station")},
+        {"operator", str(man, "operator")},
+        {"code_version", str(man, "code_version")},
+        {"seed", str(man, "seed")},
+        {"mode", str(man, "mode")},
+        {"profile", str(profile, "name")},
+        {"profile_file", str(profile, "file")},
+        {"profile_sha256", str(profile, "sha256")},
+        {"start_utc", host_str(man, "start_utc")},
+        {"end_utc", host_str(man, "end_utc")},
+        {"bench_seconds", secs},
+        {"verdict", outcome},
+        {"reason", str(res, "reason", str(man, "reason"))}};
+    for (const auto& [k, v] : props)
       o << "      <property name=\"" << k << "\" value=\"" << xml(v) << "\"/>\n";
-    }
     o << "    </properties>\n";
     if (run_failed)
-      o << "    <testcase classname=\"" << xml(suite) << "\" name=\"run\">\n      <error message=\""
+      o << "    <testcase classname=\"" << xml(suite) << "\" name=\"run\" time=\"" << secs
+        << "\">\n      <error message=\""
         << xml(outcome + ": " + str(res, "reason", str(man, "reason")))
         << "\"/>\n    </testcase>\n";
     for (const auto& m : meas) {
       o << "    <testcase classname=\"" << xml(suite) << "\" name=\"" << xml(str(m, "name"))
-        << "\">\n";
-      std::string limits = "[";  // built with += : GCC 12 misreports "literal" + string temporaries
-      limits += m.contains("low") ? m["low"].dump() : "-inf";
-      limits += ", ";
-      limits += m.contains("high") ? m["high"].dump() : "+inf";
-      limits += "]";
-      if (str(m, "outcome") == "FAIL")
+        << "\" time=\"0\">\n";
+      const std::string outcome_m = str(m, "outcome");
+      const std::string value = str(m, "value") + " " + str(m, "unit");
+      if (outcome_m == "FAIL")
         o << "      <failure message=\""
-          << xml(str(m, "name") + " = " + str(m, "value") + " " + str(m, "unit") + " outside " +
-                 limits)
-          << "\"/>\n";
-      o << "      <system-out>"
-        << xml(str(m, "value") + " " + str(m, "unit") + " (" + str(m, "outcome") + ")")
+          << xml(str(m, "name") + " = " + value + ", limit " + str(m, "limit")) << "\"/>\n";
+      else if (outcome_m == "UNCHECKED")
+        o << "      <skipped message=\"no limit in the profile\"/>\n";
+      o << "      <system-out>" << xml(value + " (" + outcome_m + ")")
         << "</system-out>\n    </testcase>\n";
     }
     o << "  </testsuite>\n";

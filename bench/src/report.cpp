@@ -1,5 +1,7 @@
 #include "hilbench/bench/report.hpp"
 
+#include "hilbench/bench/report_page.hpp"
+
 #include <vtkActor.h>
 #include <vtkAxis.h>
 #include <vtkCamera.h>
@@ -190,30 +192,9 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   w->Write();
 }
 
-std::string esc(const std::string& s) {
-  std::string o;
-  for (char c : s)
-    o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
-  return o;
-}
-
-std::string num(const nlohmann::json& v) {
-  if (!v.is_number()) return v.is_null() ? "" : esc(v.dump());
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4g", v.get<double>());
-  return b;
-}
-
-const char* kStyle =
-    "<style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
-    "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
-    "th{background:#f3f3f3}td:first-child{text-align:left}.FAIL{color:#cf222e;font-weight:bold}"
-    ".ERROR,.ABORTED{color:#9a6700;font-weight:bold}.PASS{color:#1a7f37}"
-    ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}</style>";
-
 }  // namespace
 
-// Several units: a report per unit in its folder, and this page: the run and a line per unit.
+// Several units: a report per unit in its folder, and a page with a line per unit.
 static std::vector<std::string> write_units_report(const fs::path& dir, const nlohmann::json& man,
                                                    const nlohmann::json& res) {
   std::vector<std::string> pngs;
@@ -222,23 +203,7 @@ static std::vector<std::string> write_units_report(const fs::path& dir, const nl
     if (rel.empty() || !fs::exists(dir / rel / "results.json")) continue;
     for (const auto& p : write_report((dir / rel).string())) pngs.push_back(rel + "/" + p);
   }
-  std::ofstream h(dir / "report.html");
-  const std::string verdict = res.value("verdict", man.value("outcome", "?"));
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run</title>" << kStyle
-    << "</head><body>\n<h1>hilbench run: <span class=\"" << esc(verdict) << "\">" << esc(verdict)
-    << "</span></h1>\n<p>" << esc(res.value("reason", "")) << "</p>\n<table>\n";
-  for (const char* k : {"station", "operator", "code_version", "seed", "mode", "simulated_seconds"})
-    if (man.contains(k)) h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
-  h << "</table>\n<h2>Units</h2>\n<table><tr><th>unit</th><th>verdict</th><th>reason</th><th>"
-       "report</th></tr>\n";
-  for (const auto& u : res.value("units", nlohmann::json::array())) {
-    const std::string serial = u.value("serial", ""), v = u.value("verdict", "");
-    h << "<tr><td>" << esc(serial) << "</td><td class=\"" << esc(v) << "\">" << esc(v)
-      << "</td><td style=\"text-align:left\">" << esc(u.value("reason", ""))
-      << "</td><td><a href=\"units/" << esc(serial) << "/report.html\">units/" << esc(serial)
-      << "</a></td></tr>\n";
-  }
-  h << "</table>\n</body></html>\n";
+  write_units_page(dir, man, res);
   return pngs;
 }
 
@@ -262,8 +227,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") &&
              fs::exists(dir / "filtered.csv")) {
     const auto mag = core::read_csv((dir / "mag.csv").string());
-    const auto cal = analysis::calibration_from_json(
-        load_json_file((dir / "calibration.json").string()));
+    const auto cal =
+        analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
     const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
     Series raw_xy{"raw", mx, my, 200, 60, 40}, raw_yz{"raw", my, mz, 200, 60, 40};
     Series cal_xy{"calibrated", {}, {}, 30, 90, 200}, cal_yz{"calibrated", {}, {}, 30, 90, 200};
@@ -319,65 +284,7 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }
 
-  std::ofstream h(dir / "report.html");
-  const std::string verdict = res.value("verdict", man.value("outcome", "?"));
-  const char* colour = verdict == "PASS" ? "#1a7f37" : verdict == "FAIL" ? "#cf222e" : "#9a6700";
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run "
-    << esc(man.value("unit", ""))
-    << "</title><style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
-       "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px "
-       "8px;text-align:right}"
-       "th{background:#f3f3f3}td:first-child{text-align:left}.FAIL{color:#cf222e;font-weight:bold}"
-       ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px "
-       "0}</style></head><body>\n"
-    << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict)
-    << "</span></h1>\n<p>" << esc(res.value("reason", man.value("reason", "")))
-    << "</p>\n<table>\n";
-  const nlohmann::json host = man.value("host", nlohmann::json::object());
-  for (const char* k : {"unit", "station", "operator", "start_utc", "end_utc", "code_version",
-                        "seed", "mode", "simulated_seconds"}) {
-    if (man.contains(k))
-      h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
-    else if (host.contains(k))
-      h << "<tr><td>" << k << "</td><td>" << num(host[k]) << "</td></tr>\n";
-  }
-  if (man.contains("profile"))
-    h << "<tr><td>profile</td><td>" << esc(man["profile"].value("name", "")) << " (sha256 "
-      << esc(man["profile"].value("sha256", "").substr(0, 12)) << "…)</td></tr>\n";
-  h << "</table>\n<h2>Measurements</h2>\n<table><tr><th>measurement</th><th>value</th><th>unit</"
-       "th><th>low</th>"
-       "<th>high</th><th>outcome</th></tr>\n";
-  for (const auto& m : res.value("measurements", nlohmann::json::array()))
-    h << "<tr><td>" << esc(m.value("name", "")) << "</td><td>" << num(m["value"]) << "</td><td>"
-      << esc(m.value("unit", "")) << "</td><td>" << (m.contains("low") ? num(m["low"]) : "")
-      << "</td><td>" << (m.contains("high") ? num(m["high"]) : "") << "</td><td class=\""
-      << esc(m.value("outcome", "")) << "\">" << esc(m.value("outcome", "")) << "</td></tr>\n";
-  h << "</table>\n";
-  if (res.contains("calibration")) {
-    h << "<h2>Calibration</h2>\n<table><tr><th>method</th><th>residual RMS (%)</th><th>offset "
-         "(gauss)</th>"
-         "<th>quality gates</th></tr>\n";
-    for (const auto& [name, c] : res["calibration"]["methods"].items()) {
-      h << "<tr><td>" << esc(name)
-        << (name == res["calibration"].value("best", "") ? " (used)" : "") << "</td>";
-      if (c.contains("error")) {
-        h << "<td colspan=3>" << esc(c["error"].get<std::string>()) << "</td></tr>\n";
-        continue;
-      }
-      h << "<td>" << num(c["residual_rms_pct"]) << "</td><td>" << num(c["offset"][0]) << ", "
-        << num(c["offset"][1]) << ", " << num(c["offset"][2]) << "</td><td>";
-      for (const auto& [g, v] : c["quality"].items())
-        h << "<span class=\"" << (v.value("pass", false) ? "" : "FAIL") << "\">" << esc(g) << " "
-          << num(v["value"]) << " " << esc(v.value("rule", "")) << " " << num(v["limit"])
-          << "</span><br>";
-      h << "</td></tr>\n";
-    }
-    h << "</table>\n";
-  }
-  h << "<h2>Plots</h2>\n";
-  if (!why_no_plots.empty()) h << "<p><em>No plots: " << esc(why_no_plots) << ".</em></p>\n";
-  for (const auto& p : pngs) h << "<img src=\"" << p << "\" alt=\"" << p << "\">\n";
-  h << "</body></html>\n";
+  write_report_page(dir, man, res, pngs, why_no_plots);
   return pngs;
 }
 

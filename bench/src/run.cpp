@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -139,13 +140,19 @@ class Progress final : public RunObserver {
     size_t n = 0;
     uint64_t dropped = 0;
     for (const auto& [unit, s] : samples_) n += s.first, dropped += s.second;
+    // Time left in wall seconds, what the operator waits: the profile's time left at the pace
+    // the run has kept so far (a simulated run goes faster than real time, a real one at 1x).
+    const auto now = std::chrono::steady_clock::now();
+    if (!started_) started_ = true, wall0_ = now, t0_s_ = t_s;
+    const double wall_s = std::chrono::duration<double>(now - wall0_).count();
+    char left[32] = "";
+    if (t_s - t0_s_ > 0 && wall_s > 0.2)
+      std::snprintf(left, sizeof left, ", ~%.0f s left",
+                    std::max(0.0, total_s - t_s) * wall_s / (t_s - t0_s_));
     char b[240];
-    // Time left in simulated (profile) seconds, from the profile's nominal duration.
     std::snprintf(
-        b, sizeof b,
-        "step %zu/%zu %-28s t=%6.1f s, ~%.0f s left  mag %zu samples%s, %llu dropped "
-        "bytes",
-        i, count, what.c_str(), t_s, std::max(0.0, total_s - t_s), n,
+        b, sizeof b, "step %zu/%zu %-28s t=%6.1f s%s  mag %zu samples%s, %llu dropped bytes", i,
+        count, what.c_str(), t_s, left, n,
         samples_.size() > 1 ? (" (" + std::to_string(samples_.size()) + " units)").c_str() : "",
         static_cast<unsigned long long>(dropped));
     std::fprintf(stderr, tty_ ? "\r%s\033[K" : "%s\n", b);
@@ -165,6 +172,9 @@ class Progress final : public RunObserver {
   }
   bool quiet_, tty_;
   bool open_ = false;
+  bool started_ = false;
+  std::chrono::steady_clock::time_point wall0_;
+  double t0_s_ = 0;
   std::map<std::string, std::pair<size_t, uint64_t>> samples_;
 };
 
@@ -1174,6 +1184,7 @@ void Run::record() {
   release_running_lock();
   result_.outcome = outcome_;
   result_.reason = reason_;
+  result_.simulated = opt_.sim;
   result_.simulated_seconds = simulated_s_;
   result_.wall_seconds = wall_s;
   result_.live_wall_seconds = live_wall_s_;

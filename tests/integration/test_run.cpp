@@ -12,6 +12,7 @@
 
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
@@ -81,6 +82,39 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   EXPECT_NE(jx.find("<testsuite name=\"hilbench.short\""), std::string::npos);
   EXPECT_NE(jx.find("failures=\"0\""), std::string::npos);
   EXPECT_NE(jx.find("<property name=\"unit\" value=\"SN-42\"/>"), std::string::npos);
+  EXPECT_NE(jx.find("<property name=\"verdict\" value=\"PASS\"/>"), std::string::npos);
+  EXPECT_NE(jx.find("<property name=\"profile_sha256\" value=\"" +
+                    man["profile"]["sha256"].get<std::string>() + "\"/>"),
+            std::string::npos);
+  // Every testcase has its time; a measurement without a limit is skipped, not passed.
+  size_t testcases = 0, timed = 0, skipped = 0, unchecked = 0;
+  for (size_t at = jx.find("<testcase "); at != std::string::npos;
+       at = jx.find("<testcase ", at + 1))
+    ++testcases, timed += jx.compare(jx.find('>', at) - 8, 8, "time=\"0\"") == 0;
+  for (size_t at = jx.find("<skipped "); at != std::string::npos; at = jx.find("<skipped ", at + 1))
+    ++skipped;
+  for (const auto& m : res["measurements"]) unchecked += m["outcome"] == "UNCHECKED";
+  EXPECT_EQ(testcases, res["measurements"].size());
+  EXPECT_EQ(timed, testcases);
+  EXPECT_GT(unchecked, 0u);
+  EXPECT_EQ(skipped, unchecked);
+  EXPECT_NE(jx.find("skipped=\"" + std::to_string(unchecked) + "\""), std::string::npos);
+  char suite_time[64];
+  std::snprintf(suite_time, sizeof suite_time, "time=\"%.3f\"",
+                man["simulated_seconds"].get<double>());
+  EXPECT_NE(jx.find(suite_time), std::string::npos) << suite_time;
+  {  // The report's page (its plots apart): the same numbers, readable.
+    bench::write_report_page(d, man, res, {"table.png"}, "");
+    std::ifstream rep(d / "report.html");
+    const std::string html((std::istreambuf_iterator<char>(rep)), std::istreambuf_iterator<char>());
+    EXPECT_NE(html.find("<td>unit</td><td>SN-42</td>"), std::string::npos) << "strings unquoted";
+    EXPECT_NE(html.find("<th>margin</th>"), std::string::npos);
+    EXPECT_NE(html.find("<td>cal_residual_rms_pct</td>"), std::string::npos);
+    EXPECT_NE(html.find("\u2264 2 %"), std::string::npos) << "limits as written";
+    EXPECT_NE(html.find("RMS residual of the best calibration fit"), std::string::npos);
+    EXPECT_NE(html.find("matrix (calibrated"), std::string::npos);
+    EXPECT_NE(html.find("measured angle (table.csv).</figcaption>"), std::string::npos);
+  }
   // Re-analysis from the raw captures alone reproduces the live run's numbers exactly.
   const auto re = bench::reanalyze(r.run_dir, (d / "reanalysis").string());
   ASSERT_EQ(re["measurements"].size(), res["measurements"].size());
@@ -403,7 +437,11 @@ TEST(Units, FourUnitsOneProfileOneDistortedUnitFailsAlone) {
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
   EXPECT_EQ(r.outcome, "FAIL") << r.reason;
-  EXPECT_NE(r.reason.find("2300R-00923 FAIL: hard_iron_gauss"), std::string::npos) << r.reason;
+  // Its 1.4 G of hard iron fails the profile's limit and the fit's offset gate (±1 G an axis).
+  EXPECT_NE(r.reason.find("2300R-00923 FAIL: calibration gate offset_in_range failed"),
+            std::string::npos)
+      << r.reason;
+  EXPECT_NE(r.reason.find("hard_iron_gauss = 1.39"), std::string::npos) << r.reason;
   const fs::path d(r.run_dir);
   const auto res = load(d / "results.json");
   EXPECT_EQ(res["verdict"], "FAIL");
@@ -456,6 +494,9 @@ TEST(Units, AUnitThatDiesFailsAloneAndTheOthersFinish) {
       EXPECT_EQ(u.verdict, "ABORTED");
       EXPECT_NE(u.reason.find("HMR2300R 2300R-00419 on /dev/pts/"), std::string::npos) << u.reason;
       EXPECT_NE(u.reason.find("silent for 1 s"), std::string::npos) << u.reason;
+    } else if (u.serial == "2300R-00923") {  // the distorted one: its offset fails the gate
+      EXPECT_EQ(u.verdict, "FAIL") << u.reason;
+      EXPECT_NE(u.reason.find("offset_in_range"), std::string::npos) << u.reason;
     } else {
       EXPECT_EQ(u.verdict, "PASS") << u.serial << ": " << u.reason;
     }
@@ -671,4 +712,38 @@ TEST(Units, BusConfigurationsAreCheckedWithTheirLine) {
   EXPECT_EQ(
       station_error(head + "magnetometers:\n  - {bus: /dev/ttyUSB0}\ngnss: {port: /dev/ttyUSB2}\n"),
       ":5: bus: a unit on a bus needs its device_id");
+}
+
+// A spin on the roll axis (the paper's projectile case) sees one great circle of the sphere: its
+// calibration fails the coverage gate, and so does the run (before: "PASS - all measurements
+// within limits"). A profile that marks the gate informational passes with the gate reported.
+TEST(Verdicts, ASpinsFailedCoverageGateFailsTheRunUnlessMarkedInformational) {
+  const std::string spin = R"(name: spin
+sensors:
+  hmr2300r: {format: binary, rate_hz: 154}
+  bn250: {rate_hz: 5}
+steps:
+  - move: {roll_deg: 0, pitch_deg: 30, yaw_deg: 20}
+  - rate: {axis: roll, rate_dps: 180, duration_s: 8, accel_dps2: 400}
+limits:
+  - {name: mag_samples_lost, unit: samples, high: 0}
+)";
+  auto o = short_run("spin_gate");
+  o.profile_path = write_file("spin.yaml", spin);
+  const auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "FAIL") << r.reason;
+  EXPECT_NE(r.reason.find("calibration gate sphere_coverage failed"), std::string::npos)
+      << r.reason;
+  const auto res = load(fs::path(r.run_dir) / "results.json");
+  EXPECT_EQ(res["verdict"], "FAIL");
+  bool reported = false;
+  for (const auto& g : res["calibration"]["gates"])
+    reported = reported || (g["name"] == "sphere_coverage" && !g["pass"].get<bool>());
+  EXPECT_TRUE(reported) << res["calibration"].dump();
+
+  auto info = short_run("spin_informational");
+  info.profile_path =
+      write_file("spin_info.yaml", spin + "informational_gates: [sphere_coverage]\n");
+  const auto ri = bench::run_profile(info);
+  EXPECT_EQ(ri.outcome, "PASS") << ri.reason;
 }

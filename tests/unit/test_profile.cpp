@@ -178,3 +178,22 @@ TEST(Profile, AKeyThatIsNoNameIsAnErrorWithItsLine) {
   EXPECT_EQ(error_of("name: x\n? {a: 1}\n: 2\nsteps:\n  - hold: {duration_s: 1}\n").substr(0, 4),
             ":2: ");
 }
+
+TEST(Profile, InformationalGatesAreKnownGateNames) {
+  const std::string p = ::testing::TempDir() + "/gates.yaml";
+  std::ofstream(p)
+      << "name: g\nsteps:\n  - hold: {duration_s: 1}\ninformational_gates: [sphere_coverage, "
+         "coverage]\n";
+  try {
+    bench::load_profile(p);
+    FAIL() << "an unknown gate was taken";
+  } catch (const bench::ProfileError& e) {
+    EXPECT_NE(std::string(e.what()).find(p + ":4: informational_gates: unknown gate 'coverage'"),
+              std::string::npos)
+        << e.what();
+  }
+  std::ofstream(p)
+      << "name: g\nsteps:\n  - hold: {duration_s: 1}\ninformational_gates: [sphere_coverage]\n";
+  EXPECT_EQ(bench::load_profile(p).informational_gates,
+            std::vector<std::string>{"sphere_coverage"});
+}

@@ -378,8 +378,7 @@ void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long by
   // Modbus TCP: a 7-byte MBAP header; RTU: the unit address before, a 2-byte CRC after.
   const int header = modbus_get_header_length(ctx);
   const long checksum = ctx == rtu_ ? 2 : 0;
-  if (bytes < header + 1 + checksum ||
-      !request_fits(frame + header, bytes - header - checksum)) {
+  if (bytes < header + 1 + checksum || !request_fits(frame + header, bytes - header - checksum)) {
     modbus_reply_exception(ctx, frame, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
     return;
   }

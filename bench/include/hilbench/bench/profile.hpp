@@ -54,6 +54,8 @@ struct Profile {
   std::string on_unit_failure = "continue";
   std::vector<Step> steps;
   std::vector<Limit> limits;
+  /// Calibration quality gates that are reported but do not fail the run (`informational_gates:`).
+  std::vector<std::string> informational_gates;
   std::string sha256;  // of the file's bytes
 
   /// Simulated seconds the steps take at most (moves at their trapezoid time).

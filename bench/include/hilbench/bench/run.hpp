@@ -72,7 +72,8 @@ struct RunResult {
   std::string reason;
   std::vector<UnitResult> units;
   std::string run_dir;
-  double simulated_seconds = 0;
+  bool simulated = false;        // a --sim run (its time is the simulated world's)
+  double simulated_seconds = 0;  // the bench's time the run took (simulated or real)
   double wall_seconds = 0;
   double live_wall_seconds = 0;  // the run's devices phase (connect to teardown), without analysis
   int64_t db_row = 0;            // id of the run in the results database (0: not recorded)
@@ -83,10 +84,6 @@ struct RunResult {
 /// before anything starts).
 RunResult run_profile(const RunOptions& opt);
 
-/// Limits on timing health that apply when a profile states none for them (docs/lockstep.md):
-/// mag_latency_ms (the delay of the magnetometer's samples against the table's truth) within
-/// [-5, 50] ms and mag_rx_jitter_ms (receipt-time spread around the sample grid) at most 10 ms.
-std::vector<Limit> default_timing_limits();
 
 /// Where the receiver was: the first valid fix (site of the reference field) and how many.
 struct GnssSite {

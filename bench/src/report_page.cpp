@@ -1,0 +1,160 @@
+// report.html: the page of a run or a unit, and the summary page of a several-unit run. Numbers
+// are results.json's, shown as written there; every string is escaped.
+#include "hilbench/bench/report_page.hpp"
+
+#include <cstdio>
+#include <fstream>
+#include <utility>
+
+namespace hilbench::bench {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string esc(const std::string& s) {
+  std::string o;
+  for (char c : s)
+    o += c == '<'   ? "&lt;"
+         : c == '>' ? "&gt;"
+         : c == '&' ? "&amp;"
+         : c == '"' ? "&quot;"
+                    : std::string(1, c);
+  return o;
+}
+
+std::string num(const nlohmann::json& v) {
+  if (v.is_string()) return esc(v.get<std::string>());  // SN-42, not "SN-42"
+  if (!v.is_number()) return v.is_null() ? "" : esc(v.dump());
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g", v.get<double>());
+  return b;
+}
+
+// Every fit side by side: what it found (offset, matrix, radii, misalignment) and its gates; the
+// gates that decide the verdict are the used fit's.
+void calibration_table(std::ostream& h, const nlohmann::json& cal) {
+  auto vec = [](const nlohmann::json& v) {
+    std::string s;
+    for (const auto& x : v) s += (s.empty() ? "" : ", ") + num(x);
+    return s;
+  };
+  h << "<h2>Calibration</h2>\n<table><tr><th>method</th><th>residual RMS (%)</th><th>offset "
+       "(gauss)</th><th>matrix (calibrated = M (raw &minus; offset))</th><th>radii (gauss)</th>"
+       "<th>misalignment (deg: roll, pitch, yaw)</th><th>quality gates</th></tr>\n";
+  const nlohmann::json methods = cal.value("methods", nlohmann::json::object());
+  for (const auto& [name, c] : methods.items()) {
+    h << "<tr><td>" << esc(name) << (name == cal.value("best", "") ? " (used)" : "") << "</td>";
+    if (c.contains("error")) {
+      h << "<td colspan=6>" << esc(c["error"].get<std::string>()) << "</td></tr>\n";
+      continue;
+    }
+    h << "<td>" << num(c["residual_rms_pct"]) << "</td><td>" << vec(c["offset"]) << "</td><td>";
+    for (const auto& row : c.value("matrix", nlohmann::json::array())) h << vec(row) << "<br>";
+    h << "</td><td>" << vec(c.value("radii", nlohmann::json::array())) << "</td><td>";
+    if (c.contains("misalignment_deg"))
+      for (const char* k : {"roll", "pitch", "yaw"})
+        h << num(c["misalignment_deg"].value(k, nlohmann::json())) << (k[0] == 'y' ? "" : ", ");
+    h << "</td><td>";
+    for (const auto& [g, v] : c["quality"].items())
+      h << "<span class=\"" << (v.value("pass", false) ? "" : "FAIL") << "\">" << esc(g) << " "
+        << num(v["value"]) << " " << esc(v.value("rule", "")) << " " << num(v["limit"])
+        << "</span><br>";
+    h << "</td></tr>\n";
+  }
+  h << "</table>\n";
+}
+
+const char* kStyle =
+    "<style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
+    "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+    "th{background:#f3f3f3}td:first-child{text-align:left}.FAIL{color:#cf222e;font-weight:bold}"
+    ".ERROR,.ABORTED{color:#9a6700;font-weight:bold}.PASS{color:#1a7f37}"
+    ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}"
+    "td.what{text-align:left;color:#555;font-size:90%}figure{margin:0 0 1.5em 0}"
+    "figcaption{color:#444}</style>";
+
+const std::vector<std::pair<std::string, std::string>> kCaptions = {
+    {"cloud_3d.png",
+     "Raw (red) and calibrated (blue) samples in 3D: calibrated samples lie on a sphere of the "
+     "model's field magnitude when hard and soft iron are removed."},
+    {"cloud_xy.png", "The same samples projected on the sensor's x-y plane."},
+    {"cloud_yz.png", "The same samples projected on the sensor's y-z plane."},
+    {"filter_y.png",
+     "The y axis before (grey) and after (blue) the Kalman filter, against the field the table's "
+     "truth attitude implies (green)."},
+    {"filter_y_error.png", "The y axis error against truth, before and after the filter."},
+    {"table.png", "Each axis's commanded target and its measured angle (table.csv)."},
+};
+
+std::string plot_caption(const std::string& png) {
+  const std::string name = fs::path(png).filename().string();
+  for (const auto& [n, c] : kCaptions)
+    if (n == name) return c;
+  return "";
+}
+
+}  // namespace
+
+void write_units_page(const fs::path& dir, const nlohmann::json& man, const nlohmann::json& res) {
+  std::ofstream h(dir / "report.html");
+  const std::string verdict = res.value("verdict", man.value("outcome", "?"));
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run</title>" << kStyle
+    << "</head><body>\n<h1>hilbench run: <span class=\"" << esc(verdict) << "\">" << esc(verdict)
+    << "</span></h1>\n<p>" << esc(res.value("reason", "")) << "</p>\n<table>\n";
+  for (const char* k : {"station", "operator", "code_version", "seed", "mode", "simulated_seconds"})
+    if (man.contains(k)) h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
+  h << "</table>\n<h2>Units</h2>\n<table><tr><th>unit</th><th>verdict</th><th>reason</th><th>"
+       "report</th></tr>\n";
+  for (const auto& u : res.value("units", nlohmann::json::array())) {
+    const std::string serial = u.value("serial", ""), v = u.value("verdict", "");
+    h << "<tr><td>" << esc(serial) << "</td><td class=\"" << esc(v) << "\">" << esc(v)
+      << "</td><td style=\"text-align:left\">" << esc(u.value("reason", ""))
+      << "</td><td><a href=\"units/" << esc(serial) << "/report.html\">units/" << esc(serial)
+      << "</a></td></tr>\n";
+  }
+  h << "</table>\n</body></html>\n";
+}
+
+void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlohmann::json& res,
+                       const std::vector<std::string>& pngs, const std::string& why_no_plots) {
+  std::ofstream h(dir / "report.html");
+  const std::string verdict = res.value("verdict", man.value("outcome", "?"));
+  const char* colour = verdict == "PASS" ? "#1a7f37" : verdict == "FAIL" ? "#cf222e" : "#9a6700";
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run "
+    << esc(man.value("unit", "")) << "</title>" << kStyle << "</head><body>\n"
+    << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict)
+    << "</span></h1>\n<p>" << esc(res.value("reason", man.value("reason", "")))
+    << "</p>\n<table>\n";
+  const nlohmann::json host = man.value("host", nlohmann::json::object());
+  for (const char* k : {"unit", "station", "operator", "start_utc", "end_utc", "code_version",
+                        "seed", "mode", "simulated_seconds"}) {
+    if (man.contains(k))
+      h << "<tr><td>" << k << "</td><td>" << num(man[k]) << "</td></tr>\n";
+    else if (host.contains(k))
+      h << "<tr><td>" << k << "</td><td>" << num(host[k]) << "</td></tr>\n";
+  }
+  if (man.contains("profile"))
+    h << "<tr><td>profile</td><td>" << esc(man["profile"].value("name", "")) << " (sha256 "
+      << esc(man["profile"].value("sha256", "").substr(0, 12)) << "…)</td></tr>\n";
+  h << "</table>\n<h2>Measurements</h2>\n<table><tr><th>measurement</th><th>value</th><th>unit</"
+       "th><th>limit</th><th>margin</th><th>outcome</th><th>what it is</th></tr>\n";
+  for (const auto& m : res.value("measurements", nlohmann::json::array()))
+    h << "<tr><td>" << esc(m.value("name", "")) << "</td><td>" << num(m["value"]) << "</td><td>"
+      << esc(m.value("unit", "")) << "</td><td>" << esc(m.value("limit", "")) << "</td><td>"
+      << (m.contains("margin") ? num(m["margin"]) : "") << "</td><td class=\""
+      << esc(m.value("outcome", "")) << "\">" << esc(m.value("outcome", ""))
+      << "</td><td class=\"what\">" << esc(m.value("description", "")) << "</td></tr>\n";
+  h << "</table>\n";
+  if (res.contains("calibration")) calibration_table(h, res["calibration"]);
+  h << "<h2>Plots</h2>\n";
+  if (!why_no_plots.empty()) h << "<p><em>No plots: " << esc(why_no_plots) << ".</em></p>\n";
+  for (const auto& p : pngs)
+    h << "<figure><img src=\"" << esc(p) << "\" alt=\"" << esc(p) << "\"><figcaption>"
+      << esc(plot_caption(p)) << "</figcaption></figure>\n";
+  h << "</body></html>\n";
+  h.close();
+  if (!h) throw std::runtime_error((dir / "report.html").string() + ": write failed");
+}
+
+}  // namespace hilbench::bench

@@ -1,0 +1,97 @@
+// The verdict rules (issue 15, point 1; docs/verdicts.md).
+#include <gtest/gtest.h>
+
+#include "hilbench/bench/verdict.hpp"
+
+using namespace hilbench;
+using bench::Measurement;
+
+namespace {
+bench::Profile profile_with(std::vector<bench::Limit> limits) {
+  bench::Profile p;
+  p.file = "p.yaml";
+  p.limits = std::move(limits);
+  return p;
+}
+bench::Limit high(const std::string& name, double h, double marginal = 0) {
+  return {name, "%", std::nullopt, h, marginal, "p.yaml", 7};
+}
+// A calibration whose every gate passes, or one whose coverage gate fails as a spin's does.
+analysis::Calibration calibration(double coverage) {
+  analysis::Calibration c;
+  c.method = "truth";
+  c.quality = {{"sphere_coverage", coverage, 0.7, ">=", "fraction of 48 cells", coverage >= 0.7},
+               {"residual_rms", 0.4, 1.5, "<=", "% of field", true}};
+  return c;
+}
+const std::vector<Measurement> kGood = {
+    {"mag_mae_filtered_pct", 0.6, "%"}, {"mag_latency_ms", 3, "ms"}, {"mag_rx_jitter_ms", 1, "ms"}};
+}  // namespace
+
+TEST(Verdict, LimitsReadAsAnEngineerWritesThem) {
+  EXPECT_EQ(bench::limit_text(std::nullopt, 1.5, "%"), "\u2264 1.5 %");
+  EXPECT_EQ(bench::limit_text(0.7, std::nullopt, "fraction"), "\u2265 0.7 fraction");
+  EXPECT_EQ(bench::limit_text(-5.0, 50.0, "ms"), "\u22125 \u2026 50 ms");
+  EXPECT_EQ(bench::limit_text(3.0, std::nullopt, ""), "\u2265 3");
+}
+
+// A spin profile's calibration misses most of the sphere: before, its run said "PASS – all
+// measurements within limits".
+TEST(Verdict, AFailedCalibrationGateFailsTheRunUnlessInformational) {
+  bench::Profile p = profile_with({high("mag_mae_filtered_pct", 1.5)});
+  const auto j = bench::judge(kGood, p, calibration(0.67));
+  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_NE(j.reason.find("calibration gate sphere_coverage failed: 0.67 below 0.7 (truth fit)"),
+            std::string::npos)
+      << j.reason;
+  ASSERT_EQ(j.gates.size(), 2u);
+  EXPECT_FALSE(j.gates[0]["pass"].get<bool>());
+  p.informational_gates = {"sphere_coverage"};
+  const auto info = bench::judge(kGood, p, calibration(0.67));
+  EXPECT_EQ(info.verdict, "PASS") << info.reason;
+  EXPECT_TRUE(info.gates[0]["informational"].get<bool>());
+}
+
+TEST(Verdict, MarginalIsItsOwnHeadlineWithTheMargin) {
+  const auto j = bench::judge(kGood, profile_with({high("mag_mae_filtered_pct", 0.65, 0.1)}),
+                              calibration(0.9));
+  EXPECT_EQ(j.verdict, "MARGINAL");
+  EXPECT_EQ(j.reason,
+            "within limits, marginal: mag_mae_filtered_pct = 0.6 % (limit \u2264 0.65 %, margin "
+            "0.05)");
+  EXPECT_EQ(j.measurements[0]["outcome"], "MARGINAL");
+  EXPECT_NEAR(j.measurements[0]["margin"].get<double>(), 0.05, 1e-12);
+  const auto pass =
+      bench::judge(kGood, profile_with({high("mag_mae_filtered_pct", 1.5)}), calibration(0.9));
+  EXPECT_EQ(pass.verdict, "PASS");
+  EXPECT_EQ(pass.reason, "all 3 checked measurements within limits, every calibration gate passed");
+}
+
+TEST(Verdict, TimingFirstThenGatesThenMeasurementsAndUnknownLimitsByLine) {
+  std::vector<Measurement> ms = kGood;
+  ms[0].value = 2.0;
+  ms[1].value = -20;  // a broken time base
+  const auto j =
+      bench::judge(ms, profile_with({high("mag_mae_filtered_pct", 1.5), high("no_such_thing", 1)}),
+                   calibration(0.5));
+  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_EQ(j.reason.rfind("timing: mag_latency_ms = \u221220 ms (limit \u22125 \u2026 50 ms)", 0),
+            0u)
+      << j.reason;
+  const auto gate = j.reason.find("sphere_coverage"), mae = j.reason.find("mag_mae_filtered_pct");
+  const auto unknown = j.reason.find("p.yaml:7: limit on unknown measurement 'no_such_thing'");
+  EXPECT_LT(gate, mae);
+  EXPECT_LT(mae, unknown);
+  EXPECT_NE(unknown, std::string::npos) << j.reason;
+}
+
+TEST(Verdict, ANonFiniteValueFailsItsLimit) {
+  std::vector<Measurement> ms = kGood;
+  ms[0].value = NAN;
+  const auto j =
+      bench::judge(ms, profile_with({high("mag_mae_filtered_pct", 1.5)}), calibration(0.9));
+  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_EQ(j.measurements[0]["outcome"], "FAIL");
+  EXPECT_EQ(j.measurements[2]["description"],
+            "spread of receipt times around the sensor's sample grid (timing health)");
+}
