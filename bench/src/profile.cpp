@@ -403,8 +403,8 @@ Profile load_profile(const std::string& path) {
   return yaml_errors_named(path, [&] { return parse_profile_file(path); });
 }
 
-void check_against_limits(const Profile& p, const turntable::TableLimits& limits) {
-  std::array<double, 3> at{0, 0, 0};
+std::vector<std::string> limit_violations(const Profile& p, const turntable::TableLimits& limits) {
+  std::vector<std::string> found;
   for (size_t i = 0; i < p.steps.size(); ++i) {
     const Step& s = p.steps[i];
     auto where = [&] {
@@ -419,16 +419,15 @@ void check_against_limits(const Profile& p, const turntable::TableLimits& limits
         cmd.rate_dps = s.rate_dps;
         cmd.accel_dps2 = s.accel_dps2;
         if (auto v = turntable::check_command(limits[a], a, cmd))
-          throw ProfileError(where() + v->message);
+          found.push_back(where() + v->message);
       }
-      at = s.target_deg;
     } else if (s.kind == Step::Kind::kRate) {
       turntable::AxisCommand cmd;
       cmd.command = turntable::Command::kRate;
       cmd.rate_dps = s.rate_dps;
       cmd.accel_dps2 = s.accel_dps2;
       if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd))
-        throw ProfileError(where() + v->message);
+        found.push_back(where() + v->message);
     } else if (s.kind == Step::Kind::kSine) {
       turntable::AxisCommand cmd;
       cmd.command = turntable::Command::kSine;
@@ -436,9 +435,14 @@ void check_against_limits(const Profile& p, const turntable::TableLimits& limits
       cmd.amplitude_deg = s.amplitude_deg;
       cmd.frequency_hz = s.frequency_hz;
       if (auto v = turntable::check_command(limits[s.axis], s.axis, cmd))
-        throw ProfileError(where() + v->message);
+        found.push_back(where() + v->message);
     }
   }
+  return found;
+}
+
+void check_against_limits(const Profile& p, const turntable::TableLimits& limits) {
+  if (const auto v = limit_violations(p, limits); !v.empty()) throw ProfileError(v.front());
 }
 
 }  // namespace hilbench::bench

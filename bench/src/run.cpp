@@ -21,6 +21,7 @@
 #include <thread>
 
 #include "engine.hpp"
+#include "hilbench/bench/validate.hpp"
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -38,26 +39,6 @@ using turntable::AxisCommand;
 using turntable::Command;
 
 namespace {
-
-/// A simulated run on a station's layout: each simulated unit takes the station's next place, on
-/// its own port or on a shared line as that place is; a unit beyond the last place is refused.
-void check_units_fit_station(const SimConfig& sim, const StationConfig& st) {
-  for (size_t i = 0; i < sim.units.size(); ++i) {
-    const auto& u = sim.units[i];
-    const std::string where = sim.file + ":" + std::to_string(u.line) + ": unit " +
-                              std::to_string(i + 1) + " (" + u.serial_number + ")";
-    if (i >= st.magnetometers.size())
-      throw ProfileError(where + " is more units than the station declares (" +
-                         std::to_string(st.magnetometers.size()) + " magnetometers in " + st.file +
-                         ")");
-    const auto& m = st.magnetometers[i];
-    if (u.bus.empty() != (m.port.device_id < 0))
-      throw ProfileError(where +
-                         (u.bus.empty() ? " has a port of its own" : " is on a shared line") +
-                         " where the station's place at " + st.file + ":" + std::to_string(m.line) +
-                         (u.bus.empty() ? " is on a shared line" : " is a port of its own"));
-  }
-}
 
 /// fn(0..n-1) on up to one thread a core; fn must not throw.
 void for_each_unit_in_parallel(size_t n, const std::function<void(size_t)>& fn) {
@@ -389,24 +370,31 @@ void Run::prepare() {
     std::lock_guard<std::mutex> g(g_abort_mutex);
     g_abort_reason.clear();
   }
-  profile_ = load_profile(opt_.profile_path);
+  // Every check that needs no connection, before a folder or a database row exists: a usage
+  // mistake leaves nothing behind (validate.hpp; `hilbench validate` makes the same ones).
+  OfflineInputs in;
+  in.profile_path = opt_.profile_path;
+  in.sim = opt_.sim;
+  in.sim_config = opt_.sim_config;
+  in.table_config = opt_.table_config;
+  in.station_config = opt_.station_config;
+  in.devices_given =
+      !opt_.turntable_uri.empty() || !opt_.magnetometer_devs.empty() || !opt_.bn250_dev.empty();
+  in.verify_with = opt_.verify_with;
+  in.need_table_limits = !opt_.sim;
+  OfflineCheck checked = check_offline(in);
+  if (!checked.problems.empty()) {
+    std::string all;
+    for (const auto& p : checked.problems) all += (all.empty() ? "" : "\n") + p;
+    throw ProfileError(all);
+  }
+  profile_ = std::move(*checked.profile);
+  if (checked.sim) sim_config_ = std::move(*checked.sim);
+  station_ = std::move(checked.station);
+  table_config_ = checked.table_config;
   dir_ = opt_.out_dir;
   if (fs::exists(dir_))
     throw ProfileError(opt_.out_dir + ": the run folder already exists (never overwritten)");
-  if (!opt_.verify_with.empty()) {
-    // Checked now, not after the whole run: the file exists, is JSON and is a calibration.
-    try {
-      analysis::calibration_from_json(load_json_file(opt_.verify_with));
-    } catch (const std::exception& e) {
-      throw ProfileError(std::string("--verify-with: ") + e.what());
-    }
-  }
-  if (opt_.sim) {
-    const std::string cfg_path =
-        opt_.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : opt_.sim_config;
-    sim_config_ = load_sim_config(cfg_path);
-    sim_config_.file = fs::absolute(cfg_path).string();
-  }
   result_.run_dir = fs::absolute(dir_).string();
   manifest_["hilbench_version"] = kCodeVersion;
   manifest_["code_version"] = kCodeVersion;
@@ -475,30 +463,17 @@ void Run::connect() {
   stage("connect");
   core::Clock& clock = *clock_;
   field_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
-  std::string turntable_uri = opt_.turntable_uri, gnss_dev = opt_.bn250_dev,
-              table_config = opt_.table_config;
+  std::string turntable_uri = opt_.turntable_uri, gnss_dev = opt_.bn250_dev;
   std::vector<std::string> mag_devs = opt_.magnetometer_devs;
   std::vector<int> mag_bauds(mag_devs.size(), opt_.hmr2300r_baud);
   std::vector<int> mag_ids(mag_devs.size(), -1);  // a unit's ID on a shared line, -1: own port
-  if (!opt_.station_config.empty()) {
-    // The station file names the bench's devices; flags given beside it are refused. With --sim
-    // the devices are simulated, and the sim config may not put more units on the table than the
-    // station has places for.
-    const StationConfig st = load_station_config(opt_.station_config);
-    if (!turntable_uri.empty() || !mag_devs.empty() || !gnss_dev.empty())
-      throw ProfileError(opt_.station_config +
-                         ": a station file names the devices; give no --turntable, --hmr2300r or "
-                         "--bn250 beside it");
-    for (const auto& m : st.magnetometers)
-      if (m.model != profile_.mag.model)
-        throw ProfileError(st.file + ":" + std::to_string(m.line) + ": a " + m.model +
-                           " on a station whose profile configures a " + profile_.mag.model);
-    if (opt_.sim) {
-      check_units_fit_station(sim_config_, st);
-    } else {
+  if (station_) {
+    // The station file names the bench's devices (checked in prepare). With --sim the devices
+    // are simulated and the station gives the run its ID.
+    const StationConfig& st = *station_;
+    if (!opt_.sim) {
       turntable_uri = st.turntable_uri;
       gnss_dev = st.gnss_port;
-      table_config = table_config.empty() ? st.table_config : table_config;
       for (const auto& m : st.magnetometers) {
         mag_devs.push_back(m.port.device);
         mag_bauds.push_back(m.port.baud);
@@ -572,15 +547,8 @@ void Run::connect() {
   std::string line = "connecting: turntable " + turntable_uri + ", ";
   for (const auto& d : mag_devs) line += model.display + " " + d + ", ";
   emit([&](RunObserver& o) { o.on_line(line + "BN-250 " + gnss_dev); });
-  if (!opt_.sim) {
-    // Real hardware: the lab's own envelope first, before even connecting.
-    if (table_config.empty())
-      throw ProfileError(
-          "a run on real hardware needs --table-config FILE (the table's limits) or a station "
-          "file naming one");
-    check_against_limits(profile_, load_table_config(table_config));
-    manifest_["table_config"] = fs::absolute(table_config).string();
-  }
+  // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
+  if (!table_config_.empty()) manifest_["table_config"] = fs::absolute(table_config_).string();
   table_ = turntable::make_turntable_client(turntable_uri, &clock);
   table_->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
   heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);

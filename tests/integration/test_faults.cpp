@@ -453,3 +453,43 @@ TEST(Signals, SigtermIsNamedAndACorruptVerifyFileIsRefusedFirst) {
   std::filesystem::remove(bad);
   std::filesystem::remove_all(base);
 }
+
+// `hilbench validate` (issue 15, point 6): the checks of a run that need no connection, offline:
+// exit 0 when the profile fits, 1 with file:line: reason lines, nothing written.
+TEST(Validate, SaysWhatDoesNotFitWithItsLineAndWritesNothing) {
+  namespace fs = std::filesystem;
+  const std::string dir = ::testing::TempDir() + "/hilbench_validate_" + std::to_string(::getpid());
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string fast = dir + "/fast.yaml", broken = dir + "/broken.yaml";
+  std::ofstream(fast) << "name: fast\nsteps:\n  - move: {pitch_deg: 30, rate_dps: 250}\n"
+                         "  - hold: {duration_s: 1}\n  - move: {pitch_deg: 85}\n";
+  std::ofstream(broken) << "name: broken\nsteps:\n  - hold: {duration_s: .inf}\n";
+  const std::string table = core::fixtures_dir() + "/tables/example.yaml";
+  auto listing = [&] {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename());
+    std::sort(names.begin(), names.end());
+    return names;
+  };
+  const auto before = listing();
+
+  Cli beyond({"validate", fast, "--table-config", table});
+  EXPECT_EQ(beyond.wait(), 1);
+  const std::string out = beyond.output();
+  EXPECT_NE(out.find(fast + ":3: step 1: pitch: rate 250.000 deg/s is outside (0, 200.000] deg/s"),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find(fast + ":5: step 3: pitch: target 85.000 deg is outside the window"),
+            std::string::npos)
+      << out;
+
+  Cli bad({"validate", broken, "--sim-config", core::fixtures_dir() + "/sim/default.yaml"});
+  EXPECT_EQ(bad.wait(), 1);
+  EXPECT_NE(bad.output().find(broken + ":3: "), std::string::npos) << bad.output();
+
+  Cli fits({"validate", core::fixtures_dir() + "/profiles/acceptance.yaml", "--table-config", table});
+  EXPECT_EQ(fits.wait(), 0) << fits.output();
+  EXPECT_NE(fits.output().find("fits (53 steps"), std::string::npos) << fits.output();
+  EXPECT_EQ(listing(), before) << "validate wrote a file";
+}

@@ -218,6 +218,22 @@ std::string write_file(const std::string& name, const std::string& text) {
   std::ofstream(p) << text;
   return p;
 }
+// A run refused as a usage mistake (issue 15, point 6): its reason, and nothing left behind: no
+// run folder, no database row.
+std::string refused_before_anything(const bench::RunOptions& o) {
+  try {
+    bench::run_profile(o);
+    ADD_FAILURE() << "the run was not refused";
+  } catch (const bench::ProfileError& e) {
+    EXPECT_FALSE(fs::exists(o.out_dir)) << o.out_dir;
+    if (!o.db_path.empty() && fs::exists(o.db_path))
+      for (const auto& row : bench::run_history(o.db_path, ""))
+        EXPECT_NE(fs::path(row.run_dir).filename(), fs::path(o.out_dir).filename())
+            << "a database row for a refused run";
+    return e.what();
+  }
+  return "";
+}
 // What a loader says of a file holding `yaml`, after the file's name ("no error" if it takes it).
 template <typename Load>
 std::string error_of_loading(Load load, const std::string& yaml) {
@@ -261,13 +277,10 @@ TEST(HardwareMode, TableConfigTighterThanTheProfileRefusesBeforeConnecting) {
                  "  pitch: {min_deg: -45, max_deg: 45, max_rate_dps: 200, max_accel_dps2: 400}\n"
                  "  yaw:   {continuous: true, max_rate_dps: 200, max_accel_dps2: 400}\n");
   o.confirm_motion = [](const bench::Profile&, const std::string&) { return true; };
-  const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ERROR");
-  EXPECT_NE(r.reason.find("short.yaml:9: step 1 (sphere point 1/16): pitch: target"),
-            std::string::npos)
-      << r.reason;
-  EXPECT_NE(r.reason.find("outside the window [-45.000, 45.000] deg"), std::string::npos)
-      << r.reason;
+  const std::string why = refused_before_anything(o);
+  EXPECT_NE(why.find("short.yaml:9: step 1 (sphere point 1/16): pitch: target"), std::string::npos)
+      << why;
+  EXPECT_NE(why.find("outside the window [-45.000, 45.000] deg"), std::string::npos) << why;
   EXPECT_EQ(dev.world.server().requests(), 0u);  // refused before the controller heard anything
 }
 
@@ -275,9 +288,8 @@ TEST(HardwareMode, NeedsATableConfig) {
   ExternalDevices dev;
   auto o = dev.options("hw_noconfig");
   o.table_config.clear();
-  const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ERROR");
-  EXPECT_NE(r.reason.find("needs --table-config"), std::string::npos) << r.reason;
+  const std::string why = refused_before_anything(o);
+  EXPECT_NE(why.find("needs --table-config"), std::string::npos) << why;
 }
 
 TEST(EndToEnd, SecondPassVerifiesACalibrationAgainstTruth) {
@@ -617,11 +629,7 @@ TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
     auto run = short_run(name);
     run.station_config = two_ports;
     run.sim_config = core::fixtures_dir() + "/sim/" + sim_config;
-    run.db_path.clear();
-    const auto res = bench::run_profile(run);
-    EXPECT_EQ(res.outcome, "ERROR") << sim_config;
-    EXPECT_EQ(res.simulated_seconds, 0.0) << sim_config;
-    return res.reason;
+    return refused_before_anything(run);
   };
   const std::string more = refusal("station_sim_more", "four_units.yaml");
   EXPECT_NE(more.find("four_units.yaml:"), std::string::npos) << more;

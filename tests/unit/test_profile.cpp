@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/sim.hpp"
 
@@ -32,11 +33,16 @@ std::string error_of(const std::string& text) {
 }
 }  // namespace
 
-TEST(Profile, ShippedProfilesLoadAndFitTheDefaultTable) {
+// Both the simulated table and the shipped example of a real one (issue 15: neither shipped
+// profile fitted fixtures/tables/example.yaml).
+TEST(Profile, ShippedProfilesLoadAndFitTheDefaultAndTheExampleTable) {
+  const auto example = load_table_config(core::fixtures_dir() + "/tables/example.yaml");
   for (const char* name : {"acceptance", "calibration", "short"}) {
     const Profile p = load_profile(core::fixtures_dir() + "/profiles/" + name + ".yaml");
     EXPECT_FALSE(p.steps.empty()) << name;
     EXPECT_NO_THROW(check_against_limits(p, turntable::default_table_limits())) << name;
+    const auto beyond = limit_violations(p, example);
+    EXPECT_TRUE(beyond.empty()) << name << ": " << (beyond.empty() ? "" : beyond.front());
     EXPECT_EQ(p.sha256.size(), 64u);
   }
 }

@@ -66,8 +66,10 @@ struct Profile {
 Profile load_profile(const std::string& path);
 
 /// Checks every step against the table's limits before anything moves; throws ProfileError naming
-/// the offending step's line, the axis, the value and the limit.
+/// the first offending step's line, the axis, the value and the limit.
 void check_against_limits(const Profile& p, const turntable::TableLimits& limits);
+/// Every step beyond the table's limits, each as "file:line: step N: axis ... limit".
+std::vector<std::string> limit_violations(const Profile& p, const turntable::TableLimits& limits);
 
 /// Time a trapezoidal move of `distance_deg` takes at rate and acceleration limits.
 double move_time_s(double distance_deg, double rate_dps, double accel_dps2);
