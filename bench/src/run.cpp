@@ -974,6 +974,7 @@ void Run::teardown() {
   for (auto& l : lines_) l->poller.join();
   poller_.join();
   heartbeat_.reset();
+  if (table_) table_->release();  // the next run finds the controller as this one found it
   sim_events_.clear();
   for (auto& u : units_)
     if (u->mag) u->stats = u->mag->stats();

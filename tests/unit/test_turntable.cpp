@@ -115,6 +115,21 @@ TEST_F(ModbusTable, WatchdogStopsTheTableWhenTheHeartbeatStops) {
   EXPECT_THROW(c->command(0, move(0, 20, 100)), TurntableError);  // refused while faulted
 }
 
+// A run that ends (PASS or ERROR) hands the controller back: no watchdog fault waits for the
+// next run (issue 15, point 7). Without release() the axes fault 0.5 s (25 ms here) later.
+TEST_F(ModbusTable, AReleasedControllerDoesNotTripItsWatchdogAfterwards) {
+  {
+    auto c = make_turntable_client(server.uri());
+    c->connect(0.5);
+    c->command(0, move(30, 20, 100));
+    c->stop_all();
+    c->release();
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));  // 3 s of the controller's time
+  SimulatedTable::Access acc(table);
+  for (int a = 0; a < kAxes; ++a) EXPECT_EQ(acc.axis(a).fault(), Fault::kNone) << a;
+}
+
 TEST_F(ModbusTable, SilentControllerIsAClearTimeout) {
   auto c = make_turntable_client(server.uri());
   c->connect(0);

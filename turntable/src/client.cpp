@@ -129,6 +129,15 @@ class ModbusClient final : public TurntableClient {
     }
   }
 
+  void release() noexcept override {
+    const uint16_t setup[3] = {heartbeat_counter_, 0, 0};  // heartbeat, watchdog off, local
+    try {
+      std::lock_guard<std::mutex> g(mutex_);
+      write_holding(kHoldHeartbeat, 3, setup, "watchdog off and local mode");
+    } catch (...) {  // teardown: the link may be the thing that failed
+    }
+  }
+
   std::string describe() const override { return uri_.text; }
 
  private:

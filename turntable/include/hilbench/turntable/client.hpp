@@ -60,6 +60,10 @@ class TurntableClient {
   virtual void heartbeat() = 0;
   /// Best effort controlled stop of every axis; never throws (used in teardown).
   virtual void stop_all() noexcept = 0;
+  /// Hands the controller back after a clean end: watchdog off, remote mode off, so a run that
+  /// ended (even in ERROR) does not leave the table in a watchdog fault for the next one. Best
+  /// effort, never throws; a bench that dies without it still trips the watchdog, as it should.
+  virtual void release() noexcept {}
   virtual std::string describe() const = 0;
   /// What the device said about an axis's latched fault beyond its code (CAN: the EMCY), or "".
   virtual std::string fault_detail(int /*axis*/) const { return ""; }
