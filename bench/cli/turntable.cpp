@@ -17,7 +17,7 @@ namespace hilbench::cli {
 namespace {
 
 struct ManualCommand {
-  std::string uri, action, axis = "all";
+  std::string uri, action, axis;  // axis empty: every axis, where the action allows it
   double target = 0, rate = 0, accel = 0, amplitude = 0, frequency = 0, phase = 0;
   bool wait = false;
 };
@@ -144,28 +144,31 @@ int wait_for_motion(turntable::TurntableClient& table, const std::vector<int>& a
 
 int cmd_turntable(const ManualCommand& m) {
   using turntable::Command;
-  auto table = turntable::make_turntable_client(m.uri);
-  table->connect(0);  // manual work: no watchdog between invocations
-  std::vector<int> axes;
-  for (int a = 0; a < turntable::kAxes; ++a)
-    if (m.axis == "all" || m.axis == turntable::kAxisNames[a]) axes.push_back(a);
-  if (axes.empty())
-    throw std::runtime_error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
   static const std::map<std::string, Command> kActions = {
       {"move", Command::kMove},           {"rate", Command::kRate},
       {"sine", Command::kSine},           {"stop", Command::kStop},
       {"estop", Command::kEmergencyStop}, {"home", Command::kHome},
       {"reset", Command::kFaultReset},    {"enable", Command::kEnable},
       {"disable", Command::kDisable}};
+  // What the command means is checked before anything connects.
+  const auto it = kActions.find(m.action);
+  if (m.action != "status" && it == kActions.end())
+    throw std::runtime_error("unknown action '" + m.action + "'");
+  const bool per_axis =
+      it != kActions.end() && (it->second == Command::kMove || it->second == Command::kRate ||
+                               it->second == Command::kSine);
+  if (per_axis && (m.axis.empty() || m.axis == "all"))
+    throw std::runtime_error(m.action + " needs --axis roll|pitch|yaw (one axis at a time)");
+  std::vector<int> axes;
+  for (int a = 0; a < turntable::kAxes; ++a)
+    if (m.axis.empty() || m.axis == "all" || m.axis == turntable::kAxisNames[a]) axes.push_back(a);
+  if (axes.empty())
+    throw std::runtime_error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
+  auto table = turntable::make_turntable_client(m.uri);
+  table->connect(0);  // manual work: no watchdog between invocations
   if (m.action != "status") {
-    const auto it = kActions.find(m.action);
-    if (it == kActions.end()) throw std::runtime_error("unknown action '" + m.action + "'");
     const Command command = it->second;
-    const bool per_axis =
-        command == Command::kMove || command == Command::kRate || command == Command::kSine;
     const bool motion = per_axis || command == Command::kHome;
-    if (per_axis && axes.size() != 1)
-      throw std::runtime_error(m.action + " needs --axis roll|pitch|yaw");
     if (m.wait && motion && !(command == Command::kMove || command == Command::kHome))
       throw std::runtime_error("--wait is for move and home (" + m.action + " does not end)");
     const auto before = table->poll();
@@ -211,7 +214,9 @@ class TurntableCommand final : public Command {
         ->required()
         ->check(CLI::IsMember({"status", "move", "rate", "sine", "stop", "estop", "home", "reset",
                                "enable", "disable"}));
-    sub_.add_option("--axis", mc_.axis, "roll | pitch | yaw | all")->default_val("all");
+    sub_.add_option("--axis", mc_.axis,
+                    "roll | pitch | yaw | all; move, rate and sine need one axis, the other "
+                    "actions default to all");
     sub_.add_option("--target", mc_.target, "move: target; sine: offset (deg)");
     sub_.add_option(
         "--rate", mc_.rate,

@@ -44,8 +44,7 @@ class ValidateCommand final : public Command {
     constexpr size_t kShown = 50;  // a sphere of 60 points beyond a limit is 60 lines alike
     for (size_t i = 0; i < c.problems.size() && i < kShown; ++i)
       std::printf("%s\n", c.problems[i].c_str());
-    if (c.problems.size() > kShown)
-      std::printf("... and %zu more\n", c.problems.size() - kShown);
+    if (c.problems.size() > kShown) std::printf("... and %zu more\n", c.problems.size() - kShown);
     if (!c.problems.empty()) return 1;
     std::string against;
     for (const auto& f : c.limits_from) against += (against.empty() ? "" : ", ") + f;

@@ -21,11 +21,11 @@
 #include <thread>
 
 #include "engine.hpp"
-#include "hilbench/bench/validate.hpp"
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/bench/validate.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/lookup.hpp"
 #include "hilbench/core/paths.hpp"

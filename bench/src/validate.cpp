@@ -57,8 +57,7 @@ OfflineCheck check_offline(const OfflineInputs& in) {
       for (const auto& m : c.station->magnetometers)
         if (m.model != c.profile->mag.model)
           c.problems.push_back(c.station->file + ":" + std::to_string(m.line) + ": a " + m.model +
-                               " on a station whose profile configures a " +
-                               c.profile->mag.model);
+                               " on a station whose profile configures a " + c.profile->mag.model);
     if (c.station && c.sim) attempt([&] { check_units_fit_station(*c.sim, *c.station); });
   }
   c.table_config = in.table_config;

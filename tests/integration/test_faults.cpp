@@ -488,8 +488,23 @@ TEST(Validate, SaysWhatDoesNotFitWithItsLineAndWritesNothing) {
   EXPECT_EQ(bad.wait(), 1);
   EXPECT_NE(bad.output().find(broken + ":3: "), std::string::npos) << bad.output();
 
-  Cli fits({"validate", core::fixtures_dir() + "/profiles/acceptance.yaml", "--table-config", table});
+  Cli fits(
+      {"validate", core::fixtures_dir() + "/profiles/acceptance.yaml", "--table-config", table});
   EXPECT_EQ(fits.wait(), 0) << fits.output();
   EXPECT_NE(fits.output().find("fits (53 steps"), std::string::npos) << fits.output();
   EXPECT_EQ(listing(), before) << "validate wrote a file";
+}
+
+// `--axis` (issue 15, point 7): move, rate and sine need one axis, said before connecting (port 1
+// has no controller: a connection attempt would say "cannot connect"); the others default to all.
+TEST(ManualMotion, MoveWithoutAnAxisSaysSoBeforeConnecting) {
+  Cli move({"turntable", "--connect", "modbus-tcp://127.0.0.1:1?unit=1", "move", "--target", "10"});
+  EXPECT_EQ(move.wait(), 2);
+  EXPECT_NE(move.output().find("move needs --axis roll|pitch|yaw"), std::string::npos)
+      << move.output();
+  ManualTable t;
+  Cli status({"turntable", "--connect", t.server.uri(), "status"});
+  EXPECT_EQ(status.wait(), 0) << status.output();
+  for (const char* axis : {"roll", "pitch", "yaw"})
+    EXPECT_NE(status.output().find(axis), std::string::npos) << status.output();
 }

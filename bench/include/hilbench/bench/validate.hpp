@@ -30,7 +30,7 @@ struct OfflineCheck {
   std::optional<Profile> profile;
   std::optional<SimConfig> sim;
   std::optional<StationConfig> station;
-  std::string table_config;        // the one used (given, or the station's)
+  std::string table_config;              // the one used (given, or the station's)
   std::vector<std::string> limits_from;  // which limits the steps were checked against
   std::vector<std::string> problems;     // "file:line: reason", in the order found
 };
