@@ -36,12 +36,12 @@ set_tests_properties(bench_calibration_smoke PROPERTIES LABELS benchmark)
 
 # hilbench calibrate: the JSON contract of issue 6, and a CSV with text in it refused with its line.
 add_test(NAME cli_calibrate_ellipsoid COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_sphere.csv
-         --method ellipsoid --output ${CMAKE_BINARY_DIR}/cal_ellipsoid.json)
+         --method ellipsoid --output ${CMAKE_BINARY_DIR}/cal_ellipsoid.json --force)
 add_test(NAME cli_calibrate_json_contract COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_calibration_json.py
          ${CMAKE_BINARY_DIR}/cal_ellipsoid.json)
 set_tests_properties(cli_calibrate_json_contract PROPERTIES DEPENDS cli_calibrate_ellipsoid)
 add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_bad.csv
-         --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json)
+         --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json --force)
 set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")
 
 add_executable(bench_decoders bench/bench_decoders.cpp)
@@ -58,7 +58,7 @@ set_tests_properties(bench_filter_smoke PROPERTIES LABELS benchmark)
 # "$GLGSV  for GLONASS sats, and $GPGSV for GNSS sats": one torn and one bad sentence, and no more.
 # 24 fixes: the 23 whole epochs and the one the capture starts in the middle of (GSV and GLL only).
 add_test(NAME cli_decode_bn250_capture COMMAND hilbench decode --sensor bn250 --input ${HILBENCH_FIXTURES_DIR}/gnss/neo-m8n.log
-         --output ${CMAKE_BINARY_DIR}/neo-m8n.csv)
+         --output ${CMAKE_BINARY_DIR}/neo-m8n.csv --force)
 set_tests_properties(cli_decode_bn250_capture PROPERTIES PASS_REGULAR_EXPRESSION "293 sentences with a good checksum \\(GGA 23, GLL 23, GSA 44, GSV 157, RMC 23, VTG 23\\), 1 bad checksums \\(not used\\).* 24 fixes")
 
 # The CLI run end to end with its report (ctest runs under xvfb-run: VTK needs an X server).
@@ -101,7 +101,7 @@ set_tests_properties(can_kernel_vm PROPERTIES LABELS can TIMEOUT 900 SKIP_RETURN
 foreach(fmt binary ascii)
   add_test(NAME cli_decode_hmr2300r_golden_${fmt}
            COMMAND hilbench decode --sensor hmr2300r --input ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.bin
-                   --output ${CMAKE_BINARY_DIR}/golden_${fmt}.csv)
+                   --output ${CMAKE_BINARY_DIR}/golden_${fmt}.csv --force)
   add_test(NAME cli_decode_hmr2300r_golden_${fmt}_compare
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/compare.py
                    ${CMAKE_BINARY_DIR}/golden_${fmt}.csv ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.csv)

@@ -1,11 +1,14 @@
-// hilbench calibrate: a calibration fitted to a CSV of samples.
+// hilbench calibrate: a calibration fitted to a CSV of samples, or to a run folder's own files.
+#include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
 
 #include "command.hpp"
 #include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
 
@@ -13,90 +16,179 @@ namespace hilbench::cli {
 
 namespace {
 
-int cmd_calibrate(const std::string& input, const std::string& method, const std::string& output,
-                  const std::string& field_ned, double lat, double lon, double alt,
-                  const std::string& date) {
-  const core::Table t = core::read_csv(input);
-  const auto mx = t.values("mx"), my = t.values("my"), mz = t.values("mz");
+struct Options {
+  std::string input, run_dir, method, output, field_ned, date;
+  double lat = 0, lon = 0, alt = 0;
+  bool force = false;
+};
+
+// The samples (and for truth the attitudes) from a CSV or from a run folder: the columns a user
+// writes (mx,my,mz) or the run's own (x_gauss..; truth.csv joined on t_s). A row with an empty
+// field is refused with its line.
+struct Samples {
   std::vector<Eigen::Vector3d> m;
+  std::vector<std::array<double, 3>> angles_deg;  // roll, pitch, yaw; empty without them
+  std::string from;
+};
+
+Samples read_samples(const Options& o, bool need_angles) {
+  Samples s;
+  const std::string mag_path = o.run_dir.empty() ? o.input : o.run_dir + "/mag.csv";
+  s.from = mag_path;
+  const core::Table t = core::read_csv(mag_path);
+  const std::string cx = t.first_of({"mx", "x_gauss"});
+  const std::string cy = cx == "mx" ? "my" : "y_gauss", cz = cx == "mx" ? "mz" : "z_gauss";
+  const auto mx = t.values(cx), my = t.values(cy), mz = t.values(cz);
+  // Attitudes: in the same file (roll_deg..), or a run's truth.csv matched to mag.csv by t_s.
+  std::vector<double> r, p, y;
+  std::vector<char> has_truth(mx.size(), 1);
+  if (need_angles && o.run_dir.empty()) {
+    r = t.values("roll_deg"), p = t.values("pitch_deg"), y = t.values("yaw_deg");
+  } else if (need_angles) {
+    const core::Table tr = core::read_csv(o.run_dir + "/truth.csv");
+    std::map<double, size_t> at;
+    const auto tt = tr.values("t_s");
+    for (size_t i = 0; i < tt.size(); ++i) at[tt[i]] = i;
+    const auto tm = t.values("t_s");
+    const auto rr = tr.values("roll_deg"), pp = tr.values("pitch_deg"), yy = tr.values("yaw_deg");
+    r.assign(mx.size(), NAN), p.assign(mx.size(), NAN), y.assign(mx.size(), NAN);
+    for (size_t i = 0; i < tm.size(); ++i) {
+      const auto it = at.find(tm[i]);
+      if (it == at.end()) {
+        has_truth[i] = 0;  // before the table's first poll or after its last: no truth
+        continue;
+      }
+      r[i] = rr[it->second], p[i] = pp[it->second], y[i] = yy[it->second];
+    }
+  }
+  size_t without_truth = 0;
   for (size_t i = 0; i < mx.size(); ++i) {
+    if (!has_truth[i]) {
+      ++without_truth;
+      continue;
+    }
     const Eigen::Vector3d v(mx[i], my[i], mz[i]);
     if (!v.allFinite())
-      throw std::runtime_error(input + ": row " + std::to_string(i + 2) +
-                               ": mx, my or mz is empty or NaN");
-    m.push_back(v);
+      throw std::runtime_error(mag_path + ":" + std::to_string(t.line_of(i)) + ": " + cx + ", " +
+                               cy + " or " + cz + " is empty or not a number");
+    if (need_angles) {
+      if (!std::isfinite(r[i]) || !std::isfinite(p[i]) || !std::isfinite(y[i]))
+        throw std::runtime_error(mag_path + ":" + std::to_string(t.line_of(i)) +
+                                 ": roll_deg, pitch_deg or yaw_deg is empty (no attitude for this "
+                                 "sample: --method truth needs one for every row)");
+      s.angles_deg.push_back({r[i], p[i], y[i]});
+    }
+    s.m.push_back(v);
   }
+  if (without_truth)
+    std::fprintf(stderr, "%zu samples outside the table's polled span (no truth) left out\n",
+                 without_truth);
+  return s;
+}
+
+// The reference field for truth: given, from WMM2025 at a site and date, or the run's own.
+Eigen::Vector3d reference_field(const Options& o) {
+  if (!o.field_ned.empty()) {
+    double n, e, d;
+    if (std::sscanf(o.field_ned.c_str(), "%lf,%lf,%lf", &n, &e, &d) != 3)
+      throw std::runtime_error("--field-ned: expected N,E,D");
+    return Eigen::Vector3d(n, e, d);
+  }
+  if (!o.date.empty()) {
+    const analysis::ReferenceField wmm(core::magnetic_dir());
+    const auto f = wmm.at(o.lat, o.lon, o.alt, analysis::fractional_year(o.date));
+    const Eigen::Vector3d h = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;
+    std::fprintf(stderr, "reference field (WMM2025, gauss): N %.5f E %.5f D %.5f\n", h.x(), h.y(),
+                 h.z());
+    return h;
+  }
+  if (!o.run_dir.empty()) {
+    // The field the run's analysis used (WMM2025 at the GNSS site and the run's date).
+    const auto res = bench::load_json_file(o.run_dir + "/results.json");
+    if (!res.contains("reference_field"))
+      throw std::runtime_error(o.run_dir +
+                               "/results.json: no reference_field (the run was not analysed): "
+                               "give --field-ned or --lat/--lon/--alt/--date");
+    const auto& f = res["reference_field"];
+    const Eigen::Vector3d h(f.at("north_nT").get<double>(), f.at("east_nT").get<double>(),
+                            f.at("down_nT").get<double>());
+    std::fprintf(stderr, "reference field (the run's, gauss): N %.5f E %.5f D %.5f\n", h.x() * 1e-5,
+                 h.y() * 1e-5, h.z() * 1e-5);
+    return h * 1e-5;
+  }
+  throw std::runtime_error("--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date");
+}
+
+int cmd_calibrate(const Options& o) {
+  refuse_to_overwrite(o.output, o.force);
+  const bool truth = o.method == "truth";
+  const Eigen::Vector3d h = truth ? reference_field(o) : Eigen::Vector3d::Zero();
+  const Samples s = read_samples(o, truth);
   analysis::Calibration c;
   analysis::QualityLimits ql;
-  if (method == "paper") {
-    c = analysis::fit_paper(m);
-  } else if (method == "ellipsoid") {
-    c = analysis::fit_ellipsoid(m, 0);
+  if (o.method == "paper") {
+    c = analysis::fit_paper(s.m);
+  } else if (o.method == "ellipsoid") {
+    c = analysis::fit_ellipsoid(s.m, 0);
   } else {
-    Eigen::Vector3d h;
-    if (!field_ned.empty()) {
-      double n, e, d;
-      if (std::sscanf(field_ned.c_str(), "%lf,%lf,%lf", &n, &e, &d) != 3)
-        throw std::runtime_error("--field-ned: expected N,E,D");
-      h = Eigen::Vector3d(n, e, d);
-    } else if (!date.empty()) {
-      const analysis::ReferenceField wmm(core::magnetic_dir());
-      const auto f = wmm.at(lat, lon, alt, analysis::fractional_year(date));
-      h = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;
-      std::fprintf(stderr, "reference field (WMM2025, gauss): N %.5f E %.5f D %.5f\n", h.x(), h.y(),
-                   h.z());
-    } else {
-      throw std::runtime_error(
-          "--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date");
-    }
-    const auto r = t.values("roll_deg"), p = t.values("pitch_deg"), y = t.values("yaw_deg");
     std::vector<Eigen::Matrix3d> R;
-    for (size_t i = 0; i < r.size(); ++i) R.push_back(analysis::rotation_nb(r[i], p[i], y[i]));
-    c = analysis::fit_truth(m, R, h);
+    for (const auto& a : s.angles_deg) R.push_back(analysis::rotation_nb(a[0], a[1], a[2]));
+    c = analysis::fit_truth(s.m, R, h);
     ql.expected_field = h.norm();
   }
   ql.max_offset = 1e300;  // unit unknown here: no range gate
-  analysis::evaluate_quality(c, m, ql);
+  analysis::evaluate_quality(c, s.m, ql);
   const auto j = analysis::to_json(c);
-  std::ofstream o(output);
-  if (!o) throw std::runtime_error(output + ": cannot write");
-  o << j.dump(2) << '\n';
+  std::ofstream out(o.output);
+  if (!out) throw std::runtime_error(o.output + ": cannot write");
+  out << j.dump(2) << '\n';
+  out.close();
+  if (!out) throw std::runtime_error(o.output + ": write failed");
   for (const auto& g : c.quality)
     if (!g.pass)
       std::fprintf(stderr, "quality gate %s failed: %.4g %s (limit %s %.4g)\n", g.name.c_str(),
                    g.value, g.unit.c_str(), g.rule.c_str(), g.limit);
-  std::fprintf(stderr, "%s: %zu samples, %zu used, residual %.3f %%\n", method.c_str(), c.n_samples,
-               c.n_used, c.residual_rms_pct);
+  std::fprintf(stderr, "%s: %zu samples of %s, %zu used, residual %.3f %%\n", o.method.c_str(),
+               c.n_samples, s.from.c_str(), c.n_used, c.residual_rms_pct);
   return 0;
 }
 
 class CalibrateCommand final : public Command {
  public:
   explicit CalibrateCommand(CLI::App& app)
-      : Command(app, "calibrate", "Fit a magnetometer calibration to a CSV of samples (mx,my,mz)") {
-    sub_.add_option("--input", input_,
-                    "CSV with mx,my,mz (and roll_deg,pitch_deg,yaw_deg for truth)")
-        ->required()
-        ->check(CLI::ExistingFile);
-    sub_.add_option("--method", method_, "paper | ellipsoid | truth")
+      : Command(app, "calibrate",
+                "Fit a magnetometer calibration to a CSV of samples or to a run folder") {
+    auto* in = sub_.add_option("--input", o_.input,
+                               "CSV with mx,my,mz or x_gauss,y_gauss,z_gauss (and "
+                               "roll_deg,pitch_deg,yaw_deg for truth)")
+                   ->check(CLI::ExistingFile);
+    auto* run = sub_.add_option("--run", o_.run_dir,
+                                "A run folder: its mag.csv, with truth.csv (joined on t_s) and "
+                                "the run's reference field for truth")
+                    ->check(CLI::ExistingDirectory);
+    in->excludes(run);
+    sub_.add_option("--method", o_.method, "paper | ellipsoid | truth")
         ->required()
         ->check(CLI::IsMember({"paper", "ellipsoid", "truth"}));
-    sub_.add_option("--output", output_, "Calibration JSON to write")->required();
-    sub_.add_option("--field-ned", field_ned_, "Reference field N,E,D in the data's unit (truth)");
-    sub_.add_option("--lat", lat_, "Site latitude, degrees (truth, with --date)")
+    sub_.add_option("--output", o_.output, "Calibration JSON to write")->required();
+    sub_.add_flag("--force", o_.force, "Replace --output if it exists");
+    sub_.add_option("--field-ned", o_.field_ned,
+                    "Reference field N,E,D in the data's unit (truth)");
+    sub_.add_option("--lat", o_.lat, "Site latitude, degrees (truth, with --date)")
         ->check(finite_in(-90, 90));
-    sub_.add_option("--lon", lon_, "Site longitude, degrees")->check(finite_in(-180, 180));
-    sub_.add_option("--alt", alt_, "Site height above the ellipsoid, m")
+    sub_.add_option("--lon", o_.lon, "Site longitude, degrees")->check(finite_in(-180, 180));
+    sub_.add_option("--alt", o_.alt, "Site height above the ellipsoid, m")
         ->check(finite_in(-1e4, 1e6));
-    sub_.add_option("--date", date_, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
+    sub_.add_option("--date", o_.date, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
   }
   int run() override {
-    return cmd_calibrate(input_, method_, output_, field_ned_, lat_, lon_, alt_, date_);
+    if (o_.input.empty() && o_.run_dir.empty())
+      throw std::runtime_error("give --input CSV or --run DIR");
+    return cmd_calibrate(o_);
   }
 
  private:
-  std::string input_, method_, output_, field_ned_, date_;
-  double lat_ = 0, lon_ = 0, alt_ = 0;
+  Options o_;
 };
 
 }  // namespace

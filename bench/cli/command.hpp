@@ -51,6 +51,9 @@ int stop_signal();
 /// For the signal handler (async-signal-safe).
 void note_stop_signal(int sig) noexcept;
 
+/// Throws when path exists and force is not set: no command overwrites a file unasked.
+void refuse_to_overwrite(const std::string& path, bool force);
+
 // Shared by run, demo and analyze.
 /// A new run folder under root named by the UTC time (…-2, -3 when taken).
 std::string fresh_run_dir(const std::string& root);

@@ -60,6 +60,11 @@ std::string fresh_run_dir(const std::string& root) {
   return dir;
 }
 
+void refuse_to_overwrite(const std::string& path, bool force) {
+  if (!force && fs::exists(path))
+    throw std::runtime_error(path + ": exists (never overwritten; give --force to replace it)");
+}
+
 // The report never costs a run its result: a failure to draw is a warning.
 void report(const std::string& dir) {
   try {

@@ -7,34 +7,45 @@
 #include <nlohmann/json.hpp>
 
 #include "command.hpp"
+#include "hilbench/analysis/metrics.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::cli {
 
 namespace {
 
-// The stream start of a run's HMR2300R capture: in the run's manifest (the capture's folder's, or
-// for one unit of several, the run folder's entry for that unit).
-std::optional<uint64_t> recorded_stream_start(const fs::path& capture, fs::path& manifest) {
+// What a run's manifest recorded of an HMR2300R capture: where its stream starts (the
+// configuration replies come first) and the unit's sample rate (the capture's folder's manifest,
+// or for one unit of several, the run folder's entry for that unit).
+struct Recorded {
+  std::optional<uint64_t> stream_start;
+  double rate_hz = 0;
+};
+Recorded recorded_capture(const fs::path& capture, fs::path& manifest) {
+  Recorded r;
   fs::path unit = capture.parent_path().parent_path();
   for (fs::path dir = unit; !dir.empty() && dir != dir.root_path(); dir = dir.parent_path()) {
     manifest = dir / "manifest.json";
     if (!fs::exists(manifest)) continue;
     const auto man = nlohmann::json::parse(std::ifstream(manifest), nullptr, false);
-    if (man.is_discarded()) return std::nullopt;
+    if (man.is_discarded()) return r;
     const std::string rel = fs::relative(unit, dir).lexically_normal().string();
     for (const auto& u : man.value("units", nlohmann::json::array()))
-      if (u.value("dir", "") == rel && u.contains("raw"))
-        return u["raw"].value("stream_start_offset", uint64_t{0});
+      if (u.value("dir", "") == rel && u.contains("raw")) {
+        r.stream_start = u["raw"].value("stream_start_offset", uint64_t{0});
+        r.rate_hz = u.value("rate_hz", 0.0);
+        return r;
+      }
     if (man.contains("raw") && man["raw"].contains("hmr2300r"))
-      return man["raw"]["hmr2300r"].value("stream_start_offset", uint64_t{0});
-    return std::nullopt;
+      r.stream_start = man["raw"]["hmr2300r"].value("stream_start_offset", uint64_t{0});
+    return r;
   }
-  return std::nullopt;
+  return r;
 }
 
 int cmd_decode(const std::string& sensor, const std::string& format, const std::string& in,
-               const std::string& out, long long skip) {
+               const std::string& out, long long skip, double rate_hz, bool force) {
+  refuse_to_overwrite(out, force);
   const std::string bytes = sensors::read_capture_bytes(in);
   std::string idx = in;
   if (idx.size() > 4 && idx.substr(idx.size() - 4) == ".bin") idx = idx.substr(0, idx.size() - 4);
@@ -52,18 +63,27 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
     // manifest recorded (garbage before a stream can itself look like a frame in rhythm).
     uint64_t from = skip >= 0 ? static_cast<uint64_t>(skip) : 0;
     fs::path man;
-    if (skip < 0)
-      if (const auto start = recorded_stream_start(fs::absolute(in), man)) {
-        from = *start;
-        std::fprintf(stderr, "decoding from byte %llu, the stream start recorded in %s\n",
-                     static_cast<unsigned long long>(from), man.c_str());
-      }
+    const Recorded rec = recorded_capture(fs::absolute(in), man);
+    if (skip < 0 && rec.stream_start) {
+      from = *rec.stream_start;
+      std::fprintf(stderr, "decoding from byte %llu, the stream start recorded in %s\n",
+                   static_cast<unsigned long long>(from), man.c_str());
+    }
     const auto samples = sensors::replay_hmr2300r(bytes, chunks, from, fmt, 154, &st);
-    o << "t_rx_s,x_counts,y_counts,z_counts,x_gauss,y_gauss,z_gauss\n";
-    for (const auto& s : samples) {
-      const auto g = sensors::hmr2300r::gauss_from_counts(s.counts);
-      o << s.t_s << ',' << s.counts.x << ',' << s.counts.y << ',' << s.counts.z << ',' << g[0]
-        << ',' << g[1] << ',' << g[2] << '\n';
+    // t_s: each sample's place on the device's sample grid, as in a run's mag.csv; that needs
+    // the rate (given, or the run's); without it t_s is the receipt time.
+    if (rate_hz <= 0) rate_hz = rec.rate_hz;
+    std::vector<double> t_rx;
+    for (const auto& smp : samples) t_rx.push_back(smp.t_s);
+    const auto t_s = rate_hz > 0 ? analysis::grid_sample_times(t_rx, rate_hz) : t_rx;
+    if (rate_hz <= 0)
+      std::fprintf(stderr, "no sample rate (--rate-hz, or a run's manifest): t_s is t_rx_s\n");
+    o << "t_s,t_rx_s,x_counts,y_counts,z_counts,x_gauss,y_gauss,z_gauss\n";
+    for (size_t i = 0; i < samples.size(); ++i) {
+      const auto& smp = samples[i];
+      const auto g = sensors::hmr2300r::gauss_from_counts(smp.counts);
+      o << t_s[i] << ',' << smp.t_s << ',' << smp.counts.x << ',' << smp.counts.y << ','
+        << smp.counts.z << ',' << g[0] << ',' << g[1] << ',' << g[2] << '\n';
     }
     std::fprintf(stderr,
                  "HMR2300R %s: %llu bytes read, %llu samples decoded, %llu bytes dropped (%llu "
@@ -79,14 +99,15 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
   sensors::bn250::ParserStats st;
   sensors::bn250::UbxStats ust;
   const auto fixes = sensors::replay_bn250(bytes, chunks, &st, &ust);
-  o << "t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,vd_"
+  o << "t_s,t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,"
+       "vd_"
        "mps,fix,num_sats,fix_type,sats_in_view,hdop,vdop,pdop\n";
   auto cell = [&](double v) {
     if (std::isfinite(v)) o << v;
     o << ',';
   };
   for (const auto& f : fixes) {
-    o << f.t_s << ',' << f.time_utc << ',';
+    o << f.t_s << ',' << f.t_s << ',' << f.time_utc << ',';  // a fix's time is its receipt
     cell(f.lat_deg), cell(f.lon_deg), cell(f.alt_msl_m), cell(f.alt_hae_m()), cell(f.speed_mps),
         cell(f.course_deg);
     // NED velocity: UBX reports it; from NMEA, speed over ground and course (no vertical speed).
@@ -142,16 +163,22 @@ class DecodeCommand final : public Command {
         ->required()
         ->check(CLI::ExistingFile);
     sub_.add_option("--output", out_, "CSV to write")->required();
+    sub_.add_flag("--force", force_, "Replace --output if it exists");
+    sub_.add_option("--rate-hz", rate_hz_,
+                    "HMR2300R: the sample rate for t_s (default: the run's, from its manifest)")
+        ->check(finite_non_negative());
     sub_.add_option("--skip", skip_,
                     "HMR2300R: start at this byte (default: the stream start from the run's "
                     "manifest, else 0)")
         ->check(CLI::NonNegativeNumber);
   }
-  int run() override { return cmd_decode(sensor_, format_, in_, out_, skip_); }
+  int run() override { return cmd_decode(sensor_, format_, in_, out_, skip_, rate_hz_, force_); }
 
  private:
   std::string sensor_, format_, in_, out_;
   long long skip_ = -1;
+  double rate_hz_ = 0;
+  bool force_ = false;
 };
 
 }  // namespace

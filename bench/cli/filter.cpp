@@ -1,4 +1,5 @@
 // hilbench filter: one column of a CSV through a filter.
+#include <cmath>
 #include <cstdio>
 
 #include "command.hpp"
@@ -11,10 +12,17 @@ namespace {
 
 int cmd_filter(const std::string& input, const std::string& column, const std::string& model,
                double sigma, double alpha, double amax, bool smooth, bool no_hold,
-               const std::string& output) {
+               const std::string& output, bool force) {
+  refuse_to_overwrite(output, force);
   core::Table t = core::read_csv(input);
-  const auto ts = t.values("t");
+  // A run's files stamp time as t_s; a hand-made file may say t.
+  const std::string tcol = t.first_of({"t_s", "t"});
+  const auto ts = t.values(tcol);
   const auto z = t.values(column);
+  for (size_t i = 0; i < ts.size(); ++i)
+    if (!std::isfinite(ts[i]) || !std::isfinite(z[i]))
+      throw std::runtime_error(input + ":" + std::to_string(t.line_of(i)) + ": " + tcol + " or " +
+                               column + " is empty or not a number");
   analysis::FilterParams p;
   p.model = analysis::parse_model(model);
   p.sigma = sigma;
@@ -44,8 +52,12 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
 class FilterCommand final : public Command {
  public:
   explicit FilterCommand(CLI::App& app)
-      : Command(app, "filter", "Filter one column of a CSV (header with t in seconds)") {
-    sub_.add_option("--input", input_, "Input CSV")->required()->check(CLI::ExistingFile);
+      : Command(app, "filter", "Filter one column of a CSV or of a run's mag.csv") {
+    auto* in = sub_.add_option("--input", input_, "Input CSV (time in t_s or t, seconds)")
+                   ->check(CLI::ExistingFile);
+    auto* run = sub_.add_option("--run", run_dir_, "A run folder: filter a column of its mag.csv")
+                    ->check(CLI::ExistingDirectory);
+    in->excludes(run);
     sub_.add_option("--column", column_, "Column to filter")->required();
     sub_.add_option("--model", model_, "current | singer | ca | cv")
         ->default_val("current")
@@ -65,15 +77,19 @@ class FilterCommand final : public Command {
         "--no-hold", no_hold_,
         "current: the paper's single-model filter, without the stationary hold mode (IMM)");
     sub_.add_option("--output", output_, "Output CSV")->required();
+    sub_.add_flag("--force", force_, "Replace --output if it exists");
   }
   int run() override {
-    return cmd_filter(input_, column_, model_, sigma_, alpha_, amax_, smooth_, no_hold_, output_);
+    if (input_.empty() && run_dir_.empty())
+      throw std::runtime_error("give --input CSV or --run DIR");
+    return cmd_filter(run_dir_.empty() ? input_ : run_dir_ + "/mag.csv", column_, model_, sigma_,
+                      alpha_, amax_, smooth_, no_hold_, output_, force_);
   }
 
  private:
-  std::string input_, column_, model_ = "current", output_;
+  std::string input_, run_dir_, column_, model_ = "current", output_;
   double sigma_ = 0, alpha_ = 0, amax_ = 0;
-  bool smooth_ = false, no_hold_ = false;
+  bool smooth_ = false, no_hold_ = false, force_ = false;
 };
 
 }  // namespace

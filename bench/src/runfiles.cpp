@@ -47,8 +47,10 @@ core::Table write_mag_files(const std::string& dir_s,
                                            table.values(a + "_rate_dps"), t_mag);
     };
     const auto roll = at("roll"), pitch = at("pitch"), yaw = at("yaw");
+    // Only samples the table's polls span have a truth: the others get no row (join on t_s).
     for (size_t i = 0; i < t_mag.size(); ++i)
-      truth.rows.push_back({t_mag[i], roll[i], pitch[i], yaw[i]});
+      if (std::isfinite(roll[i]) && std::isfinite(pitch[i]) && std::isfinite(yaw[i]))
+        truth.rows.push_back({t_mag[i], roll[i], pitch[i], yaw[i]});
   }
   core::write_csv((dir / "truth.csv").string(), truth);
   return core::as_written(std::move(mag));

@@ -508,3 +508,61 @@ TEST(ManualMotion, MoveWithoutAnAxisSaysSoBeforeConnecting) {
   for (const char* axis : {"roll", "pitch", "yaw"})
     EXPECT_NE(status.output().find(axis), std::string::npos) << status.output();
 }
+
+// The tools read their own outputs (issue 15, point 4): calibrate and filter take a run folder
+// (x_gauss.., t_s, truth.csv joined on t_s), truth.csv has no empty rows, decode writes t_s as
+// mag.csv has it, and no writer overwrites a file unless --force.
+TEST(Tools, CalibrateFilterAndDecodeReadARunsOwnFiles) {
+  namespace fs = std::filesystem;
+  const std::string base = ::testing::TempDir() + "/hilbench_tools_" + std::to_string(::getpid());
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const auto r = bench::run_profile(short_sim_run(base + "/run", ""));
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const std::string dir = r.run_dir;
+  const auto truth = core::read_csv(dir + "/truth.csv");
+  for (const auto& row : truth.rows)
+    for (double v : row) ASSERT_TRUE(std::isfinite(v)) << "truth.csv has an empty cell";
+
+  const std::string cal = base + "/truth.json";
+  Cli fit({"calibrate", "--run", dir, "--method", "truth", "--output", cal});
+  ASSERT_EQ(fit.wait(), 0) << fit.output();
+  const auto j = bench::load_json_file(cal);
+  // fixtures/sim/default.yaml's hard iron, from the run's own files and reference field.
+  EXPECT_NEAR(j["offset"][0].get<double>(), 0.12, 0.005);
+  EXPECT_NEAR(j["offset"][1].get<double>(), -0.08, 0.005);
+  Cli again({"calibrate", "--run", dir, "--method", "ellipsoid", "--output", cal});
+  EXPECT_NE(again.wait(), 0);
+  EXPECT_NE(again.output().find(cal + ": exists (never overwritten; give --force"),
+            std::string::npos)
+      << again.output();
+  Cli forced({"calibrate", "--run", dir, "--method", "ellipsoid", "--output", cal, "--force"});
+  EXPECT_EQ(forced.wait(), 0) << forced.output();
+  EXPECT_EQ(bench::load_json_file(cal)["method"], "ellipsoid");
+
+  const std::string filtered = base + "/x.csv";
+  Cli filter({"filter", "--run", dir, "--column", "x_gauss", "--output", filtered});
+  ASSERT_EQ(filter.wait(), 0) << filter.output();
+  EXPECT_TRUE(core::read_csv(filtered).has("filtered"));
+
+  const std::string decoded = base + "/decoded.csv";
+  Cli decode({"decode", "--sensor", "hmr2300r", "--input", dir + "/raw/hmr2300r.bin", "--output",
+              decoded});
+  ASSERT_EQ(decode.wait(), 0) << decode.output();
+  const auto d = core::read_csv(decoded), mag = core::read_csv(dir + "/mag.csv");
+  ASSERT_EQ(d.columns.front(), "t_s");
+  ASSERT_EQ(d.rows.size(), mag.rows.size());
+  EXPECT_EQ(d.values("t_s"), mag.values("t_s")) << "decode's t_s is not the run's";
+
+  // A hand-made file with an empty field: refused with its line, not a misleading fit error.
+  const std::string holes = base + "/holes.csv";
+  std::ofstream(holes) << "mx,my,mz,roll_deg,pitch_deg,yaw_deg\n0.1,0.2,0.3,0,0,0\n\n"
+                          "0.1,0.2,0.3,,,\n";
+  Cli bad({"calibrate", "--input", holes, "--method", "truth", "--field-ned", "0.3,0,0.4",
+           "--output", base + "/holes.json"});
+  EXPECT_NE(bad.wait(), 0);
+  EXPECT_NE(bad.output().find(holes + ":4: roll_deg, pitch_deg or yaw_deg is empty"),
+            std::string::npos)
+      << bad.output();
+  fs::remove_all(base);
+}

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include <set>
 #include <thread>
 
 #include "hilbench/analysis/field.hpp"
@@ -123,10 +124,17 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
         << res["measurements"][i]["name"];
   EXPECT_THROW(bench::reanalyze(r.run_dir, (d / "reanalysis").string()),
                std::runtime_error);  // never overwritten
-  // mag.csv and truth.csv: one truth row per magnetometer sample.
+  // mag.csv and truth.csv: a truth row for each magnetometer sample the table's polls span (the
+  // first sample comes before the first poll), none with an empty angle; joined on t_s.
   const auto mag = core::read_csv((d / "mag.csv").string());
   const auto truth = core::read_csv((d / "truth.csv").string());
-  EXPECT_EQ(mag.rows.size(), truth.rows.size());
+  EXPECT_LE(mag.rows.size() - truth.rows.size(), 3u);
+  const auto tm = mag.values("t_s");
+  const std::set<double> mag_times(tm.begin(), tm.end());
+  for (const auto& row : truth.rows) {
+    EXPECT_TRUE(mag_times.count(row[0])) << row[0];
+    for (double v : row) EXPECT_TRUE(std::isfinite(v));
+  }
   EXPECT_EQ(mag.columns[0], "t_s");
   EXPECT_EQ(mag.columns[1], "x_gauss");
   // Raw bytes kept: a multiple of the 7-byte binary frame after the configuration replies.
@@ -226,10 +234,11 @@ std::string refused_before_anything(const bench::RunOptions& o) {
     ADD_FAILURE() << "the run was not refused";
   } catch (const bench::ProfileError& e) {
     EXPECT_FALSE(fs::exists(o.out_dir)) << o.out_dir;
-    if (!o.db_path.empty() && fs::exists(o.db_path))
+    if (!o.db_path.empty() && fs::exists(o.db_path)) {
       for (const auto& row : bench::run_history(o.db_path, ""))
         EXPECT_NE(fs::path(row.run_dir).filename(), fs::path(o.out_dir).filename())
             << "a database row for a refused run";
+    }
     return e.what();
   }
   return "";

@@ -42,6 +42,15 @@ bool Table::has(const std::string& name) const {
   return false;
 }
 
+std::string Table::first_of(const std::vector<std::string>& names) const {
+  for (const auto& n : names)
+    if (has(n)) return n;
+  std::string want, have;
+  for (const auto& n : names) want += (want.empty() ? "'" : " or '") + n + "'";
+  for (const auto& c : columns) have += (have.empty() ? "" : ", ") + c;
+  throw std::runtime_error("no column " + want + " (columns: " + have + ")");
+}
+
 std::vector<double> Table::values(const std::string& name) const {
   const size_t j = column(name);
   std::vector<double> v;
@@ -87,6 +96,7 @@ Table read_csv(const std::string& path) {
       row[j] = v;
     }
     t.rows.push_back(std::move(row));
+    t.lines.push_back(line_no);
   }
   if (t.columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
   return t;
