@@ -6,7 +6,7 @@ target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_analysis hilb
 
 # Plots: Debian's VTK exports an MPI C target, so MPI (C) comes first (docs/vtk.md).
 find_package(MPI COMPONENTS C REQUIRED)
-find_package(VTK 9 REQUIRED COMPONENTS CommonCore CommonDataModel RenderingCore RenderingOpenGL2 RenderingFreeType RenderingAnnotation
+find_package(VTK 9 REQUIRED COMPONENTS CommonCore FiltersSources CommonDataModel RenderingCore RenderingOpenGL2 RenderingFreeType RenderingAnnotation
              IOImage ChartsCore ViewsContext2D RenderingContext2D RenderingContextOpenGL2 InteractionStyle)
 add_library(hilbench_report STATIC src/report.cpp)
 target_link_libraries(hilbench_report PUBLIC hilbench_bench PRIVATE ${VTK_LIBRARIES})

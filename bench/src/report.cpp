@@ -16,23 +16,28 @@
 #include <vtkPNGWriter.h>
 #include <vtkPen.h>
 #include <vtkPlot.h>
+#include <vtkPlotPoints.h>
 #include <vtkPoints.h>
 #include <vtkPolyData.h>
 #include <vtkPolyDataMapper.h>
 #include <vtkProperty.h>
 #include <vtkRenderWindow.h>
 #include <vtkRenderer.h>
+#include <vtkSphereSource.h>
 #include <vtkTable.h>
 #include <vtkTextActor.h>
 #include <vtkTextProperty.h>
 #include <vtkWindowToImageFilter.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -53,7 +58,15 @@ struct Series {
   std::vector<double> x, y;
   unsigned char r, g, b;
   bool points = true;
+  int marker = 0;  // vtkPlotPoints marker style (0: the default)
+  float size = 0;  // marker size or line width (0: the default)
 };
+
+std::string num_text(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g", v);
+  return b;
+}
 
 void font(vtkTextProperty* p, int size) {
   p->SetFontFamily(VTK_FONT_FILE);
@@ -63,7 +76,8 @@ void font(vtkTextProperty* p, int size) {
 
 // One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
 void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
-               const std::string& ylabel, const std::vector<Series>& series, bool equal) {
+               const std::string& ylabel, const std::vector<Series>& series, bool equal,
+               std::optional<std::pair<double, double>> y_range = std::nullopt) {
   vtkNew<vtkContextView> view;
   view->GetRenderWindow()->SetOffScreenRendering(1);
   view->GetRenderWindow()->SetSize(kWidth, kHeight);
@@ -74,7 +88,7 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
   font(chart->GetTitleProperties(), 26);
   chart->SetShowLegend(true);
   font(chart->GetLegend()->GetLabelProperties(), 20);
-  double lo = 1e300, hi = -1e300;
+  double lo = 1e300, hi = -1e300, xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
   for (const auto& s : series) {
     vtkNew<vtkTable> t;
     vtkNew<vtkFloatArray> ax, ay;
@@ -89,13 +103,20 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
     for (size_t i = 0; i < s.x.size(); i += stride, ++row) {
       t->SetValue(row, 0, s.x[i]);
       t->SetValue(row, 1, s.y[i]);
-      if (std::isfinite(s.x[i]) && std::isfinite(s.y[i]))
+      if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
         lo = std::min({lo, s.x[i], s.y[i]}), hi = std::max({hi, s.x[i], s.y[i]});
+        xlo = std::min(xlo, s.x[i]), xhi = std::max(xhi, s.x[i]);
+        ylo = std::min(ylo, s.y[i]), yhi = std::max(yhi, s.y[i]);
+      }
     }
     vtkPlot* p = chart->AddPlot(s.points ? vtkChart::POINTS : vtkChart::LINE);
     p->SetInputData(t, 0, 1);
     p->SetColor(s.r, s.g, s.b, 255);
-    p->SetWidth(s.points ? 1.5f : 2.0f);
+    p->SetWidth(s.size > 0 && !s.points ? s.size : s.points ? 1.5f : 2.0f);
+    if (auto* pts = vtkPlotPoints::SafeDownCast(p); pts && s.points) {
+      if (s.marker) pts->SetMarkerStyle(s.marker);
+      if (s.size > 0) pts->SetMarkerSize(s.size);
+    }
     p->SetLabel(s.name);
   }
   for (int a : {vtkAxis::BOTTOM, vtkAxis::LEFT}) {
@@ -103,11 +124,26 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
     axis->SetTitle(a == vtkAxis::BOTTOM ? xlabel : ylabel);
     font(axis->GetTitleProperties(), 22);
     font(axis->GetLabelProperties(), 18);
-    if (equal && hi > lo) {
-      const double pad = 0.05 * (hi - lo);
-      axis->SetBehavior(vtkAxis::FIXED);
-      axis->SetRange(lo - pad, hi + pad);
-    }
+  }
+  if (y_range) {
+    vtkAxis* ly = chart->GetAxis(vtkAxis::LEFT);
+    ly->SetBehavior(vtkAxis::FIXED);
+    ly->SetRange(y_range->first, y_range->second);
+  }
+  if (equal && hi > lo) {
+    // Equal scales: one gauss is as long across as up. The plot area is known only once drawn:
+    // draw, measure the axes in pixels, and give each the range that makes the scales match.
+    view->GetRenderWindow()->Render();
+    vtkAxis* bx = chart->GetAxis(vtkAxis::BOTTOM);
+    vtkAxis* ly = chart->GetAxis(vtkAxis::LEFT);
+    const double w_px = std::max(1.0f, bx->GetPoint2()[0] - bx->GetPoint1()[0]);
+    const double h_px = std::max(1.0f, ly->GetPoint2()[1] - ly->GetPoint1()[1]);
+    const double cx = 0.5 * (xlo + xhi), cy = 0.5 * (ylo + yhi);
+    const double per_px = 1.1 * std::max((xhi - xlo) / w_px, (yhi - ylo) / h_px);
+    bx->SetBehavior(vtkAxis::FIXED);
+    bx->SetRange(cx - per_px * w_px / 2, cx + per_px * w_px / 2);
+    ly->SetBehavior(vtkAxis::FIXED);
+    ly->SetRange(cy - per_px * h_px / 2, cy + per_px * h_px / 2);
   }
   view->GetRenderWindow()->Render();
   vtkNew<vtkWindowToImageFilter> grab;
@@ -121,7 +157,7 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
 
 // Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
 void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
-                 const std::vector<Eigen::Vector3d>& cal, const std::string& title) {
+                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title) {
   vtkNew<vtkRenderer> ren;
   ren->SetBackground(1, 1, 1);
   double bounds[6] = {1e300, -1e300, 1e300, -1e300, 1e300, -1e300};
@@ -149,6 +185,21 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   };
   cloud(raw, 0.78, 0.24, 0.16);
   cloud(cal, 0.12, 0.35, 0.78);
+  {  // The sphere the calibrated samples should lie on: the model field's magnitude.
+    vtkNew<vtkSphereSource> sphere;
+    sphere->SetRadius(field);
+    sphere->SetThetaResolution(24);
+    sphere->SetPhiResolution(12);
+    vtkNew<vtkPolyDataMapper> mapper;
+    mapper->SetInputConnection(sphere->GetOutputPort());
+    vtkNew<vtkActor> actor;
+    actor->SetMapper(mapper);
+    actor->GetProperty()->SetRepresentationToWireframe();
+    actor->GetProperty()->SetColor(0.1, 0.55, 0.25);
+    actor->GetProperty()->SetOpacity(0.35);
+    actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
+    ren->AddActor(actor);
+  }
   vtkNew<vtkCubeAxesActor> axes;
   axes->SetBounds(bounds);
   axes->SetCamera(ren->GetActiveCamera());
@@ -169,7 +220,7 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   axes->GetZAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
   ren->AddActor(axes);
   vtkNew<vtkTextActor> caption;
-  caption->SetInput((title + "   red: raw   blue: calibrated").c_str());
+  caption->SetInput((title + ": red raw, blue calibrated, green |B| sphere").c_str());
   font(caption->GetTextProperty(), 24);
   caption->GetTextProperty()->SetColor(0.1, 0.1, 0.1);
   caption->SetDisplayPosition(20, kHeight - 40);
@@ -230,26 +281,142 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
     const auto cal =
         analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
     const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
-    Series raw_xy{"raw", mx, my, 200, 60, 40}, raw_yz{"raw", my, mz, 200, 60, 40};
-    Series cal_xy{"calibrated", {}, {}, 30, 90, 200}, cal_yz{"calibrated", {}, {}, 30, 90, 200};
+    const auto tm = mag.values("t_s");
+    // The field the calibrated samples should have: the run's model field, else the fit's.
+    const auto cal_json = load_json_file((dir / "calibration.json").string());
+    double field = cal.field_magnitude;
+    if (cal_json.contains("reference_field_gauss")) {
+      const auto& h = cal_json["reference_field_gauss"];
+      field = Eigen::Vector3d(h[0].get<double>(), h[1].get<double>(), h[2].get<double>()).norm();
+    }
+    std::vector<Eigen::Vector3d> raw3, cal3;
     for (size_t i = 0; i < mx.size(); ++i) {
-      const Eigen::Vector3d c = cal.apply(Eigen::Vector3d(mx[i], my[i], mz[i]));
-      cal_xy.x.push_back(c.x()), cal_xy.y.push_back(c.y()), cal_yz.x.push_back(c.y()),
-          cal_yz.y.push_back(c.z());
+      raw3.emplace_back(mx[i], my[i], mz[i]);
+      cal3.push_back(cal.apply(raw3.back()));
     }
-    {
-      std::vector<Eigen::Vector3d> raw3, cal3;
-      for (size_t i = 0; i < mx.size(); ++i) {
-        raw3.emplace_back(mx[i], my[i], mz[i]);
-        cal3.push_back(cal.apply(raw3.back()));
+    // Samples taken while the table held still: the calibration's points, without the
+    // transitions' smear.
+    std::vector<char> held(mx.size(), 1);
+    if (fs::exists(root / "table.csv")) {
+      const auto tab = core::read_csv((root / "table.csv").string());
+      const auto tt = tab.values("t_s");
+      const auto r0 = tab.values("roll_rate_dps"), r1 = tab.values("pitch_rate_dps"),
+                 r2 = tab.values("yaw_rate_dps");
+      for (size_t i = 0; i < tm.size(); ++i) {
+        const auto it = std::lower_bound(tt.begin(), tt.end(), tm[i]);
+        const size_t k = std::min<size_t>(static_cast<size_t>(it - tt.begin()), tt.size() - 1);
+        held[i] = std::abs(r0[k]) < 0.5 && std::abs(r1[k]) < 0.5 && std::abs(r2[k]) < 0.5;
       }
-      cloud3d_png(dir / "cloud_3d.png", raw3, cal3,
-                  "Magnetometer samples in 3D (method: " + cal.method + ")");
     }
-    chart_png(dir / "cloud_xy.png", "Magnetometer samples, x-y plane (method: " + cal.method + ")",
-              "x (gauss)", "y (gauss)", {raw_xy, cal_xy}, true);
-    chart_png(dir / "cloud_yz.png", "Magnetometer samples, y-z plane", "y (gauss)", "z (gauss)",
-              {raw_yz, cal_yz}, true);
+    std::vector<Eigen::Vector3d> raw_held, cal_held;
+    for (size_t i = 0; i < raw3.size(); ++i)
+      if (held[i]) raw_held.push_back(raw3[i]), cal_held.push_back(cal3[i]);
+    if (raw_held.size() < 100) raw_held = raw3, cal_held = cal3;
+    cloud3d_png(dir / "cloud_3d.png", raw_held, cal_held, field,
+                "Held samples (" + cal.method + " fit)");
+    // Projections at equal scales: the calibrated samples fill the disc of the model field's
+    // radius (drawn); the raw ones the fitted ellipsoid's shadow (drawn).
+    auto projection = [&](int i, int j, const char* name, const char* xl, const char* yl) {
+      Series raw{"raw", {}, {}, 200, 60, 40}, calibrated{"calibrated", {}, {}, 30, 90, 200};
+      for (size_t k = 0; k < raw3.size(); ++k) {
+        raw.x.push_back(raw3[k](i)), raw.y.push_back(raw3[k](j));
+        calibrated.x.push_back(cal3[k](i)), calibrated.y.push_back(cal3[k](j));
+      }
+      Series circle{"model field |B| = " + num_text(field) + " G", {}, {}, 20, 140, 60, false};
+      Series shadow{"fitted ellipsoid (raw)", {}, {}, 120, 30, 20, false};
+      // (raw - o)^T A (raw - o) = 1 with A = M^T M / |B|^2; its shadow on the (i, j) plane is the
+      // ellipse of the Schur complement of A's third row and column.
+      const int k = 3 - i - j;
+      const Eigen::Matrix3d A = cal.matrix.transpose() * cal.matrix / (field * field);
+      Eigen::Matrix2d S;
+      S << A(i, i) - A(i, k) * A(k, i) / A(k, k), A(i, j) - A(i, k) * A(k, j) / A(k, k),
+          A(j, i) - A(j, k) * A(k, i) / A(k, k), A(j, j) - A(j, k) * A(k, j) / A(k, k);
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(S);
+      const bool ellipse = es.info() == Eigen::Success && es.eigenvalues().minCoeff() > 0;
+      const Eigen::Matrix2d half =
+          ellipse ? Eigen::Matrix2d(es.operatorInverseSqrt()) : Eigen::Matrix2d::Zero();
+      for (int q = 0; q <= 360; ++q) {
+        const double th = q * M_PI / 180;
+        circle.x.push_back(field * std::cos(th)), circle.y.push_back(field * std::sin(th));
+        if (!ellipse) continue;
+        const Eigen::Vector2d e = Eigen::Vector2d(cal.offset(i), cal.offset(j)) +
+                                  half * Eigen::Vector2d(std::cos(th), std::sin(th));
+        shadow.x.push_back(e.x()), shadow.y.push_back(e.y());
+      }
+      std::vector<Series> all = {raw, calibrated, circle};
+      if (ellipse) all.push_back(shadow);
+      chart_png(dir / name,
+                std::string("Samples in the sensor's ") + xl[0] + "-" + yl[0] +
+                    " plane, equal scales (method: " + cal.method + ")",
+                std::string(xl) + " (gauss)", std::string(yl) + " (gauss)", all, true);
+    };
+    projection(0, 1, "cloud_xy.png", "x", "y");
+    projection(1, 2, "cloud_yz.png", "y", "z");
+    {  // |B| against time, raw and calibrated, with the model's and the residual gate's band
+      Series braw{"raw |B|", tm, {}, 200, 60, 40}, bcal{"calibrated |B|", tm, {}, 30, 90, 200};
+      for (size_t i = 0; i < raw3.size(); ++i)
+        braw.y.push_back(raw3[i].norm()), bcal.y.push_back(cal3[i].norm());
+      const std::vector<double> ends = {tm.front(), tm.back()};
+      Series model{"model field", ends, {field, field}, 20, 140, 60, false};
+      Series lo{"\u00b11.5 % (residual gate)",
+                ends,
+                {field * 0.985, field * 0.985},
+                150,
+                150,
+                150,
+                false};
+      Series hi{"", ends, {field * 1.015, field * 1.015}, 150, 150, 150, false};
+      chart_png(dir / "field_norm.png", "Field magnitude against time", "t (s)", "|B| (gauss)",
+                {braw, bcal, model, lo, hi}, false);
+    }
+    {  // Residual histogram: calibrated |B| against the model field, % of it
+      constexpr int kBins = 41;
+      std::vector<double> res_pct;
+      for (const auto& c : cal_held) res_pct.push_back(100 * (c.norm() / field - 1));
+      std::vector<double> sorted = res_pct;
+      std::sort(sorted.begin(), sorted.end());
+      const double span = std::max({std::abs(sorted[sorted.size() / 200]),
+                                    std::abs(sorted[sorted.size() * 199 / 200]), 0.1});
+      Series bars{"samples while held", {}, {}, 30, 90, 200, true, VTK_MARKER_SQUARE, 6};
+      std::vector<double> count(kBins, 0);
+      for (double r : res_pct) {
+        const int b = static_cast<int>(std::floor((r + span) / (2 * span) * kBins));
+        if (b >= 0 && b < kBins) count[static_cast<size_t>(b)] += 1;
+      }
+      Series line{"", {}, {}, 30, 90, 200, false};
+      for (int b = 0; b < kBins; ++b) {
+        const double x = -span + (b + 0.5) * 2 * span / kBins;
+        line.x.push_back(x), line.y.push_back(count[static_cast<size_t>(b)]);
+      }
+      bars.x = line.x, bars.y = line.y;
+      chart_png(dir / "residual_histogram.png",
+                "Calibration residual: calibrated |B| against the model field", "residual (%)",
+                "samples", {line, bars}, false);
+    }
+    {  // Coverage: the 48 equal-area cells the quality gate counts, hit or empty
+      std::array<int, 48> hits{};
+      for (const auto& c : cal3) {
+        const Eigen::Vector3d u = c.normalized();
+        const int band = std::clamp(static_cast<int>((u.z() + 1.0) / 2.0 * 6.0), 0, 5);
+        const double az = std::atan2(u.y(), u.x()) + M_PI;
+        const int sector = std::clamp(static_cast<int>(az / (2 * M_PI) * 8.0), 0, 7);
+        ++hits[static_cast<size_t>(band * 8 + sector)];
+      }
+      Series hit{"hit", {}, {}, 30, 90, 200, true, VTK_MARKER_SQUARE, 38};
+      Series empty{"empty", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 30};
+      size_t n_hit = 0;
+      for (int band = 0; band < 6; ++band)
+        for (int sector = 0; sector < 8; ++sector) {
+          Series& into = hits[static_cast<size_t>(band * 8 + sector)] ? hit : empty;
+          into.x.push_back(-180 + (sector + 0.5) * 45);
+          into.y.push_back(-1 + (band + 0.5) / 3.0);
+          n_hit += &into == &hit;
+        }
+      chart_png(dir / "coverage.png",
+                "Sphere coverage: " + std::to_string(n_hit) + " of 48 equal-area cells hit",
+                "azimuth of the calibrated field (deg)", "sin(elevation)", {hit, empty}, false,
+                std::pair{-1.0, 1.0});
+    }
     const auto f = core::read_csv((dir / "filtered.csv").string());
     const auto t = f.values("t_s");
     Series meas{"calibrated (input)", t, f.values("y_cal"), 150, 150, 150};
@@ -259,11 +426,22 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
               "t (s)", "y (gauss)", {meas, expd, filt}, false);
     Series err_raw{"calibrated - expected", t, {}, 150, 150, 150},
         err_f{"filtered - expected", t, {}, 30, 90, 200, false};
+    Series jumps{
+        "jump points (rejected by the filter)", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 9};
     const auto xc = f.values("y_cal"), xf = f.values("y_filtered"), xe = f.values("y_expected");
-    for (size_t i = 0; i < t.size(); ++i)
+    const auto rej = f.values("y_rejected");
+    std::vector<double> abs_f;
+    for (size_t i = 0; i < t.size(); ++i) {
       err_raw.y.push_back(xc[i] - xe[i]), err_f.y.push_back(xf[i] - xe[i]);
-    chart_png(dir / "filter_y_error.png", "Filter error on the y axis", "t (s)", "error (gauss)",
-              {err_raw, err_f}, false);
+      abs_f.push_back(std::abs(xf[i] - xe[i]));
+      if (rej[i] > 0) jumps.x.push_back(t[i]), jumps.y.push_back(xc[i] - xe[i]);
+    }
+    // The scale is the filtered error's (5x its 99th percentile): jump points, far outside, are
+    // marked where they fall within it and do not squash the band.
+    std::sort(abs_f.begin(), abs_f.end());
+    const double band = 5 * std::max(abs_f[abs_f.size() * 99 / 100], 1e-6);
+    chart_png(dir / "filter_y_error.png", "Filter error on the y axis (scale: the filtered band)",
+              "t (s)", "error (gauss)", {err_raw, err_f, jumps}, false, std::pair{-band, band});
     if (fs::exists(root / "table.csv")) {
       const auto tab = core::read_csv((root / "table.csv").string());
       const auto tt = tab.values("t_s");
@@ -278,8 +456,9 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
                 false);
       pngs.push_back("table.png");
     }
-    pngs.insert(pngs.begin(), {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "filter_y.png",
-                               "filter_y_error.png"});
+    pngs.insert(pngs.begin(),
+                {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png",
+                 "residual_histogram.png", "coverage.png", "filter_y.png", "filter_y_error.png"});
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }

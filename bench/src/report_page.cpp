@@ -76,14 +76,29 @@ const char* kStyle =
 
 const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"cloud_3d.png",
-     "Raw (red) and calibrated (blue) samples in 3D: calibrated samples lie on a sphere of the "
-     "model's field magnitude when hard and soft iron are removed."},
-    {"cloud_xy.png", "The same samples projected on the sensor's x-y plane."},
-    {"cloud_yz.png", "The same samples projected on the sensor's y-z plane."},
+     "Samples taken while the table held still, raw (red) and calibrated (blue), with the sphere "
+     "of the model field's magnitude (green): calibrated samples lie on it when hard and soft "
+     "iron are removed."},
+    {"cloud_xy.png",
+     "All samples on the sensor's x-y plane at equal scales: the calibrated ones fill the disc of "
+     "the model field's radius (green circle), the raw ones the shadow of the fitted ellipsoid "
+     "(dark red outline)."},
+    {"cloud_yz.png", "The same on the y-z plane."},
+    {"field_norm.png",
+     "|B| of every sample against time, raw and calibrated, with the model field and the "
+     "residual gate's \u00b11.5 % band."},
+    {"residual_histogram.png",
+     "Histogram of the calibrated |B| against the model field (% of it), samples taken while the "
+     "table held."},
+    {"coverage.png",
+     "The 48 equal-area cells of the sphere the coverage gate counts (6 bands of equal "
+     "sin(elevation), 8 sectors of azimuth): blue squares hit, red crosses empty."},
     {"filter_y.png",
      "The y axis before (grey) and after (blue) the Kalman filter, against the field the table's "
      "truth attitude implies (green)."},
-    {"filter_y_error.png", "The y axis error against truth, before and after the filter."},
+    {"filter_y_error.png",
+     "The y axis error against truth before and after the filter, at the filtered error's scale; "
+     "jump points the filter rejected are marked (those beyond the scale are off the chart)."},
     {"table.png", "Each axis's commanded target and its measured angle (table.csv)."},
 };
 
