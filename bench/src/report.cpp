@@ -419,11 +419,35 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
     }
     const auto f = core::read_csv((dir / "filtered.csv").string());
     const auto t = f.values("t_s");
-    Series meas{"calibrated (input)", t, f.values("y_cal"), 150, 150, 150};
-    Series filt{"filtered (current model)", t, f.values("y_filtered"), 30, 90, 200, false};
-    Series expd{"expected from table truth", t, f.values("y_expected"), 20, 160, 60, false};
+    // RMS against truth in the legend: the number the plot is about.
+    auto rms_against = [&](const std::vector<double>& a, const std::vector<double>& b) {
+      double ss = 0;
+      for (size_t i = 0; i < a.size(); ++i) ss += (a[i] - b[i]) * (a[i] - b[i]);
+      return num_text(std::sqrt(ss / static_cast<double>(std::max<size_t>(a.size(), 1))));
+    };
+    const auto yc = f.values("y_cal"), yf = f.values("y_filtered"), ye = f.values("y_expected");
+    Series meas{
+        "calibrated (input), RMS error " + rms_against(yc, ye) + " G", t, yc, 150, 150, 150};
+    Series filt{"filtered (current model), RMS error " + rms_against(yf, ye) + " G",
+                t,
+                yf,
+                30,
+                90,
+                200,
+                false};
+    Series expd{"expected from table truth", t, ye, 20, 160, 60, false};
     chart_png(dir / "filter_y.png", "Filter on the y axis (the spin shows here): before and after",
               "t (s)", "y (gauss)", {meas, expd, filt}, false);
+    {  // Roll from the field (eq 3) against the table's roll
+      const auto rt = f.values("roll_truth_deg"), rr = f.values("roll_raw_deg"),
+                 rf = f.values("roll_filtered_deg");
+      chart_png(dir / "roll.png", "Roll from the field (eq 3) against the table's", "t (s)",
+                "roll (deg)",
+                {{"from calibrated samples", t, rr, 150, 150, 150},
+                 {"table (truth)", t, rt, 20, 160, 60, false},
+                 {"from filtered samples", t, rf, 30, 90, 200, false}},
+                false);
+    }
     Series err_raw{"calibrated - expected", t, {}, 150, 150, 150},
         err_f{"filtered - expected", t, {}, 30, 90, 200, false};
     Series jumps{
@@ -454,11 +478,26 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
                  {"yaw actual", tt, tab.values("yaw_deg"), 20, 140, 60, false},
                  {"yaw target", tt, tab.values("yaw_target_deg"), 150, 220, 160, false}},
                 false);
+      // Following error: how far each axis was from where it was told to be.
+      std::vector<Series> follow;
+      const char* names[3] = {"roll", "pitch", "yaw"};
+      const unsigned char colours[3][3] = {{200, 60, 40}, {30, 90, 200}, {20, 140, 60}};
+      for (int a = 0; a < 3; ++a) {
+        const std::string ax = names[a];
+        const auto act = tab.values(ax + "_deg"), tgt = tab.values(ax + "_target_deg");
+        Series e{ax, tt, {}, colours[a][0], colours[a][1], colours[a][2], false};
+        for (size_t i = 0; i < act.size(); ++i) e.y.push_back(act[i] - tgt[i]);
+        follow.push_back(std::move(e));
+      }
+      chart_png(dir / "following_error.png",
+                "Following error: actual minus commanded target (a move's target is its end)",
+                "t (s)", "error (deg)", follow, false);
       pngs.push_back("table.png");
+      pngs.push_back("following_error.png");
     }
-    pngs.insert(pngs.begin(),
-                {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png",
-                 "residual_histogram.png", "coverage.png", "filter_y.png", "filter_y_error.png"});
+    pngs.insert(pngs.begin(), {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png",
+                               "residual_histogram.png", "coverage.png", "filter_y.png",
+                               "filter_y_error.png", "roll.png"});
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }

@@ -99,7 +99,13 @@ const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"filter_y_error.png",
      "The y axis error against truth before and after the filter, at the filtered error's scale; "
      "jump points the filter rejected are marked (those beyond the scale are off the chart)."},
+    {"roll.png",
+     "Roll computed from the field (the paper's eq 3, with the table's pitch and yaw) against the "
+     "table's roll, from the calibrated and from the filtered samples."},
     {"table.png", "Each axis's commanded target and its measured angle (table.csv)."},
+    {"following_error.png",
+     "Each axis's measured angle minus its commanded target: during a move the distance still "
+     "to go, at rest the positioning error."},
 };
 
 std::string plot_caption(const std::string& png) {
