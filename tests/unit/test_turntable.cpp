@@ -144,13 +144,19 @@ TEST_F(ModbusTable, SilentControllerIsAClearTimeout) {
   }
 }
 
-TEST(ModbusRtu, ClientDrivesTheSimulatorOverAPtyPairWithRealFraming) {
-  core::WallClock clock{20.0};
+// A simulated controller as RTU unit 7 on one end of a null-modem pty pair.
+struct RtuTable {
+  explicit RtuTable(double time_scale) : clock(time_scale) { server.start(); }
+  core::WallClock clock;
   SimulatedTable table{default_table_limits(), clock};
   sensors::NullModem cable;
-  ModbusTableServer server(table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
-                                                      "?baud=115200&parity=E&unit=7"));
-  server.start();
+  ModbusTableServer server{table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
+                                                      "?baud=115200&parity=E&unit=7")};
+};
+
+TEST(ModbusRtu, ClientDrivesTheSimulatorOverAPtyPairWithRealFraming) {
+  RtuTable rtu(20.0);
+  auto& cable = rtu.cable;
   auto c = make_turntable_client("modbus-rtu://" + cable.path_b() + "?baud=115200&parity=E&unit=7");
   c->connect(0);
   c->command(1, move(-25, 100, 200));
@@ -499,13 +505,8 @@ TEST(ModbusTableServer, AShortPduIsExceptionThreeAndAWholeOneIsAnswered) {
 // The RTU path checks the register count before libmodbus too: libmodbus would sleep its response
 // timeout and then flush the line, losing the request the master sent next.
 TEST(ModbusRtu, ACountOutOfRangeIsRefusedAtOnceAndTheNextRequestIsAnswered) {
-  core::WallClock clock{1.0};
-  SimulatedTable table{default_table_limits(), clock};
-  sensors::NullModem cable;
-  ModbusTableServer server(table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
-                                                      "?baud=115200&parity=E&unit=7"));
-  server.start();
-  modbus_t* m = modbus_new_rtu(cable.path_b().c_str(), 115200, 'E', 8, 1);
+  RtuTable rtu(1.0);
+  modbus_t* m = modbus_new_rtu(rtu.cable.path_b().c_str(), 115200, 'E', 8, 1);
   ASSERT_NE(m, nullptr);
   ASSERT_EQ(modbus_set_slave(m, 7), 0);  // libmodbus drops replies from another unit
   ASSERT_EQ(modbus_connect(m), 0);
