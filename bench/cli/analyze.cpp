@@ -49,7 +49,7 @@ class AnalyzeCommand final : public Command {
                   man.value("reason", "").c_str());
       return 2;
     }
-    return res.at("verdict") == "PASS" ? 0 : 1;
+    return exit_code(res.at("verdict").get<std::string>());
   }
 
  private:

@@ -99,7 +99,12 @@ int print_result(const bench::RunResult& r) {
                 r.wall_seconds, r.simulated_seconds / r.wall_seconds);
   else if (r.wall_seconds > 0)
     std::printf("took %.1f s (motion and logging %.1f s)\n", r.wall_seconds, r.live_wall_seconds);
-  return r.outcome == "PASS" ? 0 : r.outcome == "FAIL" ? 1 : 2;
+  return exit_code(r.outcome);
+}
+
+int exit_code(const std::string& outcome) {
+  if (outcome == "PASS" || outcome == "MARGINAL") return 0;  // accepted; the headline says which
+  return outcome == "FAIL" ? 1 : 2;
 }
 
 }  // namespace hilbench::cli

@@ -566,3 +566,26 @@ TEST(Tools, CalibrateFilterAndDecodeReadARunsOwnFiles) {
       << bad.output();
   fs::remove_all(base);
 }
+
+// MARGINAL (issue 15, point 1): its own headline, accepted (exit 0), by run and by analyze.
+TEST(Verdicts, AMarginalRunSaysSoAndExitsZero) {
+  namespace fs = std::filesystem;
+  const std::string base =
+      ::testing::TempDir() + "/hilbench_marginal_" + std::to_string(::getpid());
+  fs::remove_all(base);
+  fs::create_directories(base);
+  std::ifstream in(core::fixtures_dir() + "/profiles/short.yaml");
+  std::stringstream text;
+  text << in.rdbuf() << "  - {name: gnss_fixes, unit: fixes, low: 3, marginal: 100000}\n";
+  const std::string profile = base + "/marginal.yaml";
+  std::ofstream(profile) << text.str();
+  Cli run({"run", profile, "--sim", "--quiet", "--out", base + "/run", "--db", ""});
+  EXPECT_EQ(run.wait(), 0) << run.output();
+  EXPECT_NE(run.output().find("verdict: MARGINAL - within limits, marginal: gnss_fixes = "),
+            std::string::npos)
+      << run.output();
+  Cli analyze({"analyze", base + "/run"});
+  EXPECT_EQ(analyze.wait(), 0) << analyze.output();
+  EXPECT_NE(analyze.output().find("verdict: MARGINAL"), std::string::npos) << analyze.output();
+  fs::remove_all(base);
+}
