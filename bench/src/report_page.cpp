@@ -3,6 +3,7 @@
 #include "hilbench/bench/report_page.hpp"
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <utility>
 
@@ -73,6 +74,42 @@ const char* kStyle =
     ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}"
     "td.what{text-align:left;color:#555;font-size:90%}figure{margin:0 0 1.5em 0}"
     "figcaption{color:#444}</style>";
+
+// The steps as the run took them (steps.csv: a run's, or for a unit its run's two folders up).
+void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& man) {
+  fs::path p = dir / "steps.csv";
+  if (!fs::exists(p)) p = dir.parent_path().parent_path() / "steps.csv";
+  std::ifstream in(p);
+  std::string line;
+  if (!in || !std::getline(in, line)) return;
+  struct Row {
+    std::string step, where, what;
+    double t_s;
+  };
+  std::vector<Row> rows;
+  while (std::getline(in, line)) {
+    // step,line,"what",t_start_s: `what` is quoted and holds no quote.
+    const auto q1 = line.find('"'), q2 = line.rfind('"');
+    const auto c1 = line.find(',');
+    if (q1 == std::string::npos || q2 <= q1 || c1 == std::string::npos) continue;
+    rows.push_back({line.substr(0, c1), line.substr(c1 + 1, q1 - c1 - 2),
+                    line.substr(q1 + 1, q2 - q1 - 1), std::atof(line.c_str() + q2 + 2)});
+  }
+  if (rows.empty()) return;
+  const double end_s = man.value("simulated_seconds", rows.back().t_s);
+  const std::string file = man.value("profile", nlohmann::json::object()).value("file", "");
+  h << "<h2>Step timeline</h2>\n<table><tr><th>step</th><th>what</th><th>profile line</th>"
+       "<th>start (s)</th><th>duration (s)</th></tr>\n";
+  for (size_t i = 0; i < rows.size(); ++i) {
+    const double next = i + 1 < rows.size() ? rows[i + 1].t_s : end_s;
+    char t[64];
+    std::snprintf(t, sizeof t, "%.2f</td><td>%.2f", rows[i].t_s, next - rows[i].t_s);
+    h << "<tr><td>" << esc(rows[i].step) << "</td><td style=\"text-align:left\">"
+      << esc(rows[i].what) << "</td><td>" << esc(fs::path(file).filename().string()) << ":"
+      << esc(rows[i].where) << "</td><td>" << t << "</td></tr>\n";
+  }
+  h << "</table>\n";
+}
 
 const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"cloud_3d.png",
@@ -168,6 +205,7 @@ void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlo
       << "</td><td class=\"what\">" << esc(m.value("description", "")) << "</td></tr>\n";
   h << "</table>\n";
   if (res.contains("calibration")) calibration_table(h, res["calibration"]);
+  step_timeline(h, dir, man);
   h << "<h2>Plots</h2>\n";
   if (!why_no_plots.empty()) h << "<p><em>No plots: " << esc(why_no_plots) << ".</em></p>\n";
   for (const auto& p : pngs)

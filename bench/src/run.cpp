@@ -895,6 +895,7 @@ void Run::execute_step(size_t i) {
   const std::string label = st.label.empty() ? step_kind_name(st.kind) : st.label;
   const double t = clock_->now_s(), total = profile_.nominal_duration_s();
   emit([&](RunObserver& o) { o.on_step(i + 1, profile_.steps.size(), label, t, total); });
+  step_starts_.push_back({i + 1, st.line, label, t});
   check_abort();
   const std::string where = profile_.file + ":" + std::to_string(st.line) + ": ";
   switch (st.kind) {
@@ -1003,6 +1004,15 @@ void Run::write_files() {
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
+    {  // steps.csv: when each step began (the bench's time), for the report's timeline
+      errno = 0;
+      std::ofstream steps(dir_ / "steps.csv");
+      steps << "step,line,what,t_start_s\n" << std::setprecision(10);
+      for (const auto& s : step_starts_)
+        steps << s.step << ',' << s.line << ",\"" << s.what << "\"," << s.t_s << '\n';
+      steps.close();
+      if (!steps) throw core::io_error((dir_ / "steps.csv").string(), "write failed");
+    }
     std::vector<std::string> errors(units_.size());
     for_each_unit_in_parallel(units_.size(), [&](size_t i) {
       UnitRun& u = *units_[i];
