@@ -248,16 +248,22 @@ TEST(Crash, ARunKilledAtAnyMomentIsRecoveredWithEverySampleItLogged) {
     if (!std::filesystem::exists(man_path) || std::filesystem::file_size(man_path) == 0)
       continue;  // killed before the run began: nothing to recover
     const auto man = bench::load_json_file(man_path);
-    if (man["outcome"] != "RUNNING") continue;  // it finished first
-    const uint64_t capture_bytes = std::filesystem::file_size(dir + "/raw/hmr2300r.bin");
+    if (man["outcome"] != "RUNNING") continue;              // it finished first
+    const std::string capture = dir + "/raw/hmr2300r.bin";  // absent before the port opened
+    const uint64_t capture_bytes =
+        std::filesystem::exists(capture) ? std::filesystem::file_size(capture) : 0;
     Cli analyze({"analyze", dir});
     ASSERT_EQ(analyze.wait(), 2) << "kill " << k << ": " << analyze.output();
     const auto after = bench::load_json_file(man_path);
     EXPECT_EQ(after["outcome"], "INTERRUPTED") << k;
     EXPECT_EQ(bench::load_json_file(dir + "/results.json")["verdict"], "INTERRUPTED") << k;
-    EXPECT_EQ(std::filesystem::file_size(dir + "/raw/hmr2300r.bin"), capture_bytes) << k;
-    if (man["units"].size() == 1 && man["units"][0].contains("raw")) {
-      const uint64_t start = man["units"][0]["raw"].value("stream_start_offset", uint64_t{0});
+    if (capture_bytes) {
+      EXPECT_EQ(std::filesystem::file_size(capture), capture_bytes) << k;
+    }
+    // A kill before the devices were connected leaves a manifest without units (nothing logged).
+    const auto units = man.value("units", nlohmann::json::array());
+    if (units.size() == 1 && units[0].contains("raw")) {
+      const uint64_t start = units[0]["raw"].value("stream_start_offset", uint64_t{0});
       const uint64_t frames = (capture_bytes - start) / sensors::hmr2300r::kBinaryFrameBytes;
       std::ifstream mag(dir + "/mag.csv");
       uint64_t samples = 0;
