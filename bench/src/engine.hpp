@@ -205,12 +205,6 @@ class Run {
                          // the truth, should the run die
   std::optional<turntable::TableState> latest_;
   std::vector<sensors::GnssFix> fixes_;
-  struct StepStart {
-    size_t step;
-    int line;
-    std::string what;
-    double t_s;
-  };
   std::vector<StepStart> step_starts_;  // steps.csv: the report's timeline
   double last_poll_ok_s_ = 0;
   double command_t_s_ = -core::kNever;  // the last command: polls after it show what it did

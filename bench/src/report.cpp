@@ -1,5 +1,6 @@
 #include "hilbench/bench/report.hpp"
 
+#include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/report_page.hpp"
 
 #include <vtkActor.h>
@@ -243,6 +244,32 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   w->Write();
 }
 
+// A sine's target register holds its offset; the reference it follows is offset + A sin(2 pi f t)
+// from the step's start (steps.csv) for its duration (the profile's step). Drawn in its place.
+void sine_references(const fs::path& root, const nlohmann::json& man,
+                     const std::vector<double>& t_s, std::array<std::vector<double>, 3>& target) {
+  const std::string file = man.value("profile", nlohmann::json::object()).value("file", "");
+  const auto starts = read_steps((root / "steps.csv").string());
+  if (file.empty() || starts.empty() || !fs::exists(file)) return;
+  Profile p;
+  try {
+    p = load_profile(file);
+  } catch (const std::exception&) {
+    return;  // the profile changed or went: the registers' targets stay
+  }
+  if (p.sha256 != man["profile"].value("sha256", "")) return;
+  for (const auto& st : starts) {
+    if (st.step == 0 || st.step > p.steps.size()) continue;
+    const Step& s = p.steps[st.step - 1];
+    if (s.kind != Step::Kind::kSine) continue;
+    auto& tg = target[static_cast<size_t>(s.axis)];
+    for (size_t i = 0; i < t_s.size(); ++i)
+      if (t_s[i] >= st.t_s && t_s[i] <= st.t_s + s.duration_s)
+        tg[i] = s.offset_deg +
+                s.amplitude_deg * std::sin(2 * M_PI * s.frequency_hz * (t_s[i] - st.t_s));
+  }
+}
+
 }  // namespace
 
 // Several units: a report per unit in its folder, and a page with a line per unit.
@@ -469,14 +496,18 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
     if (fs::exists(root / "table.csv")) {
       const auto tab = core::read_csv((root / "table.csv").string());
       const auto tt = tab.values("t_s");
-      chart_png(dir / "table.png", "Turntable: commanded target and actual angle", "t (s)",
-                "angle (deg)",
+      std::array<std::vector<double>, 3> target = {tab.values("roll_target_deg"),
+                                                   tab.values("pitch_target_deg"),
+                                                   tab.values("yaw_target_deg")};
+      sine_references(root, man, tt, target);
+      chart_png(dir / "table.png", "Turntable: commanded target (a sine's own curve) and actual",
+                "t (s)", "angle (deg)",
                 {{"roll actual", tt, tab.values("roll_deg"), 200, 60, 40, false},
-                 {"roll target", tt, tab.values("roll_target_deg"), 240, 170, 150, false},
+                 {"roll target", tt, target[0], 240, 170, 150, false},
                  {"pitch actual", tt, tab.values("pitch_deg"), 30, 90, 200, false},
-                 {"pitch target", tt, tab.values("pitch_target_deg"), 150, 180, 240, false},
+                 {"pitch target", tt, target[1], 150, 180, 240, false},
                  {"yaw actual", tt, tab.values("yaw_deg"), 20, 140, 60, false},
-                 {"yaw target", tt, tab.values("yaw_target_deg"), 150, 220, 160, false}},
+                 {"yaw target", tt, target[2], 150, 220, 160, false}},
                 false);
       // Following error: how far each axis was from where it was told to be.
       std::vector<Series> follow;
@@ -484,7 +515,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
       const unsigned char colours[3][3] = {{200, 60, 40}, {30, 90, 200}, {20, 140, 60}};
       for (int a = 0; a < 3; ++a) {
         const std::string ax = names[a];
-        const auto act = tab.values(ax + "_deg"), tgt = tab.values(ax + "_target_deg");
+        const auto act = tab.values(ax + "_deg");
+        const auto& tgt = target[static_cast<size_t>(a)];
         Series e{ax, tt, {}, colours[a][0], colours[a][1], colours[a][2], false};
         for (size_t i = 0; i < act.size(); ++i) e.y.push_back(act[i] - tgt[i]);
         follow.push_back(std::move(e));

@@ -2,6 +2,8 @@
 // are results.json's, shown as written there; every string is escaped.
 #include "hilbench/bench/report_page.hpp"
 
+#include "hilbench/bench/runfiles.hpp"
+
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -79,22 +81,7 @@ const char* kStyle =
 void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& man) {
   fs::path p = dir / "steps.csv";
   if (!fs::exists(p)) p = dir.parent_path().parent_path() / "steps.csv";
-  std::ifstream in(p);
-  std::string line;
-  if (!in || !std::getline(in, line)) return;
-  struct Row {
-    std::string step, where, what;
-    double t_s;
-  };
-  std::vector<Row> rows;
-  while (std::getline(in, line)) {
-    // step,line,"what",t_start_s: `what` is quoted and holds no quote.
-    const auto q1 = line.find('"'), q2 = line.rfind('"');
-    const auto c1 = line.find(',');
-    if (q1 == std::string::npos || q2 <= q1 || c1 == std::string::npos) continue;
-    rows.push_back({line.substr(0, c1), line.substr(c1 + 1, q1 - c1 - 2),
-                    line.substr(q1 + 1, q2 - q1 - 1), std::atof(line.c_str() + q2 + 2)});
-  }
+  const std::vector<StepStart> rows = read_steps(p.string());
   if (rows.empty()) return;
   const double end_s = man.value("simulated_seconds", rows.back().t_s);
   const std::string file = man.value("profile", nlohmann::json::object()).value("file", "");
@@ -104,9 +91,9 @@ void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& m
     const double next = i + 1 < rows.size() ? rows[i + 1].t_s : end_s;
     char t[64];
     std::snprintf(t, sizeof t, "%.2f</td><td>%.2f", rows[i].t_s, next - rows[i].t_s);
-    h << "<tr><td>" << esc(rows[i].step) << "</td><td style=\"text-align:left\">"
-      << esc(rows[i].what) << "</td><td>" << esc(fs::path(file).filename().string()) << ":"
-      << esc(rows[i].where) << "</td><td>" << t << "</td></tr>\n";
+    h << "<tr><td>" << rows[i].step << "</td><td style=\"text-align:left\">" << esc(rows[i].what)
+      << "</td><td>" << esc(fs::path(file).filename().string()) << ":" << rows[i].line
+      << "</td><td>" << t << "</td></tr>\n";
   }
   h << "</table>\n";
 }
@@ -139,10 +126,13 @@ const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"roll.png",
      "Roll computed from the field (the paper's eq 3, with the table's pitch and yaw) against the "
      "table's roll, from the calibrated and from the filtered samples."},
-    {"table.png", "Each axis's commanded target and its measured angle (table.csv)."},
+    {"table.png",
+     "Each axis's commanded target and its measured angle (table.csv); during a sine step the "
+     "target drawn is the profile's sine from the step's start (steps.csv)."},
     {"following_error.png",
      "Each axis's measured angle minus its commanded target: during a move the distance still "
-     "to go, at rest the positioning error."},
+     "to go, at rest the positioning error, during a sine the tracking error (a controller that "
+     "ramps the amplitude in, as the simulated one does over the first period, shows it there)."},
 };
 
 std::string plot_caption(const std::string& png) {

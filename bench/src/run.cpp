@@ -1004,15 +1004,7 @@ void Run::write_files() {
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
-    {  // steps.csv: when each step began (the bench's time), for the report's timeline
-      errno = 0;
-      std::ofstream steps(dir_ / "steps.csv");
-      steps << "step,line,what,t_start_s\n" << std::setprecision(10);
-      for (const auto& s : step_starts_)
-        steps << s.step << ',' << s.line << ",\"" << s.what << "\"," << s.t_s << '\n';
-      steps.close();
-      if (!steps) throw core::io_error((dir_ / "steps.csv").string(), "write failed");
-    }
+    write_steps((dir_ / "steps.csv").string(), step_starts_);  // the report's timeline
     std::vector<std::string> errors(units_.size());
     for_each_unit_in_parallel(units_.size(), [&](size_t i) {
       UnitRun& u = *units_[i];

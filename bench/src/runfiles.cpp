@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -54,6 +55,31 @@ core::Table write_mag_files(const std::string& dir_s,
   }
   core::write_csv((dir / "truth.csv").string(), truth);
   return core::as_written(std::move(mag));
+}
+
+void write_steps(const std::string& path, const std::vector<StepStart>& steps) {
+  errno = 0;
+  std::ofstream o(path);
+  o << "step,line,what,t_start_s\n" << std::setprecision(10);
+  for (const auto& s : steps)
+    o << s.step << ',' << s.line << ",\"" << s.what << "\"," << s.t_s << '\n';
+  o.close();
+  if (!o) throw core::io_error(path, "write failed");
+}
+
+std::vector<StepStart> read_steps(const std::string& path) {
+  std::vector<StepStart> rows;
+  std::ifstream in(path);
+  std::string line;
+  if (!in || !std::getline(in, line)) return rows;
+  while (std::getline(in, line)) {
+    // `what` is quoted and holds no quote (a step's kind or its generated label).
+    const auto c1 = line.find(','), q1 = line.find('"'), q2 = line.rfind('"');
+    if (c1 == std::string::npos || q1 == std::string::npos || q2 <= q1 || q1 < c1 + 2) continue;
+    rows.push_back({std::strtoul(line.c_str(), nullptr, 10), std::atoi(line.c_str() + c1 + 1),
+                    line.substr(q1 + 1, q2 - q1 - 1), std::atof(line.c_str() + q2 + 2)});
+  }
+  return rows;
 }
 
 void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>& fixes) {

@@ -53,6 +53,17 @@ GnssSite site_of_fixes(const std::vector<sensors::bn250::Fix>& fixes);
 /// not JSON at byte N).
 nlohmann::json load_json_file(const std::string& path);
 
+/// When a profile step began (steps.csv: step,line,"what",t_start_s; bench seconds).
+struct StepStart {
+  size_t step = 0;  // 1-based, as the progress line counts
+  int line = 0;     // in the profile
+  std::string what;
+  double t_s = 0;
+};
+void write_steps(const std::string& path, const std::vector<StepStart>& steps);
+/// The steps of a run's steps.csv; empty when there is none.
+std::vector<StepStart> read_steps(const std::string& path);
+
 /// `hilbench analyze`: decodes run_dir's raw captures again (chunk by chunk, at their receipt
 /// times), takes its table.csv, and writes mag.csv, gnss.csv, truth.csv, calibration.json,
 /// filtered.csv and results.json into out_dir (created; never an existing folder). Returns
