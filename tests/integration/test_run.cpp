@@ -114,7 +114,8 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
     EXPECT_NE(html.find("\u2264 2 %"), std::string::npos) << "limits as written";
     EXPECT_NE(html.find("RMS residual of the best calibration fit"), std::string::npos);
     EXPECT_NE(html.find("matrix (calibrated"), std::string::npos);
-    EXPECT_NE(html.find("the profile's sine from the step's start (steps.csv).</figcaption>"), std::string::npos);
+    EXPECT_NE(html.find("the profile's sine from the step's start (steps.csv).</figcaption>"),
+              std::string::npos);
     // The step timeline from steps.csv: each step with its profile line and bench times.
     EXPECT_NE(html.find("<h2>Step timeline</h2>"), std::string::npos);
     EXPECT_NE(html.find("sphere point 1/16</td><td>short.yaml:9</td><td>"), std::string::npos);
