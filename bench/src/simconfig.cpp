@@ -88,6 +88,9 @@ void read_unit(const std::string& path, const YAML::Node& m, const std::string& 
   }
   if (m["rate_hz"]) {
     const double r = num(path, m["rate_hz"], "rate_hz");
+    // In range before the cast: a double beyond int's range converts undefined (fuzz finding).
+    if (!(r >= 1 && r <= 10000))
+      fail(path, m["rate_hz"], where + ": rate_hz " + m["rate_hz"].Scalar() + " is not a rate");
     c.rate_hz = static_cast<int>(r);
     // The simulated device offers what the real one does.
     sensors::MagSettings want;
@@ -99,8 +102,9 @@ void read_unit(const std::string& path, const YAML::Node& m, const std::string& 
     if (!why.empty()) fail(path, m["rate_hz"], where + ": " + why);
   }
   if (m["baud"]) {
-    c.baud = static_cast<int>(num(path, m["baud"], "baud"));
-    if (c.baud != 9600 && c.baud != 19200) fail(path, m["baud"], "baud: 9600 or 19200");
+    const double baud = num(path, m["baud"], "baud");
+    if (baud != 9600 && baud != 19200) fail(path, m["baud"], "baud: 9600 or 19200");
+    c.baud = static_cast<int>(baud);
   }
 }
 

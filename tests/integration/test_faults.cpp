@@ -377,6 +377,10 @@ TEST(Parameters, ImpossibleSimConfigsAreRefusedWithTheirLineAndABomIsRead) {
   EXPECT_EQ(sim_error("magnetometer:\n  rate_hz: 7\n"),
             ":2: magnetometer: rate_hz 7 is not one the device offers (10, 20, 25, 30, 40, 50, 60, "
             "100, 123, 154)");
+  // Beyond int's range (fuzz findings: the cast was undefined behaviour).
+  EXPECT_EQ(sim_error("magnetometer:\n  rate_hz: 1.93e117\n"),
+            ":2: magnetometer: rate_hz 1.93e117 is not a rate");
+  EXPECT_EQ(sim_error("magnetometer:\n  baud: 6.1e9\n"), ":2: baud: 9600 or 19200");
   EXPECT_EQ(sim_error("turntable:\n  yaw: {max_rate_dps: -5}\n"),
             ":2: yaw: max_rate_dps and max_accel_dps2 must be > 0");
   EXPECT_EQ(sim_error("turntable:\n  pitch: {min_deg: 30, max_deg: -30}\n"),
