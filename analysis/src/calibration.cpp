@@ -475,18 +475,21 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   return c;
 }
 
-double sphere_coverage(const std::vector<Vector3d>& directions) {
+int sphere_cell(const Vector3d& direction) {
+  const double nrm = direction.norm();
+  if (!(nrm > 0)) return -1;
   // 6 bands of equal height in z are of equal area (Archimedes); 8 sectors each: 48 cells.
+  const Vector3d u = direction / nrm;
+  const int band = std::clamp(static_cast<int>((u.z() + 1.0) / 2.0 * 6.0), 0, 5);
+  const double az = std::atan2(u.y(), u.x()) + M_PI;
+  const int sector = std::clamp(static_cast<int>(az / (2 * M_PI) * 8.0), 0, 7);
+  return band * 8 + sector;
+}
+
+double sphere_coverage(const std::vector<Vector3d>& directions) {
   std::array<bool, 48> hit{};
-  for (const auto& d : directions) {
-    const double nrm = d.norm();
-    if (!(nrm > 0)) continue;
-    const Vector3d u = d / nrm;
-    const int band = std::clamp(static_cast<int>((u.z() + 1.0) / 2.0 * 6.0), 0, 5);
-    const double az = std::atan2(u.y(), u.x()) + M_PI;
-    const int sector = std::clamp(static_cast<int>(az / (2 * M_PI) * 8.0), 0, 7);
-    hit[static_cast<size_t>(band * 8 + sector)] = true;
-  }
+  for (const auto& d : directions)
+    if (const int cell = sphere_cell(d); cell >= 0) hit[static_cast<size_t>(cell)] = true;
   return static_cast<double>(std::count(hit.begin(), hit.end(), true)) / 48.0;
 }
 

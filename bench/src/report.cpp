@@ -422,13 +422,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
     }
     {  // Coverage: the 48 equal-area cells the quality gate counts, hit or empty
       std::array<int, 48> hits{};
-      for (const auto& c : cal3) {
-        const Eigen::Vector3d u = c.normalized();
-        const int band = std::clamp(static_cast<int>((u.z() + 1.0) / 2.0 * 6.0), 0, 5);
-        const double az = std::atan2(u.y(), u.x()) + M_PI;
-        const int sector = std::clamp(static_cast<int>(az / (2 * M_PI) * 8.0), 0, 7);
-        ++hits[static_cast<size_t>(band * 8 + sector)];
-      }
+      for (const auto& c : cal3)
+        if (const int cell = analysis::sphere_cell(c); cell >= 0) ++hits[static_cast<size_t>(cell)];
       Series hit{"hit", {}, {}, 30, 90, 200, true, VTK_MARKER_SQUARE, 38};
       Series empty{"empty", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 30};
       size_t n_hit = 0;

@@ -80,6 +80,9 @@ Calibration fit_truth(const std::vector<Eigen::Vector3d>& m,
 /// Adds the quality gates (coverage, residual, radius, condition, offset, definiteness).
 void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m,
                       const QualityLimits& lim);
+/// The equal-area cell of a direction: band (6 of equal height in z) * 8 + sector (8 of azimuth
+/// from -180 deg); -1 for a zero vector.
+int sphere_cell(const Eigen::Vector3d& direction);
 /// Fraction of 48 equal-area cells on the unit sphere hit by the calibrated directions.
 double sphere_coverage(const std::vector<Eigen::Vector3d>& directions);
 
