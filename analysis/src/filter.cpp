@@ -2,6 +2,7 @@
 #include "hilbench/core/lookup.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
@@ -375,6 +376,73 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
   return o;
 }
 
+PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
+                                            const std::vector<double>& z, double sigma) {
+  check_series(t, z);
+  const size_t n = z.size();
+  std::vector<double> dts;
+  for (size_t i = 1; i < n; ++i) dts.push_back(t[i] - t[i - 1]);
+  const double dt = std::max(median_of(dts), 1e-9);
+  // Jump points would dominate any derivative: a sample over 4 sigma from its running median of 5
+  // is flagged and replaced by the line between its nearest unflagged neighbours. (Not by the
+  // median: on a steep slope a jump in the window shifts the median by a whole sample's step.)
+  std::vector<char> bad(n, 0);
+  for (size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(z[i])) {
+      bad[i] = 1;
+      continue;
+    }
+    if (i < 2 || i + 2 >= n) continue;
+    std::array<double, 5> w{z[i - 2], z[i - 1], z[i], z[i + 1], z[i + 2]};
+    if (!std::all_of(w.begin(), w.end(), [](double v) { return std::isfinite(v); })) continue;
+    std::nth_element(w.begin(), w.begin() + 2, w.end());
+    bad[i] = std::abs(z[i] - w[2]) > 4 * sigma;
+  }
+  std::vector<double> y(z);
+  for (size_t i = 0; i < n; ++i) {
+    if (!bad[i]) continue;
+    size_t lo = i, hi = i;
+    while (lo > 0 && i - lo < 5 && bad[lo]) --lo;
+    while (hi + 1 < n && hi - i < 5 && bad[hi]) ++hi;
+    y[i] = bad[lo] || bad[hi] || lo == i || hi == i
+               ? std::nan("")  // windows over it are skipped
+               : z[lo] + (z[hi] - z[lo]) * (t[i] - t[lo]) / (t[hi] - t[lo]);
+  }
+  PeakAcceleration out;
+  for (double window_s : {0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 3.2}) {
+    const auto m = static_cast<int>(std::lround(window_s / (2 * dt)));
+    if (m < 2) continue;
+    if (static_cast<size_t>(2 * m + 1) > n / 4) break;
+    // Savitzky-Golay: the curvature of a least-squares parabola over 2m+1 samples, as weights.
+    const double mean_j2 = (m + 1.0) * (2.0 * m + 1.0) * m / 3.0 / (2.0 * m + 1.0);
+    double den = 0;
+    for (int j = -m; j <= m; ++j) den += (j * j - mean_j2) * (j * j - mean_j2);
+    std::vector<double> w(2 * m + 1);
+    double w2 = 0;
+    for (int j = -m; j <= m; ++j) {
+      w[j + m] = 2 * (j * j - mean_j2) / den / (dt * dt);
+      w2 += w[j + m] * w[j + m];
+    }
+    const double noise_p99 = 2.576 * sigma * std::sqrt(w2);  // |N(0, s)|'s 99th percentile
+    std::vector<double> a;
+    const size_t stride = static_cast<size_t>(std::max(1, m / 4));  // O(8n) per window
+    for (size_t i = m; i + m < n; i += stride) {
+      double acc = 0;
+      for (int j = -m; j <= m; ++j) acc += w[j + m] * y[i + j];
+      if (std::isfinite(acc)) a.push_back(std::abs(acc));
+    }
+    const double p99 = percentile(a, 0.99);
+    // The shortest window keeps the peaks; it is used once its noise is a quarter of what it sees
+    // (then noise adds ~3 %, removed in quadrature).
+    if (p99 > 0 && noise_p99 <= 0.25 * p99) {
+      out.p99 = std::sqrt(p99 * p99 - noise_p99 * noise_p99);
+      out.window_s = 2 * m * dt;
+      break;
+    }
+  }
+  return out;
+}
+
 FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z,
                              FilterParams p, std::vector<std::string>* notes) {
   check_series(t, z);
@@ -387,9 +455,6 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
                            ? "alpha = 0.3 1/s (default maneuver frequency of the current model)"
                            : "alpha = 1.0 1/s (default maneuver frequency)");
   }
-  std::vector<double> dts;
-  for (size_t i = 1; i < t.size(); ++i) dts.push_back(t[i] - t[i - 1]);
-  const double dt = median_of(dts);
   if (p.sigma <= 0) {
     // Third differences cancel a smooth signal; white noise gives var = 20 sigma^2. MAD ignores
     // spikes.
@@ -405,31 +470,18 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
     if (notes) notes->push_back(b);
   }
   if (p.a_max <= 0) {
-    // Second derivative of the signal averaged over ~0.1 s windows; a_max = 1.5 x its 99th
-    // percentile.
-    const auto w = static_cast<size_t>(std::max(3.0, std::round(0.1 / std::max(dt, 1e-9))));
-    std::vector<double> s(z.size(), std::nan(""));
-    double acc = 0;
-    size_t cnt = 0;
-    std::vector<double> zz = z;
-    for (auto& v : zz)
-      if (!std::isfinite(v)) v = 0;
-    for (size_t i = 0; i < z.size(); ++i) {
-      acc += zz[i];
-      ++cnt;
-      if (cnt > w) acc -= zz[i - w], --cnt;
-      if (cnt == w) s[i - w / 2] = acc / static_cast<double>(w);
-    }
-    std::vector<double> a;
-    const double L = static_cast<double>(w) * dt;
-    for (size_t i = w; i + w < s.size(); ++i)
-      if (std::isfinite(s[i - w]) && std::isfinite(s[i + w]) && std::isfinite(s[i]))
-        a.push_back(std::abs(s[i + w] - 2 * s[i] + s[i - w]) / (L * L));
-    p.a_max = std::max(1.5 * percentile(a, 0.99), 10 * p.sigma);
-    std::snprintf(b, sizeof b,
-                  "a_max = %.6g per s^2 (estimated: 1.5 x 99th percentile of the smoothed "
-                  "second derivative)",
-                  p.a_max);
+    const PeakAcceleration pk = estimate_peak_acceleration(t, z, p.sigma);
+    p.a_max = std::max(4.0 * pk.p99, 10 * p.sigma);
+    if (pk.window_s > 0)
+      std::snprintf(b, sizeof b,
+                    "a_max = %.6g per s^2 (estimated: 4 x the 99th percentile %.4g of the second "
+                    "derivative, fitted over %.2g s windows, noise removed)",
+                    p.a_max, pk.p99, pk.window_s);
+    else
+      std::snprintf(b, sizeof b,
+                    "a_max = %.6g per s^2 (no acceleration above the noise at any window up to "
+                    "3.2 s: floor of 10 sigma)",
+                    p.a_max);
     if (notes) notes->push_back(b);
   }
   return p;

@@ -9,7 +9,9 @@ set(FLAGS -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undef
 add_library(sensors_fuzz STATIC ${ROOT}/sensors/src/hmr2300r.cpp ${ROOT}/sensors/src/bn250.cpp
             ${ROOT}/sensors/src/serial.cpp ${ROOT}/bench/core/src/clock.cpp)
 target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/bench/core/include)
-target_compile_options(sensors_fuzz PRIVATE -g -O1 -fsanitize=fuzzer-no-link,address,undefined)
+# UB in the product's own code stops the run like a crash (by default UBSan reports and goes on).
+set(LIB_FLAGS -g -O1 -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined)
+target_compile_options(sensors_fuzz PRIVATE ${LIB_FLAGS})
 target_link_options(sensors_fuzz PUBLIC -fsanitize=address,undefined)
 find_package(Threads REQUIRED)
 find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib REQUIRED)  # NAV-SOL's ECEF -> geodetic
@@ -41,7 +43,7 @@ target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/benc
   ${ROOT}/analysis/include ${ROOT}/turntable/include ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_definitions(config_fuzz PRIVATE HILBENCH_FIXTURES_DIR="${ROOT}/fixtures"
   HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}")
-target_compile_options(config_fuzz PRIVATE -g -O1 -fsanitize=fuzzer-no-link,address,undefined)
+target_compile_options(config_fuzz PRIVATE ${LIB_FLAGS})
 target_link_libraries(config_fuzz PUBLIC sensors_fuzz yaml-cpp OpenSSL::Crypto PkgConfig::MODBUS
   Eigen3::Eigen nlohmann_json::nlohmann_json)
 foreach(t fuzz_profile fuzz_sim_config fuzz_station fuzz_modbus_controller)

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -17,8 +19,8 @@ using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
 namespace {
-// Li et al. 2023, section 4.2: published coefficients (divided by 2565.811247). docs/paper-notes.md:
-// they follow right-hand side -1.
+// Li et al. 2023, section 4.2: published coefficients (divided by 2565.811247).
+// docs/paper-notes.md: they follow right-hand side -1.
 std::array<double, 9> paper_coefficients() {
   const double d = 2565.811247;
   return {1 / d,          1.837615 / d,  1.877370 / d,  0, 0, 0,
@@ -368,16 +370,30 @@ namespace {
 struct BenchSignal {
   std::vector<double> t, z, truth;
 };
-BenchSignal bench_like_signal(uint64_t seed) {
+// Noise for a raw MAE of raw_pct with 1 % jump points of 25 % of |B|.
+void add_bench_noise(BenchSignal& s, std::mt19937_64& rng, double raw_pct, double b_norm) {
+  std::uniform_real_distribution<double> u(0, 1);
+  double mean_abs = 0;
+  for (double v : s.truth) mean_abs += std::abs(v) / static_cast<double>(s.truth.size());
+  const double sigma =
+      (raw_pct / 100 * mean_abs - 0.01 * 0.25 * b_norm) / (0.99 * std::sqrt(2 / M_PI));
+  std::normal_distribution<double> noise(0, sigma);
+  for (double v : s.truth)
+    s.z.push_back(u(rng) < 0.01 ? v + (u(rng) < 0.5 ? -0.25 : 0.25) * b_norm : v + noise(rng));
+}
+// holds = false: the next move starts as soon as one ends (continuous maneuvering).
+BenchSignal bench_like_signal(uint64_t seed, double rate_hz = 100, bool holds = true,
+                              double raw_pct = 2.5) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(0, 1);
-  const double dt = 0.01;
+  const double dt = 1 / rate_hz;
   std::array<double, 3> pos{0, 0, 0}, tgt{0, 0, 0}, vel{0, 0, 0};
   double hold_until = 1, rate = 0, acc = 0;
   bool moving = false;
   const Vector3d b_n(0.28, -0.03, 0.47);
   BenchSignal s;
-  for (int i = 0; i < 30000; ++i) {
+  const auto n = static_cast<int>(300 * rate_hz);
+  for (int i = 0; i < n; ++i) {
     const double t = i * dt;
     if (!moving && t >= hold_until) {
       moving = true;
@@ -400,17 +416,12 @@ BenchSignal bench_like_signal(uint64_t seed) {
         pos[a] += vel[a] * dt;
         if ((d > 0) != (tgt[a] - pos[a] > 0)) pos[a] = tgt[a], vel[a] = 0;
       }
-      if (done) moving = false, hold_until = t + 0.5 + 2.5 * u(rng);
+      if (done) moving = false, hold_until = t + (holds ? 0.5 + 2.5 * u(rng) : 0);
     }
     s.t.push_back(t);
     s.truth.push_back((rotation_nb(pos[0], pos[1], pos[2]).transpose() * b_n)(0));
   }
-  double mean_abs = 0;
-  for (double v : s.truth) mean_abs += std::abs(v) / static_cast<double>(s.truth.size());
-  const double sigma = (0.025 * mean_abs - 0.01 * 0.25 * b_n.norm()) / (0.99 * std::sqrt(2 / M_PI));
-  std::normal_distribution<double> noise(0, sigma);
-  for (double v : s.truth)
-    s.z.push_back(u(rng) < 0.01 ? v + (u(rng) < 0.5 ? -0.25 : 0.25) * b_n.norm() : v + noise(rng));
+  add_bench_noise(s, rng, raw_pct, b_n.norm());
   return s;
 }
 double mae_pct(const std::vector<double>& x, const std::vector<double>& truth) {
@@ -456,4 +467,71 @@ TEST(Filter, BeatsThePaperOnBenchLikeSignals) {
         static_cast<unsigned long long>(seed), raw, r_causal, nees, r_smooth, r_single,
         nees_single);
   }
+}
+
+namespace {
+// Continuous maneuvering with an acceleration known in closed form: four sines of 0.05..0.8 Hz
+// (0.1..0.3 G each, 0.1 G offset) for 300 s, noise and jump points as on the bench-like signal.
+BenchSignal sines_signal(uint64_t seed, double rate_hz, double raw_pct,
+                         std::vector<double>* accel) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::array<double, 4> amp{}, w_rad_s{}, phase{};
+  for (size_t k = 0; k < 4; ++k)
+    amp[k] = 0.1 + 0.2 * u(rng), w_rad_s[k] = 2 * M_PI * (0.05 + 0.75 * u(rng)),
+    phase[k] = 2 * M_PI * u(rng);
+  BenchSignal s;
+  for (int i = 0; i < static_cast<int>(300 * rate_hz); ++i) {
+    const double t = i / rate_hz;
+    double v = 0.1, a = 0;
+    for (size_t k = 0; k < 4; ++k) {
+      v += amp[k] * std::sin(w_rad_s[k] * t + phase[k]);
+      a -= amp[k] * w_rad_s[k] * w_rad_s[k] * std::sin(w_rad_s[k] * t + phase[k]);
+    }
+    s.t.push_back(t), s.truth.push_back(v), accel->push_back(std::abs(a));
+  }
+  add_bench_noise(s, rng, raw_pct, 0.55);
+  return s;
+}
+double p99_of(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<size_t>(0.99 * static_cast<double>(v.size() - 1))];
+}
+}  // namespace
+
+TEST(Filter, PeakAccelerationIsEstimatedRightFrom10To200HzAtEveryNoiseLevel) {
+  // Issue 15: at 100 Hz with 1 % jump points the old rule (1.5 x the 99th percentile of a 0.1 s
+  // moving average's second difference) gave a_max 15x the signal's true peak; its percentile was
+  // 4.2x the true one on these sines at 50 Hz. The estimate must follow the true 99th percentile
+  // of |x''| for continuous maneuvering (sines; trapezoidal moves without holds, whose acceleration
+  // is measured on the noise-free signal), at 10..200 Hz and 1..5 % raw MAE.
+  for (double rate_hz : {10.0, 50.0, 100.0, 200.0})
+    for (double raw_pct : {1.0, 2.5, 5.0})
+      for (int kind = 0; kind < 2; ++kind) {
+        std::vector<double> accel;
+        const BenchSignal s = kind == 0 ? sines_signal(21, rate_hz, raw_pct, &accel)
+                                        : bench_like_signal(21, rate_hz, false, raw_pct);
+        if (kind == 1)
+          for (size_t i = 1; i + 1 < s.truth.size(); ++i)
+            accel.push_back(std::abs(s.truth[i + 1] - 2 * s.truth[i] + s.truth[i - 1]) * rate_hz *
+                            rate_hz);
+        const double true_p99 = p99_of(accel);
+        const FilterResult f = run_filter(s.t, s.z, FilterParams{});
+        const PeakAcceleration pk = estimate_peak_acceleration(s.t, s.z, f.used.sigma);
+        const double ratio = pk.p99 / true_p99;
+        const double raw = mae_pct(s.z, s.truth), filtered = mae_pct(f.x, s.truth);
+        std::printf(
+            "%-6s %3.0f Hz raw %.1f %%: p99 |x''| %.3g G/s^2 estimated %.3g (%.2fx, %.2g s "
+            "window), a_max %.3g; MAE %.2fx, %zu restarts\n",
+            kind == 0 ? "sines" : "moves", rate_hz, raw, true_p99, pk.p99, ratio, pk.window_s,
+            f.used.a_max, raw / filtered, f.n_restarts);
+        // The trapezoids' acceleration comes in bursts of 0.1..2 s; where the noise needs a long
+        // window (10 Hz, 5 %: 1.6 s) the window averages the bursts down: 0.41x.
+        EXPECT_GT(ratio, kind == 0 ? 0.75 : 0.35) << rate_hz << " Hz " << raw_pct << " % " << kind;
+        EXPECT_LT(ratio, 1.25) << rate_hz << " Hz " << raw_pct << " % kind " << kind;
+        EXPECT_DOUBLE_EQ(f.used.a_max, std::max(4 * pk.p99, 10 * f.used.sigma));
+        if (rate_hz >= 50) {  // at 10 Hz it gains nothing here (docs/method.md)
+          EXPECT_GT(raw / filtered, 1.5) << rate_hz << " Hz " << raw_pct;
+        }
+      }
 }

@@ -44,6 +44,17 @@ struct FilterResult {
   double mean_nis = 0;             // mean normalised innovation squared over accepted samples
 };
 
+/// A signal's typical peak acceleration, robust to noise and jump points: the 99th percentile of
+/// |x''| from a Savitzky-Golay second derivative at the shortest window (0.05 ... 3.2 s) whose
+/// noise (known from sigma) is at most a quarter of it, the noise removed in quadrature. p99 = 0
+/// and window_s = 0 when no window sees anything above the noise.
+struct PeakAcceleration {
+  double p99 = 0;       // signal unit / s^2
+  double window_s = 0;  // the window it was measured with
+};
+PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
+                                            const std::vector<double>& z, double sigma);
+
 /// The causal filter, one sample at a time (online use; run_filter drives it over a series).
 /// `params` must be complete (see estimate_params); an interval longer than gap_s restarts the
 /// filter.
