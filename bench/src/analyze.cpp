@@ -29,6 +29,46 @@ nlohmann::json stats_json(const analysis::ErrorStats& e) {
   return {{"mae_pct", e.mae_pct}, {"mae", e.mae}, {"rms", e.rms}, {"max", e.max_abs}, {"n", e.n}};
 }
 
+// A roll-axis `rate` step as the table ran it: the stretch of polls at its rate.
+struct SpinWindow {
+  int line = 0;
+  double commanded_dps = 0, t0_s = 0, t1_s = 0, table_dps = 0;  // table_dps: the polls' mean
+};
+// For each `rate` step on roll, in order, the next stretch of table polls within 1 % (or 0.5 deg/s)
+// of its rate that lasts at least 1 s (the ramps up and down are left out). A step the table never
+// reached (an aborted run) has none.
+std::vector<SpinWindow> spin_windows(const Profile& p, const std::vector<double>& t_s,
+                                     const std::vector<double>& rate_dps) {
+  std::vector<SpinWindow> out;
+  size_t from = 0;
+  for (const Step& s : p.steps) {
+    if (s.kind != Step::Kind::kRate || s.axis != 0 || s.rate_dps == 0) continue;
+    const double tol_dps = std::max(0.01 * std::abs(s.rate_dps), 0.5);
+    auto at_rate = [&](size_t i) { return std::abs(rate_dps[i] - s.rate_dps) <= tol_dps; };
+    for (size_t i = from; i < t_s.size();) {
+      if (!at_rate(i)) {
+        ++i;
+        continue;
+      }
+      size_t j = i;
+      double sum = 0;
+      while (j < t_s.size() && at_rate(j)) sum += rate_dps[j++];
+      if (t_s[j - 1] - t_s[i] >= 1.0) {
+        out.push_back({s.line, s.rate_dps, t_s[i], t_s[j - 1], sum / static_cast<double>(j - i)});
+        from = j;
+        break;
+      }
+      i = j;
+    }
+  }
+  return out;
+}
+
+// The sample of largest magnitude, sign kept (NaN for none): a signed error's worst case.
+void keep_worst(double& worst, double v) {
+  if (std::isfinite(v) && !(std::abs(worst) >= std::abs(v))) worst = v;
+}
+
 }  // namespace
 
 nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
@@ -234,6 +274,68 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     return analysis::error_stats(e, z);
   };
   const auto er_roll = roll_err(roll_raw), ef_roll = roll_err(roll_f);
+
+  // ---- eqs 4-6 (spin rate) and eq 3 (roll) while the roll axis spins: the projectile case
+  nlohmann::json spins = nlohmann::json::array();
+  double spin_worst_pct = std::nan("");
+  std::vector<double> spin_roll_raw, spin_roll_f, spin_zero;
+  for (const SpinWindow& w : spin_windows(profile, tt, rate_tab[0])) {
+    std::vector<double> st, sy, sz;
+    for (size_t i = 0; i < ts.size(); ++i) {
+      const double t_table_s = ts[i] - delay_s;  // on the table's time, as the truth is
+      if (t_table_s < w.t0_s || t_table_s > w.t1_s) continue;
+      st.push_back(ts[i]), sy.push_back(raw_c[1][i]), sz.push_back(raw_c[2][i]);
+      spin_roll_raw.push_back(analysis::wrap_deg(roll_raw[i] - roll_truth[i]));
+      spin_roll_f.push_back(analysis::wrap_deg(roll_f[i] - roll_truth[i]));
+    }
+    if (st.size() < 10) continue;
+    const double mag_dps = analysis::spin_rate_dps(st, sy, sz);
+    const double error_pct = 100 * (mag_dps - w.table_dps) / w.table_dps;
+    keep_worst(spin_worst_pct, error_pct);
+    spins.push_back({{"line", w.line},
+                     {"commanded_dps", w.commanded_dps},
+                     {"table_dps", w.table_dps},
+                     {"magnetometer_dps", mag_dps},
+                     {"error_pct", error_pct},
+                     {"vs_commanded_pct", 100 * (mag_dps - w.commanded_dps) / w.commanded_dps},
+                     {"t_start_s", w.t0_s},
+                     {"t_end_s", w.t1_s},
+                     {"samples", st.size()}});
+  }
+  spin_zero.assign(spin_roll_f.size(), 0.0);
+  const auto spin_roll_raw_stats = analysis::error_stats(spin_roll_raw, spin_zero);
+  const auto spin_roll_f_stats = analysis::error_stats(spin_roll_f, spin_zero);
+
+  // ---- eq 2: flight-path pitch and heading from the receiver's velocity, against the velocity
+  // the simulated receiver moves at (simulated runs; a real one has no truth to compare with).
+  nlohmann::json path_json;
+  double path_pitch_worst_deg = std::nan(""), heading_worst_deg = std::nan("");
+  if (manifest.contains("gnss_truth") && site.track.size() >= 2) {
+    const auto& g = manifest["gnss_truth"];
+    const double vn = g.at("vn_mps"), ve = g.at("ve_mps"), vd = g.at("vd_mps");
+    if (std::hypot(vn, ve) >= 0.5) {  // slower, and a heading means little
+      // NMEA has no vertical velocity: the slope of the fixes' heights (constant velocity).
+      double mt = 0, mh = 0, stt = 0, sth = 0;
+      for (const auto& p : site.track) mt += p.t_s, mh += p.alt_hae_m;
+      mt /= static_cast<double>(site.track.size()), mh /= static_cast<double>(site.track.size());
+      for (const auto& p : site.track)
+        stt += (p.t_s - mt) * (p.t_s - mt), sth += (p.t_s - mt) * (p.alt_hae_m - mh);
+      const double vd_heights = stt > 0 ? -sth / stt : 0;
+      const auto truth = analysis::flight_path_from_velocity(vn, ve, vd);
+      for (const auto& p : site.track) {
+        const auto path = analysis::flight_path_from_velocity(
+            p.vn_mps, p.ve_mps, std::isfinite(p.vd_mps) ? p.vd_mps : vd_heights);
+        keep_worst(path_pitch_worst_deg, path.pitch_deg - truth.pitch_deg);
+        keep_worst(heading_worst_deg, analysis::wrap_deg(path.heading_deg - truth.heading_deg));
+      }
+      path_json = {{"truth_pitch_deg", truth.pitch_deg},
+                   {"truth_heading_deg", truth.heading_deg},
+                   {"vd_from_heights_mps", vd_heights},
+                   {"fixes", site.track.size()},
+                   {"path_pitch_error_deg", path_pitch_worst_deg},
+                   {"heading_error_deg", heading_worst_deg}};
+    }
+  }
   const auto er_norm = analysis::error_stats(norm_raw, norm_e),
              ef_norm = analysis::error_stats(norm_f, norm_e);
 
@@ -289,6 +391,14 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
       {"mag_latency_ms", delay_s * 1000, "ms"},
       {"mag_rx_jitter_ms", rx_jitter_ms, "ms"},
   };
+  if (!spins.empty()) {
+    ms.push_back({"spin_rate_error_pct", spin_worst_pct, "%"});
+    ms.push_back({"spin_roll_rms_deg", spin_roll_f_stats.rms, "deg"});
+  }
+  if (!path_json.is_null()) {
+    ms.push_back({"path_pitch_error_deg", path_pitch_worst_deg, "deg"});
+    ms.push_back({"heading_error_deg", heading_worst_deg, "deg"});
+  }
   if (verify) {
     ms.push_back({"verify_residual_rms_pct", verify->first, "%"});
     ms.push_back({"verify_norm_error_rms_pct", verify->second, "%"});
@@ -316,6 +426,12 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
       {"field_norm", {{"raw", stats_json(er_norm)}, {"filtered", stats_json(ef_norm)}}},
       {"roll_deg", {{"raw", stats_json(er_roll)}, {"filtered", stats_json(ef_roll)}}},
       {"latency_s", delay_s}};
+  if (!spins.empty())
+    res["spin"] = {
+        {"steps", spins},
+        {"roll_deg",
+         {{"raw", stats_json(spin_roll_raw_stats)}, {"filtered", stats_json(spin_roll_f_stats)}}}};
+  if (!path_json.is_null()) res["gnss_path"] = path_json;
   {
     std::ofstream o(dir / "results.json");
     o << res.dump(2) << '\n';

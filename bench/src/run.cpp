@@ -485,6 +485,10 @@ void Run::connect() {
   }
   if (opt_.sim) {
     manifest_["sim_config"] = sim_config_.file;
+    // What the simulated receiver moves at: the truth for eq 2's flight path (analysis).
+    const auto& site = sim_config_.site;
+    manifest_["gnss_truth"] = {
+        {"vn_mps", site.vn_mps}, {"ve_mps", site.ve_mps}, {"vd_mps", -site.vu_mps}};
     manifest_["clock"] = clock.is_virtual()
                              ? nlohmann::json{{"kind", "lockstep"}, {"pace", opt_.time_scale}}
                              : nlohmann::json{{"kind", "wall"}, {"scale", opt_.wall_clock_scale}};

@@ -84,7 +84,8 @@ std::vector<StepStart> read_steps(const std::string& path) {
 
 void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>& fixes) {
   std::ofstream g(fs::path(dir) / "gnss.csv");
-  g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,hdop\n";
+  g << "t_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,fix,num_sats,hdop,"
+       "vn_mps,ve_mps,vd_mps\n";
   g << std::setprecision(10);
   auto cell = [&](double v, bool last = false) {
     if (std::isfinite(v)) g << v;
@@ -95,7 +96,7 @@ void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>
     cell(f.lat_deg), cell(f.lon_deg), cell(f.alt_msl_m), cell(f.alt_hae_m()), cell(f.speed_mps),
         cell(f.course_deg);
     g << f.fix_quality << ',' << f.num_sats << ',';
-    cell(f.hdop, true);
+    cell(f.hdop), cell(f.vn_mps), cell(f.ve_mps), cell(f.vd_mps, true);
   }
   g.close();
   if (!g) throw core::io_error((fs::path(dir) / "gnss.csv").string(), "write failed");
@@ -175,6 +176,21 @@ std::vector<TablePoll> read_table_polls(const std::string& path) {
   return polls;
 }
 
+namespace {
+// A fix's velocity: the receiver's NED velocity where it gives one (UBX), else north and east from
+// speed and course (NMEA RMC/VTG; vd unknown).
+GnssTrackPoint track_point(double t_s, double alt_hae_m, double speed_mps, double course_deg,
+                           double vn_mps, double ve_mps, double vd_mps) {
+  GnssTrackPoint p{t_s, alt_hae_m, vn_mps, ve_mps, vd_mps};
+  if (!std::isfinite(vn_mps) || !std::isfinite(ve_mps)) {
+    const bool moving = std::isfinite(speed_mps) && std::isfinite(course_deg);
+    p.vn_mps = moving ? speed_mps * std::cos(course_deg * M_PI / 180) : 0;
+    p.ve_mps = moving ? speed_mps * std::sin(course_deg * M_PI / 180) : 0;
+  }
+  return p;
+}
+}  // namespace
+
 GnssSite read_gnss_site(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw std::runtime_error(path + ": cannot open");
@@ -182,12 +198,17 @@ GnssSite read_gnss_site(const std::string& path) {
   std::getline(in, line);
   GnssSite s;
   while (std::getline(in, line)) {
-    std::vector<std::string> f;
-    std::stringstream ss(line);
-    std::string c;
-    while (std::getline(ss, c, ',')) f.push_back(c);
+    std::vector<std::string> f;  // every field, empty ones too (the velocity of an NMEA fix)
+    for (size_t b = 0;;) {
+      const size_t e = line.find(',', b);
+      f.push_back(line.substr(b, e == std::string::npos ? std::string::npos : e - b));
+      if (e == std::string::npos) break;
+      b = e + 1;
+    }
     if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty())
       continue;
+    auto num = [&](size_t i) { return i < f.size() && !f[i].empty() ? std::stod(f[i]) : NAN; };
+    s.track.push_back(track_point(num(0), num(5), num(6), num(7), num(11), num(12), num(13)));
     if (s.fixes++ == 0) {
       s.lat = std::stod(f[2]);
       s.lon = std::stod(f[3]);
@@ -211,6 +232,9 @@ GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes) {
   for (const auto& f : fixes) {
     if (!(f.fix_quality > 0) || !std::isfinite(f.lat_deg) || !std::isfinite(f.alt_hae_m()))
       continue;
+    auto w = [&](double v) { return std::isfinite(v) ? written(v) : v; };
+    s.track.push_back(track_point(w(f.t_s), w(f.alt_hae_m()), w(f.speed_mps), w(f.course_deg),
+                                  w(f.vn_mps), w(f.ve_mps), w(f.vd_mps)));
     if (s.fixes++ == 0) {
       s.lat = written(f.lat_deg);
       s.lon = written(f.lon_deg);

@@ -3,9 +3,11 @@
 # ./hilbench test runs this), or until RUNS executions when a second argument is given.
 #   tests/fuzz/run.sh 600             ten minutes each
 #   tests/fuzz/run.sh 0 10000000      10^7 executions each (the figures in the README)
-# HILBENCH_FUZZ_TIMEOUT (s, default 10) is the per-input hang limit: a niced run beside other work
-# needs more.
 #   HILBENCH_FUZZ_TARGETS="fuzz_profile fuzz_station" tests/fuzz/run.sh 0 10000000   only those
+# HILBENCH_FUZZ_TIMEOUT (s, default 10) is the per-input hang limit (a niced run beside other work
+# needs more); HILBENCH_FUZZ_RSS_MB (default 1024) the memory limit: under ASan a loader's RSS
+# creeps up by ~0.35 MB per 1000 executions (allocator and quarantine, no leak reported), so 10^7
+# executions need ~4096.
 set -euo pipefail
 SECONDS_EACH="${1:-10}"
 RUNS="${2:-}"
@@ -22,7 +24,7 @@ for t in ${HILBENCH_FUZZ_TARGETS:-$ALL}; do
   seeds="$HERE/seeds/${t#fuzz_}"  # real inputs to start from: a run's capture, gpsd's log, fixtures
   [ "$t" = fuzz_modbus_controller ] && seeds="$HERE/seeds/modbus"
   start=$(date +%s)
-  "$OUT/$t" "${limit[@]}" -max_len=4096 -rss_limit_mb=1024 -timeout="${HILBENCH_FUZZ_TIMEOUT:-10}" -artifact_prefix="$OUT/" \
+  "$OUT/$t" "${limit[@]}" -max_len=4096 -rss_limit_mb="${HILBENCH_FUZZ_RSS_MB:-1024}" -timeout="${HILBENCH_FUZZ_TIMEOUT:-10}" -artifact_prefix="$OUT/" \
     "$OUT/corpus_$t" "$seeds" 2>"$OUT/$t.log" ||
     { tail -40 "$OUT/$t.log"; echo "FAIL: $t"; exit 1; }
   echo "$t: $(grep -Eo 'Done [0-9]+ runs' "$OUT/$t.log" | tail -1) in $(( $(date +%s) - start )) s, no crash"

@@ -6,6 +6,7 @@
 #include <unistd.h>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include <set>
@@ -767,4 +768,62 @@ limits:
       write_file("spin_info.yaml", spin + "informational_gates: [sphere_coverage]\n");
   const auto ri = bench::run_profile(info);
   EXPECT_EQ(ri.outcome, "PASS") << ri.reason;
+}
+
+// Issue 15 item 9: the paper's attitude solution as run measurements. The shipped spin profile on a
+// world whose receiver moves: eqs 4-6 give each roll rate step's spin rate from the magnetometer,
+// eq 3 its roll, eq 2 the flight path from the receiver's velocity; a re-analysis gives the same.
+TEST(Spin, TheMagnetometerMeasuresTheSpinRateAndTheReceiverItsPath) {
+  auto o = short_run("spin_paper");
+  o.profile_path = core::fixtures_dir() + "/profiles/spin.yaml";
+  o.sim_config = core::fixtures_dir() + "/sim/moving_receiver.yaml";
+  const auto r = bench::run_profile(o);
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const fs::path d(r.run_dir);
+  const auto res = load(d / "results.json");
+  const auto& steps = res["spin"]["steps"];
+  ASSERT_EQ(steps.size(), 3u) << res["spin"].dump();
+  const int lines[] = {15, 16, 17};
+  const double rates_dps[] = {90, 180, -270};
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(steps[i]["line"], lines[i]);
+    EXPECT_EQ(steps[i]["commanded_dps"], rates_dps[i]);
+    // Signed like the table's rate (a flipped eq 4-6 phase would be -200 %), within 0.1 %.
+    EXPECT_NEAR(steps[i]["magnetometer_dps"].get<double>(), rates_dps[i],
+                0.001 * std::abs(rates_dps[i]));
+    EXPECT_GT(steps[i]["t_end_s"].get<double>() - steps[i]["t_start_s"].get<double>(), 5.0);
+  }
+  std::map<std::string, double> m;
+  for (const auto& x : res["measurements"]) m[x["name"]] = x["value"].get<double>();
+  double worst_pct = 0;
+  for (const auto& st : steps)
+    if (std::abs(st["error_pct"].get<double>()) > std::abs(worst_pct))
+      worst_pct = st["error_pct"].get<double>();
+  EXPECT_EQ(m.at("spin_rate_error_pct"), worst_pct);  // the worst step's, sign kept
+  EXPECT_LT(m.at("spin_roll_rms_deg"), 1.0);          // eq 3 while spinning, filtered
+  // 120 m/s north, 50 east, 20 up (fixtures/sim/moving_receiver.yaml): 8.746 deg, 22.620 deg.
+  EXPECT_NEAR(res["gnss_path"]["truth_pitch_deg"].get<double>(), 8.746, 0.001);
+  EXPECT_NEAR(res["gnss_path"]["truth_heading_deg"].get<double>(), 22.620, 0.001);
+  EXPECT_LT(std::abs(m.at("path_pitch_error_deg")), 0.05);  // UBX NAV-PVT: mm/s velocities
+  EXPECT_LT(std::abs(m.at("heading_error_deg")), 0.05);
+  bench::reanalyze(r.run_dir, (d / "reanalysis").string());
+  const auto again = load(d / "reanalysis/results.json");
+  EXPECT_EQ(again["spin"], res["spin"]);
+  EXPECT_EQ(again["gnss_path"], res["gnss_path"]);
+
+  // A static receiver has no path: the measurements are absent, not zero.
+  auto still = short_run("spin_static");
+  still.profile_path = write_file("spin_static.yaml", R"(name: spin_static
+sensors:
+  hmr2300r: {format: binary, rate_hz: 154}
+  bn250: {rate_hz: 5}
+steps:
+  - sphere_coverage: {points: 16, hold_s: 0.3}
+  - rate: {axis: roll, rate_dps: 120, duration_s: 4, accel_dps2: 400}
+)");
+  const auto rs = bench::run_profile(still);
+  const auto res_still = load(fs::path(rs.run_dir) / "results.json");
+  EXPECT_FALSE(res_still.contains("gnss_path"));
+  ASSERT_EQ(res_still["spin"]["steps"].size(), 1u);
+  EXPECT_NEAR(res_still["spin"]["steps"][0]["magnetometer_dps"].get<double>(), 120, 0.12);
 }

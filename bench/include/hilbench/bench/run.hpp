@@ -84,12 +84,17 @@ struct RunResult {
 /// before anything starts).
 RunResult run_profile(const RunOptions& opt);
 
-
 /// Where the receiver was: the first valid fix (site of the reference field) and how many.
+/// A valid fix's time, height and NED velocity (vd NaN where the receiver does not give it: NMEA;
+/// vn, ve from speed and course then).
+struct GnssTrackPoint {
+  double t_s = 0, alt_hae_m = 0, vn_mps = 0, ve_mps = 0, vd_mps = 0;
+};
 struct GnssSite {
-  double lat = 0, lon = 0, alt_hae = 0;
+  double lat = 0, lon = 0, alt_hae = 0;  // the first valid fix: where the reference field is
   std::string date;
   size_t fixes = 0;
+  std::vector<GnssTrackPoint> track;  // every valid fix, in order
 };
 
 /// One unit's data for the analysis, as values: its mag.csv, the table's table.csv and the GNSS
