@@ -67,7 +67,7 @@ set_tests_properties(cli_run_clean PROPERTIES FIXTURES_SETUP cli_run)
 add_test(NAME cli_run_report COMMAND hilbench run ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml --sim --quiet
          --out ${CMAKE_BINARY_DIR}/cli_run --db "")
 set_tests_properties(cli_run_report PROPERTIES FIXTURES_REQUIRED cli_run RUN_SERIAL TRUE
-                     PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(11 plots\\)")
+                     PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(16 plots\\)")
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)

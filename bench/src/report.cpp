@@ -76,9 +76,11 @@ void font(vtkTextProperty* p, int size) {
 }
 
 // One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
+// `x_range`: only the samples within it, none thinned (a zoomed window).
 void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
                const std::string& ylabel, const std::vector<Series>& series, bool equal,
-               std::optional<std::pair<double, double>> y_range = std::nullopt) {
+               std::optional<std::pair<double, double>> y_range = std::nullopt,
+               std::optional<std::pair<double, double>> x_range = std::nullopt) {
   vtkNew<vtkContextView> view;
   view->GetRenderWindow()->SetOffScreenRendering(1);
   view->GetRenderWindow()->SetSize(kWidth, kHeight);
@@ -98,10 +100,18 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
     t->AddColumn(ax);
     t->AddColumn(ay);
     // Thin long series: a chart shows at most ~20k points.
-    const size_t stride = std::max<size_t>(1, s.x.size() / 20000);
-    t->SetNumberOfRows(static_cast<vtkIdType>((s.x.size() + stride - 1) / stride));
+    size_t first = 0, last = s.x.size();
+    if (x_range) {
+      first = static_cast<size_t>(std::lower_bound(s.x.begin(), s.x.end(), x_range->first) -
+                                  s.x.begin());
+      last = static_cast<size_t>(std::upper_bound(s.x.begin(), s.x.end(), x_range->second) -
+                                 s.x.begin());
+      last = std::max(first, last);
+    }
+    const size_t stride = std::max<size_t>(1, (last - first) / 20000);
+    t->SetNumberOfRows(static_cast<vtkIdType>((last - first + stride - 1) / stride));
     vtkIdType row = 0;
-    for (size_t i = 0; i < s.x.size(); i += stride, ++row) {
+    for (size_t i = first; i < last; i += stride, ++row) {
       t->SetValue(row, 0, s.x[i]);
       t->SetValue(row, 1, s.y[i]);
       if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
@@ -447,19 +457,41 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
       for (size_t i = 0; i < a.size(); ++i) ss += (a[i] - b[i]) * (a[i] - b[i]);
       return num_text(std::sqrt(ss / static_cast<double>(std::max<size_t>(a.size(), 1))));
     };
-    const auto yc = f.values("y_cal"), yf = f.values("y_filtered"), ye = f.values("y_expected");
-    Series meas{
-        "calibrated (input), RMS error " + rms_against(yc, ye) + " G", t, yc, 150, 150, 150};
-    Series filt{"filtered (current model), RMS error " + rms_against(yf, ye) + " G",
-                t,
-                yf,
-                30,
-                90,
-                200,
-                false};
-    Series expd{"expected from table truth", t, ye, 20, 160, 60, false};
-    chart_png(dir / "filter_y.png", "Filter on the y axis (the spin shows here): before and after",
-              "t (s)", "y (gauss)", {meas, expd, filt}, false);
+    // The zoomed window: the 4 s in which the expected field changes most (summed over the axes'
+    // ranges), where following the motion is hardest.
+    std::pair<double, double> zoom{t.front(), std::min(t.back(), t.front() + 4.0)};
+    {
+      std::array<std::vector<double>, 3> e = {f.values("x_expected"), f.values("y_expected"),
+                                              f.values("z_expected")};
+      double best = -1;
+      const size_t step = std::max<size_t>(1, t.size() / 400);
+      for (size_t i = 0, j = 0; i < t.size(); i += step) {
+        while (j < t.size() && t[j] < t[i] + 4.0) ++j;
+        double span = 0;
+        for (const auto& v : e) {
+          const auto [lo, hi] = std::minmax_element(v.begin() + static_cast<long>(i),
+                                                    v.begin() + static_cast<long>(j));
+          span += *hi - *lo;
+        }
+        if (span > best) best = span, zoom = {t[i], t[i] + 4.0};
+      }
+    }
+    for (const char* axis : {"x", "y", "z"}) {
+      const std::string a = axis;
+      const auto yc = f.values(a + "_cal"), yf = f.values(a + "_filtered"),
+                 ye = f.values(a + "_expected");
+      const std::vector<Series> ss = {
+          {"calibrated (input), RMS error " + rms_against(yc, ye) + " G", t, yc, 150, 150, 150},
+          {"expected from table truth", t, ye, 20, 160, 60, false},
+          {"filtered (current model), RMS error " + rms_against(yf, ye) + " G", t, yf, 30, 90, 200,
+           false}};
+      chart_png(dir / ("filter_" + a + ".png"), "Filter on the " + a + " axis: before and after",
+                "t (s)", a + " (gauss)", ss, false);
+      chart_png(dir / ("filter_" + a + "_zoom.png"),
+                "Filter on the " + a + " axis, zoomed: " + num_text(zoom.first) + " to " +
+                    num_text(zoom.second) + " s",
+                "t (s)", a + " (gauss)", ss, false, std::nullopt, zoom);
+    }
     {  // Roll from the field (eq 3) against the table's roll
       const auto rt = f.values("roll_truth_deg"), rr = f.values("roll_raw_deg"),
                  rf = f.values("roll_filtered_deg");
@@ -522,9 +554,11 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
       pngs.push_back("table.png");
       pngs.push_back("following_error.png");
     }
-    pngs.insert(pngs.begin(), {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png",
-                               "residual_histogram.png", "coverage.png", "filter_y.png",
-                               "filter_y_error.png", "roll.png"});
+    pngs.insert(
+        pngs.begin(),
+        {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png", "residual_histogram.png",
+         "coverage.png", "filter_x.png", "filter_x_zoom.png", "filter_y.png", "filter_y_zoom.png",
+         "filter_z.png", "filter_z_zoom.png", "filter_y_error.png", "roll.png"});
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }

@@ -117,9 +117,17 @@ const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"coverage.png",
      "The 48 equal-area cells of the sphere the coverage gate counts (6 bands of equal "
      "sin(elevation), 8 sectors of azimuth): blue squares hit, red crosses empty."},
-    {"filter_y.png",
-     "The y axis before (grey) and after (blue) the Kalman filter, against the field the table's "
-     "truth attitude implies (green)."},
+    {"filter_x.png",
+     "The x axis before (grey) and after (blue) the Kalman filter, against the field the table's "
+     "truth attitude implies (green); the RMS errors against it in the legend."},
+    {"filter_x_zoom.png",
+     "The same over the 4 s in which the expected field changes most (the same window for all "
+     "three axes), every sample drawn: where the filter has to follow the motion (the legend's RMS "
+     "errors are the whole run's)."},
+    {"filter_y.png", "The y axis (the roll spin shows here), as the x axis above."},
+    {"filter_y_zoom.png", "The y axis in the same 4 s window."},
+    {"filter_z.png", "The z axis, as the x axis above."},
+    {"filter_z_zoom.png", "The z axis in the same 4 s window."},
     {"filter_y_error.png",
      "The y axis error against truth before and after the filter, at the filtered error's scale; "
      "jump points the filter rejected are marked (those beyond the scale are off the chart)."},

@@ -47,6 +47,16 @@ const std::vector<std::pair<std::string, std::string>> kDescriptions = {
     {"gnss_fixes", "valid GNSS fixes (the site of the reference field)"},
     {"mag_latency_ms", "how much later the magnetometer stamps what the table did (timing health)"},
     {"mag_rx_jitter_ms", "spread of receipt times around the sensor's sample grid (timing health)"},
+    {"spin_rate_error_pct",
+     "roll spin rate from the field's y-z phase (eqs 4-6) against the table's, % of it, signed; "
+     "the worst rate step"},
+    {"spin_roll_rms_deg", "roll from the field (eq 3), filtered, against truth during the spins"},
+    {"path_pitch_error_deg",
+     "flight-path pitch from the receiver's velocity (eq 2) against the simulated path, signed; "
+     "the worst fix"},
+    {"heading_error_deg",
+     "heading from the receiver's velocity (eq 2) against the simulated path, signed; the worst "
+     "fix"},
     {"verify_residual_rms_pct",
      "second pass: RMS vector residual of the given calibration against truth, % of |B|"},
     {"verify_norm_error_rms_pct", "second pass: RMS |B| error of the given calibration, % of |B|"},
