@@ -68,8 +68,10 @@ class FilterCommand final : public Command {
     sub_.add_option("--alpha", alpha_,
                     "Maneuver frequency, 1/s, > 0 (default, or 0: 0.3 for current, else 1)")
         ->check(finite_non_negative());
-    sub_.add_option("--amax", amax_,
-                    "Maximum acceleration, unit/s^2, > 0 (default, or 0: estimated)")
+    sub_.add_option(
+            "--amax", amax_,
+            "Maximum acceleration, unit/s^2, > 0 (default, or 0: 4 x the signal's 99th-percentile "
+            "|x''| from a noise-robust estimate, docs/method.md)")
         ->check(finite_non_negative());
     sub_.add_flag("--smooth", smooth_,
                   "Rauch-Tung-Striebel smoother (offline; single current model)");
