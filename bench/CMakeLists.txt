@@ -1,17 +1,24 @@
 find_package(OpenSSL REQUIRED)
-add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/validate.cpp src/report_page.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp)
+add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp)
 target_include_directories(hilbench_bench PUBLIC include)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_analysis hilbench_turntable hilbench_sensors
-  nlohmann_json::nlohmann_json PRIVATE yaml-cpp OpenSSL::Crypto SQLite::SQLite3)
+  nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE yaml-cpp OpenSSL::Crypto SQLite::SQLite3)
 
 # Plots: Debian's VTK exports an MPI C target, so MPI (C) comes first (docs/vtk.md).
 find_package(MPI COMPONENTS C REQUIRED)
 find_package(VTK 9 REQUIRED COMPONENTS CommonCore FiltersSources CommonDataModel RenderingCore RenderingOpenGL2 RenderingFreeType RenderingAnnotation
              IOImage ChartsCore ViewsContext2D RenderingContext2D RenderingContextOpenGL2 InteractionStyle)
-add_library(hilbench_report STATIC src/report.cpp)
-target_link_libraries(hilbench_report PUBLIC hilbench_bench PRIVATE ${VTK_LIBRARIES})
-vtk_module_autoinit(TARGETS hilbench_report MODULES ${VTK_LIBRARIES})
+# A module loaded on demand (report.cpp dlopens it beside the executable): a command that draws
+# nothing loads no VTK library. Its own copy of the static libraries it uses; only its entry point
+# is exported.
+add_library(hilbench_plots MODULE src/plots.cpp)
+target_link_libraries(hilbench_plots PRIVATE hilbench_bench ${VTK_LIBRARIES})
+vtk_module_autoinit(TARGETS hilbench_plots MODULES ${VTK_LIBRARIES})
+set_target_properties(hilbench_plots PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin
+                      CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undefined)
 
 add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/history.cpp cli/calibrate.cpp
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp)
-target_link_libraries(hilbench PRIVATE hilbench_bench hilbench_report CLI11::CLI11)
+target_link_libraries(hilbench PRIVATE hilbench_bench CLI11::CLI11)
+add_dependencies(hilbench hilbench_plots)

@@ -1,48 +1,18 @@
+// The run report without VTK: report.html is written here; the plots come from
+// libhilbench_plots.so (plots.cpp), loaded only when there is something to draw and a display to
+// draw on, so that no other command loads VTK's 44 libraries.
 #include "hilbench/bench/report.hpp"
 
-#include "hilbench/bench/profile.hpp"
-#include "hilbench/bench/report_page.hpp"
+#include <dlfcn.h>
+#include <unistd.h>
 
-#include <vtkActor.h>
-#include <vtkAxis.h>
-#include <vtkCamera.h>
-#include <vtkCellArray.h>
-#include <vtkChartLegend.h>
-#include <vtkChartXY.h>
-#include <vtkContextScene.h>
-#include <vtkContextView.h>
-#include <vtkCubeAxesActor.h>
-#include <vtkFloatArray.h>
-#include <vtkNew.h>
-#include <vtkPNGWriter.h>
-#include <vtkPen.h>
-#include <vtkPlot.h>
-#include <vtkPlotPoints.h>
-#include <vtkPoints.h>
-#include <vtkPolyData.h>
-#include <vtkPolyDataMapper.h>
-#include <vtkProperty.h>
-#include <vtkRenderWindow.h>
-#include <vtkRenderer.h>
-#include <vtkSphereSource.h>
-#include <vtkTable.h>
-#include <vtkTextActor.h>
-#include <vtkTextProperty.h>
-#include <vtkWindowToImageFilter.h>
-
-#include <Eigen/Dense>
-#include <algorithm>
-#include <array>
-#include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <optional>
+#include <stdexcept>
 
-#include "hilbench/analysis/calibration.hpp"
+#include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/csv.hpp"
 
 namespace hilbench::bench {
 
@@ -50,241 +20,32 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr const char* kFont =
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";  // brackets render right
-constexpr int kWidth = 1200, kHeight = 900;
+using RenderPlots = void(const std::string& dir, const std::string& root,
+                         const nlohmann::json& manifest, std::vector<std::string>& pngs,
+                         std::string& error);
 
-struct Series {
-  std::string name;
-  std::vector<double> x, y;
-  unsigned char r, g, b;
-  bool points = true;
-  int marker = 0;  // vtkPlotPoints marker style (0: the default)
-  float size = 0;  // marker size or line width (0: the default)
-};
-
-std::string num_text(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4g", v);
-  return b;
+// The plots module: beside the executable (build/bin), or HILBENCH_PLOTS_MODULE.
+RenderPlots* plots_module() {
+  static RenderPlots* fn = nullptr;
+  if (fn) return fn;
+  std::string path;
+  if (const char* env = std::getenv("HILBENCH_PLOTS_MODULE"); env && *env) {
+    path = env;
+  } else {
+    std::error_code ec;
+    const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+    path = (exe.parent_path() / "libhilbench_plots.so").string();
+  }
+  void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);  // never closed: VTK's threads
+  if (!handle) throw std::runtime_error(std::string("cannot load the plots: ") + ::dlerror());
+  fn = reinterpret_cast<RenderPlots*>(::dlsym(handle, "hilbench_render_plots"));
+  if (!fn) throw std::runtime_error(path + ": no hilbench_render_plots");
+  return fn;
 }
-
-void font(vtkTextProperty* p, int size) {
-  p->SetFontFamily(VTK_FONT_FILE);
-  p->SetFontFile(kFont);
-  p->SetFontSize(size);
-}
-
-// One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
-// `x_range`: only the samples within it, none thinned (a zoomed window).
-void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
-               const std::string& ylabel, const std::vector<Series>& series, bool equal,
-               std::optional<std::pair<double, double>> y_range = std::nullopt,
-               std::optional<std::pair<double, double>> x_range = std::nullopt) {
-  vtkNew<vtkContextView> view;
-  view->GetRenderWindow()->SetOffScreenRendering(1);
-  view->GetRenderWindow()->SetSize(kWidth, kHeight);
-  view->GetRenderer()->SetBackground(1, 1, 1);
-  vtkNew<vtkChartXY> chart;
-  view->GetScene()->AddItem(chart);
-  chart->SetTitle(title);
-  font(chart->GetTitleProperties(), 26);
-  chart->SetShowLegend(true);
-  font(chart->GetLegend()->GetLabelProperties(), 20);
-  double lo = 1e300, hi = -1e300, xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
-  for (const auto& s : series) {
-    vtkNew<vtkTable> t;
-    vtkNew<vtkFloatArray> ax, ay;
-    ax->SetName((s.name + " x").c_str());
-    ay->SetName(s.name.c_str());
-    t->AddColumn(ax);
-    t->AddColumn(ay);
-    // Thin long series: a chart shows at most ~20k points.
-    size_t first = 0, last = s.x.size();
-    if (x_range) {
-      first = static_cast<size_t>(std::lower_bound(s.x.begin(), s.x.end(), x_range->first) -
-                                  s.x.begin());
-      last = static_cast<size_t>(std::upper_bound(s.x.begin(), s.x.end(), x_range->second) -
-                                 s.x.begin());
-      last = std::max(first, last);
-    }
-    const size_t stride = std::max<size_t>(1, (last - first) / 20000);
-    t->SetNumberOfRows(static_cast<vtkIdType>((last - first + stride - 1) / stride));
-    vtkIdType row = 0;
-    for (size_t i = first; i < last; i += stride, ++row) {
-      t->SetValue(row, 0, s.x[i]);
-      t->SetValue(row, 1, s.y[i]);
-      if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
-        lo = std::min({lo, s.x[i], s.y[i]}), hi = std::max({hi, s.x[i], s.y[i]});
-        xlo = std::min(xlo, s.x[i]), xhi = std::max(xhi, s.x[i]);
-        ylo = std::min(ylo, s.y[i]), yhi = std::max(yhi, s.y[i]);
-      }
-    }
-    vtkPlot* p = chart->AddPlot(s.points ? vtkChart::POINTS : vtkChart::LINE);
-    p->SetInputData(t, 0, 1);
-    p->SetColor(s.r, s.g, s.b, 255);
-    p->SetWidth(s.size > 0 && !s.points ? s.size : s.points ? 1.5f : 2.0f);
-    if (auto* pts = vtkPlotPoints::SafeDownCast(p); pts && s.points) {
-      if (s.marker) pts->SetMarkerStyle(s.marker);
-      if (s.size > 0) pts->SetMarkerSize(s.size);
-    }
-    p->SetLabel(s.name);
-  }
-  for (int a : {vtkAxis::BOTTOM, vtkAxis::LEFT}) {
-    vtkAxis* axis = chart->GetAxis(a);
-    axis->SetTitle(a == vtkAxis::BOTTOM ? xlabel : ylabel);
-    font(axis->GetTitleProperties(), 22);
-    font(axis->GetLabelProperties(), 18);
-  }
-  if (y_range) {
-    vtkAxis* ly = chart->GetAxis(vtkAxis::LEFT);
-    ly->SetBehavior(vtkAxis::FIXED);
-    ly->SetRange(y_range->first, y_range->second);
-  }
-  if (equal && hi > lo) {
-    // Equal scales: one gauss is as long across as up. The plot area is known only once drawn:
-    // draw, measure the axes in pixels, and give each the range that makes the scales match.
-    view->GetRenderWindow()->Render();
-    vtkAxis* bx = chart->GetAxis(vtkAxis::BOTTOM);
-    vtkAxis* ly = chart->GetAxis(vtkAxis::LEFT);
-    const double w_px = std::max(1.0f, bx->GetPoint2()[0] - bx->GetPoint1()[0]);
-    const double h_px = std::max(1.0f, ly->GetPoint2()[1] - ly->GetPoint1()[1]);
-    const double cx = 0.5 * (xlo + xhi), cy = 0.5 * (ylo + yhi);
-    const double per_px = 1.1 * std::max((xhi - xlo) / w_px, (yhi - ylo) / h_px);
-    bx->SetBehavior(vtkAxis::FIXED);
-    bx->SetRange(cx - per_px * w_px / 2, cx + per_px * w_px / 2);
-    ly->SetBehavior(vtkAxis::FIXED);
-    ly->SetRange(cy - per_px * h_px / 2, cy + per_px * h_px / 2);
-  }
-  view->GetRenderWindow()->Render();
-  vtkNew<vtkWindowToImageFilter> grab;
-  grab->SetInput(view->GetRenderWindow());
-  grab->Update();
-  vtkNew<vtkPNGWriter> w;
-  w->SetFileName(png.string().c_str());
-  w->SetInputConnection(grab->GetOutputPort());
-  w->Write();
-}
-
-// Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
-void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
-                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title) {
-  vtkNew<vtkRenderer> ren;
-  ren->SetBackground(1, 1, 1);
-  double bounds[6] = {1e300, -1e300, 1e300, -1e300, 1e300, -1e300};
-  auto cloud = [&](const std::vector<Eigen::Vector3d>& pts, double r, double g, double b) {
-    vtkNew<vtkPoints> points;
-    vtkNew<vtkCellArray> verts;
-    const size_t stride = std::max<size_t>(1, pts.size() / 20000);
-    for (size_t i = 0; i < pts.size(); i += stride) {
-      const vtkIdType id = points->InsertNextPoint(pts[i].x(), pts[i].y(), pts[i].z());
-      verts->InsertNextCell(1, &id);
-      for (int k = 0; k < 3; ++k)
-        bounds[2 * k] = std::min(bounds[2 * k], pts[i](k)),
-                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], pts[i](k));
-    }
-    vtkNew<vtkPolyData> poly;
-    poly->SetPoints(points);
-    poly->SetVerts(verts);
-    vtkNew<vtkPolyDataMapper> mapper;
-    mapper->SetInputData(poly);
-    vtkNew<vtkActor> actor;
-    actor->SetMapper(mapper);
-    actor->GetProperty()->SetColor(r, g, b);
-    actor->GetProperty()->SetPointSize(2.5f);
-    ren->AddActor(actor);
-  };
-  cloud(raw, 0.78, 0.24, 0.16);
-  cloud(cal, 0.12, 0.35, 0.78);
-  {  // The sphere the calibrated samples should lie on: the model field's magnitude.
-    vtkNew<vtkSphereSource> sphere;
-    sphere->SetRadius(field);
-    sphere->SetThetaResolution(24);
-    sphere->SetPhiResolution(12);
-    vtkNew<vtkPolyDataMapper> mapper;
-    mapper->SetInputConnection(sphere->GetOutputPort());
-    vtkNew<vtkActor> actor;
-    actor->SetMapper(mapper);
-    actor->GetProperty()->SetRepresentationToWireframe();
-    actor->GetProperty()->SetColor(0.1, 0.55, 0.25);
-    actor->GetProperty()->SetOpacity(0.35);
-    actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
-    ren->AddActor(actor);
-  }
-  vtkNew<vtkCubeAxesActor> axes;
-  axes->SetBounds(bounds);
-  axes->SetCamera(ren->GetActiveCamera());
-  axes->SetXTitle("x (gauss)");
-  axes->SetYTitle("y (gauss)");
-  axes->SetZTitle("z (gauss)");
-  axes->SetFlyModeToOuterEdges();
-  axes->SetXAxisMinorTickVisibility(0), axes->SetYAxisMinorTickVisibility(0),
-      axes->SetZAxisMinorTickVisibility(0);
-  for (int i = 0; i < 3; ++i) {
-    axes->GetTitleTextProperty(i)->SetColor(0.1, 0.1, 0.1);
-    font(axes->GetTitleTextProperty(i), 22);
-    axes->GetLabelTextProperty(i)->SetColor(0.2, 0.2, 0.2);
-    font(axes->GetLabelTextProperty(i), 16);
-  }
-  axes->GetXAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
-  axes->GetYAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
-  axes->GetZAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
-  ren->AddActor(axes);
-  vtkNew<vtkTextActor> caption;
-  caption->SetInput((title + ": red raw, blue calibrated, green |B| sphere").c_str());
-  font(caption->GetTextProperty(), 24);
-  caption->GetTextProperty()->SetColor(0.1, 0.1, 0.1);
-  caption->SetDisplayPosition(20, kHeight - 40);
-  ren->AddActor2D(caption);
-  ren->ResetCamera();
-  ren->GetActiveCamera()->Azimuth(35);
-  ren->GetActiveCamera()->Elevation(25);
-  ren->GetActiveCamera()->Zoom(0.85);
-  vtkNew<vtkRenderWindow> win;
-  win->SetOffScreenRendering(1);
-  win->SetSize(kWidth, kHeight);
-  win->AddRenderer(ren);
-  win->Render();
-  vtkNew<vtkWindowToImageFilter> grab;
-  grab->SetInput(win);
-  grab->Update();
-  vtkNew<vtkPNGWriter> w;
-  w->SetFileName(png.string().c_str());
-  w->SetInputConnection(grab->GetOutputPort());
-  w->Write();
-}
-
-// A sine's target register holds its offset; the reference it follows is offset + A sin(2 pi f t)
-// from the step's start (steps.csv) for its duration (the profile's step). Drawn in its place.
-void sine_references(const fs::path& root, const nlohmann::json& man,
-                     const std::vector<double>& t_s, std::array<std::vector<double>, 3>& target) {
-  const std::string file = man.value("profile", nlohmann::json::object()).value("file", "");
-  const auto starts = read_steps((root / "steps.csv").string());
-  if (file.empty() || starts.empty() || !fs::exists(file)) return;
-  Profile p;
-  try {
-    p = load_profile(file);
-  } catch (const std::exception&) {
-    return;  // the profile changed or went: the registers' targets stay
-  }
-  if (p.sha256 != man["profile"].value("sha256", "")) return;
-  for (const auto& st : starts) {
-    if (st.step == 0 || st.step > p.steps.size()) continue;
-    const Step& s = p.steps[st.step - 1];
-    if (s.kind != Step::Kind::kSine) continue;
-    auto& tg = target[static_cast<size_t>(s.axis)];
-    for (size_t i = 0; i < t_s.size(); ++i)
-      if (t_s[i] >= st.t_s && t_s[i] <= st.t_s + s.duration_s)
-        tg[i] = s.offset_deg +
-                s.amplitude_deg * std::sin(2 * M_PI * s.frequency_hz * (t_s[i] - st.t_s));
-  }
-}
-
-}  // namespace
 
 // Several units: a report per unit in its folder, and a page with a line per unit.
-static std::vector<std::string> write_units_report(const fs::path& dir, const nlohmann::json& man,
-                                                   const nlohmann::json& res) {
+std::vector<std::string> write_units_report(const fs::path& dir, const nlohmann::json& man,
+                                            const nlohmann::json& res) {
   std::vector<std::string> pngs;
   for (const auto& u : man["units"]) {
     const std::string rel = u.value("dir", "");
@@ -294,6 +55,8 @@ static std::vector<std::string> write_units_report(const fs::path& dir, const nl
   write_units_page(dir, man, res);
   return pngs;
 }
+
+}  // namespace
 
 std::vector<std::string> write_report(const std::string& run_dir_s) {
   const fs::path dir(run_dir_s);
@@ -314,255 +77,12 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
         "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
   } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") &&
              fs::exists(dir / "filtered.csv")) {
-    const auto mag = core::read_csv((dir / "mag.csv").string());
-    const auto cal =
-        analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
-    const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
-    const auto tm = mag.values("t_s");
-    // The field the calibrated samples should have: the run's model field, else the fit's.
-    const auto cal_json = load_json_file((dir / "calibration.json").string());
-    double field = cal.field_magnitude;
-    if (cal_json.contains("reference_field_gauss")) {
-      const auto& h = cal_json["reference_field_gauss"];
-      field = Eigen::Vector3d(h[0].get<double>(), h[1].get<double>(), h[2].get<double>()).norm();
-    }
-    std::vector<Eigen::Vector3d> raw3, cal3;
-    for (size_t i = 0; i < mx.size(); ++i) {
-      raw3.emplace_back(mx[i], my[i], mz[i]);
-      cal3.push_back(cal.apply(raw3.back()));
-    }
-    // Samples taken while the table held still: the calibration's points, without the
-    // transitions' smear.
-    std::vector<char> held(mx.size(), 1);
-    if (fs::exists(root / "table.csv")) {
-      const auto tab = core::read_csv((root / "table.csv").string());
-      const auto tt = tab.values("t_s");
-      const auto r0 = tab.values("roll_rate_dps"), r1 = tab.values("pitch_rate_dps"),
-                 r2 = tab.values("yaw_rate_dps");
-      for (size_t i = 0; i < tm.size(); ++i) {
-        const auto it = std::lower_bound(tt.begin(), tt.end(), tm[i]);
-        const size_t k = std::min<size_t>(static_cast<size_t>(it - tt.begin()), tt.size() - 1);
-        held[i] = std::abs(r0[k]) < 0.5 && std::abs(r1[k]) < 0.5 && std::abs(r2[k]) < 0.5;
-      }
-    }
-    std::vector<Eigen::Vector3d> raw_held, cal_held;
-    for (size_t i = 0; i < raw3.size(); ++i)
-      if (held[i]) raw_held.push_back(raw3[i]), cal_held.push_back(cal3[i]);
-    if (raw_held.size() < 100) raw_held = raw3, cal_held = cal3;
-    cloud3d_png(dir / "cloud_3d.png", raw_held, cal_held, field,
-                "Held samples (" + cal.method + " fit)");
-    // Projections at equal scales: the calibrated samples fill the disc of the model field's
-    // radius (drawn); the raw ones the fitted ellipsoid's shadow (drawn).
-    auto projection = [&](int i, int j, const char* name, const char* xl, const char* yl) {
-      Series raw{"raw", {}, {}, 200, 60, 40}, calibrated{"calibrated", {}, {}, 30, 90, 200};
-      for (size_t k = 0; k < raw3.size(); ++k) {
-        raw.x.push_back(raw3[k](i)), raw.y.push_back(raw3[k](j));
-        calibrated.x.push_back(cal3[k](i)), calibrated.y.push_back(cal3[k](j));
-      }
-      Series circle{"model field |B| = " + num_text(field) + " G", {}, {}, 20, 140, 60, false};
-      Series shadow{"fitted ellipsoid (raw)", {}, {}, 120, 30, 20, false};
-      // (raw - o)^T A (raw - o) = 1 with A = M^T M / |B|^2; its shadow on the (i, j) plane is the
-      // ellipse of the Schur complement of A's third row and column.
-      const int k = 3 - i - j;
-      const Eigen::Matrix3d A = cal.matrix.transpose() * cal.matrix / (field * field);
-      Eigen::Matrix2d S;
-      S << A(i, i) - A(i, k) * A(k, i) / A(k, k), A(i, j) - A(i, k) * A(k, j) / A(k, k),
-          A(j, i) - A(j, k) * A(k, i) / A(k, k), A(j, j) - A(j, k) * A(k, j) / A(k, k);
-      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(S);
-      const bool ellipse = es.info() == Eigen::Success && es.eigenvalues().minCoeff() > 0;
-      const Eigen::Matrix2d half =
-          ellipse ? Eigen::Matrix2d(es.operatorInverseSqrt()) : Eigen::Matrix2d::Zero();
-      for (int q = 0; q <= 360; ++q) {
-        const double th = q * M_PI / 180;
-        circle.x.push_back(field * std::cos(th)), circle.y.push_back(field * std::sin(th));
-        if (!ellipse) continue;
-        const Eigen::Vector2d e = Eigen::Vector2d(cal.offset(i), cal.offset(j)) +
-                                  half * Eigen::Vector2d(std::cos(th), std::sin(th));
-        shadow.x.push_back(e.x()), shadow.y.push_back(e.y());
-      }
-      std::vector<Series> all = {raw, calibrated, circle};
-      if (ellipse) all.push_back(shadow);
-      chart_png(dir / name,
-                std::string("Samples in the sensor's ") + xl[0] + "-" + yl[0] +
-                    " plane, equal scales (method: " + cal.method + ")",
-                std::string(xl) + " (gauss)", std::string(yl) + " (gauss)", all, true);
-    };
-    projection(0, 1, "cloud_xy.png", "x", "y");
-    projection(1, 2, "cloud_yz.png", "y", "z");
-    {  // |B| against time, raw and calibrated, with the model's and the residual gate's band
-      Series braw{"raw |B|", tm, {}, 200, 60, 40}, bcal{"calibrated |B|", tm, {}, 30, 90, 200};
-      for (size_t i = 0; i < raw3.size(); ++i)
-        braw.y.push_back(raw3[i].norm()), bcal.y.push_back(cal3[i].norm());
-      const std::vector<double> ends = {tm.front(), tm.back()};
-      Series model{"model field", ends, {field, field}, 20, 140, 60, false};
-      Series lo{"\u00b11.5 % (residual gate)",
-                ends,
-                {field * 0.985, field * 0.985},
-                150,
-                150,
-                150,
-                false};
-      Series hi{"", ends, {field * 1.015, field * 1.015}, 150, 150, 150, false};
-      chart_png(dir / "field_norm.png", "Field magnitude against time", "t (s)", "|B| (gauss)",
-                {braw, bcal, model, lo, hi}, false);
-    }
-    {  // Residual histogram: calibrated |B| against the model field, % of it
-      constexpr int kBins = 41;
-      std::vector<double> res_pct;
-      for (const auto& c : cal_held) res_pct.push_back(100 * (c.norm() / field - 1));
-      std::vector<double> sorted = res_pct;
-      std::sort(sorted.begin(), sorted.end());
-      const double span = std::max({std::abs(sorted[sorted.size() / 200]),
-                                    std::abs(sorted[sorted.size() * 199 / 200]), 0.1});
-      Series bars{"samples while held", {}, {}, 30, 90, 200, true, VTK_MARKER_SQUARE, 6};
-      std::vector<double> count(kBins, 0);
-      for (double r : res_pct) {
-        const int b = static_cast<int>(std::floor((r + span) / (2 * span) * kBins));
-        if (b >= 0 && b < kBins) count[static_cast<size_t>(b)] += 1;
-      }
-      Series line{"", {}, {}, 30, 90, 200, false};
-      for (int b = 0; b < kBins; ++b) {
-        const double x = -span + (b + 0.5) * 2 * span / kBins;
-        line.x.push_back(x), line.y.push_back(count[static_cast<size_t>(b)]);
-      }
-      bars.x = line.x, bars.y = line.y;
-      chart_png(dir / "residual_histogram.png",
-                "Calibration residual: calibrated |B| against the model field", "residual (%)",
-                "samples", {line, bars}, false);
-    }
-    {  // Coverage: the 48 equal-area cells the quality gate counts, hit or empty
-      std::array<int, 48> hits{};
-      for (const auto& c : cal3)
-        if (const int cell = analysis::sphere_cell(c); cell >= 0) ++hits[static_cast<size_t>(cell)];
-      Series hit{"hit", {}, {}, 30, 90, 200, true, VTK_MARKER_SQUARE, 38};
-      Series empty{"empty", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 30};
-      size_t n_hit = 0;
-      for (int band = 0; band < 6; ++band)
-        for (int sector = 0; sector < 8; ++sector) {
-          Series& into = hits[static_cast<size_t>(band * 8 + sector)] ? hit : empty;
-          into.x.push_back(-180 + (sector + 0.5) * 45);
-          into.y.push_back(-1 + (band + 0.5) / 3.0);
-          n_hit += &into == &hit;
-        }
-      chart_png(dir / "coverage.png",
-                "Sphere coverage: " + std::to_string(n_hit) + " of 48 equal-area cells hit",
-                "azimuth of the calibrated field (deg)", "sin(elevation)", {hit, empty}, false,
-                std::pair{-1.0, 1.0});
-    }
-    const auto f = core::read_csv((dir / "filtered.csv").string());
-    const auto t = f.values("t_s");
-    // RMS against truth in the legend: the number the plot is about.
-    auto rms_against = [&](const std::vector<double>& a, const std::vector<double>& b) {
-      double ss = 0;
-      for (size_t i = 0; i < a.size(); ++i) ss += (a[i] - b[i]) * (a[i] - b[i]);
-      return num_text(std::sqrt(ss / static_cast<double>(std::max<size_t>(a.size(), 1))));
-    };
-    // The zoomed window: the 4 s in which the expected field changes most (summed over the axes'
-    // ranges), where following the motion is hardest.
-    std::pair<double, double> zoom{t.front(), std::min(t.back(), t.front() + 4.0)};
-    {
-      std::array<std::vector<double>, 3> e = {f.values("x_expected"), f.values("y_expected"),
-                                              f.values("z_expected")};
-      double best = -1;
-      const size_t step = std::max<size_t>(1, t.size() / 400);
-      for (size_t i = 0, j = 0; i < t.size(); i += step) {
-        while (j < t.size() && t[j] < t[i] + 4.0) ++j;
-        double span = 0;
-        for (const auto& v : e) {
-          const auto [lo, hi] = std::minmax_element(v.begin() + static_cast<long>(i),
-                                                    v.begin() + static_cast<long>(j));
-          span += *hi - *lo;
-        }
-        if (span > best) best = span, zoom = {t[i], t[i] + 4.0};
-      }
-    }
-    for (const char* axis : {"x", "y", "z"}) {
-      const std::string a = axis;
-      const auto yc = f.values(a + "_cal"), yf = f.values(a + "_filtered"),
-                 ye = f.values(a + "_expected");
-      const std::vector<Series> ss = {
-          {"calibrated (input), RMS error " + rms_against(yc, ye) + " G", t, yc, 150, 150, 150},
-          {"expected from table truth", t, ye, 20, 160, 60, false},
-          {"filtered (current model), RMS error " + rms_against(yf, ye) + " G", t, yf, 30, 90, 200,
-           false}};
-      chart_png(dir / ("filter_" + a + ".png"), "Filter on the " + a + " axis: before and after",
-                "t (s)", a + " (gauss)", ss, false);
-      chart_png(dir / ("filter_" + a + "_zoom.png"),
-                "Filter on the " + a + " axis, zoomed: " + num_text(zoom.first) + " to " +
-                    num_text(zoom.second) + " s",
-                "t (s)", a + " (gauss)", ss, false, std::nullopt, zoom);
-    }
-    {  // Roll from the field (eq 3) against the table's roll
-      const auto rt = f.values("roll_truth_deg"), rr = f.values("roll_raw_deg"),
-                 rf = f.values("roll_filtered_deg");
-      chart_png(dir / "roll.png", "Roll from the field (eq 3) against the table's", "t (s)",
-                "roll (deg)",
-                {{"from calibrated samples", t, rr, 150, 150, 150},
-                 {"table (truth)", t, rt, 20, 160, 60, false},
-                 {"from filtered samples", t, rf, 30, 90, 200, false}},
-                false);
-    }
-    Series err_raw{"calibrated - expected", t, {}, 150, 150, 150},
-        err_f{"filtered - expected", t, {}, 30, 90, 200, false};
-    Series jumps{
-        "jump points (rejected by the filter)", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 9};
-    const auto xc = f.values("y_cal"), xf = f.values("y_filtered"), xe = f.values("y_expected");
-    const auto rej = f.values("y_rejected");
-    std::vector<double> abs_f;
-    for (size_t i = 0; i < t.size(); ++i) {
-      err_raw.y.push_back(xc[i] - xe[i]), err_f.y.push_back(xf[i] - xe[i]);
-      abs_f.push_back(std::abs(xf[i] - xe[i]));
-      if (rej[i] > 0) jumps.x.push_back(t[i]), jumps.y.push_back(xc[i] - xe[i]);
-    }
-    // The scale is the filtered error's (5x its 99th percentile): jump points, far outside, are
-    // marked where they fall within it and do not squash the band.
-    std::sort(abs_f.begin(), abs_f.end());
-    const double band = 5 * std::max(abs_f[abs_f.size() * 99 / 100], 1e-6);
-    chart_png(dir / "filter_y_error.png", "Filter error on the y axis (scale: the filtered band)",
-              "t (s)", "error (gauss)", {err_raw, err_f, jumps}, false, std::pair{-band, band});
-    if (fs::exists(root / "table.csv")) {
-      const auto tab = core::read_csv((root / "table.csv").string());
-      const auto tt = tab.values("t_s");
-      std::array<std::vector<double>, 3> target = {tab.values("roll_target_deg"),
-                                                   tab.values("pitch_target_deg"),
-                                                   tab.values("yaw_target_deg")};
-      sine_references(root, man, tt, target);
-      chart_png(dir / "table.png", "Turntable: commanded target (a sine's own curve) and actual",
-                "t (s)", "angle (deg)",
-                {{"roll actual", tt, tab.values("roll_deg"), 200, 60, 40, false},
-                 {"roll target", tt, target[0], 240, 170, 150, false},
-                 {"pitch actual", tt, tab.values("pitch_deg"), 30, 90, 200, false},
-                 {"pitch target", tt, target[1], 150, 180, 240, false},
-                 {"yaw actual", tt, tab.values("yaw_deg"), 20, 140, 60, false},
-                 {"yaw target", tt, target[2], 150, 220, 160, false}},
-                false);
-      // Following error: how far each axis was from where it was told to be.
-      std::vector<Series> follow;
-      const char* names[3] = {"roll", "pitch", "yaw"};
-      const unsigned char colours[3][3] = {{200, 60, 40}, {30, 90, 200}, {20, 140, 60}};
-      for (int a = 0; a < 3; ++a) {
-        const std::string ax = names[a];
-        const auto act = tab.values(ax + "_deg");
-        const auto& tgt = target[static_cast<size_t>(a)];
-        Series e{ax, tt, {}, colours[a][0], colours[a][1], colours[a][2], false};
-        for (size_t i = 0; i < act.size(); ++i) e.y.push_back(act[i] - tgt[i]);
-        follow.push_back(std::move(e));
-      }
-      chart_png(dir / "following_error.png",
-                "Following error: actual minus commanded target (a move's target is its end)",
-                "t (s)", "error (deg)", follow, false);
-      pngs.push_back("table.png");
-      pngs.push_back("following_error.png");
-    }
-    pngs.insert(
-        pngs.begin(),
-        {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png", "residual_histogram.png",
-         "coverage.png", "filter_x.png", "filter_x_zoom.png", "filter_y.png", "filter_y_zoom.png",
-         "filter_z.png", "filter_z_zoom.png", "filter_y_error.png", "roll.png"});
+    std::string error;
+    plots_module()(dir.string(), root.string(), man, pngs, error);
+    if (!error.empty()) throw std::runtime_error(error);
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }
-
   write_report_page(dir, man, res, pngs, why_no_plots);
   return pngs;
 }
