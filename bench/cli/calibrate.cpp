@@ -38,10 +38,11 @@ Samples read_samples(const Options& o, bool need_angles) {
   const core::Table t = core::read_csv(mag_path);
   const std::string cx = t.first_of({"mx", "x_gauss"});
   const std::string cy = cx == "mx" ? "my" : "y_gauss", cz = cx == "mx" ? "mz" : "z_gauss";
-  const auto mx = t.values(cx), my = t.values(cy), mz = t.values(cz);
+  // Read in place (no column copies: 10^6 rows are 24 MB of page faults each way).
+  const size_t jx = t.column(cx), jy = t.column(cy), jz = t.column(cz), n = t.rows.size();
   // Attitudes: in the same file (roll_deg..), or a run's truth.csv matched to mag.csv by t_s.
   std::vector<double> r, p, y;
-  std::vector<char> has_truth(mx.size(), 1);
+  std::vector<char> has_truth(n, 1);
   if (need_angles && o.run_dir.empty()) {
     r = t.values("roll_deg"), p = t.values("pitch_deg"), y = t.values("yaw_deg");
   } else if (need_angles) {
@@ -51,7 +52,7 @@ Samples read_samples(const Options& o, bool need_angles) {
     for (size_t i = 0; i < tt.size(); ++i) at[tt[i]] = i;
     const auto tm = t.values("t_s");
     const auto rr = tr.values("roll_deg"), pp = tr.values("pitch_deg"), yy = tr.values("yaw_deg");
-    r.assign(mx.size(), NAN), p.assign(mx.size(), NAN), y.assign(mx.size(), NAN);
+    r.assign(n, NAN), p.assign(n, NAN), y.assign(n, NAN);
     for (size_t i = 0; i < tm.size(); ++i) {
       const auto it = at.find(tm[i]);
       if (it == at.end()) {
@@ -62,12 +63,15 @@ Samples read_samples(const Options& o, bool need_angles) {
     }
   }
   size_t without_truth = 0;
-  for (size_t i = 0; i < mx.size(); ++i) {
+  s.m.reserve(n);
+  if (need_angles) s.angles_deg.reserve(n);
+  for (size_t i = 0; i < n; ++i) {
     if (!has_truth[i]) {
       ++without_truth;
       continue;
     }
-    const Eigen::Vector3d v(mx[i], my[i], mz[i]);
+    const auto row = t.rows[i];
+    const Eigen::Vector3d v(row[jx], row[jy], row[jz]);
     if (!v.allFinite())
       throw std::runtime_error(mag_path + ":" + std::to_string(t.line_of(i)) + ": " + cx + ", " +
                                cy + " or " + cz + " is empty or not a number");

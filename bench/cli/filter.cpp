@@ -30,12 +30,8 @@ int cmd_filter(const std::string& input, const std::string& column, const std::s
   p.a_max = amax;
   p.hold_mode = !no_hold;
   const auto r = smooth ? analysis::run_smoother(ts, z, p) : analysis::run_filter(ts, z, p);
-  t.columns.push_back("filtered");
-  t.columns.push_back("rejected");
-  for (size_t i = 0; i < t.rows.size(); ++i) {
-    t.rows[i].push_back(r.x[i]);
-    t.rows[i].push_back(r.rejected[i]);
-  }
+  t.add_column("filtered", r.x);
+  t.add_column("rejected", std::vector<double>(r.rejected.begin(), r.rejected.end()));
   core::write_csv(output, t);
   std::fprintf(stderr,
                "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu "

@@ -5,14 +5,21 @@ cmake_minimum_required(VERSION 3.25)
 project(hilbench_fuzz CXX)
 set(CMAKE_CXX_STANDARD 20)
 set(ROOT ${CMAKE_CURRENT_SOURCE_DIR}/../..)
-set(FLAGS -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined)
+# HILBENCH_FUZZ_ASAN=OFF: UBSan alone, ~3x the executions a second, for the long runs of slow
+# targets (ASan's checks are what a short run with ASan is for).
+option(HILBENCH_FUZZ_ASAN "Fuzz with AddressSanitizer" ON)
+set(SAN undefined)
+if(HILBENCH_FUZZ_ASAN)
+  set(SAN address,undefined)
+endif()
+set(FLAGS -g -O1 -fsanitize=fuzzer,${SAN} -fno-sanitize-recover=undefined)
 add_library(sensors_fuzz STATIC ${ROOT}/sensors/src/hmr2300r.cpp ${ROOT}/sensors/src/bn250.cpp
             ${ROOT}/sensors/src/serial.cpp ${ROOT}/bench/core/src/clock.cpp)
 target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/bench/core/include)
 # UB in the product's own code stops the run like a crash (by default UBSan reports and goes on).
-set(LIB_FLAGS -g -O1 -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined)
+set(LIB_FLAGS -g -O1 -fsanitize=fuzzer-no-link,${SAN} -fno-sanitize-recover=undefined)
 target_compile_options(sensors_fuzz PRIVATE ${LIB_FLAGS})
-target_link_options(sensors_fuzz PUBLIC -fsanitize=address,undefined)
+target_link_options(sensors_fuzz PUBLIC -fsanitize=${SAN})
 find_package(Threads REQUIRED)
 find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib REQUIRED)  # NAV-SOL's ECEF -> geodetic
 target_link_libraries(sensors_fuzz PUBLIC Threads::Threads ${GEOGRAPHICLIB_LIBRARY})

@@ -7,14 +7,17 @@
 # HILBENCH_FUZZ_TIMEOUT (s, default 10) is the per-input hang limit (a niced run beside other work
 # needs more); HILBENCH_FUZZ_RSS_MB (default 1024) the memory limit: under ASan a loader's RSS
 # creeps up by ~0.35 MB per 1000 executions (allocator and quarantine, no leak reported), so 10^7
-# executions need ~4096.
+# executions need ~4096. HILBENCH_FUZZ_ASAN=OFF (give it its own HILBENCH_FUZZ_BUILD) fuzzes with
+# UBSan alone: the loaders then run ~3x faster (6,100 against 2,000 executions a second for
+# fuzz_profile) in 40 MB.
 set -euo pipefail
 SECONDS_EACH="${1:-10}"
 RUNS="${2:-}"
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 OUT="${HILBENCH_FUZZ_BUILD:-$HERE/../../build/fuzz}"
 MAGNETIC="${HILBENCH_MAGNETIC:-$HERE/../../build/share/magnetic}"  # the sim config's site date
-cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DHILBENCH_MAGNETIC_DIR="$MAGNETIC" >/dev/null
+cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DHILBENCH_MAGNETIC_DIR="$MAGNETIC" \
+  -DHILBENCH_FUZZ_ASAN="${HILBENCH_FUZZ_ASAN:-ON}" >/dev/null
 cmake --build "$OUT" >/dev/null
 limit=(-max_total_time="$SECONDS_EACH")
 [ -n "$RUNS" ] && limit=(-runs="$RUNS")

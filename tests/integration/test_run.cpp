@@ -433,7 +433,7 @@ TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
   };
   // Samples stamped 40 ms early: they show motion before the table made it.
   const auto early = analyse_with("early", [](core::Table& m) {
-    for (auto& row : m.rows) row[0] -= 0.040, row[4] -= 0.040;
+    for (auto row : m.rows) row[0] -= 0.040, row[4] -= 0.040;
   });
   EXPECT_EQ(early["verdict"], "FAIL");
   EXPECT_NEAR(value(early, "mag_latency_ms")["value"].get<double>(), -40.0, 7.0);

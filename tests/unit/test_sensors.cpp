@@ -731,3 +731,46 @@ TEST(SharedLine, PolledUnitsAnswerWholeContinuousUnitsCollide) {
   b.stop();
   line.stop();
 }
+
+// The CSV reader works a block (1 MiB) at a time: rows cut by a block's end, CRLF line ends, a
+// last line without a newline, NaN cells and blank lines all read back as written.
+TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
+  core::Table t{{"t_s", "x_gauss", "note"}, {}};
+  for (int i = 0; i < 200000; ++i)  // ~5 MiB: four block boundaries, each inside some row
+    t.rows.push_back({i * 0.01, std::sin(i * 1e-3) * 0.55, i % 97 ? 1.0 / (i + 1) : std::nan("")});
+  const std::string path = ::testing::TempDir() + "/csv_blocks_" + std::to_string(::getpid());
+  core::write_csv(path + ".csv", t);
+  const core::Table back = core::read_csv(path + ".csv");
+  ASSERT_EQ(back.columns, t.columns);
+  ASSERT_EQ(back.rows.size(), t.rows.size());
+  const core::Table want = core::as_written(t);
+  for (size_t i = 0; i < t.rows.size(); ++i)
+    for (size_t j = 0; j < 3; ++j) {
+      if (std::isnan(want.rows[i][j]))
+        EXPECT_TRUE(std::isnan(back.rows[i][j])) << i;
+      else
+        ASSERT_EQ(back.rows[i][j], want.rows[i][j]) << "row " << i << " column " << j;
+    }
+  EXPECT_EQ(back.line_of(199999), 200001);
+  {
+    std::ofstream o(path + "_crlf.csv", std::ios::binary);
+    o << "t_s , x\r\n\r\n0.5, 1\r\n\n1.5,nan\r\n2.5 ,3";  // no newline at the end
+  }
+  const core::Table crlf = core::read_csv(path + "_crlf.csv");
+  ASSERT_EQ(crlf.columns, (std::vector<std::string>{"t_s", "x"}));
+  ASSERT_EQ(crlf.rows.size(), 3u);
+  EXPECT_EQ(crlf.rows[2][1], 3.0);
+  EXPECT_TRUE(std::isnan(crlf.rows[1][1]));
+  EXPECT_EQ(crlf.line_of(2), 6);
+  {
+    std::ofstream o(path + "_bad.csv");
+    o << "t_s,x\n0,1\n1,2,3\n";
+  }
+  try {
+    core::read_csv(path + "_bad.csv");
+    ADD_FAILURE() << "a row with an extra cell was read";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("_bad.csv:3: 3 cells, header has 2"), std::string::npos)
+        << e.what();
+  }
+}

@@ -7,23 +7,28 @@
 
 #include <charconv>
 #include <cmath>
-#include <fstream>
-#include <sstream>
+#include <cstdio>
+#include <cstring>
 #include <stdexcept>
+#include <string_view>
 
 namespace hilbench::core {
 
 namespace {
-std::vector<std::string> split(const std::string& line) {
+// A cell without its surrounding spaces and carriage return.
+std::string_view trimmed(std::string_view c) {
+  while (!c.empty() && (c.back() == '\r' || c.back() == ' ')) c.remove_suffix(1);
+  while (!c.empty() && c.front() == ' ') c.remove_prefix(1);
+  return c;
+}
+std::vector<std::string> split(std::string_view line) {
   std::vector<std::string> out;
-  std::string cell;
-  std::istringstream in(line);
-  while (std::getline(in, cell, ',')) {
-    while (!cell.empty() && (cell.back() == '\r' || cell.back() == ' ')) cell.pop_back();
-    size_t b = cell.find_first_not_of(' ');
-    out.push_back(b == std::string::npos ? std::string() : cell.substr(b));
+  for (size_t b = 0;;) {
+    const size_t e = line.find(',', b);
+    out.emplace_back(trimmed(line.substr(b, e == std::string_view::npos ? line.npos : e - b)));
+    if (e == std::string_view::npos) break;
+    b = e + 1;
   }
-  if (!line.empty() && line.back() == ',') out.emplace_back();
   return out;
 }
 }  // namespace
@@ -59,45 +64,100 @@ std::vector<double> Table::values(const std::string& name) const {
   return v;
 }
 
+void Table::add_column(const std::string& name, const std::vector<double>& v) {
+  if (v.size() != rows.size())
+    throw std::logic_error("column " + name + ": " + std::to_string(v.size()) + " values for " +
+                           std::to_string(rows.size()) + " rows");
+  Rows wider;
+  wider.reserve(rows.size(), columns.size() + 1);
+  std::vector<double> row;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    row.assign(rows[i].begin(), rows[i].end());
+    row.push_back(v[i]);
+    wider.push_back(row);
+  }
+  rows = std::move(wider);
+  columns.push_back(name);
+}
+
 Table read_csv(const std::string& path) {
   require_regular_file(path);
   errno = 0;
-  std::ifstream in(path);
-  if (!in) throw io_error(path, "cannot open");
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) throw io_error(path, "cannot open");
+  std::error_code ec;
+  const auto file_bytes = std::filesystem::file_size(path, ec);
   Table t;
-  std::string line;
+  std::vector<double> row;  // reused: no allocation per row
   int line_no = 0;
-  while (std::getline(in, line)) {
+  bool reserved = false;
+  auto parse_line = [&](std::string_view line) {
     ++line_no;
-    if (line.empty() || line == "\r") continue;
+    if (line.empty() || line == "\r") return;
     if (t.columns.empty()) {
       // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
-      if (line_no == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);
+      if (line_no == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
       t.columns = split(line);
-      continue;
+      row.resize(t.columns.size());
+      return;
     }
-    auto cells = split(line);
-    if (cells.size() != t.columns.size())
-      throw std::runtime_error(path + ":" + std::to_string(line_no) + ": " +
-                               std::to_string(cells.size()) + " cells, header has " +
-                               std::to_string(t.columns.size()));
-    std::vector<double> row(cells.size());
-    for (size_t j = 0; j < cells.size(); ++j) {
-      const std::string& c = cells[j];
-      if (c.empty() || c == "nan" || c == "NaN") {
-        row[j] = std::nan("");
-        continue;
+    size_t n = 0;
+    for (size_t b = 0;; ++n) {
+      const size_t e = line.find(',', b);
+      const std::string_view c =
+          trimmed(line.substr(b, e == std::string_view::npos ? line.npos : e - b));
+      if (n < row.size()) {
+        if (c.empty() || c == "nan" || c == "NaN") {
+          row[n] = std::nan("");
+        } else {
+          double v = 0;
+          const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
+          if (err != std::errc() || p != c.data() + c.size())
+            throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" +
+                                     t.columns[n] + "': not a number: '" + std::string(c) + "'");
+          row[n] = v;
+        }
       }
-      double v = 0;
-      auto [p, ec] = std::from_chars(c.data(), c.data() + c.size(), v);
-      if (ec != std::errc() || p != c.data() + c.size())
-        throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" +
-                                 t.columns[j] + "': not a number: '" + c + "'");
-      row[j] = v;
+      if (e == std::string_view::npos) break;
+      b = e + 1;
     }
-    t.rows.push_back(std::move(row));
+    if (++n != row.size())
+      throw std::runtime_error(path + ":" + std::to_string(line_no) + ": " + std::to_string(n) +
+                               " cells, header has " + std::to_string(t.columns.size()));
+    if (!reserved && !ec && line.size() > 0) {  // from the first row's length: one allocation
+      const size_t rows_guess = static_cast<size_t>(file_bytes / (line.size() + 1)) + 16;
+      t.rows.reserve(rows_guess + rows_guess / 8, row.size());
+      t.lines.reserve(rows_guess + rows_guess / 8);
+      reserved = true;
+    }
+    t.rows.push_back(row);
     t.lines.push_back(line_no);
+  };
+  // In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next block.
+  std::string buf;
+  constexpr size_t kBlock = 1 << 20;
+  size_t kept = 0;
+  try {
+    for (;;) {
+      buf.resize(kept + kBlock);
+      const size_t got = std::fread(buf.data() + kept, 1, kBlock, f);
+      const size_t have = kept + got;
+      size_t b = 0;
+      for (size_t e; (e = std::string_view(buf.data(), have).find('\n', b)) != buf.npos; b = e + 1)
+        parse_line(std::string_view(buf.data() + b, e - b));
+      kept = have - b;
+      std::memmove(buf.data(), buf.data() + b, kept);
+      if (got < kBlock) {
+        if (std::ferror(f)) throw io_error(path, "read failed");
+        if (kept) parse_line(std::string_view(buf.data(), kept));
+        break;
+      }
+    }
+  } catch (...) {
+    std::fclose(f);
+    throw;
   }
+  std::fclose(f);
   if (t.columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
   return t;
 }
@@ -111,29 +171,41 @@ char* format_cell(char* buf, size_t size, double v) {
 
 Table as_written(Table table) {
   char buf[64];
-  for (auto& r : table.rows)
+  for (auto r : table.rows)
     for (double& v : r)
       if (!std::isnan(v)) std::from_chars(buf, format_cell(buf, sizeof buf, v), v);
   return table;
 }
 
 void write_csv(const std::string& path, const Table& table) {
+  if (!table.rows.empty() && table.rows.width() != table.columns.size())
+    throw std::logic_error(path + ": rows of " + std::to_string(table.rows.width()) +
+                           " values for " + std::to_string(table.columns.size()) + " columns");
   errno = 0;
-  std::ofstream out(path);
-  if (!out) throw io_error(path, "cannot write");
-  for (size_t j = 0; j < table.columns.size(); ++j) out << (j ? "," : "") << table.columns[j];
-  out << '\n';
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) throw io_error(path, "cannot write");
+  // Formatted into a buffer (to_chars), written a block at a time.
+  std::string out;
+  out.reserve(1 << 20);
+  bool ok = true;
+  auto flush = [&] {
+    ok = ok && std::fwrite(out.data(), 1, out.size(), f) == out.size();
+    out.clear();
+  };
+  for (size_t j = 0; j < table.columns.size(); ++j) (out += j ? "," : "") += table.columns[j];
+  out += '\n';
   char buf[64];
-  for (const auto& r : table.rows) {
+  for (const auto r : table.rows) {
     for (size_t j = 0; j < r.size(); ++j) {
-      if (j) out << ',';
-      if (std::isnan(r[j])) continue;
-      out.write(buf, format_cell(buf, sizeof buf, r[j]) - buf);
+      if (j) out += ',';
+      if (!std::isnan(r[j])) out.append(buf, format_cell(buf, sizeof buf, r[j]));
     }
-    out << '\n';
+    out += '\n';
+    if (out.size() > (1 << 20) - 1024) flush();
   }
-  out.close();
-  if (!out) throw io_error(path, "write failed");
+  flush();
+  ok = std::fclose(f) == 0 && ok;
+  if (!ok) throw io_error(path, "write failed");
 }
 
 }  // namespace hilbench::core

@@ -1,14 +1,92 @@
 #pragma once
 // Numeric CSV tables: a header row, then rows of numbers. Errors name the file, line and column.
-#include <map>
+// The numbers are one flat row-major array (no allocation per row); read_csv streams the file in
+// blocks, so its peak memory is the table plus one block.
+#include <sys/mman.h>
+
+#include <cstddef>
+#include <cstdlib>
+#include <initializer_list>
+#include <new>
+#include <span>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 namespace hilbench::core {
 
+/// Memory for large arrays in transparent huge pages where the kernel offers them (madvise mode):
+/// 2 MiB a page fault instead of 4 KiB.
+template <typename T>
+struct HugePageAllocator {
+  using value_type = T;
+  HugePageAllocator() = default;
+  template <typename U>
+  HugePageAllocator(const HugePageAllocator<U>&) {}
+  T* allocate(size_t n) {
+    constexpr size_t kHuge = size_t{2} << 20;
+    const size_t bytes = n * sizeof(T);
+    if (bytes < 2 * kHuge) {
+      if (void* p = std::malloc(bytes)) return static_cast<T*>(p);
+      throw std::bad_alloc();
+    }
+    void* p = std::aligned_alloc(kHuge, (bytes + kHuge - 1) / kHuge * kHuge);
+    if (!p) throw std::bad_alloc();
+    ::madvise(p, bytes, MADV_HUGEPAGE);  // advice: without THP it is ignored
+    return static_cast<T*>(p);
+  }
+  void deallocate(T* p, size_t) { std::free(p); }
+  template <typename U>
+  bool operator==(const HugePageAllocator<U>&) const {
+    return true;
+  }
+};
+
+/// The rows of a Table: row i is a span of `width()` numbers. The width is the first row's.
+class Rows {
+ public:
+  size_t size() const { return width_ ? values_.size() / width_ : 0; }
+  bool empty() const { return values_.empty(); }
+  size_t width() const { return width_; }
+  std::span<double> operator[](size_t i) { return {values_.data() + i * width_, width_}; }
+  std::span<const double> operator[](size_t i) const {
+    return {values_.data() + i * width_, width_};
+  }
+  std::span<const double> back() const { return (*this)[size() - 1]; }
+  void push_back(std::span<const double> row) {
+    if (!width_) width_ = row.size();
+    if (row.size() != width_ || !width_)
+      throw std::logic_error("table row of " + std::to_string(row.size()) + " values, rows have " +
+                             std::to_string(width_));
+    values_.insert(values_.end(), row.begin(), row.end());
+  }
+  void push_back(std::initializer_list<double> row) {
+    push_back(std::span<const double>(row.begin(), row.size()));
+  }
+  void reserve(size_t n_rows, size_t width) { values_.reserve(n_rows * width); }
+  const std::vector<double, HugePageAllocator<double>>& values() const { return values_; }
+
+  template <typename Span, typename Base>
+  struct Iter {
+    Base* rows;
+    size_t i;
+    Span operator*() const { return (*rows)[i]; }
+    Iter& operator++() { return ++i, *this; }
+    bool operator!=(const Iter& o) const { return i != o.i; }
+  };
+  Iter<std::span<double>, Rows> begin() { return {this, 0}; }
+  Iter<std::span<double>, Rows> end() { return {this, size()}; }
+  Iter<std::span<const double>, const Rows> begin() const { return {this, 0}; }
+  Iter<std::span<const double>, const Rows> end() const { return {this, size()}; }
+
+ private:
+  size_t width_ = 0;
+  std::vector<double, HugePageAllocator<double>> values_;
+};
+
 struct Table {
   std::vector<std::string> columns;
-  std::vector<std::vector<double>> rows;  // rows[i][j]: row i, column j
+  Rows rows;                    // rows[i][j]: row i, column j
   std::vector<int> lines = {};  // the file's line of each row (read_csv; blank lines skip)
 
   /// Index of a column; throws std::runtime_error naming the column and those that exist.
@@ -19,6 +97,8 @@ struct Table {
   int line_of(size_t i) const { return i < lines.size() ? lines[i] : static_cast<int>(i) + 2; }
   /// The first of `names` that is a column; throws naming them all and those that exist.
   std::string first_of(const std::vector<std::string>& names) const;
+  /// A column appended to every row (`values` has one number per row).
+  void add_column(const std::string& name, const std::vector<double>& values);
 };
 
 /// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
