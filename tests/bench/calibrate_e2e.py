@@ -13,8 +13,12 @@ import time
 
 import numpy as np
 
-HILBENCH = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
-    os.path.dirname(__file__), "..", "..", "build", "bin", "hilbench")
+HILBENCH = os.path.join(os.path.dirname(__file__), "..", "..", "build", "bin", "hilbench")
+if len(sys.argv) > 1 and sys.argv[1] != "--numpy-only":
+    HILBENCH = sys.argv[1]
+# numpy under each BLAS Debian offers, by library path (the alternatives pick one for the system).
+ARCH = "/usr/lib/x86_64-linux-gnu"
+BLAS = {"reference BLAS": f"{ARCH}/blas:{ARCH}/lapack", "OpenBLAS": f"{ARCH}/openblas-pthread"}
 N = 1_000_000
 rng = np.random.default_rng(7)
 # Samples of a 0.55 G field over the sphere through soft and hard iron, 2 mG noise.
@@ -23,11 +27,14 @@ u /= np.linalg.norm(u, axis=1)[:, None]
 S = np.array([[1.05, 0.03, -0.02], [0.03, 0.97, 0.01], [-0.02, 0.01, 1.02]])
 m = 0.55 * u @ S.T + np.array([0.12, -0.08, 0.05]) + rng.normal(0, 0.002, (N, 3))
 t = np.arange(N) / 154.0
-tmp = tempfile.mkdtemp(prefix="hilbench_e2e_")
-path = os.path.join(tmp, "mag.csv")
-with open(path, "w") as f:  # as a run's mag.csv looks (10 significant digits)
-    f.write("t_s,x_gauss,y_gauss,z_gauss\n")
-    np.savetxt(f, np.column_stack([t, m]), fmt="%.10g", delimiter=",")
+if len(sys.argv) > 2 and sys.argv[1] == "--numpy-only":
+    path = sys.argv[2]
+else:
+    tmp = tempfile.mkdtemp(prefix="hilbench_e2e_")
+    path = os.path.join(tmp, "mag.csv")
+    with open(path, "w") as f:  # as a run's mag.csv looks (10 significant digits)
+        f.write("t_s,x_gauss,y_gauss,z_gauss\n")
+        np.savetxt(f, np.column_stack([t, m]), fmt="%.10g", delimiter=",")
 size_mb = os.path.getsize(path) / 1e6
 
 
@@ -75,12 +82,37 @@ def hilbench(method):
     return best, rss
 
 
+def blas_loaded():
+    """The BLAS numpy runs on, from this process's mappings, and OpenBLAS's kernel."""
+    with open("/proc/self/maps") as f:
+        libs = {line.split()[-1] for line in f if "blas" in line}
+    name = ", ".join(sorted(os.path.basename(x) for x in libs)) or "?"
+    if any("openblas" in x for x in libs):
+        import ctypes
+        lib = ctypes.CDLL(next(x for x in libs if "openblas" in x))
+        lib.openblas_get_corename.restype = ctypes.c_char_p
+        name += " (kernel " + lib.openblas_get_corename().decode() + ")"
+    return name
+
+
+if len(sys.argv) > 2 and sys.argv[1] == "--numpy-only":
+    np.dot(np.ones((2, 2)), np.ones((2, 2)))  # loads the BLAS
+    print(f"{best_of(loadtxt_way)} {best_of(csv_way, 1)} {blas_loaded()}")
+    sys.exit(0)
+
 print(f"input: {N} rows, {size_mb:.1f} MB ({path})")
-t_loadtxt = best_of(loadtxt_way)
-t_csv = best_of(csv_way, 1)
+anchors = []
+for blas, libpath in BLAS.items():
+    env = dict(os.environ, LD_LIBRARY_PATH=libpath)
+    out = subprocess.run([sys.executable, __file__, "--numpy-only", path], env=env,
+                         capture_output=True, text=True, check=True).stdout.split(maxsplit=2)
+    anchors.append((blas, float(out[0]), float(out[1]), out[2].strip()))
+    print(f"numpy.loadtxt + lstsq on {blas} [{out[2].strip()}]: {float(out[0]):.3f} s; "
+          f"csv module + lstsq {float(out[1]):.3f} s")
 for method in ("ellipsoid", "paper"):
     t_h, rss = hilbench(method)
     print(f"hilbench calibrate --method {method}: {t_h:.3f} s, peak RSS {rss:.0f} MB "
           f"({rss / size_mb:.2f}x the file)")
-    print(f"  vs numpy.loadtxt + lstsq {t_loadtxt:.3f} s: {t_loadtxt / t_h:.1f}x faster; "
-          f"vs csv module + lstsq {t_csv:.3f} s: {t_csv / t_h:.1f}x")
+    for blas, t_loadtxt, t_csv, _ in anchors:
+        print(f"  vs numpy.loadtxt + lstsq ({blas}) {t_loadtxt / t_h:.1f}x faster, "
+              f"vs csv module + lstsq {t_csv / t_h:.1f}x")
