@@ -1,5 +1,7 @@
 #include "hilbench/analysis/attitude.hpp"
 
+#include "hilbench/analysis/metrics.hpp"
+
 #include <algorithm>
 #include <cmath>
 
@@ -49,14 +51,9 @@ double spin_rate_dps(const std::vector<double>& t, const std::vector<double>& y,
     prev = p;
     ph[i] = p + offset;
   }
-  double mt = 0, mp = 0;
-  for (size_t i = 0; i < n; ++i) mt += t[i], mp += ph[i];
-  mt /= static_cast<double>(n), mp /= static_cast<double>(n);
-  double stt = 0, stp = 0;
-  for (size_t i = 0; i < n; ++i)
-    stt += (t[i] - mt) * (t[i] - mt), stp += (t[i] - mt) * (ph[i] - mp);
   // With eq 3's m, n: h_by = rho sin(roll + a), h_bz = rho cos(roll + a), so the phase is roll + a.
-  return (stp / stt) / kRad;
+  return least_squares_slope(std::vector<double>(t.begin(), t.begin() + static_cast<long>(n)), ph) /
+         kRad;
 }
 
 double wrap_deg(double a) {

@@ -60,6 +60,16 @@ double estimate_delay_s(const std::vector<double>& sig, const std::vector<double
   return (best + frac) * dt_s;
 }
 
+double least_squares_slope(const std::vector<double>& x, const std::vector<double>& y) {
+  const size_t n = std::min(x.size(), y.size());
+  double mx = 0, my = 0;
+  for (size_t i = 0; i < n; ++i) mx += x[i], my += y[i];
+  mx /= static_cast<double>(n), my /= static_cast<double>(n);
+  double sxx = 0, sxy = 0;
+  for (size_t i = 0; i < n; ++i) sxx += (x[i] - mx) * (x[i] - mx), sxy += (x[i] - mx) * (y[i] - my);
+  return sxx > 0 ? sxy / sxx : std::nan("");
+}
+
 std::vector<double> interpolate(const std::vector<double>& tx, const std::vector<double>& vx,
                                 const std::vector<double>& t) {
   std::vector<double> out(t.size(), std::nan(""));

@@ -315,12 +315,10 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     const double vn = g.at("vn_mps"), ve = g.at("ve_mps"), vd = g.at("vd_mps");
     if (std::hypot(vn, ve) >= 0.5) {  // slower, and a heading means little
       // NMEA has no vertical velocity: the slope of the fixes' heights (constant velocity).
-      double mt = 0, mh = 0, stt = 0, sth = 0;
-      for (const auto& p : site.track) mt += p.t_s, mh += p.alt_hae_m;
-      mt /= static_cast<double>(site.track.size()), mh /= static_cast<double>(site.track.size());
-      for (const auto& p : site.track)
-        stt += (p.t_s - mt) * (p.t_s - mt), sth += (p.t_s - mt) * (p.alt_hae_m - mh);
-      const double vd_heights = stt > 0 ? -sth / stt : 0;
+      std::vector<double> fix_t_s, fix_alt_m;
+      for (const auto& p : site.track) fix_t_s.push_back(p.t_s), fix_alt_m.push_back(p.alt_hae_m);
+      const double slope_mps = analysis::least_squares_slope(fix_t_s, fix_alt_m);
+      const double vd_heights = std::isfinite(slope_mps) ? -slope_mps : 0;
       const auto truth = analysis::flight_path_from_velocity(vn, ve, vd);
       for (const auto& p : site.track) {
         const auto path = analysis::flight_path_from_velocity(

@@ -198,13 +198,8 @@ GnssSite read_gnss_site(const std::string& path) {
   std::getline(in, line);
   GnssSite s;
   while (std::getline(in, line)) {
-    std::vector<std::string> f;  // every field, empty ones too (the velocity of an NMEA fix)
-    for (size_t b = 0;;) {
-      const size_t e = line.find(',', b);
-      f.push_back(line.substr(b, e == std::string::npos ? std::string::npos : e - b));
-      if (e == std::string::npos) break;
-      b = e + 1;
-    }
+    // Every field, empty ones too (the velocity of an NMEA fix).
+    const std::vector<std::string> f = core::split_cells(line);
     if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty())
       continue;
     auto num = [&](size_t i) { return i < f.size() && !f[i].empty() ? std::stod(f[i]) : NAN; };

@@ -21,17 +21,24 @@ std::string_view trimmed(std::string_view c) {
   while (!c.empty() && c.front() == ' ') c.remove_prefix(1);
   return c;
 }
-std::vector<std::string> split(std::string_view line) {
-  std::vector<std::string> out;
-  for (size_t b = 0;;) {
+// Calls f(index, cell) for each comma-separated cell of line, trimmed; returns the count.
+template <typename F>
+size_t for_each_cell(std::string_view line, F&& f) {
+  size_t n = 0;
+  for (size_t b = 0;; ++n) {
     const size_t e = line.find(',', b);
-    out.emplace_back(trimmed(line.substr(b, e == std::string_view::npos ? line.npos : e - b)));
-    if (e == std::string_view::npos) break;
+    f(n, trimmed(line.substr(b, e == std::string_view::npos ? line.npos : e - b)));
+    if (e == std::string_view::npos) return n + 1;
     b = e + 1;
   }
-  return out;
 }
 }  // namespace
+
+std::vector<std::string> split_cells(std::string_view line) {
+  std::vector<std::string> out;
+  for_each_cell(line, [&](size_t, std::string_view c) { out.emplace_back(c); });
+  return out;
+}
 
 size_t Table::column(const std::string& name) const {
   for (size_t i = 0; i < columns.size(); ++i)
@@ -97,31 +104,24 @@ Table read_csv(const std::string& path) {
     if (t.columns.empty()) {
       // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
       if (line_no == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
-      t.columns = split(line);
+      t.columns = split_cells(line);
       row.resize(t.columns.size());
       return;
     }
-    size_t n = 0;
-    for (size_t b = 0;; ++n) {
-      const size_t e = line.find(',', b);
-      const std::string_view c =
-          trimmed(line.substr(b, e == std::string_view::npos ? line.npos : e - b));
-      if (n < row.size()) {
-        if (c.empty() || c == "nan" || c == "NaN") {
-          row[n] = std::nan("");
-        } else {
-          double v = 0;
-          const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
-          if (err != std::errc() || p != c.data() + c.size())
-            throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" +
-                                     t.columns[n] + "': not a number: '" + std::string(c) + "'");
-          row[n] = v;
-        }
+    const size_t n = for_each_cell(line, [&](size_t j, std::string_view c) {
+      if (j >= row.size()) return;  // too many: counted, refused below
+      if (c.empty() || c == "nan" || c == "NaN") {
+        row[j] = std::nan("");
+        return;
       }
-      if (e == std::string_view::npos) break;
-      b = e + 1;
-    }
-    if (++n != row.size())
+      double v = 0;
+      const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
+      if (err != std::errc() || p != c.data() + c.size())
+        throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" +
+                                 t.columns[j] + "': not a number: '" + std::string(c) + "'");
+      row[j] = v;
+    });
+    if (n != row.size())
       throw std::runtime_error(path + ":" + std::to_string(line_no) + ": " + std::to_string(n) +
                                " cells, header has " + std::to_string(t.columns.size()));
     if (!reserved && !ec && line.size() > 0) {  // from the first row's length: one allocation

@@ -20,6 +20,9 @@ ErrorStats error_stats(const std::vector<double>& est, const std::vector<double>
 double estimate_delay_s(const std::vector<double>& sig, const std::vector<double>& ref, double dt_s,
                         double max_lag_s);
 
+/// Least-squares slope of y against x (centred sums); NaN for fewer than two distinct x.
+double least_squares_slope(const std::vector<double>& x, const std::vector<double>& y);
+
 /// Linear interpolation of (tx, vx) at times t (tx increasing); NaN outside [tx.front(),
 /// tx.back()].
 std::vector<double> interpolate(const std::vector<double>& tx, const std::vector<double>& vx,

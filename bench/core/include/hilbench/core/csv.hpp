@@ -11,6 +11,7 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace hilbench::core {
@@ -100,6 +101,10 @@ struct Table {
   /// A column appended to every row (`values` has one number per row).
   void add_column(const std::string& name, const std::vector<double>& values);
 };
+
+/// A CSV line's cells, split at every comma (empty cells kept), each without surrounding spaces
+/// and carriage return.
+std::vector<std::string> split_cells(std::string_view line);
 
 /// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
 Table read_csv(const std::string& path);
