@@ -64,6 +64,7 @@ add_subdirectory(analysis)
 add_subdirectory(turntable)
 add_subdirectory(sensors)
 add_subdirectory(bench)
+add_subdirectory(station)
 
 enable_testing()
 add_subdirectory(tests)

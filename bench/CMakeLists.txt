@@ -19,6 +19,7 @@ set_target_properties(hilbench_plots PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE
 target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undefined)
 
 add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/history.cpp cli/calibrate.cpp
-  cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp)
-target_link_libraries(hilbench PRIVATE hilbench_bench CLI11::CLI11)
+  cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp
+  cli/station.cpp)
+target_link_libraries(hilbench PRIVATE hilbench_bench hilbench_station CLI11::CLI11)
 add_dependencies(hilbench hilbench_plots)

@@ -114,3 +114,10 @@ foreach(fmt binary ascii)
                    ${CMAKE_BINARY_DIR}/golden_${fmt}.csv ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.csv)
   set_tests_properties(cli_decode_hmr2300r_golden_${fmt}_compare PROPERTIES DEPENDS cli_decode_hmr2300r_golden_${fmt})
 endforeach()
+
+# The station view in a real browser: Debian's chromium through chromium-driver and selenium
+# (./hilbench installs them); screenshots in build/tests/station_view/.
+add_test(NAME station_view_browser
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_view.py
+          --hilbench $<TARGET_FILE:hilbench> --out ${CMAKE_BINARY_DIR}/tests/station_view)
+set_tests_properties(station_view_browser PROPERTIES LABELS browser TIMEOUT 900)

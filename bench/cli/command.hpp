@@ -39,6 +39,7 @@ std::unique_ptr<Command> add_turntable(CLI::App& app);
 std::unique_ptr<Command> add_analyze(CLI::App& app);
 std::unique_ptr<Command> add_decode(CLI::App& app);
 std::unique_ptr<Command> add_validate(CLI::App& app);
+std::unique_ptr<Command> add_station(CLI::App& app);
 
 /// A finite number within [lo, hi]: CLI::Range lets NaN through (every comparison with it is
 /// false).

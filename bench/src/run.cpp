@@ -670,16 +670,22 @@ void Run::start_logging() {
             u.port.device,
         *u.mag, kMagSilence_s,
         [this, &u](std::vector<sensors::MagSample>& got) {
-          std::lock_guard<std::mutex> g(m_);
-          u.samples.insert(u.samples.end(), got.begin(), got.end());
+          {
+            std::lock_guard<std::mutex> g(m_);
+            u.samples.insert(u.samples.end(), got.begin(), got.end());
+          }
+          emit([&](RunObserver& o) { o.on_mag(u.serial, got); });
         },
         [this, &u](const std::string& why) { unit_failed(u, why); }));
   }
   streams.push_back(StreamLogger::of<sensors::Gnss, sensors::GnssFix>(
       "BN-250", *gnss_, kGnssSilence_s,
       [this](std::vector<sensors::GnssFix>& got) {
-        std::lock_guard<std::mutex> g(m_);
-        fixes_.insert(fixes_.end(), got.begin(), got.end());
+        {
+          std::lock_guard<std::mutex> g(m_);
+          fixes_.insert(fixes_.end(), got.begin(), got.end());
+        }
+        emit([&](RunObserver& o) { o.on_gnss(got); });
       },
       [this](const std::string& why) { fail(why); }));
   logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
@@ -715,6 +721,7 @@ void Run::poll_table() {
         }
       }
       if (poll_log_) poll_log_->write(ts);
+      emit([&](RunObserver& o) { o.on_table(t_rx, ts.pos_deg); });
       std::lock_guard<std::mutex> g(m_);
       last_poll_ok_s_ = t_rx;
       table_samples_.push_back(ts);
@@ -754,8 +761,11 @@ void Run::poll_line(LineRun& line) {
       }
       if (!got.empty()) {
         last[k] = clock.now_s();
-        std::lock_guard<std::mutex> g(m_);
-        u.samples.insert(u.samples.end(), got.begin(), got.end());
+        {
+          std::lock_guard<std::mutex> g(m_);
+          u.samples.insert(u.samples.end(), got.begin(), got.end());
+        }
+        emit([&](RunObserver& o) { o.on_mag(u.serial, got); });
       } else if (clock.now_s() - last[k] >= kMagSilence_s) {
         unit_failed(u, model.display + " " + u.serial + " (ID " + std::to_string(u.port.device_id) +
                            " on " + line.device + ") silent for 1 s");

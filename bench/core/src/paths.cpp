@@ -17,5 +17,8 @@ std::string fixtures_dir() {
 std::string magnetic_dir() {
   return env_or("HILBENCH_MAGNETIC", HILBENCH_MAGNETIC_DIR);
 }
+std::string web_dir() {
+  return env_or("HILBENCH_WEB", HILBENCH_WEB_DIR);
+}
 
 }  // namespace hilbench::core

@@ -1,11 +1,17 @@
 #pragma once
 // What a run tells the world while it runs: its stages, steps, the samples each unit has sent,
 // measurements and verdicts. The terminal's progress line and the production records are
-// observers; a live station view is one more. Observers are called from the run engine's thread;
-// one that is slow slows the run (lockstep: the simulated time waits for it, nothing is lost).
+// observers; a live station view is one more. Observers are called from the run engine's thread,
+// but for on_table, on_mag and on_gnss, which come from the logging threads as the data arrives (an
+// observer that takes them guards its own state); one that is slow slows the run (lockstep: the
+// simulated time waits for it, nothing is lost).
+#include <array>
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
+
+#include "hilbench/sensors/devices.hpp"
 
 namespace hilbench::bench {
 
@@ -26,6 +32,14 @@ class RunObserver {
   /// How much a unit has sent so far (at each step).
   virtual void on_samples(const std::string& /*unit*/, size_t /*samples*/,
                           uint64_t /*dropped_bytes*/) {}
+  /// The table's angles as polled (roll, pitch, yaw; every 40 ms of the run's clock), from the
+  /// table poller's thread.
+  virtual void on_table(double /*t_s*/, const std::array<double, 3>& /*pos_deg*/) {}
+  /// Samples a unit has just sent, from its logger's thread.
+  virtual void on_mag(const std::string& /*unit*/, const std::vector<sensors::MagSample>& /*got*/) {
+  }
+  /// Fixes the receiver has just sent, from its logger's thread.
+  virtual void on_gnss(const std::vector<sensors::GnssFix>& /*got*/) {}
   /// A unit stopped sending or its port went; the others go on unless the profile says otherwise.
   virtual void on_unit_failed(const std::string& /*unit*/, const std::string& /*why*/) {}
   /// One measurement of one unit, with its limits and outcome (results.json's form).

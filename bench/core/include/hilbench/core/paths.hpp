@@ -11,5 +11,8 @@ std::string fixtures_dir();
 /// The folder holding GeographicLib-format magnetic models (wmm2025.wmm + .cof): $HILBENCH_MAGNETIC
 /// or the build's share/magnetic, converted from fixtures/wmm/WMM2025.COF at build time.
 std::string magnetic_dir();
+/// The station view's page (index.html, its script and style): $HILBENCH_WEB or the source tree's
+/// station/web/.
+std::string web_dir();
 
 }  // namespace hilbench::core

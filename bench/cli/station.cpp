@@ -1,0 +1,127 @@
+// hilbench station: the station view, an operator's screen in the browser (docs/station-view.md).
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <random>
+#include <thread>
+
+#include "command.hpp"
+#include "hilbench/core/paths.hpp"
+#include "hilbench/station/server.hpp"
+
+namespace hilbench::cli {
+
+namespace {
+
+std::string random_token() {
+  std::random_device rd;  // /dev/urandom
+  char b[33];
+  for (int i = 0; i < 4; ++i) std::snprintf(b + 8 * i, 9, "%08x", rd());
+  return b;
+}
+
+class StationCommand final : public Command {
+ public:
+  explicit StationCommand(CLI::App& app)
+      : Command(app, "station",
+                "Serve the station view: a browser page to scan a unit, start a profile, watch it "
+                "live and read the verdict") {
+    sub_.add_option("--listen", listen_,
+                    "HOST:PORT to serve on (port 0: any free one); another host than 127.0.0.1 "
+                    "makes the station reachable from the network")
+        ->default_val("127.0.0.1:8080");
+    auto* sim =
+        sub_.add_flag("--sim", ro_.sim, "Runs on simulated devices (as hilbench run --sim)");
+    sub_.add_option("--sim-config", ro_.sim_config, "Simulator config YAML (as for run)")
+        ->check(CLI::ExistingFile)
+        ->needs(sim);
+    sub_.add_option("--seed", ro_.seed, "Random seed of the simulation")
+        ->default_val(1)
+        ->check(CLI::NonNegativeNumber);
+    sub_.add_option("--time-scale", ro_.time_scale,
+                    "With --sim: at most K simulated seconds per wall second (default 1: real "
+                    "time, so a person can watch and press Stop; 0: as fast as the host allows)")
+        ->default_val(1)
+        ->check(finite_in(0, 1e6))
+        ->needs(sim);
+    st_ = sub_.add_option("--station-config", ro_.station_config,
+                          "The station file (turntable, units, receiver, limits); needed without "
+                          "--sim. Motion is confirmed in the browser before anything moves")
+              ->check(CLI::ExistingFile);
+    sub_.add_option("--station", ro_.station, "Station ID in the records (a station file's wins)")
+        ->default_val("station-view");
+    sub_.add_option("--operator", ro_.operator_name, "Operator name in the records")
+        ->default_val("unknown");
+    sub_.add_option("--profiles", profiles_dir_,
+                    "Folder whose *.yaml profiles the page offers (default fixtures/profiles)");
+    sub_.add_option("--runs", runs_dir_, "Folder the run folders are made in")->default_val("runs");
+    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL); empty: none")
+        ->default_val("runs/hilbench.db");
+    sub_.add_option("--token", token_,
+                    "Token for controlling requests (default: a random one, printed at start)");
+  }
+
+  int run() override {
+    if (!ro_.sim && st_->empty())
+      throw std::runtime_error("station: give --sim, or --station-config FILE for the hardware");
+    station::ServerOptions so;
+    const auto colon = listen_.rfind(':');
+    if (colon == std::string::npos || colon == 0)
+      throw std::runtime_error("--listen " + listen_ + ": give HOST:PORT, e.g. 127.0.0.1:8080");
+    so.host = listen_.substr(0, colon);
+    try {
+      size_t used = 0;
+      so.port = std::stoi(listen_.substr(colon + 1), &used);
+      if (used != listen_.size() - colon - 1 || so.port < 0 || so.port > 65535) throw 0;
+    } catch (...) {
+      throw std::runtime_error("--listen " + listen_ + ": the port is not a number 0..65535");
+    }
+    so.web_dir = core::web_dir();
+    if (!fs::exists(fs::path(so.web_dir) / "index.html"))
+      throw std::runtime_error(so.web_dir +
+                               ": no index.html (set HILBENCH_WEB to the page's folder)");
+    so.profiles = station::profiles_in(profiles_dir_.empty() ? core::fixtures_dir() + "/profiles"
+                                                             : profiles_dir_);
+    if (so.profiles.empty()) throw std::runtime_error("station: no profile to offer");
+    fs::create_directories(runs_dir_);
+    so.runs_dir = fs::absolute(runs_dir_).string();
+    so.token = token_.empty() ? random_token() : token_;
+    so.base = ro_;
+    so.new_run_dir = [root = so.runs_dir] { return fresh_run_dir(root); };
+    so.draw_report = [](const std::string& dir) { report(dir); };
+    station::Server server(so);
+    const int port = server.bind();
+    const std::string url = "http://" + so.host + ":" + std::to_string(port) + "/";
+    std::printf("listening: %s\ntoken: %s\n", url.c_str(), so.token.c_str());
+    std::printf(
+        "control it at %s?token=%s (without the token the page only watches); Ctrl-C "
+        "stops\n",
+        url.c_str(), so.token.c_str());
+    std::fflush(stdout);
+    // Ctrl-C: the run under way ends ABORTED (the signal handler asked it), then the server stops.
+    std::atomic<bool> served{false};
+    std::thread watch([&server, &served] {
+      while (stop_signal() == 0 && !served)
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      server.stop();
+    });
+    server.serve();
+    served = true;
+    watch.join();
+    return 0;
+  }
+
+ private:
+  bench::RunOptions ro_;
+  std::string listen_ = "127.0.0.1:8080", profiles_dir_, runs_dir_ = "runs", token_;
+  CLI::Option* st_ = nullptr;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> add_station(CLI::App& app) {
+  return std::make_unique<StationCommand>(app);
+}
+
+}  // namespace hilbench::cli

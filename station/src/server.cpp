@@ -1,0 +1,415 @@
+#include "hilbench/station/server.hpp"
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <random>
+#include <regex>
+
+#include "hilbench/bench/profile.hpp"
+#include "hilbench/bench/records.hpp"
+
+namespace hilbench::station {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using Clock = std::chrono::steady_clock;
+
+std::vector<ProfileChoice> profiles_in(const std::string& dir) {
+  std::vector<ProfileChoice> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    if (!e.is_regular_file() || e.path().extension() != ".yaml") continue;
+    try {
+      const auto p = bench::load_profile(e.path().string());
+      out.push_back({e.path().stem().string(), fs::absolute(e.path()).string(), p.name,
+                     p.description, p.nominal_duration_s()});
+    } catch (const std::exception& ex) {
+      std::fprintf(stderr, "hilbench: station: profile skipped: %s\n", ex.what());
+    }
+  }
+  if (ec) throw std::runtime_error(dir + ": " + ec.message());
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
+  return out;
+}
+
+namespace {
+
+constexpr auto kLeaseUnattached = 10s;  // a claimed control no page's stream holds expires
+
+void reply(httplib::Response& res, int status, const nlohmann::json& body) {
+  res.status = status;
+  res.set_content(body.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace),
+                  "application/json");
+}
+void refuse(httplib::Response& res, int status, const std::string& why) {
+  reply(res, status, {{"error", why}});
+}
+
+std::string content_type(const fs::path& p) {
+  const std::string e = p.extension().string();
+  if (e == ".html") return "text/html; charset=utf-8";
+  if (e == ".png") return "image/png";
+  if (e == ".json") return "application/json";
+  if (e == ".xml") return "application/xml";
+  if (e == ".js") return "text/javascript";
+  if (e == ".css") return "text/css";
+  return "text/plain; charset=utf-8";  // csv, idx, logs: shown, never run
+}
+
+// A unit serial as a scanner or a person types it: 1..64 characters, none a control character.
+std::optional<std::string> bad_serial(const std::string& s) {
+  if (s.empty()) return "enter the unit's serial number";
+  if (s.size() > 64) return "a serial number has at most 64 characters";
+  for (unsigned char c : s)
+    if (c < 0x20 || c == 0x7f) return "the serial number holds a control character";
+  return std::nullopt;
+}
+
+std::string make_id() {
+  std::random_device rd;  // /dev/urandom on Linux
+  char b[33];
+  for (int i = 0; i < 4; ++i) std::snprintf(b + 8 * i, 9, "%08x", rd());
+  return b;
+}
+
+}  // namespace
+
+struct Server::Impl : bench::RunObserver {
+  explicit Impl(Server& s) : self(s) {}
+  Server& self;
+  httplib::Server http;
+  std::mutex m;
+  std::thread runner, ticker;
+  bool running = false;
+  bool stop_pending = false;  // Stop pressed before the run could take it (still preparing)
+  std::atomic<bool> stopping{false};
+  struct Lease {
+    std::string id;
+    bool attached = false;
+    Clock::time_point claimed;
+  };
+  std::optional<Lease> lease;
+  int port = 0;
+
+  // ---- control
+
+  bool lease_free() const {  // m held
+    return !lease || (!lease->attached && Clock::now() - lease->claimed > kLeaseUnattached);
+  }
+
+  /// The token, and the control lease when a page holds it; refuses (true) otherwise.
+  bool refused(const httplib::Request& req, httplib::Response& res) {
+    if (req.get_header_value("X-Hilbench-Token") != self.opt_.token) {
+      refuse(res, 403, "this request controls the station: it needs the token the station printed");
+      return true;
+    }
+    std::lock_guard<std::mutex> g(m);
+    if (!lease_free() && req.get_header_value("X-Hilbench-Control") != lease->id) {
+      refuse(res, 409, "the station is controlled from another browser");
+      return true;
+    }
+    return false;
+  }
+
+  void claim(const httplib::Request& req, httplib::Response& res) {
+    if (req.get_header_value("X-Hilbench-Token") != self.opt_.token)
+      return refuse(res, 403, "wrong or missing token");
+    std::lock_guard<std::mutex> g(m);
+    if (!lease_free()) return refuse(res, 409, "the station is controlled from another browser");
+    lease = Lease{make_id(), false, Clock::now()};
+    reply(res, 200, {{"control", lease->id}});
+  }
+
+  void start(const httplib::Request& req, httplib::Response& res) {
+    if (refused(req, res)) return;
+    nlohmann::json body;
+    try {
+      body = nlohmann::json::parse(req.body);
+    } catch (const std::exception&) {
+      return refuse(res, 400, "the body is not JSON: {\"unit\": SERIAL, \"profile\": ID}");
+    }
+    const std::string unit = body.value("unit", ""), profile = body.value("profile", "");
+    if (const auto why = bad_serial(unit)) return refuse(res, 400, *why);
+    const auto& ps = self.opt_.profiles;
+    const auto it =
+        std::find_if(ps.begin(), ps.end(), [&](const auto& p) { return p.id == profile; });
+    if (it == ps.end()) return refuse(res, 400, "no profile '" + profile + "' on this station");
+    std::lock_guard<std::mutex> g(m);
+    if (running) return refuse(res, 409, "a run is under way");
+    if (stopping) return refuse(res, 503, "the station is stopping");
+    if (runner.joinable()) runner.join();
+    bench::RunOptions o = self.opt_.base;
+    o.profile_path = it->path;
+    o.unit = unit;
+    o.out_dir = self.opt_.new_run_dir();
+    o.quiet = true;
+    o.observers = {&self.hub_, this};
+    o.confirm_motion = [this](const bench::Profile& p, const std::string& uri) {
+      char q[400];
+      std::snprintf(q, sizeof q,
+                    "Move the turntable at %s through %zu steps of profile '%s' (about %.0f s)? Is "
+                    "the table clear and the unit mounted?",
+                    uri.c_str(), p.steps.size(), p.name.c_str(), p.nominal_duration_s());
+      return self.hub_.ask_confirmation(q, 300s);
+    };
+    const std::string run_id = fs::path(o.out_dir).filename().string();
+    running = true;
+    stop_pending = false;
+    self.hub_.begin_run(unit, it->id, run_id);
+    std::printf("station: run %s: unit %s, profile %s\n", run_id.c_str(), unit.c_str(),
+                it->id.c_str());
+    std::fflush(stdout);
+    runner = std::thread([this, o, run_id] {
+      bench::RunResult r;
+      try {
+        r = bench::run_profile(o);
+      } catch (const std::exception& e) {  // a profile refused before anything started
+        r.outcome = "ERROR";
+        r.reason = e.what();
+      }
+      std::string report;
+      if (!r.run_dir.empty() && fs::exists(r.run_dir)) {
+        if (self.opt_.draw_report) self.opt_.draw_report(r.run_dir);
+        if (fs::exists(fs::path(r.run_dir) / "report.html"))
+          report = "/runs/" + run_id + "/report.html";
+      }
+      std::printf("station: run %s: %s%s%s\n", run_id.c_str(), r.outcome.c_str(),
+                  r.reason.empty() ? "" : " - ", r.reason.c_str());
+      std::fflush(stdout);
+      self.hub_.end_run(r.outcome, r.reason, report);
+      std::lock_guard<std::mutex> g2(m);
+      running = false;
+    });
+    reply(res, 202, {{"run", run_id}});
+  }
+
+  void stop_run(const std::string& why) {
+    std::lock_guard<std::mutex> g(m);
+    if (!running) return;
+    stop_pending = true;
+    bench::request_abort(why);
+    self.hub_.answer(false);
+  }
+
+  // The engine clears a stop asked while it prepared: asked again once it has started.
+  void on_stage(const std::string& stage) override {
+    std::lock_guard<std::mutex> g(m);
+    if (stop_pending && stage == "connect") bench::request_abort("stopped from the station view");
+  }
+
+  // ---- viewers
+
+  void events(const httplib::Request& req, httplib::Response& res) {
+    const std::string control = req.get_param_value("control");
+    {
+      std::lock_guard<std::mutex> g(m);
+      if (!control.empty() && lease && lease->id == control) lease->attached = true;
+    }
+    struct Cursor {
+      uint64_t seq = 0;
+      bool started = false;
+    };
+    auto cur = std::make_shared<Cursor>();
+    res.set_header("Cache-Control", "no-store");
+    res.set_header("X-Accel-Buffering", "no");
+    res.set_chunked_content_provider(
+        "text/event-stream",
+        [this, cur](size_t, httplib::DataSink& sink) {
+          auto send = [&](const Event& e) {
+            const std::string s = "event: " + e.type + "\nid: " + std::to_string(e.seq) +
+                                  "\ndata: " + e.data + "\n\n";
+            return sink.write(s.data(), s.size());
+          };
+          if (stopping) {
+            sink.done();
+            return true;
+          }
+          if (!cur->started) {
+            const Event snap = self.hub_.snapshot();
+            cur->seq = snap.seq;
+            cur->started = true;
+            return send(snap);
+          }
+          auto evs = self.hub_.events_after(cur->seq, 1000ms);
+          if (!evs) {  // fell behind what the hub keeps: start again from a snapshot
+            const Event snap = self.hub_.snapshot();
+            cur->seq = snap.seq;
+            return send(snap);
+          }
+          if (evs->empty()) return sink.write(": keep-alive\n\n", 14);  // finds a closed page
+          for (const auto& e : *evs) {
+            if (!send(e)) return false;
+            cur->seq = e.seq;
+          }
+          return true;
+        },
+        [this, control](bool) {
+          // The page that held control has gone: another may take it. The run goes on.
+          std::lock_guard<std::mutex> g(m);
+          if (!control.empty() && lease && lease->id == control) lease.reset();
+        });
+  }
+
+  void serve_run_file(const httplib::Request& req, httplib::Response& res) {
+    // /runs/<run>/<file>: a run folder's files, nothing above it.
+    static const std::regex seg("[A-Za-z0-9_][A-Za-z0-9_.\\-]*");
+    const std::string rest = req.matches[1];
+    fs::path rel;
+    size_t from = 0;
+    while (from <= rest.size()) {
+      const size_t slash = std::min(rest.find('/', from), rest.size());
+      const std::string part = rest.substr(from, slash - from);
+      if (!std::regex_match(part, seg)) return refuse(res, 404, "no such file");
+      rel /= part;
+      from = slash + 1;
+    }
+    std::error_code ec;
+    const fs::path root = fs::canonical(self.opt_.runs_dir, ec);
+    const fs::path file = fs::canonical(root / rel, ec);
+    if (ec || !fs::is_regular_file(file) ||
+        std::mismatch(root.begin(), root.end(), file.begin()).first != root.end() ||
+        !fs::exists(root / *rel.begin() / "manifest.json"))
+      return refuse(res, 404, "no such file");
+    // Streamed in pieces: a long run's CSVs are large.
+    auto in = std::make_shared<std::ifstream>(file, std::ios::binary);
+    res.set_content_provider(static_cast<size_t>(fs::file_size(file)), content_type(file),
+                             [in](size_t offset, size_t length, httplib::DataSink& sink) {
+                               std::vector<char> buf(std::min<size_t>(length, 1 << 16));
+                               in->seekg(static_cast<std::streamoff>(offset));
+                               in->read(buf.data(), static_cast<std::streamsize>(buf.size()));
+                               const auto got = static_cast<size_t>(in->gcount());
+                               return got > 0 && sink.write(buf.data(), got);
+                             });
+  }
+
+  nlohmann::json recent_runs() {
+    nlohmann::json a = nlohmann::json::array();
+    const std::string& db = self.opt_.base.db_path;
+    if (db.empty() || !fs::exists(db)) return a;
+    std::error_code ec;
+    const fs::path root = fs::weakly_canonical(self.opt_.runs_dir, ec);
+    for (const auto& r : bench::run_history(db, "", 20)) {
+      nlohmann::json e = {{"id", r.id},           {"start_utc", r.start_utc},
+                          {"unit", r.unit},       {"station", r.station},
+                          {"profile", r.profile}, {"outcome", r.outcome},
+                          {"reason", r.reason},   {"report", nullptr}};
+      const fs::path dir = fs::weakly_canonical(r.run_dir, ec);
+      if (!ec && dir.parent_path() == root && fs::exists(dir / "report.html"))
+        e["report"] = "/runs/" + dir.filename().string() + "/report.html";
+      a.push_back(e);
+    }
+    return a;
+  }
+
+  void routes() {
+    http.new_task_queue = [] { return new httplib::ThreadPool(32); };  // a thread per viewer
+    http.set_post_routing_handler([](const httplib::Request&, httplib::Response& res) {
+      // The page's scripts are its own files only: text from a profile or a serial never runs.
+      res.set_header("Content-Security-Policy",
+                     "default-src 'self'; img-src 'self' data:; object-src 'none'; "
+                     "frame-ancestors 'none'");
+      res.set_header("X-Content-Type-Options", "nosniff");
+      res.set_header("Referrer-Policy", "no-referrer");
+    });
+    if (!http.set_mount_point("/", self.opt_.web_dir))
+      throw std::runtime_error(self.opt_.web_dir + ": the station page's folder is missing");
+    http.Get("/api/status", [this](const httplib::Request&, httplib::Response& res) {
+      reply(res, 200, self.hub_.status());
+    });
+    http.Get("/api/profiles", [this](const httplib::Request&, httplib::Response& res) {
+      nlohmann::json a = nlohmann::json::array();
+      for (const auto& p : self.opt_.profiles)
+        a.push_back({{"id", p.id},
+                     {"name", p.name},
+                     {"description", p.description},
+                     {"duration_s", p.duration_s}});
+      reply(res, 200, a);
+    });
+    http.Get("/api/runs", [this](const httplib::Request&, httplib::Response& res) {
+      try {
+        reply(res, 200, recent_runs());
+      } catch (const std::exception& e) {
+        refuse(res, 500, e.what());
+      }
+    });
+    http.Get("/api/events",
+             [this](const httplib::Request& q, httplib::Response& r) { events(q, r); });
+    http.Post("/api/control",
+              [this](const httplib::Request& q, httplib::Response& r) { claim(q, r); });
+    http.Post("/api/start",
+              [this](const httplib::Request& q, httplib::Response& r) { start(q, r); });
+    http.Post("/api/stop", [this](const httplib::Request& q, httplib::Response& r) {
+      if (refused(q, r)) return;
+      stop_run("stopped from the station view");
+      reply(r, 200, self.hub_.status());
+    });
+    http.Post("/api/confirm", [this](const httplib::Request& q, httplib::Response& r) {
+      if (refused(q, r)) return;
+      bool yes = false;
+      try {
+        yes = nlohmann::json::parse(q.body).value("yes", false);
+      } catch (const std::exception&) {
+      }
+      self.hub_.answer(yes);
+      reply(r, 200, {{"yes", yes}});
+    });
+    http.Get(R"(/runs/(.+))",
+             [this](const httplib::Request& q, httplib::Response& r) { serve_run_file(q, r); });
+  }
+};
+
+Server::Server(ServerOptions opt)
+    : impl_(std::make_unique<Impl>(*this)),
+      opt_(std::move(opt)),
+      hub_(opt_.base.station, opt_.base.sim ? "simulated" : "hardware") {
+  impl_->routes();
+}
+
+Server::~Server() {
+  stop();
+  if (impl_->ticker.joinable()) impl_->ticker.join();
+  if (impl_->runner.joinable()) impl_->runner.join();
+}
+
+int Server::bind() {
+  const int port = opt_.port == 0
+                       ? impl_->http.bind_to_any_port(opt_.host)
+                       : (impl_->http.bind_to_port(opt_.host, opt_.port) ? opt_.port : -1);
+  if (port <= 0)
+    throw std::runtime_error("cannot listen on " + opt_.host + ":" + std::to_string(opt_.port) +
+                             " (in use, or not an address of this machine)");
+  impl_->port = port;
+  return port;
+}
+
+void Server::serve() {
+  impl_->ticker = std::thread([this] {
+    while (!impl_->stopping) {
+      hub_.flush_live();
+      std::this_thread::sleep_for(50ms);  // the page's latency budget is 100 ms
+    }
+  });
+  impl_->http.listen_after_bind();
+  // Stopped: the run under way ends ABORTED with its files, then the last viewers are let go.
+  impl_->stop_run("the station was stopped");
+  if (impl_->runner.joinable()) impl_->runner.join();
+  impl_->stopping = true;
+  hub_.wake_all();
+  if (impl_->ticker.joinable()) impl_->ticker.join();
+}
+
+void Server::stop() {
+  if (impl_->http.is_running()) {
+    impl_->stopping = true;
+    hub_.wake_all();
+    impl_->http.stop();
+  }
+}
+
+}  // namespace hilbench::station

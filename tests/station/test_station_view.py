@@ -1,0 +1,221 @@
+#!/usr/bin/python3
+"""The station view in a real browser (Debian's chromium through chromium-driver and selenium;
+Debian's python3 for its python3-selenium).
+
+Starts `hilbench station --sim` on a free port and drives its page as an operator would: a serial
+typed like a barcode scanner (characters, then Enter), live progress and samples, the verdict
+banner and its report; a second browser that may only watch; a request without the token refused;
+a serial holding markup shown as text; a run stopped with the Stop button ending ABORTED with its
+files and database row. Screenshots go to --out. Prints the page's event latency (not asserted:
+tests never fail on timing).
+"""
+import argparse
+import json
+import os
+import signal
+import sqlite3
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+
+from selenium import webdriver
+from selenium.webdriver.chrome.service import Service
+from selenium.webdriver.common.by import By
+from selenium.webdriver.common.keys import Keys
+
+OUTCOMES = {"PASS", "MARGINAL", "FAIL", "ERROR", "ABORTED"}
+
+
+def fail(msg):
+    print("FAIL: " + msg, flush=True)
+    sys.exit(1)
+
+
+def wait_for(what, fn, timeout_s):
+    """Polls fn until it returns something true; the deadline is generous (a loaded machine)."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        try:
+            v = fn()
+            if v:
+                return v
+        except Exception:  # an element not there yet
+            pass
+        if time.monotonic() > t_end:
+            fail(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def browser(user_dir):
+    o = webdriver.ChromeOptions()
+    o.binary_location = "/usr/bin/chromium"
+    # Headless as root needs --no-sandbox; the network flags keep Chromium off the closed internet.
+    for a in ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+              "--disable-quic", "--no-first-run", "--disable-background-networking",
+              "--disable-component-update", "--disable-sync", "--window-size=1280,1900",
+              f"--user-data-dir={user_dir}"]:
+        o.add_argument(a)
+    return webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=o)
+
+
+def text(d, css_id):
+    return d.find_element(By.ID, css_id).text
+
+
+def request(url, method="GET", body=None, headers=None):
+    req = urllib.request.Request(url, method=method, data=body, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--hilbench", required=True)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix="station-view-")
+    runs = os.path.join(tmp, "runs")
+    db = os.path.join(runs, "hilbench.db")
+    log = open(os.path.join(args.out, "station.log"), "w")
+    st = subprocess.Popen(
+        [args.hilbench, "station", "--sim", "--listen", "127.0.0.1:0", "--runs", runs, "--db", db,
+         "--time-scale", "4", "--station", "view-test"],
+        stdout=subprocess.PIPE, stderr=log, text=True)
+    drivers = []
+    try:
+        url = token = None
+        while url is None or token is None:
+            line = st.stdout.readline()
+            if not line:
+                fail("the station exited before it listened (see station.log)")
+            log.write(line)
+            if line.startswith("listening: "):
+                url = line.split(" ", 1)[1].strip()
+            elif line.startswith("token: "):
+                token = line.split(" ", 1)[1].strip()
+        print(f"station at {url}", flush=True)
+        status = lambda: json.loads(request(url + "api/status")[1])
+        if status()["state"] != "idle" or status()["verdict"] is not None:
+            fail(f"a new station is not idle: {status()}")
+
+        # --- the controlling browser: a serial scanned (keys, then Enter), a run to its verdict
+        a = browser(os.path.join(tmp, "chrome-a"))
+        drivers.append(a)
+        a.get(url + "?token=" + token)
+        wait_for("control", lambda: text(a, "control-state") == "in control", 30)
+        a.find_element(By.ID, "profile").send_keys("short")
+        a.find_element(By.ID, "unit").send_keys("HB-0001" + Keys.ENTER)
+        wait_for("the RUNNING banner", lambda: text(a, "verdict") == "RUNNING", 30)
+        wait_for("progress", lambda: text(a, "progress").startswith("step "), 60)
+        samples = wait_for("300 live samples",
+                           lambda: (n := a.execute_script("return window.hilbenchView.samples")) >= 300 and n,
+                           120)
+        a.save_screenshot(os.path.join(args.out, "station_running.png"))
+        print(f"live: {samples} samples on the page mid-run, progress '{text(a, 'progress')}'",
+              flush=True)
+        if text(a, "roll") == "–":
+            fail("the table's angles are not shown while it runs")
+
+        # --- a second browser, even with the token, only watches; a request without it is refused
+        b = browser(os.path.join(tmp, "chrome-b"))
+        drivers.append(b)
+        b.get(url + "?token=" + token)
+        wait_for("read-only", lambda: "read-only" in text(b, "control-state"), 30)
+        if b.find_element(By.ID, "start").is_enabled() or b.find_element(By.ID, "stop").is_enabled():
+            fail("the second browser may press Start or Stop")
+        wait_for("the second browser's live samples",
+                 lambda: b.execute_script("return window.hilbenchView.samples") > 0, 60)
+        code, body = request(url + "api/stop", "POST", b"{}", {"Content-Type": "application/json"})
+        if code != 403:
+            fail(f"a stop without the token answered {code}: {body!r}")
+        code, _ = request(url + "api/start", "POST",
+                          json.dumps({"unit": "X", "profile": "short"}).encode(),
+                          {"X-Hilbench-Token": token})
+        if code != 409:
+            fail(f"a start with the token but without the page's control answered {code}")
+        code, _ = request(url + "runs/../../etc/passwd")
+        if code == 200:
+            fail("a path outside the run folders was served")
+        # The watcher goes away mid-run: the run goes on.
+        b.quit()
+        drivers.remove(b)
+
+        verdict = wait_for("the verdict", lambda: (v := text(a, "verdict")) in OUTCOMES and v, 600)
+        a.save_screenshot(os.path.join(args.out, "station_verdict.png"))
+        s = status()
+        if s["state"] != "done" or s["verdict"] != verdict or s["unit"] != "HB-0001":
+            fail(f"/api/status {s} does not match the banner's {verdict}")
+        rows = a.find_elements(By.CSS_SELECTOR, "#measurements tbody tr")
+        if len(rows) < 4:
+            fail(f"{len(rows)} measurements on the page, the short profile has more")
+        link = wait_for("the report link", lambda: a.find_element(By.ID, "report").get_attribute("href"), 120)
+        code, page = request(link)
+        if code != 200 or b"<html" not in page[:400].lower():
+            fail(f"the report link {link} answered {code}")
+        lat = a.execute_script("return window.hilbenchView.latencies")
+        print(f"run 1: {verdict} ({s['reason']}), {len(rows)} measurements, report {link}", flush=True)
+        if lat:
+            lat = sorted(lat)
+            print(f"event latency, sample received -> page: n={len(lat)} mean {statistics.mean(lat):.1f} ms, "
+                  f"p95 {lat[int(0.95 * (len(lat) - 1))]:.1f} ms, max {lat[-1]:.1f} ms", flush=True)
+
+        # --- markup in a serial is text; Stop really stops: ABORTED, files and row kept
+        evil = "<script>pwned=1</script><img src=x onerror=pwned=2>"  # within the 64 of a serial
+        unit = a.find_element(By.ID, "unit")
+        unit.clear()
+        a.find_element(By.ID, "profile").send_keys("acceptance")
+        unit.send_keys(evil)
+        a.find_element(By.ID, "start").click()
+        wait_for("the second run", lambda: text(a, "verdict") == "RUNNING", 30)
+        wait_for("step 3", lambda: (p := text(a, "progress")).startswith("step ") and
+                 int(p.split()[1].split("/")[0]) >= 3, 300)
+        if evil not in text(a, "banner-unit"):
+            fail(f"the serial is not shown as text: {text(a, 'banner-unit')!r}")
+        a.find_element(By.ID, "stop").click()
+        wait_for("ABORTED", lambda: text(a, "verdict") == "ABORTED", 120)
+        a.save_screenshot(os.path.join(args.out, "station_aborted.png"))
+        if a.execute_script("return window.pwned") is not None:
+            fail("markup in the serial ran in the page")
+        s = status()
+        if s["verdict"] != "ABORTED" or "station view" not in s["reason"]:
+            fail(f"the stopped run's status: {s}")
+        run_dir = os.path.join(runs, s["run"])
+        man = json.load(open(os.path.join(run_dir, "manifest.json")))
+        if man.get("outcome") != "ABORTED" or man.get("unit") != evil:
+            fail(f"the stopped run's manifest: outcome {man.get('outcome')}, unit {man.get('unit')!r}")
+        mags = [os.path.join(dp, f) for dp, _, fs in os.walk(run_dir) for f in fs if f == "mag.csv"]
+        if not mags or os.path.getsize(mags[0]) < 1000:
+            fail(f"the stopped run kept no samples: {mags}")
+        con = sqlite3.connect(db)
+        got = con.execute("SELECT outcome, unit FROM runs ORDER BY id").fetchall()
+        con.close()
+        if got != [(verdict, "HB-0001"), ("ABORTED", evil)]:
+            fail(f"database rows: {got}")
+        print(f"run 2: stopped at '{text(a, 'progress')}': ABORTED, {os.path.getsize(mags[0])} bytes "
+              f"of mag.csv kept, database rows {len(got)}", flush=True)
+    finally:
+        for d in drivers:
+            d.quit()
+        st.send_signal(signal.SIGINT)
+        try:
+            rc = st.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            st.kill()
+            fail("the station did not stop on SIGINT within 60 s")
+        log.write(st.stdout.read())
+        log.close()
+    if rc != 0:
+        fail(f"the station exited {rc} on SIGINT")
+    print("PASS", flush=True)
+
+
+if __name__ == "__main__":
+    main()
