@@ -161,7 +161,7 @@ function showSensors() {
     const span = pts.length > 1 ? pts[pts.length - 1][0] - pts[0][0] : 0;
     text(tr.insertCell(), span > 0 ? (s.samples / span).toFixed(1) + ' Hz' : '–');
     text(tr.insertCell(), s.dropped_bytes);
-    text(tr.insertCell(), s.failure ? 'stopped: ' + s.failure : 'sending');
+    text(tr.insertCell(), s.failure ? 'stopped: ' + s.failure : status.state === 'running' ? 'sending' : 'run over');
   });
   if (gnss) {
     const tr = tb.insertRow();

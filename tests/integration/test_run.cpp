@@ -21,7 +21,10 @@
 #include "hilbench/bench/station.hpp"
 #include "hilbench/core/csv.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/station/server.hpp"
 #include "support/cpu_burners.hpp"
+
+#include <httplib.h>
 
 using namespace hilbench;
 namespace fs = std::filesystem;
@@ -279,6 +282,71 @@ TEST(HardwareMode, NothingMovesWithoutConfirmation) {
   EXPECT_GT(att, 0u);  // it talked to the controller (identity, limits) ...
   const auto table = core::read_csv((fs::path(r.run_dir) / "table.csv").string());
   EXPECT_TRUE(table.rows.empty());  // ... but never started polling, homing or moving
+}
+
+// The station view on hardware: motion waits for the controlling page's answer; "no" moves nothing.
+// Only the page holding control may start or answer (the browser test drives the page itself).
+TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
+  ExternalDevices dev;
+  station::ServerOptions so;
+  so.port = 0;
+  so.web_dir = core::web_dir();
+  so.runs_dir = ::testing::TempDir() + "/hilbench_sv_" + std::to_string(::getpid());
+  fs::remove_all(so.runs_dir);
+  fs::create_directories(so.runs_dir);
+  so.token = "t0ken";
+  so.profiles = station::profiles_in(core::fixtures_dir() + "/profiles");
+  so.base = dev.options("sv_hw");
+  so.new_run_dir = [dir = so.runs_dir] { return dir + "/run1"; };
+  station::Server server(so);
+  const int port = server.bind();
+  std::thread serving([&] { server.serve(); });
+  httplib::Client c("127.0.0.1", port);
+  const httplib::Headers token{{"X-Hilbench-Token", "t0ken"}};
+  auto claim = c.Post("/api/control", token, "", "application/json");
+  ASSERT_TRUE(claim);
+  ASSERT_EQ(claim->status, 200) << claim->body;
+  const std::string control = nlohmann::json::parse(claim->body)["control"];
+  EXPECT_EQ(c.Post("/api/control", token, "", "application/json")->status, 409);  // held
+  const std::string start = R"({"unit": "HW-1", "profile": "short"})";
+  EXPECT_EQ(c.Post("/api/start", start, "application/json")->status, 403);   // no token
+  EXPECT_EQ(c.Post("/api/start", token, start, "application/json")->status, 409);  // not in control
+  httplib::Headers both = token;
+  both.emplace("X-Hilbench-Control", control);
+  EXPECT_EQ(c.Post("/api/start", both, R"({"unit": "", "profile": "short"})", "application/json")
+                ->status,
+            400);
+  EXPECT_EQ(c.Post("/api/start", both, R"({"unit": "HW-1", "profile": "../x"})", "application/json")
+                ->status,
+            400);
+  ASSERT_EQ(c.Post("/api/start", both, start, "application/json")->status, 202);
+  // The engine has connected and checked the limits; it waits for the page's answer.
+  nlohmann::json question;
+  for (int i = 0; i < 600 && question.is_null(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    question = nlohmann::json::parse(server.hub().snapshot().data)["question"];
+  }
+  ASSERT_TRUE(question.is_string()) << "no confirmation asked";
+  EXPECT_NE(question.get<std::string>().find(dev.world.turntable_uri()), std::string::npos);
+  EXPECT_NE(question.get<std::string>().find("'short'"), std::string::npos);
+  EXPECT_EQ(nlohmann::json::parse(c.Get("/api/status")->body)["state"], "running");
+  ASSERT_EQ(c.Post("/api/confirm", both, R"({"yes": false})", "application/json")->status, 200);
+  nlohmann::json status;
+  for (int i = 0; i < 600 && status["state"] != "done"; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    status = nlohmann::json::parse(c.Get("/api/status")->body);
+  }
+  EXPECT_EQ(status["verdict"], "ABORTED");
+  EXPECT_EQ(status["reason"], "motion not confirmed by the operator: nothing moved");
+  EXPECT_EQ(status["unit"], "HW-1");
+  const auto table = core::read_csv(so.runs_dir + "/run1/table.csv");
+  EXPECT_TRUE(table.rows.empty());  // never homed or moved
+  // A run folder's files are served; nothing outside them is.
+  EXPECT_EQ(c.Get("/runs/run1/manifest.json")->status, 200);
+  EXPECT_EQ(c.Get("/runs/run1/../../etc/passwd")->status, 404);
+  EXPECT_EQ(c.Get("/runs/hilbench_it.db")->status, 404);
+  server.stop();
+  serving.join();
 }
 
 TEST(HardwareMode, TableConfigTighterThanTheProfileRefusesBeforeConnecting) {
