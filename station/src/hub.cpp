@@ -183,7 +183,9 @@ void Hub::flush_live() {
   if (!any) return;
   if (!sensors.empty()) {
     d["sensors"] = std::move(sensors);
-    d["rx_wall_ms"] = last_sample_rx_wall_ms_;  // the page measures its latency against this
+    d["rx_first_wall_ms"] = first_pending_rx_wall_ms_;
+    d["rx_last_wall_ms"] = last_pending_rx_wall_ms_;
+    first_pending_rx_wall_ms_ = 0;
   }
   push("live", d);
 }
@@ -235,7 +237,8 @@ void Hub::on_mag(const std::string& unit, const std::vector<sensors::MagSample>&
                         static_cast<float>(m.field_gauss[1]),
                         static_cast<float>(m.field_gauss[2])});
   s.samples = s.points.size();
-  last_sample_rx_wall_ms_ = wall_ms();
+  last_pending_rx_wall_ms_ = wall_ms();
+  if (first_pending_rx_wall_ms_ == 0) first_pending_rx_wall_ms_ = last_pending_rx_wall_ms_;
 }
 
 void Hub::on_gnss(const std::vector<sensors::GnssFix>& got) {

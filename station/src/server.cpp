@@ -1,6 +1,7 @@
 #include "hilbench/station/server.hpp"
 
 #include <httplib.h>
+#include <pthread.h>
 
 #include <algorithm>
 #include <chrono>
@@ -231,6 +232,8 @@ struct Server::Impl : bench::RunObserver {
             return true;
           }
           if (!cur->started) {
+            // Named so the benchmark can tell what watching costs (tests/bench/station_view.py).
+            pthread_setname_np(pthread_self(), "station viewer");
             const Event snap = self.hub_.snapshot();
             cur->seq = snap.seq;
             cur->started = true;
@@ -309,11 +312,15 @@ struct Server::Impl : bench::RunObserver {
 
   void routes() {
     http.new_task_queue = [] { return new httplib::ThreadPool(32); };  // a thread per viewer
-    http.set_post_routing_handler([](const httplib::Request&, httplib::Response& res) {
-      // The page's scripts are its own files only: text from a profile or a serial never runs.
+    http.set_post_routing_handler([](const httplib::Request& req, httplib::Response& res) {
+      // The page's scripts are its own files only: text from a profile or a serial never runs. A
+      // run's report (its own inline style, every string escaped) may run no script at all.
       res.set_header("Content-Security-Policy",
-                     "default-src 'self'; img-src 'self' data:; object-src 'none'; "
-                     "frame-ancestors 'none'");
+                     req.path.rfind("/runs/", 0) == 0
+                         ? "default-src 'none'; img-src 'self'; style-src 'unsafe-inline'; "
+                           "frame-ancestors 'none'"
+                         : "default-src 'self'; img-src 'self' data:; object-src 'none'; "
+                           "frame-ancestors 'none'");
       res.set_header("X-Content-Type-Options", "nosniff");
       res.set_header("Referrer-Policy", "no-referrer");
     });
@@ -390,9 +397,10 @@ int Server::bind() {
 
 void Server::serve() {
   impl_->ticker = std::thread([this] {
+    pthread_setname_np(pthread_self(), "station ticker");
     while (!impl_->stopping) {
       hub_.flush_live();
-      std::this_thread::sleep_for(50ms);  // the page's latency budget is 100 ms
+      std::this_thread::sleep_for(25ms);  // a sample waits at most this long; the budget is 100 ms
     }
   });
   impl_->http.listen_after_bind();

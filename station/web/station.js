@@ -9,7 +9,8 @@ const kColors = ['#5ad1ff', '#ffb347', '#8cff66', '#ff6f91', '#c39bff', '#ffe066
 
 // What tests and benchmarks read: samples received, live events, their latency (ms).
 const view = window.hilbenchView = {
-  samples: 0, liveEvents: 0, latencies: [], state: 'idle', readOnly: true, snapshots: 0,
+  samples: 0, liveEvents: 0, latencies: [], latenciesNewest: [], state: 'idle', readOnly: true,
+  snapshots: 0,
 };
 let control = null;
 let status = {};
@@ -378,9 +379,12 @@ function connect() {
   events.addEventListener('live', (e) => {
     const d = JSON.parse(e.data);
     view.liveEvents++;
-    if (d.rx_wall_ms) {
-      view.latencies.push(Date.now() - d.rx_wall_ms);
-      if (view.latencies.length > 5000) view.latencies.shift();
+    if (d.rx_first_wall_ms) {
+      // The oldest sample's age (its wait for the next flush, every 25 ms, included), and the newest's.
+      const now = Date.now();
+      view.latencies.push(now - d.rx_first_wall_ms);
+      view.latenciesNewest.push(now - d.rx_last_wall_ms);
+      if (view.latencies.length > 5000) view.latencies.shift(), view.latenciesNewest.shift();
     }
     if (d.table) table = d.table;
     if (d.gnss) gnss = d.gnss;

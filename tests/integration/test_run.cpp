@@ -309,13 +309,13 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   const std::string control = nlohmann::json::parse(claim->body)["control"];
   EXPECT_EQ(c.Post("/api/control", token, "", "application/json")->status, 409);  // held
   const std::string start = R"({"unit": "HW-1", "profile": "short"})";
-  EXPECT_EQ(c.Post("/api/start", start, "application/json")->status, 403);   // no token
+  EXPECT_EQ(c.Post("/api/start", start, "application/json")->status, 403);         // no token
   EXPECT_EQ(c.Post("/api/start", token, start, "application/json")->status, 409);  // not in control
   httplib::Headers both = token;
   both.emplace("X-Hilbench-Control", control);
-  EXPECT_EQ(c.Post("/api/start", both, R"({"unit": "", "profile": "short"})", "application/json")
-                ->status,
-            400);
+  EXPECT_EQ(
+      c.Post("/api/start", both, R"({"unit": "", "profile": "short"})", "application/json")->status,
+      400);
   EXPECT_EQ(c.Post("/api/start", both, R"({"unit": "HW-1", "profile": "../x"})", "application/json")
                 ->status,
             400);
@@ -347,6 +347,40 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   EXPECT_EQ(c.Get("/runs/hilbench_it.db")->status, 404);
   server.stop();
   serving.join();
+}
+
+// What every viewer of the station view reads: numbered events, a snapshot for a page that has just
+// come or fell behind, live events only when something arrived.
+TEST(StationView, EventsAreNumberedAndAViewerThatFellBehindStartsAgainFromASnapshot) {
+  station::Hub hub("s-1", "simulated");
+  hub.begin_run("U-1", "short", "run-a");
+  const uint64_t at_start = hub.snapshot().seq;
+  hub.on_mag("2300R-1", {{0.5, {0.1, 0.2, 0.3}}, {0.51, {0.1, 0.2, 0.31}}});
+  hub.on_table(0.52, {1, 2, 3});
+  hub.flush_live();
+  hub.flush_live();  // nothing new: no event
+  auto got = hub.events_after(at_start, std::chrono::milliseconds(0));
+  ASSERT_TRUE(got);
+  ASSERT_EQ(got->size(), 1u);
+  EXPECT_EQ((*got)[0].type, "live");
+  const auto live = nlohmann::json::parse((*got)[0].data);
+  EXPECT_EQ(live["sensors"]["2300R-1"]["points"].size(), 2u);
+  EXPECT_EQ(live["sensors"]["2300R-1"]["points"][1][3], 0.31);
+  EXPECT_EQ(live["table"]["deg"][2], 3.0);
+  EXPECT_GE(live["rx_last_wall_ms"].get<double>(), live["rx_first_wall_ms"].get<double>());
+  // Waiting with nothing new gives nothing, not an error.
+  EXPECT_TRUE(hub.events_after(hub.snapshot().seq, std::chrono::milliseconds(10))->empty());
+  for (int i = 0; i < 5000; ++i) hub.note("line " + std::to_string(i));
+  EXPECT_FALSE(hub.events_after(at_start, std::chrono::milliseconds(0)));  // a new snapshot
+  const uint64_t now = hub.snapshot().seq;
+  EXPECT_EQ(hub.events_after(now - 5, std::chrono::milliseconds(0))->size(), 5u);
+  const auto snap = nlohmann::json::parse(hub.snapshot().data);
+  EXPECT_EQ(snap["status"]["state"], "running");
+  EXPECT_TRUE(snap["status"]["verdict"].is_null());
+  EXPECT_EQ(snap["sensors"]["2300R-1"]["samples"], 2);
+  hub.end_run("FAIL", "mag_mae_filtered_pct = 3 %", "/runs/run-a/report.html");
+  EXPECT_EQ(hub.status()["verdict"], "FAIL");
+  EXPECT_EQ(hub.status()["unit"], "U-1");
 }
 
 TEST(HardwareMode, TableConfigTighterThanTheProfileRefusesBeforeConnecting) {

@@ -87,7 +87,7 @@ def main():
     log = open(os.path.join(args.out, "station.log"), "w")
     st = subprocess.Popen(
         [args.hilbench, "station", "--sim", "--listen", "127.0.0.1:0", "--runs", runs, "--db", db,
-         "--time-scale", "4", "--station", "view-test"],
+         "--time-scale", "2", "--station", "view-test"],
         stdout=subprocess.PIPE, stderr=log, text=True)
     drivers = []
     try:
@@ -144,7 +144,10 @@ def main():
         code, _ = request(url + "runs/../../etc/passwd")
         if code == 200:
             fail("a path outside the run folders was served")
-        # The watcher goes away mid-run: the run goes on.
+        # The watcher goes away (mid-run unless the machine was very slow to start it): the run
+        # goes on to its verdict.
+        print(f"second browser read-only, leaving while the station is {status()['state']}",
+              flush=True)
         b.quit()
         drivers.remove(b)
 
@@ -164,7 +167,7 @@ def main():
         print(f"run 1: {verdict} ({s['reason']}), {len(rows)} measurements, report {link}", flush=True)
         if lat:
             lat = sorted(lat)
-            print(f"event latency, sample received -> page: n={len(lat)} mean {statistics.mean(lat):.1f} ms, "
+            print(f"event latency, oldest sample of an event received -> page: n={len(lat)} mean {statistics.mean(lat):.1f} ms, "
                   f"p95 {lat[int(0.95 * (len(lat) - 1))]:.1f} ms, max {lat[-1]:.1f} ms", flush=True)
 
         # --- markup in a serial is text; Stop really stops: ABORTED, files and row kept
@@ -201,6 +204,18 @@ def main():
             fail(f"database rows: {got}")
         print(f"run 2: stopped at '{text(a, 'progress')}': ABORTED, {os.path.getsize(mags[0])} bytes "
               f"of mag.csv kept, database rows {len(got)}", flush=True)
+
+        # --- the controlling page closes: another page with the token takes control, and sees
+        # the last verdict kept
+        a.quit()
+        drivers.remove(a)
+        c = browser(os.path.join(tmp, "chrome-c"))
+        drivers.append(c)
+        c.get(url + "?token=" + token)
+        wait_for("control passing to a new page", lambda: text(c, "control-state") == "in control", 30)
+        if text(c, "verdict") != "ABORTED" or evil not in text(c, "banner-unit"):
+            fail(f"a new page shows {text(c, 'verdict')!r} for {text(c, 'banner-unit')!r}")
+        wait_for("the recent runs", lambda: len(c.find_elements(By.CSS_SELECTOR, "#runs tbody tr")) == 2, 30)
     finally:
         for d in drivers:
             d.quit()

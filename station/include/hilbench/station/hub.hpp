@@ -51,7 +51,7 @@ class Hub final : public bench::RunObserver {
   /// events still kept (the viewer takes a new snapshot).
   std::optional<std::vector<Event>> events_after(uint64_t after, std::chrono::milliseconds timeout);
   /// Emits a `live` event with what arrived since the last one (table angles, samples); the
-  /// server calls this every 50 ms.
+  /// server calls this every 25 ms.
   void flush_live();
   /// Wakes every viewer waiting in events_after (the server is stopping).
   void wake_all();
@@ -96,7 +96,10 @@ class Hub final : public bench::RunObserver {
   nlohmann::json gnss_;  // fixes, valid, sats, lat/lon of the last
   bool gnss_new_ = false;
   std::array<double, 3> table_deg_{};
-  double table_t_s_ = -1, last_sample_rx_wall_ms_ = 0;
+  // Wall-clock receipt (ms since the epoch) of the oldest and newest sample not yet in a live
+  // event: the page measures its latency against them.
+  double first_pending_rx_wall_ms_ = 0, last_pending_rx_wall_ms_ = 0;
+  double table_t_s_ = -1;
   bool table_new_ = false;
   std::chrono::steady_clock::time_point wall0_;
   double t0_s_ = -1;
