@@ -24,6 +24,7 @@
 #include <vtkProperty.h>
 #include <vtkRenderWindow.h>
 #include <vtkRenderer.h>
+#include <vtkSmartPointer.h>
 #include <vtkSphereSource.h>
 #include <vtkTable.h>
 #include <vtkTextActor.h>
@@ -75,16 +76,27 @@ void font(vtkTextProperty* p, int size) {
   p->SetFontSize(size);
 }
 
+// The charts of one report share one view: its window and GL context are made once (~60 ms a
+// chart here). Set for the duration of render_plots. No multisampling: Xvfb's GL is Mesa's
+// software rasteriser, where 8x MSAA was 40 % of the report's time (acceptance run: 16 plots in
+// 1.9 s instead of 4.2 s; the lines are drawn 2 px wide and stay legible).
+vtkContextView* g_view = nullptr;
+
 // One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
 // `x_range`: only the samples within it, none thinned (a zoomed window).
 void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
                const std::string& ylabel, const std::vector<Series>& series, bool equal,
                std::optional<std::pair<double, double>> y_range = std::nullopt,
                std::optional<std::pair<double, double>> x_range = std::nullopt) {
-  vtkNew<vtkContextView> view;
-  view->GetRenderWindow()->SetOffScreenRendering(1);
-  view->GetRenderWindow()->SetSize(kWidth, kHeight);
-  view->GetRenderer()->SetBackground(1, 1, 1);
+  vtkSmartPointer<vtkContextView> view = g_view;
+  if (!view) {
+    view = vtkSmartPointer<vtkContextView>::New();
+    view->GetRenderWindow()->SetOffScreenRendering(1);
+    view->GetRenderWindow()->SetMultiSamples(0);
+    view->GetRenderWindow()->SetSize(kWidth, kHeight);
+    view->GetRenderer()->SetBackground(1, 1, 1);
+  }
+  view->GetScene()->ClearItems();
   vtkNew<vtkChartXY> chart;
   view->GetScene()->AddItem(chart);
   chart->SetTitle(title);
@@ -242,6 +254,7 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   ren->GetActiveCamera()->Zoom(0.85);
   vtkNew<vtkRenderWindow> win;
   win->SetOffScreenRendering(1);
+  win->SetMultiSamples(0);
   win->SetSize(kWidth, kHeight);
   win->AddRenderer(ren);
   win->Render();
@@ -285,6 +298,15 @@ void sine_references(const fs::path& root, const nlohmann::json& man,
 std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
                                       const nlohmann::json& man) {
   std::vector<std::string> pngs;
+  vtkNew<vtkContextView> view;
+  view->GetRenderWindow()->SetOffScreenRendering(1);
+  view->GetRenderWindow()->SetMultiSamples(0);
+  view->GetRenderWindow()->SetSize(kWidth, kHeight);
+  view->GetRenderer()->SetBackground(1, 1, 1);
+  struct Shared {
+    explicit Shared(vtkContextView* v) { g_view = v; }
+    ~Shared() { g_view = nullptr; }
+  } shared(view);
   const auto mag = core::read_csv((dir / "mag.csv").string());
   const auto cal =
       analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
