@@ -31,13 +31,18 @@
 #include <vtkTextProperty.h>
 #include <vtkWindowToImageFilter.h>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <array>
+#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
 
@@ -76,18 +81,18 @@ void font(vtkTextProperty* p, int size) {
   p->SetFontSize(size);
 }
 
-// The charts of one report share one view: its window and GL context are made once (~60 ms a
-// chart here). Set for the duration of render_plots. No multisampling: Xvfb's GL is Mesa's
+// The charts a process draws share one view: its window and GL context are made once (~60 ms a
+// chart here). Set while they are drawn. No multisampling: Xvfb's GL is Mesa's
 // software rasteriser, where 8x MSAA was 40 % of the report's time (acceptance run: 16 plots in
 // 1.9 s instead of 4.2 s; the lines are drawn 2 px wide and stay legible).
 vtkContextView* g_view = nullptr;
 
 // One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
 // `x_range`: only the samples within it, none thinned (a zoomed window).
-void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
-               const std::string& ylabel, const std::vector<Series>& series, bool equal,
-               std::optional<std::pair<double, double>> y_range = std::nullopt,
-               std::optional<std::pair<double, double>> x_range = std::nullopt) {
+void draw_chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
+                    const std::string& ylabel, const std::vector<Series>& series, bool equal,
+                    std::optional<std::pair<double, double>> y_range,
+                    std::optional<std::pair<double, double>> x_range) {
   vtkSmartPointer<vtkContextView> view = g_view;
   if (!view) {
     view = vtkSmartPointer<vtkContextView>::New();
@@ -179,8 +184,9 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
 }
 
 // Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
-void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
-                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title) {
+void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
+                      const std::vector<Eigen::Vector3d>& cal, double field,
+                      const std::string& title) {
   vtkNew<vtkRenderer> ren;
   ren->SetBackground(1, 1, 1);
   double bounds[6] = {1e300, -1e300, 1e300, -1e300, 1e300, -1e300};
@@ -267,6 +273,79 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   w->Write();
 }
 
+// The plots are queued while their data is prepared, then drawn by two processes at once (this
+// one and a fork), each with its own view: rendering is Mesa's software rasteriser and PNG
+// encoding, CPU-bound and mostly single-threaded.
+using PlotJob = std::function<void()>;
+std::vector<PlotJob>* g_jobs = nullptr;
+
+void chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
+               const std::string& ylabel, const std::vector<Series>& series, bool equal,
+               std::optional<std::pair<double, double>> y_range = std::nullopt,
+               std::optional<std::pair<double, double>> x_range = std::nullopt) {
+  g_jobs->push_back(
+      [=] { draw_chart_png(png, title, xlabel, ylabel, series, equal, y_range, x_range); });
+}
+
+void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
+                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title) {
+  g_jobs->push_back([=] { draw_cloud3d_png(png, raw, cal, field, title); });
+}
+
+// Draws jobs[first], jobs[first + 2], ... with one shared chart view.
+void draw_every_other(const std::vector<PlotJob>& jobs, size_t first) {
+  vtkNew<vtkContextView> view;
+  view->GetRenderWindow()->SetOffScreenRendering(1);
+  view->GetRenderWindow()->SetMultiSamples(0);
+  view->GetRenderWindow()->SetSize(kWidth, kHeight);
+  view->GetRenderer()->SetBackground(1, 1, 1);
+  struct Shared {
+    explicit Shared(vtkContextView* v) { g_view = v; }
+    ~Shared() { g_view = nullptr; }
+  } shared(view);
+  for (size_t i = first; i < jobs.size(); i += 2) jobs[i]();
+}
+
+// What fn threw, "" when nothing.
+std::string failure_of(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// Half the jobs in a forked child (no window exists yet, so it opens its own display connection),
+// half here. A failure in either is thrown here; without a fork everything is drawn here.
+void draw_in_two_processes(const std::vector<PlotJob>& jobs) {
+  int err[2] = {-1, -1};
+  const pid_t pid = jobs.size() >= 4 && ::pipe(err) == 0 ? ::fork() : -1;
+  if (pid == 0) {
+    ::close(err[0]);
+    const std::string why = failure_of([&] { draw_every_other(jobs, 1); });
+    const bool told = !why.empty() && ::write(err[1], why.data(), why.size()) > 0;
+    ::_exit(why.empty() ? 0 : told ? 1 : 2);  // no atexit handlers or static destructors run
+  }
+  if (pid < 0) {
+    if (err[0] >= 0) ::close(err[0]), ::close(err[1]);
+    draw_every_other(jobs, 0);
+    return draw_every_other(jobs, 1);
+  }
+  ::close(err[1]);
+  const std::string mine = failure_of([&] { draw_every_other(jobs, 0); });
+  std::string theirs;
+  char b[512];
+  for (ssize_t n; (n = ::read(err[0], b, sizeof b)) > 0;) theirs.append(b, static_cast<size_t>(n));
+  ::close(err[0]);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (!mine.empty()) throw std::runtime_error(mine);
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw std::runtime_error(theirs.empty() ? "the plotting process died" : theirs);
+}
+
 // A sine's target register holds its offset; the reference it follows is offset + A sin(2 pi f t)
 // from the step's start (steps.csv) for its duration (the profile's step). Drawn in its place.
 void sine_references(const fs::path& root, const nlohmann::json& man,
@@ -298,15 +377,11 @@ void sine_references(const fs::path& root, const nlohmann::json& man,
 std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
                                       const nlohmann::json& man) {
   std::vector<std::string> pngs;
-  vtkNew<vtkContextView> view;
-  view->GetRenderWindow()->SetOffScreenRendering(1);
-  view->GetRenderWindow()->SetMultiSamples(0);
-  view->GetRenderWindow()->SetSize(kWidth, kHeight);
-  view->GetRenderer()->SetBackground(1, 1, 1);
-  struct Shared {
-    explicit Shared(vtkContextView* v) { g_view = v; }
-    ~Shared() { g_view = nullptr; }
-  } shared(view);
+  std::vector<PlotJob> jobs;
+  struct Queue {
+    explicit Queue(std::vector<PlotJob>* j) { g_jobs = j; }
+    ~Queue() { g_jobs = nullptr; }
+  } queue(&jobs);
   const auto mag = core::read_csv((dir / "mag.csv").string());
   const auto cal =
       analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
@@ -542,6 +617,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     pngs.push_back("table.png");
     pngs.push_back("following_error.png");
   }
+  draw_in_two_processes(jobs);
   pngs.insert(
       pngs.begin(),
       {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png", "residual_histogram.png",
