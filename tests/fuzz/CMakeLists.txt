@@ -49,7 +49,7 @@ add_library(config_fuzz STATIC
 target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/bench/src
   ${ROOT}/analysis/include ${ROOT}/turntable/include ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_definitions(config_fuzz PRIVATE HILBENCH_FIXTURES_DIR="${ROOT}/fixtures"
-  HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}")
+  HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}" HILBENCH_WEB_DIR="${ROOT}/station/web")
 target_compile_options(config_fuzz PRIVATE ${LIB_FLAGS})
 target_link_libraries(config_fuzz PUBLIC sensors_fuzz yaml-cpp OpenSSL::Crypto PkgConfig::MODBUS
   Eigen3::Eigen nlohmann_json::nlohmann_json)

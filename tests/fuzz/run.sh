@@ -18,7 +18,8 @@ OUT="${HILBENCH_FUZZ_BUILD:-$HERE/../../build/fuzz}"
 MAGNETIC="${HILBENCH_MAGNETIC:-$HERE/../../build/share/magnetic}"  # the sim config's site date
 cmake -S "$HERE" -B "$OUT" -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DHILBENCH_MAGNETIC_DIR="$MAGNETIC" \
   -DHILBENCH_FUZZ_ASAN="${HILBENCH_FUZZ_ASAN:-ON}" >/dev/null
-cmake --build "$OUT" >/dev/null
+# A build that fails says why (ninja writes its errors to stdout).
+cmake --build "$OUT" >"$OUT/build.log" 2>&1 || { tail -30 "$OUT/build.log"; echo "FAIL: the fuzz build"; exit 1; }
 limit=(-max_total_time="$SECONDS_EACH")
 [ -n "$RUNS" ] && limit=(-runs="$RUNS")
 ALL="fuzz_hmr2300r fuzz_nmea fuzz_ubx fuzz_profile fuzz_sim_config fuzz_station fuzz_modbus_controller"
