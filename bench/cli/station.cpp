@@ -7,6 +7,7 @@
 #include <thread>
 
 #include "command.hpp"
+#include "hilbench/bench/station.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/station/server.hpp"
 
@@ -49,8 +50,9 @@ class StationCommand final : public Command {
                           "The station file (turntable, units, receiver, limits); needed without "
                           "--sim. Motion is confirmed in the browser before anything moves")
               ->check(CLI::ExistingFile);
-    sub_.add_option("--station", ro_.station, "Station ID in the records (a station file's wins)")
-        ->default_val("station-view");
+    station_id_ = sub_.add_option(
+        "--station", ro_.station,
+        "Station ID in the records (default: the station file's, else station-view)");
     sub_.add_option("--operator", ro_.operator_name, "Operator name in the records")
         ->default_val("unknown");
     sub_.add_option("--profiles", profiles_dir_,
@@ -65,6 +67,10 @@ class StationCommand final : public Command {
   int run() override {
     if (!ro_.sim && st_->empty())
       throw std::runtime_error("station: give --sim, or --station-config FILE for the hardware");
+    if (station_id_->count() == 0)
+      ro_.station = ro_.station_config.empty()
+                        ? "station-view"
+                        : bench::load_station_config(ro_.station_config).station;
     station::ServerOptions so;
     const auto colon = listen_.rfind(':');
     if (colon == std::string::npos || colon == 0)
@@ -115,7 +121,7 @@ class StationCommand final : public Command {
  private:
   bench::RunOptions ro_;
   std::string listen_ = "127.0.0.1:8080", profiles_dir_, runs_dir_ = "runs", token_;
-  CLI::Option* st_ = nullptr;
+  CLI::Option *st_ = nullptr, *station_id_ = nullptr;
 };
 
 }  // namespace
