@@ -1,9 +1,13 @@
-// hilbench sim turntable: the simulated table on its own, for clients that are not in lockstep.
+// hilbench sim turntable: the simulated table on its own, for clients that are not in lockstep;
+// hilbench sim bench: the whole simulated bench on the host's clock, with a station file.
+#include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <fstream>
 #include <thread>
 
 #include "command.hpp"
+#include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/serial.hpp"
@@ -54,6 +58,41 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
   for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
 }
 
+// The whole simulated bench on the host's clock, as hardware would be: the table on Modbus TCP,
+// each unit and the receiver on a pty, and a station file naming them for `run --station-config`
+// or `station --station-config` (the hardware path, motion confirmation included).
+int cmd_sim_bench(const std::string& station_file, const std::string& sim_config, uint64_t seed) {
+  const std::string cfg_path =
+      sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config;
+  const bench::SimConfig cfg = bench::load_sim_config(cfg_path);
+  core::WallClock clock(1.0);
+  const analysis::ReferenceField field(core::magnetic_dir());
+  bench::SimWorld world(cfg, clock, field, seed);
+  world.start();
+  std::string yaml = "# Written by hilbench sim bench: valid while it runs.\nstation: sim-bench\n";
+  yaml += "turntable: " + world.turntable_uri() + "\n";
+  yaml += "table_config: " + fs::absolute(cfg_path).string() + "  # the simulated table's limits\n";
+  yaml += "magnetometers:\n";
+  for (size_t i = 0; i < world.magnetometers(); ++i)
+    yaml += world.magnetometer_bus_id(i) < 0
+                ? "  - {port: " + world.magnetometer_path(i) + "}\n"
+                : "  - {bus: " + world.magnetometer_path(i) +
+                      ", device_id: " + std::to_string(world.magnetometer_bus_id(i)) + "}\n";
+  yaml += "gnss: {port: " + world.bn250_path() + "}\n";
+  refuse_to_overwrite(station_file, false);
+  std::ofstream(station_file) << yaml;
+  std::printf(
+      "simulated bench: turntable %s, %zu magnetometer(s), receiver %s\n"
+      "station file: %s; Ctrl-C stops\n",
+      world.turntable_uri().c_str(), world.magnetometers(), world.bn250_path().c_str(),
+      station_file.c_str());
+  std::fflush(stdout);
+  while (stop_signal() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  world.stop();
+  fs::remove(station_file);  // it names ptys that are gone
+  return 0;
+}
+
 class SimCommand final : public Command {
  public:
   explicit SimCommand(CLI::App& app) : Command(app, "sim", "Serve a simulated device standalone") {
@@ -72,11 +111,26 @@ class SimCommand final : public Command {
                   "the host's clock, scaled)")
         ->default_val(1)
         ->check(finite_in(0.001, 1e6));
+    bench_ = sub_.add_subcommand(
+        "bench",
+        "The whole simulated bench on the host's clock (table, units, receiver) and a station "
+        "file naming it, to try the hardware path: run or station --station-config FILE");
+    bench_
+        ->add_option("--write-station", station_file_, "Station file to write (never overwritten)")
+        ->required();
+    bench_->add_option("--sim-config", sim_config_, "Simulator config YAML")
+        ->check(CLI::ExistingFile);
+    bench_->add_option("--seed", seed_, "Random seed of the simulation")->default_val(1);
   }
-  int run() override { return cmd_sim_turntable(listen_, sim_config_, time_scale_); }
+  int run() override {
+    if (bench_->parsed()) return cmd_sim_bench(station_file_, sim_config_, seed_);
+    return cmd_sim_turntable(listen_, sim_config_, time_scale_);
+  }
 
  private:
-  std::string listen_, sim_config_;
+  CLI::App* bench_ = nullptr;
+  std::string listen_, sim_config_, station_file_;
+  uint64_t seed_ = 1;
   double time_scale_ = 1;
 };
 

@@ -6,7 +6,8 @@ Starts `hilbench station --sim` on a free port and drives its page as an operato
 typed like a barcode scanner (characters, then Enter), live progress and samples, the verdict
 banner and its report; a second browser that may only watch; a request without the token refused;
 a serial holding markup shown as text; a run stopped with the Stop button ending ABORTED with its
-files and database row. Screenshots go to --out. Prints the page's event latency (not asserted:
+files and database row; then the hardware path against `hilbench sim bench`: the motion dialog,
+Cancel moving nothing and Move moving. Screenshots go to --out. Prints the page's event latency (not asserted:
 tests never fail on timing).
 """
 import argparse
@@ -75,6 +76,92 @@ def request(url, method="GET", body=None, headers=None):
         return e.code, e.read()
 
 
+def start_station(hilbench, log, mode_args, runs, db):
+    """Starts `hilbench station` on a free port; returns the process, its address and token."""
+    st = subprocess.Popen([hilbench, "station", "--listen", "127.0.0.1:0", "--runs", runs, "--db", db]
+                          + mode_args, stdout=subprocess.PIPE, stderr=log, text=True)
+    url = token = None
+    while url is None or token is None:
+        line = st.stdout.readline()
+        if not line:
+            fail("the station exited before it listened (see station.log)")
+        log.write(line)
+        if line.startswith("listening: "):
+            url = line.split(" ", 1)[1].strip()
+        elif line.startswith("token: "):
+            token = line.split(" ", 1)[1].strip()
+    return st, url, token
+
+
+def stop_station(st, log):
+    st.send_signal(signal.SIGINT)
+    try:
+        rc = st.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        st.kill()
+        fail("the station did not stop on SIGINT within 60 s")
+    log.write(st.stdout.read())
+    if rc != 0:
+        fail(f"the station exited {rc} on SIGINT")
+
+
+def hardware_confirmation(hilbench, out, tmp, log):
+    """The hardware path against `hilbench sim bench` (the simulated bench on the host's clock,
+    as hardware): motion waits for the page's dialog; Cancel moves nothing, Move moves."""
+    station_file = os.path.join(tmp, "sim-bench.yaml")
+    bench = subprocess.Popen([hilbench, "sim", "bench", "--write-station", station_file],
+                             stdout=subprocess.PIPE, stderr=log, text=True)
+    drivers = []
+    st = None
+    try:
+        if "station file" not in bench.stdout.readline() + bench.stdout.readline():
+            fail("hilbench sim bench did not start")
+        runs = os.path.join(tmp, "hw-runs")
+        st, url, token = start_station(hilbench, log, ["--station-config", station_file], runs, "")
+        d = browser(os.path.join(tmp, "chrome-hw"))
+        drivers.append(d)
+        d.get(url + "?token=" + token)
+        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
+        d.find_element(By.ID, "profile").send_keys("short")
+        d.find_element(By.ID, "unit").send_keys("HW-0001" + Keys.ENTER)
+        dialog = wait_for("the motion dialog",
+                          lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None
+                          and d.find_element(By.ID, "confirm"), 60)
+        question = text(d, "confirm-text")
+        if "modbus-tcp://127.0.0.1" not in question or "'short'" not in question:
+            fail(f"the motion dialog asks {question!r}")
+        d.save_screenshot(os.path.join(out, "station_confirm.png"))
+        d.find_element(By.ID, "confirm-no").click()
+        wait_for("ABORTED", lambda: text(d, "verdict") == "ABORTED", 60)
+        if "motion not confirmed" not in text(d, "reason"):
+            fail(f"Cancel ended with {text(d, 'reason')!r}")
+        first = json.loads(request(url + "api/status")[1])["run"]
+        # Again, and this time Move: the table homes and steps; Stop ends it.
+        d.find_element(By.ID, "start").click()
+        wait_for("the motion dialog again",
+                 lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None, 60)
+        d.find_element(By.ID, "confirm-yes").click()
+        wait_for("a step on the hardware path", lambda: text(d, "progress").startswith("step "), 60)
+        d.find_element(By.ID, "stop").click()
+        wait_for("ABORTED", lambda: text(d, "verdict") == "ABORTED", 60)
+        second = json.loads(request(url + "api/status")[1])
+        if "stopped from the station view" not in second["reason"] or second["run"] == first:
+            fail(f"the moved run ended {second}")
+        polls = open(os.path.join(runs, first, "table.csv")).read().splitlines()
+        moved = open(os.path.join(runs, second["run"], "table.csv")).read().splitlines()
+        if len(polls) > 1 or len(moved) < 10:
+            fail(f"table.csv: {len(polls)} lines after Cancel, {len(moved)} after Move")
+        print(f"hardware path: Cancel -> ABORTED, table.csv empty; Move -> {len(moved) - 1} table "
+              f"rows, Stop -> ABORTED", flush=True)
+    finally:
+        for dr in drivers:
+            dr.quit()
+        if st:
+            stop_station(st, log)
+        bench.send_signal(signal.SIGINT)
+        bench.wait(timeout=30)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--hilbench", required=True)
@@ -85,22 +172,10 @@ def main():
     runs = os.path.join(tmp, "runs")
     db = os.path.join(runs, "hilbench.db")
     log = open(os.path.join(args.out, "station.log"), "w")
-    st = subprocess.Popen(
-        [args.hilbench, "station", "--sim", "--listen", "127.0.0.1:0", "--runs", runs, "--db", db,
-         "--time-scale", "2", "--station", "view-test"],
-        stdout=subprocess.PIPE, stderr=log, text=True)
+    st, url, token = start_station(args.hilbench, log, ["--sim", "--time-scale", "2", "--station",
+                                                        "view-test"], runs, db)
     drivers = []
     try:
-        url = token = None
-        while url is None or token is None:
-            line = st.stdout.readline()
-            if not line:
-                fail("the station exited before it listened (see station.log)")
-            log.write(line)
-            if line.startswith("listening: "):
-                url = line.split(" ", 1)[1].strip()
-            elif line.startswith("token: "):
-                token = line.split(" ", 1)[1].strip()
         print(f"station at {url}", flush=True)
         status = lambda: json.loads(request(url + "api/status")[1])
         if status()["state"] != "idle" or status()["verdict"] is not None:
@@ -219,16 +294,9 @@ def main():
     finally:
         for d in drivers:
             d.quit()
-        st.send_signal(signal.SIGINT)
-        try:
-            rc = st.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            st.kill()
-            fail("the station did not stop on SIGINT within 60 s")
-        log.write(st.stdout.read())
-        log.close()
-    if rc != 0:
-        fail(f"the station exited {rc} on SIGINT")
+        stop_station(st, log)
+    hardware_confirmation(args.hilbench, args.out, tmp, log)
+    log.close()
     print("PASS", flush=True)
 
 
