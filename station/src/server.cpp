@@ -42,6 +42,8 @@ std::vector<ProfileChoice> profiles_in(const std::string& dir) {
 namespace {
 
 constexpr auto kLeaseUnattached = 10s;  // a claimed control no page's stream holds expires
+constexpr int kThreads = 32;            // the server's pool: each event stream holds one
+constexpr int kMaxViewers = 24;         // so that requests always find a thread
 
 void reply(httplib::Response& res, int status, const nlohmann::json& body) {
   res.status = status;
@@ -96,6 +98,7 @@ struct Server::Impl : bench::RunObserver {
     Clock::time_point claimed;
   };
   std::optional<Lease> lease;
+  int viewers = 0;  // open event streams
   int port = 0;
 
   // ---- control
@@ -210,6 +213,11 @@ struct Server::Impl : bench::RunObserver {
     const std::string control = req.get_param_value("control");
     {
       std::lock_guard<std::mutex> g(m);
+      if (viewers >= kMaxViewers)
+        return refuse(
+            res, 503,
+            "too many pages watch this station (" + std::to_string(kMaxViewers) + "): close one");
+      ++viewers;
       if (!control.empty() && lease && lease->id == control) lease->attached = true;
     }
     struct Cursor {
@@ -255,6 +263,7 @@ struct Server::Impl : bench::RunObserver {
         [this, control](bool) {
           // The page that held control has gone: another may take it. The run goes on.
           std::lock_guard<std::mutex> g(m);
+          --viewers;
           if (!control.empty() && lease && lease->id == control) lease.reset();
         });
   }
@@ -311,7 +320,8 @@ struct Server::Impl : bench::RunObserver {
   }
 
   void routes() {
-    http.new_task_queue = [] { return new httplib::ThreadPool(32); };  // a thread per viewer
+    http.new_task_queue = [] { return new httplib::ThreadPool(kThreads); };
+    http.set_payload_max_length(64 * 1024);  // the API's bodies are a few bytes
     http.set_post_routing_handler([](const httplib::Request& req, httplib::Response& res) {
       // The page's scripts are its own files only: text from a profile or a serial never runs. A
       // run's report (its own inline style, every string escaped) may run no script at all.

@@ -180,6 +180,17 @@ def main():
         status = lambda: json.loads(request(url + "api/status")[1])
         if status()["state"] != "idle" or status()["verdict"] is not None:
             fail(f"a new station is not idle: {status()}")
+        # Each event stream holds a server thread: past 24 a new one is refused, and requests
+        # still get through; closed streams free their places.
+        streams = [urllib.request.urlopen(url + "api/events", timeout=10) for _ in range(24)]
+        code, _ = request(url + "api/events")
+        if code != 503 or request(url + "api/status")[0] != 200:
+            fail(f"the 25th event stream answered {code}")
+        for r in streams:
+            r.close()
+        wait_for("the streams' places freed",
+                 lambda: (r := urllib.request.urlopen(url + "api/events", timeout=10)).status == 200
+                 and (r.close() or True), 30)
 
         # --- the controlling browser: a serial scanned (keys, then Enter), a run to its verdict
         a = browser(os.path.join(tmp, "chrome-a"))
