@@ -93,6 +93,18 @@ def start_station(hilbench, log, mode_args, runs, db):
     return st, url, token
 
 
+def controlling_page(url, token, user_dir, drivers, profile, serial):
+    """A browser given the token, in control, starting `profile` for `serial` as a scanner would
+    (the serial's keys, then Enter)."""
+    d = browser(user_dir)
+    drivers.append(d)
+    d.get(url + "?token=" + token)
+    wait_for("control", lambda: text(d, "control-state") == "in control", 30)
+    d.find_element(By.ID, "profile").send_keys(profile)
+    d.find_element(By.ID, "unit").send_keys(serial + Keys.ENTER)
+    return d
+
+
 def stop_station(st, log):
     st.send_signal(signal.SIGINT)
     try:
@@ -118,15 +130,9 @@ def hardware_confirmation(hilbench, out, tmp, log):
             fail("hilbench sim bench did not start")
         runs = os.path.join(tmp, "hw-runs")
         st, url, token = start_station(hilbench, log, ["--station-config", station_file], runs, "")
-        d = browser(os.path.join(tmp, "chrome-hw"))
-        drivers.append(d)
-        d.get(url + "?token=" + token)
-        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
-        d.find_element(By.ID, "profile").send_keys("short")
-        d.find_element(By.ID, "unit").send_keys("HW-0001" + Keys.ENTER)
-        dialog = wait_for("the motion dialog",
-                          lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None
-                          and d.find_element(By.ID, "confirm"), 60)
+        d = controlling_page(url, token, os.path.join(tmp, "chrome-hw"), drivers, "short", "HW-0001")
+        wait_for("the motion dialog",
+                 lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None, 60)
         question = text(d, "confirm-text")
         if "modbus-tcp://127.0.0.1" not in question or "'short'" not in question:
             fail(f"the motion dialog asks {question!r}")
@@ -193,12 +199,7 @@ def main():
                  and (r.close() or True), 30)
 
         # --- the controlling browser: a serial scanned (keys, then Enter), a run to its verdict
-        a = browser(os.path.join(tmp, "chrome-a"))
-        drivers.append(a)
-        a.get(url + "?token=" + token)
-        wait_for("control", lambda: text(a, "control-state") == "in control", 30)
-        a.find_element(By.ID, "profile").send_keys("short")
-        a.find_element(By.ID, "unit").send_keys("HB-0001" + Keys.ENTER)
+        a = controlling_page(url, token, os.path.join(tmp, "chrome-a"), drivers, "short", "HB-0001")
         wait_for("the RUNNING banner", lambda: text(a, "verdict") == "RUNNING", 30)
         wait_for("progress", lambda: text(a, "progress").startswith("step "), 60)
         samples = wait_for("300 live samples",
