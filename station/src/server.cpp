@@ -132,13 +132,14 @@ struct Server::Impl : bench::RunObserver {
 
   void start(const httplib::Request& req, httplib::Response& res) {
     if (refused(req, res)) return;
-    nlohmann::json body;
+    std::string unit, profile;
     try {
-      body = nlohmann::json::parse(req.body);
+      const auto body = nlohmann::json::parse(req.body);
+      unit = body.at("unit").get<std::string>();
+      profile = body.at("profile").get<std::string>();
     } catch (const std::exception&) {
-      return refuse(res, 400, "the body is not JSON: {\"unit\": SERIAL, \"profile\": ID}");
+      return refuse(res, 400, "the body must be {\"unit\": SERIAL, \"profile\": ID}, two strings");
     }
-    const std::string unit = body.value("unit", ""), profile = body.value("profile", "");
     if (const auto why = bad_serial(unit)) return refuse(res, 400, *why);
     const auto& ps = self.opt_.profiles;
     const auto it =

@@ -319,6 +319,8 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   EXPECT_EQ(c.Post("/api/start", both, R"({"unit": "HW-1", "profile": "../x"})", "application/json")
                 ->status,
             400);
+  for (const char* body : {"[1]", R"({"unit": 5, "profile": "short"})", R"({"unit": "HW-1"})", "{"})
+    EXPECT_EQ(c.Post("/api/start", both, body, "application/json")->status, 400) << body;
   ASSERT_EQ(c.Post("/api/start", both, start, "application/json")->status, 202);
   // The engine has connected and checked the limits; it waits for the page's answer.
   nlohmann::json question;
