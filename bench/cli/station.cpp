@@ -3,7 +3,6 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <random>
 #include <thread>
 
 #include "command.hpp"
@@ -14,13 +13,6 @@
 namespace hilbench::cli {
 
 namespace {
-
-std::string random_token() {
-  std::random_device rd;  // /dev/urandom
-  char b[33];
-  for (int i = 0; i < 4; ++i) std::snprintf(b + 8 * i, 9, "%08x", rd());
-  return b;
-}
 
 class StationCommand final : public Command {
  public:
@@ -92,7 +84,7 @@ class StationCommand final : public Command {
     if (so.profiles.empty()) throw std::runtime_error("station: no profile to offer");
     fs::create_directories(runs_dir_);
     so.runs_dir = fs::absolute(runs_dir_).string();
-    so.token = token_.empty() ? random_token() : token_;
+    so.token = token_.empty() ? station::random_token() : token_;
     so.base = ro_;
     so.new_run_dir = [root = so.runs_dir] { return fresh_run_dir(root); };
     so.draw_report = [](const std::string& dir) { report(dir); };

@@ -24,7 +24,6 @@
 #include <vtkProperty.h>
 #include <vtkRenderWindow.h>
 #include <vtkRenderer.h>
-#include <vtkSmartPointer.h>
 #include <vtkSphereSource.h>
 #include <vtkTable.h>
 #include <vtkTextActor.h>
@@ -93,14 +92,7 @@ void draw_chart_png(const fs::path& png, const std::string& title, const std::st
                     const std::string& ylabel, const std::vector<Series>& series, bool equal,
                     std::optional<std::pair<double, double>> y_range,
                     std::optional<std::pair<double, double>> x_range) {
-  vtkSmartPointer<vtkContextView> view = g_view;
-  if (!view) {
-    view = vtkSmartPointer<vtkContextView>::New();
-    view->GetRenderWindow()->SetOffScreenRendering(1);
-    view->GetRenderWindow()->SetMultiSamples(0);
-    view->GetRenderWindow()->SetSize(kWidth, kHeight);
-    view->GetRenderer()->SetBackground(1, 1, 1);
-  }
+  vtkContextView* view = g_view;  // draw_every_other's
   view->GetScene()->ClearItems();
   vtkNew<vtkChartXY> chart;
   view->GetScene()->AddItem(chart);

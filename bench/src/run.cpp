@@ -121,15 +121,9 @@ class Progress final : public RunObserver {
     size_t n = 0;
     uint64_t dropped = 0;
     for (const auto& [unit, s] : samples_) n += s.first, dropped += s.second;
-    // Time left in wall seconds, what the operator waits: the profile's time left at the pace
-    // the run has kept so far (a simulated run goes faster than real time, a real one at 1x).
-    const auto now = std::chrono::steady_clock::now();
-    if (!started_) started_ = true, wall0_ = now, t0_s_ = t_s;
-    const double wall_s = std::chrono::duration<double>(now - wall0_).count();
     char left[32] = "";
-    if (t_s - t0_s_ > 0 && wall_s > 0.2)
-      std::snprintf(left, sizeof left, ", ~%.0f s left",
-                    std::max(0.0, total_s - t_s) * wall_s / (t_s - t0_s_));
+    if (const double left_s = pace_.left_s(t_s, total_s); left_s >= 0)
+      std::snprintf(left, sizeof left, ", ~%.0f s left", left_s);
     char b[240];
     std::snprintf(
         b, sizeof b, "step %zu/%zu %-28s t=%6.1f s%s  mag %zu samples%s, %llu dropped bytes", i,
@@ -153,9 +147,7 @@ class Progress final : public RunObserver {
   }
   bool quiet_, tty_;
   bool open_ = false;
-  bool started_ = false;
-  std::chrono::steady_clock::time_point wall0_;
-  double t0_s_ = 0;
+  WallPace pace_;
   std::map<std::string, std::pair<size_t, uint64_t>> samples_;
 };
 

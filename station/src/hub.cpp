@@ -28,14 +28,17 @@ nlohmann::json points_json(const std::vector<P>& pts, size_t from, size_t stride
   }
   return a;
 }
+// One line of JSON; bytes that are not UTF-8 (a garbled serial) become U+FFFD, never an exception.
+std::string text_of(const nlohmann::json& j) {
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
 }  // namespace
 
 Hub::Hub(std::string station, std::string mode)
     : station_(std::move(station)), mode_(std::move(mode)) {}
 
 void Hub::push(const std::string& type, const nlohmann::json& data) {
-  events_.push_back(
-      {++seq_, type, data.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace)});
+  events_.push_back({++seq_, type, text_of(data)});
   if (events_.size() > kKeep) events_.pop_front();
   cv_.notify_all();
 }
@@ -43,22 +46,11 @@ void Hub::push(const std::string& type, const nlohmann::json& data) {
 void Hub::begin_run(const std::string& unit, const std::string& profile,
                     const std::string& run_id) {
   std::lock_guard<std::mutex> g(m_);
-  state_ = "running";
-  unit_ = unit;
-  profile_ = profile;
-  run_id_ = run_id;
-  verdict_.clear();
-  reason_.clear();
-  report_url_.clear();
-  stage_.clear();
-  step_ = nullptr;
-  measurements_ = nlohmann::json::array();
-  unit_verdicts_ = nlohmann::json::object();
-  sensors_.clear();
-  gnss_ = nullptr;
-  gnss_new_ = false;
-  table_t_s_ = -1;
-  t0_s_ = -1;
+  run_ = Picture{};
+  run_.state = "running";
+  run_.unit = unit;
+  run_.profile = profile;
+  run_.run_id = run_id;
   question_.reset();
   push("run", status_locked());
 }
@@ -66,10 +58,10 @@ void Hub::begin_run(const std::string& unit, const std::string& profile,
 void Hub::end_run(const std::string& outcome, const std::string& reason,
                   const std::string& report_url) {
   std::lock_guard<std::mutex> g(m_);
-  state_ = "done";
-  verdict_ = outcome;
-  reason_ = reason;
-  report_url_ = report_url;
+  run_.state = "done";
+  run_.verdict = outcome;
+  run_.reason = reason;
+  run_.report_url = report_url;
   push("verdict", status_locked());
 }
 
@@ -97,19 +89,17 @@ void Hub::answer(bool yes) {
 }
 
 nlohmann::json Hub::status_locked() const {
-  nlohmann::json s = {
-      {"station", station_},
-      {"mode", mode_},
-      {"state", state_},
-      {"unit", unit_},
-      {"profile", profile_},
-      {"run", run_id_},
-      {"verdict", nullptr},
-      {"reason", reason_},
-      {"report", report_url_.empty() ? nlohmann::json() : nlohmann::json(report_url_)},
-      {"stage", stage_}};
-  if (state_ == "done") s["verdict"] = verdict_;
-  return s;
+  const Picture& r = run_;
+  return {{"station", station_},
+          {"mode", mode_},
+          {"state", r.state},
+          {"unit", r.unit},
+          {"profile", r.profile},
+          {"run", r.run_id},
+          {"verdict", r.state == "done" ? nlohmann::json(r.verdict) : nlohmann::json()},
+          {"reason", r.reason},
+          {"report", r.report_url.empty() ? nlohmann::json() : nlohmann::json(r.report_url)},
+          {"stage", r.stage}};
 }
 
 nlohmann::json Hub::status() const {
@@ -120,13 +110,13 @@ nlohmann::json Hub::status() const {
 Event Hub::snapshot() const {
   std::lock_guard<std::mutex> g(m_);
   nlohmann::json d = {{"status", status_locked()},
-                      {"step", step_},
-                      {"measurements", measurements_},
-                      {"unit_verdicts", unit_verdicts_},
-                      {"question", question_ ? nlohmann::json(*question_) : nlohmann::json()}};
-  if (table_t_s_ >= 0) d["table"] = {{"t_s", table_t_s_}, {"deg", table_deg_}};
+                      {"step", run_.step},
+                      {"measurements", run_.measurements},
+                      {"question", question_ ? nlohmann::json(*question_) : nlohmann::json()},
+                      {"gnss", run_.gnss}};
+  if (run_.table_t_s >= 0) d["table"] = {{"t_s", run_.table_t_s}, {"deg", run_.table_deg}};
   nlohmann::json sensors = nlohmann::json::object();
-  for (const auto& [unit, s] : sensors_) {
+  for (const auto& [unit, s] : run_.sensors) {
     const size_t stride = std::max<size_t>(1, s.points.size() / kSnapshotPoints + 1);
     sensors[unit] = {{"points", points_json(s.points, 0, stride)},
                      {"samples", s.samples},
@@ -134,8 +124,7 @@ Event Hub::snapshot() const {
                      {"failure", s.failure}};
   }
   d["sensors"] = std::move(sensors);
-  d["gnss"] = gnss_;
-  return {seq_, "snapshot", d.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace)};
+  return {seq_, "snapshot", text_of(d)};
 }
 
 std::optional<std::vector<Event>> Hub::events_after(uint64_t after,
@@ -161,13 +150,13 @@ void Hub::flush_live() {
   std::lock_guard<std::mutex> g(m_);
   nlohmann::json d = nlohmann::json::object();
   bool any = false;
-  if (table_new_) {
-    d["table"] = {{"t_s", table_t_s_}, {"deg", table_deg_}};
-    table_new_ = false;
+  if (run_.table_new) {
+    d["table"] = {{"t_s", run_.table_t_s}, {"deg", run_.table_deg}};
+    run_.table_new = false;
     any = true;
   }
   nlohmann::json sensors = nlohmann::json::object();
-  for (auto& [unit, s] : sensors_) {
+  for (auto& [unit, s] : run_.sensors) {
     if (s.sent_to_live == s.points.size()) continue;
     sensors[unit] = {{"points", points_json(s.points, s.sent_to_live, 1)},
                      {"samples", s.samples},
@@ -175,24 +164,24 @@ void Hub::flush_live() {
     s.sent_to_live = s.points.size();
     any = true;
   }
-  if (gnss_new_) {
-    d["gnss"] = gnss_;
-    gnss_new_ = false;
+  if (run_.gnss_new) {
+    d["gnss"] = run_.gnss;
+    run_.gnss_new = false;
     any = true;
   }
   if (!any) return;
   if (!sensors.empty()) {
     d["sensors"] = std::move(sensors);
-    d["rx_first_wall_ms"] = first_pending_rx_wall_ms_;
-    d["rx_last_wall_ms"] = last_pending_rx_wall_ms_;
-    first_pending_rx_wall_ms_ = 0;
+    d["rx_first_wall_ms"] = run_.first_pending_rx_wall_ms;
+    d["rx_last_wall_ms"] = run_.last_pending_rx_wall_ms;
+    run_.first_pending_rx_wall_ms = 0;
   }
   push("live", d);
 }
 
 void Hub::on_stage(const std::string& stage) {
   std::lock_guard<std::mutex> g(m_);
-  stage_ = stage;
+  run_.stage = stage;
   push("stage", {{"stage", stage}});
 }
 
@@ -203,63 +192,59 @@ void Hub::on_line(const std::string& text) {
 void Hub::on_step(size_t index, size_t count, const std::string& label, double t_s,
                   double total_s) {
   std::lock_guard<std::mutex> g(m_);
-  // Time left in wall seconds at the pace kept so far, as the terminal's progress line says it.
-  const auto now = std::chrono::steady_clock::now();
-  if (t0_s_ < 0) t0_s_ = t_s, wall0_ = now;
-  const double wall_s = std::chrono::duration<double>(now - wall0_).count();
-  nlohmann::json left = nullptr;
-  if (t_s - t0_s_ > 0 && wall_s > 0.2)
-    left = std::round(std::max(0.0, total_s - t_s) * wall_s / (t_s - t0_s_));
-  step_ = {{"index", index}, {"count", count},     {"label", label},
-           {"t_s", t_s},     {"total_s", total_s}, {"left_wall_s", left}};
-  push("step", step_);
+  const double left_s = run_.pace.left_s(t_s, total_s);
+  const nlohmann::json left = left_s >= 0 ? nlohmann::json(std::round(left_s)) : nlohmann::json();
+  run_.step = {{"index", index}, {"count", count},     {"label", label},
+               {"t_s", t_s},     {"total_s", total_s}, {"left_wall_s", left}};
+  push("step", run_.step);
 }
 
 void Hub::on_samples(const std::string& unit, size_t samples, uint64_t dropped_bytes) {
   std::lock_guard<std::mutex> g(m_);
-  auto& s = sensors_[unit];
+  auto& s = run_.sensors[unit];
   s.samples = std::max(s.samples, samples);
   s.dropped_bytes = dropped_bytes;
 }
 
 void Hub::on_table(double t_s, const std::array<double, 3>& pos_deg) {
   std::lock_guard<std::mutex> g(m_);
-  table_t_s_ = t_s;
-  table_deg_ = pos_deg;
-  table_new_ = true;
+  run_.table_t_s = t_s;
+  run_.table_deg = pos_deg;
+  run_.table_new = true;
 }
 
 void Hub::on_mag(const std::string& unit, const std::vector<sensors::MagSample>& got) {
   std::lock_guard<std::mutex> g(m_);
-  auto& s = sensors_[unit];
+  auto& s = run_.sensors[unit];
   for (const auto& m : got)
     s.points.push_back({m.t_rx_s, static_cast<float>(m.field_gauss[0]),
                         static_cast<float>(m.field_gauss[1]),
                         static_cast<float>(m.field_gauss[2])});
   s.samples = s.points.size();
-  last_pending_rx_wall_ms_ = wall_ms();
-  if (first_pending_rx_wall_ms_ == 0) first_pending_rx_wall_ms_ = last_pending_rx_wall_ms_;
+  run_.last_pending_rx_wall_ms = wall_ms();
+  if (run_.first_pending_rx_wall_ms == 0)
+    run_.first_pending_rx_wall_ms = run_.last_pending_rx_wall_ms;
 }
 
 void Hub::on_gnss(const std::vector<sensors::GnssFix>& got) {
   std::lock_guard<std::mutex> g(m_);
-  if (gnss_.is_null())
-    gnss_ = {{"fixes", 0}, {"valid", 0}, {"t0_s", got.empty() ? 0.0 : got[0].t_s}};
-  gnss_["fixes"] = gnss_["fixes"].get<size_t>() + got.size();
+  if (run_.gnss.is_null())
+    run_.gnss = {{"fixes", 0}, {"valid", 0}, {"t0_s", got.empty() ? 0.0 : got[0].t_s}};
+  run_.gnss["fixes"] = run_.gnss["fixes"].get<size_t>() + got.size();
   for (const auto& f : got) {
     if (!f.valid()) continue;
-    gnss_["valid"] = gnss_["valid"].get<size_t>() + 1;
-    gnss_["sats"] = f.num_sats;
-    gnss_["lat_deg"] = f.lat_deg;
-    gnss_["lon_deg"] = f.lon_deg;
+    run_.gnss["valid"] = run_.gnss["valid"].get<size_t>() + 1;
+    run_.gnss["sats"] = f.num_sats;
+    run_.gnss["lat_deg"] = f.lat_deg;
+    run_.gnss["lon_deg"] = f.lon_deg;
   }
-  if (!got.empty()) gnss_["t_s"] = got.back().t_s;
-  gnss_new_ = true;
+  if (!got.empty()) run_.gnss["t_s"] = got.back().t_s;
+  run_.gnss_new = true;
 }
 
 void Hub::on_unit_failed(const std::string& unit, const std::string& why) {
   std::lock_guard<std::mutex> g(m_);
-  sensors_[unit].failure = why;
+  run_.sensors[unit].failure = why;
   push("unit_failed", {{"unit", unit}, {"why", why}});
 }
 
@@ -267,14 +252,13 @@ void Hub::on_measurement(const std::string& unit, const nlohmann::json& m) {
   std::lock_guard<std::mutex> g(m_);
   nlohmann::json e = m;
   e["serial"] = unit;  // "unit" is the measurement's own (%, gauss)
-  measurements_.push_back(e);
+  run_.measurements.push_back(e);
   push("measurement", e);
 }
 
 void Hub::on_unit_verdict(const std::string& unit, const std::string& verdict,
                           const std::string& reason) {
   std::lock_guard<std::mutex> g(m_);
-  unit_verdicts_[unit] = {{"verdict", verdict}, {"reason", reason}};
   push("unit_verdict", {{"unit", unit}, {"verdict", verdict}, {"reason", reason}});
 }
 

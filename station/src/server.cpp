@@ -74,14 +74,14 @@ std::optional<std::string> bad_serial(const std::string& s) {
   return std::nullopt;
 }
 
-std::string make_id() {
+}  // namespace
+
+std::string random_token() {
   std::random_device rd;  // /dev/urandom on Linux
   char b[33];
   for (int i = 0; i < 4; ++i) std::snprintf(b + 8 * i, 9, "%08x", rd());
   return b;
 }
-
-}  // namespace
 
 struct Server::Impl : bench::RunObserver {
   explicit Impl(Server& s) : self(s) {}
@@ -126,7 +126,7 @@ struct Server::Impl : bench::RunObserver {
       return refuse(res, 403, "wrong or missing token");
     std::lock_guard<std::mutex> g(m);
     if (!lease_free()) return refuse(res, 409, "the station is controlled from another browser");
-    lease = Lease{make_id(), false, Clock::now()};
+    lease = Lease{random_token(), false, Clock::now()};
     reply(res, 200, {{"control", lease->id}});
   }
 

@@ -5,7 +5,9 @@
 // but for on_table, on_mag and on_gnss, which come from the logging threads as the data arrives (an
 // observer that takes them guards its own state); one that is slow slows the run (lockstep: the
 // simulated time waits for it, nothing is lost).
+#include <algorithm>
 #include <array>
+#include <chrono>
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -16,6 +18,25 @@
 namespace hilbench::bench {
 
 struct RunResult;
+
+/// Time left in wall seconds, what the operator waits: the profile's time left at the pace the run
+/// has kept since its first step (a simulated run goes faster than real time, a real one at 1x).
+/// Fed each step's start; for the progress line and the station view alike.
+class WallPace {
+ public:
+  /// Seconds left, or a negative number while too little has passed to say.
+  double left_s(double t_s, double total_s) {
+    const auto now = std::chrono::steady_clock::now();
+    if (t0_s_ < 0) t0_s_ = t_s, wall0_ = now;
+    const double wall_s = std::chrono::duration<double>(now - wall0_).count();
+    if (!(t_s - t0_s_ > 0 && wall_s > 0.2)) return -1;
+    return std::max(0.0, total_s - t_s) * wall_s / (t_s - t0_s_);
+  }
+
+ private:
+  double t0_s_ = -1;
+  std::chrono::steady_clock::time_point wall0_;
+};
 
 class RunObserver {
  public:

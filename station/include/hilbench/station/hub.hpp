@@ -82,27 +82,29 @@ class Hub final : public bench::RunObserver {
     uint64_t dropped_bytes = 0;
     std::string failure;
   };
+  /// What the page shows of the current (or last) run; a new run starts from a fresh one.
+  struct Picture {
+    std::string state = "idle", unit, profile, run_id, verdict, reason, report_url, stage;
+    nlohmann::json step;  // the last step event's data
+    nlohmann::json measurements = nlohmann::json::array();
+    std::map<std::string, Sensor> sensors;
+    nlohmann::json gnss;  // fixes, valid, sats, lat/lon of the last
+    bool gnss_new = false;
+    std::array<double, 3> table_deg{};
+    double table_t_s = -1;
+    bool table_new = false;
+    // Wall-clock receipt (ms since the epoch) of the oldest and newest sample not yet in a live
+    // event: the page measures its latency against them.
+    double first_pending_rx_wall_ms = 0, last_pending_rx_wall_ms = 0;
+    bench::WallPace pace;
+  };
   void push(const std::string& type, const nlohmann::json& data);  // m_ held
   nlohmann::json status_locked() const;
 
   mutable std::mutex m_;
   std::condition_variable cv_;
   const std::string station_, mode_;
-  std::string state_ = "idle", unit_, profile_, run_id_, verdict_, reason_, report_url_, stage_;
-  nlohmann::json step_;  // the last step event's data
-  nlohmann::json measurements_ = nlohmann::json::array();
-  nlohmann::json unit_verdicts_ = nlohmann::json::object();
-  std::map<std::string, Sensor> sensors_;
-  nlohmann::json gnss_;  // fixes, valid, sats, lat/lon of the last
-  bool gnss_new_ = false;
-  std::array<double, 3> table_deg_{};
-  // Wall-clock receipt (ms since the epoch) of the oldest and newest sample not yet in a live
-  // event: the page measures its latency against them.
-  double first_pending_rx_wall_ms_ = 0, last_pending_rx_wall_ms_ = 0;
-  double table_t_s_ = -1;
-  bool table_new_ = false;
-  std::chrono::steady_clock::time_point wall0_;
-  double t0_s_ = -1;
+  Picture run_;
   std::deque<Event> events_;  // the last kKeep
   uint64_t seq_ = 0;
   std::optional<std::string> question_;

@@ -29,6 +29,9 @@ struct ProfileChoice {
 /// skipped with a warning on stderr.
 std::vector<ProfileChoice> profiles_in(const std::string& dir);
 
+/// 128 random bits as 32 hex digits: the control token and the pages' control IDs.
+std::string random_token();
+
 struct ServerOptions {
   std::string host = "127.0.0.1";
   int port = 8080;       // 0: any free port
