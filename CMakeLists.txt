@@ -63,6 +63,7 @@ add_subdirectory(bench/core)
 add_subdirectory(analysis)
 add_subdirectory(turntable)
 add_subdirectory(sensors)
+add_subdirectory(records)
 add_subdirectory(bench)
 add_subdirectory(station)
 

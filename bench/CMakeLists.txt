@@ -2,7 +2,7 @@ find_package(OpenSSL REQUIRED)
 add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp)
 target_include_directories(hilbench_bench PUBLIC include)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_analysis hilbench_turntable hilbench_sensors
-  nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE yaml-cpp OpenSSL::Crypto SQLite::SQLite3)
+  hilbench_records nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE yaml-cpp OpenSSL::Crypto)
 
 # Plots: Debian's VTK exports an MPI C target, so MPI (C) comes first (docs/vtk.md).
 find_package(MPI COMPONENTS C REQUIRED)
@@ -18,7 +18,7 @@ set_target_properties(hilbench_plots PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undefined)
 
-add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/history.cpp cli/calibrate.cpp
+add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/records.cpp cli/calibrate.cpp
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp
   cli/station.cpp)
 target_link_libraries(hilbench PRIVATE hilbench_bench hilbench_station CLI11::CLI11)

@@ -31,6 +31,9 @@ class Command {
 std::unique_ptr<Command> add_run(CLI::App& app);
 std::unique_ptr<Command> add_demo(CLI::App& app);
 std::unique_ptr<Command> add_history(CLI::App& app);
+std::unique_ptr<Command> add_stats(CLI::App& app);
+std::unique_ptr<Command> add_sync(CLI::App& app);
+std::unique_ptr<Command> add_calibration(CLI::App& app);
 std::unique_ptr<Command> add_calibrate(CLI::App& app);
 std::unique_ptr<Command> add_filter(CLI::App& app);
 std::unique_ptr<Command> add_field(CLI::App& app);
@@ -51,6 +54,13 @@ CLI::Validator finite_non_negative();
 int stop_signal();
 /// For the signal handler (async-signal-safe).
 void note_stop_signal(int sig) noexcept;
+
+/// --db on a command: the results database, a file (SQLite) or a postgresql:// URI.
+CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none);
+/// The database a command uses: --db when given; else the station file's `database:` (when a
+/// station file is given); else records::default_database() ($XDG_DATA_HOME/hilbench/hilbench.db).
+std::string resolve_db(const CLI::Option* db_option, const std::string& db,
+                       const std::string& station_file = "");
 
 /// Throws when path exists and force is not set: no command overwrites a file unasked.
 void refuse_to_overwrite(const std::string& path, bool force);

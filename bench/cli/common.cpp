@@ -9,7 +9,9 @@
 #include <limits>
 
 #include "command.hpp"
+#include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
+#include "hilbench/bench/station.hpp"
 
 namespace hilbench::cli {
 
@@ -81,6 +83,25 @@ void report(const std::string& dir) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: warning: report not written: %s\n", e.what());
   }
+}
+
+CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none) {
+  return sub.add_option(
+      "--db", db,
+      std::string("Results database: a file (SQLite) or postgresql://[user@]host[:port]/dbname "
+                  "(postgresql:///dbname?host=/socket/dir); password from PGPASSFILE or "
+                  "~/.pgpass. Default: the station file's 'database', else ") +
+          records::default_database() + (empty_means_none ? "; \"\": none" : ""));
+}
+
+std::string resolve_db(const CLI::Option* db_option, const std::string& db,
+                       const std::string& station_file) {
+  if (db_option && db_option->count() > 0) return db;
+  if (!station_file.empty()) {
+    const auto st = bench::load_station_config(station_file);
+    if (!st.database.empty()) return st.database;
+  }
+  return records::default_database();
 }
 
 int print_result(const bench::RunResult& r) {

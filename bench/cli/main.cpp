@@ -30,8 +30,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(hilbench::kCodeVersion));
   std::vector<std::unique_ptr<Command>> commands;
-  for (auto add : {add_demo, add_run, add_history, add_calibrate, add_filter, add_field, add_sim,
-                   add_turntable, add_analyze, add_decode, add_validate, add_station})
+  for (auto add : {add_demo, add_run, add_history, add_stats, add_sync, add_calibration,
+                   add_calibrate, add_filter, add_field, add_sim, add_turntable, add_analyze,
+                   add_decode, add_validate, add_station})
     commands.push_back(add(app));
   CLI11_PARSE(app, argc, argv);
   std::signal(SIGINT, on_signal);

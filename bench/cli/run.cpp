@@ -76,11 +76,11 @@ class RunCommand final : public Command {
               ->excludes(tt_)
               ->excludes(hm_)
               ->excludes(bn_);
-    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL); empty: none")
-        ->default_val("runs/hilbench.db");
+    db_ = add_db_option(sub_, ro_.db_path, true);
   }
 
   int run() override {
+    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config);
     if (!ro_.sim && st_->empty() && (tt_->empty() || hm_->empty() || bn_->empty()))
       throw std::runtime_error(
           "run: give --sim, --station-config FILE, or all of --turntable, --hmr2300r and --bn250");
@@ -106,7 +106,7 @@ class RunCommand final : public Command {
  private:
   bench::RunOptions ro_;
   bool yes_ = false;
-  CLI::Option *tt_ = nullptr, *hm_ = nullptr, *bn_ = nullptr, *st_ = nullptr;
+  CLI::Option *tt_ = nullptr, *hm_ = nullptr, *bn_ = nullptr, *st_ = nullptr, *db_ = nullptr;
 };
 
 class DemoCommand final : public Command {
@@ -115,10 +115,10 @@ class DemoCommand final : public Command {
       : Command(app, "demo",
                 "Simulated acceptance run into a fresh folder under runs/; prints the verdict") {
     add_seed(sub_, ro_.seed);
-    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL)")
-        ->default_val("runs/hilbench.db");
+    db_ = add_db_option(sub_, ro_.db_path, true);
   }
   int run() override {
+    ro_.db_path = resolve_db(db_, ro_.db_path);
     ro_.profile_path = core::fixtures_dir() + "/profiles/acceptance.yaml";
     ro_.sim = true;
     ro_.unit = "DEMO-0001";
@@ -131,6 +131,7 @@ class DemoCommand final : public Command {
 
  private:
   bench::RunOptions ro_;
+  CLI::Option* db_ = nullptr;
 };
 
 }  // namespace

@@ -50,8 +50,7 @@ class StationCommand final : public Command {
     sub_.add_option("--profiles", profiles_dir_,
                     "Folder whose *.yaml profiles the page offers (default fixtures/profiles)");
     sub_.add_option("--runs", runs_dir_, "Folder the run folders are made in")->default_val("runs");
-    sub_.add_option("--db", ro_.db_path, "Results database (SQLite, WAL); empty: none")
-        ->default_val("runs/hilbench.db");
+    db_ = add_db_option(sub_, ro_.db_path, true);
     sub_.add_option("--token", token_,
                     "Token for controlling requests (default: a random one, printed at start)");
   }
@@ -59,6 +58,7 @@ class StationCommand final : public Command {
   int run() override {
     if (!ro_.sim && st_->empty())
       throw std::runtime_error("station: give --sim, or --station-config FILE for the hardware");
+    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config);
     if (station_id_->count() == 0)
       ro_.station = ro_.station_config.empty()
                         ? "station-view"
@@ -113,7 +113,7 @@ class StationCommand final : public Command {
  private:
   bench::RunOptions ro_;
   std::string listen_ = "127.0.0.1:8080", profiles_dir_, runs_dir_ = "runs", token_;
-  CLI::Option *st_ = nullptr, *station_id_ = nullptr;
+  CLI::Option *st_ = nullptr, *station_id_ = nullptr, *db_ = nullptr;
 };
 
 }  // namespace

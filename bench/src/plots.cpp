@@ -618,11 +618,52 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   return pngs;
 }
 
+// A control chart: the values in time order, the mean, mean ± 3 sigma and the limits.
+void render_control_chart(const nlohmann::json& c, const fs::path& png) {
+  std::vector<PlotJob> jobs;
+  struct Queue {
+    explicit Queue(std::vector<PlotJob>* j) { g_jobs = j; }
+    ~Queue() { g_jobs = nullptr; }
+  } queue(&jobs);
+  const auto y = c.at("values").get<std::vector<double>>();
+  if (y.empty()) throw std::runtime_error("no values to draw");
+  std::vector<double> x(y.size());
+  for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<double>(i + 1);
+  const std::vector<double> ends{1, static_cast<double>(std::max<size_t>(y.size(), 2))};
+  auto level = [&](const std::string& name, double v, unsigned char r, unsigned char g,
+                   unsigned char b) {
+    return Series{name, ends, {v, v}, r, g, b, false};
+  };
+  std::vector<Series> series{Series{"value", x, y, 30, 90, 200, true}};
+  const double mean = c.at("mean").get<double>(), sigma = c.at("sigma").get<double>();
+  series.push_back(level("mean " + num_text(mean), mean, 0, 0, 0));
+  if (sigma > 0) {
+    series.push_back(level("+3 sigma", mean + 3 * sigma, 150, 150, 150));
+    series.push_back(level("-3 sigma", mean - 3 * sigma, 150, 150, 150));
+  }
+  if (c.contains("low") && c["low"].is_number())
+    series.push_back(level("low limit " + num_text(c["low"]), c["low"], 200, 30, 30));
+  if (c.contains("high") && c["high"].is_number())
+    series.push_back(level("high limit " + num_text(c["high"]), c["high"], 200, 30, 30));
+  chart_png(png, "Control chart: " + c.value("title", std::string()), "run (time order)",
+            c.value("measurement", std::string()), series, false);
+  draw_in_two_processes(jobs);
+}
+
 }  // namespace
 
 }  // namespace hilbench::bench
 
-// The module's one entry point (plots_module.hpp), found by name after dlopen.
+extern "C" __attribute__((visibility("default"))) void hilbench_render_control_chart(
+    const nlohmann::json& chart, const std::string& png, std::string& error) {
+  try {
+    hilbench::bench::render_control_chart(chart, png);
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+}
+
+// The module's entry points, found by name after dlopen (report.cpp).
 extern "C" __attribute__((visibility("default"))) void hilbench_render_plots(
     const std::string& dir, const std::string& root, const nlohmann::json& manifest,
     std::vector<std::string>& pngs, std::string& error) {

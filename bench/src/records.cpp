@@ -1,106 +1,19 @@
 #include "hilbench/bench/records.hpp"
 
-#include <sqlite3.h>
-
-#include <atomic>
 #include <cerrno>
-#include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
-#include <memory>
+#include <optional>
 #include <stdexcept>
-#include <thread>
 
 #include "hilbench/core/io.hpp"
 
 namespace hilbench::bench {
 
+namespace fs = std::filesystem;
+
 namespace {
-
-constexpr const char* kSchema = R"sql(
-PRAGMA journal_mode = WAL;
-PRAGMA foreign_keys = ON;
-CREATE TABLE IF NOT EXISTS units (
-  serial TEXT PRIMARY KEY,
-  first_seen_utc TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS runs (
-  id INTEGER PRIMARY KEY,
-  run_dir TEXT NOT NULL UNIQUE,
-  unit TEXT NOT NULL REFERENCES units(serial),
-  station TEXT, operator TEXT,
-  profile TEXT, profile_sha256 TEXT, code_version TEXT, seed INTEGER, mode TEXT,
-  start_utc TEXT, end_utc TEXT, simulated_seconds REAL,
-  outcome TEXT NOT NULL, reason TEXT
-);
-CREATE TABLE IF NOT EXISTS measurements (
-  run_id INTEGER NOT NULL REFERENCES runs(id),
-  name TEXT NOT NULL, value REAL, unit TEXT, low REAL, high REAL, marginal REAL, outcome TEXT,
-  PRIMARY KEY (run_id, name)
-);
-CREATE INDEX IF NOT EXISTS runs_by_unit ON runs(unit, start_utc);
-)sql";
-
-std::atomic<int> g_stop_signals{0};  // signals so far: one during a wait ends that wait
-constexpr double kLockWait_s = 300;
-
-struct Db {
-  sqlite3* db = nullptr;
-  std::string path;
-  std::chrono::steady_clock::time_point busy_since;
-  double next_note_s = 0;
-  int signals_at_start = 0;
-  explicit Db(const std::string& p) : path(p) {
-    if (sqlite3_open(p.c_str(), &db) != SQLITE_OK) fail("cannot open");
-    sqlite3_busy_handler(db, &Db::on_busy, this);
-  }
-  // Another process writing (a second station, a tool) holds the lock: wait for it, saying so every
-  // 10 s, for up to kLockWait_s; a stop signal gives up at once.
-  static int on_busy(void* self, int attempt) {
-    Db& d = *static_cast<Db*>(self);
-    const auto now = std::chrono::steady_clock::now();
-    if (attempt == 0) d.busy_since = now, d.next_note_s = 2, d.signals_at_start = g_stop_signals;
-    const double waited_s = std::chrono::duration<double>(now - d.busy_since).count();
-    if (g_stop_signals != d.signals_at_start || waited_s > kLockWait_s) return 0;
-    if (waited_s >= d.next_note_s) {
-      std::fprintf(stderr, "hilbench: %s is locked by another process: waiting (%.0f s of %.0f)\n",
-                   d.path.c_str(), waited_s, kLockWait_s);
-      d.next_note_s += 10;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    return 1;
-  }
-  ~Db() { sqlite3_close(db); }
-  [[noreturn]] void fail(const std::string& what) const {
-    throw std::runtime_error(path + ": " + what + ": " +
-                             (db ? sqlite3_errmsg(db) : "out of memory"));
-  }
-  void exec(const char* sql) {
-    char* err = nullptr;
-    if (sqlite3_exec(db, sql, nullptr, nullptr, &err) != SQLITE_OK) {
-      const std::string e = err ? err : "?";
-      sqlite3_free(err);
-      throw std::runtime_error(path + ": " + e);
-    }
-  }
-};
-
-struct Stmt {
-  sqlite3_stmt* s = nullptr;
-  Stmt(Db& db, const char* sql) {
-    if (sqlite3_prepare_v2(db.db, sql, -1, &s, nullptr) != SQLITE_OK) db.fail("prepare");
-  }
-  ~Stmt() { sqlite3_finalize(s); }
-  void text(int i, const std::string& v) {
-    sqlite3_bind_text(s, i, v.c_str(), -1, SQLITE_TRANSIENT);
-  }
-  void real(int i, const nlohmann::json& j, const char* key) {
-    if (j.contains(key) && j[key].is_number())
-      sqlite3_bind_double(s, i, j[key].get<double>());
-    else
-      sqlite3_bind_null(s, i);
-  }
-};
 
 std::string str(const nlohmann::json& j, const char* key, const std::string& dflt = "") {
   if (!j.contains(key)) return dflt;
@@ -136,90 +49,84 @@ std::string xml(const std::string& s) {
   return o;
 }
 
+std::optional<double> number(const nlohmann::json& j, const char* key) {
+  if (j.is_object() && j.contains(key) && j[key].is_number()) return j[key].get<double>();
+  return std::nullopt;
+}
+
+// The unit's calibration as calibration.json has it (absent: no calibration was made).
+std::optional<records::Calibration> calibration_of(const fs::path& dir) {
+  const fs::path file = dir / "calibration.json";
+  if (!fs::exists(file)) return std::nullopt;
+  std::ifstream in(file);
+  const auto j = nlohmann::json::parse(in, nullptr, false);
+  if (j.is_discarded() || !j.contains("offset") || !j.contains("matrix")) return std::nullopt;
+  records::Calibration c;
+  c.method = str(j, "method");
+  c.accepted = j.value("pass", false);
+  for (int i = 0; i < 3; ++i) c.offset[i] = j["offset"][i].get<double>();
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 3; ++k) c.matrix[3 * r + k] = j["matrix"][r][k].get<double>();
+  c.field_gauss = number(j, "field_magnitude");
+  c.residual_rms_pct = number(j, "residual_rms_pct");
+  c.condition = number(j, "condition");
+  if (j.contains("quality") && j["quality"].contains("sphere_coverage"))
+    c.sphere_coverage = number(j["quality"]["sphere_coverage"], "value");
+  c.document = j;
+  return c;
+}
+
 }  // namespace
 
-void stop_database_waits() noexcept {
-  ++g_stop_signals;
+records::RunRecord run_record(const nlohmann::json& man, const std::vector<RecordedUnit>& units) {
+  records::RunRecord r;
+  // A folder from before run UUIDs is known by its path (the same UUID every time it is sent).
+  r.run_uuid = str(man, "run_uuid");
+  if (r.run_uuid.empty())
+    r.run_uuid = records::name_uuid(units.empty() ? std::string("?") : units.front().dir);
+  const nlohmann::json prof = man.value("profile", nlohmann::json::object());
+  r.station = str(man, "station");
+  r.operator_name = str(man, "operator");
+  r.profile = str(prof, "name");
+  r.profile_sha256 = str(prof, "sha256");
+  r.code_version = str(man, "code_version");
+  r.mode = str(man, "mode");
+  r.seed = str(man, "seed");
+  r.start_utc = host_str(man, "start_utc");
+  r.end_utc = host_str(man, "end_utc");
+  r.simulated_seconds = number(man, "simulated_seconds");
+  for (const auto& u : units) {
+    records::UnitRecord ur{u.unit,
+                           u.dir,
+                           u.outcome.empty() ? str(man, "outcome") : u.outcome,
+                           u.outcome.empty() ? str(man, "reason") : u.reason,
+                           {},
+                           {}};
+    for (const auto& x : u.results.value("measurements", nlohmann::json::array()))
+      ur.measurements.push_back({str(x, "name"), str(x, "unit"), str(x, "outcome"),
+                                 number(x, "value"), number(x, "low"), number(x, "high"),
+                                 number(x, "marginal")});
+    ur.calibration = calibration_of(u.dir);
+    r.units.push_back(std::move(ur));
+  }
+  return r;
 }
 
 int64_t record_run(const std::string& db_path, const std::string& run_dir,
                    const nlohmann::json& man, const nlohmann::json& res) {
-  Db db(db_path);
-  db.exec(kSchema);
-  db.exec("BEGIN IMMEDIATE");
-  try {
-    const std::string unit = str(man, "unit", "unknown");
-    {
-      Stmt u(db, "INSERT OR IGNORE INTO units(serial, first_seen_utc) VALUES (?, ?)");
-      u.text(1, unit);
-      u.text(2, host_str(man, "start_utc"));
-      if (sqlite3_step(u.s) != SQLITE_DONE) db.fail("insert unit");
-    }
-    Stmt r(db,
-           "INSERT INTO runs(run_dir, unit, station, operator, profile, profile_sha256, "
-           "code_version, seed, mode,"
-           " start_utc, end_utc, simulated_seconds, outcome, reason) VALUES "
-           "(?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
-    const nlohmann::json prof = man.value("profile", nlohmann::json::object());
-    r.text(1, run_dir);
-    r.text(2, unit);
-    r.text(3, str(man, "station"));
-    r.text(4, str(man, "operator"));
-    r.text(5, str(prof, "name"));
-    r.text(6, str(prof, "sha256"));
-    r.text(7, str(man, "code_version"));
-    sqlite3_bind_int64(r.s, 8, man.value("seed", int64_t{0}));
-    r.text(9, str(man, "mode"));
-    r.text(10, host_str(man, "start_utc"));
-    r.text(11, host_str(man, "end_utc"));
-    r.real(12, man, "simulated_seconds");
-    r.text(13, str(man, "outcome"));
-    r.text(14, str(man, "reason"));
-    if (sqlite3_step(r.s) != SQLITE_DONE) db.fail("insert run");
-    const int64_t id = sqlite3_last_insert_rowid(db.db);
-    Stmt m(db,
-           "INSERT INTO measurements(run_id, name, value, unit, low, high, marginal, outcome) "
-           "VALUES (?,?,?,?,?,?,?,?)");
-    for (const auto& x : res.value("measurements", nlohmann::json::array())) {
-      sqlite3_reset(m.s);
-      sqlite3_bind_int64(m.s, 1, id);
-      m.text(2, str(x, "name"));
-      m.real(3, x, "value");
-      m.text(4, str(x, "unit"));
-      m.real(5, x, "low");
-      m.real(6, x, "high");
-      m.real(7, x, "marginal");
-      m.text(8, str(x, "outcome"));
-      if (sqlite3_step(m.s) != SQLITE_DONE) db.fail("insert measurement");
-    }
-    db.exec("COMMIT");
-    return id;
-  } catch (...) {
-    sqlite3_exec(db.db, "ROLLBACK", nullptr, nullptr, nullptr);
-    throw;
-  }
+  records::Store store(db_path);
+  const auto ids =
+      store.put({run_record(man, {{str(man, "unit", "unknown"), run_dir, "", "", res}})});
+  return ids.front().empty() ? 0 : ids.front().front();
 }
 
 std::vector<HistoryRow> run_history(const std::string& db_path, const std::string& unit,
                                     int limit) {
-  Db db(db_path);
-  db.exec(kSchema);
-  Stmt s(db,
-         "SELECT r.id, r.start_utc, r.unit, r.station, r.profile, r.outcome, r.reason, r.run_dir,"
-         " (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id),"
-         " (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id AND m.outcome = 'FAIL')"
-         " FROM runs r WHERE (?1 = '' OR r.unit = ?1) ORDER BY r.id DESC LIMIT ?2");
-  s.text(1, unit);
-  sqlite3_bind_int(s.s, 2, limit);
-  std::vector<HistoryRow> rows;
-  auto col = [&](int i) {
-    const auto* t = sqlite3_column_text(s.s, i);
-    return t ? std::string(reinterpret_cast<const char*>(t)) : std::string();
-  };
-  while (sqlite3_step(s.s) == SQLITE_ROW)
-    rows.push_back({sqlite3_column_int64(s.s, 0), col(1), col(2), col(3), col(4), col(5), col(6),
-                    col(7), sqlite3_column_int(s.s, 8), sqlite3_column_int(s.s, 9)});
-  return rows;
+  records::Store store(db_path);
+  records::Filter f;
+  f.unit = unit;
+  f.limit = limit;
+  return store.history(f);
 }
 
 void write_junit(const std::string& path, const nlohmann::json& man,

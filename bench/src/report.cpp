@@ -24,10 +24,13 @@ using RenderPlots = void(const std::string& dir, const std::string& root,
                          const nlohmann::json& manifest, std::vector<std::string>& pngs,
                          std::string& error);
 
+using RenderControlChart = void(const nlohmann::json& chart, const std::string& png,
+                                std::string& error);
+
 // The plots module: beside the executable (build/bin), or HILBENCH_PLOTS_MODULE.
-RenderPlots* plots_module() {
-  static RenderPlots* fn = nullptr;
-  if (fn) return fn;
+void* plots_library() {
+  static void* handle = nullptr;
+  if (handle) return handle;
   std::string path;
   if (const char* env = std::getenv("HILBENCH_PLOTS_MODULE"); env && *env) {
     path = env;
@@ -36,10 +39,20 @@ RenderPlots* plots_module() {
     const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
     path = (exe.parent_path() / "libhilbench_plots.so").string();
   }
-  void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);  // never closed: VTK's threads
+  handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);  // never closed: VTK's threads
   if (!handle) throw std::runtime_error(std::string("cannot load the plots: ") + ::dlerror());
-  fn = reinterpret_cast<RenderPlots*>(::dlsym(handle, "hilbench_render_plots"));
-  if (!fn) throw std::runtime_error(path + ": no hilbench_render_plots");
+  return handle;
+}
+
+template <class Fn>
+Fn* plots_entry(const char* name) {
+  auto* fn = reinterpret_cast<Fn*>(::dlsym(plots_library(), name));
+  if (!fn) throw std::runtime_error(std::string("the plots module has no ") + name);
+  return fn;
+}
+
+RenderPlots* plots_module() {
+  static RenderPlots* fn = plots_entry<RenderPlots>("hilbench_render_plots");
   return fn;
 }
 
@@ -85,6 +98,23 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   }
   write_report_page(dir, man, res, pngs, why_no_plots);
   return pngs;
+}
+
+void draw_control_chart(const std::string& png, const ControlChart& c) {
+  if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY"))
+    throw std::runtime_error(
+        "--plot: no X display; VTK renders through GLX only: run under xvfb-run, as ./hilbench "
+        "does");
+  nlohmann::json j = {{"measurement", c.measurement},
+                      {"title", c.title},
+                      {"values", c.values},
+                      {"mean", c.mean},
+                      {"sigma", c.sigma}};
+  if (c.low) j["low"] = *c.low;
+  if (c.high) j["high"] = *c.high;
+  std::string error;
+  plots_entry<RenderControlChart>("hilbench_render_control_chart")(j, png, error);
+  if (!error.empty()) throw std::runtime_error(png + ": " + error);
 }
 
 }  // namespace hilbench::bench

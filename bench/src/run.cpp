@@ -164,21 +164,31 @@ class Records final : public RunObserver {
     for (const auto& u : r.units)
       suites.push_back({r.units.size() == 1 ? man.value("unit", u.serial) : u.serial, u.results});
     if (suites.empty()) suites.push_back({man.value("unit", "unknown"), res});
-    // The database first and on its own: a run folder that cannot be written still gets its row.
+    // The database first and on its own: a run folder that cannot be written still gets its row,
+    // and a database that cannot be reached gets it later, from the outbox.
     if (!db_.empty()) try {
-        fs::create_directories(fs::absolute(db_).parent_path());
+        if (!records::is_postgres_uri(db_)) fs::create_directories(fs::absolute(db_).parent_path());
+        std::vector<RecordedUnit> units;
         for (size_t i = 0; i < suites.size(); ++i) {
-          nlohmann::json m = man;
-          m["unit"] = suites[i].unit;
-          if (r.units.size() > 1) {  // each unit's row has its own outcome
-            m["outcome"] = r.units[i].verdict;
-            m["reason"] = r.units[i].reason;
-          }
-          const std::string dir = r.units.empty() ? r.run_dir : r.units[i].dir;
-          const int64_t row = record_run(db_, dir, m, suites[i].results);
-          if (i == 0) result_.db_row = row;
-          if (i < result_.units.size()) result_.units[i].db_row = row;
+          const bool several = r.units.size() > 1;  // each unit's row has its own outcome
+          units.push_back({suites[i].unit, r.units.empty() ? r.run_dir : r.units[i].dir,
+                           several ? r.units[i].verdict : "", several ? r.units[i].reason : "",
+                           suites[i].results});
         }
+        const auto rec =
+            records::record_or_spool(db_, run_record(man, units), records::outbox_dir());
+        if (!rec.spooled.empty())
+          std::fprintf(stderr,
+                       "hilbench: warning: the record is not in the results database (%s): kept "
+                       "in %s until `hilbench sync` sends it\n",
+                       rec.why.c_str(), rec.spooled.c_str());
+        for (size_t i = 0; i < rec.row_ids.size(); ++i) {
+          if (i == 0) result_.db_row = rec.row_ids[i];
+          if (i < result_.units.size()) result_.units[i].db_row = rec.row_ids[i];
+        }
+        if (rec.drained.stored + rec.drained.already > 0)
+          std::fprintf(stderr, "hilbench: %d earlier record(s) sent from the outbox\n",
+                       rec.drained.stored + rec.drained.already);
       } catch (const std::exception& e) {
         std::fprintf(stderr, "hilbench: warning: database record not written: %s\n", e.what());
       }
@@ -388,6 +398,8 @@ void Run::prepare() {
   if (fs::exists(dir_))
     throw ProfileError(opt_.out_dir + ": the run folder already exists (never overwritten)");
   result_.run_dir = fs::absolute(dir_).string();
+  manifest_["run_uuid"] = records::random_uuid();
+  manifest_["schema_version"] = records::kSchemaVersion;
   manifest_["hilbench_version"] = kCodeVersion;
   manifest_["code_version"] = kCodeVersion;
   manifest_["profile"] = {{"file", fs::absolute(opt_.profile_path).string()},
@@ -400,7 +412,7 @@ void Run::prepare() {
   manifest_["operator"] = opt_.operator_name;
   // What is about the host, not the run, kept apart: it differs between identical runs.
   host_ = {{"start_utc", utc_now()}, {"name", host_name()}};
-  if (!opt_.db_path.empty()) host_["db"] = fs::absolute(opt_.db_path).string();
+  if (!opt_.db_path.empty()) host_["db"] = records::target_name(opt_.db_path);  // no password
   manifest_["host"] = host_;
   if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
   manifest_["outcome"] = "RUNNING";
@@ -1187,7 +1199,8 @@ nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann:
                       {"reason", reason},
                       {"units", list},
                       {"measurements", nlohmann::json::array()}};
-  for (const char* k : {"station", "operator", "code_version", "seed", "profile", "mode"})
+  for (const char* k : {"run_uuid", "schema_version", "station", "operator", "code_version", "seed",
+                        "profile", "mode"})
     if (manifest.contains(k)) r[k] = manifest[k];
   return r;
 }

@@ -437,11 +437,16 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
     if (units.empty())
       units.push_back({man.value("unit", "unknown"), "INTERRUPTED", reason,
                        fs::absolute(run_dir).string(), res});
+    std::vector<RecordedUnit> recorded;
     for (const auto& u : units) {
-      nlohmann::json m = man;
-      if (units.size() > 1 || m.value("unit", "unknown") == "unknown") m["unit"] = u.serial;
-      record_run(db, u.dir, m, u.results);
+      const bool named = units.size() == 1 && man.value("unit", "unknown") != "unknown";
+      recorded.push_back(
+          {named ? man.value("unit", u.serial) : u.serial, u.dir, u.verdict, u.reason, u.results});
     }
+    const auto rec = records::record_or_spool(db, run_record(man, recorded), records::outbox_dir());
+    if (!rec.spooled.empty())
+      throw std::runtime_error("the record is not in the results database (" + rec.why +
+                               "): kept in " + rec.spooled + " until `hilbench sync` sends it");
   }
   return res;
 }

@@ -53,7 +53,8 @@ StationConfig parse_station_file(const std::string& path) {
   const Reader r{{path}};
   const YAML::Node root = load_yaml_file(path);
   if (!root || !root.IsMap()) throw ProfileError(path + ":1: a station file is a mapping");
-  r.keys(root, "station file", {"station", "turntable", "table_config", "magnetometers", "gnss"});
+  r.keys(root, "station file",
+         {"station", "turntable", "table_config", "magnetometers", "gnss", "database"});
   StationConfig s;
   s.file = fs::absolute(path).string();
   auto need = [&](const char* key) {
@@ -66,6 +67,12 @@ StationConfig parse_station_file(const std::string& path) {
     turntable::parse_turntable_uri(s.turntable_uri);
   } catch (const std::exception& e) {
     r.fail(root["turntable"], std::string("turntable: ") + e.what());
+  }
+  if (root["database"]) {  // a file relative to this one, or a postgresql:// URI
+    const std::string db = r.text(root["database"], "database");
+    s.database = db.rfind("postgres", 0) == 0 || fs::path(db).is_absolute()
+                     ? db
+                     : (fs::path(path).parent_path() / db).lexically_normal().string();
   }
   const fs::path table = r.text(need("table_config"), "table_config");
   s.table_config = (table.is_absolute() ? table : fs::path(path).parent_path() / table).string();

@@ -1,27 +1,34 @@
 #pragma once
-// Production records: every run (whatever its outcome) in an SQLite database (WAL mode) with its
-// unit, station, code version and every measurement; and a JUnit XML file per run for CI systems.
+// Production records: every run (whatever its outcome) in the results database (records module:
+// SQLite or PostgreSQL) with its unit, station, code version, every measurement and the unit's
+// calibration; and a JUnit XML file per run for CI systems.
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
+#include "hilbench/records/outbox.hpp"
+
 namespace hilbench::bench {
 
-/// A database locked by another process is waited for (up to 5 minutes, said on stderr every 10 s);
-/// this (async-signal-safe, from a signal handler) makes a wait under way give up at once.
-void stop_database_waits() noexcept;
+using records::HistoryRow;
+using records::stop_database_waits;
 
-/// Appends a run to the database at db_path (created with its schema if new). `manifest` and
-/// `results` are the run folder's documents. Returns the run's row id. Throws std::runtime_error
-/// naming the file.
+/// One unit's part of a run's record: its name, folder, outcome (empty: the manifest's) and
+/// results.json.
+struct RecordedUnit {
+  std::string unit, dir, outcome, reason;
+  nlohmann::json results;
+};
+/// The record of a run (manifest.json) and its units, with each unit's calibration.json.
+records::RunRecord run_record(const nlohmann::json& manifest,
+                              const std::vector<RecordedUnit>& units);
+
+/// Stores a one-unit run in the database `db_path` (a file or a postgresql:// URI; the schema
+/// made or migrated). Returns the unit's row id (0: the run was stored before). Throws naming the
+/// database.
 int64_t record_run(const std::string& db_path, const std::string& run_dir,
                    const nlohmann::json& manifest, const nlohmann::json& results);
 
-struct HistoryRow {
-  int64_t id;
-  std::string start_utc, unit, station, profile, outcome, reason, run_dir;
-  int measurements, failed;
-};
 /// Runs in the database, newest first; unit empty = all units.
 std::vector<HistoryRow> run_history(const std::string& db_path, const std::string& unit,
                                     int limit = 50);

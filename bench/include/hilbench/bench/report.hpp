@@ -1,6 +1,7 @@
 #pragma once
 // The run report: report.html beside PNG plots rendered offscreen by VTK (under an X server:
 // Debian's VTK draws through GLX only; ./hilbench runs under xvfb-run when there is no display).
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -12,5 +13,15 @@ namespace hilbench::bench {
 /// (relative to run_dir); with no X display it writes the report without plots and says why in
 /// it. Throws std::runtime_error when an input file is unreadable.
 std::vector<std::string> write_report(const std::string& run_dir);
+
+/// A measurement's values over runs, in time order, with what they are judged against.
+struct ControlChart {
+  std::string measurement, title;
+  std::vector<double> values;
+  double mean = 0, sigma = 0;
+  std::optional<double> low, high;
+};
+/// Draws the control chart as a PNG (the plots module; needs an X display). Throws when it cannot.
+void draw_control_chart(const std::string& png, const ControlChart& chart);
 
 }  // namespace hilbench::bench

@@ -1,8 +1,8 @@
 #pragma once
 // A station file: what one bench is made of, for hardware runs (`hilbench run PROFILE
-// --station-config FILE`) instead of one flag per device; with --sim, the station's ID and its places
-// for units, which the simulated units must fit. YAML, validated like profiles: every error names
-// file:line and the field.
+// --station-config FILE`) instead of one flag per device; with --sim, the station's ID and its
+// places for units, which the simulated units must fit. YAML, validated like profiles: every error
+// names file:line and the field.
 //
 //   station: line3-bench-a              # the record's station ID
 //   turntable: modbus-tcp://192.168.10.20:502?unit=1
@@ -11,6 +11,7 @@
 //     - {port: /dev/ttyUSB0, model: hmr2300r, baud: 19200}
 //     - {bus: /dev/ttyUSB1, device_id: 3}  # on a shared RS-485 line, by device ID (polled)
 //   gnss: {port: /dev/ttyUSB2, model: bn250, baud: 9600}
+//   database: postgresql://db.line3/hilbench  # optional: the results database (docs/records.md)
 #include <string>
 #include <vector>
 
@@ -32,6 +33,8 @@ struct StationConfig {
   std::vector<StationMagnetometer> magnetometers;
   std::string gnss_model = "bn250", gnss_port;
   int gnss_baud = 9600;
+  std::string
+      database;  // the results database (a path made absolute, or a URI); empty: the default
 };
 
 /// Reads and validates a station file; throws ProfileError("file:line: ...").

@@ -1,0 +1,334 @@
+// The production record from the command line: history, stats, sync and calibration, on SQLite or
+// PostgreSQL alike (records module, docs/records.md).
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+
+#include "command.hpp"
+#include "hilbench/bench/records.hpp"
+#include "hilbench/bench/report.hpp"
+#include "hilbench/records/outbox.hpp"
+#include "hilbench/records/stats.hpp"
+
+namespace hilbench::cli {
+
+namespace {
+
+using nlohmann::json;
+
+// A database to read: a file that is not there is said so (and not created).
+std::unique_ptr<records::Store> open_store(const std::string& db) {
+  if (!records::is_postgres_uri(db) && !fs::exists(db))
+    throw std::runtime_error(db + ": no results database (no run recorded there yet; --db names " +
+                             "another)");
+  return std::make_unique<records::Store>(db);
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+
+std::string num(const std::optional<double>& v, const char* fmt = "%.6g") {
+  if (!v || !std::isfinite(*v)) return "";
+  char b[40];
+  std::snprintf(b, sizeof b, fmt, *v);
+  return b;
+}
+
+void check_format(const std::string& f, std::initializer_list<const char*> known) {
+  std::string list;
+  for (const char* k : known) {
+    if (f == k) return;
+    list += (list.empty() ? "" : ", ") + std::string(k);
+  }
+  throw std::runtime_error("--format " + f + ": one of " + list);
+}
+
+void add_filter_options(CLI::App& sub, records::Filter& f) {
+  sub.add_option("--unit", f.unit, "Only this unit's runs");
+  sub.add_option("--station", f.station, "Only this station's runs");
+  sub.add_option("--since", f.since, "From this UTC date or time (YYYY-MM-DD[THH:MM:SSZ])");
+  sub.add_option("--until", f.until, "Up to this UTC date (the whole day) or time");
+}
+
+class HistoryCommand final : public Command {
+ public:
+  explicit HistoryCommand(CLI::App& app)
+      : Command(app, "history", "List recorded runs (one row per unit), newest first") {
+    add_filter_options(sub_, f_);
+    sub_.add_option("--outcome", f_.outcome, "Only runs with this outcome (PASS, FAIL, ...)");
+    sub_.add_option("--limit", f_.limit, "At most this many rows (0: all)")->default_val(50);
+    sub_.add_option("--format", format_, "table, csv or json")->default_val("table");
+    db_ = add_db_option(sub_, db_path_, false);
+  }
+  int run() override {
+    check_format(format_, {"table", "csv", "json"});
+    const std::string db = resolve_db(db_, db_path_);
+    auto store = open_store(db);
+    const auto rows = store->history(f_);
+    if (format_ == "json") {
+      json a = json::array();
+      for (const auto& r : rows)
+        a.push_back({{"run_uuid", r.run_uuid},
+                     {"id", r.id},
+                     {"unit", r.unit},
+                     {"station", r.station},
+                     {"outcome", r.outcome},
+                     {"reason", r.reason},
+                     {"started_utc", r.start_utc},
+                     {"profile", r.profile},
+                     {"measurements", r.measurements},
+                     {"failed", r.failed},
+                     {"run_dir", r.run_dir}});
+      std::printf("%s\n", a.dump(2).c_str());
+      return 0;
+    }
+    if (format_ == "csv") {
+      std::printf(
+          "run_uuid,id,started_utc,unit,station,profile,outcome,measurements,failed,run_dir,"
+          "reason\n");
+      for (const auto& r : rows)
+        std::printf("%s,%lld,%s,%s,%s,%s,%s,%d,%d,%s,%s\n", r.run_uuid.c_str(),
+                    static_cast<long long>(r.id), csv_field(r.start_utc).c_str(),
+                    csv_field(r.unit).c_str(), csv_field(r.station).c_str(),
+                    csv_field(r.profile).c_str(), r.outcome.c_str(), r.measurements, r.failed,
+                    csv_field(r.run_dir).c_str(), csv_field(r.reason).c_str());
+      return 0;
+    }
+    std::printf("database: %s (%s, schema %d)\n", store->connection().where().c_str(),
+                store->connection().kind().c_str(), records::kSchemaVersion);
+    std::printf("%-5s %-20s %-14s %-12s %-12s %-11s %-7s %s\n", "id", "start_utc", "unit",
+                "station", "profile", "outcome", "failed", "run folder / reason");
+    for (const auto& r : rows)
+      std::printf("%-5lld %-20s %-14s %-12s %-12s %-11s %3d/%-3d %s%s%s\n",
+                  static_cast<long long>(r.id), r.start_utc.c_str(), r.unit.c_str(),
+                  r.station.c_str(), r.profile.c_str(), r.outcome.c_str(), r.failed, r.measurements,
+                  r.run_dir.c_str(), r.reason.empty() ? "" : " - ", r.reason.c_str());
+    if (rows.empty()) std::printf("(no runs match)\n");
+    return 0;
+  }
+
+ private:
+  records::Filter f_;
+  std::string db_path_, format_ = "table";
+  CLI::Option* db_ = nullptr;
+};
+
+class StatsCommand final : public Command {
+ public:
+  explicit StatsCommand(CLI::App& app)
+      : Command(app, "stats",
+                "Production statistics per measurement: n, yield, first-pass yield, mean, sigma, "
+                "min, max, Cpk; overall and per station") {
+    sub_.add_option("--measurement", measurement_, "Only this measurement (default: every one)");
+    add_filter_options(sub_, f_);
+    sub_.add_option("--format", format_, "table, csv or json")->default_val("table");
+    sub_.add_option("--plot", plot_,
+                    "With --measurement: a control chart PNG (values in time order, limits, "
+                    "mean and ±3 sigma)");
+    db_ = add_db_option(sub_, db_path_, false);
+  }
+  int run() override {
+    check_format(format_, {"table", "csv", "json"});
+    if (!plot_.empty() && measurement_.empty())
+      throw std::runtime_error("--plot needs --measurement NAME");
+    f_.limit = 0;
+    const std::string db = resolve_db(db_, db_path_);
+    auto store = open_store(db);
+    std::vector<records::Stats> all;
+    if (!measurement_.empty()) {
+      all.push_back(records::measurement_stats(*store, measurement_, f_, !plot_.empty()));
+    } else {
+      for (const auto& name : store->measurement_names()) {
+        auto st = records::measurement_stats(*store, name, f_);
+        if (st.all.n > 0) all.push_back(std::move(st));
+      }
+    }
+    if (!plot_.empty()) {
+      bench::ControlChart chart;
+      chart.measurement = measurement_;
+      chart.title = measurement_ + " (" + store->connection().where() + ")";
+      for (const auto& v : all.front().values) chart.values.push_back(v.value);
+      const auto& s = all.front().all;
+      chart.mean = s.mean;
+      chart.sigma = s.sigma().value_or(0);
+      chart.low = s.low;
+      chart.high = s.high;
+      bench::draw_control_chart(plot_, chart);
+      std::fprintf(stderr, "control chart: %s (%zu values)\n", plot_.c_str(), chart.values.size());
+    }
+    if (format_ == "json") {
+      if (!measurement_.empty()) {
+        std::printf("%s\n", records::to_json(all.front()).dump(2).c_str());
+      } else {
+        json a = json::array();
+        for (const auto& st : all) a.push_back(records::to_json(st));
+        std::printf("%s\n", a.dump(2).c_str());
+      }
+      return 0;
+    }
+    const bool csv = format_ == "csv";
+    if (csv)
+      std::printf(
+          "measurement,station,n,checked,yield,first_pass_yield,mean,sigma,min,max,low,high,"
+          "cpk\n");
+    else
+      std::printf("database: %s\n%-28s %-14s %6s %7s %7s %11s %11s %11s %11s %8s\n",
+                  store->connection().where().c_str(), "measurement", "station", "n", "yield",
+                  "fpy", "mean", "sigma", "min", "max", "cpk");
+    auto line = [&](const std::string& m, const std::string& station, const records::Summary& s) {
+      const auto mean = s.n ? std::optional<double>(s.mean) : std::nullopt;
+      const auto mn = s.n ? std::optional<double>(s.min) : std::nullopt;
+      const auto mx = s.n ? std::optional<double>(s.max) : std::nullopt;
+      if (csv)
+        std::printf("%s,%s,%lld,%lld,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", csv_field(m).c_str(),
+                    csv_field(station).c_str(), static_cast<long long>(s.n),
+                    static_cast<long long>(s.checked), num(s.yield(), "%.17g").c_str(),
+                    num(s.first_pass_yield(), "%.17g").c_str(), num(mean, "%.17g").c_str(),
+                    num(s.sigma(), "%.17g").c_str(), num(mn, "%.17g").c_str(),
+                    num(mx, "%.17g").c_str(), num(s.low, "%.17g").c_str(),
+                    num(s.high, "%.17g").c_str(), num(s.cpk(), "%.17g").c_str());
+      else
+        std::printf("%-28s %-14s %6lld %7s %7s %11s %11s %11s %11s %8s\n", m.c_str(),
+                    station.c_str(), static_cast<long long>(s.n), num(s.yield(), "%.4f").c_str(),
+                    num(s.first_pass_yield(), "%.4f").c_str(), num(mean).c_str(),
+                    num(s.sigma()).c_str(), num(mn).c_str(), num(mx).c_str(),
+                    num(s.cpk(), "%.3f").c_str());
+    };
+    for (const auto& st : all) {
+      line(st.measurement, csv ? "" : "(all)", st.all);
+      for (const auto& [id, s] : st.stations) line(csv ? st.measurement : "", id, s);
+    }
+    if (all.empty() && !csv) std::printf("(no measurement values match)\n");
+    return 0;
+  }
+
+ private:
+  records::Filter f_;
+  std::string measurement_, db_path_, format_ = "table", plot_;
+  CLI::Option* db_ = nullptr;
+};
+
+class SyncCommand final : public Command {
+ public:
+  explicit SyncCommand(CLI::App& app)
+      : Command(app, "sync",
+                "Send the records waiting in the outbox (runs whose database could not be "
+                "reached) to the results database") {
+    db_ = add_db_option(sub_, db_path_, false);
+    sub_.add_flag("--any-target", any_,
+                  "Send every waiting record to this database, also those meant for another");
+    sub_.add_option("--outbox", outbox_,
+                    "The outbox folder (default " + records::outbox_dir() + ")");
+  }
+  int run() override {
+    const std::string db = resolve_db(db_, db_path_);
+    const std::string outbox = outbox_.empty() ? records::outbox_dir() : outbox_;
+    const auto rep = records::sync(outbox, db, any_);
+    std::printf("outbox %s -> %s: %d stored, %d already there, %d waiting\n", outbox.c_str(),
+                records::target_name(db).c_str(), rep.stored, rep.already, rep.waiting);
+    for (const auto& u : rep.unreadable)
+      std::fprintf(stderr, "hilbench: not a record (left in place): %s\n", u.c_str());
+    if (!rep.error.empty()) {
+      std::fprintf(stderr, "hilbench: not sent: %s\n", rep.error.c_str());
+      return 2;
+    }
+    return rep.unreadable.empty() ? 0 : 1;
+  }
+
+ private:
+  std::string db_path_, outbox_;
+  bool any_ = false;
+  CLI::Option* db_ = nullptr;
+};
+
+class CalibrationCommand final : public Command {
+ public:
+  explicit CalibrationCommand(CLI::App& app)
+      : Command(app, "calibration",
+                "Print a unit's latest accepted calibration (every quality gate passed), to "
+                "program or audit it: calibrated = matrix * (raw - offset), gauss") {
+    sub_.add_option("--unit", unit_, "The unit's serial number")->required();
+    sub_.add_option("--format", format_, "json, c-header or csv")->default_val("json");
+    db_ = add_db_option(sub_, db_path_, false);
+  }
+  int run() override {
+    check_format(format_, {"json", "c-header", "csv"});
+    const std::string db = resolve_db(db_, db_path_);
+    auto store = open_store(db);
+    const auto c = store->latest_calibration(unit_);
+    if (!c)
+      throw std::runtime_error("no accepted calibration of unit '" + unit_ + "' in " +
+                               store->connection().where());
+    const auto& k = c->calibration;
+    if (format_ == "json") {
+      json m = json::array();
+      for (int r = 0; r < 3; ++r)
+        m.push_back({k.matrix[3 * r], k.matrix[3 * r + 1], k.matrix[3 * r + 2]});
+      json j = {
+          {"unit", c->unit},
+          {"run_uuid", c->run_uuid},
+          {"run_dir", c->run_dir},
+          {"station", c->station},
+          {"started_utc", c->start_utc},
+          {"method", k.method},
+          {"offset_gauss", k.offset},
+          {"matrix", m},
+          {"field_gauss", k.field_gauss ? json(*k.field_gauss) : json(nullptr)},
+          {"residual_rms_pct", k.residual_rms_pct ? json(*k.residual_rms_pct) : json(nullptr)},
+          {"sphere_coverage", k.sphere_coverage ? json(*k.sphere_coverage) : json(nullptr)},
+          {"condition", k.condition ? json(*k.condition) : json(nullptr)},
+          {"quality", k.document.value("quality", json::object())}};
+      std::printf("%s\n", j.dump(2).c_str());
+    } else if (format_ == "csv") {
+      std::printf(
+          "unit,run_uuid,started_utc,method,offset_x,offset_y,offset_z,m11,m12,m13,m21,"
+          "m22,m23,m31,m32,m33\n%s,%s,%s,%s",
+          csv_field(c->unit).c_str(), c->run_uuid.c_str(), c->start_utc.c_str(), k.method.c_str());
+      for (double v : k.offset) std::printf(",%.17g", v);
+      for (double v : k.matrix) std::printf(",%.17g", v);
+      std::printf("\n");
+    } else {
+      std::string id;
+      for (char ch : c->unit) id += std::isalnum(static_cast<unsigned char>(ch)) ? ch : '_';
+      std::printf(
+          "/* hilbench calibration of unit %s (run %s, %s, station %s, method %s).\n"
+          "   calibrated = HB_CAL_MATRIX * (raw - HB_CAL_OFFSET_GAUSS), in gauss. */\n"
+          "#ifndef HB_CAL_%s_H\n#define HB_CAL_%s_H\n"
+          "static const double HB_CAL_OFFSET_GAUSS[3] = {%.17g, %.17g, %.17g};\n"
+          "static const double HB_CAL_MATRIX[3][3] = {\n",
+          c->unit.c_str(), c->run_uuid.c_str(), c->start_utc.c_str(), c->station.c_str(),
+          k.method.c_str(), id.c_str(), id.c_str(), k.offset[0], k.offset[1], k.offset[2]);
+      for (int r = 0; r < 3; ++r)
+        std::printf("    {%.17g, %.17g, %.17g}%s\n", k.matrix[3 * r], k.matrix[3 * r + 1],
+                    k.matrix[3 * r + 2], r < 2 ? "," : "");
+      std::printf("};\n#endif\n");
+    }
+    return 0;
+  }
+
+ private:
+  std::string unit_, format_ = "json", db_path_;
+  CLI::Option* db_ = nullptr;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> add_history(CLI::App& app) {
+  return std::make_unique<HistoryCommand>(app);
+}
+std::unique_ptr<Command> add_stats(CLI::App& app) {
+  return std::make_unique<StatsCommand>(app);
+}
+std::unique_ptr<Command> add_sync(CLI::App& app) {
+  return std::make_unique<SyncCommand>(app);
+}
+std::unique_ptr<Command> add_calibration(CLI::App& app) {
+  return std::make_unique<CalibrationCommand>(app);
+}
+
+}  // namespace hilbench::cli

@@ -1,0 +1,9 @@
+# Production records: SQLite (Debian's libsqlite3) and PostgreSQL (libpq) behind one schema, the
+# outbox, and the statistics over them (docs/records.md).
+find_package(PostgreSQL REQUIRED)
+find_package(OpenSSL REQUIRED)
+add_library(hilbench_records STATIC src/database.cpp src/sqlite.cpp src/postgres.cpp src/store.cpp
+  src/outbox.cpp src/stats.cpp)
+target_include_directories(hilbench_records PUBLIC include)
+target_link_libraries(hilbench_records PUBLIC nlohmann_json::nlohmann_json
+  PRIVATE SQLite::SQLite3 PostgreSQL::PostgreSQL OpenSSL::Crypto)

@@ -1,0 +1,146 @@
+#include "hilbench/records/outbox.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace hilbench::records {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+void write_durably(const fs::path& path, const std::string& bytes) {
+  const fs::path tmp = path.string() + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error(tmp.string() + ": " + std::strerror(errno));
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int e = errno;
+      ::close(fd);
+      throw std::runtime_error(tmp.string() + ": " + std::strerror(e));
+    }
+    done += static_cast<size_t>(n);
+  }
+  const bool synced = ::fsync(fd) == 0;
+  ::close(fd);
+  if (!synced) throw std::runtime_error(tmp.string() + ": fsync: " + std::strerror(errno));
+  fs::rename(tmp, path);
+  // The rename itself made durable: the folder synced too.
+  const int dfd = ::open(path.parent_path().c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+}
+
+struct Entry {
+  fs::path file;
+  RunRecord record;
+};
+
+}  // namespace
+
+std::string data_dir() {
+  if (const char* x = std::getenv("XDG_DATA_HOME"); x && *x == '/')
+    return (fs::path(x) / "hilbench").string();
+  const char* home = std::getenv("HOME");
+  return (fs::path(home && *home ? home : "/tmp") / ".local/share/hilbench").string();
+}
+
+std::string default_database() {
+  return (fs::path(data_dir()) / "hilbench.db").string();
+}
+
+std::string outbox_dir() {
+  if (const char* o = std::getenv("HILBENCH_OUTBOX"); o && *o) return o;
+  return (fs::path(data_dir()) / "outbox").string();
+}
+
+std::string target_name(const std::string& where) {
+  return is_postgres_uri(where) ? redacted(where) : fs::absolute(where).lexically_normal().string();
+}
+
+std::string spool(const std::string& outbox, const std::string& where, const RunRecord& r) {
+  fs::create_directories(outbox);
+  const fs::path file = fs::path(outbox) / (r.run_uuid + ".json");
+  write_durably(file, json{{"target", target_name(where)}, {"record", to_json(r)}}.dump() + "\n");
+  return file.string();
+}
+
+SyncReport sync(const std::string& outbox, const std::string& where, bool any_target,
+                size_t batch) {
+  SyncReport rep;
+  if (!fs::is_directory(outbox)) return rep;
+  const std::string target = target_name(where);
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(outbox))
+    if (e.is_regular_file() && e.path().extension() == ".json") files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  std::vector<Entry> mine;
+  for (const auto& f : files) {
+    try {
+      std::ifstream in(f);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      const json j = json::parse(ss.str());
+      if (!any_target && j.value("target", "") != target) {
+        ++rep.waiting;
+        continue;
+      }
+      mine.push_back({f, run_record_from_json(j.at("record"))});
+    } catch (const std::exception& e) {
+      rep.unreadable.push_back(f.string() + ": " + e.what());
+    }
+  }
+  if (mine.empty()) return rep;
+  try {
+    Store store(where);
+    for (size_t at = 0; at < mine.size(); at += batch) {
+      const size_t end = std::min(at + batch, mine.size());
+      std::vector<RunRecord> runs;
+      for (size_t i = at; i < end; ++i) runs.push_back(mine[i].record);
+      const auto ids = store.put(runs);
+      // Committed: only now do the files go.
+      for (size_t i = at; i < end; ++i) {
+        (ids[i - at].empty() ? rep.already : rep.stored) += 1;
+        std::error_code ec;
+        fs::remove(mine[i].file, ec);
+      }
+    }
+  } catch (const std::exception& e) {
+    rep.error = e.what();
+    for (const auto& m : mine) rep.waiting += fs::exists(m.file) ? 1 : 0;
+  }
+  return rep;
+}
+
+Recorded record_or_spool(const std::string& where, const RunRecord& r, const std::string& outbox) {
+  Recorded out;
+  try {
+    Store store(where);
+    const auto ids = store.put({r});
+    out.row_ids = ids.front();
+  } catch (const std::exception& e) {
+    // Whatever the reason (a server down, a lock held too long, a damaged file, a schema from a
+    // newer hilbench), the record is kept for `hilbench sync`.
+    out.why = e.what();
+    out.spooled = spool(outbox, where, r);
+    return out;
+  }
+  out.drained = sync(outbox, where);
+  return out;
+}
+
+}  // namespace hilbench::records
