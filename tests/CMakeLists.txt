@@ -11,7 +11,8 @@ target_include_directories(integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
 # Some tests drive the command line itself.
 target_compile_definitions(integration_tests PRIVATE HILBENCH_CLI="$<TARGET_FILE:hilbench>")
 add_dependencies(integration_tests hilbench)
-gtest_discover_tests(integration_tests PROPERTIES LABELS integration RUN_SERIAL TRUE DISCOVERY_TIMEOUT 30)
+gtest_discover_tests(integration_tests PROPERTIES LABELS integration RUN_SERIAL TRUE DISCOVERY_TIMEOUT 30
+  ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)
 
 # The CLI itself: the demo's path, end to end, and a malformed profile refused before anything moves.
 add_test(NAME cli_field_json COMMAND hilbench field --lat 80 --lon 0 --alt 0 --date 2025-01-01)
@@ -121,3 +122,32 @@ add_test(NAME station_view_browser
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_view.py
           --hilbench $<TARGET_FILE:hilbench> --out ${CMAKE_BINARY_DIR}/tests/station_view)
 set_tests_properties(station_view_browser PROPERTIES LABELS browser TIMEOUT 900)
+
+# The production record on SQLite and on a PostgreSQL server of the suite's own (issue 14): the
+# server is a ctest fixture (initdb into a folder under /tmp, a Unix socket there, no TCP; as the
+# postgres user when root) started before and stopped after the tests that need it.
+string(MD5 _pg_tag "${CMAKE_BINARY_DIR}")
+string(SUBSTRING "${_pg_tag}" 0 10 _pg_tag)
+set(HILBENCH_TEST_PG_DIR /tmp/hilbench-pg-${_pg_tag})
+set(HILBENCH_TEST_PG "postgresql:///hilbench?host=${HILBENCH_TEST_PG_DIR}&user=hilbench")
+add_test(NAME records_pg_start COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/records/pg_server.sh start ${HILBENCH_TEST_PG_DIR})
+add_test(NAME records_pg_stop COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/records/pg_server.sh stop ${HILBENCH_TEST_PG_DIR})
+set_tests_properties(records_pg_start PROPERTIES FIXTURES_SETUP records_pg LABELS records TIMEOUT 120)
+set_tests_properties(records_pg_stop PROPERTIES FIXTURES_CLEANUP records_pg LABELS records)
+
+add_executable(records_tests records/test_records.cpp)
+target_link_libraries(records_tests PRIVATE hilbench_bench hilbench_records SQLite::SQLite3 GTest::gtest GTest::gtest_main)
+gtest_discover_tests(records_tests PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
+  ENVIRONMENT "HILBENCH_TEST_PG=${HILBENCH_TEST_PG}" RESOURCE_LOCK records_pg DISCOVERY_TIMEOUT 30)
+
+# Eight stations in parallel into one server, 50 runs each; then again with the server stopped in
+# the middle and started again (the outbox drains); the statistics against Python's own.
+add_test(NAME records_eight_stations COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_stations.py
+         $<TARGET_FILE:hilbench> ${CMAKE_SOURCE_DIR}/tests/data/records_tiny.yaml ${CMAKE_CURRENT_SOURCE_DIR}/records/pg_server.sh
+         ${HILBENCH_TEST_PG_DIR} ${CMAKE_BINARY_DIR}/records_stations)
+set_tests_properties(records_eight_stations PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
+                     RESOURCE_LOCK records_pg RUN_SERIAL TRUE TIMEOUT 900)
+
+# No test writes into the user's own data folder (the default results database and outbox).
+get_property(_hilbench_tests DIRECTORY PROPERTY TESTS)
+set_property(TEST ${_hilbench_tests} APPEND PROPERTY ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)

@@ -409,7 +409,7 @@ std::vector<HistoryRow> Store::history(const Filter& f) {
 
 std::vector<std::string> Store::measurement_names() {
   std::vector<std::string> names;
-  c_->query("SELECT DISTINCT name FROM measurements ORDER BY name" + c_->bytewise(), {},
+  c_->query("SELECT name FROM measurements GROUP BY name ORDER BY name" + c_->bytewise(), {},
             [&](const Row& r) { names.push_back(r.text(0)); });
   return names;
 }

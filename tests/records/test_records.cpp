@@ -1,0 +1,355 @@
+// The production record on both backends: the same tests against an SQLite file and against the
+// suite's own PostgreSQL server (ctest fixture records_pg: tests/records/pg_server.sh; its URI in
+// HILBENCH_TEST_PG). Then what is SQLite's own: the migration from the unversioned files, a
+// damaged file, and the outbox.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "hilbench/bench/records.hpp"
+#include "hilbench/records/outbox.hpp"
+#include "hilbench/records/stats.hpp"
+
+namespace fs = std::filesystem;
+namespace rec = hilbench::records;
+
+namespace {
+
+rec::RunRecord run(const std::string& uuid, const std::string& unit, const std::string& station,
+                   const std::string& start, const std::string& outcome,
+                   std::vector<std::pair<double, std::string>> residuals) {
+  rec::RunRecord r;
+  r.run_uuid = uuid;
+  r.station = station;
+  r.operator_name = "op";
+  r.profile = "tiny";
+  r.code_version = "test";
+  r.mode = "simulated";
+  r.seed = "18446744073709551615";  // 2^64 - 1: seeds are kept whole
+  r.start_utc = start;
+  r.end_utc = start;
+  r.simulated_seconds = 12.5;
+  rec::UnitRecord u{unit, "/runs/" + uuid, outcome, outcome == "PASS" ? "" : "why", {}, {}};
+  for (const auto& [v, o] : residuals)
+    u.measurements.push_back({"cal_residual_rms_pct", "%", o, v, std::nullopt, 2.0, std::nullopt});
+  u.measurements.push_back(
+      {"mag_rate_hz", "Hz", "UNCHECKED", 154.0, std::nullopt, std::nullopt, std::nullopt});
+  r.units.push_back(std::move(u));
+  return r;
+}
+
+rec::Filter by(std::string rec::Filter::*field, const std::string& value) {
+  rec::Filter f;
+  f.*field = value;
+  return f;
+}
+
+class Backend : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    if (GetParam() == "sqlite") {
+      where_ =
+          ::testing::TempDir() + "/records_" + std::to_string(::getpid()) + "_" +
+          std::string(::testing::UnitTest::GetInstance()->current_test_info()->name())
+              .substr(0,
+                      std::string(::testing::UnitTest::GetInstance()->current_test_info()->name())
+                          .find('/')) +
+          ".db";
+      for (const char* ext : {"", "-wal", "-shm"}) fs::remove(where_ + ext);
+      return;
+    }
+    const char* pg = std::getenv("HILBENCH_TEST_PG");
+    ASSERT_TRUE(pg && *pg) << "no PostgreSQL server: run through ctest (fixture records_pg)";
+    where_ = pg;
+    // A clean schema for each test: the tables dropped, the next Store makes them again.
+    auto c = rec::connect(where_);
+    c->exec(
+        "DROP TABLE IF EXISTS calibrations, measurements, runs, units, hilbench_schema CASCADE");
+  }
+  std::string where_;
+};
+
+TEST_P(Backend, HistoryIsNewestFirstFilteredAndARunSentTwiceIsStoredOnce) {
+  rec::Store s(where_);
+  EXPECT_EQ(s.found_version(), -1);  // a new database: made at this version
+  const auto ids =
+      s.put({run("u-1", "SN-1", "st-a", "2026-12-01T10:00:00Z", "PASS", {{1.0, "PASS"}}),
+             run("u-2", "SN-2", "st-b", "2026-12-02T10:00:00Z", "FAIL", {{2.5, "FAIL"}}),
+             run("u-3", "SN-1", "st-b", "2026-12-03T23:59:59Z", "PASS", {{1.2, "PASS"}})});
+  ASSERT_EQ(ids.size(), 3u);
+  for (const auto& i : ids) EXPECT_EQ(i.size(), 1u);
+  // Sent again (a sync after a commit whose answer was lost): nothing new.
+  const auto again =
+      s.put({run("u-2", "SN-2", "st-b", "2026-12-02T10:00:00Z", "FAIL", {{2.5, "FAIL"}})});
+  EXPECT_TRUE(again.front().empty());
+
+  auto uuids = [&](rec::Filter f) {
+    std::vector<std::string> v;
+    for (const auto& r : s.history(f)) v.push_back(r.run_uuid);
+    return v;
+  };
+  EXPECT_EQ(uuids({}), (std::vector<std::string>{"u-3", "u-2", "u-1"}));
+  EXPECT_EQ(uuids(by(&rec::Filter::unit, "SN-1")), (std::vector<std::string>{"u-3", "u-1"}));
+  EXPECT_EQ(uuids(by(&rec::Filter::station, "st-b")), (std::vector<std::string>{"u-3", "u-2"}));
+  EXPECT_EQ(uuids(by(&rec::Filter::outcome, "FAIL")), (std::vector<std::string>{"u-2"}));
+  EXPECT_EQ(uuids(by(&rec::Filter::since, "2026-12-02")), (std::vector<std::string>{"u-3", "u-2"}));
+  // --until a date: the whole of that day (23:59:59 included).
+  EXPECT_EQ(uuids(by(&rec::Filter::until, "2026-12-03")),
+            (std::vector<std::string>{"u-3", "u-2", "u-1"}));
+  EXPECT_EQ(uuids(by(&rec::Filter::until, "2026-12-02T09:00:00Z")),
+            (std::vector<std::string>{"u-1"}));
+  EXPECT_EQ(uuids([] {
+              rec::Filter f;
+              f.limit = 1;
+              return f;
+            }()),
+            (std::vector<std::string>{"u-3"}));
+  EXPECT_THROW(s.history(by(&rec::Filter::since, "yesterday")), std::invalid_argument);
+
+  const auto h = s.history(by(&rec::Filter::unit, "SN-2"));
+  ASSERT_EQ(h.size(), 1u);
+  EXPECT_EQ(h[0].station, "st-b");
+  EXPECT_EQ(h[0].outcome, "FAIL");
+  EXPECT_EQ(h[0].measurements, 2);
+  EXPECT_EQ(h[0].failed, 1);
+  EXPECT_EQ(h[0].run_dir, "/runs/u-2");
+  const auto seed = rec::scalar(s.connection(), "SELECT seed FROM runs WHERE run_uuid = 'u-2'");
+  EXPECT_EQ(seed.value_or(""), "18446744073709551615");
+}
+
+// Numbers worked by hand: values 1.0, 1.2, 1.4 (PASS) and 2.6 (FAIL) against high 2.0.
+// mean 1.55, sample sigma sqrt(((.55)^2 + (.35)^2 + (.15)^2 + (1.05)^2) / 3) = sqrt(1.55 / 3)
+// = 0.718795288, Cpk (2.0 - 1.55) / (3 sigma) = 0.208682503.
+TEST_P(Backend, StatsGiveYieldMeanSigmaAndCpkOverallAndPerStation) {
+  rec::Store s(where_);
+  s.put({run("a", "SN-1", "st-a", "2026-12-01T01:00:00Z", "PASS", {{1.0, "PASS"}}),
+         run("b", "SN-2", "st-a", "2026-12-01T02:00:00Z", "PASS", {{1.2, "PASS"}}),
+         run("c", "SN-3", "st-b", "2026-12-01T03:00:00Z", "FAIL", {{2.6, "FAIL"}}),
+         run("d", "SN-3", "st-b", "2026-12-01T04:00:00Z", "PASS", {{1.4, "PASS"}})});
+  const auto st = rec::measurement_stats(s, "cal_residual_rms_pct", {});
+  EXPECT_EQ(st.all.n, 4);
+  EXPECT_DOUBLE_EQ(*st.all.yield(), 0.75);
+  // First pass per unit: SN-1 yes, SN-2 yes, SN-3 failed its first run.
+  EXPECT_NEAR(*st.all.first_pass_yield(), 2.0 / 3.0, 1e-12);
+  EXPECT_NEAR(st.all.mean, 1.55, 1e-12);
+  EXPECT_NEAR(*st.all.sigma(), 0.718795288, 1e-9);
+  EXPECT_DOUBLE_EQ(st.all.min, 1.0);
+  EXPECT_DOUBLE_EQ(st.all.max, 2.6);
+  EXPECT_NEAR(*st.all.cpk(), 0.208682503, 1e-9);
+  ASSERT_EQ(st.stations.size(), 2u);
+  EXPECT_NEAR(st.stations.at("st-a").mean, 1.1, 1e-12);
+  EXPECT_DOUBLE_EQ(*st.stations.at("st-b").yield(), 0.5);
+  // Filters apply: station b alone.
+  const auto b =
+      rec::measurement_stats(s, "cal_residual_rms_pct", by(&rec::Filter::station, "st-b"));
+  EXPECT_EQ(b.all.n, 2);
+  // No limit: no Cpk, and the JSON says null.
+  const auto rate = rec::measurement_stats(s, "mag_rate_hz", {});
+  EXPECT_FALSE(rate.all.cpk());
+  EXPECT_TRUE(rec::to_json(rate)["cpk"].is_null());
+  EXPECT_TRUE(rec::to_json(rate)["yield"].is_null());  // nothing was checked
+  try {
+    rec::measurement_stats(s, "cal_residual", {});
+    FAIL() << "an unknown measurement was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("known: cal_residual_rms_pct, mag_rate_hz"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST_P(Backend, TheLatestAcceptedCalibrationOfAUnit) {
+  rec::Store s(where_);
+  auto with_cal = [](rec::RunRecord r, double offset_x, bool accepted) {
+    rec::Calibration c;
+    c.method = "truth";
+    c.accepted = accepted;
+    c.offset = {offset_x, -0.08, 0.05};
+    c.matrix = {0.95, -0.05, 0.01, -0.01, 1.03, -0.02, 0.03, 0.004, 0.98};
+    c.residual_rms_pct = 1.25;
+    c.document = {{"quality", {{"residual_rms", {{"value", 1.25}}}}}};
+    r.units[0].calibration = c;
+    return r;
+  };
+  s.put({with_cal(run("c1", "SN-9", "st-a", "2026-12-01T01:00:00Z", "PASS", {}), 0.11, true),
+         with_cal(run("c2", "SN-9", "st-a", "2026-12-02T01:00:00Z", "PASS", {}), 0.12, true),
+         with_cal(run("c3", "SN-9", "st-a", "2026-12-03T01:00:00Z", "FAIL", {}), 0.50, false)});
+  const auto c = s.latest_calibration("SN-9");
+  ASSERT_TRUE(c);
+  EXPECT_EQ(c->run_uuid, "c2");  // c3 is newer but failed its gates
+  EXPECT_DOUBLE_EQ(c->calibration.offset[0], 0.12);
+  EXPECT_DOUBLE_EQ(c->calibration.matrix[4], 1.03);  // full precision, as stored
+  EXPECT_EQ(c->calibration.document["quality"]["residual_rms"]["value"], 1.25);
+  EXPECT_FALSE(s.latest_calibration("SN-0"));
+}
+
+TEST_P(Backend, ASchemaFromANewerHilbenchIsRefusedAndLeftAlone) {
+  { rec::Store s(where_); }
+  rec::connect(where_)->exec(
+      "INSERT INTO hilbench_schema(version, applied_utc) VALUES (99, '2030-01-01T00:00:00Z')");
+  try {
+    rec::Store again(where_);
+    FAIL() << "a newer schema was opened";
+  } catch (const rec::Unreachable&) {
+    FAIL() << "a newer schema is no reason to try later";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("schema version 99 is newer than this hilbench's (1)"),
+              std::string::npos)
+        << e.what();
+  }
+  auto c = rec::connect(where_);
+  EXPECT_EQ(rec::schema_version(*c), 99);
+  EXPECT_TRUE(c->has_table("runs"));
+}
+
+INSTANTIATE_TEST_SUITE_P(Records, Backend, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& param_info) { return param_info.param; });
+
+// ---------------------------------------------------------------- SQLite's own
+
+std::string temp_db(const char* name) {
+  const std::string p =
+      ::testing::TempDir() + "/" + name + "_" + std::to_string(::getpid()) + ".db";
+  for (const char* ext : {"", "-wal", "-shm"}) fs::remove(p + ext);
+  return p;
+}
+
+std::string slurp(const std::string& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// The schema as hilbench wrote it before versions (commit b01d7db's records.cpp), with two runs.
+TEST(RecordsSqlite, AFileFromBeforeSchemaVersionsIsMigratedWithEveryRowKept) {
+  const std::string db = temp_db("v0");
+  {
+    sqlite3* h = nullptr;
+    ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
+    const char* v0 = R"sql(
+PRAGMA journal_mode = WAL;
+CREATE TABLE units (serial TEXT PRIMARY KEY, first_seen_utc TEXT NOT NULL);
+CREATE TABLE runs (id INTEGER PRIMARY KEY, run_dir TEXT NOT NULL UNIQUE,
+  unit TEXT NOT NULL REFERENCES units(serial), station TEXT, operator TEXT, profile TEXT,
+  profile_sha256 TEXT, code_version TEXT, seed INTEGER, mode TEXT, start_utc TEXT, end_utc TEXT,
+  simulated_seconds REAL, outcome TEXT NOT NULL, reason TEXT);
+CREATE TABLE measurements (run_id INTEGER NOT NULL REFERENCES runs(id), name TEXT NOT NULL,
+  value REAL, unit TEXT, low REAL, high REAL, marginal REAL, outcome TEXT, PRIMARY KEY (run_id, name));
+CREATE INDEX runs_by_unit ON runs(unit, start_utc);
+INSERT INTO units VALUES ('SN-OLD', '2026-11-01T08:00:00Z');
+INSERT INTO runs VALUES (7, '/data/runs/a', 'SN-OLD', 'st-1', 'ann', 'acceptance', 'abc', 'v0.9', 5,
+  'simulated', '2026-11-01T08:00:00Z', '2026-11-01T08:01:00Z', 60.5, 'PASS', '');
+INSERT INTO runs VALUES (9, '/data/runs/b', 'SN-OLD', 'st-1', 'ann', 'acceptance', 'abc', 'v0.9', 6,
+  'simulated', '2026-11-02T08:00:00Z', '2026-11-02T08:01:00Z', 60.5, 'FAIL', 'too noisy');
+INSERT INTO measurements VALUES (7, 'cal_residual_rms_pct', 1.25, '%', NULL, 2.0, NULL, 'PASS');
+INSERT INTO measurements VALUES (9, 'cal_residual_rms_pct', 2.75, '%', NULL, 2.0, NULL, 'FAIL');
+)sql";
+    ASSERT_EQ(sqlite3_exec(h, v0, nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(h);
+  }
+  rec::Store s(db);
+  EXPECT_EQ(s.found_version(), 0);
+  EXPECT_EQ(rec::schema_version(s.connection()), rec::kSchemaVersion);
+  const auto h = s.history({});
+  ASSERT_EQ(h.size(), 2u);
+  EXPECT_EQ(h[0].id, 9);  // ids kept
+  EXPECT_EQ(h[0].reason, "too noisy");
+  EXPECT_EQ(h[1].id, 7);
+  EXPECT_EQ(h[1].run_uuid, rec::name_uuid("/data/runs/a"));  // named by its folder
+  EXPECT_EQ(h[0].failed, 1);
+  const auto st = rec::measurement_stats(s, "cal_residual_rms_pct", {});
+  EXPECT_EQ(st.all.n, 2);
+  EXPECT_DOUBLE_EQ(st.all.mean, 2.0);
+  EXPECT_EQ(rec::scalar(s.connection(), "SELECT seed FROM runs WHERE id = 9").value_or(""), "6");
+  // And the migrated file takes new runs.
+  EXPECT_EQ(
+      s.put({run("new", "SN-NEW", "st-2", "2026-12-01T00:00:00Z", "PASS", {})}).front().size(), 1u);
+}
+
+TEST(RecordsSqlite, ADamagedFileIsNamedAndNeverOverwritten) {
+  const std::string db = temp_db("damaged");
+  {
+    rec::Store s(db);
+    s.put({run("x", "SN-1", "st", "2026-12-01T00:00:00Z", "PASS", {{1.0, "PASS"}})});
+    s.connection().exec("PRAGMA wal_checkpoint(TRUNCATE)");
+  }
+  // Garbage over the pages after the header: the file is no longer a whole database.
+  std::string bytes = slurp(db);
+  ASSERT_GT(bytes.size(), 4096u);
+  for (size_t i = 100; i < bytes.size(); ++i) bytes[i] = static_cast<char>(0xA5);
+  std::ofstream(db, std::ios::binary | std::ios::trunc) << bytes;
+  try {
+    rec::Store s(db);
+    s.history({});
+    FAIL() << "a damaged file was read";
+  } catch (const rec::Unreachable& e) {
+    EXPECT_NE(std::string(e.what()).find("damaged database"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("integrity_check"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(slurp(db), bytes);  // not a byte changed
+}
+
+TEST(RecordsOutbox, ARecordTheDatabaseCannotTakeWaitsInTheOutboxUntilSync) {
+  const std::string outbox = ::testing::TempDir() + "/outbox_" + std::to_string(::getpid());
+  fs::remove_all(outbox);
+  // A server that is not there: a socket folder with no server in it.
+  const std::string down = "postgresql:///hilbench?host=/nonexistent-hilbench&connect_timeout=2";
+  const auto r = run("sp-1", "SN-1", "st", "2026-12-01T00:00:00Z", "PASS", {{1.0, "PASS"}});
+  const auto got = rec::record_or_spool(down, r, outbox);
+  EXPECT_TRUE(got.row_ids.empty());
+  ASSERT_FALSE(got.spooled.empty());
+  EXPECT_NE(got.why.find("cannot connect"), std::string::npos) << got.why;
+  EXPECT_TRUE(fs::exists(got.spooled));
+  // Still down: sync says why and keeps it.
+  const auto failed = rec::sync(outbox, down);
+  EXPECT_EQ(failed.stored, 0);
+  EXPECT_EQ(failed.waiting, 1);
+  EXPECT_FALSE(failed.error.empty());
+  EXPECT_TRUE(fs::exists(got.spooled));
+  // Another database's record stays where it is; --any-target sends it there.
+  const std::string db = temp_db("outbox");
+  EXPECT_EQ(rec::sync(outbox, db).waiting, 1);
+  const auto sent = rec::sync(outbox, db, true);
+  EXPECT_EQ(sent.stored, 1);
+  EXPECT_FALSE(fs::exists(got.spooled));
+  rec::Store s(db);
+  EXPECT_EQ(s.history({}).size(), 1u);
+  // The next record for a reachable database takes the waiting ones with it.
+  rec::spool(outbox, db, run("sp-2", "SN-2", "st", "2026-12-02T00:00:00Z", "PASS", {}));
+  rec::spool(outbox, db, run("sp-1", "SN-1", "st", "2026-12-01T00:00:00Z", "PASS", {}));  // again
+  const auto next = rec::record_or_spool(
+      db, run("sp-3", "SN-3", "st", "2026-12-03T00:00:00Z", "PASS", {}), outbox);
+  EXPECT_EQ(next.row_ids.size(), 1u);
+  EXPECT_EQ(next.drained.stored, 1);
+  EXPECT_EQ(next.drained.already, 1);
+  EXPECT_EQ(s.history({}).size(), 3u);
+  EXPECT_TRUE(fs::is_empty(outbox));
+}
+
+TEST(RecordsUri, APasswordIsNeverShownOrStored) {
+  EXPECT_EQ(rec::redacted("postgresql://ann:s3cret@db.line3:5433/hilbench"),
+            "postgresql://ann@db.line3:5433/hilbench");
+  EXPECT_EQ(rec::redacted("postgresql:///hilbench?host=/run/pg&password=s3cret&user=ann"),
+            "postgresql:///hilbench?host=/run/pg&user=ann");
+  EXPECT_EQ(rec::redacted("postgresql:///hilbench?password=s3cret"), "postgresql:///hilbench");
+  try {
+    rec::connect("postgresql://ann:s3cret@127.0.0.1:1/hilbench");
+    FAIL() << "connected to port 1";
+  } catch (const rec::Unreachable& e) {
+    const std::string w = e.what();
+    EXPECT_EQ(w.find("s3cret"), std::string::npos) << w;
+    EXPECT_NE(w.find("postgresql://ann@127.0.0.1:1/hilbench: cannot connect"), std::string::npos)
+        << w;
+    EXPECT_NE(w.find("pg_isready"), std::string::npos) << w;
+  }
+  EXPECT_THROW(rec::connect("postgresql://[::1"), std::runtime_error);
+}
+
+}  // namespace
