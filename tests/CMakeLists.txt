@@ -148,6 +148,12 @@ add_test(NAME records_eight_stations COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SO
 set_tests_properties(records_eight_stations PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
                      RESOURCE_LOCK records_pg RUN_SERIAL TRUE TIMEOUT 900)
 
+add_executable(bench_records bench/bench_records.cpp)
+target_link_libraries(bench_records PRIVATE hilbench_records benchmark::benchmark)
+add_test(NAME bench_records_smoke COMMAND bench_records --benchmark_min_time=0.01)
+set_tests_properties(bench_records_smoke PROPERTIES LABELS "benchmark;records" FIXTURES_REQUIRED records_pg
+                     RESOURCE_LOCK records_pg ENVIRONMENT "HILBENCH_TEST_PG=${HILBENCH_TEST_PG};HILBENCH_BENCH_RUNS=2000")
+
 # No test writes into the user's own data folder (the default results database and outbox).
 get_property(_hilbench_tests DIRECTORY PROPERTY TESTS)
 set_property(TEST ${_hilbench_tests} APPEND PROPERTY ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)

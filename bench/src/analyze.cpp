@@ -410,8 +410,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   nlohmann::json res;
   res["verdict"] = judged.verdict;
   res["reason"] = judged.reason;
-  for (const char* k : {"run_uuid", "schema_version", "unit", "station", "operator", "code_version",
-                        "seed", "profile", "mode"})
+  for (const char* k :
+       {"schema_version", "unit", "station", "operator", "code_version", "seed", "profile", "mode"})
     if (manifest.contains(k)) res[k] = manifest[k];
   res["measurements"] = judged.measurements;
   res["reference_field"] = {

@@ -1199,8 +1199,8 @@ nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann:
                       {"reason", reason},
                       {"units", list},
                       {"measurements", nlohmann::json::array()}};
-  for (const char* k : {"run_uuid", "schema_version", "station", "operator", "code_version", "seed",
-                        "profile", "mode"})
+  for (const char* k :
+       {"schema_version", "station", "operator", "code_version", "seed", "profile", "mode"})
     if (manifest.contains(k)) r[k] = manifest[k];
   return r;
 }

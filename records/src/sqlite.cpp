@@ -3,6 +3,7 @@
 #include <sqlite3.h>
 
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <thread>
@@ -15,6 +16,41 @@ namespace {
 
 std::atomic<int> g_stop_signals{0};  // signals so far: one during a wait ends that wait
 constexpr double kLockWait_s = 300;
+
+// "$k" -> "?": SQLite reads "$k" as a name and even "?k" is kept in a list searched for each new
+// one (a statement of 900 parameters took 0.1 s to prepare). Where the parameters come in order,
+// each once (the multi-row inserts), they become anonymous "?"; elsewhere "?k".
+std::string numbered_parameters(const std::string& sql) {
+  std::string out;
+  out.reserve(sql.size());
+  bool quoted = false, in_order = true;
+  size_t next = 1;
+  for (size_t i = 0; i < sql.size(); ++i) {
+    if (sql[i] == '\'') quoted = !quoted;
+    if (quoted || sql[i] != '$' || i + 1 == sql.size() ||
+        !std::isdigit(static_cast<unsigned char>(sql[i + 1]))) {
+      out += sql[i];
+      continue;
+    }
+    size_t end = i + 1;
+    while (end < sql.size() && std::isdigit(static_cast<unsigned char>(sql[end]))) ++end;
+    in_order = in_order && std::stoul(sql.substr(i + 1, end - i - 1)) == next++;
+    out += '?';
+    out.append(sql, i + 1, end - i - 1);
+    i = end - 1;
+  }
+  if (!in_order) return out;
+  std::string anonymous;  // the same without the numbers
+  anonymous.reserve(out.size());
+  quoted = false;
+  for (size_t i = 0; i < out.size(); ++i) {
+    if (out[i] == '\'') quoted = !quoted;
+    anonymous += out[i];
+    if (!quoted && out[i] == '?')
+      while (i + 1 < out.size() && std::isdigit(static_cast<unsigned char>(out[i + 1]))) ++i;
+  }
+  return anonymous;
+}
 
 class SqliteRow final : public Row {
  public:
@@ -64,15 +100,16 @@ class Sqlite final : public Connection {
   void query(const std::string& sql, const std::vector<Value>& params,
              const std::function<void(const Row&)>& each) override {
     sqlite3_stmt* s = nullptr;
-    if (const int rc = sqlite3_prepare_v2(db_, sql.c_str(), -1, &s, nullptr); rc != SQLITE_OK)
+    const std::string numbered = numbered_parameters(sql);
+    if (const int rc = sqlite3_prepare_v2(db_, numbered.c_str(), -1, &s, nullptr); rc != SQLITE_OK)
       fail(rc, sqlite3_errmsg(db_));
     struct Finalize {
       sqlite3_stmt* s;
       ~Finalize() { sqlite3_finalize(s); }
     } fin{s};
     for (size_t i = 0; i < params.size(); ++i) {
-      const int at = sqlite3_bind_parameter_index(s, placeholder(i + 1).c_str());
-      if (at == 0) continue;  // a parameter the statement does not use
+      const int at = static_cast<int>(i + 1);
+      if (at > sqlite3_bind_parameter_count(s)) break;  // parameters the statement does not use
       std::visit(
           [&](const auto& v) {
             using T = std::decay_t<decltype(v)>;

@@ -2,10 +2,13 @@
 
 #include <openssl/evp.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <ctime>
+#include <map>
 #include <random>
 #include <regex>
+#include <set>
 
 namespace hilbench::records {
 
@@ -194,6 +197,32 @@ void add_filter_params(std::vector<Value>& p, const Filter& f) {
                      f.until.empty() ? std::string() : until_bound(f.until)});
 }
 
+// Runs `head` + "(row),(row),..." + `tail` over the rows in statements of at most ~900
+// parameters (both backends take that many). `list`: the rows are single values of one list
+// ("IN ($1,$2,...)") instead of rows of a VALUES.
+void insert_rows(Connection& c, const std::string& head,
+                 const std::vector<std::vector<Value>>& rows, const std::string& tail,
+                 const std::function<void(const Row&)>& each = {}, bool list = false) {
+  if (rows.empty()) return;
+  const size_t width = rows.front().size();
+  const size_t per = std::max<size_t>(1, 900 / width);
+  for (size_t at = 0; at < rows.size(); at += per) {
+    std::string sql = head + (list ? "(" : "");
+    std::vector<Value> p;
+    for (size_t i = at; i < std::min(at + per, rows.size()); ++i) {
+      if (i > at) sql += ",";
+      if (!list) sql += "(";
+      for (size_t k = 0; k < width; ++k) {
+        p.push_back(rows[i][k]);
+        if (k) sql += ",";
+        sql += placeholder(p.size());
+      }
+      if (!list) sql += ")";
+    }
+    c.query(sql + (list ? ")" : "") + tail, p, each);
+  }
+}
+
 }  // namespace
 
 int schema_version(Connection& c) {
@@ -322,61 +351,72 @@ Store::Store(const std::string& where) : c_(connect(where)) {
 Store::~Store() = default;
 
 std::vector<std::vector<int64_t>> Store::put(const std::vector<RunRecord>& runs) {
-  std::vector<std::vector<int64_t>> ids;
   Connection& c = *c_;
+  std::vector<std::vector<int64_t>> ids(runs.size());
   c.begin_write();
   try {
-    for (const auto& r : runs) {
-      ids.emplace_back();
-      if (scalar(c, "SELECT 1 FROM runs WHERE run_uuid = $1 LIMIT 1", {r.run_uuid})) continue;
-      for (const auto& u : r.units) {
-        c.query("INSERT INTO units(serial, first_seen_utc) VALUES ($1, $2) ON CONFLICT DO NOTHING",
-                {u.unit, r.start_utc});
-        // Another process storing the same run at this moment: its row stands, this one is skipped.
-        const auto id = scalar(
-            c,
-            "INSERT INTO runs(run_uuid, run_dir, unit, station, operator, profile, profile_sha256,"
-            " code_version, seed, mode, start_utc, end_utc, simulated_seconds, outcome, reason)"
-            " VALUES ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12,$13,$14,$15)"
-            " ON CONFLICT (run_uuid, unit) DO NOTHING RETURNING id",
-            {r.run_uuid, u.run_dir, u.unit, r.station, r.operator_name, r.profile, r.profile_sha256,
-             r.code_version, r.seed, r.mode, r.start_utc, r.end_utc, maybe(r.simulated_seconds),
-             u.outcome, u.reason});
-        if (!id) continue;
-        const int64_t run_id = std::stoll(*id);
-        ids.back().push_back(run_id);
-        // Measurements in statements of up to 64 rows: one round trip each, not one per row.
-        for (size_t at = 0; at < u.measurements.size(); at += 64) {
-          std::string sql =
-              "INSERT INTO measurements(run_id, name, value, unit, low, high, marginal, outcome) "
-              "VALUES ";
-          std::vector<Value> p;
-          for (size_t i = at; i < std::min(at + 64, u.measurements.size()); ++i) {
-            const auto& m = u.measurements[i];
-            const size_t k = p.size();
-            sql += (i == at ? "(" : ",(");
-            for (size_t q = 1; q <= 8; ++q) sql += placeholder(k + q) + (q < 8 ? "," : ")");
-            p.insert(p.end(), {run_id, m.name, maybe(m.value), m.unit, maybe(m.low), maybe(m.high),
-                               maybe(m.marginal), m.outcome});
-          }
-          c.query(sql, p);
-        }
-        if (u.calibration) {
-          const auto& k = *u.calibration;
-          std::vector<Value> p{run_id, u.unit, k.method, int64_t{k.accepted ? 1 : 0}};
-          for (double v : k.offset) p.emplace_back(v);
-          for (double v : k.matrix) p.emplace_back(v);
-          p.insert(p.end(), {maybe(k.field_gauss), maybe(k.residual_rms_pct),
-                             maybe(k.sphere_coverage), maybe(k.condition), k.document.dump()});
-          c.query(
-              "INSERT INTO calibrations(run_id, unit, method, accepted, offset_x, offset_y,"
-              " offset_z, m11, m12, m13, m21, m22, m23, m31, m32, m33, field_gauss,"
-              " residual_rms_pct, sphere_coverage, condition_number, document) VALUES"
-              " ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12,$13,$14,$15,$16,$17,$18,$19,$20,$21)",
-              p);
-        }
-      }
+    // A batch costs a few statements, not a few per run: one round trip to a server is worth
+    // hundreds of rows (docs/records.md has the figures).
+    std::set<std::string> stored;
+    {
+      std::vector<std::vector<Value>> keys;
+      for (const auto& r : runs) keys.push_back({r.run_uuid});
+      insert_rows(
+          c, "SELECT run_uuid FROM runs WHERE run_uuid IN ", keys, "",
+          [&](const Row& row) { stored.insert(row.text(0)); }, true);
     }
+    std::vector<size_t> todo;  // runs not stored yet, each once
+    for (size_t i = 0; i < runs.size(); ++i)
+      if (stored.insert(runs[i].run_uuid).second) todo.push_back(i);
+    std::vector<std::vector<Value>> units, rows;
+    std::set<std::string> serials;
+    for (size_t i : todo)
+      for (const auto& u : runs[i].units) {
+        if (serials.insert(u.unit).second) units.push_back({u.unit, runs[i].start_utc});
+        const auto& r = runs[i];
+        rows.push_back({r.run_uuid, u.run_dir, u.unit, r.station, r.operator_name, r.profile,
+                        r.profile_sha256, r.code_version, r.seed, r.mode, r.start_utc, r.end_utc,
+                        maybe(r.simulated_seconds), u.outcome, u.reason});
+      }
+    insert_rows(c, "INSERT INTO units(serial, first_seen_utc) VALUES ", units,
+                " ON CONFLICT DO NOTHING");
+    // Another process storing the same run at this moment: its rows stand, these are skipped.
+    std::map<std::pair<std::string, std::string>, int64_t> run_id;
+    insert_rows(c,
+                "INSERT INTO runs(run_uuid, run_dir, unit, station, operator, profile,"
+                " profile_sha256, code_version, seed, mode, start_utc, end_utc, simulated_seconds,"
+                " outcome, reason) VALUES ",
+                rows, " ON CONFLICT (run_uuid, unit) DO NOTHING RETURNING id, run_uuid, unit",
+                [&](const Row& row) {
+                  run_id[{row.text(1), row.text(2)}] = row.integer(0);
+                });
+    std::vector<std::vector<Value>> ms, cals;
+    for (size_t i : todo)
+      for (const auto& u : runs[i].units) {
+        const auto id = run_id.find({runs[i].run_uuid, u.unit});
+        if (id == run_id.end()) continue;
+        ids[i].push_back(id->second);
+        for (const auto& m : u.measurements)
+          ms.push_back({id->second, m.name, maybe(m.value), m.unit, maybe(m.low), maybe(m.high),
+                        maybe(m.marginal), m.outcome});
+        if (!u.calibration) continue;
+        const auto& k = *u.calibration;
+        std::vector<Value> p{id->second, u.unit, k.method, int64_t{k.accepted ? 1 : 0}};
+        for (double v : k.offset) p.emplace_back(v);
+        for (double v : k.matrix) p.emplace_back(v);
+        p.insert(p.end(), {maybe(k.field_gauss), maybe(k.residual_rms_pct),
+                           maybe(k.sphere_coverage), maybe(k.condition), k.document.dump()});
+        cals.push_back(std::move(p));
+      }
+    insert_rows(c,
+                "INSERT INTO measurements(run_id, name, value, unit, low, high, marginal, outcome)"
+                " VALUES ",
+                ms, "");
+    insert_rows(c,
+                "INSERT INTO calibrations(run_id, unit, method, accepted, offset_x, offset_y,"
+                " offset_z, m11, m12, m13, m21, m22, m23, m31, m32, m33, field_gauss,"
+                " residual_rms_pct, sphere_coverage, condition_number, document) VALUES ",
+                cals, "");
     c.commit();
   } catch (...) {
     c.rollback();

@@ -1,7 +1,7 @@
 #pragma once
 // One connection to a results database: an SQLite file or a PostgreSQL server (libpq), behind the
 // same few calls so every query of the records is written once. Parameters are $1, $2, ... in both
-// (SQLite takes "$1" as a named parameter); DDL differs only where the two must (record ids).
+// (given to SQLite as ?1, ?2, ...); DDL differs only where the two must (record ids).
 #include <cstdint>
 #include <functional>
 #include <memory>
