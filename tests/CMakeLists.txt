@@ -148,6 +148,11 @@ add_test(NAME records_eight_stations COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SO
 set_tests_properties(records_eight_stations PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
                      RESOURCE_LOCK records_pg RUN_SERIAL TRUE TIMEOUT 900)
 
+add_test(NAME records_cli COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_cli.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${HILBENCH_FIXTURES_DIR}
+         "${HILBENCH_TEST_PG}" ${CMAKE_BINARY_DIR}/records_cli)
+set_tests_properties(records_cli PROPERTIES LABELS records FIXTURES_REQUIRED records_pg RESOURCE_LOCK records_pg TIMEOUT 300)
+
 add_executable(bench_records bench/bench_records.cpp)
 target_link_libraries(bench_records PRIVATE hilbench_records benchmark::benchmark)
 add_test(NAME bench_records_smoke COMMAND bench_records --benchmark_min_time=0.01)

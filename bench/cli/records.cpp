@@ -151,7 +151,8 @@ class StatsCommand final : public Command {
     if (!plot_.empty()) {
       bench::ControlChart chart;
       chart.measurement = measurement_;
-      chart.title = measurement_ + " (" + store->connection().where() + ")";
+      chart.title = measurement_ + ", " + std::to_string(all.front().values.size()) + " runs" +
+                    (f_.station.empty() ? "" : " of " + f_.station);
       for (const auto& v : all.front().values) chart.values.push_back(v.value);
       const auto& s = all.front().all;
       chart.mean = s.mean;

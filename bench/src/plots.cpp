@@ -629,7 +629,8 @@ void render_control_chart(const nlohmann::json& c, const fs::path& png) {
   if (y.empty()) throw std::runtime_error("no values to draw");
   std::vector<double> x(y.size());
   for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<double>(i + 1);
-  const std::vector<double> ends{1, static_cast<double>(std::max<size_t>(y.size(), 2))};
+  const double x_max = static_cast<double>(y.size()) + 0.5;
+  const std::vector<double> ends{0.5, x_max};
   auto level = [&](const std::string& name, double v, unsigned char r, unsigned char g,
                    unsigned char b) {
     return Series{name, ends, {v, v}, r, g, b, false};
@@ -646,7 +647,8 @@ void render_control_chart(const nlohmann::json& c, const fs::path& png) {
   if (c.contains("high") && c["high"].is_number())
     series.push_back(level("high limit " + num_text(c["high"]), c["high"], 200, 30, 30));
   chart_png(png, "Control chart: " + c.value("title", std::string()), "run (time order)",
-            c.value("measurement", std::string()), series, false);
+            c.value("measurement", std::string()), series, false, std::nullopt,
+            std::pair{0.5, x_max});
   draw_in_two_processes(jobs);
 }
 

@@ -1,0 +1,185 @@
+#!/usr/bin/python3
+"""The records from the command line (issue 14), on SQLite and on the suite's PostgreSQL server.
+
+- The default database is $XDG_DATA_HOME/hilbench/hilbench.db whatever the working folder, and
+  `history` names it; a station file's `database:` entry (relative to the file) comes before it.
+- history --format csv|json, the filters; stats --format json|csv, a control chart PNG (VTK, under
+  the suite's X server); calibration --format json|c-header|csv (the header compiles with cc, and its
+  numbers are the run folder's calibration.json).
+- Bad input: a measurement that does not exist (the known ones listed), a wrong URI, a file that is
+  no database, a missing database, a bad date, an unknown format.
+
+usage: test_cli.py HILBENCH PROFILE FIXTURES PG_URI WORK_DIR
+"""
+import csv
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+HILBENCH, PROFILE, FIXTURES, PG_URI, WORK = sys.argv[1:6]
+
+
+def fail(msg):
+    print("FAIL:", msg)
+    sys.exit(1)
+
+
+def hb(*args, cwd, rc=0, env_extra=None):
+    env = dict(os.environ)
+    env["XDG_DATA_HOME"] = os.path.join(WORK, "xdg")
+    env.update(env_extra or {})
+    p = subprocess.run([HILBENCH, *args], cwd=cwd, env=env, capture_output=True, text=True)
+    if rc is not None and p.returncode != rc:
+        fail(f"hilbench {' '.join(args)}: rc {p.returncode}, expected {rc}\n{p.stdout}\n{p.stderr}")
+    return p
+
+
+def expect_in(text, part, what):
+    if part not in text:
+        fail(f"{what}: no '{part}' in:\n{text}")
+
+
+def run(out, unit, station, cwd, *extra, rc=None):
+    return hb("run", PROFILE, "--sim", "--quiet", "--unit", unit, "--station", station, "--out", out,
+              *extra, cwd=cwd, rc=rc)
+
+
+def main():
+    shutil.rmtree(WORK, ignore_errors=True)
+    a, b = os.path.join(WORK, "a"), os.path.join(WORK, "b")
+    os.makedirs(a)
+    os.makedirs(b)
+    default_db = os.path.join(WORK, "xdg", "hilbench", "hilbench.db")
+
+    # The default database, from two working folders: one file.
+    run(os.path.join(a, "r1"), "SN-1", "st-a", a)
+    run(os.path.join(b, "r2"), "SN-2", "st-b", b, "--seed", "2")
+    if not os.path.exists(default_db):
+        fail(f"no default database at {default_db}")
+    table = hb("history", cwd=WORK).stdout
+    expect_in(table, f"database: {default_db} (sqlite, schema 1)", "history")
+    rows = json.loads(hb("history", "--format", "json", cwd=a).stdout)
+    if [r["unit"] for r in rows] != ["SN-2", "SN-1"]:
+        fail(f"history from the default database: {rows}")
+    man = json.load(open(os.path.join(a, "r1", "manifest.json")))
+    res = json.load(open(os.path.join(a, "r1", "results.json")))
+    if rows[1]["run_uuid"] != man["run_uuid"] or man["schema_version"] != 1 or res["schema_version"] != 1:
+        fail("run_uuid / schema_version in manifest.json and results.json")
+    if man["host"]["db"] != default_db:
+        fail(f"manifest host.db {man['host']['db']}")
+
+    # A station file's database, relative to the file.
+    st_dir = os.path.join(WORK, "station")
+    os.makedirs(st_dir)
+    with open(os.path.join(st_dir, "bench.yaml"), "w") as f:
+        f.write("station: st-file\nturntable: modbus-tcp://127.0.0.1:1502?unit=1\n"
+                f"table_config: {FIXTURES}/tables/example.yaml\n"
+                "magnetometers:\n  - {port: /dev/ttyUSB0}\ngnss: {port: /dev/ttyUSB2}\n"
+                "database: records/line.db\n")
+    run(os.path.join(a, "r3"), "SN-3", "st-file", a, "--station-config", os.path.join(st_dir, "bench.yaml"))
+    line_db = os.path.join(st_dir, "records", "line.db")
+    rows = json.loads(hb("history", "--db", line_db, "--format", "json", cwd=WORK).stdout)
+    if [r["unit"] for r in rows] != ["SN-3"]:
+        fail(f"the station file's database: {rows}")
+
+    for db in (default_db, PG_URI):
+        if db == PG_URI:  # the same runs into the server
+            for unit, station, out, seed in (("SN-1", "st-a", "p1", "1"), ("SN-2", "st-b", "p2", "2")):
+                run(os.path.join(a, out), unit, station, a, "--db", PG_URI, "--seed", seed)
+        kind = "postgresql" if db == PG_URI else "sqlite"
+        csv_rows = list(csv.DictReader(io.StringIO(hb("history", "--db", db, "--format", "csv", cwd=WORK).stdout)))
+        if len(csv_rows) < 2 or {r["unit"] for r in csv_rows} < {"SN-1", "SN-2"}:
+            fail(f"{kind}: history --format csv: {csv_rows}")
+        only = json.loads(hb("history", "--db", db, "--format", "json", "--station", "st-b", cwd=WORK).stdout)
+        if [r["unit"] for r in only] != ["SN-2"]:
+            fail(f"{kind}: --station st-b: {only}")
+        none = json.loads(hb("history", "--db", db, "--format", "json", "--until", "2000-01-01", cwd=WORK).stdout)
+        if none:
+            fail(f"{kind}: --until 2000-01-01 gave {none}")
+        st = json.loads(hb("stats", "--db", db, "--measurement", "cal_residual_rms_pct", "--format", "json",
+                           cwd=WORK).stdout)
+        for key in ("measurement", "n", "yield", "mean", "sigma", "min", "max", "cpk", "stations"):
+            if key not in st:
+                fail(f"{kind}: stats json has no {key}: {st}")
+        if st["n"] != 2 or sorted(st["stations"]) != ["st-a", "st-b"] or st["cpk"] is None:
+            fail(f"{kind}: stats {st}")
+        every = json.loads(hb("stats", "--db", db, "--format", "json", cwd=WORK).stdout)
+        if not isinstance(every, list) or len(every) < 10:
+            fail(f"{kind}: stats of every measurement: {every}")
+        stats_csv = list(csv.DictReader(io.StringIO(hb("stats", "--db", db, "--format", "csv", cwd=WORK).stdout)))
+        if not any(r["measurement"] == "cal_residual_rms_pct" and r["station"] == "st-a" for r in stats_csv):
+            fail(f"{kind}: stats csv {stats_csv[:3]}")
+        bad = hb("stats", "--db", db, "--measurement", "cal_residual", cwd=WORK, rc=2).stderr
+        expect_in(bad, "no measurement 'cal_residual'", kind)
+        expect_in(bad, "known: cal_residual_rms_pct,", kind)
+
+        # The calibration of SN-1 (its run folder's calibration.json passed its gates).
+        folder = os.path.join(a, "r1" if kind == "sqlite" else "p1")
+        cal_file = json.load(open(os.path.join(folder, "calibration.json")))
+        if not cal_file["pass"]:
+            fail("SN-1's calibration failed its gates: the profile no longer suits this test")
+        cal = json.loads(hb("calibration", "--db", db, "--unit", "SN-1", cwd=WORK).stdout)
+        if cal["offset_gauss"] != cal_file["offset"] or cal["matrix"] != cal_file["matrix"]:
+            fail(f"{kind}: calibration json {cal} is not calibration.json's")
+        if cal["run_dir"] != folder:
+            fail(f"{kind}: calibration from {cal['run_dir']}")
+        header = hb("calibration", "--db", db, "--unit", "SN-1", "--format", "c-header", cwd=WORK).stdout
+        hfile = os.path.join(WORK, f"cal_{kind}.h")
+        cfile = os.path.join(WORK, f"cal_{kind}.c")
+        open(hfile, "w").write(header)
+        open(cfile, "w").write(f'#include "{hfile}"\n#include <stdio.h>\nint main(void) {{\n'
+                               '  printf("%.17g %.17g\\n", HB_CAL_OFFSET_GAUSS[0], HB_CAL_MATRIX[2][2]);\n'
+                               '  return 0;\n}\n')
+        subprocess.run(["cc", "-std=c99", "-Wall", "-Werror", "-o", cfile + ".bin", cfile], check=True)
+        got = subprocess.run([cfile + ".bin"], capture_output=True, text=True, check=True).stdout.split()
+        if float(got[0]) != cal_file["offset"][0] or float(got[1]) != cal_file["matrix"][2][2]:
+            fail(f"{kind}: the C header's numbers {got}")
+        row = list(csv.DictReader(io.StringIO(hb("calibration", "--db", db, "--unit", "SN-1", "--format", "csv",
+                                                 cwd=WORK).stdout)))[0]
+        if float(row["m12"]) != cal_file["matrix"][0][1]:
+            fail(f"{kind}: calibration csv {row}")
+        missing = hb("calibration", "--db", db, "--unit", "SN-404", cwd=WORK, rc=2).stderr
+        expect_in(missing, "no accepted calibration of unit 'SN-404'", kind)
+
+        # A control chart, drawn by VTK.
+        png = os.path.join(WORK, f"chart_{kind}.png")
+        hb("stats", "--db", db, "--measurement", "cal_residual_rms_pct", "--plot", png, cwd=WORK)
+        with open(png, "rb") as f:
+            head = f.read(8)
+        if head != b"\x89PNG\r\n\x1a\n" or os.path.getsize(png) < 5000:
+            fail(f"{kind}: {png} is no chart")
+
+    # Bad input.
+    expect_in(hb("history", "--db", "postgresql://[::1", cwd=WORK, rc=2).stderr, "not a PostgreSQL URI", "bad URI")
+    down = hb("history", "--db", "postgresql://127.0.0.1:1/hilbench", cwd=WORK, rc=2).stderr
+    expect_in(down, "postgresql://127.0.0.1:1/hilbench: cannot connect", "unreachable")
+    expect_in(down, "pg_isready", "unreachable")
+    expect_in(hb("history", "--db", os.path.join(WORK, "none.db"), cwd=WORK, rc=2).stderr,
+              "no results database", "missing file")
+    if os.path.exists(os.path.join(WORK, "none.db")):
+        fail("history created a database")
+    junk = os.path.join(WORK, "junk.db")
+    open(junk, "wb").write(b"this is not an SQLite file at all\n" * 200)
+    before = open(junk, "rb").read()
+    expect_in(hb("history", "--db", junk, cwd=WORK, rc=2).stderr, "damaged database", "junk file")
+    if open(junk, "rb").read() != before:
+        fail("the damaged file was changed")
+    expect_in(hb("history", "--since", "last week", cwd=WORK, rc=2).stderr, "--since 'last week'", "bad date")
+    expect_in(hb("history", "--format", "xml", cwd=WORK, rc=2).stderr, "--format xml: one of table, csv, json",
+              "bad format")
+    # A run whose database is a damaged file still ends with its verdict; the record waits.
+    p = run(os.path.join(a, "r4"), "SN-4", "st-a", a, "--db", junk, rc=0)
+    expect_in(p.stderr, "damaged database", "run into a damaged file")
+    expect_in(p.stderr, "until `hilbench sync` sends it", "run into a damaged file")
+    expect_in(p.stdout, "verdict: PASS", "run into a damaged file")
+    synced = hb("sync", "--db", default_db, "--any-target", cwd=WORK).stdout
+    expect_in(synced, "1 stored", "sync --any-target")
+    if "SN-4" not in hb("history", "--unit", "SN-4", cwd=WORK).stdout:
+        fail("the waiting record did not arrive")
+    print("PASS")
+
+
+main()
