@@ -150,7 +150,7 @@ set_tests_properties(records_eight_stations PROPERTIES LABELS records FIXTURES_R
 
 add_test(NAME records_cli COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_cli.py
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${HILBENCH_FIXTURES_DIR}
-         "${HILBENCH_TEST_PG}" ${CMAKE_BINARY_DIR}/records_cli)
+         ${CMAKE_CURRENT_SOURCE_DIR}/records/pg_server.sh ${HILBENCH_TEST_PG_DIR} ${CMAKE_BINARY_DIR}/records_cli)
 set_tests_properties(records_cli PROPERTIES LABELS records FIXTURES_REQUIRED records_pg RESOURCE_LOCK records_pg TIMEOUT 300)
 
 add_executable(bench_records bench/bench_records.cpp)

@@ -19,7 +19,7 @@ class AnalyzeCommand final : public Command {
     sub_.add_option("--out", out_,
                     "Folder to write (default RUN_DIR/reanalysis; never overwritten)");
     sub_.add_option("--db", db_,
-                    "Database for a recovered run's record (default: the one the run was given)");
+                    "Database (a file or a postgresql:// URI) for a recovered run's record (default: the one the run was given)");
   }
   int run() override {
     const auto man = bench::load_json_file((fs::path(dir_) / "manifest.json").string());

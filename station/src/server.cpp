@@ -304,10 +304,17 @@ struct Server::Impl : bench::RunObserver {
   nlohmann::json recent_runs() {
     nlohmann::json a = nlohmann::json::array();
     const std::string& db = self.opt_.base.db_path;
-    if (db.empty() || !fs::exists(db)) return a;
+    if (db.empty() || (!records::is_postgres_uri(db) && !fs::exists(db))) return a;
     std::error_code ec;
     const fs::path root = fs::weakly_canonical(self.opt_.runs_dir, ec);
-    for (const auto& r : bench::run_history(db, "", 20)) {
+    std::vector<bench::HistoryRow> rows;
+    try {
+      rows = bench::run_history(db, "", 20);
+    } catch (const std::exception& e) {  // a server away for now: the page lists nothing
+      std::fprintf(stderr, "hilbench: station view: recent runs: %s\n", e.what());
+      return a;
+    }
+    for (const auto& r : rows) {
       nlohmann::json e = {{"id", r.id},           {"start_utc", r.start_utc},
                           {"unit", r.unit},       {"station", r.station},
                           {"profile", r.profile}, {"outcome", r.outcome},

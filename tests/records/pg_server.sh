@@ -3,9 +3,10 @@
 # (initdb, trust authentication for the local user "hilbench"), serves it on a Unix socket in DIR
 # and on no TCP port, and creates the database "hilbench"; `stop DIR` stops it. PostgreSQL refuses
 # to run as root: as root the server runs as the "postgres" user the package made.
-# The database is then postgresql:///hilbench?host=DIR&user=hilbench.
+# The database is then postgresql:///hilbench?host=DIR&user=hilbench; `db DIR NAME` makes another
+# (each test that counts rows its own).
 set -euo pipefail
-cmd=${1:?start|stop|restart DIR} dir=${2:?DIR}
+cmd=${1:?start|stop|restart DIR, or db DIR NAME} dir=${2:?DIR}
 bin=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1)
 [ -x "$bin/pg_ctl" ] || { echo "pg_server.sh: no PostgreSQL server (Debian package postgresql)" >&2; exit 1; }
 as_server() {
@@ -36,5 +37,11 @@ case $cmd in
       -o "-c listen_addresses='' -c unix_socket_directories='$dir' -c max_connections=60" start \
       >/dev/null || { cat "$dir/server.log" >&2; exit 1; }
     ;;
-  *) echo "pg_server.sh: start|stop|restart DIR" >&2; exit 2 ;;
+  db)  # db DIR NAME: a fresh database NAME on the running server (each test its own)
+    name=${3:?db DIR NAME}
+    "$bin/dropdb" -h "$dir" -U hilbench --if-exists "$name"
+    "$bin/createdb" -h "$dir" -U hilbench "$name"
+    echo "postgresql:///$name?host=$dir&user=hilbench"
+    ;;
+  *) echo "pg_server.sh: start|stop|restart DIR | db DIR NAME" >&2; exit 2 ;;
 esac

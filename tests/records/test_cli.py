@@ -9,7 +9,7 @@
 - Bad input: a measurement that does not exist (the known ones listed), a wrong URI, a file that is
   no database, a missing database, a bad date, an unknown format.
 
-usage: test_cli.py HILBENCH PROFILE FIXTURES PG_URI WORK_DIR
+usage: test_cli.py HILBENCH PROFILE FIXTURES PG_SERVER_SH PG_DIR WORK_DIR
 """
 import csv
 import io
@@ -19,7 +19,10 @@ import shutil
 import subprocess
 import sys
 
-HILBENCH, PROFILE, FIXTURES, PG_URI, WORK = sys.argv[1:6]
+HILBENCH, PROFILE, FIXTURES, PG_SH, PG_DIR, WORK = sys.argv[1:7]
+# A database of its own on the suite's server (tests/records/pg_server.sh).
+PG_URI = subprocess.run(["bash", PG_SH, "db", PG_DIR, "cli"], check=True, capture_output=True,
+                        text=True).stdout.strip()
 
 
 def fail(msg):

@@ -22,7 +22,9 @@ import sys
 import time
 
 HILBENCH, PROFILE, PG_SH, PG_DIR, WORK = sys.argv[1:6]
-URI = f"postgresql:///hilbench?host={PG_DIR}&user=hilbench"
+# A database of its own on the suite's server: the totals are this test's runs alone.
+URI = subprocess.run(["bash", PG_SH, "db", PG_DIR, "stations"], check=True, capture_output=True,
+                     text=True).stdout.strip()
 STATIONS, RUNS = 8, 50
 MEASUREMENT = "cal_residual_rms_pct"
 
