@@ -136,7 +136,8 @@ set_tests_properties(records_pg_start PROPERTIES FIXTURES_SETUP records_pg LABEL
 set_tests_properties(records_pg_stop PROPERTIES FIXTURES_CLEANUP records_pg LABELS records)
 
 add_executable(records_tests records/test_records.cpp)
-target_link_libraries(records_tests PRIVATE hilbench_bench hilbench_records SQLite::SQLite3 GTest::gtest GTest::gtest_main)
+target_link_libraries(records_tests PRIVATE hilbench_records SQLite::SQLite3 GTest::gtest GTest::gtest_main)
+# The sanitizer pass (./hilbench test, build-asan/) runs these too.
 gtest_discover_tests(records_tests PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
   ENVIRONMENT "HILBENCH_TEST_PG=${HILBENCH_TEST_PG}" RESOURCE_LOCK records_pg DISCOVERY_TIMEOUT 30)
 

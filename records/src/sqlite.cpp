@@ -80,9 +80,14 @@ class Sqlite final : public Connection {
       throw Unreachable(path_ + ": cannot open: " + e);
     }
     sqlite3_busy_handler(db_, &Sqlite::on_busy, this);
-    exec("PRAGMA foreign_keys = ON");
-    // WAL needs writing the file's header: a read-only or damaged file says so here.
-    exec("PRAGMA journal_mode = WAL");
+    try {
+      exec("PRAGMA foreign_keys = ON");
+      // WAL needs writing the file's header: a read-only or damaged file says so here.
+      exec("PRAGMA journal_mode = WAL");
+    } catch (...) {
+      sqlite3_close(db_);  // no destructor runs for a constructor that throws
+      throw;
+    }
   }
   ~Sqlite() override { sqlite3_close(db_); }
 

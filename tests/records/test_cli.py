@@ -155,6 +155,21 @@ def main():
         if head != b"\x89PNG\r\n\x1a\n" or os.path.getsize(png) < 5000:
             fail(f"{kind}: {png} is no chart")
 
+    # A password in the URI (trust authentication ignores it) is used, never kept or shown.
+    secret_uri = PG_URI.replace("postgresql:///", "postgresql://hilbench:s3cret-pw@/")
+    p = run(os.path.join(a, "pw"), "SN-PW", "st-a", a, "--db", secret_uri, rc=0)
+    if "s3cret-pw" in p.stdout + p.stderr:
+        fail("the password was printed")
+    for root, _, files in os.walk(os.path.join(a, "pw")):
+        for name in files:
+            if b"s3cret-pw" in open(os.path.join(root, name), "rb").read():
+                fail(f"the password is in {os.path.join(root, name)}")
+    if "SN-PW" not in hb("history", "--db", PG_URI, "--unit", "SN-PW", cwd=WORK).stdout:
+        fail("the run with a password in its URI was not recorded")
+    shown = hb("history", "--db", secret_uri, "--limit", "1", cwd=WORK).stdout
+    if "s3cret-pw" in shown or "database: postgresql://hilbench@/cli" not in shown:
+        fail(f"history shows the URI as:\n{shown}")
+
     # Bad input.
     expect_in(hb("history", "--db", "postgresql://[::1", cwd=WORK, rc=2).stderr, "not a PostgreSQL URI", "bad URI")
     down = hb("history", "--db", "postgresql://127.0.0.1:1/hilbench", cwd=WORK, rc=2).stderr

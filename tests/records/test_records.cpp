@@ -12,7 +12,6 @@
 #include <fstream>
 #include <sstream>
 
-#include "hilbench/bench/records.hpp"
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/records/stats.hpp"
 
