@@ -70,12 +70,13 @@ add_test(NAME cli_run_report COMMAND hilbench run ${HILBENCH_FIXTURES_DIR}/profi
 set_tests_properties(cli_run_report PROPERTIES FIXTURES_REQUIRED cli_run RUN_SERIAL TRUE
                      PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(16 plots\\)")
 
-# A command that draws nothing loads no VTK library (the plots are a module loaded on demand):
-# the dynamic loader's own list of what it opened, for `field`.
+# A command that draws nothing loads no VTK library (the plots are a module loaded on demand), and
+# one that talks to no PostgreSQL server no libpq (opened for a postgresql:// URI only): the
+# dynamic loader's own list of what it opened, for `field`.
 add_test(NAME cli_field_loads_no_vtk COMMAND ${CMAKE_COMMAND} -E env LD_DEBUG=files
          $<TARGET_FILE:hilbench> field --lat 40 --lon 116 --date 2026-06-01)
 set_tests_properties(cli_field_loads_no_vtk PROPERTIES PASS_REGULAR_EXPRESSION "total_nT"
-                     FAIL_REGULAR_EXPRESSION "libvtk")
+                     FAIL_REGULAR_EXPRESSION "libvtk|libpq")
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)

@@ -1,5 +1,6 @@
 // The PostgreSQL backend (libpq). Credentials come from where libpq looks for them (PGPASSFILE,
 // ~/.pgpass, a service file, PG* variables); hilbench never prints or stores a password.
+#include <dlfcn.h>
 #include <libpq-fe.h>
 
 #include <cstdio>
@@ -11,6 +12,39 @@ namespace hilbench::records {
 
 namespace {
 
+// libpq, opened when a PostgreSQL URI is first used: a command that never talks to a server loads
+// none of it (it brings ~20 libraries: Kerberos, LDAP, SASL, GnuTLS), as the plots load VTK only
+// when they draw.
+// clang-format off
+#define HILBENCH_PQ_ALL(X)                                                       \
+  X(PQclear) X(PQconnectdbParams) X(PQconninfoFree) X(PQconninfoParse)           \
+  X(PQerrorMessage) X(PQexec) X(PQexecParams) X(PQfinish) X(PQfreemem)           \
+  X(PQgetisnull) X(PQgetlength) X(PQgetvalue) X(PQntuples) X(PQresultErrorField) \
+  X(PQresultErrorMessage) X(PQresultStatus) X(PQstatus)
+// clang-format on
+struct LibPq {
+#define HILBENCH_PQ(name) decltype(&::name) name = nullptr;
+  HILBENCH_PQ_ALL(HILBENCH_PQ)
+#undef HILBENCH_PQ
+};
+
+const LibPq& pq() {
+  static const LibPq lib = [] {
+    void* h = ::dlopen("libpq.so.5", RTLD_NOW | RTLD_LOCAL);  // never closed
+    if (!h)
+      throw std::runtime_error(std::string("PostgreSQL's client library is not installed (") +
+                               ::dlerror() + "; Debian package libpq5)");
+    LibPq l;
+#define HILBENCH_PQ(name)                                          \
+  l.name = reinterpret_cast<decltype(&::name)>(::dlsym(h, #name)); \
+  if (!l.name) throw std::runtime_error("libpq.so.5 has no " #name);
+    HILBENCH_PQ_ALL(HILBENCH_PQ)
+#undef HILBENCH_PQ
+    return l;
+  }();
+  return lib;
+}
+
 std::string first_line(const char* msg) {
   std::string s = msg ? msg : "";
   while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
@@ -21,9 +55,10 @@ std::string first_line(const char* msg) {
 class PgRow final : public Row {
  public:
   PgRow(const PGresult* r, int row) : r_(r), row_(row) {}
-  bool null(int col) const override { return PQgetisnull(r_, row_, col) != 0; }
+  bool null(int col) const override { return pq().PQgetisnull(r_, row_, col) != 0; }
   std::string text(int col) const override {
-    return std::string(PQgetvalue(r_, row_, col), static_cast<size_t>(PQgetlength(r_, row_, col)));
+    return std::string(pq().PQgetvalue(r_, row_, col),
+                       static_cast<size_t>(pq().PQgetlength(r_, row_, col)));
   }
 
  private:
@@ -33,29 +68,29 @@ class PgRow final : public Row {
 
 struct Result {
   PGresult* r;
-  ~Result() { PQclear(r); }
+  ~Result() { pq().PQclear(r); }
 };
 
 class Postgres final : public Connection {
  public:
   explicit Postgres(const std::string& uri) : shown_(redacted(uri)) {
     char* err = nullptr;
-    PQconninfoOption* parsed = PQconninfoParse(uri.c_str(), &err);
+    PQconninfoOption* parsed = pq().PQconninfoParse(uri.c_str(), &err);
     if (!parsed) {
       const std::string e = first_line(err);
-      PQfreemem(err);
+      pq().PQfreemem(err);
       throw std::runtime_error(shown_ + ": not a PostgreSQL URI (" + e +
                                "): write postgresql://[user@]host[:port]/dbname or "
                                "postgresql:///dbname?host=/socket/dir");
     }
-    PQconninfoFree(parsed);
+    pq().PQconninfoFree(parsed);
     // connect_timeout first: the URI's own value, if it has one, comes later and wins.
     const char* keys[] = {"connect_timeout", "application_name", "dbname", nullptr};
     const char* values[] = {"10", "hilbench", uri.c_str(), nullptr};
-    conn_ = PQconnectdbParams(keys, values, 1);
-    if (!conn_ || PQstatus(conn_) != CONNECTION_OK) {
-      const std::string e = first_line(conn_ ? PQerrorMessage(conn_) : "out of memory");
-      PQfinish(conn_);
+    conn_ = pq().PQconnectdbParams(keys, values, 1);
+    if (!conn_ || pq().PQstatus(conn_) != CONNECTION_OK) {
+      const std::string e = first_line(conn_ ? pq().PQerrorMessage(conn_) : "out of memory");
+      pq().PQfinish(conn_);
       conn_ = nullptr;
       throw Unreachable(shown_ + ": cannot connect: " + e +
                         " (check that the server runs and accepts connections there: pg_isready " +
@@ -64,13 +99,13 @@ class Postgres final : public Connection {
     }
     exec("SET client_min_messages = warning");
   }
-  ~Postgres() override { PQfinish(conn_); }
+  ~Postgres() override { pq().PQfinish(conn_); }
 
   std::string kind() const override { return "postgresql"; }
   std::string where() const override { return shown_; }
 
   void exec(const std::string& sql) override {
-    Result r{PQexec(conn_, sql.c_str())};
+    Result r{pq().PQexec(conn_, sql.c_str())};
     check(r.r);
   }
 
@@ -95,11 +130,11 @@ class Postgres final : public Connection {
           },
           params[i]);
     }
-    Result r{PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr, ptrs.data(),
-                          nullptr, nullptr, 0)};
+    Result r{pq().PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr,
+                               ptrs.data(), nullptr, nullptr, 0)};
     check(r.r);
     if (!each) return;
-    const int n = PQntuples(r.r);
+    const int n = pq().PQntuples(r.r);
     for (int i = 0; i < n; ++i) each(PgRow(r.r, i));
   }
 
@@ -115,12 +150,13 @@ class Postgres final : public Connection {
 
  private:
   void check(const PGresult* r) {
-    const auto st = r ? PQresultStatus(r) : PGRES_FATAL_ERROR;
+    const auto st = r ? pq().PQresultStatus(r) : PGRES_FATAL_ERROR;
     if (st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) return;
-    const std::string e = first_line(r ? PQresultErrorMessage(r) : PQerrorMessage(conn_));
+    const std::string e = first_line(r ? pq().PQresultErrorMessage(r) : pq().PQerrorMessage(conn_));
     // A connection that broke mid-way (server stopped, network gone) is "try later".
-    if (PQstatus(conn_) != CONNECTION_OK) throw Unreachable(shown_ + ": connection lost: " + e);
-    const char* state = r ? PQresultErrorField(r, PG_DIAG_SQLSTATE) : nullptr;
+    if (pq().PQstatus(conn_) != CONNECTION_OK)
+      throw Unreachable(shown_ + ": connection lost: " + e);
+    const char* state = r ? pq().PQresultErrorField(r, PG_DIAG_SQLSTATE) : nullptr;
     // 57P01..57P03: the server shutting down or not yet accepting; 08xxx: connection exceptions.
     if (state && (std::strncmp(state, "57P", 3) == 0 || std::strncmp(state, "08", 2) == 0))
       throw Unreachable(shown_ + ": " + e);
