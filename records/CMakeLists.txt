@@ -8,4 +8,4 @@ target_include_directories(hilbench_records PUBLIC include)
 # libpq's header only: the library is opened when a PostgreSQL URI is first used (postgres.cpp).
 target_include_directories(hilbench_records PRIVATE ${PostgreSQL_INCLUDE_DIRS})
 target_link_libraries(hilbench_records PUBLIC nlohmann_json::nlohmann_json
-  PRIVATE SQLite::SQLite3 OpenSSL::Crypto ${CMAKE_DL_LIBS})
+  PRIVATE hilbench_core SQLite::SQLite3 OpenSSL::Crypto ${CMAKE_DL_LIBS})

@@ -1,5 +1,6 @@
 // The production record from the command line: history, stats, sync and calibration, on SQLite or
 // PostgreSQL alike (records module, docs/records.md).
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -39,14 +40,35 @@ std::string num(const std::optional<double>& v, const char* fmt = "%.6g") {
   return b;
 }
 
-void check_format(const std::string& f, std::initializer_list<const char*> known) {
-  std::string list;
-  for (const char* k : known) {
-    if (f == k) return;
-    list += (list.empty() ? "" : ", ") + std::string(k);
+// A command on the results database: --db and --format (the first of `formats` the default).
+class RecordsCommand : public Command {
+ public:
+  RecordsCommand(CLI::App& app, const std::string& name, const std::string& description,
+                 std::vector<std::string> formats)
+      : Command(app, name, description), formats_(std::move(formats)) {
+    std::string list;
+    for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
+    sub_.add_option("--format", format_, list)->default_val(formats_.front());
+    db_ = add_db_option(sub_, db_path_, false);
   }
-  throw std::runtime_error("--format " + f + ": one of " + list);
-}
+
+ protected:
+  // The database, checked --format first.
+  std::unique_ptr<records::Store> open() {
+    if (std::find(formats_.begin(), formats_.end(), format_) == formats_.end()) {
+      std::string list;
+      for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
+      throw std::runtime_error("--format " + format_ + ": one of " + list);
+    }
+    return open_store(resolve_db(db_, db_path_));
+  }
+  std::string format_;
+
+ private:
+  std::vector<std::string> formats_;
+  std::string db_path_;
+  CLI::Option* db_ = nullptr;
+};
 
 void add_filter_options(CLI::App& sub, records::Filter& f) {
   sub.add_option("--unit", f.unit, "Only this unit's runs");
@@ -55,20 +77,17 @@ void add_filter_options(CLI::App& sub, records::Filter& f) {
   sub.add_option("--until", f.until, "Up to this UTC date (the whole day) or time");
 }
 
-class HistoryCommand final : public Command {
+class HistoryCommand final : public RecordsCommand {
  public:
   explicit HistoryCommand(CLI::App& app)
-      : Command(app, "history", "List recorded runs (one row per unit), newest first") {
+      : RecordsCommand(app, "history", "List recorded runs (one row per unit), newest first",
+                       {"table", "csv", "json"}) {
     add_filter_options(sub_, f_);
     sub_.add_option("--outcome", f_.outcome, "Only runs with this outcome (PASS, FAIL, ...)");
     sub_.add_option("--limit", f_.limit, "At most this many rows (0: all)")->default_val(50);
-    sub_.add_option("--format", format_, "table, csv or json")->default_val("table");
-    db_ = add_db_option(sub_, db_path_, false);
   }
   int run() override {
-    check_format(format_, {"table", "csv", "json"});
-    const std::string db = resolve_db(db_, db_path_);
-    auto store = open_store(db);
+    auto store = open();
     const auto rows = store->history(f_);
     if (format_ == "json") {
       json a = json::array();
@@ -114,31 +133,26 @@ class HistoryCommand final : public Command {
 
  private:
   records::Filter f_;
-  std::string db_path_, format_ = "table";
-  CLI::Option* db_ = nullptr;
 };
 
-class StatsCommand final : public Command {
+class StatsCommand final : public RecordsCommand {
  public:
   explicit StatsCommand(CLI::App& app)
-      : Command(app, "stats",
-                "Production statistics per measurement: n, yield, first-pass yield, mean, sigma, "
-                "min, max, Cpk; overall and per station") {
+      : RecordsCommand(app, "stats",
+                       "Production statistics per measurement: n, yield, first-pass yield, mean, "
+                       "sigma, min, max, Cpk; overall and per station",
+                       {"table", "csv", "json"}) {
     sub_.add_option("--measurement", measurement_, "Only this measurement (default: every one)");
     add_filter_options(sub_, f_);
-    sub_.add_option("--format", format_, "table, csv or json")->default_val("table");
     sub_.add_option("--plot", plot_,
                     "With --measurement: a control chart PNG (values in time order, limits, "
                     "mean and ±3 sigma)");
-    db_ = add_db_option(sub_, db_path_, false);
   }
   int run() override {
-    check_format(format_, {"table", "csv", "json"});
     if (!plot_.empty() && measurement_.empty())
       throw std::runtime_error("--plot needs --measurement NAME");
     f_.limit = 0;
-    const std::string db = resolve_db(db_, db_path_);
-    auto store = open_store(db);
+    auto store = open();
     std::vector<records::Stats> all;
     if (!measurement_.empty()) {
       all.push_back(records::measurement_stats(*store, measurement_, f_, !plot_.empty()));
@@ -210,8 +224,7 @@ class StatsCommand final : public Command {
 
  private:
   records::Filter f_;
-  std::string measurement_, db_path_, format_ = "table", plot_;
-  CLI::Option* db_ = nullptr;
+  std::string measurement_, plot_;
 };
 
 class SyncCommand final : public Command {
@@ -247,20 +260,17 @@ class SyncCommand final : public Command {
   CLI::Option* db_ = nullptr;
 };
 
-class CalibrationCommand final : public Command {
+class CalibrationCommand final : public RecordsCommand {
  public:
   explicit CalibrationCommand(CLI::App& app)
-      : Command(app, "calibration",
-                "Print a unit's latest accepted calibration (every quality gate passed), to "
-                "program or audit it: calibrated = matrix * (raw - offset), gauss") {
+      : RecordsCommand(app, "calibration",
+                       "Print a unit's latest accepted calibration (every quality gate passed), "
+                       "to program or audit it: calibrated = matrix * (raw - offset), gauss",
+                       {"json", "c-header", "csv"}) {
     sub_.add_option("--unit", unit_, "The unit's serial number")->required();
-    sub_.add_option("--format", format_, "json, c-header or csv")->default_val("json");
-    db_ = add_db_option(sub_, db_path_, false);
   }
   int run() override {
-    check_format(format_, {"json", "c-header", "csv"});
-    const std::string db = resolve_db(db_, db_path_);
-    auto store = open_store(db);
+    auto store = open();
     const auto c = store->latest_calibration(unit_);
     if (!c)
       throw std::runtime_error("no accepted calibration of unit '" + unit_ + "' in " +
@@ -313,8 +323,7 @@ class CalibrationCommand final : public Command {
   }
 
  private:
-  std::string unit_, format_ = "json", db_path_;
-  CLI::Option* db_ = nullptr;
+  std::string unit_;
 };
 
 }  // namespace

@@ -70,15 +70,6 @@ std::string host_name() {
   return b;
 }
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return b;
-}
-
 constexpr const char* const kStepKindNames[] = {"move", "hold", "sine", "rate"};
 static_assert(std::size(kStepKindNames) == static_cast<size_t>(Step::Kind::kRate) + 1,
               "one entry per enumerator");
@@ -411,7 +402,7 @@ void Run::prepare() {
   manifest_["station"] = opt_.station;
   manifest_["operator"] = opt_.operator_name;
   // What is about the host, not the run, kept apart: it differs between identical runs.
-  host_ = {{"start_utc", utc_now()}, {"name", host_name()}};
+  host_ = {{"start_utc", core::utc_now()}, {"name", host_name()}};
   if (!opt_.db_path.empty()) host_["db"] = records::target_name(opt_.db_path);  // no password
   manifest_["host"] = host_;
   if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
@@ -1161,7 +1152,7 @@ void Run::record() {
   manifest_["reason"] = reason_;
   const double wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
-  host_["end_utc"] = utc_now();
+  host_["end_utc"] = core::utc_now();
   host_["wall_seconds"] = wall_s;
   host_["wall_seconds_live"] = live_wall_s_;  // up to the end of teardown: without the analysis
   manifest_["host"] = host_;

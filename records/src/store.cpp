@@ -8,7 +8,10 @@
 #include <map>
 #include <random>
 #include <regex>
+
 #include <set>
+#include "hilbench/core/io.hpp"
+#include "hilbench/version.hpp"
 
 namespace hilbench::records {
 
@@ -63,15 +66,6 @@ CREATE INDEX measurements_by_name ON measurements(name);
 CREATE INDEX calibrations_by_unit ON calibrations(unit);
 )sql";
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return b;
-}
-
 std::string schema_1(const Connection& c) {
   return std::regex_replace(std::string(kSchema1), std::regex(R"(\{ID\})"), c.id_column());
 }
@@ -111,9 +105,9 @@ void migrate_0_to_1(Connection& c) {
       " DROP TABLE measurements_v0; DROP TABLE runs_v0");
 }
 
-void stamp(Connection& c, int version, const std::string& code_version) {
+void stamp(Connection& c, int version) {
   c.query("INSERT INTO hilbench_schema(version, applied_utc, code_version) VALUES ($1, $2, $3)",
-          {int64_t{version}, utc_now(), code_version});
+          {int64_t{version}, core::utc_now(), std::string(kCodeVersion)});
 }
 
 // Brings the schema to kSchemaVersion; returns the version found. One transaction: a migration
@@ -132,10 +126,10 @@ int migrate(Connection& c) {
     found = schema_version(c);
     if (found == -1) {
       c.exec(schema_1(c));
-      stamp(c, 1, "");
+      stamp(c, 1);
     } else if (found == 0) {
       migrate_0_to_1(c);
-      stamp(c, 1, "");
+      stamp(c, 1);
     }
     c.commit();
   } catch (...) {

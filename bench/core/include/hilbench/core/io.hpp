@@ -13,5 +13,7 @@ std::runtime_error io_error(const std::string& path, const std::string& what);
 void require_regular_file(const std::string& path);
 /// A whole regular file's bytes; throws io_error naming it when it cannot be read.
 std::string read_file(const std::string& path);
+/// The host's UTC time now, ISO 8601 to the second: 2026-12-17T05:36:09Z.
+std::string utc_now();
 
 }  // namespace hilbench::core
