@@ -40,6 +40,11 @@ std::string num(const std::optional<double>& v, const char* fmt = "%.6g") {
   return b;
 }
 
+void add_station_option(CLI::App& sub, std::string& file) {
+  sub.add_option("--station-config", file, "A station file: its 'database' is the default")
+      ->check(CLI::ExistingFile);
+}
+
 // A command on the results database: --db and --format (the first of `formats` the default).
 class RecordsCommand : public Command {
  public:
@@ -50,6 +55,7 @@ class RecordsCommand : public Command {
     for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
     sub_.add_option("--format", format_, list)->default_val(formats_.front());
     db_ = add_db_option(sub_, db_path_, false);
+    add_station_option(sub_, station_file_);
   }
 
  protected:
@@ -60,13 +66,13 @@ class RecordsCommand : public Command {
       for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
       throw std::runtime_error("--format " + format_ + ": one of " + list);
     }
-    return open_store(resolve_db(db_, db_path_));
+    return open_store(resolve_db(db_, db_path_, station_file_));
   }
   std::string format_;
 
  private:
   std::vector<std::string> formats_;
-  std::string db_path_;
+  std::string db_path_, station_file_;
   CLI::Option* db_ = nullptr;
 };
 
@@ -238,9 +244,25 @@ class SyncCommand final : public Command {
                   "Send every waiting record to this database, also those meant for another");
     sub_.add_option("--outbox", outbox_,
                     "The outbox folder (default " + records::outbox_dir() + ")");
+    add_station_option(sub_, station_file_);
+    sub_.add_option("--run", runs_,
+                    "Also send these run folders' records, read from their files (a run recorded "
+                    "nowhere, or into another database); one already there is skipped")
+        ->check(CLI::ExistingDirectory);
   }
   int run() override {
-    const std::string db = resolve_db(db_, db_path_);
+    const std::string db = resolve_db(db_, db_path_, station_file_);
+    if (!runs_.empty()) {
+      records::Store store(db);
+      for (const auto& dir : runs_) {
+        const auto ids = store.put({bench::run_record_of_folder(dir)}).front();
+        if (ids.empty())
+          std::printf("%s: already in %s\n", dir.c_str(), store.connection().where().c_str());
+        else
+          std::printf("%s: stored as run %lld in %s\n", dir.c_str(),
+                      static_cast<long long>(ids.front()), store.connection().where().c_str());
+      }
+    }
     const std::string outbox = outbox_.empty() ? records::outbox_dir() : outbox_;
     const auto rep = records::sync(outbox, db, any_);
     std::printf("outbox %s -> %s: %d stored, %d already there, %d waiting\n", outbox.c_str(),
@@ -255,7 +277,8 @@ class SyncCommand final : public Command {
   }
 
  private:
-  std::string db_path_, outbox_;
+  std::string db_path_, outbox_, station_file_;
+  std::vector<std::string> runs_;
   bool any_ = false;
   CLI::Option* db_ = nullptr;
 };

@@ -7,6 +7,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/io.hpp"
 
 namespace hilbench::bench {
@@ -110,6 +111,30 @@ records::RunRecord run_record(const nlohmann::json& man, const std::vector<Recor
     r.units.push_back(std::move(ur));
   }
   return r;
+}
+
+records::RunRecord run_record_of_folder(const std::string& run_dir) {
+  const fs::path dir = fs::absolute(run_dir).lexically_normal();
+  const nlohmann::json man = load_json_file((dir / "manifest.json").string());
+  if (man.value("outcome", "") == "RUNNING")
+    throw std::runtime_error(run_dir +
+                             ": the run has not ended (a killed run: `hilbench analyze` recovers "
+                             "and records it)");
+  const auto list = man.value("units", nlohmann::json::array());
+  std::vector<RecordedUnit> units;
+  if (list.size() <= 1) {
+    const std::string serial = list.empty() ? "unknown" : str(list[0], "serial", "unknown");
+    units.push_back({str(man, "unit", serial) == "unknown" ? serial : str(man, "unit"),
+                     dir.string(), "", "", load_json_file((dir / "results.json").string())});
+  } else {
+    for (const auto& u : list) {
+      const fs::path ud = (dir / str(u, "dir", ".")).lexically_normal();
+      auto res = load_json_file((ud / "results.json").string());
+      units.push_back({str(u, "serial"), ud.string(), str(res, "verdict", str(man, "outcome")),
+                       str(res, "reason"), std::move(res)});
+    }
+  }
+  return run_record(man, units);
 }
 
 int64_t record_run(const std::string& db_path, const std::string& run_dir,

@@ -87,6 +87,8 @@ def main():
     rows = json.loads(hb("history", "--db", line_db, "--format", "json", cwd=WORK).stdout)
     if [r["unit"] for r in rows] != ["SN-3"]:
         fail(f"the station file's database: {rows}")
+    shown = hb("history", "--station-config", os.path.join(st_dir, "bench.yaml"), cwd=WORK).stdout
+    expect_in(shown, f"database: {line_db} (sqlite", "history --station-config")
 
     for db in (default_db, PG_URI):
         if db == PG_URI:  # the same runs into the server
@@ -197,6 +199,20 @@ def main():
     expect_in(synced, "1 stored", "sync --any-target")
     if "SN-4" not in hb("history", "--unit", "SN-4", cwd=WORK).stdout:
         fail("the waiting record did not arrive")
+    # A run folder recorded nowhere (--db ""), sent from its files; a second time: already there.
+    run(os.path.join(a, "r5"), "SN-5", "st-a", a, "--db", "", rc=0)
+    lone = os.path.join(WORK, "lone.db")
+    out = hb("sync", "--db", lone, "--run", os.path.join(a, "r5"), cwd=WORK).stdout
+    expect_in(out, "r5: stored as run 1", "sync --run")
+    expect_in(hb("sync", "--db", lone, "--run", os.path.join(a, "r5"), cwd=WORK).stdout,
+              "r5: already in", "sync --run twice")
+    rows = json.loads(hb("history", "--db", lone, "--format", "json", cwd=WORK).stdout)
+    man5 = json.load(open(os.path.join(a, "r5", "manifest.json")))
+    if [(r["unit"], r["run_uuid"], r["outcome"]) for r in rows] != [("SN-5", man5["run_uuid"], man5["outcome"])]:
+        fail(f"sync --run stored {rows}")
+    cal = json.loads(hb("calibration", "--db", lone, "--unit", "SN-5", cwd=WORK).stdout)
+    if cal["offset_gauss"] != json.load(open(os.path.join(a, "r5", "calibration.json")))["offset"]:
+        fail("sync --run: the calibration differs from the folder's")
     print("PASS")
 
 

@@ -23,6 +23,11 @@ struct RecordedUnit {
 records::RunRecord run_record(const nlohmann::json& manifest,
                               const std::vector<RecordedUnit>& units);
 
+/// The record of a finished run folder, read back from its files (manifest.json, each unit's
+/// results.json and calibration.json): what `hilbench sync --run DIR` sends. Throws for a run
+/// still RUNNING or a folder without them.
+records::RunRecord run_record_of_folder(const std::string& run_dir);
+
 /// Stores a one-unit run in the database `db_path` (a file or a postgresql:// URI; the schema
 /// made or migrated). Returns the unit's row id (0: the run was stored before). Throws naming the
 /// database.
