@@ -280,8 +280,8 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
   EXPECT_EQ(p.stats().bad_checksum, 0u);
   EXPECT_EQ(p.stats().malformed, 0u);
   EXPECT_EQ(p.stats().unknown, 0u);
-  EXPECT_EQ(p.stats().by_type.at("GSV"), 157u);  // 88 GPGSV + 69 GLGSV
-  EXPECT_EQ(p.stats().by_type.at("GSA"), 44u);
+  EXPECT_EQ(p.stats().of_type("GSV"), 157u);  // 88 GPGSV + 69 GLGSV
+  EXPECT_EQ(p.stats().of_type("GSA"), 44u);
   ASSERT_GE(tpv.size(), 20u);
   size_t matched = 0;
   size_t undated = 0;
@@ -413,6 +413,73 @@ TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
   EXPECT_NEAR(fixes[1].lat_deg, bn250::Site{}.lat_deg, 1e-7);
   EXPECT_NEAR(fixes[1].alt_msl_m, bn250::Site{}.alt_msl_m, 0.05);
   EXPECT_EQ(fixes[1].time_utc, "2026-06-01T08:00:01.00Z");
+}
+
+TEST(Nmea, LineEndsAreFramingAndOnlyBytesOutsideSentencesAreDropped) {
+  const std::string clean =
+      bn250::epoch_sentences(bn250::Site{}, 0) + bn250::epoch_sentences(bn250::Site{}, 1);
+  for (size_t chunk : {size_t{1}, size_t{7}, size_t{300}}) {
+    bn250::NmeaParser p;
+    std::vector<bn250::Fix> fixes;
+    for (size_t at = 0; at < clean.size(); at += chunk)
+      p.feed(reinterpret_cast<const uint8_t*>(clean.data()) + at,
+             std::min(chunk, clean.size() - at), 0, fixes);
+    EXPECT_EQ(p.stats().dropped_bytes, 0u) << "chunk " << chunk;  // CR LF after every sentence
+    EXPECT_EQ(p.stats().bytes, clean.size());
+    EXPECT_EQ(p.stats().bad_checksum + p.stats().malformed + p.stats().unknown, 0u);
+  }
+  // Garbage between sentences (3 bytes), a torn sentence ("GNGGA,12": 8 bytes, cut by the next
+  // '$'), and one longer than any receiver sends (its 300 bytes up to the line end).
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  const std::string body(300, 'A');
+  const std::string s = "xyz\r\n$GNGGA,12" + bn250::epoch_sentences(bn250::Site{}, 0) + "$" + body +
+                        "\r\n" + bn250::epoch_sentences(bn250::Site{}, 1);
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  EXPECT_EQ(p.stats().dropped_bytes, 3u + 8u + 300u);
+  EXPECT_EQ(p.stats().bad_checksum, 0u);
+  EXPECT_EQ(fixes.size(), 2u);  // both epochs whole: the long line was no part of either
+}
+
+TEST(Nmea, AnEpochAfterMidnightHasTheDateItsOwnRmcGives) {
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  std::string s;
+  for (const char* body : {"GNRMC,235959.00,A,4000.0000,N,11600.0000,E,0.0,,310526,,,A",
+                           "GNGGA,235959.00,4000.0000,N,11600.0000,E,1,10,0.9,50.0,M,-9.6,M,,",
+                           "GNRMC,000000.00,A,4000.0000,N,11600.0000,E,0.0,,010626,,,A",
+                           "GNGGA,000000.00,4000.0000,N,11600.0000,E,1,10,0.9,50.0,M,-9.6,M,,"})
+    s += bn250::nmea_sentence(body);
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  p.flush(fixes);
+  ASSERT_EQ(fixes.size(), 2u);
+  EXPECT_EQ(fixes[0].time_utc, "2026-05-31T23:59:59.00Z");
+  EXPECT_EQ(fixes[1].time_utc, "2026-06-01T00:00:00.00Z");  // not the day before
+  EXPECT_EQ(p.date(), "2026-06-01");
+}
+
+TEST(Nmea, NumbersReadAsStrtodReadsThem) {
+  // The parser's own decimal reader against strtod: short fields on the fast path, a 17-digit
+  // one and an exponent through from_chars, junk as no number.
+  bn250::NmeaParser p;
+  std::vector<bn250::Fix> fixes;
+  const std::string s = bn250::nmea_sentence(
+      "GNGGA,080000.00,3959.43600,N,11618.55800,E,1,12,0.910,1105.0000000000001,M,-1e1,M,,");
+  p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
+  p.flush(fixes);
+  ASSERT_EQ(fixes.size(), 1u);
+  EXPECT_EQ(fixes[0].lat_deg, 39.0 + std::strtod("59.43600", nullptr) / 60.0);
+  EXPECT_EQ(fixes[0].hdop, std::strtod("0.910", nullptr));
+  EXPECT_EQ(fixes[0].alt_msl_m, std::strtod("1105.0000000000001", nullptr));
+  EXPECT_EQ(fixes[0].geoid_sep_m, -10.0);
+  const std::string junk =
+      bn250::nmea_sentence("GNGGA,080001.00,3959.43600,N,11618.55800,E,1,12,0.9x,inf,M,-,M,,");
+  p.feed(reinterpret_cast<const uint8_t*>(junk.data()), junk.size(), 0, fixes);
+  p.flush(fixes);
+  ASSERT_EQ(fixes.size(), 2u);
+  EXPECT_TRUE(std::isnan(fixes[1].hdop));
+  EXPECT_TRUE(std::isnan(fixes[1].alt_msl_m));
+  EXPECT_TRUE(std::isnan(fixes[1].geoid_sep_m));
 }
 
 TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {

@@ -1,18 +1,18 @@
 #pragma once
 // BN-250 GNSS receiver (a u-blox M8 module): NMEA 0183 framing and parsing, the line reader used by
 // the driver and by replay, and the simulator that serves a static site on a pty.
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <deque>
 #include <functional>
 #include <limits>
-#include <map>
 #include <mutex>
 #include <optional>
-#include <set>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -53,16 +53,24 @@ struct Fix {
   bool valid() const { return fix_quality > 0; }
 };
 
+/// The sentence types the parser reads, in alphabetical order (the order of summary()).
+enum class SentenceType : uint8_t { kGga, kGll, kGsa, kGsv, kRmc, kTxt, kVtg, kZda, kCount };
+inline constexpr std::array<std::string_view, 8> kSentenceNames = {"GGA", "GLL", "GSA", "GSV",
+                                                                   "RMC", "TXT", "VTG", "ZDA"};
+
 struct ParserStats {
   uint64_t bytes = 0;
   uint64_t sentences = 0;      // with a good checksum
   uint64_t bad_checksum = 0;   // counted, not used
   uint64_t unknown = 0;        // good checksum, sentence type not used
   uint64_t malformed = 0;      // good checksum, known type, fields that make no sense (not used)
-  uint64_t dropped_bytes = 0;  // bytes outside any sentence
+  uint64_t dropped_bytes = 0;  // bytes outside any sentence (line ends between sentences are not)
   uint64_t fixes = 0;
-  std::map<std::string, uint64_t> by_type;  // good sentences by type (GGA, RMC, ...), any talker
-  std::string summary() const;              // "GGA 23, GLL 23, GSA 44, ..."
+  /// Good sentences by type, any talker (indexed by SentenceType).
+  std::array<uint64_t, static_cast<size_t>(SentenceType::kCount)> by_type{};
+  /// Good sentences of one type by name ("GSV"); 0 for a name the parser does not read.
+  uint64_t of_type(std::string_view name) const;
+  std::string summary() const;  // "GGA 23, GLL 23, GSA 44, ..."
 };
 
 /// Line reader + parser for NMEA 0183 4.0 and 4.10/4.11: GGA, RMC, VTG, GSA, GSV, GLL, ZDA, TXT
@@ -81,10 +89,13 @@ class NmeaParser {
   /// TXT messages received (the last 32), e.g. "02 ANTSTATUS=OK".
   const std::deque<std::string>& texts() const { return texts_; }
 
+  static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
+
  private:
-  void sentence(const std::string& s, double t_s, std::vector<Fix>& out);
+  // The sentence's text between '$' and the line end, checksum included.
+  void sentence(std::string_view s, double t_s, std::vector<Fix>& out);
   void close_epoch(std::vector<Fix>& out);
-  std::string line_;
+  std::string line_;  // a sentence torn across two reads (one that arrives whole is read in place)
   bool in_sentence_ = false;
   std::string date_;
   // The epoch being assembled.
@@ -92,14 +103,14 @@ class NmeaParser {
   std::string epoch_time_;  // hhmmss.ss of its time tag, empty before one arrived
   bool epoch_position_ = false;
   bool epoch_gga_ = false;
-  std::string epoch_last_;    // key of its last sentence, e.g. "GNGLL"
-  std::string epoch_closer_;  // key of the sentence that ended the previous epoch
-  std::set<std::string> epoch_gsv_talkers_;
+  uint64_t epoch_last_ = 0;    // key of its last sentence ("GNGLL" as a number), 0: none
+  uint64_t epoch_closer_ = 0;  // key of the sentence that ended the previous epoch
+  std::array<uint16_t, 16> gsv_talkers_{};  // talkers whose GSV counted this epoch
+  size_t n_gsv_talkers_ = 0;
   Fix fix_;
   std::deque<std::string> texts_;
-  std::vector<std::string> fields_;  // the sentence being parsed
+  std::array<std::string_view, 18> fields_;  // the sentence being parsed: the fields read
   ParserStats stats_;
-  static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
 };
 
 /// UBX: 0xB5 0x62, class, id, length (LE), payload, CK_A CK_B over class..payload (8-bit Fletcher).
