@@ -21,5 +21,10 @@ target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undef
 add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/records.cpp cli/calibrate.cpp
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp
   cli/station.cpp)
-target_link_libraries(hilbench PRIVATE hilbench_bench hilbench_station CLI11::CLI11)
-add_dependencies(hilbench hilbench_plots)
+target_link_libraries(hilbench PRIVATE hilbench_bench CLI11::CLI11)
+# The station view's declarations only: its code is the module (station/CMakeLists.txt), which
+# finds the run engine here through the exported hilbench symbols.
+target_include_directories(hilbench PRIVATE ${CMAKE_SOURCE_DIR}/station/include)
+target_link_options(hilbench PRIVATE -Wl,--dynamic-list=${CMAKE_CURRENT_SOURCE_DIR}/cli/exports.list)
+set_property(TARGET hilbench APPEND PROPERTY LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/exports.list)
+add_dependencies(hilbench hilbench_plots hilbench_station_view)

@@ -2,7 +2,22 @@
 # web/ and the run's events as server-sent events (docs/station-view.md).
 # GLOBAL: the integration tests use its client.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
-add_library(hilbench_station STATIC src/hub.cpp src/server.cpp)
+# Compiled once, linked twice: into a static library for the tests, and into the module
+# `hilbench station` loads on demand (libhilbench_station_view.so), so that no other command loads
+# cpp-httplib and the libraries it brings (OpenSSL, zlib, brotli). The module has no copy of the
+# run engine: it uses the executable's, which exports the hilbench symbols (bench/cli/exports.list).
+add_library(hilbench_station_objects OBJECT src/hub.cpp src/server.cpp)
+set_target_properties(hilbench_station_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_include_directories(hilbench_station_objects PUBLIC include)
+target_link_libraries(hilbench_station_objects PUBLIC hilbench_bench nlohmann_json::nlohmann_json
+  PRIVATE PkgConfig::HTTPLIB)
+
+add_library(hilbench_station STATIC $<TARGET_OBJECTS:hilbench_station_objects>)
 target_include_directories(hilbench_station PUBLIC include)
 target_link_libraries(hilbench_station PUBLIC hilbench_bench nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::HTTPLIB)
+
+add_library(hilbench_station_view MODULE $<TARGET_OBJECTS:hilbench_station_objects>)
+target_link_libraries(hilbench_station_view PRIVATE PkgConfig::HTTPLIB)
+set_target_properties(hilbench_station_view PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin
+                      LINKER_LANGUAGE CXX)

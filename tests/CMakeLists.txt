@@ -70,13 +70,22 @@ add_test(NAME cli_run_report COMMAND hilbench run ${HILBENCH_FIXTURES_DIR}/profi
 set_tests_properties(cli_run_report PROPERTIES FIXTURES_REQUIRED cli_run RUN_SERIAL TRUE
                      PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(16 plots\\)")
 
-# A command that draws nothing loads no VTK library (the plots are a module loaded on demand), and
-# one that talks to no PostgreSQL server no libpq (opened for a postgresql:// URI only): the
+# A command that draws nothing loads no VTK library (the plots are a module loaded on demand), one
+# that talks to no PostgreSQL server no libpq (opened for a postgresql:// URI only), and one that
+# serves no page neither cpp-httplib nor OpenSSL's TLS (the station view is a module too): the
 # dynamic loader's own list of what it opened, for `field`.
 add_test(NAME cli_field_loads_no_vtk COMMAND ${CMAKE_COMMAND} -E env LD_DEBUG=files
          $<TARGET_FILE:hilbench> field --lat 40 --lon 116 --date 2026-06-01)
 set_tests_properties(cli_field_loads_no_vtk PROPERTIES PASS_REGULAR_EXPRESSION "total_nT"
-                     FAIL_REGULAR_EXPRESSION "libvtk|libpq")
+                     FAIL_REGULAR_EXPRESSION "libvtk|libpq|libcpp-httplib|libssl")
+# `station` loads its module, which finds the run engine's symbols in the executable (a missing
+# one would fail the load, naming it): its own error for a folder without profiles proves it ran.
+add_test(NAME cli_station_loads_its_module COMMAND ${CMAKE_COMMAND} -E env LD_DEBUG=files
+         $<TARGET_FILE:hilbench> station --sim --listen 127.0.0.1:0 --db ""
+         --profiles ${CMAKE_CURRENT_SOURCE_DIR}/unit --runs ${CMAKE_BINARY_DIR}/test-data/station-runs)
+set_tests_properties(cli_station_loads_its_module PROPERTIES
+                     PASS_REGULAR_EXPRESSION "libhilbench_station_view.so.*station: no profile to offer"
+                     FAIL_REGULAR_EXPRESSION "cannot load|undefined symbol")
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)

@@ -7,6 +7,7 @@
 
 #include "command.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/core/module.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/station/server.hpp"
 
@@ -79,35 +80,22 @@ class StationCommand final : public Command {
     if (!fs::exists(fs::path(so.web_dir) / "index.html"))
       throw std::runtime_error(so.web_dir +
                                ": no index.html (set HILBENCH_WEB to the page's folder)");
-    so.profiles = station::profiles_in(profiles_dir_.empty() ? core::fixtures_dir() + "/profiles"
-                                                             : profiles_dir_);
-    if (so.profiles.empty()) throw std::runtime_error("station: no profile to offer");
     fs::create_directories(runs_dir_);
     so.runs_dir = fs::absolute(runs_dir_).string();
-    so.token = token_.empty() ? station::random_token() : token_;
+    so.token = token_;
     so.base = ro_;
     so.new_run_dir = [root = so.runs_dir] { return fresh_run_dir(root); };
     so.draw_report = [](const std::string& dir) { report(dir); };
-    station::Server server(so);
-    const int port = server.bind();
-    const std::string url = "http://" + so.host + ":" + std::to_string(port) + "/";
-    std::printf("listening: %s\ntoken: %s\n", url.c_str(), so.token.c_str());
-    std::printf(
-        "control it at %s?token=%s (without the token the page only watches); Ctrl-C "
-        "stops\n",
-        url.c_str(), so.token.c_str());
-    std::fflush(stdout);
-    // Ctrl-C: the run under way ends ABORTED (the signal handler asked it), then the server stops.
-    std::atomic<bool> served{false};
-    std::thread watch([&server, &served] {
-      while (stop_signal() == 0 && !served)
-        std::this_thread::sleep_for(std::chrono::milliseconds(100));
-      server.stop();
-    });
-    server.serve();
-    served = true;
-    watch.join();
-    return 0;
+    const std::string profiles =
+        profiles_dir_.empty() ? core::fixtures_dir() + "/profiles" : profiles_dir_;
+    const std::function<bool()> stop_requested = [] { return stop_signal() != 0; };
+    // The server is a module of its own (cpp-httplib, OpenSSL, zlib, brotli: loaded by no other
+    // command); it runs profiles through this executable's engine.
+    void* module = core::load_module("libhilbench_station_view.so", "HILBENCH_STATION_MODULE",
+                                     "the station view");
+    auto* serve = core::module_function<decltype(hilbench_station_serve)>(
+        module, "hilbench_station_serve", "the station view");
+    return serve(&so, &profiles, &stop_requested);
   }
 
  private:

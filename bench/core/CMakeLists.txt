@@ -1,7 +1,7 @@
-add_library(hilbench_core STATIC src/clock.cpp src/csv.cpp src/io.cpp src/paths.cpp)
+add_library(hilbench_core STATIC src/clock.cpp src/csv.cpp src/io.cpp src/module.cpp src/paths.cpp)
 target_include_directories(hilbench_core PUBLIC include ${CMAKE_BINARY_DIR}/generated)
 target_compile_definitions(hilbench_core PRIVATE
   HILBENCH_FIXTURES_DIR="${HILBENCH_FIXTURES_DIR}" HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}"
   HILBENCH_WEB_DIR="${CMAKE_SOURCE_DIR}/station/web")
-target_link_libraries(hilbench_core PUBLIC Threads::Threads)
+target_link_libraries(hilbench_core PUBLIC Threads::Threads ${CMAKE_DL_LIBS})
 add_dependencies(hilbench_core hilbench_version)

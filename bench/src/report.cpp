@@ -3,7 +3,6 @@
 // draw on, so that no other command loads VTK's 44 libraries.
 #include "hilbench/bench/report.hpp"
 
-#include <dlfcn.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -13,6 +12,7 @@
 
 #include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/module.hpp"
 
 namespace hilbench::bench {
 
@@ -27,28 +27,10 @@ using RenderPlots = void(const std::string& dir, const std::string& root,
 using RenderControlChart = void(const nlohmann::json& chart, const std::string& png,
                                 std::string& error);
 
-// The plots module: beside the executable (build/bin), or HILBENCH_PLOTS_MODULE.
-void* plots_library() {
-  static void* handle = nullptr;
-  if (handle) return handle;
-  std::string path;
-  if (const char* env = std::getenv("HILBENCH_PLOTS_MODULE"); env && *env) {
-    path = env;
-  } else {
-    std::error_code ec;
-    const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-    path = (exe.parent_path() / "libhilbench_plots.so").string();
-  }
-  handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);  // never closed: VTK's threads
-  if (!handle) throw std::runtime_error(std::string("cannot load the plots: ") + ::dlerror());
-  return handle;
-}
-
 template <class Fn>
 Fn* plots_entry(const char* name) {
-  auto* fn = reinterpret_cast<Fn*>(::dlsym(plots_library(), name));
-  if (!fn) throw std::runtime_error(std::string("the plots module has no ") + name);
-  return fn;
+  void* plots = core::load_module("libhilbench_plots.so", "HILBENCH_PLOTS_MODULE", "the plots");
+  return core::module_function<Fn>(plots, name, "the plots");
 }
 
 RenderPlots* plots_module() {

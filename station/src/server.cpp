@@ -438,4 +438,39 @@ void Server::stop() {
   }
 }
 
+int serve_station(ServerOptions opt, const std::string& profiles_dir,
+                  const std::function<bool()>& stop_requested) {
+  opt.profiles = profiles_in(profiles_dir);
+  if (opt.profiles.empty()) throw std::runtime_error("station: no profile to offer");
+  if (opt.token.empty()) opt.token = random_token();
+  Server server(opt);
+  const int port = server.bind();
+  const std::string url = "http://" + opt.host + ":" + std::to_string(port) + "/";
+  std::printf("listening: %s\ntoken: %s\n", url.c_str(), opt.token.c_str());
+  std::printf("control it at %s?token=%s (without the token the page only watches); Ctrl-C stops\n",
+              url.c_str(), opt.token.c_str());
+  std::fflush(stdout);
+  // Ctrl-C: the run under way ends ABORTED (the signal handler asked it), then the server stops.
+  std::atomic<bool> served{false};
+  std::thread watch([&] {
+    while (!stop_requested() && !served) std::this_thread::sleep_for(100ms);
+    server.stop();
+  });
+  try {
+    server.serve();
+  } catch (...) {
+    served = true;
+    watch.join();
+    throw;
+  }
+  served = true;
+  watch.join();
+  return 0;
+}
+
 }  // namespace hilbench::station
+
+int hilbench_station_serve(hilbench::station::ServerOptions* opt, const std::string* profiles_dir,
+                           const std::function<bool()>* stop_requested) {
+  return hilbench::station::serve_station(std::move(*opt), *profiles_dir, *stop_requested);
+}

@@ -64,4 +64,17 @@ class Server {
   Hub hub_;
 };
 
+/// `hilbench station` once its options are read: the profiles of profiles_dir offered (an error
+/// when none loads), a random token when opt.token is empty, the server bound, its URL and token
+/// printed, and served until stop_requested() (asked every 100 ms; a run under way ends ABORTED).
+/// The executable reaches it through the station module (libhilbench_station_view.so,
+/// hilbench_station_serve): only this command loads cpp-httplib and its libraries.
+int serve_station(ServerOptions opt, const std::string& profiles_dir,
+                  const std::function<bool()>& stop_requested);
+
 }  // namespace hilbench::station
+
+/// The station module's entry point (dlsym'd by name): serve_station.
+extern "C" int hilbench_station_serve(hilbench::station::ServerOptions* opt,
+                                      const std::string* profiles_dir,
+                                      const std::function<bool()>* stop_requested);
