@@ -378,17 +378,13 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
   return c;
 }
 
-Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d>& R_nb,
-                      const Vector3d& h_n) {
-  check_input(m, 12, "truth");
-  if (R_nb.size() != m.size())
-    throw CalibrationError("truth: " + std::to_string(m.size()) + " samples but " +
-                           std::to_string(R_nb.size()) + " attitudes");
-  if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
+namespace {
+
+// The truth fit on the reference field in each sample's body frame, r(i) (a function, so that a
+// caller with rotations need not store another array).
+template <class BodyField>
+Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double field_magnitude) {
   const size_t n = m.size();
-  // The reference field in the body frame, R_nb^T h_n, is recomputed where needed (9 multiplies)
-  // rather than stored: at 10^6 samples the array costs more in page faults than it saves.
-  auto r = [&](size_t i) -> Vector3d { return R_nb[i].transpose() * h_n; };
   std::vector<char> keep(n, 1);
   Matrix3d A = Matrix3d::Identity();
   Vector3d b = Vector3d::Zero();
@@ -454,13 +450,13 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
   c.offset = b;
   c.condition = condition;
   c.matrix = A.inverse();
-  c.field_magnitude = h_n.norm();
+  c.field_magnitude = field_magnitude;
   // Polar decomposition A = R S: R is the sensor's misalignment on the table, S its soft iron.
   Eigen::JacobiSVD<Matrix3d> svd(A, Eigen::ComputeFullU | Eigen::ComputeFullV);
   const Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
   c.definite = R.determinant() > 0;
   // Semi-axes of the raw ellipsoid: (m - b) = A r with |r| = |h|.
-  c.radii = ordered_radii((A * A.transpose()).inverse() / (h_n.norm() * h_n.norm()));
+  c.radii = ordered_radii((A * A.transpose()).inverse() / (field_magnitude * field_magnitude));
   // R maps table-body vectors to sensor vectors: R = Rmis^T with Rmis = rotation_nb(roll, pitch,
   // yaw).
   const Matrix3d Rm = R.transpose();
@@ -473,6 +469,32 @@ Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d
     if (keep[i]) ss += (c.apply(m[i]) - r(i)).squaredNorm();
   c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(c.n_used)) / c.field_magnitude;
   return c;
+}
+
+}  // namespace
+
+Calibration fit_truth(const std::vector<Vector3d>& m, const std::vector<Matrix3d>& R_nb,
+                      const Vector3d& h_n) {
+  check_input(m, 12, "truth");
+  if (R_nb.size() != m.size())
+    throw CalibrationError("truth: " + std::to_string(m.size()) + " samples but " +
+                           std::to_string(R_nb.size()) + " attitudes");
+  if (!(h_n.norm() > 0)) throw CalibrationError("truth: the reference field is zero");
+  // R_nb^T h_n recomputed where needed (9 multiplies) rather than stored: at 10^6 samples the
+  // array costs more in page faults than it saves.
+  return fit_truth_on(
+      m, [&](size_t i) -> Vector3d { return R_nb[i].transpose() * h_n; }, h_n.norm());
+}
+
+Calibration fit_truth_body(const std::vector<Vector3d>& m, const std::vector<Vector3d>& h_body) {
+  check_input(m, 12, "truth");
+  if (h_body.size() != m.size())
+    throw CalibrationError("truth: " + std::to_string(m.size()) + " samples but " +
+                           std::to_string(h_body.size()) + " reference vectors");
+  const double field = h_body.empty() ? 0 : h_body.front().norm();
+  if (!(field > 0)) throw CalibrationError("truth: the reference field is zero");
+  return fit_truth_on(
+      m, [&](size_t i) -> const Vector3d& { return h_body[i]; }, field);
 }
 
 int sphere_cell(const Vector3d& direction) {

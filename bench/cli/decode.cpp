@@ -8,6 +8,8 @@
 
 #include "command.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/csv.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::cli {
@@ -79,11 +81,18 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
     if (rate_hz <= 0)
       std::fprintf(stderr, "no sample rate (--rate-hz, or a run's manifest): t_s is t_rx_s\n");
     o << "t_s,t_rx_s,x_counts,y_counts,z_counts,x_gauss,y_gauss,z_gauss\n";
+    // Times and fields as a run's mag.csv writes them, so that the two compare equal.
+    char b[400];
+    auto put = [&](double v, int decimals, char sep) {
+      o.write(b, core::format_cell(b, sizeof b, v, decimals) - b).put(sep);
+    };
     for (size_t i = 0; i < samples.size(); ++i) {
       const auto& smp = samples[i];
       const auto g = sensors::hmr2300r::gauss_from_counts(smp.counts);
-      o << t_s[i] << ',' << smp.t_s << ',' << smp.counts.x << ',' << smp.counts.y << ','
-        << smp.counts.z << ',' << g[0] << ',' << g[1] << ',' << g[2] << '\n';
+      put(t_s[i], bench::kTimeDecimals, ','), put(smp.t_s, bench::kTimeDecimals, ',');
+      o << smp.counts.x << ',' << smp.counts.y << ',' << smp.counts.z << ',';
+      put(g[0], bench::kGaussDecimals, ','), put(g[1], bench::kGaussDecimals, ',');
+      put(g[2], bench::kGaussDecimals, '\n');
     }
     std::fprintf(stderr,
                  "HMR2300R %s: %llu bytes read, %llu samples decoded, %llu bytes dropped (%llu "

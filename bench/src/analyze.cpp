@@ -97,44 +97,51 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   const Vector3d h_n = Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // gauss
 
   const auto t = mag.values("t_s");
-  const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
+  const size_t n = t.size();
+  std::vector<Vector3d> m_all;
+  m_all.reserve(n);
+  {
+    const size_t jx = mag.column("x_gauss"), jy = mag.column("y_gauss"), jz = mag.column("z_gauss");
+    for (const auto r : mag.rows) m_all.emplace_back(r[jx], r[jy], r[jz]);
+  }
   const auto tt = tab.values("t_s");
   std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"),
                                                 tab.values("yaw_deg")};
   std::array<std::vector<double>, 3> rate_tab = {
       tab.values("roll_rate_dps"), tab.values("pitch_rate_dps"), tab.values("yaw_rate_dps")};
 
-  // Truth at the samples, shifted by the sensor's latency against the table (estimated below).
-  auto truth_at = [&](double delay_s, std::vector<Matrix3d>& R, std::vector<char>& ok,
+  // Truth at the samples, shifted by the sensor's latency against the table (estimated below): the
+  // angles, and the reference field in the body frame (h_body = R_nb^T h_n: a third of the
+  // rotations' memory, which long runs feel).
+  auto truth_at = [&](double delay_s, std::vector<Vector3d>& h_body, std::vector<char>& ok,
                       std::array<std::vector<double>, 3>& ang) {
-    std::vector<double> ts(t.size());
-    for (size_t i = 0; i < t.size(); ++i) ts[i] = t[i] - delay_s;
+    std::vector<double> ts(n);
+    for (size_t i = 0; i < n; ++i) ts[i] = t[i] - delay_s;
     for (int a = 0; a < 3; ++a)
       ang[a] = analysis::interpolate_hermite(tt, ang_tab[a], rate_tab[a], ts);
-    R.assign(t.size(), Matrix3d::Identity());
-    ok.assign(t.size(), 0);
-    for (size_t i = 0; i < t.size(); ++i) {
+    h_body.assign(n, Vector3d::Zero());
+    ok.assign(n, 0);
+    for (size_t i = 0; i < n; ++i) {
       ok[i] = std::isfinite(ang[0][i]) && std::isfinite(ang[1][i]) && std::isfinite(ang[2][i]);
-      if (ok[i]) R[i] = analysis::rotation_nb(ang[0][i], ang[1][i], ang[2][i]);
+      if (ok[i])
+        h_body[i] = analysis::rotation_nb(ang[0][i], ang[1][i], ang[2][i]).transpose() * h_n;
     }
   };
 
-  std::vector<Vector3d> m_all;
-  for (size_t i = 0; i < t.size(); ++i) m_all.emplace_back(mx[i], my[i], mz[i]);
-
-  std::vector<Matrix3d> R;
+  std::vector<Vector3d> h_body;
   std::vector<char> ok;
   std::array<std::vector<double>, 3> ang;
-  truth_at(0.0, R, ok, ang);
+  truth_at(0.0, h_body, ok, ang);
 
   analysis::QualityLimits ql;
   ql.expected_field = h_n.norm();
+  const size_t n_ok_max = n;
   auto fit_truth_now = [&] {
-    std::vector<Vector3d> m;
-    std::vector<Matrix3d> Rs;
-    for (size_t i = 0; i < t.size(); ++i)
-      if (ok[i]) m.push_back(m_all[i]), Rs.push_back(R[i]);
-    return std::make_pair(analysis::fit_truth(m, Rs, h_n), m);
+    std::vector<Vector3d> m, hb;
+    m.reserve(n_ok_max), hb.reserve(n_ok_max);
+    for (size_t i = 0; i < n; ++i)
+      if (ok[i]) m.push_back(m_all[i]), hb.push_back(h_body[i]);
+    return std::make_pair(analysis::fit_truth_body(m, hb), m);
   };
   // Latency of the magnetometer against the table: a first truth fit, then the delay that best
   // aligns the calibrated x axis with the expected one; refit at that delay.
@@ -143,18 +150,20 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   {
     const double dt = 1.0 / (in.rate_hz > 0 ? in.rate_hz : profile.mag.rate_hz);
     std::vector<double> meas, expv;
-    for (size_t i = 0; i < t.size(); ++i) {
+    for (size_t i = 0; i < n; ++i) {
       if (!ok[i]) continue;
       const Vector3d c = cal0.apply(m_all[i]);
-      const Vector3d e = R[i].transpose() * h_n;
+      const Vector3d& e = h_body[i];
       meas.push_back(c.x() + c.y() + c.z());
       expv.push_back(e.x() + e.y() + e.z());
     }
     delay_s = analysis::estimate_delay_s(meas, expv, dt, 0.25);
-    truth_at(delay_s, R, ok, ang);
+    truth_at(delay_s, h_body, ok, ang);
   }
+  std::vector<Vector3d>().swap(m0);
   auto [cal_truth, m_used] = fit_truth_now();
   analysis::evaluate_quality(cal_truth, m_used, ql);
+  std::vector<Vector3d>().swap(m_used);
 
   nlohmann::json methods;
   methods["truth"] = analysis::to_json(cal_truth);
@@ -183,10 +192,10 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     // Jump points are excluded as the fits exclude them: beyond 3.5 robust sigmas (MAD) of the
     // residual.
     std::vector<double> rv, rn;
-    for (size_t i = 0; i < t.size(); ++i) {
+    for (size_t i = 0; i < n; ++i) {
       if (!ok[i]) continue;
       const Vector3d c = vc.apply(m_all[i]);
-      const Vector3d e = R[i].transpose() * h_n;
+      const Vector3d& e = h_body[i];
       rv.push_back((c - e).norm());
       rn.push_back(c.norm() - h_n.norm());
     }
@@ -217,16 +226,26 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   std::vector<double> ts;
   std::array<std::vector<double>, 3> raw_c, expect;
   std::vector<double> roll_truth, pitch_truth, yaw_truth;
-  for (size_t i = 0; i < t.size(); ++i) {
+  {
+    const size_t n_ok = static_cast<size_t>(std::count(ok.begin(), ok.end(), 1));
+    for (auto* v : {&ts, &raw_c[0], &raw_c[1], &raw_c[2], &expect[0], &expect[1], &expect[2],
+                    &roll_truth, &pitch_truth, &yaw_truth})
+      v->reserve(n_ok);
+  }
+  for (size_t i = 0; i < n; ++i) {
     if (!ok[i]) continue;
     const Vector3d c = best.apply(m_all[i]);
-    const Vector3d e = R[i].transpose() * h_n;
+    const Vector3d& e = h_body[i];
     ts.push_back(t[i]);
     for (int k = 0; k < 3; ++k) raw_c[k].push_back(c(k)), expect[k].push_back(e(k));
     roll_truth.push_back(ang[0][i]);
     pitch_truth.push_back(ang[1][i]);
     yaw_truth.push_back(ang[2][i]);
   }
+  // The per-sample arrays of the fits are done with: a long run feels each of them.
+  std::vector<Vector3d>().swap(m_all);
+  std::vector<Vector3d>().swap(h_body);
+  for (auto& a : ang) std::vector<double>().swap(a);
   analysis::FilterParams fp;
   fp.model = analysis::Model::kCurrent;
   std::array<analysis::FilterResult, 3> filt;
@@ -259,6 +278,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
                         {"mean_nees", nees}};
   }
   std::vector<double> norm_raw, norm_f, norm_e, roll_raw, roll_f;
+  for (auto* v : {&norm_raw, &norm_f, &norm_e, &roll_raw, &roll_f}) v->reserve(ts.size());
   for (size_t i = 0; i < ts.size(); ++i) {
     const Vector3d r(raw_c[0][i], raw_c[1][i], raw_c[2][i]);
     const Vector3d fv(filt[0].x[i], filt[1].x[i], filt[2].x[i]);
@@ -337,17 +357,19 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   const auto er_norm = analysis::error_stats(norm_raw, norm_e),
              ef_norm = analysis::error_stats(norm_f, norm_e);
 
-  {  // filtered.csv: the filter's input and output per sample
-    core::Table out{{"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
-                     "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
-                     "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
-                    {}};
+  {  // filtered.csv: the filter's input and output per sample, a row at a time
+    const int g = kGaussDecimals, d = kDegDecimals;
+    core::CsvWriter out((dir / "filtered.csv").string(),
+                        {"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
+                         "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
+                         "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
+                        {kTimeDecimals, g, g, g, g, g, g, g, g, g, 0, 0, 0, d, d, d});
     for (size_t i = 0; i < ts.size(); ++i)
-      out.rows.push_back({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i],
-                          filt[2].x[i], expect[0][i], expect[1][i], expect[2][i],
-                          double(filt[0].rejected[i]), double(filt[1].rejected[i]),
-                          double(filt[2].rejected[i]), roll_truth[i], roll_raw[i], roll_f[i]});
-    core::write_csv((dir / "filtered.csv").string(), out);
+      out.row({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i],
+               filt[2].x[i], expect[0][i], expect[1][i], expect[2][i], double(filt[0].rejected[i]),
+               double(filt[1].rejected[i]), double(filt[2].rejected[i]), roll_truth[i], roll_raw[i],
+               roll_f[i]});
+    out.close();
   }
 
   // ---- measurements and verdict
@@ -356,14 +378,14 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   // sample grid (a host that slipped, a USB adapter that batches).
   double rx_jitter_ms = 0;
   if (mag.has("t_rx_s")) {
-    const auto t_rx = mag.values("t_rx_s");
+    const size_t j_rx = mag.column("t_rx_s");
     double sum = 0, sum2 = 0;
-    for (size_t i = 0; i < t.size(); ++i) {
-      const double d = (t_rx[i] - t[i]) * 1000;
+    for (size_t i = 0; i < n; ++i) {
+      const double d = (mag.rows[i][j_rx] - t[i]) * 1000;
       sum += d, sum2 += d * d;
     }
-    const double n = static_cast<double>(t.size());
-    rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / n - (sum / n) * (sum / n)));
+    const double count = static_cast<double>(n);
+    rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
   }
   const auto& counts = in.counts;
   std::vector<Measurement> ms = {

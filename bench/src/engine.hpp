@@ -106,7 +106,8 @@ struct UnitRun {
   std::filesystem::path dir;
   std::unique_ptr<RawRecorder> raw;
   std::unique_ptr<sensors::Magnetometer> mag;
-  std::vector<sensors::MagSample> samples;
+  std::vector<sensors::MagSample> samples;  // until mag.csv is written (then mag_csv has them)
+  size_t n_samples = 0;                     // how many there were
   sensors::StreamStats stats;
   uint64_t stream_start = 0, sent = 0;
   std::string failure;  // why it stopped sending (the others go on)

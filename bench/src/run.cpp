@@ -1021,6 +1021,9 @@ void Run::write_files() {
       try {
         fs::create_directories(u.dir);
         u.mag_csv = write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_);
+        // The analysis reads mag_csv: a long run's samples need not be held twice.
+        u.n_samples = u.samples.size();
+        std::vector<sensors::MagSample>().swap(u.samples);
       } catch (const std::exception& e) {
         errors[i] = e.what();
       }
@@ -1034,7 +1037,7 @@ void Run::write_files() {
   // Per unit: its capture and counts; one unit also at the top, where tools have always read them.
   for (size_t i = 0; i < units_.size() && i < manifest_["units"].size(); ++i) {
     const UnitRun& u = *units_[i];
-    nlohmann::json counts = {{"mag_samples", u.samples.size()},
+    nlohmann::json counts = {{"mag_samples", std::max(u.n_samples, u.samples.size())},
                              {"mag_dropped_bytes", u.stats.dropped_bytes},
                              {"mag_resyncs", u.stats.resyncs},
                              {"mag_lines_skipped", u.stats.lines_skipped}};
@@ -1090,9 +1093,9 @@ void Run::analyse() {
       nlohmann::json ctx = manifest_;
       ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
       ctx["outcome"] = "ANALYSING";
-      u.result.results = analyze_unit(
-          UnitInput{u.mag_csv, table_csv_, site, manifest_["units"][i]["counts"], u.rate_hz},
-          profile_, ctx, u.dir.string());
+      u.result.results = analyze_unit(UnitInput{std::move(u.mag_csv), table_csv_, site,
+                                                manifest_["units"][i]["counts"], u.rate_hz},
+                                      profile_, ctx, u.dir.string());
       u.result.verdict = u.result.results.at("verdict").get<std::string>();
       u.result.reason = u.result.results.value("reason", "");
       analysed[i] = 1;

@@ -38,7 +38,9 @@ core::Table write_mag_files(const std::string& dir_s,
     const auto& g = samples[i].field_gauss;
     mag.rows.push_back({t_mag[i], g[0], g[1], g[2], t_rx[i]});
   }
-  core::write_csv((dir / "mag.csv").string(), mag);
+  const std::vector<int> mag_decimals = {kTimeDecimals, kGaussDecimals, kGaussDecimals,
+                                         kGaussDecimals, kTimeDecimals};
+  core::write_csv((dir / "mag.csv").string(), mag, mag_decimals);
   core::Table truth{{"t_s", "roll_deg", "pitch_deg", "yaw_deg"}, {}};
   {
     const auto tt = table.values("t_s");
@@ -53,8 +55,9 @@ core::Table write_mag_files(const std::string& dir_s,
       if (std::isfinite(roll[i]) && std::isfinite(pitch[i]) && std::isfinite(yaw[i]))
         truth.rows.push_back({t_mag[i], roll[i], pitch[i], yaw[i]});
   }
-  core::write_csv((dir / "truth.csv").string(), truth);
-  return core::as_written(std::move(mag));
+  core::write_csv((dir / "truth.csv").string(), truth,
+                  {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
+  return core::as_written(std::move(mag), mag_decimals);
 }
 
 void write_steps(const std::string& path, const std::vector<StepStart>& steps) {

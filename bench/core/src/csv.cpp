@@ -5,6 +5,7 @@
 
 #include "hilbench/core/io.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -162,50 +163,82 @@ Table read_csv(const std::string& path) {
   return t;
 }
 
-namespace {
-// A number as a CSV cell holds it: up to 10 significant digits. Returns one past its end.
-char* format_cell(char* buf, size_t size, double v) {
+char* format_cell(char* buf, size_t size, double v, int decimals) {
+  if (decimals >= 0) {
+    char* end = std::to_chars(buf, buf + size, v, std::chars_format::fixed, decimals).ptr;
+    if (decimals > 0) {  // trailing zeros say nothing: 0.400000 is 0.4, 2.000000 is 2
+      while (end[-1] == '0') --end;
+      if (end[-1] == '.') --end;
+    }
+    if (end - buf == 2 && buf[0] == '-' && buf[1] == '0') buf[0] = '0', --end;  // -0 is 0
+    return end;
+  }
   return std::to_chars(buf, buf + size, v, std::chars_format::general, 10).ptr;
 }
-}  // namespace
 
-Table as_written(Table table) {
-  char buf[64];
+Table as_written(Table table, const std::vector<int>& decimals) {
+  char buf[400];
   for (auto r : table.rows)
-    for (double& v : r)
-      if (!std::isnan(v)) std::from_chars(buf, format_cell(buf, sizeof buf, v), v);
+    for (size_t j = 0; j < r.size(); ++j)
+      if (!std::isnan(r[j]))
+        std::from_chars(
+            buf, format_cell(buf, sizeof buf, r[j], j < decimals.size() ? decimals[j] : -1), r[j]);
   return table;
 }
 
-void write_csv(const std::string& path, const Table& table) {
+CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& columns,
+                     std::vector<int> decimals)
+    : path_(path), width_(columns.size()), decimals_(std::move(decimals)) {
+  errno = 0;
+  f_ = std::fopen(path.c_str(), "wb");
+  if (!f_) throw io_error(path, "cannot write");
+  out_.reserve(kBlock + 4096);
+  for (size_t j = 0; j < columns.size(); ++j) (out_ += j ? "," : "") += columns[j];
+  out_ += '\n';
+}
+
+CsvWriter::~CsvWriter() {
+  if (f_) {  // not closed: an error unwinds; what was written so far stays
+    flush();
+    std::fclose(f_);
+  }
+}
+
+void CsvWriter::row(std::span<const double> values) {
+  if (values.size() != width_)
+    throw std::logic_error(path_ + ": a row of " + std::to_string(values.size()) + " values for " +
+                           std::to_string(width_) + " columns");
+  char buf[400];  // a fixed-point double's longest form
+  for (size_t j = 0; j < values.size(); ++j) {
+    if (j) out_ += ',';
+    if (!std::isnan(values[j]))
+      out_.append(
+          buf, format_cell(buf, sizeof buf, values[j], j < decimals_.size() ? decimals_[j] : -1));
+  }
+  out_ += '\n';
+  if (out_.size() > kBlock) flush();
+}
+
+void CsvWriter::flush() {
+  ok_ = ok_ && std::fwrite(out_.data(), 1, out_.size(), f_) == out_.size();
+  out_.clear();
+}
+
+void CsvWriter::close() {
+  if (!f_) return;
+  flush();
+  ok_ = std::fclose(f_) == 0 && ok_;
+  f_ = nullptr;
+  if (!ok_) throw io_error(path_, "write failed");
+}
+
+void write_csv(const std::string& path, const Table& table, const std::vector<int>& decimals) {
   if (!table.rows.empty() && table.rows.width() != table.columns.size())
     throw std::logic_error(path + ": rows of " + std::to_string(table.rows.width()) +
                            " values for " + std::to_string(table.columns.size()) + " columns");
-  errno = 0;
-  std::FILE* f = std::fopen(path.c_str(), "wb");
-  if (!f) throw io_error(path, "cannot write");
-  // Formatted into a buffer (to_chars), written a block at a time.
-  std::string out;
-  out.reserve(1 << 20);
-  bool ok = true;
-  auto flush = [&] {
-    ok = ok && std::fwrite(out.data(), 1, out.size(), f) == out.size();
-    out.clear();
-  };
-  for (size_t j = 0; j < table.columns.size(); ++j) (out += j ? "," : "") += table.columns[j];
-  out += '\n';
-  char buf[64];
-  for (const auto r : table.rows) {
-    for (size_t j = 0; j < r.size(); ++j) {
-      if (j) out += ',';
-      if (!std::isnan(r[j])) out.append(buf, format_cell(buf, sizeof buf, r[j]));
-    }
-    out += '\n';
-    if (out.size() > (1 << 20) - 1024) flush();
-  }
-  flush();
-  ok = std::fclose(f) == 0 && ok;
-  if (!ok) throw io_error(path, "write failed");
+  CsvWriter w(path, table.columns, decimals);
+  for (const auto r : table.rows) w.row(r);
+  w.close();
 }
 
 }  // namespace hilbench::core

@@ -76,6 +76,10 @@ Calibration fit_ellipsoid(const std::vector<Eigen::Vector3d>& m, double field_ma
 /// R_nb: body-to-NED rotation of each sample (turntable truth); h_n: reference field, NED.
 Calibration fit_truth(const std::vector<Eigen::Vector3d>& m,
                       const std::vector<Eigen::Matrix3d>& R_nb, const Eigen::Vector3d& h_n);
+/// The same fit given the reference field in each sample's body frame, h_body[i] = R_nb^T h_n (a
+/// third of the rotations' memory; |h_body[i]| is the field's magnitude, the same for all).
+Calibration fit_truth_body(const std::vector<Eigen::Vector3d>& m,
+                           const std::vector<Eigen::Vector3d>& h_body);
 
 /// Adds the quality gates (coverage, residual, radius, condition, offset, definiteness).
 void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m,

@@ -15,6 +15,12 @@ namespace hilbench::bench {
 
 struct GnssSite;
 
+/// Digits after the point in the run folder's per-sample CSVs (mag.csv, truth.csv, filtered.csv):
+/// the precision of each quantity rather than of a double. Times to 1 us (samples are 6.5 ms
+/// apart); fields to 1e-6 gauss (0.1 nT: the HMR2300R resolves 67 uG = 6.7 nT, so its counts come
+/// back exactly); angles to 1e-5 deg (0.036 arcsec, finer than a table resolves).
+inline constexpr int kTimeDecimals = 6, kGaussDecimals = 6, kDegDecimals = 5;
+
 /// A unit's mag.csv (sample times fitted to the device's grid, receipt times beside) and
 /// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir. Returns
 /// mag.csv's table as written (rounded as in the file).

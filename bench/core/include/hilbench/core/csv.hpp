@@ -5,6 +5,7 @@
 #include <sys/mman.h>
 
 #include <cstddef>
+#include <cstdio>
 #include <cstdlib>
 #include <initializer_list>
 #include <new>
@@ -108,10 +109,40 @@ std::vector<std::string> split_cells(std::string_view line);
 
 /// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
 Table read_csv(const std::string& path);
-/// Writes a table; numbers with up to 10 significant digits, NaN as an empty cell.
-void write_csv(const std::string& path, const Table& table);
-/// The table as write_csv writes it and read_csv reads it back (each value rounded to 10
-/// significant digits): what a stage that hands a table on in memory gives its reader.
-Table as_written(Table table);
+/// Writes a table; numbers with up to 10 significant digits, or a column's `decimals` (digits after
+/// the point) where given and >= 0: the precision its quantity has. NaN as an empty cell.
+void write_csv(const std::string& path, const Table& table, const std::vector<int>& decimals = {});
+/// The table as write_csv writes it and read_csv reads it back (each value rounded as written):
+/// what a stage that hands a table on in memory gives its reader.
+Table as_written(Table table, const std::vector<int>& decimals = {});
+
+/// A number as a CSV cell holds it, into buf (400 bytes hold any): with `decimals` >= 0 that many
+/// digits after the point at most (trailing zeros dropped), else up to 10 significant digits.
+/// Returns one past its end.
+char* format_cell(char* buf, size_t size, double v, int decimals = -1);
+
+/// Writes a numeric CSV a row at a time, as write_csv does, without holding the rows.
+class CsvWriter {
+ public:
+  CsvWriter(const std::string& path, const std::vector<std::string>& columns,
+            std::vector<int> decimals = {});
+  ~CsvWriter();  // without close(): what was written so far stays, errors unreported
+  CsvWriter(const CsvWriter&) = delete;
+  CsvWriter& operator=(const CsvWriter&) = delete;
+  void row(std::span<const double> values);
+  void row(std::initializer_list<double> values) { row({values.begin(), values.size()}); }
+  /// Writes what is buffered and closes; throws naming the file when any write failed.
+  void close();
+
+ private:
+  void flush();
+  static constexpr size_t kBlock = size_t{1} << 20;
+  std::string path_;
+  size_t width_;
+  std::vector<int> decimals_;
+  std::FILE* f_ = nullptr;
+  std::string out_;
+  bool ok_ = true;
+};
 
 }  // namespace hilbench::core
