@@ -111,6 +111,15 @@ TEST(TruthCalibration, RecoversSoftIronHardIronAndMisalignment) {
   EXPECT_NEAR(cal.misalignment_deg->z(), 1.2, 0.05);
   for (size_t i = 0; i < m.size(); ++i)
     EXPECT_LT((cal.apply(m[i]) - R[i].transpose() * h_n).norm(), 1e-9);
+  // The same fit from the body-frame field the run's analysis keeps instead of the rotations.
+  std::vector<Eigen::Vector3d> h_body;
+  for (const auto& Ri : R) h_body.push_back(Ri.transpose() * h_n);
+  const Calibration body = fit_truth_body(m, h_body);
+  EXPECT_LT((body.offset - cal.offset).norm(), 1e-12);
+  EXPECT_LT((body.matrix - cal.matrix).norm(), 1e-12);
+  EXPECT_NEAR(body.residual_rms_pct, cal.residual_rms_pct, 1e-12);
+  h_body.pop_back();
+  EXPECT_THROW(fit_truth_body(m, h_body), CalibrationError);
 }
 
 TEST(ReferenceField, MatchesNoaaWmm2025TestValues) {

@@ -799,6 +799,40 @@ TEST(SharedLine, PolledUnitsAnswerWholeContinuousUnitsCollide) {
   line.stop();
 }
 
+// A column's precision (digits after the point) is what the file holds and what as_written gives;
+// trailing zeros and the sign of a zero are left out; the HMR2300R's counts survive 6 decimals.
+TEST(Csv, ColumnsWrittenAtTheirPrecisionReadBackAsAsWrittenSays) {
+  char b[400];
+  auto cell = [&](double v, int d) { return std::string(b, core::format_cell(b, sizeof b, v, d)); };
+  EXPECT_EQ(cell(0.4, 6), "0.4");
+  EXPECT_EQ(cell(2.0, 6), "2");
+  EXPECT_EQ(cell(-0.0000001, 6), "0");
+  EXPECT_EQ(cell(6064.0 / 15000, 6), "0.404267");
+  EXPECT_EQ(cell(-59.123456789, 5), "-59.12346");
+  EXPECT_EQ(cell(1.0, 0), "1");
+  EXPECT_EQ(cell(0.05649350649350649, -1), "0.05649350649");  // 10 significant digits
+  core::Table t{{"t_s", "x_gauss", "flag"}, {}};
+  for (int i = 0; i < 5000; ++i)
+    t.rows.push_back({28800 + i / 154.0, (i % 30000 - 15000) / 15000.0, double(i % 2)});
+  const std::vector<int> decimals = {6, 6, 0};
+  const std::string path = ::testing::TempDir() + "/csv_decimals_" + std::to_string(::getpid());
+  {
+    core::CsvWriter w(path + ".csv", t.columns, decimals);
+    for (const auto r : t.rows) w.row(r);
+    w.close();
+  }
+  const core::Table back = core::read_csv(path + ".csv");
+  const core::Table want = core::as_written(t, decimals);
+  ASSERT_EQ(back.rows.size(), t.rows.size());
+  for (size_t i = 0; i < t.rows.size(); ++i) {
+    for (size_t j = 0; j < 3; ++j) ASSERT_EQ(back.rows[i][j], want.rows[i][j]) << i << "," << j;
+    EXPECT_EQ(std::lround(back.rows[i][1] * 15000), std::lround(t.rows[i][1] * 15000)) << i;
+    EXPECT_NEAR(back.rows[i][0], t.rows[i][0], 0.5e-6) << i;
+  }
+  EXPECT_THROW(core::CsvWriter(path + "_w.csv", t.columns).row({1.0, 2.0}), std::logic_error);
+  EXPECT_THROW(core::CsvWriter("/nonexistent-dir/x.csv", t.columns), std::runtime_error);
+}
+
 // The CSV reader works a block (1 MiB) at a time: rows cut by a block's end, CRLF line ends, a
 // last line without a newline, NaN cells and blank lines all read back as written.
 TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
