@@ -51,20 +51,16 @@ double num(std::string_view s) {
   const char* const end = p + s.size();
   const bool neg = p < end && *p == '-';
   p += neg;
+  auto digit = [](char c) { return static_cast<unsigned>(c - '0'); };
   uint64_t digits = 0;
-  int n_digits = 0, n_frac = 0;
-  bool point = false;
-  for (; p < end; ++p) {
-    const auto d = static_cast<unsigned>(*p - '0');
-    if (d < 10) {
-      digits = digits * 10 + d;
-      ++n_digits;
-      n_frac += point;
-    } else if (*p == '.' && !point) {
-      point = true;
-    } else {
-      break;
-    }
+  const char* const int_start = p;
+  for (; p < end && digit(*p) < 10; ++p) digits = digits * 10 + digit(*p);
+  ptrdiff_t n_digits = p - int_start, n_frac = 0;
+  if (p < end && *p == '.') {
+    const char* const frac_start = ++p;
+    for (; p < end && digit(*p) < 10; ++p) digits = digits * 10 + digit(*p);
+    n_frac = p - frac_start;
+    n_digits += n_frac;
   }
   if (p == end && n_digits > 0 && n_digits <= 15) {
     const double v = static_cast<double>(digits) / kPow10[static_cast<size_t>(n_frac)];
@@ -385,7 +381,7 @@ void NmeaParser::sentence(std::string_view s, double t_s, std::vector<Fix>& out)
   const size_t used = layout.used;
   size_t n = 0, start = 0;
   auto field_to = [&](size_t comma) {
-    if (n < used) f[n] = s.substr(start, comma - start), start = comma + 1;
+    if (n < used) f[n] = std::string_view(s.data() + start, comma - start), start = comma + 1;
     ++n;
   };
   uint64_t x = 0;
