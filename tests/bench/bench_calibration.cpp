@@ -62,3 +62,15 @@ static void BM_FitTruth(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
 }
 BENCHMARK(BM_FitTruth)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The truth fit as the run's analysis calls it: on the body-frame reference field R^T h_n, the
+// same numbers numpy's design matrix is built from (numpy_lstsq.py).
+static void BM_FitTruthBody(benchmark::State& state) {
+  const auto& d = data(kN);
+  std::vector<Vector3d> h_body;
+  h_body.reserve(kN);
+  for (const auto& R : d.R) h_body.push_back(R.transpose() * d.h_n);
+  for (auto _ : state) benchmark::DoNotOptimize(fit_truth_body(d.m, h_body));
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
+}
+BENCHMARK(BM_FitTruthBody)->Unit(benchmark::kMillisecond)->UseRealTime();
