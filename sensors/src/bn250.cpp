@@ -200,27 +200,12 @@ bool is(std::string_view field, char c) {
   return field.size() == 1 && field[0] == c;
 }
 
+// The type of "GGA" etc. (the three letters after the talker), by kSentenceNames.
 std::optional<SentenceType> type_of(const char* t) {
-  switch (code3(t)) {
-    case code3("GGA"):
-      return SentenceType::kGga;
-    case code3("GLL"):
-      return SentenceType::kGll;
-    case code3("GSA"):
-      return SentenceType::kGsa;
-    case code3("GSV"):
-      return SentenceType::kGsv;
-    case code3("RMC"):
-      return SentenceType::kRmc;
-    case code3("TXT"):
-      return SentenceType::kTxt;
-    case code3("VTG"):
-      return SentenceType::kVtg;
-    case code3("ZDA"):
-      return SentenceType::kZda;
-    default:
-      return std::nullopt;
-  }
+  const uint32_t code = code3(t);
+  for (size_t k = 0; k < kSentenceNames.size(); ++k)
+    if (code3(kSentenceNames[k].data()) == code) return static_cast<SentenceType>(k);
+  return std::nullopt;
 }
 
 // Days since 1970-01-01 of a civil date, and back (H. Hinnant's algorithms).
