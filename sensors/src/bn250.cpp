@@ -118,13 +118,6 @@ inline __m128i load_block(const char* p) {
 inline uint32_t mask_of(__m128i v, char c) {
   return static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, _mm_set1_epi8(c))));
 }
-inline uint32_t ends_in_block(const char* p) {
-  const __m128i v = load_block(p);
-  return mask_of(v, '$') | mask_of(v, '\r') | mask_of(v, '\n');
-}
-inline uint32_t commas_in_block(const char* p) {
-  return mask_of(load_block(p), ',');
-}
 #else
 static_assert(std::endian::native == std::endian::little, "the word scans read bytes in order");
 constexpr size_t kBlock = 8;
@@ -134,19 +127,19 @@ inline uint32_t mask_of(uint64_t x, char c) {
   const uint64_t high = ~(((y & kLows) + kLows) | y | kLows);  // its high bit set, exactly
   return static_cast<uint32_t>(((high >> 7) * 0x0102040810204080ULL) >> 56);  // gathered
 }
-inline uint64_t load_word(const char* p) {
+inline uint64_t load_block(const char* p) {
   uint64_t w;
   std::memcpy(&w, p, 8);
   return w;
 }
+#endif
 inline uint32_t ends_in_block(const char* p) {
-  const uint64_t w = load_word(p);
-  return mask_of(w, '$') | mask_of(w, '\r') | mask_of(w, '\n');
+  const auto v = load_block(p);
+  return mask_of(v, '$') | mask_of(v, '\r') | mask_of(v, '\n');
 }
 inline uint32_t commas_in_block(const char* p) {
-  return mask_of(load_word(p), ',');
+  return mask_of(load_block(p), ',');
 }
-#endif
 
 // The XOR of a block's bytes, not yet folded to one byte (xor_fold does that).
 inline uint64_t xor_block(const char* p) {
