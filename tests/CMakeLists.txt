@@ -170,6 +170,13 @@ add_test(NAME bench_records_smoke COMMAND bench_records --benchmark_min_time=0.0
 set_tests_properties(bench_records_smoke PROPERTIES LABELS "benchmark;records" FIXTURES_REQUIRED records_pg
                      RESOURCE_LOCK records_pg ENVIRONMENT "HILBENCH_TEST_PG=${HILBENCH_TEST_PG};HILBENCH_BENCH_RUNS=2000")
 
+# The long-run memory benchmark (tests/bench/soak_rss.py) on 72 simulated seconds: the script and
+# the run it measures still work together (the figures come from --hours 1 and 8, README).
+add_test(NAME soak_rss_smoke COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/bench/soak_rss.py
+         --hours 0.02 --hilbench $<TARGET_FILE:hilbench>)
+set_tests_properties(soak_rss_smoke PROPERTIES LABELS benchmark
+                     PASS_REGULAR_EXPRESSION "peak RSS [0-9]+ MB.*derived CSVs [0-9.]+ MB")
+
 # No test writes into the user's own data folder (the default results database and outbox).
 get_property(_hilbench_tests DIRECTORY PROPERTY TESTS)
 set_property(TEST ${_hilbench_tests} APPEND PROPERTY ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)

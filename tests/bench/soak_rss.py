@@ -12,6 +12,7 @@ No display: the report's plots are left out (they are measured by `hilbench anal
 """
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -90,9 +91,7 @@ def main():
             if r is not None:
                 curve.append((time.monotonic() - t0, r))
             time.sleep(0.2)
-        # poll() reaped it: the peak from the kernel comes through wait4 only before that, so
-        # the curve's maximum is the fallback and ru_maxrss is read from our children's usage.
-        import resource
+        # The kernel's peak for the reaped child (our only one): ru_maxrss of RUSAGE_CHILDREN.
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         wall_s = time.monotonic() - t0
         log = p.stdout.read()
@@ -105,8 +104,7 @@ def main():
         print("RSS curve (wall s: MB), every 2 s:")
         step = max(1, int(2 / 0.2))
         print("  " + "  ".join(f"{t:.0f}:{r:.0f}" for t, r in curve[::step]))
-        print(f"peak RSS {peak_mb:.0f} MB (ru_maxrss; sampled max {max(r for _, r in curve):.0f} MB)"
-              f" = {peak_mb / a.hours:.0f} MB per simulated hour")
+        print(f"peak RSS {peak_mb:.0f} MB (ru_maxrss; sampled max {max(r for _, r in curve):.0f} MB)")
         total = sum(derived.values())
         print(f"raw captures (anchor) {raw / 1e6:.1f} MB; derived CSVs {total / 1e6:.1f} MB = "
               f"{total / raw:.1f}x raw")
