@@ -77,11 +77,11 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
   UnitInput in{core::read_csv((dir / "mag.csv").string()),
                core::read_csv((dir / "table.csv").string()),
                read_gnss_site((dir / "gnss.csv").string()), manifest.at("counts")};
-  return analyze_unit(in, profile, manifest, run_dir);
+  return analyze_unit(std::move(in), profile, manifest, run_dir);
 }
 
-nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
-                            const nlohmann::json& manifest, const std::string& out_dir) {
+nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann::json& manifest,
+                            const std::string& out_dir) {
   const fs::path dir(out_dir);
   const core::Table& mag = in.mag;
   const core::Table& tab = in.table;
@@ -104,6 +104,20 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     const size_t jx = mag.column("x_gauss"), jy = mag.column("y_gauss"), jz = mag.column("z_gauss");
     for (const auto r : mag.rows) m_all.emplace_back(r[jx], r[jy], r[jz]);
   }
+  // Receipt-time jitter: the spread of each sample's receipt against its place on the device's
+  // sample grid (a host that slipped, a USB adapter that batches).
+  double rx_jitter_ms = 0;
+  if (mag.has("t_rx_s")) {
+    const size_t j_rx = mag.column("t_rx_s");
+    double sum = 0, sum2 = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const double d = (mag.rows[i][j_rx] - t[i]) * 1000;
+      sum += d, sum2 += d * d;
+    }
+    const double count = static_cast<double>(n);
+    rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
+  }
+  in.mag = core::Table{};  // what the analysis needs of it is in t, m_all and rx_jitter_ms
   const auto tt = tab.values("t_s");
   std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"),
                                                 tab.values("yaw_deg")};
@@ -266,6 +280,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     for (size_t i = 0; i < ts.size(); ++i)
       nees += std::pow(filt[k].x[i] - expect[k][i], 2) / filt[k].var[i];
     nees /= static_cast<double>(ts.size());
+    std::vector<double>().swap(filt[k].var);  // nothing else reads it
     nis_sum += filt[k].mean_nis;
     nees_sum += nees;
     axes_json[an[k]] = {{"raw", stats_json(er)},
@@ -374,19 +389,6 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
 
   // ---- measurements and verdict
   const double duration_s = t.back() - t.front();
-  // Receipt-time jitter: the spread of each sample's receipt against its place on the device's
-  // sample grid (a host that slipped, a USB adapter that batches).
-  double rx_jitter_ms = 0;
-  if (mag.has("t_rx_s")) {
-    const size_t j_rx = mag.column("t_rx_s");
-    double sum = 0, sum2 = 0;
-    for (size_t i = 0; i < n; ++i) {
-      const double d = (mag.rows[i][j_rx] - t[i]) * 1000;
-      sum += d, sum2 += d * d;
-    }
-    const double count = static_cast<double>(n);
-    rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
-  }
   const auto& counts = in.counts;
   std::vector<Measurement> ms = {
       {"mag_mae_raw_pct", mae_raw_sum / 3, "%"},
@@ -401,9 +403,9 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
       {"hard_iron_gauss", best.offset.norm(), "gauss"},
       {"misalignment_max_deg",
        best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0, "deg"},
-      {"mag_rate_hz", static_cast<double>(mag.rows.size() - 1) / duration_s, "Hz"},
+      {"mag_rate_hz", static_cast<double>(n - 1) / duration_s, "Hz"},
       {"mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>(), "bytes"},
-      {"mag_samples", static_cast<double>(mag.rows.size()), "samples"},
+      {"mag_samples", static_cast<double>(n), "samples"},
       {"filter_rejected", static_cast<double>(rejected), "samples"},
       {"filter_nis_mean", nis_sum / 3, ""},
       {"filter_nees_mean", nees_sum / 3, ""},
@@ -424,10 +426,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     ms.push_back({"verify_norm_error_rms_pct", verify->second, "%"});
   }
   if (counts.contains("mag_samples_sent"))
-    ms.push_back(
-        {"mag_samples_lost",
-         counts.at("mag_samples_sent").get<double>() - static_cast<double>(mag.rows.size()),
-         "samples"});
+    ms.push_back({"mag_samples_lost",
+                  counts.at("mag_samples_sent").get<double>() - static_cast<double>(n), "samples"});
   const Judgement judged = judge(ms, profile, best);
   nlohmann::json res;
   res["verdict"] = judged.verdict;

@@ -34,6 +34,7 @@ core::Table write_mag_files(const std::string& dir_s,
   for (const auto& s : samples) t_rx.push_back(s.t_rx_s);
   const auto t_mag = analysis::grid_sample_times(t_rx, rate_hz);
   core::Table mag{{"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"}, {}};
+  mag.rows.reserve(samples.size(), mag.columns.size());  // grown, it would hold up to twice that
   for (size_t i = 0; i < samples.size(); ++i) {
     const auto& g = samples[i].field_gauss;
     mag.rows.push_back({t_mag[i], g[0], g[1], g[2], t_rx[i]});
@@ -41,8 +42,7 @@ core::Table write_mag_files(const std::string& dir_s,
   const std::vector<int> mag_decimals = {kTimeDecimals, kGaussDecimals, kGaussDecimals,
                                          kGaussDecimals, kTimeDecimals};
   core::write_csv((dir / "mag.csv").string(), mag, mag_decimals);
-  core::Table truth{{"t_s", "roll_deg", "pitch_deg", "yaw_deg"}, {}};
-  {
+  {  // written a row at a time: a long run's truth need not be held
     const auto tt = table.values("t_s");
     auto at = [&](const char* axis) {
       const std::string a(axis);
@@ -50,13 +50,14 @@ core::Table write_mag_files(const std::string& dir_s,
                                            table.values(a + "_rate_dps"), t_mag);
     };
     const auto roll = at("roll"), pitch = at("pitch"), yaw = at("yaw");
+    core::CsvWriter truth((dir / "truth.csv").string(), {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
+                          {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
     // Only samples the table's polls span have a truth: the others get no row (join on t_s).
     for (size_t i = 0; i < t_mag.size(); ++i)
       if (std::isfinite(roll[i]) && std::isfinite(pitch[i]) && std::isfinite(yaw[i]))
-        truth.rows.push_back({t_mag[i], roll[i], pitch[i], yaw[i]});
+        truth.row({t_mag[i], roll[i], pitch[i], yaw[i]});
+    truth.close();
   }
-  core::write_csv((dir / "truth.csv").string(), truth,
-                  {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
   return core::as_written(std::move(mag), mag_decimals);
 }
 

@@ -110,9 +110,10 @@ struct UnitInput {
 
 /// Calibration, filter, measurements and verdict of one unit; writes calibration.json,
 /// filtered.csv and results.json into out_dir and returns results.json's document. `manifest`
-/// gives the record's keys (unit, station, code_version, ...) and verify_with.
-nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
-                            const nlohmann::json& manifest, const std::string& out_dir);
+/// gives the record's keys (unit, station, code_version, ...) and verify_with. `in` is taken by
+/// value (move it in): its mag table is freed once read, which a long run's memory feels.
+nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann::json& manifest,
+                            const std::string& out_dir);
 
 /// Recomputes calibration, filter, measurements and verdict from a run folder's CSV files.
 /// Writes calibration.json, filtered.csv and results.json; returns the results document.
