@@ -1,9 +1,6 @@
 // hilbench station: the station view, an operator's screen in the browser (docs/station-view.md).
-#include <atomic>
-#include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <thread>
 
 #include "command.hpp"
 #include "hilbench/bench/station.hpp"

@@ -149,10 +149,9 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
 
   analysis::QualityLimits ql;
   ql.expected_field = h_n.norm();
-  const size_t n_ok_max = n;
   auto fit_truth_now = [&] {
     std::vector<Vector3d> m, hb;
-    m.reserve(n_ok_max), hb.reserve(n_ok_max);
+    m.reserve(n), hb.reserve(n);
     for (size_t i = 0; i < n; ++i)
       if (ok[i]) m.push_back(m_all[i]), hb.push_back(h_body[i]);
     return std::make_pair(analysis::fit_truth_body(m, hb), m);
