@@ -12,7 +12,8 @@ find_package(VTK 9 REQUIRED COMPONENTS CommonCore FiltersSources CommonDataModel
 # nothing loads no VTK library. Its own copy of the static libraries it uses; only its entry point
 # is exported.
 add_library(hilbench_plots MODULE src/plots.cpp)
-target_link_libraries(hilbench_plots PRIVATE hilbench_bench ${VTK_LIBRARIES})
+find_package(PNG REQUIRED)
+target_link_libraries(hilbench_plots PRIVATE hilbench_bench PNG::PNG ${VTK_LIBRARIES})
 vtk_module_autoinit(TARGETS hilbench_plots MODULES ${VTK_LIBRARIES})
 set_target_properties(hilbench_plots PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)

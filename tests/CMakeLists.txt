@@ -6,7 +6,8 @@ target_compile_definitions(unit_tests PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURREN
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
 
 add_executable(integration_tests integration/test_run.cpp integration/test_faults.cpp)
-target_link_libraries(integration_tests PRIVATE hilbench_bench hilbench_station PkgConfig::HTTPLIB SQLite::SQLite3 GTest::gtest GTest::gtest_main)
+find_package(PNG REQUIRED)
+target_link_libraries(integration_tests PRIVATE hilbench_bench hilbench_station PkgConfig::HTTPLIB SQLite::SQLite3 PNG::PNG GTest::gtest GTest::gtest_main)
 target_include_directories(integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 # Some tests drive the command line itself.
 target_compile_definitions(integration_tests PRIVATE HILBENCH_CLI="$<TARGET_FILE:hilbench>")

@@ -3,6 +3,7 @@
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/report_page.hpp"
 
+#include <png.h>
 #include <vtkActor.h>
 #include <vtkAxis.h>
 #include <vtkCamera.h>
@@ -13,8 +14,8 @@
 #include <vtkContextView.h>
 #include <vtkCubeAxesActor.h>
 #include <vtkFloatArray.h>
+#include <vtkImageData.h>
 #include <vtkNew.h>
-#include <vtkPNGWriter.h>
 #include <vtkPen.h>
 #include <vtkPlot.h>
 #include <vtkPlotPoints.h>
@@ -30,20 +31,26 @@
 #include <vtkTextProperty.h>
 #include <vtkWindowToImageFilter.h>
 
+#include <sys/mman.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <memory>
+#include <new>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <thread>
 
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -80,19 +87,74 @@ void font(vtkTextProperty* p, int size) {
   p->SetFontSize(size);
 }
 
-// The charts a process draws share one view: its window and GL context are made once (~60 ms a
-// chart here). Set while they are drawn. No multisampling: Xvfb's GL is Mesa's
-// software rasteriser, where 8x MSAA was 40 % of the report's time (acceptance run: 16 plots in
-// 1.9 s instead of 4.2 s; the lines are drawn 2 px wide and stay legible).
+// The plots a process draws share one view: its window and GL context are made once (Mesa's
+// software renderer: 0.3 s, and 0.2 s more for the first chart's shaders and fonts). Set while
+// they are drawn. No multisampling: on Mesa's software rasteriser 8x MSAA was 40 % of the report's
+// time (acceptance run: 16 plots in 1.9 s instead of 4.2 s; lines are 2 px wide and stay legible).
 vtkContextView* g_view = nullptr;
 
-// One 2D chart to a PNG; `equal` keeps the axes' scales equal (point clouds).
-// `x_range`: only the samples within it, none thinned (a zoomed window).
+struct ChartView {
+  vtkNew<vtkContextView> view;
+  ChartView() {
+    view->GetRenderWindow()->SetOffScreenRendering(1);
+    view->GetRenderWindow()->SetMultiSamples(0);
+    view->GetRenderWindow()->SetSize(kWidth, kHeight);
+    view->GetRenderer()->SetBackground(1, 1, 1);
+    g_view = view;
+  }
+  ~ChartView() { g_view = nullptr; }
+  ChartView(const ChartView&) = delete;
+  ChartView& operator=(const ChartView&) = delete;
+};
+
+// The window's picture as a PNG, written with libpng directly: vtkPNGWriter tries all five row
+// filters at zlib level 5, a third of a chart's time here; the "up" filter at level 2 suits flat
+// chart backgrounds (acceptance run: 16 plots 1.02 -> 1.29 MB, 25 ms less each).
+void write_png(const fs::path& png, vtkRenderWindow* win) {
+  vtkNew<vtkWindowToImageFilter> grab;
+  grab->SetInput(win);
+  grab->Update();
+  vtkImageData* img = grab->GetOutput();
+  int dims[3];
+  img->GetDimensions(dims);
+  const int comps = img->GetNumberOfScalarComponents();
+  if (img->GetScalarType() != VTK_UNSIGNED_CHAR || (comps != 3 && comps != 4))
+    throw std::runtime_error(png.string() + ": the window's picture is not 8-bit RGB");
+  const auto* px = static_cast<const unsigned char*>(img->GetScalarPointer());
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(png.string().c_str(), "wb"),
+                                                    &std::fclose);
+  if (!f) throw std::runtime_error(png.string() + ": cannot write: " + std::strerror(errno));
+  png_structp w = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = w ? png_create_info_struct(w) : nullptr;
+  struct Done {
+    png_structp& w;
+    png_infop& info;
+    ~Done() { png_destroy_write_struct(&w, &info); }
+  } done{w, info};
+  if (!info) throw std::runtime_error(png.string() + ": libpng could not start");
+  if (setjmp(png_jmpbuf(w))) throw std::runtime_error(png.string() + ": libpng failed to write it");
+  png_init_io(w, f.get());
+  png_set_IHDR(w, info, static_cast<png_uint_32>(dims[0]), static_cast<png_uint_32>(dims[1]), 8,
+               comps == 4 ? PNG_COLOR_TYPE_RGBA : PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_set_filter(w, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
+  png_set_compression_level(w, 2);
+  png_write_info(w, info);
+  const size_t stride = static_cast<size_t>(dims[0]) * static_cast<size_t>(comps);
+  for (int y = dims[1] - 1; y >= 0; --y)  // VTK's rows run bottom up, a PNG's top down
+    png_write_row(w, px + stride * static_cast<size_t>(y));
+  png_write_end(w, nullptr);
+  if (std::fflush(f.get()) != 0 || std::ferror(f.get()))
+    throw std::runtime_error(png.string() + ": cannot write: " + std::strerror(errno));
+}
+
+// One 2D chart to a PNG (none when `png` is empty); `equal` keeps the axes' scales equal (point
+// clouds). `x_range`: only the samples within it, none thinned (a zoomed window).
 void draw_chart_png(const fs::path& png, const std::string& title, const std::string& xlabel,
                     const std::string& ylabel, const std::vector<Series>& series, bool equal,
                     std::optional<std::pair<double, double>> y_range,
                     std::optional<std::pair<double, double>> x_range) {
-  vtkContextView* view = g_view;  // draw_every_other's
+  vtkContextView* view = g_view;  // the process's (ChartView)
   view->GetScene()->ClearItems();
   vtkNew<vtkChartXY> chart;
   view->GetScene()->AddItem(chart);
@@ -166,13 +228,7 @@ void draw_chart_png(const fs::path& png, const std::string& title, const std::st
     ly->SetRange(cy - per_px * h_px / 2, cy + per_px * h_px / 2);
   }
   view->GetRenderWindow()->Render();
-  vtkNew<vtkWindowToImageFilter> grab;
-  grab->SetInput(view->GetRenderWindow());
-  grab->Update();
-  vtkNew<vtkPNGWriter> w;
-  w->SetFileName(png.string().c_str());
-  w->SetInputConnection(grab->GetOutputPort());
-  w->Write();
+  if (!png.empty()) write_png(png, view->GetRenderWindow());
 }
 
 // Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
@@ -250,24 +306,28 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
   ren->GetActiveCamera()->Azimuth(35);
   ren->GetActiveCamera()->Elevation(25);
   ren->GetActiveCamera()->Zoom(0.85);
-  vtkNew<vtkRenderWindow> win;
-  win->SetOffScreenRendering(1);
-  win->SetMultiSamples(0);
-  win->SetSize(kWidth, kHeight);
-  win->AddRenderer(ren);
+  // Drawn in the charts' window (a second window would be a second GL context: ~0.1 s), its
+  // chart renderer set aside meanwhile.
+  vtkRenderWindow* win = g_view->GetRenderWindow();
+  struct Swap {
+    vtkRenderWindow* win;
+    vtkRenderer *charts, *mine;
+    Swap(vtkRenderWindow* w, vtkRenderer* c, vtkRenderer* m) : win(w), charts(c), mine(m) {
+      win->RemoveRenderer(charts);
+      win->AddRenderer(mine);
+    }
+    ~Swap() {
+      win->RemoveRenderer(mine);
+      win->AddRenderer(charts);
+    }
+  } swap(win, g_view->GetRenderer(), ren);
   win->Render();
-  vtkNew<vtkWindowToImageFilter> grab;
-  grab->SetInput(win);
-  grab->Update();
-  vtkNew<vtkPNGWriter> w;
-  w->SetFileName(png.string().c_str());
-  w->SetInputConnection(grab->GetOutputPort());
-  w->Write();
+  if (!png.empty()) write_png(png, win);
 }
 
-// The plots are queued while their data is prepared, then drawn by two processes at once (this
-// one and a fork), each with its own view: rendering is Mesa's software rasteriser and PNG
-// encoding, CPU-bound and mostly single-threaded.
+// The plots are queued while their data is prepared, then drawn by several processes at once
+// (plot workers started early, else this one and a fork), each with its own view: rendering is
+// Mesa's software rasteriser and PNG encoding, CPU-bound and mostly single-threaded.
 using PlotJob = std::function<void()>;
 std::vector<PlotJob>* g_jobs = nullptr;
 
@@ -284,18 +344,11 @@ void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
   g_jobs->push_back([=] { draw_cloud3d_png(png, raw, cal, field, title); });
 }
 
-// Draws jobs[first], jobs[first + 2], ... with one shared chart view.
-void draw_every_other(const std::vector<PlotJob>& jobs, size_t first) {
-  vtkNew<vtkContextView> view;
-  view->GetRenderWindow()->SetOffScreenRendering(1);
-  view->GetRenderWindow()->SetMultiSamples(0);
-  view->GetRenderWindow()->SetSize(kWidth, kHeight);
-  view->GetRenderer()->SetBackground(1, 1, 1);
-  struct Shared {
-    explicit Shared(vtkContextView* v) { g_view = v; }
-    ~Shared() { g_view = nullptr; }
-  } shared(view);
-  for (size_t i = first; i < jobs.size(); i += 2) jobs[i]();
+// Draws the jobs not yet taken, one at a time, in one view: `next` (shared by the processes
+// drawing) hands out the job indices, so a process that drew quick charts takes more of them.
+void draw_jobs(const std::vector<PlotJob>& jobs, std::atomic<size_t>& next) {
+  ChartView view;
+  for (size_t i; (i = next.fetch_add(1)) < jobs.size();) jobs[i]();
 }
 
 // What fn threw, "" when nothing.
@@ -308,34 +361,58 @@ std::string failure_of(const std::function<void()>& fn) {
   return "";
 }
 
-// Half the jobs in a forked child (no window exists yet, so it opens its own display connection),
-// half here. A failure in either is thrown here; without a fork everything is drawn here.
-void draw_in_two_processes(const std::vector<PlotJob>& jobs) {
-  int err[2] = {-1, -1};
-  const pid_t pid = jobs.size() >= 4 && ::pipe(err) == 0 ? ::fork() : -1;
-  if (pid == 0) {
-    ::close(err[0]);
-    const std::string why = failure_of([&] { draw_every_other(jobs, 1); });
-    const bool told = !why.empty() && ::write(err[1], why.data(), why.size()) > 0;
-    ::_exit(why.empty() ? 0 : told ? 1 : 2);  // no atexit handlers or static destructors run
+// The jobs drawn by this process and forks of it, one per core up to 4 (none opens a window
+// before the fork: each makes its own display connection and GL context). A failure in any is
+// thrown here; without a fork everything is drawn here.
+void draw_in_processes(const std::vector<PlotJob>& jobs) {
+  const size_t cores = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 4);
+  const size_t n = std::min(cores, (jobs.size() + 3) / 4);  // a GL context is worth 4 charts
+  void* shared = ::mmap(nullptr, sizeof(std::atomic<size_t>), PROT_READ | PROT_WRITE,
+                        MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+  if (shared == MAP_FAILED) {
+    std::atomic<size_t> next{0};
+    return draw_jobs(jobs, next);
   }
-  if (pid < 0) {
-    if (err[0] >= 0) ::close(err[0]), ::close(err[1]);
-    draw_every_other(jobs, 0);
-    return draw_every_other(jobs, 1);
+  struct Unmap {
+    void* p;
+    ~Unmap() { ::munmap(p, sizeof(std::atomic<size_t>)); }
+  } unmap{shared};
+  auto& next = *new (shared) std::atomic<size_t>(0);
+  struct Child {
+    pid_t pid;
+    int err;
+  };
+  std::vector<Child> children;
+  for (size_t k = 1; k < n; ++k) {
+    int err[2];
+    if (::pipe(err) != 0) break;
+    const pid_t pid = ::fork();
+    if (pid == 0) {
+      ::close(err[0]);
+      const std::string why = failure_of([&] { draw_jobs(jobs, next); });
+      const bool told = !why.empty() && ::write(err[1], why.data(), why.size()) > 0;
+      ::_exit(why.empty() ? 0 : told ? 1 : 2);  // no atexit handlers or static destructors run
+    }
+    ::close(err[1]);
+    if (pid < 0) {
+      ::close(err[0]);
+      break;
+    }
+    children.push_back({pid, err[0]});
   }
-  ::close(err[1]);
-  const std::string mine = failure_of([&] { draw_every_other(jobs, 0); });
-  std::string theirs;
-  char b[512];
-  for (ssize_t n; (n = ::read(err[0], b, sizeof b)) > 0;) theirs.append(b, static_cast<size_t>(n));
-  ::close(err[0]);
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  std::string error = failure_of([&] { draw_jobs(jobs, next); });
+  for (const auto& c : children) {
+    std::string theirs;
+    char b[512];
+    for (ssize_t k; (k = ::read(c.err, b, sizeof b)) > 0;) theirs.append(b, static_cast<size_t>(k));
+    ::close(c.err);
+    int status = 0;
+    while (::waitpid(c.pid, &status, 0) < 0 && errno == EINTR) {
+    }
+    if (error.empty() && (!WIFEXITED(status) || WEXITSTATUS(status) != 0))
+      error = theirs.empty() ? "the plotting process died" : theirs;
   }
-  if (!mine.empty()) throw std::runtime_error(mine);
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
-    throw std::runtime_error(theirs.empty() ? "the plotting process died" : theirs);
+  if (!error.empty()) throw std::runtime_error(error);
 }
 
 // A sine's target register holds its offset; the reference it follows is offset + A sin(2 pi f t)
@@ -609,7 +686,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     pngs.push_back("table.png");
     pngs.push_back("following_error.png");
   }
-  draw_in_two_processes(jobs);
+  draw_in_processes(jobs);
   pngs.insert(
       pngs.begin(),
       {"cloud_3d.png", "cloud_xy.png", "cloud_yz.png", "field_norm.png", "residual_histogram.png",
@@ -649,7 +726,7 @@ void render_control_chart(const nlohmann::json& c, const fs::path& png) {
   chart_png(png, "Control chart: " + c.value("title", std::string()), "run (time order)",
             c.value("measurement", std::string()), series, false, std::nullopt,
             std::pair{0.5, x_max});
-  draw_in_two_processes(jobs);
+  draw_in_processes(jobs);
 }
 
 }  // namespace

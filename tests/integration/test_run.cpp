@@ -9,11 +9,15 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include <png.h>
+
+#include <cstdlib>
 #include <set>
 #include <thread>
 
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/bench/report.hpp"
 #include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -149,6 +153,46 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   const auto raw_bytes = fs::file_size(d / "raw/hmr2300r.bin");
   EXPECT_EQ((raw_bytes - man["raw"]["hmr2300r"]["stream_start_offset"].get<uint64_t>()) % 7, 0u);
   EXPECT_GE(raw_bytes / 7, mag.rows.size());
+}
+
+// The report's plots (written by the plots module with libpng, several processes drawing):
+// every one a whole 1200x900 picture with something drawn, and the right way up (the 3D
+// cloud's caption at the top, nothing in its bottom rows).
+TEST(Report, EveryPlotIsAWholePictureTheRightWayUp) {
+  const char* display = std::getenv("DISPLAY");
+  if (!display || !*display) GTEST_SKIP() << "no X display (./hilbench test runs under xvfb-run)";
+  const auto o = short_run("plots");
+  const auto r = bench::run_profile(o);
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const auto pngs = bench::write_report(r.run_dir);
+  ASSERT_EQ(pngs.size(), 16u);
+  for (const auto& name : pngs) {
+    const std::string file = r.run_dir + "/" + name;
+    png_image img{};
+    img.version = PNG_IMAGE_VERSION;
+    ASSERT_TRUE(png_image_begin_read_from_file(&img, file.c_str())) << file << ": " << img.message;
+    img.format = PNG_FORMAT_RGB;
+    std::vector<unsigned char> px(PNG_IMAGE_SIZE(img));
+    ASSERT_TRUE(png_image_finish_read(&img, nullptr, px.data(), 0, nullptr)) << img.message;
+    ASSERT_EQ(img.width, 1200u) << name;
+    ASSERT_EQ(img.height, 900u) << name;
+    auto dark_in_rows = [&](size_t first, size_t last) {
+      size_t n = 0;
+      for (size_t i = first * 1200 * 3; i < last * 1200 * 3; i += 3)
+        n += px[i] < 128 && px[i + 1] < 128 && px[i + 2] < 128;
+      return n;
+    };
+    size_t drawn = 0;
+    for (size_t i = 0; i < px.size(); i += 3)
+      drawn += px[i] != 255 || px[i + 1] != 255 || px[i + 2] != 255;
+    EXPECT_GT(drawn, px.size() / 3 / 100) << name << ": less than 1 % of it drawn";
+    EXPECT_GT(dark_in_rows(0, 60), 200u) << name << ": no title in its top rows";
+    if (name == "cloud_3d.png") {
+      EXPECT_EQ(dark_in_rows(860, 900), 0u) << "upside down";
+    }
+    EXPECT_LT(fs::file_size(file), 600'000u) << name;
+  }
+  fs::remove_all(r.run_dir);
 }
 
 TEST(EndToEnd, InterruptedRunIsAbortedWithTheTableStoppedAndLogsKept) {
