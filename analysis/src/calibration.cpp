@@ -23,10 +23,14 @@ void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char*
   if (m.size() < min_samples)
     throw CalibrationError(std::string(method) + ": " + std::to_string(m.size()) +
                            " samples, at least " + std::to_string(min_samples) + " are needed");
-  for (size_t i = 0; i < m.size(); ++i)
-    if (!m[i].allFinite())
-      throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) +
-                             " is not finite");
+  // One vectorised test of all 3n numbers (Vector3d is 3 packed doubles); only when it fails is
+  // the first sample that is not finite looked for.
+  if (!Eigen::Map<const Eigen::ArrayXd>(m.front().data(), 3 * static_cast<Eigen::Index>(m.size()))
+           .allFinite())
+    for (size_t i = 0; i < m.size(); ++i)
+      if (!m[i].allFinite())
+        throw CalibrationError(std::string(method) + ": sample " + std::to_string(i) +
+                               " is not finite");
   // All samples in a plane (or on a line) leave the quadric undetermined. An even subsample of at
   // most 100k samples decides that as well as all of them.
   const size_t stride = std::max<size_t>(1, m.size() / 100000);
@@ -95,6 +99,13 @@ class StreamingQr {
   void merge(StreamingQr& other) {
     other.fold();
     for (int i = 0; i < cols_; ++i) add([&](auto row) { row = other.R_.row(i); });
+  }
+  /// E^T E for the residuals E = B - A X of the least-squares solution: the corner of R below the
+  /// right-hand sides (Q is orthogonal, so E's Gram matrix is that of R's last rows).
+  MatrixXd residual_gram() {
+    fold();
+    const MatrixXd R22 = R_.bottomRightCorner(cols_ - p_, cols_ - p_);
+    return R22.transpose() * R22;
   }
   /// Solution (p x rhs) of min |A X - B| and the condition number of A.
   MatrixXd solve(double* condition) {
@@ -201,20 +212,30 @@ namespace {
 // Robust trimming rule shared by the fits: keep residuals within 3.5 robust sigmas (MAD) of the
 // median. Median and MAD come from an even subsample of at most 100k kept residuals (ample for
 // a 3.5 sigma cut); `scratch` is reused across calls so large fits do not allocate per pass.
-size_t trim(const std::vector<double>& r, std::vector<char>& keep, std::vector<double>& scratch) {
+struct RobustBand {
+  double median, sigma;
+  bool holds(double r) const { return std::abs(r - median) <= 3.5 * sigma; }
+};
+
+RobustBand robust_band(const std::vector<double>& r, const std::vector<char>& keep,
+                       std::vector<double>& scratch) {
   constexpr size_t kStatSamples = 100000;
   const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
   const size_t stride = std::max<size_t>(1, kept / kStatSamples);
   scratch.clear();
-  size_t seen = 0;
+  size_t skip = 0;  // every stride-th kept residual, counted down (a division each was 1/10 of it)
   for (size_t i = 0; i < r.size(); ++i)
-    if (keep[i] && seen++ % stride == 0) scratch.push_back(r[i]);
+    if (keep[i] && skip-- == 0) scratch.push_back(r[i]), skip = stride - 1;
   const double med = median(scratch);
   for (auto& x : scratch) x = std::abs(x - med);
-  const double sigma = std::max(1.4826 * median(scratch), 1e-12);
+  return {med, std::max(1.4826 * median(scratch), 1e-12)};
+}
+
+size_t trim(const std::vector<double>& r, std::vector<char>& keep, std::vector<double>& scratch) {
+  const RobustBand band = robust_band(r, keep, scratch);
   size_t changed = 0;
   for (size_t i = 0; i < r.size(); ++i) {
-    const char k = std::abs(r[i] - med) <= 3.5 * sigma ? 1 : 0;
+    const char k = band.holds(r[i]) ? 1 : 0;
     if (k != keep[i]) ++changed;
     keep[i] = k;
   }
@@ -389,12 +410,15 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
   Matrix3d A = Matrix3d::Identity();
   Vector3d b = Vector3d::Zero();
   double condition = 0;
-  std::vector<double> res(n), scratch;
+  std::vector<double> scratch;
   // m = A r + b: three linear least-squares problems sharing one design matrix. While the trimming
-  // settles, fit an even subsample (at most ~65k rows) and judge every sample by its residual; the
+  // settles, fit an even subsample (32k-64k rows) and judge every sample by its residual; the
   // last fit takes every kept sample.
-  const size_t stride = std::max<size_t>(1, n / 65536);
-  auto fit = [&](size_t step) {
+  const size_t stride = std::max<size_t>(1, n / 32768);
+  Matrix3d residual_gram;  // of the last fit's rows, in sensor units: sum of e e^T, e = m - A r - b
+  // With `judge`, each sample is first kept or dropped by its residual under the current model
+  // (judging and fitting in one pass over the samples).
+  auto fit = [&](size_t step, const RobustBand* judge) {
     StreamingQr qr(4, 3), qr_hi(4, 3);
     size_t rows = 0, rows_hi = 0;
     const size_t count = (n + step - 1) / step;  // rows on the grid i = k * step
@@ -403,6 +427,7 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
       size_t nr = 0;  // local: two threads bumping neighbouring counters would share a cache line
       for (size_t k = k0; k < k1; ++k) {
         const size_t i = k * step;
+        if (judge) keep[i] = judge->holds((m[i] - (A * r(i) + b)).norm()) ? 1 : 0;
         if (keep[i]) q.add([&](auto row) { row << r(i).transpose(), 1.0, m[i].transpose(); }), ++nr;
       }
       (k0 == 0 ? rows : rows_hi) = nr;
@@ -411,6 +436,7 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
     rows += rows_hi;
     if (rows < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
     const MatrixXd sol = qr.solve(&condition);  // 4 x 3: rows A^T, last row b^T
+    residual_gram = qr.residual_gram();
     A = sol.topRows<3>().transpose();
     b = sol.row(3).transpose();
     if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || condition > 1e10)
@@ -419,29 +445,32 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
           "the profile needs more distinct orientations");
   };
   // Residual of the current model for sample i: the jump-point criterion.
-  auto residuals = [&](size_t step) {
-    split_in_two((n + step - 1) / step, [&](size_t k0, size_t k1) {
-      for (size_t k = k0; k < k1; ++k) res[k * step] = (m[k * step] - (A * r(k * step) + b)).norm();
+  auto residuals = [&](size_t step, std::vector<double>& out) {
+    out.resize((n + step - 1) / step);
+    split_in_two(out.size(), [&](size_t k0, size_t k1) {
+      for (size_t k = k0; k < k1; ++k) out[k] = (m[k * step] - (A * r(k * step) + b)).norm();
     });
   };
-  // Trimming settles on the subsample (samples off it keep res = 0 and are never judged there) ...
+  // Trimming settles on the subsample (samples off it stay kept, unjudged, until the last pass) ...
   std::vector<double> sub_res;
   std::vector<char> sub_keep;
+  bool fit_has_the_kept = false;  // the last fit's rows are exactly the samples now kept
   for (int iter = 0; iter < 4; ++iter) {
-    fit(stride);
-    residuals(stride);
-    sub_res.clear();
+    fit(stride, nullptr);
+    residuals(stride, sub_res);
     sub_keep.clear();
-    for (size_t i = 0; i < n; i += stride) sub_res.push_back(res[i]), sub_keep.push_back(keep[i]);
+    for (size_t i = 0; i < n; i += stride) sub_keep.push_back(keep[i]);
     const size_t changed = trim(sub_res, sub_keep, scratch);
     for (size_t i = 0, k = 0; i < n; i += stride, ++k) keep[i] = sub_keep[k];
+    fit_has_the_kept = stride == 1 && changed == 0;
     if (changed <= sub_res.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
   }
-  // ... then every sample is judged once by that model, and the last fit takes every kept sample.
+  // ... then every sample is judged once by that model, against the band of the kept subsample's
+  // residuals, and the last fit takes every sample kept, in the same pass.
   if (stride > 1) {
-    residuals(1);
-    trim(res, keep, scratch);
-    fit(1);
+    const RobustBand band = robust_band(sub_res, sub_keep, scratch);
+    fit(1, &band);
+    fit_has_the_kept = true;
   }
   Calibration c;
   c.method = "truth";
@@ -463,10 +492,16 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
   c.misalignment_deg = Vector3d(std::atan2(Rm(2, 1), Rm(2, 2)) * kDeg,
                                 std::asin(std::clamp(-Rm(2, 0), -1.0, 1.0)) * kDeg,
                                 std::atan2(Rm(1, 0), Rm(0, 0)) * kDeg);
-  // Residual against truth per sample vector (stricter than the radial residual), kept samples.
+  // Residual against truth per sample vector (stricter than the radial residual), kept samples:
+  // calibrated, e_cal = M (m - b) - r = M e, so sum |e_cal|^2 = trace(M (sum e e^T) M^T) — from
+  // the last fit's R when its rows are the kept samples (a pass over every sample saved).
   double ss = 0;
-  for (size_t i = 0; i < n; ++i)
-    if (keep[i]) ss += (c.apply(m[i]) - r(i)).squaredNorm();
+  if (fit_has_the_kept) {
+    ss = (c.matrix * residual_gram * c.matrix.transpose()).trace();
+  } else {
+    for (size_t i = 0; i < n; ++i)
+      if (keep[i]) ss += (c.apply(m[i]) - r(i)).squaredNorm();
+  }
   c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(c.n_used)) / c.field_magnitude;
   return c;
 }
