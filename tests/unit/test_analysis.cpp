@@ -122,6 +122,45 @@ TEST(TruthCalibration, RecoversSoftIronHardIronAndMisalignment) {
   EXPECT_THROW(fit_truth_body(m, h_body), CalibrationError);
 }
 
+// The truth fit keeps the samples within its robust band and reports their residual from the
+// last QR (not from a pass of its own). With Gaussian noise cut at 3 sigma every clean sample is
+// in the band (for such residual norms it spans [-0.8, 3.8] sigma) and every jump far outside
+// it, so the kept set is known and the residual can be summed here. Both
+// paths: 20k samples (trimming on all of them) and 300k (trimming settled on a subsample, then
+// one judging and fitting pass over all).
+TEST(TruthCalibration, KeepsTheCleanSamplesAndReportsTheirResidual) {
+  const Vector3d h_n(0.28, -0.07, 0.47);
+  Matrix3d S;
+  S << 1.05, 0.03, -0.02, 0.03, 0.97, 0.01, -0.02, 0.01, 1.02;
+  const Vector3d b(0.12, -0.08, 0.05);
+  for (const size_t n : {20000u, 300000u}) {
+    std::mt19937 rng(3);
+    std::normal_distribution<double> noise(0, 1e-3);
+    std::uniform_real_distribution<double> angle(-180, 180);
+    std::vector<Vector3d> m, h_body;
+    std::vector<char> clean;
+    for (size_t i = 0; i < n; ++i) {
+      const Vector3d hb = rotation_nb(angle(rng), angle(rng) / 2.2, angle(rng)).transpose() * h_n;
+      Vector3d e;
+      do e = Vector3d(noise(rng), noise(rng), noise(rng));
+      while (e.norm() > 3e-3);
+      Vector3d v = S * hb + b + e;
+      clean.push_back(i % 97 != 5);
+      if (!clean.back()) v += Vector3d(0.2, -0.15, 0.1);  // a jump: ~50 % of the field
+      m.push_back(v), h_body.push_back(hb);
+    }
+    const Calibration c = fit_truth_body(m, h_body);
+    const auto n_clean = static_cast<size_t>(std::count(clean.begin(), clean.end(), 1));
+    EXPECT_EQ(c.n_used, n_clean) << n;
+    double ss = 0;
+    for (size_t i = 0; i < n; ++i)
+      if (clean[i]) ss += (c.apply(m[i]) - h_body[i]).squaredNorm();
+    const double rms_pct = 100 * std::sqrt(ss / static_cast<double>(n_clean)) / h_n.norm();
+    EXPECT_NEAR(c.residual_rms_pct, rms_pct, 1e-9 * rms_pct) << n;
+    EXPECT_LT((c.offset - b).norm(), 1e-4) << n;
+  }
+}
+
 TEST(ReferenceField, MatchesNoaaWmm2025TestValues) {
   // fixtures/wmm/WMM2025_test_values.csv: NOAA's published WMM2025 test values (see its header).
   std::ifstream in(hilbench::core::fixtures_dir() + "/wmm/WMM2025_test_values.csv");
