@@ -32,7 +32,7 @@ add_test(NAME bench_turntable_smoke COMMAND bench_turntable --benchmark_min_time
 set_tests_properties(bench_turntable_smoke PROPERTIES LABELS benchmark)
 
 add_executable(bench_calibration bench/bench_calibration.cpp)
-target_link_libraries(bench_calibration PRIVATE hilbench_analysis benchmark::benchmark benchmark::benchmark_main)
+target_link_libraries(bench_calibration PRIVATE hilbench_analysis hilbench_core benchmark::benchmark)
 add_test(NAME bench_calibration_smoke COMMAND bench_calibration --benchmark_min_time=0.01)
 set_tests_properties(bench_calibration_smoke PROPERTIES LABELS benchmark)
 

@@ -6,7 +6,6 @@
 #include <numeric>
 #include <thread>
 #include <unsupported/Eigen/NonLinearOptimization>
-#include <unsupported/Eigen/NumericalDiff>
 
 namespace hilbench::analysis {
 
@@ -203,6 +202,23 @@ struct RadialFunctor {
       f(static_cast<long>(i)) = (Lt * ((*u)[i] - c)).norm() - 1.0;
     return 0;
   }
+  // The Jacobian in closed form (9 more residual passes per step by finite differences): with
+  // d = u - c and w = L^T d, dr/dc = -L w / |w| and dr/dL(a, b) = d_a w_b / |w|.
+  int df(const VectorXd& p, MatrixXd& J) const {
+    const Vector3d c = p.head<3>();
+    const Matrix3d L = lower(p);
+    for (size_t i = 0; i < u->size(); ++i) {
+      const Vector3d d = (*u)[i] - c;
+      const Vector3d w = L.transpose() * d;
+      const double nw = w.norm();
+      const Vector3d g = nw > 0 ? Vector3d(w / nw) : Vector3d::Zero();
+      const auto row = static_cast<Eigen::Index>(i);
+      J.row(row).head<3>() = -(L * g).transpose();
+      J(row, 3) = d(0) * g(0), J(row, 4) = d(1) * g(0), J(row, 5) = d(1) * g(1);
+      J(row, 6) = d(2) * g(0), J(row, 7) = d(2) * g(1), J(row, 8) = d(2) * g(2);
+    }
+    return 0;
+  }
 };
 
 }  // namespace
@@ -301,42 +317,52 @@ Calibration fit_paper(const std::vector<Vector3d>& m) {
   return c;
 }
 
+namespace {
+
+// D^T D of the general quadric's design rows, accumulated a block of rows at a time (one small
+// matrix product each).
+struct QuadricScatter {
+  static constexpr int kBlock = 256;
+  Eigen::Matrix<double, 10, 10> DtD = Eigen::Matrix<double, 10, 10>::Zero();
+  Eigen::Matrix<double, kBlock, 10> B;
+  int fill = 0;
+  void add(const Vector3d& p) {
+    B.row(fill) << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(),
+        2 * p.x() * p.z(), 2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
+    if (++fill == kBlock) flush();
+  }
+  void flush() {
+    DtD.noalias() += B.topRows(fill).transpose() * B.topRows(fill);
+    fill = 0;
+  }
+};
+
+}  // namespace
+
 Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude) {
   check_input(m, 10, "ellipsoid");
-  // Normalise: the fit must not depend on where the origin is, nor on the unit.
+  // While the trimming settles, fit an even subsample (32k-64k samples); then every sample is
+  // judged once by that model and the last algebraic fit takes every one kept, in the same pass.
+  const size_t n = m.size();
+  const size_t stride = std::max<size_t>(1, n / 32768);
+  std::vector<Vector3d> sub;
+  sub.reserve(n / stride + 1);
+  for (size_t i = 0; i < n; i += stride) sub.push_back(m[i]);
+  // Normalise: the fit must not depend on where the origin is, nor on the unit (the subsample's
+  // mean and spread serve as well as all samples').
   Vector3d mu = Vector3d::Zero();
-  for (const auto& v : m) mu += v;
-  mu /= static_cast<double>(m.size());
+  for (const auto& v : sub) mu += v;
+  mu /= static_cast<double>(sub.size());
   double s = 0;
-  for (const auto& v : m) s += (v - mu).squaredNorm();
-  s = std::sqrt(s / static_cast<double>(m.size()));
-  std::vector<Vector3d> u(m.size());
-  for (size_t i = 0; i < m.size(); ++i) u[i] = (m[i] - mu) / s;
+  for (const auto& v : sub) s += (v - mu).squaredNorm();
+  s = std::sqrt(s / static_cast<double>(sub.size()));
+  for (auto& v : sub) v = (v - mu) / s;
 
-  std::vector<char> keep(m.size(), 1);
-  std::vector<double> r(u.size()), scratch;
   Vector3d centre = Vector3d::Zero();
   Matrix3d shape = Matrix3d::Identity();
   double condition = 0;
-  for (int iter = 0; iter < 4; ++iter) {
-    // Algebraic fit of the general quadric: smallest eigenvector of D^T D, |q| = 1 (scale-free).
-    // Scatter matrix D^T D, accumulated a block of rows at a time (one small matrix product each).
-    constexpr int kBlock = 256;
-    Eigen::Matrix<double, 10, 10> DtD = Eigen::Matrix<double, 10, 10>::Zero();
-    Eigen::Matrix<double, kBlock, 10> B;
-    int fill = 0;
-    auto flush = [&] {
-      DtD.noalias() += B.topRows(fill).transpose() * B.topRows(fill);
-      fill = 0;
-    };
-    for (size_t i = 0; i < u.size(); ++i) {
-      if (!keep[i]) continue;
-      const Vector3d& p = u[i];
-      B.row(fill) << p.x() * p.x(), p.y() * p.y(), p.z() * p.z(), 2 * p.x() * p.y(),
-          2 * p.x() * p.z(), 2 * p.y() * p.z(), 2 * p.x(), 2 * p.y(), 2 * p.z(), 1.0;
-      if (++fill == kBlock) flush();
-    }
-    if (fill) flush();
+  // Algebraic fit of the general quadric: smallest eigenvector of D^T D, |q| = 1 (scale-free).
+  auto algebraic = [&](const Eigen::Matrix<double, 10, 10>& DtD) {
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 10, 10>> es(DtD);
     const VectorXd q = es.eigenvectors().col(0);
     condition = std::sqrt(es.eigenvalues()(9) / std::max(es.eigenvalues()(1), 1e-300));
@@ -349,22 +375,54 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
       throw CalibrationError(
           "ellipsoid: the best-fitting quadric is not an ellipsoid (shape matrix not definite): "
           "the samples do not cover enough orientations, or the data are not one sensor's field");
+  };
+  // The jump-point criterion: the radial residual under the current model, in radii.
+  std::vector<char> sub_keep(sub.size(), 1);
+  std::vector<double> sub_r(sub.size()), scratch;
+  Matrix3d Ls = Matrix3d::Identity();
+  for (int iter = 0; iter < 4; ++iter) {
+    QuadricScatter sc;
+    for (size_t k = 0; k < sub.size(); ++k)
+      if (sub_keep[k]) sc.add(sub[k]);
+    sc.flush();
+    algebraic(sc.DtD);
     // Trim jump points: radial residuals beyond 3.5 robust sigmas.
-    const Matrix3d Ls = sqrtm_spd(shape);
-    for (size_t i = 0; i < u.size(); ++i) r[i] = (Ls * (u[i] - centre)).norm() - 1.0;
-    const size_t changed = trim(r, keep, scratch);
-    if (changed <= u.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
+    Ls = sqrtm_spd(shape);
+    for (size_t k = 0; k < sub.size(); ++k) sub_r[k] = (Ls * (sub[k] - centre)).norm() - 1.0;
+    const size_t changed = trim(sub_r, sub_keep, scratch);
+    if (changed <= sub.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
+  }
+  std::vector<char> keep;
+  if (stride == 1) {
+    keep = std::move(sub_keep);
+  } else {
+    const RobustBand band = robust_band(sub_r, sub_keep, scratch);
+    keep.assign(n, 0);
+    QuadricScatter sc, sc_hi;
+    split_in_two(n, [&](size_t i0, size_t i1) {
+      QuadricScatter& q = i0 == 0 ? sc : sc_hi;
+      for (size_t i = i0; i < i1; ++i) {
+        const Vector3d p = (m[i] - mu) / s;
+        if (band.holds((Ls * (p - centre)).norm() - 1.0)) keep[i] = 1, q.add(p);
+      }
+      q.flush();
+    });
+    sc.DtD += sc_hi.DtD;
+    algebraic(sc.DtD);
   }
   // Geometric refinement (Levenberg-Marquardt) on the kept samples.
   // The algebraic fit used every sample; the geometric refinement is a small correction on top of
   // it, so an even subsample of at most kRefineSamples kept samples carries it (sigma/sqrt(20000)).
   constexpr size_t kRefineSamples = 20000;
   const auto kept = static_cast<size_t>(std::count(keep.begin(), keep.end(), 1));
-  const size_t stride = std::max<size_t>(1, kept / kRefineSamples);
+  const size_t ku_stride = std::max<size_t>(1, kept / kRefineSamples);
   std::vector<Vector3d> ku;
-  size_t seen = 0;
-  for (size_t i = 0; i < u.size(); ++i)
-    if (keep[i] && seen++ % stride == 0) ku.push_back(u[i]);
+  size_t skip = 0;
+  for (size_t i = 0; i < n; ++i)
+    if (keep[i] && skip-- == 0) {
+      ku.push_back(stride == 1 ? sub[i] : Vector3d((m[i] - mu) / s));
+      skip = ku_stride - 1;
+    }
   if (ku.size() < 10)
     throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
   {
@@ -374,8 +432,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
     p.head<3>() = centre;
     p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
     RadialFunctor f{&ku};
-    Eigen::NumericalDiff<RadialFunctor> nd(f);
-    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<RadialFunctor>> lm(nd);
+    Eigen::LevenbergMarquardt<RadialFunctor> lm(f);
     lm.parameters.maxfev = 400;
     lm.minimize(p);
     const Matrix3d Lr = RadialFunctor::lower(p);

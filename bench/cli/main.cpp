@@ -1,12 +1,11 @@
 // hilbench: the command line. Each subcommand lives in a file of its own (cli/*.cpp).
-#include <malloc.h>
-
 #include <csignal>
 #include <cstdio>
 
 #include "command.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/core/memory.hpp"
 #include "hilbench/version.hpp"
 
 namespace {
@@ -20,11 +19,7 @@ void on_signal(int sig) {
 
 int main(int argc, char** argv) {
   using namespace hilbench::cli;
-  // Large arrays (a CSV's columns, a fit's matrices) come and go in one command: keep freed memory
-  // for the next one instead of handing it back and faulting it in again page by page (on this
-  // VM a page fault costs ~6 us: 1/4 of `calibrate` on 10^6 rows went to them).
-  mallopt(M_MMAP_THRESHOLD, 256 << 20);
-  mallopt(M_TRIM_THRESHOLD, 512 << 20);
+  hilbench::core::keep_freed_memory();
   CLI::App app{"hilbench: hardware-in-the-loop bench for magnetometer/GNSS attitude measurement (" +
                std::string(hilbench::kCodeVersion) + ")"};
   app.require_subcommand(1);

@@ -7,6 +7,7 @@
 
 #include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/core/memory.hpp"
 
 using namespace hilbench::analysis;
 using Eigen::Matrix3d;
@@ -74,3 +75,14 @@ static void BM_FitTruthBody(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
 }
 BENCHMARK(BM_FitTruthBody)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Under the hilbench executable's allocator settings: the fits' matrices reuse freed memory there
+// instead of faulting fresh pages in (the LM step's Jacobian alone is 1.4 MB).
+int main(int argc, char** argv) {
+  hilbench::core::keep_freed_memory();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -83,6 +83,38 @@ TEST(EllipsoidCalibration, RobustToFullSoftIronLargeHardIronNoiseAndJumps) {
   EXPECT_LT(cal.residual_rms_pct, 0.6);
 }
 
+// The geometric refinement (Levenberg-Marquardt on the radial residual, its Jacobian in closed
+// form) ends at a minimum of the radial residual: with 5 % noise on a partly covered sphere the
+// algebraic fit alone is biased, and moving the offset away from the result along any axis makes
+// the residual no smaller.
+TEST(EllipsoidCalibration, EndsAtAMinimumOfTheRadialResidual) {
+  const double B = 0.5;
+  const Vector3d hard(0.3, -0.2, 0.1);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<Vector3d> m;
+  while (m.size() < 5000) {
+    Vector3d u(n(rng), n(rng), n(rng));
+    u.normalize();
+    if (u.z() < -0.3) continue;  // part of the sphere only
+    m.push_back(Vector3d(1.2, 0.9, 1.0).cwiseProduct(B * u) + hard +
+                0.05 * B * Vector3d(n(rng), n(rng), n(rng)));
+  }
+  const Calibration cal = fit_ellipsoid(m, B);
+  auto rms = [&](const Vector3d& offset) {
+    double ss = 0;
+    for (const auto& v : m) ss += std::pow((cal.matrix * (v - offset)).norm() - B, 2);
+    return std::sqrt(ss / static_cast<double>(m.size()));
+  };
+  const double at = rms(cal.offset);
+  for (int axis = 0; axis < 3; ++axis)
+    for (const double step : {-2e-3 * B, 2e-3 * B}) {
+      Vector3d moved = cal.offset;
+      moved(axis) += step;
+      EXPECT_GE(rms(moved), at * (1 - 1e-5)) << "axis " << axis << " step " << step;
+    }
+}
+
 TEST(EllipsoidCalibration, RefusesSamplesInAPlane) {
   std::vector<Vector3d> m;
   for (int i = 0; i < 100; ++i) m.emplace_back(std::cos(i * 0.1), std::sin(i * 0.1), 0.0);

@@ -1,0 +1,16 @@
+#pragma once
+// The allocator settings of the hilbench executable, shared with the benchmarks that time what it
+// runs (tests/bench/bench_calibration.cpp), so that they measure the product as it runs.
+#include <malloc.h>
+
+namespace hilbench::core {
+
+/// Large arrays (a CSV's columns, a fit's matrices) come and go in one command: keep freed memory
+/// for the next one instead of handing it back and faulting it in again page by page (on this VM a
+/// page fault costs ~6 us: 1/4 of `calibrate` on 10^6 rows went to them).
+inline void keep_freed_memory() {
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);
+}
+
+}  // namespace hilbench::core
