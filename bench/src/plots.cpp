@@ -325,9 +325,9 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
   if (!png.empty()) write_png(png, win);
 }
 
-// The plots are queued while their data is prepared, then drawn by several processes at once
-// (plot workers started early, else this one and a fork), each with its own view: rendering is
-// Mesa's software rasteriser and PNG encoding, CPU-bound and mostly single-threaded.
+// The plots are queued while their data is prepared, then drawn by this process and forks of it
+// at once, each with its own view: rendering is Mesa's software rasteriser and PNG encoding,
+// CPU-bound and mostly single-threaded.
 using PlotJob = std::function<void()>;
 std::vector<PlotJob>* g_jobs = nullptr;
 
