@@ -380,6 +380,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
   std::vector<char> sub_keep(sub.size(), 1);
   std::vector<double> sub_r(sub.size()), scratch;
   Matrix3d Ls = Matrix3d::Identity();
+  auto radial = [&](const Vector3d& p) { return (Ls * (p - centre)).norm() - 1.0; };
   for (int iter = 0; iter < 4; ++iter) {
     QuadricScatter sc;
     for (size_t k = 0; k < sub.size(); ++k)
@@ -388,7 +389,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
     algebraic(sc.DtD);
     // Trim jump points: radial residuals beyond 3.5 robust sigmas.
     Ls = sqrtm_spd(shape);
-    for (size_t k = 0; k < sub.size(); ++k) sub_r[k] = (Ls * (sub[k] - centre)).norm() - 1.0;
+    for (size_t k = 0; k < sub.size(); ++k) sub_r[k] = radial(sub[k]);
     const size_t changed = trim(sub_r, sub_keep, scratch);
     if (changed <= sub.size() / 1000) break;  // settled: < 0.1 % flipping at the boundary
   }
@@ -403,7 +404,7 @@ Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude
       QuadricScatter& q = i0 == 0 ? sc : sc_hi;
       for (size_t i = i0; i < i1; ++i) {
         const Vector3d p = (m[i] - mu) / s;
-        if (band.holds((Ls * (p - centre)).norm() - 1.0)) keep[i] = 1, q.add(p);
+        if (band.holds(radial(p))) keep[i] = 1, q.add(p);
       }
       q.flush();
     });
@@ -473,6 +474,8 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
   // last fit takes every kept sample.
   const size_t stride = std::max<size_t>(1, n / 32768);
   Matrix3d residual_gram;  // of the last fit's rows, in sensor units: sum of e e^T, e = m - A r - b
+  // Residual of the current model for sample i: the jump-point criterion.
+  auto residual = [&](size_t i) { return (m[i] - (A * r(i) + b)).norm(); };
   // With `judge`, each sample is first kept or dropped by its residual under the current model
   // (judging and fitting in one pass over the samples).
   auto fit = [&](size_t step, const RobustBand* judge) {
@@ -484,7 +487,7 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
       size_t nr = 0;  // local: two threads bumping neighbouring counters would share a cache line
       for (size_t k = k0; k < k1; ++k) {
         const size_t i = k * step;
-        if (judge) keep[i] = judge->holds((m[i] - (A * r(i) + b)).norm()) ? 1 : 0;
+        if (judge) keep[i] = judge->holds(residual(i)) ? 1 : 0;
         if (keep[i]) q.add([&](auto row) { row << r(i).transpose(), 1.0, m[i].transpose(); }), ++nr;
       }
       (k0 == 0 ? rows : rows_hi) = nr;
@@ -501,11 +504,11 @@ Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double fie
           "truth: the attitudes do not determine the calibration (singular design): "
           "the profile needs more distinct orientations");
   };
-  // Residual of the current model for sample i: the jump-point criterion.
+  // The residuals of the samples on the grid i = k * step.
   auto residuals = [&](size_t step, std::vector<double>& out) {
     out.resize((n + step - 1) / step);
     split_in_two(out.size(), [&](size_t k0, size_t k1) {
-      for (size_t k = k0; k < k1; ++k) out[k] = (m[k * step] - (A * r(k * step) + b)).norm();
+      for (size_t k = k0; k < k1; ++k) out[k] = residual(k * step);
     });
   };
   // Trimming settles on the subsample (samples off it stay kept, unjudged, until the last pass) ...
