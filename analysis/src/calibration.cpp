@@ -1,5 +1,7 @@
 #include "hilbench/analysis/calibration.hpp"
 
+#include <functional>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -18,7 +20,7 @@ namespace {
 
 constexpr double kDeg = 57.29577951308232;
 
-void check_input(const std::vector<Vector3d>& m, size_t min_samples, const char* method) {
+void check_input(std::span<const Vector3d> m, size_t min_samples, const char* method) {
   if (m.size() < min_samples)
     throw CalibrationError(std::string(method) + ": " + std::to_string(m.size()) +
                            " samples, at least " + std::to_string(min_samples) + " are needed");
@@ -153,7 +155,7 @@ bool positive_definite(const Matrix3d& a) {
   return es.eigenvalues().minCoeff() > 0;
 }
 
-double radial_rms_pct(const Calibration& c, const std::vector<Vector3d>& m,
+double radial_rms_pct(const Calibration& c, std::span<const Vector3d> m,
                       const std::vector<char>* keep = nullptr) {
   double s = 0;
   size_t n = 0;
@@ -277,7 +279,7 @@ EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, dou
   return {C, ordered_radii(shape), shape};
 }
 
-Calibration fit_paper(const std::vector<Vector3d>& m) {
+Calibration fit_paper(std::span<const Vector3d> m) {
   check_input(m, 9, "paper");
   // Eq 13, corrected: k = argmin |H k - 1|, solved by QR rather than the normal equations.
   StreamingQr qr(9, 1), qr_hi(9, 1);
@@ -339,7 +341,7 @@ struct QuadricScatter {
 
 }  // namespace
 
-Calibration fit_ellipsoid(const std::vector<Vector3d>& m, double field_magnitude) {
+Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
   check_input(m, 10, "ellipsoid");
   // While the trimming settles, fit an even subsample (32k-64k samples); then every sample is
   // judged once by that model and the last algebraic fit takes every one kept, in the same pass.
@@ -462,7 +464,7 @@ namespace {
 // The truth fit on the reference field in each sample's body frame, r(i) (a function, so that a
 // caller with rotations need not store another array).
 template <class BodyField>
-Calibration fit_truth_on(const std::vector<Vector3d>& m, BodyField r, double field_magnitude) {
+Calibration fit_truth_on(std::span<const Vector3d> m, BodyField r, double field_magnitude) {
   const size_t n = m.size();
   std::vector<char> keep(n, 1);
   Matrix3d A = Matrix3d::Identity();
@@ -592,6 +594,13 @@ Calibration fit_truth_body(const std::vector<Vector3d>& m, const std::vector<Vec
       m, [&](size_t i) -> const Vector3d& { return h_body[i]; }, field);
 }
 
+Calibration fit_truth_field(std::span<const Vector3d> m,
+                            const std::function<Vector3d(size_t)>& h_body, double field_magnitude) {
+  check_input(m, 12, "truth");
+  if (!(field_magnitude > 0)) throw CalibrationError("truth: the reference field is zero");
+  return fit_truth_on(m, h_body, field_magnitude);
+}
+
 int sphere_cell(const Vector3d& direction) {
   const double nrm = direction.norm();
   if (!(nrm > 0)) return -1;
@@ -610,17 +619,18 @@ double sphere_coverage(const std::vector<Vector3d>& directions) {
   return static_cast<double>(std::count(hit.begin(), hit.end(), true)) / 48.0;
 }
 
-void evaluate_quality(Calibration& c, const std::vector<Vector3d>& m, const QualityLimits& lim) {
+void evaluate_quality(Calibration& c, std::span<const Vector3d> m, const QualityLimits& lim) {
   c.quality.clear();
   auto gate = [&](const std::string& name, double value, double limit, const std::string& rule,
                   const std::string& unit) {
     const bool pass = rule == "<=" ? value <= limit : value >= limit;
     c.quality.push_back({name, value, limit, rule, unit, pass});
   };
-  std::vector<Vector3d> dirs;
-  dirs.reserve(m.size());
-  for (const auto& v : m) dirs.push_back(c.apply(v));
-  gate("sphere_coverage", sphere_coverage(dirs), lim.min_coverage, ">=", "fraction of 48 cells");
+  std::array<bool, 48> hit{};  // sphere_coverage of the calibrated samples, without a copy of them
+  for (const auto& v : m)
+    if (const int cell = sphere_cell(c.apply(v)); cell >= 0) hit[static_cast<size_t>(cell)] = true;
+  const double coverage = static_cast<double>(std::count(hit.begin(), hit.end(), true)) / 48.0;
+  gate("sphere_coverage", coverage, lim.min_coverage, ">=", "fraction of 48 cells");
   gate("residual_rms", c.residual_rms_pct, lim.max_residual_pct, "<=", "% of field");
   if (lim.expected_field > 0) {
     const double fitted = c.method == "truth" ? c.field_magnitude : std::cbrt(c.radii.prod());

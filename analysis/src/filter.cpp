@@ -61,19 +61,31 @@ Matrix3d white_jerk_q(double T) {
   return Q;
 }
 
-double median_of(std::vector<double> v) {
+// In place: v is reordered (a long series' copy is what a long run's memory feels).
+double median_in_place(std::vector<double>& v) {
   if (v.empty()) return 0;
   auto mid = v.begin() + static_cast<long>(v.size() / 2);
   std::nth_element(v.begin(), mid, v.end());
   return *mid;
 }
 
-double percentile(std::vector<double> v, double p) {
+double percentile_in_place(std::vector<double>& v, double p) {
   if (v.empty()) return 0;
   auto it = v.begin() + static_cast<long>(p * static_cast<double>(v.size() - 1));
   std::nth_element(v.begin(), it, v.end());
   return *it;
 }
+
+}  // namespace
+
+double median_interval(std::span<const double> t) {
+  std::vector<double> dts;
+  dts.reserve(t.size());
+  for (size_t i = 1; i < t.size(); ++i) dts.push_back(t[i] - t[i - 1]);
+  return median_in_place(dts);
+}
+
+namespace {
 
 struct StepRecord {
   Vector3d x_pred, x_post;
@@ -91,10 +103,7 @@ FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
   res.x.resize(n);
   res.var.resize(n);
   res.rejected.assign(n, 0);
-  std::vector<double> dts;
-  dts.reserve(n);
-  for (size_t i = 1; i < n; ++i) dts.push_back(t[i] - t[i - 1]);
-  CausalFilter f(p, p.gap_factor * std::max(median_of(dts), 1e-12));
+  CausalFilter f(p, p.gap_factor * std::max(median_interval(t), 1e-12));
   size_t first = n;
   for (size_t k = 0; k < n; ++k) {
     const CausalFilter::Output o = f.update(t[k], z[k]);
@@ -120,7 +129,7 @@ FilterResult forward(const std::vector<double>& t, const std::vector<double>& z,
   return res;
 }
 
-void check_series(const std::vector<double>& t, const std::vector<double>& z) {
+void check_series(std::span<const double> t, std::span<const double> z) {
   if (t.size() != z.size()) throw std::invalid_argument("time and value columns differ in length");
   if (t.size() < 10)
     throw std::invalid_argument("at least 10 samples are needed, got " + std::to_string(t.size()));
@@ -376,13 +385,11 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
   return o;
 }
 
-PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
-                                            const std::vector<double>& z, double sigma) {
+PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span<const double> z,
+                                            double sigma) {
   check_series(t, z);
   const size_t n = z.size();
-  std::vector<double> dts;
-  for (size_t i = 1; i < n; ++i) dts.push_back(t[i] - t[i - 1]);
-  const double dt = std::max(median_of(dts), 1e-9);
+  const double dt = std::max(median_interval(t), 1e-9);
   // Jump points would dominate any derivative: a sample over 4 sigma from its running median of 5
   // is flagged and replaced by the line between its nearest unflagged neighbours. (Not by the
   // median: on a steep slope a jump in the window shifts the median by a whole sample's step.)
@@ -398,7 +405,7 @@ PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
     std::nth_element(w.begin(), w.begin() + 2, w.end());
     bad[i] = std::abs(z[i] - w[2]) > 4 * sigma;
   }
-  std::vector<double> y(z);
+  std::vector<double> y(z.begin(), z.end());
   for (size_t i = 0; i < n; ++i) {
     if (!bad[i]) continue;
     size_t lo = i, hi = i;
@@ -431,7 +438,7 @@ PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
       for (int j = -m; j <= m; ++j) acc += w[j + m] * y[i + j];
       if (std::isfinite(acc)) a.push_back(std::abs(acc));
     }
-    const double p99 = percentile(a, 0.99);
+    const double p99 = percentile_in_place(a, 0.99);
     // The shortest window keeps the peaks; it is used once its noise is a quarter of what it sees
     // (then noise adds ~3 %, removed in quadrature).
     if (p99 > 0 && noise_p99 <= 0.25 * p99) {
@@ -443,8 +450,8 @@ PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
   return out;
 }
 
-FilterParams estimate_params(const std::vector<double>& t, const std::vector<double>& z,
-                             FilterParams p, std::vector<std::string>* notes) {
+FilterParams estimate_params(std::span<const double> t, std::span<const double> z, FilterParams p,
+                             std::vector<std::string>* notes) {
   check_series(t, z);
   char b[200];
   if (p.alpha_hz <= 0) {
@@ -463,9 +470,9 @@ FilterParams estimate_params(const std::vector<double>& t, const std::vector<dou
       const double d = z[i] - 3 * z[i - 1] + 3 * z[i - 2] - z[i - 3];
       if (std::isfinite(d)) d3.push_back(d);
     }
-    const double med = median_of(d3);
+    const double med = median_in_place(d3);  // the order of d3 does not matter to the next median
     for (auto& v : d3) v = std::abs(v - med);
-    p.sigma = std::max(1.4826 * median_of(d3) / std::sqrt(20.0), 1e-12);
+    p.sigma = std::max(1.4826 * median_in_place(d3) / std::sqrt(20.0), 1e-12);
     std::snprintf(b, sizeof b, "sigma = %.6g (estimated: robust third differences)", p.sigma);
     if (notes) notes->push_back(b);
   }

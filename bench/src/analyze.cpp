@@ -15,6 +15,7 @@
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/verdict.hpp"
 #include "hilbench/core/csv.hpp"
+#include "hilbench/core/memory.hpp"
 #include "hilbench/core/paths.hpp"
 
 namespace hilbench::bench {
@@ -36,25 +37,27 @@ struct SpinWindow {
 };
 // For each `rate` step on roll, in order, the next stretch of table polls within 1 % (or 0.5 deg/s)
 // of its rate that lasts at least 1 s (the ramps up and down are left out). A step the table never
-// reached (an aborted run) has none.
-std::vector<SpinWindow> spin_windows(const Profile& p, const std::vector<double>& t_s,
-                                     const std::vector<double>& rate_dps) {
+// reached (an aborted run) has none. The windows are in time order and disjoint.
+std::vector<SpinWindow> spin_windows(const Profile& p, const core::Table& tab) {
+  const size_t jt = tab.column("t_s"), jr = tab.column("roll_rate_dps"), n = tab.rows.size();
+  auto t_s = [&](size_t i) { return tab.rows[i][jt]; };
+  auto rate_dps = [&](size_t i) { return tab.rows[i][jr]; };
   std::vector<SpinWindow> out;
   size_t from = 0;
   for (const Step& s : p.steps) {
     if (s.kind != Step::Kind::kRate || s.axis != 0 || s.rate_dps == 0) continue;
     const double tol_dps = std::max(0.01 * std::abs(s.rate_dps), 0.5);
-    auto at_rate = [&](size_t i) { return std::abs(rate_dps[i] - s.rate_dps) <= tol_dps; };
-    for (size_t i = from; i < t_s.size();) {
+    auto at_rate = [&](size_t i) { return std::abs(rate_dps(i) - s.rate_dps) <= tol_dps; };
+    for (size_t i = from; i < n;) {
       if (!at_rate(i)) {
         ++i;
         continue;
       }
       size_t j = i;
       double sum = 0;
-      while (j < t_s.size() && at_rate(j)) sum += rate_dps[j++];
-      if (t_s[j - 1] - t_s[i] >= 1.0) {
-        out.push_back({s.line, s.rate_dps, t_s[i], t_s[j - 1], sum / static_cast<double>(j - i)});
+      while (j < n && at_rate(j)) sum += rate_dps(j++);
+      if (t_s(j - 1) - t_s(i) >= 1.0) {
+        out.push_back({s.line, s.rate_dps, t_s(i), t_s(j - 1), sum / static_cast<double>(j - i)});
         from = j;
         break;
       }
@@ -74,21 +77,103 @@ void keep_worst(double& worst, double v) {
 nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
                                const nlohmann::json& manifest) {
   const fs::path dir(run_dir);
-  UnitInput in{core::read_csv((dir / "mag.csv").string()),
-               core::read_csv((dir / "table.csv").string()),
-               read_gnss_site((dir / "gnss.csv").string()), manifest.at("counts")};
-  return analyze_unit(std::move(in), profile, manifest, run_dir);
+  const core::Table table = core::read_csv((dir / "table.csv").string());
+  return analyze_unit(UnitInput{(dir / "mag.csv").string(), table,
+                                read_gnss_site((dir / "gnss.csv").string()), manifest.at("counts")},
+                      profile, manifest, run_dir);
 }
 
-nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann::json& manifest,
-                            const std::string& out_dir) {
+namespace {
+
+// mag.csv's columns: the sample times and fields held for the fits (32 bytes a sample), the
+// receipt jitter summed on the way.
+struct MagSeries {
+  std::vector<double> t_s;
+  std::vector<Vector3d> field_gauss;
+  double rx_jitter_ms = 0;
+};
+
+struct MagColumns {
+  size_t t = 0, x = 0, y = 0, z = 0, rx = 0;
+  bool has_rx = false;
+  void find(const std::vector<std::string>& columns, const std::string& path) {
+    core::Table head{columns, {}};
+    auto col = [&](const char* name) {
+      try {
+        return head.column(name);
+      } catch (const std::exception& e) {
+        throw std::runtime_error(path + ": " + e.what());
+      }
+    };
+    t = col("t_s"), x = col("x_gauss"), y = col("y_gauss"), z = col("z_gauss");
+    has_rx = head.has("t_rx_s");
+    if (has_rx) rx = head.column("t_rx_s");
+  }
+};
+
+// Calls f(i, t_s, field) for each row of mag.csv, i counting from 0.
+template <typename F>
+void for_each_sample(const std::string& path, F&& f) {
+  MagColumns c;
+  size_t i = 0;
+  core::for_each_row(
+      path, [&](const std::vector<std::string>& columns) { c.find(columns, path); },
+      [&](std::span<const double> r, int) { f(i++, r[c.t], Vector3d(r[c.x], r[c.y], r[c.z])); });
+}
+
+MagSeries read_mag(const std::string& path) {
+  MagSeries s;
+  MagColumns c;
+  std::error_code ec;
+  const auto bytes = fs::file_size(path, ec);
+  double sum = 0, sum2 = 0;
+  core::for_each_row(
+      path,
+      [&](const std::vector<std::string>& columns) {
+        c.find(columns, path);
+        // A row is at least ~40 bytes: room for every row, touched only as rows come.
+        if (!ec) s.t_s.reserve(bytes / 32), s.field_gauss.reserve(bytes / 32);
+      },
+      [&](std::span<const double> r, int line) {
+        const double t = r[c.t];
+        if (!std::isfinite(t) || (!s.t_s.empty() && !(t > s.t_s.back())))
+          throw std::runtime_error(path + ":" + std::to_string(line) +
+                                   ": t_s is not a time after the previous row's");
+        s.t_s.push_back(t);
+        s.field_gauss.emplace_back(r[c.x], r[c.y], r[c.z]);
+        if (c.has_rx) {
+          // Receipt-time jitter: the spread of each sample's receipt against its place on the
+          // device's sample grid (a host that slipped, a USB adapter that batches).
+          const double d = (r[c.rx] - t) * 1000;
+          sum += d, sum2 += d * d;
+        }
+      });
+  if (c.has_rx && !s.t_s.empty()) {
+    const double count = static_cast<double>(s.t_s.size());
+    s.rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
+  }
+  return s;
+}
+
+// The samples [begin, end) that have a truth at delay_s: those whose t - delay_s the table's polls
+// span (a contiguous range: the times increase and the table has no hole).
+struct Range {
+  size_t begin = 0, end = 0;
+  size_t size() const { return end - begin; }
+};
+
+}  // namespace
+
+nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
+                            const nlohmann::json& manifest, const std::string& out_dir) {
   const fs::path dir(out_dir);
-  const core::Table& mag = in.mag;
   const core::Table& tab = in.table;
-  if (mag.rows.size() < 100)
-    throw std::runtime_error("mag.csv: only " + std::to_string(mag.rows.size()) + " samples");
   if (tab.rows.size() < 10)
     throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
+  const TableTruth table_truth(tab);
+  MagSeries mag = read_mag(in.mag_csv);
+  if (mag.t_s.size() < 100)
+    throw std::runtime_error("mag.csv: only " + std::to_string(mag.t_s.size()) + " samples");
   const GnssSite& site = in.site;
   if (!site.fixes)
     throw std::runtime_error("gnss.csv: no valid GNSS fix: the reference field needs the site");
@@ -96,87 +181,70 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
   const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
   const Vector3d h_n = Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // gauss
 
-  const auto t = mag.values("t_s");
+  const std::vector<double>& t = mag.t_s;
   const size_t n = t.size();
-  std::vector<Vector3d> m_all;
-  m_all.reserve(n);
-  {
-    const size_t jx = mag.column("x_gauss"), jy = mag.column("y_gauss"), jz = mag.column("z_gauss");
-    for (const auto r : mag.rows) m_all.emplace_back(r[jx], r[jy], r[jz]);
-  }
-  // Receipt-time jitter: the spread of each sample's receipt against its place on the device's
-  // sample grid (a host that slipped, a USB adapter that batches).
-  double rx_jitter_ms = 0;
-  if (mag.has("t_rx_s")) {
-    const size_t j_rx = mag.column("t_rx_s");
-    double sum = 0, sum2 = 0;
-    for (size_t i = 0; i < n; ++i) {
-      const double d = (mag.rows[i][j_rx] - t[i]) * 1000;
-      sum += d, sum2 += d * d;
-    }
-    const double count = static_cast<double>(n);
-    rx_jitter_ms = std::sqrt(std::max(0.0, sum2 / count - (sum / count) * (sum / count)));
-  }
-  in.mag = core::Table{};  // what the analysis needs of it is in t, m_all and rx_jitter_ms
-  const auto tt = tab.values("t_s");
-  std::array<std::vector<double>, 3> ang_tab = {tab.values("roll_deg"), tab.values("pitch_deg"),
-                                                tab.values("yaw_deg")};
-  std::array<std::vector<double>, 3> rate_tab = {
-      tab.values("roll_rate_dps"), tab.values("pitch_rate_dps"), tab.values("yaw_rate_dps")};
+  const double t_first_s = t.front(), t_last_s = t.back();
+  std::vector<Vector3d>& m_all = mag.field_gauss;
 
   // Truth at the samples, shifted by the sensor's latency against the table (estimated below): the
-  // angles, and the reference field in the body frame (h_body = R_nb^T h_n: a third of the
-  // rotations' memory, which long runs feel).
-  auto truth_at = [&](double delay_s, std::vector<Vector3d>& h_body, std::vector<char>& ok,
-                      std::array<std::vector<double>, 3>& ang) {
-    std::vector<double> ts(n);
-    for (size_t i = 0; i < n; ++i) ts[i] = t[i] - delay_s;
-    for (int a = 0; a < 3; ++a)
-      ang[a] = analysis::interpolate_hermite(tt, ang_tab[a], rate_tab[a], ts);
-    h_body.assign(n, Vector3d::Zero());
-    ok.assign(n, 0);
-    for (size_t i = 0; i < n; ++i) {
-      ok[i] = std::isfinite(ang[0][i]) && std::isfinite(ang[1][i]) && std::isfinite(ang[2][i]);
-      if (ok[i])
-        h_body[i] = analysis::rotation_nb(ang[0][i], ang[1][i], ang[2][i]).transpose() * h_n;
-    }
+  // angles, and the reference field in the body frame (h_body = R_nb^T h_n), computed where needed.
+  auto angles_at = [&](double t_s, std::array<double, 3>& deg, size_t* hint = nullptr) {
+    return table_truth.angles_at(t_s, deg, hint);
   };
-
-  std::vector<Vector3d> h_body;
-  std::vector<char> ok;
-  std::array<std::vector<double>, 3> ang;
-  truth_at(0.0, h_body, ok, ang);
+  auto body_field = [&](const std::array<double, 3>& deg) -> Vector3d {
+    return analysis::rotation_nb(deg[0], deg[1], deg[2]).transpose() * h_n;
+  };
+  auto h_body_at = [&](size_t i, double delay_s) {
+    std::array<double, 3> deg{};
+    angles_at(t[i] - delay_s, deg);
+    return body_field(deg);
+  };
+  auto range_at = [&](double delay_s) {
+    std::array<double, 3> deg{};
+    Range r{0, n};
+    while (r.begin < n && !angles_at(t[r.begin] - delay_s, deg)) ++r.begin;
+    while (r.end > r.begin && !angles_at(t[r.end - 1] - delay_s, deg)) --r.end;
+    if (r.size() < 12)
+      throw std::runtime_error("the table's polls span only " + std::to_string(r.size()) +
+                               " of the samples: no truth to fit against");
+    return r;
+  };
 
   analysis::QualityLimits ql;
   ql.expected_field = h_n.norm();
-  auto fit_truth_now = [&] {
-    std::vector<Vector3d> m, hb;
-    m.reserve(n), hb.reserve(n);
-    for (size_t i = 0; i < n; ++i)
-      if (ok[i]) m.push_back(m_all[i]), hb.push_back(h_body[i]);
-    return std::make_pair(analysis::fit_truth_body(m, hb), m);
+  auto fit_truth_at = [&](double delay_s, Range r) {
+    return analysis::fit_truth_field(
+        std::span<const Vector3d>(m_all).subspan(r.begin, r.size()),
+        [&](size_t k) { return h_body_at(r.begin + k, delay_s); },
+        h_body_at(r.begin, delay_s).norm());
   };
   // Latency of the magnetometer against the table: a first truth fit, then the delay that best
   // aligns the calibrated x axis with the expected one; refit at that delay.
-  auto [cal0, m0] = fit_truth_now();
   double delay_s = 0;
   {
+    const Range r0 = range_at(0.0);
+    const analysis::Calibration cal0 = fit_truth_at(0.0, r0);
     const double dt = 1.0 / (in.rate_hz > 0 ? in.rate_hz : profile.mag.rate_hz);
-    std::vector<double> meas, expv;
-    for (size_t i = 0; i < n; ++i) {
-      if (!ok[i]) continue;
-      const Vector3d c = cal0.apply(m_all[i]);
-      const Vector3d& e = h_body[i];
-      meas.push_back(c.x() + c.y() + c.z());
-      expv.push_back(e.x() + e.y() + e.z());
-    }
-    delay_s = analysis::estimate_delay_s(meas, expv, dt, 0.25);
-    truth_at(delay_s, h_body, ok, ang);
+    delay_s = analysis::estimate_delay_s(
+        r0.size(),
+        [&](size_t k0, size_t k1, double* meas, double* expv) {
+          size_t hint = 0;
+          std::array<double, 3> deg{};
+          for (size_t k = k0; k < k1; ++k) {
+            const size_t i = r0.begin + k;
+            const Vector3d c = cal0.apply(m_all[i]);
+            angles_at(t[i], deg, &hint);
+            const Vector3d e = body_field(deg);
+            meas[k - k0] = c.x() + c.y() + c.z();
+            expv[k - k0] = e.x() + e.y() + e.z();
+          }
+        },
+        dt, 0.25);
   }
-  std::vector<Vector3d>().swap(m0);
-  auto [cal_truth, m_used] = fit_truth_now();
-  analysis::evaluate_quality(cal_truth, m_used, ql);
-  std::vector<Vector3d>().swap(m_used);
+  const Range ok = range_at(delay_s);
+  auto cal_truth = fit_truth_at(delay_s, ok);
+  analysis::evaluate_quality(cal_truth,
+                             std::span<const Vector3d>(m_all).subspan(ok.begin, ok.size()), ql);
 
   nlohmann::json methods;
   methods["truth"] = analysis::to_json(cal_truth);
@@ -204,14 +272,15 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
     const analysis::Calibration vc = analysis::calibration_from_json(load_json_file(vpath));
     // Jump points are excluded as the fits exclude them: beyond 3.5 robust sigmas (MAD) of the
     // residual.
-    std::vector<double> rv, rn;
-    for (size_t i = 0; i < n; ++i) {
-      if (!ok[i]) continue;
-      const Vector3d c = vc.apply(m_all[i]);
-      const Vector3d& e = h_body[i];
-      rv.push_back((c - e).norm());
-      rn.push_back(c.norm() - h_n.norm());
-    }
+    std::vector<double> rv;
+    rv.reserve(ok.size());
+    size_t hint = 0;
+    std::array<double, 3> deg{};
+    auto residual = [&](size_t i) {
+      angles_at(t[i] - delay_s, deg, &hint);
+      return (vc.apply(m_all[i]) - body_field(deg)).norm();
+    };
+    for (size_t i = ok.begin; i < ok.end; ++i) rv.push_back(residual(i));
     auto median = [](std::vector<double> v) {
       std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
       return v.empty() ? 0.0 : v[v.size() / 2];
@@ -222,8 +291,11 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
     const double cut = med + 3.5 * 1.4826 * median(dev);
     double ss_vec = 0, ss_norm = 0;
     size_t nv = 0;
-    for (size_t i = 0; i < rv.size(); ++i)
-      if (rv[i] <= cut) ss_vec += rv[i] * rv[i], ss_norm += rn[i] * rn[i], ++nv;
+    for (size_t k = 0; k < rv.size(); ++k)
+      if (rv[k] <= cut) {
+        const double rn = vc.apply(m_all[ok.begin + k]).norm() - h_n.norm();
+        ss_vec += rv[k] * rv[k], ss_norm += rn * rn, ++nv;
+      }
     const double d = static_cast<double>(std::max<size_t>(nv, 1));
     verify = std::make_pair(100 * std::sqrt(ss_vec / d) / h_n.norm(),
                             100 * std::sqrt(ss_norm / d) / h_n.norm());
@@ -234,111 +306,136 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
     std::ofstream o(dir / "calibration.json");
     o << cal_json.dump(2) << '\n';
   }
+  // The fits are done with the fields: the filter's stages read mag.csv again, a pass each.
+  std::vector<Vector3d>().swap(m_all);
+  core::release_freed_memory();
 
   // ---- filter each calibrated axis; compare with the expected body field from truth
-  std::vector<double> ts;
-  std::array<std::vector<double>, 3> raw_c, expect;
-  std::vector<double> roll_truth, pitch_truth, yaw_truth;
-  {
-    const size_t n_ok = static_cast<size_t>(std::count(ok.begin(), ok.end(), 1));
-    for (auto* v : {&ts, &raw_c[0], &raw_c[1], &raw_c[2], &expect[0], &expect[1], &expect[2],
-                    &roll_truth, &pitch_truth, &yaw_truth})
-      v->reserve(n_ok);
-  }
-  for (size_t i = 0; i < n; ++i) {
-    if (!ok[i]) continue;
-    const Vector3d c = best.apply(m_all[i]);
-    const Vector3d& e = h_body[i];
-    ts.push_back(t[i]);
-    for (int k = 0; k < 3; ++k) raw_c[k].push_back(c(k)), expect[k].push_back(e(k));
-    roll_truth.push_back(ang[0][i]);
-    pitch_truth.push_back(ang[1][i]);
-    yaw_truth.push_back(ang[2][i]);
-  }
-  // The per-sample arrays of the fits are done with: a long run feels each of them.
-  std::vector<Vector3d>().swap(m_all);
-  std::vector<Vector3d>().swap(h_body);
-  for (auto& a : ang) std::vector<double>().swap(a);
+  const std::span<const double> ts = std::span<const double>(t).subspan(ok.begin, ok.size());
   analysis::FilterParams fp;
   fp.model = analysis::Model::kCurrent;
-  std::array<analysis::FilterResult, 3> filt;
+  std::array<analysis::FilterParams, 3> used;
+  for (int k = 0; k < 3; ++k) {  // the parameters from each axis's whole series, one at a time
+    std::vector<double> z;
+    z.reserve(ok.size());
+    for_each_sample(in.mag_csv, [&](size_t i, double, const Vector3d& m) {
+      if (i >= ok.begin && i < ok.end) z.push_back(best.apply(m)(k));
+    });
+    used[k] = analysis::estimate_params(ts, z, fp);
+  }
+  const double gap_s = fp.gap_factor * std::max(analysis::median_interval(ts), 1e-12);
+  std::vector<double>().swap(mag.t_s);
+
+  // One pass over the samples: the three filters, every statistic and filtered.csv, row by row.
+  std::vector<analysis::CausalFilter> filters;
+  for (int k = 0; k < 3; ++k) filters.emplace_back(used[k], gap_s);
+  std::array<analysis::ErrorAccumulator, 3> er, ef;
+  std::array<double, 3> nees{}, last_x{}, last_var{};
+  bool have_last = false;
+  analysis::ErrorAccumulator er_norm, ef_norm, er_roll, ef_roll;
+  analysis::ErrorAccumulator spin_roll_raw_acc, spin_roll_f_acc;
+  // ---- eqs 4-6 (spin rate) and eq 3 (roll) while the roll axis spins: the projectile case
+  nlohmann::json spins = nlohmann::json::array();
+  double spin_worst_pct = std::nan("");
+  const std::vector<SpinWindow> windows = spin_windows(profile, tab);
+  size_t w_at = 0;
+  std::vector<double> st, sy, sz;  // the samples of the window being passed through
+  auto close_window = [&] {
+    const SpinWindow& w = windows[w_at++];
+    if (st.size() >= 10) {
+      const double mag_dps = analysis::spin_rate_dps(st, sy, sz);
+      const double error_pct = 100 * (mag_dps - w.table_dps) / w.table_dps;
+      keep_worst(spin_worst_pct, error_pct);
+      spins.push_back({{"line", w.line},
+                       {"commanded_dps", w.commanded_dps},
+                       {"table_dps", w.table_dps},
+                       {"magnetometer_dps", mag_dps},
+                       {"error_pct", error_pct},
+                       {"vs_commanded_pct", 100 * (mag_dps - w.commanded_dps) / w.commanded_dps},
+                       {"t_start_s", w.t0_s},
+                       {"t_end_s", w.t1_s},
+                       {"samples", st.size()}});
+    }
+    st.clear(), sy.clear(), sz.clear();
+  };
+  {  // filtered.csv: the filter's input and output per sample, a row at a time
+    const int g = kGaussDecimals, d = kDegDecimals;
+    core::CsvWriter out((dir / "filtered.csv").string(),
+                        {"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
+                         "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
+                         "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
+                        {kTimeDecimals, g, g, g, g, g, g, g, g, g, 0, 0, 0, d, d, d});
+    size_t hint = 0;
+    std::array<double, 3> deg{};
+    for_each_sample(in.mag_csv, [&](size_t i, double t_s, const Vector3d& m) {
+      if (i < ok.begin || i >= ok.end) return;
+      const Vector3d c = best.apply(m);
+      angles_at(t_s - delay_s, deg, &hint);
+      const Vector3d e = body_field(deg);
+      std::array<double, 3> x{}, var{};
+      std::array<bool, 3> rejected{};
+      for (int k = 0; k < 3; ++k) {
+        const analysis::CausalFilter::Output o = filters[k].update(t_s, c(k));
+        if (o.valid) {
+          x[k] = o.x, var[k] = o.var;
+        } else if (have_last) {  // no estimate (cannot happen with finite input): the last one
+          x[k] = last_x[k], var[k] = last_var[k];
+        } else {
+          throw std::runtime_error("filter: no estimate at the first sample");
+        }
+        rejected[k] = o.rejected;
+        er[k].add(c(k), e(k));
+        ef[k].add(x[k], e(k));
+        // NEES of the filtered value against the expected field (truth known on the bench): ~1
+        // when the filter's variance is honest; NIS the same for the innovations.
+        nees[k] += std::pow(x[k] - e(k), 2) / var[k];
+      }
+      last_x = x, last_var = var, have_last = true;
+      const Vector3d fv(x[0], x[1], x[2]);
+      er_norm.add(c.norm(), h_n.norm());
+      ef_norm.add(fv.norm(), h_n.norm());
+      const double roll_raw = analysis::roll_from_field(c, h_n, deg[1], deg[2]);
+      const double roll_f = analysis::roll_from_field(fv, h_n, deg[1], deg[2]);
+      er_roll.add(analysis::wrap_deg(roll_raw - deg[0]), 0.0);
+      ef_roll.add(analysis::wrap_deg(roll_f - deg[0]), 0.0);
+      const double t_table_s = t_s - delay_s;  // on the table's time, as the truth is
+      while (w_at < windows.size() && t_table_s > windows[w_at].t1_s) close_window();
+      if (w_at < windows.size() && t_table_s >= windows[w_at].t0_s) {
+        st.push_back(t_s), sy.push_back(c(1)), sz.push_back(c(2));
+        spin_roll_raw_acc.add(analysis::wrap_deg(roll_raw - deg[0]), 0.0);
+        spin_roll_f_acc.add(analysis::wrap_deg(roll_f - deg[0]), 0.0);
+      }
+      out.row({t_s, c(0), c(1), c(2), x[0], x[1], x[2], e(0), e(1), e(2), double(rejected[0]),
+               double(rejected[1]), double(rejected[2]), deg[0], roll_raw, roll_f});
+    });
+    while (w_at < windows.size()) close_window();
+    out.close();
+  }
   nlohmann::json axes_json = nlohmann::json::object();
   double mae_raw_sum = 0, mae_f_sum = 0, nis_sum = 0, nees_sum = 0;
   size_t rejected = 0;
   const char* an[3] = {"x", "y", "z"};
   for (int k = 0; k < 3; ++k) {
-    filt[k] = analysis::run_filter(ts, raw_c[k], fp);
-    const auto er = analysis::error_stats(raw_c[k], expect[k]);
-    const auto ef = analysis::error_stats(filt[k].x, expect[k]);
-    mae_raw_sum += er.mae_pct;
-    mae_f_sum += ef.mae_pct;
-    rejected += filt[k].n_rejected;
-    // NEES of the filtered value against the expected field (truth known on the bench): ~1 when the
-    // filter's variance is honest; NIS the same for the innovations.
-    double nees = 0;
-    for (size_t i = 0; i < ts.size(); ++i)
-      nees += std::pow(filt[k].x[i] - expect[k][i], 2) / filt[k].var[i];
-    nees /= static_cast<double>(ts.size());
-    std::vector<double>().swap(filt[k].var);  // nothing else reads it
-    nis_sum += filt[k].mean_nis;
-    nees_sum += nees;
-    axes_json[an[k]] = {{"raw", stats_json(er)},
-                        {"filtered", stats_json(ef)},
-                        {"sigma", filt[k].used.sigma},
-                        {"a_max", filt[k].used.a_max},
-                        {"alpha_hz", filt[k].used.alpha_hz},
-                        {"rejected", filt[k].n_rejected},
-                        {"mean_nis", filt[k].mean_nis},
-                        {"mean_nees", nees}};
+    const auto e_raw = er[k].stats(), e_f = ef[k].stats();
+    mae_raw_sum += e_raw.mae_pct;
+    mae_f_sum += e_f.mae_pct;
+    rejected += filters[k].rejected();
+    const double mean_nees = nees[k] / static_cast<double>(ok.size());
+    nis_sum += filters[k].mean_nis();
+    nees_sum += mean_nees;
+    axes_json[an[k]] = {{"raw", stats_json(e_raw)},
+                        {"filtered", stats_json(e_f)},
+                        {"sigma", used[k].sigma},
+                        {"a_max", used[k].a_max},
+                        {"alpha_hz", used[k].alpha_hz},
+                        {"rejected", filters[k].rejected()},
+                        {"mean_nis", filters[k].mean_nis()},
+                        {"mean_nees", mean_nees}};
   }
-  std::vector<double> norm_raw, norm_f, norm_e, roll_raw, roll_f;
-  for (auto* v : {&norm_raw, &norm_f, &norm_e, &roll_raw, &roll_f}) v->reserve(ts.size());
-  for (size_t i = 0; i < ts.size(); ++i) {
-    const Vector3d r(raw_c[0][i], raw_c[1][i], raw_c[2][i]);
-    const Vector3d fv(filt[0].x[i], filt[1].x[i], filt[2].x[i]);
-    norm_raw.push_back(r.norm());
-    norm_f.push_back(fv.norm());
-    norm_e.push_back(h_n.norm());
-    roll_raw.push_back(analysis::roll_from_field(r, h_n, pitch_truth[i], yaw_truth[i]));
-    roll_f.push_back(analysis::roll_from_field(fv, h_n, pitch_truth[i], yaw_truth[i]));
-  }
-  auto roll_err = [&](const std::vector<double>& est) {
-    std::vector<double> e, z(est.size(), 0.0);
-    for (size_t i = 0; i < est.size(); ++i) e.push_back(analysis::wrap_deg(est[i] - roll_truth[i]));
-    return analysis::error_stats(e, z);
-  };
-  const auto er_roll = roll_err(roll_raw), ef_roll = roll_err(roll_f);
-
-  // ---- eqs 4-6 (spin rate) and eq 3 (roll) while the roll axis spins: the projectile case
-  nlohmann::json spins = nlohmann::json::array();
-  double spin_worst_pct = std::nan("");
-  std::vector<double> spin_roll_raw, spin_roll_f, spin_zero;
-  for (const SpinWindow& w : spin_windows(profile, tt, rate_tab[0])) {
-    std::vector<double> st, sy, sz;
-    for (size_t i = 0; i < ts.size(); ++i) {
-      const double t_table_s = ts[i] - delay_s;  // on the table's time, as the truth is
-      if (t_table_s < w.t0_s || t_table_s > w.t1_s) continue;
-      st.push_back(ts[i]), sy.push_back(raw_c[1][i]), sz.push_back(raw_c[2][i]);
-      spin_roll_raw.push_back(analysis::wrap_deg(roll_raw[i] - roll_truth[i]));
-      spin_roll_f.push_back(analysis::wrap_deg(roll_f[i] - roll_truth[i]));
-    }
-    if (st.size() < 10) continue;
-    const double mag_dps = analysis::spin_rate_dps(st, sy, sz);
-    const double error_pct = 100 * (mag_dps - w.table_dps) / w.table_dps;
-    keep_worst(spin_worst_pct, error_pct);
-    spins.push_back({{"line", w.line},
-                     {"commanded_dps", w.commanded_dps},
-                     {"table_dps", w.table_dps},
-                     {"magnetometer_dps", mag_dps},
-                     {"error_pct", error_pct},
-                     {"vs_commanded_pct", 100 * (mag_dps - w.commanded_dps) / w.commanded_dps},
-                     {"t_start_s", w.t0_s},
-                     {"t_end_s", w.t1_s},
-                     {"samples", st.size()}});
-  }
-  spin_zero.assign(spin_roll_f.size(), 0.0);
-  const auto spin_roll_raw_stats = analysis::error_stats(spin_roll_raw, spin_zero);
-  const auto spin_roll_f_stats = analysis::error_stats(spin_roll_f, spin_zero);
+  const auto er_roll_stats = er_roll.stats(), ef_roll_stats = ef_roll.stats();
+  const auto spin_roll_raw_stats = spin_roll_raw_acc.stats();
+  const auto spin_roll_f_stats = spin_roll_f_acc.stats();
+  const auto er_norm_stats = er_norm.stats(), ef_norm_stats = ef_norm.stats();
 
   // ---- eq 2: flight-path pitch and heading from the receiver's velocity, against the velocity
   // the simulated receiver moves at (simulated runs; a real one has no truth to compare with).
@@ -368,34 +465,16 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
                    {"heading_error_deg", heading_worst_deg}};
     }
   }
-  const auto er_norm = analysis::error_stats(norm_raw, norm_e),
-             ef_norm = analysis::error_stats(norm_f, norm_e);
-
-  {  // filtered.csv: the filter's input and output per sample, a row at a time
-    const int g = kGaussDecimals, d = kDegDecimals;
-    core::CsvWriter out((dir / "filtered.csv").string(),
-                        {"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
-                         "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
-                         "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
-                        {kTimeDecimals, g, g, g, g, g, g, g, g, g, 0, 0, 0, d, d, d});
-    for (size_t i = 0; i < ts.size(); ++i)
-      out.row({ts[i], raw_c[0][i], raw_c[1][i], raw_c[2][i], filt[0].x[i], filt[1].x[i],
-               filt[2].x[i], expect[0][i], expect[1][i], expect[2][i], double(filt[0].rejected[i]),
-               double(filt[1].rejected[i]), double(filt[2].rejected[i]), roll_truth[i], roll_raw[i],
-               roll_f[i]});
-    out.close();
-  }
-
   // ---- measurements and verdict
-  const double duration_s = t.back() - t.front();
+  const double duration_s = t_last_s - t_first_s;
   const auto& counts = in.counts;
   std::vector<Measurement> ms = {
       {"mag_mae_raw_pct", mae_raw_sum / 3, "%"},
       {"mag_mae_filtered_pct", mae_f_sum / 3, "%"},
       {"filter_improvement", (mae_f_sum > 0 ? mae_raw_sum / mae_f_sum : 0), "x"},
-      {"field_norm_mae_filtered_pct", ef_norm.mae_pct, "%"},
-      {"roll_rms_raw_deg", er_roll.rms, "deg"},
-      {"roll_rms_filtered_deg", ef_roll.rms, "deg"},
+      {"field_norm_mae_filtered_pct", ef_norm_stats.mae_pct, "%"},
+      {"roll_rms_raw_deg", er_roll_stats.rms, "deg"},
+      {"roll_rms_filtered_deg", ef_roll_stats.rms, "deg"},
       {"cal_residual_rms_pct", best.residual_rms_pct, "%"},
       {"cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value,
        "fraction"},
@@ -410,7 +489,7 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
       {"filter_nees_mean", nees_sum / 3, ""},
       {"gnss_fixes", static_cast<double>(site.fixes), "fixes"},
       {"mag_latency_ms", delay_s * 1000, "ms"},
-      {"mag_rx_jitter_ms", rx_jitter_ms, "ms"},
+      {"mag_rx_jitter_ms", mag.rx_jitter_ms, "ms"},
   };
   if (!spins.empty()) {
     ms.push_back({"spin_rate_error_pct", spin_worst_pct, "%"});
@@ -443,8 +522,8 @@ nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann
   res["filter"] = {
       {"model", "current"},
       {"axes", axes_json},
-      {"field_norm", {{"raw", stats_json(er_norm)}, {"filtered", stats_json(ef_norm)}}},
-      {"roll_deg", {{"raw", stats_json(er_roll)}, {"filtered", stats_json(ef_roll)}}},
+      {"field_norm", {{"raw", stats_json(er_norm_stats)}, {"filtered", stats_json(ef_norm_stats)}}},
+      {"roll_deg", {{"raw", stats_json(er_roll_stats)}, {"filtered", stats_json(ef_roll_stats)}}},
       {"latency_s", delay_s}};
   if (!spins.empty())
     res["spin"] = {

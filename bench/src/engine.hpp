@@ -106,12 +106,11 @@ struct UnitRun {
   std::filesystem::path dir;
   std::unique_ptr<RawRecorder> raw;
   std::unique_ptr<sensors::Magnetometer> mag;
-  std::vector<sensors::MagSample> samples;  // until mag.csv is written (then mag_csv has them)
+  std::vector<sensors::MagSample> samples;  // until mag.csv is written
   size_t n_samples = 0;                     // how many there were
   sensors::StreamStats stats;
   uint64_t stream_start = 0, sent = 0;
   std::string failure;  // why it stopped sending (the others go on)
-  core::Table mag_csv;  // its mag.csv as written
   UnitResult result;
 };
 
@@ -201,6 +200,7 @@ class Run {
   // What the loggers collect, under m_.
   std::mutex m_;
   std::vector<TableSample> table_samples_;
+  size_t n_table_polls_ = 0;  // table_samples_.size() when table.csv was written (then freed)
   std::unique_ptr<TablePollLog> poll_log_;
   int running_fd_ = -1;  // the lock on RUN/.running while the run lives  // raw/table_polls.csv:
                          // the truth, should the run die

@@ -28,6 +28,7 @@
 #include "hilbench/bench/validate.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/lookup.hpp"
+#include "hilbench/core/memory.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/version.hpp"
 
@@ -645,6 +646,15 @@ void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
   poll_log_ = std::make_unique<TablePollLog>((dir_ / "raw/table_polls.csv").string());
+  // Samples and polls grow in place, reserved from the profile's nominal length with a margin:
+  // pages are touched only as samples come, where a vector that doubles holds both copies at once
+  // (an 8 h run's 140 MB of samples twice). Capped: beyond a day the vector grows as before.
+  const double expected_s = 1.25 * profile_.nominal_duration_s() + 60;
+  auto expected = [&](double rate_hz) {
+    return static_cast<size_t>(std::min(expected_s, 86400.0) * rate_hz);
+  };
+  table_samples_.reserve(expected(1.0 / kTablePollPeriod_s));
+  for (auto& up : units_) up->samples.reserve(expected(up->rate_hz));
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
   for (auto& lp : lines_) {
     LineRun& line = *lp;
@@ -1010,6 +1020,8 @@ void Run::write_files() {
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
     core::Table tab = table_of_polls(table_samples_);
+    n_table_polls_ = table_samples_.size();
+    std::vector<TableSample>().swap(table_samples_);  // tab has them now
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
@@ -1020,14 +1032,14 @@ void Run::write_files() {
       if (u.serial.empty()) return;  // never identified: nothing of it to write
       try {
         fs::create_directories(u.dir);
-        u.mag_csv = write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_);
-        // The analysis reads mag_csv: a long run's samples need not be held twice.
-        u.n_samples = u.samples.size();
+        u.n_samples = write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_);
+        // The analysis reads mag.csv: a long run's samples need not be held beside it.
         std::vector<sensors::MagSample>().swap(u.samples);
       } catch (const std::exception& e) {
         errors[i] = e.what();
       }
     });
+    core::release_freed_memory();  // the samples: the analysis holds less, in other shapes
     for (const auto& e : errors)
       if (!e.empty()) throw std::runtime_error(e);
   } catch (const std::exception& e) {
@@ -1049,7 +1061,7 @@ void Run::write_files() {
   note_captures();
   nlohmann::json counts = {{"gnss_fixes", fixes_.size()},
                            {"gnss_bad_checksum", gnss_stats_.bad_checksum},
-                           {"table_polls", table_samples_.size()}};
+                           {"table_polls", n_table_polls_}};
   if (flat_ && !manifest_["units"].empty()) counts.update(manifest_["units"][0]["counts"]);
   manifest_["counts"] = counts;
 }
@@ -1093,7 +1105,7 @@ void Run::analyse() {
       nlohmann::json ctx = manifest_;
       ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
       ctx["outcome"] = "ANALYSING";
-      u.result.results = analyze_unit(UnitInput{std::move(u.mag_csv), table_csv_, site,
+      u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
                                                 manifest_["units"][i]["counts"], u.rate_hz},
                                       profile_, ctx, u.dir.string());
       u.result.verdict = u.result.results.at("verdict").get<std::string>();

@@ -25,40 +25,79 @@ namespace hilbench::bench {
 
 namespace fs = std::filesystem;
 
-core::Table write_mag_files(const std::string& dir_s,
-                            const std::vector<sensors::MagSample>& samples, double rate_hz,
-                            const core::Table& table) {
+TableTruth::TableTruth(const core::Table& table)
+    : v_(table.rows.values().data()),
+      w_(table.rows.width()),
+      n_(table.rows.size()),
+      t_(table.column("t_s")) {
+  const char* axes[3] = {"roll", "pitch", "yaw"};
+  for (int a = 0; a < 3; ++a) {
+    ang_[a] = table.column(std::string(axes[a]) + "_deg");
+    rate_[a] = table.column(std::string(axes[a]) + "_rate_dps");
+  }
+  for (size_t j = 0; j < n_; ++j) {
+    if (j && !(at(j, t_) > at(j - 1, t_)))
+      throw std::runtime_error("table.csv:" + std::to_string(table.line_of(j)) +
+                               ": t_s is not after the previous poll's");
+    for (int a = 0; a < 3; ++a)
+      if (!std::isfinite(at(j, ang_[a])))
+        throw std::runtime_error("table.csv:" + std::to_string(table.line_of(j)) + ": " +
+                                 table.columns[ang_[a]] +
+                                 " is not a number: the truth would have a hole");
+  }
+}
+
+bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint) const {
+  // The interval j with t_j < t_s <= t_{j+1} (j = 0 at the first poll), as the linear walk of
+  // interpolate_hermite finds it.
+  size_t j;
+  if (hint && *hint + 1 < n_ && at(*hint, t_) < t_s) {
+    j = *hint;
+    while (j + 1 < n_ && at(j + 1, t_) < t_s) ++j;
+  } else {
+    size_t lo = 0, hi = n_;  // first row with t >= t_s
+    while (lo < hi) {
+      const size_t mid = (lo + hi) / 2;
+      if (at(mid, t_) < t_s)
+        lo = mid + 1;
+      else
+        hi = mid;
+    }
+    j = lo ? lo - 1 : 0;
+  }
+  if (hint) *hint = j;
+  if (!(j + 1 < n_ && at(j, t_) <= t_s)) return false;
+  for (int a = 0; a < 3; ++a)
+    deg[a] = analysis::hermite_between(t_s, at(j, t_), at(j + 1, t_), at(j, ang_[a]),
+                                       at(j + 1, ang_[a]), at(j, rate_[a]), at(j + 1, rate_[a]));
+  return true;
+}
+
+size_t write_mag_files(const std::string& dir_s, const std::vector<sensors::MagSample>& samples,
+                       double rate_hz, const core::Table& table) {
   const fs::path dir(dir_s);
-  std::vector<double> t_rx;
-  t_rx.reserve(samples.size());
-  for (const auto& s : samples) t_rx.push_back(s.t_rx_s);
-  const auto t_mag = analysis::grid_sample_times(t_rx, rate_hz);
-  core::Table mag{{"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"}, {}};
-  mag.rows.reserve(samples.size(), mag.columns.size());  // grown, it would hold up to twice that
-  for (size_t i = 0; i < samples.size(); ++i) {
-    const auto& g = samples[i].field_gauss;
-    mag.rows.push_back({t_mag[i], g[0], g[1], g[2], t_rx[i]});
+  const auto t_mag = analysis::grid_sample_times(
+      samples.size(), [&](size_t k) { return samples[k].t_rx_s; }, rate_hz);
+  {
+    core::CsvWriter mag(
+        (dir / "mag.csv").string(), {"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"},
+        {kTimeDecimals, kGaussDecimals, kGaussDecimals, kGaussDecimals, kTimeDecimals});
+    for (size_t i = 0; i < samples.size(); ++i) {
+      const auto& g = samples[i].field_gauss;
+      mag.row({t_mag[i], g[0], g[1], g[2], samples[i].t_rx_s});
+    }
+    mag.close();
   }
-  const std::vector<int> mag_decimals = {kTimeDecimals, kGaussDecimals, kGaussDecimals,
-                                         kGaussDecimals, kTimeDecimals};
-  core::write_csv((dir / "mag.csv").string(), mag, mag_decimals);
-  {  // written a row at a time: a long run's truth need not be held
-    const auto tt = table.values("t_s");
-    auto at = [&](const char* axis) {
-      const std::string a(axis);
-      return analysis::interpolate_hermite(tt, table.values(a + "_deg"),
-                                           table.values(a + "_rate_dps"), t_mag);
-    };
-    const auto roll = at("roll"), pitch = at("pitch"), yaw = at("yaw");
-    core::CsvWriter truth((dir / "truth.csv").string(), {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
-                          {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
-    // Only samples the table's polls span have a truth: the others get no row (join on t_s).
-    for (size_t i = 0; i < t_mag.size(); ++i)
-      if (std::isfinite(roll[i]) && std::isfinite(pitch[i]) && std::isfinite(yaw[i]))
-        truth.row({t_mag[i], roll[i], pitch[i], yaw[i]});
-    truth.close();
-  }
-  return core::as_written(std::move(mag), mag_decimals);
+  const TableTruth truth(table);
+  core::CsvWriter out((dir / "truth.csv").string(), {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
+                      {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
+  // Only samples the table's polls span have a truth: the others get no row (join on t_s).
+  std::array<double, 3> deg{};
+  size_t hint = 0;
+  for (const double t : t_mag)
+    if (truth.angles_at(t, deg, &hint)) out.row({t, deg[0], deg[1], deg[2]});
+  out.close();
+  return samples.size();
 }
 
 void write_steps(const std::string& path, const std::vector<StepStart>& steps) {
@@ -255,10 +294,9 @@ std::vector<sensors::GnssFix> replay_gnss(const fs::path& run_dir, const Profile
   return sensors::gnss_model(profile.gnss.model).replay(c.bytes, c.chunks, &stats);
 }
 
-// One unit's samples again from its raw capture, into out (mag.csv, truth.csv).
-core::Table replay_unit(const fs::path& unit_dir, const nlohmann::json& unit,
-                        const Profile& profile, const core::Table& table, const fs::path& out,
-                        sensors::StreamStats& stats) {
+// One unit's samples again from its raw capture, into out (mag.csv, truth.csv); their count.
+size_t replay_unit(const fs::path& unit_dir, const nlohmann::json& unit, const Profile& profile,
+                   const core::Table& table, const fs::path& out, sensors::StreamStats& stats) {
   const auto& model = sensors::magnetometer_model(unit.value("model", profile.mag.model));
   const fs::path raw = unit_dir / unit.at("raw").at("file").get<std::string>();
   // A polled unit's rate is its poll's, not the profile's (the manifest says which).
@@ -334,11 +372,10 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
                               : nlohmann::json{{"raw", man.at("raw").at("hmr2300r")}};
     if (!unit.contains("raw")) unit["raw"] = man.at("raw").at("hmr2300r");
     sensors::StreamStats hs;
-    core::Table mag = replay_unit(run_dir, unit, profile, table, out, hs);
-    man["counts"]["mag_samples"] = mag.rows.size();
+    man["counts"]["mag_samples"] = replay_unit(run_dir, unit, profile, table, out, hs);
     man["counts"]["mag_dropped_bytes"] = hs.dropped_bytes;
-    res = analyze_unit(UnitInput{std::move(mag), table, site, man["counts"]}, profile, man,
-                       out.string());
+    res = analyze_unit(UnitInput{(out / "mag.csv").string(), table, site, man["counts"]}, profile,
+                       man, out.string());
   } else {
     // Several units: each in units/<serial>/, the run's verdict the worst of theirs.
     res = {{"units", nlohmann::json::array()}, {"measurements", nlohmann::json::array()}};
@@ -347,13 +384,13 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
       const std::string serial = unit.at("serial").get<std::string>();
       const fs::path rel = unit.at("dir").get<std::string>();
       sensors::StreamStats hs;
-      core::Table mag = replay_unit(run_dir / rel, unit, profile, table, out / rel, hs);
+      const size_t n_samples = replay_unit(run_dir / rel, unit, profile, table, out / rel, hs);
       nlohmann::json counts = unit.value("counts", nlohmann::json::object());
-      counts["mag_samples"] = mag.rows.size();
+      counts["mag_samples"] = n_samples;
       counts["mag_dropped_bytes"] = hs.dropped_bytes;
       nlohmann::json ctx = man;
       ctx["unit"] = serial;
-      const auto r = analyze_unit(UnitInput{std::move(mag), table, site, counts,
+      const auto r = analyze_unit(UnitInput{(out / rel / "mag.csv").string(), table, site, counts,
                                             unit.value("rate_hz", double(profile.mag.rate_hz))},
                                   profile, ctx, (out / rel).string());
       units.push_back({serial, r.at("verdict").get<std::string>(), r.value("reason", ""),
@@ -409,9 +446,9 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
     const std::string rel = unit.value("dir", ".");
     const fs::path dir = rel == "." ? run_dir : run_dir / rel;
     sensors::StreamStats hs;
-    const core::Table mag = replay_unit(dir, unit, profile, table, dir, hs);
-    samples += mag.rows.size();
-    unit["counts"] = {{"mag_samples", mag.rows.size()}, {"mag_dropped_bytes", hs.dropped_bytes}};
+    const size_t n_samples = replay_unit(dir, unit, profile, table, dir, hs);
+    samples += n_samples;
+    unit["counts"] = {{"mag_samples", n_samples}, {"mag_dropped_bytes", hs.dropped_bytes}};
     UnitResult u{serial,
                  "INTERRUPTED",
                  reason,

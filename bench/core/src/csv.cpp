@@ -88,25 +88,28 @@ void Table::add_column(const std::string& name, const std::vector<double>& v) {
   columns.push_back(name);
 }
 
-Table read_csv(const std::string& path) {
+namespace {
+
+// The parser both readers share: `header(columns)` once, then `row(values, line_no, line_bytes)`
+// for each row. In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next.
+template <typename Header, typename Row>
+void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
   require_regular_file(path);
   errno = 0;
   std::FILE* f = std::fopen(path.c_str(), "rb");
   if (!f) throw io_error(path, "cannot open");
-  std::error_code ec;
-  const auto file_bytes = std::filesystem::file_size(path, ec);
-  Table t;
+  std::vector<std::string> columns;
   std::vector<double> row;  // reused: no allocation per row
   int line_no = 0;
-  bool reserved = false;
   auto parse_line = [&](std::string_view line) {
     ++line_no;
     if (line.empty() || line == "\r") return;
-    if (t.columns.empty()) {
+    if (columns.empty()) {
       // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
       if (line_no == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
-      t.columns = split_cells(line);
-      row.resize(t.columns.size());
+      columns = split_cells(line);
+      row.resize(columns.size());
+      header(columns);
       return;
     }
     const size_t n = for_each_cell(line, [&](size_t j, std::string_view c) {
@@ -118,23 +121,15 @@ Table read_csv(const std::string& path) {
       double v = 0;
       const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
       if (err != std::errc() || p != c.data() + c.size())
-        throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" +
-                                 t.columns[j] + "': not a number: '" + std::string(c) + "'");
+        throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" + columns[j] +
+                                 "': not a number: '" + std::string(c) + "'");
       row[j] = v;
     });
     if (n != row.size())
       throw std::runtime_error(path + ":" + std::to_string(line_no) + ": " + std::to_string(n) +
-                               " cells, header has " + std::to_string(t.columns.size()));
-    if (!reserved && !ec && line.size() > 0) {  // from the first row's length: one allocation
-      const size_t rows_guess = static_cast<size_t>(file_bytes / (line.size() + 1)) + 16;
-      t.rows.reserve(rows_guess + rows_guess / 8, row.size());
-      t.lines.reserve(rows_guess + rows_guess / 8);
-      reserved = true;
-    }
-    t.rows.push_back(row);
-    t.lines.push_back(line_no);
+                               " cells, header has " + std::to_string(columns.size()));
+    on_row(std::span<const double>(row), line_no, line.size());
   };
-  // In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next block.
   std::string buf;
   constexpr size_t kBlock = 1 << 20;
   size_t kept = 0;
@@ -159,8 +154,36 @@ Table read_csv(const std::string& path) {
     throw;
   }
   std::fclose(f);
-  if (t.columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
+  if (columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
+}
+
+}  // namespace
+
+Table read_csv(const std::string& path) {
+  std::error_code ec;
+  const auto file_bytes = std::filesystem::file_size(path, ec);
+  Table t;
+  bool reserved = false;
+  parse_csv(
+      path, [&](const std::vector<std::string>& columns) { t.columns = columns; },
+      [&](std::span<const double> row, int line_no, size_t line_bytes) {
+        if (!reserved && !ec && line_bytes > 0) {  // from the first row's length: one allocation
+          const size_t rows_guess = static_cast<size_t>(file_bytes / (line_bytes + 1)) + 16;
+          t.rows.reserve(rows_guess + rows_guess / 8, row.size());
+          t.lines.reserve(rows_guess + rows_guess / 8);
+          reserved = true;
+        }
+        t.rows.push_back(row);
+        t.lines.push_back(line_no);
+      });
   return t;
+}
+
+void for_each_row(const std::string& path,
+                  const std::function<void(const std::vector<std::string>&)>& header,
+                  const std::function<void(std::span<const double>, int)>& row) {
+  parse_csv(path, header,
+            [&](std::span<const double> values, int line_no, size_t) { row(values, line_no); });
 }
 
 char* format_cell(char* buf, size_t size, double v, int decimals) {

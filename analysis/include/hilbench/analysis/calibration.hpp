@@ -7,8 +7,10 @@
 //  - truth:     m = A * R_nb^T * h_n + b solved for the full A and b (soft iron and misalignment)
 #include <Eigen/Dense>
 #include <array>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -69,10 +71,10 @@ struct EllipsoidGeometry {
 };
 EllipsoidGeometry geometry_from_coefficients(const std::array<double, 9>& a, double rhs);
 
-Calibration fit_paper(const std::vector<Eigen::Vector3d>& m);
+Calibration fit_paper(std::span<const Eigen::Vector3d> m);
 /// field_magnitude: radius to map onto (e.g. |WMM field| in the data's unit); 0 = fitted mean
 /// radius.
-Calibration fit_ellipsoid(const std::vector<Eigen::Vector3d>& m, double field_magnitude = 0);
+Calibration fit_ellipsoid(std::span<const Eigen::Vector3d> m, double field_magnitude = 0);
 /// R_nb: body-to-NED rotation of each sample (turntable truth); h_n: reference field, NED.
 Calibration fit_truth(const std::vector<Eigen::Vector3d>& m,
                       const std::vector<Eigen::Matrix3d>& R_nb, const Eigen::Vector3d& h_n);
@@ -80,9 +82,14 @@ Calibration fit_truth(const std::vector<Eigen::Vector3d>& m,
 /// third of the rotations' memory; |h_body[i]| is the field's magnitude, the same for all).
 Calibration fit_truth_body(const std::vector<Eigen::Vector3d>& m,
                            const std::vector<Eigen::Vector3d>& h_body);
+/// The same fit with h_body(i) computed when needed (a long run's truth from the table's polls need
+/// not be stored: 24 bytes a sample); field_magnitude = |h_body(i)|.
+Calibration fit_truth_field(std::span<const Eigen::Vector3d> m,
+                            const std::function<Eigen::Vector3d(size_t)>& h_body,
+                            double field_magnitude);
 
 /// Adds the quality gates (coverage, residual, radius, condition, offset, definiteness).
-void evaluate_quality(Calibration& cal, const std::vector<Eigen::Vector3d>& m,
+void evaluate_quality(Calibration& cal, std::span<const Eigen::Vector3d> m,
                       const QualityLimits& lim);
 /// The equal-area cell of a direction: band (6 of equal height in z) * 8 + sector (8 of azimuth
 /// from -180 deg); -1 for a zero vector.

@@ -10,6 +10,7 @@
 // intervals from the timestamps, an innovation gate for jump points, and gaps that restart the
 // filter.
 #include <Eigen/Dense>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -52,8 +53,8 @@ struct PeakAcceleration {
   double p99 = 0;       // signal unit / s^2
   double window_s = 0;  // the window it was measured with
 };
-PeakAcceleration estimate_peak_acceleration(const std::vector<double>& t,
-                                            const std::vector<double>& z, double sigma);
+PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span<const double> z,
+                                            double sigma);
 
 /// The causal filter, one sample at a time (online use; run_filter drives it over a series).
 /// `params` must be complete (see estimate_params); an interval longer than gap_s restarts the
@@ -111,8 +112,11 @@ class CausalFilter {
 /// Fills in sigma, a_max and alpha when zero: sigma from third differences (robust MAD), a_max from
 /// the heavily smoothed second derivative, alpha = 1/s default. Throws std::invalid_argument on bad
 /// input (sizes, too few samples, non-increasing or non-finite time).
-FilterParams estimate_params(const std::vector<double>& t_s, const std::vector<double>& z,
-                             FilterParams p, std::vector<std::string>* notes = nullptr);
+FilterParams estimate_params(std::span<const double> t_s, std::span<const double> z, FilterParams p,
+                             std::vector<std::string>* notes = nullptr);
+/// The median interval between successive times: the filter's gap threshold is gap_factor times
+/// it (run_filter; a caller driving CausalFilter itself uses the same).
+double median_interval(std::span<const double> t_s);
 
 /// Runs the causal filter. NaN measurements are skipped (prediction only), never propagated.
 FilterResult run_filter(const std::vector<double>& t_s, const std::vector<double>& z,

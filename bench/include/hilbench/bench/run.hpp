@@ -101,8 +101,8 @@ struct GnssSite {
 /// site, each as the run folder has them (a live run and a re-analysis give the same numbers), and
 /// its counts (mag_dropped_bytes, mag_samples_sent).
 struct UnitInput {
-  core::Table mag;
-  core::Table table;
+  std::string mag_csv;       // the unit's mag.csv: read in passes, never held whole
+  const core::Table& table;  // table.csv's polls
   GnssSite site;
   nlohmann::json counts;
   double rate_hz = 0;  // its samples' rate (0: the profile's; a polled unit: its poll rate)
@@ -110,10 +110,11 @@ struct UnitInput {
 
 /// Calibration, filter, measurements and verdict of one unit; writes calibration.json,
 /// filtered.csv and results.json into out_dir and returns results.json's document. `manifest`
-/// gives the record's keys (unit, station, code_version, ...) and verify_with. `in` is taken by
-/// value (move it in): its mag table is freed once read, which a long run's memory feels.
-nlohmann::json analyze_unit(UnitInput in, const Profile& profile, const nlohmann::json& manifest,
-                            const std::string& out_dir);
+/// gives the record's keys (unit, station, code_version, ...) and verify_with. Memory: the sample
+/// times and fields (32 bytes a sample) while the fits run, then passes over mag.csv; the truth
+/// comes from the table's polls where it is needed, never a per-sample copy.
+nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
+                            const nlohmann::json& manifest, const std::string& out_dir);
 
 /// Recomputes calibration, filter, measurements and verdict from a run folder's CSV files.
 /// Writes calibration.json, filtered.csv and results.json; returns the results document.

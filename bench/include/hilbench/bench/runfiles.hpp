@@ -21,11 +21,30 @@ struct GnssSite;
 /// back exactly); angles to 1e-5 deg (0.036 arcsec, finer than a table resolves).
 inline constexpr int kTimeDecimals = 6, kGaussDecimals = 6, kDegDecimals = 5;
 
+/// The table's angles between its polls (table.csv's t_s, the angles and their rates), by the
+/// cubic Hermite rule of analysis::interpolate_hermite, one time at a time: a long run's truth is
+/// computed where it is needed instead of stored per sample. Reads `table` in place (it must
+/// outlive this).
+class TableTruth {
+ public:
+  /// Throws naming table.csv's line of an angle that is not a number or a time not after the last.
+  explicit TableTruth(const core::Table& table);
+  /// The angles (roll, pitch, yaw, deg) at t_s; false outside the polls' span (always, with fewer
+  /// than two polls). `hint`: the caller's last interval, for a caller that walks forward in time.
+  bool angles_at(double t_s, std::array<double, 3>& deg, size_t* hint = nullptr) const;
+
+ private:
+  double at(size_t row, size_t col) const { return v_[row * w_ + col]; }
+  const double* v_;
+  size_t w_, n_;
+  size_t t_, ang_[3], rate_[3];
+};
+
 /// A unit's mag.csv (sample times fitted to the device's grid, receipt times beside) and
-/// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir. Returns
-/// mag.csv's table as written (rounded as in the file).
-core::Table write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& mag,
-                            double rate_hz, const core::Table& table);
+/// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir, a row at
+/// a time. Returns the number of samples written.
+size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& mag,
+                       double rate_hz, const core::Table& table);
 /// One poll of the table as the bench received it: its receipt time, the controller's time and the
 /// axes' positions, rates and targets.
 struct TablePoll {

@@ -7,6 +7,7 @@
 #include <cstddef>
 #include <cstdio>
 #include <cstdlib>
+#include <functional>
 #include <initializer_list>
 #include <new>
 #include <span>
@@ -109,6 +110,12 @@ std::vector<std::string> split_cells(std::string_view line);
 
 /// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
 Table read_csv(const std::string& path);
+/// Reads a numeric CSV as read_csv does, a row at a time, without holding the rows: `header` gets
+/// the column names, then `row` each row's numbers and its file line (a pass over a file larger
+/// than memory should hold).
+void for_each_row(const std::string& path,
+                  const std::function<void(const std::vector<std::string>&)>& header,
+                  const std::function<void(std::span<const double>, int line)>& row);
 /// Writes a table; numbers with up to 10 significant digits, or a column's `decimals` (digits after
 /// the point) where given and >= 0: the precision its quantity has. NaN as an empty cell.
 void write_csv(const std::string& path, const Table& table, const std::vector<int>& decimals = {});

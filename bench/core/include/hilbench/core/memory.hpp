@@ -13,4 +13,11 @@ inline void keep_freed_memory() {
   mallopt(M_TRIM_THRESHOLD, 512 << 20);
 }
 
+/// Hands freed memory back to the system: after a long run's stage that freed arrays the next
+/// stage does not reuse in place (kept_freed_memory keeps them otherwise, and an 8 h run's samples
+/// are 140 MB).
+inline void release_freed_memory() {
+  malloc_trim(0);
+}
+
 }  // namespace hilbench::core
