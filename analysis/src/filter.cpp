@@ -385,9 +385,13 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
   return o;
 }
 
-PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span<const double> z,
+namespace {
+
+// estimate_peak_acceleration on y, which it overwrites (jump points replaced): a caller whose
+// series is its own copy saves another.
+PeakAcceleration peak_acceleration_in_place(std::span<const double> t, std::vector<double>& y,
                                             double sigma) {
-  check_series(t, z);
+  const std::vector<double>& z = y;  // read as given until the jump points are known
   const size_t n = z.size();
   const double dt = std::max(median_interval(t), 1e-9);
   // Jump points would dominate any derivative: a sample over 4 sigma from its running median of 5
@@ -405,7 +409,7 @@ PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span
     std::nth_element(w.begin(), w.begin() + 2, w.end());
     bad[i] = std::abs(z[i] - w[2]) > 4 * sigma;
   }
-  std::vector<double> y(z.begin(), z.end());
+  // In place: a flagged sample is replaced from unflagged neighbours, which keep their values.
   for (size_t i = 0; i < n; ++i) {
     if (!bad[i]) continue;
     size_t lo = i, hi = i;
@@ -450,8 +454,10 @@ PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span
   return out;
 }
 
-FilterParams estimate_params(std::span<const double> t, std::span<const double> z, FilterParams p,
-                             std::vector<std::string>* notes) {
+// estimate_params; with `own` (z's storage, the caller's to give up) without a copy of z.
+FilterParams estimate_params_on(std::span<const double> t, std::span<const double> z,
+                                FilterParams p, std::vector<std::string>* notes,
+                                std::vector<double>* own) {
   check_series(t, z);
   char b[200];
   if (p.alpha_hz <= 0) {
@@ -477,7 +483,9 @@ FilterParams estimate_params(std::span<const double> t, std::span<const double> 
     if (notes) notes->push_back(b);
   }
   if (p.a_max <= 0) {
-    const PeakAcceleration pk = estimate_peak_acceleration(t, z, p.sigma);
+    std::vector<double> copy;
+    if (!own) copy.assign(z.begin(), z.end());
+    const PeakAcceleration pk = peak_acceleration_in_place(t, own ? *own : copy, p.sigma);
     p.a_max = std::max(4.0 * pk.p99, 10 * p.sigma);
     if (pk.window_s > 0)
       std::snprintf(b, sizeof b,
@@ -492,6 +500,25 @@ FilterParams estimate_params(std::span<const double> t, std::span<const double> 
     if (notes) notes->push_back(b);
   }
   return p;
+}
+
+}  // namespace
+
+PeakAcceleration estimate_peak_acceleration(std::span<const double> t, std::span<const double> z,
+                                            double sigma) {
+  check_series(t, z);
+  std::vector<double> y(z.begin(), z.end());
+  return peak_acceleration_in_place(t, y, sigma);
+}
+
+FilterParams estimate_params(std::span<const double> t, std::span<const double> z, FilterParams p,
+                             std::vector<std::string>* notes) {
+  return estimate_params_on(t, z, p, notes, nullptr);
+}
+
+FilterParams estimate_params(std::span<const double> t, std::vector<double>&& z, FilterParams p,
+                             std::vector<std::string>* notes) {
+  return estimate_params_on(t, z, p, notes, &z);
 }
 
 FilterResult run_filter(const std::vector<double>& t, const std::vector<double>& z,

@@ -321,7 +321,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     for_each_sample(in.mag_csv, [&](size_t i, double, const Vector3d& m) {
       if (i >= ok.begin && i < ok.end) z.push_back(best.apply(m)(k));
     });
-    used[k] = analysis::estimate_params(ts, z, fp);
+    used[k] = analysis::estimate_params(ts, std::move(z), fp);
   }
   const double gap_s = fp.gap_factor * std::max(analysis::median_interval(ts), 1e-12);
   std::vector<double>().swap(mag.t_s);

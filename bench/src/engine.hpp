@@ -199,8 +199,8 @@ class Run {
 
   // What the loggers collect, under m_.
   std::mutex m_;
-  std::vector<TableSample> table_samples_;
-  size_t n_table_polls_ = 0;  // table_samples_.size() when table.csv was written (then freed)
+  std::optional<TableSample> last_poll_;  // every poll is in raw/table_polls.csv (poll_log_)
+  size_t n_table_polls_ = 0;
   std::unique_ptr<TablePollLog> poll_log_;
   int running_fd_ = -1;  // the lock on RUN/.running while the run lives  // raw/table_polls.csv:
                          // the truth, should the run die

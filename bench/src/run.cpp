@@ -646,14 +646,13 @@ void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
   poll_log_ = std::make_unique<TablePollLog>((dir_ / "raw/table_polls.csv").string());
-  // Samples and polls grow in place, reserved from the profile's nominal length with a margin:
+  // Samples grow in place, reserved from the profile's nominal length with a margin:
   // pages are touched only as samples come, where a vector that doubles holds both copies at once
   // (an 8 h run's 140 MB of samples twice). Capped: beyond a day the vector grows as before.
   const double expected_s = 1.25 * profile_.nominal_duration_s() + 60;
   auto expected = [&](double rate_hz) {
     return static_cast<size_t>(std::min(expected_s, 86400.0) * rate_hz);
   };
-  table_samples_.reserve(expected(1.0 / kTablePollPeriod_s));
   for (auto& up : units_) up->samples.reserve(expected(up->rate_hz));
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
   for (auto& lp : lines_) {
@@ -729,7 +728,7 @@ void Run::poll_table() {
       emit([&](RunObserver& o) { o.on_table(t_rx, ts.pos_deg); });
       std::lock_guard<std::mutex> g(m_);
       last_poll_ok_s_ = t_rx;
-      table_samples_.push_back(ts);
+      last_poll_ = ts, ++n_table_polls_;  // all of them are in poll_log_
       latest_ = s;
       const bool after_command = wake_after_command_ && t_rx > command_t_s_;
       if (after_command) wake_after_command_ = false;
@@ -818,7 +817,7 @@ void Run::check_abort() {
 
 double Run::link_silence_s() {
   std::lock_guard<std::mutex> g(m_);
-  return table_samples_.empty() ? 0.0 : clock_->now_s() - last_poll_ok_s_;
+  return !last_poll_ ? 0.0 : clock_->now_s() - last_poll_ok_s_;
 }
 
 Abort Run::link_lost(double silent_s) const {
@@ -850,7 +849,7 @@ void Run::commanded() {
 
 std::optional<turntable::TableState> Run::fresh_state() {
   std::lock_guard<std::mutex> g(m_);
-  if (table_samples_.empty() || !(table_samples_.back().t_rx_s > command_t_s_)) return std::nullopt;
+  if (!last_poll_ || !(last_poll_->t_rx_s > command_t_s_)) return std::nullopt;
   return latest_;
 }
 
@@ -1019,9 +1018,12 @@ void Run::write_files() {
   stage("write files");
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
-    core::Table tab = table_of_polls(table_samples_);
-    n_table_polls_ = table_samples_.size();
-    std::vector<TableSample>().swap(table_samples_);  // tab has them now
+    // From the poll log rather than held polls: a long run's polls (88 bytes each, 25 a second)
+    // are not in memory beside the table they become.
+    poll_log_.reset();  // closed: the poller has stopped (stop_logging), every poll is written
+    const fs::path poll_log = dir_ / "raw/table_polls.csv";  // none: the run never started logging
+    core::Table tab =
+        fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
     core::write_csv((dir_ / "table.csv").string(), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);

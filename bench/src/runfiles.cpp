@@ -145,16 +145,30 @@ void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>
   if (!g) throw core::io_error((fs::path(dir) / "gnss.csv").string(), "write failed");
 }
 
+namespace {
+// table.csv's columns: the time on the host's base, then as a poll has them.
+std::vector<std::string> table_columns() {
+  return {"t_s",
+          "roll_deg",
+          "pitch_deg",
+          "yaw_deg",
+          "roll_rate_dps",
+          "pitch_rate_dps",
+          "yaw_rate_dps",
+          "roll_target_deg",
+          "pitch_target_deg",
+          "yaw_target_deg",
+          "t_rx_s"};
+}
+}  // namespace
+
 core::Table table_of_polls(const std::vector<TablePoll>& polls) {
   double ctrl_offset = 0;
   if (!polls.empty()) {
     ctrl_offset = 1e300;
     for (const auto& s : polls) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
   }
-  core::Table tab{
-      {"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps", "pitch_rate_dps", "yaw_rate_dps",
-       "roll_target_deg", "pitch_target_deg", "yaw_target_deg", "t_rx_s"},
-      {}};
+  core::Table tab{table_columns(), {}};
   for (const auto& s : polls) {
     const double t = s.t_ctrl_s + ctrl_offset;
     if (!tab.rows.empty() && !(t > tab.rows.back()[0])) continue;
@@ -187,6 +201,37 @@ void TablePollLog::write(const TablePoll& p) {
   out_ << '\n';
   out_.flush();
   if (!out_) throw core::io_error(path_, "write failed");
+}
+
+core::Table table_of_poll_log(const std::string& path) {
+  // The columns by name (the log's own header), the numbers as read_table_polls parses them.
+  std::array<size_t, 11> col{};
+  auto header = [&](const std::vector<std::string>& columns) {
+    const core::Table head{columns, {}};
+    const std::string names(kPollColumns);
+    size_t k = 0;
+    for (size_t b = 0; b <= names.size(); ++k) {
+      const size_t e = std::min(names.find(',', b), names.size());
+      col[k] = head.column(names.substr(b, e - b));
+      b = e + 1;
+    }
+  };
+  // As table_of_polls: the controller's time on the host's base by the least link delay seen.
+  size_t n = 0;
+  double ctrl_offset = 1e300;
+  core::for_each_row(path, header, [&](std::span<const double> r, int) {
+    ctrl_offset = std::min(ctrl_offset, r[col[0]] - r[col[1]]), ++n;
+  });
+  if (!n) ctrl_offset = 0;
+  core::Table tab{table_columns(), {}};
+  tab.rows.reserve(n, tab.columns.size());
+  core::for_each_row(path, header, [&](std::span<const double> r, int) {
+    const double t = r[col[1]] + ctrl_offset;
+    if (!tab.rows.empty() && !(t > tab.rows.back()[0])) return;
+    tab.rows.push_back({t, r[col[2]], r[col[3]], r[col[4]], r[col[5]], r[col[6]], r[col[7]],
+                        r[col[8]], r[col[9]], r[col[10]], r[col[0]]});
+  });
+  return tab;
 }
 
 std::vector<TablePoll> read_table_polls(const std::string& path) {

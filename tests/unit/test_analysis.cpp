@@ -12,6 +12,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/paths.hpp"
 
 using namespace hilbench::analysis;
@@ -304,6 +305,115 @@ TEST(TimeBase, OneLateDeliveryDoesNotShiftTheGrid) {
   rx[40] += 0.05;  // a scheduling hiccup: 5 periods late, then back to normal
   const auto t = grid_sample_times(rx, 100.0);
   for (int k = 0; k < 100; ++k) EXPECT_NEAR(t[k], 1.002 + k * 0.01, 1e-9) << k;
+}
+
+// The latency estimate goes through the series a block (65,536 samples) at a time, so that a long
+// run's series need not be held: over four blocks it must give what the whole-series correlation
+// gives, bit for bit (the reference below is the estimator as it was, on whole vectors), and find
+// the delay put in.
+static void latency_blocks_case(double delay_s) {
+  SCOPED_TRACE("delay " + std::to_string(delay_s) + " s");
+  const double dt = 1.0 / 154;
+  const size_t n = 300000;
+  std::mt19937 rng(8);
+  std::normal_distribution<double> noise(0, 0.002);
+  auto clean = [](double t) { return 0.3 * std::sin(2.1 * t) + 0.2 * std::sin(7.3 * t + 1); };
+  std::vector<double> sig(n), ref(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double t = static_cast<double>(i) * dt;
+    ref[i] = clean(t);
+    sig[i] = clean(t - delay_s) + noise(rng);
+  }
+  auto whole = [&](int L) {
+    double ms = 0, mr = 0;
+    for (size_t i = 0; i < n; ++i) ms += sig[i];
+    for (size_t i = 0; i < n; ++i) mr += ref[i];
+    ms /= static_cast<double>(n), mr /= static_cast<double>(n);
+    auto corr = [&](int lag) {
+      double c = 0;
+      for (size_t i = 0; i < n; ++i) {
+        const long j = static_cast<long>(i) - lag;
+        if (j < 0 || j >= static_cast<long>(n)) continue;
+        c += (sig[i] - ms) * (ref[j] - mr);
+      }
+      return c;
+    };
+    int best = 0;
+    double best_c = -1e300;
+    for (int lag = -L; lag <= L; ++lag)
+      if (const double c = corr(lag); c > best_c) best_c = c, best = lag;
+    const double cm = corr(best - 1), cp = corr(best + 1), den = cm - 2 * best_c + cp;
+    return (best + (den < 0 ? 0.5 * (cm - cp) / den : 0)) * dt;
+  };
+  const double got = estimate_delay_s(sig, ref, dt, 0.25);
+  EXPECT_EQ(got, whole(static_cast<int>(0.25 / dt)));
+  EXPECT_NEAR(got, delay_s, 0.2 * dt);
+  // Blocks filled on the fly (as the analysis does from the table's polls) give the same.
+  const double on_the_fly = estimate_delay_s(
+      n,
+      [&](size_t i0, size_t i1, double* s, double* r) {
+        for (size_t i = i0; i < i1; ++i) s[i - i0] = sig[i], r[i - i0] = ref[i];
+      },
+      dt, 0.25);
+  EXPECT_EQ(on_the_fly, got);
+}
+
+TEST(Latency, BlockwiseCorrelationIsTheWholeSeriesOne) {
+  // A small delay, and delays near either end of the +/- 0.25 s search: the lags that reach
+  // furthest into the next and the previous block decide those.
+  for (const double delay_s : {0.0211, 0.2, -0.2}) latency_blocks_case(delay_s);
+}
+
+// The analysis takes the truth at each sample from the table's polls when it needs it (a long run
+// stores none): it must be interpolate_hermite's, bit for bit, walking forward with a hint or
+// searching without one, and nothing outside the polls.
+TEST(TableTruth, IsInterpolateHermiteAtEachTime) {
+  hilbench::core::Table tab{{"t_s", "roll_deg", "pitch_deg", "yaw_deg", "roll_rate_dps",
+                             "pitch_rate_dps", "yaw_rate_dps"},
+                            {}};
+  std::vector<double> tx, ang[3], rate[3];
+  for (int j = 0; j < 500; ++j) {
+    const double t = 1.0 + j * 0.04;
+    double a[3] = {60 * std::sin(M_PI * t), 30 * std::sin(0.5 * t), 5 * t};
+    double r[3] = {60 * M_PI * std::cos(M_PI * t), 15 * std::cos(0.5 * t), 5};
+    if (j == 200) r[2] = 0;  // a rate read-back that lags: that interval is linear
+    tab.rows.push_back({t, a[0], a[1], a[2], r[0], r[1], r[2]});
+    tx.push_back(t);
+    for (int k = 0; k < 3; ++k) ang[k].push_back(a[k]), rate[k].push_back(r[k]);
+  }
+  std::vector<double> t;
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(0.5, 21.5);  // before the first poll to after the last
+  for (int i = 0; i < 3000; ++i) t.push_back(u(rng));
+  t.push_back(tx.front()), t.push_back(tx[200]), t.push_back(tx.back());
+  std::sort(t.begin(), t.end());
+  std::array<std::vector<double>, 3> want;
+  for (int k = 0; k < 3; ++k) want[k] = interpolate_hermite(tx, ang[k], rate[k], t);
+  const hilbench::bench::TableTruth truth(tab);
+  size_t hint = 0, inside = 0;
+  for (size_t i = 0; i < t.size(); ++i) {
+    std::array<double, 3> walked{}, searched{};
+    const bool ok_walked = truth.angles_at(t[i], walked, &hint);
+    const bool ok_searched = truth.angles_at(t[i], searched);
+    ASSERT_EQ(ok_walked, std::isfinite(want[0][i])) << "t = " << t[i];
+    ASSERT_EQ(ok_searched, ok_walked) << "t = " << t[i];
+    if (!ok_walked) continue;
+    ++inside;
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_EQ(walked[k], want[k][i]) << "axis " << k << " t = " << t[i];
+      ASSERT_EQ(searched[k], want[k][i]) << "axis " << k << " t = " << t[i];
+    }
+  }
+  EXPECT_GT(inside, 2500u);
+  EXPECT_LT(inside, t.size());
+  // A poll without an angle would leave a hole in the truth: refused, naming its line.
+  tab.rows[7][2] = std::nan("");
+  try {
+    hilbench::bench::TableTruth holed(tab);
+    ADD_FAILURE() << "a table with a hole was taken";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("table.csv:9: pitch_deg"), std::string::npos) << e.what();
+  }
 }
 
 TEST(EllipsoidCalibration, MeetsIssueSixTargetOnTheTrueField) {

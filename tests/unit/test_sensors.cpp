@@ -853,6 +853,20 @@ TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
         ASSERT_EQ(back.rows[i][j], want.rows[i][j]) << "row " << i << " column " << j;
     }
   EXPECT_EQ(back.line_of(199999), 200001);
+  // A row at a time (the long run's passes over mag.csv): the same numbers and lines.
+  size_t k = 0;
+  std::vector<std::string> columns;
+  core::for_each_row(
+      path + ".csv", [&](const std::vector<std::string>& c) { columns = c; },
+      [&](std::span<const double> row, int line) {
+        ASSERT_LT(k, back.rows.size());
+        EXPECT_EQ(line, back.line_of(k));
+        for (size_t j = 0; j < 2; ++j) ASSERT_EQ(row[j], back.rows[k][j]) << "row " << k;
+        EXPECT_EQ(std::isnan(row[2]), std::isnan(back.rows[k][2])) << k;
+        ++k;
+      });
+  EXPECT_EQ(columns, t.columns);
+  EXPECT_EQ(k, back.rows.size());
   {
     std::ofstream o(path + "_crlf.csv", std::ios::binary);
     o << "t_s , x\r\n\r\n0.5, 1\r\n\n1.5,nan\r\n2.5 ,3";  // no newline at the end

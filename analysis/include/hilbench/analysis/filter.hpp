@@ -114,6 +114,9 @@ class CausalFilter {
 /// input (sizes, too few samples, non-increasing or non-finite time).
 FilterParams estimate_params(std::span<const double> t_s, std::span<const double> z, FilterParams p,
                              std::vector<std::string>* notes = nullptr);
+/// The same, using z's storage as its scratch (z is left overwritten): a long series is not copied.
+FilterParams estimate_params(std::span<const double> t_s, std::vector<double>&& z, FilterParams p,
+                             std::vector<std::string>* notes = nullptr);
 /// The median interval between successive times: the filter's gap threshold is gap_factor times
 /// it (run_filter; a caller driving CausalFilter itself uses the same).
 double median_interval(std::span<const double> t_s);

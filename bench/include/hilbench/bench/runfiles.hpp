@@ -65,6 +65,8 @@ class TablePollLog {
   std::ofstream out_;
 };
 std::vector<TablePoll> read_table_polls(const std::string& path);
+/// table_of_polls(read_table_polls(path)) in two passes over the log, without holding the polls.
+core::Table table_of_poll_log(const std::string& path);
 
 /// gnss.csv: one row per fix.
 void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>& fixes);
