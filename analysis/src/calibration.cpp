@@ -1,9 +1,8 @@
 #include "hilbench/analysis/calibration.hpp"
 
-#include <functional>
-
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <numeric>
 #include <thread>

@@ -437,6 +437,7 @@ PeakAcceleration peak_acceleration_in_place(std::span<const double> t, std::vect
     const double noise_p99 = 2.576 * sigma * std::sqrt(w2);  // |N(0, s)|'s 99th percentile
     std::vector<double> a;
     const size_t stride = static_cast<size_t>(std::max(1, m / 4));  // O(8n) per window
+    a.reserve(n / stride + 1);
     for (size_t i = m; i + m < n; i += stride) {
       double acc = 0;
       for (int j = -m; j <= m; ++j) acc += w[j + m] * y[i + j];
@@ -472,6 +473,7 @@ FilterParams estimate_params_on(std::span<const double> t, std::span<const doubl
     // Third differences cancel a smooth signal; white noise gives var = 20 sigma^2. MAD ignores
     // spikes.
     std::vector<double> d3;
+    d3.reserve(z.size());
     for (size_t i = 3; i < z.size(); ++i) {
       const double d = z[i] - 3 * z[i - 1] + 3 * z[i - 2] - z[i - 3];
       if (std::isfinite(d)) d3.push_back(d);

@@ -131,7 +131,7 @@ MagSeries read_mag(const std::string& path) {
       path,
       [&](const std::vector<std::string>& columns) {
         c.find(columns, path);
-        // A row is at least ~40 bytes: room for every row, touched only as rows come.
+        // A row is 40-50 bytes: room for every row (only the pages rows fill are touched).
         if (!ec) s.t_s.reserve(bytes / 32), s.field_gauss.reserve(bytes / 32);
       },
       [&](std::span<const double> r, int line) {
