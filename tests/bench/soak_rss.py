@@ -6,11 +6,15 @@ from the kernel (wait4's ru_maxrss), and the run folder's sizes. The anchors bes
 captures' bytes (what the devices sent; the derived files are given as a multiple of it) and the
 rows the run made.
 
-    tests/bench/soak_rss.py [--hours 1] [--hilbench build/bin/hilbench] [--keep DIR]
+    tests/bench/soak_rss.py [--hours 1] [--hilbench build/bin/hilbench] [--keep DIR] [--gzip]
+
+Bytes per sample are printed beside the sizes (the magnetometer's raw frame against a mag.csv row);
+--gzip also gives each derived CSV's size under gzip -6 (what pandas reads as .csv.gz).
 
 No display: the report's plots are left out (they are measured by `hilbench analyze`, README).
 """
 import argparse
+import json
 import os
 import resource
 import shutil
@@ -18,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 
 BLOCK_S = 36.8  # one repeat block of the profile below, nominal
 
@@ -68,11 +73,21 @@ def sizes(run_dir):
     return raw, derived
 
 
+def gzip_size(path):
+    c = zlib.compressobj(6, zlib.DEFLATED, 31)  # 31: the gzip container
+    n = 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            n += len(c.compress(block))
+    return n + len(c.flush())
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--hilbench", default=os.path.join(os.path.dirname(__file__), "../../build/bin/hilbench"))
     ap.add_argument("--keep", help="make the run folder here and keep it")
+    ap.add_argument("--gzip", action="store_true", help="also each derived CSV under gzip -6")
     a = ap.parse_args()
     work = tempfile.mkdtemp(prefix="hilbench-soak-")
     try:
@@ -108,8 +123,29 @@ def main():
         total = sum(derived.values())
         print(f"raw captures (anchor) {raw / 1e6:.1f} MB; derived CSVs {total / 1e6:.1f} MB = "
               f"{total / raw:.1f}x raw")
+        samples = 0
+        try:
+            with open(os.path.join(out, "results.json")) as f:
+                for m in json.load(f).get("measurements", []):
+                    if m.get("name") == "mag_samples":
+                        samples = int(m["value"])
+        except (OSError, ValueError):
+            pass
+        mag_raw = sum(os.path.getsize(os.path.join(out, "raw", n)) for n in os.listdir(
+            os.path.join(out, "raw")) if n.endswith(".bin") and not n.startswith("bn250"))
+        if samples:
+            print(f"{samples} samples: the magnetometer's raw capture {mag_raw / samples:.1f} B a "
+                  f"sample, a mag.csv row {derived.get('mag.csv', 0) / samples:.1f} B")
+        gz_total = 0
         for name, b in sorted(derived.items(), key=lambda kv: -kv[1]):
-            print(f"  {name:<14} {b / 1e6:8.1f} MB  {b / raw:5.1f}x")
+            line = f"  {name:<14} {b / 1e6:8.1f} MB  {b / raw:5.1f}x"
+            if a.gzip:
+                gz = gzip_size(os.path.join(out, name))
+                gz_total += gz
+                line += f"   gzip -6 {gz / 1e6:7.1f} MB  {gz / raw:5.1f}x"
+            print(line)
+        if a.gzip:
+            print(f"derived CSVs under gzip -6: {gz_total / 1e6:.1f} MB = {gz_total / raw:.1f}x raw")
     finally:
         if not a.keep:
             shutil.rmtree(work, ignore_errors=True)
