@@ -188,22 +188,19 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
 
   // Truth at the samples, shifted by the sensor's latency against the table (estimated below): the
   // angles, and the reference field in the body frame (h_body = R_nb^T h_n), computed where needed.
-  auto angles_at = [&](double t_s, std::array<double, 3>& deg, size_t* hint = nullptr) {
-    return table_truth.angles_at(t_s, deg, hint);
-  };
   auto body_field = [&](const std::array<double, 3>& deg) -> Vector3d {
     return analysis::rotation_nb(deg[0], deg[1], deg[2]).transpose() * h_n;
   };
   auto h_body_at = [&](size_t i, double delay_s) {
     std::array<double, 3> deg{};
-    angles_at(t[i] - delay_s, deg);
+    table_truth.angles_at(t[i] - delay_s, deg);
     return body_field(deg);
   };
   auto range_at = [&](double delay_s) {
     std::array<double, 3> deg{};
     Range r{0, n};
-    while (r.begin < n && !angles_at(t[r.begin] - delay_s, deg)) ++r.begin;
-    while (r.end > r.begin && !angles_at(t[r.end - 1] - delay_s, deg)) --r.end;
+    while (r.begin < n && !table_truth.angles_at(t[r.begin] - delay_s, deg)) ++r.begin;
+    while (r.end > r.begin && !table_truth.angles_at(t[r.end - 1] - delay_s, deg)) --r.end;
     if (r.size() < 12)
       throw std::runtime_error("the table's polls span only " + std::to_string(r.size()) +
                                " of the samples: no truth to fit against");
@@ -225,15 +222,15 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     const Range r0 = range_at(0.0);
     const analysis::Calibration cal0 = fit_truth_at(0.0, r0);
     const double dt = 1.0 / (in.rate_hz > 0 ? in.rate_hz : profile.mag.rate_hz);
+    size_t hint = 0;  // carried over blocks (a block that starts earlier falls back to bisection)
     delay_s = analysis::estimate_delay_s(
         r0.size(),
         [&](size_t k0, size_t k1, double* meas, double* expv) {
-          size_t hint = 0;
           std::array<double, 3> deg{};
           for (size_t k = k0; k < k1; ++k) {
             const size_t i = r0.begin + k;
             const Vector3d c = cal0.apply(m_all[i]);
-            angles_at(t[i], deg, &hint);
+            table_truth.angles_at(t[i], deg, &hint);
             const Vector3d e = body_field(deg);
             meas[k - k0] = c.x() + c.y() + c.z();
             expv[k - k0] = e.x() + e.y() + e.z();
@@ -277,7 +274,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     size_t hint = 0;
     std::array<double, 3> deg{};
     auto residual = [&](size_t i) {
-      angles_at(t[i] - delay_s, deg, &hint);
+      table_truth.angles_at(t[i] - delay_s, deg, &hint);
       return (vc.apply(m_all[i]) - body_field(deg)).norm();
     };
     for (size_t i = ok.begin; i < ok.end; ++i) rv.push_back(residual(i));
@@ -370,7 +367,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     for_each_sample(in.mag_csv, [&](size_t i, double t_s, const Vector3d& m) {
       if (i < ok.begin || i >= ok.end) return;
       const Vector3d c = best.apply(m);
-      angles_at(t_s - delay_s, deg, &hint);
+      table_truth.angles_at(t_s - delay_s, deg, &hint);
       const Vector3d e = body_field(deg);
       std::array<double, 3> x{}, var{};
       std::array<bool, 3> rejected{};

@@ -208,13 +208,8 @@ core::Table table_of_poll_log(const std::string& path) {
   std::array<size_t, 11> col{};
   auto header = [&](const std::vector<std::string>& columns) {
     const core::Table head{columns, {}};
-    const std::string names(kPollColumns);
-    size_t k = 0;
-    for (size_t b = 0; b <= names.size(); ++k) {
-      const size_t e = std::min(names.find(',', b), names.size());
-      col[k] = head.column(names.substr(b, e - b));
-      b = e + 1;
-    }
+    const auto names = core::split_cells(kPollColumns);
+    for (size_t k = 0; k < col.size(); ++k) col[k] = head.column(names.at(k));
   };
   // As table_of_polls: the controller's time on the host's base by the least link delay seen.
   size_t n = 0;
