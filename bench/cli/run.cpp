@@ -60,6 +60,9 @@ class RunCommand final : public Command {
     sub_.add_option("--station", ro_.station, "Test station ID")->default_val("unknown");
     sub_.add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
     sub_.add_flag("--quiet", ro_.quiet, "No progress display");
+    sub_.add_flag("--compress", ro_.compress,
+                  "Write the per-sample CSVs as .csv.gz (mag, truth, table, filtered; gzip, which "
+                  "pandas reads as it is): a long run's folder ~4x smaller");
     sub_.add_option("--verify-with", ro_.verify_with,
                     "Second pass: apply this calibration.json (e.g. a calibration run's) and "
                     "report its residual")

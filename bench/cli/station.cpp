@@ -49,6 +49,8 @@ class StationCommand final : public Command {
                     "Folder whose *.yaml profiles the page offers (default fixtures/profiles)");
     sub_.add_option("--runs", runs_dir_, "Folder the run folders are made in")->default_val("runs");
     db_ = add_db_option(sub_, ro_.db_path, true);
+    sub_.add_flag("--compress", ro_.compress,
+                  "Runs write their per-sample CSVs as .csv.gz (see run --compress)");
     sub_.add_option("--token", token_,
                     "Token for controlling requests (default: a random one, printed at start)");
   }

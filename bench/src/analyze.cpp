@@ -355,13 +355,16 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     }
     st.clear(), sy.clear(), sz.clear();
   };
-  {  // filtered.csv: the filter's input and output per sample, a row at a time
-    const int g = kGaussDecimals, d = kDegDecimals;
-    core::CsvWriter out((dir / "filtered.csv").string(),
-                        {"t_s", "x_cal", "y_cal", "z_cal", "x_filtered", "y_filtered", "z_filtered",
-                         "x_expected", "y_expected", "z_expected", "x_rejected", "y_rejected",
-                         "z_rejected", "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
-                        {kTimeDecimals, g, g, g, g, g, g, g, g, g, 0, 0, 0, d, d, d});
+  {  // filtered.csv: the filter's output per sample and what it is judged by, a row at a time.
+    // Not its input: the calibrated samples are mag.csv through calibration.json (the plots do
+    // that), a third of the file. Compressed as mag.csv is.
+    const int g = kEstimateGaussDecimals, d = kEstimateDegDecimals;
+    const std::string mag_file = core::resolve_csv(in.mag_csv);
+    core::CsvWriter out(derived_csv(dir.string(), "filtered.csv", mag_file.ends_with(".gz")),
+                        {"t_s", "x_filtered", "y_filtered", "z_filtered", "x_expected",
+                         "y_expected", "z_expected", "x_rejected", "y_rejected", "z_rejected",
+                         "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
+                        {kTimeDecimals, g, g, g, g, g, g, 0, 0, 0, kDegDecimals, d, d});
     size_t hint = 0;
     std::array<double, 3> deg{};
     for_each_sample(in.mag_csv, [&](size_t i, double t_s, const Vector3d& m) {
@@ -402,8 +405,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
         spin_roll_raw_acc.add(analysis::wrap_deg(roll_raw - deg[0]), 0.0);
         spin_roll_f_acc.add(analysis::wrap_deg(roll_f - deg[0]), 0.0);
       }
-      out.row({t_s, c(0), c(1), c(2), x[0], x[1], x[2], e(0), e(1), e(2), double(rejected[0]),
-               double(rejected[1]), double(rejected[2]), deg[0], roll_raw, roll_f});
+      out.row({t_s, x[0], x[1], x[2], e(0), e(1), e(2), double(rejected[0]), double(rejected[1]),
+               double(rejected[2]), deg[0], roll_raw, roll_f});
     });
     while (w_at < windows.size()) close_window();
     out.close();

@@ -471,7 +471,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   // Samples taken while the table held still: the calibration's points, without the
   // transitions' smear.
   std::vector<char> held(mx.size(), 1);
-  if (fs::exists(root / "table.csv")) {
+  if (core::csv_exists((root / "table.csv").string())) {
     const auto tab = core::read_csv((root / "table.csv").string());
     const auto tt = tab.values("t_s");
     const auto r0 = tab.values("roll_rate_dps"), r1 = tab.values("pitch_rate_dps"),
@@ -583,6 +583,18 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   }
   const auto f = core::read_csv((dir / "filtered.csv").string());
   const auto t = f.values("t_s");
+  if (t.empty()) throw std::runtime_error((dir / "filtered.csv").string() + ": no rows");
+  // The filter's input, the calibrated samples, from mag.csv: filtered.csv's rows are a run of
+  // mag.csv's (the samples the table's truth spans), written from the same times.
+  const size_t first = static_cast<size_t>(std::find(tm.begin(), tm.end(), t.front()) - tm.begin());
+  if (first + t.size() > tm.size() || tm[first + t.size() - 1] != t.back())
+    throw std::runtime_error((dir / "filtered.csv").string() +
+                             ": its times are not a run of mag.csv's (files from different runs?)");
+  auto calibrated = [&](int k) {
+    std::vector<double> v(t.size());
+    for (size_t i = 0; i < t.size(); ++i) v[i] = cal3[first + i](k);
+    return v;
+  };
   // RMS against truth in the legend: the number the plot is about.
   auto rms_against = [&](const std::vector<double>& a, const std::vector<double>& b) {
     double ss = 0;
@@ -608,10 +620,9 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
       if (span > best) best = span, zoom = {t[i], t[i] + 4.0};
     }
   }
-  for (const char* axis : {"x", "y", "z"}) {
-    const std::string a = axis;
-    const auto yc = f.values(a + "_cal"), yf = f.values(a + "_filtered"),
-               ye = f.values(a + "_expected");
+  for (int k = 0; k < 3; ++k) {
+    const std::string a(1, "xyz"[k]);
+    const auto yc = calibrated(k), yf = f.values(a + "_filtered"), ye = f.values(a + "_expected");
     const std::vector<Series> ss = {
         {"calibrated (input), RMS error " + rms_against(yc, ye) + " G", t, yc, 150, 150, 150},
         {"expected from table truth", t, ye, 20, 160, 60, false},
@@ -638,7 +649,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
       err_f{"filtered - expected", t, {}, 30, 90, 200, false};
   Series jumps{
       "jump points (rejected by the filter)", {}, {}, 220, 60, 40, true, VTK_MARKER_CROSS, 9};
-  const auto xc = f.values("y_cal"), xf = f.values("y_filtered"), xe = f.values("y_expected");
+  const auto xc = calibrated(1), xf = f.values("y_filtered"), xe = f.values("y_expected");
   const auto rej = f.values("y_rejected");
   std::vector<double> abs_f;
   for (size_t i = 0; i < t.size(); ++i) {
@@ -652,7 +663,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   const double band = 5 * std::max(abs_f[abs_f.size() * 99 / 100], 1e-6);
   chart_png(dir / "filter_y_error.png", "Filter error on the y axis (scale: the filtered band)",
             "t (s)", "error (gauss)", {err_raw, err_f, jumps}, false, std::pair{-band, band});
-  if (fs::exists(root / "table.csv")) {
+  if (core::csv_exists((root / "table.csv").string())) {
     const auto tab = core::read_csv((root / "table.csv").string());
     const auto tt = tab.values("t_s");
     std::array<std::vector<double>, 3> target = {tab.values("roll_target_deg"),

@@ -70,8 +70,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   if (!display || !*display) {
     why_no_plots =
         "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
-  } else if (fs::exists(dir / "mag.csv") && fs::exists(dir / "calibration.json") &&
-             fs::exists(dir / "filtered.csv")) {
+  } else if (core::csv_exists((dir / "mag.csv").string()) && fs::exists(dir / "calibration.json") &&
+             core::csv_exists((dir / "filtered.csv").string())) {
     std::string error;
     plots_module()(dir.string(), root.string(), man, pngs, error);
     if (!error.empty()) throw std::runtime_error(error);

@@ -407,6 +407,7 @@ void Run::prepare() {
   if (!opt_.db_path.empty()) host_["db"] = records::target_name(opt_.db_path);  // no password
   manifest_["host"] = host_;
   if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
+  manifest_["csv_compression"] = opt_.compress ? "gzip" : "none";
   manifest_["outcome"] = "RUNNING";
   make_clock();
   // A folder that cannot be written (a full disk, no permission) is the run's ERROR, recorded in
@@ -1024,7 +1025,7 @@ void Run::write_files() {
     const fs::path poll_log = dir_ / "raw/table_polls.csv";  // none: the run never started logging
     core::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
-    core::write_csv((dir_ / "table.csv").string(), tab);
+    core::write_csv(derived_csv(dir_.string(), "table.csv", opt_.compress), tab);
     table_csv_ = core::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
     write_steps((dir_ / "steps.csv").string(), step_starts_);  // the report's timeline
@@ -1034,7 +1035,8 @@ void Run::write_files() {
       if (u.serial.empty()) return;  // never identified: nothing of it to write
       try {
         fs::create_directories(u.dir);
-        u.n_samples = write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_);
+        u.n_samples =
+            write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_, opt_.compress);
         // The analysis reads mag.csv: a long run's samples need not be held beside it.
         std::vector<sensors::MagSample>().swap(u.samples);
       } catch (const std::exception& e) {

@@ -73,14 +73,21 @@ bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint)
   return true;
 }
 
-size_t write_mag_files(const std::string& dir_s, const std::vector<sensors::MagSample>& samples,
-                       double rate_hz, const core::Table& table) {
-  const fs::path dir(dir_s);
+std::string derived_csv(const std::string& dir, const std::string& name, bool gzip) {
+  return (fs::path(dir) / name).string() + (gzip ? ".gz" : "");
+}
+
+bool compressed_csv(const nlohmann::json& manifest) {
+  return manifest.value("csv_compression", "none") == "gzip";
+}
+
+size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& samples,
+                       double rate_hz, const core::Table& table, bool gzip) {
   const auto t_mag = analysis::grid_sample_times(
       samples.size(), [&](size_t k) { return samples[k].t_rx_s; }, rate_hz);
   {
     core::CsvWriter mag(
-        (dir / "mag.csv").string(), {"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"},
+        derived_csv(dir, "mag.csv", gzip), {"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"},
         {kTimeDecimals, kGaussDecimals, kGaussDecimals, kGaussDecimals, kTimeDecimals});
     for (size_t i = 0; i < samples.size(); ++i) {
       const auto& g = samples[i].field_gauss;
@@ -89,7 +96,8 @@ size_t write_mag_files(const std::string& dir_s, const std::vector<sensors::MagS
     mag.close();
   }
   const TableTruth truth(table);
-  core::CsvWriter out((dir / "truth.csv").string(), {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
+  core::CsvWriter out(derived_csv(dir, "truth.csv", gzip),
+                      {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
                       {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
   // Only samples the table's polls span have a truth: the others get no row (join on t_s).
   std::array<double, 3> deg{};
@@ -336,7 +344,8 @@ std::vector<sensors::GnssFix> replay_gnss(const fs::path& run_dir, const Profile
 
 // One unit's samples again from its raw capture, into out (mag.csv, truth.csv); their count.
 size_t replay_unit(const fs::path& unit_dir, const nlohmann::json& unit, const Profile& profile,
-                   const core::Table& table, const fs::path& out, sensors::StreamStats& stats) {
+                   const core::Table& table, const fs::path& out, bool gzip,
+                   sensors::StreamStats& stats) {
   const auto& model = sensors::magnetometer_model(unit.value("model", profile.mag.model));
   const fs::path raw = unit_dir / unit.at("raw").at("file").get<std::string>();
   // A polled unit's rate is its poll's, not the profile's (the manifest says which).
@@ -348,7 +357,7 @@ size_t replay_unit(const fs::path& unit_dir, const nlohmann::json& unit, const P
       model.replay(capture.bytes, capture.chunks,
                    unit.at("raw").value("stream_start_offset", uint64_t{0}), settings, &stats);
   fs::create_directories(out);
-  return write_mag_files(out.string(), samples, rate_hz, table);
+  return write_mag_files(out.string(), samples, rate_hz, table, gzip);
 }
 
 }  // namespace
@@ -398,7 +407,9 @@ namespace {
 nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nlohmann::json man,
                               const Profile& profile) {
   const auto fixes = replay_gnss(run_dir, profile);
-  fs::copy_file(run_dir / "table.csv", out / "table.csv");
+  const bool gzip = compressed_csv(man);
+  const std::string table_csv = core::resolve_csv((run_dir / "table.csv").string());
+  fs::copy_file(table_csv, out / fs::path(table_csv).filename());
   const core::Table table = core::read_csv((out / "table.csv").string());
   write_gnss_file(out.string(), fixes);
   const GnssSite site = site_of_fixes(fixes);
@@ -412,7 +423,7 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
                               : nlohmann::json{{"raw", man.at("raw").at("hmr2300r")}};
     if (!unit.contains("raw")) unit["raw"] = man.at("raw").at("hmr2300r");
     sensors::StreamStats hs;
-    man["counts"]["mag_samples"] = replay_unit(run_dir, unit, profile, table, out, hs);
+    man["counts"]["mag_samples"] = replay_unit(run_dir, unit, profile, table, out, gzip, hs);
     man["counts"]["mag_dropped_bytes"] = hs.dropped_bytes;
     res = analyze_unit(UnitInput{(out / "mag.csv").string(), table, site, man["counts"]}, profile,
                        man, out.string());
@@ -424,7 +435,8 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
       const std::string serial = unit.at("serial").get<std::string>();
       const fs::path rel = unit.at("dir").get<std::string>();
       sensors::StreamStats hs;
-      const size_t n_samples = replay_unit(run_dir / rel, unit, profile, table, out / rel, hs);
+      const size_t n_samples =
+          replay_unit(run_dir / rel, unit, profile, table, out / rel, gzip, hs);
       nlohmann::json counts = unit.value("counts", nlohmann::json::object());
       counts["mag_samples"] = n_samples;
       counts["mag_dropped_bytes"] = hs.dropped_bytes;
@@ -466,7 +478,7 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
   if (fs::exists(run_dir / "raw/table_polls.csv"))
     polls = read_table_polls((run_dir / "raw/table_polls.csv").string());
   core::Table table = table_of_polls(polls);
-  core::write_csv((run_dir / "table.csv").string(), table);
+  core::write_csv(derived_csv(run_dir.string(), "table.csv", compressed_csv(man)), table);
   table = core::as_written(std::move(table));
   std::vector<sensors::GnssFix> fixes;
   if (fs::exists(run_dir / "raw/bn250.bin")) fixes = replay_gnss(run_dir, profile);
@@ -486,7 +498,7 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
     const std::string rel = unit.value("dir", ".");
     const fs::path dir = rel == "." ? run_dir : run_dir / rel;
     sensors::StreamStats hs;
-    const size_t n_samples = replay_unit(dir, unit, profile, table, dir, hs);
+    const size_t n_samples = replay_unit(dir, unit, profile, table, dir, compressed_csv(man), hs);
     samples += n_samples;
     unit["counts"] = {{"mag_samples", n_samples}, {"mag_dropped_bytes", hs.dropped_bytes}};
     UnitResult u{serial,

@@ -3,6 +3,7 @@
 #include <unistd.h>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -888,4 +889,56 @@ TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
     EXPECT_NE(std::string(e.what()).find("_bad.csv:3: 3 cells, header has 2"), std::string::npos)
         << e.what();
   }
+}
+
+// A compressed run folder (hilbench run --compress): X.csv.gz is gzip that gunzip, pandas and
+// MATLAB read; asked for X.csv, the readers find X.csv.gz and read the same numbers, a row at a
+// time too; a file cut short (its writer killed) is an error naming it, never a short table.
+TEST(Csv, GzipFilesReadBackAsTheirPlainTwinAndAFileCutShortIsAnError) {
+  core::Table t{{"t_s", "x_gauss"}, {}};
+  for (int i = 0; i < 300000; ++i) t.rows.push_back({i / 154.0, std::sin(i * 1e-3) * 0.55});
+  const std::string dir = ::testing::TempDir() + "/csv_gz_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  core::write_csv(dir + "/plain.csv", t, {6, 6});
+  core::write_csv(dir + "/packed.csv.gz", t, {6, 6});
+  const auto plain_bytes = std::filesystem::file_size(dir + "/plain.csv");
+  const auto gz_bytes = std::filesystem::file_size(dir + "/packed.csv.gz");
+  EXPECT_LT(gz_bytes * 2, plain_bytes);  // it is compressed
+  // Real gzip: the system's gunzip gives the plain file byte for byte.
+  ASSERT_EQ(
+      std::system(("gunzip -c " + dir + "/packed.csv.gz | cmp -s - " + dir + "/plain.csv").c_str()),
+      0);
+  EXPECT_EQ(core::resolve_csv(dir + "/packed.csv"), dir + "/packed.csv.gz");
+  EXPECT_EQ(core::resolve_csv(dir + "/plain.csv"), dir + "/plain.csv");
+  EXPECT_TRUE(core::csv_exists(dir + "/packed.csv"));
+  EXPECT_FALSE(core::csv_exists(dir + "/none.csv"));
+  const core::Table a = core::read_csv(dir + "/plain.csv"), b = core::read_csv(dir + "/packed.csv");
+  ASSERT_EQ(b.columns, a.columns);
+  ASSERT_EQ(b.rows.size(), a.rows.size());
+  EXPECT_TRUE(std::equal(a.rows.values().begin(), a.rows.values().end(), b.rows.values().begin()));
+  EXPECT_EQ(b.line_of(299999), 300001);
+  size_t k = 0;
+  core::for_each_row(
+      dir + "/packed.csv", [](const std::vector<std::string>&) {},
+      [&](std::span<const double> row, int) { ASSERT_EQ(row[1], a.rows[k++][1]); });
+  EXPECT_EQ(k, a.rows.size());
+  // Cut short: the first half of the compressed bytes, as a killed writer leaves them.
+  {
+    std::ifstream in(dir + "/packed.csv.gz", std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    std::ofstream(dir + "/cut.csv.gz", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+    std::ofstream(dir + "/junk.csv.gz", std::ios::binary)
+        << bytes.substr(0, 10) << std::string(5000, '\x55');
+  }
+  for (const char* name : {"cut", "junk"}) {
+    try {
+      core::read_csv(dir + "/" + name + ".csv");
+      ADD_FAILURE() << name << ": read without an error";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(std::string(name) + ".csv.gz"), std::string::npos)
+          << e.what();
+      EXPECT_NE(std::string(e.what()).find("gzip"), std::string::npos) << e.what();
+    }
+  }
+  std::filesystem::remove_all(dir);
 }

@@ -3,6 +3,8 @@
 #include <cerrno>
 #include <filesystem>
 
+#include <zlib.h>
+
 #include "hilbench/core/io.hpp"
 
 #include <algorithm>
@@ -88,7 +90,37 @@ void Table::add_column(const std::string& name, const std::vector<double>& v) {
   columns.push_back(name);
 }
 
+std::string resolve_csv(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec) && std::filesystem::exists(path + ".gz", ec))
+    return path + ".gz";
+  return path;
+}
+
+bool csv_exists(const std::string& path) {
+  std::error_code ec;
+  return std::filesystem::exists(resolve_csv(path), ec);
+}
+
 namespace {
+
+// The bytes a file holds once decompressed: its size, or for gzip the trailer's length (modulo
+// 2^32, so lifted to at least the compressed size). A guess to reserve by, never trusted.
+size_t content_bytes(const std::string& path) {
+  std::error_code ec;
+  const auto bytes = std::filesystem::file_size(path, ec);
+  if (ec) return 0;
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return 0;
+  unsigned char head[2] = {}, tail[4] = {};
+  const bool gz = std::fread(head, 1, 2, f) == 2 && head[0] == 0x1f && head[1] == 0x8b &&
+                  bytes >= 20 && std::fseek(f, -4, SEEK_END) == 0 && std::fread(tail, 1, 4, f) == 4;
+  std::fclose(f);
+  if (!gz) return static_cast<size_t>(bytes);
+  uint64_t n = tail[0] | tail[1] << 8 | tail[2] << 16 | uint64_t{tail[3]} << 24;
+  while (n < bytes) n += uint64_t{1} << 32;
+  return static_cast<size_t>(n);
+}
 
 // The parser both readers share: `header(columns)` once, then `row(values, line_no, line_bytes)`
 // for each row. In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next.
@@ -96,8 +128,10 @@ template <typename Header, typename Row>
 void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
   require_regular_file(path);
   errno = 0;
-  std::FILE* f = std::fopen(path.c_str(), "rb");
+  // zlib reads a file that is not gzip as it is (its "transparent" mode, straight into the block).
+  gzFile f = gzopen(path.c_str(), "rb");
   if (!f) throw io_error(path, "cannot open");
+  gzbuffer(f, 1 << 17);
   std::vector<std::string> columns;
   std::vector<double> row;  // reused: no allocation per row
   int line_no = 0;
@@ -136,7 +170,8 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
   try {
     for (;;) {
       buf.resize(kept + kBlock);
-      const size_t got = std::fread(buf.data() + kept, 1, kBlock, f);
+      const int n_read = gzread(f, buf.data() + kept, kBlock);
+      const size_t got = n_read > 0 ? static_cast<size_t>(n_read) : 0;
       const size_t have = kept + got;
       size_t b = 0;
       for (size_t e; (e = std::string_view(buf.data(), have).find('\n', b)) != buf.npos; b = e + 1)
@@ -144,30 +179,37 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
       kept = have - b;
       std::memmove(buf.data(), buf.data() + b, kept);
       if (got < kBlock) {
-        if (std::ferror(f)) throw io_error(path, "read failed");
+        int code = Z_OK;
+        const char* why = gzerror(f, &code);
+        // A compressed file cut short (its writer killed) ends without its trailer.
+        if (code == Z_BUF_ERROR)
+          throw std::runtime_error(path + ":" + std::to_string(line_no + 1) +
+                                   ": gzip stream cut short (the file was not finished)");
+        if (code == Z_ERRNO) throw io_error(path, "read failed");
+        if (code != Z_OK) throw std::runtime_error(path + ": not readable gzip (" + why + ")");
         if (kept) parse_line(std::string_view(buf.data(), kept));
         break;
       }
     }
   } catch (...) {
-    std::fclose(f);
+    gzclose(f);
     throw;
   }
-  std::fclose(f);
+  gzclose(f);
   if (columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
 }
 
 }  // namespace
 
-Table read_csv(const std::string& path) {
-  std::error_code ec;
-  const auto file_bytes = std::filesystem::file_size(path, ec);
+Table read_csv(const std::string& path_asked) {
+  const std::string path = resolve_csv(path_asked);
+  const size_t file_bytes = content_bytes(path);
   Table t;
   bool reserved = false;
   parse_csv(
       path, [&](const std::vector<std::string>& columns) { t.columns = columns; },
       [&](std::span<const double> row, int line_no, size_t line_bytes) {
-        if (!reserved && !ec && line_bytes > 0) {  // from the first row's length: one allocation
+        if (!reserved && file_bytes && line_bytes > 0) {  // the first row's length: one allocation
           const size_t rows_guess = static_cast<size_t>(file_bytes / (line_bytes + 1)) + 16;
           t.rows.reserve(rows_guess + rows_guess / 8, row.size());
           t.lines.reserve(rows_guess + rows_guess / 8);
@@ -182,7 +224,7 @@ Table read_csv(const std::string& path) {
 void for_each_row(const std::string& path,
                   const std::function<void(const std::vector<std::string>&)>& header,
                   const std::function<void(std::span<const double>, int)>& row) {
-  parse_csv(path, header,
+  parse_csv(resolve_csv(path), header,
             [&](std::span<const double> values, int line_no, size_t) { row(values, line_no); });
 }
 
@@ -213,17 +255,24 @@ CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& co
                      std::vector<int> decimals)
     : path_(path), width_(columns.size()), decimals_(std::move(decimals)) {
   errno = 0;
-  f_ = std::fopen(path.c_str(), "wb");
-  if (!f_) throw io_error(path, "cannot write");
+  if (path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0) {
+    gz_ = gzopen(path.c_str(), "wb6");
+    if (!gz_) throw io_error(path, "cannot write");
+    gzbuffer(static_cast<gzFile>(gz_), 1 << 17);
+  } else {
+    f_ = std::fopen(path.c_str(), "wb");
+    if (!f_) throw io_error(path, "cannot write");
+  }
   out_.reserve(kBlock + 4096);
   for (size_t j = 0; j < columns.size(); ++j) (out_ += j ? "," : "") += columns[j];
   out_ += '\n';
 }
 
 CsvWriter::~CsvWriter() {
-  if (f_) {  // not closed: an error unwinds; what was written so far stays
+  if (f_ || gz_) {  // not closed: an error unwinds; what was written so far stays
     flush();
-    std::fclose(f_);
+    if (f_) std::fclose(f_);
+    if (gz_) gzclose(static_cast<gzFile>(gz_));
   }
 }
 
@@ -243,15 +292,21 @@ void CsvWriter::row(std::span<const double> values) {
 }
 
 void CsvWriter::flush() {
-  ok_ = ok_ && std::fwrite(out_.data(), 1, out_.size(), f_) == out_.size();
+  if (gz_)
+    ok_ = ok_ && (out_.empty() ||
+                  gzwrite(static_cast<gzFile>(gz_), out_.data(),
+                          static_cast<unsigned>(out_.size())) == static_cast<int>(out_.size()));
+  else
+    ok_ = ok_ && std::fwrite(out_.data(), 1, out_.size(), f_) == out_.size();
   out_.clear();
 }
 
 void CsvWriter::close() {
-  if (!f_) return;
+  if (!f_ && !gz_) return;
   flush();
-  ok_ = std::fclose(f_) == 0 && ok_;
-  f_ = nullptr;
+  if (gz_) ok_ = gzclose(static_cast<gzFile>(gz_)) == Z_OK && ok_;
+  if (f_) ok_ = std::fclose(f_) == 0 && ok_;
+  f_ = nullptr, gz_ = nullptr;
   if (!ok_) throw io_error(path_, "write failed");
 }
 

@@ -33,6 +33,9 @@ struct RunOptions {
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   bool quiet = false;
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
+  /// The per-sample CSVs (mag, truth, table, filtered) as .csv.gz (gzip -6; pandas reads them as
+  /// they are, MATLAB after gunzip): a long run's folder about 4x smaller. The manifest says which.
+  bool compress = false;
   /// Second pass: an earlier run's calibration.json, applied to this run's samples and judged
   /// against the table's truth (measurements verify_residual_rms_pct, verify_norm_error_rms_pct).
   std::string verify_with;

@@ -17,9 +17,19 @@ struct GnssSite;
 
 /// Digits after the point in the run folder's per-sample CSVs (mag.csv, truth.csv, filtered.csv):
 /// the precision of each quantity rather than of a double. Times to 1 us (samples are 6.5 ms
-/// apart); fields to 1e-6 gauss (0.1 nT: the HMR2300R resolves 67 uG = 6.7 nT, so its counts come
-/// back exactly); angles to 1e-5 deg (0.036 arcsec, finer than a table resolves).
-inline constexpr int kTimeDecimals = 6, kGaussDecimals = 6, kDegDecimals = 5;
+/// apart); measured fields to 1e-6 gauss (0.1 nT: the HMR2300R resolves 67 uG = 6.7 nT, so its
+/// counts come back exactly); the table's angles to 1e-4 deg (0.36 arcsec: its registers hold
+/// millidegrees).
+inline constexpr int kTimeDecimals = 6, kGaussDecimals = 6, kDegDecimals = 4;
+/// filtered.csv's estimates: fields to 1e-5 gauss (1 nT, a seventh of the sensor's count: the
+/// filter's error is ~100 nT) and the roll from the field to 1e-3 deg (its error is ~0.1 deg).
+inline constexpr int kEstimateGaussDecimals = 5, kEstimateDegDecimals = 3;
+
+/// A per-sample CSV's path in a run folder: dir/name, or dir/name.gz in a compressed one
+/// (RunOptions::compress; the readers resolve either, core::resolve_csv).
+std::string derived_csv(const std::string& dir, const std::string& name, bool gzip);
+/// Whether a run's manifest says its per-sample CSVs are compressed.
+bool compressed_csv(const nlohmann::json& manifest);
 
 /// The table's angles between its polls (table.csv's t_s, the angles and their rates), by the
 /// cubic Hermite rule of analysis::interpolate_hermite, one time at a time: a long run's truth is
@@ -44,7 +54,7 @@ class TableTruth {
 /// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir, a row at
 /// a time. Returns the number of samples written.
 size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& mag,
-                       double rate_hz, const core::Table& table);
+                       double rate_hz, const core::Table& table, bool gzip);
 /// One poll of the table as the bench received it: its receipt time, the controller's time and the
 /// axes' positions, rates and targets.
 struct TablePoll {

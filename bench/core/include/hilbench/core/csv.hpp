@@ -1,7 +1,9 @@
 #pragma once
 // Numeric CSV tables: a header row, then rows of numbers. Errors name the file, line and column.
 // The numbers are one flat row-major array (no allocation per row); read_csv streams the file in
-// blocks, so its peak memory is the table plus one block.
+// blocks, so its peak memory is the table plus one block. A file may be gzip-compressed (X.csv.gz,
+// as pandas and MATLAB's gunzip read it): the readers take either, the writers compress a path
+// that ends in .gz.
 #include <sys/mman.h>
 
 #include <cstddef>
@@ -108,7 +110,14 @@ struct Table {
 /// and carriage return.
 std::vector<std::string> split_cells(std::string_view line);
 
-/// Reads a numeric CSV. Empty cells and "nan" become NaN; other text is an error with file:line.
+/// The file a CSV reader opens for `path`: path itself if it exists, else path + ".gz" if that
+/// exists (a compressed run folder), else path (so that the error names what was asked for).
+std::string resolve_csv(const std::string& path);
+/// Whether resolve_csv finds a file (X.csv or X.csv.gz).
+bool csv_exists(const std::string& path);
+
+/// Reads a numeric CSV (resolve_csv's file; gzip is recognised by its magic bytes). Empty cells and
+/// "nan" become NaN; other text is an error with file:line.
 Table read_csv(const std::string& path);
 /// Reads a numeric CSV as read_csv does, a row at a time, without holding the rows: `header` gets
 /// the column names, then `row` each row's numbers and its file line (a pass over a file larger
@@ -128,7 +137,8 @@ Table as_written(Table table, const std::vector<int>& decimals = {});
 /// Returns one past its end.
 char* format_cell(char* buf, size_t size, double v, int decimals = -1);
 
-/// Writes a numeric CSV a row at a time, as write_csv does, without holding the rows.
+/// Writes a numeric CSV a row at a time, as write_csv does, without holding the rows; gzip -6
+/// when the path ends in ".gz".
 class CsvWriter {
  public:
   CsvWriter(const std::string& path, const std::vector<std::string>& columns,
@@ -148,6 +158,7 @@ class CsvWriter {
   size_t width_;
   std::vector<int> decimals_;
   std::FILE* f_ = nullptr;
+  void* gz_ = nullptr;  // zlib's gzFile, when compressing
   std::string out_;
   bool ok_ = true;
 };
