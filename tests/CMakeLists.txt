@@ -174,9 +174,9 @@ set_tests_properties(bench_records_smoke PROPERTIES LABELS "benchmark;records" F
 # The long-run memory benchmark (tests/bench/soak_rss.py) on 72 simulated seconds: the script and
 # the run it measures still work together (the figures come from --hours 1 and 8, README).
 add_test(NAME soak_rss_smoke COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/bench/soak_rss.py
-         --hours 0.02 --gzip --hilbench $<TARGET_FILE:hilbench>)
+         --hours 0.02 --compress --hilbench $<TARGET_FILE:hilbench>)
 set_tests_properties(soak_rss_smoke PROPERTIES LABELS benchmark
-                     PASS_REGULAR_EXPRESSION "peak RSS [0-9]+ MB.*derived CSVs [0-9.]+ MB.*under gzip -6: [0-9.]+ MB")
+                     PASS_REGULAR_EXPRESSION "peak RSS [0-9]+ MB.*derived CSVs \\(compressed\\) [0-9.]+ MB.*filtered.csv.gz")
 
 # No test writes into the user's own data folder (the default results database and outbox).
 get_property(_hilbench_tests DIRECTORY PROPERTY TESTS)

@@ -33,7 +33,8 @@ struct Samples {
 
 Samples read_samples(const Options& o, bool need_angles) {
   Samples s;
-  const std::string mag_path = o.run_dir.empty() ? o.input : o.run_dir + "/mag.csv";
+  const std::string mag_path =
+      core::resolve_csv(o.run_dir.empty() ? o.input : o.run_dir + "/mag.csv");
   s.from = mag_path;
   const core::Table t = core::read_csv(mag_path);
   const std::string cx = t.first_of({"mx", "x_gauss"});

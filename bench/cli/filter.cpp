@@ -80,8 +80,8 @@ class FilterCommand final : public Command {
   int run() override {
     if (input_.empty() && run_dir_.empty())
       throw std::runtime_error("give --input CSV or --run DIR");
-    return cmd_filter(run_dir_.empty() ? input_ : run_dir_ + "/mag.csv", column_, model_, sigma_,
-                      alpha_, amax_, smooth_, no_hold_, output_, force_);
+    return cmd_filter(core::resolve_csv(run_dir_.empty() ? input_ : run_dir_ + "/mag.csv"), column_,
+                      model_, sigma_, alpha_, amax_, smooth_, no_hold_, output_, force_);
   }
 
  private:

@@ -124,15 +124,14 @@ void for_each_sample(const std::string& path, F&& f) {
 MagSeries read_mag(const std::string& path) {
   MagSeries s;
   MagColumns c;
-  std::error_code ec;
-  const auto bytes = fs::file_size(path, ec);
+  const size_t bytes = core::csv_text_bytes(path);  // a .csv.gz's too: its text, not its size
   double sum = 0, sum2 = 0;
   core::for_each_row(
       path,
       [&](const std::vector<std::string>& columns) {
         c.find(columns, path);
         // A row is 40-50 bytes: room for every row (only the pages rows fill are touched).
-        if (!ec) s.t_s.reserve(bytes / 32), s.field_gauss.reserve(bytes / 32);
+        s.t_s.reserve(bytes / 32), s.field_gauss.reserve(bytes / 32);
       },
       [&](std::span<const double> r, int line) {
         const double t = r[c.t];

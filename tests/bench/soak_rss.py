@@ -6,10 +6,10 @@ from the kernel (wait4's ru_maxrss), and the run folder's sizes. The anchors bes
 captures' bytes (what the devices sent; the derived files are given as a multiple of it) and the
 rows the run made.
 
-    tests/bench/soak_rss.py [--hours 1] [--hilbench build/bin/hilbench] [--keep DIR] [--gzip]
+    tests/bench/soak_rss.py [--hours 1] [--hilbench build/bin/hilbench] [--keep DIR] [--compress]
 
 Bytes per sample are printed beside the sizes (the magnetometer's raw frame against a mag.csv row);
---gzip also gives each derived CSV's size under gzip -6 (what pandas reads as .csv.gz).
+--compress runs `hilbench run --compress` (the per-sample CSVs as .csv.gz) and gives those files.
 
 No display: the report's plots are left out (they are measured by `hilbench analyze`, README).
 """
@@ -22,7 +22,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import zlib
 
 BLOCK_S = 36.8  # one repeat block of the profile below, nominal
 
@@ -68,18 +67,9 @@ def sizes(run_dir):
             path = os.path.join(root, name)
             if name.endswith(".bin"):
                 raw += os.path.getsize(path)
-            elif name.endswith(".csv") and os.path.basename(root) != "raw":
+            elif name.endswith((".csv", ".csv.gz")) and os.path.basename(root) != "raw":
                 derived[os.path.relpath(path, run_dir)] = os.path.getsize(path)
     return raw, derived
-
-
-def gzip_size(path):
-    c = zlib.compressobj(6, zlib.DEFLATED, 31)  # 31: the gzip container
-    n = 0
-    with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            n += len(c.compress(block))
-    return n + len(c.flush())
 
 
 def main():
@@ -87,7 +77,8 @@ def main():
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--hilbench", default=os.path.join(os.path.dirname(__file__), "../../build/bin/hilbench"))
     ap.add_argument("--keep", help="make the run folder here and keep it")
-    ap.add_argument("--gzip", action="store_true", help="also each derived CSV under gzip -6")
+    ap.add_argument("--compress", action="store_true",
+                    help="hilbench run --compress: the per-sample CSVs as .csv.gz")
     a = ap.parse_args()
     work = tempfile.mkdtemp(prefix="hilbench-soak-")
     try:
@@ -98,7 +89,8 @@ def main():
         env = dict(os.environ, XDG_DATA_HOME=os.path.join(work, "data"))
         env.pop("DISPLAY", None)
         t0 = time.monotonic()
-        p = subprocess.Popen([a.hilbench, "run", "--sim", prof, "--out", out, "--db", "", "--quiet"],
+        cmd = [a.hilbench, "run", "--sim", prof, "--out", out, "--db", "", "--quiet"]
+        p = subprocess.Popen(cmd + (["--compress"] if a.compress else []),
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         curve = []
         while p.poll() is None:
@@ -121,8 +113,8 @@ def main():
         print("  " + "  ".join(f"{t:.0f}:{r:.0f}" for t, r in curve[::step]))
         print(f"peak RSS {peak_mb:.0f} MB (ru_maxrss; sampled max {max(r for _, r in curve):.0f} MB)")
         total = sum(derived.values())
-        print(f"raw captures (anchor) {raw / 1e6:.1f} MB; derived CSVs {total / 1e6:.1f} MB = "
-              f"{total / raw:.1f}x raw")
+        print(f"raw captures (anchor) {raw / 1e6:.1f} MB; derived CSVs "
+              f"{'(compressed) ' if a.compress else ''}{total / 1e6:.1f} MB = {total / raw:.2f}x raw")
         samples = 0
         try:
             with open(os.path.join(out, "results.json")) as f:
@@ -133,19 +125,12 @@ def main():
             pass
         mag_raw = sum(os.path.getsize(os.path.join(out, "raw", n)) for n in os.listdir(
             os.path.join(out, "raw")) if n.endswith(".bin") and not n.startswith("bn250"))
+        mag = "mag.csv.gz" if a.compress else "mag.csv"
         if samples:
             print(f"{samples} samples: the magnetometer's raw capture {mag_raw / samples:.1f} B a "
-                  f"sample, a mag.csv row {derived.get('mag.csv', 0) / samples:.1f} B")
-        gz_total = 0
+                  f"sample, a {mag} row {derived.get(mag, 0) / samples:.1f} B")
         for name, b in sorted(derived.items(), key=lambda kv: -kv[1]):
-            line = f"  {name:<14} {b / 1e6:8.1f} MB  {b / raw:5.1f}x"
-            if a.gzip:
-                gz = gzip_size(os.path.join(out, name))
-                gz_total += gz
-                line += f"   gzip -6 {gz / 1e6:7.1f} MB  {gz / raw:5.1f}x"
-            print(line)
-        if a.gzip:
-            print(f"derived CSVs under gzip -6: {gz_total / 1e6:.1f} MB = {gz_total / raw:.1f}x raw")
+            print(f"  {name:<16} {b / 1e6:8.2f} MB  {b / raw:5.2f}x")
     finally:
         if not a.keep:
             shutil.rmtree(work, ignore_errors=True)

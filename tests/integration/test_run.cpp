@@ -538,6 +538,47 @@ TEST(Lockstep, SameSeedSameFilesBesideTwoBusyProcesses) {
   EXPECT_NE(load(c / "results.json")["measurements"], ra["measurements"]);
 }
 
+// run --compress (issue 17): the per-sample CSVs are gzip files whose content is the plain run's,
+// byte for byte (the system's gunzip says so), with the same measurements; re-analysing the
+// folder keeps it compressed, and its report's plots (read from the .csv.gz) are the plain run's.
+TEST(EndToEnd, ACompressedRunFolderHoldsThePlainRunsFilesInGzip) {
+  auto plain_o = short_run("plain"), gz_o = short_run("gz");
+  plain_o.db_path.clear(), gz_o.db_path.clear();
+  gz_o.compress = true;
+  const auto plain = bench::run_profile(plain_o), gz = bench::run_profile(gz_o);
+  ASSERT_EQ(plain.outcome, "PASS") << plain.reason;
+  ASSERT_EQ(gz.outcome, "PASS") << gz.reason;
+  const fs::path p(plain.run_dir), z(gz.run_dir);
+  auto same_after_gunzip = [](const fs::path& gz_file, const fs::path& plain_file) {
+    return std::system(
+               ("gunzip -c '" + gz_file.string() + "' | cmp -s - '" + plain_file.string() + "'")
+                   .c_str()) == 0;
+  };
+  for (const char* f : {"mag.csv", "truth.csv", "table.csv", "filtered.csv"}) {
+    EXPECT_FALSE(fs::exists(z / f)) << f << " written uncompressed too";
+    ASSERT_TRUE(fs::exists(z / (std::string(f) + ".gz"))) << f;
+    EXPECT_LT(fs::file_size(z / (std::string(f) + ".gz")) * 2, fs::file_size(p / f)) << f;
+    EXPECT_TRUE(same_after_gunzip(z / (std::string(f) + ".gz"), p / f)) << f;
+  }
+  EXPECT_EQ(slurp(z / "calibration.json"), slurp(p / "calibration.json"));
+  EXPECT_EQ(load(z / "results.json")["measurements"], load(p / "results.json")["measurements"]);
+  EXPECT_EQ(load(z / "manifest.json")["csv_compression"], "gzip");
+  EXPECT_EQ(load(p / "manifest.json")["csv_compression"], "none");
+  // Re-analysis from the raw captures writes a compressed folder too, with the same numbers.
+  const auto re = bench::reanalyze(gz.run_dir, (z / "reanalysis").string());
+  for (const char* f : {"mag.csv", "truth.csv", "table.csv", "filtered.csv"})
+    EXPECT_TRUE(same_after_gunzip(z / "reanalysis" / (std::string(f) + ".gz"), p / f)) << f;
+  EXPECT_EQ(re["measurements"], load(p / "results.json")["measurements"]);
+  const char* display = std::getenv("DISPLAY");
+  if (display && *display) {
+    const auto pngs = bench::write_report(gz.run_dir);
+    ASSERT_EQ(pngs, bench::write_report(plain.run_dir));
+    for (const auto& png : pngs)
+      EXPECT_TRUE(slurp(z / png) == slurp(p / png)) << png << " differs from the plain run's";
+  }
+  fs::remove_all(p), fs::remove_all(z);
+}
+
 // A device that stops sending is found by its silence in simulated time: at the same instant in
 // every run.
 TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {

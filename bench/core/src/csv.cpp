@@ -102,11 +102,10 @@ bool csv_exists(const std::string& path) {
   return std::filesystem::exists(resolve_csv(path), ec);
 }
 
-namespace {
-
-// The bytes a file holds once decompressed: its size, or for gzip the trailer's length (modulo
-// 2^32, so lifted to at least the compressed size). A guess to reserve by, never trusted.
-size_t content_bytes(const std::string& path) {
+// A gzip trailer's length is modulo 2^32: lifted to at least the compressed size. A guess to
+// reserve by, never trusted.
+size_t csv_text_bytes(const std::string& path_asked) {
+  const std::string path = resolve_csv(path_asked);
   std::error_code ec;
   const auto bytes = std::filesystem::file_size(path, ec);
   if (ec) return 0;
@@ -121,6 +120,8 @@ size_t content_bytes(const std::string& path) {
   while (n < bytes) n += uint64_t{1} << 32;
   return static_cast<size_t>(n);
 }
+
+namespace {
 
 // The parser both readers share: `header(columns)` once, then `row(values, line_no, line_bytes)`
 // for each row. In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next.
@@ -203,7 +204,7 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
 
 Table read_csv(const std::string& path_asked) {
   const std::string path = resolve_csv(path_asked);
-  const size_t file_bytes = content_bytes(path);
+  const size_t file_bytes = csv_text_bytes(path);
   Table t;
   bool reserved = false;
   parse_csv(
@@ -255,7 +256,7 @@ CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& co
                      std::vector<int> decimals)
     : path_(path), width_(columns.size()), decimals_(std::move(decimals)) {
   errno = 0;
-  if (path.size() > 3 && path.compare(path.size() - 3, 3, ".gz") == 0) {
+  if (path.ends_with(".gz")) {
     gz_ = gzopen(path.c_str(), "wb6");
     if (!gz_) throw io_error(path, "cannot write");
     gzbuffer(static_cast<gzFile>(gz_), 1 << 17);

@@ -115,6 +115,9 @@ std::vector<std::string> split_cells(std::string_view line);
 std::string resolve_csv(const std::string& path);
 /// Whether resolve_csv finds a file (X.csv or X.csv.gz).
 bool csv_exists(const std::string& path);
+/// The bytes of text resolve_csv's file holds (gzip: the length its trailer gives), 0 when it
+/// cannot be read: what a reader reserves by.
+size_t csv_text_bytes(const std::string& path);
 
 /// Reads a numeric CSV (resolve_csv's file; gzip is recognised by its magic bytes). Empty cells and
 /// "nan" become NaN; other text is an error with file:line.
