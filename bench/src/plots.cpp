@@ -113,6 +113,7 @@ struct ChartView {
 void write_png(const fs::path& png, vtkRenderWindow* win) {
   vtkNew<vtkWindowToImageFilter> grab;
   grab->SetInput(win);
+  grab->ShouldRerenderOff();  // the caller has just rendered it: by default it renders it again
   grab->Update();
   vtkImageData* img = grab->GetOutput();
   int dims[3];
@@ -272,8 +273,10 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
     vtkNew<vtkActor> actor;
     actor->SetMapper(mapper);
     actor->GetProperty()->SetRepresentationToWireframe();
-    actor->GetProperty()->SetColor(0.1, 0.55, 0.25);
-    actor->GetProperty()->SetOpacity(0.35);
+    // Opaque in the colour 35 % of the green gives on white: a translucent actor makes VTK run
+    // its order-independent translucency pass (full-window float buffers, ~0.1 s on Mesa's
+    // software renderer) for these thin wires.
+    actor->GetProperty()->SetColor(0.65 + 0.35 * 0.1, 0.65 + 0.35 * 0.55, 0.65 + 0.35 * 0.25);
     actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
     ren->AddActor(actor);
   }
