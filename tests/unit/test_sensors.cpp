@@ -891,6 +891,66 @@ TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
   }
 }
 
+// A large plain CSV is parsed in parts by several threads (read_csv's default from 16 MiB): the
+// same numbers, NaNs and file lines as one pass, whatever the part count, with blank lines, CRLF
+// and a byte-order mark; a bad cell deep in a later part names its line in the whole file.
+TEST(Csv, APlainFileReadInPartsIsTheOnePassTable) {
+  const std::string path =
+      ::testing::TempDir() + "/csv_parts_" + std::to_string(::getpid()) + ".csv";
+  {
+    std::ofstream o(path, std::ios::binary);
+    o << "\xEF\xBB\xBFt_s,x_gauss,y_gauss\r\n\n";
+    char b[128];
+    for (int i = 0; i < 600000; ++i) {
+      if (i % 9973 == 0) o << (i % 2 ? "\n" : "\r\n");  // blank lines here and there
+      const int n = std::snprintf(b, sizeof b, "%.6f,%.10g,%s%s", i / 154.0, std::sin(i * 1e-3),
+                                  i % 1000 == 7 ? "nan" : std::to_string(i % 97).c_str(),
+                                  i % 3 ? "\n" : "\r\n");
+      o.write(b, n);
+    }
+    o << "1e9,2,3";  // no newline at the end
+  }
+  ASSERT_GT(std::filesystem::file_size(path), size_t{16} << 20);  // the default reads it in parts
+  const core::Table one = core::read_csv(path, 1);
+  ASSERT_EQ(one.columns, (std::vector<std::string>{"t_s", "x_gauss", "y_gauss"}));
+  ASSERT_EQ(one.rows.size(), 600001u);
+  EXPECT_EQ(one.line_of(0), 4);  // the header, a blank line, the first row's blank line
+  for (unsigned parts : {0u, 2u, 3u, 4u, 7u}) {
+    const core::Table t = core::read_csv(path, parts);
+    ASSERT_EQ(t.columns, one.columns) << parts;
+    ASSERT_EQ(t.rows.size(), one.rows.size()) << parts;
+    ASSERT_EQ(t.lines, one.lines) << parts;
+    for (size_t i = 0; i < t.rows.size(); ++i)
+      for (size_t j = 0; j < 3; ++j)
+        if (std::isnan(one.rows[i][j]))
+          ASSERT_TRUE(std::isnan(t.rows[i][j])) << parts << " row " << i;
+        else
+          ASSERT_EQ(t.rows[i][j], one.rows[i][j]) << parts << " row " << i << " col " << j;
+  }
+  // A bad cell at three quarters of the file: the one pass and every part count name it alike.
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(std::filesystem::file_size(path) * 3 / 4));
+    f.write("x", 1);
+  }
+  std::string want;
+  try {
+    core::read_csv(path, 1);
+  } catch (const std::runtime_error& e) {
+    want = e.what();
+  }
+  ASSERT_NE(want.find(path + ":"), std::string::npos) << want;
+  for (unsigned parts : {2u, 4u}) {
+    try {
+      core::read_csv(path, parts);
+      ADD_FAILURE() << parts << " parts read a bad cell";
+    } catch (const std::runtime_error& e) {
+      EXPECT_EQ(std::string(e.what()), want) << parts;
+    }
+  }
+  std::filesystem::remove(path);
+}
+
 // A compressed run folder (hilbench run --compress): X.csv.gz is gzip that gunzip, pandas and
 // MATLAB read; asked for X.csv, the readers find X.csv.gz and read the same numbers, a row at a
 // time too; a file cut short (its writer killed) is an error naming it, never a short table.

@@ -3,6 +3,8 @@
 #include <cerrno>
 #include <filesystem>
 
+#include <fcntl.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include "hilbench/core/io.hpp"
@@ -12,8 +14,11 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <exception>
+#include <optional>
 #include <stdexcept>
 #include <string_view>
+#include <thread>
 
 namespace hilbench::core {
 
@@ -123,19 +128,20 @@ size_t csv_text_bytes(const std::string& path_asked) {
 
 namespace {
 
-// The parser both readers share: `header(columns)` once, then `row(values, line_no, line_bytes)`
-// for each row. In blocks of 1 MiB: complete lines are parsed, a partial one waits for the next.
-template <typename Header, typename Row>
-void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
-  require_regular_file(path);
-  errno = 0;
-  // zlib reads a file that is not gzip as it is (its "transparent" mode, straight into the block).
-  gzFile f = gzopen(path.c_str(), "rb");
-  if (!f) throw io_error(path, "cannot open");
-  gzbuffer(f, 1 << 17);
-  std::vector<std::string> columns;
-  std::vector<double> row;  // reused: no allocation per row
-  int line_no = 0;
+// A line that cannot be read: its number (counted by the parser that met it) and what is wrong.
+struct LineError {
+  int line;
+  std::string what;
+};
+
+// The rows of a stream of lines: `header(columns)` once (unless the columns are given: a part of
+// a file after its header), then `row(values, line_no, line_bytes)` for each row; line numbers
+// count from `line_no`. `read(p, n)` fills p with up to n bytes (fewer only at the end). In blocks
+// of 1 MiB: complete lines are parsed, a partial one waits for the next.
+template <typename Read, typename Header, typename Row>
+int parse_lines(Read&& read, std::vector<std::string> columns, int line_no, Header&& header,
+                Row&& on_row) {
+  std::vector<double> row(columns.size());  // reused: no allocation per row
   auto parse_line = [&](std::string_view line) {
     ++line_no;
     if (line.empty() || line == "\r") return;
@@ -156,55 +162,213 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
       double v = 0;
       const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
       if (err != std::errc() || p != c.data() + c.size())
-        throw std::runtime_error(path + ":" + std::to_string(line_no) + ": column '" + columns[j] +
-                                 "': not a number: '" + std::string(c) + "'");
+        throw LineError{line_no,
+                        "column '" + columns[j] + "': not a number: '" + std::string(c) + "'"};
       row[j] = v;
     });
     if (n != row.size())
-      throw std::runtime_error(path + ":" + std::to_string(line_no) + ": " + std::to_string(n) +
-                               " cells, header has " + std::to_string(columns.size()));
+      throw LineError{line_no,
+                      std::to_string(n) + " cells, header has " + std::to_string(columns.size())};
     on_row(std::span<const double>(row), line_no, line.size());
   };
   std::string buf;
   constexpr size_t kBlock = 1 << 20;
-  size_t kept = 0;
-  try {
-    for (;;) {
-      buf.resize(kept + kBlock);
-      const int n_read = gzread(f, buf.data() + kept, kBlock);
-      const size_t got = n_read > 0 ? static_cast<size_t>(n_read) : 0;
-      const size_t have = kept + got;
-      size_t b = 0;
-      for (size_t e; (e = std::string_view(buf.data(), have).find('\n', b)) != buf.npos; b = e + 1)
-        parse_line(std::string_view(buf.data() + b, e - b));
-      kept = have - b;
-      std::memmove(buf.data(), buf.data() + b, kept);
-      if (got < kBlock) {
-        int code = Z_OK;
-        const char* why = gzerror(f, &code);
-        // A compressed file cut short (its writer killed) ends without its trailer.
-        if (code == Z_BUF_ERROR)
-          throw std::runtime_error(path + ":" + std::to_string(line_no + 1) +
-                                   ": gzip stream cut short (the file was not finished)");
-        if (code == Z_ERRNO) throw io_error(path, "read failed");
-        if (code != Z_OK) throw std::runtime_error(path + ": not readable gzip (" + why + ")");
-        if (kept) parse_line(std::string_view(buf.data(), kept));
-        break;
-      }
+  for (size_t kept = 0;;) {
+    buf.resize(kept + kBlock);
+    const size_t got = read(buf.data() + kept, kBlock);
+    const size_t have = kept + got;
+    size_t b = 0;
+    for (size_t e; (e = std::string_view(buf.data(), have).find('\n', b)) != buf.npos; b = e + 1)
+      parse_line(std::string_view(buf.data() + b, e - b));
+    kept = have - b;
+    std::memmove(buf.data(), buf.data() + b, kept);
+    if (got < kBlock) {
+      if (kept) parse_line(std::string_view(buf.data(), kept));
+      return line_no;
     }
+  }
+}
+
+std::runtime_error line_error(const std::string& path, const LineError& e) {
+  return std::runtime_error(path + ":" + std::to_string(e.line) + ": " + e.what);
+}
+
+// The parser both readers share, on a whole file (plain or gzip).
+template <typename Header, typename Row>
+void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
+  require_regular_file(path);
+  errno = 0;
+  // zlib reads a file that is not gzip as it is (its "transparent" mode, straight into the block).
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) throw io_error(path, "cannot open");
+  gzbuffer(f, 1 << 17);
+  bool have_header = false;
+  auto read = [&](char* p, size_t n) {
+    const int n_read = gzread(f, p, static_cast<unsigned>(n));
+    const size_t got = n_read > 0 ? static_cast<size_t>(n_read) : 0;
+    if (got < n) {
+      int code = Z_OK;
+      const char* why = gzerror(f, &code);
+      // A compressed file cut short (its writer killed) ends without its trailer.
+      if (code == Z_BUF_ERROR)
+        throw std::runtime_error(path + ": gzip stream cut short (the file was not finished)");
+      if (code == Z_ERRNO) throw io_error(path, "read failed");
+      if (code != Z_OK) throw std::runtime_error(path + ": not readable gzip (" + why + ")");
+    }
+    return got;
+  };
+  try {
+    parse_lines(
+        read, {}, 0,
+        [&](const std::vector<std::string>& c) {
+          have_header = true;
+          header(c);
+        },
+        on_row);
+  } catch (const LineError& e) {
+    gzclose(f);
+    throw line_error(path, e);
   } catch (...) {
     gzclose(f);
     throw;
   }
   gzclose(f);
-  if (columns.empty()) throw std::runtime_error(path + ": empty file, no header row");
+  if (!have_header) throw std::runtime_error(path + ": empty file, no header row");
+}
+
+// A plain file of this size or more is read by several threads, each a part of its lines.
+constexpr size_t kParallelBytes = size_t{16} << 20;
+
+// read_csv on a plain file in `parts` threads: the header first, then the lines after it cut into
+// parts at line ends, each parsed into its own rows; the rows and their lines joined in order. The
+// same table, lines and errors as one pass gives.
+Table read_csv_parts(const std::string& path, size_t file_bytes, size_t parts) {
+  require_regular_file(path);
+  errno = 0;
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw io_error(path, "cannot open");
+  struct Close {
+    int fd;
+    ~Close() { ::close(fd); }
+  } close_fd{fd};
+  auto pread_all = [&](char* p, size_t n, size_t at) {
+    size_t got = 0;
+    while (got < n) {
+      const ssize_t k = ::pread(fd, p + got, n - got, static_cast<off_t>(at + got));
+      if (k < 0 && errno == EINTR) continue;
+      if (k < 0) throw io_error(path, "read failed");
+      if (k == 0) break;
+      got += static_cast<size_t>(k);
+    }
+    return got;
+  };
+  // The header: the first line that is not blank (as the one-pass parser finds it).
+  Table t;
+  size_t body = 0;  // where the lines after the header start
+  int header_line = 0;
+  {
+    std::string head(std::min<size_t>(file_bytes, 1 << 16), '\0');
+    head.resize(pread_all(head.data(), head.size(), 0));
+    for (size_t b = 0;;) {
+      const size_t e = head.find('\n', b);
+      if (e == std::string::npos) return {};  // a header longer than 64 KiB: not this path
+      std::string_view line(head.data() + b, e - b);
+      ++header_line;
+      b = e + 1;
+      if (line.empty() || line == "\r") continue;
+      if (header_line == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
+      t.columns = split_cells(line);
+      body = b;
+      break;
+    }
+  }
+  // Part k covers [cut[k], cut[k+1]), each cut just after a line end.
+  std::vector<size_t> cut = {body};
+  for (size_t k = 1; k < parts; ++k) {
+    size_t at = std::max(cut.back(), body + (file_bytes - body) * k / parts);
+    char c[4096];
+    for (size_t got; (got = pread_all(c, sizeof c, at)) > 0; at += got)
+      if (const void* nl = std::memchr(c, '\n', got)) {
+        at += static_cast<size_t>(static_cast<const char*>(nl) - c) + 1;
+        break;
+      }
+    cut.push_back(std::min(at, file_bytes));
+  }
+  cut.push_back(file_bytes);
+  struct Part {
+    Rows rows;
+    std::vector<int> lines;
+    int n_lines = 0;
+    std::optional<LineError> error;
+    std::exception_ptr failure;
+  };
+  std::vector<Part> part(parts);
+  auto parse_part = [&](size_t k) {
+    Part& pt = part[k];
+    Rows& rows = k ? pt.rows : t.rows;  // the first part's rows are the table's: no copy
+    std::vector<int>& lines = k ? pt.lines : t.lines;
+    size_t at = cut[k];
+    const size_t end = cut[k + 1];
+    bool reserved = false;
+    try {
+      pt.n_lines = parse_lines(
+          [&](char* p, size_t n) {
+            const size_t got = pread_all(p, std::min(n, end - at), at);
+            at += got;
+            return got;
+          },
+          t.columns, 0, [](const std::vector<std::string>&) {},
+          [&](std::span<const double> row, int line_no, size_t line_bytes) {
+            if (!reserved && line_bytes > 0) {
+              const size_t guess = (k ? end - cut[k] : file_bytes) / (line_bytes + 1) + 16;
+              rows.reserve(guess + guess / 8, row.size());
+              lines.reserve(guess + guess / 8);
+              reserved = true;
+            }
+            rows.push_back(row);
+            lines.push_back(line_no);
+          });
+    } catch (const LineError& e) {
+      pt.error = e;
+    } catch (...) {
+      pt.failure = std::current_exception();
+    }
+  };
+  std::vector<std::thread> threads;
+  for (size_t k = 1; k < parts; ++k) threads.emplace_back(parse_part, k);
+  parse_part(0);
+  for (auto& th : threads) th.join();
+  // In file order: the first part's failure is the one a single pass would have met.
+  int base = header_line;
+  for (size_t k = 0; k < parts; ++k) {
+    Part& pt = part[k];
+    if (pt.error) throw line_error(path, {base + pt.error->line, pt.error->what});
+    if (pt.failure) std::rethrow_exception(pt.failure);
+    if (k) {
+      t.rows.append(pt.rows);
+      for (const int l : pt.lines) t.lines.push_back(base + l);
+      Rows().swap(pt.rows);
+    } else {
+      for (int& l : t.lines) l += base;
+    }
+    base += pt.n_lines;
+  }
+  return t;
 }
 
 }  // namespace
 
-Table read_csv(const std::string& path_asked) {
+Table read_csv(const std::string& path_asked, unsigned threads) {
   const std::string path = resolve_csv(path_asked);
   const size_t file_bytes = csv_text_bytes(path);
+  std::error_code ec;
+  const bool plain = file_bytes == std::filesystem::file_size(path, ec) && !ec;
+  const size_t parts =
+      threads ? threads : std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 4);
+  if (plain && parts > 1 && (threads > 1 || file_bytes >= kParallelBytes)) {
+    Table t = read_csv_parts(path, file_bytes, parts);
+    if (!t.columns.empty()) return t;
+  }
   Table t;
   bool reserved = false;
   parse_csv(

@@ -69,6 +69,19 @@ class Rows {
     push_back(std::span<const double>(row.begin(), row.size()));
   }
   void reserve(size_t n_rows, size_t width) { values_.reserve(n_rows * width); }
+  /// Another's rows after these (the same width, or these are empty).
+  void append(const Rows& more) {
+    if (more.empty()) return;
+    if (!width_) width_ = more.width_;
+    if (more.width_ != width_)
+      throw std::logic_error("table rows of " + std::to_string(more.width_) +
+                             " values, rows have " + std::to_string(width_));
+    values_.insert(values_.end(), more.values_.begin(), more.values_.end());
+  }
+  void swap(Rows& o) noexcept {
+    std::swap(width_, o.width_);
+    values_.swap(o.values_);
+  }
   const std::vector<double, HugePageAllocator<double>>& values() const { return values_; }
 
   template <typename Span, typename Base>
@@ -120,8 +133,10 @@ bool csv_exists(const std::string& path);
 size_t csv_text_bytes(const std::string& path);
 
 /// Reads a numeric CSV (resolve_csv's file; gzip is recognised by its magic bytes). Empty cells and
-/// "nan" become NaN; other text is an error with file:line.
-Table read_csv(const std::string& path);
+/// "nan" become NaN; other text is an error with file:line. A plain file of 16 MiB or more is
+/// parsed by one thread per core (up to 4), each a part of its lines; `threads` > 0 sets the
+/// count (1: one pass) at any size. The same table, lines and errors either way.
+Table read_csv(const std::string& path, unsigned threads = 0);
 /// Reads a numeric CSV as read_csv does, a row at a time, without holding the rows: `header` gets
 /// the column names, then `row` each row's numbers and its file line (a pass over a file larger
 /// than memory should hold).
