@@ -12,9 +12,11 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <mutex>
 #include <optional>
 #include <stdexcept>
 #include <string_view>
@@ -416,14 +418,64 @@ Table as_written(Table table, const std::vector<int>& decimals) {
   return table;
 }
 
+// gzip's deflate is slower than making the text (30 MB/s here): a thread compresses one block
+// while the writer fills the next.
+struct CsvWriter::Deflater {
+  gzFile f;
+  std::mutex m;
+  std::condition_variable cv;
+  std::string block;  // handed over: being compressed while `busy`
+  bool busy = false, done = false, ok = true;
+  std::thread th;  // last: starts once the rest is made
+
+  explicit Deflater(gzFile file) : f(file), th([this] { run(); }) {}
+  void run() {
+    std::unique_lock lk(m);
+    for (;;) {
+      cv.wait(lk, [&] { return busy || done; });
+      if (!busy) return;
+      lk.unlock();
+      const bool wrote = gzwrite(f, block.data(), static_cast<unsigned>(block.size())) ==
+                         static_cast<int>(block.size());
+      lk.lock();
+      ok = ok && wrote;
+      busy = false;
+      cv.notify_all();
+    }
+  }
+  // Takes `out`'s bytes (out gets the last block's buffer back, empty) once the last is done.
+  void put(std::string& out) {
+    if (out.empty()) return;
+    std::unique_lock lk(m);
+    cv.wait(lk, [&] { return !busy; });
+    block.swap(out);
+    out.clear();
+    busy = true;
+    cv.notify_all();
+  }
+  // Waits for the last block, stops the thread and closes the file: whether every write worked.
+  bool finish() {
+    {
+      std::unique_lock lk(m);
+      cv.wait(lk, [&] { return !busy; });
+      done = true;
+      cv.notify_all();
+    }
+    th.join();
+    return gzclose(f) == Z_OK && ok;
+  }
+};
+
 CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& columns,
                      std::vector<int> decimals)
     : path_(path), width_(columns.size()), decimals_(std::move(decimals)) {
   errno = 0;
   if (path.ends_with(".gz")) {
-    gz_ = gzopen(path.c_str(), "wb6");
-    if (!gz_) throw io_error(path, "cannot write");
-    gzbuffer(static_cast<gzFile>(gz_), 1 << 17);
+    gzFile f = gzopen(path.c_str(), "wb6");
+    if (!f) throw io_error(path, "cannot write");
+    gzbuffer(f, 1 << 17);
+    gz_ = std::make_unique<Deflater>(f);
+    gz_->block.reserve(kBlock + 4096);
   } else {
     f_ = std::fopen(path.c_str(), "wb");
     if (!f_) throw io_error(path, "cannot write");
@@ -437,7 +489,7 @@ CsvWriter::~CsvWriter() {
   if (f_ || gz_) {  // not closed: an error unwinds; what was written so far stays
     flush();
     if (f_) std::fclose(f_);
-    if (gz_) gzclose(static_cast<gzFile>(gz_));
+    if (gz_) gz_->finish();
   }
 }
 
@@ -458,9 +510,7 @@ void CsvWriter::row(std::span<const double> values) {
 
 void CsvWriter::flush() {
   if (gz_)
-    ok_ = ok_ && (out_.empty() ||
-                  gzwrite(static_cast<gzFile>(gz_), out_.data(),
-                          static_cast<unsigned>(out_.size())) == static_cast<int>(out_.size()));
+    gz_->put(out_);
   else
     ok_ = ok_ && std::fwrite(out_.data(), 1, out_.size(), f_) == out_.size();
   out_.clear();
@@ -469,9 +519,9 @@ void CsvWriter::flush() {
 void CsvWriter::close() {
   if (!f_ && !gz_) return;
   flush();
-  if (gz_) ok_ = gzclose(static_cast<gzFile>(gz_)) == Z_OK && ok_;
+  if (gz_) ok_ = gz_->finish() && ok_;
   if (f_) ok_ = std::fclose(f_) == 0 && ok_;
-  f_ = nullptr, gz_ = nullptr;
+  f_ = nullptr, gz_.reset();
   if (!ok_) throw io_error(path_, "write failed");
 }
 

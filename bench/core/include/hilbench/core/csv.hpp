@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <functional>
 #include <initializer_list>
+#include <memory>
 #include <new>
 #include <span>
 #include <stdexcept>
@@ -156,7 +157,7 @@ Table as_written(Table table, const std::vector<int>& decimals = {});
 char* format_cell(char* buf, size_t size, double v, int decimals = -1);
 
 /// Writes a numeric CSV a row at a time, as write_csv does, without holding the rows; gzip -6
-/// when the path ends in ".gz".
+/// when the path ends in ".gz" (deflated by a thread of its own while the next block is made).
 class CsvWriter {
  public:
   CsvWriter(const std::string& path, const std::vector<std::string>& columns,
@@ -176,7 +177,8 @@ class CsvWriter {
   size_t width_;
   std::vector<int> decimals_;
   std::FILE* f_ = nullptr;
-  void* gz_ = nullptr;  // zlib's gzFile, when compressing
+  struct Deflater;
+  std::unique_ptr<Deflater> gz_;  // when compressing
   std::string out_;
   bool ok_ = true;
 };
