@@ -356,10 +356,9 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   };
   {  // filtered.csv: the filter's output per sample and what it is judged by, a row at a time.
     // Not its input: the calibrated samples are mag.csv through calibration.json (the plots do
-    // that), a third of the file. Compressed as mag.csv is.
+    // that), a third of the file. Compressed as the manifest says the run's CSVs are.
     const int g = kEstimateGaussDecimals, d = kEstimateDegDecimals;
-    const std::string mag_file = core::resolve_csv(in.mag_csv);
-    core::CsvWriter out(derived_csv(dir.string(), "filtered.csv", mag_file.ends_with(".gz")),
+    core::CsvWriter out(derived_csv(dir.string(), "filtered.csv", compressed_csv(manifest)),
                         {"t_s", "x_filtered", "y_filtered", "z_filtered", "x_expected",
                          "y_expected", "z_expected", "x_rejected", "y_rejected", "z_rejected",
                          "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},

@@ -109,23 +109,35 @@ bool csv_exists(const std::string& path) {
   return std::filesystem::exists(resolve_csv(path), ec);
 }
 
-// A gzip trailer's length is modulo 2^32: lifted to at least the compressed size. A guess to
-// reserve by, never trusted.
-size_t csv_text_bytes(const std::string& path_asked) {
-  const std::string path = resolve_csv(path_asked);
+namespace {
+
+// A file's text: its length (for gzip the trailer's, modulo 2^32, so lifted to at least the
+// compressed size: a guess to reserve by, never trusted) and whether it is gzip. {0, false} when
+// it cannot be read.
+struct Text {
+  size_t bytes = 0;
+  bool gzip = false;
+};
+Text text_of(const std::string& path) {
   std::error_code ec;
   const auto bytes = std::filesystem::file_size(path, ec);
-  if (ec) return 0;
+  if (ec) return {};
   std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return 0;
+  if (!f) return {};
   unsigned char head[2] = {}, tail[4] = {};
   const bool gz = std::fread(head, 1, 2, f) == 2 && head[0] == 0x1f && head[1] == 0x8b &&
                   bytes >= 20 && std::fseek(f, -4, SEEK_END) == 0 && std::fread(tail, 1, 4, f) == 4;
   std::fclose(f);
-  if (!gz) return static_cast<size_t>(bytes);
+  if (!gz) return {static_cast<size_t>(bytes), false};
   uint64_t n = tail[0] | tail[1] << 8 | tail[2] << 16 | uint64_t{tail[3]} << 24;
   while (n < bytes) n += uint64_t{1} << 32;
-  return static_cast<size_t>(n);
+  return {static_cast<size_t>(n), true};
+}
+
+}  // namespace
+
+size_t csv_text_bytes(const std::string& path) {
+  return text_of(resolve_csv(path)).bytes;
 }
 
 namespace {
@@ -135,6 +147,13 @@ struct LineError {
   int line;
   std::string what;
 };
+
+// The column names in a header line (line_no: its number in the file).
+std::vector<std::string> header_cells(std::string_view line, int line_no) {
+  // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
+  if (line_no == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
+  return split_cells(line);
+}
 
 // The rows of a stream of lines: `header(columns)` once (unless the columns are given: a part of
 // a file after its header), then `row(values, line_no, line_bytes)` for each row; line numbers
@@ -148,9 +167,7 @@ int parse_lines(Read&& read, std::vector<std::string> columns, int line_no, Head
     ++line_no;
     if (line.empty() || line == "\r") return;
     if (columns.empty()) {
-      // A spreadsheet's "CSV UTF-8" starts with a byte-order mark: not part of the first name.
-      if (line_no == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
-      columns = split_cells(line);
+      columns = header_cells(line, line_no);
       row.resize(columns.size());
       header(columns);
       return;
@@ -274,12 +291,11 @@ Table read_csv_parts(const std::string& path, size_t file_bytes, size_t parts) {
     for (size_t b = 0;;) {
       const size_t e = head.find('\n', b);
       if (e == std::string::npos) return {};  // a header longer than 64 KiB: not this path
-      std::string_view line(head.data() + b, e - b);
+      const std::string_view line(head.data() + b, e - b);
       ++header_line;
       b = e + 1;
       if (line.empty() || line == "\r") continue;
-      if (header_line == 1 && line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);
-      t.columns = split_cells(line);
+      t.columns = header_cells(line, header_line);
       body = b;
       break;
     }
@@ -349,7 +365,7 @@ Table read_csv_parts(const std::string& path, size_t file_bytes, size_t parts) {
     if (k) {
       t.rows.append(pt.rows);
       for (const int l : pt.lines) t.lines.push_back(base + l);
-      Rows().swap(pt.rows);
+      pt.rows = Rows();  // freed before the next part is copied
     } else {
       for (int& l : t.lines) l += base;
     }
@@ -362,12 +378,11 @@ Table read_csv_parts(const std::string& path, size_t file_bytes, size_t parts) {
 
 Table read_csv(const std::string& path_asked, unsigned threads) {
   const std::string path = resolve_csv(path_asked);
-  const size_t file_bytes = csv_text_bytes(path);
-  std::error_code ec;
-  const bool plain = file_bytes == std::filesystem::file_size(path, ec) && !ec;
+  const Text text = text_of(path);
+  const size_t file_bytes = text.bytes;
   const size_t parts =
       threads ? threads : std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 4);
-  if (plain && parts > 1 && (threads > 1 || file_bytes >= kParallelBytes)) {
+  if (file_bytes && !text.gzip && parts > 1 && (threads > 1 || file_bytes >= kParallelBytes)) {
     Table t = read_csv_parts(path, file_bytes, parts);
     if (!t.columns.empty()) return t;
   }

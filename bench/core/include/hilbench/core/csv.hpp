@@ -79,10 +79,6 @@ class Rows {
                              " values, rows have " + std::to_string(width_));
     values_.insert(values_.end(), more.values_.begin(), more.values_.end());
   }
-  void swap(Rows& o) noexcept {
-    std::swap(width_, o.width_);
-    values_.swap(o.values_);
-  }
   const std::vector<double, HugePageAllocator<double>>& values() const { return values_; }
 
   template <typename Span, typename Base>
