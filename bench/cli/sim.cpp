@@ -1,8 +1,10 @@
 // hilbench sim turntable: the simulated table on its own, for clients that are not in lockstep;
 // hilbench sim bench: the whole simulated bench on the host's clock, with a station file.
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <ctime>
 #include <fstream>
 #include <thread>
 
@@ -61,10 +63,24 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
 // The whole simulated bench on the host's clock, as hardware would be: the table on Modbus TCP,
 // each unit and the receiver on a pty, and a station file naming them for `run --station-config`
 // or `station --station-config` (the hardware path, motion confirmation included).
-int cmd_sim_bench(const std::string& station_file, const std::string& sim_config, uint64_t seed) {
+int cmd_sim_bench(const std::string& station_file, const std::string& sim_config, uint64_t seed,
+                  bool utc_from_config) {
   const std::string cfg_path =
       sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config;
-  const bench::SimConfig cfg = bench::load_sim_config(cfg_path);
+  bench::SimConfig cfg = bench::load_sim_config(cfg_path);
+  if (!utc_from_config) {
+    // The receiver tells the host's time, as a real one would (its clock is GNSS time): the
+    // simulated day and time of day from the host's UTC now, which t = 0 of the wall clock is.
+    const auto now = std::chrono::system_clock::now();
+    const double unix_s = std::chrono::duration<double>(now.time_since_epoch()).count();
+    const std::time_t secs = static_cast<std::time_t>(unix_s);
+    std::tm utc{};
+    ::gmtime_r(&secs, &utc);
+    char date[16];
+    std::strftime(date, sizeof date, "%Y-%m-%d", &utc);
+    cfg.site.date = date;
+    cfg.site.start_utc_s = std::fmod(unix_s, 86400.0);
+  }
   core::WallClock clock(1.0);
   const analysis::ReferenceField field(core::magnetic_dir());
   bench::SimWorld world(cfg, clock, field, seed);
@@ -121,9 +137,12 @@ class SimCommand final : public Command {
     bench_->add_option("--sim-config", sim_config_, "Simulator config YAML")
         ->check(CLI::ExistingFile);
     bench_->add_option("--seed", seed_, "Random seed of the simulation")->default_val(1);
+    bench_->add_flag("--utc-from-config", utc_from_config_,
+                     "The receiver's time from the sim config's site date (08:00 UTC at start) "
+                     "instead of the host's UTC");
   }
   int run() override {
-    if (bench_->parsed()) return cmd_sim_bench(station_file_, sim_config_, seed_);
+    if (bench_->parsed()) return cmd_sim_bench(station_file_, sim_config_, seed_, utc_from_config_);
     return cmd_sim_turntable(listen_, sim_config_, time_scale_);
   }
 
@@ -132,6 +151,7 @@ class SimCommand final : public Command {
   std::string listen_, sim_config_, station_file_;
   uint64_t seed_ = 1;
   double time_scale_ = 1;
+  bool utc_from_config_ = false;
 };
 
 }  // namespace

@@ -82,6 +82,9 @@ class RawRecorder {
   /// The capture goes on under another name (a unit's folder, once its serial number is known).
   void move_to(const std::filesystem::path& bin);
   void write(const uint8_t* d, size_t n, double t_s);
+  /// The capture ends here: what the port receives later (the teardown giving the device back)
+  /// is not the run's.
+  void close();
   uint64_t bytes() const {
     std::lock_guard<std::mutex> g(m_);  // read while a logger writes (the interim manifest)
     return offset_;
@@ -94,6 +97,7 @@ class RawRecorder {
   std::ofstream bytes_, index_;
   uint64_t offset_ = 0;
   double last_t_s_ = 0;
+  bool closed_ = false;
 };
 
 /// One magnetometer on the table: where it is, what it says it is, what it sent.
@@ -140,6 +144,7 @@ class Run {
   void home();
   void execute_step(size_t i);
   void teardown();
+  void release_devices();
   void write_files();
   void note_captures();
   void hold_running_lock();

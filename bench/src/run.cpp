@@ -287,8 +287,16 @@ void RawRecorder::move_to(const fs::path& bin) {
   bin_ = bin;
 }
 
+void RawRecorder::close() {
+  std::lock_guard<std::mutex> g(m_);
+  closed_ = true;
+  bytes_.close();
+  index_.close();
+}
+
 void RawRecorder::write(const uint8_t* d, size_t n, double t_s) {
   std::lock_guard<std::mutex> g(m_);
+  if (closed_) return;
   // One row per instant: what one write on the far end became in reads depends on how the host
   // delivered it, not on the device (several reads at one lockstep instant are one chunk).
   if (!(offset_ > 0 && t_s == last_t_s_))
@@ -1001,16 +1009,66 @@ void Run::teardown() {
   for (auto& l : lines_)
     if (l->bus)
       for (size_t k = 0; k < l->units.size(); ++k) l->units[k]->stats = l->bus->stats(k);
-  if (gnss_) gnss_stats_ = gnss_->stats();
+  if (gnss_) {
+    gnss_->flush(fixes_);  // the epoch still open when logging stopped, as replay ends a capture
+    gnss_stats_ = gnss_->stats();
+  }
   simulated_s_ = clock_->now_s();
-  if (world_) {
+  // What the simulated units had sent when logging stopped (a sample still in a unit's UART at
+  // ESC was never sent; one that arrives while the devices are given back is not this run's).
+  if (world_)
     for (size_t i = 0; i < units_.size() && i < world_->magnetometers(); ++i)
       units_[i]->sent = world_->magnetometer(i).samples_sent();
-    world_->stop();
-  }
+  // The devices back as this run found them (stored settings, saved configuration), outside the
+  // captures: the next unit of a shift finds the bench as the first did.
+  for (auto& u : units_)
+    if (u->raw) u->raw->close();
+  if (gnss_raw_) gnss_raw_->close();
+  release_devices();
+  if (world_) world_->stop();
   engine_.reset();
   live_wall_s_ =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
+}
+
+// The devices given back side by side, each port closed once its device is back: a port nobody
+// reads any more must not hold a lockstep clock's time while another device is given back.
+void Run::release_devices() {
+  std::mutex m;
+  core::Condition done(*clock_);
+  size_t left = 0;
+  std::vector<core::Thread> threads;
+  auto give_back = [&](std::string name, std::function<void()> body) {
+    {
+      std::lock_guard<std::mutex> g(m);
+      ++left;
+    }
+    threads.emplace_back(*clock_, "give back " + name, [&, body = std::move(body)] {
+      body();
+      std::lock_guard<std::mutex> g(m);
+      --left;
+      done.notify_all();
+    });
+  };
+  for (auto& u : units_)
+    if (u->mag)
+      give_back(u->serial, [&u] {
+        u->mag->release();
+        u->mag.reset();
+      });
+  for (auto& l : lines_)
+    if (l->bus)
+      give_back(l->device, [&l] {
+        l->bus->release();
+        l->bus.reset();
+      });
+  if (gnss_)
+    give_back("receiver", [this] {
+      gnss_->release();
+      gnss_.reset();
+    });
+  std::unique_lock<std::mutex> lk(m);
+  done.wait_until(lk, core::kNever, [&] { return left == 0; });
 }
 
 // ---- write files: the run's artefacts (replay reads them again)

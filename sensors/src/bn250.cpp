@@ -19,6 +19,8 @@
 #include <GeographicLib/Geocentric.hpp>
 #include <GeographicLib/LocalCartesian.hpp>
 
+#include "gnss_time.hpp"
+
 namespace hilbench::sensors::bn250 {
 
 uint8_t nmea_checksum(const std::string& body) {
@@ -201,37 +203,10 @@ std::optional<SentenceType> type_of(const char* t) {
   return std::nullopt;
 }
 
-// Days since 1970-01-01 of a civil date, and back (H. Hinnant's algorithms).
-int64_t days_from_civil(int y, unsigned m, unsigned d) {
-  y -= m <= 2;
-  const int64_t era = (y >= 0 ? y : y - 399) / 400;
-  const auto yoe = static_cast<unsigned>(y - era * 400);
-  const unsigned doy = (153 * (m + (m > 2 ? -3 : 9)) + 2) / 5 + d - 1;
-  const unsigned doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-  return era * 146097 + static_cast<int64_t>(doe) - 719468;
-}
-std::string civil_date(int64_t days) {
-  days += 719468;
-  const int64_t era = (days >= 0 ? days : days - 146096) / 146097;
-  const auto doe = static_cast<unsigned>(days - era * 146097);
-  const unsigned yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
-  const unsigned doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-  const unsigned mp = (5 * doy + 2) / 153;
-  const unsigned d = doy - (153 * mp + 2) / 5 + 1;
-  const unsigned m = mp < 10 ? mp + 3 : mp - 9;
-  const int64_t y = static_cast<int64_t>(yoe) + era * 400 + (m <= 2);
-  char b[48];
-  std::snprintf(b, sizeof b, "%04lld-%02u-%02u", static_cast<long long>(y), m, d);
-  return b;
-}
-std::string hms(double tod_s) {
-  char b[16];
-  std::snprintf(b, sizeof b, "%02d:%02d:%05.2f", static_cast<int>(tod_s / 3600),
-                static_cast<int>(std::fmod(tod_s, 3600) / 60), std::fmod(tod_s, 60.0));
-  return b;
-}
-constexpr int kGpsUtcLeapSeconds = 18;   // GPS - UTC since 2017-01-01 (none announced since)
-constexpr int64_t kGpsEpochDays = 3657;  // 1980-01-06 in days since 1970-01-01
+using gnss_time::civil_date;
+using gnss_time::hms;
+using gnss_time::kGpsEpochDays;
+using gnss_time::kGpsUtcLeapSeconds;
 
 }  // namespace
 
@@ -651,6 +626,17 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
   } else if (cls == ubx::kClsCfg && id == ubx::kCfgPrt && p.size() >= 20) {  // a poll's answer
     ++ubx_.other;
     last_port_ = {p[0], le<uint32_t>(p, 8), last_port_.seq + 1};
+  } else if (cls == ubx::kClsMon && id == ubx::kMonVer && p.size() >= 40 &&
+             (p.size() - 40) % 30 == 0) {
+    ++ubx_.other;
+    auto text = [&](size_t at, size_t n) {
+      std::string t(reinterpret_cast<const char*>(p.data()) + at, n);
+      t.resize(std::strlen(t.c_str()));
+      return t;
+    };
+    Version v{text(0, 30), text(30, 10), {}, last_version_.seq + 1};
+    for (size_t at = 40; at + 30 <= p.size(); at += 30) v.extensions.push_back(text(at, 30));
+    last_version_ = std::move(v);
   } else if (cls == ubx::kClsAck && (id == ubx::kAckAck || id == ubx::kAckNak) && p.size() >= 2) {
     ++(id == ubx::kAckAck ? ubx_.ack : ubx_.nak);
     last_ack_ = {p[0], p[1], id == ubx::kAckAck, last_ack_.seq + 1};
@@ -660,7 +646,11 @@ void GnssStreamParser::frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>
 }
 
 Driver::Driver(const std::string& device_path, int baud, core::Clock& clock, RawSink raw)
-    : clock_(clock), port_(device_path, baud, &clock), raw_(std::move(raw)), baud_(baud) {}
+    : clock_(clock),
+      port_(device_path, baud, &clock),
+      raw_(std::move(raw)),
+      baud_(baud),
+      opened_baud_(baud) {}
 
 void Driver::send_cfg(uint8_t id, const std::string& payload, const std::string& what,
                       std::vector<Fix>& out) {
@@ -672,6 +662,7 @@ void Driver::send_cfg(uint8_t id, const std::string& payload, const std::string&
     const auto& a = parser_.last_ack();
     if (a.seq != before && a.cls == ubx::kClsCfg && a.id == id) {
       if (!a.ack) throw DeviceError("BN-250 on " + port_.path() + ": " + what + " refused (NAK)");
+      changed_ = true;
       return;
     }
   }
@@ -704,6 +695,68 @@ void Driver::use_ubx(std::vector<Fix>& out) {
     enable_message(ubx::kClsNmea, nmea_id, 0, out);
 }
 
+int Driver::find_baud(std::vector<Fix>& out, const std::vector<int>& prefer) {
+  std::vector<int> order = prefer;
+  order.push_back(baud_);
+  for (int b : {9600, 115200, 38400, 57600, 19200, 230400, 4800, 460800, 921600})
+    order.push_back(b);
+  std::vector<int> tried;
+  for (int b : order) {
+    if (std::find(tried.begin(), tried.end(), b) != tried.end()) continue;
+    tried.push_back(b);
+    if (b != baud_) {
+      port_.set_baud(b);
+      baud_ = b;
+    }
+    const uint64_t nmea0 = parser_.nmea_stats().sentences, ubx0 = parser_.ubx_stats().frames;
+    port_.write(ubx_frame(ubx::kClsMon, ubx::kMonVer, ""));
+    const double deadline = clock_.now_s() + 2.2;
+    while (clock_.now_s() < deadline) {
+      poll_until(deadline, out);
+      if (parser_.ubx_stats().frames > ubx0 || parser_.nmea_stats().sentences >= nmea0 + 2) {
+        if (!found_baud_) found_baud_ = b;
+        return b;
+      }
+    }
+  }
+  std::string rates;
+  for (int b : tried) rates += (rates.empty() ? "" : ", ") + std::to_string(b);
+  throw DeviceError("BN-250 on " + port_.path() +
+                    ": no NMEA sentence or UBX frame with a good checksum at " + rates + " baud");
+}
+
+std::string Driver::identify(std::vector<Fix>& out) {
+  const uint64_t before = parser_.last_version().seq;
+  port_.write(ubx_frame(ubx::kClsMon, ubx::kMonVer, ""));
+  const double deadline = clock_.now_s() + 1.0;
+  while (clock_.now_s() < deadline) {
+    poll_until(deadline, out);
+    const auto& v = parser_.last_version();
+    if (v.seq != before) {
+      std::string s = v.software + ", hardware " + v.hardware;
+      for (const auto& x : v.extensions) s += ", " + x;
+      return s;
+    }
+  }
+  return "";
+}
+
+void Driver::release() noexcept {
+  if (!changed_) return;
+  try {
+    std::vector<Fix> ignored;
+    // clearMask 0, saveMask 0, loadMask: every section (u-blox M8 CFG-CFG). The ACK comes at the
+    // present rate; then the receiver runs its saved configuration.
+    std::string p(12, '\0');
+    p[8] = static_cast<char>(0x1F), p[9] = static_cast<char>(0x06);
+    send_cfg(ubx::kCfgCfg, p, "CFG-CFG load", ignored);
+    changed_ = false;
+    // Its saved rate: where this port was opened (the station's), else the factory's 9600.
+    find_baud(ignored, {opened_baud_, 9600});
+  } catch (...) {  // teardown: a receiver that went away is the run's error already
+  }
+}
+
 void Driver::set_baud(int baud, std::vector<Fix>& out) {
   baud_constant(baud);  // a rate termios knows, or SerialError
   std::string p(20, '\0');
@@ -714,8 +767,16 @@ void Driver::set_baud(int baud, std::vector<Fix>& out) {
   put32(4, 0x000008D0);  // 8N1
   put32(8, static_cast<uint32_t>(baud));
   p[12] = 0x03, p[14] = 0x03;  // in and out: UBX + NMEA
-  // The ACK comes at the old rate; then both ends move, and a poll at the new rate proves it.
-  send_cfg(ubx::kCfgPrt, p, "CFG-PRT " + std::to_string(baud) + " baud", out);
+  // The ACK comes at the old rate; then both ends move, and a poll at the new rate proves it. An
+  // ACK lost in a full transmit buffer (output beyond the old rate) does not mean the receiver
+  // stayed: the poll at the new rate says.
+  std::string no_ack;
+  try {
+    send_cfg(ubx::kCfgPrt, p, "CFG-PRT " + std::to_string(baud) + " baud", out);
+  } catch (const DeviceError& e) {
+    if (std::string(e.what()).find("(NAK)") != std::string::npos) throw;
+    no_ack = e.what();
+  }
   port_.set_baud(baud);
   const int old_baud = baud_;
   baud_ = baud;
@@ -729,9 +790,11 @@ void Driver::set_baud(int baud, std::vector<Fix>& out) {
       if (port.baud != static_cast<uint32_t>(baud))
         throw DeviceError("BN-250 on " + port_.path() + ": after CFG-PRT the port reports " +
                           std::to_string(port.baud) + " baud, not " + std::to_string(baud));
+      changed_ = true;
       return;
     }
   }
+  if (!no_ack.empty()) throw DeviceError(no_ack + "; and no answer at " + std::to_string(baud));
   throw DeviceError("BN-250 on " + port_.path() + ": no answer at " + std::to_string(baud) +
                     " baud after CFG-PRT (it acknowledged at " + std::to_string(old_baud) + ")");
 }
@@ -747,350 +810,6 @@ void Driver::poll_until(double deadline_s, std::vector<Fix>& out) {
   const double t = clock_.now_s();
   if (raw_) raw_(b, n, t);
   parser_.feed(b, n, t, out);
-}
-
-namespace {
-
-struct SiteTime {
-  int year, month, day, hh, mm;
-  double ss, tod_s;
-  int64_t gps_ms;  // GPS time since the GPS epoch, ms
-};
-
-SiteTime site_time(const Site& site, double t_s) {
-  SiteTime st{};
-  st.year = std::atoi(site.date.substr(0, 4).c_str());
-  st.month = std::atoi(site.date.substr(5, 2).c_str());
-  st.day = std::atoi(site.date.substr(8, 2).c_str());
-  st.tod_s = std::fmod(site.start_utc_s + t_s, 86400.0);
-  st.hh = static_cast<int>(st.tod_s / 3600);
-  st.mm = static_cast<int>(std::fmod(st.tod_s, 3600) / 60);
-  st.ss = std::fmod(st.tod_s, 60.0);
-  const int64_t days =
-      days_from_civil(st.year, static_cast<unsigned>(st.month), static_cast<unsigned>(st.day)) -
-      kGpsEpochDays;
-  st.gps_ms = days * 86'400'000 + std::llround((st.tod_s + kGpsUtcLeapSeconds) * 1000.0);
-  return st;
-}
-
-template <typename T>
-void put_le(std::string& p, size_t at, T v) {
-  const auto u = static_cast<std::make_unsigned_t<T>>(v);
-  for (size_t i = 0; i < sizeof(T); ++i) p[at + i] = static_cast<char>((u >> (8 * i)) & 0xFF);
-}
-
-}  // namespace
-
-Position position_at(const Site& site, double t_s) {
-  if (site.vn_mps == 0 && site.ve_mps == 0 && site.vu_mps == 0)
-    return {site.lat_deg, site.lon_deg, site.alt_msl_m};
-  const GeographicLib::LocalCartesian enu(site.lat_deg, site.lon_deg,
-                                          site.alt_msl_m + site.geoid_sep_m);
-  Position p{};
-  double h = 0;
-  enu.Reverse(site.ve_mps * t_s, site.vn_mps * t_s, site.vu_mps * t_s, p.lat_deg, p.lon_deg, h);
-  p.alt_msl_m = h - site.geoid_sep_m;  // the geoid separation of the site, over a short track
-  return p;
-}
-
-namespace {
-double speed_mps(const Site& s) {
-  return std::hypot(s.vn_mps, s.ve_mps);
-}
-double course_deg(const Site& s) {
-  const double c = std::atan2(s.ve_mps, s.vn_mps) * 180.0 / M_PI;
-  return c < 0 ? c + 360.0 : c;
-}
-}  // namespace
-
-std::string epoch_sentences(const Site& site_at_0, double t_s, const NmeaSet& set) {
-  const SiteTime st = site_time(site_at_0, t_s);
-  const Position pos = position_at(site_at_0, t_s);
-  Site site = site_at_0;
-  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
-  const double kn = speed_mps(site) / 0.514444, kmh = speed_mps(site) * 3.6;
-  char course[16] = "";
-  if (speed_mps(site) > 0) std::snprintf(course, sizeof course, "%.2f", course_deg(site));
-  char time[16];
-  std::snprintf(time, sizeof time, "%02d%02d%05.2f", st.hh, st.mm, st.ss);
-  auto dm = [](double deg, int width) {
-    const double a = std::abs(deg);
-    const int d = static_cast<int>(a);
-    char b[24];
-    std::snprintf(b, sizeof b, "%0*d%08.5f", width, d, (a - d) * 60.0);
-    return std::string(b);
-  };
-  const std::string lat = dm(site.lat_deg, 2) + (site.lat_deg < 0 ? ",S" : ",N");
-  const std::string lon = dm(site.lon_deg, 3) + (site.lon_deg < 0 ? ",W" : ",E");
-  const std::string ddmmyy =
-      site.date.substr(8, 2) + site.date.substr(5, 2) + site.date.substr(2, 2);
-  char b[160];
-  std::string out;
-  if (set.gga) {
-    std::snprintf(b, sizeof b, "GNGGA,%s,%s,%s,1,12,0.91,%.1f,M,%.1f,M,,", time, lat.c_str(),
-                  lon.c_str(), site.alt_msl_m, site.geoid_sep_m);
-    out += nmea_sentence(b);
-  }
-  if (set.rmc) {
-    std::snprintf(b, sizeof b, "GNRMC,%s,A,%s,%s,%.3f,%s,%s,,,A", time, lat.c_str(), lon.c_str(),
-                  kn, course, ddmmyy.c_str());
-    out += nmea_sentence(b);
-  }
-  if (set.vtg) {
-    std::snprintf(b, sizeof b, "GNVTG,%s,T,,M,%.3f,N,%.3f,K,A", course, kn, kmh);
-    out += nmea_sentence(b);
-  }
-  if (set.gsa) {
-    out += nmea_sentence("GNGSA,A,3,02,05,12,13,15,18,20,25,29,,,,1.52,0.91,1.22");
-    out += nmea_sentence("GNGSA,A,3,66,67,76,,,,,,,,,,1.52,0.91,1.22");
-  }
-  if (set.gsv) {
-    out += nmea_sentence("GPGSV,3,1,10,02,38,284,41,05,71,033,45,12,26,097,38,13,45,207,43");
-    out += nmea_sentence("GPGSV,3,2,10,15,30,156,40,18,12,318,33,20,55,121,44,25,20,045,36");
-    out += nmea_sentence("GPGSV,3,3,10,29,64,288,46,31,05,190,");
-    out += nmea_sentence("GLGSV,1,1,03,66,35,070,35,67,58,342,40,76,41,058,37");
-  }
-  if (set.gll) {
-    std::snprintf(b, sizeof b, "GNGLL,%s,%s,%s,A,A", lat.c_str(), lon.c_str(), time);
-    out += nmea_sentence(b);
-  }
-  if (set.zda) {
-    std::snprintf(b, sizeof b, "GNZDA,%s,%02d,%02d,%04d,00,00", time, st.day, st.month, st.year);
-    out += nmea_sentence(b);
-  }
-  return out;
-}
-
-std::string nav_pvt_payload(const Site& site_at_0, double t_s) {
-  const SiteTime st = site_time(site_at_0, t_s);
-  const Position pos = position_at(site_at_0, t_s);
-  Site site = site_at_0;
-  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
-  std::string p(92, '\0');
-  put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));  // iTOW
-  put_le<uint16_t>(p, 4, static_cast<uint16_t>(st.year));
-  p[6] = static_cast<char>(st.month);
-  p[7] = static_cast<char>(st.day);
-  p[8] = static_cast<char>(st.hh);
-  p[9] = static_cast<char>(st.mm);
-  const int whole_s = static_cast<int>(st.ss);
-  p[10] = static_cast<char>(whole_s);
-  p[11] = 0x07;  // validDate, validTime, fullyResolved
-  put_le<int32_t>(p, 16, static_cast<int32_t>(std::lround((st.ss - whole_s) * 1e9)));  // nano
-  p[20] = 3;                                                                           // 3D fix
-  p[21] = 0x01;                                                                        // gnssFixOK
-  p[23] = 12;                                                                          // numSV
-  put_le<int32_t>(p, 24, static_cast<int32_t>(std::lround(site.lon_deg * 1e7)));
-  put_le<int32_t>(p, 28, static_cast<int32_t>(std::lround(site.lat_deg * 1e7)));
-  put_le<int32_t>(p, 32,
-                  static_cast<int32_t>(std::lround((site.alt_msl_m + site.geoid_sep_m) * 1e3)));
-  put_le<int32_t>(p, 36, static_cast<int32_t>(std::lround(site.alt_msl_m * 1e3)));
-  put_le<int32_t>(p, 48, static_cast<int32_t>(std::lround(site.vn_mps * 1e3)));  // mm/s
-  put_le<int32_t>(p, 52, static_cast<int32_t>(std::lround(site.ve_mps * 1e3)));
-  put_le<int32_t>(p, 56, static_cast<int32_t>(std::lround(-site.vu_mps * 1e3)));
-  put_le<int32_t>(p, 60, static_cast<int32_t>(std::lround(speed_mps(site) * 1e3)));
-  put_le<int32_t>(p, 64, static_cast<int32_t>(std::lround(course_deg(site) * 1e5)));
-  put_le<uint16_t>(p, 76, 152);  // pDOP 1.52
-  return p;
-}
-
-std::string nav_sol_payload(const Site& site_at_0, double t_s) {
-  const SiteTime st = site_time(site_at_0, t_s);
-  const Position pos = position_at(site_at_0, t_s);
-  Site site = site_at_0;
-  site.lat_deg = pos.lat_deg, site.lon_deg = pos.lon_deg, site.alt_msl_m = pos.alt_msl_m;
-  std::string p(52, '\0');
-  put_le<uint32_t>(p, 0, static_cast<uint32_t>(st.gps_ms % 604'800'000));
-  put_le<int16_t>(p, 8, static_cast<int16_t>(st.gps_ms / 604'800'000));  // GPS week
-  p[10] = 3;                                                             // 3D fix
-  p[11] = 0x0D;                                                          // gpsFixOK, WKNSET, TOWSET
-  double x, y, z;
-  std::vector<double> M(9);  // ENU -> ECEF at the position
-  GeographicLib::Geocentric::WGS84().Forward(site.lat_deg, site.lon_deg,
-                                             site.alt_msl_m + site.geoid_sep_m, x, y, z, M);
-  const double v[3] = {site.ve_mps, site.vn_mps, site.vu_mps};
-  for (int r = 0; r < 3; ++r)
-    put_le<int32_t>(p, 28 + 4 * static_cast<size_t>(r),
-                    static_cast<int32_t>(std::lround(
-                        (M[3 * r] * v[0] + M[3 * r + 1] * v[1] + M[3 * r + 2] * v[2]) * 100)));
-  put_le<int32_t>(p, 12, static_cast<int32_t>(std::lround(x * 100)));  // cm
-  put_le<int32_t>(p, 16, static_cast<int32_t>(std::lround(y * 100)));
-  put_le<int32_t>(p, 20, static_cast<int32_t>(std::lround(z * 100)));
-  put_le<uint16_t>(p, 44, 152);  // pDOP
-  p[47] = 12;                    // numSV
-  return p;
-}
-
-Simulator::Simulator(core::Clock& clock, Site site, int rate_hz)
-    : clock_(clock), site_(std::move(site)), rate_hz_(rate_hz), pty_(&clock) {}
-
-Simulator::~Simulator() {
-  stop();
-}
-
-void Simulator::start() {
-  running_ = true;
-  thread_ = core::Thread(clock_, "bn250 simulator", [this] { run(); });
-}
-
-void Simulator::stop() {
-  running_ = false;
-  thread_.join();
-}
-
-void Simulator::send(const std::string& bytes) {
-  // As the far end receives it at its line rate (garbage when the rates disagree).
-  pty_.write_all(pty_.as_received(bytes, line_.baud()), running_);
-}
-
-// The receiver's UBX input. CFG-RATE changes the rate, CFG-MSG switches messages on and off,
-// CFG-PRT polls or sets the port (a new baud rate after the ACK, which goes out at the old one);
-// every valid CFG message is answered ACK or NAK; a bad checksum is ignored, as the receiver does.
-void Simulator::handle_input(std::vector<uint8_t>& in) {
-  for (;;) {
-    size_t i = 0;
-    while (i + 1 < in.size() && !(in[i] == 0xB5 && in[i + 1] == 0x62)) ++i;
-    in.erase(in.begin(), in.begin() + static_cast<long>(i));
-    if (in.size() < 8) return;
-    const size_t len = in[4] | (in[5] << 8);
-    if (len > 512) {  // no CFG message is this long: a false sync
-      in.erase(in.begin());
-      continue;
-    }
-    if (in.size() < 8 + len) return;
-    uint8_t a = 0, b = 0;
-    for (size_t k = 2; k < 6 + len; ++k)
-      a = static_cast<uint8_t>(a + in[k]), b = static_cast<uint8_t>(b + a);
-    const bool good = a == in[6 + len] && b == in[7 + len];
-    const uint8_t cls = in[2], id = in[3];
-    const std::vector<uint8_t> p(in.begin() + 6, in.begin() + 6 + static_cast<long>(len));
-    in.erase(in.begin(), in.begin() + static_cast<long>(8 + len));
-    if (!good || cls != ubx::kClsCfg) continue;
-    bool ok = true;
-    int new_baud = 0;
-    if (id == ubx::kCfgRate) {
-      const int ms = len >= 6 ? p[0] | (p[1] << 8) : 0;
-      ok = ms >= 100 && ms <= 1000;  // 1..10 Hz
-      if (ok) rate_hz_ = 1000 / ms, rate_changed_ = true;
-    } else if (id == ubx::kCfgMsg) {  // class, id, rate (3 bytes: this port; 8: ports 0..5)
-      ok = len == 3 || len == 8;
-      if (ok) {
-        const uint8_t rate = len == 3 ? p[2] : p[3];  // port 1 = UART1
-        std::lock_guard<std::mutex> g(out_mutex_);
-        if (p[0] == ubx::kClsNmea) {
-          switch (p[1]) {
-            case ubx::kNmeaGga:
-              nmea_.gga = rate != 0;
-              break;
-            case ubx::kNmeaGll:
-              nmea_.gll = rate != 0;
-              break;
-            case ubx::kNmeaGsa:
-              nmea_.gsa = rate != 0;
-              break;
-            case ubx::kNmeaGsv:
-              nmea_.gsv = rate != 0;
-              break;
-            case ubx::kNmeaRmc:
-              nmea_.rmc = rate != 0;
-              break;
-            case ubx::kNmeaVtg:
-              nmea_.vtg = rate != 0;
-              break;
-            case ubx::kNmeaZda:
-              nmea_.zda = rate != 0;
-              break;
-            default:
-              break;
-          }
-        } else if (p[0] == ubx::kClsNav && p[1] == ubx::kNavPvt) {
-          nav_pvt_ = rate != 0;
-        } else if (p[0] == ubx::kClsNav && p[1] == ubx::kNavSol) {
-          nav_sol_ = rate != 0;
-        }
-      }
-    } else if (id == ubx::kCfgPrt) {
-      if (len == 1) {  // poll
-        ok = p[0] == 1;
-        if (ok) send(ubx_frame(ubx::kClsCfg, ubx::kCfgPrt, port_payload(line_.baud())));
-      } else if (len == 20) {
-        const uint32_t baud =
-            p[8] | (p[9] << 8) | (p[10] << 16) | (static_cast<uint32_t>(p[11]) << 24);
-        ok = p[0] == 1 && baud_from_constant_ok(static_cast<int>(baud));
-        if (ok) new_baud = static_cast<int>(baud);
-      } else {
-        ok = false;
-      }
-    }
-    send(ubx_frame(ubx::kClsAck, ok ? ubx::kAckAck : ubx::kAckNak,
-                   std::string{static_cast<char>(cls), static_cast<char>(id)}));
-    if (new_baud) line_.set_baud(new_baud);
-  }
-}
-
-bool Simulator::baud_from_constant_ok(int baud) {
-  try {
-    baud_constant(baud);
-    return baud >= 4800;
-  } catch (const SerialError&) {
-    return false;
-  }
-}
-
-std::string Simulator::port_payload(int baud) {
-  std::string p(20, '\0');
-  p[0] = 1;                            // UART1
-  put_le<uint32_t>(p, 4, 0x000008D0);  // 8N1
-  put_le<uint32_t>(p, 8, static_cast<uint32_t>(baud));
-  put_le<uint16_t>(p, 12, 0x0003);  // in: UBX + NMEA
-  put_le<uint16_t>(p, 14, 0x0003);  // out: UBX + NMEA
-  return p;
-}
-
-void Simulator::run() {
-  double t_next = 0;
-  std::vector<uint8_t> in;
-  while (running_) {
-    while (running_ && clock_.now_s() < t_next) {
-      // Configuration input until the next epoch.
-      clock_.wait_fd(pty_.master_fd(), POLLIN, t_next);
-      uint8_t buf[256];
-      const size_t n = pty_.read(buf, sizeof buf);
-      if (n > 0 && !dead_) {
-        in.insert(in.end(), buf, buf + n);
-        handle_input(in);
-      }
-      if (rate_changed_.exchange(false))  // the next epoch on the new rate's grid
-        t_next = std::ceil(clock_.now_s() * rate_hz_) / rate_hz_;
-    }
-    if (!running_) break;
-    if (!dead_) {
-      std::vector<std::string> messages;
-      {
-        std::lock_guard<std::mutex> g(out_mutex_);
-        // One message at a time through the line's budget: a receiver whose output outruns its
-        // baud rate loses whole messages, not bytes.
-        NmeaSet one{};
-        one.gga = one.rmc = one.vtg = one.gsa = one.gsv = one.gll = one.zda = false;
-        for (bool NmeaSet::*m : {&NmeaSet::gga, &NmeaSet::rmc, &NmeaSet::vtg, &NmeaSet::gsa,
-                                 &NmeaSet::gsv, &NmeaSet::gll, &NmeaSet::zda}) {
-          if (!(nmea_.*m)) continue;
-          NmeaSet only = one;
-          only.*m = true;
-          messages.push_back(epoch_sentences(site_, t_next, only));
-        }
-        if (nav_pvt_)
-          messages.push_back(ubx_frame(ubx::kClsNav, ubx::kNavPvt, nav_pvt_payload(site_, t_next)));
-        if (nav_sol_)
-          messages.push_back(ubx_frame(ubx::kClsNav, ubx::kNavSol, nav_sol_payload(site_, t_next)));
-      }
-      std::string out;
-      for (const auto& m : messages)
-        if (line_.take(m.size(), t_next)) out += m;
-      if (!out.empty()) send(out);
-    }
-    t_next += 1.0 / rate_hz_;  // epochs on the current rate's grid
-  }
 }
 
 }  // namespace hilbench::sensors::bn250

@@ -32,6 +32,7 @@ class Hmr2300r final : public Magnetometer {
   }
   void start() override { driver_.start_continuous(); }
   void stop() noexcept override { driver_.stop(); }
+  void release() noexcept override { driver_.release(); }
   void poll_until(double deadline_s, std::vector<MagSample>& out) override {
     got_.clear();
     driver_.poll_until(deadline_s, got_);
@@ -77,15 +78,18 @@ class Hmr2300rLine final : public MagnetometerBus {
     append_gauss(got_, out);
   }
   double poll_time_s() const override {
-    // "*ddP" CR out, one frame back, 10 bits a byte (8N1), and a byte time each way to turn the
-    // line around.
+    // "*ddP" CR out, the unit's turnaround (about 2 ms, datasheet), one frame back, 10 bits a
+    // byte (8N1), and a byte time to turn the line around for the next request.
     const size_t reply = format_ == hmr2300r::Format::kBinary ? hmr2300r::kBinaryFrameBytes
                                                               : hmr2300r::kAsciiFrameBytes;
-    return static_cast<double>(5 + reply + 2) * 10.0 / baud_;
+    return static_cast<double>(5 + reply + 1) * 10.0 / baud_ + hmr2300r::Simulator::kTurnaroundS;
   }
   StreamStats stats(size_t i) const override { return stats_of(units_.at(i)->stats()); }
   uint64_t stream_start_offset(size_t i) const override {
     return units_.at(i)->stream_start_offset();
+  }
+  void release() noexcept override {
+    for (auto& u : units_) u->release();
   }
   std::string describe() const override {
     return "RS-485 line " + device_ + " (" + std::to_string(units_.size()) + " HMR2300R)";
@@ -136,9 +140,13 @@ class Bn250 final : public Gnss {
   Bn250(const std::string& device, int baud, core::Clock& clock, RawSink raw)
       : device_(device), driver_(device, baud, clock, std::move(raw)) {}
   void configure(const GnssSettings& s, std::vector<GnssFix>& during) override {
+    // Where the receiver talks: this port's rate, else the one this profile sets (where a run of
+    // it may have left the receiver), else every other.
+    const int baud = s.baud ? s.baud : (s.rate_hz > 1 ? 115200 : driver_.baud());
+    driver_.find_baud(during, {driver_.baud(), baud});
+    identity_ = driver_.identify(during);
     // First the line's speed (CFG-PRT), then the output (CFG-MSG) and the rate (CFG-RATE). An M8's
     // default NMEA set (~630 bytes an epoch) fits 9600 baud only at 1 Hz.
-    const int baud = s.baud ? s.baud : (s.rate_hz > 1 ? 115200 : driver_.baud());
     if (baud != driver_.baud()) driver_.set_baud(baud, during);
     if (s.output == "ubx") driver_.use_ubx(during);
     driver_.configure_rate(s.rate_hz, during);
@@ -146,6 +154,7 @@ class Bn250 final : public Gnss {
   void poll_until(double deadline_s, std::vector<GnssFix>& out) override {
     driver_.poll_until(deadline_s, out);
   }
+  void flush(std::vector<GnssFix>& out) override { driver_.flush(out); }
   int baud() const override { return driver_.baud(); }
   int wait_fd() const override { return driver_.fd(); }
   StreamStats stats() const override {
@@ -153,10 +162,13 @@ class Bn250 final : public Gnss {
     return {n.bytes, n.fixes, n.dropped_bytes, 0, 0, n.bad_checksum};
   }
   std::string describe() const override { return "BN-250 on " + device_; }
+  std::string identity() const override { return identity_; }
+  void release() noexcept override { driver_.release(); }
 
  private:
   std::string device_;
   bn250::Driver driver_;
+  std::string identity_;
 };
 
 const std::vector<MagnetometerModel>& mag_models() {

@@ -179,18 +179,7 @@ std::string PtyPair::as_received(const std::string& bytes, int device_baud) cons
   return out;
 }
 
-bool LineBudget::take(size_t n, double t_s) {
-  const double byte_s = 10.0 / baud_;  // 8N1: start + 8 data + stop bits
-  free_at_s_ = std::max(free_at_s_, t_s);
-  if (free_at_s_ - t_s + static_cast<double>(n) * byte_s > static_cast<double>(buffer_) * byte_s) {
-    dropped_bytes_ += n;
-    return false;
-  }
-  free_at_s_ += static_cast<double>(n) * byte_s;
-  return true;
-}
-
-PtyPair::PtyPair(core::Clock* clock) {
+PtyPair::PtyPair(core::Clock* clock, int baud) {
   master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
   if (master_ < 0 || ::grantpt(master_) < 0 || ::unlockpt(master_) < 0)
     throw SerialError(std::string("pseudo-terminal: ") + errstr());
@@ -198,10 +187,15 @@ PtyPair::PtyPair(core::Clock* clock) {
   if (::ptsname_r(master_, name, sizeof name) != 0)
     throw SerialError(std::string("ptsname: ") + errstr());
   slave_path_ = name;
-  slave_keepalive_ = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
-  if (slave_keepalive_ < 0) throw SerialError(slave_path_ + ": " + errstr());
-  // Raw from the start: no echo, no CR/LF translation of binary frames.
-  make_raw(slave_keepalive_, B19200);
+  const int slave = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
+  if (slave < 0) throw SerialError(slave_path_ + ": " + errstr());
+  // Raw from the start: no echo, no CR/LF translation of binary frames. The settings stay with the
+  // pty while its master is open, whoever opens the slave next.
+  make_raw(slave, baud_constant(baud));
+  if (!clock || clock->is_virtual())
+    slave_keepalive_ = slave;
+  else
+    ::close(slave);
   ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
   if (clock) {
     to_host_ = clock->wire(wire_to_host(slave_path_));
@@ -211,6 +205,12 @@ PtyPair::PtyPair(core::Clock* clock) {
   }
 }
 
+bool PtyPair::far_end_open() const {
+  if (slave_keepalive_ >= 0) return true;
+  pollfd p{master_, 0, 0};
+  return ::poll(&p, 1, 0) >= 0 && !(p.revents & POLLHUP);
+}
+
 size_t PtyPair::read(uint8_t* buf, size_t n) {
   const ssize_t got = ::read(master_, buf, n);
   if (got <= 0) return 0;
@@ -218,11 +218,35 @@ size_t PtyPair::read(uint8_t* buf, size_t n) {
   return static_cast<size_t>(got);
 }
 
+size_t PtyPair::wait_read(core::Clock& clock, uint8_t* buf, size_t n, double deadline_s) {
+  if (far_end_open()) {
+    short revents = 0;
+    // A hang-up while waiting (the last opener closed) wakes this too.
+    clock.wait_fd(master_, POLLIN, deadline_s, &revents);
+    if (revents & POLLIN) return read(buf, n);
+    if (!(revents & POLLHUP)) return 0;  // the deadline, or an interrupt
+  }
+  // No one has the slave open: poll(2) would report the hang-up at once, every time. The caller
+  // loops (and sees its own stop flag).
+  clock.sleep_until_s(std::min(deadline_s, clock.now_s() + 0.01));
+  return 0;
+}
+
 void PtyPair::write_all(const std::string& bytes, const std::atomic<bool>& keep_going) const {
   size_t done = 0;
   while (done < bytes.size() && keep_going) {
+    if (!far_end_open()) return;  // no one listens: the bytes are gone, as on a real line
     auto put = [&]() -> long { return ::write(master_, bytes.data() + done, bytes.size() - done); };
-    const long w = to_host_ ? to_host_->send(put) : put();
+    long w = 0;
+    if (to_host_) {
+      // Lockstep: the simulator holds the slave open, so "no one listens" is no reader attached
+      // (decided with the wire locked: a port that opens meanwhile gets all or none of it).
+      const auto sent = to_host_->send_to_reader(put);
+      if (!sent) return;
+      w = *sent;
+    } else {
+      w = put();
+    }
     if (w > 0)
       done += static_cast<size_t>(w);
     else
@@ -234,6 +258,107 @@ PtyPair::~PtyPair() {
   if (to_device_) to_device_->detach();
   if (slave_keepalive_ >= 0) ::close(slave_keepalive_);
   if (master_ >= 0) ::close(master_);
+}
+
+UartTx::UartTx(core::Clock& clock, std::string name, int baud, size_t buffer_bytes, Deliver deliver)
+    : clock_(clock), deliver_(std::move(deliver)), baud_(baud), buffer_(buffer_bytes) {
+  timer_ = std::make_unique<core::Timer>(clock, std::move(name), [this] { fire(); });
+}
+
+UartTx::~UartTx() {
+  stop();
+}
+
+void UartTx::stop() {
+  {
+    std::lock_guard<std::mutex> g(m_);
+    stopped_ = true;
+    q_.clear();
+  }
+  timer_.reset();  // waits for a delivery in progress
+}
+
+bool UartTx::send(const std::string& bytes, double t_s, int tag) {
+  std::unique_lock<std::mutex> g(m_);
+  if (stopped_) return false;
+  if (bytes.empty()) return true;
+  const double byte_s = 10.0 / baud_;  // 8N1: start + 8 data + stop bits
+  t_s = std::max(t_s, clock_.now_s());
+  const double start = std::max(free_at_s_, t_s);
+  // What still waits in the buffer at t_s, plus this message.
+  const double queued_bytes = (start - t_s) / byte_s;
+  if (queued_bytes + static_cast<double>(bytes.size()) > static_cast<double>(buffer_) + 1e-9) {
+    dropped_ += bytes.size();
+    return false;
+  }
+  double at = start;
+  for (size_t i = 0; i < bytes.size(); i += kPieceBytes) {
+    const size_t n = std::min(kPieceBytes, bytes.size() - i);
+    const double done = at + static_cast<double>(n) * byte_s;
+    q_.push_back({at, done, baud_, bytes.substr(i, n), i + n == bytes.size() ? tag : 0});
+    at = done;
+  }
+  free_at_s_ = at;
+  rearm_locked();
+  return true;
+}
+
+// Armed with the lock held, for the queue's first piece: a delivery in progress on another thread
+// (two device timers of one lockstep instant) can never arm it for a queue that has changed since.
+void UartTx::rearm_locked() {
+  timer_->arm(q_.empty() ? core::kNever : q_.front().done_s);
+}
+
+void UartTx::change_baud(int baud) {
+  std::lock_guard<std::mutex> g(m_);
+  baud_ = baud;  // the pieces queued keep the rate they were sent at
+  free_at_s_ = std::max(free_at_s_, clock_.now_s());
+}
+
+void UartTx::drop_unsent() {
+  std::lock_guard<std::mutex> g(m_);
+  const double now = clock_.now_s();
+  double free_at = now;
+  std::deque<Piece> keep;
+  for (auto& p : q_)
+    if (p.start_s < now) {
+      free_at = std::max(free_at, p.done_s);
+      keep.push_back(std::move(p));
+    } else {
+      dropped_ += p.bytes.size();
+    }
+  q_ = std::move(keep);
+  free_at_s_ = free_at;
+  rearm_locked();
+}
+
+int UartTx::baud() const {
+  std::lock_guard<std::mutex> g(m_);
+  return baud_;
+}
+
+double UartTx::idle_at_s() const {
+  std::lock_guard<std::mutex> g(m_);
+  return std::max(free_at_s_, clock_.now_s());
+}
+
+uint64_t UartTx::dropped_bytes() const {
+  std::lock_guard<std::mutex> g(m_);
+  return dropped_;
+}
+
+void UartTx::fire() {
+  const double now = clock_.now_s();
+  std::vector<Piece> due;
+  {
+    std::lock_guard<std::mutex> g(m_);
+    while (!q_.empty() && q_.front().done_s <= now) {
+      due.push_back(std::move(q_.front()));
+      q_.pop_front();
+    }
+    rearm_locked();
+  }
+  for (const auto& p : due) deliver_(p.bytes, p.baud, p.start_s, p.done_tag);
 }
 
 SharedLine::SharedLine(core::Clock& clock, int) : clock_(clock), pty_(&clock) {}
@@ -251,8 +376,7 @@ void SharedLine::start() {
   thread_ = core::Thread(clock_, "RS-485 line " + pty_.slave_path(), [this] {
     uint8_t buf[256];
     while (running_) {
-      clock_.wait_fd(pty_.master_fd(), POLLIN, core::kNever);
-      const size_t n = pty_.read(buf, sizeof buf);
+      const size_t n = pty_.wait_read(clock_, buf, sizeof buf, core::kNever);
       if (!n) continue;
       const int baud = pty_.line_baud();
       ++host_chunks_;
@@ -266,17 +390,17 @@ void SharedLine::stop() {
   thread_.join();
 }
 
-void SharedLine::transmit(const std::string& bytes, int device_baud) {
+void SharedLine::transmit(const std::string& bytes, int device_baud, double start_s) {
   std::lock_guard<std::mutex> g(send_m_);
-  const double now = clock_.now_s();
   std::string out = pty_.as_received(bytes, device_baud);
   const uint64_t chunk = host_chunks_.load();
-  if (now < busy_until_s_ && chunk == last_tx_host_chunk_) {  // two devices at once on the pair
+  // Two devices on the pair at once: one began while the other's bytes still occupied it.
+  if (start_s < busy_until_s_ - 1e-12 && chunk == last_tx_host_chunk_) {
     ++collisions_;
     for (char& c : out) c = static_cast<char>(static_cast<uint8_t>(c) ^ 0xA5);
   }
   last_tx_host_chunk_ = chunk;
-  busy_until_s_ = std::max(busy_until_s_, now) +
+  busy_until_s_ = std::max(busy_until_s_, start_s) +
                   static_cast<double>(bytes.size()) * 10.0 / std::max(1, device_baud);
   pty_.write_all(out, running_);
 }

@@ -595,7 +595,9 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
   EXPECT_EQ(man["outcome"], "ABORTED");
   const auto mag = core::read_csv((fs::path(r.run_dir) / "mag.csv").string());
   ASSERT_FALSE(mag.rows.empty());
-  EXPECT_LT(mag.rows.back()[0], 5.0);  // every sample logged until the device died is kept
+  // Every sample logged until the device died is kept: the last one left it before 5 s and
+  // arrived a frame's line time later (7 bytes at 19200 baud, 3.6 ms).
+  EXPECT_LT(mag.rows.back()[0], 5.0 + 7 * 10.0 / 19200);
   EXPECT_GT(mag.rows.size(), 600u);
 }
 
@@ -636,10 +638,12 @@ TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
   EXPECT_EQ(value(scattered, "mag_rx_jitter_ms")["outcome"], "FAIL");
   EXPECT_NEAR(value(scattered, "mag_rx_jitter_ms")["value"].get<double>(), 30.0, 1.0);
   EXPECT_NE(scattered["reason"].get<std::string>().find("timing: "), std::string::npos);
-  // The live run itself: lockstep, no jitter, a latency under a millisecond.
+  // The live run itself: lockstep, no jitter, and late by no more than the serial line makes a
+  // sample (a binary frame takes 3.6 ms at 19200 baud).
   const auto live = load(fs::path(r.run_dir) / "results.json");
   EXPECT_EQ(value(live, "mag_rx_jitter_ms")["value"].get<double>(), 0.0);
-  EXPECT_LT(std::abs(value(live, "mag_latency_ms")["value"].get<double>()), 1.0);
+  EXPECT_GT(value(live, "mag_latency_ms")["value"].get<double>(), 0.0);
+  EXPECT_LT(value(live, "mag_latency_ms")["value"].get<double>(), 7 * 10.0 / 19200 * 1000);
 }
 
 // Several units on one table (issue 13): each identified by the serial number it reports, each
@@ -719,7 +723,7 @@ TEST(Units, AUnitThatDiesFailsAloneAndTheOthersFinish) {
   // The run went on to its end: the other units have their whole profile.
   EXPECT_GT(r.simulated_seconds, 30.0);
   const auto mag = core::read_csv((fs::path(r.run_dir) / "units/2300R-00419/mag.csv").string());
-  EXPECT_LT(mag.rows.back()[0], 5.0);  // what it sent before it died is kept
+  EXPECT_LT(mag.rows.back()[0], 5.0 + 7 * 10.0 / 19200);  // what it sent before it died is kept
 }
 
 TEST(Units, BadUnitConfigurationsAreRefusedWithTheirLine) {
@@ -880,14 +884,15 @@ TEST(Units, FourUnitsOnOneRs485LineArePolledByDeviceId) {
   const fs::path d(r.run_dir);
   const auto man = load(d / "manifest.json");
   for (const auto& u : man["units"]) {
-    // 4 polls of 14 bytes at 19200 baud a round: 34 rounds a second.
-    EXPECT_EQ(u["rate_hz"], 34.0) << u["serial"];
+    // 4 polls a round, each 13 bytes at 19200 baud and the unit's 2 ms turnaround (8.8 ms): 28
+    // rounds a second.
+    EXPECT_EQ(u["rate_hz"], 28.0) << u["serial"];
     EXPECT_EQ(u["line"]["polled"], true);
     EXPECT_EQ(u["counts"]["mag_samples_sent"], u["counts"]["mag_samples"]) << u["serial"];
     const auto res = load(d / u["dir"].get<std::string>() / "results.json");
     for (const auto& m : res["measurements"]) {
       if (m["name"] == "mag_rate_hz") {
-        EXPECT_NEAR(m["value"].get<double>(), 34.0, 0.1);
+        EXPECT_NEAR(m["value"].get<double>(), 28.0, 0.1);
       }
     }
   }

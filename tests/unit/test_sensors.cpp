@@ -30,7 +30,7 @@ TEST(Hmr2300rDecoder, KeepsSyncWhenDataBytesAreCarriageReturnsAndResyncsAfterGar
   std::string s;
   for (int i = 0; i < 10; ++i)
     s += hmr2300r::encode_binary({0x0D0D, static_cast<int16_t>(i), -0x0D0D});
-  s += "BINARY_ON\r";  // a command reply mixed into the stream
+  s += "BINARY ON\r";  // a command reply mixed into the stream
   // A torn frame. (Garbage that happens to form an in-range 7-byte frame in rhythm is, by the wire
   // format, a frame: "\x12\x34" here would make "_ON\r\x12\x34\r" one. 0x7FFF is beyond +/-2 G.)
   s += std::string("\x7F\xFF\x0D", 3);
@@ -48,6 +48,49 @@ TEST(Hmr2300rDecoder, KeepsSyncWhenDataBytesAreCarriageReturnsAndResyncsAfterGar
   EXPECT_EQ(out[15].counts.y, 5);
   EXPECT_EQ(d.stats().dropped_bytes, 13u);  // the reply and the torn frame, nothing else
   EXPECT_EQ(d.stats().frames, 20u);
+}
+
+TEST(Hmr2300rDecoder, KeepsAFirstFrameThatLooksLikeTextAndNeverTakesAReplyForOne) {
+  // +2 G on all axes is 75 30 75 30 75 30 0D: "u0u0u0" CR. First in a stream, and after the
+  // replies that come before one (the rhythm and the line ends decide, not the bytes' looks).
+  const std::string plus2 = hmr2300r::encode_binary({30000, 30000, 30000});
+  ASSERT_EQ(plus2, "u0u0u0\r");
+  auto decode = [](const std::string& s) {
+    hmr2300r::Decoder d(hmr2300r::Format::kBinary);
+    std::vector<hmr2300r::DecodedSample> out;
+    for (char c : s) {  // byte by byte: framing must not depend on how reads are chunked
+      const auto b = static_cast<uint8_t>(c);
+      d.feed(&b, 1, out);
+    }
+    return std::make_pair(out, d.stats());
+  };
+  std::string frames;
+  for (int i = 0; i < 5; ++i)
+    frames += hmr2300r::encode_binary({100, static_cast<int16_t>(i), 200});
+  for (const std::string& before : {std::string(), std::string("BINARY ON\r"),
+                                    std::string("OK\rWE OFF\r"), std::string("OK\rID= 00\r")}) {
+    const auto [out, st] = decode(before + plus2 + frames);
+    ASSERT_EQ(out.size(), 6u) << before;
+    EXPECT_EQ(out[0].counts.x, 30000) << before;
+    EXPECT_EQ(out[1].counts.y, 0) << before;
+    EXPECT_EQ(st.dropped_bytes, before.size()) << before;
+  }
+  // A six-letter reply after a line end ("WE OFF", "S/R ON", "ID= 00") is never a frame, even in
+  // rhythm with the stream after it.
+  for (const char* reply : {"WE OFF\r", "S/R ON\r", "AVG ON\r", "ID= 07\r"}) {
+    const auto [out, st] = decode(std::string("OK\r") + reply + frames);
+    ASSERT_EQ(out.size(), 5u) << reply;
+    EXPECT_EQ(out[0].counts.x, 100) << reply;
+  }
+  // Locked: the reply to a set/reset pulse between two frames is skipped without losing the
+  // rhythm, and so is a reply that leaves a frame's tail and itself in rhythm ("..Z CR" "RST" CR).
+  const auto [out, st] = decode(frames + "SET\r" + frames + "RST\r" + frames);
+  EXPECT_EQ(out.size(), 15u);
+  EXPECT_EQ(st.resyncs, 0u);
+  EXPECT_EQ(st.lines_skipped, 2u);
+  const auto [out2, st2] = decode(frames.substr(frames.size() - 3) + "RST\r" + frames);
+  ASSERT_EQ(out2.size(), 5u);
+  EXPECT_EQ(out2[0].counts.x, 100);
 }
 
 TEST(Hmr2300rDecoder, AcceptsEveryAsciiVariantTheDatasheetLeavesOpen) {
@@ -96,69 +139,266 @@ INSTANTIATE_TEST_SUITE_P(Streams, Hmr2300rGolden,
                                             ::testing::Values(size_t{1}, size_t{7}, size_t{64},
                                                               size_t{4096})));
 
-TEST(Hmr2300rDriver, ConfiguresAndStreamsFromTheSimulatorOverAPty) {
-  core::WallClock clock(1.0);
-  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
-  sim.start();
-  hmr2300r::Driver drv(sim.device_path(), 19200, clock, nullptr);
-  EXPECT_EQ(drv.identify(), 0);
-  drv.configure(hmr2300r::Format::kBinary, 154);
-  drv.start_continuous();
-  std::vector<hmr2300r::TimedSample> got;
-  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(400);
-  while (std::chrono::steady_clock::now() < until) drv.poll(20, got);
-  drv.stop();
-  sim.stop();
-  ASSERT_GT(got.size(), 40u);  // ~60 at 154 Hz
-  EXPECT_EQ(got[10].counts.x, 3000);
-  EXPECT_EQ(got[10].counts.y, -1500);
-  EXPECT_EQ(got[10].counts.z, 6750);
-  EXPECT_EQ(drv.stats().dropped_bytes, 0u);
-  EXPECT_THROW(drv.configure(hmr2300r::Format::kBinary, 77), hmr2300r::DeviceError);
-}
-
 namespace {
+// A lockstep clock with the test's thread taking part: replies and timeouts in simulated time.
+struct Lockstep {
+  core::LockstepClock clock;
+  core::Member main{clock, "test"};
+};
+
 // Sends one raw command line and returns the reply line (for the protocol-level checks).
-std::string raw_command(SerialPort& port, const std::string& cmd) {
+std::string raw_command(SerialPort& port, core::Clock& clock, const std::string& cmd,
+                        double* reply_done_s = nullptr) {
   port.write(cmd + "\r");
   std::string line;
   uint8_t b[64];
-  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
-  while (std::chrono::steady_clock::now() < until) {
-    const size_t n = port.read(b, sizeof b, 20);
+  const double until = clock.now_s() + 0.5;
+  while (clock.now_s() < until) {
+    const size_t n = port.read_until(b, sizeof b, until);
     for (size_t i = 0; i < n; ++i) {
-      if (b[i] == '\r') return line;
+      if (b[i] == '\r') {
+        if (reply_done_s) *reply_done_s = clock.now_s();
+        return line;
+      }
       line += static_cast<char>(b[i]);
     }
   }
   return "(silence)";
 }
+
+const auto kField = [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; };
 }  // namespace
 
-TEST(Hmr2300rSimulator, AnswersTheCommandSetLikeTheDatasheet) {
-  core::WallClock clock(1.0);
-  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+TEST(Hmr2300rSimulator, AnswersAsTheDatasheetsCommandTableSays) {
+  // Replies as the table prints them with its "_" read as a space (its footnote), e.g.
+  // "BINARY_ON¬" = the 10 bytes "BINARY ON" CR.
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});  // factory-fresh: 9600, ASCII, 20/s, ID 00
   sim.start();
-  SerialPort port(sim.device_path(), 9600);
-  EXPECT_EQ(raw_command(port, "*99ID="), "ID= 00");
-  EXPECT_EQ(raw_command(port, "*00B"), "WE_OFF");  // no write enable
-  EXPECT_EQ(raw_command(port, "*00WE"), "OK");
-  EXPECT_EQ(raw_command(port, "*00b"), "BINARY_ON");    // lower case too
-  EXPECT_EQ(raw_command(port, "*00R=77"), "Re-enter");  // no such rate
-  EXPECT_EQ(raw_command(port, "*00XYZ"), "Re-enter");
-  EXPECT_EQ(raw_command(port, "*00#"), "SER# 2300R-00417");
-  EXPECT_EQ(raw_command(port, "*00Q"), "BINARY, R=20, S/R ON, ZERO OFF, AVG OFF, BAUD 9600");
-  EXPECT_EQ(raw_command(port, "*07ID="), "(silence)");  // another unit's ID: not answered
-  EXPECT_EQ(raw_command(port, "*00WE"), "OK");
-  EXPECT_EQ(raw_command(port, "*00!BR=F"), "BAUD=19,200");  // at the old rate
-  EXPECT_EQ(raw_command(port, "*99ID="), "(silence)");      // not heard at 9600 any more
+  SerialPort port(sim.device_path(), 9600, &clock);
+  auto cmd = [&](const std::string& c) { return raw_command(port, clock, c); };
+  EXPECT_EQ(cmd("*99ID="), "ID= 00");
+  EXPECT_EQ(cmd("*00B"), "WE OFF");  // no write enable
+  EXPECT_EQ(cmd("*00WE"), "OK");
+  EXPECT_EQ(cmd("*00b"), "BINARY ON");  // lower case too
+  EXPECT_EQ(cmd("*00WE"), "OK");
+  EXPECT_EQ(cmd("*00A"), "ASCII ON");
+  EXPECT_EQ(cmd("*00R=77"), "Re-enter");  // no such rate
+  EXPECT_EQ(cmd("*00XYZ"), "Re-enter");
+  EXPECT_EQ(cmd("*00#"), "SER# 2300R-00417");
+  for (const auto& [c, want] : std::vector<std::pair<std::string, std::string>>{{"ZN", "ZERO ON"},
+                                                                                {"ZF", "ZERO OFF"},
+                                                                                {"ZR", "ZERO ON"},
+                                                                                {"ZR", "ZERO OFF"},
+                                                                                {"VN", "AVG ON"},
+                                                                                {"VF", "AVG OFF"},
+                                                                                {"V", "AVG ON"},
+                                                                                {"V", "AVG OFF"},
+                                                                                {"TF", "S/R OFF"},
+                                                                                {"TN", "S/R ON"},
+                                                                                {"T", "S/R OFF"},
+                                                                                {"T", "S/R ON"},
+                                                                                {"D", "OK"},
+                                                                                {"SP", "OK"},
+                                                                                {"RST", "OK"},
+                                                                                {"Y", "OK"},
+                                                                                {"N", "OK"}}) {
+    EXPECT_EQ(cmd("*00WE"), "OK");
+    EXPECT_EQ(cmd("*00" + c), want) << c;
+  }
+  EXPECT_EQ(cmd("*00]S"), "SET");  // set/reset pulses need no write enable
+  EXPECT_EQ(cmd("*00]R"), "RST");
+  EXPECT_EQ(cmd("*00]"), "SET");
+  EXPECT_EQ(cmd("*00]"), "RST");
+  EXPECT_FALSE(cmd("*00F").empty());
+  EXPECT_FALSE(cmd("*00H").empty());
+  EXPECT_EQ(cmd("*07ID="), "(silence)");  // another unit's ID: not answered
+  // The query: 62..72 bytes with its CR (the table's byte count), here for its shortest and
+  // longest settings.
+  const std::string q1 = cmd("*00Q");
+  EXPECT_EQ(q1, "ASCII ON  ID= 00  BAUD= 9600  ZERO OFF  AVG OFF  R=  20  S/R ON");
+  for (const char* c : {"*00WE", "*00B", "*00WE", "*00R=154", "*00WE", "*00TF"}) cmd(c);
+  const std::string q2 = cmd("*00Q");
+  for (const auto& q : {q1, q2}) {
+    EXPECT_GE(q.size() + 1, 62u) << q;
+    EXPECT_LE(q.size() + 1, 72u) << q;
+  }
+  // The turnaround and the line: "OK" CR leaves 2 ms after the command's CR has crossed the line
+  // and takes 3 byte times; "*00WE" CR itself takes 6 (10 bits a byte at 9600 baud).
+  const double sent = clock.now_s();
+  double done = 0;
+  EXPECT_EQ(raw_command(port, clock, "*00WE", &done), "OK");
+  EXPECT_NEAR(done - sent, (6 + 3) * 10.0 / 9600 + 0.002, 1e-9);
+  // !BR: "OK" at the old rate, then "BAUD= 19,200" at the new one.
+  port.write("*00!BR=F\r");
+  std::string got;
+  uint8_t b[64];
+  while (got.find('\r') == std::string::npos)
+    got.append(reinterpret_cast<char*>(b), port.read_until(b, sizeof b, clock.now_s() + 0.5));
+  EXPECT_EQ(got.substr(0, 3), "OK\r");
   port.set_baud(19200);
-  EXPECT_EQ(raw_command(port, "*99ID="), "ID= 00");
+  EXPECT_EQ(raw_command(port, clock, ""), "BAUD= 19,200");  // (a bare CR is "Re-enter", later)
+  EXPECT_EQ(cmd("*99ID="), "Re-enter");                     // the reply to that bare CR
+  EXPECT_EQ(cmd("*99ID="), "ID= 00");
+  port.set_baud(9600);
+  EXPECT_EQ(cmd("*99ID="), "(silence)");  // not heard at 9600 any more
+  port.set_baud(19200);
+  // D: factory settings, volatile; RST: back to what SP stored.
+  EXPECT_EQ(cmd("*00WE"), "OK");
+  EXPECT_EQ(cmd("*00D"), "OK");
+  EXPECT_EQ(cmd("*00Q"), "ASCII ON  ID= 00  BAUD= 19,200  ZERO OFF  AVG OFF  R=  20  S/R ON");
+  sim.stop();
+}
+
+namespace {
+// Plays the unit's side of tests/data/hmr2300r/datasheet_session.txt, a transcript written from
+// the datasheet's command table: reads what the host sends and checks it against the next '>'
+// line, answers with the '<' lines 2 ms after the command's CR at its own baud rate (a host at
+// another rate hears garbage), and streams binary frames for '~'. Not the simulator: the driver is
+// checked against the datasheet, not against hilbench's own reading of it.
+class TranscriptUnit {
+ public:
+  TranscriptUnit(core::Clock& clock, const std::string& path) : clock_(clock), pty_(&clock) {
+    std::ifstream in(path);
+    std::string line;
+    while (std::getline(in, line))
+      if (!line.empty() && line[0] != '#') script_.push_back(line);
+    thread_ = core::Thread(clock, "transcript unit", [this] { play(); });
+  }
+  ~TranscriptUnit() {
+    stop_ = true;
+    thread_.join();
+  }
+  const std::string& path() const { return pty_.slave_path(); }
+  std::string error() const {
+    std::lock_guard<std::mutex> g(m_);
+    return error_;
+  }
+  size_t done() const { return done_.load(); }
+  size_t lines() const { return script_.size(); }
+  static std::string text(std::string s) {  // the datasheet's notation: "_" space, "¬" CR
+    std::string out;
+    for (size_t i = 0; i < s.size(); ++i) {
+      if (s.compare(i, 5, "<ESC>") == 0) {
+        out += '\x1b';
+        i += 4;
+      } else if (s.compare(i, 2, "\xC2\xAC") == 0) {  // "¬" in UTF-8
+        out += '\r';
+        ++i;
+      } else {
+        out += s[i] == '_' ? ' ' : s[i];
+      }
+    }
+    return out;
+  }
+
+ private:
+  void fail(const std::string& why) {
+    std::lock_guard<std::mutex> g(m_);
+    if (error_.empty()) error_ = why;
+  }
+  // Bytes the host sent, heard only at the unit's own rate.
+  void hear(double until) {
+    uint8_t b[256];
+    const size_t n = pty_.wait_read(clock_, b, sizeof b, until);
+    if (n && pty_.line_baud() == baud_) in_.append(reinterpret_cast<char*>(b), n);
+  }
+  void send(const std::string& s) { pty_.write_all(pty_.as_received(s, baud_), keep_); }
+  void play() {
+    for (const auto& line : script_) {
+      if (stop_ || !error().empty()) return;
+      const std::string body = line.substr(2);
+      if (line[0] == '>') {
+        const std::string want = text(body);
+        while (!stop_ && in_.size() < want.size()) hear(core::kNever);
+        if (in_.compare(0, want.size(), want) != 0)
+          return fail("expected '" + body + "', the host sent '" + in_ + "'");
+        in_.erase(0, want.size());
+      } else if (line[0] == '<') {
+        clock_.sleep_for_s(0.002);
+        send(text(body));
+      } else if (line[0] == '=') {
+        baud_ = std::stoi(body);
+      } else if (line[0] == '~') {
+        const int n = std::stoi(body);
+        for (int k = 0; k < n && !stop_ && in_.empty(); ++k) {
+          send(hmr2300r::encode_binary({static_cast<int16_t>(3000 + k), -1500, 6750}));
+          const double next = clock_.now_s() + 1.0 / 154;
+          while (clock_.now_s() < next && in_.empty()) hear(next);
+        }
+      }
+      done_.fetch_add(1);
+    }
+  }
+  core::Clock& clock_;
+  PtyPair pty_;
+  std::vector<std::string> script_;
+  std::string in_;
+  int baud_ = 9600;
+  std::atomic<bool> stop_{false}, keep_{true};
+  std::atomic<size_t> done_{0};
+  mutable std::mutex m_;
+  std::string error_;
+  core::Thread thread_;
+};
+}  // namespace
+
+TEST(Hmr2300rDriver, BringsAFactoryUnitToTheProfileAndBackAsTheDatasheetTranscriptSays) {
+  Lockstep ls;
+  auto& clock = ls.clock;
+  TranscriptUnit unit(clock, std::string(HILBENCH_TEST_DATA) + "/hmr2300r/datasheet_session.txt");
+  ASSERT_GT(unit.lines(), 20u);
+  std::vector<hmr2300r::TimedSample> got;
+  {
+    hmr2300r::Driver drv(unit.path(), 9600, clock, nullptr);
+    EXPECT_EQ(drv.identify(), 0);
+    EXPECT_EQ(drv.serial_number(), "2300R-00417");
+    drv.configure(hmr2300r::Format::kBinary, 154);
+    EXPECT_EQ(drv.baud(), 19200);
+    drv.start_continuous();
+    const double until = clock.now_s() + 1.0;
+    while (got.size() < 40 && clock.now_s() < until) drv.poll_until(until, got);
+    drv.stop();
+    drv.release();
+    EXPECT_EQ(drv.baud(), 9600);
+  }
+  // The unit's last reply was read: let it finish its script (it marks the line after sending).
+  const double until = clock.now_s() + 1.0;
+  while (unit.done() < unit.lines() && unit.error().empty() && clock.now_s() < until)
+    clock.sleep_for_s(0.001);
+  EXPECT_EQ(unit.error(), "");
+  EXPECT_EQ(unit.done(), unit.lines());
+  ASSERT_EQ(got.size(), 40u);
+  for (size_t k = 0; k < got.size(); ++k) EXPECT_EQ(got[k].counts.x, 3000 + static_cast<int>(k));
+}
+
+TEST(Hmr2300rDriver, ConfiguresAndStreamsFromTheSimulatorOverAPty) {
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});
+  sim.start();
+  hmr2300r::Driver drv(sim.device_path(), 19200, clock, nullptr);
+  EXPECT_EQ(drv.identify(), 0);  // found at 9600, the port's rate tried first
+  drv.configure(hmr2300r::Format::kBinary, 154);
+  drv.start_continuous();
+  std::vector<hmr2300r::TimedSample> got;
+  const double until = clock.now_s() + 0.4;
+  while (clock.now_s() < until) drv.poll_until(until, got);
+  drv.stop();
+  ASSERT_NEAR(static_cast<double>(got.size()), 0.4 * 154, 3);
+  EXPECT_EQ(got[10].counts.x, 3000);
+  EXPECT_EQ(got[10].counts.y, -1500);
+  EXPECT_EQ(got[10].counts.z, 6750);
+  EXPECT_EQ(drv.stats().dropped_bytes, 0u);
+  EXPECT_THROW(drv.configure(hmr2300r::Format::kBinary, 77), hmr2300r::DeviceError);
+  sim.stop();
 }
 
 TEST(Hmr2300rDriver, ZeroAveragingStoreDefaultsQueryAndSerial) {
-  core::WallClock clock(1.0);
-  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});
   sim.start();
   hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
   drv.identify();
@@ -167,46 +407,77 @@ TEST(Hmr2300rDriver, ZeroAveragingStoreDefaultsQueryAndSerial) {
   drv.set_zero(true);
   drv.set_averaging(true);
   drv.set_auto_set_reset(false);
-  EXPECT_EQ(drv.query_settings(), "ASCII, R=20, S/R OFF, ZERO ON, AVG ON, BAUD 9600");
+  EXPECT_EQ(drv.query_settings(), "ASCII ON  ID= 00  BAUD= 9600  ZERO ON  AVG ON  R=  20  S/R OFF");
   drv.start_continuous();
   std::vector<hmr2300r::TimedSample> got;
-  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(300);
-  while (std::chrono::steady_clock::now() < until) drv.poll(20, got);
+  const double until = clock.now_s() + 0.3;
+  while (clock.now_s() < until) drv.poll_until(until, got);
   drv.stop();
   ASSERT_GE(got.size(), 3u);
   EXPECT_EQ(got.back().counts.x, 0);  // zeroed at the present field
   EXPECT_EQ(got.back().counts.z, 0);
+  // The next command right after ESC: the samples still on the line are drained, not read as
+  // its reply (issue 31: "write enable answered '+00,000 +00,000 +00,000'").
   const auto one = drv.read_one();  // polled, in the zeroed, averaged ASCII output
   EXPECT_EQ(one.y, 0);
   drv.set_id(42);
   EXPECT_EQ(drv.identify(), 42);
   drv.store_settings();
   drv.restore_defaults();
-  EXPECT_EQ(drv.query_settings(), "ASCII, R=20, S/R ON, ZERO OFF, AVG OFF, BAUD 9600");
+  EXPECT_EQ(drv.query_settings(),
+            "ASCII ON  ID= 42  BAUD= 9600  ZERO OFF  AVG OFF  R=  20  S/R ON");
+  EXPECT_FALSE(drv.software_version().empty());
+  EXPECT_FALSE(drv.hardware_version().empty());
+  sim.stop();
+}
+
+TEST(Hmr2300rDriver, ACommandJustAfterStoppingAFastStreamReadsItsOwnReply) {
+  // ASCII at 50/s fills a 19200 line; a sample is always on its way when ESC goes out.
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});
+  sim.start();
+  hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
+  drv.identify();
+  drv.configure(hmr2300r::Format::kAscii, 50);
+  for (int round = 0; round < 20; ++round) {
+    drv.start_continuous();
+    std::vector<hmr2300r::TimedSample> got;
+    const double until = clock.now_s() + 0.0137 * (round + 1);
+    while (clock.now_s() < until) drv.poll_until(until, got);
+    drv.stop();
+    EXPECT_EQ(drv.serial_number(), "2300R-00417") << "round " << round;
+  }
+  sim.stop();
 }
 
 TEST(Hmr2300rDriver, ThreeSamplesAfterASetResetPulseAreDiscarded) {
-  core::WallClock clock(1.0);
-  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});
   sim.start();
   std::string raw;
-  hmr2300r::Driver drv(sim.device_path(), 19200, clock, [&](const uint8_t* d, size_t n, double) {
+  hmr2300r::Driver drv(sim.device_path(), 9600, clock, [&](const uint8_t* d, size_t n, double) {
     raw.append(reinterpret_cast<const char*>(d), n);
   });
   drv.identify();
   drv.configure(hmr2300r::Format::kBinary, 100);
+  drv.set_reset();  // outside the stream: its reply (SET or RST) read
   drv.start_continuous();
   std::vector<hmr2300r::TimedSample> got;
-  auto run_ms = [&](int ms) {
-    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
-    while (std::chrono::steady_clock::now() < until) drv.poll(20, got);
+  auto run_s = [&](double s) {
+    const double until = clock.now_s() + s;
+    while (clock.now_s() < until) drv.poll_until(until, got);
   };
-  run_ms(150);
+  run_s(0.15);
   const size_t raw_before = raw.size();
-  drv.set_reset();
-  run_ms(150);
+  const uint64_t resyncs = drv.stats().resyncs;
+  drv.set_reset();  // within the stream: its reply is a line between two frames
+  run_s(0.15);
   drv.stop();
-  EXPECT_EQ(drv.discarded_after_set_reset(), 3u);
+  EXPECT_EQ(drv.discarded_after_set_reset(), 6u);
+  EXPECT_EQ(drv.stats().resyncs, resyncs);  // the reply line did not cost the rhythm
+  EXPECT_GE(drv.stats().lines_skipped, 1u);
   for (const auto& g : got) EXPECT_EQ(g.counts.x, 3000);  // no settling sample got through
   // The device did send them: the raw capture holds three readings 0.25 G off.
   hmr2300r::Decoder dec(hmr2300r::Format::kBinary);
@@ -215,34 +486,41 @@ TEST(Hmr2300rDriver, ThreeSamplesAfterASetResetPulseAreDiscarded) {
   EXPECT_EQ(std::count_if(all.begin(), all.end(),
                           [](const auto& d) { return d.counts.x == 3000 + 3750; }),
             3);
+  sim.stop();
 }
 
 TEST(Hmr2300rDriver, RatesBeyondTheLineAreRefusedOrLost) {
-  core::WallClock clock(1.0);
-  hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; }, {});
+  Lockstep ls;
+  auto& clock = ls.clock;
+  hmr2300r::Simulator sim(clock, kField, {});
   sim.start();
-  hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
-  drv.identify();
-  // ASCII at 100 Hz: 2800 bytes/s; not even 19200 baud carries it intact (datasheet: 50/s).
-  EXPECT_THROW(drv.configure(hmr2300r::Format::kAscii, 100), hmr2300r::DeviceError);
-  EXPECT_EQ(drv.baud(), 9600);
+  {
+    hmr2300r::Driver drv(sim.device_path(), 9600, clock, nullptr);
+    drv.identify();
+    // ASCII at 100 Hz: 2800 bytes/s; not even 19200 baud carries it intact (datasheet: 50/s).
+    EXPECT_THROW(drv.configure(hmr2300r::Format::kAscii, 100), hmr2300r::DeviceError);
+    EXPECT_EQ(drv.baud(), 9600);
+  }
   // A device set up by hand beyond its line: binary 154/s needs 1078 bytes/s, 9600 baud carries
   // 960. The simulator loses what does not fit.
-  SerialPort port(sim.device_path(), 9600);
-  for (const char* c : {"*00WE", "*00B", "*00WE", "*00R=154"}) raw_command(port, c);
+  SerialPort port(sim.device_path(), 9600, &clock);
+  for (const char* c : {"*00WE", "*00B", "*00WE", "*00R=154"}) raw_command(port, clock, c);
   port.write("*00C\r");
   hmr2300r::Decoder dec(hmr2300r::Format::kBinary);
   std::vector<hmr2300r::DecodedSample> got;
   uint8_t b[512];
-  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(1000);
-  while (std::chrono::steady_clock::now() < until) dec.feed(b, port.read(b, sizeof b, 20), got);
+  const double until = clock.now_s() + 3.0;
+  while (clock.now_s() < until) dec.feed(b, port.read_until(b, sizeof b, until), got);
   port.write("\x1b");
-  EXPECT_GT(sim.samples_lost_to_line(), 5u);
-  EXPECT_NEAR(static_cast<double>(got.size()), 137.0, 15.0);  // 960 / 7 per second
+  // 118 bytes/s too many: the 128-byte buffer is full after ~1.1 s, then ~17 samples/s are lost.
+  EXPECT_NEAR(static_cast<double>(sim.samples_lost_to_line()), 1.9 * 17, 4);
+  EXPECT_NEAR(static_cast<double>(got.size()), 3 * 960 / 7.0, 3.0);  // 960 bytes/s, 7 a sample
+  sim.stop();
 }
 
 TEST(Hmr2300rDriver, DeadDeviceIsAClearError) {
-  core::WallClock clock(1.0);
+  Lockstep ls;
+  auto& clock = ls.clock;
   hmr2300r::Simulator sim(clock, [](double) { return std::array<double, 3>{0, 0, 0}; }, {});
   sim.inject_dead(true);
   sim.start();
@@ -253,6 +531,7 @@ TEST(Hmr2300rDriver, DeadDeviceIsAClearError) {
   } catch (const hmr2300r::DeviceError& e) {
     EXPECT_NE(std::string(e.what()).find("no reply"), std::string::npos) << e.what();
   }
+  sim.stop();
 }
 
 TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
@@ -401,7 +680,8 @@ TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
   bn250::NmeaParser p;
   std::vector<bn250::Fix> fixes;
   std::string s = bn250::epoch_sentences(bn250::Site{}, 0);
-  s[20] = s[20] == '1' ? '2' : '1';  // corrupt the GGA
+  const size_t gga = s.find("GNGGA") + 14;  // a digit of its latitude: corrupt the GGA
+  s[gga] = s[gga] == '1' ? '2' : '1';
   s += bn250::epoch_sentences(bn250::Site{}, 1);
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   EXPECT_EQ(p.stats().bad_checksum, 1u);
@@ -563,39 +843,99 @@ TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
   EXPECT_NEAR(fixes[1].lat_deg, bn250::Site{}.lat_deg, 1e-7);
 }
 
+namespace {
+// A site whose receiver makes no error: positions and velocities exact.
+bn250::Site exact_site() {
+  bn250::Site s;
+  s.errors = {0, 0, 0, 60, 0};
+  return s;
+}
+
+// The UBX frames in a byte stream, checked here with the protocol's own checksum (not the
+// product's parser).
+struct UbxMessage {
+  uint8_t cls, id;
+  std::string payload;
+};
+std::vector<UbxMessage> ubx_frames(const std::string& s) {
+  std::vector<UbxMessage> out;
+  for (size_t i = 0; i + 8 <= s.size(); ++i) {
+    if (static_cast<uint8_t>(s[i]) != 0xB5 || static_cast<uint8_t>(s[i + 1]) != 0x62) continue;
+    const size_t len = static_cast<uint8_t>(s[i + 4]) | static_cast<uint8_t>(s[i + 5]) << 8;
+    if (i + 8 + len > s.size()) break;
+    uint8_t a = 0, b = 0;
+    for (size_t k = i + 2; k < i + 6 + len; ++k)
+      a = static_cast<uint8_t>(a + static_cast<uint8_t>(s[k])), b = static_cast<uint8_t>(b + a);
+    if (a != static_cast<uint8_t>(s[i + 6 + len]) || b != static_cast<uint8_t>(s[i + 7 + len]))
+      continue;
+    out.push_back(
+        {static_cast<uint8_t>(s[i + 2]), static_cast<uint8_t>(s[i + 3]), s.substr(i + 6, len)});
+    i += 7 + len;
+  }
+  return out;
+}
+uint32_t le32(const std::string& p, size_t at) {
+  return static_cast<uint8_t>(p[at]) | static_cast<uint8_t>(p[at + 1]) << 8 |
+         static_cast<uint8_t>(p[at + 2]) << 16 |
+         static_cast<uint32_t>(static_cast<uint8_t>(p[at + 3])) << 24;
+}
+
+// A raw port on a receiver: sends bytes, collects what comes for a while of simulated time.
+struct RawReceiverPort {
+  core::Clock& clock;
+  SerialPort port;
+  RawReceiverPort(core::Clock& c, const std::string& path, int baud)
+      : clock(c), port(path, baud, &c) {}
+  std::string exchange(const std::string& send, double for_s) {
+    if (!send.empty()) port.write(send);
+    std::string got;
+    uint8_t b[2048];
+    const double until = clock.now_s() + for_s;
+    while (clock.now_s() < until)
+      got.append(reinterpret_cast<char*>(b), port.read_until(b, sizeof b, until));
+    return got;
+  }
+};
+const UbxMessage* find(const std::vector<UbxMessage>& m, uint8_t cls, uint8_t id) {
+  for (const auto& x : m)
+    if (x.cls == cls && x.id == id) return &x;
+  return nullptr;
+}
+}  // namespace
+
 TEST(Bn250Driver, CfgRateAndCfgPrtAreAcknowledgedAndTheLineCarriesWhatItsBaudAllows) {
-  core::WallClock clock(10.0);
-  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  Lockstep ls;
+  auto& clock = ls.clock;
+  bn250::Simulator sim(clock, exact_site(), 1);
   sim.start();
   bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);
   std::vector<bn250::Fix> fixes;
   drv.configure_rate(10, fixes);
   EXPECT_EQ(drv.ubx_stats().ack, 1u);
-  // 10 Hz of GGA, RMC, VTG, GSA, GSV, GLL (~630 bytes an epoch) is 6.6x what 9600 baud carries.
+  // 10 Hz of RMC, VTG, GGA, GSA, GSV, GLL (~630 bytes an epoch) is 6.6x what 9600 baud carries.
   fixes.clear();
   double t0 = clock.now_s();
   while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);
   EXPECT_GT(sim.bytes_lost_to_line(), 10'000u);
-  drv.set_baud(115200, fixes);
+  drv.set_baud(115200, fixes);  // the port reconfigured: its full buffer is dropped
   EXPECT_EQ(drv.baud(), 115200);
   EXPECT_EQ(sim.baud(), 115200);
   const uint64_t lost = sim.bytes_lost_to_line();
   fixes.clear();
   t0 = clock.now_s();
   while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);  // 3 simulated seconds
-  EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 3.0);
-  EXPECT_EQ(sim.bytes_lost_to_line(), lost);  // nothing lost at 115200
-  // Whole epochs (GSA's 3D fix in each), but for the one under way at the switch.
-  EXPECT_GE(
-      std::count_if(fixes.begin(), fixes.end(), [](const auto& f) { return f.fix_type == 3; }) + 1,
-      static_cast<long>(fixes.size()));
+  EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 1.0);
+  EXPECT_EQ(sim.bytes_lost_to_line(), lost);             // nothing lost at 115200
+  for (const auto& f : fixes) EXPECT_EQ(f.fix_type, 3);  // whole epochs (GSA's 3D fix in each)
   EXPECT_THROW(drv.configure_rate(20, fixes),
                bn250::DeviceError);  // beyond the M8's 10 Hz: not sent
+  sim.stop();
 }
 
 TEST(Bn250Driver, AWrongBaudRateIsGarbageAndAClearError) {
-  core::WallClock clock(10.0);
-  bn250::Simulator sim(clock, bn250::Site{}, 1);  // powers up at 9600
+  Lockstep ls;
+  auto& clock = ls.clock;
+  bn250::Simulator sim(clock, exact_site(), 1);  // powers up at 9600
   sim.start();
   bn250::Driver drv(sim.device_path(), 38400, clock, nullptr);
   std::vector<bn250::Fix> fixes;
@@ -610,11 +950,13 @@ TEST(Bn250Driver, AWrongBaudRateIsGarbageAndAClearError) {
   } catch (const bn250::DeviceError& e) {
     EXPECT_NE(std::string(e.what()).find("at 38400 baud"), std::string::npos) << e.what();
   }
+  sim.stop();
 }
 
 TEST(Bn250Driver, CfgMsgSwitchesToUbxNavPvt) {
-  core::WallClock clock(10.0);
-  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  Lockstep ls;
+  auto& clock = ls.clock;
+  bn250::Simulator sim(clock, exact_site(), 1);
   sim.start();
   bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);
   std::vector<bn250::Fix> fixes;
@@ -631,6 +973,133 @@ TEST(Bn250Driver, CfgMsgSwitchesToUbxNavPvt) {
   EXPECT_NEAR(f.alt_hae_m(), bn250::Site{}.alt_msl_m + bn250::Site{}.geoid_sep_m, 1e-3);
   EXPECT_DOUBLE_EQ(f.vn_mps, 0.0);  // NED velocity: only UBX says it
   EXPECT_EQ(f.time_utc.substr(0, 11), "2026-06-01T");
+  sim.stop();
+}
+
+TEST(Bn250Driver, FindsTheReceiverWhereTheLastRunLeftItAndGivesItBack) {
+  // Issue 30: the second unit of a shift opened the receiver at 9600 while the first run had left
+  // it at 115200 (a u-blox keeps its port setting until it powers off).
+  Lockstep ls;
+  auto& clock = ls.clock;
+  bn250::Simulator sim(clock, exact_site(), 1);
+  sim.start();
+  std::vector<bn250::Fix> fixes;
+  {
+    bn250::Driver first(sim.device_path(), 9600, clock, nullptr);
+    first.set_baud(115200, fixes);
+    first.configure_rate(5, fixes);
+  }  // a run killed before it could give the receiver back
+  ASSERT_EQ(sim.baud(), 115200);
+  bn250::Driver drv(sim.device_path(), 9600, clock, nullptr);  // the station file says 9600
+  EXPECT_EQ(drv.find_baud(fixes), 115200);  // after 9600, where the port was opened
+  EXPECT_NE(drv.identify(fixes).find("PROTVER=18.00"), std::string::npos);
+  drv.configure_rate(2, fixes);
+  drv.release();  // CFG-CFG load: the saved (power-up) configuration, 9600 and 1 Hz
+  EXPECT_EQ(sim.baud(), 9600);
+  EXPECT_EQ(drv.baud(), 9600);
+  fixes.clear();
+  const double t0 = clock.now_s();
+  while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);
+  EXPECT_NEAR(static_cast<double>(fixes.size()), 3.0, 1.0);  // 1 Hz again
+  // Nothing answers at any rate: the rates tried are named.
+  sim.inject_dead(true);
+  bn250::Driver none(sim.device_path(), 9600, clock, nullptr);
+  try {
+    none.find_baud(fixes);
+    FAIL() << "expected DeviceError";
+  } catch (const bn250::DeviceError& e) {
+    EXPECT_NE(std::string(e.what()).find("at 9600, 115200, 38400, 57600, 19200, 230400, 4800"),
+              std::string::npos)
+        << e.what();
+  }
+  sim.stop();
+}
+
+TEST(Bn250Simulator, AnswersWhatUbloxToolsSendLikeAnM8) {
+  // u-blox M8 receiver description (UBX-13003221): an empty CFG message polls the configuration
+  // (answered, then ACK); MON-VER names the firmware and PROTVER; NAV polls get the solution;
+  // CFG-MSG sets each message's rate; outProtoMask switches NMEA off; CFG-RST is not acknowledged.
+  Lockstep ls;
+  auto& clock = ls.clock;
+  bn250::Simulator sim(clock, bn250::Site{}, 1);
+  sim.start();
+  RawReceiverPort rx(clock, sim.device_path(), 9600);
+  auto poll = [&](uint8_t cls, uint8_t id, const std::string& payload = "") {
+    return ubx_frames(rx.exchange(bn250::ubx_frame(cls, id, payload), 1.2));
+  };
+  auto acked = [](const std::vector<UbxMessage>& m, uint8_t id) {
+    const auto* a = find(m, 0x05, 0x01);
+    return a && a->payload == std::string{'\x06', static_cast<char>(id)};
+  };
+  auto ver = poll(0x0A, 0x04);
+  const auto* mv = find(ver, 0x0A, 0x04);
+  ASSERT_NE(mv, nullptr);
+  EXPECT_EQ(mv->payload.size(), 40u + 30 * 5);
+  EXPECT_STREQ(mv->payload.c_str(), "ROM CORE 3.01 (107888)");
+  EXPECT_STREQ(mv->payload.c_str() + 30, "00080000");
+  EXPECT_STREQ(mv->payload.c_str() + 70, "PROTVER=18.00");
+  EXPECT_EQ(find(ver, 0x05, 0x01), nullptr);  // MON is not acknowledged
+  for (const uint8_t id : std::vector<uint8_t>{0x00, 0x08, 0x24, 0x3E, 0x17}) {  // PRT, RATE,
+                                                                                 // NAV5, GNSS, NMEA
+    const auto m = poll(0x06, id);
+    const auto* c = find(m, 0x06, id);
+    ASSERT_NE(c, nullptr) << int(id);
+    EXPECT_TRUE(acked(m, id)) << int(id);
+    if (id == 0x00) {
+      EXPECT_EQ(le32(c->payload, 8), 9600u);
+    } else if (id == 0x08) {
+      EXPECT_EQ(c->payload.substr(0, 2), std::string("\xE8\x03", 2));  // 1000 ms
+    }
+  }
+  const auto inf = poll(0x06, 0x02, std::string(1, '\x01'));  // INF for NMEA
+  ASSERT_NE(find(inf, 0x06, 0x02), nullptr);
+  EXPECT_EQ(find(inf, 0x06, 0x02)->payload.size(), 10u);
+  const auto msg = poll(0x06, 0x01, std::string{'\xF0', '\x00'});  // GGA's rates
+  ASSERT_NE(find(msg, 0x06, 0x01), nullptr);
+  EXPECT_EQ(find(msg, 0x06, 0x01)->payload[3], 1);  // every epoch on UART1
+  // NAV polls: the solution with its accuracy estimates (never 0).
+  const auto pvt = poll(0x01, 0x07);
+  ASSERT_NE(find(pvt, 0x01, 0x07), nullptr);
+  const std::string& p = find(pvt, 0x01, 0x07)->payload;
+  EXPECT_EQ(p[20], 3);            // 3D fix
+  EXPECT_EQ(le32(p, 40), 1200u);  // hAcc, mm
+  EXPECT_EQ(le32(p, 44), 2000u);  // vAcc
+  EXPECT_EQ(le32(p, 68), 50u);    // sAcc, mm/s
+  for (const uint8_t id : std::vector<uint8_t>{0x02, 0x03, 0x04, 0x06, 0x21, 0x35})
+    EXPECT_NE(find(poll(0x01, id), 0x01, id), nullptr) << int(id);
+  // CFG-MSG NAV-SAT every epoch, UBX only out of UART1: NAV-SAT each second, no NMEA at all.
+  EXPECT_TRUE(acked(poll(0x06, 0x01, std::string{'\x01', '\x35', '\x01'}), 0x01));
+  std::string prt(20, '\0');
+  prt[0] = 1, prt[4] = '\xD0', prt[5] = 0x08, prt[8] = '\x80', prt[9] = 0x25;  // 8N1, 9600
+  prt[12] = 0x01, prt[14] = 0x01;                                              // UBX in and out
+  EXPECT_TRUE(acked(poll(0x06, 0x00, prt), 0x00));
+  rx.exchange("", 1.2);  // the epoch already queued before the change still goes out
+  const std::string quiet = rx.exchange("", 3.0);
+  EXPECT_EQ(quiet.find("$G"), std::string::npos);  // (a NAV-SAT C/N0 of 36 is a "$" byte)
+  int sats = 0;
+  for (const auto& m : ubx_frames(quiet)) sats += m.cls == 0x01 && m.id == 0x35;
+  EXPECT_EQ(sats, 3);
+  // A CFG message it does not model is refused, not acknowledged and ignored.
+  const auto nak = poll(0x06, 0x01, std::string{'\x01', '\x30', '\x01'});  // NAV-SVINFO
+  EXPECT_NE(find(nak, 0x05, 0x00), nullptr);
+  // NMEA back on, in and out, then $PUBX polls.
+  prt[12] = 0x03, prt[14] = 0x03;
+  EXPECT_TRUE(acked(poll(0x06, 0x00, prt), 0x00));
+  const std::string pubx = rx.exchange(bn250::nmea_sentence("PUBX,00"), 1.2);
+  EXPECT_NE(pubx.find("$PUBX,00,"), std::string::npos) << pubx;
+  EXPECT_NE(rx.exchange(bn250::nmea_sentence("PUBX,04"), 1.2).find("$PUBX,04,"), std::string::npos);
+  // CFG-RST, hot start by software reset: no ACK, the saved configuration (NMEA, no NAV-SAT), the
+  // banner, no fix for the first second, then a fix again.
+  const std::string rst = rx.exchange(bn250::ubx_frame(0x06, 0x04, std::string{0, 0, 1, 0}), 2.0);
+  EXPECT_EQ(find(ubx_frames(rst), 0x05, 0x01), nullptr);
+  EXPECT_NE(rst.find("$GPTXT,01,01,02,u-blox ag - www.u-blox.com"), std::string::npos) << rst;
+  EXPECT_NE(rst.find("PROTVER=18.00"), std::string::npos);
+  EXPECT_NE(rst.find(",V,"), std::string::npos);  // RMC: no fix yet
+  const std::string after = rx.exchange("", 2.0);
+  EXPECT_NE(after.find("GNGGA"), std::string::npos);
+  EXPECT_EQ(after.find(",V,"), std::string::npos) << after;  // a fix again
+  EXPECT_EQ(sim.restarts(), 1u);
+  sim.stop();
 }
 
 TEST(Ubx, AChecksumValidNavPvtWithImpossibleFieldsGivesNoPositionOrTime) {
@@ -743,7 +1212,8 @@ TEST(SerialPort, AVanishedDeviceNodeIsAnErrorNotSilence) {
 }
 
 TEST(Bn250Driver, SilenceToCfgRateIsAClearError) {
-  core::WallClock clock(1.0);
+  Lockstep ls;
+  auto& clock = ls.clock;
   bn250::Simulator sim(clock, bn250::Site{}, 1);
   sim.inject_dead(true);
   sim.start();
@@ -755,6 +1225,7 @@ TEST(Bn250Driver, SilenceToCfgRateIsAClearError) {
   } catch (const bn250::DeviceError& e) {
     EXPECT_NE(std::string(e.what()).find("no ACK to CFG-RATE 5 Hz"), std::string::npos) << e.what();
   }
+  sim.stop();
 }
 
 // Two HMR2300Rs on one RS-485 pair: each answers only to its own ID, so polled replies arrive

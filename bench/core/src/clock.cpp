@@ -78,6 +78,14 @@ long Wire::send(const std::function<long()>& write) {
   return n;
 }
 
+std::optional<long> Wire::send_to_reader(const std::function<long()>& write) {
+  std::lock_guard<std::mutex> g(m_);
+  if (!attached_) return std::nullopt;
+  const long n = write();
+  if (n > 0) sent_ += static_cast<uint64_t>(n);
+  return n;
+}
+
 void Wire::received(uint64_t n) {
   std::lock_guard<std::mutex> g(m_);
   if (attached_) received_ += n;

@@ -35,7 +35,7 @@ def binary():
     out, expect = b"", []
     # What a configuration leaves before the stream: replies that end in CR, one of them 7 bytes
     # back from the first frame ("\rOK\rOK\r"), so text can line up with the frames' rhythm.
-    out += b"OK\rBINARY_ON\rOK\rOK\r"
+    out += b"OK\rBINARY ON\rOK\rOK\r"  # the datasheet's "BINARY_ON¬": its "_" is a space
 
     def sample(x, y, z):
         nonlocal out
@@ -71,7 +71,7 @@ def ascii_line(x, y, z, plus="+", pad="0"):
 
 
 def ascii_stream():
-    out, expect = b"ASCII_ON\rOK\r", []
+    out, expect = b"ASCII ON\rOK\r", []
 
     def sample(x, y, z, **kw):
         nonlocal out

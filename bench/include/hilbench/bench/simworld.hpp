@@ -31,12 +31,12 @@ struct MagUnitConfig {
   double noise_gauss = 0.004;
   double jump_rate = 0.01;       // fraction of samples thrown off
   double jump_gauss = 0.12;      // by this much (random direction)
-  std::string format = "ascii";  // power-up output (the driver sets the profile's)
-  int rate_hz = 20;              // power-up sample rate
-  int baud = 19200;              // stored baud rate (the datasheet's power-up default is 9600)
-  std::string bus;               // a shared RS-485 line's name ("": a port of its own)
-  int device_id = 0;             // the ID it answers to (on a bus, each unit its own)
-  int line = 0;                  // where it was written
+  std::string format = "ascii";  // power-up output, as from the factory (the driver sets the
+  int rate_hz = 20;              // profile's): ASCII, 20 samples/s, 9600 baud (datasheet)
+  int baud = 9600;
+  std::string bus;    // a shared RS-485 line's name ("": a port of its own)
+  int device_id = 0;  // the ID it answers to (on a bus, each unit its own)
+  int line = 0;       // where it was written
 };
 
 struct SimConfig {

@@ -8,6 +8,7 @@
 #include <deque>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <stdexcept>
@@ -119,12 +120,20 @@ std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload);
 /// UBX message classes and ids (u-blox 8 / M8 receiver description), one definition for the
 /// parser, the driver and the simulator.
 namespace ubx {
-inline constexpr uint8_t kClsNav = 0x01, kNavPosllh = 0x02, kNavSol = 0x06, kNavPvt = 0x07;
+inline constexpr uint8_t kClsNav = 0x01, kNavPosllh = 0x02, kNavStatus = 0x03, kNavDop = 0x04,
+                         kNavSol = 0x06, kNavPvt = 0x07, kNavTimeUtc = 0x21, kNavSat = 0x35,
+                         kNavEoe = 0x61;
 inline constexpr uint8_t kClsAck = 0x05, kAckNak = 0x00, kAckAck = 0x01;
-inline constexpr uint8_t kClsCfg = 0x06, kCfgPrt = 0x00, kCfgMsg = 0x01, kCfgRate = 0x08;
+inline constexpr uint8_t kClsCfg = 0x06, kCfgPrt = 0x00, kCfgMsg = 0x01, kCfgInf = 0x02,
+                         kCfgRst = 0x04, kCfgRate = 0x08, kCfgCfg = 0x09, kCfgNmea = 0x17,
+                         kCfgNav5 = 0x24, kCfgGnss = 0x3E;
+inline constexpr uint8_t kClsMon = 0x0A, kMonVer = 0x04, kMonHw = 0x09;
 // NMEA messages switched by CFG-MSG (class 0xF0).
 inline constexpr uint8_t kClsNmea = 0xF0, kNmeaGga = 0x00, kNmeaGll = 0x01, kNmeaGsa = 0x02,
                          kNmeaGsv = 0x03, kNmeaRmc = 0x04, kNmeaVtg = 0x05, kNmeaZda = 0x08;
+// CFG-PRT: the protocols a port takes in and sends (inProtoMask, outProtoMask).
+inline constexpr uint16_t kProtoUbx = 0x0001, kProtoNmea = 0x0002, kProtoRtcm = 0x0004;
+inline constexpr uint8_t kPortUart1 = 1;
 }  // namespace ubx
 
 struct UbxStats {
@@ -160,6 +169,13 @@ class GnssStreamParser {
     uint64_t seq = 0;
   };
   const Port& last_port() const { return last_port_; }
+  /// The last MON-VER seen: software and hardware versions and the extension strings.
+  struct Version {
+    std::string software, hardware;
+    std::vector<std::string> extensions;
+    uint64_t seq = 0;
+  };
+  const Version& last_version() const { return last_version_; }
 
  private:
   void frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
@@ -171,6 +187,7 @@ class GnssStreamParser {
   bool sync1_ = false;
   Ack last_ack_;
   Port last_port_;
+  Version last_version_;
 };
 
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
@@ -186,6 +203,8 @@ class Driver {
   void poll(int timeout_ms, std::vector<Fix>& out);
   /// Reads what arrives until deadline_s of the clock at the latest (returns after one read).
   void poll_until(double deadline_s, std::vector<Fix>& out);
+  /// Ends the NMEA epoch being assembled.
+  void flush(std::vector<Fix>& out) { parser_.flush(out); }
   /// UBX CFG-RATE to rate_hz (1..10), checked against the receiver's ACK; throws DeviceError naming
   /// a NAK or silence. Fixes that arrive meanwhile go to `out`.
   void configure_rate(int rate_hz, std::vector<Fix>& out);
@@ -196,6 +215,18 @@ class Driver {
   void enable_message(uint8_t cls, uint8_t id, uint8_t rate, std::vector<Fix>& out);
   /// NAV-PVT on, the NMEA position messages off.
   void use_ubx(std::vector<Fix>& out);
+  /// Finds the rate the receiver talks at: `prefer` first, then the port's, then every other rate
+  /// a u-blox M8 offers. At each it polls MON-VER and listens for a UBX frame or two NMEA
+  /// sentences with good checksums (2.2 s at most: one epoch at 1 Hz and its transmission); the
+  /// port stays at the rate found. Throws DeviceError naming the rates tried.
+  int find_baud(std::vector<Fix>& out, const std::vector<int>& prefer = {});
+  /// MON-VER: "ROM CORE 3.01 (107888), hardware 00080000, PROTVER=18.00, ..." (empty when the
+  /// receiver does not answer it within 1 s).
+  std::string identify(std::vector<Fix>& out);
+  /// CFG-CFG load when this driver changed anything: the configuration the receiver saved (its
+  /// power-up one) comes back, its baud rate too, and the port finds it (the rate it was opened at
+  /// first, then 9600); never throws (teardown).
+  void release() noexcept;
   int baud() const { return baud_; }
   /// The port's descriptor: readable when something arrived.
   int fd() const { return port_.fd(); }
@@ -209,7 +240,22 @@ class Driver {
   SerialPort port_;
   RawSink raw_;
   int baud_;
+  int opened_baud_;     // the rate the port was opened at (the station's setting)
+  int found_baud_ = 0;  // where find_baud() first found the receiver
+  bool changed_ = false;
   GnssStreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
+};
+
+/// The receiver's errors, as its simulator makes them: the position wanders (first-order
+/// Gauss-Markov per axis, correlation time tau_s), the velocity has white noise, and the
+/// accuracy estimates it reports (NAV-PVT hAcc/vAcc/sAcc, NAV-SOL pAcc/sAcc, NAV-POSLLH,
+/// PUBX,00) are these sigmas.
+struct GnssErrors {
+  double h_sigma_m = 1.2;         // horizontal position, 1 sigma of the error's length
+  double v_sigma_m = 2.0;         // vertical position
+  double speed_sigma_mps = 0.05;  // velocity, 1 sigma of the error's length
+  double tau_s = 60;
+  double t_sigma_ns = 20;  // time (tAcc)
 };
 
 struct Site {
@@ -217,11 +263,12 @@ struct Site {
   double lon_deg = 116.3093;
   double alt_msl_m = 52.0;
   double geoid_sep_m = -9.6;
-  std::string date = "2026-06-01";  // UTC date of the simulated day
-  double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0
+  std::string date = "2026-06-01";  // UTC date at simulated t = 0
+  double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0 (may pass midnight)
   // A moving receiver: constant velocity from the site (a straight line in the site's local
   // east-north-up frame); all zero for a static site.
   double vn_mps = 0, ve_mps = 0, vu_mps = 0;
+  GnssErrors errors;
 };
 
 /// Where the receiver of `site` is at simulated time t_s.
@@ -235,48 +282,102 @@ struct NmeaSet {
   bool gga = true, rmc = true, vtg = true, gsa = true, gsv = true, gll = true, zda = false;
 };
 
-/// Simulator of a u-blox M8 receiver at a static site: NMEA (GGA, RMC, VTG, GSA, GSV, GLL at
-/// power-up; ZDA on request) and UBX NAV-PVT / NAV-SOL when CFG-MSG enables them, at 1..10 Hz
-/// (CFG-RATE), on a pty at 9600 baud until CFG-PRT sets another rate. The line's throughput is
-/// that of its baud rate in simulated time (messages beyond it are lost, as from a real receiver),
-/// and a driver whose port is set to another rate receives garbage.
+/// What a receiver knows at one epoch: every message it sends is built from this.
+struct Epoch {
+  int year = 0, month = 0, day = 0, hh = 0, mm = 0;
+  double ss = 0;       // seconds of the minute, fraction included
+  int64_t gps_ms = 0;  // GPS time since the GPS epoch (1980-01-06), ms
+  double lat_deg = 0, lon_deg = 0, alt_msl_m = 0, geoid_sep_m = 0;
+  double vn_mps = 0, ve_mps = 0, vd_mps = 0;
+  bool fix = true;  // a 3D fix (else no fix: position fields as last known, flags say so)
+  int num_sv = 12;
+  double h_acc_m = 0, v_acc_m = 0, s_acc_mps = 0, t_acc_ns = 0;
+  double ttff_s = 0, since_start_s = 0;  // NAV-STATUS
+  double speed_mps() const;
+  double course_deg() const;  // 0 when not moving
+};
+/// The epoch of `site` at simulated time t_s with no error and a fix (the truth).
+Epoch epoch_at(const Site& site, double t_s);
+
+/// The satellites the simulated receiver tracks (its GSV and NAV-SAT): GPS 02..31 and GLONASS
+/// 66..76 (NMEA numbers), elevation, azimuth, C/N0, and whether the solution uses each.
+struct SatelliteView {
+  uint8_t gnss_id;  // UBX: 0 GPS, 6 GLONASS
+  uint8_t sv_id;    // UBX: the system's own number
+  int nmea_prn;
+  int elev_deg, azim_deg, cno_dbhz;
+  bool used;
+};
+const std::vector<SatelliteView>& simulated_satellites();
+
+/// NMEA sentences of one epoch, in a u-blox M8's order: RMC, VTG, GGA, GSA, GSV, GLL, ZDA.
+std::string nmea_epoch(const Epoch& e, const NmeaSet& set = {});
+/// Epoch sentences for the site at simulated time t_s (the truth; exposed for tests and golden
+/// files).
+std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set = {});
+/// UBX payloads of one epoch (u-blox M8 receiver description, UBX-13003221).
+std::string nav_pvt_payload(const Epoch& e);      // 01 07, 92 bytes
+std::string nav_sol_payload(const Epoch& e);      // 01 06, 52 bytes
+std::string nav_posllh_payload(const Epoch& e);   // 01 02, 28 bytes
+std::string nav_status_payload(const Epoch& e);   // 01 03, 16 bytes
+std::string nav_dop_payload(const Epoch& e);      // 01 04, 18 bytes
+std::string nav_timeutc_payload(const Epoch& e);  // 01 21, 20 bytes
+std::string nav_sat_payload(const Epoch& e);      // 01 35, 8 + 12 per satellite
+std::string nav_pvt_payload(const Site& site, double t_s);
+std::string nav_sol_payload(const Site& site, double t_s);
+/// $PUBX,00 (position) and $PUBX,04 (time) as a u-blox receiver answers their polls.
+std::string pubx_position(const Epoch& e);
+std::string pubx_time(const Epoch& e);
+
+/// What the simulated receiver says it is (MON-VER, the power-up $GPTXT banner): a u-blox M8030
+/// with ROM 3.01, as on Beitian's BN-series modules.
+struct ReceiverIdentity {
+  std::string software = "ROM CORE 3.01 (107888)";
+  std::string hardware = "00080000";
+  std::vector<std::string> extensions = {"FWVER=SPG 3.01", "PROTVER=18.00", "GPS;GLO;GAL;BDS",
+                                         "SBAS;IMES;QZSS", "GNSS OTP=GPS;GLO"};
+};
+
+/// Simulator of a u-blox M8 receiver (the BN-250's chip) on a pty, as gpsd, ubxtool or a u-center
+/// style tool finds it (docs/protocols.md lists what it models):
+/// - power-up: 9600 baud, UBX + NMEA in and out, NMEA RMC/VTG/GGA/GSA/GSV/GLL at 1 Hz, the $GPTXT
+///   banner; the configuration is volatile (CFG-CFG saves it, and loads it back);
+/// - UBX: CFG-PRT/RATE/MSG/NAV5/GNSS/NMEA/INF set (ACK) or polled with an empty payload (the
+///   current configuration, then ACK), CFG-CFG, CFG-RST (no ACK: it restarts, loses the fix and
+///   regains it after a time to first fix); MON-VER and MON-HW polls; NAV-PVT, NAV-SOL,
+///   NAV-POSLLH, NAV-STATUS, NAV-DOP, NAV-TIMEUTC, NAV-SAT, NAV-EOE polled or sent every N epochs
+///   as CFG-MSG sets them; outProtoMask and inProtoMask honoured;
+/// - NMEA in: $PUBX,00 and $PUBX,04 polls answered;
+/// - its UART (UartTx): paced at the port's baud rate, a 4 kB buffer (whole messages lost when the
+///   output outruns the line), garbage to a port at another rate, nothing to a closed one.
+/// The time is the simulated clock's: site.date + start_utc_s at t = 0.
 class Simulator {
  public:
-  Simulator(core::Clock& clock, Site site, int rate_hz = 1);
+  Simulator(core::Clock& clock, Site site, int rate_hz = 1, uint64_t seed = 1,
+            ReceiverIdentity id = {});
   ~Simulator();
   void start();
   void stop();
   const std::string& device_path() const { return pty_.slave_path(); }
   void inject_dead(bool dead) { dead_ = dead; }
-  int baud() const { return line_.baud(); }
+  int baud() const;
   /// Bytes that did not fit the line (whole messages).
-  uint64_t bytes_lost_to_line() const { return line_.dropped_bytes(); }
+  uint64_t bytes_lost_to_line() const;
+  /// Restarts so far (CFG-RST).
+  uint64_t restarts() const { return restarts_.load(); }
+
+  struct Config;  // the receiver's configuration (bn250_sim.cpp)
 
  private:
-  void run();
-  void handle_input(std::vector<uint8_t>& in);
-  void send(const std::string& bytes);
-  static bool baud_from_constant_ok(int baud);
-  static std::string port_payload(int baud);
-  core::Clock& clock_;
-  Site site_;
-  std::atomic<int> rate_hz_;
-  std::atomic<bool> rate_changed_{false};
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
   PtyPair pty_;
-  LineBudget line_{9600, 4096};  // the M8's power-up baud rate; a 4 kB transmit buffer
-  std::mutex out_mutex_;
-  NmeaSet nmea_;
-  bool nav_pvt_ = false, nav_sol_ = false;
+  core::Clock& clock_;
   core::Thread thread_;
   std::atomic<bool> running_{false};
   std::atomic<bool> dead_{false};
+  std::atomic<uint64_t> restarts_{0};
+  void run();
 };
-
-/// Epoch sentences for the site at simulated time t_s, in the order GGA, RMC, VTG, GSA, GSV, GLL,
-/// ZDA (exposed for tests and golden files).
-std::string epoch_sentences(const Site& site, double t_s, const NmeaSet& set = {});
-/// UBX NAV-PVT (92 bytes) and NAV-SOL (52 bytes) payloads for the site at t_s.
-std::string nav_pvt_payload(const Site& site, double t_s);
-std::string nav_sol_payload(const Site& site, double t_s);
 
 }  // namespace hilbench::sensors::bn250

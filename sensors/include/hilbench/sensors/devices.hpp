@@ -57,6 +57,9 @@ class Magnetometer {
   virtual void start() = 0;
   /// Stops the stream; never throws (teardown).
   virtual void stop() noexcept = 0;
+  /// Gives the unit back with the settings it stores (what it powers up with) when this run
+  /// changed any, so the next run or tool finds it as this one did; never throws (teardown).
+  virtual void release() noexcept = 0;
   /// Reads what arrives until deadline_s at the latest (one read) and appends the samples; throws
   /// when the port has gone.
   virtual void poll_until(double deadline_s, std::vector<MagSample>& out) = 0;
@@ -89,6 +92,8 @@ class MagnetometerBus {
   virtual double poll_time_s() const = 0;
   virtual StreamStats stats(size_t unit) const = 0;
   virtual uint64_t stream_start_offset(size_t unit) const = 0;
+  /// Each unit back with its stored settings (Magnetometer::release); never throws.
+  virtual void release() noexcept = 0;
   virtual std::string describe() const = 0;  // "RS-485 line /dev/pts/4 (4 HMR2300R)"
 };
 
@@ -162,10 +167,18 @@ struct GnssSettings {
 class Gnss {
  public:
   virtual ~Gnss() = default;
-  /// Sets line speed, output and rate, each acknowledged; fixes that arrive meanwhile go to
+  /// Finds the receiver at whatever rate it talks (the last run may have left it anywhere), then
+  /// sets line speed, output and rate, each acknowledged; fixes that arrive meanwhile go to
   /// `during`.
   virtual void configure(const GnssSettings& settings, std::vector<GnssFix>& during) = 0;
+  /// What the receiver says it is (its firmware), "" when it does not say.
+  virtual std::string identity() const = 0;
+  /// Gives the receiver back with the configuration it saved (its power-up one) when this run
+  /// changed it; never throws (teardown).
+  virtual void release() noexcept = 0;
   virtual void poll_until(double deadline_s, std::vector<GnssFix>& out) = 0;
+  /// Ends the epoch being assembled (the run's end), as replay does at the end of a capture.
+  virtual void flush(std::vector<GnssFix>& out) = 0;
   /// A descriptor that is readable when poll_until has something to read.
   virtual int wait_fd() const = 0;
   virtual int baud() const = 0;

@@ -5,7 +5,9 @@
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <string>
@@ -58,19 +60,34 @@ std::string wire_to_host(const std::string& slave_path);
 std::string wire_to_device(const std::string& slave_path);
 
 /// A pseudo-terminal pair: the simulator holds the master, the driver opens slave_path().
+///
+/// On a lockstep clock the simulator also holds the slave open, so the master never reads EIO while
+/// a driver reopens the port; there "no one listens" is no SerialPort attached to the wire, and
+/// what the device sends meanwhile is lost (never left in the kernel's buffers, where a port
+/// opened later might or might not find it, depending on the host). On a wall clock (`hilbench sim
+/// bench`, where the far end may be any program: gpsd, a terminal) nothing holds the slave: when no
+/// one has it open the master sees a hang-up, and what the device sends meanwhile is lost, as on a
+/// UART nobody listens to.
 class PtyPair {
  public:
-  /// `clock`: a lockstep clock counts the bytes each way (null: not counted).
-  explicit PtyPair(core::Clock* clock = nullptr);
+  /// `clock`: a lockstep clock counts the bytes each way (null: not counted, slave held open).
+  /// `baud`: the line's speed until the far end sets one (a fresh USB serial port's 9600).
+  explicit PtyPair(core::Clock* clock = nullptr, int baud = 9600);
   ~PtyPair();
   PtyPair(const PtyPair&) = delete;
   PtyPair& operator=(const PtyPair&) = delete;
   int master_fd() const { return master_; }
   /// Writes all of `bytes` to the master (the simulator's end), waiting while the line is full;
-  /// gives up when `keep_going` turns false (the simulator is stopping).
+  /// gives up when `keep_going` turns false (the simulator is stopping). Nothing is written while
+  /// no one has the slave open (see the class comment).
   void write_all(const std::string& bytes, const std::atomic<bool>& keep_going) const;
   /// Reads what the far end wrote (non-blocking; 0 when there is nothing).
   size_t read(uint8_t* buf, size_t n);
+  /// Waits on `clock` until the far end wrote something or deadline_s, then reads it (0: nothing:
+  /// the deadline, an interrupt, or 10 ms of the clock's time while no one has the slave open).
+  size_t wait_read(core::Clock& clock, uint8_t* buf, size_t n, double deadline_s);
+  /// True while some process has the slave open (always, where the simulator holds it itself).
+  bool far_end_open() const;
   const std::string& slave_path() const { return slave_path_; }
   /// The baud rate the far end (the driver) has set on the line; 0 if not a standard one.
   int line_baud() const;
@@ -80,10 +97,66 @@ class PtyPair {
 
  private:
   int master_ = -1;
-  int slave_keepalive_ = -1;  // keeps the slave side open so the master never reads EIO
+  int slave_keepalive_ = -1;  // lockstep: keeps the slave side open so the master never reads EIO
   std::string slave_path_;
   core::Wire* to_host_ = nullptr;
   core::Wire* to_device_ = nullptr;
+};
+
+/// The transmitting half of a simulated device's UART. What the device sends leaves at the line's
+/// baud rate (8N1: 10 bits a byte) once the line is free, and reaches the far end a piece of at
+/// most kPieceBytes at a time, each when its last byte would have crossed the wire: a reader never
+/// has a byte before it could have arrived, and a long reply arrives in parts, as from a real
+/// UART behind a USB adapter. The transmit buffer holds buffer_bytes: a message that does not fit
+/// is lost whole (counted), as from a device whose output outruns its line. A baud change queued
+/// with change_baud() takes effect when what was queued before it has left (a reply at the old
+/// rate, then the new one).
+class UartTx {
+ public:
+  static constexpr size_t kPieceBytes = 16;
+  /// Hands one piece to the line: its bytes, the baud rate they were sent at, when the piece began
+  /// to leave the device (clock time), and the message's tag when the piece is its last (else 0).
+  using Deliver =
+      std::function<void(const std::string& bytes, int baud, double start_s, int done_tag)>;
+  UartTx(core::Clock& clock, std::string name, int baud, size_t buffer_bytes, Deliver deliver);
+  ~UartTx();
+  UartTx(const UartTx&) = delete;
+  UartTx& operator=(const UartTx&) = delete;
+  /// Queues `bytes` to leave at t_s (clock time, at the earliest now) or when the line is free;
+  /// false when the buffer has no room (the message is lost). `tag` (not 0) comes back with the
+  /// message's last piece: a device counts what it has sent.
+  bool send(const std::string& bytes, double t_s, int tag = 0);
+  /// Later messages at `baud`, once everything queued so far has left.
+  void change_baud(int baud);
+  /// Drops what has not begun to leave (a port being reconfigured); a piece on the wire finishes.
+  void drop_unsent();
+  /// The rate of the last message queued (the device's own setting).
+  int baud() const;
+  /// Clock time at which everything queued so far has left.
+  double idle_at_s() const;
+  uint64_t dropped_bytes() const;
+  /// Drops what has not yet left, and stops (the device is going away).
+  void stop();
+
+ private:
+  struct Piece {
+    double start_s, done_s;
+    int baud;
+    std::string bytes;
+    int done_tag;
+  };
+  void fire();
+  void rearm_locked();
+  core::Clock& clock_;
+  Deliver deliver_;
+  mutable std::mutex m_;
+  int baud_;
+  size_t buffer_;
+  double free_at_s_ = 0;
+  std::deque<Piece> q_;
+  uint64_t dropped_ = 0;
+  bool stopped_ = false;
+  std::unique_ptr<core::Timer> timer_;
 };
 
 /// A multi-drop line (RS-485) on one pseudo-terminal, shared by several simulated devices: each
@@ -101,10 +174,10 @@ class SharedLine {
   void attach(std::function<void(const uint8_t* data, size_t n, int line_baud)> hear);
   void start();
   void stop();
-  /// A device sends `bytes` at its own baud rate: arriving garbled when another device's
-  /// transmission still occupies the line (in simulated time, with no request from the host
-  /// between them), or when the rates disagree.
-  void transmit(const std::string& bytes, int device_baud);
+  /// A device's piece that began to leave it at start_s, at its own baud rate: arriving garbled
+  /// when another device's transmission still occupied the line then (in simulated time, with no
+  /// request from the host between them), or when the rates disagree.
+  void transmit(const std::string& bytes, int device_baud, double start_s);
   uint64_t collisions() const { return collisions_.load(); }
 
  private:
@@ -143,28 +216,5 @@ class NullModem {
 /// termios speed constant for a baud rate; throws SerialError for a non-standard rate.
 unsigned baud_constant(int baud);
 int baud_from_constant(unsigned speed);
-
-/// A serial line's capacity as a transmitting device sees it: baud/10 bytes per second of
-/// (simulated) time, and a transmit buffer of buffer_bytes. What does not fit is lost and counted,
-/// as in a device whose output outruns its line.
-class LineBudget {
- public:
-  LineBudget(int baud, size_t buffer_bytes) : baud_(baud), buffer_(buffer_bytes) {}
-  /// A new rate resets the UART: whatever waited in its transmit buffer is gone.
-  void set_baud(int baud) {
-    baud_ = baud;
-    free_at_s_ = 0;
-  }
-  int baud() const { return baud_; }
-  /// Queues n bytes at t_s if they fit; false (and counted) if not.
-  bool take(size_t n, double t_s);
-  uint64_t dropped_bytes() const { return dropped_bytes_; }
-
- private:
-  int baud_;
-  size_t buffer_;
-  double free_at_s_ = 0;
-  uint64_t dropped_bytes_ = 0;
-};
 
 }  // namespace hilbench::sensors

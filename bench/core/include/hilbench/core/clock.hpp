@@ -22,6 +22,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -53,6 +54,9 @@ class Wire {
   /// Runs `write` (returns the count written, <= 0 for none) with the wire locked, so attach()
   /// never splits a write from its count; counts it while a reader is attached.
   long send(const std::function<long()>& write);
+  /// As send(), but only while a reader is attached: what is sent to nobody is lost, as on a line
+  /// no one listens to (nullopt, and `write` is not run).
+  std::optional<long> send_to_reader(const std::function<long()>& write);
   void received(uint64_t n);
   /// Sent while a reader was attached and not yet read.
   uint64_t pending() const;
