@@ -25,6 +25,12 @@ set_tests_properties(cli_bad_profile_refused PROPERTIES PASS_REGULAR_EXPRESSION 
 add_test(NAME peer_mbpoll COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/peer/mbpoll_peer.sh $<TARGET_FILE:hilbench>)
 set_tests_properties(peer_mbpoll PROPERTIES LABELS peer TIMEOUT 60)
 
+# Outside clients against the simulated receiver (issue 35): Debian's gpsd and ubxtool against
+# `hilbench sim bench` on the host's clock, then a hardware-path run on the receiver as gpsd left it.
+add_test(NAME peer_gpsd COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/gpsd_peer.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${CMAKE_BINARY_DIR}/peer_gpsd)
+set_tests_properties(peer_gpsd PROPERTIES LABELS peer TIMEOUT 300 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+
 # Benchmarks: figures, never pass/fail on timing. ctest runs each briefly so they keep working.
 add_executable(bench_turntable bench/bench_turntable.cpp)
 target_link_libraries(bench_turntable PRIVATE hilbench_turntable PkgConfig::MODBUS benchmark::benchmark benchmark::benchmark_main)

@@ -688,6 +688,13 @@ void Driver::enable_message(uint8_t cls, uint8_t id, uint8_t rate, std::vector<F
            what, out);
 }
 
+void Driver::use_nmea(std::vector<Fix>& out) {
+  enable_message(ubx::kClsNav, ubx::kNavPvt, 0, out);
+  // The M8's power-up set, whatever a tool or an earlier run left switched off.
+  for (uint8_t nmea_id = ubx::kNmeaGga; nmea_id <= ubx::kNmeaVtg; ++nmea_id)
+    enable_message(ubx::kClsNmea, nmea_id, 1, out);
+}
+
 void Driver::use_ubx(std::vector<Fix>& out) {
   enable_message(ubx::kClsNav, ubx::kNavPvt, 1, out);  // every epoch
   // NMEA off (GGA, GLL, GSA, GSV, RMC, VTG): one solution per epoch, in a quarter of the bytes.

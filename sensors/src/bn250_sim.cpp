@@ -408,9 +408,91 @@ std::string nav_sat_payload(const Epoch& e) {
   return p;
 }
 
+namespace {
+// ECEF position (cm) and velocity (cm/s) of an epoch.
+struct Ecef {
+  int32_t x, y, z, vx, vy, vz;
+};
+Ecef ecef_of(const Epoch& e) {
+  double x, y, z;
+  std::vector<double> M(9);  // ENU -> ECEF at the position
+  GeographicLib::Geocentric::WGS84().Forward(e.lat_deg, e.lon_deg, e.alt_msl_m + e.geoid_sep_m, x,
+                                             y, z, M);
+  const double v[3] = {e.ve_mps, e.vn_mps, -e.vd_mps};
+  double ve[3];
+  for (int r = 0; r < 3; ++r) ve[r] = M[3 * r] * v[0] + M[3 * r + 1] * v[1] + M[3 * r + 2] * v[2];
+  return {round_i32(x * 100),     round_i32(y * 100),     round_i32(z * 100),
+          round_i32(ve[0] * 100), round_i32(ve[1] * 100), round_i32(ve[2] * 100)};
+}
+}  // namespace
+
+std::string nav_posecef_payload(const Epoch& e) {
+  std::string p(20, '\0');
+  const Ecef c = ecef_of(e);
+  put_le<uint32_t>(p, 0, itow(e));
+  put_le<int32_t>(p, 4, c.x);
+  put_le<int32_t>(p, 8, c.y);
+  put_le<int32_t>(p, 12, c.z);
+  put_le<uint32_t>(p, 16, round_u32(std::hypot(e.h_acc_m, e.v_acc_m) * 100));  // pAcc, cm
+  return p;
+}
+
+std::string nav_velecef_payload(const Epoch& e) {
+  std::string p(20, '\0');
+  const Ecef c = ecef_of(e);
+  put_le<uint32_t>(p, 0, itow(e));
+  put_le<int32_t>(p, 4, c.vx);
+  put_le<int32_t>(p, 8, c.vy);
+  put_le<int32_t>(p, 12, c.vz);
+  put_le<uint32_t>(p, 16, round_u32(e.s_acc_mps * 100));  // sAcc, cm/s
+  return p;
+}
+
+std::string nav_timegps_payload(const Epoch& e) {
+  std::string p(16, '\0');
+  put_le<uint32_t>(p, 0, itow(e));
+  put_le<int16_t>(p, 8, static_cast<int16_t>(e.gps_ms / 604'800'000));  // week
+  p[10] = static_cast<char>(kGpsUtcLeapSeconds);
+  p[11] = 0x07;  // towValid, weekValid, leapSValid
+  put_le<uint32_t>(p, 12, round_u32(e.t_acc_ns));
+  return p;
+}
+
+std::string nav_timels_payload(const Epoch& e) {
+  std::string p(24, '\0');
+  put_le<uint32_t>(p, 0, itow(e));
+  p[8] = 2;  // srcOfCurrLs: GPS
+  p[9] = static_cast<char>(kGpsUtcLeapSeconds);
+  p[10] = 2;     // srcOfLsChange: GPS (none announced)
+  p[23] = 0x03;  // validCurrLs, validTimeToLsEvent
+  return p;
+}
+
+std::string nav_svinfo_payload(const Epoch& e) {
+  const auto& sats = simulated_satellites();
+  std::string p(8 + 12 * sats.size(), '\0');
+  put_le<uint32_t>(p, 0, itow(e));
+  p[4] = static_cast<char>(sats.size());
+  p[5] = 4;  // globalFlags: chipGen u-blox 8
+  for (size_t i = 0; i < sats.size(); ++i) {
+    const auto& s = sats[i];
+    const size_t at = 8 + 12 * i;
+    p[at] = static_cast<char>(i);
+    p[at + 1] = static_cast<char>(s.nmea_prn);
+    // svUsed, orbitAvail, orbitEph; quality 7 (code and carrier locked) or 1 (searching).
+    p[at + 2] = static_cast<char>((s.used && e.fix ? 0x01 : 0) | (s.cno_dbhz > 0 ? 0x0C : 0));
+    p[at + 3] = static_cast<char>(s.cno_dbhz > 0 ? 7 : 1);
+    p[at + 4] = static_cast<char>(s.cno_dbhz);
+    p[at + 5] = static_cast<char>(s.elev_deg);
+    put_le<int16_t>(p, at + 6, static_cast<int16_t>(s.azim_deg));
+  }
+  return p;
+}
+
 std::string nav_pvt_payload(const Site& site, double t_s) {
   return nav_pvt_payload(epoch_at(site, t_s));
 }
+
 std::string nav_sol_payload(const Site& site, double t_s) {
   return nav_sol_payload(epoch_at(site, t_s));
 }
@@ -427,7 +509,16 @@ constexpr uint16_t key(uint8_t cls, uint8_t id) {
 // warm taken as cold less the almanac: 25 s) and its start-up before it speaks.
 constexpr double kTtffHotS = 1.0, kTtffWarmS = 25.0, kTtffColdS = 26.0, kBootS = 0.5;
 
-// The messages CFG-MSG may switch that the simulator sends (others are NAK'd).
+// A message the M8 firmware has (protocol 18): NMEA F0 00..0F and PUBX F1, and the NAV, RXM, MON
+// and TIM classes. CFG-MSG turning one off is acknowledged whatever it is.
+bool known(uint16_t k) {
+  const uint8_t cls = static_cast<uint8_t>(k >> 8), id = static_cast<uint8_t>(k & 0xFF);
+  return (cls == ubx::kClsNmea && id <= 0x0F) || cls == 0xF1 || cls == ubx::kClsNav ||
+         cls == 0x02 || cls == ubx::kClsMon || cls == 0x0D;
+}
+
+// The messages the simulator sends at a CFG-MSG rate; turning on one it does not send is
+// refused (NAK), never acknowledged and then left silent.
 bool modelled(uint16_t k) {
   switch (k) {
     case key(ubx::kClsNav, ubx::kNavPosllh):
@@ -438,6 +529,11 @@ bool modelled(uint16_t k) {
     case key(ubx::kClsNav, ubx::kNavTimeUtc):
     case key(ubx::kClsNav, ubx::kNavSat):
     case key(ubx::kClsNav, ubx::kNavEoe):
+    case key(ubx::kClsNav, ubx::kNavPosecef):
+    case key(ubx::kClsNav, ubx::kNavVelecef):
+    case key(ubx::kClsNav, ubx::kNavTimeGps):
+    case key(ubx::kClsNav, ubx::kNavTimeLs):
+    case key(ubx::kClsNav, ubx::kNavSvinfo):
     case key(ubx::kClsNmea, ubx::kNmeaGga):
     case key(ubx::kClsNmea, ubx::kNmeaGll):
     case key(ubx::kClsNmea, ubx::kNmeaGsa):
@@ -658,10 +754,13 @@ struct Simulator::Impl {
       const struct {
         uint8_t msg;
         std::string (*payload)(const Epoch&);
-      } order[] = {{ubx::kNavPosllh, &nav_posllh_payload}, {ubx::kNavStatus, &nav_status_payload},
-                   {ubx::kNavDop, &nav_dop_payload},       {ubx::kNavSol, &nav_sol_payload},
-                   {ubx::kNavPvt, &nav_pvt_payload},       {ubx::kNavTimeUtc, &nav_timeutc_payload},
-                   {ubx::kNavSat, &nav_sat_payload}};
+      } order[] = {
+          {ubx::kNavPosecef, &nav_posecef_payload}, {ubx::kNavPosllh, &nav_posllh_payload},
+          {ubx::kNavStatus, &nav_status_payload},   {ubx::kNavDop, &nav_dop_payload},
+          {ubx::kNavSol, &nav_sol_payload},         {ubx::kNavPvt, &nav_pvt_payload},
+          {ubx::kNavVelecef, &nav_velecef_payload}, {ubx::kNavTimeGps, &nav_timegps_payload},
+          {ubx::kNavTimeUtc, &nav_timeutc_payload}, {ubx::kNavTimeLs, &nav_timels_payload},
+          {ubx::kNavSvinfo, &nav_svinfo_payload},   {ubx::kNavSat, &nav_sat_payload}};
       bool any = false;
       for (const auto& o : order)
         if (due(ubx::kClsNav, o.msg)) {
@@ -735,6 +834,21 @@ struct Simulator::Impl {
       case ubx::kNavSat:
         p = nav_sat_payload(e);
         break;
+      case ubx::kNavPosecef:
+        p = nav_posecef_payload(e);
+        break;
+      case ubx::kNavVelecef:
+        p = nav_velecef_payload(e);
+        break;
+      case ubx::kNavTimeGps:
+        p = nav_timegps_payload(e);
+        break;
+      case ubx::kNavTimeLs:
+        p = nav_timels_payload(e);
+        break;
+      case ubx::kNavSvinfo:
+        p = nav_svinfo_payload(e);
+        break;
       default:
         return false;
     }
@@ -775,9 +889,13 @@ struct Simulator::Impl {
           r[2 + ubx::kPortUart1] = static_cast<char>(cur.rate_of(key(p[0], p[1])));
           return answer(r);
         }
-        if ((len == 3 || len == 8) && modelled(key(p[0], p[1]))) {
-          cur.rate[key(p[0], p[1])] = len == 3 ? p[2] : p[2 + ubx::kPortUart1];
-          return ack(ubx::kClsCfg, msg, true, t_s);
+        if (len == 3 || len == 8) {
+          const uint16_t k = key(p[0], p[1]);
+          const uint8_t rate = len == 3 ? p[2] : p[2 + ubx::kPortUart1];
+          if (modelled(k) || (rate == 0 && known(k))) {
+            cur.rate[k] = rate;
+            return ack(ubx::kClsCfg, msg, true, t_s);
+          }
         }
         return ack(ubx::kClsCfg, msg, false, t_s);
       }

@@ -145,10 +145,14 @@ class Bn250 final : public Gnss {
     const int baud = s.baud ? s.baud : (s.rate_hz > 1 ? 115200 : driver_.baud());
     driver_.find_baud(during, {driver_.baud(), baud});
     identity_ = driver_.identify(during);
-    // First the line's speed (CFG-PRT), then the output (CFG-MSG) and the rate (CFG-RATE). An M8's
-    // default NMEA set (~630 bytes an epoch) fits 9600 baud only at 1 Hz.
-    if (baud != driver_.baud()) driver_.set_baud(baud, during);
-    if (s.output == "ubx") driver_.use_ubx(during);
+    // First the line's speed and protocols (CFG-PRT), then the output (CFG-MSG) and the rate
+    // (CFG-RATE), each set whatever it was: gpsd, u-center or an earlier run may have left UBX
+    // only or NMEA off. An M8's default NMEA set (~630 bytes an epoch) fits 9600 baud only at 1 Hz.
+    driver_.set_baud(baud, during);
+    if (s.output == "ubx")
+      driver_.use_ubx(during);
+    else
+      driver_.use_nmea(during);
     driver_.configure_rate(s.rate_hz, during);
   }
   void poll_until(double deadline_s, std::vector<GnssFix>& out) override {

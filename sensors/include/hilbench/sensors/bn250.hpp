@@ -120,9 +120,10 @@ std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload);
 /// UBX message classes and ids (u-blox 8 / M8 receiver description), one definition for the
 /// parser, the driver and the simulator.
 namespace ubx {
-inline constexpr uint8_t kClsNav = 0x01, kNavPosllh = 0x02, kNavStatus = 0x03, kNavDop = 0x04,
-                         kNavSol = 0x06, kNavPvt = 0x07, kNavTimeUtc = 0x21, kNavSat = 0x35,
-                         kNavEoe = 0x61;
+inline constexpr uint8_t kClsNav = 0x01, kNavPosecef = 0x01, kNavPosllh = 0x02, kNavStatus = 0x03,
+                         kNavDop = 0x04, kNavSol = 0x06, kNavPvt = 0x07, kNavVelecef = 0x11,
+                         kNavTimeGps = 0x20, kNavTimeUtc = 0x21, kNavTimeLs = 0x26,
+                         kNavSvinfo = 0x30, kNavSat = 0x35, kNavEoe = 0x61;
 inline constexpr uint8_t kClsAck = 0x05, kAckNak = 0x00, kAckAck = 0x01;
 inline constexpr uint8_t kClsCfg = 0x06, kCfgPrt = 0x00, kCfgMsg = 0x01, kCfgInf = 0x02,
                          kCfgRst = 0x04, kCfgRate = 0x08, kCfgCfg = 0x09, kCfgNmea = 0x17,
@@ -208,13 +209,16 @@ class Driver {
   /// UBX CFG-RATE to rate_hz (1..10), checked against the receiver's ACK; throws DeviceError naming
   /// a NAK or silence. Fixes that arrive meanwhile go to `out`.
   void configure_rate(int rate_hz, std::vector<Fix>& out);
-  /// UBX CFG-PRT: the receiver's UART1 to `baud` (ACK at the old rate), then this port, then a
-  /// CFG-PRT poll answered at the new rate; throws DeviceError naming what did not happen.
+  /// UBX CFG-PRT: the receiver's UART1 to `baud`, UBX and NMEA in and out (ACK at the old rate),
+  /// then this port, then a CFG-PRT poll answered at the new rate; throws DeviceError naming what
+  /// did not happen.
   void set_baud(int baud, std::vector<Fix>& out);
   /// UBX CFG-MSG: message cls/id every `rate` epochs (0: off), ACK checked.
   void enable_message(uint8_t cls, uint8_t id, uint8_t rate, std::vector<Fix>& out);
   /// NAV-PVT on, the NMEA position messages off.
   void use_ubx(std::vector<Fix>& out);
+  /// The NMEA set on (GGA, GLL, GSA, GSV, RMC, VTG every epoch), NAV-PVT off.
+  void use_nmea(std::vector<Fix>& out);
   /// Finds the rate the receiver talks at: `prefer` first, then the port's, then every other rate
   /// a u-blox M8 offers. At each it polls MON-VER and listens for a UBX frame or two NMEA
   /// sentences with good checksums (2.2 s at most: one epoch at 1 Hz and its transmission); the
@@ -323,6 +327,11 @@ std::string nav_status_payload(const Epoch& e);   // 01 03, 16 bytes
 std::string nav_dop_payload(const Epoch& e);      // 01 04, 18 bytes
 std::string nav_timeutc_payload(const Epoch& e);  // 01 21, 20 bytes
 std::string nav_sat_payload(const Epoch& e);      // 01 35, 8 + 12 per satellite
+std::string nav_posecef_payload(const Epoch& e);  // 01 01, 20 bytes
+std::string nav_velecef_payload(const Epoch& e);  // 01 11, 20 bytes
+std::string nav_timegps_payload(const Epoch& e);  // 01 20, 16 bytes
+std::string nav_timels_payload(const Epoch& e);   // 01 26, 24 bytes
+std::string nav_svinfo_payload(const Epoch& e);   // 01 30, 8 + 12 per channel
 std::string nav_pvt_payload(const Site& site, double t_s);
 std::string nav_sol_payload(const Site& site, double t_s);
 /// $PUBX,00 (position) and $PUBX,04 (time) as a u-blox receiver answers their polls.
@@ -345,8 +354,9 @@ struct ReceiverIdentity {
 /// - UBX: CFG-PRT/RATE/MSG/NAV5/GNSS/NMEA/INF set (ACK) or polled with an empty payload (the
 ///   current configuration, then ACK), CFG-CFG, CFG-RST (no ACK: it restarts, loses the fix and
 ///   regains it after a time to first fix); MON-VER and MON-HW polls; NAV-PVT, NAV-SOL,
-///   NAV-POSLLH, NAV-STATUS, NAV-DOP, NAV-TIMEUTC, NAV-SAT, NAV-EOE polled or sent every N epochs
-///   as CFG-MSG sets them; outProtoMask and inProtoMask honoured;
+///   NAV-POSLLH, NAV-POSECEF, NAV-VELECEF, NAV-STATUS, NAV-DOP, NAV-TIMEGPS, NAV-TIMEUTC,
+///   NAV-TIMELS, NAV-SVINFO, NAV-SAT, NAV-EOE polled or sent every N epochs as CFG-MSG sets them
+///   (a message it does not send is refused, not acknowledged); outProtoMask and inProtoMask;
 /// - NMEA in: $PUBX,00 and $PUBX,04 polls answered;
 /// - its UART (UartTx): paced at the port's baud rate, a 4 kB buffer (whole messages lost when the
 ///   output outruns the line), garbage to a port at another rate, nothing to a closed one.
