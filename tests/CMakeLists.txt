@@ -31,6 +31,19 @@ add_test(NAME peer_gpsd COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/pee
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${CMAKE_BINARY_DIR}/peer_gpsd)
 set_tests_properties(peer_gpsd PROPERTIES LABELS peer TIMEOUT 300 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 
+# Every shipped profile on the hardware path, one after another on one `sim bench` (issue 30), and
+# a bench whose line garbles frames failing mag_samples_lost. Wall-clock runs: ~6 min.
+add_test(NAME hardware_profiles COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/hardware_profiles.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_CURRENT_SOURCE_DIR}/data/sim_dropping.yaml
+         ${CMAKE_BINARY_DIR}/hardware_profiles)
+set_tests_properties(hardware_profiles PROPERTIES LABELS "peer;hardware" TIMEOUT 1500)
+
+# junit.xml read by a consumer (python3-junitparser) and validated against the Jenkins schema.
+add_test(NAME records_junit COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_junit.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data
+         ${CMAKE_BINARY_DIR}/records_junit)
+set_tests_properties(records_junit PROPERTIES LABELS records TIMEOUT 300)
+
 # Benchmarks: figures, never pass/fail on timing. ctest runs each briefly so they keep working.
 add_executable(bench_turntable bench/bench_turntable.cpp)
 target_link_libraries(bench_turntable PRIVATE hilbench_turntable PkgConfig::MODBUS benchmark::benchmark benchmark::benchmark_main)
@@ -48,6 +61,10 @@ add_test(NAME cli_calibrate_ellipsoid COMMAND hilbench calibrate --input ${CMAKE
 add_test(NAME cli_calibrate_json_contract COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_calibration_json.py
          ${CMAKE_BINARY_DIR}/cal_ellipsoid.json)
 set_tests_properties(cli_calibrate_json_contract PROPERTIES DEPENDS cli_calibrate_ellipsoid)
+# calibrate uses the field it is given (every method's radius gate, the offset gate in known units)
+# and exits 1 when a gate fails, 2 on a usage error (issue 30).
+add_test(NAME cli_calibrate_gates COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/calibrate_gates.py
+         $<TARGET_FILE:hilbench> ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_sphere.csv ${CMAKE_BINARY_DIR}/cli_calibrate_gates)
 add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_bad.csv
          --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json --force)
 set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <optional>
 
 #include "command.hpp"
 #include "hilbench/analysis/attitude.hpp"
@@ -91,78 +92,113 @@ Samples read_samples(const Options& o, bool need_angles) {
   return s;
 }
 
-// The reference field for truth: given, from WMM2025 at a site and date, or the run's own.
-Eigen::Vector3d reference_field(const Options& o) {
+// The reference field: given (--field-ned, in the data's unit), from WMM2025 at a site and date
+// (gauss), or the run's own (gauss); nullopt when none of them is at hand.
+struct Reference {
+  Eigen::Vector3d h;
+  bool gauss;        // the data's unit is known to be gauss (WMM, a run folder)
+  std::string from;  // for the messages
+};
+
+std::optional<Reference> reference_field(const Options& o) {
   if (!o.field_ned.empty()) {
     double n, e, d;
-    if (std::sscanf(o.field_ned.c_str(), "%lf,%lf,%lf", &n, &e, &d) != 3)
-      throw std::runtime_error("--field-ned: expected N,E,D");
-    return Eigen::Vector3d(n, e, d);
+    char tail = 0;
+    if (std::sscanf(o.field_ned.c_str(), "%lf,%lf,%lf%c", &n, &e, &d, &tail) != 3 ||
+        !std::isfinite(n) || !std::isfinite(e) || !std::isfinite(d))
+      throw std::invalid_argument("--field-ned '" + o.field_ned + "': expected N,E,D (numbers)");
+    const Eigen::Vector3d h(n, e, d);
+    if (h.norm() == 0) throw std::invalid_argument("--field-ned: the field is zero");
+    return Reference{h, false, "--field-ned (the data's unit)"};
   }
   if (!o.date.empty()) {
     const analysis::ReferenceField wmm(core::magnetic_dir());
     const auto f = wmm.at(o.lat, o.lon, o.alt, analysis::fractional_year(o.date));
     const Eigen::Vector3d h = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;
-    std::fprintf(stderr, "reference field (WMM2025, gauss): N %.5f E %.5f D %.5f\n", h.x(), h.y(),
-                 h.z());
-    return h;
+    return Reference{h, true, "WMM2025 at the site on " + o.date + " (gauss)"};
   }
   if (!o.run_dir.empty()) {
     // The field the run's analysis used (WMM2025 at the GNSS site and the run's date).
     const auto res = bench::load_json_file(o.run_dir + "/results.json");
-    if (!res.contains("reference_field"))
-      throw std::runtime_error(o.run_dir +
-                               "/results.json: no reference_field (the run was not analysed): "
-                               "give --field-ned or --lat/--lon/--alt/--date");
+    if (!res.contains("reference_field")) return std::nullopt;
     const auto& f = res["reference_field"];
     const Eigen::Vector3d h(f.at("north_nT").get<double>(), f.at("east_nT").get<double>(),
                             f.at("down_nT").get<double>());
-    std::fprintf(stderr, "reference field (the run's, gauss): N %.5f E %.5f D %.5f\n", h.x() * 1e-5,
-                 h.y() * 1e-5, h.z() * 1e-5);
-    return h * 1e-5;
+    return Reference{h * 1e-5, true, "the run's (gauss)"};
   }
-  throw std::runtime_error("--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date");
+  return std::nullopt;
 }
 
 int cmd_calibrate(const Options& o) {
   refuse_to_overwrite(o.output, o.force);
   const bool truth = o.method == "truth";
-  const Eigen::Vector3d h = truth ? reference_field(o) : Eigen::Vector3d::Zero();
+  const std::optional<Reference> ref = reference_field(o);
+  if (truth && !ref)
+    throw std::invalid_argument(
+        o.run_dir.empty()
+            ? "--method truth needs --field-ned N,E,D or --lat/--lon/--alt/--date"
+            : o.run_dir +
+                  "/results.json: no reference_field (the run was not analysed): give "
+                  "--field-ned or --lat/--lon/--alt/--date");
+  if (ref)
+    std::fprintf(stderr, "reference field, %s: N %.5g E %.5g D %.5g, |B| %.5g\n", ref->from.c_str(),
+                 ref->h.x(), ref->h.y(), ref->h.z(), ref->h.norm());
   const Samples s = read_samples(o, truth);
   analysis::Calibration c;
   analysis::QualityLimits ql;
+  const double expected = ref ? ref->h.norm() : 0;
   if (o.method == "paper") {
     c = analysis::fit_paper(s.m);
   } else if (o.method == "ellipsoid") {
-    c = analysis::fit_ellipsoid(s.m, 0);
+    c = analysis::fit_ellipsoid(s.m, expected);
   } else {
     std::vector<Eigen::Matrix3d> R;
     for (const auto& a : s.angles_deg) R.push_back(analysis::rotation_nb(a[0], a[1], a[2]));
-    c = analysis::fit_truth(s.m, R, h);
-    ql.expected_field = h.norm();
+    c = analysis::fit_truth(s.m, R, ref->h);
   }
-  ql.max_offset = 1e300;  // unit unknown here: no range gate
+  // The given field judges every method's radius; the offset's range is known where the unit is:
+  // gauss (WMM, a run: half the HMR2300R's +/-2 G, as a run's analysis), else twice the field's
+  // magnitude in the data's own unit. With no field, neither gate can be judged.
+  ql.expected_field = expected;
+  if (ref)
+    ql.max_offset = ref->gauss ? analysis::QualityLimits{}.max_offset : 2.0 * expected;
+  else
+    ql.max_offset = 1e300;
   analysis::evaluate_quality(c, s.m, ql);
-  const auto j = analysis::to_json(c);
+  if (!ref)
+    std::fprintf(stderr,
+                 "no reference field given (--field-ned or --lat/--lon/--alt/--date): the "
+                 "radius_vs_expected and offset_in_range gates are not judged\n");
+  auto j = analysis::to_json(c);
+  j["reference_field"] = ref ? nlohmann::json{{"ned", {ref->h.x(), ref->h.y(), ref->h.z()}},
+                                              {"magnitude", expected},
+                                              {"from", ref->from}}
+                             : nlohmann::json(nullptr);
   std::ofstream out(o.output);
   if (!out) throw std::runtime_error(o.output + ": cannot write");
   out << j.dump(2) << '\n';
   out.close();
   if (!out) throw std::runtime_error(o.output + ": write failed");
+  int failed = 0;
   for (const auto& g : c.quality)
-    if (!g.pass)
+    if (!g.pass) {
+      ++failed;
       std::fprintf(stderr, "quality gate %s failed: %.4g %s (limit %s %.4g)\n", g.name.c_str(),
                    g.value, g.unit.c_str(), g.rule.c_str(), g.limit);
-  std::fprintf(stderr, "%s: %zu samples of %s, %zu used, residual %.3f %%\n", o.method.c_str(),
-               c.n_samples, s.from.c_str(), c.n_used, c.residual_rms_pct);
-  return 0;
+    }
+  std::fprintf(stderr, "%s: %zu samples of %s, %zu used, residual %.3f %%; %s\n", o.method.c_str(),
+               c.n_samples, s.from.c_str(), c.n_used, c.residual_rms_pct,
+               failed ? (std::to_string(failed) + " gate(s) failed").c_str() : "every gate passed");
+  return failed ? 1 : 0;
 }
 
 class CalibrateCommand final : public Command {
  public:
   explicit CalibrateCommand(CLI::App& app)
       : Command(app, "calibrate",
-                "Fit a magnetometer calibration to a CSV of samples or to a run folder") {
+                "Fit a magnetometer calibration to a CSV of samples or to a run folder; exit 0 "
+                "when every quality gate passes, 1 when one fails (the JSON is written, the "
+                "failing gates named on stderr), 2 on a usage or input error") {
     auto* in = sub_.add_option("--input", o_.input,
                                "CSV with mx,my,mz or x_gauss,y_gauss,z_gauss (and "
                                "roll_deg,pitch_deg,yaw_deg for truth)")
@@ -178,17 +214,20 @@ class CalibrateCommand final : public Command {
     sub_.add_option("--output", o_.output, "Calibration JSON to write")->required();
     sub_.add_flag("--force", o_.force, "Replace --output if it exists");
     sub_.add_option("--field-ned", o_.field_ned,
-                    "Reference field N,E,D in the data's unit (truth)");
+                    "Reference field N,E,D in the data's unit: the radius gate of every method, "
+                    "the offset gate at twice its magnitude, truth's reference");
     sub_.add_option("--lat", o_.lat, "Site latitude, degrees (truth, with --date)")
         ->check(finite_in(-90, 90));
     sub_.add_option("--lon", o_.lon, "Site longitude, degrees")->check(finite_in(-180, 180));
     sub_.add_option("--alt", o_.alt, "Site height above the ellipsoid, m")
         ->check(finite_in(-1e4, 1e6));
-    sub_.add_option("--date", o_.date, "Date YYYY-MM-DD for WMM2025 (gives the field in gauss)");
+    sub_.add_option("--date", o_.date,
+                    "Date YYYY-MM-DD for WMM2025: the field in gauss at --lat/--lon/--alt, for "
+                    "every method's radius and offset gates");
   }
   int run() override {
     if (o_.input.empty() && o_.run_dir.empty())
-      throw std::runtime_error("give --input CSV or --run DIR");
+      throw std::invalid_argument("give --input CSV or --run DIR");
     return cmd_calibrate(o_);
   }
 

@@ -57,10 +57,11 @@ void note_stop_signal(int sig) noexcept;
 
 /// --db on a command: the results database, a file (SQLite) or a postgresql:// URI.
 CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none);
-/// The database a command uses: --db when given; else the station file's `database:` (when a
+/// The database a command uses: --db when given; else, for simulated runs, the database of their
+/// own (records::default_simulated_database()); else the station file's `database:` (when a
 /// station file is given); else records::default_database() ($XDG_DATA_HOME/hilbench/hilbench.db).
 std::string resolve_db(const CLI::Option* db_option, const std::string& db,
-                       const std::string& station_file = "");
+                       const std::string& station_file = "", bool simulated = false);
 
 /// Throws when path exists and force is not set: no command overwrites a file unasked.
 void refuse_to_overwrite(const std::string& path, bool force);

@@ -91,12 +91,14 @@ CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none
       std::string("Results database: a file (SQLite) or postgresql://[user@]host[:port]/dbname "
                   "(postgresql:///dbname?host=/socket/dir); password from PGPASSFILE or "
                   "~/.pgpass. Default: the station file's 'database', else ") +
-          records::default_database() + (empty_means_none ? "; \"\": none" : ""));
+          records::default_database() + "; simulated runs: " +
+          records::default_simulated_database() + (empty_means_none ? "; \"\": none" : ""));
 }
 
 std::string resolve_db(const CLI::Option* db_option, const std::string& db,
-                       const std::string& station_file) {
+                       const std::string& station_file, bool simulated) {
   if (db_option && db_option->count() > 0) return db;
+  if (simulated) return records::default_simulated_database();
   if (!station_file.empty()) {
     const auto st = bench::load_station_config(station_file);
     if (!st.database.empty()) return st.database;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <iostream>
 
@@ -40,6 +41,19 @@ std::string num(const std::optional<double>& v, const char* fmt = "%.6g") {
   return b;
 }
 
+// Seconds since 1970 of a stored start_utc ("2026-12-20T14:59:42Z"); 0 when unreadable.
+double utc_seconds(const std::string& iso) {
+  std::tm t{};
+  if (!strptime(iso.c_str(), "%Y-%m-%dT%H:%M:%S", &t)) return 0;
+  return static_cast<double>(timegm(&t));
+}
+
+std::string join(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += (s.empty() ? "" : ", ") + x;
+  return s;
+}
+
 void add_station_option(CLI::App& sub, std::string& file) {
   sub.add_option("--station-config", file, "A station file: its 'database' is the default")
       ->check(CLI::ExistingFile);
@@ -60,13 +74,13 @@ class RecordsCommand : public Command {
 
  protected:
   // The database, checked --format first.
-  std::unique_ptr<records::Store> open() {
+  std::unique_ptr<records::Store> open(bool simulated = false) {
     if (std::find(formats_.begin(), formats_.end(), format_) == formats_.end()) {
       std::string list;
       for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
       throw std::runtime_error("--format " + format_ + ": one of " + list);
     }
-    return open_store(resolve_db(db_, db_path_, station_file_));
+    return open_store(resolve_db(db_, db_path_, station_file_, simulated));
   }
   std::string format_;
 
@@ -79,6 +93,12 @@ class RecordsCommand : public Command {
 void add_filter_options(CLI::App& sub, records::Filter& f) {
   sub.add_option("--unit", f.unit, "Only this unit's runs");
   sub.add_option("--station", f.station, "Only this station's runs");
+  sub.add_option("--mode", f.mode,
+                 "Only simulated or hardware runs (simulated runs are kept in a database of "
+                 "their own unless --db says otherwise: --mode simulated reads it)")
+      ->transform(CLI::Transformer({{"sim", "simulated"}, {"hw", "hardware"}}))
+      ->check(CLI::IsMember({"simulated", "hardware"}));
+  sub.add_option("--profile", f.profile, "Only runs of this profile (its name)");
   sub.add_option("--since", f.since, "From this UTC date or time (YYYY-MM-DD[THH:MM:SSZ])");
   sub.add_option("--until", f.until, "Up to this UTC date (the whole day) or time");
 }
@@ -93,7 +113,8 @@ class HistoryCommand final : public RecordsCommand {
     sub_.add_option("--limit", f_.limit, "At most this many rows (0: all)")->default_val(50);
   }
   int run() override {
-    auto store = open();
+    records::check_filter(f_);  // a bad date or outcome before any database is opened
+    auto store = open(f_.mode == "simulated");
     const auto rows = store->history(f_);
     if (format_ == "json") {
       json a = json::array();
@@ -158,7 +179,8 @@ class StatsCommand final : public RecordsCommand {
     if (!plot_.empty() && measurement_.empty())
       throw std::runtime_error("--plot needs --measurement NAME");
     f_.limit = 0;
-    auto store = open();
+    records::check_filter(f_);  // a bad date or outcome before any database is opened
+    auto store = open(f_.mode == "simulated");
     std::vector<records::Stats> all;
     if (!measurement_.empty()) {
       all.push_back(records::measurement_stats(*store, measurement_, f_, !plot_.empty()));
@@ -169,18 +191,28 @@ class StatsCommand final : public RecordsCommand {
       }
     }
     if (!plot_.empty()) {
+      // An individuals chart: the values against their start time, the centre line and the
+      // control limits at 3 sigma from the moving range (MR-bar / 1.128), every point beyond them
+      // named by its unit's serial; the profile's limits where the values share one set.
+      const auto& st = all.front();
       bench::ControlChart chart;
       chart.measurement = measurement_;
-      chart.title = measurement_ + ", " + std::to_string(all.front().values.size()) + " runs" +
-                    (f_.station.empty() ? "" : " of " + f_.station);
-      for (const auto& v : all.front().values) chart.values.push_back(v.value);
-      const auto& s = all.front().all;
-      chart.mean = s.mean;
-      chart.sigma = s.sigma().value_or(0);
-      chart.low = s.low;
-      chart.high = s.high;
-      bench::draw_control_chart(plot_, chart);
-      std::fprintf(stderr, "control chart: %s (%zu values)\n", plot_.c_str(), chart.values.size());
+      chart.title = measurement_ + ", " + std::to_string(st.values.size()) + " runs" +
+                    (f_.station.empty() ? "" : " of " + f_.station) +
+                    (st.values.empty() ? "" : " from " + st.values.front().start_utc);
+      const auto t0 = st.values.empty() ? 0 : utc_seconds(st.values.front().start_utc);
+      for (const auto& v : st.values) {
+        chart.values.push_back(v.value);
+        chart.hours.push_back((utc_seconds(v.start_utc) - t0) / 3600.0);
+        chart.units.push_back(v.unit);
+      }
+      chart.mean = st.all.mean;
+      chart.sigma = st.all.sigma_within().value_or(0);
+      if (st.all.limit_sets == 1) chart.low = st.all.low, chart.high = st.all.high;
+      const auto beyond = bench::draw_control_chart(plot_, chart);
+      std::fprintf(stderr, "control chart: %s (%zu values, %zu beyond the control limits%s)\n",
+                   plot_.c_str(), chart.values.size(), beyond.size(),
+                   beyond.empty() ? "" : (": " + join(beyond)).c_str());
     }
     if (format_ == "json") {
       if (!measurement_.empty()) {
@@ -195,35 +227,47 @@ class StatsCommand final : public RecordsCommand {
     const bool csv = format_ == "csv";
     if (csv)
       std::printf(
-          "measurement,station,n,checked,yield,first_pass_yield,mean,sigma,min,max,low,high,"
-          "cpk\n");
+          "measurement,station,profile,n,checked,yield,first_pass_yield,mean,sigma,min,max,low,"
+          "high,sigma_within,cpk,ppk,capability_note\n");
     else
-      std::printf("database: %s\n%-28s %-14s %6s %7s %7s %11s %11s %11s %11s %8s\n",
+      std::printf("database: %s\n%-28s %-14s %6s %7s %7s %11s %11s %11s %11s %8s %8s\n",
                   store->connection().where().c_str(), "measurement", "station", "n", "yield",
-                  "fpy", "mean", "sigma", "min", "max", "cpk");
-    auto line = [&](const std::string& m, const std::string& station, const records::Summary& s) {
+                  "fpy", "mean", "sigma", "min", "max", "cpk", "ppk");
+    std::vector<std::string> notes;
+    auto line = [&](const std::string& m, const std::string& station, const records::Summary& s,
+                    const std::string& profile = "") {
       const auto mean = s.n ? std::optional<double>(s.mean) : std::nullopt;
       const auto mn = s.n ? std::optional<double>(s.min) : std::nullopt;
       const auto mx = s.n ? std::optional<double>(s.max) : std::nullopt;
-      if (csv)
-        std::printf("%s,%s,%lld,%lld,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", csv_field(m).c_str(),
-                    csv_field(station).c_str(), static_cast<long long>(s.n),
-                    static_cast<long long>(s.checked), num(s.yield(), "%.17g").c_str(),
-                    num(s.first_pass_yield(), "%.17g").c_str(), num(mean, "%.17g").c_str(),
-                    num(s.sigma(), "%.17g").c_str(), num(mn, "%.17g").c_str(),
-                    num(mx, "%.17g").c_str(), num(s.low, "%.17g").c_str(),
-                    num(s.high, "%.17g").c_str(), num(s.cpk(), "%.17g").c_str());
-      else
-        std::printf("%-28s %-14s %6lld %7s %7s %11s %11s %11s %11s %8s\n", m.c_str(),
+      if (csv) {
+        std::printf("%s,%s,%s,%lld,%lld,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s\n",
+                    csv_field(m).c_str(), csv_field(station).c_str(), csv_field(profile).c_str(),
+                    static_cast<long long>(s.n), static_cast<long long>(s.checked),
+                    num(s.yield(), "%.17g").c_str(), num(s.first_pass_yield(), "%.17g").c_str(),
+                    num(mean, "%.17g").c_str(), num(s.sigma(), "%.17g").c_str(),
+                    num(mn, "%.17g").c_str(), num(mx, "%.17g").c_str(), num(s.low, "%.17g").c_str(),
+                    num(s.high, "%.17g").c_str(), num(s.sigma_within(), "%.17g").c_str(),
+                    num(s.cpk(), "%.17g").c_str(), num(s.ppk(), "%.17g").c_str(),
+                    csv_field(s.capability_note()).c_str());
+      } else {
+        std::printf("%-28s %-14s %6lld %7s %7s %11s %11s %11s %11s %8s %8s\n", m.c_str(),
                     station.c_str(), static_cast<long long>(s.n), num(s.yield(), "%.4f").c_str(),
                     num(s.first_pass_yield(), "%.4f").c_str(), num(mean).c_str(),
                     num(s.sigma()).c_str(), num(mn).c_str(), num(mx).c_str(),
-                    num(s.cpk(), "%.3f").c_str());
+                    num(s.cpk(), "%.3f").c_str(), num(s.ppk(), "%.3f").c_str());
+        if (!s.capability_note().empty() && s.capability_note() != "no limit")
+          notes.push_back(m + (m.empty() ? "" : " ") + station +
+                          ": no Cpk/Ppk: " + s.capability_note());
+      }
     };
     for (const auto& st : all) {
       line(st.measurement, csv ? "" : "(all)", st.all);
       for (const auto& [id, s] : st.stations) line(csv ? st.measurement : "", id, s);
+      if (st.groups.size() > 1)
+        for (const auto& g : st.groups)
+          line(csv ? st.measurement : "", csv ? "" : "profile " + g.profile, g.summary, g.profile);
     }
+    for (const auto& n : notes) std::printf("  %s\n", n.c_str());
     if (all.empty() && !csv) std::printf("(no measurement values match)\n");
     return 0;
   }

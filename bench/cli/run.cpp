@@ -83,7 +83,7 @@ class RunCommand final : public Command {
   }
 
   int run() override {
-    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config);
+    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config, ro_.sim);
     if (!ro_.sim && st_->empty() && (tt_->empty() || hm_->empty() || bn_->empty()))
       throw std::runtime_error(
           "run: give --sim, --station-config FILE, or all of --turntable, --hmr2300r and --bn250");
@@ -121,10 +121,9 @@ class DemoCommand final : public Command {
     db_ = add_db_option(sub_, ro_.db_path, true);
   }
   int run() override {
-    ro_.db_path = resolve_db(db_, ro_.db_path);
+    ro_.db_path = resolve_db(db_, ro_.db_path, "", true);
     ro_.profile_path = core::fixtures_dir() + "/profiles/acceptance.yaml";
     ro_.sim = true;
-    ro_.unit = "DEMO-0001";
     ro_.station = "sim";
     ro_.operator_name = "demo";
     fs::create_directories("runs");

@@ -11,6 +11,7 @@
 #include "command.hpp"
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/bench/simworld.hpp"
+#include "hilbench/core/io.hpp"
 #include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/serial.hpp"
 #include "hilbench/turntable/cia402_sim.hpp"
@@ -87,7 +88,28 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
   world.start();
   std::string yaml = "# Written by hilbench sim bench: valid while it runs.\nstation: sim-bench\n";
   yaml += "turntable: " + world.turntable_uri() + "\n";
-  yaml += "table_config: " + fs::absolute(cfg_path).string() + "  # the simulated table's limits\n";
+  // The simulated table's limits, as a table config beside the station file (the sim config may
+  // leave them at their defaults).
+  const std::string table_file = station_file + ".table.yaml";
+  {
+    refuse_to_overwrite(table_file, false);
+    std::ofstream t(table_file);
+    t << "# Written by hilbench sim bench: the simulated table's limits.\nturntable:\n";
+    const char* axes[3] = {"roll", "pitch", "yaw"};
+    char b[200];
+    for (int a = 0; a < 3; ++a) {
+      const auto& l = cfg.table[a];
+      std::snprintf(b, sizeof b,
+                    "  %s: {min_deg: %.17g, max_deg: %.17g, continuous: %s, max_rate_dps: %.17g, "
+                    "max_accel_dps2: %.17g}\n",
+                    axes[a], l.min_deg, l.max_deg, l.continuous ? "true" : "false", l.max_rate_dps,
+                    l.max_accel_dps2);
+      t << b;
+    }
+    if (!t) throw core::io_error(table_file, "cannot write");
+  }
+  yaml +=
+      "table_config: " + fs::absolute(table_file).string() + "  # the simulated table's limits\n";
   yaml += "magnetometers:\n";
   for (size_t i = 0; i < world.magnetometers(); ++i)
     yaml += world.magnetometer_bus_id(i) < 0
@@ -106,6 +128,7 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
   while (stop_signal() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   world.stop();
   fs::remove(station_file);  // it names ptys that are gone
+  fs::remove(table_file);
   return 0;
 }
 

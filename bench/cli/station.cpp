@@ -58,7 +58,7 @@ class StationCommand final : public Command {
   int run() override {
     if (!ro_.sim && st_->empty())
       throw std::runtime_error("station: give --sim, or --station-config FILE for the hardware");
-    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config);
+    ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config, ro_.sim);
     if (station_id_->count() == 0)
       ro_.station = ro_.station_config.empty()
                         ? "station-view"

@@ -11,6 +11,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/measurements.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/verdict.hpp"
@@ -466,45 +467,55 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   // ---- measurements and verdict
   const double duration_s = t_last_s - t_first_s;
   const auto& counts = in.counts;
+  // Each measurement's unit from the registry (measurements.hpp): one name, one unit everywhere.
+  auto m = [](const char* name, double value) {
+    const MeasurementInfo* info = find_measurement(name);
+    if (!info) throw std::logic_error(std::string("measurement '") + name + "' is not registered");
+    return Measurement{name, value, std::string(info->unit)};
+  };
+  // Samples lost: the places on the device's sample grid (mag.csv's t_s, fitted to the receipt
+  // times at the unit's rate) between its first and last sample that no sample filled. The same
+  // rule in simulated and hardware runs; a frame torn or failing its checks leaves a place empty.
+  const double grid_hz = in.rate_hz > 0 ? in.rate_hz : profile.mag.rate_hz;
+  const double lost =
+      std::max(0.0, std::round((t_last_s - t_first_s) * grid_hz) + 1 - static_cast<double>(n));
   std::vector<Measurement> ms = {
-      {"mag_mae_raw_pct", mae_raw_sum / 3, "%"},
-      {"mag_mae_filtered_pct", mae_f_sum / 3, "%"},
-      {"filter_improvement", (mae_f_sum > 0 ? mae_raw_sum / mae_f_sum : 0), "x"},
-      {"field_norm_mae_filtered_pct", ef_norm_stats.mae_pct, "%"},
-      {"roll_rms_raw_deg", er_roll_stats.rms, "deg"},
-      {"roll_rms_filtered_deg", ef_roll_stats.rms, "deg"},
-      {"cal_residual_rms_pct", best.residual_rms_pct, "%"},
-      {"cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value,
-       "fraction"},
-      {"hard_iron_gauss", best.offset.norm(), "gauss"},
-      {"misalignment_max_deg",
-       best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0, "deg"},
-      {"mag_rate_hz", static_cast<double>(n - 1) / duration_s, "Hz"},
-      {"mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>(), "bytes"},
-      {"mag_samples", static_cast<double>(n), "samples"},
-      {"filter_rejected", static_cast<double>(rejected), "samples"},
-      {"filter_nis_mean", nis_sum / 3, ""},
-      {"filter_nees_mean", nees_sum / 3, ""},
-      {"gnss_fixes", static_cast<double>(site.fixes), "fixes"},
-      {"mag_latency_ms", delay_s * 1000, "ms"},
-      {"mag_rx_jitter_ms", mag.rx_jitter_ms, "ms"},
+      m("mag_mae_raw_pct", mae_raw_sum / 3),
+      m("mag_mae_filtered_pct", mae_f_sum / 3),
+      m("filter_improvement", mae_f_sum > 0 ? mae_raw_sum / mae_f_sum : 0),
+      m("field_norm_mae_filtered_pct", ef_norm_stats.mae_pct),
+      m("roll_rms_raw_deg", er_roll_stats.rms),
+      m("roll_rms_filtered_deg", ef_roll_stats.rms),
+      m("cal_residual_rms_pct", best.residual_rms_pct),
+      m("cal_sphere_coverage", cal_truth.quality.empty() ? 0 : cal_truth.quality[0].value),
+      m("hard_iron_gauss", best.offset.norm()),
+      m("misalignment_max_deg",
+        best.misalignment_deg ? best.misalignment_deg->cwiseAbs().maxCoeff() : 0),
+      m("mag_rate_hz", static_cast<double>(n - 1) / duration_s),
+      m("mag_dropped_bytes", counts.at("mag_dropped_bytes").get<double>()),
+      m("mag_samples", static_cast<double>(n)),
+      m("mag_samples_lost", lost),
+      m("filter_rejected", static_cast<double>(rejected)),
+      m("filter_nis_mean", nis_sum / 3),
+      m("filter_nees_mean", nees_sum / 3),
+      m("gnss_fixes", static_cast<double>(site.fixes)),
+      m("mag_latency_ms", delay_s * 1000),
+      m("mag_rx_jitter_ms", mag.rx_jitter_ms),
   };
   if (!spins.empty()) {
-    ms.push_back({"spin_rate_error_pct", spin_worst_pct, "%"});
-    ms.push_back({"spin_roll_rms_deg", spin_roll_f_stats.rms, "deg"});
+    ms.push_back(m("spin_rate_error_pct", spin_worst_pct));
+    ms.push_back(m("spin_roll_rms_deg", spin_roll_f_stats.rms));
   }
   if (!path_json.is_null()) {
-    ms.push_back({"path_pitch_error_deg", path_pitch_worst_deg, "deg"});
-    ms.push_back({"heading_error_deg", heading_worst_deg, "deg"});
+    ms.push_back(m("path_pitch_error_deg", path_pitch_worst_deg));
+    ms.push_back(m("heading_error_deg", heading_worst_deg));
   }
   if (verify) {
-    ms.push_back({"verify_residual_rms_pct", verify->first, "%"});
-    ms.push_back({"verify_norm_error_rms_pct", verify->second, "%"});
+    ms.push_back(m("verify_residual_rms_pct", verify->first));
+    ms.push_back(m("verify_norm_error_rms_pct", verify->second));
   }
-  if (counts.contains("mag_samples_sent"))
-    ms.push_back({"mag_samples_lost",
-                  counts.at("mag_samples_sent").get<double>() - static_cast<double>(n), "samples"});
-  const Judgement judged = judge(ms, profile, best);
+  const Judgement judged =
+      judge(ms, profile, best, manifest.value("mode", "simulated") != "hardware");
   nlohmann::json res;
   res["verdict"] = judged.verdict;
   res["reason"] = judged.reason;
@@ -512,6 +523,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
        {"schema_version", "unit", "station", "operator", "code_version", "seed", "profile", "mode"})
     if (manifest.contains(k)) res[k] = manifest[k];
   res["measurements"] = judged.measurements;
+  if (!judged.unmatched.empty()) res["unmatched_limits"] = judged.unmatched;
+  if (!judged.not_applied.empty()) res["limits_not_applied"] = judged.not_applied;
   res["reference_field"] = {
       {"model", wmm.model_name()}, {"lat_deg", site.lat},  {"lon_deg", site.lon},
       {"alt_hae_m", site.alt_hae}, {"date", site.date},    {"north_nT", f.north_nT},

@@ -181,6 +181,7 @@ class Run {
   nlohmann::json manifest_, host_, results_;
   RunResult result_;
   std::vector<RunObserver*> observers_;
+  std::string typed_id_ = "serial";  // the station file's typed_id
   std::string outcome_ = "PASS", reason_;
 
   // Declared first, destroyed last: everything below waits on the clock.

@@ -709,7 +709,9 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   return pngs;
 }
 
-// A control chart: the values in time order, the mean, mean ± 3 sigma and the limits.
+// A control chart (individuals): the values against their runs' start time, the centre line, the
+// control limits at 3 sigma (sigma from the moving range), the points beyond them named by their
+// units' serials, and the profile's limits.
 void render_control_chart(const nlohmann::json& c, const fs::path& png) {
   std::vector<PlotJob> jobs;
   struct Queue {
@@ -718,28 +720,43 @@ void render_control_chart(const nlohmann::json& c, const fs::path& png) {
   } queue(&jobs);
   const auto y = c.at("values").get<std::vector<double>>();
   if (y.empty()) throw std::runtime_error("no values to draw");
-  std::vector<double> x(y.size());
-  for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<double>(i + 1);
-  const double x_max = static_cast<double>(y.size()) + 0.5;
-  const std::vector<double> ends{0.5, x_max};
+  std::vector<double> x = c.value("hours", std::vector<double>{});
+  if (x.size() != y.size()) {
+    x.resize(y.size());
+    for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<double>(i);
+  }
+  const double span = std::max(1e-3, x.back() - x.front());
+  const double x0 = x.front() - 0.03 * span, x1 = x.back() + 0.03 * span;
+  const std::vector<double> ends{x0, x1};
   auto level = [&](const std::string& name, double v, unsigned char r, unsigned char g,
                    unsigned char b) {
     return Series{name, ends, {v, v}, r, g, b, false};
   };
   std::vector<Series> series{Series{"value", x, y, 30, 90, 200, true}};
   const double mean = c.at("mean").get<double>(), sigma = c.at("sigma").get<double>();
-  series.push_back(level("mean " + num_text(mean), mean, 0, 0, 0));
+  series.push_back(level("centre " + num_text(mean), mean, 0, 0, 0));
   if (sigma > 0) {
-    series.push_back(level("+3 sigma", mean + 3 * sigma, 150, 150, 150));
-    series.push_back(level("-3 sigma", mean - 3 * sigma, 150, 150, 150));
+    series.push_back(level("UCL (3 sigma, MR/1.128)", mean + 3 * sigma, 150, 150, 150));
+    series.push_back(level("LCL", mean - 3 * sigma, 150, 150, 150));
+  }
+  const auto beyond = c.value("beyond", std::vector<size_t>{});
+  if (!beyond.empty()) {
+    const auto units = c.value("units", std::vector<std::string>{});
+    std::vector<double> bx, by;
+    std::string names;
+    for (size_t i : beyond) {
+      bx.push_back(x[i]), by.push_back(y[i]);
+      if (i < units.size() && names.size() < 60) names += (names.empty() ? "" : " ") + units[i];
+    }
+    series.push_back(Series{"beyond: " + names, bx, by, 220, 30, 30, true});
   }
   if (c.contains("low") && c["low"].is_number())
     series.push_back(level("low limit " + num_text(c["low"]), c["low"], 200, 30, 30));
   if (c.contains("high") && c["high"].is_number())
     series.push_back(level("high limit " + num_text(c["high"]), c["high"], 200, 30, 30));
-  chart_png(png, "Control chart: " + c.value("title", std::string()), "run (time order)",
-            c.value("measurement", std::string()), series, false, std::nullopt,
-            std::pair{0.5, x_max});
+  chart_png(png, "Individuals chart: " + c.value("title", std::string()),
+            "hours after the first run", c.value("measurement", std::string()), series, false,
+            std::nullopt, std::pair{x0, x1});
   draw_in_processes(jobs);
 }
 

@@ -202,7 +202,7 @@ void parse_steps(const Ctx& c, const YAML::Node& steps, Profile& p, double rate,
 void parse_limits(const Ctx& c, const YAML::Node& l, Profile& p) {
   if (!l.IsSequence()) c.fail(l, "limits: expected a list");
   for (const auto& e : l) {
-    c.keys(e, "limit", {"name", "unit", "low", "high", "marginal"});
+    c.keys(e, "limit", {"name", "unit", "low", "high", "marginal", "modes"});
     Limit lim;
     lim.file = c.file;
     lim.line = e.Mark().line + 1;
@@ -211,6 +211,20 @@ void parse_limits(const Ctx& c, const YAML::Node& l, Profile& p) {
     if (e["low"]) lim.low = c.number(e["low"], "limit low");
     if (e["high"]) lim.high = c.number(e["high"], "limit high");
     if (e["marginal"]) lim.marginal = c.number(e["marginal"], "limit marginal");
+    if (const auto m = e["modes"]) {
+      if (!m.IsSequence() || m.size() == 0)
+        c.fail(m, "limit '" + lim.name + "': modes: a list of simulated, hardware");
+      lim.simulated = lim.hardware = false;
+      for (const auto& x : m) {
+        const std::string mode = c.text(x, "limit mode");
+        if (mode == "simulated")
+          lim.simulated = true;
+        else if (mode == "hardware")
+          lim.hardware = true;
+        else
+          c.fail(x, "limit '" + lim.name + "': mode '" + mode + "' (allowed: simulated, hardware)");
+      }
+    }
     if (!lim.low && !lim.high) c.fail(e, "limit '" + lim.name + "': give low, high or both");
     if (lim.low && lim.high && *lim.low > *lim.high)
       c.fail(e, "limit '" + lim.name + "': low is above high");

@@ -154,6 +154,30 @@ std::vector<HistoryRow> run_history(const std::string& db_path, const std::strin
   return store.history(f);
 }
 
+namespace {
+
+// A value as results.json holds it, with its unit: "0.61 %" (a number to four significant digits).
+std::string value_text(const nlohmann::json& m) {
+  std::string v = str(m, "value");
+  if (m.contains("value") && m["value"].is_number()) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.4g", m["value"].get<double>());
+    v = b;
+  }
+  const std::string unit = str(m, "unit");
+  return unit.empty() ? v : v + " " + unit;
+}
+
+// One <testcase>: its name, time, and at most one of skipped, error or failure (in the schema's
+// order), then what it measured.
+struct Case {
+  explicit Case(std::string n, std::string t = "0.000") : name(std::move(n)), time(std::move(t)) {}
+  std::string name, time;
+  std::string skipped, error_type, error, failure_type, failure, out;
+};
+
+}  // namespace
+
 void write_junit(const std::string& path, const nlohmann::json& man,
                  const std::vector<JunitSuite>& suites) {
   errno = 0;
@@ -161,27 +185,88 @@ void write_junit(const std::string& path, const nlohmann::json& man,
   if (!o) throw core::io_error(path, "cannot write");
   const std::string base =
       "hilbench." + str(man.value("profile", nlohmann::json::object()), "name", "run");
+  // time: the bench's seconds of the run (the profile's motion, simulated or not). Measurements
+  // are computed from the logged samples after it: their own time is the analysis's, ~0.
+  const double bench_s = man.value("simulated_seconds", 0.0);
+  char secs[32];
+  std::snprintf(secs, sizeof secs, "%.3f", bench_s);
   o << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites>\n";
   for (const auto& su : suites) {
     const nlohmann::json& res = su.results;
-    const auto meas = res.value("measurements", nlohmann::json::array());
     const std::string outcome = str(res, "verdict", str(man, "outcome"));
-    const bool run_failed = outcome == "ERROR" || outcome == "ABORTED";
-    int failures = 0;
-    for (const auto& m : meas) failures += str(m, "outcome") == "FAIL";
+    const std::string reason = str(res, "reason", str(man, "reason"));
+    std::vector<Case> cases;
+    // The run as a whole: it did not finish (ERROR, ABORTED, INTERRUPTED) is an error, whatever
+    // was measured before.
+    {
+      Case run("run", secs);
+      if (outcome != "PASS" && outcome != "MARGINAL" && outcome != "FAIL")
+        run.error_type = outcome, run.error = outcome + ": " + reason;
+      else
+        run.out = outcome + ": " + reason;
+      cases.push_back(run);
+    }
+    bool failed = false;
+    std::vector<std::pair<std::string, std::string>> unchecked;
+    for (const auto& m : res.value("measurements", nlohmann::json::array())) {
+      const std::string name = str(m, "name"), outcome_m = str(m, "outcome");
+      if (outcome_m == "UNCHECKED") {  // no limit: reported, not a test
+        unchecked.push_back({"measurement." + name, value_text(m)});
+        continue;
+      }
+      Case c(name);
+      const std::string said = name + " = " + value_text(m) + ", limit " + str(m, "limit");
+      if (outcome_m == "FAIL") {
+        c.failure_type = "limit";
+        c.failure = said;
+        failed = true;
+      } else {
+        c.out = said + " (" + outcome_m + ")";
+      }
+      cases.push_back(c);
+    }
+    const nlohmann::json cal = res.value("calibration", nlohmann::json::object());
+    for (const auto& g : cal.value("gates", nlohmann::json::array())) {
+      Case c("gate." + str(g, "name"));
+      const std::string said = "calibration gate " + str(g, "name") + ": " + value_text(g) + " " +
+                               str(g, "rule") + " " + str(g, "limit") + " (" + str(cal, "best") +
+                               " fit)";
+      if (g.value("pass", true))
+        c.out = said + " (PASS)";
+      else if (g.value("informational", false))
+        c.skipped = "informational gate failed: " + said;
+      else
+        c.failure_type = "calibration gate", c.failure = said, failed = true;
+      cases.push_back(c);
+    }
+    for (const auto& u : res.value("unmatched_limits", nlohmann::json::array())) {
+      Case c("limit." + str(u, "name"));
+      c.error_type = "profile";
+      c.error = str(u, "message");
+      cases.push_back(c);
+    }
+    for (const auto& u : res.value("limits_not_applied", nlohmann::json::array())) {
+      Case c(str(u, "name"));
+      c.skipped = str(u, "where") + ": limit " + str(u, "limit") + " " + str(u, "why");
+      cases.push_back(c);
+    }
+    // A FAIL no test case above carries (a reason from elsewhere): the verdict itself fails.
+    if (outcome == "FAIL" && !failed &&
+        res.value("unmatched_limits", nlohmann::json::array()).empty()) {
+      Case c("verdict");
+      c.failure_type = "verdict";
+      c.failure = reason;
+      cases.push_back(c);
+    }
+    int failures = 0, errors = 0, skipped = 0;
+    for (const auto& c : cases)
+      failures += !c.failure.empty(), errors += !c.error.empty(), skipped += !c.skipped.empty();
     // One unit: the suite keeps the profile's name; several: each unit's serial beside it.
     const std::string suite = suites.size() == 1 ? base : base + "." + su.unit;
-    int skipped = 0;
-    for (const auto& m : meas) skipped += str(m, "outcome") == "UNCHECKED";
-    // time: the bench's seconds of the run (the profile's motion, simulated or not). Measurements
-    // are computed from the logged samples after it: their own time is the analysis's, ~0.
-    const double bench_s = man.value("simulated_seconds", 0.0);
-    char secs[32];
-    std::snprintf(secs, sizeof secs, "%.3f", bench_s);
-    o << "  <testsuite name=\"" << xml(suite) << "\" tests=\"" << meas.size() + (run_failed ? 1 : 0)
-      << "\" failures=\"" << failures << "\" errors=\"" << (run_failed ? 1 : 0) << "\" skipped=\""
-      << skipped << "\" time=\"" << secs << "\" timestamp=\"" << xml(host_str(man, "start_utc"))
-      << "\" hostname=\"" << xml(str(man, "station")) << "\">\n"
+    o << "  <testsuite name=\"" << xml(suite) << "\" tests=\"" << cases.size() << "\" failures=\""
+      << failures << "\" errors=\"" << errors << "\" skipped=\"" << skipped << "\" time=\"" << secs
+      << "\" timestamp=\"" << xml(host_str(man, "start_utc")) << "\" hostname=\""
+      << xml(str(man, "station")) << "\">\n"
       << "    <properties>\n";
     const nlohmann::json profile = man.value("profile", nlohmann::json::object());
     std::vector<std::pair<std::string, std::string>> props = {
@@ -198,27 +283,23 @@ void write_junit(const std::string& path, const nlohmann::json& man,
         {"end_utc", host_str(man, "end_utc")},
         {"bench_seconds", secs},
         {"verdict", outcome},
-        {"reason", str(res, "reason", str(man, "reason"))}};
+        {"reason", reason}};
+    props.insert(props.end(), unchecked.begin(), unchecked.end());
     for (const auto& [k, v] : props)
-      o << "      <property name=\"" << k << "\" value=\"" << xml(v) << "\"/>\n";
+      o << "      <property name=\"" << xml(k) << "\" value=\"" << xml(v) << "\"/>\n";
     o << "    </properties>\n";
-    if (run_failed)
-      o << "    <testcase classname=\"" << xml(suite) << "\" name=\"run\" time=\"" << secs
-        << "\">\n      <error message=\""
-        << xml(outcome + ": " + str(res, "reason", str(man, "reason")))
-        << "\"/>\n    </testcase>\n";
-    for (const auto& m : meas) {
-      o << "    <testcase classname=\"" << xml(suite) << "\" name=\"" << xml(str(m, "name"))
-        << "\" time=\"0\">\n";
-      const std::string outcome_m = str(m, "outcome");
-      const std::string value = str(m, "value") + " " + str(m, "unit");
-      if (outcome_m == "FAIL")
-        o << "      <failure message=\""
-          << xml(str(m, "name") + " = " + value + ", limit " + str(m, "limit")) << "\"/>\n";
-      else if (outcome_m == "UNCHECKED")
-        o << "      <skipped message=\"no limit in the profile\"/>\n";
-      o << "      <system-out>" << xml(value + " (" + outcome_m + ")")
-        << "</system-out>\n    </testcase>\n";
+    for (const auto& c : cases) {
+      o << "    <testcase classname=\"" << xml(suite) << "\" name=\"" << xml(c.name) << "\" time=\""
+        << c.time << "\">\n";
+      if (!c.skipped.empty()) o << "      <skipped>" << xml(c.skipped) << "</skipped>\n";
+      if (!c.error.empty())
+        o << "      <error type=\"" << xml(c.error_type) << "\" message=\"" << xml(c.error) << "\">"
+          << xml(c.error) << "</error>\n";
+      if (!c.failure.empty())
+        o << "      <failure type=\"" << xml(c.failure_type) << "\" message=\"" << xml(c.failure)
+          << "\">" << xml(c.failure) << "</failure>\n";
+      if (!c.out.empty()) o << "      <system-out>" << xml(c.out) << "</system-out>\n";
+      o << "    </testcase>\n";
     }
     o << "  </testsuite>\n";
   }

@@ -82,14 +82,24 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   return pngs;
 }
 
-void draw_control_chart(const std::string& png, const ControlChart& c) {
+std::vector<std::string> draw_control_chart(const std::string& png, const ControlChart& c) {
   if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY"))
     throw std::runtime_error(
         "--plot: no X display; VTK renders through GLX only: run under xvfb-run, as ./hilbench "
         "does");
+  std::vector<std::string> beyond;
+  nlohmann::json out = nlohmann::json::array();
+  for (size_t i = 0; i < c.values.size(); ++i)
+    if (c.sigma > 0 && std::abs(c.values[i] - c.mean) > 3 * c.sigma) {
+      out.push_back(i);
+      beyond.push_back(i < c.units.size() ? c.units[i] : std::to_string(i + 1));
+    }
   nlohmann::json j = {{"measurement", c.measurement},
                       {"title", c.title},
                       {"values", c.values},
+                      {"hours", c.hours},
+                      {"units", c.units},
+                      {"beyond", out},
                       {"mean", c.mean},
                       {"sigma", c.sigma}};
   if (c.low) j["low"] = *c.low;
@@ -97,6 +107,7 @@ void draw_control_chart(const std::string& png, const ControlChart& c) {
   std::string error;
   plots_entry<RenderControlChart>("hilbench_render_control_chart")(j, png, error);
   if (!error.empty()) throw std::runtime_error(png + ": " + error);
+  return beyond;
 }
 
 }  // namespace hilbench::bench

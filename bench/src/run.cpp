@@ -391,7 +391,13 @@ void Run::prepare() {
     throw ProfileError(all);
   }
   profile_ = std::move(*checked.profile);
-  if (checked.sim) sim_config_ = std::move(*checked.sim);
+  if (checked.sim) {
+    sim_config_ = std::move(*checked.sim);
+    // The simulated unit stands for the one on the bench: a serial typed for a one-unit world is
+    // the serial it reports (on hardware a unit that reports another is refused).
+    if (opt_.unit != "unknown" && opt_.typed_id != "fixture" && sim_config_.units.size() == 1)
+      sim_config_.units[0].serial_number = opt_.unit;
+  }
   station_ = std::move(checked.station);
   table_config_ = checked.table_config;
   dir_ = opt_.out_dir;
@@ -487,6 +493,7 @@ void Run::connect() {
     }
     if (opt_.station == "unknown") manifest_["station"] = st.station;
     manifest_["station_config"] = st.file;
+    typed_id_ = st.typed_id;
   }
   if (opt_.sim) {
     manifest_["sim_config"] = sim_config_.file;
@@ -635,7 +642,20 @@ void Run::configure_sensors() {
   manifest_["units"] = units;
   if (flat_)
     manifest_[model.name] = {{"format", profile_.mag.format}, {"rate_hz", profile_.mag.rate_hz}};
-  if (flat_ && opt_.unit == "unknown") manifest_["unit"] = units_[0]->serial;
+  // The unit is what it says it is: a typed or scanned serial that disagrees is refused before
+  // anything moves (unless the station declares typed values fixture or batch IDs).
+  if (opt_.unit != "unknown") {
+    const std::string typed_id = opt_.typed_id == "fixture" ? "fixture" : typed_id_;
+    if (flat_ && typed_id == "serial" && opt_.unit != units_[0]->serial)
+      throw ProfileError(units_[0]->mag ? units_[0]->mag->describe() + " reports serial number " +
+                                              units_[0]->serial + ", not '" + opt_.unit +
+                                              "' as typed: scan or type the unit's own serial, or "
+                                              "let a station file declare typed values fixture "
+                                              "IDs (typed_id: fixture)"
+                                        : "the unit's serial number is unknown");
+    if (!flat_ || typed_id == "fixture") manifest_["fixture_id"] = opt_.unit;
+  }
+  if (flat_) manifest_["unit"] = units_[0]->serial;
   gnss_raw_ = std::make_unique<RawRecorder>(dir_ / "raw/bn250.bin");
   RawRecorder& graw = *gnss_raw_;
   gnss_ = sensors::gnss_model(profile_.gnss.model)
@@ -1148,7 +1168,15 @@ void Run::note_captures() {
 
 void Run::analyse() {
   stage("analyse");
-  const GnssSite site = site_of_fixes(fixes_);
+  // The site the reference field is computed at; a run that ended early may have no dated fix,
+  // which is then each unit's analysis error, never one that hides why the run ended.
+  GnssSite site;
+  std::string site_error;
+  try {
+    site = site_of_fixes(fixes_);
+  } catch (const std::exception& e) {
+    site_error = e.what();
+  }
   // Units are independent: analysed side by side, their events then published in unit order.
   std::vector<char> analysed(units_.size(), 0);
   for_each_unit_in_parallel(units_.size(), [&](size_t i) {
@@ -1164,6 +1192,7 @@ void Run::analyse() {
       return;
     }
     try {
+      if (!site_error.empty()) throw std::runtime_error(site_error);
       nlohmann::json ctx = manifest_;
       ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
       ctx["outcome"] = "ANALYSING";

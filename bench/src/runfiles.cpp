@@ -299,8 +299,10 @@ GnssSite read_gnss_site(const std::string& path) {
       s.lat = std::stod(f[2]);
       s.lon = std::stod(f[3]);
       s.alt_hae = std::stod(f[5]);
-      s.date = f[1].substr(0, 10);
     }
+    // The date from the first fix that says it (an epoch a capture starts in the middle of, or
+    // one before the first RMC, has only a time).
+    if (s.date.empty() && f[1].size() >= 10 && f[1][4] == '-') s.date = f[1].substr(0, 10);
   }
   if (s.fixes && (s.date.size() != 10 || s.date[4] != '-'))
     throw std::runtime_error(path + ": the fixes carry no date (no RMC)");
@@ -325,8 +327,9 @@ GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes) {
       s.lat = written(f.lat_deg);
       s.lon = written(f.lon_deg);
       s.alt_hae = written(f.alt_hae_m());
-      s.date = f.time_utc.substr(0, 10);
     }
+    if (s.date.empty() && f.time_utc.size() >= 10 && f.time_utc[4] == '-')
+      s.date = f.time_utc.substr(0, 10);
   }
   if (s.fixes && (s.date.size() != 10 || s.date[4] != '-'))
     throw std::runtime_error("gnss: the fixes carry no date (no RMC)");

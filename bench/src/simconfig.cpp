@@ -40,9 +40,9 @@ Eigen::Vector3d vec3(const std::string& file, const YAML::Node& n, const std::st
 
 void read_unit(const std::string& path, const YAML::Node& m, const std::string& where,
                MagUnitConfig& c) {
-  std::set<std::string> keys = {"hard_iron_gauss", "soft_iron", "misalignment_deg",
-                                "noise_gauss",     "jump_rate", "jump_gauss",
-                                "format",          "rate_hz",   "baud"};
+  std::set<std::string> keys = {
+      "hard_iron_gauss", "soft_iron", "misalignment_deg", "noise_gauss", "jump_rate",
+      "jump_gauss",      "format",    "rate_hz",          "baud",        "frame_error_rate"};
   if (where != "magnetometer") keys.insert({"serial_number", "bus", "device_id"});
   check_keys(path, m, where, keys);
   if (m["serial_number"]) {
@@ -78,6 +78,11 @@ void read_unit(const std::string& path, const YAML::Node& m, const std::string& 
     c.misalignment_deg = vec3(path, m["misalignment_deg"], "misalignment_deg");
   if (m["noise_gauss"]) c.noise_gauss = num(path, m["noise_gauss"], "noise_gauss");
   if (m["jump_rate"]) c.jump_rate = num(path, m["jump_rate"], "jump_rate");
+  if (m["frame_error_rate"]) {
+    c.frame_error_rate = num(path, m["frame_error_rate"], "frame_error_rate");
+    if (c.frame_error_rate < 0 || c.frame_error_rate > 1)
+      fail(path, m["frame_error_rate"], where + ": 0 <= frame_error_rate <= 1");
+  }
   if (m["jump_gauss"]) c.jump_gauss = num(path, m["jump_gauss"], "jump_gauss");
   if (c.noise_gauss < 0 || c.jump_rate < 0 || c.jump_rate > 1 || c.jump_gauss < 0)
     fail(path, m, where + ": noise_gauss, jump_gauss >= 0 and 0 <= jump_rate <= 1");

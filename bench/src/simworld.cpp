@@ -43,10 +43,11 @@ SimWorld::SimWorld(const SimConfig& cfg, core::Clock& clock, const analysis::Ref
     Unit& u = *unit;
     units_.push_back(std::move(unit));
     const auto& model = sensors::magnetometer_model(uc.model);
-    const sensors::MagSimConfig sc{
-        uc.serial_number, uc.bus.empty() ? 0 : uc.device_id,
-        uc.format,        uc.rate_hz,
-        uc.baud,          [this, &u](double t) { return sensor_field(u, t); }};
+    sensors::MagSimConfig sc{uc.serial_number, uc.bus.empty() ? 0 : uc.device_id,
+                             uc.format,        uc.rate_hz,
+                             uc.baud,          [this, &u](double t) { return sensor_field(u, t); }};
+    sc.frame_error_rate = uc.frame_error_rate;
+    sc.seed = seed + i;
     if (uc.bus.empty()) {
       mags_.push_back(model.simulate(clock, sc));
     } else {

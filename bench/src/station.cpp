@@ -54,7 +54,7 @@ StationConfig parse_station_file(const std::string& path) {
   const YAML::Node root = load_yaml_file(path);
   if (!root || !root.IsMap()) throw ProfileError(path + ":1: a station file is a mapping");
   r.keys(root, "station file",
-         {"station", "turntable", "table_config", "magnetometers", "gnss", "database"});
+         {"station", "turntable", "table_config", "magnetometers", "gnss", "database", "typed_id"});
   StationConfig s;
   s.file = fs::absolute(path).string();
   auto need = [&](const char* key) {
@@ -67,6 +67,11 @@ StationConfig parse_station_file(const std::string& path) {
     turntable::parse_turntable_uri(s.turntable_uri);
   } catch (const std::exception& e) {
     r.fail(root["turntable"], std::string("turntable: ") + e.what());
+  }
+  if (root["typed_id"]) {
+    s.typed_id = r.text(root["typed_id"], "typed_id");
+    if (s.typed_id != "serial" && s.typed_id != "fixture")
+      r.fail(root["typed_id"], "typed_id: '" + s.typed_id + "' (allowed: serial, fixture)");
   }
   if (root["database"]) {  // a file relative to this one, or a postgresql:// URI
     const std::string db = r.text(root["database"], "database");

@@ -1,10 +1,16 @@
 // The checks a run makes before anything is connected or created (validate.hpp).
 #include "hilbench/bench/validate.hpp"
 
+#include <algorithm>
+#include <array>
+#include <cmath>
 #include <filesystem>
+#include <set>
 
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/bench/measurements.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/bench/verdict.hpp"
 #include "hilbench/core/paths.hpp"
 
 namespace hilbench::bench {
@@ -27,6 +33,127 @@ void check_units_fit_station(const SimConfig& sim, const StationConfig& st) {
                          " where the station's place at " + st.file + ":" + std::to_string(m.line) +
                          (u.bus.empty() ? " is on a shared line" : " is a port of its own"));
   }
+}
+
+namespace {
+
+// The samples per second each unit on a shared line can give: every unit polled in turn, as the
+// run does (run.cpp: at most the profile's rate). Keyed by the line's device; empty without one.
+struct LineRate {
+  std::string where;  // "station.yaml:7" or "sim.yaml:12"
+  std::string device;
+  size_t units = 0;
+  int baud = 0;
+  int rate_hz = 0;
+};
+
+std::vector<LineRate> line_rates(const Profile& p, const std::optional<SimConfig>& sim,
+                                 const std::optional<StationConfig>& st) {
+  std::vector<LineRate> lines;
+  auto add = [&](const std::string& where, const std::string& device, int baud) {
+    for (auto& l : lines)
+      if (l.device == device) {
+        ++l.units;
+        return;
+      }
+    lines.push_back({where, device, 1, baud, 0});
+  };
+  if (sim) {
+    for (const auto& u : sim->units)
+      if (!u.bus.empty()) add(sim->file + ":" + std::to_string(u.line), u.bus, u.baud);
+  } else if (st) {
+    for (const auto& m : st->magnetometers)
+      if (m.port.device_id >= 0)
+        add(st->file + ":" + std::to_string(m.line), m.port.device, m.port.baud);
+  }
+  const auto& model = sensors::magnetometer_model(p.mag.model);
+  for (auto& l : lines) {
+    const double round_s = static_cast<double>(l.units) * model.poll_time_s(p.mag, l.baud);
+    l.rate_hz = std::max(1, std::min(p.mag.rate_hz, static_cast<int>(1.0 / round_s)));
+  }
+  return lines;
+}
+
+// The table axes a profile turns (0 roll, 1 pitch, 2 yaw): a move's target that differs from the
+// attitude before it (the run homes the table first: 0, 0, 0), a sine, a rate.
+std::set<int> axes_turned(const Profile& p) {
+  std::set<int> turned;
+  std::array<double, 3> at{0, 0, 0};
+  for (const Step& s : p.steps) {
+    if (s.kind == Step::Kind::kMove) {
+      for (int a = 0; a < 3; ++a)
+        if (std::abs(s.target_deg[a] - at[a]) > 1e-9) turned.insert(a);
+      at = s.target_deg;
+    } else if ((s.kind == Step::Kind::kSine && s.amplitude_deg != 0) ||
+               (s.kind == Step::Kind::kRate && s.rate_dps != 0)) {
+      turned.insert(s.axis);
+    }
+  }
+  return turned;
+}
+
+constexpr const char* kAxisNames[3] = {"roll", "pitch", "yaw"};
+
+}  // namespace
+
+std::vector<std::string> limit_problems(const Profile& p, bool simulated,
+                                        const std::optional<SimConfig>& sim,
+                                        const std::optional<StationConfig>& st, bool verify_with) {
+  std::vector<std::string> out;
+  const std::string kind = simulated ? "a simulated run" : "a hardware run";
+  bool spins = false;
+  for (const Step& s : p.steps)
+    spins |= s.kind == Step::Kind::kRate && s.axis == 0 && s.rate_dps != 0;
+  const bool moving = sim && std::hypot(sim->site.vn_mps, sim->site.ve_mps) >= 0.5;
+  const auto lines = line_rates(p, sim, st);
+  for (const Limit& lim : p.limits) {
+    const std::string at = lim.file + ":" + std::to_string(lim.line) + ": ";
+    const MeasurementInfo* m = find_measurement(lim.name);
+    if (!m) {
+      out.push_back(unknown_measurement_text(lim));
+      continue;
+    }
+    if (!lim.unit.empty() && lim.unit != m->unit)
+      out.push_back(at + "limit on '" + lim.name + "' in '" + lim.unit + "': it is measured in '" +
+                    std::string(m->unit) + "'");
+    if (!limit_applies(lim, simulated)) continue;  // `modes:` leaves this kind of run out
+    if (!(simulated ? m->simulated : m->hardware)) {
+      out.push_back(at + "limit on '" + lim.name + "', which " + kind + " cannot produce (" +
+                    availability_text(*m) + "); give the limit `modes: [" +
+                    (simulated ? "hardware" : "simulated") + "]` if it is meant for those only");
+      continue;
+    }
+    if (m->needs == "a roll rate step" && !spins)
+      out.push_back(at + "limit on '" + lim.name +
+                    "', which needs a roll rate step: the profile has none");
+    else if (m->needs == "a moving receiver" && simulated && !moving)
+      out.push_back(at + "limit on '" + lim.name + "', which needs a moving receiver: " +
+                    (sim ? sim->file : std::string("the sim config")) +
+                    "'s site stands still (fixtures/sim/moving_receiver.yaml moves)");
+    else if (m->needs == "--verify-with" && !verify_with)
+      out.push_back(at + "limit on '" + lim.name + "', which needs --verify-with CALIBRATION.json");
+    if (lim.name == "mag_rate_hz" && lim.low)
+      for (const auto& l : lines)
+        if (l.rate_hz < *lim.low)
+          out.push_back(at + "mag_rate_hz " + limit_text(lim.low, lim.high, lim.unit) +
+                        " cannot be reached: " + std::to_string(l.units) +
+                        " units polled in turn on " + l.device + " at " + std::to_string(l.baud) +
+                        " baud (" + l.where + ") give " + std::to_string(l.rate_hz) +
+                        " samples/s each");
+  }
+  // The calibration every verdict rests on needs the sensor turned about two axes at least: the
+  // field along the one axis a single rotation leaves fixed is never seen from the other side.
+  if (const auto turned = axes_turned(p); turned.size() < 2) {
+    std::string which;
+    for (int a : turned) which = kAxisNames[a];
+    const int line = p.steps.empty() ? 1 : p.steps.front().line;
+    out.push_back(p.file + ":" + std::to_string(line) +
+                  ": the attitudes do not determine the calibration: " +
+                  (which.empty() ? std::string("no step turns the table")
+                                 : "every step turns only about " + which) +
+                  " (an ellipsoid fit needs turns about two axes at least)");
+  }
+  return out;
 }
 
 OfflineCheck check_offline(const OfflineInputs& in) {
@@ -71,6 +198,10 @@ OfflineCheck check_offline(const OfflineInputs& in) {
       }
     });
   if (!c.profile) return c;
+  attempt([&] {
+    for (auto& p : limit_problems(*c.profile, in.sim, c.sim, c.station, !in.verify_with.empty()))
+      c.problems.push_back(std::move(p));
+  });
   auto against = [&](const turntable::TableLimits& limits, const std::string& from) {
     c.limits_from.push_back(from);
     for (auto& v : limit_violations(*c.profile, limits)) c.problems.push_back(std::move(v));

@@ -1,6 +1,8 @@
 // The verdict rules; docs/verdicts.md says them in words.
 #include "hilbench/bench/verdict.hpp"
 
+#include "hilbench/bench/measurements.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -23,50 +25,13 @@ std::string with_unit(const std::string& text, const std::string& unit) {
   return text + (unit == "%" ? " %" : " " + unit);
 }
 
-const std::vector<std::pair<std::string, std::string>> kDescriptions = {
-    {"mag_mae_raw_pct",
-     "mean absolute error of the calibrated, unfiltered field per axis against the field the "
-     "truth attitude implies, % of |B| (the paper's 2.3661 %)"},
-    {"mag_mae_filtered_pct",
-     "the same after the Kalman filter (\"current\" model; the paper's 0.5926 %)"},
-    {"filter_improvement", "raw MAE divided by filtered MAE"},
-    {"field_norm_mae_filtered_pct", "mean absolute error of the filtered |B| against the model's"},
-    {"roll_rms_raw_deg", "roll from the field (eq 3) against truth, RMS, before the filter"},
-    {"roll_rms_filtered_deg", "roll from the field (eq 3) against truth, RMS, after the filter"},
-    {"cal_residual_rms_pct", "RMS residual of the best calibration fit, % of |B|"},
-    {"cal_sphere_coverage", "fraction of the 48 equal-area cells of the sphere the samples hit"},
-    {"hard_iron_gauss", "magnitude of the fitted hard-iron offset"},
-    {"misalignment_max_deg", "largest angle between a sensor axis and the table's"},
-    {"mag_rate_hz", "samples per second received from the magnetometer"},
-    {"mag_dropped_bytes", "bytes the decoder could not place in a frame (resynchronised)"},
-    {"mag_samples", "samples decoded"},
-    {"mag_samples_lost", "samples the simulated sensor sent that never arrived"},
-    {"filter_rejected", "samples the filter rejected as jump points (innovation gate)"},
-    {"filter_nis_mean", "mean normalised innovation squared (about 1 when the model is honest)"},
-    {"filter_nees_mean", "mean normalised estimation error squared against truth (about 1)"},
-    {"gnss_fixes", "valid GNSS fixes (the site of the reference field)"},
-    {"mag_latency_ms", "how much later the magnetometer stamps what the table did (timing health)"},
-    {"mag_rx_jitter_ms", "spread of receipt times around the sensor's sample grid (timing health)"},
-    {"spin_rate_error_pct",
-     "roll spin rate from the field's y-z phase (eqs 4-6) against the table's, % of it, signed; "
-     "the worst rate step"},
-    {"spin_roll_rms_deg", "roll from the field (eq 3), filtered, against truth during the spins"},
-    {"path_pitch_error_deg",
-     "flight-path pitch from the receiver's velocity (eq 2) against the simulated path, signed; "
-     "the worst fix"},
-    {"heading_error_deg",
-     "heading from the receiver's velocity (eq 2) against the simulated path, signed; the worst "
-     "fix"},
-    {"verify_residual_rms_pct",
-     "second pass: RMS vector residual of the given calibration against truth, % of |B|"},
-    {"verify_norm_error_rms_pct", "second pass: RMS |B| error of the given calibration, % of |B|"},
-};
-
 }  // namespace
 
 std::vector<Limit> default_timing_limits() {
-  Limit latency{"mag_latency_ms", "ms", -5.0, 50.0, 0, "default", 0};
-  Limit jitter{"mag_rx_jitter_ms", "ms", std::nullopt, 10.0, 0, "default", 0};
+  Limit latency, jitter;
+  latency.name = "mag_latency_ms", latency.unit = "ms", latency.low = -5.0, latency.high = 50.0;
+  jitter.name = "mag_rx_jitter_ms", jitter.unit = "ms", jitter.high = 10.0;
+  latency.file = jitter.file = "default";
   return {latency, jitter};
 }
 
@@ -79,9 +44,20 @@ std::string limit_text(const std::optional<double>& low, const std::optional<dou
 }
 
 std::string measurement_description(const std::string& name) {
-  for (const auto& [n, d] : kDescriptions)
-    if (n == name) return d;
-  return "";
+  const MeasurementInfo* m = find_measurement(name);
+  return m ? std::string(m->description) : "";
+}
+
+bool limit_applies(const Limit& lim, bool simulated) {
+  return simulated ? lim.simulated : lim.hardware;
+}
+
+std::string unknown_measurement_text(const Limit& lim) {
+  std::string s = lim.file + ":" + std::to_string(lim.line) + ": limit on unknown measurement '" +
+                  lim.name + "'";
+  if (const std::string near = nearest_measurement(lim.name); !near.empty())
+    s += " (did you mean '" + near + "'?)";
+  return s;
 }
 
 const std::vector<std::string>& quality_gate_names() {
@@ -92,8 +68,21 @@ const std::vector<std::string>& quality_gate_names() {
 }
 
 Judgement judge(const std::vector<Measurement>& ms, const Profile& profile,
-                const analysis::Calibration& best) {
-  std::vector<Limit> limits = profile.limits;
+                const analysis::Calibration& best, bool simulated) {
+  std::vector<Limit> limits;
+  Judgement j;
+  j.not_applied = nlohmann::json::array();
+  for (const Limit& lim : profile.limits) {
+    if (limit_applies(lim, simulated)) {
+      limits.push_back(lim);
+    } else {
+      j.not_applied.push_back({{"name", lim.name},
+                               {"limit", limit_text(lim.low, lim.high, lim.unit)},
+                               {"where", lim.file + ":" + std::to_string(lim.line)},
+                               {"why", simulated ? "applies to hardware runs only"
+                                                 : "applies to simulated runs only"}});
+    }
+  }
   std::vector<std::string> timing;
   for (const Limit& d : default_timing_limits()) {
     timing.push_back(d.name);
@@ -101,7 +90,6 @@ Judgement judge(const std::vector<Measurement>& ms, const Profile& profile,
                      [&](const Limit& l) { return l.name == d.name; }))
       limits.push_back(d);
   }
-  Judgement j;
   j.measurements = nlohmann::json::array();
   std::vector<std::string> timing_fails, fails, marginals;
   for (const auto& m : ms) {
@@ -135,11 +123,19 @@ Judgement judge(const std::vector<Measurement>& ms, const Profile& profile,
     }
     j.measurements.push_back(e);
   }
-  for (const auto& lim : profile.limits)
+  // A limit on nothing measured: a misspelled name, or one this run cannot produce (validate
+  // refuses both before a run; a limits file changed since, or a damaged folder, lands here).
+  j.unmatched = nlohmann::json::array();
+  for (const auto& lim : limits)
     if (std::none_of(ms.begin(), ms.end(),
-                     [&](const Measurement& m) { return m.name == lim.name; }))
-      fails.push_back(lim.file + ":" + std::to_string(lim.line) +
-                      ": limit on unknown measurement '" + lim.name + "'");
+                     [&](const Measurement& m) { return m.name == lim.name; })) {
+      const std::string why = find_measurement(lim.name)
+                                  ? lim.file + ":" + std::to_string(lim.line) + ": limit on '" +
+                                        lim.name + "', which this run did not produce"
+                                  : unknown_measurement_text(lim);
+      fails.push_back(why);
+      j.unmatched.push_back({{"name", lim.name}, {"message", why}});
+    }
 
   // The best calibration's gates: a calibration that fails one is not a calibration to trust,
   // whatever the measurements say, unless the profile marks that gate informational.

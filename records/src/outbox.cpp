@@ -63,6 +63,10 @@ std::string default_database() {
   return (fs::path(data_dir()) / "hilbench.db").string();
 }
 
+std::string default_simulated_database() {
+  return (fs::path(data_dir()) / "simulated.db").string();
+}
+
 std::string outbox_dir() {
   if (const char* o = std::getenv("HILBENCH_OUTBOX"); o && *o) return o;
   return (fs::path(data_dir()) / "outbox").string();

@@ -17,6 +17,8 @@ bool is_checked(const std::string& outcome) {
 void add(Summary& s, const MeasuredValue& v, bool first_of_unit) {
   ++s.n;
   if (s.n == 1) s.min = s.max = v.value;
+  if (s.n > 1) s.mr_sum += std::abs(v.value - s.last), ++s.mr_n;
+  s.last = v.value;
   s.min = std::min(s.min, v.value);
   s.max = std::max(s.max, v.value);
   const double d = v.value - s.mean;
@@ -47,7 +49,17 @@ nlohmann::json summary_json(const Summary& s) {
           {"max", s.n ? num(s.max) : nullptr},
           {"low", num(s.low)},
           {"high", num(s.high)},
-          {"cpk", num(s.cpk())}};
+          {"sigma_within", num(s.sigma_within())},
+          {"cpk", num(s.cpk())},
+          {"ppk", num(s.ppk())},
+          {"capability_note", s.capability_note().empty() ? nlohmann::json(nullptr)
+                                                          : nlohmann::json(s.capability_note())},
+          {"limit_sets", s.limit_sets}};
+}
+
+std::string limit_key(const MeasuredValue& v) {
+  auto text = [](const std::optional<double>& x) { return x ? std::to_string(*x) : "-"; };
+  return v.profile + "|" + text(v.low) + "|" + text(v.high);
 }
 
 }  // namespace
@@ -67,13 +79,39 @@ std::optional<double> Summary::first_pass_yield() const {
   return static_cast<double>(units_first_passed) / static_cast<double>(units);
 }
 
-std::optional<double> Summary::cpk() const {
-  const auto sd = sigma();
-  if (!sd || *sd <= 0 || (!low && !high)) return std::nullopt;
+std::optional<double> Summary::sigma_within() const {
+  if (mr_n < 1) return std::nullopt;
+  return mr_sum / static_cast<double>(mr_n) / kD2;
+}
+
+namespace {
+std::optional<double> capability(const Summary& s, const std::optional<double>& sd) {
+  if (!s.capability_note().empty() || !sd || *sd <= 0) return std::nullopt;
   double c = INFINITY;
-  if (high) c = std::min(c, (*high - mean) / (3 * *sd));
-  if (low) c = std::min(c, (mean - *low) / (3 * *sd));
+  if (s.high) c = std::min(c, (*s.high - s.mean) / (3 * *sd));
+  if (s.low) c = std::min(c, (s.mean - *s.low) / (3 * *sd));
   return c;
+}
+}  // namespace
+
+std::optional<double> Summary::cpk() const {
+  return capability(*this, sigma_within());
+}
+
+std::optional<double> Summary::ppk() const {
+  return capability(*this, sigma());
+}
+
+std::string Summary::capability_note() const {
+  if (!low && !high) return "no limit";
+  if (limit_sets > 1)
+    return "judged against " + std::to_string(limit_sets) +
+           " sets of limits (profiles): see each group's";
+  if (n < kMinCapabilityValues)
+    return "n = " + std::to_string(n) + " < " + std::to_string(kMinCapabilityValues) +
+           ": too few values for a capability index";
+  if (!(sigma_within().value_or(0) > 0) || !(sigma().value_or(0) > 0)) return "no spread";
+  return "";
 }
 
 Stats measurement_stats(Store& store, const std::string& name, const Filter& f, bool keep_values) {
@@ -81,12 +119,25 @@ Stats measurement_stats(Store& store, const std::string& name, const Filter& f, 
   st.measurement = name;
   std::set<std::string> seen_units;                              // first checked value, overall
   std::map<std::string, std::set<std::string>> seen_by_station;  // and at each station
+  std::map<std::string, std::set<std::string>> seen_by_group;
+  std::set<std::string> keys;
+  std::map<std::string, std::set<std::string>> station_keys;
+  std::map<std::string, size_t> group_of;
   store.each_value(name, f, [&](const MeasuredValue& v) {
     const bool checked = is_checked(v.outcome);
+    const std::string key = limit_key(v);
     add(st.all, v, checked && seen_units.insert(v.unit).second);
     add(st.stations[v.station], v, checked && seen_by_station[v.station].insert(v.unit).second);
+    auto [g, fresh] = group_of.try_emplace(key, st.groups.size());
+    if (fresh) st.groups.push_back({v.profile, v.low, v.high, {}});
+    add(st.groups[g->second].summary, v, checked && seen_by_group[key].insert(v.unit).second);
+    keys.insert(key);
+    station_keys[v.station].insert(key);
     if (keep_values) st.values.push_back(v);
   });
+  st.all.limit_sets = static_cast<int>(keys.size());
+  for (auto& [id, sum] : st.stations) sum.limit_sets = static_cast<int>(station_keys[id].size());
+  for (auto& g : st.groups) g.summary.limit_sets = 1;
   if (st.all.n == 0) {
     const auto names = store.measurement_names();
     if (std::find(names.begin(), names.end(), name) == names.end()) {
@@ -106,6 +157,13 @@ nlohmann::json to_json(const Stats& s) {
   nlohmann::json stations = nlohmann::json::object();
   for (const auto& [id, sum] : s.stations) stations[id] = summary_json(sum);
   j["stations"] = stations;
+  nlohmann::json groups = nlohmann::json::array();
+  for (const auto& g : s.groups) {
+    nlohmann::json e = summary_json(g.summary);
+    e["profile"] = g.profile;
+    groups.push_back(e);
+  }
+  j["groups"] = groups;
   return j;
 }
 

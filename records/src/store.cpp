@@ -171,13 +171,14 @@ std::string until_bound(const std::string& until) {
   return until.size() == 10 ? until + "T24" : until;
 }
 
-// The filter's five conditions, their parameters numbered from $first.
+// The filter's seven conditions, their parameters numbered from $first.
+constexpr int kFilterParams = 7;
 std::string filter_sql(const Connection& c, const char* run, int first) {
   const std::string r = run, b = c.bytewise();
-  const char* cond[] = {
-      ".unit = ", ".station = ", ".outcome = ", ".start_utc{B} >= ", ".start_utc{B} <= "};
+  const char* cond[] = {".unit = ",    ".station = ",       ".outcome = ",      ".mode = ",
+                        ".profile = ", ".start_utc{B} >= ", ".start_utc{B} <= "};
   std::string sql;
-  for (int k = 0; k < 5; ++k) {
+  for (int k = 0; k < kFilterParams; ++k) {
     const std::string p = placeholder(static_cast<size_t>(first + k));
     std::string test = cond[k];
     if (const auto at = test.find("{B}"); at != std::string::npos) test.replace(at, 3, b);
@@ -187,7 +188,7 @@ std::string filter_sql(const Connection& c, const char* run, int first) {
   return sql;
 }
 void add_filter_params(std::vector<Value>& p, const Filter& f) {
-  p.insert(p.end(), {f.unit, f.station, f.outcome, f.since,
+  p.insert(p.end(), {f.unit, f.station, f.outcome, f.mode, f.profile, f.since,
                      f.until.empty() ? std::string() : until_bound(f.until)});
 }
 
@@ -248,11 +249,34 @@ std::string name_uuid(const std::string& name) {
 }
 
 void check_filter(const Filter& f) {
-  static const std::regex iso(R"(\d{4}-\d{2}-\d{2}(T\d{2}:\d{2}(:\d{2})?Z?)?)");
-  for (const auto& [name, v] : {std::pair{"--since", &f.since}, std::pair{"--until", &f.until}})
-    if (!v->empty() && !std::regex_match(*v, iso))
-      throw std::invalid_argument(std::string(name) + " '" + *v +
-                                  "': not a UTC date (YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ)");
+  static const std::regex iso(R"((\d{4})-(\d{2})-(\d{2})(T(\d{2}):(\d{2})(:(\d{2}))?Z?)?)");
+  for (const auto& [name, v] : {std::pair{"--since", &f.since}, std::pair{"--until", &f.until}}) {
+    if (v->empty()) continue;
+    std::smatch m;
+    const auto bad = [&, name = name, v = v](const std::string& why) {
+      return std::invalid_argument(std::string(name) + " '" + *v + "': " + why);
+    };
+    if (!std::regex_match(*v, m, iso))
+      throw bad("not a UTC date (YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ)");
+    const int y = std::stoi(m[1]), mo = std::stoi(m[2]), d = std::stoi(m[3]);
+    static constexpr int kDays[12] = {31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+    const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    if (mo < 1 || mo > 12) throw bad("no month " + std::to_string(mo));
+    if (d < 1 || d > kDays[mo - 1] + (mo == 2 && leap))
+      throw bad("no day " + std::to_string(d) + " in that month");
+    if (m[4].matched &&
+        (std::stoi(m[5]) > 23 || std::stoi(m[6]) > 59 || (m[8].matched && std::stoi(m[8]) > 60)))
+      throw bad("not a time of day");
+  }
+  static const std::vector<std::string> outcomes = {"PASS",  "MARGINAL", "FAIL",
+                                                    "ERROR", "ABORTED",  "INTERRUPTED"};
+  if (!f.outcome.empty() &&
+      std::find(outcomes.begin(), outcomes.end(), f.outcome) == outcomes.end())
+    throw std::invalid_argument("--outcome '" + f.outcome +
+                                "': not an outcome (allowed: PASS, MARGINAL, FAIL, ERROR, "
+                                "ABORTED, INTERRUPTED)");
+  if (!f.mode.empty() && f.mode != "simulated" && f.mode != "hardware")
+    throw std::invalid_argument("--mode '" + f.mode + "': allowed: simulated, hardware");
 }
 
 json to_json(const RunRecord& r) {
@@ -432,7 +456,8 @@ std::vector<HistoryRow> Store::history(const Filter& f) {
       " (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id),"
       " (SELECT COUNT(*) FROM measurements m WHERE m.run_id = r.id AND m.outcome = 'FAIL')"
       " FROM runs r WHERE " +
-          filter_sql(*c_, "r", 1) + " ORDER BY r.start_utc" + b + " DESC, r.id DESC LIMIT $6",
+          filter_sql(*c_, "r", 1) + " ORDER BY r.start_utc" + b + " DESC, r.id DESC LIMIT " +
+          placeholder(kFilterParams + 1),
       p, [&](const Row& r) {
         rows.push_back({r.integer(0), r.text(1), r.text(2), r.text(3), r.text(4), r.text(5),
                         r.text(6), r.text(7), r.text(8), static_cast<int>(r.integer(9)),
@@ -455,13 +480,13 @@ void Store::each_value(const std::string& measurement, const Filter& f,
   std::vector<Value> p{measurement};
   add_filter_params(p, f);
   c_->query(
-      "SELECT r.station, r.unit, r.start_utc, m.outcome, m.value, m.low, m.high"
+      "SELECT r.station, r.unit, r.start_utc, m.outcome, m.value, m.low, m.high, r.profile"
       " FROM measurements m JOIN runs r ON r.id = m.run_id"
       " WHERE m.name = $1 AND m.value IS NOT NULL AND " +
           filter_sql(*c_, "r", 2) + " ORDER BY r.start_utc" + b + ", r.id",
       p, [&](const Row& r) {
         each(MeasuredValue{r.text(0), r.text(1), r.text(2), r.text(3), r.real(4), r.maybe_real(5),
-                           r.maybe_real(6)});
+                           r.maybe_real(6), r.text(7)});
       });
 }
 

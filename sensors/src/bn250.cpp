@@ -536,10 +536,15 @@ void GnssStreamParser::feed(const uint8_t* data, size_t n, double t_s, std::vect
       frame(buf_[2], buf_[3],
             std::vector<uint8_t>(buf_.begin() + 6, buf_.begin() + 6 + static_cast<long>(len)), t_s,
             out);
+      buf_.clear();
     } else {
+      // Not a frame after all (a frame cut short whose length swallowed what came next, or a false
+      // sync): everything after its first byte is read again, so a frame inside it is found.
       ++ubx_.bad_checksum;
+      const std::vector<uint8_t> again(buf_.begin() + 1, buf_.end());
+      buf_.clear();
+      feed(again.data(), again.size(), t_s, out);
     }
-    buf_.clear();
   }
 }
 
@@ -656,7 +661,10 @@ void Driver::send_cfg(uint8_t id, const std::string& payload, const std::string&
                       std::vector<Fix>& out) {
   const uint64_t before = parser_.last_ack().seq;
   port_.write(ubx_frame(ubx::kClsCfg, id, payload));
-  const double deadline = clock_.now_s() + 1.0;
+  // The ACK leaves after what the receiver had already queued: up to an epoch's NMEA (~1000
+  // bytes: 1 s at 9600 baud), then the ACK itself.
+  const double wait_s = 1.0 + 1000 * 10.0 / baud_;
+  const double deadline = clock_.now_s() + wait_s;
   while (clock_.now_s() < deadline) {
     poll_until(deadline, out);
     const auto& a = parser_.last_ack();
@@ -666,8 +674,10 @@ void Driver::send_cfg(uint8_t id, const std::string& payload, const std::string&
       return;
     }
   }
-  throw DeviceError("BN-250 on " + port_.path() + ": no ACK to " + what + " within 1 s at " +
-                    std::to_string(baud_) +
+  char secs[16];
+  std::snprintf(secs, sizeof secs, "%.1f", wait_s);
+  throw DeviceError("BN-250 on " + port_.path() + ": no ACK to " + what + " within " + secs +
+                    " s at " + std::to_string(baud_) +
                     " baud (is it a u-blox receiver, at this baud rate, with UBX input enabled?)");
 }
 

@@ -50,6 +50,14 @@ class Hmr2300r final : public Magnetometer {
   std::vector<hmr2300r::TimedSample> got_;
 };
 
+// One poll of one unit: "*ddP" CR out, the unit's turnaround (about 2 ms, datasheet), one frame
+// back, 10 bits a byte (8N1), and a byte time to turn the line around for the next request.
+double hmr2300r_poll_time_s(hmr2300r::Format format, int baud) {
+  const size_t reply = format == hmr2300r::Format::kBinary ? hmr2300r::kBinaryFrameBytes
+                                                           : hmr2300r::kAsciiFrameBytes;
+  return static_cast<double>(5 + reply + 1) * 10.0 / baud + hmr2300r::Simulator::kTurnaroundS;
+}
+
 class Hmr2300rLine final : public MagnetometerBus {
  public:
   Hmr2300rLine(const std::string& device, int baud, const std::vector<int>& ids, core::Clock& clock,
@@ -77,13 +85,7 @@ class Hmr2300rLine final : public MagnetometerBus {
     units_.at(i)->poll_sample(deadline_s, got_);
     append_gauss(got_, out);
   }
-  double poll_time_s() const override {
-    // "*ddP" CR out, the unit's turnaround (about 2 ms, datasheet), one frame back, 10 bits a
-    // byte (8N1), and a byte time to turn the line around for the next request.
-    const size_t reply = format_ == hmr2300r::Format::kBinary ? hmr2300r::kBinaryFrameBytes
-                                                              : hmr2300r::kAsciiFrameBytes;
-    return static_cast<double>(5 + reply + 1) * 10.0 / baud_ + hmr2300r::Simulator::kTurnaroundS;
-  }
+  double poll_time_s() const override { return hmr2300r_poll_time_s(format_, baud_); }
   StreamStats stats(size_t i) const override { return stats_of(units_.at(i)->stats()); }
   uint64_t stream_start_offset(size_t i) const override {
     return units_.at(i)->stream_start_offset();
@@ -106,13 +108,20 @@ class Hmr2300rLine final : public MagnetometerBus {
 
 class Hmr2300rSim final : public SimulatedMagnetometer {
  public:
-  Hmr2300rSim(core::Clock& clock, const MagSimConfig& c)
-      : sim_(clock, c.field_gauss,
-             {c.device_id, c.serial_number, hmr2300r::parse_format(c.format), c.rate_hz, c.baud}) {}
+  Hmr2300rSim(core::Clock& clock, const MagSimConfig& c) : sim_(clock, c.field_gauss, config(c)) {}
   Hmr2300rSim(core::Clock& clock, const MagSimConfig& c, SharedLine& line)
-      : sim_(clock, c.field_gauss,
-             {c.device_id, c.serial_number, hmr2300r::parse_format(c.format), c.rate_hz, c.baud},
-             line) {}
+      : sim_(clock, c.field_gauss, config(c), line) {}
+  static hmr2300r::Simulator::Config config(const MagSimConfig& c) {
+    hmr2300r::Simulator::Config k;
+    k.device_id = c.device_id;
+    k.serial_number = c.serial_number;
+    k.format = hmr2300r::parse_format(c.format);
+    k.rate_hz = c.rate_hz;
+    k.baud = c.baud;
+    k.frame_error_rate = c.frame_error_rate;
+    k.seed = c.seed;
+    return k;
+  }
   void start() override { sim_.start(); }
   void stop() override { sim_.stop(); }
   std::string device_path() const override { return sim_.device_path(); }
@@ -197,6 +206,9 @@ const std::vector<MagnetometerModel>& mag_models() {
        [](const std::string& dev, int baud, const std::vector<int>& ids, core::Clock& c,
           std::vector<RawSink> raw) -> std::unique_ptr<MagnetometerBus> {
          return std::make_unique<Hmr2300rLine>(dev, baud, ids, c, std::move(raw));
+       },
+       [](const MagSettings& s, int baud) {
+         return hmr2300r_poll_time_s(hmr2300r::parse_format(s.format), baud);
        },
        [](core::Clock& c, const MagSimConfig& cfg,
           SharedLine& line) -> std::unique_ptr<SimulatedMagnetometer> {

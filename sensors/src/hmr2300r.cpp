@@ -694,7 +694,8 @@ Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, SharedLin
       cfg_(std::move(config)),
       cur_{cfg_.format, cfg_.rate_hz, cfg_.baud},
       stored_(cur_),
-      shared_(line) {
+      shared_(line),
+      noise_state_(cfg_.seed) {
   if (line)
     line->attach([this](const uint8_t* b, size_t n, int baud) { hear(b, n, baud); });
   else
@@ -966,9 +967,16 @@ void Simulator::emit() {
   const double now = clock_.now_s();
   while (next_sample_s_ <= now) {
     const Counts c = sample(next_sample_s_);
-    if (!tx_->send(cur_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c),
-                   next_sample_s_, kSampleTag))
-      samples_lost_.fetch_add(1);
+    std::string frame = cur_.format == Format::kBinary ? encode_binary(c) : encode_ascii(c);
+    if (cfg_.frame_error_rate > 0) {
+      // splitmix64: a line error takes this frame's CR (the decoder drops the torn frame).
+      uint64_t z = (noise_state_ += 0x9E3779B97F4A7C15ull);
+      z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+      z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+      z ^= z >> 31;
+      if (static_cast<double>(z >> 11) * 0x1.0p-53 < cfg_.frame_error_rate) frame.back() = '\x00';
+    }
+    if (!tx_->send(frame, next_sample_s_, kSampleTag)) samples_lost_.fetch_add(1);
     ++sample_index_;
     next_sample_s_ = stream_t0_s_ + static_cast<double>(sample_index_) / cur_.rate_hz;
   }

@@ -283,7 +283,8 @@ bool UartTx::send(const std::string& bytes, double t_s, int tag) {
   if (stopped_) return false;
   if (bytes.empty()) return true;
   const double byte_s = 10.0 / baud_;  // 8N1: start + 8 data + stop bits
-  t_s = std::max(t_s, clock_.now_s());
+  // From when the device meant to send it, even if a busy host ran this late (a wall clock): the
+  // line's backlog is the device's, never the host's, and what is already due is delivered at once.
   const double start = std::max(free_at_s_, t_s);
   // What still waits in the buffer at t_s, plus this message.
   const double queued_bytes = (start - t_s) / byte_s;
@@ -292,10 +293,12 @@ bool UartTx::send(const std::string& bytes, double t_s, int tag) {
     return false;
   }
   double at = start;
+  ++messages_;
   for (size_t i = 0; i < bytes.size(); i += kPieceBytes) {
     const size_t n = std::min(kPieceBytes, bytes.size() - i);
     const double done = at + static_cast<double>(n) * byte_s;
-    q_.push_back({at, done, baud_, bytes.substr(i, n), i + n == bytes.size() ? tag : 0});
+    q_.push_back(
+        {at, done, baud_, bytes.substr(i, n), i + n == bytes.size() ? tag : 0, messages_, start});
     at = done;
   }
   free_at_s_ = at;
@@ -321,7 +324,7 @@ void UartTx::drop_unsent() {
   double free_at = now;
   std::deque<Piece> keep;
   for (auto& p : q_)
-    if (p.start_s < now) {
+    if (p.message_start_s < now) {  // its message is on the wire: sent to its end
       free_at = std::max(free_at, p.done_s);
       keep.push_back(std::move(p));
     } else {

@@ -95,19 +95,29 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   EXPECT_NE(jx.find("<property name=\"profile_sha256\" value=\"" +
                     man["profile"]["sha256"].get<std::string>() + "\"/>"),
             std::string::npos);
-  // Every testcase has its time; a measurement without a limit is skipped, not passed.
-  size_t testcases = 0, timed = 0, skipped = 0, unchecked = 0;
+  // A test case for the run, for each limit-checked measurement and for each calibration gate,
+  // each with its time; a measurement without a limit is a property, not a test.
+  size_t testcases = 0, timed = 0, checked = 0, unchecked = 0;
   for (size_t at = jx.find("<testcase "); at != std::string::npos;
-       at = jx.find("<testcase ", at + 1))
-    ++testcases, timed += jx.compare(jx.find('>', at) - 8, 8, "time=\"0\"") == 0;
-  for (size_t at = jx.find("<skipped "); at != std::string::npos; at = jx.find("<skipped ", at + 1))
-    ++skipped;
-  for (const auto& m : res["measurements"]) unchecked += m["outcome"] == "UNCHECKED";
-  EXPECT_EQ(testcases, res["measurements"].size());
+       at = jx.find("<testcase ", at + 1)) {
+    ++testcases;
+    const std::string tag = jx.substr(at, jx.find('>', at) - at);
+    timed += tag.find(" time=\"") != std::string::npos;
+  }
+  for (const auto& m : res["measurements"]) {
+    if (m["outcome"] == "UNCHECKED") {
+      ++unchecked;
+      EXPECT_NE(jx.find("<property name=\"measurement." + m["name"].get<std::string>() + "\""),
+                std::string::npos)
+          << m["name"];
+    } else {
+      ++checked;
+    }
+  }
+  EXPECT_EQ(testcases, 1 + checked + res["calibration"]["gates"].size());
   EXPECT_EQ(timed, testcases);
   EXPECT_GT(unchecked, 0u);
-  EXPECT_EQ(skipped, unchecked);
-  EXPECT_NE(jx.find("skipped=\"" + std::to_string(unchecked) + "\""), std::string::npos);
+  EXPECT_NE(jx.find("skipped=\"0\""), std::string::npos);
   char suite_time[64];
   std::snprintf(suite_time, sizeof suite_time, "time=\"%.3f\"",
                 man["simulated_seconds"].get<double>());
@@ -586,7 +596,8 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
   o.sim_events.push_back({5.0, [](bench::SimWorld& w) { w.magnetometer().inject_dead(true); }});
   const auto r = bench::run_profile(o);
   EXPECT_EQ(r.outcome, "ABORTED");
-  EXPECT_NE(r.reason.find("HMR2300R 2300R-00417 on /dev/pts/"), std::string::npos) << r.reason;
+  // The simulated unit reports the serial typed for it (short_run's --unit).
+  EXPECT_NE(r.reason.find("HMR2300R SN-42 on /dev/pts/"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find(" silent for 1 s"), std::string::npos) << r.reason;
   // The last sample came just before 5 s, its silence limit 1 s later.
   EXPECT_GT(r.simulated_seconds, 5.9);

@@ -56,23 +56,34 @@ def main():
     os.makedirs(a)
     os.makedirs(b)
     default_db = os.path.join(WORK, "xdg", "hilbench", "hilbench.db")
+    sim_db = os.path.join(WORK, "xdg", "hilbench", "simulated.db")
 
-    # The default database, from two working folders: one file.
+    # Simulated runs into the simulated runs' default database, from two working folders: one
+    # file, never production's.
     run(os.path.join(a, "r1"), "SN-1", "st-a", a)
     run(os.path.join(b, "r2"), "SN-2", "st-b", b, "--seed", "2")
-    if not os.path.exists(default_db):
-        fail(f"no default database at {default_db}")
-    table = hb("history", cwd=WORK).stdout
-    expect_in(table, f"database: {default_db} (sqlite, schema 1)", "history")
-    rows = json.loads(hb("history", "--format", "json", cwd=a).stdout)
+    if not os.path.exists(sim_db) or os.path.exists(default_db):
+        fail(f"simulated runs not in {sim_db} alone")
+    table = hb("history", "--mode", "simulated", cwd=WORK).stdout
+    expect_in(table, f"database: {sim_db} (sqlite, schema 1)", "history --mode simulated")
+    rows = json.loads(hb("history", "--mode", "sim", "--format", "json", cwd=a).stdout)
     if [r["unit"] for r in rows] != ["SN-2", "SN-1"]:
-        fail(f"history from the default database: {rows}")
+        fail(f"history from the simulated runs' database: {rows}")
+    if json.loads(hb("history", "--db", sim_db, "--mode", "hardware", "--format", "json", cwd=a).stdout):
+        fail("--mode hardware lists simulated runs")
+    if json.loads(hb("history", "--db", sim_db, "--profile", "acceptance", "--format", "json", cwd=a).stdout):
+        fail("--profile acceptance lists short's runs")
+    expect_in(hb("history", "--outcome", "PASSED", cwd=WORK, rc=2).stderr, "allowed: PASS, MARGINAL",
+              "an outcome not in the vocabulary")
+    for bad in ("2026-13-01", "2026-02-31"):
+        expect_in(hb("history", "--since", bad, cwd=WORK, rc=2).stderr, f"--since '{bad}'", "a date that does not exist")
     man = json.load(open(os.path.join(a, "r1", "manifest.json")))
     res = json.load(open(os.path.join(a, "r1", "results.json")))
     if rows[1]["run_uuid"] != man["run_uuid"] or man["schema_version"] != 1 or res["schema_version"] != 1:
         fail("run_uuid / schema_version in manifest.json and results.json")
-    if man["host"]["db"] != default_db:
+    if man["host"]["db"] != sim_db:
         fail(f"manifest host.db {man['host']['db']}")
+    default_db = sim_db  # where the simulated runs below look for their records
 
     # A station file's database, relative to the file.
     st_dir = os.path.join(WORK, "station")
@@ -82,13 +93,17 @@ def main():
                 f"table_config: {FIXTURES}/tables/example.yaml\n"
                 "magnetometers:\n  - {port: /dev/ttyUSB0}\ngnss: {port: /dev/ttyUSB2}\n"
                 "database: records/line.db\n")
+    # A simulated run on the station's layout still goes to the simulated runs' database: the
+    # station's is production's.
     run(os.path.join(a, "r3"), "SN-3", "st-file", a, "--station-config", os.path.join(st_dir, "bench.yaml"))
     line_db = os.path.join(st_dir, "records", "line.db")
-    rows = json.loads(hb("history", "--db", line_db, "--format", "json", cwd=WORK).stdout)
+    if os.path.exists(line_db):
+        fail("a simulated run went into the station file's (production) database")
+    rows = json.loads(hb("history", "--db", sim_db, "--unit", "SN-3", "--format", "json", cwd=WORK).stdout)
     if [r["unit"] for r in rows] != ["SN-3"]:
-        fail(f"the station file's database: {rows}")
-    shown = hb("history", "--station-config", os.path.join(st_dir, "bench.yaml"), cwd=WORK).stdout
-    expect_in(shown, f"database: {line_db} (sqlite", "history --station-config")
+        fail(f"the simulated run on the station's layout: {rows}")
+    shown = hb("history", "--station-config", os.path.join(st_dir, "bench.yaml"), cwd=WORK, rc=2).stderr
+    expect_in(shown, f"{line_db}: no results database", "history --station-config reads its database")
 
     for db in (default_db, PG_URI):
         if db == PG_URI:  # the same runs into the server
@@ -109,8 +124,11 @@ def main():
         for key in ("measurement", "n", "yield", "mean", "sigma", "min", "max", "cpk", "stations"):
             if key not in st:
                 fail(f"{kind}: stats json has no {key}: {st}")
-        if st["n"] != 2 or sorted(st["stations"]) != ["st-a", "st-b"] or st["cpk"] is None:
+        want_stations = ["st-a", "st-b", "st-file"] if kind == "sqlite" else ["st-a", "st-b"]
+        if st["n"] != len(want_stations) or sorted(st["stations"]) != want_stations:
             fail(f"{kind}: stats {st}")
+        if st["cpk"] is not None or "< 25: too few values" not in (st["capability_note"] or ""):
+            fail(f"{kind}: a Cpk of {st['n']} values: {st}")
         every = json.loads(hb("stats", "--db", db, "--format", "json", cwd=WORK).stdout)
         if not isinstance(every, list) or len(every) < 10:
             fail(f"{kind}: stats of every measurement: {every}")
@@ -197,7 +215,7 @@ def main():
     expect_in(p.stdout, "verdict: PASS", "run into a damaged file")
     synced = hb("sync", "--db", default_db, "--any-target", cwd=WORK).stdout
     expect_in(synced, "1 stored", "sync --any-target")
-    if "SN-4" not in hb("history", "--unit", "SN-4", cwd=WORK).stdout:
+    if "SN-4" not in hb("history", "--mode", "sim", "--unit", "SN-4", cwd=WORK).stdout:
         fail("the waiting record did not arrive")
     # A run folder recorded nowhere (--db ""), sent from its files; a second time: already there.
     run(os.path.join(a, "r5"), "SN-5", "st-a", a, "--db", "", rc=0)

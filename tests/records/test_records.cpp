@@ -140,7 +140,14 @@ TEST_P(Backend, StatsGiveYieldMeanSigmaAndCpkOverallAndPerStation) {
   EXPECT_NEAR(*st.all.sigma(), 0.718795288, 1e-9);
   EXPECT_DOUBLE_EQ(st.all.min, 1.0);
   EXPECT_DOUBLE_EQ(st.all.max, 2.6);
-  EXPECT_NEAR(*st.all.cpk(), 0.208682503, 1e-9);
+  // Four values: too few for a capability index (n >= 25), and every format says why.
+  EXPECT_FALSE(st.all.cpk());
+  EXPECT_FALSE(st.all.ppk());
+  EXPECT_EQ(st.all.capability_note(), "n = 4 < 25: too few values for a capability index");
+  EXPECT_TRUE(rec::to_json(st)["cpk"].is_null());
+  EXPECT_EQ(rec::to_json(st)["capability_note"], st.all.capability_note());
+  // The moving range: |1.2 - 1.0|, |2.6 - 1.2|, |1.4 - 2.6| = 0.2, 1.4, 1.2; mean 0.9333.
+  EXPECT_NEAR(*st.all.sigma_within(), (0.2 + 1.4 + 1.2) / 3 / 1.128, 1e-12);
   ASSERT_EQ(st.stations.size(), 2u);
   EXPECT_NEAR(st.stations.at("st-a").mean, 1.1, 1e-12);
   EXPECT_DOUBLE_EQ(*st.stations.at("st-b").yield(), 0.5);
@@ -161,6 +168,58 @@ TEST_P(Backend, StatsGiveYieldMeanSigmaAndCpkOverallAndPerStation) {
               std::string::npos)
         << e.what();
   }
+}
+
+// Capability indices a quality engineer accepts (issue 30): Cpk from the within spread (moving
+// range / 1.128) and Ppk from the overall, only from 25 values on, and only over values judged
+// against one set of limits: two profiles' limits are two groups, never one index.
+TEST_P(Backend, CpkAndPpkNeedTwentyFiveValuesJudgedByOneSetOfLimits) {
+  rec::Store s(where_);
+  std::vector<rec::RunRecord> runs;
+  std::vector<double> tiny;
+  for (int i = 0; i < 30; ++i) {
+    char start[32];
+    std::snprintf(start, sizeof start, "2026-12-01T%02d:%02d:00Z", i / 60, i % 60);
+    const double v = 1.0 + 0.1 * ((i * 7) % 5) - 0.02 * (i % 3);  // a spread, no trend
+    tiny.push_back(v);
+    runs.push_back(run("t" + std::to_string(i), "SN-" + std::to_string(i), "st-a", start, "PASS",
+                       {{v, "PASS"}}));
+  }
+  for (int i = 0; i < 5; ++i) {  // another profile, judged against 1.5
+    auto r = run("a" + std::to_string(i), "SN-A" + std::to_string(i), "st-a",
+                 "2026-12-02T00:0" + std::to_string(i) + ":00Z", "PASS", {{1.1, "PASS"}});
+    r.profile = "acceptance";
+    r.units[0].measurements[0].high = 1.5;
+    runs.push_back(r);
+  }
+  s.put(runs);
+  const auto st = rec::measurement_stats(s, "cal_residual_rms_pct", {});
+  EXPECT_EQ(st.all.n, 35);
+  EXPECT_EQ(st.all.limit_sets, 2);
+  EXPECT_FALSE(st.all.cpk());  // two sets of limits: never pooled
+  EXPECT_NE(st.all.capability_note().find("2 sets of limits"), std::string::npos);
+  ASSERT_EQ(st.groups.size(), 2u);
+  const auto& g = st.groups[0].profile == "tiny" ? st.groups[0] : st.groups[1];
+  const auto& other = st.groups[0].profile == "tiny" ? st.groups[1] : st.groups[0];
+  EXPECT_EQ(g.summary.n, 30);
+  EXPECT_FALSE(other.summary.cpk());  // 5 values
+  // By hand: mean, the sample sigma, the mean moving range / 1.128, and the nearer limit (2.0).
+  double mean = 0;
+  for (double v : tiny) mean += v / 30;
+  double ss = 0, mr = 0;
+  for (size_t i = 0; i < tiny.size(); ++i) {
+    ss += (tiny[i] - mean) * (tiny[i] - mean);
+    if (i) mr += std::abs(tiny[i] - tiny[i - 1]);
+  }
+  const double sigma = std::sqrt(ss / 29), within = mr / 29 / 1.128;
+  ASSERT_TRUE(g.summary.cpk() && g.summary.ppk());
+  EXPECT_NEAR(*g.summary.cpk(), (2.0 - mean) / (3 * within), 1e-9);
+  EXPECT_NEAR(*g.summary.ppk(), (2.0 - mean) / (3 * sigma), 1e-9);
+  // The profile filter gives the one group back as the whole.
+  const auto only =
+      rec::measurement_stats(s, "cal_residual_rms_pct", by(&rec::Filter::profile, "tiny"));
+  EXPECT_EQ(only.all.n, 30);
+  EXPECT_NEAR(*only.all.cpk(), *g.summary.cpk(), 1e-12);
 }
 
 TEST_P(Backend, TheLatestAcceptedCalibrationOfAUnit) {

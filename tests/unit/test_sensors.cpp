@@ -924,9 +924,13 @@ TEST(Bn250Driver, CfgRateAndCfgPrtAreAcknowledgedAndTheLineCarriesWhatItsBaudAll
   fixes.clear();
   t0 = clock.now_s();
   while (clock.now_s() < t0 + 3.0) drv.poll(20, fixes);  // 3 simulated seconds
-  EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 1.0);
-  EXPECT_EQ(sim.bytes_lost_to_line(), lost);             // nothing lost at 115200
-  for (const auto& f : fixes) EXPECT_EQ(f.fix_type, 3);  // whole epochs (GSA's 3D fix in each)
+  EXPECT_NEAR(static_cast<double>(fixes.size()), 30.0, 2.0);
+  EXPECT_EQ(sim.bytes_lost_to_line(), lost);  // nothing lost at 115200
+  // Whole epochs (GSA's 3D fix in each), but for those cut at the switch: the message on the wire
+  // finished at 9600, the rest of its epoch dropped with the port's buffer.
+  EXPECT_GE(
+      std::count_if(fixes.begin(), fixes.end(), [](const auto& f) { return f.fix_type == 3; }),
+      static_cast<long>(fixes.size()) - 2);
   EXPECT_THROW(drv.configure_rate(20, fixes),
                bn250::DeviceError);  // beyond the M8's 10 Hz: not sent
   sim.stop();
@@ -1080,7 +1084,7 @@ TEST(Bn250Simulator, AnswersWhatUbloxToolsSendLikeAnM8) {
   for (const auto& m : ubx_frames(quiet)) sats += m.cls == 0x01 && m.id == 0x35;
   EXPECT_EQ(sats, 3);
   // A CFG message it does not model is refused, not acknowledged and ignored.
-  const auto nak = poll(0x06, 0x01, std::string{'\x01', '\x30', '\x01'});  // NAV-SVINFO
+  const auto nak = poll(0x06, 0x01, std::string{'\x01', '\x32', '\x01'});  // NAV-SBAS
   EXPECT_NE(find(nak, 0x05, 0x00), nullptr);
   // NMEA back on, in and out, then $PUBX polls.
   prt[12] = 0x03, prt[14] = 0x03;

@@ -14,7 +14,14 @@ bench::Profile profile_with(std::vector<bench::Limit> limits) {
   return p;
 }
 bench::Limit high(const std::string& name, double h, double marginal = 0) {
-  return {name, "%", std::nullopt, h, marginal, "p.yaml", 7};
+  bench::Limit l;
+  l.name = name;
+  l.unit = std::string("%");
+  l.high = h;
+  l.marginal = marginal;
+  l.file = std::string("p.yaml");
+  l.line = 7;
+  return l;
 }
 // A calibration whose every gate passes, or one whose coverage gate fails as a spin's does.
 analysis::Calibration calibration(double coverage) {

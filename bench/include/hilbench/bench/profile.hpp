@@ -24,6 +24,9 @@ struct Limit {
   std::string unit;
   std::optional<double> low, high;
   double marginal = 0;
+  // Which runs it applies to (`modes: [simulated]`, `[hardware]`; both when not given): a limit
+  // on what only the simulator can know (eq 2's true path) need not fail a hardware run.
+  bool simulated = true, hardware = true;
   std::string file;  // where it was written (the profile or its limits_file)
   int line = 0;
 };

@@ -44,8 +44,13 @@ struct JunitSuite {
   nlohmann::json results;
 };
 
-/// Writes junit.xml: a testsuite per unit, one test case per measurement (failure when outside
-/// its limits), and one for the unit's run when it ended ERROR or ABORTED.
+/// Writes junit.xml as CI systems read it (the Jenkins JUnit schema; docs/records.md): a testsuite
+/// per unit with a test case for the run (an <error> when it did not finish: ERROR, ABORTED,
+/// INTERRUPTED), one per limit-checked measurement and per calibration gate (a <failure> when
+/// outside its limit or failed; an informational gate's failure is <skipped>), an <error> per limit
+/// on a measurement the run lacks, a <skipped> per limit for the other kind of run, and a failing
+/// "verdict" case for a FAIL that none of those carries. Measurements without a limit are
+/// properties.
 void write_junit(const std::string& path, const nlohmann::json& manifest,
                  const std::vector<JunitSuite>& suites);
 

@@ -14,14 +14,19 @@ namespace hilbench::bench {
 /// it. Throws std::runtime_error when an input file is unreadable.
 std::vector<std::string> write_report(const std::string& run_dir);
 
-/// A measurement's values over runs, in time order, with what they are judged against.
+/// A measurement's values over runs, in time order, with what they are judged against: an
+/// individuals chart (centre line the mean, control limits mean +/- 3 sigma with sigma from the
+/// moving range).
 struct ControlChart {
   std::string measurement, title;
   std::vector<double> values;
-  double mean = 0, sigma = 0;
+  std::vector<double> hours;       // each value's run start, hours after the first
+  std::vector<std::string> units;  // each value's unit (serial)
+  double mean = 0, sigma = 0;      // sigma: MR-bar / 1.128
   std::optional<double> low, high;
 };
-/// Draws the control chart as a PNG (the plots module; needs an X display). Throws when it cannot.
-void draw_control_chart(const std::string& png, const ControlChart& chart);
+/// Draws the control chart as a PNG (the plots module; needs an X display) and returns the
+/// serials of the points beyond the control limits, in time order. Throws when it cannot draw.
+std::vector<std::string> draw_control_chart(const std::string& png, const ControlChart& chart);
 
 }  // namespace hilbench::bench

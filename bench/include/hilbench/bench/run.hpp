@@ -31,6 +31,10 @@ struct RunOptions {
   std::vector<std::string> magnetometer_devs;
   int hmr2300r_baud = 19200, bn250_baud = 9600;
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
+  /// What a typed or scanned `unit` is: "serial" (the unit's own serial: a run whose device reports
+  /// another is refused before motion) or "fixture" (a fixture or batch ID, recorded beside the
+  /// serial the device reports). A station file's `typed_id:` sets it.
+  std::string typed_id = "serial";
   bool quiet = false;
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
   /// The per-sample CSVs (mag, truth, table, filtered) as .csv.gz (gzip -6; pandas reads them as

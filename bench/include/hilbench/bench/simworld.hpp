@@ -31,6 +31,7 @@ struct MagUnitConfig {
   double noise_gauss = 0.004;
   double jump_rate = 0.01;       // fraction of samples thrown off
   double jump_gauss = 0.12;      // by this much (random direction)
+  double frame_error_rate = 0;   // fraction of frames a noisy line garbles (a sample lost)
   std::string format = "ascii";  // power-up output, as from the factory (the driver sets the
   int rate_hz = 20;              // profile's): ASCII, 20 samples/s, 9600 baud (datasheet)
   int baud = 9600;

@@ -33,6 +33,8 @@ struct StationConfig {
   std::vector<StationMagnetometer> magnetometers;
   std::string gnss_model = "bn250", gnss_port;
   int gnss_baud = 9600;
+  std::string typed_id =
+      "serial";  // what an operator's typed or scanned value is: serial | fixture
   std::string
       database;  // the results database (a path made absolute, or a URI); empty: the default
 };

@@ -38,6 +38,16 @@ struct OfflineCheck {
 /// Loads and cross-checks; never throws for a problem in the inputs (it is in `problems`).
 OfflineCheck check_offline(const OfflineInputs& in);
 
+/// A profile's limits against the measurement registry and the run that would judge them, each
+/// "file:line: reason": a name it does not know ("did you mean"), a unit other than the
+/// measurement's, a measurement this kind of run cannot produce (unless the limit's `modes:`
+/// leave it out), one whose needs the profile or the sim config do not meet (a roll rate step, a
+/// moving receiver, --verify-with), a mag_rate_hz the station's shared lines cannot reach; and a
+/// profile whose steps turn the table about fewer than two axes (no calibration).
+std::vector<std::string> limit_problems(const Profile& p, bool simulated,
+                                        const std::optional<SimConfig>& sim,
+                                        const std::optional<StationConfig>& st, bool verify_with);
+
 /// A simulated run on a station's layout: each simulated unit takes the station's next place, on
 /// its own port or on a shared line as that place is; throws ProfileError for a unit beyond the
 /// last place or on the wrong kind of place.

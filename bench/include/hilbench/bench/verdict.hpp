@@ -25,6 +25,8 @@ struct Judgement {
   nlohmann::json measurements;  // [{name, value, unit, description, low?, high?, limit?, margin?,
                                 //   outcome}]
   nlohmann::json gates;         // [{name, value, limit, rule, unit, pass, informational}]
+  nlohmann::json unmatched;     // [{name, message}]: limits on a measurement the run lacks
+  nlohmann::json not_applied;   // [{name, limit, where, why}]: limits for the other kind of run
 };
 
 /// Limits on timing health that apply when a profile states none for them (docs/lockstep.md):
@@ -45,8 +47,15 @@ const std::vector<std::string>& quality_gate_names();
 
 /// Applies the rules: FAIL when a measurement is outside its limits, a limit names no measurement,
 /// or a gate of `best` fails that the profile does not mark informational; else MARGINAL when a
-/// measurement is within its marginal band; else PASS.
+/// measurement is within its marginal band; else PASS. A limit for the other kind of run (its
+/// `modes:`) is not applied, and said so.
 Judgement judge(const std::vector<Measurement>& ms, const Profile& profile,
-                const analysis::Calibration& best);
+                const analysis::Calibration& best, bool simulated = true);
+
+/// Whether a limit applies to a simulated (or a hardware) run: its `modes:` say.
+bool limit_applies(const Limit& lim, bool simulated);
+
+/// "file:line: limit on unknown measurement 'x' (did you mean 'y'?)".
+std::string unknown_measurement_text(const Limit& lim);
 
 }  // namespace hilbench::bench

@@ -11,6 +11,9 @@ namespace hilbench::records {
 
 /// The data folder: $XDG_DATA_HOME/hilbench, else ~/.local/share/hilbench.
 std::string data_dir();
+/// The default database of simulated runs (--sim, demo): data_dir()/simulated.db, apart from
+/// production's, so a demo never counts in a station's yield.
+std::string default_simulated_database();
 /// The default results database: data_dir()/hilbench.db (not relative to the current folder).
 std::string default_database();
 /// The outbox: $HILBENCH_OUTBOX, else data_dir()/outbox.

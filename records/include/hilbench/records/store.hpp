@@ -66,7 +66,9 @@ struct HistoryRow {
 /// `until` is inclusive (a date: the whole day).
 struct Filter {
   std::string unit, station, outcome, since, until;
-  int limit = 50;  // history only; <= 0: no limit
+  std::string mode;     // "simulated" or "hardware"; empty: both
+  std::string profile;  // a profile's name; empty: every profile
+  int limit = 50;       // history only; <= 0: no limit
 };
 /// Checks a filter's dates; throws std::invalid_argument naming the field.
 void check_filter(const Filter& f);
@@ -76,6 +78,7 @@ struct MeasuredValue {
   std::string station, unit, start_utc, outcome;
   double value = 0;
   std::optional<double> low, high;
+  std::string profile;  // the profile the run was judged by
 };
 
 struct StoredCalibration {

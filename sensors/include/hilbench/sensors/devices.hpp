@@ -119,6 +119,9 @@ struct MagSimConfig {
   int baud = 19200;
   /// The field at the sensor (sensor frame, gauss) at simulated time t_s.
   std::function<std::array<double, 3>(double t_s)> field_gauss;
+  /// A noisy line: this fraction of the frames it sends arrive garbled (seeded).
+  double frame_error_rate = 0;
+  uint64_t seed = 1;
 };
 
 struct MagnetometerModel {
@@ -140,6 +143,9 @@ struct MagnetometerModel {
                                                  const std::vector<int>& device_ids, core::Clock&,
                                                  std::vector<RawSink> raw)>
       open_bus;
+  /// Seconds of line time one poll of one unit on a shared line takes at `baud` (null: the model
+  /// has no multi-drop line): what bounds the rate several units on one line can be read at.
+  std::function<double(const MagSettings&, int baud)> poll_time_s;
   /// Its simulator as units on a shared line: each config's device_id, the line's pty and baud.
   std::function<std::unique_ptr<SimulatedMagnetometer>(core::Clock&, const MagSimConfig&,
                                                        SharedLine& line)>

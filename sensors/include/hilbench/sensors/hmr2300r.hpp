@@ -285,6 +285,8 @@ class Simulator {
     int baud = kFactoryBaud;
     std::string software_version = "HMR2300R SW 3.2";  // F and H: texts the datasheet leaves open
     std::string hardware_version = "HMR2300R HW 2.1";
+    double frame_error_rate = 0;  // a noisy line: this fraction of frames arrive garbled
+    uint64_t seed = 1;
   };
   /// The datasheet's turnaround: a reply begins about 2 ms after the command's CR.
   static constexpr double kTurnaroundS = 0.002;
@@ -345,6 +347,7 @@ class Simulator {
   Counts zero_, prev_;
   int pulse_bad_ = 0;
   std::string line_text_;
+  uint64_t noise_state_;  // the noisy line's generator (splitmix64), seeded
 };
 
 }  // namespace hilbench::sensors::hmr2300r

@@ -122,13 +122,15 @@ class UartTx {
   ~UartTx();
   UartTx(const UartTx&) = delete;
   UartTx& operator=(const UartTx&) = delete;
-  /// Queues `bytes` to leave at t_s (clock time, at the earliest now) or when the line is free;
+  /// Queues `bytes` to leave at t_s (clock time: when the device sends it, even if the host ran
+  /// late) or when the line is free;
   /// false when the buffer has no room (the message is lost). `tag` (not 0) comes back with the
   /// message's last piece: a device counts what it has sent.
   bool send(const std::string& bytes, double t_s, int tag = 0);
   /// Later messages at `baud`, once everything queued so far has left.
   void change_baud(int baud);
-  /// Drops what has not begun to leave (a port being reconfigured); a piece on the wire finishes.
+  /// Drops the messages that have not begun to leave (a port being reconfigured); one already on
+  /// the wire is sent to its end.
   void drop_unsent();
   /// The rate of the last message queued (the device's own setting).
   int baud() const;
@@ -144,6 +146,8 @@ class UartTx {
     int baud;
     std::string bytes;
     int done_tag;
+    uint64_t message;  // which send() it came from
+    double message_start_s;
   };
   void fire();
   void rearm_locked();
@@ -155,6 +159,7 @@ class UartTx {
   double free_at_s_ = 0;
   std::deque<Piece> q_;
   uint64_t dropped_ = 0;
+  uint64_t messages_ = 0;
   bool stopped_ = false;
   std::unique_ptr<core::Timer> timer_;
 };

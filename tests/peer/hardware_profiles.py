@@ -1,0 +1,86 @@
+#!/usr/bin/env python3
+"""Every shipped profile on the hardware path (issue 30): the simulated devices as separate
+processes (`hilbench sim bench`, the host's clock), the runs through its station file one after
+another on the same bench, as a shift runs units, each expected to PASS; then a bench whose
+magnetometer line garbles one frame in 200, where a run must FAIL on mag_samples_lost (the
+measurement a hardware run makes from the sample grid).
+
+usage: hardware_profiles.py HILBENCH PROFILES_DIR DROPPING_SIM_CONFIG WORKDIR [PROFILE ...]
+"""
+import glob
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+hilbench, profiles_dir, dropping, work = sys.argv[1:5]
+only = sys.argv[5:]
+shutil.rmtree(work, ignore_errors=True)
+os.makedirs(work)
+problems = []
+
+
+def bench(name, *args):
+    station = os.path.join(work, name + ".station.yaml")
+    p = subprocess.Popen([hilbench, "sim", "bench", "--write-station", station, *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 30
+    while time.monotonic() < end and not (os.path.exists(station) and os.path.getsize(station)):
+        time.sleep(0.05)
+    if not os.path.exists(station):
+        p.kill()
+        sys.exit("FAIL: sim bench wrote no station file")
+    return p, station
+
+
+def stop(p):
+    p.send_signal(signal.SIGINT)
+    try:
+        p.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+
+
+def run(profile, station, name):
+    out = os.path.join(work, name)
+    t0 = time.monotonic()
+    r = subprocess.run([hilbench, "run", profile, "--station-config", station, "--yes", "--out", out,
+                        "--db", "", "--quiet"], capture_output=True, text=True, timeout=1800)
+    res = json.load(open(os.path.join(out, "results.json"))) if os.path.exists(
+        os.path.join(out, "results.json")) else {}
+    print("%-12s exit %d in %5.1f s: %s" % (name, r.returncode, time.monotonic() - t0,
+                                            (r.stdout.splitlines() or ["?"])[0]))
+    return r, res
+
+
+profiles = only or sorted(glob.glob(os.path.join(profiles_dir, "*.yaml")))
+p, station = bench("bench")
+try:
+    for prof in profiles:
+        name = os.path.splitext(os.path.basename(prof))[0]
+        r, res = run(prof, station, name)
+        if r.returncode != 0 or res.get("verdict") != "PASS":
+            problems.append("%s on the hardware path: exit %d, %s" % (name, r.returncode,
+                                                                      r.stdout + r.stderr))
+finally:
+    stop(p)
+
+p, station = bench("dropping", "--sim-config", dropping)
+try:
+    r, res = run(os.path.join(profiles_dir, "short.yaml"), station, "dropping")
+    lost = [m for m in res.get("measurements", []) if m["name"] == "mag_samples_lost"]
+    if r.returncode != 1 or not lost or lost[0]["outcome"] != "FAIL" or lost[0]["value"] < 5:
+        problems.append("a line garbling one frame in 200 did not fail mag_samples_lost: exit %d, %s"
+                        % (r.returncode, lost))
+    else:
+        print("dropping: mag_samples_lost = %d samples, FAIL as it should" % lost[0]["value"])
+finally:
+    stop(p)
+
+for x in problems:
+    print("FAIL: " + x)
+sys.exit(1 if problems else 0)
