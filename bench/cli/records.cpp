@@ -291,15 +291,25 @@ class SyncCommand final : public Command {
     add_station_option(sub_, station_file_);
     sub_.add_option("--run", runs_,
                     "Also send these run folders' records, read from their files (a run recorded "
-                    "nowhere, or into another database); one already there is skipped")
+                    "nowhere, or into another database); one already there is skipped, one whose "
+                    "files no longer match the SHA-256 its run wrote is refused (exit 1)")
         ->check(CLI::ExistingDirectory);
   }
   int run() override {
     const std::string db = resolve_db(db_, db_path_, station_file_);
+    int refused = 0;
     if (!runs_.empty()) {
       records::Store store(db);
       for (const auto& dir : runs_) {
-        const auto ids = store.put({bench::run_record_of_folder(dir)}).front();
+        records::RunRecord rec;
+        try {
+          rec = bench::run_record_of_folder(dir);
+        } catch (const std::exception& e) {  // the others still go; the exit code says so
+          std::fprintf(stderr, "hilbench: refused: %s\n", e.what());
+          ++refused;
+          continue;
+        }
+        const auto ids = store.put({rec}).front();
         if (ids.empty())
           std::printf("%s: already in %s\n", dir.c_str(), store.connection().where().c_str());
         else
@@ -317,7 +327,7 @@ class SyncCommand final : public Command {
       std::fprintf(stderr, "hilbench: not sent: %s\n", rep.error.c_str());
       return 2;
     }
-    return rep.unreadable.empty() ? 0 : 1;
+    return rep.unreadable.empty() && refused == 0 ? 0 : 1;
   }
 
  private:

@@ -1,12 +1,16 @@
 #include "hilbench/bench/records.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <optional>
 #include <stdexcept>
 
+#include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/io.hpp"
 
@@ -77,7 +81,71 @@ std::optional<records::Calibration> calibration_of(const fs::path& dir) {
   return c;
 }
 
+std::string file_bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  if (!in) throw std::runtime_error(p.string() + ": " + std::strerror(errno));
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+// The files a folder's record is read from, relative to the folder, in a fixed order.
+std::vector<std::string> record_files(const fs::path& dir, const nlohmann::json& man) {
+  std::vector<std::string> files;
+  const auto add = [&](const fs::path& rel) {
+    const std::string r = rel.lexically_normal().generic_string();
+    if (fs::exists(dir / r) && std::find(files.begin(), files.end(), r) == files.end())
+      files.push_back(r);
+  };
+  add("results.json");
+  add("calibration.json");
+  for (const auto& u : man.value("units", nlohmann::json::array())) {
+    const fs::path ud = u.is_object() ? str(u, "dir", ".") : ".";
+    add(ud / "results.json");
+    add(ud / "calibration.json");
+  }
+  return files;
+}
+
+std::string manifest_digest(nlohmann::json man) {
+  man.erase("record_sha256");
+  return sha256_hex(man.dump());
+}
+
+// Refuses a folder whose record files or manifest are not what its run wrote.
+void verify_seal(const fs::path& dir, const nlohmann::json& man) {
+  const std::string where = dir.string();
+  if (!man.contains("record_sha256") || !man["record_sha256"].is_object())
+    throw std::runtime_error(where +
+                             ": manifest.json has no record_sha256 (not written by a finished run "
+                             "of this version); `hilbench analyze` re-derives the folder");
+  const auto& seal = man["record_sha256"];
+  if (str(seal, "manifest.json") != manifest_digest(man))
+    throw std::runtime_error(where +
+                             ": manifest.json was changed after the run (its SHA-256 "
+                             "differs from record_sha256); not stored");
+  const auto files = seal.value("files", nlohmann::json::object());
+  for (const auto& f : record_files(dir, man))
+    if (!files.contains(f))
+      throw std::runtime_error(where + ": " + f + " was not there when the run ended; not stored");
+  for (const auto& [f, sha] : files.items()) {
+    if (!fs::exists(dir / f))
+      throw std::runtime_error(where + ": " + f + " is missing; not stored");
+    if (!sha.is_string() || sha.get<std::string>() != sha256_hex(file_bytes(dir / f)))
+      throw std::runtime_error(where + ": " + f +
+                               " was changed after the run (its SHA-256 differs from the "
+                               "manifest's record_sha256); not stored");
+  }
+}
+
 }  // namespace
+
+void seal_manifest(const std::string& run_dir, nlohmann::json& man) {
+  const fs::path dir(run_dir);
+  nlohmann::json files = nlohmann::json::object();
+  for (const auto& f : record_files(dir, man)) files[f] = sha256_hex(file_bytes(dir / f));
+  man.erase("record_sha256");
+  const std::string own = manifest_digest(man);
+  man["record_sha256"] = {{"files", files}, {"manifest.json", own}};
+}
 
 records::RunRecord run_record(const nlohmann::json& man, const std::vector<RecordedUnit>& units) {
   records::RunRecord r;
@@ -120,6 +188,15 @@ records::RunRecord run_record_of_folder(const std::string& run_dir) {
     throw std::runtime_error(run_dir +
                              ": the run has not ended (a killed run: `hilbench analyze` recovers "
                              "and records it)");
+  const std::string outcome = str(man, "outcome");
+  if (!records::is_outcome(outcome))
+    throw std::runtime_error(run_dir + ": manifest.json: outcome '" + outcome +
+                             "' is not an outcome (PASS, MARGINAL, FAIL, ERROR, ABORTED, "
+                             "INTERRUPTED); not stored");
+  if (!records::is_uuid(str(man, "run_uuid")))
+    throw std::runtime_error(run_dir + ": manifest.json: run_uuid '" + str(man, "run_uuid") +
+                             "' is not a UUID; not stored");
+  verify_seal(dir, man);
   const auto list = man.value("units", nlohmann::json::array());
   std::vector<RecordedUnit> units;
   if (list.size() <= 1) {
@@ -134,7 +211,9 @@ records::RunRecord run_record_of_folder(const std::string& run_dir) {
                        str(res, "reason"), std::move(res)});
     }
   }
-  return run_record(man, units);
+  auto r = run_record(man, units);
+  records::check_record(r, run_dir);
+  return r;
 }
 
 int64_t record_run(const std::string& db_path, const std::string& run_dir,

@@ -1263,6 +1263,7 @@ void Run::record() {
   host_["wall_seconds_live"] = live_wall_s_;  // up to the end of teardown: without the analysis
   manifest_["host"] = host_;
   try {
+    seal_manifest(dir_.string(), manifest_);
     write_json(dir_ / "manifest.json", manifest_);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hilbench: warning: %s\n", e.what());

@@ -454,6 +454,7 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
     res = run_results(units, man);
     std::ofstream(out / "results.json") << res.dump(2) << '\n';
   }
+  seal_manifest(out.string(), man);
   std::ofstream(out / "manifest.json") << man.dump(2) << '\n';
   return res;
 }
@@ -523,6 +524,7 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
   res["verdict"] = "INTERRUPTED";
   res["reason"] = reason;
   std::ofstream(run_dir / "results.json") << res.dump(2) << '\n';
+  seal_manifest(run_dir.string(), man);
   std::ofstream(run_dir / "manifest.json") << man.dump(2) << '\n';
   std::error_code ec;
   fs::remove(run_dir / kRunningLockFile, ec);

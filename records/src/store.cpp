@@ -268,15 +268,45 @@ void check_filter(const Filter& f) {
         (std::stoi(m[5]) > 23 || std::stoi(m[6]) > 59 || (m[8].matched && std::stoi(m[8]) > 60)))
       throw bad("not a time of day");
   }
-  static const std::vector<std::string> outcomes = {"PASS",  "MARGINAL", "FAIL",
-                                                    "ERROR", "ABORTED",  "INTERRUPTED"};
-  if (!f.outcome.empty() &&
-      std::find(outcomes.begin(), outcomes.end(), f.outcome) == outcomes.end())
+  if (!f.outcome.empty() && !is_outcome(f.outcome))
     throw std::invalid_argument("--outcome '" + f.outcome +
                                 "': not an outcome (allowed: PASS, MARGINAL, FAIL, ERROR, "
                                 "ABORTED, INTERRUPTED)");
   if (!f.mode.empty() && f.mode != "simulated" && f.mode != "hardware")
     throw std::invalid_argument("--mode '" + f.mode + "': allowed: simulated, hardware");
+}
+
+const std::vector<std::string>& outcomes() {
+  static const std::vector<std::string> all = {"PASS",  "MARGINAL", "FAIL",
+                                               "ERROR", "ABORTED",  "INTERRUPTED"};
+  return all;
+}
+
+bool is_outcome(const std::string& s) {
+  return std::find(outcomes().begin(), outcomes().end(), s) != outcomes().end();
+}
+
+bool is_uuid(const std::string& s) {
+  static const std::regex form("[0-9a-fA-F]{8}(-[0-9a-fA-F]{4}){3}-[0-9a-fA-F]{12}");
+  return std::regex_match(s, form);
+}
+
+void check_record(const RunRecord& r, const std::string& where) {
+  const auto bad = [&](const std::string& why) {
+    return std::invalid_argument(where + ": " + why);
+  };
+  if (!is_uuid(r.run_uuid)) throw bad("run_uuid '" + r.run_uuid + "' is not a UUID");
+  if (r.units.empty()) throw bad("a run record without units");
+  static const std::set<std::string> measured = {"PASS", "MARGINAL", "FAIL", "UNCHECKED", ""};
+  for (const auto& u : r.units) {
+    if (!is_outcome(u.outcome))
+      throw bad("unit " + u.unit + ": outcome '" + u.outcome + "' is not an outcome (allowed: " +
+                "PASS, MARGINAL, FAIL, ERROR, ABORTED, INTERRUPTED)");
+    for (const auto& m : u.measurements)
+      if (!measured.count(m.outcome))
+        throw bad("unit " + u.unit + ": measurement " + m.name + ": outcome '" + m.outcome +
+                  "' is not a measurement outcome");
+  }
 }
 
 json to_json(const RunRecord& r) {
@@ -359,6 +389,7 @@ RunRecord run_record_from_json(const json& j) {
     }
     r.units.push_back(std::move(u));
   }
+  check_record(r, "record " + r.run_uuid);
   return r;
 }
 
@@ -369,6 +400,7 @@ Store::Store(const std::string& where) : c_(connect(where)) {
 Store::~Store() = default;
 
 std::vector<std::vector<int64_t>> Store::put(const std::vector<RunRecord>& runs) {
+  for (const auto& r : runs) check_record(r, "record " + r.run_uuid);  // nothing stored untrue
   Connection& c = *c_;
   std::vector<std::vector<int64_t>> ids(runs.size());
   c.begin_write();

@@ -231,6 +231,38 @@ def main():
     cal = json.loads(hb("calibration", "--db", lone, "--unit", "SN-5", cwd=WORK).stdout)
     if cal["offset_gauss"] != json.load(open(os.path.join(a, "r5", "calibration.json")))["offset"]:
         fail("sync --run: the calibration differs from the folder's")
+    # A folder changed after its run is refused, naming the file; nothing is stored from it.
+    r6 = os.path.join(a, "r6")
+    run(r6, "SN-6", "st-a", a, "--db", "", rc=0)
+    man6_path, res6_path = os.path.join(r6, "manifest.json"), os.path.join(r6, "results.json")
+    man6_text, res6_text = open(man6_path).read(), open(res6_path).read()
+
+    def refused(says, what):
+        p = hb("sync", "--db", lone, "--run", r6, cwd=WORK, rc=1)
+        expect_in(p.stderr, says, what)
+        if any(r["unit"] == "SN-6" for r in json.loads(hb("history", "--db", lone, "--format", "json",
+                                                              cwd=WORK).stdout)):
+            fail(f"{what}: stored")
+        open(man6_path, "w").write(man6_text)
+        open(res6_path, "w").write(res6_text)
+
+    res6 = json.loads(res6_text)
+    res6["measurements"][0]["outcome"] = "FAIL" if res6["measurements"][0]["outcome"] != "FAIL" else "PASS"
+    open(res6_path, "w").write(json.dumps(res6, indent=2) + "\n")
+    refused("results.json was changed after the run", "an edited results.json")
+    man6 = json.loads(man6_text)
+    man6["outcome"] = "FAIL"
+    open(man6_path, "w").write(json.dumps(man6, indent=2) + "\n")
+    refused("manifest.json was changed after the run", "an edited outcome")
+    man6["outcome"] = "BOGUS"
+    open(man6_path, "w").write(json.dumps(man6, indent=2) + "\n")
+    refused("outcome 'BOGUS' is not an outcome", "outcome BOGUS")
+    man6["outcome"], man6["run_uuid"] = json.loads(man6_text)["outcome"], "not-a-uuid"
+    open(man6_path, "w").write(json.dumps(man6, indent=2) + "\n")
+    refused("run_uuid 'not-a-uuid' is not a UUID", "a malformed run_uuid")
+    # Re-indented but the same JSON: the record is what the run wrote, so it goes.
+    open(man6_path, "w").write(json.dumps(json.loads(man6_text), indent=4) + "\n")
+    expect_in(hb("sync", "--db", lone, "--run", r6, cwd=WORK).stdout, "r6: stored as run 2", "sync --run r6")
     print("PASS")
 
 

@@ -24,7 +24,7 @@ rec::RunRecord run(const std::string& uuid, const std::string& unit, const std::
                    const std::string& start, const std::string& outcome,
                    std::vector<std::pair<double, std::string>> residuals) {
   rec::RunRecord r;
-  r.run_uuid = uuid;
+  r.run_uuid = rec::name_uuid(uuid);  // the store takes UUIDs only; the name stays in run_dir
   r.station = station;
   r.operator_name = "op";
   r.profile = "tiny";
@@ -90,7 +90,7 @@ TEST_P(Backend, HistoryIsNewestFirstFilteredAndARunSentTwiceIsStoredOnce) {
 
   auto uuids = [&](rec::Filter f) {
     std::vector<std::string> v;
-    for (const auto& r : s.history(f)) v.push_back(r.run_uuid);
+    for (const auto& r : s.history(f)) v.push_back(r.run_dir.substr(6));  // "/runs/" + name
     return v;
   };
   EXPECT_EQ(uuids({}), (std::vector<std::string>{"u-3", "u-2", "u-1"}));
@@ -118,8 +118,37 @@ TEST_P(Backend, HistoryIsNewestFirstFilteredAndARunSentTwiceIsStoredOnce) {
   EXPECT_EQ(h[0].measurements, 2);
   EXPECT_EQ(h[0].failed, 1);
   EXPECT_EQ(h[0].run_dir, "/runs/u-2");
-  const auto seed = rec::scalar(s.connection(), "SELECT seed FROM runs WHERE run_uuid = 'u-2'");
+  const auto seed =
+      rec::scalar(s.connection(), "SELECT seed FROM runs WHERE run_dir = '/runs/u-2'");
   EXPECT_EQ(seed.value_or(""), "18446744073709551615");
+}
+
+TEST_P(Backend, ARecordOutsideTheVocabularyIsRefusedAndNothingOfItsBatchStored) {
+  rec::Store s(where_);
+  auto bogus = run("b-1", "SN-1", "st-a", "2026-12-01T10:00:00Z", "PASS", {{1.0, "PASS"}});
+  bogus.units[0].outcome = "BOGUS";
+  auto bad_uuid = run("b-2", "SN-2", "st-a", "2026-12-01T10:00:00Z", "PASS", {});
+  bad_uuid.run_uuid = "not-a-uuid";
+  auto bad_measurement = run("b-3", "SN-3", "st-a", "2026-12-01T10:00:00Z", "PASS", {{1.0, "OK"}});
+  const auto good = run("b-4", "SN-4", "st-a", "2026-12-01T10:00:00Z", "PASS", {});
+  const auto refused = [&](const rec::RunRecord& r, const std::string& says) {
+    try {
+      s.put({good, r});
+      ADD_FAILURE() << "stored: " << says;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+    }
+  };
+  refused(bogus, "outcome 'BOGUS' is not an outcome");
+  refused(bad_uuid, "run_uuid 'not-a-uuid' is not a UUID");
+  refused(bad_measurement, "measurement cal_residual_rms_pct: outcome 'OK'");
+  EXPECT_TRUE(s.history({}).empty());  // the good record of each batch was not stored either
+  // What the outbox reads back is held to the same words.
+  auto j = rec::to_json(good);
+  j["units"][0]["outcome"] = "BOGUS";
+  EXPECT_THROW(rec::run_record_from_json(j), std::invalid_argument);
+  EXPECT_TRUE(rec::is_uuid(rec::random_uuid()));
+  EXPECT_FALSE(rec::is_uuid("0000000-0000-4000-8000-000000000000"));
 }
 
 // Numbers worked by hand: values 1.0, 1.2, 1.4 (PASS) and 2.6 (FAIL) against high 2.0.
@@ -182,11 +211,11 @@ TEST_P(Backend, CpkAndPpkNeedTwentyFiveValuesJudgedByOneSetOfLimits) {
     std::snprintf(start, sizeof start, "2026-12-01T%02d:%02d:00Z", i / 60, i % 60);
     const double v = 1.0 + 0.1 * ((i * 7) % 5) - 0.02 * (i % 3);  // a spread, no trend
     tiny.push_back(v);
-    runs.push_back(run("t" + std::to_string(i), "SN-" + std::to_string(i), "st-a", start, "PASS",
-                       {{v, "PASS"}}));
+    runs.push_back(run(std::string("t").append(std::to_string(i)), "SN-" + std::to_string(i),
+                       "st-a", start, "PASS", {{v, "PASS"}}));
   }
   for (int i = 0; i < 5; ++i) {  // another profile, judged against 1.5
-    auto r = run("a" + std::to_string(i), "SN-A" + std::to_string(i), "st-a",
+    auto r = run(std::string("a").append(std::to_string(i)), "SN-A" + std::to_string(i), "st-a",
                  "2026-12-02T00:0" + std::to_string(i) + ":00Z", "PASS", {{1.1, "PASS"}});
     r.profile = "acceptance";
     r.units[0].measurements[0].high = 1.5;
@@ -240,7 +269,7 @@ TEST_P(Backend, TheLatestAcceptedCalibrationOfAUnit) {
          with_cal(run("c3", "SN-9", "st-a", "2026-12-03T01:00:00Z", "FAIL", {}), 0.50, false)});
   const auto c = s.latest_calibration("SN-9");
   ASSERT_TRUE(c);
-  EXPECT_EQ(c->run_uuid, "c2");  // c3 is newer but failed its gates
+  EXPECT_EQ(c->run_uuid, rec::name_uuid("c2"));  // c3 is newer but failed its gates
   EXPECT_DOUBLE_EQ(c->calibration.offset[0], 0.12);
   EXPECT_DOUBLE_EQ(c->calibration.matrix[4], 1.03);  // full precision, as stored
   EXPECT_EQ(c->calibration.document["quality"]["residual_rms"]["value"], 1.25);

@@ -116,8 +116,11 @@ def close(a, b, what):
 def check_stats(folders, home):
     p = hb("stats", "--db", URI, "--measurement", MEASUREMENT, "--format", "json", home=home, cwd=home)
     got = json.loads(p.stdout)
+    # The store's order (start time, then row id) is the individuals chart's: Cpk's sigma is the
+    # mean moving range / d2 = 1.128 in that order, Ppk's the overall standard deviation.
+    order = {r["run_uuid"]: (r["started_utc"], r["id"]) for r in history(home)}
     by_station = {}
-    for station, _, res in folders:
+    for station, man, res in sorted(folders, key=lambda f: order[f[1]["run_uuid"]]):
         for m in res["measurements"]:
             if m["name"] == MEASUREMENT and m.get("value") is not None:
                 by_station.setdefault(station, []).append((m["value"], m["outcome"]))
@@ -132,9 +135,13 @@ def check_stats(folders, home):
         close(got_part["max"], max(xs), what + " max")
         close(got_part["yield"], sum(o != "FAIL" for o in checked) / len(checked), what + " yield")
         high = got_part["high"]
-        close(got_part["cpk"], (high - statistics.fmean(xs)) / (3 * statistics.stdev(xs)), what + " cpk")
+        close(got_part["ppk"], (high - statistics.fmean(xs)) / (3 * statistics.stdev(xs)), what + " ppk")
+        mr_bar = statistics.fmean(abs(b - a) for a, b in zip(xs, xs[1:]))
+        close(got_part["cpk"], (high - statistics.fmean(xs)) / (3 * mr_bar / 1.128), what + " cpk")
 
-    everything = [x for v in by_station.values() for x in v]
+    everything = [x for _, man, res in sorted(folders, key=lambda f: order[f[1]["run_uuid"]])
+                  for x in [(m["value"], m["outcome"]) for m in res["measurements"]
+                            if m["name"] == MEASUREMENT and m.get("value") is not None]]
     expect(everything, got, "all stations")
     if got["measurement"] != MEASUREMENT:
         fail(f"stats names {got['measurement']}")

@@ -23,9 +23,17 @@ struct RecordedUnit {
 records::RunRecord run_record(const nlohmann::json& manifest,
                               const std::vector<RecordedUnit>& units);
 
+/// Sets `manifest["record_sha256"]`: the SHA-256 of each file the record is built from (the run's
+/// results.json, each unit's results.json and calibration.json, by their paths in the folder) and
+/// of the manifest itself (its JSON, compact, without this field). Called when a run folder is
+/// finished (run, analyze, recovery), just before manifest.json is written.
+void seal_manifest(const std::string& run_dir, nlohmann::json& manifest);
+
 /// The record of a finished run folder, read back from its files (manifest.json, each unit's
 /// results.json and calibration.json): what `hilbench sync --run DIR` sends. Throws for a run
-/// still RUNNING or a folder without them.
+/// still RUNNING, a folder without them, one whose files no longer match the SHA-256 the run
+/// wrote (naming the file), an outcome outside the vocabulary or a malformed run_uuid. A check
+/// against mistakes, not a signature: anyone can recompute the digests.
 records::RunRecord run_record_of_folder(const std::string& run_dir);
 
 /// Stores a one-unit run in the database `db_path` (a file or a postgresql:// URI; the schema

@@ -48,7 +48,19 @@ struct RunRecord {
   std::vector<UnitRecord> units;
 };
 nlohmann::json to_json(const RunRecord& r);
+/// Throws std::invalid_argument naming the field for a record that is not true to the vocabulary
+/// (check_record), like every record the store is given.
 RunRecord run_record_from_json(const nlohmann::json& j);
+
+/// The outcomes a run or a unit can end with, in rank order (a run's is its worst unit's).
+const std::vector<std::string>& outcomes();
+bool is_outcome(const std::string& s);
+/// "8-4-4-4-12" lowercase or uppercase hex digits (RFC 9562's text form).
+bool is_uuid(const std::string& s);
+/// Throws std::invalid_argument for a malformed run_uuid, a unit outcome outside outcomes(), a
+/// measurement outcome other than PASS, MARGINAL, FAIL, UNCHECKED or empty, or no units; `where`
+/// begins the message (a file or a record's name).
+void check_record(const RunRecord& r, const std::string& where);
 
 /// A UUID (RFC 9562 version 4) from the system's random source.
 std::string random_uuid();
