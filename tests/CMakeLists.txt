@@ -65,6 +65,8 @@ set_tests_properties(cli_calibrate_json_contract PROPERTIES DEPENDS cli_calibrat
 # and exits 1 when a gate fails, 2 on a usage error (issue 30).
 add_test(NAME cli_calibrate_gates COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/calibrate_gates.py
          $<TARGET_FILE:hilbench> ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_sphere.csv ${CMAKE_BINARY_DIR}/cli_calibrate_gates)
+add_test(NAME cli_filter_timing COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/filter_timing.py
+         $<TARGET_FILE:hilbench> ${CMAKE_BINARY_DIR}/cli_filter_timing)
 add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_CURRENT_SOURCE_DIR}/data/mag_bad.csv
          --method paper --output ${CMAKE_BINARY_DIR}/cal_bad.json --force)
 set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")

@@ -12,8 +12,7 @@ namespace {
 void on_signal(int sig) {
   hilbench::cli::note_stop_signal(sig);
   hilbench::bench::stop_database_waits();
-  hilbench::bench::request_abort_from_signal(sig == SIGINT ? "interrupted (SIGINT, Ctrl-C)"
-                                                           : "terminated (SIGTERM)");
+  hilbench::bench::request_abort_from_signal(hilbench::bench::stop_signal_reason(sig));
 }
 }  // namespace
 
@@ -30,8 +29,10 @@ int main(int argc, char** argv) {
                    add_decode, add_validate, add_station})
     commands.push_back(add(app));
   CLI11_PARSE(app, argc, argv);
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
+  // A closed terminal or a dropped SSH session (SIGHUP) stops as SIGTERM does: the table brought
+  // to rest, the run ABORTED and recorded. A reader gone from a pipe is no reason to stop.
+  for (const int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, on_signal);
+  std::signal(SIGPIPE, SIG_IGN);
   try {
     for (auto& cmd : commands)
       if (cmd->parsed()) return cmd->run();

@@ -44,8 +44,7 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
         "Ctrl-C stops\n",
         drives.uri().c_str());
     std::fflush(stdout);
-    std::signal(SIGINT, [](int) { std::_Exit(0); });
-    std::signal(SIGTERM, [](int) { std::_Exit(0); });
+    for (const int sig : {SIGINT, SIGTERM, SIGHUP}) std::signal(sig, [](int) { std::_Exit(0); });
     for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
   }
   turntable::ModbusTableServer server(table, u);
@@ -56,8 +55,7 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
       "simulated turntable serving %s (register map: turntable/REGISTERS.md); Ctrl-C stops\n",
       where.c_str());
   std::fflush(stdout);
-  std::signal(SIGINT, [](int) { std::_Exit(0); });
-  std::signal(SIGTERM, [](int) { std::_Exit(0); });
+  for (const int sig : {SIGINT, SIGTERM, SIGHUP}) std::signal(sig, [](int) { std::_Exit(0); });
   for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
 }
 

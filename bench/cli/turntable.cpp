@@ -10,6 +10,8 @@
 #include <thread>
 
 #include "command.hpp"
+#include "hilbench/core/clock.hpp"
+#include "hilbench/core/lock.hpp"
 #include "hilbench/turntable/client.hpp"
 
 namespace hilbench::cli {
@@ -19,12 +21,22 @@ namespace {
 struct ManualCommand {
   std::string uri, action, axis;  // axis empty: every axis, where the action allows it
   double target = 0, rate = 0, accel = 0, amplitude = 0, frequency = 0, phase = 0;
+  double for_s = 0;  // rate and sine: how long (0: until a signal)
   bool wait = false;
 };
 
+// The table stops by itself this long after the manual command's process stops feeding it.
+constexpr double kManualWatchdog_s = 1.0;
+
 void print_table_state(const turntable::TableState& s) {
-  std::printf("controller time %.3f s%s%s%s\n", s.controller_time_s,
-              s.table.remote ? ", remote" : ", LOCAL",
+  std::string wd;
+  if (s.table.watchdog_timeout_s == 0)
+    wd = ", watchdog off";
+  else if (s.table.watchdog_timeout_s > 0)
+    wd = ", watchdog " + std::to_string(std::lround(s.table.watchdog_timeout_s * 1000)) + " ms";
+  std::printf("controller time %.3f s%s%s%s%s%s\n", s.controller_time_s,
+              s.table.remote ? ", remote" : ", LOCAL", wd.c_str(),
+              s.table.owned ? ", controlled by a client" : "",
               s.table.watchdog_tripped ? ", WATCHDOG TRIPPED" : "",
               s.table.emergency_stop ? ", EMERGENCY STOP" : "");
   std::printf("%-6s %12s %12s %12s %-9s %-8s %s\n", "axis", "position_deg", "rate_dps",
@@ -89,10 +101,11 @@ bool stop_axes(turntable::TurntableClient& table, const std::vector<int>& axes) 
   return false;
 }
 
-// --wait: until the axes are in position, a fault, the time the motion should take, or a signal.
-// Progress on stderr. Every way out but arrival stops the axes first.
-int wait_for_motion(turntable::TurntableClient& table, const std::vector<int>& axes,
-                    double limit_s) {
+// Until the axes are in position (move, home) or for_s has passed (rate, sine: 0 = until a
+// signal), a fault, the time a move should take, or a signal. Progress on stderr. Every way out
+// but a move's arrival stops the axes first.
+int wait_for_motion(turntable::TurntableClient& table, const std::vector<int>& axes, double limit_s,
+                    bool until_in_position, double for_s) {
   const bool tty = isatty(STDERR_FILENO);
   const auto t0 = std::chrono::steady_clock::now();
   double next_report_s = 0;
@@ -115,13 +128,17 @@ int wait_for_motion(turntable::TurntableClient& table, const std::vector<int>& a
                                turntable::fault_name(s.axes[a].fault));
       done = done && s.axes[a].in_position();
     }
-    if (done) {
+    if (until_in_position && done) {
       if (tty) std::fprintf(stderr, "\n");
       return 0;
     }
-    if (const int sig = stop_signal())
-      return stop_and(128 + sig, sig == SIGINT ? "interrupted (SIGINT)" : "terminated (SIGTERM)");
-    if (t_s > limit_s) {
+    if (!until_in_position && for_s > 0 && t_s >= for_s) {
+      char b[64];
+      std::snprintf(b, sizeof b, "%.1f s done", for_s);
+      return stop_and(0, b);
+    }
+    if (const int sig = stop_signal()) return stop_and(128 + sig, bench::stop_signal_reason(sig));
+    if (until_in_position && t_s > limit_s) {
       char b[96];
       std::snprintf(b, sizeof b, "still moving after %.0f s (the move should take less)", t_s);
       return stop_and(2, b);
@@ -165,12 +182,53 @@ int cmd_turntable(const ManualCommand& m) {
   if (axes.empty())
     throw std::runtime_error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
   auto table = turntable::make_turntable_client(m.uri);
-  table->connect(0);  // manual work: no watchdog between invocations
-  if (m.action != "status") {
-    const Command command = it->second;
-    const bool motion = per_axis || command == Command::kHome;
-    if (m.wait && motion && !(command == Command::kMove || command == Command::kHome))
-      throw std::runtime_error("--wait is for move and home (" + m.action + " does not end)");
+  const bool stops = m.action == "stop" || m.action == "estop";
+  if (m.action == "status" || stops) {
+    // Reading writes nothing, and anyone may stop a table (the controller takes a stop from any
+    // client): a run that owns it keeps its watchdog, remote mode and commands.
+    table->observe();
+    if (stops) {
+      turntable::AxisCommand c;
+      c.command = it->second;
+      for (int a : axes) table->command(a, c);
+    }
+    print_table_state(table->poll());
+    return 0;
+  }
+  if (m.for_s > 0 && !(m.action == "rate" || m.action == "sine"))
+    throw std::runtime_error("--for is for rate and sine (" + m.action + " ends by itself)");
+  // Everything else takes the table: this host's lock on it first (refused while a run or
+  // another manual command holds it), then the controller's control.
+  const core::DeviceLock lock(bench::turntable_lock_key(m.uri), "the turntable " + m.uri);
+  const Command command = it->second;
+  const bool motion = per_axis || command == Command::kHome;
+  // Motion never outlives its process: the controller's watchdog armed, fed from here while the
+  // table moves, the axes stopped when this command ends however it ends. The watchdog counts the
+  // controller's time, which a simulated one may run faster than the host's.
+  double watchdog_s = 0;
+  if (motion) {
+    const auto t0 = std::chrono::steady_clock::now();
+    table->observe();
+    const double c0 = table->poll().controller_time_s;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    const double wall_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double pace = (table->poll().controller_time_s - c0) / wall_s;
+    watchdog_s = kManualWatchdog_s * std::clamp(pace, 1.0, 60.0);
+  }
+  table->connect(watchdog_s);
+  struct Release {  // however this ends: moving axes stopped, then the controller handed back
+    turntable::TurntableClient& t;
+    bool motion;
+    ~Release() {
+      if (motion) t.stop_all();
+      t.release();
+    }
+  } release{*table, motion};
+  core::WallClock clock(1.0);
+  std::unique_ptr<turntable::Heartbeat> heartbeat;
+  if (motion) heartbeat = std::make_unique<turntable::Heartbeat>(*table, clock, 0.2);
+  {
     const auto before = table->poll();
     if (motion)
       for (int a : axes)
@@ -190,9 +248,13 @@ int cmd_turntable(const ManualCommand& m) {
       c.phase_deg = m.phase;
       table->command(a, c);
     }
-    if (m.wait && motion) {
-      const int rc =
-          wait_for_motion(*table, axes, expected_motion_s(before, table->limits(), axes, c));
+    if (motion) {
+      const bool arrives = command == Command::kMove || command == Command::kHome;
+      if (!arrives && m.for_s <= 0)
+        std::fprintf(stderr, "%s until Ctrl-C (or SIGTERM, SIGHUP); --for S ends it after S s\n",
+                     m.action.c_str());
+      const int rc = wait_for_motion(
+          *table, axes, expected_motion_s(before, table->limits(), axes, c), arrives, m.for_s);
       print_table_state(table->poll());
       return rc;
     }
@@ -226,7 +288,12 @@ class TurntableCommand final : public Command {
     sub_.add_option("--amplitude", mc_.amplitude, "sine amplitude, deg");
     sub_.add_option("--frequency", mc_.frequency, "sine frequency, Hz");
     sub_.add_option("--phase", mc_.phase, "sine phase, deg");
-    sub_.add_flag("--wait", mc_.wait, "move/home: wait until in position");
+    sub_.add_flag("--wait", mc_.wait,
+                  "kept for scripts: move and home always wait until in position, rate and sine "
+                  "until --for or a signal (the table never moves without this process feeding "
+                  "its watchdog)");
+    sub_.add_option("--for", mc_.for_s, "rate, sine: stop the axis after this many seconds")
+        ->check(finite_non_negative());
   }
   int run() override { return cmd_turntable(mc_); }
 

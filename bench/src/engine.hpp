@@ -23,6 +23,7 @@
 #include "hilbench/bench/station.hpp"
 #include "hilbench/core/clock.hpp"
 #include "hilbench/core/csv.hpp"
+#include "hilbench/core/lock.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "hilbench/turntable/client.hpp"
 
@@ -137,6 +138,7 @@ class Run {
 
  private:
   // The stages, in order.
+  void take_bench_locks();
   void prepare();
   void connect();
   void configure_sensors();
@@ -172,6 +174,9 @@ class Run {
                         const std::string& what);
 
   const RunOptions& opt_;
+  // This host's hold on the bench's devices (hardware path), taken in prepare before anything is
+  // opened; declared first so it goes last, after every device is closed and given back.
+  std::vector<core::DeviceLock> locks_;
   const std::chrono::steady_clock::time_point wall_start_;
   Profile profile_;
   SimConfig sim_config_;

@@ -10,6 +10,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/io.hpp"
@@ -98,7 +99,7 @@ std::vector<std::string> record_files(const fs::path& dir, const nlohmann::json&
   add("results.json");
   add("calibration.json");
   for (const auto& u : man.value("units", nlohmann::json::array())) {
-    const fs::path ud = u.is_object() ? str(u, "dir", ".") : ".";
+    const fs::path ud = u.is_object() ? unit_dir_of_manifest(str(u, "dir", ".")) : ".";
     add(ud / "results.json");
     add(ud / "calibration.json");
   }
@@ -205,7 +206,7 @@ records::RunRecord run_record_of_folder(const std::string& run_dir) {
                      dir.string(), "", "", load_json_file((dir / "results.json").string())});
   } else {
     for (const auto& u : list) {
-      const fs::path ud = (dir / str(u, "dir", ".")).lexically_normal();
+      const fs::path ud = (dir / unit_dir_of_manifest(str(u, "dir", "."))).lexically_normal();
       auto res = load_json_file((ud / "results.json").string());
       units.push_back({str(u, "serial"), ud.string(), str(res, "verdict", str(man, "outcome")),
                        str(res, "reason"), std::move(res)});

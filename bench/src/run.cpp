@@ -10,6 +10,7 @@
 #include <atomic>
 #include <cerrno>
 #include <chrono>
+#include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -17,11 +18,13 @@
 #include <iomanip>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <thread>
 
 #include "engine.hpp"
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/station.hpp"
@@ -30,6 +33,7 @@
 #include "hilbench/core/lookup.hpp"
 #include "hilbench/core/memory.hpp"
 #include "hilbench/core/paths.hpp"
+#include "hilbench/turntable/uri.hpp"
 #include "hilbench/version.hpp"
 
 namespace hilbench::bench {
@@ -62,6 +66,7 @@ std::string g_abort_reason;
 // The table's truth is polled on this grid (25 Hz): cubic interpolation with the polled rates is
 // then within 0.002 deg of a 0.5 Hz, 60 deg sine (analysis::interpolate_hermite).
 constexpr double kTablePollPeriod_s = 0.04;
+constexpr double kWatchdog_s = 1.0;  // the controller stops the table after this long unfed
 // A magnetometer silent this long has stopped; a receiver, at 1 to 10 Hz, after this long.
 constexpr double kMagSilence_s = 1.0, kGnssSilence_s = 3.0;
 
@@ -398,11 +403,16 @@ void Run::prepare() {
     if (opt_.unit != "unknown" && opt_.typed_id != "fixture" && sim_config_.units.size() == 1)
       sim_config_.units[0].serial_number = opt_.unit;
   }
+  if (opt_.unit != "unknown")
+    if (const std::string why = serial_problem(opt_.unit); !why.empty())
+      throw ProfileError("--unit '" + opt_.unit + "': " + why);
   station_ = std::move(checked.station);
   table_config_ = checked.table_config;
   dir_ = opt_.out_dir;
-  if (fs::exists(dir_))
+  // symlink_status: a dangling link is there too (creating the folder through it would fail).
+  if (fs::exists(fs::symlink_status(dir_)))
     throw ProfileError(opt_.out_dir + ": the run folder already exists (never overwritten)");
+  if (!opt_.sim) take_bench_locks();
   result_.run_dir = fs::absolute(dir_).string();
   manifest_["run_uuid"] = records::random_uuid();
   manifest_["schema_version"] = records::kSchemaVersion;
@@ -433,6 +443,33 @@ void Run::prepare() {
   } catch (const std::exception& e) {
     end("ERROR", std::string("the run folder cannot be written: ") + e.what());
   }
+}
+
+// One owner per bench: the turntable and every port this run will open, locked before any is
+// opened (a second run is refused here, before a folder, a record or a byte on a wire).
+void Run::take_bench_locks() {
+  std::string table = opt_.turntable_uri, gnss = opt_.bn250_dev;
+  std::vector<std::string> mags = opt_.magnetometer_devs;
+  if (station_) {
+    table = station_->turntable_uri;
+    gnss = station_->gnss_port;
+    for (const auto& m : station_->magnetometers) mags.push_back(m.port.device);
+  }
+  try {
+    if (!table.empty()) locks_.emplace_back(turntable_lock_key(table), "the turntable " + table);
+    std::set<std::string> ports(mags.begin(), mags.end());  // a shared line once
+    if (!gnss.empty()) ports.insert(gnss);
+    for (const auto& p : ports) locks_.emplace_back("serial:" + core::device_key(p), "port " + p);
+  } catch (const core::BusyError& e) {
+    throw ProfileError(std::string(e.what()) + "; nothing was opened or sent");
+  }
+}
+
+std::string turntable_lock_key(const std::string& uri) {
+  const turntable::TurntableUri u = turntable::parse_turntable_uri(uri);
+  if (u.can()) return "can:" + u.interface;
+  if (u.rtu()) return "serial:" + core::device_key(u.device);  // the line itself, as a port
+  return "modbus-tcp:" + u.host + ":" + std::to_string(u.port) + "/" + std::to_string(u.unit);
 }
 
 // While the run lives it holds an exclusive lock on RUN/.running: a manifest that says RUNNING
@@ -566,7 +603,7 @@ void Run::connect() {
   // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
   if (!table_config_.empty()) manifest_["table_config"] = fs::absolute(table_config_).string();
   table_ = turntable::make_turntable_client(turntable_uri, &clock);
-  table_->connect(1.0);  // the controller stops the table if the bench is silent for 1 s
+  table_->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
   heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);
   // Limits are checked before anything moves: a profile beyond them is refused with its step.
   check_against_limits(profile_, table_->limits());
@@ -622,20 +659,20 @@ void Run::configure_sensors() {
                          [&raw](const uint8_t* d, size_t n, double t) { raw.write(d, n, t); });
       u.serial = u.mag->identify();
     }
-    if (u.serial.empty() || u.serial.find_first_of("/\\ ") != std::string::npos)
-      throw ProfileError(u.mag->describe() + ": serial number '" + u.serial +
-                         "' cannot name a folder");
+    if (const std::string why = serial_problem(u.serial); !why.empty())
+      throw ProfileError(u.mag->describe() +
+                         " reports a serial number it cannot be known by: " + why);
     if (!serials.insert(u.serial).second)
       throw ProfileError(u.mag->describe() + " reports serial number " + u.serial +
                          ", as another unit on this run does: two units cannot be told apart");
-    u.dir = flat_ ? dir_ : dir_ / "units" / u.serial;
+    u.dir = flat_ ? dir_ : dir_ / "units" / folder_name(u.serial);
     if (!flat_) u.raw->move_to(u.dir / "raw" / (model.name + ".bin"));
     if (u.mag) u.mag->configure(profile_.mag);
     u.result.serial = u.serial;
     u.result.dir = fs::absolute(u.dir).string();
     units.push_back({{"serial", u.serial},
                      {"model", model.name},
-                     {"dir", flat_ ? "." : "units/" + u.serial},
+                     {"dir", flat_ ? "." : "units/" + folder_name(u.serial)},
                      {"rate_hz", u.rate_hz}});
     if (u.line >= 0) units.back()["line"] = {{"device_id", u.port.device_id}, {"polled", true}};
   }
@@ -753,6 +790,22 @@ void Run::poll_table() {
                (detail.empty() ? "" : " (" + detail + ")"));
         }
       }
+      // The watchdog is what stops the table if this process dies: anyone who changes it (or
+      // takes remote control away) leaves the table able to move unattended, so the run stops.
+      if (s.table.watchdog_timeout_s >= 0 &&
+          std::abs(s.table.watchdog_timeout_s - kWatchdog_s) > 5e-4) {
+        char b[96];
+        std::snprintf(b, sizeof b, "armed %.3f s, now %s", kWatchdog_s,
+                      s.table.watchdog_timeout_s == 0
+                          ? "off"
+                          : (std::to_string(s.table.watchdog_timeout_s) + " s").c_str());
+        fail(std::string("turntable: its watchdog was changed behind the run's back (") + b +
+             "): another client wrote to " + table_->describe() + "; the table was stopped");
+      } else if (!s.table.remote) {
+        fail(
+            "turntable: remote mode was switched off behind the run's back (another client, or "
+            "the controller's panel): the table was stopped");
+      }
       if (poll_log_) poll_log_->write(ts);
       emit([&](RunObserver& o) { o.on_table(t_rx, ts.pos_deg); });
       std::lock_guard<std::mutex> g(m_);
@@ -841,7 +894,30 @@ void Run::check_abort() {
   if (auto f = failed(); !f.empty()) throw Abort(f);
   if (heartbeat_ && heartbeat_->failed())
     throw Abort("turntable link lost: " + heartbeat_->error());
-  if (const double silent = link_silence_s(); silent > 1.0) throw link_lost(silent);
+  if (const double silent = link_silence_s(); silent > 1.0) {
+    // Silence is the link's fault only if the controller does not answer now: a process that was
+    // held up (stopped, starved) finds it there, with the cause it latched meanwhile.
+    std::optional<turntable::TableState> now;
+    try {
+      now = table_->poll();
+    } catch (const std::exception&) {
+    }
+    if (!now) throw link_lost(silent);
+    for (int a = 0; a < 3; ++a)
+      if (now->axes[a].faulted()) {
+        char b[160];
+        std::snprintf(b, sizeof b,
+                      "turntable %s axis fault: %s%s (the bench's polls stopped for %.1f s)",
+                      turntable::kAxisNames[a], turntable::fault_name(now->axes[a].fault),
+                      now->axes[a].fault == turntable::Fault::kWatchdog
+                          ? ": the controller stopped the table, its watchdog unfed"
+                          : "",
+                      silent);
+        throw Abort(b);
+      }
+    std::lock_guard<std::mutex> g(m_);
+    last_poll_ok_s_ = clock_->now_s();  // answered: the poller resumes
+  }
 }
 
 double Run::link_silence_s() {
@@ -1311,6 +1387,19 @@ RunResult run_profile(const RunOptions& opt) {
 void request_abort(const std::string& reason) {
   std::lock_guard<std::mutex> g(g_abort_mutex);
   if (!g_abort.exchange(true)) g_abort_reason = reason;
+}
+
+const char* stop_signal_reason(int sig) noexcept {
+  switch (sig) {
+    case SIGINT:
+      return "interrupted (SIGINT, Ctrl-C)";
+    case SIGHUP:
+      return "hang-up (SIGHUP: the terminal or session closed)";
+    case SIGQUIT:
+      return "quit (SIGQUIT)";
+    default:
+      return "terminated (SIGTERM)";
+  }
 }
 
 void request_abort_from_signal(const char* reason) noexcept {

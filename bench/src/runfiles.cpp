@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
@@ -436,7 +437,7 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
     std::vector<UnitResult> units;
     for (auto& unit : man["units"]) {
       const std::string serial = unit.at("serial").get<std::string>();
-      const fs::path rel = unit.at("dir").get<std::string>();
+      const fs::path rel = unit_dir_of_manifest(unit.at("dir").get<std::string>());
       sensors::StreamStats hs;
       const size_t n_samples =
           replay_unit(run_dir / rel, unit, profile, table, out / rel, gzip, hs);
@@ -499,7 +500,7 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
   for (auto& unit : man["units"]) {
     if (!unit.contains("raw")) continue;  // died before its stream started: nothing logged
     const std::string serial = unit.value("serial", man.value("unit", "unknown"));
-    const std::string rel = unit.value("dir", ".");
+    const std::string rel = unit_dir_of_manifest(unit.value("dir", "."));
     const fs::path dir = rel == "." ? run_dir : run_dir / rel;
     sensors::StreamStats hs;
     const size_t n_samples = replay_unit(dir, unit, profile, table, dir, compressed_csv(man), hs);

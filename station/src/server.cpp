@@ -12,6 +12,7 @@
 #include <random>
 #include <regex>
 
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
 
@@ -65,12 +66,11 @@ std::string content_type(const fs::path& p) {
   return "text/plain; charset=utf-8";  // csv, idx, logs: shown, never run
 }
 
-// A unit serial as a scanner or a person types it: 1..64 characters, none a control character.
+// A unit serial as a scanner or a person types it (bench::serial_problem: the rule every serial
+// follows).
 std::optional<std::string> bad_serial(const std::string& s) {
   if (s.empty()) return "enter the unit's serial number";
-  if (s.size() > 64) return "a serial number has at most 64 characters";
-  for (unsigned char c : s)
-    if (c < 0x20 || c == 0x7f) return "the serial number holds a control character";
+  if (const std::string why = bench::serial_problem(s); !why.empty()) return why;
   return std::nullopt;
 }
 

@@ -97,7 +97,7 @@ struct ManualTable {
   ManualTable() { server.start(); }
   turntable::TableState state() {
     auto c = turntable::make_turntable_client(server.uri());
-    c->connect(0);
+    c->observe();  // reads only: the command under test owns the table
     return c->poll();
   }
 };

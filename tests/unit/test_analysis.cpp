@@ -12,6 +12,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/analysis/timing.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/paths.hpp"
 
@@ -724,4 +725,88 @@ TEST(Filter, PeakAccelerationIsEstimatedRightFrom10To200HzAtEveryNoiseLevel) {
           EXPECT_GT(raw / filtered, 1.5) << rate_hz << " Hz " << raw_pct;
         }
       }
+}
+
+namespace {
+// A host stamping lines as it reads them (issue 30: a public HMC5883L log of receipt times had a
+// median interval of 3.3 ms and a quarter of them over 19 ms): the sensor samples on its clock,
+// the reader wakes every ~53 ms (exponential, at least 10 ms) and stamps what waits 3.3 ms apart.
+std::vector<double> receipt_times(const std::vector<double>& sample_t, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::exponential_distribution<double> wait(1 / 0.043);
+  std::normal_distribution<double> line(3.3e-3, 0.4e-3);
+  std::vector<double> r;
+  double wake = 0.01;
+  size_t i = 0;
+  while (i < sample_t.size()) {
+    double at = wake;
+    for (; i < sample_t.size() && sample_t[i] + 1e-3 <= wake; ++i) {
+      r.push_back(std::max(at, r.empty() ? 0.0 : r.back() + 1e-4));
+      at = r.back() + std::max(0.5e-3, line(rng));
+    }
+    wake = std::max(at, wake) + 0.010 + wait(rng);
+  }
+  return r;
+}
+}  // namespace
+
+TEST(Timing, ReceiptTimesAreFoundAndTheFilterRunsOnTheSensorsGrid) {
+  for (uint64_t seed : {31, 32, 33}) {
+    BenchSignal s = bench_like_signal(seed, 75, true, 1.0);
+    const std::vector<double> stamped = receipt_times(s.t, seed);
+    ASSERT_EQ(stamped.size(), s.t.size());
+    const TimingReport rep = inspect_timing(stamped);
+    EXPECT_TRUE(rep.bursty) << seed;
+    EXPECT_LT(rep.median_interval_s, 5e-3) << seed;
+    EXPECT_GT(rep.share_long, 0.15) << seed;
+    // A sensor's own clock is not mistaken for one: exact, jittered 5 %, or with 1 % lost.
+    EXPECT_FALSE(inspect_timing(s.t).bursty);
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> jitter(0, 0.05 / 75);
+    std::uniform_real_distribution<double> u(0, 1);
+    std::vector<double> jittered, lossy;
+    for (double t : s.t) {
+      jittered.push_back(t + jitter(rng));
+      if (u(rng) > 0.01) lossy.push_back(t);
+    }
+    EXPECT_FALSE(inspect_timing(jittered).bursty);
+    EXPECT_FALSE(inspect_timing(lossy).bursty);
+
+    const double raw = mae_pct(s.z, s.truth);
+    const FilterResult truly = run_filter(s.t, s.z, FilterParams{});
+    const double on_truth = raw / mae_pct(truly.x, s.truth);
+    const FilterResult as_stamped = run_filter(stamped, s.z, FilterParams{});
+    const Regridded g = regrid(stamped);
+    const FilterResult on_grid = run_filter(g.t_s, s.z, FilterParams{});
+    const double r_stamped = raw / mae_pct(as_stamped.x, s.truth);
+    const double r_grid = raw / mae_pct(on_grid.x, s.truth);
+    std::printf(
+        "seed %llu: median %.2f ms, mean %.2f ms, %.0f %% long; as stamped %.2fx with %zu "
+        "restarts; on the grid %.2fx, %zu restarts (true times %.2fx, %zu); %s\n",
+        static_cast<unsigned long long>(seed), 1e3 * rep.median_interval_s,
+        1e3 * rep.mean_interval_s, 100 * rep.share_long, r_stamped, as_stamped.n_restarts, r_grid,
+        on_grid.n_restarts, on_truth, truly.n_restarts, g.note.c_str());
+    EXPECT_GT(as_stamped.n_restarts, 50u) << seed;  // the storm the issue saw
+    EXPECT_EQ(g.segments, 1u) << seed;
+    EXPECT_NEAR(1 / g.interval_s, 75, 0.05) << seed;
+    EXPECT_LE(on_grid.n_restarts, truly.n_restarts + 1) << seed;  // the true times' own, no storm
+    EXPECT_GT(r_grid, 1.0) << seed;                               // never worse than raw
+    EXPECT_GT(r_grid, 0.9 * on_truth) << seed;                    // nearly what the true times give
+    EXPECT_GT(r_grid, r_stamped) << seed;
+    // The grid is the sensor's clock, shifted by the link's mean delay.
+    double worst = 0;
+    const double shift = g.t_s[0] - s.t[0];
+    for (size_t i = 0; i < s.t.size(); ++i)
+      worst = std::max(worst, std::abs(g.t_s[i] - s.t[i] - shift));
+    EXPECT_LT(worst, 1 / 75.0) << seed;  // within a sample over 300 s
+  }
+  // A real gap (the link gone for 2 s) splits the grid there; stamps that repeat are receipt times.
+  std::vector<double> t;
+  for (int i = 0; i < 300; ++i) t.push_back(i / 100.0 + (i >= 150 ? 2.0 : 0.0));
+  const Regridded two = regrid(t);
+  EXPECT_EQ(two.segments, 2u);
+  EXPECT_NEAR(two.t_s[150] - two.t_s[149], 2.01, 1e-9);
+  t[10] = t[9];
+  EXPECT_TRUE(inspect_timing(t).bursty);
+  EXPECT_THROW(regrid(std::vector<double>{0.0, 1.0}), std::invalid_argument);
 }

@@ -463,6 +463,7 @@ TEST(ModbusTableServer, ASlowClientStarvesNoOneAndOnlyTheMapsFunctionsWrite) {
   done = true;
   slow.join();
   EXPECT_GT(polls, 30) << "polls in 1.5 s beside a client sending a byte every 0.4 s";
+  c->release();  // the raw client below writes: the controller takes writes from its owner only
 
   modbus_t* m = modbus_new_tcp("127.0.0.1", server.port());
   ASSERT_EQ(modbus_connect(m), 0);

@@ -38,6 +38,32 @@ class CanClient final : public TurntableClient {
   }
 
   void connect(double watchdog_timeout_s) override {
+    open_and_identify();
+    for (int a = 0; a < kAxes; ++a) {
+      sdo_write(a, od::kProducerHeartbeat, 0, kProducerMs, 2);
+      const auto wd_ms = static_cast<uint32_t>(std::lround(watchdog_timeout_s * 1000.0));
+      sdo_write(a, od::kConsumerHeartbeat, 1,
+                (static_cast<uint32_t>(kMasterNodeId) << 16) | std::min(wd_ms, 0xFFFFu), 4);
+    }
+    controlling_ = true;
+    {
+      std::lock_guard<std::mutex> g(m_);
+      for (auto& n : nodes_) n.last_heartbeat_s = clock_->now_s();
+      supervising_ = true;
+    }
+    send(nmt(NmtCommand::kStart, 0));
+    heartbeat();
+    // Shutdown -> switch on -> enable operation. A drive found in fault stays there: the run
+    // refuses to start on a faulted axis, and a person decides about the reset.
+    for (int a = 0; a < kAxes; ++a)
+      if (drive_state(read_statusword(a)) != DriveState::kFault) enable(a);
+  }
+
+  // SDO reads only; its polls send SYNC, which changes no drive's state (the drives answer with
+  // their TPDOs). No heartbeat, NMT or controlword: the drives stay as their owner set them.
+  void observe() override { open_and_identify(); }
+
+  void open_and_identify() {
     try {
       socket_ = std::make_unique<can::Socket>(uri_.interface, clock_);
       socket_->count_on(can::wire_to_drives(uri_.interface), can::wire_to_bench(uri_.interface));
@@ -57,22 +83,7 @@ class CanClient final : public TurntableClient {
       l.max_rate_dps = sdo_read(a, od::kMaxProfileVelocity, 0) / 1000.0;
       l.max_accel_dps2 = sdo_read(a, od::kMaxAcceleration, 0) / 1000.0;
       l.continuous = sdo_read(a, od::kContinuousAxis, 0) != 0;
-      sdo_write(a, od::kProducerHeartbeat, 0, kProducerMs, 2);
-      const auto wd_ms = static_cast<uint32_t>(std::lround(watchdog_timeout_s * 1000.0));
-      sdo_write(a, od::kConsumerHeartbeat, 1,
-                (static_cast<uint32_t>(kMasterNodeId) << 16) | std::min(wd_ms, 0xFFFFu), 4);
     }
-    {
-      std::lock_guard<std::mutex> g(m_);
-      for (auto& n : nodes_) n.last_heartbeat_s = clock_->now_s();
-      supervising_ = true;
-    }
-    send(nmt(NmtCommand::kStart, 0));
-    heartbeat();
-    // Shutdown -> switch on -> enable operation. A drive found in fault stays there: the run
-    // refuses to start on a faulted axis, and a person decides about the reset.
-    for (int a = 0; a < kAxes; ++a)
-      if (drive_state(read_statusword(a)) != DriveState::kFault) enable(a);
   }
 
   const TableLimits& limits() const override { return limits_; }
@@ -200,6 +211,7 @@ class CanClient final : public TurntableClient {
   void heartbeat() override { send(canopen::heartbeat(kMasterNodeId, NmtState::kOperational)); }
 
   void stop_all() noexcept override {
+    if (!controlling_) return;  // never took the drives: they are someone else's to stop
     // Halt every drive at its profile deceleration; no waiting: the bus may be the thing that
     // failed.
     for (int a = 0; a < kAxes; ++a) {
@@ -218,6 +230,7 @@ class CanClient final : public TurntableClient {
   }
 
  private:
+  bool controlling_ = false;
   struct NodeState {
     uint16_t statusword = 0, error_code = 0;
     int8_t mode = 0;

@@ -35,7 +35,30 @@ class ModbusClient final : public TurntableClient {
   }
 
   void connect(double watchdog_timeout_s) override {
+    observe();
     std::lock_guard<std::mutex> g(mutex_);
+    const uint16_t setup[3] = {heartbeat_counter_,
+                               static_cast<uint16_t>(std::lround(watchdog_timeout_s * 1000.0)), 1};
+    try {
+      write_holding(kHoldHeartbeat, 3, setup, "heartbeat, watchdog timeout and remote mode");
+    } catch (const TurntableError& e) {
+      if (last_errno_ == EMBXSBUSY)
+        throw TurntableError(uri_.text +
+                             ": the controller is owned by another client (it answered "
+                             "exception 06, server device busy, to taking remote control): "
+                             "another program drives this table; nothing was sent to it");
+      throw;
+    }
+    controlling_ = true;
+  }
+
+  void observe() override {
+    std::lock_guard<std::mutex> g(mutex_);
+    if (ctx_) {  // connected before: a fresh link
+      modbus_close(ctx_);
+      modbus_free(ctx_);
+      ctx_ = nullptr;
+    }
     // Protocol split from transport: everything below is the same for TCP and RTU.
     ctx_ = uri_.rtu() ? modbus_new_rtu(uri_.device.c_str(), uri_.baud, uri_.parity, 8, 1)
                       : modbus_new_tcp(uri_.host.c_str(), uri_.port);
@@ -64,9 +87,6 @@ class ModbusClient final : public TurntableClient {
       l.max_accel_dps2 = get_i32(r + kLimMaxAccel) / 1000.0;
       l.continuous = r[kLimContinuous] != 0;
     }
-    const uint16_t setup[3] = {heartbeat_counter_,
-                               static_cast<uint16_t>(std::lround(watchdog_timeout_s * 1000.0)), 1};
-    write_holding(kHoldHeartbeat, 3, setup, "heartbeat, watchdog timeout and remote mode");
   }
 
   const TableLimits& limits() const override { return limits_; }
@@ -80,7 +100,8 @@ class ModbusClient final : public TurntableClient {
                            r[kInPollTimeMs - kInPollBase + 1]) /
                           1000.0;
     const uint16_t gs = r[kInPollGlobal - kInPollBase];
-    s.table = {(gs & kGsRemote) != 0, (gs & kGsWatchdogTripped) != 0, (gs & kGsEmergencyStop) != 0};
+    s.table = {(gs & kGsRemote) != 0, (gs & kGsWatchdogTripped) != 0, (gs & kGsEmergencyStop) != 0,
+               (gs & kGsOwned) != 0, r[kInPollWatchdogMs - kInPollBase] / 1000.0};
     for (int a = 0; a < kAxes; ++a) {
       const uint16_t* b = r + (kInAxisBase - kInPollBase) + a * kInAxisStride;
       AxisState& ax = s.axes[a];
@@ -118,6 +139,7 @@ class ModbusClient final : public TurntableClient {
   }
 
   void stop_all() noexcept override {
+    if (!controlling_) return;  // never took the table: it is someone else's to stop
     // One request for all three axes (their command blocks are contiguous): no axis waits on the
     // others' timeouts when the link is failing. Acceleration 0: the controller's maximum.
     uint16_t h[kAxes * kHoldAxisStride] = {};
@@ -130,6 +152,8 @@ class ModbusClient final : public TurntableClient {
   }
 
   void release() noexcept override {
+    if (!controlling_) return;
+    controlling_ = false;
     const uint16_t setup[3] = {heartbeat_counter_, 0, 0};  // heartbeat, watchdog off, local
     try {
       std::lock_guard<std::mutex> g(mutex_);
@@ -148,6 +172,7 @@ class ModbusClient final : public TurntableClient {
     for (int attempt = 1;; ++attempt) {
       if (f() >= 0) return;
       const int err = errno;
+      last_errno_ = err;
       const bool timeout = err == ETIMEDOUT || err == EAGAIN;
       if (timeout && attempt < kTries) continue;
       const std::string regs = " (registers " + hex4(addr) + ".." + hex4(addr + count - 1) + ")";
@@ -174,6 +199,8 @@ class ModbusClient final : public TurntableClient {
       mutex_;  // libmodbus contexts are not thread-safe; the heartbeat thread shares this one
   TableLimits limits_{};
   uint16_t heartbeat_counter_ = 0;
+  int last_errno_ = 0;
+  bool controlling_ = false;  // connect() took remote control: stop and release are ours to send
 };
 
 }  // namespace

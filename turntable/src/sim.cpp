@@ -75,6 +75,7 @@ std::optional<AxisCommand> decode_axis_command(const uint16_t* h) {
 struct ControllerState {
   double last_heartbeat_s = 0;
   bool watchdog_tripped = false;
+  int owner = -1;  // the connection that holds control (REGISTERS.md, "Ownership"), -1: none
 };
 
 void refresh_inputs(modbus_mapping_t* map, SimulatedTable::Access& acc, double now_s,
@@ -88,7 +89,9 @@ void refresh_inputs(modbus_mapping_t* map, SimulatedTable::Access& acc, double n
   uint16_t gs = 0;
   if (map->tab_registers[kHoldRemote]) gs |= kGsRemote;
   if (cs.watchdog_tripped) gs |= kGsWatchdogTripped;
+  if (cs.owner >= 0) gs |= kGsOwned;
   in[kInGlobalStatus] = gs;
+  in[kInPollWatchdogMs] = map->tab_registers[kHoldWatchdogTimeoutMs];
   in[kInPollTimeMs] = in[kInControllerTimeMs];
   in[kInPollTimeMs + 1] = in[kInControllerTimeMs + 1];
   in[kInPollGlobal] = gs;
@@ -161,6 +164,7 @@ struct ModbusTableServer::Controller {
     const double timeout_s = map->tab_registers[kHoldWatchdogTimeoutMs] / 1000.0;
     if (timeout_s > 0 && !cs.watchdog_tripped && now - cs.last_heartbeat_s > timeout_s) {
       cs.watchdog_tripped = true;
+      cs.owner = -1;  // its owner fell silent: control is free again
       for (int a = 0; a < kAxes; ++a) acc.axis(a).fault_stop(Fault::kWatchdog);
     }
     const int stuck = faults.stuck_axis.load();
@@ -169,7 +173,28 @@ struct ModbusTableServer::Controller {
       acc.axis(a).fault_stop(static_cast<Fault>(faults.fault_code.load()));
   }
 
-  void handle(modbus_t* ctx, const uint8_t* query, int len) {
+  // A connection gone: what it owned is free (the watchdog, if armed, stops the table).
+  void disconnected(int conn) {
+    if (cs.owner == conn) cs.owner = -1;
+  }
+
+  // While another connection owns the controller a write may only stop axes: every register it
+  // writes lies in the axis command blocks and each command it writes is stop or emergency stop.
+  bool only_stops(int addr, int end) const {
+    if (addr < kHoldAxisBase) return false;
+    bool any = false;
+    for (int a = 0; a < kAxes; ++a) {
+      const int base = kHoldAxisBase + a * kHoldAxisStride;
+      if (end <= base || addr >= base + kHoldAxisStride) continue;
+      if (!(addr <= base + kCmdCommand && end > base + kCmdCommand)) return false;
+      const auto c = decode_command(values[base + kCmdCommand - addr]);
+      if (!c || (*c != Command::kStop && *c != Command::kEmergencyStop)) return false;
+      any = true;
+    }
+    return any;
+  }
+
+  void handle(modbus_t* ctx, const uint8_t* query, int len, int conn) {
     if (const int ex = faults.exception_code.load(); ex != 0) {
       modbus_reply_exception(ctx, query, static_cast<unsigned>(ex));
       return;
@@ -194,6 +219,12 @@ struct ModbusTableServer::Controller {
     std::vector<std::pair<int, AxisCommand>> to_apply;
     if (written_range(query, hl, len, addr, values)) {
       const int end = addr + static_cast<int>(values.size());
+      if (cs.owner >= 0 && cs.owner != conn && !only_stops(addr, end)) {
+        modbus_reply_exception(ctx, query, kExceptionBusy);  // changes nothing
+        return;
+      }
+      if (addr <= kHoldRemote && end > kHoldRemote)
+        cs.owner = values[kHoldRemote - addr] != 0 ? conn : -1;
       if (addr <= kHoldHeartbeat && end > kHoldHeartbeat) {
         cs.last_heartbeat_s = now;
         cs.watchdog_tripped = false;  // the link is back; the axes stay faulted until reset
@@ -323,7 +354,7 @@ void ModbusTableServer::serve_rtu() {
       continue;
     }
     if (faults_.silent) continue;
-    serve_frame(rtu_, query.data(), len);
+    serve_frame(rtu_, query.data(), len, 0);  // one line, one master
   }
 }
 
@@ -333,6 +364,7 @@ void ModbusTableServer::serve_rtu() {
 namespace {
 constexpr double kPartialFrameTimeout_s = 2.0;
 struct TcpClient {
+  int id = 0;  // never reused, unlike the socket's descriptor
   std::vector<uint8_t> buf;
   double partial_since_s = 0;
 };
@@ -373,7 +405,7 @@ bool request_fits(const uint8_t* pdu, long pdu_bytes) {
 }
 }  // namespace
 
-void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes) {
+void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes, int conn) {
   ++requests_;
   // Modbus TCP: a 7-byte MBAP header; RTU: the unit address before, a 2-byte CRC after.
   const int header = modbus_get_header_length(ctx);
@@ -382,7 +414,7 @@ void ModbusTableServer::serve_frame(modbus_t* ctx, const uint8_t* frame, long by
     modbus_reply_exception(ctx, frame, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
     return;
   }
-  controller_->handle(ctx, frame, static_cast<int>(bytes));
+  controller_->handle(ctx, frame, static_cast<int>(bytes), conn);
 }
 
 std::vector<uint8_t> ModbusTableServer::answer(const std::vector<uint8_t>& frame) {
@@ -394,7 +426,7 @@ std::vector<uint8_t> ModbusTableServer::answer(const std::vector<uint8_t>& frame
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp("127.0.0.1", 502));
   modbus_set_socket(ctx.get(), sv[0]);
   controller_->tick();
-  serve_frame(ctx.get(), frame.data(), static_cast<long>(frame.size()));
+  serve_frame(ctx.get(), frame.data(), static_cast<long>(frame.size()), 0);
   std::vector<uint8_t> reply(MODBUS_TCP_MAX_ADU_LENGTH);
   const ssize_t n = ::recv(sv[1], reply.data(), reply.size(), MSG_DONTWAIT);
   reply.resize(n > 0 ? static_cast<size_t>(n) : 0);
@@ -407,6 +439,7 @@ void ModbusTableServer::serve_tcp() {
   std::unique_ptr<modbus_t, CtxDeleter> ctx(modbus_new_tcp(listen_.host.c_str(), listen_.port));
   if (!ctx) return;
   std::map<int, TcpClient> clients;
+  int connections = 0;
   core::Clock& clock = table_.clock();
   std::vector<pollfd> fds;
   uint8_t chunk[MODBUS_TCP_MAX_ADU_LENGTH];
@@ -427,6 +460,7 @@ void ModbusTableServer::serve_tcp() {
     for (auto it = clients.begin(); it != clients.end();) {
       if (!it->second.buf.empty() && now_s - it->second.partial_since_s >= kPartialFrameTimeout_s) {
         ::close(it->first);  // a frame that never completes: the client is gone or broken
+        controller_->disconnected(it->second.id);
         it = clients.erase(it);
       } else {
         ++it;
@@ -437,7 +471,7 @@ void ModbusTableServer::serve_tcp() {
       if (!p.revents) continue;
       if (p.fd == listen_fd_) {
         const int c = ::accept(listen_fd_, nullptr, nullptr);
-        if (c >= 0) clients[c];
+        if (c >= 0) clients[c].id = ++connections;
         continue;
       }
       auto it = clients.find(p.fd);
@@ -446,6 +480,7 @@ void ModbusTableServer::serve_tcp() {
       const ssize_t got = ::recv(p.fd, chunk, sizeof chunk, MSG_DONTWAIT);
       if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) {
         ::close(p.fd);  // closed or broken: drop this client
+        controller_->disconnected(cl.id);
         clients.erase(it);
         continue;
       }
@@ -457,7 +492,7 @@ void ModbusTableServer::serve_tcp() {
       while ((frame = mbap_frame_bytes(cl.buf)) > 0) {
         if (!faults_.silent) {
           modbus_set_socket(ctx.get(), p.fd);
-          serve_frame(ctx.get(), cl.buf.data(), frame);
+          serve_frame(ctx.get(), cl.buf.data(), frame, cl.id);
         }
         cl.buf.erase(cl.buf.begin(), cl.buf.begin() + frame);
         cl.partial_since_s = now_s;
@@ -465,6 +500,7 @@ void ModbusTableServer::serve_tcp() {
       const bool broken = frame < 0;
       if (broken) {
         ::close(p.fd);
+        controller_->disconnected(cl.id);
         clients.erase(it);
       }
     }

@@ -137,5 +137,12 @@ void request_abort(const std::string& reason);
 /// The same from a signal handler (async-signal-safe: one atomic store); `reason` must outlive the
 /// run (a string literal).
 void request_abort_from_signal(const char* reason) noexcept;
+/// The words for a signal that stops a run (async-signal-safe): SIGHUP is "hang-up (SIGHUP: the
+/// terminal or session closed)", and so on for SIGINT, SIGTERM and SIGQUIT.
+const char* stop_signal_reason(int sig) noexcept;
+
+/// The key that locks a turntable among this host's processes (core::DeviceLock): a Modbus TCP
+/// controller by host, port and unit, an RTU or CAN one by its line.
+std::string turntable_lock_key(const std::string& uri);
 
 }  // namespace hilbench::bench

@@ -51,6 +51,9 @@ class TurntableClient {
   /// Opens the link, identifies the controller, reads its limits, takes remote control and arms the
   /// controller's watchdog (timeout_s of simulated/controller time; 0 leaves it off).
   virtual void connect(double watchdog_timeout_s) = 0;
+  /// Opens the link, identifies the controller and reads its limits, and writes nothing: for
+  /// `status` beside a run that owns the table (its watchdog, remote mode and commands untouched).
+  virtual void observe() = 0;
   virtual const TableLimits& limits() const = 0;
   /// One full poll of the three axes.
   virtual TableState poll() = 0;

@@ -52,6 +52,9 @@ struct TableFlags {
   bool remote = false;            // bus commands obeyed (else local control)
   bool watchdog_tripped = false;  // the bench fell silent: the axes were stopped
   bool emergency_stop = false;
+  bool owned = false;  // a client holds control of the controller
+  /// The controller's watchdog timeout as it stands (0: off); -1 when the wire does not report it.
+  double watchdog_timeout_s = -1;
 };
 
 const char* command_name(Command c);

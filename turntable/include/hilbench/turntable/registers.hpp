@@ -42,6 +42,9 @@ enum AxisInput : uint16_t {
 inline constexpr uint16_t kInPollBase = 0x00FC;
 inline constexpr uint16_t kInPollTimeMs = 0x00FC;  // uint32, same as kInControllerTimeMs
 inline constexpr uint16_t kInPollGlobal = 0x00FE;  // same as kInGlobalStatus
+/// The watchdog timeout in ms as holding register kHoldWatchdogTimeoutMs has it: a client that
+/// armed it sees on every poll whether anyone changed it.
+inline constexpr uint16_t kInPollWatchdogMs = 0x00FF;
 inline constexpr uint16_t kInPollCount =
     (kInAxisBase - kInPollBase) + kInAxisStride * (kAxes - 1) + kInAxisUsed;  // 46
 
@@ -60,6 +63,10 @@ enum AxisLimitInput : uint16_t {
 inline constexpr uint16_t kHoldHeartbeat = 0x0000;          // client writes any changing value
 inline constexpr uint16_t kHoldWatchdogTimeoutMs = 0x0001;  // 0 disables the watchdog
 inline constexpr uint16_t kHoldRemote = 0x0002;  // 1 remote (bus commands obeyed), 0 local
+// Ownership (REGISTERS.md): the connection that writes remote = 1 owns the controller until it
+// writes remote = 0, closes, or the watchdog trips. Meanwhile any other connection may only read,
+// and write a stop or an emergency stop; every other write is answered with exception 06.
+inline constexpr uint16_t kExceptionBusy = 0x06;  // Modbus "server device busy"
 
 inline constexpr uint16_t kHoldAxisBase = 0x0200;  // axis a at kHoldAxisBase + a * kHoldAxisStride
 inline constexpr uint16_t kHoldAxisStride = 0x0010;
@@ -88,6 +95,7 @@ enum GlobalStatus : uint16_t {
   kGsRemote = 1u << 0,
   kGsWatchdogTripped = 1u << 1,
   kGsEmergencyStop = 1u << 2,
+  kGsOwned = 1u << 3,  // a connection owns the controller
 };
 
 // kCmdCommand: 0 none, 1 move, 2 rate, 3 sine, 4 stop, 5 emergency stop, 6 home, 7 enable,

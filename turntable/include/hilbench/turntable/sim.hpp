@@ -85,7 +85,7 @@ class ModbusTableServer {
  private:
   struct Controller;
   void serve_tcp();
-  void serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes);
+  void serve_frame(modbus_t* ctx, const uint8_t* frame, long bytes, int conn);
   void serve_rtu();
 
   SimulatedTable& table_;
