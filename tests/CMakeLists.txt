@@ -38,6 +38,13 @@ add_test(NAME hardware_profiles COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_
          ${CMAKE_BINARY_DIR}/hardware_profiles)
 set_tests_properties(hardware_profiles PROPERTIES LABELS "peer;hardware" TIMEOUT 1500)
 
+# The table never moves unattended; one process owns a bench (issue 31): kill, SIGHUP, status and
+# a second run against `sim bench`, separate processes.
+add_test(NAME bench_owner COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/bench_owner.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_CURRENT_SOURCE_DIR}/data/owner_spin.yaml
+         ${CMAKE_BINARY_DIR}/bench_owner)
+set_tests_properties(bench_owner PROPERTIES LABELS "peer;hardware" TIMEOUT 900)
+
 # junit.xml read by a consumer (python3-junitparser) and validated against the Jenkins schema.
 add_test(NAME records_junit COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_junit.py
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data
