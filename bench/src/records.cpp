@@ -182,7 +182,20 @@ records::RunRecord run_record(const nlohmann::json& man, const std::vector<Recor
   return r;
 }
 
+namespace {
+records::RunRecord record_of_folder(const std::string& run_dir);
+}  // namespace
+
 records::RunRecord run_record_of_folder(const std::string& run_dir) {
+  try {
+    return record_of_folder(run_dir);
+  } catch (const nlohmann::json::exception& e) {  // a field of the wrong type, with its path
+    throw std::runtime_error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
+  }
+}
+
+namespace {
+records::RunRecord record_of_folder(const std::string& run_dir) {
   const fs::path dir = fs::absolute(run_dir).lexically_normal();
   const nlohmann::json man = load_json_file((dir / "manifest.json").string());
   if (man.value("outcome", "") == "RUNNING")
@@ -216,6 +229,7 @@ records::RunRecord run_record_of_folder(const std::string& run_dir) {
   records::check_record(r, run_dir);
   return r;
 }
+}  // namespace
 
 int64_t record_run(const std::string& db_path, const std::string& run_dir,
                    const nlohmann::json& man, const nlohmann::json& res) {

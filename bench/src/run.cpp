@@ -187,7 +187,11 @@ class Records final : public RunObserver {
           std::fprintf(stderr, "hilbench: %d earlier record(s) sent from the outbox\n",
                        rec.drained.stored + rec.drained.already);
       } catch (const std::exception& e) {
-        std::fprintf(stderr, "hilbench: warning: database record not written: %s\n", e.what());
+        // Neither the database nor the outbox took it: the folder still holds everything.
+        std::fprintf(stderr,
+                     "hilbench: warning: database record not written (%s), nor kept in the "
+                     "outbox; `hilbench sync --run %s` sends it from the run folder later\n",
+                     e.what(), r.run_dir.c_str());
       }
     try {
       write_junit((fs::path(r.run_dir) / "junit.xml").string(), man, suites);

@@ -383,7 +383,31 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
                               const Profile& profile);
 }  // namespace
 
+namespace {
+// A manifest's wrong type or missing field, named with its file (nlohmann's message names the
+// type; JSON_DIAGNOSTICS would add the field's path, but GCC 12 warns through it in every file).
+template <typename F>
+auto naming_manifest(const std::string& run_dir, F&& f) {
+  try {
+    return f();
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
+  }
+}
+nlohmann::json reanalyze_folder(const std::string& run_dir_s, const std::string& out_dir_s);
+nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& db_path);
+}  // namespace
+
 nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_dir_s) {
+  return naming_manifest(run_dir_s, [&] { return reanalyze_folder(run_dir_s, out_dir_s); });
+}
+
+nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::string& db_path) {
+  return naming_manifest(run_dir_s, [&] { return recover_folder(run_dir_s, db_path); });
+}
+
+namespace {
+nlohmann::json reanalyze_folder(const std::string& run_dir_s, const std::string& out_dir_s) {
   const fs::path run_dir(run_dir_s), out(out_dir_s);
   const fs::path man_path = run_dir / "manifest.json";
   if (!fs::exists(man_path))
@@ -405,6 +429,8 @@ nlohmann::json reanalyze(const std::string& run_dir_s, const std::string& out_di
     throw;
   }
 }
+
+}  // namespace
 
 namespace {
 
@@ -472,7 +498,8 @@ bool run_was_interrupted(const std::string& run_dir) {
   return free;
 }
 
-nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::string& db_path) {
+namespace {
+nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& db_path) {
   const fs::path run_dir(run_dir_s);
   if (!run_was_interrupted(run_dir_s))
     throw std::runtime_error(run_dir_s + ": not an interrupted run (finished, or still running)");
@@ -549,5 +576,6 @@ nlohmann::json recover_interrupted(const std::string& run_dir_s, const std::stri
   }
   return res;
 }
+}  // namespace
 
 }  // namespace hilbench::bench

@@ -1477,3 +1477,63 @@ TEST(Csv, GzipFilesReadBackAsTheirPlainTwinAndAFileCutShortIsAnError) {
   }
   std::filesystem::remove_all(dir);
 }
+
+// Bounded inputs (issue 31): a compressed file whose text grows far past what a run writes, a line
+// past 1 MiB or a header of thousands of columns is refused naming the file, soon (never read
+// whole), and every message quotes at most a short excerpt.
+TEST(Csv, ABombALongLineAndAWideHeaderAreRefusedWithShortMessages) {
+  const std::string dir = ::testing::TempDir() + "/csv_bounds_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  auto refused = [](const std::string& path) -> std::string {
+    try {
+      core::read_csv(path);
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+    return "(read)";
+  };
+  // 64 MiB of one line, gzip -9: ~64 KB on disk.
+  ASSERT_EQ(
+      std::system(("{ printf 't_s,x\\n'; head -c 67108864 /dev/zero | tr '\\0' 7; } | gzip -9 > " +
+                   dir + "/line.csv.gz")
+                      .c_str()),
+      0);
+  std::string e = refused(dir + "/line.csv.gz");
+  EXPECT_NE(e.find("line.csv.gz:2: a line longer than the 1024 KiB"), std::string::npos) << e;
+  // 128 MiB of short rows that deflate ~1000x (a run's files: 3-20x).
+  ASSERT_EQ(
+      std::system(("{ printf 'a,b,c,d,e,f,g,h\\n'; yes 1,1,1,1,1,1,1,1 | head -c 134217728; } "
+                   "| gzip -9 > " +
+                   dir + "/bomb.csv.gz")
+                      .c_str()),
+      0);
+  e = refused(dir + "/bomb.csv.gz");
+  EXPECT_NE(e.find("bomb.csv.gz: its text grows past 200 times its compressed size"),
+            std::string::npos)
+      << e;
+  // A header of 5000 columns; a cell of 10 kB that is not a number.
+  {
+    std::ofstream f(dir + "/wide.csv");
+    for (int i = 0; i < 5000; ++i) f << (i ? "," : "") << "column_" << i;
+    f << "\n";
+  }
+  e = refused(dir + "/wide.csv");
+  EXPECT_NE(e.find("wide.csv:1: 5000 columns: more than the 4096"), std::string::npos) << e;
+  {
+    std::ofstream f(dir + "/cell.csv");
+    f << "t_s,x\n0," << std::string(10000, 'z') << "\n";
+  }
+  e = refused(dir + "/cell.csv");
+  EXPECT_NE(e.find("cell.csv:2: column 'x': not a number: 'zzzz"), std::string::npos) << e;
+  EXPECT_LT(e.size(), 200u) << e;
+  core::Table t{{"t_s"}, {}};
+  for (int i = 0; i < 3000; ++i) t.columns.push_back(std::string("c").append(std::to_string(i)));
+  try {
+    t.column("nope");
+    ADD_FAILURE();
+  } catch (const std::exception& x) {
+    EXPECT_LT(std::string(x.what()).size(), 400u) << x.what();
+    EXPECT_NE(std::string(x.what()).find("2989 more"), std::string::npos) << x.what();
+  }
+  std::filesystem::remove_all(dir);
+}

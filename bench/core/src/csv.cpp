@@ -50,12 +50,29 @@ std::vector<std::string> split_cells(std::string_view line) {
   return out;
 }
 
+namespace {
+// The column names for a message: the first dozen, each cut short, and how many more.
+std::string names_excerpt(const std::vector<std::string>& columns) {
+  std::string have;
+  for (size_t i = 0; i < columns.size() && i < 12; ++i)
+    have += (have.empty() ? "" : ", ") + excerpt(columns[i], 40);
+  if (columns.size() > 12) have += ", ... " + std::to_string(columns.size() - 12) + " more";
+  return have;
+}
+}  // namespace
+
+std::string excerpt(std::string_view s, size_t max_bytes) {
+  if (s.size() <= max_bytes) return std::string(s);
+  size_t cut = max_bytes;
+  while (cut > 0 && (static_cast<unsigned char>(s[cut]) & 0xC0) == 0x80) --cut;  // whole UTF-8
+  return std::string(s.substr(0, cut)) + "... (" + std::to_string(s.size()) + " bytes)";
+}
+
 size_t Table::column(const std::string& name) const {
   for (size_t i = 0; i < columns.size(); ++i)
     if (columns[i] == name) return i;
-  std::string have;
-  for (const auto& c : columns) have += (have.empty() ? "" : ", ") + c;
-  throw std::runtime_error("no column '" + name + "' (columns: " + have + ")");
+  throw std::runtime_error("no column '" + excerpt(name, 40) +
+                           "' (columns: " + names_excerpt(columns) + ")");
 }
 
 bool Table::has(const std::string& name) const {
@@ -67,10 +84,9 @@ bool Table::has(const std::string& name) const {
 std::string Table::first_of(const std::vector<std::string>& names) const {
   for (const auto& n : names)
     if (has(n)) return n;
-  std::string want, have;
+  std::string want;
   for (const auto& n : names) want += (want.empty() ? "'" : " or '") + n + "'";
-  for (const auto& c : columns) have += (have.empty() ? "" : ", ") + c;
-  throw std::runtime_error("no column " + want + " (columns: " + have + ")");
+  throw std::runtime_error("no column " + want + " (columns: " + names_excerpt(columns) + ")");
 }
 
 std::vector<double> Table::values(const std::string& name) const {
@@ -142,6 +158,11 @@ size_t csv_text_bytes(const std::string& path) {
 
 namespace {
 
+// Bounds on what is read: a run's lines are under 1 KiB and its files deflate 3-8x.
+constexpr size_t kMaxLineBytes = size_t{1} << 20;
+constexpr size_t kMaxColumns = 4096;
+constexpr size_t kMaxInflation = 200;
+
 // A line that cannot be read: its number (counted by the parser that met it) and what is wrong.
 struct LineError {
   int line;
@@ -166,8 +187,16 @@ int parse_lines(Read&& read, std::vector<std::string> columns, int line_no, Head
   auto parse_line = [&](std::string_view line) {
     ++line_no;
     if (line.empty() || line == "\r") return;
+    if (line.size() > kMaxLineBytes)
+      throw LineError{line_no, "a line of " + std::to_string(line.size()) +
+                                   " bytes: longer than the " +
+                                   std::to_string(kMaxLineBytes >> 10) +
+                                   " KiB a CSV line may have here (a run's are under 1 KiB)"};
     if (columns.empty()) {
       columns = header_cells(line, line_no);
+      if (columns.size() > kMaxColumns)
+        throw LineError{line_no, std::to_string(columns.size()) + " columns: more than the " +
+                                     std::to_string(kMaxColumns) + " a CSV may have here"};
       row.resize(columns.size());
       header(columns);
       return;
@@ -181,8 +210,8 @@ int parse_lines(Read&& read, std::vector<std::string> columns, int line_no, Head
       double v = 0;
       const auto [p, err] = std::from_chars(c.data(), c.data() + c.size(), v);
       if (err != std::errc() || p != c.data() + c.size())
-        throw LineError{line_no,
-                        "column '" + columns[j] + "': not a number: '" + std::string(c) + "'"};
+        throw LineError{line_no, "column '" + excerpt(columns[j], 40) + "': not a number: '" +
+                                     excerpt(c, 40) + "'"};
       row[j] = v;
     });
     if (n != row.size())
@@ -200,6 +229,9 @@ int parse_lines(Read&& read, std::vector<std::string> columns, int line_no, Head
     for (size_t e; (e = std::string_view(buf.data(), have).find('\n', b)) != buf.npos; b = e + 1)
       parse_line(std::string_view(buf.data() + b, e - b));
     kept = have - b;
+    if (kept > kMaxLineBytes)  // no line end in sight: refused before it is held whole
+      throw LineError{line_no + 1, "a line longer than the " + std::to_string(kMaxLineBytes >> 10) +
+                                       " KiB a CSV line may have here (a run's are under 1 KiB)"};
     std::memmove(buf.data(), buf.data() + b, kept);
     if (got < kBlock) {
       if (kept) parse_line(std::string_view(buf.data(), kept));
@@ -222,9 +254,19 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
   if (!f) throw io_error(path, "cannot open");
   gzbuffer(f, 1 << 17);
   bool have_header = false;
+  const bool gzip = !gzdirect(f);
+  std::error_code ec;
+  const auto packed = static_cast<size_t>(std::filesystem::file_size(path, ec));
+  size_t text_bytes = 0;
   auto read = [&](char* p, size_t n) {
     const int n_read = gzread(f, p, static_cast<unsigned>(n));
     const size_t got = n_read > 0 ? static_cast<size_t>(n_read) : 0;
+    text_bytes += got;
+    // A run's CSVs deflate 3-20x; a bomb, thousands of times.
+    if (gzip && text_bytes > (size_t{16} << 20) && text_bytes / kMaxInflation > packed)
+      throw std::runtime_error(path + ": its text grows past " + std::to_string(kMaxInflation) +
+                               " times its compressed size (" + std::to_string(packed) +
+                               " bytes): not a CSV hilbench wrote; refused");
     if (got < n) {
       int code = Z_OK;
       const char* why = gzerror(f, &code);

@@ -21,6 +21,10 @@
 
 namespace hilbench::core {
 
+/// At most max_bytes of s (whole UTF-8 characters), then "... (N bytes)": what an error message
+/// quotes of a cell, a name or a line.
+std::string excerpt(std::string_view s, size_t max_bytes);
+
 /// Memory for large arrays in transparent huge pages where the kernel offers them (madvise mode):
 /// 2 MiB a page fault instead of 4 KiB.
 template <typename T>
