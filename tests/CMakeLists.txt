@@ -159,6 +159,11 @@ foreach(fmt binary ascii)
   set_tests_properties(cli_decode_hmr2300r_golden_${fmt}_compare PROPERTIES DEPENDS cli_decode_hmr2300r_golden_${fmt})
 endforeach()
 
+# The station stays reachable: slow-loris connections, a per-address cap, Host and token checks.
+add_test(NAME station_guard COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_guard.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_BINARY_DIR}/station_guard)
+set_tests_properties(station_guard PROPERTIES LABELS "integration" TIMEOUT 120)
+
 # The station view in a real browser: Debian's chromium through chromium-driver and selenium
 # (./hilbench installs them); screenshots in build/tests/station_view/.
 add_test(NAME station_view_browser

@@ -1,13 +1,22 @@
 #include "hilbench/station/server.hpp"
 
+#include <arpa/inet.h>
 #include <httplib.h>
+#include <netdb.h>
+#include <poll.h>
 #include <pthread.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <optional>
 #include <random>
 #include <regex>
@@ -43,8 +52,135 @@ std::vector<ProfileChoice> profiles_in(const std::string& dir) {
 namespace {
 
 constexpr auto kLeaseUnattached = 10s;  // a claimed control no page's stream holds expires
-constexpr int kThreads = 32;            // the server's pool: each event stream holds one
-constexpr int kMaxViewers = 24;         // so that requests always find a thread
+// A thread per connection up to this many (each event stream holds one, a slow client one for at
+// most kRequestDeadline): 64 slow-loris connections leave room for Stop.
+constexpr int kThreads = 128;
+constexpr int kMaxViewers = 24;
+constexpr int kMaxPerClient = 32;      // connections from one address, the controlling page aside
+constexpr auto kRequestDeadline = 2s;  // the whole request (line, headers, body) arrives by then
+constexpr auto kWriteTimeout = 5s;     // a reader that takes nothing this long is dropped
+constexpr auto kRunsRefresh = 5s;      // recent runs are read from the database this often
+
+// One request per connection, read against a deadline for the whole of it (httplib's own stream
+// times out each read, so a client sending a byte a second holds a thread for ever).
+class DeadlineStream final : public httplib::Stream {
+ public:
+  DeadlineStream(int sock, Clock::time_point deadline) : sock_(sock), deadline_(deadline) {}
+  bool is_readable() const override {
+    if (pos_ < buf_.size()) return true;
+    return wait(POLLIN, deadline_);
+  }
+  bool is_writable() const override { return wait(POLLOUT, Clock::now() + kWriteTimeout); }
+  ssize_t read(char* ptr, size_t size) override {
+    if (pos_ == buf_.size()) {
+      if (!wait(POLLIN, deadline_)) return -1;
+      buf_.resize(4096);
+      const ssize_t n = ::recv(sock_, buf_.data(), buf_.size(), 0);
+      if (n <= 0) return n < 0 ? -1 : 0;
+      buf_.resize(static_cast<size_t>(n));
+      pos_ = 0;
+    }
+    const size_t n = std::min(size, buf_.size() - pos_);
+    std::memcpy(ptr, buf_.data() + pos_, n);
+    pos_ += n;
+    return static_cast<ssize_t>(n);
+  }
+  ssize_t write(const char* ptr, size_t size) override {
+    if (!is_writable()) return -1;
+    return ::send(sock_, ptr, size, MSG_NOSIGNAL);
+  }
+  void get_remote_ip_and_port(std::string& ip, int& port) const override {
+    address(::getpeername, ip, port);
+  }
+  void get_local_ip_and_port(std::string& ip, int& port) const override {
+    address(::getsockname, ip, port);
+  }
+  socket_t socket() const override { return sock_; }
+
+ private:
+  bool wait(short what, Clock::time_point until) const {
+    for (;;) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
+      if (left.count() <= 0) return false;
+      pollfd p{sock_, what, 0};
+      const int r = ::poll(&p, 1, static_cast<int>(left.count()));
+      if (r > 0) return (p.revents & (what | POLLHUP | POLLERR)) != 0;
+      if (r == 0 || errno != EINTR) return false;
+    }
+  }
+  template <typename F>
+  void address(F&& get, std::string& ip, int& port) const {
+    sockaddr_storage a{};
+    socklen_t len = sizeof a;
+    char host[NI_MAXHOST] = "", serv[NI_MAXSERV] = "";
+    if (get(sock_, reinterpret_cast<sockaddr*>(&a), &len) == 0 &&
+        ::getnameinfo(reinterpret_cast<sockaddr*>(&a), len, host, sizeof host, serv, sizeof serv,
+                      NI_NUMERICHOST | NI_NUMERICSERV) == 0) {
+      ip = host;
+      port = std::atoi(serv);
+    }
+  }
+  int sock_;
+  Clock::time_point deadline_;
+  std::string buf_;
+  size_t pos_ = 0;
+};
+
+// httplib's server with each connection served through a DeadlineStream and counted per address.
+class GuardedServer final : public httplib::Server {
+ public:
+  // httplib listens with a backlog of 5: a burst of connections (a page's files, or 64 slow
+  // clients) would wait on the kernel's SYN-ACK retries, a second and more. Listening again on
+  // the bound socket takes the system's maximum.
+  void raise_backlog() { ::listen(svr_sock_, SOMAXCONN); }
+  int connections_from(const std::string& ip) {
+    std::lock_guard<std::mutex> g(m_);
+    const auto it = per_ip_.find(ip);
+    return it == per_ip_.end() ? 0 : it->second;
+  }
+
+ private:
+  bool process_and_close_socket(socket_t sock) override {
+    DeadlineStream strm(sock, Clock::now() + kRequestDeadline);
+    std::string ip;
+    int port = 0;
+    strm.get_remote_ip_and_port(ip, port);
+    {
+      std::lock_guard<std::mutex> g(m_);
+      ++per_ip_[ip];
+    }
+    bool closed = false;
+    const bool ok = process_request(strm, true, closed, nullptr);
+    {
+      std::lock_guard<std::mutex> g(m_);
+      if (--per_ip_[ip] == 0) per_ip_.erase(ip);
+    }
+    ::shutdown(sock, SHUT_RDWR);
+    ::close(sock);
+    return ok;
+  }
+  std::mutex m_;
+  std::map<std::string, int> per_ip_;
+};
+
+// A Host header names this station (an address literal, localhost or this machine's name), not a
+// name an attacker's DNS points here (DNS rebinding).
+bool host_is_ours(std::string host) {
+  if (host.empty()) return false;
+  if (host.front() == '[') return host.find(']') != std::string::npos;  // an IPv6 literal
+  if (const size_t colon = host.rfind(':'); colon != std::string::npos) host.resize(colon);
+  std::transform(host.begin(), host.end(), host.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  in_addr v4{};
+  if (::inet_pton(AF_INET, host.c_str(), &v4) == 1) return true;
+  if (host == "localhost" || host.ends_with(".localhost")) return true;
+  char name[256] = "";
+  if (::gethostname(name, sizeof name - 1) != 0) return false;
+  std::string me = name;
+  std::transform(me.begin(), me.end(), me.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return host == me || host == me + ".local" || host.rfind(me + ".", 0) == 0;
+}
 
 void reply(httplib::Response& res, int status, const nlohmann::json& body) {
   res.status = status;
@@ -86,7 +222,7 @@ std::string random_token() {
 struct Server::Impl : bench::RunObserver {
   explicit Impl(Server& s) : self(s) {}
   Server& self;
-  httplib::Server http;
+  GuardedServer http;
   std::mutex m;
   std::thread runner, ticker;
   bool running = false;
@@ -96,10 +232,33 @@ struct Server::Impl : bench::RunObserver {
     std::string id;
     bool attached = false;
     Clock::time_point claimed;
+    int streams = 0;  // event streams open with its id: it ends when the last one closes
   };
   std::optional<Lease> lease;
   int viewers = 0;  // open event streams
   int port = 0;
+  std::mutex runs_m;
+  nlohmann::json runs_cache = nlohmann::json::array();
+  std::thread refresher;
+
+  void update_runs() {
+    nlohmann::json a = recent_runs();
+    std::lock_guard<std::mutex> g(runs_m);
+    runs_cache = std::move(a);
+  }
+  // Recent runs from the database every kRunsRefresh (and by the runner when a run has ended),
+  // on threads of their own: no request waits on the database.
+  void refresh_runs() {
+    pthread_setname_np(pthread_self(), "station runs");
+    auto next = Clock::now();
+    while (!stopping) {
+      if (Clock::now() >= next) {
+        update_runs();
+        next = Clock::now() + kRunsRefresh;
+      }
+      std::this_thread::sleep_for(100ms);
+    }
+  }
 
   // ---- control
 
@@ -187,6 +346,7 @@ struct Server::Impl : bench::RunObserver {
       std::printf("station: run %s: %s%s%s\n", run_id.c_str(), r.outcome.c_str(),
                   r.reason.empty() ? "" : " - ", r.reason.c_str());
       std::fflush(stdout);
+      update_runs();  // its row is listed by the time a page hears the verdict
       self.hub_.end_run(r.outcome, r.reason, report);
       std::lock_guard<std::mutex> g2(m);
       running = false;
@@ -219,7 +379,10 @@ struct Server::Impl : bench::RunObserver {
             res, 503,
             "too many pages watch this station (" + std::to_string(kMaxViewers) + "): close one");
       ++viewers;
-      if (!control.empty() && lease && lease->id == control) lease->attached = true;
+      if (!control.empty() && lease && lease->id == control) {
+        lease->attached = true;
+        ++lease->streams;
+      }
     }
     struct Cursor {
       uint64_t seq = 0;
@@ -262,10 +425,12 @@ struct Server::Impl : bench::RunObserver {
           return true;
         },
         [this, control](bool) {
-          // The page that held control has gone: another may take it. The run goes on.
+          // The page that held control has gone (its last stream: a reconnect opens the next
+          // before the old one closes): another may take it. The run goes on.
           std::lock_guard<std::mutex> g(m);
           --viewers;
-          if (!control.empty() && lease && lease->id == control) lease.reset();
+          if (!control.empty() && lease && lease->id == control && --lease->streams <= 0)
+            lease.reset();
         });
   }
 
@@ -327,9 +492,33 @@ struct Server::Impl : bench::RunObserver {
     return a;
   }
 
+  // The controlling page's request: its lease's id in the header (API) or the query (events).
+  bool from_controller(const httplib::Request& req) {
+    std::string id = req.get_header_value("X-Hilbench-Control");
+    if (id.empty()) id = req.get_param_value("control");
+    std::lock_guard<std::mutex> g(m);
+    return !id.empty() && lease && lease->id == id;
+  }
+
   void routes() {
     http.new_task_queue = [] { return new httplib::ThreadPool(kThreads); };
     http.set_payload_max_length(64 * 1024);  // the API's bodies are a few bytes
+    http.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+      if (!host_is_ours(req.get_header_value("Host"))) {
+        refuse(res, 421,
+               "Host '" + req.get_header_value("Host").substr(0, 80) +
+                   "' is not this station's address");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+      // Capacity kept for the page in control: Stop answers whatever else one address holds.
+      if (http.connections_from(req.remote_addr) > kMaxPerClient && !from_controller(req)) {
+        refuse(res, 503,
+               "too many connections from " + req.remote_addr + " (" +
+                   std::to_string(kMaxPerClient) + " at most): close some and try again");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+      return httplib::Server::HandlerResponse::Unhandled;
+    });
     http.set_post_routing_handler([](const httplib::Request& req, httplib::Response& res) {
       // The page's scripts are its own files only: text from a profile or a serial never runs. A
       // run's report (its own inline style, every string escaped) may run no script at all.
@@ -357,11 +546,9 @@ struct Server::Impl : bench::RunObserver {
       reply(res, 200, a);
     });
     http.Get("/api/runs", [this](const httplib::Request&, httplib::Response& res) {
-      try {
-        reply(res, 200, recent_runs());
-      } catch (const std::exception& e) {
-        refuse(res, 500, e.what());
-      }
+      // What the refresher read last: a database that hangs holds its thread, never a request's.
+      std::lock_guard<std::mutex> g(runs_m);
+      reply(res, 200, runs_cache);
     });
     http.Get("/api/events",
              [this](const httplib::Request& q, httplib::Response& r) { events(q, r); });
@@ -399,6 +586,7 @@ Server::Server(ServerOptions opt)
 Server::~Server() {
   stop();
   if (impl_->ticker.joinable()) impl_->ticker.join();
+  if (impl_->refresher.joinable()) impl_->refresher.join();
   if (impl_->runner.joinable()) impl_->runner.join();
 }
 
@@ -409,11 +597,13 @@ int Server::bind() {
   if (port <= 0)
     throw std::runtime_error("cannot listen on " + opt_.host + ":" + std::to_string(opt_.port) +
                              " (in use, or not an address of this machine)");
+  impl_->http.raise_backlog();
   impl_->port = port;
   return port;
 }
 
 void Server::serve() {
+  impl_->refresher = std::thread([this] { impl_->refresh_runs(); });
   impl_->ticker = std::thread([this] {
     pthread_setname_np(pthread_self(), "station ticker");
     while (!impl_->stopping) {
@@ -428,6 +618,7 @@ void Server::serve() {
   impl_->stopping = true;
   hub_.wake_all();
   if (impl_->ticker.joinable()) impl_->ticker.join();
+  if (impl_->refresher.joinable()) impl_->refresher.join();
 }
 
 void Server::stop() {
@@ -443,6 +634,10 @@ int serve_station(ServerOptions opt, const std::string& profiles_dir,
   opt.profiles = profiles_in(profiles_dir);
   if (opt.profiles.empty()) throw std::runtime_error("station: no profile to offer");
   if (opt.token.empty()) opt.token = random_token();
+  if (opt.token.size() < 16)
+    throw std::runtime_error(
+        "--token: at least 16 characters (a short one is guessed); without "
+        "--token the station makes a random one");
   Server server(opt);
   const int port = server.bind();
   const std::string url = "http://" + opt.host + ":" + std::to_string(port) + "/";

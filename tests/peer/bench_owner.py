@@ -6,6 +6,7 @@ manual commands as an operator starts them.
 1. `turntable status` beside a run spinning the roll axis at 90 deg/s writes nothing: the run's
    watchdog (1000 ms) stays armed, so when the run is then killed (SIGKILL) the controller stops
    the table by itself within ~1 s.
+   A run frozen for 3 s (SIGSTOP) is stopped by the watchdog and names that fault, not a lost link.
 2. SIGHUP (a closed terminal) mid-spin: the run stops the table, ends ABORTED naming SIGHUP, its
    manifest and database row say so, and the controller is handed back.
 3. A second run on the same bench, a manual rate command and a raw Modbus write (mbpoll, as another
@@ -108,6 +109,25 @@ try:
     check("watchdog" in text, "the watchdog fault is latched: " + " | ".join(text.splitlines()[:3]))
     r = hb("turntable", "--connect", uri, "reset")
     check(r.returncode == 0, "reset after the watchdog fault: " + r.stderr.strip())
+
+    # 1b. A run frozen for 3 s (SIGSTOP, as a starved or swapped process): the controller's
+    # watchdog stops the table; the run, thawed, names that fault as the cause, not a lost link.
+    f, f_dir = start_run(spin, "frozen", "")
+    wait_spinning(f, "run F")
+    f.send_signal(signal.SIGSTOP)
+    time.sleep(3)
+    f.send_signal(signal.SIGCONT)
+    try:
+        f.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        f.kill()
+        f.communicate()
+    man = json.load(open(os.path.join(f_dir, "manifest.json")))
+    check(man.get("outcome") == "ABORTED" and "watchdog" in man.get("reason", "")
+          and "link lost" not in man.get("reason", ""),
+          f"frozen 3 s: the cause is the watchdog fault: {man.get('outcome')}: {man.get('reason')}")
+    r = hb("turntable", "--connect", uri, "reset")
+    check(r.returncode == 0, "reset after the frozen run: " + r.stderr.strip())
 
     # 2. SIGHUP mid-spin.
     db = os.path.join(work, "records.db")

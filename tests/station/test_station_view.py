@@ -130,7 +130,9 @@ def hardware_confirmation(hilbench, out, tmp, log):
             fail("hilbench sim bench did not start")
         runs = os.path.join(tmp, "hw-runs")
         st, url, token = start_station(hilbench, log, ["--station-config", station_file], runs, "")
-        d = controlling_page(url, token, os.path.join(tmp, "chrome-hw"), drivers, "short", "HW-0001")
+        # The unit's own serial (sim bench's unit reports it): a typed one that differs is refused.
+        d = controlling_page(url, token, os.path.join(tmp, "chrome-hw"), drivers, "short",
+                             "2300R-00417")
         wait_for("the motion dialog",
                  lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None, 60)
         question = text(d, "confirm-text")
