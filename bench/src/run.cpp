@@ -92,12 +92,12 @@ void write_json(const fs::path& p, const nlohmann::json& j) {
   if (!o) throw core::io_error(p.string(), "write failed");
 }
 
+// The records' order (PASS < MARGINAL < FAIL < ERROR < ABORTED < INTERRUPTED): a run's verdict is
+// its worst unit's. A word not in it ranks as ERROR: nothing unknown may pass for acceptance.
 int verdict_rank(const std::string& v) {
-  if (v == "PASS") return 0;
-  if (v == "FAIL") return 2;
-  if (v == "ERROR") return 3;
-  if (v == "ABORTED") return 4;
-  return 1;  // MARGINAL and anything new: between PASS and FAIL
+  const auto& all = records::outcomes();
+  const auto it = std::find(all.begin(), all.end(), v);
+  return it == all.end() ? 3 : static_cast<int>(it - all.begin());
 }
 
 // The terminal's progress line: one observer among others.

@@ -6,6 +6,7 @@
 #include <poll.h>
 #include <pthread.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -450,9 +451,12 @@ struct Server::Impl : bench::RunObserver {
     std::error_code ec;
     const fs::path root = fs::canonical(self.opt_.runs_dir, ec);
     const fs::path file = fs::canonical(root / rel, ec);
+    // A hard link names a file that may live anywhere: a run writes none, so none is served.
+    struct stat st {};
     if (ec || !fs::is_regular_file(file) ||
         std::mismatch(root.begin(), root.end(), file.begin()).first != root.end() ||
-        !fs::exists(root / *rel.begin() / "manifest.json"))
+        !fs::exists(root / *rel.begin() / "manifest.json") || ::stat(file.c_str(), &st) != 0 ||
+        st.st_nlink != 1)
       return refuse(res, 404, "no such file");
     // Streamed in pieces: a long run's CSVs are large.
     auto in = std::make_shared<std::ifstream>(file, std::ios::binary);

@@ -401,6 +401,26 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   EXPECT_EQ(c.Get("/runs/run1/manifest.json")->status, 200);
   EXPECT_EQ(c.Get("/runs/run1/../../etc/passwd")->status, 404);
   EXPECT_EQ(c.Get("/runs/hilbench_it.db")->status, 404);
+  // Climbing to / however it is spelled, a symlink and a hard link out of a run folder: refused
+  // (issue 36: the test's traversal never climbed far enough to tell the checks apart).
+  std::string climb = "/runs/run1";
+  for (int i = 0; i < 24; ++i) climb += "/..";
+  EXPECT_EQ(c.Get(climb + "/etc/passwd")->status, 404);
+  std::string encoded = "/runs/run1";
+  for (int i = 0; i < 24; ++i) encoded += "/%2e%2e";
+  EXPECT_EQ(c.Get(encoded + "/etc/passwd")->status, 404);
+  EXPECT_EQ(c.Get("/runs/run1/%2e%2e%2f%2e%2e%2fetc%2fpasswd")->status, 404);
+  fs::create_symlink("/etc/passwd", so.runs_dir + "/run1/passwd_link");
+  EXPECT_EQ(c.Get("/runs/run1/passwd_link")->status, 404);
+  const std::string outside =
+      ::testing::TempDir() + "/hilbench_sv_secret_" + std::to_string(::getpid());
+  std::ofstream(outside) << "secret\n";
+  std::error_code link_ec;
+  fs::create_hard_link(outside, so.runs_dir + "/run1/hard_link", link_ec);
+  if (!link_ec) {
+    EXPECT_EQ(c.Get("/runs/run1/hard_link")->status, 404);
+  }
+  fs::remove(outside);
   server.stop();
   serving.join();
 }

@@ -23,28 +23,15 @@ import subprocess
 import sys
 import time
 
+import simbench
+
 hilbench, profiles_dir, spin, work = sys.argv[1:5]
 shutil.rmtree(work, ignore_errors=True)
 os.makedirs(work)
 env = dict(os.environ, HILBENCH_LOCK_DIR=os.path.join(work, "locks"))
-problems = []
-
-
-def check(cond, what):
-    print(("ok   " if cond else "FAIL ") + what, flush=True)
-    if not cond:
-        problems.append(what)
-
-
+check = simbench.Checks()
 station = os.path.join(work, "bench.station.yaml")
-bench = subprocess.Popen([hilbench, "sim", "bench", "--write-station", station],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-end = time.monotonic() + 30
-while time.monotonic() < end and not (os.path.exists(station) and os.path.getsize(station)):
-    time.sleep(0.05)
-if not os.path.exists(station):
-    bench.kill()
-    sys.exit("FAIL: sim bench wrote no station file")
+bench = simbench.start(hilbench, station, env=env)
 uri = re.search(r"^turntable:\s*(\S+)", open(station).read(), re.M).group(1)
 port = int(re.search(r":(\d+)", uri.split("//", 1)[1]).group(1))
 
@@ -175,13 +162,5 @@ try:
     check(g.returncode == 0 and res.get("verdict") == "PASS",
           f"the owning run ended as it would have: {res.get('verdict')} {res.get('reason')}")
 finally:
-    bench.send_signal(signal.SIGINT)
-    try:
-        bench.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        bench.kill()
-
-if problems:
-    print("FAILED:", "; ".join(problems))
-    sys.exit(1)
-print("PASS")
+    simbench.stop(bench)
+check.end()

@@ -20,6 +20,8 @@ import socket
 import subprocess
 import sys
 import time
+
+import simbench
 from datetime import datetime, timezone
 
 
@@ -34,15 +36,6 @@ def fail(msg):
     sys.exit(1)
 
 
-def wait_for(path, timeout_s):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if os.path.exists(path) and os.path.getsize(path) > 0:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def main():
     hilbench, profile, work = sys.argv[1:4]
     for tool in ("gpsd", "ubxtool"):
@@ -52,12 +45,9 @@ def main():
     shutil.rmtree(work, ignore_errors=True)
     os.makedirs(work)
     station = os.path.join(work, "station.yaml")
-    bench = subprocess.Popen([hilbench, "sim", "bench", "--write-station", station],
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    bench = simbench.start(hilbench, station)
     gpsd = None
     try:
-        if not wait_for(station, 20):
-            fail("sim bench wrote no station file")
         text = open(station).read()
         m = re.search(r"gnss: \{port: (\S+)\}", text)
         if not m:
@@ -145,11 +135,7 @@ def main():
         if run.returncode != 0:
             fail("a run after gpsd ended %d:\n%s%s" % (run.returncode, run.stdout, run.stderr))
     finally:
-        bench.send_signal(signal.SIGINT)
-        try:
-            bench.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            bench.kill()
+        simbench.stop(bench, timeout=20)
     print("PASS")
 
 

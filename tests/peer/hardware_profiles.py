@@ -17,6 +17,8 @@ import subprocess
 import sys
 import time
 
+import simbench
+
 hilbench, profiles_dir, dropping, work = sys.argv[1:5]
 only = sys.argv[5:]
 shutil.rmtree(work, ignore_errors=True)
@@ -26,23 +28,10 @@ problems = []
 
 def bench(name, *args):
     station = os.path.join(work, name + ".station.yaml")
-    p = subprocess.Popen([hilbench, "sim", "bench", "--write-station", station, *args],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    end = time.monotonic() + 30
-    while time.monotonic() < end and not (os.path.exists(station) and os.path.getsize(station)):
-        time.sleep(0.05)
-    if not os.path.exists(station):
-        p.kill()
-        sys.exit("FAIL: sim bench wrote no station file")
-    return p, station
+    return simbench.start(hilbench, station, *args), station
 
 
-def stop(p):
-    p.send_signal(signal.SIGINT)
-    try:
-        p.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        p.kill()
+stop = simbench.stop
 
 
 def run(profile, station, name):

@@ -123,6 +123,19 @@ TEST_P(Backend, HistoryIsNewestFirstFilteredAndARunSentTwiceIsStoredOnce) {
   EXPECT_EQ(seed.value_or(""), "18446744073709551615");
 }
 
+// One batch holding a run twice (an outbox file and a --run folder of the same run): stored once,
+// its measurements once (issue 36: the batch's own de-duplication went untested).
+TEST_P(Backend, ABatchHoldingARunTwiceStoresItOnce) {
+  rec::Store s(where_);
+  const auto twice =
+      s.put({run("u-4", "SN-4", "st-a", "2026-12-04T10:00:00Z", "PASS", {{1.0, "PASS"}}),
+             run("u-4", "SN-4", "st-a", "2026-12-04T10:00:00Z", "PASS", {{1.0, "PASS"}})});
+  ASSERT_EQ(twice.size(), 2u);
+  EXPECT_EQ(twice[0].size() + twice[1].size(), 1u);
+  EXPECT_EQ(rec::scalar(s.connection(), "SELECT COUNT(*) FROM runs").value_or(""), "1");
+  EXPECT_EQ(rec::scalar(s.connection(), "SELECT COUNT(*) FROM measurements").value_or(""), "2");
+}
+
 TEST_P(Backend, ARecordOutsideTheVocabularyIsRefusedAndNothingOfItsBatchStored) {
   rec::Store s(where_);
   auto bogus = run("b-1", "SN-1", "st-a", "2026-12-01T10:00:00Z", "PASS", {{1.0, "PASS"}});

@@ -525,3 +525,111 @@ TEST(ModbusRtu, ACountOutOfRangeIsRefusedAtOnceAndTheNextRequestIsAnswered) {
   modbus_close(m);
   modbus_free(m);
 }
+
+namespace {
+// A Modbus controller that checks nothing: the map's identity and limits, every write taken.
+// What the client sends it is what a real controller without its own checks would obey.
+struct CredulousController {
+  modbus_mapping_t* map =
+      modbus_mapping_new(0, 0, regs::kHoldAxisBase + kAxes * regs::kHoldAxisStride,
+                         regs::kInLimitBase + kAxes * regs::kInLimitStride);
+  int listen_fd = -1, port = 0;
+  std::atomic<bool> running{true};
+  std::atomic<int> command_writes{0};
+  std::thread th;
+  explicit CredulousController(const TableLimits& lim) {
+    map->tab_input_registers[regs::kInMagic] = regs::kMagic;
+    map->tab_input_registers[regs::kInVersion] = regs::kMapVersion;
+    for (int a = 0; a < kAxes; ++a) {
+      uint16_t* l = map->tab_input_registers + regs::kInLimitBase + a * regs::kInLimitStride;
+      regs::put_i32(l + regs::kLimMinPos, static_cast<int32_t>(lim[a].min_deg * 1000));
+      regs::put_i32(l + regs::kLimMaxPos, static_cast<int32_t>(lim[a].max_deg * 1000));
+      regs::put_i32(l + regs::kLimMaxRate, static_cast<int32_t>(lim[a].max_rate_dps * 1000));
+      regs::put_i32(l + regs::kLimMaxAccel, static_cast<int32_t>(lim[a].max_accel_dps2 * 1000));
+      l[regs::kLimContinuous] = lim[a].continuous;
+    }
+    modbus_t* ctx = modbus_new_tcp("127.0.0.1", 0);
+    listen_fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ::bind(listen_fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    ::listen(listen_fd, 4);
+    socklen_t len = sizeof a;
+    ::getsockname(listen_fd, reinterpret_cast<sockaddr*>(&a), &len);
+    port = ntohs(a.sin_port);
+    th = std::thread([this, ctx] {
+      while (running) {
+        const int c = ::accept(listen_fd, nullptr, nullptr);
+        if (c < 0) break;
+        modbus_set_socket(ctx, c);
+        uint8_t q[MODBUS_TCP_MAX_ADU_LENGTH];
+        for (int n; running && (n = modbus_receive(ctx, q)) > 0;) {
+          const int hl = modbus_get_header_length(ctx);
+          const int addr = (q[hl + 1] << 8) | q[hl + 2];
+          if (q[hl] == MODBUS_FC_WRITE_MULTIPLE_REGISTERS && addr >= regs::kHoldAxisBase)
+            ++command_writes;
+          modbus_reply(ctx, q, n, map);
+        }
+        ::close(c);
+      }
+      modbus_free(ctx);
+    });
+  }
+  ~CredulousController() {
+    running = false;
+    ::shutdown(listen_fd, SHUT_RDWR);
+    ::close(listen_fd);
+    th.join();
+    modbus_mapping_free(map);
+  }
+};
+}  // namespace
+
+// The client's own limit check, on every axis and for every kind of limit, against a controller
+// that would obey anything (issue 36: a client skipping one axis's check passed every test, the
+// simulated controller checking again behind it).
+TEST(ModbusClient, RefusesEveryAxisAndLimitKindBeforeSendingAnything) {
+  TableLimits lim = default_table_limits();
+  for (auto& l : lim) l.continuous = false;  // a position window on every axis
+  CredulousController ctl(lim);
+  auto c = make_turntable_client("modbus-tcp://127.0.0.1:" + std::to_string(ctl.port) + "?unit=1");
+  c->connect(0);
+  for (int a = 0; a < kAxes; ++a) {
+    const AxisLimits& l = lim[a];
+    const std::vector<std::pair<std::string, AxisCommand>> beyond = {
+        {"position",
+         {.command = Command::kMove, .target_deg = l.max_deg + 1, .rate_dps = 1, .accel_dps2 = 1}},
+        {"position",
+         {.command = Command::kMove, .target_deg = l.min_deg - 1, .rate_dps = 1, .accel_dps2 = 1}},
+        {"rate",
+         {.command = Command::kMove,
+          .target_deg = 0,
+          .rate_dps = l.max_rate_dps * 1.01,
+          .accel_dps2 = 1}},
+        {"acceleration",
+         {.command = Command::kMove,
+          .target_deg = 0,
+          .rate_dps = 1,
+          .accel_dps2 = l.max_accel_dps2 * 1.01}},
+        {"sine rate",
+         {.command = Command::kSine,
+          .rate_dps = 0,
+          .accel_dps2 = 0,
+          .amplitude_deg = 10,
+          .frequency_hz = l.max_rate_dps / (2 * M_PI * 10) * 1.1}},
+    };
+    for (const auto& [kind, cmd] : beyond) {
+      const int before = ctl.command_writes.load();
+      EXPECT_THROW(c->command(a, cmd), LimitError) << kAxisNames[a] << " " << kind;
+      EXPECT_EQ(ctl.command_writes.load(), before) << kAxisNames[a] << " " << kind << ": sent";
+    }
+    // Within every limit: sent (the controller obeys).
+    const int before = ctl.command_writes.load();
+    c->command(a, {.command = Command::kMove,
+                   .target_deg = l.max_deg - 1,
+                   .rate_dps = l.max_rate_dps / 2,
+                   .accel_dps2 = l.max_accel_dps2 / 2});
+    EXPECT_EQ(ctl.command_writes.load(), before + 1) << kAxisNames[a];
+  }
+}

@@ -1,6 +1,7 @@
 // The verdict rules (issue 15, point 1; docs/verdicts.md).
 #include <gtest/gtest.h>
 
+#include "hilbench/bench/run.hpp"
 #include "hilbench/bench/verdict.hpp"
 
 using namespace hilbench;
@@ -101,4 +102,27 @@ TEST(Verdict, ANonFiniteValueFailsItsLimit) {
   EXPECT_EQ(j.measurements[0]["outcome"], "FAIL");
   EXPECT_EQ(j.measurements[2]["description"],
             "spread of receipt times around the sensor's sample grid (timing health)");
+}
+
+// Several units on one table: the run's verdict is its worst unit's, over every pair of outcomes
+// (issue 36: MARGINAL ranked level with PASS went unseen), and every unit that did not pass is in
+// the reason.
+TEST(Verdict, TheRunIsItsWorstUnitOverEveryPairOfOutcomes) {
+  const std::vector<std::string> order = {"PASS",  "MARGINAL", "FAIL",
+                                          "ERROR", "ABORTED",  "INTERRUPTED"};
+  for (size_t i = 0; i < order.size(); ++i)
+    for (size_t j = 0; j < order.size(); ++j) {
+      const std::vector<hilbench::bench::UnitResult> units = {
+          {"SN-A", order[i], order[i] == "PASS" ? "" : "a's reason", "/a", {}},
+          {"SN-B", order[j], order[j] == "PASS" ? "" : "b's reason", "/b", {}}};
+      const auto r = hilbench::bench::run_results(units, nlohmann::json::object());
+      EXPECT_EQ(r["verdict"], order[std::max(i, j)]) << order[i] << " + " << order[j];
+      const std::string reason = r["reason"];
+      EXPECT_EQ(reason.find("SN-A " + order[i]) != std::string::npos, order[i] != "PASS") << reason;
+      EXPECT_EQ(reason.find("SN-B " + order[j]) != std::string::npos, order[j] != "PASS") << reason;
+    }
+  // A word the vocabulary does not have is never taken for acceptance.
+  const auto odd = hilbench::bench::run_results(
+      {{"SN-A", "PASS", "", "/a", {}}, {"SN-B", "BOGUS", "?", "/b", {}}}, nlohmann::json::object());
+  EXPECT_EQ(odd["verdict"], "BOGUS");
 }
