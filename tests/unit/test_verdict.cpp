@@ -1,6 +1,7 @@
 // The verdict rules (issue 15, point 1; docs/verdicts.md).
 #include <gtest/gtest.h>
 
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/verdict.hpp"
 
@@ -125,4 +126,48 @@ TEST(Verdict, TheRunIsItsWorstUnitOverEveryPairOfOutcomes) {
   const auto odd = hilbench::bench::run_results(
       {{"SN-A", "PASS", "", "/a", {}}, {"SN-B", "BOGUS", "?", "/b", {}}}, nlohmann::json::object());
   EXPECT_EQ(odd["verdict"], "BOGUS");
+}
+
+// Names from devices and operators (issue 31): one rule for every serial, one way to a folder name.
+TEST(Names, SerialsWithControlFormatOrSeparatorCharactersAreRefusedAndFoldersNeverClimb) {
+  using hilbench::bench::folder_name;
+  using hilbench::bench::serial_problem;
+  EXPECT_EQ(serial_problem("2300R-00417"), "");
+  EXPECT_EQ(serial_problem("<script>pwned=1</script>"), "");  // text, shown as text
+  EXPECT_EQ(serial_problem("Prüfling-7"), "");
+  EXPECT_NE(serial_problem("SN\x85"
+                           "1")
+                .find("UTF-8"),
+            std::string::npos);  // a lone C1 byte
+  EXPECT_NE(serial_problem("SN\xC2\x85"
+                           "1")
+                .find("U+0085"),
+            std::string::npos);  // NEL, Cc
+  EXPECT_NE(serial_problem("SN\xE2\x80\xA8"
+                           "1")
+                .find("U+2028"),
+            std::string::npos);  // Zl
+  EXPECT_NE(serial_problem("SN\xE2\x80\xAE"
+                           "1")
+                .find("U+202E"),
+            std::string::npos);  // bidi, Cf
+  EXPECT_NE(serial_problem("SN\xEF\xBB\xBF"
+                           "1")
+                .find("U+FEFF"),
+            std::string::npos);  // Cf
+  EXPECT_NE(serial_problem("SN\t1").find("U+0009"), std::string::npos);
+  EXPECT_NE(serial_problem("   ").find("only spaces"), std::string::npos);
+  EXPECT_NE(serial_problem("\xE3\x80\x80").find("only spaces"), std::string::npos);  // U+3000
+  EXPECT_NE(serial_problem("").find("empty"), std::string::npos);
+  EXPECT_NE(serial_problem(std::string(65, 'A')).find("64"), std::string::npos);
+  EXPECT_NE(serial_problem("\xC0\xAF").find("UTF-8"), std::string::npos);  // overlong '/'
+  EXPECT_EQ(folder_name(".."), "%2E%2E");
+  EXPECT_EQ(folder_name("."), "%2E");
+  EXPECT_EQ(folder_name("a/../b\\c%"), "a%2F..%2Fb%5Cc%25");
+  EXPECT_EQ(folder_name("SN-1"), "SN-1");
+  EXPECT_THROW(hilbench::bench::unit_dir_of_manifest("units/../../etc"), std::runtime_error);
+  EXPECT_THROW(hilbench::bench::unit_dir_of_manifest("/etc"), std::runtime_error);
+  EXPECT_THROW(hilbench::bench::unit_dir_of_manifest("units//x"), std::runtime_error);
+  EXPECT_EQ(hilbench::bench::unit_dir_of_manifest("units/SN-1"), "units/SN-1");
+  EXPECT_EQ(hilbench::bench::unit_dir_of_manifest("."), ".");
 }
