@@ -1,10 +1,14 @@
 // hilbench: the command line. Each subcommand lives in a file of its own (cli/*.cpp).
+#include <algorithm>
 #include <csignal>
 #include <cstdio>
+#include <string_view>
+#include <vector>
 
 #include "command.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/core/lookup.hpp"
 #include "hilbench/core/memory.hpp"
 #include "hilbench/version.hpp"
 
@@ -21,6 +25,7 @@ int main(int argc, char** argv) {
   hilbench::core::keep_freed_memory();
   CLI::App app{"hilbench: hardware-in-the-loop bench for magnetometer/GNSS attitude measurement (" +
                std::string(hilbench::kCodeVersion) + ")"};
+  app.name("hilbench");
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(hilbench::kCodeVersion));
   std::vector<std::unique_ptr<Command>> commands;
@@ -28,7 +33,28 @@ int main(int argc, char** argv) {
                    add_calibrate, add_filter, add_field, add_sim, add_turntable, add_analyze,
                    add_decode, add_validate, add_station})
     commands.push_back(add(app));
-  CLI11_PARSE(app, argc, argv);
+  // Usage errors exit 2 (CLI11's own codes, 105-109, mean nothing to a script); help and
+  // --version exit 0. A mistyped command gets the nearest one.
+  if (argc < 2) {
+    std::printf("%s", app.help().c_str());
+    return 0;
+  }
+  if (argv[1][0] != '-') {
+    std::vector<std::string_view> names;
+    for (const auto* sub : app.get_subcommands({})) names.push_back(sub->get_name());
+    if (std::find(names.begin(), names.end(), std::string_view(argv[1])) == names.end()) {
+      const std::string near = hilbench::core::nearest_name(argv[1], names);
+      std::fprintf(stderr, "hilbench: no command '%s'%s; `hilbench --help` lists them\n", argv[1],
+                   near.empty() ? "" : (" (did you mean '" + near + "'?)").c_str());
+      return 2;
+    }
+  }
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);  // prints help, the version, or the error with its usage
+    return rc == 0 ? 0 : 2;
+  }
   // A closed terminal or a dropped SSH session (SIGHUP) stops as SIGTERM does: the table brought
   // to rest, the run ABORTED and recorded. A reader gone from a pipe is no reason to stop.
   for (const int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, on_signal);

@@ -1,4 +1,4 @@
-add_library(hilbench_core STATIC src/clock.cpp src/csv.cpp src/io.cpp src/lock.cpp src/module.cpp
+add_library(hilbench_core STATIC src/clock.cpp src/csv.cpp src/io.cpp src/lock.cpp src/lookup.cpp src/module.cpp
   src/paths.cpp)
 target_include_directories(hilbench_core PUBLIC include ${CMAKE_BINARY_DIR}/generated)
 target_compile_definitions(hilbench_core PRIVATE

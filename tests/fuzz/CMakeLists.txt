@@ -40,6 +40,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
 add_library(config_fuzz STATIC
   ${ROOT}/bench/core/src/csv.cpp ${ROOT}/bench/core/src/io.cpp ${ROOT}/bench/core/src/paths.cpp
+  ${ROOT}/bench/core/src/lookup.cpp
   ${ROOT}/analysis/src/field.cpp
   ${ROOT}/turntable/src/axis.cpp ${ROOT}/turntable/src/uri.cpp ${ROOT}/turntable/src/sim.cpp
   ${ROOT}/sensors/src/devices.cpp ${ROOT}/sensors/src/capture.cpp

@@ -343,13 +343,17 @@ TEST(Parameters, BadCommandLineValuesAreRefusedWithTheirReason) {
       {{"decode", "--sensor", "hmr2300r", "--input", csv, "--output", out, "--skip", "-5"},
        "--skip"},
       {{"sim", "turntable", "--listen", "modbus-tcp://127.0.0.1:80000"}, "outside 0-65535"},
+      {{"histroy"}, "no command 'histroy' (did you mean 'history'?)"},
+      {{"history", "--outcome", "PASSED"}, "--outcome 'PASSED': not an outcome"},
+      {{"history", "--since", "2026-02-31"}, "no day 31 in that month"},
+      {{"run"}, "profile is required"},
   };
   for (const auto& [args, says] : cases) {
     Cli cli(args);
     const int rc = cli.wait(30);
     std::string line;
     for (const auto& a : args) line += a + " ";
-    EXPECT_NE(rc, 0) << line << "\n" << cli.output();
+    EXPECT_EQ(rc, 2) << line << "\n" << cli.output();  // a usage error: 2, never CLI11's 105-109
     EXPECT_NE(rc, -1) << line << ": still running";
     EXPECT_NE(cli.output().find(says), std::string::npos) << line << "\n" << cli.output();
   }

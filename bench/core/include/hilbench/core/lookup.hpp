@@ -3,9 +3,11 @@
 // an array in enumerator order (with a static_assert on its size); sparse codes get (key, value)
 // pairs.
 #include <optional>
+#include <string>
 #include <string_view>
 #include <type_traits>
 #include <utility>
+#include <vector>
 
 namespace hilbench::core {
 
@@ -41,5 +43,9 @@ constexpr V lookup(const std::pair<K, V> (&table)[N], K key, V fallback) {
     if (k == key) return v;
   return fallback;
 }
+
+/// For "did you mean": the candidate nearest to name by edit distance, when within a third of
+/// name's length; empty when none is that near.
+std::string nearest_name(std::string_view name, const std::vector<std::string_view>& candidates);
 
 }  // namespace hilbench::core
