@@ -116,7 +116,8 @@ int print_result(const bench::RunResult& r) {
       std::printf("  unit %-16s %s%s%s\n", u.serial.c_str(), u.verdict.c_str(),
                   u.reason.empty() ? "" : " - ", u.reason.c_str());
   if (r.db_row > 0)
-    std::printf("recorded as run %lld (hilbench history)\n", static_cast<long long>(r.db_row));
+    std::printf("recorded as run %lld (hilbench history%s)\n", static_cast<long long>(r.db_row),
+                r.simulated ? " --mode simulated" : "");
   if (r.wall_seconds > 0 && r.simulated)
     std::printf("simulated %.1f s in %.1f s wall (%.1fx real time)\n", r.simulated_seconds,
                 r.wall_seconds, r.simulated_seconds / r.wall_seconds);
