@@ -64,6 +64,7 @@ class CanClient final : public TurntableClient {
   void observe() override { open_and_identify(); }
 
   void open_and_identify() {
+    if (socket_) return;  // observed first, then taken: one socket, one receiver
     try {
       socket_ = std::make_unique<can::Socket>(uri_.interface, clock_);
       socket_->count_on(can::wire_to_drives(uri_.interface), can::wire_to_bench(uri_.interface));
@@ -92,8 +93,24 @@ class CanClient final : public TurntableClient {
     check_latched();
     TableState s;
     s.controller_time_s = clock_->now_s();  // CiA 402 drives carry no time: the bench's SYNC time
-    sync_round();
-    check_heartbeats();
+    if (controlling_) {
+      sync_round();
+      check_heartbeats();
+    } else {
+      // An observer sends no SYNC (a bus has one SYNC producer, and drives not yet operational
+      // send no PDOs): each drive's state by SDO reads, which change nothing.
+      for (int a = 0; a < kAxes; ++a) {
+        const auto sw = static_cast<uint16_t>(sdo_read(a, od::kStatusword, 0));
+        const auto pos = static_cast<int32_t>(sdo_read(a, od::kPositionActual, 0));
+        const auto vel = static_cast<int32_t>(sdo_read(a, od::kVelocityActual, 0));
+        const auto mode = static_cast<int8_t>(sdo_read(a, od::kModesDisplay, 0));
+        const auto err = static_cast<uint16_t>(sdo_read(a, od::kErrorCode, 0));
+        std::lock_guard<std::mutex> g(m_);
+        NodeState& n = nodes_[a];
+        n.statusword = sw, n.position_inc = pos, n.velocity_inc = vel, n.mode = mode;
+        n.error_code = err;
+      }
+    }
     std::lock_guard<std::mutex> g(m_);
     s.table.remote = true;  // CiA 402 drives on the bus obey the bus
     for (int a = 0; a < kAxes; ++a) {
@@ -209,6 +226,19 @@ class CanClient final : public TurntableClient {
   }
 
   void heartbeat() override { send(canopen::heartbeat(kMasterNodeId, NmtState::kOperational)); }
+
+  // Handed back after a clean end: the drives stop watching the bench's heartbeat (consumer time
+  // 0), so a run or a manual move that ended does not leave them to trip when this process goes.
+  void release() noexcept override {
+    if (!controlling_) return;
+    controlling_ = false;
+    for (int a = 0; a < kAxes; ++a) {
+      try {
+        sdo_write(a, od::kConsumerHeartbeat, 1, 0, 4);
+      } catch (...) {  // teardown: the bus may be the thing that failed
+      }
+    }
+  }
 
   void stop_all() noexcept override {
     if (!controlling_) return;  // never took the drives: they are someone else's to stop
