@@ -98,6 +98,11 @@ class Postgres final : public Connection {
                         "in PGPASSFILE or ~/.pgpass, never in the URI)");
     }
     exec("SET client_min_messages = warning");
+    // A lock another station holds, or a server too busy to finish, is given up after as long as
+    // SQLite's lock wait, and the record waits in the outbox; the URI's own
+    // options=-c statement_timeout=... wins.
+    if (scalar(*this, "SELECT setting FROM pg_settings WHERE name = 'statement_timeout'") == "0")
+      exec("SET statement_timeout = '300s'");
   }
   ~Postgres() override { pq().PQfinish(conn_); }
 
@@ -157,8 +162,12 @@ class Postgres final : public Connection {
     if (pq().PQstatus(conn_) != CONNECTION_OK)
       throw Unreachable(shown_ + ": connection lost: " + e);
     const char* state = r ? pq().PQresultErrorField(r, PG_DIAG_SQLSTATE) : nullptr;
-    // 57P01..57P03: the server shutting down or not yet accepting; 08xxx: connection exceptions.
-    if (state && (std::strncmp(state, "57P", 3) == 0 || std::strncmp(state, "08", 2) == 0))
+    // 57P01..57P03: the server shutting down or not yet accepting; 08xxx: connection exceptions;
+    // 57014 a statement timed out (a lock held past it), 55P03 a lock not granted, 40001/40P01 a
+    // transaction another one beat: each is "try later".
+    if (state && (std::strncmp(state, "57P", 3) == 0 || std::strncmp(state, "08", 2) == 0 ||
+                  std::strcmp(state, "57014") == 0 || std::strcmp(state, "55P03") == 0 ||
+                  std::strcmp(state, "40001") == 0 || std::strcmp(state, "40P01") == 0))
       throw Unreachable(shown_ + ": " + e);
     throw std::runtime_error(shown_ + ": " + e);
   }

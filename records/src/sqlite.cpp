@@ -154,7 +154,8 @@ class Sqlite final : public Connection {
     const auto now = std::chrono::steady_clock::now();
     if (attempt == 0) d.busy_since_ = now, d.next_note_s_ = 2, d.signals_at_start_ = g_stop_signals;
     const double waited_s = std::chrono::duration<double>(now - d.busy_since_).count();
-    if (g_stop_signals != d.signals_at_start_ || waited_s > kLockWait_s) return 0;
+    d.stopped_ = g_stop_signals != d.signals_at_start_;
+    if (d.stopped_ || waited_s > kLockWait_s) return 0;
     if (waited_s >= d.next_note_s_) {
       std::fprintf(stderr, "hilbench: %s is locked by another process: waiting (%.0f s of %.0f)\n",
                    d.path_.c_str(), waited_s, kLockWait_s);
@@ -171,8 +172,11 @@ class Sqlite final : public Connection {
                         integrity() + "): nothing was written to it; keep the file for recovery " +
                         "(sqlite3 " + path_ + " .recover) and give --db another file");
     if (primary == SQLITE_BUSY || primary == SQLITE_LOCKED)
-      throw Unreachable(path_ + ": locked by another process past " +
-                        std::to_string(static_cast<int>(kLockWait_s)) + " s: " + what);
+      throw Unreachable(path_ + ": locked by another process" +
+                        (stopped_
+                             ? std::string("; the wait given up at a stop signal")
+                             : " past " + std::to_string(static_cast<int>(kLockWait_s)) + " s") +
+                        ": " + what);
     if (primary == SQLITE_CANTOPEN || primary == SQLITE_IOERR || primary == SQLITE_FULL ||
         primary == SQLITE_READONLY || primary == SQLITE_PERM)
       throw Unreachable(path_ + ": " + what);
@@ -204,6 +208,7 @@ class Sqlite final : public Connection {
   std::chrono::steady_clock::time_point busy_since_;
   double next_note_s_ = 0;
   int signals_at_start_ = 0;
+  bool stopped_ = false;
 };
 
 }  // namespace

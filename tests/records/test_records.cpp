@@ -4,12 +4,16 @@
 // damaged file, and the outbox.
 #include <gtest/gtest.h>
 #include <sqlite3.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
+#include <csignal>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <sstream>
 
 #include "hilbench/records/outbox.hpp"
@@ -48,6 +52,9 @@ rec::Filter by(std::string rec::Filter::*field, const std::string& value) {
   f.*field = value;
   return f;
 }
+
+std::string temp_db(const char* name);
+std::string slurp(const std::string& p);
 
 class Backend : public ::testing::TestWithParam<std::string> {
  protected:
@@ -308,7 +315,106 @@ TEST_P(Backend, ASchemaFromANewerHilbenchIsRefusedAndLeftAlone) {
   EXPECT_TRUE(c->has_table("runs"));
 }
 
+// ---------------------------------------------------------------- the outbox, the store failing
+
+// Three records waiting for `where`, one of them (unit SN-BAD) one the database will refuse.
+// Returns the outbox files in the order sync sends them (by name), with which is the bad one.
+struct Waiting {
+  std::string outbox;
+  std::vector<std::string> files;
+  size_t bad = 0;
+};
+Waiting three_waiting(const std::string& where, const std::string& name) {
+  Waiting w{::testing::TempDir() + "/outbox_" + name + "_" + std::to_string(::getpid()), {}, 0};
+  fs::remove_all(w.outbox);
+  for (const char* unit : {"SN-OK1", "SN-BAD", "SN-OK2"})
+    rec::spool(w.outbox, where,
+               run(std::string(name).append("-").append(unit), unit, "st", "2026-12-01T00:00:00Z",
+                   "PASS", {{1.0, "PASS"}}));
+  for (const auto& e : fs::directory_iterator(w.outbox)) w.files.push_back(e.path().string());
+  std::sort(w.files.begin(), w.files.end());
+  for (size_t i = 0; i < w.files.size(); ++i)
+    if (slurp(w.files[i]).find("SN-BAD") != std::string::npos) w.bad = i;
+  return w;
+}
+
+size_t still_there(const Waiting& w) {
+  return static_cast<size_t>(
+      std::count_if(w.files.begin(), w.files.end(), [](const auto& f) { return fs::exists(f); }));
+}
+
+// A database that connects and then refuses a record (here a trigger: a constraint error) keeps
+// every record of the failed transaction in the outbox, counted as waiting; what committed before
+// it is stored and its files gone. Mutation M-outbox-remove-early (tests/mutation/) breaks this.
+TEST_P(Backend, TheOutboxKeepsWhatAStoreRefusesAfterConnectingAndCountsItWaiting) {
+  const Waiting w = three_waiting(where_, "refuse");
+  {
+    rec::Store s(where_);  // the schema there: the failure comes after connecting
+    if (GetParam() == "sqlite") {
+      s.connection().exec(
+          "CREATE TRIGGER refuse_bad BEFORE INSERT ON runs WHEN NEW.unit = 'SN-BAD' "
+          "BEGIN SELECT RAISE(ABORT, 'refused by the test''s trigger'); END");
+    } else {
+      s.connection().exec(
+          "CREATE FUNCTION refuse_bad() RETURNS trigger LANGUAGE plpgsql AS $f$ BEGIN "
+          "IF NEW.unit = 'SN-BAD' THEN RAISE EXCEPTION 'refused by the test''s trigger' "
+          "USING ERRCODE = '23514'; END IF; RETURN NEW; END $f$; "
+          "CREATE TRIGGER refuse_bad BEFORE INSERT ON runs FOR EACH ROW "
+          "EXECUTE FUNCTION refuse_bad()");
+    }
+  }
+  // All three in one transaction: nothing stored, all three kept.
+  const auto whole = rec::sync(w.outbox, where_);
+  EXPECT_NE(whole.error.find("refused by the test's trigger"), std::string::npos) << whole.error;
+  EXPECT_EQ(whole.stored, 0);
+  EXPECT_EQ(whole.waiting, 3);
+  EXPECT_EQ(still_there(w), 3u);
+  // One per transaction: those before the refused one are stored, it and those after it wait.
+  const auto one_by_one = rec::sync(w.outbox, where_, false, 1);
+  EXPECT_FALSE(one_by_one.error.empty());
+  EXPECT_EQ(one_by_one.stored, static_cast<int>(w.bad));
+  EXPECT_EQ(one_by_one.waiting, static_cast<int>(3 - w.bad));
+  for (size_t i = 0; i < w.files.size(); ++i)
+    EXPECT_EQ(fs::exists(w.files[i]), i >= w.bad) << w.files[i];
+  {
+    rec::Store s(where_);
+    EXPECT_EQ(s.history({}).size(), w.bad);
+    s.connection().exec("DROP TRIGGER refuse_bad" +
+                        std::string(GetParam() == "sqlite" ? "" : " ON runs"));
+  }
+  const auto later = rec::sync(w.outbox, where_);
+  EXPECT_TRUE(later.error.empty()) << later.error;
+  EXPECT_EQ(later.stored, static_cast<int>(3 - w.bad));
+  EXPECT_EQ(later.waiting, 0);
+  EXPECT_TRUE(fs::is_empty(w.outbox));
+  EXPECT_EQ(rec::Store(where_).history({}).size(), 3u);
+}
+
+// Another station holding the runs table past the statement timeout (the URI's own, here 0.5 s;
+// 300 s by default): "try later", every record kept.
+class PostgresOnly : public Backend {};
+
+TEST_P(PostgresOnly, ATableLockedPastTheStatementTimeoutKeepsEveryRecordWaiting) {
+  const std::string where = where_ + "&options=-c%20statement_timeout%3D500";
+  rec::Store(where).history({});  // the schema made
+  const Waiting w = three_waiting(where, "locked");
+  auto holder = rec::connect(where_);
+  holder->exec("BEGIN; LOCK TABLE runs IN EXCLUSIVE MODE");
+  const auto locked = rec::sync(w.outbox, where);
+  EXPECT_NE(locked.error.find("statement timeout"), std::string::npos) << locked.error;
+  EXPECT_EQ(locked.stored, 0);
+  EXPECT_EQ(locked.waiting, 3);
+  EXPECT_EQ(still_there(w), 3u);
+  holder->exec("ROLLBACK");
+  const auto later = rec::sync(w.outbox, where);
+  EXPECT_EQ(later.stored, 3);
+  EXPECT_TRUE(fs::is_empty(w.outbox));
+}
+
 INSTANTIATE_TEST_SUITE_P(Records, Backend, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& param_info) { return param_info.param; });
+// SQLite's lock held: RecordsOutbox.ALockHeldUntilAStopSignalKeepsEveryRecordWaiting.
+INSTANTIATE_TEST_SUITE_P(Records, PostgresOnly, ::testing::Values("postgresql"),
                          [](const auto& param_info) { return param_info.param; });
 
 // ---------------------------------------------------------------- SQLite's own
@@ -431,6 +537,53 @@ TEST(RecordsOutbox, ARecordTheDatabaseCannotTakeWaitsInTheOutboxUntilSync) {
   EXPECT_EQ(next.drained.already, 1);
   EXPECT_EQ(s.history({}).size(), 3u);
   EXPECT_TRUE(fs::is_empty(outbox));
+}
+
+// The disk full after connecting (here the file-size limit at 0: every write fails as on a full
+// disk): the record waits in the outbox.
+TEST(RecordsOutbox, ADiskFullAfterConnectingKeepsEveryRecordWaiting) {
+  const std::string db = temp_db("full");
+  auto open = rec::connect(db);  // keeps -wal and -shm in place, so connecting writes nothing
+  rec::Store(db).history({});
+  const Waiting w = three_waiting(db, "full");
+  struct rlimit was {};
+  ASSERT_EQ(::getrlimit(RLIMIT_FSIZE, &was), 0);
+  auto* old = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit none = was;
+  none.rlim_cur = 0;
+  ASSERT_EQ(::setrlimit(RLIMIT_FSIZE, &none), 0);
+  const auto full = rec::sync(w.outbox, db, false, 1);
+  ::setrlimit(RLIMIT_FSIZE, &was);
+  std::signal(SIGXFSZ, old);
+  EXPECT_NE(full.error.find("disk I/O error"), std::string::npos) << full.error;
+  EXPECT_EQ(full.stored, 0);
+  EXPECT_EQ(full.waiting, 3);
+  EXPECT_EQ(still_there(w), 3u);
+  EXPECT_EQ(rec::sync(w.outbox, db).stored, 3);
+  EXPECT_TRUE(fs::is_empty(w.outbox));
+}
+
+// Another process holding the write lock: the wait (5 minutes at most) is given up at a stop
+// signal, and every record waits. The signal is sent until sync returns: the first may come
+// before the wait began.
+TEST(RecordsOutbox, ALockHeldUntilAStopSignalKeepsEveryRecordWaiting) {
+  const std::string db = temp_db("held");
+  rec::Store(db).history({});
+  const Waiting w = three_waiting(db, "held");
+  auto holder = rec::connect(db);
+  holder->exec("BEGIN IMMEDIATE");
+  auto result = std::async(std::launch::async, [&] { return rec::sync(w.outbox, db); });
+  while (result.wait_for(std::chrono::milliseconds(20)) != std::future_status::ready)
+    rec::stop_database_waits();
+  const auto held = result.get();
+  EXPECT_NE(held.error.find("locked by another process"), std::string::npos) << held.error;
+  EXPECT_NE(held.error.find("stop signal"), std::string::npos) << held.error;
+  EXPECT_EQ(held.stored, 0);
+  EXPECT_EQ(held.waiting, 3);
+  EXPECT_EQ(still_there(w), 3u);
+  holder->exec("ROLLBACK");
+  EXPECT_EQ(rec::sync(w.outbox, db).stored, 3);
+  EXPECT_TRUE(fs::is_empty(w.outbox));
 }
 
 TEST(RecordsUri, APasswordIsNeverShownOrStored) {
