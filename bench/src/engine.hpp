@@ -130,6 +130,15 @@ struct LineRun {
 
 using TableSample = TablePoll;
 
+// The devices a run opens: on hardware the station file's (else the command line's), in
+// simulation the simulated world's.
+struct BenchDevices {
+  std::string turntable_uri, gnss_dev;
+  std::vector<std::string> mag_devs;
+  std::vector<int> mag_bauds;
+  std::vector<int> mag_ids;  // a unit's ID on a shared line, -1: its own port
+};
+
 class Run {
  public:
   explicit Run(const RunOptions& opt);
@@ -137,6 +146,7 @@ class Run {
   RunResult execute();
 
  private:
+  BenchDevices hardware_devices() const;
   // The stages, in order.
   void take_bench_locks();
   void prepare();

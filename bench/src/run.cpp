@@ -452,17 +452,12 @@ void Run::prepare() {
 // One owner per bench: the turntable and every port this run will open, locked before any is
 // opened (a second run is refused here, before a folder, a record or a byte on a wire).
 void Run::take_bench_locks() {
-  std::string table = opt_.turntable_uri, gnss = opt_.bn250_dev;
-  std::vector<std::string> mags = opt_.magnetometer_devs;
-  if (station_) {
-    table = station_->turntable_uri;
-    gnss = station_->gnss_port;
-    for (const auto& m : station_->magnetometers) mags.push_back(m.port.device);
-  }
+  const BenchDevices d = hardware_devices();
   try {
-    if (!table.empty()) locks_.emplace_back(turntable_lock_key(table), "the turntable " + table);
-    std::set<std::string> ports(mags.begin(), mags.end());  // a shared line once
-    if (!gnss.empty()) ports.insert(gnss);
+    if (!d.turntable_uri.empty())
+      locks_.emplace_back(turntable_lock_key(d.turntable_uri), "the turntable " + d.turntable_uri);
+    std::set<std::string> ports(d.mag_devs.begin(), d.mag_devs.end());  // a shared line once
+    if (!d.gnss_dev.empty()) ports.insert(d.gnss_dev);
     for (const auto& p : ports) locks_.emplace_back("serial:" + core::device_key(p), "port " + p);
   } catch (const core::BusyError& e) {
     throw ProfileError(std::string(e.what()) + "; nothing was opened or sent");
@@ -511,31 +506,34 @@ void Run::make_clock() {
 
 // ---- connect: simulated world, turntable, heartbeat; limits before anything moves
 
+BenchDevices Run::hardware_devices() const {
+  BenchDevices d{opt_.turntable_uri, opt_.bn250_dev, opt_.magnetometer_devs, {}, {}};
+  d.mag_bauds.assign(d.mag_devs.size(), opt_.hmr2300r_baud);
+  d.mag_ids.assign(d.mag_devs.size(), -1);
+  if (station_) {  // the station file names the bench's devices (checked in prepare)
+    d.turntable_uri = station_->turntable_uri;
+    d.gnss_dev = station_->gnss_port;
+    for (const auto& m : station_->magnetometers) {
+      d.mag_devs.push_back(m.port.device);
+      d.mag_bauds.push_back(m.port.baud);
+      d.mag_ids.push_back(m.port.device_id);
+    }
+  }
+  return d;
+}
+
 void Run::connect() {
   stage("connect");
   core::Clock& clock = *clock_;
   field_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
-  std::string turntable_uri = opt_.turntable_uri, gnss_dev = opt_.bn250_dev;
-  std::vector<std::string> mag_devs = opt_.magnetometer_devs;
-  std::vector<int> mag_bauds(mag_devs.size(), opt_.hmr2300r_baud);
-  std::vector<int> mag_ids(mag_devs.size(), -1);  // a unit's ID on a shared line, -1: own port
+  // With --sim the devices are the simulated world's, and a station file gives the run its ID.
+  BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
   if (station_) {
-    // The station file names the bench's devices (checked in prepare). With --sim the devices
-    // are simulated and the station gives the run its ID.
-    const StationConfig& st = *station_;
-    if (!opt_.sim) {
-      turntable_uri = st.turntable_uri;
-      gnss_dev = st.gnss_port;
-      for (const auto& m : st.magnetometers) {
-        mag_devs.push_back(m.port.device);
-        mag_bauds.push_back(m.port.baud);
-        mag_ids.push_back(m.port.device_id);
-      }
-    }
-    if (opt_.station == "unknown") manifest_["station"] = st.station;
-    manifest_["station_config"] = st.file;
-    typed_id_ = st.typed_id;
+    if (opt_.station == "unknown") manifest_["station"] = station_->station;
+    manifest_["station_config"] = station_->file;
+    typed_id_ = station_->typed_id;
   }
+  auto& [turntable_uri, gnss_dev, mag_devs, mag_bauds, mag_ids] = dev;
   if (opt_.sim) {
     manifest_["sim_config"] = sim_config_.file;
     // What the simulated receiver moves at: the truth for eq 2's flight path (analysis).
@@ -555,7 +553,6 @@ void Run::connect() {
       sim_events_.back()->arm(ev.t_s);
     }
     turntable_uri = world_->turntable_uri();
-    mag_devs.clear();
     for (size_t i = 0; i < world_->magnetometers(); ++i) {
       mag_devs.push_back(world_->magnetometer_path(i));
       mag_bauds.push_back(sim_config_.units[i].baud);
