@@ -164,6 +164,13 @@ add_test(NAME station_guard COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_BINARY_DIR}/station_guard)
 set_tests_properties(station_guard PROPERTIES LABELS "integration" TIMEOUT 120)
 
+# A PostgreSQL server gone silent (tests/records/test_hung_db.py speaks the protocol's start): a run
+# and the station view go on without it.
+add_test(NAME records_hung_db COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_hung_db.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml
+         ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_BINARY_DIR}/records_hung_db)
+set_tests_properties(records_hung_db PROPERTIES LABELS "records" TIMEOUT 600)
+
 # The station view in a real browser: Debian's chromium through chromium-driver and selenium
 # (./hilbench installs them); screenshots in build/tests/station_view/.
 add_test(NAME station_view_browser

@@ -2,8 +2,13 @@
 // ~/.pgpass, a service file, PG* variables); hilbench never prints or stores a password.
 #include <dlfcn.h>
 #include <libpq-fe.h>
+#include <poll.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 
 #include "backends.hpp"
@@ -17,10 +22,12 @@ namespace {
 // when they draw.
 // clang-format off
 #define HILBENCH_PQ_ALL(X)                                                       \
-  X(PQclear) X(PQconnectdbParams) X(PQconninfoFree) X(PQconninfoParse)           \
-  X(PQerrorMessage) X(PQexec) X(PQexecParams) X(PQfinish) X(PQfreemem)           \
-  X(PQgetisnull) X(PQgetlength) X(PQgetvalue) X(PQntuples) X(PQresultErrorField) \
-  X(PQresultErrorMessage) X(PQresultStatus) X(PQstatus)
+  X(PQclear) X(PQconnectdbParams) X(PQconninfo) X(PQconninfoFree)                \
+  X(PQconninfoParse) X(PQconsumeInput) X(PQerrorMessage) X(PQfinish) X(PQflush)  \
+  X(PQfreemem) X(PQgetResult) X(PQgetisnull) X(PQgetlength) X(PQgetvalue)        \
+  X(PQisBusy) X(PQntuples) X(PQresultErrorField) X(PQresultErrorMessage)         \
+  X(PQresultStatus) X(PQsendQuery) X(PQsendQueryParams) X(PQsetnonblocking)      \
+  X(PQsocket) X(PQstatus)
 // clang-format on
 struct LibPq {
 #define HILBENCH_PQ(name) decltype(&::name) name = nullptr;
@@ -97,20 +104,44 @@ class Postgres final : public Connection {
                         "-d '" + shown_ + "'; that the user and database exist; a password goes " +
                         "in PGPASSFILE or ~/.pgpass, never in the URI)");
     }
+    try {
+      setup_session();
+    } catch (...) {
+      pq().PQfinish(conn_);  // no destructor runs for a constructor that throws
+      throw;
+    }
+  }
+  ~Postgres() override { pq().PQfinish(conn_); }
+
+ private:
+  void setup_session() {
+    pq().PQsetnonblocking(conn_, 1);
+    // Until the server said its statement timeout, a reply may take as long as connecting may: a
+    // server that accepted the connection and then answers nothing is hung.
+    reply_wait_s_ = connect_timeout_s();
     exec("SET client_min_messages = warning");
     // A lock another station holds, or a server too busy to finish, is given up after as long as
     // SQLite's lock wait, and the record waits in the outbox; the URI's own
     // options=-c statement_timeout=... wins.
-    if (scalar(*this, "SELECT setting FROM pg_settings WHERE name = 'statement_timeout'") == "0")
+    auto timeout_ms =
+        scalar(*this, "SELECT setting FROM pg_settings WHERE name = 'statement_timeout'");
+    if (timeout_ms == "0") {
       exec("SET statement_timeout = '300s'");
+      timeout_ms = "300000";
+    }
+    // The server ends a statement at its timeout; one that has not answered some time after it
+    // (a host frozen, a network gone quiet) will not.
+    const double timeout_s = std::max(std::atof(timeout_ms.value_or("0").c_str()) / 1000.0, 0.1);
+    reply_wait_s_ = timeout_s + std::min(timeout_s, 30.0);
   }
-  ~Postgres() override { pq().PQfinish(conn_); }
 
+ public:
   std::string kind() const override { return "postgresql"; }
   std::string where() const override { return shown_; }
 
   void exec(const std::string& sql) override {
-    Result r{pq().PQexec(conn_, sql.c_str())};
+    alive();
+    Result r{wait_result(pq().PQsendQuery(conn_, sql.c_str()) == 1)};
     check(r.r);
   }
 
@@ -135,8 +166,9 @@ class Postgres final : public Connection {
           },
           params[i]);
     }
-    Result r{pq().PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr,
-                               ptrs.data(), nullptr, nullptr, 0)};
+    alive();
+    Result r{wait_result(pq().PQsendQueryParams(conn_, sql.c_str(), static_cast<int>(params.size()),
+                                                nullptr, ptrs.data(), nullptr, nullptr, 0) == 1)};
     check(r.r);
     if (!each) return;
     const int n = pq().PQntuples(r.r);
@@ -154,6 +186,87 @@ class Postgres final : public Connection {
   std::string bytewise() const override { return " COLLATE \"C\""; }
 
  private:
+  double connect_timeout_s() const {
+    double s = 10;
+    if (PQconninfoOption* o = pq().PQconninfo(conn_)) {
+      for (PQconninfoOption* k = o; k->keyword; ++k)
+        if (std::strcmp(k->keyword, "connect_timeout") == 0 && k->val && std::atof(k->val) > 0)
+          s = std::atof(k->val);
+      pq().PQconninfoFree(o);
+    }
+    return s;
+  }
+
+  // A connection given up on (no reply in time) is not used again: its server may answer the
+  // abandoned statement whenever it wakes.
+  void alive() const {
+    if (!dead_.empty()) throw Unreachable(shown_ + ": " + dead_);
+  }
+
+  // Waits until the socket is ready or gives up: the reply deadline passed, or a stop signal.
+  void wait_socket(short events, std::chrono::steady_clock::time_point deadline, int signals) {
+    for (;;) {
+      if (stop_signals_so_far() != signals) {
+        dead_ = "the wait for the server given up at a stop signal";
+        throw Unreachable(shown_ + ": " + dead_);
+      }
+      const auto left = deadline - std::chrono::steady_clock::now();
+      if (left <= std::chrono::steady_clock::duration::zero()) {
+        char b[160];
+        std::snprintf(b, sizeof b,
+                      "no reply in %.0f s: the server or the network to it is hung (the "
+                      "statement timeout passed without an answer)",
+                      reply_wait_s_);
+        dead_ = b;
+        throw Unreachable(shown_ + ": " + dead_);
+      }
+      // In slices: a stop signal is seen within 0.1 s.
+      const auto ms = std::min<long long>(
+          100, std::chrono::duration_cast<std::chrono::milliseconds>(left).count() + 1);
+      pollfd p{pq().PQsocket(conn_), events, 0};
+      const int n = ::poll(&p, 1, static_cast<int>(ms));
+      if (n > 0) return;
+      if (n < 0 && errno != EINTR) return;  // PQconsumeInput says what is wrong
+    }
+  }
+
+  // The reply to the statement just sent: its first error, else its last result. Nothing waits
+  // past the reply deadline (libpq's own calls wait forever on a silent server).
+  PGresult* wait_result(bool sent) {
+    if (!sent) return nullptr;
+    const auto deadline = std::chrono::steady_clock::now() +
+                          std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                              std::chrono::duration<double>(reply_wait_s_));
+    const int signals = stop_signals_so_far();
+    for (int f; (f = pq().PQflush(conn_)) != 0;) {
+      if (f < 0) return nullptr;
+      wait_socket(POLLOUT | POLLIN, deadline, signals);
+      if (!pq().PQconsumeInput(conn_)) return nullptr;
+    }
+    PGresult *error = nullptr, *last = nullptr;
+    for (;;) {
+      while (pq().PQisBusy(conn_)) {
+        wait_socket(POLLIN, deadline, signals);
+        if (!pq().PQconsumeInput(conn_)) break;
+      }
+      PGresult* r = pq().PQgetResult(conn_);
+      if (!r) break;
+      const auto st = pq().PQresultStatus(r);
+      if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK && !error) {
+        error = r;
+      } else {
+        pq().PQclear(last);
+        last = r;
+      }
+      if (pq().PQstatus(conn_) != CONNECTION_OK) break;
+    }
+    if (error) {
+      pq().PQclear(last);
+      return error;
+    }
+    return last;
+  }
+
   void check(const PGresult* r) {
     const auto st = r ? pq().PQresultStatus(r) : PGRES_FATAL_ERROR;
     if (st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) return;
@@ -174,6 +287,8 @@ class Postgres final : public Connection {
 
   std::string shown_;
   PGconn* conn_ = nullptr;
+  double reply_wait_s_ = 10;
+  std::string dead_;  // why the connection was given up on
 };
 
 }  // namespace

@@ -217,6 +217,10 @@ void stop_database_waits() noexcept {
   ++g_stop_signals;
 }
 
+int stop_signals_so_far() noexcept {
+  return g_stop_signals;
+}
+
 std::unique_ptr<Connection> open_sqlite(const std::string& path) {
   return std::make_unique<Sqlite>(path);
 }

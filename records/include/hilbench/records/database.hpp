@@ -73,7 +73,8 @@ std::unique_ptr<Connection> connect(const std::string& where);
 std::string placeholder(size_t k);
 
 /// A database locked by another process is waited for (up to 5 minutes, said on stderr every
-/// 10 s); this (async-signal-safe, from a signal handler) makes a wait under way give up at once.
+/// 10 s), a PostgreSQL reply up to its statement timeout and a little more; this
+/// (async-signal-safe, from a signal handler) makes a wait under way give up at once.
 void stop_database_waits() noexcept;
 
 /// The single value of a one-row, one-column query (empty when no row).
