@@ -21,7 +21,7 @@ target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undef
 
 add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/records.cpp cli/calibrate.cpp
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp
-  cli/station.cpp)
+  cli/station.cpp cli/docs.cpp)
 target_link_libraries(hilbench PRIVATE hilbench_bench CLI11::CLI11)
 # The station view's declarations only: its code is the module (station/CMakeLists.txt), which
 # finds the run engine here through the exported hilbench symbols.

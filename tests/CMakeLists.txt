@@ -164,6 +164,12 @@ add_test(NAME station_guard COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_BINARY_DIR}/station_guard)
 set_tests_properties(station_guard PROPERTIES LABELS "integration" TIMEOUT 120)
 
+# Installed without the source tree: cmake --install into a prefix moved elsewhere, and the .deb
+# (cpack; its contents unpacked), each running the acceptance profile with the trees hidden.
+add_test(NAME install_tree COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/install/test_install.py
+         ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(install_tree PROPERTIES LABELS "integration" TIMEOUT 900)
+
 # A PostgreSQL server gone silent (tests/records/test_hung_db.py speaks the protocol's start): a run
 # and the station view go on without it.
 add_test(NAME records_hung_db COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_hung_db.py

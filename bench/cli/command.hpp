@@ -44,6 +44,11 @@ std::unique_ptr<Command> add_decode(CLI::App& app);
 std::unique_ptr<Command> add_validate(CLI::App& app);
 std::unique_ptr<Command> add_station(CLI::App& app);
 
+/// The man page (roff) and the bash completion script, from the parser's tree (the build writes
+/// both: hilbench --man, hilbench --bash-completion).
+std::string man_page(const CLI::App& app);
+std::string bash_completion(const CLI::App& app);
+
 /// A finite number within [lo, hi]: CLI::Range lets NaN through (every comparison with it is
 /// false).
 CLI::Validator finite_in(double lo, double hi);

@@ -39,6 +39,15 @@ int main(int argc, char** argv) {
     std::printf("%s", app.help().c_str());
     return 0;
   }
+  // For the build (not in --help): the man page and the completion, from this parser.
+  if (argc == 2 && std::string_view(argv[1]) == "--man") {
+    std::printf("%s", man_page(app).c_str());
+    return 0;
+  }
+  if (argc == 2 && std::string_view(argv[1]) == "--bash-completion") {
+    std::printf("%s", bash_completion(app).c_str());
+    return 0;
+  }
   if (argv[1][0] != '-') {
     std::vector<std::string_view> names;
     for (const auto* sub : app.get_subcommands({})) names.push_back(sub->get_name());

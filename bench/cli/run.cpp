@@ -24,7 +24,9 @@ class RunCommand final : public Command {
   explicit RunCommand(CLI::App& app)
       : Command(app, "run",
                 "Run a profile, on simulated devices (--sim) or on the bench's hardware") {
-    sub_.add_option("profile", ro_.profile_path, "Profile YAML (see fixtures/profiles/README.md)")
+    sub_.add_option(
+            "profile", ro_.profile_path,
+            "Profile YAML (shipped ones and their format: " + core::fixtures_dir() + "/profiles/)")
         ->required()
         ->check(CLI::ExistingFile);
     sub_.add_option("--out", ro_.out_dir, "Run folder to create (never overwritten)")->required();
@@ -33,8 +35,9 @@ class RunCommand final : public Command {
         "Simulated turntable and sensors (Modbus on 127.0.0.1, sensors on ptys), in lockstep "
         "virtual time (docs/lockstep.md)");
     sub_.add_option("--sim-config", ro_.sim_config,
-                    "Simulator config YAML (default fixtures/sim/default.yaml; "
-                    "four_units.yaml: four units, rs485_bus.yaml: four on one RS-485 line)")
+                    "Simulator config YAML (default " + core::fixtures_dir() +
+                        "/sim/default.yaml; four_units.yaml: four units, rs485_bus.yaml: four on "
+                        "one RS-485 line)")
         ->needs(sim);
     add_seed(sub_, ro_.seed);
     sub_.add_option("--time-scale", ro_.time_scale,
@@ -68,13 +71,17 @@ class RunCommand final : public Command {
                     "report its residual")
         ->check(CLI::ExistingFile);
     sub_.add_option("--table-config", ro_.table_config,
-                    "Hardware: the table's limits (YAML, see fixtures/tables/)")
+                    "Hardware: the table's limits (YAML, as " + core::fixtures_dir() +
+                        "/tables/example.yaml)")
         ->excludes(sim);
     sub_.add_flag("--yes", yes_, "Hardware: move without asking for confirmation")->excludes(sim);
-    st_ = sub_.add_option("--station-config", ro_.station_config,
-                          "The station file naming the turntable, the units, the receiver and the "
-                          "table's limits (fixtures/stations/example.yaml); with --sim: the "
-                          "station's ID and its places for units (the sim config's units must fit)")
+    st_ = sub_.add_option(
+                  "--station-config", ro_.station_config,
+                  "The station file naming the turntable, the units, the receiver and the "
+                  "table's limits (as " +
+                      core::fixtures_dir() +
+                      "/stations/example.yaml); with --sim: the "
+                      "station's ID and its places for units (the sim config's units must fit)")
               ->check(CLI::ExistingFile)
               ->excludes(tt_)
               ->excludes(hm_)

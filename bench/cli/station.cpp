@@ -46,7 +46,8 @@ class StationCommand final : public Command {
     sub_.add_option("--operator", ro_.operator_name, "Operator name in the records")
         ->default_val("unknown");
     sub_.add_option("--profiles", profiles_dir_,
-                    "Folder whose *.yaml profiles the page offers (default fixtures/profiles)");
+                    "Folder whose *.yaml profiles the page offers (default " +
+                        core::fixtures_dir() + "/profiles)");
     sub_.add_option("--runs", runs_dir_, "Folder the run folders are made in")->default_val("runs");
     db_ = add_db_option(sub_, ro_.db_path, true);
     sub_.add_flag("--compress", ro_.compress,

@@ -3,6 +3,7 @@
 
 #include "command.hpp"
 #include "hilbench/bench/validate.hpp"
+#include "hilbench/core/paths.hpp"
 
 namespace hilbench::cli {
 
@@ -18,9 +19,10 @@ class ValidateCommand final : public Command {
     sub_.add_option("profile", profile_, "Profile YAML")->required();
     auto* table = sub_.add_option("--table-config", table_config_,
                                   "A real table's limits (turntable: section)");
-    auto* sim = sub_.add_option("--sim-config", sim_config_,
-                                "A simulated world: its table's limits (default: "
-                                "fixtures/sim/default.yaml when no other limits are given)");
+    auto* sim =
+        sub_.add_option("--sim-config", sim_config_,
+                        "A simulated world: its table's limits (default: " + core::fixtures_dir() +
+                            "/sim/default.yaml when no other limits are given)");
     sub_.add_option("--station-config", station_config_,
                     "A station file: its devices' models against the profile, and its table "
                     "config unless --table-config is given");

@@ -85,8 +85,9 @@ def ctest(build, args, log):
     rc = sh(cmd, cwd=build, log=log, check=False)
     with open(log, errors="replace") as f:
         text = f.read()
-    failed = re.findall(r"^\s*\d+ - (\S+) \((?:Failed|Timeout|SEGFAULT|Subprocess aborted|"
-                        r"Child aborted|Exception|Not Run|[^)]*)\)", text, re.M)
+    # "  12 - Suite.Name/param  # GetParam() = ... (Failed)": the test's name, its state.
+    failed = re.findall(r"^\s*\d+ - (\S+).*\((?:Failed|Timeout|SEGFAULT|Subprocess aborted|"
+                        r"Child aborted|Exception|Not Run|[^)]*)\)\s*$", text, re.M)
     if rc != 0 and not failed:
         failed = ["(ctest: " + (text.strip().splitlines() or ["no output"])[-1] + ")"]
     return rc == 0, failed

@@ -235,8 +235,9 @@ TEST_P(Backend, CpkAndPpkNeedTwentyFiveValuesJudgedByOneSetOfLimits) {
                        "st-a", start, "PASS", {{v, "PASS"}}));
   }
   for (int i = 0; i < 5; ++i) {  // another profile, judged against 1.5
-    auto r = run(std::string("a").append(std::to_string(i)), "SN-A" + std::to_string(i), "st-a",
-                 "2026-12-02T00:0" + std::to_string(i) + ":00Z", "PASS", {{1.1, "PASS"}});
+    auto r =
+        run(std::string("a").append(std::to_string(i)), "SN-A" + std::to_string(i), "st-a",
+            "2026-12-02T00:0" + std::to_string(i) + ":00Z", "PASS", {{1.1 + 0.05 * i, "PASS"}});
     r.profile = "acceptance";
     r.units[0].measurements[0].high = 1.5;
     runs.push_back(r);
@@ -251,7 +252,9 @@ TEST_P(Backend, CpkAndPpkNeedTwentyFiveValuesJudgedByOneSetOfLimits) {
   const auto& g = st.groups[0].profile == "tiny" ? st.groups[0] : st.groups[1];
   const auto& other = st.groups[0].profile == "tiny" ? st.groups[1] : st.groups[0];
   EXPECT_EQ(g.summary.n, 30);
-  EXPECT_FALSE(other.summary.cpk());  // 5 values
+  EXPECT_FALSE(other.summary.cpk());  // 5 values, spread: too few, not "no spread"
+  EXPECT_NE(other.summary.capability_note().find("n = 5 < 25"), std::string::npos)
+      << other.summary.capability_note();
   // By hand: mean, the sample sigma, the mean moving range / 1.128, and the nearer limit (2.0).
   double mean = 0;
   for (double v : tiny) mean += v / 30;

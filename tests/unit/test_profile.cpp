@@ -79,6 +79,32 @@ TEST(Profile, StepBeyondTheTableIsRefusedWithItsLine) {
   }
 }
 
+// Every axis of a move, a rate step and a sine checked against its own axis's limits: a table whose
+// one axis is the tight one (a windowed yaw, a slow roll) refuses the step naming that axis.
+TEST(Profile, EachAxisOfEveryStepKindIsCheckedAgainstItsOwnLimits) {
+  const char* names[] = {"roll", "pitch", "yaw"};
+  for (int a = 0; a < 3; ++a) {
+    turntable::TableLimits lim;
+    for (auto& l : lim) l = turntable::AxisLimits{-170, 170, false, 200, 400};
+    lim[a] = turntable::AxisLimits{-45, 45, false, 20, 40};  // the tight one
+    const std::string n = names[a];
+    const std::vector<std::pair<std::string, std::string>> steps = {
+        {"move: {" + n + "_deg: 60, rate_dps: 10, accel_dps2: 10}", "outside the window"},
+        {"move: {" + n + "_deg: 10, rate_dps: 30, accel_dps2: 10}", "deg/s is outside"},
+        {"move: {" + n + "_deg: 10, rate_dps: 10, accel_dps2: 50}", "acceleration"},
+        {"sine: {axis: " + n + ", amplitude_deg: 10, frequency_hz: 0.5, duration_s: 2}",
+         "sine peak rate"},
+    };
+    for (const auto& [step, said] : steps) {
+      const std::string p = write_tmp("name: x\nsteps:\n  - " + step + "\n");
+      const auto v = limit_violations(load_profile(p), lim);
+      ASSERT_EQ(v.size(), 1u) << n << ": " << step;
+      EXPECT_NE(v[0].find(p + ":3: step 1: " + n + ": "), std::string::npos) << v[0];
+      EXPECT_NE(v[0].find(said), std::string::npos) << v[0];
+    }
+  }
+}
+
 TEST(Profile, SphereCoverageAttitudesAreNotCorrelated) {
   // Roll and yaw once followed the same golden-angle sequence: every point had roll == yaw.
   const Profile p = load_profile(core::fixtures_dir() + "/profiles/calibration.yaml");

@@ -99,19 +99,28 @@ TEST_F(ModbusTable, ServerRefusesACommandBeyondLimitsFromAnyClient) {
   modbus_free(ctx);
 }
 
+// The watchdog trips at its timeout after the last heartbeat, not merely some time later: where the
+// axis comes to rest says when (the controller's time, whatever the host's speed). The heartbeat
+// of connect() comes between t0 and t1, so the move ran for between 3 - (t1 - t0) and 3 s.
 TEST_F(ModbusTable, WatchdogStopsTheTableWhenTheHeartbeatStops) {
   auto c = make_turntable_client(server.uri());
-  c->connect(0.5);
+  const double t0 = clock.now_s();
+  c->connect(3.0);
   c->command(0, move(170, 20, 100));  // long move, no heartbeat
+  const double t1 = clock.now_s();
   TableState s;
-  for (int i = 0; i < 300; ++i) {
+  for (int i = 0; i < 2000; ++i) {
     s = c->poll();
-    if (s.axes[0].faulted()) break;
+    if (s.axes[0].faulted() && s.axes[0].rate_dps == 0) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   EXPECT_TRUE(s.axes[0].faulted());
   EXPECT_EQ(s.axes[0].fault, Fault::kWatchdog);
   EXPECT_TRUE(s.table.watchdog_tripped);
+  // 20 deg/s reached in 0.2 s at 100 deg/s^2 (2 deg), then 20 deg/s; stopping takes <= 2 deg.
+  auto moved_deg = [](double t_s) { return t_s <= 0.2 ? 50 * t_s * t_s : 2 + 20 * (t_s - 0.2); };
+  EXPECT_LE(s.axes[0].position_deg, moved_deg(3.0) + 2.5);
+  EXPECT_GE(s.axes[0].position_deg, moved_deg(std::max(0.0, 3.0 - (t1 - t0))) - 0.5);
   EXPECT_THROW(c->command(0, move(0, 20, 100)), TurntableError);  // refused while faulted
 }
 
@@ -590,19 +599,24 @@ struct CredulousController {
 // that would obey anything (issue 36: a client skipping one axis's check passed every test, the
 // simulated controller checking again behind it).
 TEST(ModbusClient, RefusesEveryAxisAndLimitKindBeforeSendingAnything) {
-  TableLimits lim = default_table_limits();
-  for (auto& l : lim) l.continuous = false;  // a position window on every axis
+  // A position window on every axis, and an acceleration limit high enough that a sine can break
+  // its rate limit alone (each case must be refused for its own limit, not another's).
+  TableLimits lim;
+  for (auto& l : lim) l = AxisLimits{-90, 90, false, 100, 5000};
+  lim[2] = AxisLimits{-170, 175, false, 120, 6000};
   CredulousController ctl(lim);
   auto c = make_turntable_client("modbus-tcp://127.0.0.1:" + std::to_string(ctl.port) + "?unit=1");
   c->connect(0);
   for (int a = 0; a < kAxes; ++a) {
     const AxisLimits& l = lim[a];
+    // What each case breaks, and the words of its refusal.
+    const double sine_accel_hz = std::sqrt(1.1 * l.max_accel_dps2 / 0.1) / (2 * M_PI);
     const std::vector<std::pair<std::string, AxisCommand>> beyond = {
-        {"position",
+        {"outside the window",
          {.command = Command::kMove, .target_deg = l.max_deg + 1, .rate_dps = 1, .accel_dps2 = 1}},
-        {"position",
+        {"outside the window",
          {.command = Command::kMove, .target_deg = l.min_deg - 1, .rate_dps = 1, .accel_dps2 = 1}},
-        {"rate",
+        {"deg/s is outside",
          {.command = Command::kMove,
           .target_deg = 0,
           .rate_dps = l.max_rate_dps * 1.01,
@@ -612,16 +626,37 @@ TEST(ModbusClient, RefusesEveryAxisAndLimitKindBeforeSendingAnything) {
           .target_deg = 0,
           .rate_dps = 1,
           .accel_dps2 = l.max_accel_dps2 * 1.01}},
-        {"sine rate",
+        // 10 deg at 1.1 x the rate limit: its peak acceleration (1.21 R^2 / 10) within the limit.
+        {"sine peak rate",
          {.command = Command::kSine,
           .rate_dps = 0,
           .accel_dps2 = 0,
           .amplitude_deg = 10,
           .frequency_hz = l.max_rate_dps / (2 * M_PI * 10) * 1.1}},
+        // 0.1 deg at 1.1 x the acceleration limit: its peak rate within the limit.
+        {"sine peak acceleration",
+         {.command = Command::kSine,
+          .rate_dps = 0,
+          .accel_dps2 = 0,
+          .amplitude_deg = 0.1,
+          .frequency_hz = sine_accel_hz}},
+        {"sine swing",
+         {.command = Command::kSine,
+          .target_deg = l.max_deg - 1,
+          .rate_dps = 0,
+          .accel_dps2 = 0,
+          .amplitude_deg = 2,
+          .frequency_hz = 0.01}},
     };
     for (const auto& [kind, cmd] : beyond) {
       const int before = ctl.command_writes.load();
-      EXPECT_THROW(c->command(a, cmd), LimitError) << kAxisNames[a] << " " << kind;
+      try {
+        c->command(a, cmd);
+        ADD_FAILURE() << kAxisNames[a] << " " << kind << ": not refused";
+      } catch (const LimitError& e) {
+        EXPECT_NE(std::string(e.what()).find(kind), std::string::npos)
+            << kAxisNames[a] << ": refused for another limit: " << e.what();
+      }
       EXPECT_EQ(ctl.command_writes.load(), before) << kAxisNames[a] << " " << kind << ": sent";
     }
     // Within every limit: sent (the controller obeys).

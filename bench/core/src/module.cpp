@@ -19,9 +19,12 @@ void* load_module(const std::string& file_name, const char* env_var, const std::
   if (const char* env = std::getenv(env_var); env && *env) {
     path = env;
   } else {
+    // Installed: PREFIX/lib/hilbench/; a build tree: beside the executable.
     std::error_code ec;
     const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-    path = (exe.parent_path() / file_name).string();
+    const auto installed = exe.parent_path().parent_path() / "lib" / "hilbench" / file_name;
+    path = std::filesystem::exists(installed, ec) ? installed.string()
+                                                  : (exe.parent_path() / file_name).string();
   }
   // RTLD_NOW: a symbol the module needs and does not find fails here, with its name. Never closed:
   // the plots leave VTK's threads behind.
