@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <csignal>
 #include <cstdio>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -13,6 +14,29 @@
 #include "hilbench/version.hpp"
 
 namespace {
+// A mistyped option (--ouy for --out): the nearest of the command's own options, if one is near.
+void suggest_option(const CLI::App& app, int argc, char** argv) {
+  const CLI::App* cmd = &app;
+  for (bool deeper = true; deeper;) {
+    deeper = false;
+    for (const CLI::App* sub : cmd->get_subcommands({}))
+      if (sub->parsed()) cmd = sub, deeper = true;
+  }
+  std::vector<std::string> known;
+  for (const CLI::Option* o : cmd->get_options())
+    for (const auto& l : o->get_lnames()) known.push_back("--" + l);
+  std::vector<std::string_view> names(known.begin(), known.end());
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg.rfind("--", 0) != 0 || arg.size() < 3) continue;
+    arg = arg.substr(0, arg.find('='));
+    if (std::find(known.begin(), known.end(), arg) != known.end()) continue;
+    if (const std::string near = hilbench::core::nearest_name(arg, names); !near.empty())
+      std::fprintf(stderr, "hilbench: no option '%s' (did you mean '%s'?)\n", arg.c_str(),
+                   near.c_str());
+  }
+}
+
 void on_signal(int sig) {
   hilbench::cli::note_stop_signal(sig);
   hilbench::bench::stop_database_waits();
@@ -62,6 +86,7 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     const int rc = app.exit(e);  // prints help, the version, or the error with its usage
+    if (rc != 0) suggest_option(app, argc, argv);
     return rc == 0 ? 0 : 2;
   }
   // A closed terminal or a dropped SSH session (SIGHUP) stops as SIGTERM does: the table brought

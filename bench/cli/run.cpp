@@ -58,9 +58,9 @@ class RunCommand final : public Command {
     bn_ = sub_.add_option("--bn250", ro_.bn250_dev, "BN-250 serial device")->excludes(sim);
     sub_.add_option("--unit", ro_.unit,
                     "Name of the unit under test in the record (default: the serial number the "
-                    "magnetometer reports)")
-        ->default_val("unknown");
-    sub_.add_option("--station", ro_.station, "Test station ID")->default_val("unknown");
+                    "magnetometer reports)");
+    sub_.add_option("--station", ro_.station,
+                    "Test station ID (default: the station file's, else unknown)");
     sub_.add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
     sub_.add_flag("--quiet", ro_.quiet, "No progress display");
     sub_.add_flag("--compress", ro_.compress,
