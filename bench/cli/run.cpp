@@ -62,7 +62,11 @@ class RunCommand final : public Command {
     sub_.add_option("--station", ro_.station,
                     "Test station ID (default: the station file's, else unknown)");
     sub_.add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
-    sub_.add_flag("--quiet", ro_.quiet, "No progress display");
+    auto* quiet = sub_.add_flag("--quiet", ro_.quiet, "No progress display (warnings still)");
+    sub_.add_flag("--verbose", ro_.verbose,
+                  "Show the detail run.log keeps (limits read, units identified, counts, each "
+                  "measurement)")
+        ->excludes(quiet);
     sub_.add_flag("--compress", ro_.compress,
                   "Write the per-sample CSVs as .csv.gz (mag, truth, table, filtered; gzip, which "
                   "pandas reads as it is): a long run's folder ~4x smaller");

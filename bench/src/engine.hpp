@@ -147,6 +147,9 @@ class Run {
 
  private:
   BenchDevices hardware_devices() const;
+  /// Detail for run.log (and the terminal with --verbose); a warning for every observer.
+  void detail(const std::string& text);
+  void warn(const std::string& text);
   // The stages, in order.
   void take_bench_locks();
   void prepare();

@@ -35,6 +35,7 @@
 #include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/uri.hpp"
 #include "hilbench/version.hpp"
+#include "runlog.hpp"
 
 namespace hilbench::bench {
 
@@ -103,11 +104,19 @@ int verdict_rank(const std::string& v) {
 // The terminal's progress line: one observer among others.
 class Progress final : public RunObserver {
  public:
-  explicit Progress(bool quiet) : quiet_(quiet), tty_(isatty(STDERR_FILENO)) {}
+  Progress(bool quiet, bool verbose)
+      : quiet_(quiet), verbose_(verbose), tty_(isatty(STDERR_FILENO)) {}
   void on_line(const std::string& s) override {
     if (quiet_) return;
     end_line();
     std::fprintf(stderr, "%s\n", s.c_str());
+  }
+  void on_detail(const std::string& s) override {
+    if (verbose_) on_line(s);
+  }
+  void on_warning(const std::string& s) override {
+    end_line();
+    std::fprintf(stderr, "hilbench: warning: %s\n", s.c_str());
   }
   void on_samples(const std::string& unit, size_t n, uint64_t dropped) override {
     samples_[unit] = {n, dropped};
@@ -142,7 +151,7 @@ class Progress final : public RunObserver {
     if (open_) std::fprintf(stderr, "\n");
     open_ = false;
   }
-  bool quiet_, tty_;
+  bool quiet_, verbose_, tty_;
   bool open_ = false;
   WallPace pace_;
   std::map<std::string, std::pair<size_t, uint64_t>> samples_;
@@ -152,7 +161,13 @@ class Progress final : public RunObserver {
 // that cannot be written is reported, never a reason to lose the run folder.
 class Records final : public RunObserver {
  public:
-  Records(std::string db_path, RunResult& result) : db_(std::move(db_path)), result_(result) {}
+  using Say = std::function<void(const std::string&)>;
+  Records(std::string db_path, RunResult& result, Say line, Say detail, Say warn)
+      : db_(std::move(db_path)),
+        result_(result),
+        line_(std::move(line)),
+        detail_(std::move(detail)),
+        warn_(std::move(warn)) {}
   void on_finished(const RunResult& r, const nlohmann::json& man,
                    const nlohmann::json& res) override {
     // One unit: the record names it as the run does (--unit, else the serial number it
@@ -175,34 +190,35 @@ class Records final : public RunObserver {
         const auto rec =
             records::record_or_spool(db_, run_record(man, units), records::outbox_dir());
         if (!rec.spooled.empty())
-          std::fprintf(stderr,
-                       "hilbench: warning: the record is not in the results database (%s): kept "
-                       "in %s until `hilbench sync` sends it\n",
-                       rec.why.c_str(), rec.spooled.c_str());
+          warn_("the record is not in the results database (" + rec.why + "): kept in " +
+                rec.spooled + " until `hilbench sync` sends it");
+        else
+          detail_("record: " + std::to_string(rec.row_ids.size()) + " row(s) in " +
+                  records::target_name(db_));
         for (size_t i = 0; i < rec.row_ids.size(); ++i) {
           if (i == 0) result_.db_row = rec.row_ids[i];
           if (i < result_.units.size()) result_.units[i].db_row = rec.row_ids[i];
         }
         if (rec.drained.stored + rec.drained.already > 0)
-          std::fprintf(stderr, "hilbench: %d earlier record(s) sent from the outbox\n",
-                       rec.drained.stored + rec.drained.already);
+          line_(std::to_string(rec.drained.stored + rec.drained.already) +
+                " earlier record(s) sent from the outbox");
       } catch (const std::exception& e) {
         // Neither the database nor the outbox took it: the folder still holds everything.
-        std::fprintf(stderr,
-                     "hilbench: warning: database record not written (%s), nor kept in the "
-                     "outbox; `hilbench sync --run %s` sends it from the run folder later\n",
-                     e.what(), r.run_dir.c_str());
+        warn_(std::string("database record not written (") + e.what() +
+              "), nor kept in the outbox; `hilbench sync --run " + r.run_dir +
+              "` sends it from the run folder later");
       }
     try {
       write_junit((fs::path(r.run_dir) / "junit.xml").string(), man, suites);
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "hilbench: warning: %s\n", e.what());
+      warn_(e.what());
     }
   }
 
  private:
   std::string db_;
   RunResult& result_;
+  Say line_, detail_, warn_;
 };
 
 }  // namespace
@@ -335,13 +351,40 @@ void Run::stage(const std::string& name) {
   emit([&](RunObserver& o) { o.on_stage(name); });
 }
 
+void Run::detail(const std::string& text) {
+  emit([&](RunObserver& o) { o.on_detail(text); });
+}
+
+void Run::warn(const std::string& text) {
+  if (observers_.empty()) {  // before the observers (prepare): the terminal alone
+    std::fprintf(stderr, "hilbench: warning: %s\n", text.c_str());
+    return;
+  }
+  emit([&](RunObserver& o) { o.on_warning(text); });
+}
+
 RunResult Run::execute() {
   prepare();
-  Progress progress(opt_.quiet);
-  Records records(opt_.db_path, result_);
+  Progress progress(opt_.quiet, opt_.verbose);
+  Records records(
+      opt_.db_path, result_, [this](const std::string& s) { emit([&](auto& o) { o.on_line(s); }); },
+      [this](const std::string& s) { detail(s); }, [this](const std::string& s) { warn(s); });
   observers_ = {&progress};
   for (RunObserver* o : opt_.observers) observers_.push_back(o);
   observers_.push_back(&records);
+  // The run's own log, once its folder is there (a folder that could not be made has none).
+  std::unique_ptr<RunLog> log;
+  if (fs::is_directory(dir_)) try {
+      log = std::make_unique<RunLog>(dir_ / "run.log", [this] { return clock_->now_s(); });
+      observers_.push_back(log.get());
+      detail(std::string("hilbench ") + kCodeVersion + ": " +
+             manifest_.at("mode").get<std::string>() + " run of " + opt_.profile_path +
+             " (sha256 " + profile_.sha256 + "), seed " + std::to_string(opt_.seed) + ", unit " +
+             opt_.unit + ", station " + opt_.station + ", operator " + opt_.operator_name +
+             ", folder " + result_.run_dir);
+    } catch (const std::exception& e) {
+      warn(std::string("no run.log: ") + e.what());
+    }
   try {
     if (outcome_ != "PASS") throw Abort(reason_);  // no run folder: nothing may move
     connect();
@@ -606,6 +649,18 @@ void Run::connect() {
   table_ = turntable::make_turntable_client(turntable_uri, &clock);
   table_->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
   heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);
+  for (int a = 0; a < 3; ++a) {
+    const auto& l = table_->limits()[a];
+    char window[64] = "continuous";
+    if (!l.continuous)
+      std::snprintf(window, sizeof window, "[%.3f, %.3f] deg", l.min_deg, l.max_deg);
+    char b[200];
+    std::snprintf(b, sizeof b,
+                  "table limits read from the controller, %s: %s, rate %.3f deg/s, acceleration "
+                  "%.3f deg/s^2",
+                  turntable::kAxisNames[a], window, l.max_rate_dps, l.max_accel_dps2);
+    detail(b);
+  }
   // Limits are checked before anything moves: a profile beyond them is refused with its step.
   check_against_limits(profile_, table_->limits());
   if (!opt_.sim && !opt_.confirm_motion(profile_, turntable_uri))
@@ -678,6 +733,7 @@ void Run::configure_sensors() {
     if (u.line >= 0) units.back()["line"] = {{"device_id", u.port.device_id}, {"polled", true}};
   }
   manifest_["units"] = units;
+  for (const auto& u : units) detail("unit identified: " + u.dump());
   if (flat_)
     manifest_[model.name] = {{"format", profile_.mag.format}, {"rate_hz", profile_.mag.rate_hz}};
   // The unit is what it says it is: a typed or scanned serial that disagrees is refused before
@@ -1223,6 +1279,7 @@ void Run::write_files() {
                            {"table_polls", n_table_polls_}};
   if (flat_ && !manifest_["units"].empty()) counts.update(manifest_["units"][0]["counts"]);
   manifest_["counts"] = counts;
+  detail("counts: " + counts.dump());
 }
 
 // Where each capture is and where its stream starts: in the manifest from the start of logging on,
@@ -1323,7 +1380,7 @@ void Run::analyse() {
   try {
     write_json(dir_ / "results.json", results_);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "hilbench: warning: %s\n", e.what());
+    warn(e.what());
   }
 }
 
@@ -1343,7 +1400,7 @@ void Run::record() {
     seal_manifest(dir_.string(), manifest_);
     write_json(dir_ / "manifest.json", manifest_);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "hilbench: warning: %s\n", e.what());
+    warn(e.what());
   }
   release_running_lock();
   result_.outcome = outcome_;

@@ -5,6 +5,9 @@
 #include <netdb.h>
 #include <poll.h>
 #include <pthread.h>
+#include <spdlog/logger.h>
+#include <spdlog/pattern_formatter.h>
+#include <spdlog/sinks/basic_file_sink.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -25,12 +28,43 @@
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/version.hpp"
 
 namespace hilbench::station {
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
+
+// The station's own log (RUNS/station.log): what it printed, who took control, every start, stop
+// and confirmation, UTC-stamped; never the token.
+std::shared_ptr<spdlog::logger>& station_log() {
+  static std::shared_ptr<spdlog::logger> log;
+  return log;
+}
+
+void open_station_log(const std::string& runs_dir) {
+  try {
+    fs::create_directories(runs_dir);
+    auto sink = std::make_shared<spdlog::sinks::basic_file_sink_mt>(
+        (fs::path(runs_dir) / "station.log").string(), false);
+    auto log = std::make_shared<spdlog::logger>("station", std::move(sink));
+    log->set_formatter(std::make_unique<spdlog::pattern_formatter>("%Y-%m-%dT%H:%M:%S.%eZ %-7l %v",
+                                                                   spdlog::pattern_time_type::utc));
+    log->flush_on(spdlog::level::info);
+    station_log() = std::move(log);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hilbench: warning: no station.log in %s: %s\n", runs_dir.c_str(),
+                 e.what());
+  }
+}
+
+void note(spdlog::level::level_enum level, const std::string& text) {
+  if (auto& log = station_log()) try {
+      log->log(level, "{}", text);
+    } catch (...) {  // a full disk loses log lines, never a run
+    }
+}
 
 std::vector<ProfileChoice> profiles_in(const std::string& dir) {
   std::vector<ProfileChoice> out;
@@ -43,6 +77,7 @@ std::vector<ProfileChoice> profiles_in(const std::string& dir) {
                      p.description, p.nominal_duration_s()});
     } catch (const std::exception& ex) {
       std::fprintf(stderr, "hilbench: station: profile skipped: %s\n", ex.what());
+      note(spdlog::level::warn, std::string("profile skipped: ") + ex.what());
     }
   }
   if (ec) throw std::runtime_error(dir + ": " + ec.message());
@@ -287,6 +322,7 @@ struct Server::Impl : bench::RunObserver {
     std::lock_guard<std::mutex> g(m);
     if (!lease_free()) return refuse(res, 409, "the station is controlled from another browser");
     lease = Lease{random_token(), false, Clock::now()};
+    note(spdlog::level::info, "control taken from " + req.remote_addr);
     reply(res, 200, {{"control", lease->id}});
   }
 
@@ -329,6 +365,8 @@ struct Server::Impl : bench::RunObserver {
     self.hub_.begin_run(unit, it->id, run_id);
     std::printf("station: run %s: unit %s, profile %s\n", run_id.c_str(), unit.c_str(),
                 it->id.c_str());
+    note(spdlog::level::info, "run " + run_id + ": unit " + unit + ", profile " + it->id +
+                                  ", started from " + req.remote_addr);
     std::fflush(stdout);
     runner = std::thread([this, o, run_id] {
       bench::RunResult r;
@@ -346,6 +384,9 @@ struct Server::Impl : bench::RunObserver {
       }
       std::printf("station: run %s: %s%s%s\n", run_id.c_str(), r.outcome.c_str(),
                   r.reason.empty() ? "" : " - ", r.reason.c_str());
+      note(r.outcome == "PASS" || r.outcome == "MARGINAL" ? spdlog::level::info
+                                                          : spdlog::level::warn,
+           "run " + run_id + ": " + r.outcome + (r.reason.empty() ? "" : " - " + r.reason));
       std::fflush(stdout);
       update_runs();  // its row is listed by the time a page hears the verdict
       self.hub_.end_run(r.outcome, r.reason, report);
@@ -481,6 +522,7 @@ struct Server::Impl : bench::RunObserver {
       rows = bench::run_history(db, "", 20);
     } catch (const std::exception& e) {  // a server away for now: the page lists nothing
       std::fprintf(stderr, "hilbench: station view: recent runs: %s\n", e.what());
+      note(spdlog::level::warn, std::string("recent runs: ") + e.what());
       return a;
     }
     for (const auto& r : rows) {
@@ -562,6 +604,7 @@ struct Server::Impl : bench::RunObserver {
               [this](const httplib::Request& q, httplib::Response& r) { start(q, r); });
     http.Post("/api/stop", [this](const httplib::Request& q, httplib::Response& r) {
       if (refused(q, r)) return;
+      note(spdlog::level::warn, "stop pressed from " + q.remote_addr);
       stop_run("stopped from the station view");
       reply(r, 200, self.hub_.status());
     });
@@ -572,6 +615,8 @@ struct Server::Impl : bench::RunObserver {
         yes = nlohmann::json::parse(q.body).value("yes", false);
       } catch (const std::exception&) {
       }
+      note(spdlog::level::info,
+           std::string("motion ") + (yes ? "confirmed" : "refused") + " from " + q.remote_addr);
       self.hub_.answer(yes);
       reply(r, 200, {{"yes", yes}});
     });
@@ -645,6 +690,9 @@ int serve_station(ServerOptions opt, const std::string& profiles_dir,
   Server server(opt);
   const int port = server.bind();
   const std::string url = "http://" + opt.host + ":" + std::to_string(port) + "/";
+  open_station_log(opt.runs_dir);
+  note(spdlog::level::info, std::string("hilbench ") + kCodeVersion + " station view listening: " +
+                                url + (opt.base.sim ? " (simulated devices)" : ""));
   std::printf("listening: %s\ntoken: %s\n", url.c_str(), opt.token.c_str());
   std::printf("control it at %s?token=%s (without the token the page only watches); Ctrl-C stops\n",
               url.c_str(), opt.token.c_str());

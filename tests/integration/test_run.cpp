@@ -8,6 +8,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <regex>
 
 #include <png.h>
 
@@ -34,6 +35,8 @@ using namespace hilbench;
 namespace fs = std::filesystem;
 
 namespace {
+std::string slurp(const fs::path& p);
+
 bench::RunOptions short_run(const std::string& name) {
   bench::RunOptions o;
   o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
@@ -253,6 +256,47 @@ TEST(EndToEnd, ControllerFallingSilentAbortsTheRunAndKeepsTheLogs) {
   std::ifstream junit(fs::path(r.run_dir) / "junit.xml");
   const std::string jx((std::istreambuf_iterator<char>(junit)), std::istreambuf_iterator<char>());
   EXPECT_NE(jx.find("errors=\"1\""), std::string::npos) << jx;
+  // run.log says how it ended, and from when the link went quiet (simulated t >= 5 s).
+  const std::string log = slurp(fs::path(r.run_dir) / "run.log");
+  EXPECT_NE(log.find("warning t="), std::string::npos) << log.substr(log.size() - 600);
+  EXPECT_NE(log.find("run ABORTED: turntable link lost"), std::string::npos)
+      << log.substr(log.size() - 600);
+}
+
+// Every run folder holds run.log (issue 34): the terminal's lines and the detail it shows only
+// with --verbose, each line "UTC level t=RUN_CLOCK s text"; one line per step, per measurement,
+// the limits read from the controller, the unit identified, the record, the outcome last.
+TEST(EndToEnd, TheRunLogKeepsEveryLineWithItsUtcAndRunTime) {
+  const auto o = short_run("runlog");
+  const auto r = bench::run_profile(o);
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  std::ifstream in(fs::path(r.run_dir) / "run.log");
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_GT(lines.size(), 20u);
+  static const std::regex form(
+      R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z (debug|info|warning|error) +t= *-?\d+\.\d{3} s .+)");
+  size_t steps = 0, measurements = 0, limits = 0, identified = 0, record = 0;
+  double last_t = -1;
+  for (const auto& l : lines) {
+    EXPECT_TRUE(std::regex_match(l, form)) << l;
+    steps += l.find(" s step ") != std::string::npos;
+    measurements += l.find(" s measurement of ") != std::string::npos;
+    limits += l.find("table limits read from the controller") != std::string::npos;
+    identified += l.find("unit identified: ") != std::string::npos;
+    record += l.find("record: 1 row(s) in ") != std::string::npos;
+    const double t = std::stod(l.substr(l.find("t=") + 2));
+    EXPECT_GE(t, last_t) << l;  // the run's clock never goes back
+    last_t = t;
+  }
+  const auto prof = bench::load_profile(o.profile_path);
+  const auto res = load(fs::path(r.run_dir) / "results.json");
+  EXPECT_EQ(steps, prof.steps.size());
+  EXPECT_EQ(measurements, res["measurements"].size());
+  EXPECT_EQ(limits, 3u);
+  EXPECT_EQ(identified, 1u);
+  EXPECT_EQ(record, 1u);
+  EXPECT_NE(lines.back().find("run PASS"), std::string::npos) << lines.back();
 }
 
 TEST(EndToEnd, StuckAxisAbortsWithTheAxisAndTheFault) {

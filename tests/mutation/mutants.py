@@ -200,9 +200,16 @@ MUTANTS = [
          replace="c.offset = mu - s * centre;",
          kill=r"Calibration|Ellipsoid"),
     dict(id="current-model-room-unsigned", area="analysis",
-         why="the current model's adaptive variance uses the signed acceleration (abs forgotten)",
+         why="the current model's adaptive variance uses the signed acceleration (abs forgotten; "
+             "the paper's single filter)",
          file="analysis/src/filter.cpp",
          find="    const double room = std::max(p_.a_max - std::abs(x_(2)), 0.2 * p_.a_max);",
          replace="    const double room = std::max(p_.a_max - x_(2), 0.2 * p_.a_max);",
+         kill=r"Filter|Paper"),
+    dict(id="imm-room-unsigned", area="analysis",
+         why="the same in the hold/current IMM (the default filter)",
+         file="analysis/src/filter.cpp",
+         find="  const double room = std::max(p_.a_max - std::abs(x0m(2)), 0.2 * p_.a_max);",
+         replace="  const double room = std::max(p_.a_max - x0m(2), 0.2 * p_.a_max);",
          kill=r"Filter|Paper"),
 ]

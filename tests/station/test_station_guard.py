@@ -6,7 +6,8 @@
 - a Host header naming another site (DNS rebinding) is refused (421);
 - an event stream that reuses the controlling page's id and closes (an EventSource reconnect) leaves
   the page in control;
-- a token shorter than 16 characters is refused at start.
+- a token shorter than 16 characters is refused at start;
+- station.log (in the runs folder) keeps its start, who took control, each Stop, and not the token.
 usage: test_station_guard.py HILBENCH PROFILES_DIR WORKDIR"""
 import http.client
 import json
@@ -149,6 +150,13 @@ finally:
         st.wait(timeout=30)
     except subprocess.TimeoutExpired:
         st.kill()
+
+# The station's own log (issue 34): what it did and for whom, never the token.
+log_path = os.path.join(work, "runs", "station.log")
+log = open(log_path).read() if os.path.exists(log_path) else ""
+check("station view listening: http://127.0.0.1:" in log and "control taken from 127.0.0.1" in log
+      and "stop pressed from 127.0.0.1" in log and TOKEN not in log,
+      f"station.log keeps the start, the control taken, each stop, no token ({len(log.splitlines())} lines)")
 
 if problems:
     print("FAILED:", "; ".join(problems))

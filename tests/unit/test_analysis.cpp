@@ -266,6 +266,42 @@ TEST(Filter, CurrentModelCutsNoiseRejectsSpikesAndNeverDiverges) {
   EXPECT_LT(error_stats(s.x, truth).mae, fil.mae);
 }
 
+// The filter has no preferred sign: the mirrored measurements (-z) give the mirrored estimate and
+// the same rejections, for every model. A model that treats a negative acceleration apart from a
+// positive one (the current model's adaptive variance without |x''|) breaks this, where error
+// bounds on one signal do not notice.
+TEST(Filter, AMirroredSignalGivesTheMirroredEstimateForEveryModel) {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<double> t, z, minus_z;
+  for (int i = 0; i < 2000; ++i) {
+    const double ti = i * 0.01;
+    // Offset from zero, so that a mean acceleration of either sign is met along the way.
+    const double x = 0.8 + std::sin(2 * M_PI * 0.4 * ti) + 0.3 * std::sin(2 * M_PI * 1.1 * ti);
+    const double zi = x + 0.02 * n(rng) + (i % 311 == 7 ? 0.6 : 0.0);
+    t.push_back(ti), z.push_back(zi), minus_z.push_back(-zi);
+  }
+  for (const Model m : {Model::kCurrent, Model::kSinger, Model::kCa, Model::kCv})
+    for (const bool hold_mode : {true, false}) {
+      if (hold_mode && m != Model::kCurrent) continue;  // the IMM is the current model's
+      FilterParams p;
+      p.model = m;
+      p.hold_mode = hold_mode;
+      const std::string what = std::string(model_name(m)) + (hold_mode ? " + hold IMM" : "");
+      const auto a = run_filter(t, z, p), b = run_filter(t, minus_z, p);
+      ASSERT_EQ(a.x.size(), b.x.size());
+      double worst = 0;
+      for (size_t i = 0; i < a.x.size(); ++i) worst = std::max(worst, std::abs(a.x[i] + b.x[i]));
+      EXPECT_LT(worst, 1e-9) << what;
+      EXPECT_EQ(a.rejected, b.rejected) << what;
+      // And the smoother (the single current model, whatever hold_mode says).
+      const auto sa = run_smoother(t, z, p), sb = run_smoother(t, minus_z, p);
+      worst = 0;
+      for (size_t i = 0; i < sa.x.size(); ++i) worst = std::max(worst, std::abs(sa.x[i] + sb.x[i]));
+      EXPECT_LT(worst, 1e-9) << what << " smoother";
+    }
+}
+
 TEST(Filter, RefusesTimestampsThatDoNotIncrease) {
   std::vector<double> t(20), z(20, 1.0);
   for (int i = 0; i < 20; ++i) t[i] = i * 0.01;

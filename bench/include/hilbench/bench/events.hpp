@@ -46,6 +46,12 @@ class RunObserver {
   virtual void on_stage(const std::string& /*stage*/) {}
   /// A line of news ("connecting: turntable modbus-tcp://...").
   virtual void on_line(const std::string& /*text*/) {}
+  /// Detail the terminal shows only with --verbose (settings read back, limits, counts); run.log
+  /// keeps it.
+  virtual void on_detail(const std::string& /*text*/) {}
+  /// Something went wrong that does not change the verdict (a record not stored, a file not
+  /// written): said on the terminal whatever --quiet says.
+  virtual void on_warning(const std::string& /*text*/) {}
   /// Step `index` (1-based) of `count` starts at t_s of the run's clock; total_s: the profile's
   /// nominal length.
   virtual void on_step(size_t /*index*/, size_t /*count*/, const std::string& /*label*/,
