@@ -40,6 +40,11 @@ set_tests_properties(hardware_profiles PROPERTIES LABELS "peer;hardware" TIMEOUT
 
 # The table never moves unattended; one process owns a bench (issue 31): kill, SIGHUP, status and
 # a second run against `sim bench`, separate processes.
+# hilbench doctor against sim bench: a ready bench, and each fault named (tests/peer/doctor_peer.py).
+add_test(NAME doctor_peer COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/doctor_peer.py
+         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${CMAKE_BINARY_DIR}/doctor_peer)
+set_tests_properties(doctor_peer PROPERTIES LABELS "peer" TIMEOUT 600)
+
 add_test(NAME bench_owner COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/bench_owner.py
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_CURRENT_SOURCE_DIR}/data/owner_spin.yaml
          ${CMAKE_BINARY_DIR}/bench_owner)

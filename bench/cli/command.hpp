@@ -43,6 +43,7 @@ std::unique_ptr<Command> add_analyze(CLI::App& app);
 std::unique_ptr<Command> add_decode(CLI::App& app);
 std::unique_ptr<Command> add_validate(CLI::App& app);
 std::unique_ptr<Command> add_station(CLI::App& app);
+std::unique_ptr<Command> add_doctor(CLI::App& app);
 
 /// The man page (roff) and the bash completion script, from the parser's tree (the build writes
 /// both: hilbench --man, hilbench --bash-completion).

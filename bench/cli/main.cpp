@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
   std::vector<std::unique_ptr<Command>> commands;
   for (auto add : {add_demo, add_run, add_history, add_stats, add_sync, add_calibration,
                    add_calibrate, add_filter, add_field, add_sim, add_turntable, add_analyze,
-                   add_decode, add_validate, add_station})
+                   add_decode, add_validate, add_station, add_doctor})
     commands.push_back(add(app));
   // Usage errors exit 2 (CLI11's own codes, 105-109, mean nothing to a script); help and
   // --version exit 0. A mistyped command gets the nearest one.
