@@ -13,7 +13,6 @@ import glob
 import http.client
 import json
 import os
-import re
 import shutil
 import socket
 import struct
@@ -21,6 +20,9 @@ import subprocess
 import sys
 import threading
 import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "station"))
+import stationproc  # noqa: E402
 
 hilbench, profile, profiles, work = sys.argv[1:5]
 shutil.rmtree(work, ignore_errors=True)
@@ -128,21 +130,8 @@ check(after_start.queries >= 1, f"the silent server got the client's first state
 run_against(SilentServer(answer_startup=False), "silent_at_start", "timeout expired")
 
 # The station view beside a hung database.
-st = subprocess.Popen([hilbench, "station", "--sim", "--listen", "127.0.0.1:0", "--db",
-                       uri(after_start), "--profiles", profiles, "--runs",
-                       os.path.join(work, "station_runs")],
-                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-port = None
-for line in st.stdout:
-    m = re.match(r"listening: http://127\.0\.0\.1:(\d+)/", line)
-    if m:
-        port = int(m.group(1))
-        break
-if not port:
-    st.kill()
-    sys.exit("FAIL: the station did not start")
-said = []
-threading.Thread(target=lambda: [said.append(l) for l in st.stdout], daemon=True).start()
+st, port, said = stationproc.start(hilbench, "--sim", "--db", uri(after_start), "--profiles",
+                                   profiles, "--runs", os.path.join(work, "station_runs"), env=env)
 try:
     # Its refresher asks the hung server first (the station's first list of runs).
     end = time.monotonic() + 60
@@ -178,12 +167,7 @@ try:
           "the station says why it lists no runs: " +
           next((l.strip() for l in said if "recent runs" in l), "nothing")[:200])
 finally:
-    st.terminate()
-    try:
-        st.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        st.kill()
-        check(False, "the station stopped at SIGTERM beside a hung database")
+    check(stationproc.stop(st), "the station stops at SIGTERM beside a hung database")
 
 if problems:
     print(f"{len(problems)} problem(s)")

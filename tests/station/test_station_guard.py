@@ -12,13 +12,15 @@ usage: test_station_guard.py HILBENCH PROFILES_DIR WORKDIR"""
 import http.client
 import json
 import os
-import re
 import shutil
 import socket
 import subprocess
 import sys
 import threading
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import stationproc  # noqa: E402
 
 hilbench, profiles, work = sys.argv[1:4]
 shutil.rmtree(work, ignore_errors=True)
@@ -39,19 +41,8 @@ short = subprocess.run([hilbench, "station", "--sim", "--listen", "127.0.0.1:0",
 check(short.returncode != 0 and "at least 16 characters" in short.stderr,
       "a 3-character token is refused: " + short.stderr.strip()[:120])
 
-st = subprocess.Popen([hilbench, "station", "--sim", "--listen", "127.0.0.1:0", "--db", "",
-                       "--profiles", profiles, "--runs", os.path.join(work, "runs"), "--token", TOKEN],
-                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-port = None
-for line in st.stdout:
-    m = re.match(r"listening: http://127\.0\.0\.1:(\d+)/", line)
-    if m:
-        port = int(m.group(1))
-        break
-if not port:
-    st.kill()
-    sys.exit("FAIL: the station did not start")
-threading.Thread(target=lambda: [None for _ in st.stdout], daemon=True).start()
+st, port, _ = stationproc.start(hilbench, "--sim", "--db", "", "--profiles", profiles, "--runs",
+                                os.path.join(work, "runs"), "--token", TOKEN)
 
 
 def request(method, path, headers=None, body=None, timeout=10):
@@ -145,11 +136,7 @@ try:
     for s in held:
         s.close()
 finally:
-    st.terminate()
-    try:
-        st.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        st.kill()
+    stationproc.stop(st)
 
 # The station's own log (issue 34): what it did and for whom, never the token.
 log_path = os.path.join(work, "runs", "station.log")
