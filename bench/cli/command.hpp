@@ -9,6 +9,8 @@
 #include <vector>
 
 #include "hilbench/bench/run.hpp"
+#include "hilbench/bench/simworld.hpp"
+#include "hilbench/core/clock.hpp"
 
 namespace hilbench::cli {
 
@@ -44,6 +46,23 @@ std::unique_ptr<Command> add_decode(CLI::App& app);
 std::unique_ptr<Command> add_validate(CLI::App& app);
 std::unique_ptr<Command> add_station(CLI::App& app);
 std::unique_ptr<Command> add_doctor(CLI::App& app);
+
+/// The simulated bench of `sim bench` (and `doctor --sim`): its world started on the host's clock,
+/// a station file naming its devices and the table's limits beside it (FILE.table.yaml), both
+/// removed when it ends.
+class SimBench {
+ public:
+  SimBench(const std::string& station_file, const std::string& sim_config, uint64_t seed,
+           bool utc_from_config);
+  ~SimBench();
+  bench::SimWorld& world() { return *world_; }
+
+ private:
+  std::string station_file_, table_file_;
+  core::WallClock clock_;
+  std::unique_ptr<analysis::ReferenceField> field_;
+  std::unique_ptr<bench::SimWorld> world_;
+};
 
 /// The man page (roff) and the bash completion script, from the parser's tree (the build writes
 /// both: hilbench --man, hilbench --bash-completion).

@@ -1,5 +1,8 @@
 // hilbench doctor: a station checked before a shift (bench/src/doctor.cpp), as text or JSON.
+#include <stdlib.h>
+
 #include <cstdio>
+#include <filesystem>
 
 #include "command.hpp"
 #include "hilbench/bench/doctor.hpp"
@@ -15,8 +18,15 @@ class DoctorCommand final : public Command {
       : Command(app, "doctor",
                 "Check a station before a shift, moving nothing: ports, units, receiver, "
                 "turntable (limits, watchdog), database and outbox, disk, display") {
-    sub_.add_option("--station-config", o_.station_config, "The station file to check")
-        ->required()
+    auto* st = sub_.add_option("--station-config", o_.station_config, "The station file to check")
+                   ->check(CLI::ExistingFile);
+    auto* sim =
+        sub_.add_flag("--sim", sim_,
+                      "Check a simulated bench instead (the devices of `sim bench`, started "
+                      "for the check): the doctor's own smoke test")
+            ->excludes(st);
+    sub_.add_option("--sim-config", sim_config_, "With --sim: the simulator config")
+        ->needs(sim)
         ->check(CLI::ExistingFile);
     sub_.add_option("--unit", o_.units,
                     "The serial expected of each magnetometer, in the station file's order "
@@ -34,9 +44,22 @@ class DoctorCommand final : public Command {
   }
 
   int run() override {
-    o_.db = resolve_db(db_, o_.db, o_.station_config);
+    if (!sim_ && o_.station_config.empty())
+      throw CLI::RequiredError("--station-config FILE or --sim");
+    std::unique_ptr<SimBench> bench;
+    std::string tmp;
+    if (sim_) {
+      char dir[] = "/tmp/hilbench-doctor-XXXXXX";
+      if (!::mkdtemp(dir)) throw std::runtime_error("cannot make a folder in /tmp");
+      tmp = dir;
+      o_.station_config = tmp + "/station.yaml";
+      bench = std::make_unique<SimBench>(o_.station_config, sim_config_, 1, false);
+    }
+    o_.db = resolve_db(db_, o_.db, o_.station_config, sim_);
     o_.profiles_dir = core::fixtures_dir() + "/profiles";
     const auto checks = bench::run_doctor(o_);
+    bench.reset();
+    if (!tmp.empty()) fs::remove_all(tmp);
     const auto j = bench::doctor_json(checks);
     if (format_ == "json") {
       std::printf("%s\n", j.dump(2).c_str());
@@ -58,6 +81,8 @@ class DoctorCommand final : public Command {
  private:
   bench::DoctorOptions o_;
   CLI::Option* db_ = nullptr;
+  bool sim_ = false;
+  std::string sim_config_;
   std::string format_;
 };
 

@@ -59,11 +59,14 @@ int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, 
   for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
 }
 
+}  // namespace
+
 // The whole simulated bench on the host's clock, as hardware would be: the table on Modbus TCP,
 // each unit and the receiver on a pty, and a station file naming them for `run --station-config`
 // or `station --station-config` (the hardware path, motion confirmation included).
-int cmd_sim_bench(const std::string& station_file, const std::string& sim_config, uint64_t seed,
-                  bool utc_from_config) {
+SimBench::SimBench(const std::string& station_file, const std::string& sim_config, uint64_t seed,
+                   bool utc_from_config)
+    : station_file_(station_file), table_file_(station_file + ".table.yaml"), clock_(1.0) {
   const std::string cfg_path =
       sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config;
   bench::SimConfig cfg = bench::load_sim_config(cfg_path);
@@ -80,18 +83,18 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
     cfg.site.date = date;
     cfg.site.start_utc_s = std::fmod(unix_s, 86400.0);
   }
-  core::WallClock clock(1.0);
-  const analysis::ReferenceField field(core::magnetic_dir());
-  bench::SimWorld world(cfg, clock, field, seed);
-  world.start();
+  refuse_to_overwrite(station_file_, false);
+  refuse_to_overwrite(table_file_, false);
+  field_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+  world_ = std::make_unique<bench::SimWorld>(cfg, clock_, *field_, seed);
+  world_->start();
+  bench::SimWorld& world = *world_;
   std::string yaml = "# Written by hilbench sim bench: valid while it runs.\nstation: sim-bench\n";
   yaml += "turntable: " + world.turntable_uri() + "\n";
   // The simulated table's limits, as a table config beside the station file (the sim config may
   // leave them at their defaults).
-  const std::string table_file = station_file + ".table.yaml";
   {
-    refuse_to_overwrite(table_file, false);
-    std::ofstream t(table_file);
+    std::ofstream t(table_file_);
     t << "# Written by hilbench sim bench: the simulated table's limits.\nturntable:\n";
     const char* axes[3] = {"roll", "pitch", "yaw"};
     char b[200];
@@ -104,10 +107,10 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
                     l.max_accel_dps2);
       t << b;
     }
-    if (!t) throw core::io_error(table_file, "cannot write");
+    if (!t) throw core::io_error(table_file_, "cannot write");
   }
   yaml +=
-      "table_config: " + fs::absolute(table_file).string() + "  # the simulated table's limits\n";
+      "table_config: " + fs::absolute(table_file_).string() + "  # the simulated table's limits\n";
   yaml += "magnetometers:\n";
   for (size_t i = 0; i < world.magnetometers(); ++i)
     yaml += world.magnetometer_bus_id(i) < 0
@@ -115,18 +118,28 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
                 : "  - {bus: " + world.magnetometer_path(i) +
                       ", device_id: " + std::to_string(world.magnetometer_bus_id(i)) + "}\n";
   yaml += "gnss: {port: " + world.bn250_path() + "}\n";
-  refuse_to_overwrite(station_file, false);
-  std::ofstream(station_file) << yaml;
+  std::ofstream(station_file_) << yaml;
+}
+
+SimBench::~SimBench() {
+  world_->stop();
+  std::error_code ec;
+  fs::remove(station_file_, ec);  // it names ptys that are gone
+  fs::remove(table_file_, ec);
+}
+
+namespace {
+
+int cmd_sim_bench(const std::string& station_file, const std::string& sim_config, uint64_t seed,
+                  bool utc_from_config) {
+  SimBench sim(station_file, sim_config, seed, utc_from_config);
   std::printf(
       "simulated bench: turntable %s, %zu magnetometer(s), receiver %s\n"
       "station file: %s; Ctrl-C stops\n",
-      world.turntable_uri().c_str(), world.magnetometers(), world.bn250_path().c_str(),
-      station_file.c_str());
+      sim.world().turntable_uri().c_str(), sim.world().magnetometers(),
+      sim.world().bn250_path().c_str(), station_file.c_str());
   std::fflush(stdout);
   while (stop_signal() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  world.stop();
-  fs::remove(station_file);  // it names ptys that are gone
-  fs::remove(table_file);
   return 0;
 }
 

@@ -302,15 +302,26 @@ void check_gnss(Checks& c, const StationConfig& st, double wait_s) {
 void check_records(Checks& c, const std::string& db) {
   if (db.empty()) return;
   const std::string where = records::target_name(db);
-  try {
-    records::Store s(db);
-    c.ok("database " + where,
-         "reachable, schema version " + std::to_string(records::kSchemaVersion));
-  } catch (const std::exception& e) {
-    c.fail("database " + where, e.what(),
-           "start the database or fix --db / the station file's database:; runs keep their "
-           "records in the outbox meanwhile");
-  }
+  if (!records::is_postgres_uri(db) && !fs::exists(db)) {
+    // Not made yet: the first run makes it (and its folder), where this user may write.
+    fs::path dir = fs::absolute(db).parent_path();
+    while (!fs::exists(dir) && dir != dir.parent_path()) dir = dir.parent_path();
+    if (::access(dir.c_str(), W_OK) == 0)
+      c.ok("database " + where,
+           "not made yet: the first run makes it (" + dir.string() + " is writable)");
+    else
+      c.fail("database " + where, "not there, and " + dir.string() + " is not writable",
+             "give --db a place this user may write, or make the folder");
+  } else
+    try {
+      records::Store s(db);
+      c.ok("database " + where,
+           "reachable, schema version " + std::to_string(records::kSchemaVersion));
+    } catch (const std::exception& e) {
+      c.fail("database " + where, e.what(),
+             "start the database or fix --db / the station file's database:; runs keep their "
+             "records in the outbox meanwhile");
+    }
   const std::string box = records::outbox_dir();
   int waiting = 0, other = 0;
   std::error_code ec;

@@ -129,4 +129,14 @@ try:
           "the run the doctor found ends as it would have: " + out.strip().splitlines()[0])
 finally:
     simbench.stop(bench)
+
+# --sim: the doctor starts a simulated bench of its own and checks it (its smoke test); a fresh
+# database that is not made yet is no fault.
+p = subprocess.run([hilbench, "doctor", "--sim", "--db", os.path.join(work, "fresh", "new.db"),
+                    "--runs", os.path.join(work, "runs")], capture_output=True, text=True, env=env,
+                   timeout=120)
+check(p.returncode == 0 and "not made yet" in p.stdout and "magnetometer /dev/pts/" in p.stdout,
+      f"doctor --sim: rc {p.returncode}, {p.stdout.strip().splitlines()[-1] if p.stdout else p.stderr}")
+check(subprocess.run([hilbench, "doctor"], capture_output=True, env=env).returncode == 2,
+      "doctor with neither --station-config nor --sim: a usage error (2)")
 check.end()
