@@ -125,8 +125,12 @@ try:
     check(p.returncode == 1 and "in use by PID %d" % run.pid in line,
           f"the bench held by a run: {line or p.stdout[-300:]}")
     out, _ = run.communicate(timeout=300)
-    check(run.returncode == 0 and "verdict: PASS" in out,
-          "the run the doctor found ends as it would have: " + out.strip().splitlines()[0])
+    # Undisturbed: it ends with a verdict of its own, not ABORTED or ERROR. (PASS is not asserted: on
+    # a host loaded past its cores the simulated bench's sensor threads, on the host's clock like a
+    # real bench, may fall behind and the short profile's mag_samples_lost <= 0 then fails.)
+    verdict = next((l for l in out.splitlines() if l.startswith("verdict:")), out.strip()[-200:])
+    check(run.returncode in (0, 1) and verdict.split()[1] in ("PASS", "MARGINAL", "FAIL"),
+          "the run the doctor found ends with a verdict of its own: " + verdict)
 finally:
     simbench.stop(bench)
 
