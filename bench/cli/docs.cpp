@@ -78,9 +78,11 @@ std::string man_page(const CLI::App& app) {
     m += ".SS \"hilbench " + path + "\"\n.nf\n" + roff(sub.help()) + ".fi\n";
   });
   m += ".SH EXIT STATUS\n"
-       "run, demo, analyze: 0 PASS or MARGINAL, 1 FAIL, 2 ERROR, ABORTED or INTERRUPTED. Every "
-       "command: 2 on a usage error (an unknown command or option, a value out of range), 0 for "
-       "\\-\\-help and \\-\\-version.\n"
+       "0: done (run, demo, analyze: PASS or MARGINAL; calibrate: every gate passed; doctor: "
+       "ready; sync: every record sent; validate: valid), and for \\-\\-help and \\-\\-version. "
+       "1: a verdict against (FAIL, a gate failed, not ready, a record refused, a problem "
+       "found). 2: ERROR, ABORTED or INTERRUPTED, a usage error, or any other failure. 129, "
+       "130, 143: manual turntable motion ended by SIGHUP, SIGINT, SIGTERM.\n"
        ".SH ENVIRONMENT\n"
        ".TP\n.B HILBENCH_FIXTURES\nprofiles, simulator configs, station and table examples "
        "(default: PREFIX/share/hilbench)\n"

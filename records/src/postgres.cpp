@@ -213,9 +213,7 @@ class Postgres final : public Connection {
       const auto left = deadline - std::chrono::steady_clock::now();
       if (left <= std::chrono::steady_clock::duration::zero()) {
         char b[160];
-        std::snprintf(b, sizeof b,
-                      "no reply in %.0f s: the server or the network to it is hung (the "
-                      "statement timeout passed without an answer)",
+        std::snprintf(b, sizeof b, "no reply in %.0f s: the server or the network to it is hung",
                       reply_wait_s_);
         dead_ = b;
         throw Unreachable(shown_ + ": " + dead_);
