@@ -9,7 +9,6 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <memory>
 #include <optional>
@@ -323,18 +322,7 @@ void check_records(Checks& c, const std::string& db) {
              "records in the outbox meanwhile");
     }
   const std::string box = records::outbox_dir();
-  int waiting = 0, other = 0;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(box, ec))
-    if (e.path().extension() == ".json") {
-      try {
-        std::ifstream in(e.path());
-        const auto j = nlohmann::json::parse(in);
-        (j.value("target", "") == where ? waiting : other) += 1;
-      } catch (const std::exception&) {
-        ++other;
-      }
-    }
+  const auto [waiting, other] = records::outbox_depth(box, db);
   if (waiting > 0)
     c.fail("outbox " + box,
            std::to_string(waiting) + " record(s) of this database not in it" +

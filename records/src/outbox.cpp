@@ -83,6 +83,22 @@ std::string spool(const std::string& outbox, const std::string& where, const Run
   return file.string();
 }
 
+OutboxDepth outbox_depth(const std::string& outbox, const std::string& where) {
+  OutboxDepth d;
+  const std::string target = target_name(where);
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(outbox, ec)) {
+    if (!e.is_regular_file() || e.path().extension() != ".json") continue;
+    try {
+      std::ifstream in(e.path());
+      (json::parse(in).value("target", "") == target ? d.mine : d.others) += 1;
+    } catch (const std::exception&) {
+      ++d.others;
+    }
+  }
+  return d;
+}
+
 SyncReport sync(const std::string& outbox, const std::string& where, bool any_target,
                 size_t batch) {
   SyncReport rep;

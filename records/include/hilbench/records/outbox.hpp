@@ -24,6 +24,13 @@ std::string target_name(const std::string& where);
 /// Puts a record in the outbox for `where`; returns the file.
 std::string spool(const std::string& outbox, const std::string& where, const RunRecord& r);
 
+/// What waits in the outbox, without sending it: records meant for `where`, and the others (other
+/// databases, or files that are no record).
+struct OutboxDepth {
+  int mine = 0, others = 0;
+};
+OutboxDepth outbox_depth(const std::string& outbox, const std::string& where);
+
 struct SyncReport {
   int stored = 0;   // newly committed
   int already = 0;  // the database had them (sent before): removed from the outbox
