@@ -56,6 +56,21 @@ double spin_rate_dps(const std::vector<double>& t, const std::vector<double>& y,
          kRad;
 }
 
+double tilt_compensated_heading_deg(const Eigen::Vector3d& field_body, double roll_deg,
+                                    double pitch_deg) {
+  // R_nb = Rz(yaw) Ry(pitch) Rx(roll): the level frame's vector is Rz(yaw)^T h_n, whose azimuth
+  // is -yaw from the field's own (north, east) direction, hence the sign of y.
+  const Eigen::Vector3d v = rotation_nb(roll_deg, pitch_deg, 0.0) * field_body;
+  return std::atan2(-v.y(), v.x()) / kRad;
+}
+
+double heading_error_deg(const Eigen::Vector3d& field_body, double roll_deg, double pitch_deg,
+                         double yaw_deg, const Eigen::Vector3d& h_n) {
+  const double declination_deg = std::atan2(h_n.y(), h_n.x()) / kRad;
+  return wrap_deg(tilt_compensated_heading_deg(field_body, roll_deg, pitch_deg) -
+                  (yaw_deg - declination_deg));
+}
+
 double wrap_deg(double a) {
   a = std::fmod(a + 180.0, 360.0);
   if (a <= 0) a += 360.0;

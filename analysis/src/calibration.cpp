@@ -78,6 +78,28 @@ Matrix3d sqrtm_spd(const Matrix3d& a) {
          es.eigenvectors().transpose();
 }
 
+// The Jacobian of f at x by central differences; step h_i = 1e-6 max(|x_i|, scale).
+template <typename F>
+MatrixXd numeric_jacobian(F&& f, const VectorXd& x, double scale) {
+  const VectorXd y0 = f(x);
+  MatrixXd J(y0.size(), x.size());
+  for (Eigen::Index i = 0; i < x.size(); ++i) {
+    const double h = 1e-6 * std::max(std::abs(x(i)), scale);
+    VectorXd lo = x, hi = x;
+    lo(i) -= h, hi(i) += h;
+    J.col(i) = (f(hi) - f(lo)) / (2 * h);
+  }
+  return J;
+}
+
+using Params = Eigen::Matrix<double, 12, 1>;  // offset, then matrix^-1 row by row
+Params model_params(const Vector3d& offset, const Matrix3d& S) {
+  Params p;
+  p.head<3>() = offset;
+  for (int r = 0; r < 3; ++r) p.segment<3>(3 + 3 * r) = S.row(r).transpose();
+  return p;
+}
+
 // Least squares by a streaming QR (TSQR): rows are folded block by block into a small
 // upper-triangular R, so the data stay in cache and nothing of size n is kept. Numerically it is a
 // QR of the whole matrix (orthogonal transformations only), not the normal equations. Columns: p
@@ -106,6 +128,14 @@ class StreamingQr {
     fold();
     const MatrixXd R22 = R_.bottomRightCorner(cols_ - p_, cols_ - p_);
     return R22.transpose() * R22;
+  }
+  /// (A^T A)^-1 = R11^-1 R11^-T: times a right-hand side's residual variance, its unknowns'
+  /// covariance.
+  MatrixXd inverse_gram() {
+    fold();
+    const MatrixXd R11 = R_.topLeftCorner(p_, p_).triangularView<Eigen::Upper>();
+    const MatrixXd Ri = R11.triangularView<Eigen::Upper>().solve(MatrixXd::Identity(p_, p_));
+    return Ri * Ri.transpose();
   }
   /// Solution (p x rhs) of min |A X - B| and the condition number of A.
   MatrixXd solve(double* condition) {
@@ -444,6 +474,36 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
       shape = shape_r;
     }
   }
+  // The parameters' covariance from the refinement's Jacobian at its solution: sigma^2 (J^T J)^-1
+  // over the samples it used, carried to (offset, matrix^-1) through the same maps as below.
+  std::optional<Eigen::Matrix<double, 12, 12>> cov;
+  if (ku.size() > 20) {
+    Eigen::LLT<Matrix3d> llt(shape);
+    const Matrix3d L = llt.matrixL();
+    VectorXd p(9);
+    p.head<3>() = centre;
+    p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    RadialFunctor f{&ku};
+    VectorXd r(static_cast<Eigen::Index>(ku.size()));
+    MatrixXd J(r.size(), 9);
+    f(p, r);
+    f.df(p, J);
+    const double sigma2 = r.squaredNorm() / static_cast<double>(ku.size() - 9);
+    const MatrixXd JtJ = J.transpose() * J;
+    Eigen::FullPivLU<MatrixXd> lu(JtJ);
+    if (lu.isInvertible()) {
+      const MatrixXd cov_p = sigma2 * lu.inverse();
+      const double f_mag =
+          field_magnitude > 0 ? field_magnitude : std::cbrt(ordered_radii(shape / (s * s)).prod());
+      auto to_model = [&](const VectorXd& q) -> VectorXd {
+        const Matrix3d Lq = RadialFunctor::lower(q);
+        const Matrix3d M = f_mag * sqrtm_spd(Lq * Lq.transpose() / (s * s));
+        return model_params(mu + s * Vector3d(q.head<3>()), M.inverse());
+      };
+      const MatrixXd G = numeric_jacobian(to_model, p, 1.0);
+      cov = G * cov_p * G.transpose();
+    }
+  }
   Calibration c;
   c.method = "ellipsoid";
   c.n_samples = m.size();
@@ -455,6 +515,7 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
   c.field_magnitude = field_magnitude > 0 ? field_magnitude : std::cbrt(c.radii.prod());
   c.matrix = c.field_magnitude * sqrtm_spd(shape_x);
   c.residual_rms_pct = radial_rms_pct(c, m, &keep);
+  c.parameter_cov = cov;
   return c;
 }
 
@@ -475,6 +536,8 @@ Calibration fit_truth_on(std::span<const Vector3d> m, BodyField r, double field_
   // last fit takes every kept sample.
   const size_t stride = std::max<size_t>(1, n / 32768);
   Matrix3d residual_gram;  // of the last fit's rows, in sensor units: sum of e e^T, e = m - A r - b
+  Eigen::Matrix4d inverse_gram;  // (X^T X)^-1 of the last fit's rows X = [r^T 1]
+  size_t fit_rows = 0;
   // Residual of the current model for sample i: the jump-point criterion.
   auto residual = [&](size_t i) { return (m[i] - (A * r(i) + b)).norm(); };
   // With `judge`, each sample is first kept or dropped by its residual under the current model
@@ -498,6 +561,8 @@ Calibration fit_truth_on(std::span<const Vector3d> m, BodyField r, double field_
     if (rows < 12) throw CalibrationError("truth: fewer than 12 samples left after trimming");
     const MatrixXd sol = qr.solve(&condition);  // 4 x 3: rows A^T, last row b^T
     residual_gram = qr.residual_gram();
+    inverse_gram = qr.inverse_gram();
+    fit_rows = rows;
     A = sol.topRows<3>().transpose();
     b = sol.row(3).transpose();
     if (!(std::abs(A.determinant()) > 1e-12 * std::pow(A.norm(), 3)) || condition > 1e10)
@@ -564,6 +629,17 @@ Calibration fit_truth_on(std::span<const Vector3d> m, BodyField r, double field_
       if (keep[i]) ss += (c.apply(m[i]) - r(i)).squaredNorm();
   }
   c.residual_rms_pct = 100.0 * std::sqrt(ss / static_cast<double>(c.n_used)) / c.field_magnitude;
+  // Each sensor axis j is its own regression m_j = A_j r + b_j on the same rows, so the unknowns
+  // of axes j and k covary as Sigma_jk (X^T X)^-1, Sigma the residuals' covariance.
+  const Matrix3d Sigma = residual_gram / static_cast<double>(fit_rows - 4);
+  Eigen::Matrix<double, 12, 12> cov;
+  auto index = [](int axis, int unknown) { return unknown == 3 ? axis : 3 + 3 * axis + unknown; };
+  for (int j = 0; j < 3; ++j)
+    for (int k = 0; k < 3; ++k)
+      for (int u = 0; u < 4; ++u)
+        for (int v = 0; v < 4; ++v)
+          cov(index(j, u), index(k, v)) = Sigma(j, k) * inverse_gram(u, v);
+  c.parameter_cov = cov;
   return c;
 }
 
@@ -598,6 +674,43 @@ Calibration fit_truth_field(std::span<const Vector3d> m,
   check_input(m, 12, "truth");
   if (!(field_magnitude > 0)) throw CalibrationError("truth: the reference field is zero");
   return fit_truth_on(m, h_body, field_magnitude);
+}
+
+namespace {
+
+// Scale factors (3), then non-orthogonality xy, xz, yz (deg) of S = matrix^-1 (SoftIronParts).
+Eigen::Matrix<double, 6, 1> parts_of(const Matrix3d& S) {
+  Eigen::Matrix<double, 6, 1> out;
+  for (int i = 0; i < 3; ++i) out(i) = S.row(i).norm();
+  const int pairs[3][2] = {{0, 1}, {0, 2}, {1, 2}};
+  for (int k = 0; k < 3; ++k) {
+    const auto [i, j] = pairs[k];
+    const double cosine = S.row(i).dot(S.row(j)) / (out(i) * out(j));
+    out(3 + k) = 90.0 - std::acos(std::clamp(cosine, -1.0, 1.0)) * kDeg;
+  }
+  return out;
+}
+
+}  // namespace
+
+SoftIronParts soft_iron_parts(const Calibration& c) {
+  const Matrix3d S = c.matrix.inverse();
+  const auto parts = parts_of(S);
+  SoftIronParts out{parts.head<3>(), parts.tail<3>(), {}, {}, {}};
+  if (c.parameter_cov) {
+    const Eigen::Matrix<double, 12, 12>& cov = *c.parameter_cov;
+    out.offset_sigma = cov.diagonal().head<3>().cwiseMax(0.0).cwiseSqrt();
+    auto f = [](const VectorXd& p) -> VectorXd {
+      Matrix3d Sp;
+      for (int r = 0; r < 3; ++r) Sp.row(r) = p.segment<3>(3 + 3 * r).transpose();
+      return parts_of(Sp);
+    };
+    const MatrixXd J = numeric_jacobian(f, model_params(c.offset, S), 1e-3);
+    const VectorXd sd = (J * cov * J.transpose()).diagonal().cwiseMax(0.0).cwiseSqrt();
+    out.scale_factors_sigma = sd.head<3>();
+    out.non_orthogonality_sigma_deg = sd.tail<3>();
+  }
+  return out;
 }
 
 int sphere_cell(const Vector3d& direction) {
@@ -655,6 +768,18 @@ nlohmann::json to_json(const Calibration& c) {
   j["residual_rms_pct"] = c.residual_rms_pct;
   j["condition"] = c.condition;
   if (!c.coefficients.empty()) j["coefficients"] = c.coefficients;
+  const SoftIronParts parts = soft_iron_parts(c);
+  auto vec = [](const Vector3d& v) { return nlohmann::json{v.x(), v.y(), v.z()}; };
+  auto pairs = [](const Vector3d& v) {
+    return nlohmann::json{{"xy", v.x()}, {"xz", v.y()}, {"yz", v.z()}};
+  };
+  j["scale_factors"] = vec(parts.scale_factors);
+  j["non_orthogonality_deg"] = pairs(parts.non_orthogonality_deg);
+  if (parts.offset_sigma) {
+    j["offset_sigma"] = vec(*parts.offset_sigma);
+    j["scale_factors_sigma"] = vec(*parts.scale_factors_sigma);
+    j["non_orthogonality_sigma_deg"] = pairs(*parts.non_orthogonality_sigma_deg);
+  }
   if (c.misalignment_deg)
     j["misalignment_deg"] = {{"roll", c.misalignment_deg->x()},
                              {"pitch", c.misalignment_deg->y()},

@@ -331,6 +331,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   bool have_last = false;
   analysis::ErrorAccumulator er_norm, ef_norm, er_roll, ef_roll;
   analysis::ErrorAccumulator spin_roll_raw_acc, spin_roll_f_acc;
+  analysis::ErrorAccumulator heading_raw_acc, heading_cal_acc;  // at the holds
   // ---- eqs 4-6 (spin rate) and eq 3 (roll) while the roll axis spins: the projectile case
   nlohmann::json spins = nlohmann::json::array();
   double spin_worst_pct = std::nan("");
@@ -359,17 +360,26 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     // Not its input: the calibrated samples are mag.csv through calibration.json (the plots do
     // that), a third of the file. Compressed as the manifest says the run's CSVs are.
     const int g = kEstimateGaussDecimals, d = kEstimateDegDecimals;
-    core::CsvWriter out(derived_csv(dir.string(), "filtered.csv", compressed_csv(manifest)),
-                        {"t_s", "x_filtered", "y_filtered", "z_filtered", "x_expected",
-                         "y_expected", "z_expected", "x_rejected", "y_rejected", "z_rejected",
-                         "roll_truth_deg", "roll_raw_deg", "roll_filtered_deg"},
-                        {kTimeDecimals, g, g, g, g, g, g, 0, 0, 0, kDegDecimals, d, d});
+    core::CsvWriter out(
+        derived_csv(dir.string(), "filtered.csv", compressed_csv(manifest)),
+        {"t_s", "x_filtered", "y_filtered", "z_filtered", "x_expected", "y_expected", "z_expected",
+         "x_rejected", "y_rejected", "z_rejected", "roll_truth_deg", "roll_raw_deg",
+         "roll_filtered_deg", "held", "heading_error_raw_deg", "heading_error_cal_deg"},
+        {kTimeDecimals, g, g, g, g, g, g, 0, 0, 0, kDegDecimals, d, d, 0, d, d});
     size_t hint = 0;
     std::array<double, 3> deg{};
     for_each_sample(in.mag_csv, [&](size_t i, double t_s, const Vector3d& m) {
       if (i < ok.begin || i >= ok.end) return;
       const Vector3d c = best.apply(m);
-      table_truth.angles_at(t_s - delay_s, deg, &hint);
+      bool held = false;
+      table_truth.angles_at(t_s - delay_s, deg, &hint, &held);
+      // A compass's heading from the reading as sent and as calibrated, tilt from truth.
+      const double heading_raw = analysis::heading_error_deg(m, deg[0], deg[1], deg[2], h_n);
+      const double heading_cal = analysis::heading_error_deg(c, deg[0], deg[1], deg[2], h_n);
+      if (held) {
+        heading_raw_acc.add(heading_raw, 0.0);
+        heading_cal_acc.add(heading_cal, 0.0);
+      }
       const Vector3d e = body_field(deg);
       std::array<double, 3> x{}, var{};
       std::array<bool, 3> rejected{};
@@ -405,7 +415,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
         spin_roll_f_acc.add(analysis::wrap_deg(roll_f - deg[0]), 0.0);
       }
       out.row({t_s, x[0], x[1], x[2], e(0), e(1), e(2), double(rejected[0]), double(rejected[1]),
-               double(rejected[2]), deg[0], roll_raw, roll_f});
+               double(rejected[2]), deg[0], roll_raw, roll_f, double(held), heading_raw,
+               heading_cal});
     });
     while (w_at < windows.size()) close_window();
     out.close();
@@ -506,6 +517,14 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     ms.push_back(m("spin_rate_error_pct", spin_worst_pct));
     ms.push_back(m("spin_roll_rms_deg", spin_roll_f_stats.rms));
   }
+  const auto heading_raw_stats = heading_raw_acc.stats(),
+             heading_cal_stats = heading_cal_acc.stats();
+  if (heading_cal_stats.n > 0) {
+    ms.push_back(m("heading_error_raw_deg", heading_raw_stats.rms));
+    ms.push_back(m("heading_error_cal_deg", heading_cal_stats.rms));
+    ms.push_back(m("heading_error_raw_max_deg", heading_raw_stats.max_abs));
+    ms.push_back(m("heading_error_cal_max_deg", heading_cal_stats.max_abs));
+  }
   if (!path_json.is_null()) {
     ms.push_back(m("path_pitch_error_deg", path_pitch_worst_deg));
     ms.push_back(m("heading_error_deg", heading_worst_deg));
@@ -536,6 +555,10 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
       {"field_norm", {{"raw", stats_json(er_norm_stats)}, {"filtered", stats_json(ef_norm_stats)}}},
       {"roll_deg", {{"raw", stats_json(er_roll_stats)}, {"filtered", stats_json(ef_roll_stats)}}},
       {"latency_s", delay_s}};
+  if (heading_cal_stats.n > 0)
+    res["heading_deg"] = {{"held_samples", heading_cal_stats.n},
+                          {"raw", stats_json(heading_raw_stats)},
+                          {"calibrated", stats_json(heading_cal_stats)}};
   if (!spins.empty())
     res["spin"] = {
         {"steps", spins},

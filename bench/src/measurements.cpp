@@ -7,8 +7,8 @@
 namespace hilbench::bench {
 
 namespace {
-constexpr std::string_view kSpin = "a roll rate step", kPath = "a moving receiver",
-                           kVerify = "--verify-with";
+constexpr std::string_view kHold = "a hold (the table still)", kSpin = "a roll rate step",
+                           kPath = "a moving receiver", kVerify = "--verify-with";
 constexpr MeasurementInfo both(std::string_view name, std::string_view unit,
                                std::string_view description, std::string_view needs = {}) {
   return {name, unit, description, true, true, needs};
@@ -56,6 +56,16 @@ const std::vector<MeasurementInfo>& measurement_registry() {
            "how much later the magnetometer stamps what the table did (timing health)"),
       both("mag_rx_jitter_ms", "ms",
            "spread of receipt times around the sensor's sample grid (timing health)"),
+      both("heading_error_raw_deg", "deg",
+           "a compass's heading from the field as the sensor sent it (tilt from truth) against "
+           "the reference field's, RMS over the samples at holds",
+           kHold),
+      both("heading_error_cal_deg", "deg",
+           "the same from the calibrated field: the heading error the calibration leaves", kHold),
+      both("heading_error_raw_max_deg", "deg", "the largest heading error at a hold, field as sent",
+           kHold),
+      both("heading_error_cal_max_deg", "deg",
+           "the largest heading error at a hold, calibrated field", kHold),
       both("spin_rate_error_pct", "%",
            "roll spin rate from the field's y-z phase (eqs 4-6) against the table's, % of it, "
            "signed; "

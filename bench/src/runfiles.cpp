@@ -48,7 +48,8 @@ TableTruth::TableTruth(const core::Table& table)
   }
 }
 
-bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint) const {
+bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint,
+                           bool* at_rest) const {
   // The interval j with t_j < t_s <= t_{j+1} (j = 0 at the first poll), as the linear walk of
   // interpolate_hermite finds it.
   size_t j;
@@ -71,6 +72,13 @@ bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint)
   for (int a = 0; a < 3; ++a)
     deg[a] = analysis::hermite_between(t_s, at(j, t_), at(j + 1, t_), at(j, ang_[a]),
                                        at(j + 1, ang_[a]), at(j, rate_[a]), at(j + 1, rate_[a]));
+  if (at_rest) {
+    *at_rest = true;
+    for (int a = 0; a < 3; ++a)
+      if (!(std::abs(at(j, rate_[a])) <= kRestRateDps &&
+            std::abs(at(j + 1, rate_[a])) <= kRestRateDps))
+        *at_rest = false;
+  }
   return true;
 }
 

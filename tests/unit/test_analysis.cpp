@@ -846,3 +846,101 @@ TEST(Timing, ReceiptTimesAreFoundAndTheFilterRunsOnTheSensorsGrid) {
   EXPECT_TRUE(inspect_timing(t).bursty);
   EXPECT_THROW(regrid(std::vector<double>{0.0, 1.0}), std::invalid_argument);
 }
+
+// The soft iron broken into what a datasheet states: with S = matrix^-1, axis y's gain 0.9 and
+// its sensing direction turned 1 deg towards x (by hand: scale factors 1.1, 0.9, 1.0; the x-y pair
+// 1 deg off orthogonal, the others 0), the whole turned by a misalignment, which changes neither.
+TEST(SoftIronParts, ScaleFactorsAndNonOrthogonalityOfAKnownSensor) {
+  const double d = 1.0 * M_PI / 180;
+  Matrix3d S;
+  S << 1.1, 0, 0, 0.9 * std::sin(d), 0.9 * std::cos(d), 0, 0, 0, 1.0;
+  const Vector3d h_n(0.2, 0.02, 0.45), b(0.05, -0.03, 0.1);
+  const Matrix3d mis = rotation_nb(2.0, -1.0, 3.0);
+  std::vector<Vector3d> m;
+  std::vector<Matrix3d> R;
+  for (int i = 0; i < 300; ++i) {
+    R.push_back(rotation_nb(i * 37.0, std::fmod(i * 23.0, 160.0) - 80, i * 71.0));
+    m.push_back(S * mis.transpose() * R.back().transpose() * h_n + b);
+  }
+  const SoftIronParts p = soft_iron_parts(fit_truth(m, R, h_n));
+  EXPECT_NEAR(p.scale_factors.x(), 1.1, 1e-9);
+  EXPECT_NEAR(p.scale_factors.y(), 0.9, 1e-9);
+  EXPECT_NEAR(p.scale_factors.z(), 1.0, 1e-9);
+  EXPECT_NEAR(p.non_orthogonality_deg.x(), 1.0, 1e-7);  // xy
+  EXPECT_NEAR(p.non_orthogonality_deg.y(), 0.0, 1e-7);  // xz
+  EXPECT_NEAR(p.non_orthogonality_deg.z(), 0.0, 1e-7);  // yz
+  const nlohmann::json j = to_json(fit_truth(m, R, h_n));
+  EXPECT_NEAR(j.at("non_orthogonality_deg").at("xy").get<double>(), 1.0, 1e-7);
+  EXPECT_NEAR(j.at("scale_factors").at(1).get<double>(), 0.9, 1e-9);
+  ASSERT_TRUE(j.contains("offset_sigma"));
+}
+
+// The fitted parameters' 1 sigma (from each fit's covariance) against their spread over 400 fits
+// of the same sensor with fresh white noise: a Monte Carlo. The spread of 400 draws is known to
+// about 3.5 % (1/sqrt(2N)), so 20 % is 5 of its sigmas; a sigma off by sqrt(n) or by the residuals'
+// scale would be far out.
+TEST(CalibrationUncertainty, EachFitsSigmaMatchesAMonteCarloOverTheNoise) {
+  Matrix3d S;
+  S << 1.06, 0.02, -0.01, 0.015, 0.95, 0.012, -0.02, 0.01, 1.03;
+  const Vector3d b(0.12, -0.08, 0.05), h_n(0.21, -0.03, 0.44);
+  const double noise_gauss = 3e-3;
+  constexpr int kTrials = 400, kSamples = 1200;
+  for (const std::string method : {"truth", "ellipsoid"}) {
+    SCOPED_TRACE(method);
+    std::mt19937 rng(11);
+    std::normal_distribution<double> noise(0, noise_gauss);
+    std::uniform_real_distribution<double> u(-1, 1);
+    // One set of orientations for every trial (as a profile is), fresh noise each.
+    std::vector<Matrix3d> R;
+    for (int i = 0; i < kSamples; ++i)
+      R.push_back(rotation_nb(180 * u(rng), std::asin(u(rng)) * 180 / M_PI, 180 * u(rng)));
+    std::array<std::vector<double>, 9> est;  // offset x y z, scale factors, non-orthogonality
+    Eigen::Matrix<double, 9, 1> sigma_sum = Eigen::Matrix<double, 9, 1>::Zero();
+    for (int trial = 0; trial < kTrials; ++trial) {
+      std::vector<Vector3d> m;
+      for (const auto& Ri : R)
+        m.push_back(S * Ri.transpose() * h_n + b + Vector3d(noise(rng), noise(rng), noise(rng)));
+      const Calibration c = method == "truth" ? fit_truth(m, R, h_n) : fit_ellipsoid(m, h_n.norm());
+      const SoftIronParts p = soft_iron_parts(c);
+      ASSERT_TRUE(p.offset_sigma && p.scale_factors_sigma && p.non_orthogonality_sigma_deg);
+      for (int k = 0; k < 3; ++k) {
+        est[k].push_back(c.offset(k));
+        est[3 + k].push_back(p.scale_factors(k));
+        est[6 + k].push_back(p.non_orthogonality_deg(k));
+        sigma_sum(k) += (*p.offset_sigma)(k);
+        sigma_sum(3 + k) += (*p.scale_factors_sigma)(k);
+        sigma_sum(6 + k) += (*p.non_orthogonality_sigma_deg)(k);
+      }
+    }
+    const char* names[9] = {"offset x", "offset y",    "offset z",    "scale x",    "scale y",
+                            "scale z",  "non-orth xy", "non-orth xz", "non-orth yz"};
+    for (int k = 0; k < 9; ++k) {
+      double mean = 0, ss = 0;
+      for (double v : est[k]) mean += v;
+      mean /= kTrials;
+      for (double v : est[k]) ss += (v - mean) * (v - mean);
+      const double spread = std::sqrt(ss / (kTrials - 1)), stated = sigma_sum(k) / kTrials;
+      EXPECT_NEAR(stated / spread, 1.0, 0.2)
+          << names[k] << ": stated " << stated << ", spread " << spread;
+    }
+  }
+}
+
+// The heading error by hand: a level compass pointing magnetic east (yaw 90 deg, no declination)
+// sees the horizontal field along -y, 0.2 G; a hard iron of 0.05 G on x turns its reading to
+// atan2(0.2, 0.05) = 75.96 deg, 14.04 deg short. The same reading tilted by the table (roll 30,
+// pitch -20) and compensated with the truth tilt gives the same error; the reference field's own
+// reading gives none, with or without a declination.
+TEST(Attitude, HeadingErrorOfAHardIronOnALevelAndATiltedCompass) {
+  const Vector3d h_n(0.2, 0.0, 0.45);
+  const Vector3d level = rotation_nb(0, 0, 90).transpose() * h_n + Vector3d(0.05, 0, 0);
+  EXPECT_NEAR(tilt_compensated_heading_deg(level, 0, 0), 75.963756532, 1e-6);
+  EXPECT_NEAR(heading_error_deg(level, 0, 0, 90, h_n), -14.036243468, 1e-6);
+  const Matrix3d tilt = rotation_nb(30, -20, 0);
+  EXPECT_NEAR(heading_error_deg(tilt.transpose() * level, 30, -20, 90, h_n), -14.036243468, 1e-6);
+  const Vector3d h_decl(0.19, 0.06, 0.45);  // declination 17.5 deg east
+  for (const double yaw : {-170.0, -45.0, 0.0, 120.0, 179.0})
+    EXPECT_NEAR(
+        heading_error_deg(rotation_nb(10, 40, yaw).transpose() * h_decl, 10, 40, yaw, h_decl), 0.0,
+        1e-9);
+}

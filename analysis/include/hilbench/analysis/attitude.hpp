@@ -29,6 +29,18 @@ FlightPath flight_path_from_velocity(double vn_mps, double ve_mps, double vd_mps
 double spin_rate_dps(const std::vector<double>& t_s, const std::vector<double>& h_by,
                      const std::vector<double>& h_bz);
 
+/// Magnetic heading (deg, clockwise from magnetic north, in (-180, 180]) of a body-frame field
+/// with the body's roll and pitch known (a compass's tilt compensation): the azimuth of the field
+/// turned into the level frame, Ry(pitch) Rx(roll) field_body.
+double tilt_compensated_heading_deg(const Eigen::Vector3d& field_body, double roll_deg,
+                                    double pitch_deg);
+
+/// A compass's heading error (deg, signed, in (-180, 180]) for a body-frame field reading at a
+/// known attitude: the reading's tilt-compensated heading against that of the reference field h_n
+/// (NED) seen at the same attitude (which is yaw - declination).
+double heading_error_deg(const Eigen::Vector3d& field_body, double roll_deg, double pitch_deg,
+                         double yaw_deg, const Eigen::Vector3d& h_n);
+
 /// Wraps an angle difference into (-180, 180].
 double wrap_deg(double a);
 

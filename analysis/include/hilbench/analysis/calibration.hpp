@@ -46,10 +46,28 @@ struct Calibration {
   std::optional<Eigen::Vector3d>
       misalignment_deg;  // truth: roll, pitch, yaw of the sensor on the table
   std::vector<QualityGate> quality;
+  /// Covariance of the fitted parameters (offset, then matrix^-1 row by row: the sensor model raw
+  /// = matrix^-1 h + offset) under white noise on the samples; absent where the fit gives none
+  /// (the paper's).
+  std::optional<Eigen::Matrix<double, 12, 12>> parameter_cov;
 
   Eigen::Vector3d apply(const Eigen::Vector3d& raw) const { return matrix * (raw - offset); }
   bool passed() const;
 };
+
+/// The soft iron read as a sensor engineer reads it. The model raw = S h + offset, S =
+/// matrix^-1: row i of S is sensor axis i's sensing direction scaled by its gain. So the scale
+/// factor of axis i is |S_i| (1: reads the field 1:1) and the non-orthogonality of axes i, j is 90
+/// deg minus the angle between S_i and S_j; neither depends on how the sensor is turned. The
+/// rotation is the truth fit's misalignment; the ellipsoid fits leave it undetermined (symmetric
+/// matrix by convention).
+struct SoftIronParts {
+  Eigen::Vector3d scale_factors;          // x, y, z
+  Eigen::Vector3d non_orthogonality_deg;  // xy, xz, yz
+  // 1 sigma of each (same units), and of the offset, from Calibration::parameter_cov.
+  std::optional<Eigen::Vector3d> offset_sigma, scale_factors_sigma, non_orthogonality_sigma_deg;
+};
+SoftIronParts soft_iron_parts(const Calibration& cal);
 
 /// Limits of the quality gates, in the units of the data unless said. Defaults documented in
 /// docs/method.md (quality gates).

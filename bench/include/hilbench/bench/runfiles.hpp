@@ -41,7 +41,12 @@ class TableTruth {
   explicit TableTruth(const core::Table& table);
   /// The angles (roll, pitch, yaw, deg) at t_s; false outside the polls' span (always, with fewer
   /// than two polls). `hint`: the caller's last interval, for a caller that walks forward in time.
-  bool angles_at(double t_s, std::array<double, 3>& deg, size_t* hint = nullptr) const;
+  /// `at_rest`: whether both polls around t_s have every axis still (|rate| <= kRestRateDps).
+  bool angles_at(double t_s, std::array<double, 3>& deg, size_t* hint = nullptr,
+                 bool* at_rest = nullptr) const;
+  /// An axis at or below this rate is holding (a real controller's rate at a hold is encoder
+  /// noise).
+  static constexpr double kRestRateDps = 0.1;
 
  private:
   double at(size_t row, size_t col) const { return v_[row * w_ + col]; }
