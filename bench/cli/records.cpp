@@ -12,6 +12,7 @@
 #include "hilbench/bench/report.hpp"
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/records/stats.hpp"
+#include "hilbench/sensors/hmr2300r.hpp"
 
 namespace hilbench::cli {
 
@@ -345,8 +346,20 @@ class CalibrationCommand final : public RecordsCommand {
                        "to program or audit it: calibrated = matrix * (raw - offset), gauss",
                        {"json", "c-header", "csv"}) {
     sub_.add_option("--unit", unit_, "The unit's serial number")->required();
+    c_type_opt_ =
+        sub_.add_option("--c-type", c_type_, "With --format c-header: the numbers' C type")
+            ->check(CLI::IsMember({"double", "float"}))
+            ->default_val("double");
+    c_unit_opt_ =
+        sub_.add_option("--c-unit", c_unit_,
+                        "With --format c-header: the offset (and the calibrated output) in gauss "
+                        "or in the HMR2300R's counts (15,000 counts = 1 gauss, as it sends them)")
+            ->check(CLI::IsMember({"gauss", "counts"}))
+            ->default_val("gauss");
   }
   int run() override {
+    if (format_ != "c-header" && (c_type_opt_->count() || c_unit_opt_->count()))
+      throw std::runtime_error("--c-type and --c-unit apply to --format c-header only");
     auto store = open();
     const auto c = store->latest_calibration(unit_);
     if (!c)
@@ -381,26 +394,66 @@ class CalibrationCommand final : public RecordsCommand {
       for (double v : k.matrix) std::printf(",%.17g", v);
       std::printf("\n");
     } else {
-      std::string id;
-      for (char ch : c->unit) id += std::isalnum(static_cast<unsigned char>(ch)) ? ch : '_';
-      std::printf(
-          "/* hilbench calibration of unit %s (run %s, %s, station %s, method %s).\n"
-          "   calibrated = HB_CAL_MATRIX * (raw - HB_CAL_OFFSET_GAUSS), in gauss. */\n"
-          "#ifndef HB_CAL_%s_H\n#define HB_CAL_%s_H\n"
-          "static const double HB_CAL_OFFSET_GAUSS[3] = {%.17g, %.17g, %.17g};\n"
-          "static const double HB_CAL_MATRIX[3][3] = {\n",
-          c->unit.c_str(), c->run_uuid.c_str(), c->start_utc.c_str(), c->station.c_str(),
-          k.method.c_str(), id.c_str(), id.c_str(), k.offset[0], k.offset[1], k.offset[2]);
-      for (int r = 0; r < 3; ++r)
-        std::printf("    {%.17g, %.17g, %.17g}%s\n", k.matrix[3 * r], k.matrix[3 * r + 1],
-                    k.matrix[3 * r + 2], r < 2 ? "," : "");
-      std::printf("};\n#endif\n");
+      std::fputs(c_header(*c, c_type_ == "float", c_unit_ == "counts").c_str(), stdout);
     }
     return 0;
   }
 
  private:
-  std::string unit_;
+  // A C literal of v for the type: 17 digits for double, 9 for float (each round-trips), with a
+  // point so that float's suffix makes a float literal.
+  static std::string c_literal(double v, bool as_float) {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, as_float ? "%.9g" : "%.17g", v);
+    std::string out(buf);
+    if (out.find_first_of(".en") == std::string::npos) out += ".0";
+    return as_float ? out + "f" : out;
+  }
+  static std::string c_header(const records::StoredCalibration& c, bool as_float, bool counts) {
+    const auto& k = c.calibration;
+    std::string id;
+    for (char ch : c.unit) id += std::isalnum(static_cast<unsigned char>(ch)) ? ch : '_';
+    const double scale = counts ? sensors::hmr2300r::kCountsPerGauss : 1.0;
+    const std::string type = as_float ? "float" : "double", unit = counts ? "COUNTS" : "GAUSS";
+    auto opt = [](const std::optional<double>& v, const char* fmt) {
+      if (!v) return std::string("unknown");
+      char buf[40];
+      std::snprintf(buf, sizeof buf, fmt, *v);
+      return std::string(buf);
+    };
+    std::string sigma = "not computed";
+    if (k.document.contains("offset_sigma")) {
+      sigma.clear();
+      for (const auto& v : k.document["offset_sigma"])
+        sigma += (sigma.empty() ? "" : ", ") + opt(v.get<double>() * scale, "%.3g");
+    }
+    // The comment holds what the run record names: a header found in firmware years later says
+    // where it came from and how good the fit was.
+    std::string h = "/* hilbench calibration of unit " + c.unit + "\n   run " + c.run_uuid +
+                    ", started " + c.start_utc + ", station " + c.station + ", method " + k.method +
+                    "\n   fit: residual " + opt(k.residual_rms_pct, "%.3g") +
+                    " % of |B| RMS, sphere coverage " + opt(k.sphere_coverage, "%.3g") +
+                    ", condition " + opt(k.condition, "%.3g") + ", field " +
+                    opt(k.field_gauss, "%.5g") + " gauss\n   offset 1 sigma (x, y, z): " + sigma +
+                    (counts ? " counts" : " gauss") +
+                    "\n   calibrated = HB_CAL_MATRIX * (raw - HB_CAL_OFFSET_" + unit + "), in " +
+                    (counts ? "HMR2300R counts (15,000 counts = 1 gauss)" : "gauss") + "; " + type +
+                    ". */\n#ifndef HB_CAL_" + id + "_H\n#define HB_CAL_" + id + "_H\n";
+    if (counts) h += "#define HB_CAL_COUNTS_PER_GAUSS " + c_literal(scale, as_float) + "\n";
+    h += "static const " + type + " HB_CAL_OFFSET_" + unit + "[3] = {";
+    for (int i = 0; i < 3; ++i) h += (i ? ", " : "") + c_literal(k.offset[i] * scale, as_float);
+    h += "};\nstatic const " + type + " HB_CAL_MATRIX[3][3] = {\n";
+    for (int r = 0; r < 3; ++r) {
+      h += "    {";
+      for (int col = 0; col < 3; ++col)
+        h += (col ? ", " : "") + c_literal(k.matrix[3 * r + col], as_float);
+      h += r < 2 ? "},\n" : "}\n";
+    }
+    return h + "};\n#endif\n";
+  }
+
+  std::string unit_, c_type_, c_unit_;
+  CLI::Option *c_type_opt_ = nullptr, *c_unit_opt_ = nullptr;
 };
 
 }  // namespace

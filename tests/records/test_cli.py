@@ -4,7 +4,8 @@
 - The default database is $XDG_DATA_HOME/hilbench/hilbench.db whatever the working folder, and
   `history` names it; a station file's `database:` entry (relative to the file) comes before it.
 - history --format csv|json, the filters; stats --format json|csv, a control chart PNG (VTK, under
-  the suite's X server); calibration --format json|c-header|csv (the header compiles with cc, and its
+  the suite's X server); calibration --format json|c-header|csv (the header compiles with cc, in double/gauss and in
+  float/counts calibrating a sample as calibration.json does, and its
   numbers are the run folder's calibration.json).
 - Bad input: a measurement that does not exist (the known ones listed), a wrong URI, a file that is
   no database, a missing database, a bad date, an unknown format.
@@ -160,6 +161,30 @@ def main():
         got = subprocess.run([cfile + ".bin"], capture_output=True, text=True, check=True).stdout.split()
         if float(got[0]) != cal_file["offset"][0] or float(got[1]) != cal_file["matrix"][2][2]:
             fail(f"{kind}: the C header's numbers {got}")
+        # For firmware: float and the sensor's counts. Compiled strictly (a double literal in a
+        # float table warns), then a raw sample in counts through it against calibration.json's
+        # numbers in double (float's 24 bits: 1e-6 relative).
+        header = hb("calibration", "--db", db, "--unit", "SN-1", "--format", "c-header", "--c-type", "float",
+                    "--c-unit", "counts", cwd=WORK).stdout
+        for want in ["hilbench calibration of unit SN-1", "method truth", "sphere coverage", "offset 1 sigma",
+                     "HMR2300R counts (15,000 counts = 1 gauss); float"]:
+            expect_in(header, want, kind + " float/counts header")
+        open(hfile, "w").write(header)
+        open(cfile, "w").write(f'#include "{hfile}"\n#include <stdio.h>\nint main(void) {{\n'
+                               '  const float raw[3] = {2500.0f, -1800.0f, 6400.0f};\n'
+                               '  for (int r = 0; r < 3; ++r) {\n    float c = 0.0f;\n'
+                               '    for (int k = 0; k < 3; ++k) c += HB_CAL_MATRIX[r][k] * (raw[k] - HB_CAL_OFFSET_COUNTS[k]);\n'
+                               '    printf("%.9g\\n", (double)(c / HB_CAL_COUNTS_PER_GAUSS));\n  }\n  return 0;\n}\n')
+        subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wfloat-conversion",
+                        "-o", cfile + ".bin", cfile], check=True)
+        got = [float(v) for v in subprocess.run([cfile + ".bin"], capture_output=True, text=True,
+                                                check=True).stdout.split()]
+        raw_g = [2500 / 15000, -1800 / 15000, 6400 / 15000]
+        want = [sum(cal_file["matrix"][r][k] * (raw_g[k] - cal_file["offset"][k]) for k in range(3)) for r in range(3)]
+        if any(abs(g - w) > 1e-5 * 0.6 for g, w in zip(got, want)):
+            fail(f"{kind}: the float/counts header calibrates {raw_g} to {got}, calibration.json to {want}")
+        bad = hb("calibration", "--db", db, "--unit", "SN-1", "--c-type", "float", cwd=WORK, rc=2).stderr
+        expect_in(bad, "apply to --format c-header only", kind)
         row = list(csv.DictReader(io.StringIO(hb("calibration", "--db", db, "--unit", "SN-1", "--format", "csv",
                                                  cwd=WORK).stdout)))[0]
         if float(row["m12"]) != cal_file["matrix"][0][1]:
