@@ -384,6 +384,10 @@ class CalibrationCommand final : public RecordsCommand {
           {"sphere_coverage", k.sphere_coverage ? json(*k.sphere_coverage) : json(nullptr)},
           {"condition", k.condition ? json(*k.condition) : json(nullptr)},
           {"quality", k.document.value("quality", json::object())}};
+      for (const char* key :
+           {"scale_factors", "non_orthogonality_deg", "offset_sigma", "scale_factors_sigma",
+            "non_orthogonality_sigma_deg", "misalignment_deg"})
+        if (k.document.contains(key)) j[key] = k.document[key];
       std::printf("%s\n", j.dump(2).c_str());
     } else if (format_ == "csv") {
       std::printf(

@@ -148,6 +148,8 @@ def main():
         cal = json.loads(hb("calibration", "--db", db, "--unit", "SN-1", cwd=WORK).stdout)
         if cal["offset_gauss"] != cal_file["offset"] or cal["matrix"] != cal_file["matrix"]:
             fail(f"{kind}: calibration json {cal} is not calibration.json's")
+        if cal["scale_factors"] != cal_file["scale_factors"] or cal["offset_sigma"] != cal_file["offset_sigma"]:
+            fail(f"{kind}: calibration json lacks calibration.json's scale factors or offset sigma: {cal}")
         if cal["run_dir"] != folder:
             fail(f"{kind}: calibration from {cal['run_dir']}")
         header = hb("calibration", "--db", db, "--unit", "SN-1", "--format", "c-header", cwd=WORK).stdout
