@@ -188,6 +188,13 @@ add_test(NAME station_view_browser
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_view.py
           --hilbench $<TARGET_FILE:hilbench> --out ${CMAKE_BINARY_DIR}/tests/station_view)
 set_tests_properties(station_view_browser PROPERTIES LABELS browser TIMEOUT 900)
+# A shift of units at the station (issue 33): scans in a row with no click, a scan during a run
+# refused, the four-unit table's tiles, steps and grouped measurements; screenshots beside the above.
+add_test(NAME station_shift_browser
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_shift.py
+          --hilbench $<TARGET_FILE:hilbench> --fixtures ${HILBENCH_FIXTURES_DIR}
+          --out ${CMAKE_BINARY_DIR}/tests/station_view)
+set_tests_properties(station_shift_browser PROPERTIES LABELS browser TIMEOUT 900)
 
 # The production record on SQLite and on a PostgreSQL server of the suite's own (issue 14): the
 # server is a ctest fixture (initdb into a folder under /tmp, a Unix socket there, no TCP; as the

@@ -1,5 +1,7 @@
 #include "hilbench/bench/profile.hpp"
+
 #include "hilbench/bench/verdict.hpp"
+#include "hilbench/core/lookup.hpp"
 
 #include "yaml_check.hpp"
 
@@ -267,31 +269,50 @@ double move_time_s(double d, double v, double a) {
   return d / v + v / a;
 }
 
-double Profile::nominal_duration_s() const {
-  double t = 0;
+std::vector<double> Profile::step_durations_s() const {
+  std::vector<double> out;
   std::array<double, 3> at{0, 0, 0};
   for (const auto& s : steps) {
+    double t = 0;
     switch (s.kind) {
-      case Step::Kind::kMove: {
-        double m = 0;
+      case Step::Kind::kMove:
         for (int a = 0; a < 3; ++a)
-          m = std::max(m, move_time_s(s.target_deg[a] - at[a], s.rate_dps, s.accel_dps2));
-        t += m;
+          t = std::max(t, move_time_s(s.target_deg[a] - at[a], s.rate_dps, s.accel_dps2));
         at = s.target_deg;
         break;
-      }
       case Step::Kind::kHold:
-        t += s.duration_s;
+        t = s.duration_s;
         break;
       case Step::Kind::kSine:
-        t += s.duration_s + 1.0;
+        t = s.duration_s + 1.0;
         break;
       case Step::Kind::kRate:
-        t += s.duration_s + 2 * std::abs(s.rate_dps) / s.accel_dps2;
+        t = s.duration_s + 2 * std::abs(s.rate_dps) / s.accel_dps2;
         break;
     }
+    out.push_back(t);
   }
+  return out;
+}
+
+double Profile::nominal_duration_s() const {
+  double t = 0;
+  for (const double d : step_durations_s()) t += d;
   return t;
+}
+
+namespace {
+constexpr const char* const kStepKindNames[] = {"move", "hold", "sine", "rate"};
+static_assert(std::size(kStepKindNames) == static_cast<size_t>(Step::Kind::kRate) + 1,
+              "one entry per enumerator");
+}  // namespace
+
+const char* step_kind_name(Step::Kind k) {
+  return core::at(kStepKindNames, k, "step");
+}
+
+std::string step_label(const Step& s) {
+  return s.label.empty() ? step_kind_name(s.kind) : s.label;
 }
 
 namespace {

@@ -77,14 +77,6 @@ std::string host_name() {
   return b;
 }
 
-constexpr const char* const kStepKindNames[] = {"move", "hold", "sine", "rate"};
-static_assert(std::size(kStepKindNames) == static_cast<size_t>(Step::Kind::kRate) + 1,
-              "one entry per enumerator");
-
-const char* step_kind_name(Step::Kind k) {
-  return core::at(kStepKindNames, k, "step");
-}
-
 void write_json(const fs::path& p, const nlohmann::json& j) {
   errno = 0;
   std::ofstream o(p);
@@ -731,6 +723,9 @@ void Run::configure_sensors() {
                      {"dir", flat_ ? "." : "units/" + folder_name(u.serial)},
                      {"rate_hz", u.rate_hz}});
     if (u.line >= 0) units.back()["line"] = {{"device_id", u.port.device_id}, {"polled", true}};
+    const std::string port =
+        u.line >= 0 ? u.port.device + " #" + std::to_string(u.port.device_id) : u.port.device;
+    emit([&](RunObserver& o) { o.on_unit_identified(i + 1, u.serial, port); });
   }
   manifest_["units"] = units;
   for (const auto& u : units) detail("unit identified: " + u.dump());
@@ -1072,7 +1067,7 @@ void Run::execute_step(size_t i) {
       emit([&](RunObserver& o) { o.on_samples(u->serial, n, dropped); });
     }
   }
-  const std::string label = st.label.empty() ? step_kind_name(st.kind) : st.label;
+  const std::string label = step_label(st);
   const double t = clock_->now_s(), total = profile_.nominal_duration_s();
   emit([&](RunObserver& o) { o.on_step(i + 1, profile_.steps.size(), label, t, total); });
   step_starts_.push_back({i + 1, st.line, label, t});
@@ -1349,6 +1344,28 @@ void Run::analyse() {
     if (u.serial.empty()) continue;
     for (const auto& m : u.result.results["measurements"])
       emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
+    // The calibration's quality gates, in the measurements' form (marked as gates): a page or log
+    // shows what judged the fit beside what judged the unit.
+    const nlohmann::json& cal = u.result.results.contains("calibration")
+                                    ? u.result.results["calibration"]
+                                    : nlohmann::json::object();
+    for (const auto& g : cal.value("gates", nlohmann::json::array())) {
+      const bool pass = g.value("pass", false), info = g.value("informational", false);
+      char limit[64];
+      std::snprintf(limit, sizeof limit, "%s %.6g", g.value("rule", "").c_str(),
+                    g.value("limit", 0.0));
+      const nlohmann::json m = {{"name", g.value("name", "")},
+                                {"gate", true},
+                                {"value", g.value("value", 0.0)},
+                                {"unit", g.value("unit", "")},
+                                {"limit", limit},
+                                {"outcome", pass   ? "PASS"
+                                            : info ? "INFO"
+                                                   : "FAIL"},
+                                {"description", info ? "calibration quality gate (informational)"
+                                                     : "calibration quality gate"}};
+      emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
+    }
     emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.result.verdict, u.result.reason); });
     if (flat_ && analysed[i]) results_ = u.result.results;
   }

@@ -112,6 +112,7 @@ Event Hub::snapshot() const {
   nlohmann::json d = {{"status", status_locked()},
                       {"step", run_.step},
                       {"measurements", run_.measurements},
+                      {"units", run_.units},
                       {"question", question_ ? nlohmann::json(*question_) : nlohmann::json()},
                       {"gnss", run_.gnss}};
   if (run_.table_t_s >= 0) d["table"] = {{"t_s", run_.table_t_s}, {"deg", run_.table_deg}};
@@ -199,6 +200,14 @@ void Hub::on_step(size_t index, size_t count, const std::string& label, double t
   push("step", run_.step);
 }
 
+void Hub::on_unit_identified(size_t slot, const std::string& serial, const std::string& port) {
+  std::lock_guard<std::mutex> g(m_);
+  nlohmann::json u = {
+      {"slot", slot}, {"serial", serial}, {"port", port}, {"verdict", nullptr}, {"reason", ""}};
+  run_.units.push_back(u);
+  push("unit", u);
+}
+
 void Hub::on_samples(const std::string& unit, size_t samples, uint64_t dropped_bytes) {
   std::lock_guard<std::mutex> g(m_);
   auto& s = run_.sensors[unit];
@@ -259,6 +268,8 @@ void Hub::on_measurement(const std::string& unit, const nlohmann::json& m) {
 void Hub::on_unit_verdict(const std::string& unit, const std::string& verdict,
                           const std::string& reason) {
   std::lock_guard<std::mutex> g(m_);
+  for (auto& u : run_.units)
+    if (u["serial"] == unit) u["verdict"] = verdict, u["reason"] = reason;
   push("unit_verdict", {{"unit", unit}, {"verdict", verdict}, {"reason", reason}});
 }
 

@@ -73,8 +73,17 @@ std::vector<ProfileChoice> profiles_in(const std::string& dir) {
     if (!e.is_regular_file() || e.path().extension() != ".yaml") continue;
     try {
       const auto p = bench::load_profile(e.path().string());
-      out.push_back({e.path().stem().string(), fs::absolute(e.path()).string(), p.name,
-                     p.description, p.nominal_duration_s()});
+      ProfileChoice c{e.path().stem().string(),
+                      fs::absolute(e.path()).string(),
+                      p.name,
+                      p.description,
+                      p.nominal_duration_s(),
+                      {}};
+      const std::vector<double> step_s = p.step_durations_s();
+      for (size_t k = 0; k < p.steps.size(); ++k)
+        c.steps.push_back(
+            {bench::step_kind_name(p.steps[k].kind), bench::step_label(p.steps[k]), step_s[k]});
+      out.push_back(std::move(c));
     } catch (const std::exception& ex) {
       std::fprintf(stderr, "hilbench: station: profile skipped: %s\n", ex.what());
       note(spdlog::level::warn, std::string("profile skipped: ") + ex.what());
@@ -320,6 +329,14 @@ struct Server::Impl : bench::RunObserver {
     if (req.get_header_value("X-Hilbench-Token") != self.opt_.token)
       return refuse(res, 403, "wrong or missing token");
     std::lock_guard<std::mutex> g(m);
+    // A page reloaded in its tab shows the lease it had (kept in the tab's sessionStorage): it
+    // gets it back at once, rather than waiting for the station to notice its old stream closed.
+    if (lease && !req.get_header_value("X-Hilbench-Control").empty() &&
+        req.get_header_value("X-Hilbench-Control") == lease->id) {
+      lease->claimed = Clock::now();
+      note(spdlog::level::info, "control kept by a reloaded page from " + req.remote_addr);
+      return reply(res, 200, {{"control", lease->id}});
+    }
     if (!lease_free()) return refuse(res, 409, "the station is controlled from another browser");
     lease = Lease{random_token(), false, Clock::now()};
     note(spdlog::level::info, "control taken from " + req.remote_addr);
@@ -421,6 +438,11 @@ struct Server::Impl : bench::RunObserver {
             res, 503,
             "too many pages watch this station (" + std::to_string(kMaxViewers) + "): close one");
       ++viewers;
+      // A reloaded page whose old stream closed (ending the lease) before its new one opened:
+      // no other page holds control, so the lease it was given goes on (the token shown again:
+      // a page without it can never hold the lease and keep the operator's page from it).
+      if (!control.empty() && !lease && req.get_param_value("token") == self.opt_.token)
+        lease = Lease{control, false, Clock::now()};
       if (!control.empty() && lease && lease->id == control) {
         lease->attached = true;
         ++lease->streams;
@@ -530,9 +552,17 @@ struct Server::Impl : bench::RunObserver {
                           {"unit", r.unit},       {"station", r.station},
                           {"profile", r.profile}, {"outcome", r.outcome},
                           {"reason", r.reason},   {"report", nullptr}};
+      // A one-unit run's folder is the unit's; on a table of several each unit's row names its
+      // folder RUN/units/SERIAL, which has a report of its own.
       const fs::path dir = fs::weakly_canonical(r.run_dir, ec);
-      if (!ec && dir.parent_path() == root && fs::exists(dir / "report.html"))
-        e["report"] = "/runs/" + dir.filename().string() + "/report.html";
+      if (!ec && fs::exists(dir / "report.html")) {
+        if (dir.parent_path() == root)
+          e["report"] = "/runs/" + dir.filename().string() + "/report.html";
+        else if (dir.parent_path().filename() == "units" &&
+                 dir.parent_path().parent_path().parent_path() == root)
+          e["report"] = "/runs/" + dir.parent_path().parent_path().filename().string() + "/units/" +
+                        dir.filename().string() + "/report.html";
+      }
       a.push_back(e);
     }
     return a;
@@ -584,11 +614,16 @@ struct Server::Impl : bench::RunObserver {
     });
     http.Get("/api/profiles", [this](const httplib::Request&, httplib::Response& res) {
       nlohmann::json a = nlohmann::json::array();
-      for (const auto& p : self.opt_.profiles)
+      for (const auto& p : self.opt_.profiles) {
+        nlohmann::json steps = nlohmann::json::array();
+        for (const auto& st : p.steps)
+          steps.push_back({{"kind", st.kind}, {"label", st.label}, {"duration_s", st.duration_s}});
         a.push_back({{"id", p.id},
                      {"name", p.name},
                      {"description", p.description},
-                     {"duration_s", p.duration_s}});
+                     {"duration_s", p.duration_s},
+                     {"steps", steps}});
+      }
       reply(res, 200, a);
     });
     http.Get("/api/runs", [this](const httplib::Request&, httplib::Response& res) {

@@ -144,8 +144,11 @@ def hardware_confirmation(hilbench, out, tmp, log):
         if "motion not confirmed" not in text(d, "reason"):
             fail(f"Cancel ended with {text(d, 'reason')!r}")
         first = json.loads(request(url + "api/status")[1])["run"]
-        # Again, and this time Move: the table homes and steps; Stop ends it.
-        d.find_element(By.ID, "start").click()
+        # Again, and this time Move: the table homes and steps; Stop ends it. The verdict emptied
+        # the serial field for the next scan: the same unit is scanned again.
+        if d.find_element(By.ID, "unit").get_attribute("value") != "":
+            fail("the serial field was not emptied at the verdict")
+        d.find_element(By.ID, "unit").send_keys("2300R-00417" + Keys.ENTER)
         wait_for("the motion dialog again",
                  lambda: d.find_element(By.ID, "confirm").get_attribute("open") is not None, 60)
         d.find_element(By.ID, "confirm-yes").click()

@@ -56,6 +56,10 @@ class RunObserver {
   /// nominal length.
   virtual void on_step(size_t /*index*/, size_t /*count*/, const std::string& /*label*/,
                        double /*t_s*/, double /*total_s*/) {}
+  /// A unit is identified: its place on the table (1-based, the station file's order), the serial
+  /// it reports and the port it is on (a shared line's device ID after '#').
+  virtual void on_unit_identified(size_t /*slot*/, const std::string& /*serial*/,
+                                  const std::string& /*port*/) {}
   /// How much a unit has sent so far (at each step).
   virtual void on_samples(const std::string& /*unit*/, size_t /*samples*/,
                           uint64_t /*dropped_bytes*/) {}

@@ -63,7 +63,14 @@ struct Profile {
 
   /// Simulated seconds the steps take at most (moves at their trapezoid time).
   double nominal_duration_s() const;
+  /// The same per step, in order (their sum is nominal_duration_s()).
+  std::vector<double> step_durations_s() const;
 };
+
+/// "move", "hold", "sine" or "rate".
+const char* step_kind_name(Step::Kind k);
+/// What a step is called in progress lines and on the station page: its label, else its kind.
+std::string step_label(const Step& s);
 
 /// Parses and validates syntax, keys, types and ranges; throws ProfileError("file:line: ...").
 Profile load_profile(const std::string& path);

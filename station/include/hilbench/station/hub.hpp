@@ -61,6 +61,7 @@ class Hub final : public bench::RunObserver {
   void on_line(const std::string& text) override;
   void on_step(size_t index, size_t count, const std::string& label, double t_s,
                double total_s) override;
+  void on_unit_identified(size_t slot, const std::string& serial, const std::string& port) override;
   void on_samples(const std::string& unit, size_t samples, uint64_t dropped_bytes) override;
   void on_table(double t_s, const std::array<double, 3>& pos_deg) override;
   void on_mag(const std::string& unit, const std::vector<sensors::MagSample>& got) override;
@@ -87,6 +88,7 @@ class Hub final : public bench::RunObserver {
     std::string state = "idle", unit, profile, run_id, verdict, reason, report_url, stage;
     nlohmann::json step;  // the last step event's data
     nlohmann::json measurements = nlohmann::json::array();
+    nlohmann::json units = nlohmann::json::array();  // slot, serial, port, verdict, reason
     std::map<std::string, Sensor> sensors;
     nlohmann::json gnss;  // fixes, valid, sats, lat/lon of the last
     bool gnss_new = false;

@@ -23,6 +23,12 @@ namespace hilbench::station {
 struct ProfileChoice {
   std::string id, path, name, description;
   double duration_s = 0;
+  /// Its steps as the page lists them: kind (move, hold, sine, rate), label, nominal seconds.
+  struct StepInfo {
+    std::string kind, label;
+    double duration_s = 0;
+  };
+  std::vector<StepInfo> steps;
 };
 
 /// The profiles in a folder (its *.yaml that load), sorted by id; a file that does not load is
