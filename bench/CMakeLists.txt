@@ -1,5 +1,5 @@
 find_package(OpenSSL REQUIRED)
-add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp src/runlog.cpp src/doctor.cpp)
+add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/report3d.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp src/runlog.cpp src/doctor.cpp)
 target_include_directories(hilbench_bench PUBLIC include)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_analysis hilbench_turntable hilbench_sensors
   hilbench_records nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE yaml-cpp OpenSSL::Crypto spdlog::spdlog)

@@ -106,7 +106,7 @@ set_tests_properties(cli_run_clean PROPERTIES FIXTURES_SETUP cli_run)
 add_test(NAME cli_run_report COMMAND hilbench run ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml --sim --quiet
          --out ${CMAKE_BINARY_DIR}/cli_run --db "")
 set_tests_properties(cli_run_report PROPERTIES FIXTURES_REQUIRED cli_run RUN_SERIAL TRUE
-                     PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(16 plots\\)")
+                     PASS_REGULAR_EXPRESSION "verdict: PASS.*report: .*cli_run/report.html \\(17 plots\\)")
 
 # A command that draws nothing loads no VTK library (the plots are a module loaded on demand), one
 # that talks to no PostgreSQL server no libpq (opened for a postgresql:// URI only), and one that

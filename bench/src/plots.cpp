@@ -29,6 +29,9 @@
 #include <vtkTable.h>
 #include <vtkTextActor.h>
 #include <vtkTextProperty.h>
+#include <vtkTransform.h>
+#include <vtkTransformPolyDataFilter.h>
+#include <vtkMatrix4x4.h>
 #include <vtkWindowToImageFilter.h>
 
 #include <sys/mman.h>
@@ -163,6 +166,10 @@ void draw_chart_png(const fs::path& png, const std::string& title, const std::st
   font(chart->GetTitleProperties(), 26);
   chart->SetShowLegend(true);
   font(chart->GetLegend()->GetLabelProperties(), 20);
+  // Above the plot area, not on it: a legend inside covers the data it names.
+  chart->GetLegend()->SetInline(false);
+  chart->GetLegend()->SetHorizontalAlignment(vtkChartLegend::CENTER);
+  chart->GetLegend()->SetVerticalAlignment(vtkChartLegend::TOP);
   double lo = 1e300, hi = -1e300, xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
   for (const auto& s : series) {
     vtkNew<vtkTable> t;
@@ -235,7 +242,8 @@ void draw_chart_png(const fs::path& png, const std::string& title, const std::st
 // Raw and calibrated samples as 3D point clouds, with scaled axes, seen obliquely.
 void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
                       const std::vector<Eigen::Vector3d>& cal, double field,
-                      const std::string& title) {
+                      const std::string& title, const Eigen::Matrix3d& S,
+                      const Eigen::Vector3d& offset) {
   vtkNew<vtkRenderer> ren;
   ren->SetBackground(1, 1, 1);
   double bounds[6] = {1e300, -1e300, 1e300, -1e300, 1e300, -1e300};
@@ -280,6 +288,30 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
     actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
     ren->AddActor(actor);
   }
+  {  // The fitted ellipsoid the raw samples lie on: raw = S h + offset over |h| = field.
+    vtkNew<vtkSphereSource> sphere;
+    sphere->SetRadius(field);
+    sphere->SetThetaResolution(24);
+    sphere->SetPhiResolution(12);
+    vtkNew<vtkMatrix4x4> affine;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) affine->SetElement(i, j, S(i, j));
+      affine->SetElement(i, 3, offset(i));
+    }
+    vtkNew<vtkTransform> xf;
+    xf->SetMatrix(affine);
+    vtkNew<vtkTransformPolyDataFilter> fitted;
+    fitted->SetInputConnection(sphere->GetOutputPort());
+    fitted->SetTransform(xf);
+    vtkNew<vtkPolyDataMapper> mapper;
+    mapper->SetInputConnection(fitted->GetOutputPort());
+    vtkNew<vtkActor> actor;
+    actor->SetMapper(mapper);
+    actor->GetProperty()->SetRepresentationToWireframe();
+    actor->GetProperty()->SetColor(0.65 + 0.35 * 0.47, 0.65 + 0.35 * 0.12, 0.65 + 0.35 * 0.08);
+    actor->GetProperty()->LightingOff();
+    ren->AddActor(actor);
+  }
   vtkNew<vtkCubeAxesActor> axes;
   axes->SetBounds(bounds);
   axes->SetCamera(ren->GetActiveCamera());
@@ -300,7 +332,8 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
   axes->GetZAxesLinesProperty()->SetColor(0.3, 0.3, 0.3);
   ren->AddActor(axes);
   vtkNew<vtkTextActor> caption;
-  caption->SetInput((title + ": red raw, blue calibrated, green |B| sphere").c_str());
+  caption->SetInput(
+      (title + ": red raw with the fitted ellipsoid, blue calibrated, green |B| sphere").c_str());
   font(caption->GetTextProperty(), 24);
   caption->GetTextProperty()->SetColor(0.1, 0.1, 0.1);
   caption->SetDisplayPosition(20, kHeight - 40);
@@ -343,8 +376,9 @@ void chart_png(const fs::path& png, const std::string& title, const std::string&
 }
 
 void cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& raw,
-                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title) {
-  g_jobs->push_back([=] { draw_cloud3d_png(png, raw, cal, field, title); });
+                 const std::vector<Eigen::Vector3d>& cal, double field, const std::string& title,
+                 const Eigen::Matrix3d& S, const Eigen::Vector3d& offset) {
+  g_jobs->push_back([=] { draw_cloud3d_png(png, raw, cal, field, title, S, offset); });
 }
 
 // Draws the jobs not yet taken, one at a time, in one view: `next` (shared by the processes
@@ -490,7 +524,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     if (held[i]) raw_held.push_back(raw3[i]), cal_held.push_back(cal3[i]);
   if (raw_held.size() < 100) raw_held = raw3, cal_held = cal3;
   cloud3d_png(dir / "cloud_3d.png", raw_held, cal_held, field,
-              "Held samples (" + cal.method + " fit)");
+              "Held samples (" + cal.method + " fit)", cal.matrix.inverse(), cal.offset);
   // Projections at equal scales: the calibrated samples fill the disc of the model field's
   // radius (drawn); the raw ones the fitted ellipsoid's shadow (drawn).
   auto projection = [&](int i, int j, const char* name, const char* xl, const char* yl) {
@@ -534,12 +568,21 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     for (size_t i = 0; i < raw3.size(); ++i)
       braw.y.push_back(raw3[i].norm()), bcal.y.push_back(cal3[i].norm());
     const std::vector<double> ends = {tm.front(), tm.back()};
-    Series model{"model field", ends, {field, field}, 20, 140, 60, false};
-    Series lo{
-        "\u00b11.5 % (residual gate)", ends, {field * 0.985, field * 0.985}, 150, 150, 150, false};
-    Series hi{"", ends, {field * 1.015, field * 1.015}, 150, 150, 150, false};
-    chart_png(dir / "field_norm.png", "Field magnitude against time", "t (s)", "|B| (gauss)",
-              {braw, bcal, model, lo, hi}, false);
+    Series model{"model field", ends, {field, field}, 20, 140, 60, false, 0, 3};
+    Series lo{"\u00b11.5 % (residual gate)", ends, {field * 0.985, field * 0.985}, 230, 120, 0,
+              false, 0, 4};
+    Series hi{"", ends, {field * 1.015, field * 1.015}, 230, 120, 0, false, 0, 4};
+    // The scale is the calibrated samples' and the band's (the raw |B|, hard iron and all, may
+    // lie far off it and would squash the band to a hairline): raw points beyond are off the
+    // chart, their spread is in cloud_xy.png.
+    std::vector<double> sorted = bcal.y;
+    std::sort(sorted.begin(), sorted.end());
+    const double lo_y = std::min(field * 0.97, sorted[sorted.size() / 500]),
+                 hi_y = std::max(field * 1.03, sorted[sorted.size() * 499 / 500]);
+    const double pad = 0.15 * (hi_y - lo_y);
+    chart_png(dir / "field_norm.png", "Field magnitude against time (scale: the calibrated |B|)",
+              "t (s)", "|B| (gauss)", {braw, bcal, model, lo, hi}, false,
+              std::pair{lo_y - pad, hi_y + pad});
   }
   {  // Residual histogram: calibrated |B| against the model field, % of it
     constexpr int kBins = 41;
@@ -648,6 +691,26 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
                {"from filtered samples", t, rf, 30, 90, 200, false}},
               false);
   }
+  if (f.has("held") && f.has("heading_error_cal_deg")) {  // a compass's heading error at holds
+    const auto held_f = f.values("held"), hr = f.values("heading_error_raw_deg"),
+               hc = f.values("heading_error_cal_deg");
+    Series raw_h{"", {}, {}, 200, 60, 40}, cal_h{"", {}, {}, 30, 90, 200};
+    double ss_r = 0, ss_c = 0;
+    for (size_t i = 0; i < t.size(); ++i)
+      if (held_f[i] > 0) {
+        raw_h.x.push_back(t[i]), raw_h.y.push_back(hr[i]), ss_r += hr[i] * hr[i];
+        cal_h.x.push_back(t[i]), cal_h.y.push_back(hc[i]), ss_c += hc[i] * hc[i];
+      }
+    if (!raw_h.x.empty()) {
+      const double n = static_cast<double>(raw_h.x.size());
+      raw_h.name = "field as sent, RMS " + num_text(std::sqrt(ss_r / n)) + " deg";
+      cal_h.name = "calibrated, RMS " + num_text(std::sqrt(ss_c / n)) + " deg";
+      chart_png(dir / "heading_error.png",
+                "Heading error at the holds, before and after calibration (tilt from truth)",
+                "t (s)", "heading error (deg)", {raw_h, cal_h}, false);
+      pngs.push_back("heading_error.png");
+    }
+  }
   Series err_raw{"calibrated - expected", t, {}, 150, 150, 150},
       err_f{"filtered - expected", t, {}, 30, 90, 200, false};
   Series jumps{
@@ -682,7 +745,18 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
                {"yaw actual", tt, tab.values("yaw_deg"), 20, 140, 60, false},
                {"yaw target", tt, target[2], 150, 220, 160, false}},
               false);
-    // Following error: how far each axis was from where it was told to be.
+    // Settling and tracking: each axis against its target while the profile holds it there or
+    // has it follow a sine (steps.csv's kinds); during moves and spins the distance still to go
+    // says nothing of the controller and is left out (table.png shows them).
+    const auto starts = read_steps((root / "steps.csv").string());
+    std::vector<char> judged(tt.size(), starts.empty() || starts.front().kind.empty() ? 1 : 0);
+    for (size_t k = 0; k < starts.size(); ++k) {
+      if (starts[k].kind != "hold" && starts[k].kind != "sine") continue;
+      const double t0 = starts[k].t_s,
+                   t1 = k + 1 < starts.size() ? starts[k + 1].t_s : tt.back() + 1;
+      for (size_t i = 0; i < tt.size(); ++i)
+        if (tt[i] >= t0 && tt[i] < t1) judged[i] = 1;
+    }
     std::vector<Series> follow;
     const char* names[3] = {"roll", "pitch", "yaw"};
     const unsigned char colours[3][3] = {{200, 60, 40}, {30, 90, 200}, {20, 140, 60}};
@@ -690,12 +764,14 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
       const std::string ax = names[a];
       const auto act = tab.values(ax + "_deg");
       const auto& tgt = target[static_cast<size_t>(a)];
-      Series e{ax, tt, {}, colours[a][0], colours[a][1], colours[a][2], false};
-      for (size_t i = 0; i < act.size(); ++i) e.y.push_back(act[i] - tgt[i]);
+      Series e{ax, {}, {}, colours[a][0], colours[a][1], colours[a][2], true, 0, 3};
+      for (size_t i = 0; i < act.size(); ++i)
+        if (judged[i]) e.x.push_back(tt[i]), e.y.push_back(act[i] - tgt[i]);
       follow.push_back(std::move(e));
     }
     chart_png(dir / "following_error.png",
-              "Following error: actual minus commanded target (a move's target is its end)",
+              "Settling at the holds and tracking in the sines: actual minus target (moves left "
+              "out)",
               "t (s)", "error (deg)", follow, false);
     pngs.push_back("table.png");
     pngs.push_back("following_error.png");

@@ -68,6 +68,90 @@ void calibration_table(std::ostream& h, const nlohmann::json& cal) {
   h << "</table>\n";
 }
 
+// The used fit read as a datasheet states a sensor (docs/method.md): the offset in gauss, nT and
+// the HMR2300R's counts, scale factors, non-orthogonality and misalignment, each with its 1 sigma;
+// then the heading error a compass shows before and after.
+void datasheet_table(std::ostream& h, const nlohmann::json& res) {
+  const nlohmann::json& cal = res["calibration"];
+  const std::string best = cal.value("best", "");
+  const nlohmann::json c =
+      cal.value("methods", nlohmann::json::object()).value(best, nlohmann::json::object());
+  if (!c.contains("offset") || !c.contains("scale_factors")) return;
+  auto pm = [](const nlohmann::json& v, const nlohmann::json* sd, double k, const char* fmt) {
+    char b[96];
+    if (!v.is_number()) return std::string();
+    if (sd && sd->is_number())
+      std::snprintf(b, sizeof b, fmt, k * v.get<double>(), k * sd->get<double>());
+    else
+      std::snprintf(b, sizeof b, "%.6g", k * v.get<double>());
+    return std::string(b);
+  };
+  const nlohmann::json none;
+  auto sigma = [&](const char* key, const nlohmann::json& index) -> const nlohmann::json* {
+    if (!c.contains(key)) return nullptr;
+    const auto& s = c[key];
+    if (index.is_number()) return &s.at(index.get<size_t>());
+    return s.contains(index.get<std::string>()) ? &s[index.get<std::string>()] : nullptr;
+  };
+  h << "<h2>Calibration, as a datasheet states it (" << esc(best)
+    << " fit, &plusmn; 1&sigma;)</h2>\n<table><tr><th></th><th>x</th><th>y</th><th>z</th></tr>\n";
+  const struct {
+    const char* label;
+    double k;
+    const char* fmt;
+  } offsets[] = {{"offset (gauss)", 1.0, "%.6f &plusmn; %.2g"},
+                 {"offset (nT)", 1e5, "%.1f &plusmn; %.2g"},
+                 {"offset (HMR2300R counts, 15,000 = 1 G)", 15000.0, "%.1f &plusmn; %.2g"}};
+  for (const auto& o : offsets) {
+    h << "<tr><td>" << o.label << "</td>";
+    for (size_t i = 0; i < 3; ++i)
+      h << "<td>" << pm(c["offset"][i], sigma("offset_sigma", i), o.k, o.fmt) << "</td>";
+    h << "</tr>\n";
+  }
+  h << "<tr><td>scale factor (1: reads the field 1:1)</td>";
+  for (size_t i = 0; i < 3; ++i)
+    h << "<td>" << pm(c["scale_factors"][i], sigma("scale_factors_sigma", i), 1.0, "%.5f &plusmn; %.2g")
+      << "</td>";
+  h << "</tr>\n<tr><td>non-orthogonality (deg): pairs xy, xz, yz</td>";
+  for (const char* k : {"xy", "xz", "yz"})
+    h << "<td>" << k << ": "
+      << pm(c["non_orthogonality_deg"].value(k, none), sigma("non_orthogonality_sigma_deg", k), 1.0,
+            "%.3f &plusmn; %.2g")
+      << "</td>";
+  h << "</tr>\n";
+  if (c.contains("misalignment_deg")) {
+    h << "<tr><td>rotation on the table (deg): roll, pitch, yaw</td>";
+    for (const char* k : {"roll", "pitch", "yaw"})
+      h << "<td>" << pm(c["misalignment_deg"].value(k, none), nullptr, 1.0, "") << "</td>";
+    h << "</tr>\n";
+  }
+  h << "</table>\n<p class=\"what\">calibrated = M (raw &minus; offset). With S = M<sup>&minus;1</sup> "
+       "the sensor reads raw = S h + offset: axis i's scale factor is |row i of S|, the "
+       "non-orthogonality of two axes is 90&deg; minus the angle between their rows. 1&sigma; from "
+       "the fit's covariance under white noise (docs/method.md).</p>\n";
+  if (res.contains("heading_deg")) {
+    const auto& hd = res["heading_deg"];
+    h << "<h2>Heading error (a compass's, tilt from truth)</h2>\n<table><tr><th></th><th>RMS "
+         "(deg)</th><th>max (deg)</th><th>samples at holds</th></tr>\n";
+    for (const char* k : {"raw", "calibrated"})
+      h << "<tr><td>" << (k[0] == 'r' ? "field as sent" : "calibrated field") << "</td><td>"
+        << num(hd[k].value("rms", none)) << "</td><td>" << num(hd[k].value("max", none))
+        << "</td><td>" << num(hd.value("held_samples", none)) << "</td></tr>\n";
+    h << "</table>\n";
+  }
+}
+
+// The interactive view (report3d.cpp's files beside the page).
+void view3d(std::ostream& h) {
+  h << "<h2>3D view</h2>\n<p>Drag to turn, wheel to zoom. <label><input type=checkbox id=show-raw "
+       "checked> raw samples (red)</label> <label><input type=checkbox id=show-ellipsoid checked> "
+       "fitted ellipsoid</label> <label><input type=checkbox id=show-cal checked> calibrated "
+       "(blue)</label> <label><input type=checkbox id=show-sphere checked> reference field "
+       "sphere (green)</label></p>\n<canvas id=view3d width=1000 height=640 "
+       "style=\"border:1px solid #ddd;max-width:100%;cursor:grab\"></canvas>\n"
+       "<script src=\"report3d_data.js\"></script><script src=\"report3d.js\"></script>\n";
+}
+
 const char* kStyle =
     "<style>body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1250px}"
     "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
@@ -75,7 +159,7 @@ const char* kStyle =
     ".ERROR,.ABORTED{color:#9a6700;font-weight:bold}.PASS{color:#1a7f37}"
     ".MARGINAL{color:#9a6700}img{width:100%;border:1px solid #ddd;margin:6px 0}"
     "td.what{text-align:left;color:#555;font-size:90%}figure{margin:0 0 1.5em 0}"
-    "figcaption{color:#444}</style>";
+    "figcaption{color:#444}p.what{color:#555;font-size:90%}</style>";
 
 // The steps as the run took them (steps.csv: a run's, or for a unit its run's two folders up).
 void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& man) {
@@ -85,13 +169,14 @@ void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& m
   if (rows.empty()) return;
   const double end_s = man.value("simulated_seconds", rows.back().t_s);
   const std::string file = man.value("profile", nlohmann::json::object()).value("file", "");
-  h << "<h2>Step timeline</h2>\n<table><tr><th>step</th><th>what</th><th>profile line</th>"
-       "<th>start (s)</th><th>duration (s)</th></tr>\n";
+  h << "<h2>Step timeline</h2>\n<table><tr><th>step</th><th>kind</th><th>what</th><th>profile "
+       "line</th><th>start (s)</th><th>duration (s)</th></tr>\n";
   for (size_t i = 0; i < rows.size(); ++i) {
     const double next = i + 1 < rows.size() ? rows[i + 1].t_s : end_s;
     char t[64];
     std::snprintf(t, sizeof t, "%.2f</td><td>%.2f", rows[i].t_s, next - rows[i].t_s);
-    h << "<tr><td>" << rows[i].step << "</td><td style=\"text-align:left\">" << esc(rows[i].what)
+    h << "<tr><td>" << rows[i].step << "</td><td style=\"text-align:left\">"
+      << esc(rows[i].kind) << "</td><td style=\"text-align:left\">" << esc(rows[i].what)
       << "</td><td>" << esc(fs::path(file).filename().string()) << ":" << rows[i].line
       << "</td><td>" << t << "</td></tr>\n";
   }
@@ -100,17 +185,18 @@ void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& m
 
 const std::vector<std::pair<std::string, std::string>> kCaptions = {
     {"cloud_3d.png",
-     "Samples taken while the table held still, raw (red) and calibrated (blue), with the sphere "
-     "of the model field's magnitude (green): calibrated samples lie on it when hard and soft "
-     "iron are removed."},
+     "Samples taken while the table held still, raw (red) with the fitted ellipsoid (dark red "
+     "wire) and calibrated (blue) with the sphere of the model field's magnitude (green): "
+     "calibrated samples lie on it when hard and soft iron are removed."},
     {"cloud_xy.png",
      "All samples on the sensor's x-y plane at equal scales: the calibrated ones fill the disc of "
      "the model field's radius (green circle), the raw ones the shadow of the fitted ellipsoid "
      "(dark red outline)."},
     {"cloud_yz.png", "The same on the y-z plane."},
     {"field_norm.png",
-     "|B| of every sample against time, raw and calibrated, with the model field and the "
-     "residual gate's \u00b11.5 % band."},
+     "|B| of every sample against time, calibrated (blue) and raw (red, where it falls within the "
+     "scale), with the model field (green) and the residual gate's \u00b11.5 % band (orange), "
+     "on the calibrated samples' scale."},
     {"residual_histogram.png",
      "Histogram of the calibrated |B| against the model field (% of it), samples taken while the "
      "table held."},
@@ -138,9 +224,16 @@ const std::vector<std::pair<std::string, std::string>> kCaptions = {
      "Each axis's commanded target and its measured angle (table.csv); during a sine step the "
      "target drawn is the profile's sine from the step's start (steps.csv)."},
     {"following_error.png",
-     "Each axis's measured angle minus its commanded target: during a move the distance still "
-     "to go, at rest the positioning error, during a sine the tracking error (a controller that "
-     "ramps the amplitude in, as the simulated one does over the first period, shows it there)."},
+     "Each axis's measured angle minus its target where the controller is judged by it: at the "
+     "holds the settling and positioning error, in the sines the tracking error against the "
+     "profile's sine (a controller that ramps the amplitude in, as the simulated one does over "
+     "the first period, shows it there). Moves and spins are left out: the distance still to go "
+     "says nothing of the controller (table.png shows them)."},
+    {"heading_error.png",
+     "A compass's heading error at every sample taken while the table held still: the field as "
+     "the sensor sent it (red) and calibrated (blue), each tilt-compensated with the table's roll "
+     "and pitch and compared with the reference field's heading at the same attitude; RMS in the "
+     "legend (results.json heading_error_raw_deg, heading_error_cal_deg)."},
 };
 
 std::string plot_caption(const std::string& png) {
@@ -202,7 +295,11 @@ void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlo
       << esc(m.value("outcome", "")) << "\">" << esc(m.value("outcome", ""))
       << "</td><td class=\"what\">" << esc(m.value("description", "")) << "</td></tr>\n";
   h << "</table>\n";
-  if (res.contains("calibration")) calibration_table(h, res["calibration"]);
+  if (res.contains("calibration")) {
+    datasheet_table(h, res);
+    calibration_table(h, res["calibration"]);
+  }
+  if (write_report3d(dir)) view3d(h);
   step_timeline(h, dir, man);
   h << "<h2>Plots</h2>\n";
   if (!why_no_plots.empty()) h << "<p><em>No plots: " << esc(why_no_plots) << ".</em></p>\n";

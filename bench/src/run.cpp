@@ -1070,7 +1070,7 @@ void Run::execute_step(size_t i) {
   const std::string label = step_label(st);
   const double t = clock_->now_s(), total = profile_.nominal_duration_s();
   emit([&](RunObserver& o) { o.on_step(i + 1, profile_.steps.size(), label, t, total); });
-  step_starts_.push_back({i + 1, st.line, label, t});
+  step_starts_.push_back({i + 1, st.line, label, t, step_kind_name(st.kind)});
   check_abort();
   const std::string where = profile_.file + ":" + std::to_string(st.line) + ": ";
   switch (st.kind) {

@@ -120,9 +120,9 @@ size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSam
 void write_steps(const std::string& path, const std::vector<StepStart>& steps) {
   errno = 0;
   std::ofstream o(path);
-  o << "step,line,what,t_start_s\n" << std::setprecision(10);
+  o << "step,line,what,t_start_s,kind\n" << std::setprecision(10);
   for (const auto& s : steps)
-    o << s.step << ',' << s.line << ",\"" << s.what << "\"," << s.t_s << '\n';
+    o << s.step << ',' << s.line << ",\"" << s.what << "\"," << s.t_s << ',' << s.kind << '\n';
   o.close();
   if (!o) throw core::io_error(path, "write failed");
 }
@@ -136,8 +136,10 @@ std::vector<StepStart> read_steps(const std::string& path) {
     // `what` is quoted and holds no quote (a step's kind or its generated label).
     const auto c1 = line.find(','), q1 = line.find('"'), q2 = line.rfind('"');
     if (c1 == std::string::npos || q1 == std::string::npos || q2 <= q1 || q1 < c1 + 2) continue;
+    const auto c_kind = line.find(',', q2 + 2);
     rows.push_back({std::strtoul(line.c_str(), nullptr, 10), std::atoi(line.c_str() + c1 + 1),
-                    line.substr(q1 + 1, q2 - q1 - 1), std::atof(line.c_str() + q2 + 2)});
+                    line.substr(q1 + 1, q2 - q1 - 1), std::atof(line.c_str() + q2 + 2),
+                    c_kind == std::string::npos ? "" : line.substr(c_kind + 1)});
   }
   return rows;
 }

@@ -597,11 +597,12 @@ struct Server::Impl : bench::RunObserver {
     });
     http.set_post_routing_handler([](const httplib::Request& req, httplib::Response& res) {
       // The page's scripts are its own files only: text from a profile or a serial never runs. A
-      // run's report (its own inline style, every string escaped) may run no script at all.
+      // run's report (its own inline style, every string escaped) runs only the files hilbench
+      // wrote beside it (its 3D view), never inline script; CSVs are served as text/csv, nosniff.
       res.set_header("Content-Security-Policy",
                      req.path.rfind("/runs/", 0) == 0
                          ? "default-src 'none'; img-src 'self'; style-src 'unsafe-inline'; "
-                           "frame-ancestors 'none'"
+                           "script-src 'self'; frame-ancestors 'none'"
                          : "default-src 'self'; img-src 'self' data:; object-src 'none'; "
                            "frame-ancestors 'none'");
       res.set_header("X-Content-Type-Options", "nosniff");

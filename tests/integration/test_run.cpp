@@ -178,7 +178,7 @@ TEST(Report, EveryPlotIsAWholePictureTheRightWayUp) {
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
   const auto pngs = bench::write_report(r.run_dir);
-  ASSERT_EQ(pngs.size(), 16u);
+  ASSERT_EQ(pngs.size(), 17u);
   for (const auto& name : pngs) {
     const std::string file = r.run_dir + "/" + name;
     png_image img{};
@@ -276,12 +276,15 @@ TEST(EndToEnd, TheRunLogKeepsEveryLineWithItsUtcAndRunTime) {
   ASSERT_GT(lines.size(), 20u);
   static const std::regex form(
       R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z (debug|info|warning|error) +t= *-?\d+\.\d{3} s .+)");
-  size_t steps = 0, measurements = 0, limits = 0, identified = 0, record = 0;
+  size_t steps = 0, measurements = 0, gates = 0, limits = 0, identified = 0, record = 0;
   double last_t = -1;
   for (const auto& l : lines) {
     EXPECT_TRUE(std::regex_match(l, form)) << l;
     steps += l.find(" s step ") != std::string::npos;
-    measurements += l.find(" s measurement of ") != std::string::npos;
+    const bool m = l.find(" s measurement of ") != std::string::npos;
+    const bool gate = m && l.find("\"gate\":true") != std::string::npos;
+    measurements += m && !gate;
+    gates += gate;
     limits += l.find("table limits read from the controller") != std::string::npos;
     identified += l.find("unit identified: ") != std::string::npos;
     record += l.find("record: 1 row(s) in ") != std::string::npos;
@@ -293,6 +296,7 @@ TEST(EndToEnd, TheRunLogKeepsEveryLineWithItsUtcAndRunTime) {
   const auto res = load(fs::path(r.run_dir) / "results.json");
   EXPECT_EQ(steps, prof.steps.size());
   EXPECT_EQ(measurements, res["measurements"].size());
+  EXPECT_EQ(gates, res["calibration"]["gates"].size());  // each calibration gate, logged as one
   EXPECT_EQ(limits, 3u);
   EXPECT_EQ(identified, 1u);
   EXPECT_EQ(record, 1u);

@@ -10,7 +10,9 @@ and selenium), as an operator with a barcode scanner works: no mouse between sca
 2. Four units on one table (fixtures/sim/four_units.yaml, 2300R-00923 with a hard iron beyond
    the acceptance limit): a tile per unit with its slot and serial; the failing unit's tile reads
    FAIL, the others PASS; every step of the profile listed and done; the measurement table grouped
-   per unit with the calibration's gates; the recent runs' report links all open.
+   per unit with the calibration's gates; the recent runs' report links all open; the failing
+   unit's report, served and from the disk, draws its interactive 3D view with no console error,
+   no request outside its folder, and turns when dragged.
 Screenshots go to --out (station_shift_*.png).
 """
 import argparse
@@ -172,6 +174,36 @@ def four_units(hilbench, fixtures, out, tmp, log, drivers):
             fail(f"the report links are for {serials}")
         print(f"four units: tiles {got}; {len(steps)} steps done; {len(heads)} unit groups with "
               f"{len(gates)} gate rows; {len(links)} report links open", flush=True)
+        # The failing unit's report: its interactive 3D view, served by the station and opened from
+        # the disk, draws with no console error and asks for nothing outside its folder.
+        failing = next(x for x in links if "2300R-00923" in x)
+        run_id = urllib.parse.urlparse(failing).path.split("/")[2]
+        on_disk = os.path.join(runs, run_id, "units", "2300R-00923", "report.html")
+        for where in [failing, "file://" + on_disk]:
+            d.get_log("browser")  # what came before
+            d.get(where)
+            drawn = wait_for("the 3D view drawn", lambda: d.execute_script(
+                "return window.hilbench3d && window.hilbench3d.drawn"), 30)
+            folder = where.rsplit("/", 1)[0] + "/"
+            asked = d.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
+            outside = [u for u in asked if not u.startswith(folder)]
+            errors = [e for e in d.get_log("browser") if e["level"] == "SEVERE"]
+            if outside or errors:
+                fail(f"{where}: requests outside its folder {outside}, console errors {errors}")
+            # Turned with the mouse: a drag changes the view's angle.
+            before = d.execute_script("return window.hilbench3d.yaw")
+            view = d.find_element(By.ID, "view3d")
+            d.execute_script("arguments[0].scrollIntoView()", view)
+            ActionChains(d).move_to_element(view).click_and_hold().move_by_offset(80, 0).release().perform()
+            if d.execute_script("return window.hilbench3d.yaw") == before:
+                fail(f"{where}: a drag did not turn the 3D view")
+            for want in ["Calibration, as a datasheet states it", "offset (nT)", "scale factor",
+                         "non-orthogonality", "Heading error"]:
+                if want not in d.page_source:
+                    fail(f"{where}: the report has no '{want}'")
+            print(f"report {where.split('://')[0]}: 3D view of {drawn} points, {len(asked)} requests "
+                  f"all in its folder, no console error", flush=True)
+        d.save_screenshot(os.path.join(out, "station_shift_report3d.png"))
     finally:
         stop_station(st, log)
 

@@ -60,6 +60,7 @@ def browser(user_dir):
               "--disable-component-update", "--disable-sync", "--window-size=1280,1900",
               f"--user-data-dir={user_dir}"]:
         o.add_argument(a)
+    o.set_capability("goog:loggingPrefs", {"browser": "ALL"})  # the console, for get_log
     return webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=o)
 
 

@@ -16,6 +16,11 @@ void write_report_page(const std::filesystem::path& dir, const nlohmann::json& m
                        const nlohmann::json& results, const std::vector<std::string>& pngs,
                        const std::string& why_no_plots);
 
+/// dir/report3d.js and report3d_data.js, the report's interactive 3D view of the calibration (raw
+/// samples and the fitted ellipsoid, calibrated ones and the reference sphere); false when the
+/// folder has no calibration to show.
+bool write_report3d(const std::filesystem::path& dir);
+
 /// dir/report.html of a several-unit run: the run and a line per unit with its report's link.
 void write_units_page(const std::filesystem::path& dir, const nlohmann::json& manifest,
                       const nlohmann::json& results);

@@ -101,6 +101,7 @@ struct StepStart {
   int line = 0;     // in the profile
   std::string what;
   double t_s = 0;
+  std::string kind;  // move, hold, sine, rate (empty in a steps.csv from before it was written)
 };
 void write_steps(const std::string& path, const std::vector<StepStart>& steps);
 /// The steps of a run's steps.csv; empty when there is none.
