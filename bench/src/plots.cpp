@@ -604,9 +604,14 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
       line.x.push_back(x), line.y.push_back(count[static_cast<size_t>(b)]);
     }
     bars.x = line.x, bars.y = line.y;
+    // The residual gate's RMS limit either side, drawn over the bars.
+    const double top = *std::max_element(count.begin(), count.end());
+    Series gate_lo{"\u00b11.5 % (residual gate, RMS)", {-1.5, -1.5}, {0, top}, 230, 120, 0, false,
+                   0, 4};
+    Series gate_hi{"", {1.5, 1.5}, {0, top}, 230, 120, 0, false, 0, 4};
     chart_png(dir / "residual_histogram.png",
               "Calibration residual: calibrated |B| against the model field", "residual (%)",
-              "samples", {line, bars}, false);
+              "samples", {line, bars, gate_lo, gate_hi}, false);
   }
   {  // Coverage: the 48 equal-area cells the quality gate counts, hit or empty
     std::array<int, 48> hits{};

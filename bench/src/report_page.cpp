@@ -199,7 +199,7 @@ const std::vector<std::pair<std::string, std::string>> kCaptions = {
      "on the calibrated samples' scale."},
     {"residual_histogram.png",
      "Histogram of the calibrated |B| against the model field (% of it), samples taken while the "
-     "table held."},
+     "table held, with the residual gate's \u00b11.5 % (orange; the gate is on the RMS)."},
     {"coverage.png",
      "The 48 equal-area cells of the sphere the coverage gate counts (6 bands of equal "
      "sin(elevation), 8 sectors of azimuth): blue squares hit, red crosses empty."},
