@@ -493,8 +493,8 @@ function addPoints(unit, pts) {
 }
 
 let angle = 0;
-// Each unit's cloud about its live sphere fit's centre, scaled by its radius: the wire sphere is
-// that radius, the axes are the sensor's, each 1.3 radii long.
+// Each unit's cloud about its live sphere fit's centre, scaled by its radius: the wire sphere
+// (equator and two meridians) is that radius, the axes are the sensor's, each 1.3 radii long.
 function drawCloud() {
   const cv = $('cloud'), g = cv.getContext('2d');
   g.clearRect(0, 0, cv.width, cv.height);
@@ -504,7 +504,26 @@ function drawCloud() {
     const xr = ca * x - sa * y, yr = sa * x + ca * y;  // turn about z, then tilt towards the viewer
     return [half + scale * xr, half - scale * (ct * z - st * yr)];
   };
-  // The reference sphere: the equator and two meridians.
+  // The points straight into the pixels (a fillRect each cost 27 ms a frame for 45k points in
+  // headless Chromium; this a few), then the lines drawn over them.
+  const img = g.getImageData(0, 0, cv.width, cv.height), px = img.data, W = cv.width, Hh = cv.height;
+  Object.keys(sensors).forEach((unit) => {
+    const s = sensors[unit], pts = s.points, q = s.quality;
+    if (!pts.length || !q) return;
+    const k = orderedUnits().indexOf(unit), hex = kColors[(k < 0 ? 0 : k) % kColors.length];
+    const cr = parseInt(hex.slice(1, 3), 16), cg = parseInt(hex.slice(3, 5), 16), cb = parseInt(hex.slice(5, 7), 16);
+    const {c, r} = q.fit;
+    for (const p of pts) {
+      const x = (p[1] - c[0]) / r, y = (p[2] - c[1]) / r, z = (p[3] - c[2]) / r;
+      const xr = ca * x - sa * y, yr = sa * x + ca * y;
+      const X = Math.round(half + scale * xr), Y = Math.round(half - scale * (ct * z - st * yr));
+      if (X < 0 || Y < 0 || X >= W - 1 || Y >= Hh - 1) continue;
+      for (const o of [4 * (Y * W + X), 4 * (Y * W + X + 1), 4 * ((Y + 1) * W + X), 4 * ((Y + 1) * W + X + 1)]) {
+        px[o] = cr; px[o + 1] = cg; px[o + 2] = cb; px[o + 3] = 255;
+      }
+    }
+  });
+  g.putImageData(img, 0, 0);
   g.strokeStyle = 'rgba(200, 210, 230, 0.35)';
   g.lineWidth = 1;
   for (const circle of [(t) => [Math.cos(t), Math.sin(t), 0], (t) => [Math.cos(t), 0, Math.sin(t)],
@@ -516,17 +535,6 @@ function drawCloud() {
     }
     g.stroke();
   }
-  Object.keys(sensors).forEach((unit) => {
-    const s = sensors[unit], pts = s.points, q = s.quality;
-    if (!pts.length || !q) return;
-    const k = orderedUnits().indexOf(unit);
-    g.fillStyle = kColors[(k < 0 ? 0 : k) % kColors.length];
-    const {c, r} = q.fit;
-    for (const p of pts) {
-      const [x, y] = project((p[1] - c[0]) / r, (p[2] - c[1]) / r, (p[3] - c[2]) / r);
-      g.fillRect(x - 1, y - 1, 2, 2);
-    }
-  });
   const [ox, oy] = project(0, 0, 0);
   g.font = '13px DejaVu Sans';
   [['x', [1.3, 0, 0], '#ff5a5a'], ['y', [0, 1.3, 0], '#5adb6a'], ['z', [0, 0, 1.3], '#6aa8ff']].forEach(
