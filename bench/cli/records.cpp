@@ -343,7 +343,10 @@ class CalibrationCommand final : public RecordsCommand {
   explicit CalibrationCommand(CLI::App& app)
       : RecordsCommand(app, "calibration",
                        "Print a unit's latest accepted calibration (every quality gate passed), "
-                       "to program or audit it: calibrated = matrix * (raw - offset), gauss",
+                       "to program or audit it: calibrated = matrix * (raw - offset), gauss. "
+                       "json: offset, matrix, field, fit quality, gates, scale factors, "
+                       "non-orthogonality and 1 sigma; c-header: static C arrays for firmware "
+                       "(--c-type, --c-unit), the run and fit quality in a comment; csv: one row",
                        {"json", "c-header", "csv"}) {
     sub_.add_option("--unit", unit_, "The unit's serial number")->required();
     c_type_opt_ =

@@ -6,7 +6,8 @@ and selenium), as an operator with a barcode scanner works: no mouse between sca
    scan into): a scan (the serial's keys, then Enter) starts a run; a scan during the run is refused
    with a word and never reaches the serial; at the verdict the field is empty and has the focus,
    so the next scan, typed into whatever has the focus, starts the next unit under its own serial
-   (the database rows say so). The profile chosen is still chosen after a reload.
+   (the database rows say so). The profile chosen is still chosen after a reload. Then ten units
+   in a row, as fast as the simulation goes, each recorded under its own serial.
 2. Four units on one table (fixtures/sim/four_units.yaml, 2300R-00923 with a hard iron beyond
    the acceptance limit): a tile per unit with its slot and serial; the failing unit's tile reads
    FAIL, the others PASS; every step of the profile listed and done; the measurement table grouped
@@ -106,6 +107,38 @@ def one_at_a_time(hilbench, out, tmp, log, drivers):
         print(f"one at a time: SN-2001 {first}, a scan during its run refused ({note!r}), "
               f"SN-2002 started by the next scan with no click; rows {units}; profile kept across "
               f"a reload", flush=True)
+    finally:
+        stop_station(st, log)
+
+
+def ten_in_a_row(hilbench, tmp, log, drivers):
+    """The issue's own test: ten units scanned one after another with no click between (the
+    simulated runs as fast as the host goes), each recorded under its own serial."""
+    runs = os.path.join(tmp, "runs10")
+    db = os.path.join(runs, "hilbench.db")
+    st, url, token = start_station(hilbench, log, ["--sim", "--time-scale", "0"], runs, db)
+    try:
+        d = browser(os.path.join(tmp, "chrome-ten"))
+        drivers.append(d)
+        d.get(url + "?token=" + token)
+        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
+        d.find_element(By.ID, "profile").send_keys("short")
+        d.find_element(By.ID, "unit").click()
+        serials = [f"SN-30{k:02d}" for k in range(1, 11)]
+        for serial in serials:
+            scan(d, serial)
+            wait_for(f"{serial}'s verdict", lambda: (s := status_of(url))["state"] == "done"
+                     and s["unit"] == serial, 300)
+            wait_for(f"the field ready after {serial}",
+                     lambda: d.find_element(By.ID, "unit").get_attribute("value") == ""
+                     and focused_id(d) == "unit" and text(d, "verdict") in OUTCOMES, 30)
+        con = sqlite3.connect(db)
+        got = [r[0] for r in con.execute("SELECT unit FROM runs ORDER BY id")]
+        con.close()
+        if got != serials:
+            fail(f"ten scans in a row recorded {got}")
+        print(f"ten in a row: {len(got)} runs recorded under their own serials, no click between",
+              flush=True)
     finally:
         stop_station(st, log)
 
@@ -220,6 +253,7 @@ def main():
     drivers = []
     try:
         one_at_a_time(args.hilbench, args.out, tmp, log, drivers)
+        ten_in_a_row(args.hilbench, tmp, log, drivers)
         four_units(args.hilbench, args.fixtures, args.out, tmp, log, drivers)
     finally:
         for d in drivers:
