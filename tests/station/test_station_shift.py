@@ -147,7 +147,8 @@ def four_units(hilbench, fixtures, out, tmp, log, drivers):
     runs = os.path.join(tmp, "runs4")
     db = os.path.join(runs, "hilbench.db")
     st, url, token = start_station(
-        hilbench, log, ["--sim", "--sim-config", os.path.join(fixtures, "sim", "four_units.yaml")], runs, db)
+        hilbench, log, ["--sim", "--time-scale", "0", "--sim-config",
+                        os.path.join(fixtures, "sim", "four_units.yaml")], runs, db)
     try:
         d = browser(os.path.join(tmp, "chrome-four"))
         drivers.append(d)
