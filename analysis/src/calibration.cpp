@@ -221,6 +221,14 @@ struct RadialFunctor {
   const std::vector<Vector3d>* u;
   int inputs() const { return 9; }
   int values() const { return static_cast<int>(u->size()); }
+  /// The parameters of a centre and a shape (its lower Cholesky factor).
+  static VectorXd params(const Vector3d& centre, const Matrix3d& shape) {
+    const Matrix3d L = Eigen::LLT<Matrix3d>(shape).matrixL();
+    VectorXd p(9);
+    p.head<3>() = centre;
+    p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    return p;
+  }
   static Matrix3d lower(const VectorXd& p) {
     Matrix3d L = Matrix3d::Zero();
     L(0, 0) = p(3), L(1, 0) = p(4), L(1, 1) = p(5), L(2, 0) = p(6), L(2, 1) = p(7), L(2, 2) = p(8);
@@ -458,11 +466,7 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
   if (ku.size() < 10)
     throw CalibrationError("ellipsoid: fewer than 10 samples left after trimming");
   {
-    Eigen::LLT<Matrix3d> llt(shape);
-    const Matrix3d L = llt.matrixL();
-    VectorXd p(9);
-    p.head<3>() = centre;
-    p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    VectorXd p = RadialFunctor::params(centre, shape);
     RadialFunctor f{&ku};
     Eigen::LevenbergMarquardt<RadialFunctor> lm(f);
     lm.parameters.maxfev = 400;
@@ -478,11 +482,7 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
   // over the samples it used, carried to (offset, matrix^-1) through the same maps as below.
   std::optional<Eigen::Matrix<double, 12, 12>> cov;
   if (ku.size() > 20) {
-    Eigen::LLT<Matrix3d> llt(shape);
-    const Matrix3d L = llt.matrixL();
-    VectorXd p(9);
-    p.head<3>() = centre;
-    p.tail<6>() << L(0, 0), L(1, 0), L(1, 1), L(2, 0), L(2, 1), L(2, 2);
+    const VectorXd p = RadialFunctor::params(centre, shape);
     RadialFunctor f{&ku};
     VectorXd r(static_cast<Eigen::Index>(ku.size()));
     MatrixXd J(r.size(), 9);

@@ -15,6 +15,7 @@
 #include <vtkCubeAxesActor.h>
 #include <vtkFloatArray.h>
 #include <vtkImageData.h>
+#include <vtkMatrix4x4.h>
 #include <vtkNew.h>
 #include <vtkPen.h>
 #include <vtkPlot.h>
@@ -31,7 +32,6 @@
 #include <vtkTextProperty.h>
 #include <vtkTransform.h>
 #include <vtkTransformPolyDataFilter.h>
-#include <vtkMatrix4x4.h>
 #include <vtkWindowToImageFilter.h>
 
 #include <sys/mman.h>
@@ -271,47 +271,39 @@ void draw_cloud3d_png(const fs::path& png, const std::vector<Eigen::Vector3d>& r
   };
   cloud(raw, 0.78, 0.24, 0.16);
   cloud(cal, 0.12, 0.35, 0.78);
-  {  // The sphere the calibrated samples should lie on: the model field's magnitude.
-    vtkNew<vtkSphereSource> sphere;
-    sphere->SetRadius(field);
-    sphere->SetThetaResolution(24);
-    sphere->SetPhiResolution(12);
-    vtkNew<vtkPolyDataMapper> mapper;
-    mapper->SetInputConnection(sphere->GetOutputPort());
-    vtkNew<vtkActor> actor;
-    actor->SetMapper(mapper);
-    actor->GetProperty()->SetRepresentationToWireframe();
-    // Opaque in the colour 35 % of the green gives on white: a translucent actor makes VTK run
-    // its order-independent translucency pass (full-window float buffers, ~0.1 s on Mesa's
-    // software renderer) for these thin wires.
-    actor->GetProperty()->SetColor(0.65 + 0.35 * 0.1, 0.65 + 0.35 * 0.55, 0.65 + 0.35 * 0.25);
-    actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
-    ren->AddActor(actor);
-  }
-  {  // The fitted ellipsoid the raw samples lie on: raw = S h + offset over |h| = field.
+  // A wire sphere of the field's radius through the affine map x -> S x + offset (identity and
+  // zero: the sphere itself), in the colour (r, g, b) at 35 % on white. Opaque in that colour: a
+  // translucent actor makes VTK run its order-independent translucency pass (full-window float
+  // buffers, ~0.1 s on Mesa's software renderer) for these thin wires.
+  auto wire = [&](const Eigen::Matrix3d& map, const Eigen::Vector3d& shift, double r, double g,
+                  double b) {
     vtkNew<vtkSphereSource> sphere;
     sphere->SetRadius(field);
     sphere->SetThetaResolution(24);
     sphere->SetPhiResolution(12);
     vtkNew<vtkMatrix4x4> affine;
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) affine->SetElement(i, j, S(i, j));
-      affine->SetElement(i, 3, offset(i));
+      for (int j = 0; j < 3; ++j) affine->SetElement(i, j, map(i, j));
+      affine->SetElement(i, 3, shift(i));
     }
     vtkNew<vtkTransform> xf;
     xf->SetMatrix(affine);
-    vtkNew<vtkTransformPolyDataFilter> fitted;
-    fitted->SetInputConnection(sphere->GetOutputPort());
-    fitted->SetTransform(xf);
+    vtkNew<vtkTransformPolyDataFilter> mapped;
+    mapped->SetInputConnection(sphere->GetOutputPort());
+    mapped->SetTransform(xf);
     vtkNew<vtkPolyDataMapper> mapper;
-    mapper->SetInputConnection(fitted->GetOutputPort());
+    mapper->SetInputConnection(mapped->GetOutputPort());
     vtkNew<vtkActor> actor;
     actor->SetMapper(mapper);
     actor->GetProperty()->SetRepresentationToWireframe();
-    actor->GetProperty()->SetColor(0.65 + 0.35 * 0.47, 0.65 + 0.35 * 0.12, 0.65 + 0.35 * 0.08);
-    actor->GetProperty()->LightingOff();
+    actor->GetProperty()->SetColor(0.65 + 0.35 * r, 0.65 + 0.35 * g, 0.65 + 0.35 * b);
+    actor->GetProperty()->LightingOff();  // a wire's colour, not its shading
     ren->AddActor(actor);
-  }
+  };
+  // The sphere the calibrated samples should lie on (the model field's magnitude), and the fitted
+  // ellipsoid the raw ones lie on: raw = S h + offset over |h| = field.
+  wire(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero(), 0.1, 0.55, 0.25);
+  wire(S, offset, 0.47, 0.12, 0.08);
   vtkNew<vtkCubeAxesActor> axes;
   axes->SetBounds(bounds);
   axes->SetCamera(ren->GetActiveCamera());
@@ -569,8 +561,15 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
       braw.y.push_back(raw3[i].norm()), bcal.y.push_back(cal3[i].norm());
     const std::vector<double> ends = {tm.front(), tm.back()};
     Series model{"model field", ends, {field, field}, 20, 140, 60, false, 0, 3};
-    Series lo{"\u00b11.5 % (residual gate)", ends, {field * 0.985, field * 0.985}, 230, 120, 0,
-              false, 0, 4};
+    Series lo{"\u00b11.5 % (residual gate)",
+              ends,
+              {field * 0.985, field * 0.985},
+              230,
+              120,
+              0,
+              false,
+              0,
+              4};
     Series hi{"", ends, {field * 1.015, field * 1.015}, 230, 120, 0, false, 0, 4};
     // The scale is the calibrated samples' and the band's (the raw |B|, hard iron and all, may
     // lie far off it and would squash the band to a hairline): raw points beyond are off the
@@ -606,8 +605,8 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     bars.x = line.x, bars.y = line.y;
     // The residual gate's RMS limit either side, drawn over the bars.
     const double top = *std::max_element(count.begin(), count.end());
-    Series gate_lo{"\u00b11.5 % (residual gate, RMS)", {-1.5, -1.5}, {0, top}, 230, 120, 0, false,
-                   0, 4};
+    Series gate_lo{
+        "\u00b11.5 % (residual gate, RMS)", {-1.5, -1.5}, {0, top}, 230, 120, 0, false, 0, 4};
     Series gate_hi{"", {1.5, 1.5}, {0, top}, 230, 120, 0, false, 0, 4};
     chart_png(dir / "residual_histogram.png",
               "Calibration residual: calibrated |B| against the model field", "residual (%)",

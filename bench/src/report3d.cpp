@@ -22,7 +22,8 @@ namespace {
 
 constexpr size_t kViewPoints = 4000;  // per cloud: enough to see the shape, quick to turn
 
-const char* kViewer = R"JS(// hilbench report: interactive 3D view of the calibration (written by hilbench).
+const char* kViewer =
+    R"JS(// hilbench report: interactive 3D view of the calibration (written by hilbench).
 'use strict';
 (function () {
   const d = window.HILBENCH_3D, cv = document.getElementById('view3d');
@@ -162,10 +163,9 @@ bool write_report3d(const fs::path& dir) {
   std::snprintf(head, sizeof head, "%.6g", field);
   {
     std::ofstream o(dir / "report3d_data.js");
-    o << "window.HILBENCH_3D = {method: \"" << (cal.method == "truth" || cal.method == "ellipsoid" ||
-                                                        cal.method == "paper"
-                                                    ? cal.method
-                                                    : "?")
+    o << "window.HILBENCH_3D = {method: \""
+      << (cal.method == "truth" || cal.method == "ellipsoid" || cal.method == "paper" ? cal.method
+                                                                                      : "?")
       << "\", field: " << head << ", offset: " << js_vec(cal.offset) << ", S: [" << s_rows
       << "],\n raw: [" << pr << "],\n cal: [" << pc << "]};\n";
     o.close();

@@ -110,7 +110,8 @@ void datasheet_table(std::ostream& h, const nlohmann::json& res) {
   }
   h << "<tr><td>scale factor (1: reads the field 1:1)</td>";
   for (size_t i = 0; i < 3; ++i)
-    h << "<td>" << pm(c["scale_factors"][i], sigma("scale_factors_sigma", i), 1.0, "%.5f &plusmn; %.2g")
+    h << "<td>"
+      << pm(c["scale_factors"][i], sigma("scale_factors_sigma", i), 1.0, "%.5f &plusmn; %.2g")
       << "</td>";
   h << "</tr>\n<tr><td>non-orthogonality (deg): pairs xy, xz, yz</td>";
   for (const char* k : {"xy", "xz", "yz"})
@@ -125,7 +126,8 @@ void datasheet_table(std::ostream& h, const nlohmann::json& res) {
       h << "<td>" << pm(c["misalignment_deg"].value(k, none), nullptr, 1.0, "") << "</td>";
     h << "</tr>\n";
   }
-  h << "</table>\n<p class=\"what\">calibrated = M (raw &minus; offset). With S = M<sup>&minus;1</sup> "
+  h << "</table>\n<p class=\"what\">calibrated = M (raw &minus; offset). With S = "
+       "M<sup>&minus;1</sup> "
        "the sensor reads raw = S h + offset: axis i's scale factor is |row i of S|, the "
        "non-orthogonality of two axes is 90&deg; minus the angle between their rows. 1&sigma; from "
        "the fit's covariance under white noise (docs/method.md).</p>\n";
@@ -175,10 +177,10 @@ void step_timeline(std::ostream& h, const fs::path& dir, const nlohmann::json& m
     const double next = i + 1 < rows.size() ? rows[i + 1].t_s : end_s;
     char t[64];
     std::snprintf(t, sizeof t, "%.2f</td><td>%.2f", rows[i].t_s, next - rows[i].t_s);
-    h << "<tr><td>" << rows[i].step << "</td><td style=\"text-align:left\">"
-      << esc(rows[i].kind) << "</td><td style=\"text-align:left\">" << esc(rows[i].what)
-      << "</td><td>" << esc(fs::path(file).filename().string()) << ":" << rows[i].line
-      << "</td><td>" << t << "</td></tr>\n";
+    h << "<tr><td>" << rows[i].step << "</td><td style=\"text-align:left\">" << esc(rows[i].kind)
+      << "</td><td style=\"text-align:left\">" << esc(rows[i].what) << "</td><td>"
+      << esc(fs::path(file).filename().string()) << ":" << rows[i].line << "</td><td>" << t
+      << "</td></tr>\n";
   }
   h << "</table>\n";
 }

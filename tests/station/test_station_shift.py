@@ -46,15 +46,22 @@ def status_of(url):
     return json.loads(request(url + "api/status")[1])
 
 
-def one_at_a_time(hilbench, out, tmp, log, drivers):
-    runs = os.path.join(tmp, "runs")
+def station_in_control(hilbench, log, tmp, name, args, drivers):
+    """`hilbench station` with `args` in tmp/name, and a browser in control of it."""
+    runs = os.path.join(tmp, name)
     db = os.path.join(runs, "hilbench.db")
-    st, url, token = start_station(hilbench, log, ["--sim", "--time-scale", "2"], runs, db)
+    st, url, token = start_station(hilbench, log, args, runs, db)
+    d = browser(os.path.join(tmp, "chrome-" + name))
+    drivers.append(d)
+    d.get(url + "?token=" + token)
+    wait_for("control", lambda: text(d, "control-state") == "in control", 30)
+    return st, url, d, runs, db
+
+
+def one_at_a_time(hilbench, out, tmp, log, drivers):
+    st, url, d, runs, db = station_in_control(hilbench, log, tmp, "runs", ["--sim", "--time-scale", "2"],
+                                              drivers)
     try:
-        d = browser(os.path.join(tmp, "chrome-shift"))
-        drivers.append(d)
-        d.get(url + "?token=" + token)
-        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
         # The page opens with the serial field focused.
         if focused_id(d) != "unit":
             fail(f"a new page has the focus on {focused_id(d)!r}, not the serial field")
@@ -114,14 +121,9 @@ def one_at_a_time(hilbench, out, tmp, log, drivers):
 def ten_in_a_row(hilbench, tmp, log, drivers):
     """The issue's own test: ten units scanned one after another with no click between (the
     simulated runs as fast as the host goes), each recorded under its own serial."""
-    runs = os.path.join(tmp, "runs10")
-    db = os.path.join(runs, "hilbench.db")
-    st, url, token = start_station(hilbench, log, ["--sim", "--time-scale", "0"], runs, db)
+    st, url, d, runs, db = station_in_control(hilbench, log, tmp, "runs10", ["--sim", "--time-scale", "0"],
+                                              drivers)
     try:
-        d = browser(os.path.join(tmp, "chrome-ten"))
-        drivers.append(d)
-        d.get(url + "?token=" + token)
-        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
         d.find_element(By.ID, "profile").send_keys("short")
         d.find_element(By.ID, "unit").click()
         serials = [f"SN-30{k:02d}" for k in range(1, 11)]
@@ -144,16 +146,10 @@ def ten_in_a_row(hilbench, tmp, log, drivers):
 
 
 def four_units(hilbench, fixtures, out, tmp, log, drivers):
-    runs = os.path.join(tmp, "runs4")
-    db = os.path.join(runs, "hilbench.db")
-    st, url, token = start_station(
-        hilbench, log, ["--sim", "--time-scale", "0", "--sim-config",
-                        os.path.join(fixtures, "sim", "four_units.yaml")], runs, db)
+    st, url, d, runs, db = station_in_control(
+        hilbench, log, tmp, "runs4",
+        ["--sim", "--time-scale", "0", "--sim-config", os.path.join(fixtures, "sim", "four_units.yaml")], drivers)
     try:
-        d = browser(os.path.join(tmp, "chrome-four"))
-        drivers.append(d)
-        d.get(url + "?token=" + token)
-        wait_for("control", lambda: text(d, "control-state") == "in control", 30)
         profiles = json.loads(request(url + "api/profiles")[1])
         acceptance = next(p for p in profiles if p["id"] == "acceptance")
         d.find_element(By.ID, "profile").send_keys("acceptance")
