@@ -2,6 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ctime>
+
+#include "hilbench/analysis/field.hpp"
+#include "hilbench/core/paths.hpp"
 
 namespace hilbench::station {
 
@@ -35,7 +39,14 @@ std::string text_of(const nlohmann::json& j) {
 }  // namespace
 
 Hub::Hub(std::string station, std::string mode)
-    : station_(std::move(station)), mode_(std::move(mode)) {}
+    : station_(std::move(station)), mode_(std::move(mode)) {
+  try {
+    wmm_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+  } catch (const std::exception&) {  // the page then draws no expected-field sphere
+  }
+}
+
+Hub::~Hub() = default;
 
 void Hub::push(const std::string& type, const nlohmann::json& data) {
   events_.push_back({++seq_, type, text_of(data)});
@@ -246,6 +257,25 @@ void Hub::on_gnss(const std::vector<sensors::GnssFix>& got) {
     run_.gnss["sats"] = f.num_sats;
     run_.gnss["lat_deg"] = f.lat_deg;
     run_.gnss["lon_deg"] = f.lon_deg;
+    // The field the calibrated samples should have, from the first fix's site (WMM, the date of
+    // the fix, else today's): the sphere the page draws. The run's analysis computes its own.
+    if (wmm_ && !run_.gnss.contains("field_gauss") && std::isfinite(f.alt_hae_m())) try {
+        std::string date = f.time_utc.size() >= 10 && f.time_utc[4] == '-'
+                               ? f.time_utc.substr(0, 10)
+                               : std::string();
+        if (date.empty()) {
+          char b[16];
+          const std::time_t now = std::time(nullptr);
+          std::tm tm{};
+          gmtime_r(&now, &tm);
+          std::strftime(b, sizeof b, "%Y-%m-%d", &tm);
+          date = b;
+        }
+        const auto fld =
+            wmm_->at(f.lat_deg, f.lon_deg, f.alt_hae_m(), analysis::fractional_year(date));
+        run_.gnss["field_gauss"] = fld.total_nT() * 1e-5;
+      } catch (const std::exception&) {  // outside the model's years: no sphere
+      }
   }
   if (!got.empty()) run_.gnss["t_s"] = got.back().t_s;
   run_.gnss_new = true;

@@ -512,7 +512,7 @@ function drawCloud() {
     if (!pts.length || !q) return;
     const k = orderedUnits().indexOf(unit), hex = kColors[(k < 0 ? 0 : k) % kColors.length];
     const cr = parseInt(hex.slice(1, 3), 16), cg = parseInt(hex.slice(3, 5), 16), cb = parseInt(hex.slice(5, 7), 16);
-    const {c, r} = q.fit;
+    const {c} = q.fit, r = expectedField() || q.fit.r;
     for (const p of pts) {
       const x = (p[1] - c[0]) / r, y = (p[2] - c[1]) / r, z = (p[3] - c[2]) / r;
       const xr = ca * x - sa * y, yr = sa * x + ca * y;
@@ -551,9 +551,17 @@ function drawCloud() {
     });
   const first = orderedUnits().map((u) => sensors[u]).find((s) => s && s.quality);
   g.fillStyle = '#aab';
-  g.fillText(first ? 'sphere: r = ' + first.quality.fit.r.toFixed(3) + ' G' +
-             (Object.keys(sensors).length > 1 ? ' (first unit; each unit on its own radius)' : '')
-             : 'no samples yet', 8, w - 10);
+  const expected = expectedField();
+  g.fillText(!first ? 'no samples yet'
+             : expected ? 'sphere: expected |B| = ' + expected.toFixed(3) + ' G (WMM at the fix); fitted r = ' +
+                          first.quality.fit.r.toFixed(3) + ' G'
+             : 'sphere: fitted r = ' + first.quality.fit.r.toFixed(3) + ' G (no fix yet)' +
+               (Object.keys(sensors).length > 1 ? ', each unit on its own' : ''), 8, w - 10);
+}
+
+// The field's magnitude at the receiver's first fix (the station's WMM), gauss; null before.
+function expectedField() {
+  return gnss && gnss.field_gauss > 0 ? gnss.field_gauss : null;
 }
 
 // One 8 x 6 grid per unit (small multiples), cells as cal_sphere_coverage's.
@@ -603,11 +611,12 @@ function drawNorm() {
     }
     return out;
   });
-  const first = list.length ? sensors[list[0]].quality.fit.r : null;
+  const first = list.length ? sensors[list[0]].quality.fit.r : null, expected = expectedField();
   if (first) {
     lo = Math.min(lo, first * (1 - 2 * kResidualGatePct / 100));
     hi = Math.max(hi, first * (1 + 2 * kResidualGatePct / 100));
   }
+  if (expected && first) lo = Math.min(lo, expected * 0.99), hi = Math.max(hi, expected * 1.01);
   if (!(hi > lo)) { lo = 0; hi = 1; }
   const X = (t) => left + (t - t0) / 60 * W, Y = (b) => 6 + H - (b - lo) / (hi - lo) * H;
   if (first) {  // the gate band first, so the samples stay visible on it
@@ -630,6 +639,12 @@ function drawNorm() {
     g.beginPath(); g.moveTo(X(t), 6 + H); g.lineTo(X(t), 6 + H + 4); g.stroke();
   }
   g.fillText('t (s)', left + W - 26, cv.height - 5);
+  if (expected && first) {  // the expected field, dashed
+    g.strokeStyle = '#ffb347';
+    g.setLineDash([6, 4]);
+    g.beginPath(); g.moveTo(left, Y(expected)); g.lineTo(left + W, Y(expected)); g.stroke();
+    g.setLineDash([]);
+  }
   series.forEach((sr, k) => {
     g.strokeStyle = kColors[k % kColors.length];
     g.beginPath();

@@ -6,7 +6,8 @@ and selenium), as an operator with a barcode scanner works: no mouse between sca
    scan into): a scan (the serial's keys, then Enter) starts a run; a scan during the run is refused
    with a word and never reaches the serial; at the verdict the field is empty and has the focus,
    so the next scan, typed into whatever has the focus, starts the next unit under its own serial
-   (the database rows say so). The profile chosen is still chosen after a reload. Then ten units
+   (the database rows say so). The page's expected-field sphere is the analysis's reference field.
+   The profile chosen is still chosen after a reload. Then ten units
    in a row, as fast as the simulation goes, each recorded under its own serial.
 2. Four units on one table (fixtures/sim/four_units.yaml, 2300R-00923 with a hard iron beyond
    the acceptance limit): a tile per unit with its slot and serial; the failing unit's tile reads
@@ -90,6 +91,13 @@ def one_at_a_time(hilbench, out, tmp, log, drivers):
                  lambda: d.find_element(By.ID, "unit").get_attribute("value") == ""
                  and focused_id(d) == "unit", 10)
         d.save_screenshot(os.path.join(out, "station_shift_verdict.png"))
+        # The 3D view's sphere is the expected field from the receiver's first fix: the magnitude
+        # the run's analysis used (WMM at the same site and date).
+        res = json.load(open(os.path.join(runs, status_of(url)["run"], "results.json")))
+        want_g = res["reference_field"]["total_nT"] * 1e-5
+        shown = d.execute_script("return gnss && gnss.field_gauss")
+        if not shown or abs(shown - want_g) > 1e-6:
+            fail(f"the page's expected field is {shown} G, the analysis's {want_g} G")
         pending = d.find_elements(By.CSS_SELECTOR, "#steps li:not([data-state=done])")
         if first in ("PASS", "MARGINAL", "FAIL") and pending:
             fail(f"{len(pending)} steps not done after a whole run")

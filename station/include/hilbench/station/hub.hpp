@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <deque>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -15,6 +16,10 @@
 #include <vector>
 
 #include "hilbench/bench/events.hpp"
+
+namespace hilbench::analysis {
+class ReferenceField;
+}
 
 namespace hilbench::station {
 
@@ -29,6 +34,7 @@ class Hub final : public bench::RunObserver {
  public:
   /// `station`: the ID shown on the page; `mode`: "simulated" or "hardware".
   Hub(std::string station, std::string mode);
+  ~Hub() override;
 
   /// A run starts (state running): the last run's picture is cleared.
   void begin_run(const std::string& unit, const std::string& profile, const std::string& run_id);
@@ -112,6 +118,8 @@ class Hub final : public bench::RunObserver {
   std::optional<std::string> question_;
   std::optional<bool> answer_;
   std::condition_variable answer_cv_;
+  // The WMM, loaded once at the start: the page's expected-field sphere from the first fix.
+  std::unique_ptr<analysis::ReferenceField> wmm_;
 };
 
 }  // namespace hilbench::station
