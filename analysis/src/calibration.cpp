@@ -478,32 +478,6 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
       shape = shape_r;
     }
   }
-  // The parameters' covariance from the refinement's Jacobian at its solution: sigma^2 (J^T J)^-1
-  // over the samples it used, carried to (offset, matrix^-1) through the same maps as below.
-  std::optional<Eigen::Matrix<double, 12, 12>> cov;
-  if (ku.size() > 20) {
-    const VectorXd p = RadialFunctor::params(centre, shape);
-    RadialFunctor f{&ku};
-    VectorXd r(static_cast<Eigen::Index>(ku.size()));
-    MatrixXd J(r.size(), 9);
-    f(p, r);
-    f.df(p, J);
-    const double sigma2 = r.squaredNorm() / static_cast<double>(ku.size() - 9);
-    const MatrixXd JtJ = J.transpose() * J;
-    Eigen::FullPivLU<MatrixXd> lu(JtJ);
-    if (lu.isInvertible()) {
-      const MatrixXd cov_p = sigma2 * lu.inverse();
-      const double f_mag =
-          field_magnitude > 0 ? field_magnitude : std::cbrt(ordered_radii(shape / (s * s)).prod());
-      auto to_model = [&](const VectorXd& q) -> VectorXd {
-        const Matrix3d Lq = RadialFunctor::lower(q);
-        const Matrix3d M = f_mag * sqrtm_spd(Lq * Lq.transpose() / (s * s));
-        return model_params(mu + s * Vector3d(q.head<3>()), M.inverse());
-      };
-      const MatrixXd G = numeric_jacobian(to_model, p, 1.0);
-      cov = G * cov_p * G.transpose();
-    }
-  }
   Calibration c;
   c.method = "ellipsoid";
   c.n_samples = m.size();
@@ -515,7 +489,27 @@ Calibration fit_ellipsoid(std::span<const Vector3d> m, double field_magnitude) {
   c.field_magnitude = field_magnitude > 0 ? field_magnitude : std::cbrt(c.radii.prod());
   c.matrix = c.field_magnitude * sqrtm_spd(shape_x);
   c.residual_rms_pct = radial_rms_pct(c, m, &keep);
-  c.parameter_cov = cov;
+  // The parameters' covariance from the refinement's Jacobian at its solution: sigma^2 (J^T J)^-1
+  // over the samples it used, carried to (offset, matrix^-1) through the maps above.
+  if (ku.size() > 20) {
+    const VectorXd p = RadialFunctor::params(centre, shape);
+    RadialFunctor f{&ku};
+    VectorXd r(static_cast<Eigen::Index>(ku.size()));
+    MatrixXd J(r.size(), 9);
+    f(p, r);
+    f.df(p, J);
+    const double sigma2 = r.squaredNorm() / static_cast<double>(ku.size() - 9);
+    Eigen::FullPivLU<MatrixXd> lu(J.transpose() * J);
+    if (lu.isInvertible()) {
+      auto to_model = [&](const VectorXd& q) -> VectorXd {
+        const Matrix3d Lq = RadialFunctor::lower(q);
+        const Matrix3d M = c.field_magnitude * sqrtm_spd(Lq * Lq.transpose() / (s * s));
+        return model_params(mu + s * Vector3d(q.head<3>()), M.inverse());
+      };
+      const MatrixXd G = numeric_jacobian(to_model, p, 1.0);
+      c.parameter_cov = G * (sigma2 * lu.inverse()) * G.transpose();
+    }
+  }
   return c;
 }
 

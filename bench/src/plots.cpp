@@ -487,11 +487,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   const auto tm = mag.values("t_s");
   // The field the calibrated samples should have: the run's model field, else the fit's.
   const auto cal_json = load_json_file((dir / "calibration.json").string());
-  double field = cal.field_magnitude;
-  if (cal_json.contains("reference_field_gauss")) {
-    const auto& h = cal_json["reference_field_gauss"];
-    field = Eigen::Vector3d(h[0].get<double>(), h[1].get<double>(), h[2].get<double>()).norm();
-  }
+  const double field = model_field_gauss(cal_json, cal);
   std::vector<Eigen::Vector3d> raw3, cal3;
   for (size_t i = 0; i < mx.size(); ++i) {
     raw3.emplace_back(mx[i], my[i], mz[i]);

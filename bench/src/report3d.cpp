@@ -131,24 +131,25 @@ bool write_report3d(const fs::path& dir) {
   if (!fs::exists(cal_file) || !core::csv_exists((dir / "mag.csv").string())) return false;
   const nlohmann::json cj = load_json_file(cal_file.string());
   const analysis::Calibration cal = analysis::calibration_from_json(cj);
-  double field = cal.field_magnitude;
-  if (cj.contains("reference_field_gauss")) {
-    const auto& h = cj["reference_field_gauss"];
-    field = Eigen::Vector3d(h[0].get<double>(), h[1].get<double>(), h[2].get<double>()).norm();
-  }
+  const double field = model_field_gauss(cj, cal);
+  // Only the samples shown are kept: a stride from the file's size (a row is 40-50 bytes), so a
+  // long run's mag.csv is read once and never held.
+  const std::string mag = (dir / "mag.csv").string();
+  const size_t stride = std::max<size_t>(1, core::csv_text_bytes(mag) / 45 / kViewPoints);
   std::vector<Eigen::Vector3d> raw;
-  size_t jx = 0, jy = 0, jz = 0;
+  size_t jx = 0, jy = 0, jz = 0, row = 0;
   core::for_each_row(
-      (dir / "mag.csv").string(),
+      mag,
       [&](const std::vector<std::string>& columns) {
         const core::Table head{columns, {}};
         jx = head.column("x_gauss"), jy = head.column("y_gauss"), jz = head.column("z_gauss");
       },
-      [&](std::span<const double> r, int) { raw.emplace_back(r[jx], r[jy], r[jz]); });
+      [&](std::span<const double> r, int) {
+        if (row++ % stride == 0) raw.emplace_back(r[jx], r[jy], r[jz]);
+      });
   if (raw.empty()) return false;
-  const size_t stride = std::max<size_t>(1, raw.size() / kViewPoints);
   std::string pr, pc;
-  for (size_t i = 0; i < raw.size(); i += stride) {
+  for (size_t i = 0; i < raw.size(); ++i) {
     if (!pr.empty()) pr += ',', pc += ',';
     pr += js_vec(raw[i]);
     pc += js_vec(cal.apply(raw[i]));

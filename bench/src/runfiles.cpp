@@ -1,5 +1,7 @@
 #include "hilbench/bench/runfiles.hpp"
 
+#include "hilbench/analysis/calibration.hpp"
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
@@ -80,6 +82,12 @@ bool TableTruth::angles_at(double t_s, std::array<double, 3>& deg, size_t* hint,
         *at_rest = false;
   }
   return true;
+}
+
+double model_field_gauss(const nlohmann::json& cj, const analysis::Calibration& cal) {
+  if (!cj.contains("reference_field_gauss")) return cal.field_magnitude;
+  const auto& h = cj["reference_field_gauss"];
+  return Eigen::Vector3d(h[0].get<double>(), h[1].get<double>(), h[2].get<double>()).norm();
 }
 
 std::string derived_csv(const std::string& dir, const std::string& name, bool gzip) {

@@ -405,12 +405,7 @@ function stepsOf(profileId) {
 function onStep(d) {
   if (!steps.length || steps.length !== d.count) steps = stepsOf(status.profile);
   const i = d.index - 1;
-  steps.forEach((st, k) => {
-    if (k < i && st.state !== 'done') {
-      st.state = 'done';
-      if (st.t0_s !== null && steps[k + 1] && steps[k + 1].t0_s === null && k + 1 === i) st.took_s = d.t_s - st.t0_s;
-    }
-  });
+  steps.forEach((st, k) => { if (k < i) st.state = 'done'; });
   if (i > 0 && steps[i - 1] && steps[i - 1].t0_s !== null) steps[i - 1].took_s = d.t_s - steps[i - 1].t0_s;
   if (steps[i]) {
     steps[i].state = 'running';

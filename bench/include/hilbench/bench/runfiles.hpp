@@ -11,6 +11,10 @@
 #include "hilbench/core/csv.hpp"
 #include "hilbench/sensors/devices.hpp"
 
+namespace hilbench::analysis {
+struct Calibration;
+}
+
 namespace hilbench::bench {
 
 struct GnssSite;
@@ -54,6 +58,10 @@ class TableTruth {
   size_t w_, n_;
   size_t t_, ang_[3], rate_[3];
 };
+
+/// The field the calibrated samples should have: calibration.json's reference_field_gauss (the
+/// run's model field) when it has one, else the fit's own magnitude.
+double model_field_gauss(const nlohmann::json& calibration_json, const analysis::Calibration& cal);
 
 /// A unit's mag.csv (sample times fitted to the device's grid, receipt times beside) and
 /// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir, a row at
