@@ -12,7 +12,7 @@ target_include_directories(integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
 # Some tests drive the command line itself.
 target_compile_definitions(integration_tests PRIVATE HILBENCH_CLI="$<TARGET_FILE:hilbench>")
 add_dependencies(integration_tests hilbench)
-gtest_discover_tests(integration_tests PROPERTIES LABELS integration RUN_SERIAL TRUE DISCOVERY_TIMEOUT 30
+gtest_discover_tests(integration_tests PROPERTIES LABELS integration DISCOVERY_TIMEOUT 30
   ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)
 
 # The CLI itself: the demo's path, end to end, and a malformed profile refused before anything moves.
@@ -29,14 +29,19 @@ set_tests_properties(peer_mbpoll PROPERTIES LABELS peer TIMEOUT 60)
 # `hilbench sim bench` on the host's clock, then a hardware-path run on the receiver as gpsd left it.
 add_test(NAME peer_gpsd COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/gpsd_peer.py
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${CMAKE_BINARY_DIR}/peer_gpsd)
-set_tests_properties(peer_gpsd PROPERTIES LABELS peer TIMEOUT 300 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+set_tests_properties(peer_gpsd PROPERTIES LABELS peer TIMEOUT 300 SKIP_RETURN_CODE 77)
 
-# Every shipped profile on the hardware path, one after another on one `sim bench` (issue 30), and
-# a bench whose line garbles frames failing mag_samples_lost. Wall-clock runs: ~6 min.
-add_test(NAME hardware_profiles COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/hardware_profiles.py
-         $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_CURRENT_SOURCE_DIR}/data/sim_dropping.yaml
-         ${CMAKE_BINARY_DIR}/hardware_profiles)
-set_tests_properties(hardware_profiles PROPERTIES LABELS "peer;hardware" TIMEOUT 1500)
+# Every shipped profile on the hardware path against `sim bench` (issue 30), and a bench whose line
+# garbles frames failing mag_samples_lost. Wall-clock runs, in three parts on benches of their own
+# so that they run beside each other (~3 min each): the shift (every shipped profile but
+# calibration, one after another on one bench, as units follow each other), calibration alone, the
+# garbling line.
+foreach(part shift calibration dropping)
+  add_test(NAME hardware_profiles_${part} COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/peer/hardware_profiles.py
+           $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles ${CMAKE_CURRENT_SOURCE_DIR}/data/sim_dropping.yaml
+           ${CMAKE_BINARY_DIR}/hardware_profiles_${part} ${part})
+  set_tests_properties(hardware_profiles_${part} PROPERTIES LABELS "peer;hardware" TIMEOUT 900)
+endforeach()
 
 # The table never moves unattended; one process owns a bench (issue 31): kill, SIGHUP, status and
 # a second run against `sim bench`, separate processes.
@@ -214,13 +219,13 @@ target_link_libraries(records_tests PRIVATE hilbench_records SQLite::SQLite3 GTe
 gtest_discover_tests(records_tests PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
   ENVIRONMENT "HILBENCH_TEST_PG=${HILBENCH_TEST_PG}" RESOURCE_LOCK records_pg DISCOVERY_TIMEOUT 30)
 
-# Eight stations in parallel into one server, 50 runs each; then again with the server stopped in
+# Eight stations in parallel into one server, 25 runs each; then again with the server stopped in
 # the middle and started again (the outbox drains); the statistics against Python's own.
 add_test(NAME records_eight_stations COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_stations.py
          $<TARGET_FILE:hilbench> ${CMAKE_SOURCE_DIR}/tests/data/records_tiny.yaml ${CMAKE_CURRENT_SOURCE_DIR}/records/pg_server.sh
          ${HILBENCH_TEST_PG_DIR} ${CMAKE_BINARY_DIR}/records_stations)
 set_tests_properties(records_eight_stations PROPERTIES LABELS records FIXTURES_REQUIRED records_pg
-                     RESOURCE_LOCK records_pg RUN_SERIAL TRUE TIMEOUT 900)
+                     RESOURCE_LOCK records_pg TIMEOUT 900)
 
 add_test(NAME records_cli COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/records/test_cli.py
          $<TARGET_FILE:hilbench> ${HILBENCH_FIXTURES_DIR}/profiles/short.yaml ${HILBENCH_FIXTURES_DIR}
@@ -243,3 +248,16 @@ set_tests_properties(soak_rss_smoke PROPERTIES LABELS benchmark
 # No test writes into the user's own data folder (the default results database and outbox).
 get_property(_hilbench_tests DIRECTORY PROPERTY TESTS)
 set_property(TEST ${_hilbench_tests} APPEND PROPERTY ENVIRONMENT XDG_DATA_HOME=${CMAKE_BINARY_DIR}/test-data)
+
+# A fresh clone's ctest knows no test's time yet and would start them in the order above: the long
+# ones first, so that the short ones fill the other slot beside them (seconds on the 2-core VM).
+set_tests_properties(hardware_profiles_shift PROPERTIES COST 200)
+set_tests_properties(hardware_profiles_calibration PROPERTIES COST 190)
+set_tests_properties(fuzz_short PROPERTIES COST 120)
+set_tests_properties(station_shift_browser PROPERTIES COST 90)
+set_tests_properties(records_eight_stations PROPERTIES COST 80)
+set_tests_properties(bench_owner PROPERTIES COST 60)
+set_tests_properties(doctor_peer PROPERTIES COST 60)
+set_tests_properties(peer_gpsd PROPERTIES COST 45)
+set_tests_properties(hardware_profiles_dropping PROPERTIES COST 40)
+set_tests_properties(station_view_browser PROPERTIES COST 40)

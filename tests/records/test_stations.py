@@ -1,14 +1,15 @@
 #!/usr/bin/python3
 """Eight stations, one PostgreSQL server (issue 14).
 
-Phase 1: 8 station processes in parallel, 50 simulated runs each, into the suite's server: exactly
-400 runs stored, each once, each the run folder's own UUID. `hilbench history` and `hilbench stats`
+Phase 1: 8 station processes in parallel, 25 simulated runs each, into the suite's server: exactly
+200 runs stored, each once, each the run folder's own UUID. `hilbench history` and `hilbench stats`
 seen from a ninth place (its own data folder and working folder) show every station; the stats
 agree with Python's `statistics` over the run folders' results.json (computed here, not read back).
 Phase 2: the same again, with the server stopped in the middle and started again: the runs that
 could not reach it keep their record in their station's outbox and the next runs send them; then
 one more run per station with the server down, sent by `hilbench sync` once it is back. The totals
-are exact (808, none twice, none lost).
+are exact (408, none twice, none lost). (25 runs a station keep eight writers at the server at
+once through each phase; 50 took twice the time and proved nothing more.)
 
 usage: test_stations.py HILBENCH PROFILE PG_SERVER_SH PG_DIR WORK_DIR
 """
@@ -25,7 +26,7 @@ HILBENCH, PROFILE, PG_SH, PG_DIR, WORK = sys.argv[1:6]
 # A database of its own on the suite's server: the totals are this test's runs alone.
 URI = subprocess.run(["bash", PG_SH, "db", PG_DIR, "stations"], check=True, capture_output=True,
                      text=True).stdout.strip()
-STATIONS, RUNS = 8, 50
+STATIONS, RUNS = 8, 25
 MEASUREMENT = "cal_residual_rms_pct"
 
 
@@ -171,7 +172,7 @@ def main():
         if n != RUNS:
             fail(f"st-{i}: {n} runs in the database, {RUNS} made")
     stats = check_stats(folders1, ninth)
-    print(f"phase 1: 400 runs stored once each; {MEASUREMENT} n {stats['n']} mean {stats['mean']:.4f} "
+    print(f"phase 1: {STATIONS * RUNS} runs stored once each; {MEASUREMENT} n {stats['n']} mean {stats['mean']:.4f} "
           f"sigma {stats['sigma']:.4f} yield {stats['yield']} cpk {stats['cpk']:.3f}, as Python's")
     # The table view names the database.
     table = hb("history", "--db", URI, "--station", "st-3", "--limit", "5", home=ninth).stdout
@@ -181,7 +182,7 @@ def main():
     # Phase 2: the server goes away in the middle.
     t0 = time.monotonic()
     procs = start_stations("phase2")
-    while len(history(ninth)) < STATIONS * RUNS + 80:
+    while len(history(ninth)) < STATIONS * RUNS + STATIONS * RUNS * 2 // 5:  # 40 % into phase 2
         if all(p.poll() is not None for p in procs):
             fail("the stations ended before the outage")
         time.sleep(0.3)
