@@ -17,7 +17,12 @@ target_link_libraries(hilbench_plots PRIVATE hilbench_bench PNG::PNG ${VTK_LIBRA
 vtk_module_autoinit(TARGETS hilbench_plots MODULES ${VTK_LIBRARIES})
 set_target_properties(hilbench_plots PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
-target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL -Wl,--no-undefined)
+target_link_options(hilbench_plots PRIVATE -Wl,--exclude-libs,ALL)
+# Every symbol resolved at link time; not under clang's sanitizers, whose runtime is linked into
+# the executable alone (the module finds it there when loaded).
+if(NOT (HILBENCH_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "Clang"))
+  target_link_options(hilbench_plots PRIVATE -Wl,--no-undefined)
+endif()
 
 add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/records.cpp cli/calibrate.cpp
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp

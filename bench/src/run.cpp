@@ -612,9 +612,10 @@ void Run::connect() {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.hmr2300r_baud, mag_ids[i]};
     u->rate_hz = profile_.mag.rate_hz;
-    if (mag_ids[i] >= 0) {  // on a shared line: with the other units of that line
+    if (mag_ids[i] >= 0) {                    // on a shared line: with the other units of that line
+      const std::string& port = mag_devs[i];  // clang 14 captures no structured binding
       auto it = std::find_if(lines_.begin(), lines_.end(),
-                             [&](const auto& l) { return l->device == mag_devs[i]; });
+                             [&](const auto& l) { return l->device == port; });
       if (it == lines_.end()) {
         lines_.push_back(std::make_unique<LineRun>());
         lines_.back()->device = mag_devs[i];
@@ -635,7 +636,8 @@ void Run::connect() {
   host_["devices"] = devs;
   std::string line = "connecting: turntable " + turntable_uri + ", ";
   for (const auto& d : mag_devs) line += model.display + " " + d + ", ";
-  emit([&](RunObserver& o) { o.on_line(line + "BN-250 " + gnss_dev); });
+  line += "BN-250 " + gnss_dev;
+  emit([&](RunObserver& o) { o.on_line(line); });
   // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
   if (!table_config_.empty()) manifest_["table_config"] = fs::absolute(table_config_).string();
   table_ = turntable::make_turntable_client(turntable_uri, &clock);

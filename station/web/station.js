@@ -155,6 +155,8 @@ function showStatus(s) {
     a.hidden = true;
     a.removeAttribute('href');
   }
+  // At once, not at the next frame: a new run's RUNNING never stands beside the last run's steps.
+  showProgress();
   updateButtons();
 }
 
