@@ -191,11 +191,13 @@ CausalFilter::CausalFilter(const FilterParams& params, double gap_s)
       imm_(params.model == Model::kCurrent && params.hold_mode) {}
 
 namespace {
-// Hold-mode IMM constants, chosen on bench-like signals (docs/method.md): mean sojourn of a hold
-// and of a move, and the stationary model's position random walk (per second, in units of the
-// measurement variance): slow enough to average a whole hold, fast enough that the variance stays
-// honest (NEES ~1; at 1e-3 the error is 3 % smaller but the variance understated 1.6x).
-constexpr double kHoldSojournS = 20.0, kMoveSojournS = 2.0, kHoldWalk = 1e-1;
+// IMM constants, chosen on bench-like signals (docs/method.md): the mean sojourn in each mode
+// (hold, cruise, full), the cruise mode's a_max as a share of the full one's, and the stationary
+// model's position random walk (per second, in units of the measurement variance): slow enough to
+// average a whole hold, fast enough that the variance stays honest (NEES ~1; at 1e-3 the error is
+// 3 % smaller but the variance understated 1.6x).
+constexpr std::array<double, 3> kSojournS = {20.0, 2.0, 2.0};
+constexpr double kCruiseShare = 0.03, kHoldWalk = 1e-1;
 }  // namespace
 
 // The innovation gate: a jump point is rejected (counted); max_rejects in a row are a real step,
@@ -221,65 +223,85 @@ CausalFilter::Gate CausalFilter::gate(double nis, double z, Output& o) {
   return Gate::kRestart;
 }
 
-// Two modes mixed each step (IMM): the stationary hold model (x constant, no velocity) and the
-// current model. The gate and the output use their mixture.
-CausalFilter::Output CausalFilter::update_hold_imm(double T, double z, bool have) {
+// Three modes mixed each step (IMM): the stationary hold model (x constant, no velocity), the
+// current model at kCruiseShare of a_max and at the full a_max. A mode is left with the
+// probability its sojourn gives, to either other alike. The gate and the output use the mixture.
+CausalFilter::Output CausalFilter::update_imm(double T, double z, bool have) {
   Output o;
   o.valid = true;
-  const double p_hh = std::exp(-T / kHoldSojournS), p_mm = std::exp(-T / kMoveSojournS);
-  const double mu_m = 1 - mu_hold_;
-  const double c_h = p_hh * mu_hold_ + (1 - p_mm) * mu_m, c_m = 1 - c_h;
-  // Mixing: each mode starts from the weighted blend of both posteriors.
-  auto mix = [&](double w_from_hold) {
-    const Vector3d x0 = w_from_hold * xh_ + (1 - w_from_hold) * x_;
-    const Vector3d dh = xh_ - x0, dm = x_ - x0;
-    const Matrix3d P0 =
-        w_from_hold * (Ph_ + dh * dh.transpose()) + (1 - w_from_hold) * (P_ + dm * dm.transpose());
-    return std::make_pair(x0, P0);
-  };
-  const auto [x0h, P0h] = mix(p_hh * mu_hold_ / c_h);
-  const auto [x0m, P0m] = mix((1 - p_hh) * mu_hold_ / c_m);
-  // Predictions: the hold model keeps the position and forgets velocity and acceleration.
-  Vector3d xh(x0h(0), 0, 0);
-  Matrix3d Ph = Matrix3d::Zero();
-  Ph(0, 0) = P0h(0, 0) + kHoldWalk * R_ * T;
-  const double room = std::max(p_.a_max - std::abs(x0m(2)), 0.2 * p_.a_max);
-  x_pred_.noalias() = F_ * x0m;
-  P_pred_.noalias() = F_ * P0m * F_.transpose();
-  P_pred_ += (q_scale_ * kFourMinusPiOverPi * room * room) * Q_unit_;
-  Vector3d xm = x_pred_;
-  Matrix3d Pm = P_pred_;
-  const double xc = c_h * xh(0) + c_m * xm(0);
-  const double Sc = R_ + c_h * (Ph(0, 0) + (xh(0) - xc) * (xh(0) - xc)) +
-                    c_m * (Pm(0, 0) + (xm(0) - xc) * (xm(0) - xc));
-  double w_h = c_h;
+  std::array<std::array<double, kModes>, kModes> to{};  // to[i][j]: from mode i into mode j
+  for (size_t i = 0; i < kModes; ++i) {
+    const double stay = std::exp(-T / kSojournS[i]);
+    for (size_t j = 0; j < kModes; ++j) to[i][j] = i == j ? stay : (1 - stay) / (kModes - 1);
+  }
+  std::array<double, kModes> c{};  // each mode's prior weight
+  for (size_t j = 0; j < kModes; ++j)
+    for (size_t i = 0; i < kModes; ++i) c[j] += to[i][j] * mu_[i];
+  std::array<Vector3d, kModes> xp;
+  std::array<Matrix3d, kModes> Pp;
+  for (size_t j = 0; j < kModes; ++j) {
+    // Mixing: each mode starts from the blend of all posteriors, weighted by where it came from.
+    Vector3d x0 = Vector3d::Zero();
+    for (size_t i = 0; i < kModes; ++i) x0 += (to[i][j] * mu_[i] / c[j]) * xm_[i];
+    Matrix3d P0 = Matrix3d::Zero();
+    for (size_t i = 0; i < kModes; ++i) {
+      const Vector3d d = xm_[i] - x0;
+      P0 += (to[i][j] * mu_[i] / c[j]) * (Pm_[i] + d * d.transpose());
+    }
+    if (j == 0) {  // hold: keeps the position, forgets velocity and acceleration
+      xp[j] = Vector3d(x0(0), 0, 0);
+      Pp[j] = Matrix3d::Zero();
+      Pp[j](0, 0) = P0(0, 0) + kHoldWalk * R_ * T;
+      continue;
+    }
+    const double a_max = j == 1 ? kCruiseShare * p_.a_max : p_.a_max;
+    const double room = std::max(a_max - std::abs(x0(2)), 0.2 * a_max);
+    xp[j].noalias() = F_ * x0;
+    Pp[j].noalias() = F_ * P0 * F_.transpose();
+    Pp[j] += (q_scale_ * kFourMinusPiOverPi * room * room) * Q_unit_;
+  }
+  x_pred_ = xp[2];
+  P_pred_ = Pp[2];
+  double xc = 0, Sc = R_;
+  for (size_t j = 0; j < kModes; ++j) xc += c[j] * xp[j](0);
+  for (size_t j = 0; j < kModes; ++j)
+    Sc += c[j] * (Pp[j](0, 0) + (xp[j](0) - xc) * (xp[j](0) - xc));
+  std::array<double, kModes> mu = c;
   if (have) {
     const double nu = z - xc;
-    const double nis = nu * nu / Sc;
-    const Gate g = gate(nis, z, o);
+    const Gate g = gate(nu * nu / Sc, z, o);
     if (g == Gate::kRestart) return o;
     if (g == Gate::kAccept) {
-      // Both modes updated; their weights from their innovations' likelihoods.
-      const double Sh = Ph(0, 0) + R_, nuh = z - xh(0);
-      const double Kh = Ph(0, 0) / Sh;
-      xh(0) += Kh * nuh;
-      Ph(0, 0) *= 1 - Kh;
-      const double Sm = Pm(0, 0) + R_, num = z - xm(0);
-      const Vector3d p0 = Pm.col(0);
-      const Vector3d K = p0 / Sm;
-      xm += K * num;
-      Pm -= K * p0.transpose() + p0 * K.transpose();
-      Pm += Sm * (K * K.transpose());
-      const double lh = c_h * std::exp(-0.5 * nuh * nuh / Sh) / std::sqrt(Sh);
-      const double lm = c_m * std::exp(-0.5 * num * num / Sm) / std::sqrt(Sm);
-      if (lh + lm > 0 && std::isfinite(lh + lm)) w_h = lh / (lh + lm);
+      // Every mode updated; their weights from their innovations' likelihoods.
+      std::array<double, kModes> l{};
+      double l_sum = 0;
+      for (size_t j = 0; j < kModes; ++j) {
+        const double S = Pp[j](0, 0) + R_, nu_j = z - xp[j](0);
+        const Vector3d p0 = Pp[j].col(0);
+        const Vector3d K = p0 / S;
+        xp[j] += K * nu_j;
+        Pp[j] -= K * p0.transpose() + p0 * K.transpose();
+        Pp[j] += S * (K * K.transpose());
+        l[j] = c[j] * std::exp(-0.5 * nu_j * nu_j / S) / std::sqrt(S);
+        l_sum += l[j];
+      }
+      if (l_sum > 0 && std::isfinite(l_sum))
+        for (size_t j = 0; j < kModes; ++j) mu[j] = l[j] / l_sum;
     }
   }
-  mu_hold_ = std::clamp(w_h, 1e-6, 1 - 1e-6);
-  xh_ = xh, Ph_ = Ph, x_ = xm, P_ = Pm;
-  o.x = mu_hold_ * xh(0) + (1 - mu_hold_) * xm(0);
-  o.var = mu_hold_ * (Ph(0, 0) + (xh(0) - o.x) * (xh(0) - o.x)) +
-          (1 - mu_hold_) * (Pm(0, 0) + (xm(0) - o.x) * (xm(0) - o.x));
+  // No mode's weight reaches zero: each must be able to take over within a few samples.
+  double mu_sum = 0;
+  for (double& m : mu) mu_sum += (m = std::max(m, 1e-6));
+  o.x = 0;
+  for (size_t j = 0; j < kModes; ++j) {
+    mu_[j] = mu[j] / mu_sum;
+    o.x += mu_[j] * xp[j](0);
+  }
+  o.var = 0;
+  for (size_t j = 0; j < kModes; ++j)
+    o.var += mu_[j] * (Pp[j](0, 0) + (xp[j](0) - o.x) * (xp[j](0) - o.x));
+  xm_ = xp, Pm_ = Pp;
+  x_ = xp[2], P_ = Pp[2];
   return o;
 }
 
@@ -288,10 +310,11 @@ void CausalFilter::init_at(double z) {
   const double v0 = p_.a_max / std::max(p_.alpha_hz, 0.1);
   P_ = Vector3d(R_, v0 * v0, p_.a_max * p_.a_max).asDiagonal();
   if (p_.model == Model::kCv) P_(2, 2) = 0;
-  xh_ << z, 0, 0;
-  Ph_ = Matrix3d::Zero();
-  Ph_(0, 0) = R_;
-  mu_hold_ = 0.5;
+  // The moving modes start as the single filter does, the hold mode from the measurement alone.
+  xm_ = {Vector3d(z, 0, 0), x_, x_};
+  Pm_ = {Matrix3d::Zero(), P_, P_};
+  Pm_[0](0, 0) = R_;
+  mu_ = {1.0 / 3, 1.0 / 3, 1.0 / 3};
   initialised_ = true;
   rejects_in_row_ = 0;
 }
@@ -352,7 +375,7 @@ CausalFilter::Output CausalFilter::update(double t_s, double z) {
     return o;
   }
   set_step(T);
-  if (imm_) return update_hold_imm(T, z, have);
+  if (imm_) return update_imm(T, z, have);
   double q = q_scale_;
   if (p_.model == Model::kCurrent) {
     // Current mean acceleration = last estimate; adaptive variance from its distance to a_max,

@@ -64,9 +64,10 @@ int cmd_filter(const Options& o) {
                "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu "
                "restarts\n",
                model.c_str(),
-               smooth                                               ? " + RTS smoother"
-               : (p.model == analysis::Model::kCurrent && !no_hold) ? " with hold mode (IMM)"
-                                                                    : "",
+               smooth ? " + RTS smoother"
+               : (p.model == analysis::Model::kCurrent && !no_hold)
+                   ? " with hold and cruise modes (IMM)"
+                   : "",
                r.used.sigma, r.used.alpha_hz, r.used.a_max, r.n_rejected, r.n_restarts);
   for (const auto& n : r.notes) std::fprintf(stderr, "  %s\n", n.c_str());
   return 0;
@@ -109,7 +110,7 @@ class FilterCommand final : public Command {
                   "Rauch-Tung-Striebel smoother (offline; single current model)");
     sub_.add_flag(
         "--no-hold", o_.no_hold,
-        "current: the paper's single-model filter, without the stationary hold mode (IMM)");
+        "current: the paper's single-model filter, without the hold and cruise modes (IMM)");
     sub_.add_option("--output", o_.output, "Output CSV")->required();
     sub_.add_flag("--force", o_.force, "Replace --output if it exists");
   }

@@ -29,7 +29,7 @@ const Signal& signal() {
 FilterParams params(Model m, bool hold_mode = false) {
   FilterParams p;
   p.model = m, p.alpha_hz = 1, p.a_max = 2, p.sigma = 0.01;  // given: no estimation in the loop
-  p.hold_mode = hold_mode;  // the 3-state filter alone unless asked for the two-mode IMM
+  p.hold_mode = hold_mode;  // the 3-state filter alone unless asked for the IMM
   return p;
 }
 }  // namespace
@@ -47,8 +47,8 @@ static void BM_FixedSizeUpdate(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
   state.SetLabel(model_name(m));
 }
-// The default current filter: the two-mode IMM (stationary hold + current), two 3-state filters
-// and their mixing per sample.
+// The default current filter: the IMM (stationary hold, cruise and full current), three 3-state
+// filters and their mixing per sample.
 static void BM_FixedSizeUpdateHoldImm(benchmark::State& state) {
   const auto& s = signal();
   std::vector<double> out(kN);
@@ -58,7 +58,7 @@ static void BM_FixedSizeUpdateHoldImm(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * kN));
-  state.SetLabel("current + hold (IMM)");
+  state.SetLabel("hold + cruise + current (IMM)");
 }
 BENCHMARK(BM_FixedSizeUpdateHoldImm)->Unit(benchmark::kMillisecond);
 

@@ -674,7 +674,7 @@ TEST(Filter, BeatsThePaperOnBenchLikeSignals) {
     const double r_single = raw / mae_pct(paper.x, s.truth);
     EXPECT_GE(r_causal, 3.0) << seed;
     EXPECT_GE(r_smooth, 4.0) << seed;
-    EXPECT_GT(r_causal, r_single + 0.5) << seed;  // the hold mode is what carries it past 3x
+    EXPECT_GT(r_causal, r_single + 0.5) << seed;  // the IMM's modes are what carry it past 3x
     EXPECT_EQ(causal.n_restarts, 0u) << seed;     // never lost: no gate-driven restart
     EXPECT_NEAR(causal.mean_nis, 1.0, 0.25) << seed;
     double worst = 0, nees = 0, nees_single = 0;
@@ -693,6 +693,32 @@ TEST(Filter, BeatsThePaperOnBenchLikeSignals) {
         "(NEES %.2f)\n",
         static_cast<unsigned long long>(seed), raw, r_causal, nees, r_smooth, r_single,
         nees_single);
+  }
+}
+
+TEST(Filter, BeatsThreeTimesOnContinuousManeuveringWithJumpPoints) {
+  // Issue 30: the bench-like moves with no hold between them (the next move starts as one ends),
+  // 1 % jump points: causal >= 3x. The cruise mode carries it (the hold and full modes alone gave
+  // 2.81..3.15x on seeds 1..6 and 11..13; this one 3.03..3.40x, docs/method.md).
+  for (uint64_t seed : {11, 12, 13}) {
+    const auto s = bench_like_signal(seed, 100, false);
+    const double raw = mae_pct(s.z, s.truth);
+    EXPECT_NEAR(raw, 2.5, 0.15) << seed;
+    const auto causal = run_filter(s.t, s.z, FilterParams{});
+    FilterParams single;
+    single.hold_mode = false;
+    const double r_causal = raw / mae_pct(causal.x, s.truth);
+    const double r_single = raw / mae_pct(run_filter(s.t, s.z, single).x, s.truth);
+    double nees = 0;
+    for (size_t i = 0; i < s.t.size(); ++i)
+      nees += std::pow(causal.x[i] - s.truth[i], 2) / causal.var[i];
+    nees /= static_cast<double>(s.t.size());
+    EXPECT_GE(r_causal, 3.0) << seed;
+    EXPECT_GT(r_causal, r_single + 0.3) << seed;
+    EXPECT_EQ(causal.n_restarts, 0u) << seed;
+    EXPECT_NEAR(nees, 1.0, 0.2) << seed;
+    std::printf("continuous, seed %llu: raw %.3f %%, causal %.2fx (NEES %.2f), single %.2fx\n",
+                static_cast<unsigned long long>(seed), raw, r_causal, nees, r_single);
   }
 }
 

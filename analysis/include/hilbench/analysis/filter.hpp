@@ -10,6 +10,7 @@
 // intervals from the timestamps, an innovation gate for jump points, and gaps that restart the
 // filter.
 #include <Eigen/Dense>
+#include <array>
 #include <span>
 #include <string>
 #include <vector>
@@ -28,9 +29,10 @@ struct FilterParams {
   double gate_sigma = 4.0;  // innovation gate: |nu| > gate_sigma * sqrt(S) is a jump point
   int max_rejects = 3;      // this many rejections in a row is a real step: accept and re-converge
   double gap_factor = 10;  // an interval above gap_factor x the median interval restarts the filter
-  /// current only: run it as a two-mode IMM with a stationary "hold" model beside it (a turntable
-  /// alternates holds and moves); false: the paper's single current-model filter. The RTS smoother
-  /// always runs the single current model.
+  /// current only: run it as an IMM of three modes, a stationary "hold" model, a "cruise" current
+  /// model (a_max / 30: a constant rate between a move's corners) and the full current model (a
+  /// turntable alternates holds, cruises and corners); false: the paper's single current-model
+  /// filter. The RTS smoother always runs the single current model.
   bool hold_mode = true;
 };
 
@@ -92,16 +94,18 @@ class CausalFilter {
   Eigen::Vector3d x_ = Eigen::Vector3d::Zero(), x_pred_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero(), P_pred_ = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d F_ = Eigen::Matrix3d::Identity(), Q_unit_ = Eigen::Matrix3d::Zero();
-  Output update_hold_imm(double T, double z, bool have);
+  Output update_imm(double T, double z, bool have);
   enum class Gate { kAccept, kReject, kRestart };
   Gate gate(double nis, double z, Output& o);
 
   double T_ = -1, q_scale_ = 0;  // Q = q_scale * Q_unit (current: times its adaptive variance)
-  // Hold mode (current with hold_mode): the stationary model's state and the two modes' weights.
+  // The IMM (current with hold_mode): each mode's state and weight, in the order hold, cruise,
+  // full; the full mode's state is also x_, P_ (what the accessors above show).
+  static constexpr size_t kModes = 3;
   bool imm_ = false;
-  Eigen::Vector3d xh_ = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d Ph_ = Eigen::Matrix3d::Zero();
-  double mu_hold_ = 0.5;
+  std::array<Eigen::Vector3d, kModes> xm_{};
+  std::array<Eigen::Matrix3d, kModes> Pm_{};
+  std::array<double, kModes> mu_{};
   double t_last_ = 0;
   bool initialised_ = false;
   int rejects_in_row_ = 0;
