@@ -77,8 +77,12 @@ CLI::Validator finite_non_negative();
 
 /// The signal (SIGINT, SIGTERM) that asked this process to stop, 0 while none came.
 int stop_signal();
-/// For the signal handler (async-signal-safe).
+/// For the signal handler (async-signal-safe): notes the signal and stops the run of this
+/// process (signal_stop), if one is on.
 void note_stop_signal(int sig) noexcept;
+/// The stop handle the run commands give their run (a process runs one): the signal handler asks
+/// it. Made on the first call, which main makes before it installs the handler.
+std::shared_ptr<bench::StopHandle> signal_stop();
 
 /// --db on a command: the results database, a file (SQLite) or a postgresql:// URI.
 CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none);

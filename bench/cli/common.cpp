@@ -17,6 +17,7 @@ namespace hilbench::cli {
 
 namespace {
 std::atomic<int> g_stop_signal{0};
+std::atomic<bench::StopHandle*> g_signal_stop{nullptr};  // signal_stop's, for the handler
 }  // namespace
 
 namespace {
@@ -48,6 +49,18 @@ int stop_signal() {
 
 void note_stop_signal(int sig) noexcept {
   g_stop_signal = sig;
+  if (bench::StopHandle* h = g_signal_stop.load())
+    h->request_from_signal(bench::stop_signal_reason(sig));
+}
+
+std::shared_ptr<bench::StopHandle> signal_stop() {
+  // Never destroyed (no destructor runs at exit): a signal may come while the process ends.
+  static const auto* const h = [] {
+    auto* p = new std::shared_ptr<bench::StopHandle>(std::make_shared<bench::StopHandle>());
+    g_signal_stop = p->get();
+    return p;
+  }();
+  return *h;
 }
 
 std::string fresh_run_dir(const std::string& root) {

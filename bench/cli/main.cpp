@@ -40,7 +40,6 @@ void suggest_option(const CLI::App& app, int argc, char** argv) {
 void on_signal(int sig) {
   hilbench::cli::note_stop_signal(sig);
   hilbench::bench::stop_database_waits();
-  hilbench::bench::request_abort_from_signal(hilbench::bench::stop_signal_reason(sig));
 }
 }  // namespace
 
@@ -91,6 +90,7 @@ int main(int argc, char** argv) {
   }
   // A closed terminal or a dropped SSH session (SIGHUP) stops as SIGTERM does: the table brought
   // to rest, the run ABORTED and recorded. A reader gone from a pipe is no reason to stop.
+  signal_stop();  // made before a handler can ask it
   for (const int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, on_signal);
   std::signal(SIGPIPE, SIG_IGN);
   try {

@@ -114,6 +114,7 @@ class RunCommand final : public Command {
       std::getline(std::cin, answer);
       return answer == "yes";
     };
+    ro_.stop = signal_stop();
     return print_result(bench::run_profile(ro_));
   }
 
@@ -139,6 +140,7 @@ class DemoCommand final : public Command {
     ro_.operator_name = "demo";
     fs::create_directories("runs");
     ro_.out_dir = fresh_run_dir("runs");
+    ro_.stop = signal_stop();
     return print_result(bench::run_profile(ro_));
   }
 

@@ -48,6 +48,9 @@ class StreamLogger {
     /// something. Throws when the port has gone.
     std::function<bool(double deadline_s)> read;
     std::function<void(const std::string& why)> fail;
+    /// Told once the stream is given up (its device's stop_listening): a port that nobody reads
+    /// must not hold a lockstep clock.
+    std::function<void()> abandon;
   };
   /// A stream of a device whose poll_until(deadline_s, out) appends Samples, handed to keep.
   template <typename Device, typename Sample>
@@ -55,7 +58,9 @@ class StreamLogger {
                    std::function<void(std::vector<Sample>& got)> keep,
                    std::function<void(const std::string& why)> fail) {
     auto got = std::make_shared<std::vector<Sample>>();
-    return {std::move(name), device.wait_fd(), silence_s,
+    return {std::move(name),
+            device.wait_fd(),
+            silence_s,
             [&device, got, keep](double deadline_s) {
               device.poll_until(deadline_s, *got);
               if (got->empty()) return false;
@@ -63,7 +68,8 @@ class StreamLogger {
               got->clear();
               return true;
             },
-            std::move(fail)};
+            std::move(fail),
+            [&device] { device.stop_listening(); }};
   }
   StreamLogger(core::Clock& clock, std::vector<Stream> streams);
   void stop();
@@ -190,6 +196,7 @@ class Run {
   // This host's hold on the bench's devices (hardware path), taken in prepare before anything is
   // opened; declared first so it goes last, after every device is closed and given back.
   std::vector<core::DeviceLock> locks_;
+  std::shared_ptr<StopHandle> stop_;  // this run's alone (RunOptions::stop, or its own)
   const std::chrono::steady_clock::time_point wall_start_;
   Profile profile_;
   SimConfig sim_config_;

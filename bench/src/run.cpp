@@ -13,6 +13,7 @@
 #include <csignal>
 #include <cstdio>
 #include <ctime>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -46,23 +47,27 @@ using turntable::Command;
 
 namespace {
 
-/// fn(0..n-1) on up to one thread a core; fn must not throw.
+/// fn(0..n-1) on up to one thread a core. A throw from fn(i) ends nothing else: once every worker
+/// is done, the first one is thrown here (on a worker thread it would end the process).
 void for_each_unit_in_parallel(size_t n, const std::function<void(size_t)>& fn) {
   const size_t workers = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
   std::atomic<size_t> next{0};
+  std::mutex m;
+  std::exception_ptr first;
   auto work = [&] {
-    for (size_t i; (i = next++) < n;) fn(i);
+    for (size_t i; (i = next++) < n;) try {
+        fn(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> g(m);
+        if (!first) first = std::current_exception();
+      }
   };
   std::vector<std::thread> pool;
   for (size_t w = 1; w < workers; ++w) pool.emplace_back(work);
   work();
   for (auto& t : pool) t.join();
+  if (first) std::rethrow_exception(first);
 }
-
-std::atomic<bool> g_abort{false};
-std::atomic<const char*> g_abort_signal_reason{nullptr};  // set from a signal handler
-std::mutex g_abort_mutex;
-std::string g_abort_reason;
 
 // The table's truth is polled on this grid (25 Hz): cubic interpolation with the polled rates is
 // then within 0.002 deg of a 0.5 Hz, 60 deg sine (analysis::interpolate_hermite).
@@ -228,12 +233,16 @@ void StreamLogger::loop(std::vector<Stream> streams) {
   std::vector<char> live(streams.size(), 1);
   std::vector<pollfd> fds;
   std::vector<size_t> of_fd;
+  auto give_up = [&](size_t i, const std::string& why) {
+    live[i] = 0;
+    if (streams[i].abandon) streams[i].abandon();
+    streams[i].fail(why);
+  };
   auto read = [&](size_t i, double deadline_s) {
     try {
       if (streams[i].read(deadline_s)) last_s[i] = clock_.now_s();
     } catch (const std::exception& e) {
-      live[i] = 0;
-      streams[i].fail(streams[i].name + " lost: " + e.what());
+      give_up(i, streams[i].name + " lost: " + e.what());
     }
   };
   while (running_) {
@@ -249,7 +258,7 @@ void StreamLogger::loop(std::vector<Stream> streams) {
     if (fds.empty()) return;
     const int r = clock_.wait_fds(fds.data(), fds.size(), silent_at);
     if (r < 0 && errno != EINTR) {
-      for (size_t i : of_fd) streams[i].fail(streams[i].name + " lost: poll failed");
+      for (size_t i : of_fd) give_up(i, streams[i].name + " lost: poll failed");
       return;
     }
     const double now_s = clock_.now_s();
@@ -260,10 +269,9 @@ void StreamLogger::loop(std::vector<Stream> streams) {
       } else if (running_ && now_s >= last_s[i] + streams[i].silence_s) {
         read(i, now_s);  // a last look (and whether the port is still there)
         if (live[i] && now_s >= last_s[i] + streams[i].silence_s) {
-          live[i] = 0;
           char b[48];
           std::snprintf(b, sizeof b, " silent for %g s", streams[i].silence_s);
-          streams[i].fail(streams[i].name + b);
+          give_up(i, streams[i].name + b);
         }
       }
     }
@@ -329,7 +337,10 @@ void RawRecorder::write(const uint8_t* d, size_t n, double t_s) {
 
 // ---------------------------------------------------------------- Run
 
-Run::Run(const RunOptions& opt) : opt_(opt), wall_start_(std::chrono::steady_clock::now()) {}
+Run::Run(const RunOptions& opt)
+    : opt_(opt),
+      stop_(opt.stop ? opt.stop : std::make_shared<StopHandle>()),
+      wall_start_(std::chrono::steady_clock::now()) {}
 
 Run::~Run() {
   release_running_lock();
@@ -379,6 +390,7 @@ RunResult Run::execute() {
     }
   try {
     if (outcome_ != "PASS") throw Abort(reason_);  // no run folder: nothing may move
+    check_abort();  // a stop asked before the run began: nothing is even connected
     connect();
     configure_sensors();
     start_logging();
@@ -410,12 +422,6 @@ void Run::end(const std::string& outcome, const std::string& reason) {
 // ---- prepare: the profile, the folder, the manifest (before anything is connected)
 
 void Run::prepare() {
-  g_abort = false;
-  g_abort_signal_reason = nullptr;
-  {
-    std::lock_guard<std::mutex> g(g_abort_mutex);
-    g_abort_reason.clear();
-  }
   // Every check that needs no connection, before a folder or a database row exists: a usage
   // mistake leaves nothing behind (validate.hpp; `hilbench validate` makes the same ones).
   OfflineInputs in;
@@ -532,7 +538,7 @@ void Run::make_clock() {
   } else {
     core::LockstepClock::Options co;
     co.pace = opt_.time_scale;
-    co.on_stall = [](const std::string& why) { request_abort(why); };
+    co.on_stall = [stop = stop_](const std::string& why) { stop->request(why); };
     clock_ = std::make_unique<core::LockstepClock>(co);
   }
   engine_ = std::make_unique<core::Member>(*clock_, "run engine");
@@ -940,11 +946,7 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
 // ---- waiting on the table
 
 void Run::check_abort() {
-  if (g_abort) {
-    std::lock_guard<std::mutex> g(g_abort_mutex);
-    if (const char* s = g_abort_signal_reason.load(); s && g_abort_reason.empty()) throw Abort(s);
-    throw Abort(g_abort_reason.empty() ? "aborted by the operator" : g_abort_reason);
-  }
+  if (stop_->requested()) throw Abort(stop_->reason());
   if (auto f = failed(); !f.empty()) throw Abort(f);
   if (heartbeat_ && heartbeat_->failed())
     throw Abort("turntable link lost: " + heartbeat_->error());
@@ -1310,6 +1312,7 @@ void Run::analyse() {
   }
   // Units are independent: analysed side by side, their events then published in unit order.
   std::vector<char> analysed(units_.size(), 0);
+  std::vector<std::string> unwritten(units_.size());  // a stopped unit's results.json that failed
   for_each_unit_in_parallel(units_.size(), [&](size_t i) {
     UnitRun& u = *units_[i];
     if (u.serial.empty()) return;
@@ -1319,7 +1322,11 @@ void Run::analyse() {
       u.result.results = {{"verdict", u.result.verdict},
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
-      if (!flat_) write_json(u.dir / "results.json", u.result.results);
+      if (!flat_) try {
+          write_json(u.dir / "results.json", u.result.results);
+        } catch (const std::exception& e) {
+          unwritten[i] = e.what();
+        }
       return;
     }
     try {
@@ -1344,6 +1351,8 @@ void Run::analyse() {
   for (size_t i = 0; i < units_.size(); ++i) {
     UnitRun& u = *units_[i];
     if (u.serial.empty()) continue;
+    if (!unwritten[i].empty())
+      warn("unit " + u.serial + ": its results.json was not written: " + unwritten[i]);
     for (const auto& m : u.result.results["measurements"])
       emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
     // The calibration's quality gates, in the measurements' form (marked as gates): a page or log
@@ -1461,9 +1470,24 @@ RunResult run_profile(const RunOptions& opt) {
   return run.execute();
 }
 
-void request_abort(const std::string& reason) {
-  std::lock_guard<std::mutex> g(g_abort_mutex);
-  if (!g_abort.exchange(true)) g_abort_reason = reason;
+void StopHandle::request(const std::string& reason) {
+  std::lock_guard<std::mutex> g(m_);
+  if (!requested_.load() && signal_reason_.load() == nullptr) reason_ = reason;
+  requested_ = true;
+}
+
+void StopHandle::request_from_signal(const char* reason) noexcept {
+  const char* none = nullptr;
+  signal_reason_.compare_exchange_strong(none, reason);
+  requested_ = true;
+}
+
+std::string StopHandle::reason() const {
+  if (!requested_.load()) return "";
+  std::lock_guard<std::mutex> g(m_);
+  if (!reason_.empty()) return reason_;
+  if (const char* s = signal_reason_.load()) return s;
+  return "aborted by the operator";
 }
 
 const char* stop_signal_reason(int sig) noexcept {
@@ -1477,12 +1501,6 @@ const char* stop_signal_reason(int sig) noexcept {
     default:
       return "terminated (SIGTERM)";
   }
-}
-
-void request_abort_from_signal(const char* reason) noexcept {
-  const char* none = nullptr;
-  g_abort_signal_reason.compare_exchange_strong(none, reason);
-  g_abort = true;
 }
 
 }  // namespace hilbench::bench

@@ -39,6 +39,7 @@ class Hmr2300r final : public Magnetometer {
     append_gauss(got_, out);
   }
   int wait_fd() const override { return driver_.fd(); }
+  void stop_listening() noexcept override { driver_.stop_listening(); }
   double last_sample_s() const override { return driver_.last_sample_s(); }
   StreamStats stats() const override { return stats_of(driver_.stats()); }
   uint64_t stream_start_offset() const override { return driver_.stream_start_offset(); }
@@ -170,6 +171,7 @@ class Bn250 final : public Gnss {
   void flush(std::vector<GnssFix>& out) override { driver_.flush(out); }
   int baud() const override { return driver_.baud(); }
   int wait_fd() const override { return driver_.fd(); }
+  void stop_listening() noexcept override { driver_.stop_listening(); }
   StreamStats stats() const override {
     const auto& n = driver_.stats();
     return {n.bytes, n.fixes, n.dropped_bytes, 0, 0, n.bad_checksum};

@@ -91,8 +91,13 @@ SerialPort::SerialPort(const std::string& path, int baud, core::Clock* clock)
 }
 
 SerialPort::~SerialPort() {
-  if (rx_) rx_->detach();
+  stop_listening();
   if (fd_ >= 0) ::close(fd_);
+}
+
+void SerialPort::stop_listening() noexcept {
+  if (rx_) rx_->detach();
+  rx_ = nullptr;
 }
 
 void SerialPort::set_baud(int baud) {

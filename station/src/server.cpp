@@ -264,14 +264,14 @@ std::string random_token() {
   return b;
 }
 
-struct Server::Impl : bench::RunObserver {
+struct Server::Impl {
   explicit Impl(Server& s) : self(s) {}
   Server& self;
   GuardedServer http;
   std::mutex m;
   std::thread runner, ticker;
   bool running = false;
-  bool stop_pending = false;  // Stop pressed before the run could take it (still preparing)
+  std::shared_ptr<bench::StopHandle> run_stop;  // the run under way's (it keeps a stop asked early)
   std::atomic<bool> stopping{false};
   struct Lease {
     std::string id;
@@ -367,7 +367,8 @@ struct Server::Impl : bench::RunObserver {
     o.unit = unit;
     o.out_dir = self.opt_.new_run_dir();
     o.quiet = true;
-    o.observers = {&self.hub_, this};
+    o.observers = {&self.hub_};
+    o.stop = run_stop = std::make_shared<bench::StopHandle>();
     o.confirm_motion = [this](const bench::Profile& p, const std::string& uri) {
       char q[400];
       std::snprintf(q, sizeof q,
@@ -378,7 +379,6 @@ struct Server::Impl : bench::RunObserver {
     };
     const std::string run_id = fs::path(o.out_dir).filename().string();
     running = true;
-    stop_pending = false;
     self.hub_.begin_run(unit, it->id, run_id);
     std::printf("station: run %s: unit %s, profile %s\n", run_id.c_str(), unit.c_str(),
                 it->id.c_str());
@@ -416,15 +416,8 @@ struct Server::Impl : bench::RunObserver {
   void stop_run(const std::string& why) {
     std::lock_guard<std::mutex> g(m);
     if (!running) return;
-    stop_pending = true;
-    bench::request_abort(why);
+    run_stop->request(why);
     self.hub_.answer(false);
-  }
-
-  // The engine clears a stop asked while it prepared: asked again once it has started.
-  void on_stage(const std::string& stage) override {
-    std::lock_guard<std::mutex> g(m);
-    if (stop_pending && stage == "connect") bench::request_abort("stopped from the station view");
   }
 
   // ---- viewers

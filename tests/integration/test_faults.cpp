@@ -170,6 +170,17 @@ TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
     text << man.rdbuf();
     EXPECT_EQ(text.str().find("\"RUNNING\""), std::string::npos) << text.str();
   }
+  {
+    // Four units: each unit's folder fills too. A stopped unit's results.json that cannot be
+    // written was a throw on an analysis worker thread, which ended the process.
+    SmallDisk disk("300k");
+    ASSERT_TRUE(disk.mounted());
+    auto o = short_sim_run(disk.dir() + "/four_units", "");
+    o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+    const auto r = bench::run_profile(o);
+    EXPECT_TRUE(r.outcome == "ABORTED" || r.outcome == "ERROR") << r.outcome;
+    EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
+  }
   const auto rows = bench::run_history(db, "");
   ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(rows[1].outcome, "ERROR");

@@ -210,9 +210,11 @@ TEST(Report, EveryPlotIsAWholePictureTheRightWayUp) {
 
 TEST(EndToEnd, InterruptedRunIsAbortedWithTheTableStoppedAndLogsKept) {
   auto o = short_run("abort");
-  // Ctrl-C 5 s into the run (what the signal handler calls).
-  o.sim_events.push_back(
-      {5.0, [](bench::SimWorld&) { bench::request_abort("interrupted (test)"); }});
+  // Ctrl-C 5 s into the run (what the signal handler asks of the run's stop).
+  o.stop = std::make_shared<bench::StopHandle>();
+  o.sim_events.push_back({5.0, [stop = o.stop](bench::SimWorld&) {
+                            stop->request_from_signal("interrupted (test)");
+                          }});
   const auto r = bench::run_profile(o);
   EXPECT_EQ(r.outcome, "ABORTED");
   // Seen within the engine's 0.25 s of simulated time.
@@ -224,6 +226,39 @@ TEST(EndToEnd, InterruptedRunIsAbortedWithTheTableStoppedAndLogsKept) {
   EXPECT_GT(man["counts"]["mag_samples"].get<int>(), 100);
   EXPECT_GT(fs::file_size(fs::path(r.run_dir) / "raw/hmr2300r.bin"), 700u);
   EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+}
+
+TEST(EndToEnd, AStopAskedBeforeTheRunBeginsIsKept) {
+  // Issue 32: the engine cleared a process-wide stop flag as it prepared, so a Stop pressed just
+  // after Start was lost (the station asked again at "connect" to get round it).
+  auto o = short_run("early_stop");
+  o.stop = std::make_shared<bench::StopHandle>();
+  o.stop->request("stopped before it began (test)");
+  o.stop->request("a second reason, not recorded");
+  const auto r = bench::run_profile(o);
+  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.reason, "stopped before it began (test)");
+  EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["counts"]["table_polls"], 0);
+  EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+}
+
+TEST(EndToEnd, TwoRunsInOneProcessStopApart) {
+  // Each run has its own stop: stopping one (as a station stops its own run, or a stalled clock
+  // its own) leaves the other to finish and pass.
+  auto a = short_run("apart_a"), b = short_run("apart_b");
+  a.db_path = b.db_path = "";
+  a.stop = std::make_shared<bench::StopHandle>();
+  a.sim_events.push_back({3.0, [stop = a.stop](bench::SimWorld&) { stop->request("stop a"); }});
+  bench::RunResult ra, rb;
+  std::thread ta([&] { ra = bench::run_profile(a); });
+  std::thread tb([&] { rb = bench::run_profile(b); });
+  ta.join();
+  tb.join();
+  EXPECT_EQ(ra.outcome, "ABORTED");
+  EXPECT_EQ(ra.reason, "stop a");
+  EXPECT_LE(ra.simulated_seconds, 3.3);
+  EXPECT_EQ(rb.outcome, "PASS") << rb.reason;
+  EXPECT_GT(rb.simulated_seconds, 30.0);
 }
 
 TEST(EndToEnd, ExistingRunFolderIsNeverOverwritten) {

@@ -1,8 +1,11 @@
 #pragma once
 // The run engine: connect -> identify and configure devices -> home -> steps -> safe stop ->
 // analysis -> verdict. Teardown (table stopped, streams stopped, files closed) runs on every path.
+#include <atomic>
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -13,6 +16,27 @@
 #include "hilbench/core/csv.hpp"
 
 namespace hilbench::bench {
+
+/// One run's stop: whoever holds it (the command line's signal handler, the station's Stop, the
+/// simulated clock's stall handler) stops that run and no other. A stop asked before the run
+/// starts is kept (it ends ABORTED before anything moves). The first reason is the one recorded.
+class StopHandle {
+ public:
+  /// Asks the run to stop: the engine tears down and records ABORTED with the reason.
+  void request(const std::string& reason);
+  /// The same from a signal handler (async-signal-safe: atomic stores only); `reason` must outlive
+  /// the run (a string literal).
+  void request_from_signal(const char* reason) noexcept;
+  bool requested() const noexcept { return requested_.load(); }
+  /// The first reason asked ("aborted by the operator" when none was given); "" until asked.
+  std::string reason() const;
+
+ private:
+  std::atomic<bool> requested_{false};
+  std::atomic<const char*> signal_reason_{nullptr};
+  mutable std::mutex m_;
+  std::string reason_;
+};
 
 struct RunOptions {
   std::string profile_path;
@@ -36,7 +60,7 @@ struct RunOptions {
   /// serial the device reports). A station file's `typed_id:` sets it.
   std::string typed_id = "serial";
   bool quiet = false;
-  bool verbose = false;  // the terminal shows run.log's detail too
+  bool verbose = false;                      // the terminal shows run.log's detail too
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
   /// The per-sample CSVs (mag, truth, table, filtered) as .csv.gz (gzip -6; pandas reads them as
   /// they are, MATLAB after gunzip): a long run's folder about 4x smaller. The manifest says which.
@@ -63,6 +87,9 @@ struct RunOptions {
   std::vector<SimEvent> sim_events;
   /// Told of the run's events as it goes (besides the progress line and the records).
   std::vector<RunObserver*> observers;
+  /// This run's stop (shared with whoever may ask it); none given: the run makes its own, which
+  /// only its own faults use.
+  std::shared_ptr<StopHandle> stop;
 };
 
 /// One unit's outcome in a run.
@@ -133,11 +160,6 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
 /// reason naming the units that did not pass, and `units: [{serial, verdict, reason}]`.
 nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann::json& manifest);
 
-/// Asks the run to stop: the engine tears down and records ABORTED with the reason.
-void request_abort(const std::string& reason);
-/// The same from a signal handler (async-signal-safe: one atomic store); `reason` must outlive the
-/// run (a string literal).
-void request_abort_from_signal(const char* reason) noexcept;
 /// The words for a signal that stops a run (async-signal-safe): SIGHUP is "hang-up (SIGHUP: the
 /// terminal or session closed)", and so on for SIGINT, SIGTERM and SIGQUIT.
 const char* stop_signal_reason(int sig) noexcept;

@@ -234,6 +234,8 @@ class Driver {
   int baud() const { return baud_; }
   /// The port's descriptor: readable when something arrived.
   int fd() const { return port_.fd(); }
+  /// The run reads this port no more (SerialPort::stop_listening).
+  void stop_listening() noexcept { port_.stop_listening(); }
   const ParserStats& stats() const { return parser_.nmea_stats(); }
   const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
 

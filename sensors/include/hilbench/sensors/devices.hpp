@@ -66,6 +66,9 @@ class Magnetometer {
   /// A descriptor that is readable when poll_until has something to read: one thread can wait on
   /// many units (core::Clock::wait_fds).
   virtual int wait_fd() const = 0;
+  /// The run has given this unit up and reads it no more: what it still sends must not hold a
+  /// lockstep clock's time (SerialPort::stop_listening). From the thread that polls.
+  virtual void stop_listening() noexcept = 0;
   /// Receipt time of the last sample (or of start()).
   virtual double last_sample_s() const = 0;
   virtual StreamStats stats() const = 0;
@@ -187,6 +190,8 @@ class Gnss {
   virtual void flush(std::vector<GnssFix>& out) = 0;
   /// A descriptor that is readable when poll_until has something to read.
   virtual int wait_fd() const = 0;
+  /// As Magnetometer::stop_listening.
+  virtual void stop_listening() noexcept = 0;
   virtual int baud() const = 0;
   virtual StreamStats stats() const = 0;
   virtual std::string describe() const = 0;

@@ -220,6 +220,8 @@ class Driver {
   void poll_until(double deadline_s, std::vector<TimedSample>& out);
   /// The port's descriptor: readable when something arrived.
   int fd() const { return port_->fd(); }
+  /// The run reads this port no more (SerialPort::stop_listening).
+  void stop_listening() noexcept { port_->stop_listening(); }
   const DecoderStats& stats() const { return decoder_.stats(); }
   /// Stream offset (bytes received so far) at which continuous output was started.
   uint64_t stream_start_offset() const { return stream_start_; }

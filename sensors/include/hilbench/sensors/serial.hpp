@@ -43,6 +43,10 @@ class SerialPort {
   const std::string& path() const { return path_; }
   /// The open descriptor, to wait on several ports at once (core::Clock::wait_fds).
   int fd() const { return fd_; }
+  /// Nobody reads this port any more (its device was given up on): what arrives no longer holds
+  /// a lockstep clock's time, as bytes pile up unread in a real UART's buffer. Call it from the
+  /// thread that reads.
+  void stop_listening() noexcept;
   core::Clock& clock() { return *clock_; }
 
  private:
