@@ -207,9 +207,9 @@ MUTANTS = [
          replace="    const double room = std::max(p_.a_max - x_(2), 0.2 * p_.a_max);",
          kill=r"Filter|Paper"),
     dict(id="imm-room-unsigned", area="analysis",
-         why="the same in the hold/current IMM (the default filter)",
+         why="the same in the IMM's moving modes (the default filter)",
          file="analysis/src/filter.cpp",
-         find="  const double room = std::max(p_.a_max - std::abs(x0m(2)), 0.2 * p_.a_max);",
-         replace="  const double room = std::max(p_.a_max - x0m(2), 0.2 * p_.a_max);",
+         find="    const double room = std::max(a_max - std::abs(x0(2)), 0.2 * a_max);",
+         replace="    const double room = std::max(a_max - x0(2), 0.2 * a_max);",
          kill=r"Filter|Paper"),
 ]
