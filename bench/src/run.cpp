@@ -1063,14 +1063,17 @@ void Run::home() {
 
 void Run::execute_step(size_t i) {
   const Step& st = profile_.steps[i];
+  // Counted under the lock, told after it: an observer never runs with the engine's data locked.
+  std::vector<std::pair<size_t, uint64_t>> counts;
   {
     std::lock_guard<std::mutex> g(m_);
-    for (const auto& u : units_) {
-      const size_t n = u->samples.size();
-      const uint64_t dropped = u->mag ? u->mag->stats().dropped_bytes : 0;
-      emit([&](RunObserver& o) { o.on_samples(u->serial, n, dropped); });
-    }
+    for (const auto& u : units_)
+      counts.emplace_back(u->samples.size(), u->mag ? u->mag->stats().dropped_bytes : 0);
   }
+  for (size_t k = 0; k < units_.size(); ++k)
+    emit([&](RunObserver& o) {
+      o.on_samples(units_[k]->serial, counts[k].first, counts[k].second);
+    });
   const std::string label = step_label(st);
   const double t = clock_->now_s(), total = profile_.nominal_duration_s();
   emit([&](RunObserver& o) { o.on_step(i + 1, profile_.steps.size(), label, t, total); });
