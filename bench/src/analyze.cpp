@@ -299,10 +299,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   }
   nlohmann::json cal_json = analysis::to_json(best);
   cal_json["reference_field_gauss"] = {h_n.x(), h_n.y(), h_n.z()};
-  {
-    std::ofstream o(dir / "calibration.json");
-    o << cal_json.dump(2) << '\n';
-  }
+  write_json(dir / "calibration.json", cal_json);
   // The fits are done with the fields: the filter's stages read mag.csv again, a pass each.
   std::vector<Vector3d>().swap(m_all);
   core::release_freed_memory();
@@ -565,10 +562,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
         {"roll_deg",
          {{"raw", stats_json(spin_roll_raw_stats)}, {"filtered", stats_json(spin_roll_f_stats)}}}};
   if (!path_json.is_null()) res["gnss_path"] = path_json;
-  {
-    std::ofstream o(dir / "results.json");
-    o << res.dump(2) << '\n';
-  }
+  write_json(dir / "results.json", res);
   return res;
 }
 

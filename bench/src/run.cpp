@@ -82,14 +82,6 @@ std::string host_name() {
   return b;
 }
 
-void write_json(const fs::path& p, const nlohmann::json& j) {
-  errno = 0;
-  std::ofstream o(p);
-  o << j.dump(2) << '\n';
-  o.close();
-  if (!o) throw core::io_error(p.string(), "write failed");
-}
-
 // The records' order (PASS < MARGINAL < FAIL < ERROR < ABORTED < INTERRUPTED): a run's verdict is
 // its worst unit's. A word not in it ranks as ERROR: nothing unknown may pass for acceptance.
 int verdict_rank(const std::string& v) {

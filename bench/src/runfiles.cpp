@@ -26,6 +26,14 @@
 
 namespace hilbench::bench {
 
+void write_json(const std::filesystem::path& p, const nlohmann::json& j) {
+  errno = 0;
+  std::ofstream o(p);
+  o << j.dump(2) << '\n';
+  o.close();
+  if (!o) throw core::io_error(p.string(), "write failed");
+}
+
 namespace fs = std::filesystem;
 
 TableTruth::TableTruth(const core::Table& table)
@@ -497,10 +505,10 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
                        (out / rel).string(), 0});
     }
     res = run_results(units, man);
-    std::ofstream(out / "results.json") << res.dump(2) << '\n';
+    write_json(out / "results.json", res);
   }
   seal_manifest(out.string(), man);
-  std::ofstream(out / "manifest.json") << man.dump(2) << '\n';
+  write_json(out / "manifest.json", man);
   return res;
 }
 
@@ -558,7 +566,7 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
                  {{"verdict", "INTERRUPTED"},
                   {"reason", reason},
                   {"measurements", nlohmann::json::array()}}};
-    if (dir != run_dir) std::ofstream(dir / "results.json") << u.results.dump(2) << '\n';
+    if (dir != run_dir) write_json(dir / "results.json", u.results);
     units.push_back(u);
   }
   man["outcome"] = "INTERRUPTED";
@@ -569,9 +577,9 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
   nlohmann::json res = run_results(units, man);
   res["verdict"] = "INTERRUPTED";
   res["reason"] = reason;
-  std::ofstream(run_dir / "results.json") << res.dump(2) << '\n';
+  write_json(run_dir / "results.json", res);
   seal_manifest(run_dir.string(), man);
-  std::ofstream(run_dir / "manifest.json") << man.dump(2) << '\n';
+  write_json(run_dir / "manifest.json", man);
   std::error_code ec;
   fs::remove(run_dir / kRunningLockFile, ec);
   // The record the run never made, in the database the run was given (or the one asked for).

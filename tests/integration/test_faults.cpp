@@ -145,6 +145,35 @@ bench::RunOptions short_sim_run(const std::string& out, const std::string& db) {
 // A full disk (issue 16, point 3): a run folder that cannot be written is the run's ERROR, nothing
 // moves, and the database (on another disk) still gets the row; a disk that fills mid-run stops
 // the run with the system's reason, the table stopped, the manifest no longer RUNNING.
+TEST(FullDisk, AReanalysisThatCannotWriteItsFilesSaysWhich) {
+  // calibration.json and results.json were written unchecked: on a full disk the analysis went on
+  // and left them cut short without a word. /dev/full answers every write "No space left".
+  const std::string out =
+      ::testing::TempDir() + "/hilbench_reanalysis_" + std::to_string(::getpid());
+  std::filesystem::remove_all(out);
+  const auto r = bench::run_profile(short_sim_run(out, ""));
+  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  const auto profile = bench::load_profile(core::fixtures_dir() + "/profiles/short.yaml");
+  const auto man = nlohmann::json::parse(std::ifstream(out + "/manifest.json"));
+  for (const std::string file : {"calibration.json", "results.json"}) {
+    const std::string dir = out + "_" + file;
+    std::filesystem::remove_all(dir);
+    std::filesystem::copy(out, dir, std::filesystem::copy_options::recursive);
+    std::filesystem::remove(dir + "/" + file);
+    std::filesystem::create_symlink("/dev/full", dir + "/" + file);
+    try {
+      bench::analyze_run_dir(dir, profile, man);
+      ADD_FAILURE() << file << " on a full disk: no error";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(file), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("No space left on device"), std::string::npos)
+          << e.what();
+    }
+    std::filesystem::remove_all(dir);
+  }
+  std::filesystem::remove_all(out);
+}
+
 TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
   const std::string db =
       ::testing::TempDir() + "/hilbench_full_" + std::to_string(::getpid()) + ".db";

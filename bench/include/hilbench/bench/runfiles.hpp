@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include <array>
+#include <filesystem>
 #include <fstream>
 #include <string>
 #include <vector>
@@ -16,6 +17,10 @@ struct Calibration;
 }
 
 namespace hilbench::bench {
+
+/// Writes j (indented) to p; throws core::io_error naming p when any of it did not reach the file
+/// (a full disk): a run folder never holds a cut file without a word said.
+void write_json(const std::filesystem::path& p, const nlohmann::json& j);
 
 struct GnssSite;
 
