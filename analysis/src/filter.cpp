@@ -241,12 +241,13 @@ CausalFilter::Output CausalFilter::update_imm(double T, double z, bool have) {
   std::array<Matrix3d, kModes> Pp;
   for (size_t j = 0; j < kModes; ++j) {
     // Mixing: each mode starts from the blend of all posteriors, weighted by where it came from.
+    std::array<double, kModes> w{};
     Vector3d x0 = Vector3d::Zero();
-    for (size_t i = 0; i < kModes; ++i) x0 += (to[i][j] * mu_[i] / c[j]) * xm_[i];
+    for (size_t i = 0; i < kModes; ++i) x0 += (w[i] = to[i][j] * mu_[i] / c[j]) * xm_[i];
     Matrix3d P0 = Matrix3d::Zero();
     for (size_t i = 0; i < kModes; ++i) {
       const Vector3d d = xm_[i] - x0;
-      P0 += (to[i][j] * mu_[i] / c[j]) * (Pm_[i] + d * d.transpose());
+      P0 += w[i] * (Pm_[i] + d * d.transpose());
     }
     if (j == 0) {  // hold: keeps the position, forgets velocity and acceleration
       xp[j] = Vector3d(x0(0), 0, 0);
