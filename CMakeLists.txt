@@ -58,8 +58,11 @@ add_custom_target(hilbench_version ALL
   COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/hilbench/version.hpp
           -P ${CMAKE_SOURCE_DIR}/cmake/version.cmake
   BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/hilbench/version.hpp)
+add_library(hilbench_version_header INTERFACE)
+target_include_directories(hilbench_version_header INTERFACE $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
+add_dependencies(hilbench_version_header hilbench_version)
 
-add_subdirectory(bench/core)
+add_subdirectory(core)
 add_subdirectory(analysis)
 add_subdirectory(turntable)
 add_subdirectory(sensors)
@@ -67,11 +70,12 @@ add_subdirectory(records)
 add_subdirectory(bench)
 add_subdirectory(station)
 
-# The test suite needs GoogleTest and Google Benchmark (./hilbench test installs them); without
-# them, or with HILBENCH_TESTS=OFF (the package's build), the program alone is built.
-option(HILBENCH_TESTS "Build the test suite" ON)
+# The test suite needs GoogleTest and Google Benchmark (./hilbench test installs them); with
+# BUILD_TESTING=OFF (the package's build) neither is looked for and the program alone is built, as
+# it is when either is missing.
+option(BUILD_TESTING "Build the test suite" ON)
 set(HILBENCH_TESTS_BUILT OFF CACHE INTERNAL "")
-if(HILBENCH_TESTS)
+if(BUILD_TESTING)
   find_package(GTest)
   find_package(benchmark)
   if(GTest_FOUND AND benchmark_FOUND)

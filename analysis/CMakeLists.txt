@@ -10,7 +10,7 @@ add_custom_target(hilbench_wmm ALL DEPENDS ${HILBENCH_MAGNETIC_DIR}/wmm2025.wmm)
 
 add_library(hilbench_analysis STATIC
   src/field.cpp src/calibration.cpp src/attitude.cpp src/filter.cpp src/metrics.cpp src/timing.cpp)
-target_include_directories(hilbench_analysis PUBLIC include)
+target_include_directories(hilbench_analysis PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(hilbench_analysis PUBLIC hilbench_core Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE GeographicLib::GeographicLib)
 add_dependencies(hilbench_analysis hilbench_wmm)

@@ -2,7 +2,7 @@
 #   cmake --install build --prefix /opt/hilbench     a tree the program finds its data in
 #   ./hilbench package                               build-package/hilbench_*.deb (prefix /usr,
 #                                                    built for any x86-64, not this CPU alone)
-# The installed program finds its data relative to its own prefix (bench/core/src/paths.cpp):
+# The installed program finds its data relative to its own prefix (bench/app/src/paths.cpp):
 # PREFIX/share/hilbench (profiles, sim, stations, tables, wmm, magnetic/, web/) and its modules in
 # PREFIX/lib/hilbench; the environment variables of paths.hpp still override.
 include(GNUInstallDirs)
@@ -22,6 +22,32 @@ install(DIRECTORY ${CMAKE_SOURCE_DIR}/station/web/ DESTINATION ${HILBENCH_SHARE}
 install(FILES ${CMAKE_SOURCE_DIR}/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(DIRECTORY ${CMAKE_SOURCE_DIR}/docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs)
 install(FILES ${HILBENCH_FIXTURES_DIR}/gnss/COPYING.gpsd DESTINATION ${CMAKE_INSTALL_DOCDIR})
+
+# The libraries and their headers for other CMake projects (component "dev", left out of a plain
+# `cmake --install` and of the .deb): cmake --install build --component dev --prefix PREFIX, then
+# find_package(hilbench) there (cmake/hilbenchConfig.cmake.in; tests/install/consumer uses it).
+set(HILBENCH_LIBRARIES hilbench_core hilbench_app hilbench_analysis hilbench_turntable
+    hilbench_sensors hilbench_records hilbench_bench)
+foreach(lib ${HILBENCH_LIBRARIES})
+  string(REPLACE "hilbench_" "" _name ${lib})
+  set_target_properties(${lib} PROPERTIES EXPORT_NAME ${_name})
+endforeach()
+install(TARGETS ${HILBENCH_LIBRARIES} hilbench_version_header EXPORT hilbenchTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev EXCLUDE_FROM_ALL)
+foreach(d core bench/app analysis turntable sensors records bench)
+  install(DIRECTORY ${CMAKE_SOURCE_DIR}/${d}/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+          COMPONENT dev EXCLUDE_FROM_ALL)
+endforeach()
+set(HILBENCH_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/hilbench)
+install(EXPORT hilbenchTargets NAMESPACE hilbench:: DESTINATION ${HILBENCH_CMAKE_DIR}
+        COMPONENT dev EXCLUDE_FROM_ALL)
+include(CMakePackageConfigHelpers)
+configure_package_config_file(${CMAKE_SOURCE_DIR}/cmake/hilbenchConfig.cmake.in
+  ${CMAKE_BINARY_DIR}/cmake/hilbenchConfig.cmake INSTALL_DESTINATION ${HILBENCH_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/cmake/hilbenchConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/cmake/hilbenchConfig.cmake ${CMAKE_BINARY_DIR}/cmake/hilbenchConfigVersion.cmake
+        DESTINATION ${HILBENCH_CMAKE_DIR} COMPONENT dev EXCLUDE_FROM_ALL)
 
 # The man page and the bash completion, written by the program from its own parser. The paths in
 # its help are the installed ones, and the per-user defaults say ~ rather than the builder's home.

@@ -10,7 +10,7 @@ add_library(hilbench_station_objects OBJECT src/hub.cpp src/server.cpp)
 set_target_properties(hilbench_station_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_include_directories(hilbench_station_objects PUBLIC include)
 target_link_libraries(hilbench_station_objects PUBLIC hilbench_bench nlohmann_json::nlohmann_json
-  PRIVATE PkgConfig::HTTPLIB spdlog::spdlog)
+  PRIVATE hilbench_version_header PkgConfig::HTTPLIB spdlog::spdlog)
 
 add_library(hilbench_station STATIC $<TARGET_OBJECTS:hilbench_station_objects>)
 target_include_directories(hilbench_station PUBLIC include)

@@ -1,9 +1,24 @@
 include(GoogleTest)
 
-add_executable(unit_tests unit/test_clock.cpp unit/test_analysis.cpp unit/test_sensors.cpp unit/test_turntable.cpp unit/test_profile.cpp unit/test_verdict.cpp)
-target_link_libraries(unit_tests PRIVATE hilbench_bench PkgConfig::MODBUS GTest::gtest GTest::gtest_main)
-target_compile_definitions(unit_tests PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
-gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+# Each module's tests: an executable linking that module alone (with what its CMake target declares)
+# and GoogleTest, so a test, or a module, that reaches into a layer it does not declare fails to
+# build. Test data and fixtures come in as compile definitions, not through the application's paths.
+function(hilbench_module_tests name)
+  cmake_parse_arguments(T "" "" "SOURCES;LINK" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LINK} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE HILBENCH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    HILBENCH_FIXTURES_DIR="${HILBENCH_FIXTURES_DIR}" HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}")
+  gtest_discover_tests(${name} PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+endfunction()
+hilbench_module_tests(core_tests SOURCES unit/test_clock.cpp LINK hilbench_core)
+hilbench_module_tests(app_tests SOURCES unit/test_csv.cpp LINK hilbench_app)
+hilbench_module_tests(analysis_tests SOURCES unit/test_analysis.cpp LINK hilbench_analysis)
+hilbench_module_tests(sensors_tests SOURCES unit/test_sensors.cpp LINK hilbench_sensors nlohmann_json::nlohmann_json)
+# libmodbus itself: the tests also speak to the simulated controller as an outside client does.
+hilbench_module_tests(turntable_tests SOURCES unit/test_turntable.cpp LINK hilbench_turntable PkgConfig::MODBUS)
+hilbench_module_tests(bench_tests SOURCES unit/test_profile.cpp unit/test_verdict.cpp unit/test_runfiles.cpp
+  LINK hilbench_bench)
 
 add_executable(integration_tests integration/test_run.cpp integration/test_faults.cpp)
 find_package(PNG REQUIRED)
@@ -68,7 +83,7 @@ add_test(NAME bench_turntable_smoke COMMAND bench_turntable --benchmark_min_time
 set_tests_properties(bench_turntable_smoke PROPERTIES LABELS benchmark)
 
 add_executable(bench_calibration bench/bench_calibration.cpp)
-target_link_libraries(bench_calibration PRIVATE hilbench_analysis hilbench_core benchmark::benchmark)
+target_link_libraries(bench_calibration PRIVATE hilbench_analysis hilbench_app benchmark::benchmark)
 add_test(NAME bench_calibration_smoke COMMAND bench_calibration --benchmark_min_time=0.01)
 set_tests_properties(bench_calibration_smoke PROPERTIES LABELS benchmark)
 
@@ -89,7 +104,7 @@ add_test(NAME cli_calibrate_bad_csv COMMAND hilbench calibrate --input ${CMAKE_C
 set_tests_properties(cli_calibrate_bad_csv PROPERTIES PASS_REGULAR_EXPRESSION "mag_bad.csv:6: column 'my': not a number: 'abc'")
 
 add_executable(bench_decoders bench/bench_decoders.cpp)
-target_link_libraries(bench_decoders PRIVATE hilbench_sensors benchmark::benchmark)
+target_link_libraries(bench_decoders PRIVATE hilbench_sensors hilbench_app benchmark::benchmark)
 add_test(NAME bench_decoders_smoke COMMAND bench_decoders --benchmark_min_time=0.01)
 set_tests_properties(bench_decoders_smoke PROPERTIES LABELS benchmark)
 
@@ -179,6 +194,12 @@ set_tests_properties(station_guard PROPERTIES LABELS "integration" TIMEOUT 120)
 add_test(NAME install_tree COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/install/test_install.py
          ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(install_tree PROPERTIES LABELS "integration" TIMEOUT 900)
+
+# The libraries for another project (cmake --install --component dev, find_package(hilbench)) and
+# the program's build with BUILD_TESTING=OFF and no GoogleTest to find (tests/install/test_dev.sh).
+add_test(NAME install_dev COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/test_dev.sh ${CMAKE_SOURCE_DIR}
+         ${CMAKE_BINARY_DIR} ${CMAKE_BINARY_DIR}/install_dev)
+set_tests_properties(install_dev PROPERTIES LABELS "integration" TIMEOUT 300)
 
 # A PostgreSQL server gone silent (tests/records/test_hung_db.py speaks the protocol's start): a run
 # and the station view go on without it.

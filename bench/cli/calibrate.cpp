@@ -9,9 +9,9 @@
 #include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/app/csv.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/paths.hpp"
 
 namespace hilbench::cli {
 
@@ -35,9 +35,9 @@ struct Samples {
 Samples read_samples(const Options& o, bool need_angles) {
   Samples s;
   const std::string mag_path =
-      core::resolve_csv(o.run_dir.empty() ? o.input : o.run_dir + "/mag.csv");
+      app::resolve_csv(o.run_dir.empty() ? o.input : o.run_dir + "/mag.csv");
   s.from = mag_path;
-  const core::Table t = core::read_csv(mag_path);
+  const app::Table t = app::read_csv(mag_path);
   const std::string cx = t.first_of({"mx", "x_gauss"});
   const std::string cy = cx == "mx" ? "my" : "y_gauss", cz = cx == "mx" ? "mz" : "z_gauss";
   // Read in place (no column copies: 10^6 rows are 24 MB of page faults each way).
@@ -48,7 +48,7 @@ Samples read_samples(const Options& o, bool need_angles) {
   if (need_angles && o.run_dir.empty()) {
     r = t.values("roll_deg"), p = t.values("pitch_deg"), y = t.values("yaw_deg");
   } else if (need_angles) {
-    const core::Table tr = core::read_csv(o.run_dir + "/truth.csv");
+    const app::Table tr = app::read_csv(o.run_dir + "/truth.csv");
     std::map<double, size_t> at;
     const auto tt = tr.values("t_s");
     for (size_t i = 0; i < tt.size(); ++i) at[tt[i]] = i;
@@ -112,7 +112,7 @@ std::optional<Reference> reference_field(const Options& o) {
     return Reference{h, false, "--field-ned (the data's unit)"};
   }
   if (!o.date.empty()) {
-    const analysis::ReferenceField wmm(core::magnetic_dir());
+    const analysis::ReferenceField wmm(app::magnetic_dir());
     const auto f = wmm.at(o.lat, o.lon, o.alt, analysis::fractional_year(o.date));
     const Eigen::Vector3d h = Eigen::Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;
     return Reference{h, true, "WMM2025 at the site on " + o.date + " (gauss)"};

@@ -8,8 +8,8 @@
 
 #include "command.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/csv.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::cli {
@@ -84,7 +84,7 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
     // Times and fields as a run's mag.csv writes them, so that the two compare equal.
     char b[400];
     auto put = [&](double v, int decimals, char sep) {
-      o.write(b, core::format_cell(b, sizeof b, v, decimals) - b).put(sep);
+      o.write(b, app::format_cell(b, sizeof b, v, decimals) - b).put(sep);
     };
     for (size_t i = 0; i < samples.size(); ++i) {
       const auto& smp = samples[i];

@@ -5,8 +5,8 @@
 #include <filesystem>
 
 #include "command.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/doctor.hpp"
-#include "hilbench/core/paths.hpp"
 
 namespace hilbench::cli {
 
@@ -56,7 +56,7 @@ class DoctorCommand final : public Command {
       bench = std::make_unique<SimBench>(o_.station_config, sim_config_, 1, false);
     }
     o_.db = resolve_db(db_, o_.db, o_.station_config, sim_);
-    o_.profiles_dir = core::fixtures_dir() + "/profiles";
+    o_.profiles_dir = app::fixtures_dir() + "/profiles";
     const auto checks = bench::run_doctor(o_);
     bench.reset();
     if (!tmp.empty()) fs::remove_all(tmp);

@@ -5,14 +5,14 @@
 
 #include "command.hpp"
 #include "hilbench/analysis/field.hpp"
-#include "hilbench/core/paths.hpp"
+#include "hilbench/app/paths.hpp"
 
 namespace hilbench::cli {
 
 namespace {
 
 int cmd_field(double lat, double lon, double alt, const std::string& date) {
-  const analysis::ReferenceField wmm(core::magnetic_dir());
+  const analysis::ReferenceField wmm(app::magnetic_dir());
   const double year = analysis::fractional_year(date);  // at() refuses one outside the model
   const auto f = wmm.at(lat, lon, alt, year);
   nlohmann::json j = {{"north_nT", f.north_nT},

@@ -5,7 +5,7 @@
 #include "command.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/timing.hpp"
-#include "hilbench/core/csv.hpp"
+#include "hilbench/app/csv.hpp"
 
 namespace hilbench::cli {
 
@@ -21,7 +21,7 @@ int cmd_filter(const Options& o) {
   const std::string &input = o.input, &column = o.column, &model = o.model;
   const bool smooth = o.smooth, no_hold = o.no_hold;
   refuse_to_overwrite(o.output, o.force);
-  core::Table t = core::read_csv(input);
+  app::Table t = app::read_csv(input);
   // A run's files stamp time as t_s; a hand-made file may say t.
   const std::string tcol = t.first_of({"t_s", "t"});
   auto ts = t.values(tcol);
@@ -59,7 +59,7 @@ int cmd_filter(const Options& o) {
   const auto r = smooth ? analysis::run_smoother(ts, z, p) : analysis::run_filter(ts, z, p);
   t.add_column("filtered", r.x);
   t.add_column("rejected", std::vector<double>(r.rejected.begin(), r.rejected.end()));
-  core::write_csv(o.output, t);
+  app::write_csv(o.output, t);
   std::fprintf(stderr,
                "model %s%s: sigma %.6g, alpha %.6g 1/s, a_max %.6g; %zu jump points rejected, %zu "
                "restarts\n",
@@ -118,7 +118,7 @@ class FilterCommand final : public Command {
     if (o_.input.empty() && run_dir_.empty())
       throw std::runtime_error("give --input CSV or --run DIR");
     Options o = o_;
-    o.input = core::resolve_csv(run_dir_.empty() ? o_.input : run_dir_ + "/mag.csv");
+    o.input = app::resolve_csv(run_dir_.empty() ? o_.input : run_dir_ + "/mag.csv");
     return cmd_filter(o);
   }
 

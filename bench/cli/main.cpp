@@ -7,10 +7,10 @@
 #include <vector>
 
 #include "command.hpp"
+#include "hilbench/app/memory.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/core/lookup.hpp"
-#include "hilbench/core/memory.hpp"
 #include "hilbench/version.hpp"
 
 namespace {
@@ -45,7 +45,7 @@ void on_signal(int sig) {
 
 int main(int argc, char** argv) {
   using namespace hilbench::cli;
-  hilbench::core::keep_freed_memory();
+  hilbench::app::keep_freed_memory();
   CLI::App app{"hilbench: hardware-in-the-loop bench for magnetometer/GNSS attitude measurement (" +
                std::string(hilbench::kCodeVersion) + ")"};
   app.name("hilbench");

@@ -6,7 +6,7 @@
 #include <iostream>
 
 #include "command.hpp"
-#include "hilbench/core/paths.hpp"
+#include "hilbench/app/paths.hpp"
 
 namespace hilbench::cli {
 
@@ -26,7 +26,7 @@ class RunCommand final : public Command {
                 "Run a profile, on simulated devices (--sim) or on the bench's hardware") {
     sub_.add_option(
             "profile", ro_.profile_path,
-            "Profile YAML (shipped ones and their format: " + core::fixtures_dir() + "/profiles/)")
+            "Profile YAML (shipped ones and their format: " + app::fixtures_dir() + "/profiles/)")
         ->required()
         ->check(CLI::ExistingFile);
     sub_.add_option("--out", ro_.out_dir, "Run folder to create (never overwritten)")->required();
@@ -35,7 +35,7 @@ class RunCommand final : public Command {
         "Simulated turntable and sensors (Modbus on 127.0.0.1, sensors on ptys), in lockstep "
         "virtual time (docs/lockstep.md)");
     sub_.add_option("--sim-config", ro_.sim_config,
-                    "Simulator config YAML (default " + core::fixtures_dir() +
+                    "Simulator config YAML (default " + app::fixtures_dir() +
                         "/sim/default.yaml; four_units.yaml: four units, rs485_bus.yaml: four on "
                         "one RS-485 line)")
         ->needs(sim);
@@ -75,7 +75,7 @@ class RunCommand final : public Command {
                     "report its residual")
         ->check(CLI::ExistingFile);
     sub_.add_option("--table-config", ro_.table_config,
-                    "Hardware: the table's limits (YAML, as " + core::fixtures_dir() +
+                    "Hardware: the table's limits (YAML, as " + app::fixtures_dir() +
                         "/tables/example.yaml)")
         ->excludes(sim);
     sub_.add_flag("--yes", yes_, "Hardware: move without asking for confirmation")->excludes(sim);
@@ -83,7 +83,7 @@ class RunCommand final : public Command {
                   "--station-config", ro_.station_config,
                   "The station file naming the turntable, the units, the receiver and the "
                   "table's limits (as " +
-                      core::fixtures_dir() +
+                      app::fixtures_dir() +
                       "/stations/example.yaml); with --sim: the "
                       "station's ID and its places for units (the sim config's units must fit)")
               ->check(CLI::ExistingFile)
@@ -134,7 +134,7 @@ class DemoCommand final : public Command {
   }
   int run() override {
     ro_.db_path = resolve_db(db_, ro_.db_path, "", true);
-    ro_.profile_path = core::fixtures_dir() + "/profiles/acceptance.yaml";
+    ro_.profile_path = app::fixtures_dir() + "/profiles/acceptance.yaml";
     ro_.sim = true;
     ro_.station = "sim";
     ro_.operator_name = "demo";

@@ -10,10 +10,10 @@
 
 #include "command.hpp"
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/io.hpp"
-#include "hilbench/core/paths.hpp"
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 #include "hilbench/turntable/cia402_sim.hpp"
 #include "hilbench/turntable/sim.hpp"
 
@@ -23,13 +23,13 @@ namespace {
 
 int cmd_sim_turntable(const std::string& listen, const std::string& sim_config, double time_scale) {
   const bench::SimConfig cfg = bench::load_sim_config(
-      sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config);
+      sim_config.empty() ? app::fixtures_dir() + "/sim/default.yaml" : sim_config);
   auto u = turntable::parse_turntable_uri(listen);
   // modbus-rtu://pty: a pseudo-terminal pair; the simulator takes one end, a person the other.
-  std::unique_ptr<sensors::NullModem> cable;
+  std::unique_ptr<core::NullModem> cable;
   std::string peer;
   if (u.rtu() && u.device == "pty") {
-    cable = std::make_unique<sensors::NullModem>();
+    cable = std::make_unique<core::NullModem>();
     u.device = cable->path_a();
     peer = cable->path_b();
   }
@@ -68,7 +68,7 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
                    bool utc_from_config)
     : station_file_(station_file), table_file_(station_file + ".table.yaml"), clock_(1.0) {
   const std::string cfg_path =
-      sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : sim_config;
+      sim_config.empty() ? app::fixtures_dir() + "/sim/default.yaml" : sim_config;
   bench::SimConfig cfg = bench::load_sim_config(cfg_path);
   if (!utc_from_config) {
     // The receiver tells the host's time, as a real one would (its clock is GNSS time): the
@@ -85,7 +85,7 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
   }
   refuse_to_overwrite(station_file_, false);
   refuse_to_overwrite(table_file_, false);
-  field_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+  field_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   world_ = std::make_unique<bench::SimWorld>(cfg, clock_, *field_, seed);
   world_->start();
   bench::SimWorld& world = *world_;

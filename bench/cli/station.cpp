@@ -3,9 +3,9 @@
 #include <filesystem>
 
 #include "command.hpp"
+#include "hilbench/app/module.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/station.hpp"
-#include "hilbench/core/module.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/station/server.hpp"
 
 namespace hilbench::cli {
@@ -46,8 +46,8 @@ class StationCommand final : public Command {
     sub_.add_option("--operator", ro_.operator_name, "Operator name in the records")
         ->default_val("unknown");
     sub_.add_option("--profiles", profiles_dir_,
-                    "Folder whose *.yaml profiles the page offers (default " +
-                        core::fixtures_dir() + "/profiles)");
+                    "Folder whose *.yaml profiles the page offers (default " + app::fixtures_dir() +
+                        "/profiles)");
     sub_.add_option("--runs", runs_dir_, "Folder the run folders are made in")->default_val("runs");
     db_ = add_db_option(sub_, ro_.db_path, true);
     sub_.add_flag("--compress", ro_.compress,
@@ -76,7 +76,7 @@ class StationCommand final : public Command {
     } catch (...) {
       throw std::runtime_error("--listen " + listen_ + ": the port is not a number 0..65535");
     }
-    so.web_dir = core::web_dir();
+    so.web_dir = app::web_dir();
     if (!fs::exists(fs::path(so.web_dir) / "index.html"))
       throw std::runtime_error(so.web_dir +
                                ": no index.html (set HILBENCH_WEB to the page's folder)");
@@ -87,13 +87,13 @@ class StationCommand final : public Command {
     so.new_run_dir = [root = so.runs_dir] { return fresh_run_dir(root); };
     so.draw_report = [](const std::string& dir) { report(dir); };
     const std::string profiles =
-        profiles_dir_.empty() ? core::fixtures_dir() + "/profiles" : profiles_dir_;
+        profiles_dir_.empty() ? app::fixtures_dir() + "/profiles" : profiles_dir_;
     const std::function<bool()> stop_requested = [] { return stop_signal() != 0; };
     // The server is a module of its own (cpp-httplib, OpenSSL, zlib, brotli: loaded by no other
     // command); it runs profiles through this executable's engine.
-    void* module = core::load_module("libhilbench_station_view.so", "HILBENCH_STATION_MODULE",
-                                     "the station view");
-    auto* serve = core::module_function<decltype(hilbench_station_serve)>(
+    void* module = app::load_module("libhilbench_station_view.so", "HILBENCH_STATION_MODULE",
+                                    "the station view");
+    auto* serve = app::module_function<decltype(hilbench_station_serve)>(
         module, "hilbench_station_serve", "the station view");
     return serve(&so, &profiles, &stop_requested);
   }

@@ -10,8 +10,8 @@
 #include <thread>
 
 #include "command.hpp"
+#include "hilbench/app/lock.hpp"
 #include "hilbench/core/clock.hpp"
-#include "hilbench/core/lock.hpp"
 #include "hilbench/turntable/client.hpp"
 
 namespace hilbench::cli {
@@ -199,7 +199,7 @@ int cmd_turntable(const ManualCommand& m) {
     throw std::runtime_error("--for is for rate and sine (" + m.action + " ends by itself)");
   // Everything else takes the table: this host's lock on it first (refused while a run or
   // another manual command holds it), then the controller's control.
-  const core::DeviceLock lock(bench::turntable_lock_key(m.uri), "the turntable " + m.uri);
+  const app::DeviceLock lock(bench::turntable_lock_key(m.uri), "the turntable " + m.uri);
   const Command command = it->second;
   const bool motion = per_axis || command == Command::kHome;
   // Motion never outlives its process: the controller's watchdog armed, fed from here while the

@@ -2,8 +2,8 @@
 #include <cstdio>
 
 #include "command.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/validate.hpp"
-#include "hilbench/core/paths.hpp"
 
 namespace hilbench::cli {
 
@@ -21,7 +21,7 @@ class ValidateCommand final : public Command {
                                   "A real table's limits (turntable: section)");
     auto* sim =
         sub_.add_option("--sim-config", sim_config_,
-                        "A simulated world: its table's limits (default: " + core::fixtures_dir() +
+                        "A simulated world: its table's limits (default: " + app::fixtures_dir() +
                             "/sim/default.yaml when no other limits are given)");
     sub_.add_option("--station-config", station_config_,
                     "A station file: its devices' models against the profile, and its table "

@@ -11,13 +11,13 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/app/csv.hpp"
+#include "hilbench/app/memory.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/measurements.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/verdict.hpp"
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/memory.hpp"
-#include "hilbench/core/paths.hpp"
 
 namespace hilbench::bench {
 
@@ -39,7 +39,7 @@ struct SpinWindow {
 // For each `rate` step on roll, in order, the next stretch of table polls within 1 % (or 0.5 deg/s)
 // of its rate that lasts at least 1 s (the ramps up and down are left out). A step the table never
 // reached (an aborted run) has none. The windows are in time order and disjoint.
-std::vector<SpinWindow> spin_windows(const Profile& p, const core::Table& tab) {
+std::vector<SpinWindow> spin_windows(const Profile& p, const app::Table& tab) {
   const size_t jt = tab.column("t_s"), jr = tab.column("roll_rate_dps"), n = tab.rows.size();
   auto t_s = [&](size_t i) { return tab.rows[i][jt]; };
   auto rate_dps = [&](size_t i) { return tab.rows[i][jr]; };
@@ -78,7 +78,7 @@ void keep_worst(double& worst, double v) {
 nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profile,
                                const nlohmann::json& manifest) {
   const fs::path dir(run_dir);
-  const core::Table table = core::read_csv((dir / "table.csv").string());
+  const app::Table table = app::read_csv((dir / "table.csv").string());
   return analyze_unit(UnitInput{(dir / "mag.csv").string(), table,
                                 read_gnss_site((dir / "gnss.csv").string()), manifest.at("counts")},
                       profile, manifest, run_dir);
@@ -98,7 +98,7 @@ struct MagColumns {
   size_t t = 0, x = 0, y = 0, z = 0, rx = 0;
   bool has_rx = false;
   void find(const std::vector<std::string>& columns, const std::string& path) {
-    core::Table head{columns, {}};
+    app::Table head{columns, {}};
     auto col = [&](const char* name) {
       try {
         return head.column(name);
@@ -117,7 +117,7 @@ template <typename F>
 void for_each_sample(const std::string& path, F&& f) {
   MagColumns c;
   size_t i = 0;
-  core::for_each_row(
+  app::for_each_row(
       path, [&](const std::vector<std::string>& columns) { c.find(columns, path); },
       [&](std::span<const double> r, int) { f(i++, r[c.t], Vector3d(r[c.x], r[c.y], r[c.z])); });
 }
@@ -125,9 +125,9 @@ void for_each_sample(const std::string& path, F&& f) {
 MagSeries read_mag(const std::string& path) {
   MagSeries s;
   MagColumns c;
-  const size_t bytes = core::csv_text_bytes(path);  // a .csv.gz's too: its text, not its size
+  const size_t bytes = app::csv_text_bytes(path);  // a .csv.gz's too: its text, not its size
   double sum = 0, sum2 = 0;
-  core::for_each_row(
+  app::for_each_row(
       path,
       [&](const std::vector<std::string>& columns) {
         c.find(columns, path);
@@ -167,7 +167,7 @@ struct Range {
 nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
                             const nlohmann::json& manifest, const std::string& out_dir) {
   const fs::path dir(out_dir);
-  const core::Table& tab = in.table;
+  const app::Table& tab = in.table;
   if (tab.rows.size() < 10)
     throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
   const TableTruth table_truth(tab);
@@ -177,7 +177,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   const GnssSite& site = in.site;
   if (!site.fixes)
     throw std::runtime_error("gnss.csv: no valid GNSS fix: the reference field needs the site");
-  const analysis::ReferenceField wmm(core::magnetic_dir());
+  const analysis::ReferenceField wmm(app::magnetic_dir());
   const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
   const Vector3d h_n = Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // gauss
 
@@ -302,7 +302,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   write_json(dir / "calibration.json", cal_json);
   // The fits are done with the fields: the filter's stages read mag.csv again, a pass each.
   std::vector<Vector3d>().swap(m_all);
-  core::release_freed_memory();
+  app::release_freed_memory();
 
   // ---- filter each calibrated axis; compare with the expected body field from truth
   const std::span<const double> ts = std::span<const double>(t).subspan(ok.begin, ok.size());
@@ -357,7 +357,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     // Not its input: the calibrated samples are mag.csv through calibration.json (the plots do
     // that), a third of the file. Compressed as the manifest says the run's CSVs are.
     const int g = kEstimateGaussDecimals, d = kEstimateDegDecimals;
-    core::CsvWriter out(
+    app::CsvWriter out(
         derived_csv(dir.string(), "filtered.csv", compressed_csv(manifest)),
         {"t_s", "x_filtered", "y_filtered", "z_filtered", "x_expected", "y_expected", "z_expected",
          "x_rejected", "y_rejected", "z_rejected", "roll_truth_deg", "roll_raw_deg",

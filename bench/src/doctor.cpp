@@ -13,12 +13,12 @@
 #include <memory>
 #include <optional>
 
+#include "hilbench/app/lock.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/bench/station.hpp"
 #include "hilbench/core/clock.hpp"
-#include "hilbench/core/lock.hpp"
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/records/store.hpp"
 #include "hilbench/sensors/devices.hpp"
@@ -94,12 +94,12 @@ bool check_port(Checks& c, const std::string& device) {
 }
 
 // This host's lock on a device: held for the doctor's own checks (no run starts meanwhile).
-bool take_lock(Checks& c, std::vector<core::DeviceLock>& locks, const std::string& key,
+bool take_lock(Checks& c, std::vector<app::DeviceLock>& locks, const std::string& key,
                const std::string& what) {
   try {
     locks.emplace_back(key, what);
     return true;
-  } catch (const core::BusyError& e) {
+  } catch (const app::BusyError& e) {
     c.fail("lock " + what, e.what(),
            "wait for that run to end, or stop it (hilbench turntable stop); nothing was opened");
   } catch (const std::exception& e) {
@@ -392,7 +392,7 @@ std::vector<DoctorCheck> run_doctor(const DoctorOptions& o) {
     c.fail("station file " + o.station_config, e.what(), "fix the station file");
     return c.all;
   }
-  std::vector<core::DeviceLock> locks;
+  std::vector<app::DeviceLock> locks;
   const bool table_free = take_lock(c, locks, turntable_lock_key(st.turntable_uri),
                                     "the turntable " + st.turntable_uri);
   if (table_free) check_turntable(c, st);
@@ -403,7 +403,7 @@ std::vector<DoctorCheck> run_doctor(const DoctorOptions& o) {
     if (it == port_ok.end())
       it = port_ok
                .emplace(m.port.device,
-                        take_lock(c, locks, "serial:" + core::device_key(m.port.device),
+                        take_lock(c, locks, "serial:" + app::device_key(m.port.device),
                                   "port " + m.port.device) &&
                             check_port(c, m.port.device))
                .first;
@@ -411,7 +411,7 @@ std::vector<DoctorCheck> run_doctor(const DoctorOptions& o) {
   }
   check_magnetometers(c, st, o, usable);
   if (!st.gnss_port.empty() &&
-      take_lock(c, locks, "serial:" + core::device_key(st.gnss_port), "port " + st.gnss_port) &&
+      take_lock(c, locks, "serial:" + app::device_key(st.gnss_port), "port " + st.gnss_port) &&
       check_port(c, st.gnss_port))
     check_gnss(c, st, o.gnss_wait_s);
   check_records(c, o.db);

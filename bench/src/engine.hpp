@@ -16,14 +16,14 @@
 #include <vector>
 
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/app/csv.hpp"
+#include "hilbench/app/lock.hpp"
 #include "hilbench/bench/events.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/bench/station.hpp"
 #include "hilbench/core/clock.hpp"
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/lock.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "hilbench/turntable/client.hpp"
 
@@ -195,7 +195,7 @@ class Run {
   const RunOptions& opt_;
   // This host's hold on the bench's devices (hardware path), taken in prepare before anything is
   // opened; declared first so it goes last, after every device is closed and given back.
-  std::vector<core::DeviceLock> locks_;
+  std::vector<app::DeviceLock> locks_;
   std::shared_ptr<StopHandle> stop_;  // this run's alone (RunOptions::stop, or its own)
   const std::chrono::steady_clock::time_point wall_start_;
   Profile profile_;
@@ -246,7 +246,7 @@ class Run {
   std::array<double, 3> at_{0, 0, 0};  // where the table stands between steps
   sensors::StreamStats gnss_stats_;
   double simulated_s_ = 0, live_wall_s_ = 0;
-  core::Table table_csv_;  // table.csv as written
+  app::Table table_csv_;  // table.csv as written
 };
 
 }  // namespace hilbench::bench

@@ -56,8 +56,8 @@
 #include <thread>
 
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/csv.hpp"
 
 namespace hilbench::bench {
 
@@ -480,7 +480,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
     explicit Queue(std::vector<PlotJob>* j) { g_jobs = j; }
     ~Queue() { g_jobs = nullptr; }
   } queue(&jobs);
-  const auto mag = core::read_csv((dir / "mag.csv").string());
+  const auto mag = app::read_csv((dir / "mag.csv").string());
   const auto cal =
       analysis::calibration_from_json(load_json_file((dir / "calibration.json").string()));
   const auto mx = mag.values("x_gauss"), my = mag.values("y_gauss"), mz = mag.values("z_gauss");
@@ -496,8 +496,8 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   // Samples taken while the table held still: the calibration's points, without the
   // transitions' smear.
   std::vector<char> held(mx.size(), 1);
-  if (core::csv_exists((root / "table.csv").string())) {
-    const auto tab = core::read_csv((root / "table.csv").string());
+  if (app::csv_exists((root / "table.csv").string())) {
+    const auto tab = app::read_csv((root / "table.csv").string());
     const auto tt = tab.values("t_s");
     const auto r0 = tab.values("roll_rate_dps"), r1 = tab.values("pitch_rate_dps"),
                r2 = tab.values("yaw_rate_dps");
@@ -627,7 +627,7 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
               "azimuth of the calibrated field (deg)", "sin(elevation)", {hit, empty}, false,
               std::pair{-1.0, 1.0});
   }
-  const auto f = core::read_csv((dir / "filtered.csv").string());
+  const auto f = app::read_csv((dir / "filtered.csv").string());
   const auto t = f.values("t_s");
   if (t.empty()) throw std::runtime_error((dir / "filtered.csv").string() + ": no rows");
   // The filter's input, the calibrated samples, from mag.csv: filtered.csv's rows are a run of
@@ -729,8 +729,8 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   const double band = 5 * std::max(abs_f[abs_f.size() * 99 / 100], 1e-6);
   chart_png(dir / "filter_y_error.png", "Filter error on the y axis (scale: the filtered band)",
             "t (s)", "error (gauss)", {err_raw, err_f, jumps}, false, std::pair{-band, band});
-  if (core::csv_exists((root / "table.csv").string())) {
-    const auto tab = core::read_csv((root / "table.csv").string());
+  if (app::csv_exists((root / "table.csv").string())) {
+    const auto tab = app::read_csv((root / "table.csv").string());
     const auto tt = tab.values("t_s");
     std::array<std::vector<double>, 3> target = {tab.values("roll_target_deg"),
                                                  tab.values("pitch_target_deg"),

@@ -10,9 +10,9 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "hilbench/app/module.hpp"
 #include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/module.hpp"
 
 namespace hilbench::bench {
 
@@ -29,8 +29,8 @@ using RenderControlChart = void(const nlohmann::json& chart, const std::string& 
 
 template <class Fn>
 Fn* plots_entry(const char* name) {
-  void* plots = core::load_module("libhilbench_plots.so", "HILBENCH_PLOTS_MODULE", "the plots");
-  return core::module_function<Fn>(plots, name, "the plots");
+  void* plots = app::load_module("libhilbench_plots.so", "HILBENCH_PLOTS_MODULE", "the plots");
+  return app::module_function<Fn>(plots, name, "the plots");
 }
 
 RenderPlots* plots_module() {
@@ -70,8 +70,8 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
   if (!display || !*display) {
     why_no_plots =
         "no X display: VTK renders through GLX only; run under xvfb-run (./hilbench does)";
-  } else if (core::csv_exists((dir / "mag.csv").string()) && fs::exists(dir / "calibration.json") &&
-             core::csv_exists((dir / "filtered.csv").string())) {
+  } else if (app::csv_exists((dir / "mag.csv").string()) && fs::exists(dir / "calibration.json") &&
+             app::csv_exists((dir / "filtered.csv").string())) {
     std::string error;
     plots_module()(dir.string(), root.string(), man, pngs, error);
     if (!error.empty()) throw std::runtime_error(error);

@@ -10,8 +10,8 @@
 #include <fstream>
 
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/core/csv.hpp"
 #include "hilbench/core/io.hpp"
 
 namespace hilbench::bench {
@@ -128,20 +128,20 @@ std::string js_vec(const Eigen::Vector3d& v) {
 
 bool write_report3d(const fs::path& dir) {
   const fs::path cal_file = dir / "calibration.json";
-  if (!fs::exists(cal_file) || !core::csv_exists((dir / "mag.csv").string())) return false;
+  if (!fs::exists(cal_file) || !app::csv_exists((dir / "mag.csv").string())) return false;
   const nlohmann::json cj = load_json_file(cal_file.string());
   const analysis::Calibration cal = analysis::calibration_from_json(cj);
   const double field = model_field_gauss(cj, cal);
   // Only the samples shown are kept: a stride from the file's size (a row is 40-50 bytes), so a
   // long run's mag.csv is read once and never held.
   const std::string mag = (dir / "mag.csv").string();
-  const size_t stride = std::max<size_t>(1, core::csv_text_bytes(mag) / 45 / kViewPoints);
+  const size_t stride = std::max<size_t>(1, app::csv_text_bytes(mag) / 45 / kViewPoints);
   std::vector<Eigen::Vector3d> raw;
   size_t jx = 0, jy = 0, jz = 0, row = 0;
-  core::for_each_row(
+  app::for_each_row(
       mag,
       [&](const std::vector<std::string>& columns) {
-        const core::Table head{columns, {}};
+        const app::Table head{columns, {}};
         jx = head.column("x_gauss"), jy = head.column("y_gauss"), jz = head.column("z_gauss");
       },
       [&](std::span<const double> r, int) {

@@ -25,6 +25,8 @@
 
 #include "engine.hpp"
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/app/memory.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
@@ -32,8 +34,6 @@
 #include "hilbench/bench/validate.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/lookup.hpp"
-#include "hilbench/core/memory.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/uri.hpp"
 #include "hilbench/version.hpp"
 #include "runlog.hpp"
@@ -491,8 +491,8 @@ void Run::take_bench_locks() {
       locks_.emplace_back(turntable_lock_key(d.turntable_uri), "the turntable " + d.turntable_uri);
     std::set<std::string> ports(d.mag_devs.begin(), d.mag_devs.end());  // a shared line once
     if (!d.gnss_dev.empty()) ports.insert(d.gnss_dev);
-    for (const auto& p : ports) locks_.emplace_back("serial:" + core::device_key(p), "port " + p);
-  } catch (const core::BusyError& e) {
+    for (const auto& p : ports) locks_.emplace_back("serial:" + app::device_key(p), "port " + p);
+  } catch (const app::BusyError& e) {
     throw ProfileError(std::string(e.what()) + "; nothing was opened or sent");
   }
 }
@@ -500,7 +500,7 @@ void Run::take_bench_locks() {
 std::string turntable_lock_key(const std::string& uri) {
   const turntable::TurntableUri u = turntable::parse_turntable_uri(uri);
   if (u.can()) return "can:" + u.interface;
-  if (u.rtu()) return "serial:" + core::device_key(u.device);  // the line itself, as a port
+  if (u.rtu()) return "serial:" + app::device_key(u.device);  // the line itself, as a port
   return "modbus-tcp:" + u.host + ":" + std::to_string(u.port) + "/" + std::to_string(u.unit);
 }
 
@@ -558,7 +558,7 @@ BenchDevices Run::hardware_devices() const {
 void Run::connect() {
   stage("connect");
   core::Clock& clock = *clock_;
-  field_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+  field_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   // With --sim the devices are the simulated world's, and a station file gives the run its ID.
   BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
   if (station_) {
@@ -1228,10 +1228,10 @@ void Run::write_files() {
     // are not in memory beside the table they become.
     poll_log_.reset();  // closed: the poller has stopped (stop_logging), every poll is written
     const fs::path poll_log = dir_ / "raw/table_polls.csv";  // none: the run never started logging
-    core::Table tab =
+    app::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
-    core::write_csv(derived_csv(dir_.string(), "table.csv", opt_.compress), tab);
-    table_csv_ = core::as_written(std::move(tab));
+    app::write_csv(derived_csv(dir_.string(), "table.csv", opt_.compress), tab);
+    table_csv_ = app::as_written(std::move(tab));
     write_gnss_file(dir_.string(), fixes_);
     write_steps((dir_ / "steps.csv").string(), step_starts_);  // the report's timeline
     std::vector<std::string> errors(units_.size());
@@ -1248,7 +1248,7 @@ void Run::write_files() {
         errors[i] = e.what();
       }
     });
-    core::release_freed_memory();  // the samples: the analysis holds less, in other shapes
+    app::release_freed_memory();  // the samples: the analysis holds less, in other shapes
     for (const auto& e : errors)
       if (!e.empty()) throw std::runtime_error(e);
   } catch (const std::exception& e) {

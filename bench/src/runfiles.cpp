@@ -36,7 +36,7 @@ void write_json(const std::filesystem::path& p, const nlohmann::json& j) {
 
 namespace fs = std::filesystem;
 
-TableTruth::TableTruth(const core::Table& table)
+TableTruth::TableTruth(const app::Table& table)
     : v_(table.rows.values().data()),
       w_(table.rows.width()),
       n_(table.rows.size()),
@@ -107,11 +107,11 @@ bool compressed_csv(const nlohmann::json& manifest) {
 }
 
 size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& samples,
-                       double rate_hz, const core::Table& table, bool gzip) {
+                       double rate_hz, const app::Table& table, bool gzip) {
   const auto t_mag = analysis::grid_sample_times(
       samples.size(), [&](size_t k) { return samples[k].t_rx_s; }, rate_hz);
   {
-    core::CsvWriter mag(
+    app::CsvWriter mag(
         derived_csv(dir, "mag.csv", gzip), {"t_s", "x_gauss", "y_gauss", "z_gauss", "t_rx_s"},
         {kTimeDecimals, kGaussDecimals, kGaussDecimals, kGaussDecimals, kTimeDecimals});
     for (size_t i = 0; i < samples.size(); ++i) {
@@ -121,9 +121,9 @@ size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSam
     mag.close();
   }
   const TableTruth truth(table);
-  core::CsvWriter out(derived_csv(dir, "truth.csv", gzip),
-                      {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
-                      {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
+  app::CsvWriter out(derived_csv(dir, "truth.csv", gzip),
+                     {"t_s", "roll_deg", "pitch_deg", "yaw_deg"},
+                     {kTimeDecimals, kDegDecimals, kDegDecimals, kDegDecimals});
   // Only samples the table's polls span have a truth: the others get no row (join on t_s).
   std::array<double, 3> deg{};
   size_t hint = 0;
@@ -197,13 +197,13 @@ std::vector<std::string> table_columns() {
 }
 }  // namespace
 
-core::Table table_of_polls(const std::vector<TablePoll>& polls) {
+app::Table table_of_polls(const std::vector<TablePoll>& polls) {
   double ctrl_offset = 0;
   if (!polls.empty()) {
     ctrl_offset = 1e300;
     for (const auto& s : polls) ctrl_offset = std::min(ctrl_offset, s.t_rx_s - s.t_ctrl_s);
   }
-  core::Table tab{table_columns(), {}};
+  app::Table tab{table_columns(), {}};
   for (const auto& s : polls) {
     const double t = s.t_ctrl_s + ctrl_offset;
     if (!tab.rows.empty() && !(t > tab.rows.back()[0])) continue;
@@ -238,24 +238,24 @@ void TablePollLog::write(const TablePoll& p) {
   if (!out_) throw core::io_error(path_, "write failed");
 }
 
-core::Table table_of_poll_log(const std::string& path) {
+app::Table table_of_poll_log(const std::string& path) {
   // The columns by name (the log's own header), the numbers as read_table_polls parses them.
   std::array<size_t, 11> col{};
   auto header = [&](const std::vector<std::string>& columns) {
-    const core::Table head{columns, {}};
-    const auto names = core::split_cells(kPollColumns);
+    const app::Table head{columns, {}};
+    const auto names = app::split_cells(kPollColumns);
     for (size_t k = 0; k < col.size(); ++k) col[k] = head.column(names.at(k));
   };
   // As table_of_polls: the controller's time on the host's base by the least link delay seen.
   size_t n = 0;
   double ctrl_offset = 1e300;
-  core::for_each_row(path, header, [&](std::span<const double> r, int) {
+  app::for_each_row(path, header, [&](std::span<const double> r, int) {
     ctrl_offset = std::min(ctrl_offset, r[col[0]] - r[col[1]]), ++n;
   });
   if (!n) ctrl_offset = 0;
-  core::Table tab{table_columns(), {}};
+  app::Table tab{table_columns(), {}};
   tab.rows.reserve(n, tab.columns.size());
-  core::for_each_row(path, header, [&](std::span<const double> r, int) {
+  app::for_each_row(path, header, [&](std::span<const double> r, int) {
     const double t = r[col[1]] + ctrl_offset;
     if (!tab.rows.empty() && !(t > tab.rows.back()[0])) return;
     tab.rows.push_back({t, r[col[2]], r[col[3]], r[col[4]], r[col[5]], r[col[6]], r[col[7]],
@@ -317,7 +317,7 @@ GnssSite read_gnss_site(const std::string& path) {
   GnssSite s;
   while (std::getline(in, line)) {
     // Every field, empty ones too (the velocity of an NMEA fix).
-    const std::vector<std::string> f = core::split_cells(line);
+    const std::vector<std::string> f = app::split_cells(line);
     if (f.size() < 11 || f[8].empty() || std::stoi(f[8]) <= 0 || f[2].empty() || f[5].empty())
       continue;
     auto num = [&](size_t i) { return i < f.size() && !f[i].empty() ? std::stod(f[i]) : NAN; };
@@ -374,7 +374,7 @@ std::vector<sensors::GnssFix> replay_gnss(const fs::path& run_dir, const Profile
 
 // One unit's samples again from its raw capture, into out (mag.csv, truth.csv); their count.
 size_t replay_unit(const fs::path& unit_dir, const nlohmann::json& unit, const Profile& profile,
-                   const core::Table& table, const fs::path& out, bool gzip,
+                   const app::Table& table, const fs::path& out, bool gzip,
                    sensors::StreamStats& stats) {
   const auto& model = sensors::magnetometer_model(unit.value("model", profile.mag.model));
   const fs::path raw = unit_dir / unit.at("raw").at("file").get<std::string>();
@@ -464,9 +464,9 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
                               const Profile& profile) {
   const auto fixes = replay_gnss(run_dir, profile);
   const bool gzip = compressed_csv(man);
-  const std::string table_csv = core::resolve_csv((run_dir / "table.csv").string());
+  const std::string table_csv = app::resolve_csv((run_dir / "table.csv").string());
   fs::copy_file(table_csv, out / fs::path(table_csv).filename());
-  const core::Table table = core::read_csv((out / "table.csv").string());
+  const app::Table table = app::read_csv((out / "table.csv").string());
   write_gnss_file(out.string(), fixes);
   const GnssSite site = site_of_fixes(fixes);
   man["reanalysis_of"] = fs::absolute(run_dir).string();
@@ -535,9 +535,9 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
   std::vector<TablePoll> polls;
   if (fs::exists(run_dir / "raw/table_polls.csv"))
     polls = read_table_polls((run_dir / "raw/table_polls.csv").string());
-  core::Table table = table_of_polls(polls);
-  core::write_csv(derived_csv(run_dir.string(), "table.csv", compressed_csv(man)), table);
-  table = core::as_written(std::move(table));
+  app::Table table = table_of_polls(polls);
+  app::write_csv(derived_csv(run_dir.string(), "table.csv", compressed_csv(man)), table);
+  table = app::as_written(std::move(table));
   std::vector<sensors::GnssFix> fixes;
   if (fs::exists(run_dir / "raw/bn250.bin")) fixes = replay_gnss(run_dir, profile);
   write_gnss_file(run_dir.string(), fixes);

@@ -6,9 +6,9 @@
 #include <set>
 
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "yaml_check.hpp"
 
@@ -178,7 +178,7 @@ SimConfig parse_sim_config_file(const std::string& path) {
       fail(path, s, "site: latitude or longitude out of range");
     try {
       // The date within the magnetic model, as the run will need it.
-      const analysis::ReferenceField wmm(core::magnetic_dir());
+      const analysis::ReferenceField wmm(app::magnetic_dir());
       const double year = analysis::fractional_year(c.site.date);
       if (year < wmm.min_year() || year > wmm.max_year())
         throw std::invalid_argument("outside " + wmm.model_name() + "'s validity");

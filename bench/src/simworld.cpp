@@ -52,7 +52,7 @@ SimWorld::SimWorld(const SimConfig& cfg, core::Clock& clock, const analysis::Ref
       mags_.push_back(model.simulate(clock, sc));
     } else {
       auto& line = lines_[uc.bus];
-      if (!line) line = std::make_unique<sensors::SharedLine>(clock, uc.baud);
+      if (!line) line = std::make_unique<core::SharedLine>(clock, uc.baud);
       mags_.push_back(model.simulate_on_line(clock, sc, *line));
     }
   }

@@ -8,7 +8,7 @@
 #include <set>
 
 #include "hilbench/bench/profile.hpp"
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 #include "hilbench/turntable/uri.hpp"
 #include "yaml_check.hpp"
 
@@ -38,7 +38,7 @@ struct Reader : YamlChecker {
   int baud(const YAML::Node& n, const std::string& what) const {
     try {
       const int b = n.as<int>();
-      sensors::baud_constant(b);
+      core::baud_constant(b);
       return b;
     } catch (const std::exception&) {
       fail(n, what + ": '" + n.Scalar() + "' is not a serial baud rate");

@@ -8,10 +8,10 @@
 #include <set>
 
 #include "hilbench/analysis/calibration.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/measurements.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/verdict.hpp"
-#include "hilbench/core/paths.hpp"
 
 namespace hilbench::bench {
 
@@ -170,7 +170,7 @@ OfflineCheck check_offline(const OfflineInputs& in) {
   if (in.sim)
     attempt([&] {
       const std::string p =
-          in.sim_config.empty() ? core::fixtures_dir() + "/sim/default.yaml" : in.sim_config;
+          in.sim_config.empty() ? app::fixtures_dir() + "/sim/default.yaml" : in.sim_config;
       c.sim = load_sim_config(p);
       c.sim->file = fs::absolute(p).string();
     });

@@ -775,7 +775,7 @@ void Driver::release() noexcept {
 }
 
 void Driver::set_baud(int baud, std::vector<Fix>& out) {
-  baud_constant(baud);  // a rate termios knows, or SerialError
+  core::baud_constant(baud);  // a rate termios knows, or core::SerialError
   std::string p(20, '\0');
   p[0] = 1;  // UART1
   auto put32 = [&](size_t at, uint32_t v) {

@@ -624,7 +624,7 @@ struct Simulator::Impl {
   ReceiverIdentity id;
   std::mt19937_64 rng;
   Config cur, saved;
-  std::unique_ptr<UartTx> tx;
+  std::unique_ptr<core::UartTx> tx;
   std::vector<uint8_t> ubx_in;
   std::string nmea_in;
   double started_s = 0;      // power-up or the last restart
@@ -1051,11 +1051,11 @@ Simulator::Simulator(core::Clock& clock, Site site, int rate_hz, uint64_t seed, 
   Impl& m = *impl_;
   if (rate_hz >= 1 && rate_hz <= 10) m.cur.meas_rate_ms = static_cast<uint16_t>(1000 / rate_hz);
   m.saved = m.cur;
-  m.tx = std::make_unique<UartTx>(clock, "bn250 uart", static_cast<int>(m.cur.baud), 4096,
-                                  [this](const std::string& b, int baud, double, int) {
-                                    if (running_ && !dead_)
-                                      pty_.write_all(pty_.as_received(b, baud), running_);
-                                  });
+  m.tx = std::make_unique<core::UartTx>(clock, "bn250 uart", static_cast<int>(m.cur.baud), 4096,
+                                        [this](const std::string& b, int baud, double, int) {
+                                          if (running_ && !dead_)
+                                            pty_.write_all(pty_.as_received(b, baud), running_);
+                                        });
 }
 
 Simulator::~Simulator() {

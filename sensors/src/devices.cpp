@@ -63,7 +63,9 @@ class Hmr2300rLine final : public MagnetometerBus {
  public:
   Hmr2300rLine(const std::string& device, int baud, const std::vector<int>& ids, core::Clock& clock,
                std::vector<RawSink> raw)
-      : device_(device), baud_(baud), port_(std::make_shared<SerialPort>(device, baud, &clock)) {
+      : device_(device),
+        baud_(baud),
+        port_(std::make_shared<core::SerialPort>(device, baud, &clock)) {
     for (size_t i = 0; i < ids.size(); ++i)
       units_.push_back(std::make_unique<hmr2300r::Driver>(port_, ids[i], clock,
                                                           i < raw.size() ? raw[i] : RawSink{}));
@@ -101,7 +103,7 @@ class Hmr2300rLine final : public MagnetometerBus {
  private:
   std::string device_;
   int baud_;
-  std::shared_ptr<SerialPort> port_;
+  std::shared_ptr<core::SerialPort> port_;
   std::vector<std::unique_ptr<hmr2300r::Driver>> units_;
   std::vector<hmr2300r::TimedSample> got_;
   hmr2300r::Format format_ = hmr2300r::Format::kBinary;
@@ -110,7 +112,7 @@ class Hmr2300rLine final : public MagnetometerBus {
 class Hmr2300rSim final : public SimulatedMagnetometer {
  public:
   Hmr2300rSim(core::Clock& clock, const MagSimConfig& c) : sim_(clock, c.field_gauss, config(c)) {}
-  Hmr2300rSim(core::Clock& clock, const MagSimConfig& c, SharedLine& line)
+  Hmr2300rSim(core::Clock& clock, const MagSimConfig& c, core::SharedLine& line)
       : sim_(clock, c.field_gauss, config(c), line) {}
   static hmr2300r::Simulator::Config config(const MagSimConfig& c) {
     hmr2300r::Simulator::Config k;
@@ -213,7 +215,7 @@ const std::vector<MagnetometerModel>& mag_models() {
          return hmr2300r_poll_time_s(hmr2300r::parse_format(s.format), baud);
        },
        [](core::Clock& c, const MagSimConfig& cfg,
-          SharedLine& line) -> std::unique_ptr<SimulatedMagnetometer> {
+          core::SharedLine& line) -> std::unique_ptr<SimulatedMagnetometer> {
          return std::make_unique<Hmr2300rSim>(c, cfg, line);
        }},
   };

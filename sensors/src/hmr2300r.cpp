@@ -259,11 +259,12 @@ void Decoder::feed_ascii(std::vector<DecodedSample>& out) {
 
 Driver::Driver(const std::string& device_path, int baud, core::Clock& clock, RawSink raw)
     : clock_(clock),
-      port_(std::make_shared<SerialPort>(device_path, baud, &clock)),
+      port_(std::make_shared<core::SerialPort>(device_path, baud, &clock)),
       raw_(std::move(raw)),
       baud_(baud) {}
 
-Driver::Driver(std::shared_ptr<SerialPort> port, int device_id, core::Clock& clock, RawSink raw)
+Driver::Driver(std::shared_ptr<core::SerialPort> port, int device_id, core::Clock& clock,
+               RawSink raw)
     : clock_(clock), port_(std::move(port)), raw_(std::move(raw)), id_(device_id) {
   baud_ = 0;  // the line's, not this unit's to change
 }
@@ -688,7 +689,7 @@ const std::array<CommandRow, 31> kCommandTable = {{
 
 // ---------------------------------------------------------------- simulator
 
-Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, SharedLine* line)
+Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, core::SharedLine* line)
     : clock_(clock),
       field_(std::move(field)),
       cfg_(std::move(config)),
@@ -699,9 +700,9 @@ Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, SharedLin
   if (line)
     line->attach([this](const uint8_t* b, size_t n, int baud) { hear(b, n, baud); });
   else
-    pty_ = std::make_unique<PtyPair>(&clock);
+    pty_ = std::make_unique<core::PtyPair>(&clock);
   // A 128-byte transmit buffer (a settings reply, 72 bytes, fits whole).
-  tx_ = std::make_unique<UartTx>(
+  tx_ = std::make_unique<core::UartTx>(
       clock, "hmr2300r uart", cur_.baud, 128,
       [this](const std::string& b, int baud, double start_s, int done_tag) {
         to_line(b, baud, start_s);
@@ -712,7 +713,7 @@ Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, SharedLin
 Simulator::Simulator(core::Clock& clock, FieldFn field, Config config)
     : Simulator(clock, std::move(field), std::move(config), nullptr) {}
 
-Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, SharedLine& line)
+Simulator::Simulator(core::Clock& clock, FieldFn field, Config config, core::SharedLine& line)
     : Simulator(clock, std::move(field), std::move(config), &line) {}
 
 Simulator::~Simulator() {

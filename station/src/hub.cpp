@@ -5,7 +5,7 @@
 #include <ctime>
 
 #include "hilbench/analysis/field.hpp"
-#include "hilbench/core/paths.hpp"
+#include "hilbench/app/paths.hpp"
 
 namespace hilbench::station {
 
@@ -41,7 +41,7 @@ std::string text_of(const nlohmann::json& j) {
 Hub::Hub(std::string station, std::string mode)
     : station_(std::move(station)), mode_(std::move(mode)) {
   try {
-    wmm_ = std::make_unique<analysis::ReferenceField>(core::magnetic_dir());
+    wmm_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   } catch (const std::exception&) {  // the page then draws no expected-field sphere
   }
 }

@@ -7,7 +7,7 @@
 
 #include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
-#include "hilbench/core/memory.hpp"
+#include "hilbench/app/memory.hpp"
 
 using namespace hilbench::analysis;
 using Eigen::Matrix3d;
@@ -79,7 +79,7 @@ BENCHMARK(BM_FitTruthBody)->Unit(benchmark::kMillisecond)->UseRealTime();
 // Under the hilbench executable's allocator settings: the fits' matrices reuse freed memory there
 // instead of faulting fresh pages in (the LM step's Jacobian alone is 1.4 MB).
 int main(int argc, char** argv) {
-  hilbench::core::keep_freed_memory();
+  hilbench::app::keep_freed_memory();
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

@@ -8,7 +8,7 @@
 #include <fstream>
 #include <string>
 
-#include "hilbench/core/paths.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
 

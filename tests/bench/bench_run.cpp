@@ -13,8 +13,8 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/run.hpp"
-#include "hilbench/core/paths.hpp"
 #include "support/cpu_burners.hpp"
 
 using namespace hilbench;
@@ -32,7 +32,7 @@ static void BM_Run(benchmark::State& state) {
   double x = 0, x_live = 0, lost = 0, passed = 0;
   for (auto _ : state) {
     bench::RunOptions o;
-    o.profile_path = core::fixtures_dir() + "/profiles/" + profile + ".yaml";
+    o.profile_path = app::fixtures_dir() + "/profiles/" + profile + ".yaml";
     o.out_dir = "/tmp/hilbench_bench_run_" + std::to_string(::getpid()) + "_" + std::to_string(n++);
     std::filesystem::remove_all(o.out_dir);
     o.sim = true;
@@ -88,7 +88,7 @@ static void BM_Units(benchmark::State& state) {
     // On a line each unit gets what the line allows: the short profile, without acceptance's
     // 150-158 Hz limit on the rate.
     o.profile_path =
-        core::fixtures_dir() + (line ? "/profiles/short.yaml" : "/profiles/acceptance.yaml");
+        app::fixtures_dir() + (line ? "/profiles/short.yaml" : "/profiles/acceptance.yaml");
     o.sim_config = cfg;
     o.out_dir =
         "/tmp/hilbench_bench_units_" + std::to_string(::getpid()) + "_" + std::to_string(n++);

@@ -12,10 +12,10 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/can.hpp"
 #include "hilbench/turntable/canopen.hpp"
 #include "hilbench/turntable/cia402_sim.hpp"
@@ -333,7 +333,7 @@ TEST(CanBus, DrivesStopTheTableWhenTheBenchHeartbeatStops) {
 namespace {
 bench::RunOptions can_run(const std::string& name, std::array<int, 3> nodes) {
   bench::RunOptions o;
-  o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
+  o.profile_path = app::fixtures_dir() + "/profiles/short.yaml";
   o.out_dir = "/tmp/hilbench_can_" + name;
   fs::remove_all(o.out_dir);
   o.sim = true;

@@ -14,8 +14,8 @@ if(HILBENCH_FUZZ_ASAN)
 endif()
 set(FLAGS -g -O1 -fsanitize=fuzzer,${SAN} -fno-sanitize-recover=undefined)
 add_library(sensors_fuzz STATIC ${ROOT}/sensors/src/hmr2300r.cpp ${ROOT}/sensors/src/bn250.cpp
-            ${ROOT}/sensors/src/serial.cpp ${ROOT}/bench/core/src/clock.cpp)
-target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/bench/core/include)
+            ${ROOT}/core/src/serial.cpp ${ROOT}/core/src/clock.cpp)
+target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/core/include)
 # UB in the product's own code stops the run like a crash (by default UBSan reports and goes on).
 set(LIB_FLAGS -g -O1 -fsanitize=fuzzer-no-link,${SAN} -fno-sanitize-recover=undefined)
 target_compile_options(sensors_fuzz PRIVATE ${LIB_FLAGS})
@@ -39,8 +39,8 @@ find_package(OpenSSL REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
 add_library(config_fuzz STATIC
-  ${ROOT}/bench/core/src/csv.cpp ${ROOT}/bench/core/src/io.cpp ${ROOT}/bench/core/src/paths.cpp
-  ${ROOT}/bench/core/src/lookup.cpp
+  ${ROOT}/bench/app/src/csv.cpp ${ROOT}/core/src/io.cpp ${ROOT}/bench/app/src/paths.cpp
+  ${ROOT}/core/src/lookup.cpp
   ${ROOT}/analysis/src/field.cpp
   ${ROOT}/turntable/src/axis.cpp ${ROOT}/turntable/src/uri.cpp ${ROOT}/turntable/src/sim.cpp
   ${ROOT}/sensors/src/devices.cpp ${ROOT}/sensors/src/capture.cpp
@@ -48,7 +48,7 @@ add_library(config_fuzz STATIC
   ${ROOT}/bench/src/names.cpp ${ROOT}/bench/src/station.cpp
   ${ROOT}/bench/src/simconfig.cpp
   ${ROOT}/bench/src/hash.cpp)
-target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/bench/src
+target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/bench/app/include ${ROOT}/core/include ${ROOT}/bench/src
   ${ROOT}/analysis/include ${ROOT}/turntable/include ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_definitions(config_fuzz PRIVATE HILBENCH_FIXTURES_DIR="${ROOT}/fixtures"
   HILBENCH_MAGNETIC_DIR="${HILBENCH_MAGNETIC_DIR}" HILBENCH_WEB_DIR="${ROOT}/station/web")

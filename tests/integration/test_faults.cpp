@@ -19,12 +19,12 @@
 #include <thread>
 #include <vector>
 
+#include "hilbench/app/csv.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/sim.hpp"
@@ -131,7 +131,7 @@ class SmallDisk {
 
 bench::RunOptions short_sim_run(const std::string& out, const std::string& db) {
   bench::RunOptions o;
-  o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
+  o.profile_path = app::fixtures_dir() + "/profiles/short.yaml";
   o.out_dir = out;
   o.sim = true;
   o.seed = 5;
@@ -153,7 +153,7 @@ TEST(FullDisk, AReanalysisThatCannotWriteItsFilesSaysWhich) {
   std::filesystem::remove_all(out);
   const auto r = bench::run_profile(short_sim_run(out, ""));
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
-  const auto profile = bench::load_profile(core::fixtures_dir() + "/profiles/short.yaml");
+  const auto profile = bench::load_profile(app::fixtures_dir() + "/profiles/short.yaml");
   const auto man = nlohmann::json::parse(std::ifstream(out + "/manifest.json"));
   for (const std::string file : {"calibration.json", "results.json"}) {
     const std::string dir = out + "_" + file;
@@ -205,7 +205,7 @@ TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
     SmallDisk disk("300k");
     ASSERT_TRUE(disk.mounted());
     auto o = short_sim_run(disk.dir() + "/four_units", "");
-    o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+    o.sim_config = app::fixtures_dir() + "/sim/four_units.yaml";
     const auto r = bench::run_profile(o);
     EXPECT_TRUE(r.outcome == "ABORTED" || r.outcome == "ERROR") << r.outcome;
     EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
@@ -278,7 +278,7 @@ TEST(Crash, ARunKilledAtAnyMomentIsRecoveredWithEverySampleItLogged) {
   int recovered = 0;
   for (int k = 0; k < 20; ++k) {
     const std::string dir = base + "/run" + std::to_string(k);
-    Cli run({"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "20",
+    Cli run({"run", app::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "20",
              "--out", dir, "--db", db, "--quiet"});
     ASSERT_TRUE(run.started());
     std::this_thread::sleep_for(std::chrono::duration<double>(moment_s(rng)));
@@ -377,14 +377,14 @@ TEST(Parameters, BadCommandLineValuesAreRefusedWithTheirReason) {
       {{"field", "--lat", "0", "--lon", "0", "--date", "26-06-01"}, "expected YYYY-MM-DD"},
       {{"field", "--lat", "0", "--lon", "0", "--date", "2031-06-01"}, "outside wmm2025's validity"},
       {{"calibrate", "--input", csv, "--method", "truth", "--output", out, "--lat", "91"}, "--lat"},
-      {{"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--out", out + ".run",
+      {{"run", app::fixtures_dir() + "/profiles/short.yaml", "--sim", "--out", out + ".run",
         "--seed", "-1"},
        "--seed"},
       {{"decode", "--sensor", "hmr2300r", "--input", csv, "--output", out, "--skip", "-5"},
        "--skip"},
       {{"sim", "turntable", "--listen", "modbus-tcp://127.0.0.1:80000"}, "outside 0-65535"},
       {{"histroy"}, "no command 'histroy' (did you mean 'history'?)"},
-      {{"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--ouy", out + ".run"},
+      {{"run", app::fixtures_dir() + "/profiles/short.yaml", "--sim", "--ouy", out + ".run"},
        "no option '--ouy' (did you mean '--out'?)"},
       {{"sim", "bench", "--wrte-station", out}, "(did you mean '--write-station'?)"},
       {{"history", "--outcome", "PASSED"}, "--outcome 'PASSED': not an outcome"},
@@ -437,7 +437,7 @@ TEST(Parameters, ImpossibleSimConfigsAreRefusedWithTheirLineAndABomIsRead) {
   const std::string csv =
       ::testing::TempDir() + "/hilbench_bom_" + std::to_string(::getpid()) + ".csv";
   std::ofstream(csv) << "\xEF\xBB\xBFt_s,x\n0,1\n1,2\n";
-  const auto t = core::read_csv(csv);
+  const auto t = app::read_csv(csv);
   EXPECT_EQ(t.columns.at(0), "t_s");
   EXPECT_EQ(t.values("x").at(1), 2);
   std::filesystem::remove(csv);
@@ -478,7 +478,7 @@ TEST(Database, ARecordWaitsForALockHeldLongerThanFiveSeconds) {
 TEST(Signals, SigtermIsNamedAndACorruptVerifyFileIsRefusedFirst) {
   const std::string base = ::testing::TempDir() + "/hilbench_sigterm_" + std::to_string(::getpid());
   std::filesystem::remove_all(base);
-  Cli run({"run", core::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "5",
+  Cli run({"run", app::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "5",
            "--out", base, "--db", "", "--quiet"});
   bool running = false;
   for (int i = 0; i < 2000 && !running; ++i) {
@@ -522,7 +522,7 @@ TEST(Validate, SaysWhatDoesNotFitWithItsLineAndWritesNothing) {
   std::ofstream(fast) << "name: fast\nsteps:\n  - move: {pitch_deg: 30, rate_dps: 250}\n"
                          "  - hold: {duration_s: 1}\n  - move: {pitch_deg: 85}\n";
   std::ofstream(broken) << "name: broken\nsteps:\n  - hold: {duration_s: .inf}\n";
-  const std::string table = core::fixtures_dir() + "/tables/example.yaml";
+  const std::string table = app::fixtures_dir() + "/tables/example.yaml";
   auto listing = [&] {
     std::vector<std::string> names;
     for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename());
@@ -541,12 +541,12 @@ TEST(Validate, SaysWhatDoesNotFitWithItsLineAndWritesNothing) {
             std::string::npos)
       << out;
 
-  Cli bad({"validate", broken, "--sim-config", core::fixtures_dir() + "/sim/default.yaml"});
+  Cli bad({"validate", broken, "--sim-config", app::fixtures_dir() + "/sim/default.yaml"});
   EXPECT_EQ(bad.wait(), 1);
   EXPECT_NE(bad.output().find(broken + ":3: "), std::string::npos) << bad.output();
 
   Cli fits(
-      {"validate", core::fixtures_dir() + "/profiles/acceptance.yaml", "--table-config", table});
+      {"validate", app::fixtures_dir() + "/profiles/acceptance.yaml", "--table-config", table});
   EXPECT_EQ(fits.wait(), 0) << fits.output();
   EXPECT_NE(fits.output().find("fits (53 steps"), std::string::npos) << fits.output();
   EXPECT_EQ(listing(), before) << "validate wrote a file";
@@ -577,7 +577,7 @@ TEST(Tools, CalibrateFilterAndDecodeReadARunsOwnFiles) {
   const auto r = bench::run_profile(short_sim_run(base + "/run", ""));
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
   const std::string dir = r.run_dir;
-  const auto truth = core::read_csv(dir + "/truth.csv");
+  const auto truth = app::read_csv(dir + "/truth.csv");
   for (const auto& row : truth.rows)
     for (double v : row) ASSERT_TRUE(std::isfinite(v)) << "truth.csv has an empty cell";
 
@@ -600,13 +600,13 @@ TEST(Tools, CalibrateFilterAndDecodeReadARunsOwnFiles) {
   const std::string filtered = base + "/x.csv";
   Cli filter({"filter", "--run", dir, "--column", "x_gauss", "--output", filtered});
   ASSERT_EQ(filter.wait(), 0) << filter.output();
-  EXPECT_TRUE(core::read_csv(filtered).has("filtered"));
+  EXPECT_TRUE(app::read_csv(filtered).has("filtered"));
 
   const std::string decoded = base + "/decoded.csv";
   Cli decode({"decode", "--sensor", "hmr2300r", "--input", dir + "/raw/hmr2300r.bin", "--output",
               decoded});
   ASSERT_EQ(decode.wait(), 0) << decode.output();
-  const auto d = core::read_csv(decoded), mag = core::read_csv(dir + "/mag.csv");
+  const auto d = app::read_csv(decoded), mag = app::read_csv(dir + "/mag.csv");
   ASSERT_EQ(d.columns.front(), "t_s");
   ASSERT_EQ(d.rows.size(), mag.rows.size());
   EXPECT_EQ(d.values("t_s"), mag.values("t_s")) << "decode's t_s is not the run's";
@@ -631,7 +631,7 @@ TEST(Verdicts, AMarginalRunSaysSoAndExitsZero) {
       ::testing::TempDir() + "/hilbench_marginal_" + std::to_string(::getpid());
   fs::remove_all(base);
   fs::create_directories(base);
-  std::ifstream in(core::fixtures_dir() + "/profiles/short.yaml");
+  std::ifstream in(app::fixtures_dir() + "/profiles/short.yaml");
   std::stringstream text;
   text << in.rdbuf() << "  - {name: gnss_fixes, unit: fixes, low: 3, marginal: 100000}\n";
   const std::string profile = base + "/marginal.yaml";

@@ -17,6 +17,8 @@
 #include <thread>
 
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/app/csv.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
 #include "hilbench/bench/report_page.hpp"
@@ -24,8 +26,6 @@
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/bench/station.hpp"
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/station/server.hpp"
 #include "support/cpu_burners.hpp"
 
@@ -39,7 +39,7 @@ std::string slurp(const fs::path& p);
 
 bench::RunOptions short_run(const std::string& name) {
   bench::RunOptions o;
-  o.profile_path = core::fixtures_dir() + "/profiles/short.yaml";
+  o.profile_path = app::fixtures_dir() + "/profiles/short.yaml";
   o.out_dir = ::testing::TempDir() + "/hilbench_it_" + name + "_" + std::to_string(::getpid());
   fs::remove_all(o.out_dir);
   o.sim = true;
@@ -151,8 +151,8 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
                std::runtime_error);  // never overwritten
   // mag.csv and truth.csv: a truth row for each magnetometer sample the table's polls span (the
   // first sample comes before the first poll), none with an empty angle; joined on t_s.
-  const auto mag = core::read_csv((d / "mag.csv").string());
-  const auto truth = core::read_csv((d / "truth.csv").string());
+  const auto mag = app::read_csv((d / "mag.csv").string());
+  const auto truth = app::read_csv((d / "truth.csv").string());
   EXPECT_LE(mag.rows.size() - truth.rows.size(), 3u);
   const auto tm = mag.values("t_s");
   const std::set<double> mag_times(tm.begin(), tm.end());
@@ -351,8 +351,8 @@ namespace {
 // as it would see real hardware.
 struct ExternalDevices {
   core::WallClock clock{1.0};  // not in lockstep with the run: like hardware, its own time
-  analysis::ReferenceField field{core::magnetic_dir()};
-  bench::SimWorld world{bench::load_sim_config(core::fixtures_dir() + "/sim/default.yaml"), clock,
+  analysis::ReferenceField field{app::magnetic_dir()};
+  bench::SimWorld world{bench::load_sim_config(app::fixtures_dir() + "/sim/default.yaml"), clock,
                         field, 3};
   ExternalDevices() { world.start(); }
   bench::RunOptions options(const std::string& name) {
@@ -361,8 +361,7 @@ struct ExternalDevices {
     o.turntable_uri = world.turntable_uri();
     o.magnetometer_devs = {world.magnetometer_path()};
     o.bn250_dev = world.bn250_path();
-    o.table_config =
-        core::fixtures_dir() + "/sim/default.yaml";  // the simulated table's own limits
+    o.table_config = app::fixtures_dir() + "/sim/default.yaml";  // the simulated table's own limits
     return o;
   }
 };
@@ -417,7 +416,7 @@ TEST(HardwareMode, NothingMovesWithoutConfirmation) {
   EXPECT_EQ(r.reason, "motion not confirmed by the operator: nothing moved");
   const auto att = dev.world.server().requests();
   EXPECT_GT(att, 0u);  // it talked to the controller (identity, limits) ...
-  const auto table = core::read_csv((fs::path(r.run_dir) / "table.csv").string());
+  const auto table = app::read_csv((fs::path(r.run_dir) / "table.csv").string());
   EXPECT_TRUE(table.rows.empty());  // ... but never started polling, homing or moving
 }
 
@@ -427,12 +426,12 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   ExternalDevices dev;
   station::ServerOptions so;
   so.port = 0;
-  so.web_dir = core::web_dir();
+  so.web_dir = app::web_dir();
   so.runs_dir = ::testing::TempDir() + "/hilbench_sv_" + std::to_string(::getpid());
   fs::remove_all(so.runs_dir);
   fs::create_directories(so.runs_dir);
   so.token = "t0ken";
-  so.profiles = station::profiles_in(core::fixtures_dir() + "/profiles");
+  so.profiles = station::profiles_in(app::fixtures_dir() + "/profiles");
   so.base = dev.options("sv_hw");
   so.new_run_dir = [dir = so.runs_dir] { return dir + "/run1"; };
   station::Server server(so);
@@ -478,7 +477,7 @@ TEST(HardwareMode, TheStationViewAsksTheControllingPageBeforeAnythingMoves) {
   EXPECT_EQ(status["verdict"], "ABORTED");
   EXPECT_EQ(status["reason"], "motion not confirmed by the operator: nothing moved");
   EXPECT_EQ(status["unit"], "HW-1");
-  const auto table = core::read_csv(so.runs_dir + "/run1/table.csv");
+  const auto table = app::read_csv(so.runs_dir + "/run1/table.csv");
   EXPECT_TRUE(table.rows.empty());  // never homed or moved
   // A run folder's files are served; nothing outside them is.
   EXPECT_EQ(c.Get("/runs/run1/manifest.json")->status, 200);
@@ -707,7 +706,7 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
   EXPECT_LT(r.simulated_seconds, 6.1);
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
   EXPECT_EQ(man["outcome"], "ABORTED");
-  const auto mag = core::read_csv((fs::path(r.run_dir) / "mag.csv").string());
+  const auto mag = app::read_csv((fs::path(r.run_dir) / "mag.csv").string());
   ASSERT_FALSE(mag.rows.empty());
   // Every sample logged until the device died is kept: the last one left it before 5 s and
   // arrived a frame's line time later (7 bytes at 19200 baud, 3.6 ms).
@@ -721,14 +720,14 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
 TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
   const auto r = bench::run_profile(short_run("timing"));
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
-  const auto profile = bench::load_profile(core::fixtures_dir() + "/profiles/short.yaml");
+  const auto profile = bench::load_profile(app::fixtures_dir() + "/profiles/short.yaml");
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
-  auto analyse_with = [&](const std::string& name, const std::function<void(core::Table&)>& edit) {
+  auto analyse_with = [&](const std::string& name, const std::function<void(app::Table&)>& edit) {
     const fs::path d = fs::path(r.run_dir).string() + "_" + name;
     fs::copy(r.run_dir, d, fs::copy_options::recursive);
-    core::Table mag = core::read_csv((d / "mag.csv").string());
+    app::Table mag = app::read_csv((d / "mag.csv").string());
     edit(mag);
-    core::write_csv((d / "mag.csv").string(), mag);
+    app::write_csv((d / "mag.csv").string(), mag);
     return bench::analyze_run_dir(d.string(), profile, man);
   };
   auto value = [](const nlohmann::json& res, const std::string& name) {
@@ -737,7 +736,7 @@ TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
     return nlohmann::json();
   };
   // Samples stamped 40 ms early: they show motion before the table made it.
-  const auto early = analyse_with("early", [](core::Table& m) {
+  const auto early = analyse_with("early", [](app::Table& m) {
     for (auto row : m.rows) row[0] -= 0.040, row[4] -= 0.040;
   });
   EXPECT_EQ(early["verdict"], "FAIL");
@@ -746,7 +745,7 @@ TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
   EXPECT_EQ(early["reason"].get<std::string>().rfind("timing: mag_latency_ms", 0), 0u)
       << early["reason"];
   // Receipt times scattered by a loaded host: +-30 ms around the grid.
-  const auto scattered = analyse_with("scattered", [](core::Table& m) {
+  const auto scattered = analyse_with("scattered", [](app::Table& m) {
     for (size_t i = 0; i < m.rows.size(); ++i) m.rows[i][4] += (i % 2 ? 0.03 : -0.03);
   });
   EXPECT_EQ(value(scattered, "mag_rx_jitter_ms")["outcome"], "FAIL");
@@ -764,8 +763,8 @@ TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
 // with its own folder, calibration, verdict and record; the run's verdict is the worst unit's.
 TEST(Units, FourUnitsOneProfileOneDistortedUnitFailsAlone) {
   auto o = short_run("four_units");
-  o.profile_path = core::fixtures_dir() + "/profiles/acceptance.yaml";
-  o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+  o.profile_path = app::fixtures_dir() + "/profiles/acceptance.yaml";
+  o.sim_config = app::fixtures_dir() + "/sim/four_units.yaml";
   o.unit = "unknown";
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
@@ -817,7 +816,7 @@ TEST(Units, FourUnitsOneProfileOneDistortedUnitFailsAlone) {
 
 TEST(Units, AUnitThatDiesFailsAloneAndTheOthersFinish) {
   auto o = short_run("unit_dies");
-  o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+  o.sim_config = app::fixtures_dir() + "/sim/four_units.yaml";
   o.sim_events.push_back({5.0, [](bench::SimWorld& w) { w.magnetometer(2).inject_dead(true); }});
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
@@ -836,7 +835,7 @@ TEST(Units, AUnitThatDiesFailsAloneAndTheOthersFinish) {
   }
   // The run went on to its end: the other units have their whole profile.
   EXPECT_GT(r.simulated_seconds, 30.0);
-  const auto mag = core::read_csv((fs::path(r.run_dir) / "units/2300R-00419/mag.csv").string());
+  const auto mag = app::read_csv((fs::path(r.run_dir) / "units/2300R-00419/mag.csv").string());
   EXPECT_LT(mag.rows.back()[0], 5.0 + 7 * 10.0 / 19200);  // what it sent before it died is kept
 }
 
@@ -866,7 +865,7 @@ TEST(Units, BadUnitConfigurationsAreRefusedWithTheirLine) {
 TEST(Station, AStationFileNamesTheDevicesAndTheStation) {
   ExternalDevices dev;
   auto o = dev.options("station");
-  const std::string limits = core::fixtures_dir() + "/sim/default.yaml";
+  const std::string limits = app::fixtures_dir() + "/sim/default.yaml";
   o.station_config = write_file("station.yaml",
                                 "station: bench-7\n"
                                 "turntable: " +
@@ -897,7 +896,7 @@ TEST(Station, AStationFileNamesTheDevicesAndTheStation) {
 }
 
 TEST(Station, MistakesInAStationFileAreRefusedWithTheirLine) {
-  const std::string limits = core::fixtures_dir() + "/sim/default.yaml";
+  const std::string limits = app::fixtures_dir() + "/sim/default.yaml";
   auto error_of = [](const std::string& yaml) {
     return error_of_loading(bench::load_station_config, yaml);
   };
@@ -934,7 +933,7 @@ TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
       write_file("two_places.yaml",
                  "station: line-3\nturntable: modbus-tcp://127.0.0.1:1502?unit=1\n"
                  "table_config: " +
-                     core::fixtures_dir() + "/sim/default.yaml\n" +
+                     app::fixtures_dir() + "/sim/default.yaml\n" +
                      "magnetometers:\n  - {port: /dev/ttyUSB0}\n  - {port: /dev/ttyUSB1}\n"
                      "gnss: {port: /dev/ttyUSB2}\n");
   auto o = short_run("station_sim_ok");
@@ -949,7 +948,7 @@ TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
   auto refusal = [&](const std::string& name, const std::string& sim_config) {
     auto run = short_run(name);
     run.station_config = two_ports;
-    run.sim_config = core::fixtures_dir() + "/sim/" + sim_config;
+    run.sim_config = app::fixtures_dir() + "/sim/" + sim_config;
     return refused_before_anything(run);
   };
   const std::string more = refusal("station_sim_more", "four_units.yaml");
@@ -970,7 +969,7 @@ TEST(Units, FourUnitRunsAreTheSameEveryTimeBesideBusyProcesses) {
   std::vector<bench::RunResult> runs;
   for (const char* name : {"four_a", "four_b"}) {
     auto o = short_run(name);
-    o.sim_config = core::fixtures_dir() + "/sim/four_units.yaml";
+    o.sim_config = app::fixtures_dir() + "/sim/four_units.yaml";
     o.db_path.clear();
     hilbench::testing::CpuBurners burn(2, 120);
     runs.push_back(bench::run_profile(o));
@@ -990,7 +989,7 @@ TEST(Units, FourUnitRunsAreTheSameEveryTimeBesideBusyProcesses) {
 // in turn at the rate the line's baud allows, each with its own results.
 TEST(Units, FourUnitsOnOneRs485LineArePolledByDeviceId) {
   auto o = short_run("rs485");
-  o.sim_config = core::fixtures_dir() + "/sim/rs485_bus.yaml";
+  o.sim_config = app::fixtures_dir() + "/sim/rs485_bus.yaml";
   o.db_path.clear();
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
@@ -1028,7 +1027,7 @@ TEST(Units, BusConfigurationsAreCheckedWithTheirLine) {
   const std::string head =
       "station: s\nturntable: modbus-tcp://127.0.0.1:502?unit=1\n"
       "table_config: " +
-      core::fixtures_dir() + "/sim/default.yaml\n";
+      app::fixtures_dir() + "/sim/default.yaml\n";
   auto station_error = [](const std::string& yaml) {
     return error_of_loading(bench::load_station_config, yaml);
   };
@@ -1083,8 +1082,8 @@ limits:
 // eq 3 its roll, eq 2 the flight path from the receiver's velocity; a re-analysis gives the same.
 TEST(Spin, TheMagnetometerMeasuresTheSpinRateAndTheReceiverItsPath) {
   auto o = short_run("spin_paper");
-  o.profile_path = core::fixtures_dir() + "/profiles/spin.yaml";
-  o.sim_config = core::fixtures_dir() + "/sim/moving_receiver.yaml";
+  o.profile_path = app::fixtures_dir() + "/profiles/spin.yaml";
+  o.sim_config = app::fixtures_dir() + "/sim/moving_receiver.yaml";
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.outcome, "PASS") << r.reason;
   const fs::path d(r.run_dir);

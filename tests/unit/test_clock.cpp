@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 
 using namespace hilbench;
 using core::kNever;
@@ -88,8 +88,8 @@ TEST(LockstepClock, UnreadBytesOnACountedPtyHoldTime) {
   // reader waits for a deadline instead of its port, and the report names the wire.
   GuardedClock guarded(30, 0.3);
   auto& clock = guarded.clock;
-  sensors::PtyPair pty(&clock);
-  sensors::SerialPort port(pty.slave_path(), 19200, &clock);
+  core::PtyPair pty(&clock);
+  core::SerialPort port(pty.slave_path(), 19200, &clock);
   std::atomic<double> woke_at{-1};
   {
     core::Member main(clock, "test");
@@ -110,8 +110,8 @@ TEST(LockstepClock, UnreadBytesOnACountedPtyHoldTime) {
 TEST(LockstepClock, ARepliedCommandIsReadAtTheInstantItWasSent) {
   core::LockstepClock clock;
   core::Member main(clock, "test");
-  sensors::PtyPair pty(&clock);
-  sensors::SerialPort port(pty.slave_path(), 19200, &clock);
+  core::PtyPair pty(&clock);
+  core::SerialPort port(pty.slave_path(), 19200, &clock);
   std::atomic<bool> run{true};
   core::Thread device(clock, "device", [&] {
     uint8_t b[16];

@@ -5,9 +5,9 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/turntable/sim.hpp"
 
 using namespace hilbench;
@@ -36,9 +36,9 @@ std::string error_of(const std::string& text) {
 // Both the simulated table and the shipped example of a real one (issue 15: neither shipped
 // profile fitted fixtures/tables/example.yaml).
 TEST(Profile, ShippedProfilesLoadAndFitTheDefaultAndTheExampleTable) {
-  const auto example = load_table_config(core::fixtures_dir() + "/tables/example.yaml");
+  const auto example = load_table_config(app::fixtures_dir() + "/tables/example.yaml");
   for (const char* name : {"acceptance", "calibration", "short"}) {
-    const Profile p = load_profile(core::fixtures_dir() + "/profiles/" + name + ".yaml");
+    const Profile p = load_profile(app::fixtures_dir() + "/profiles/" + name + ".yaml");
     EXPECT_FALSE(p.steps.empty()) << name;
     EXPECT_NO_THROW(check_against_limits(p, turntable::default_table_limits())) << name;
     const auto beyond = limit_violations(p, example);
@@ -107,7 +107,7 @@ TEST(Profile, EachAxisOfEveryStepKindIsCheckedAgainstItsOwnLimits) {
 
 TEST(Profile, SphereCoverageAttitudesAreNotCorrelated) {
   // Roll and yaw once followed the same golden-angle sequence: every point had roll == yaw.
-  const Profile p = load_profile(core::fixtures_dir() + "/profiles/calibration.yaml");
+  const Profile p = load_profile(app::fixtures_dir() + "/profiles/calibration.yaml");
   int equal = 0, moves = 0;
   for (const auto& s : p.steps)
     if (s.kind == Step::Kind::kMove && !s.label.empty()) {

@@ -1,16 +1,19 @@
 #include <gtest/gtest.h>
 
 #include <unistd.h>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+#include <string>
 #include <thread>
+#include <vector>
 
-#include "hilbench/core/csv.hpp"
-#include "hilbench/core/paths.hpp"
 #include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
 
@@ -108,6 +111,38 @@ TEST(Hmr2300rDecoder, AcceptsEveryAsciiVariantTheDatasheetLeavesOpen) {
 
 // Golden streams written from the datasheet by tests/data/hmr2300r/make_golden.py (independently
 // of the C++ codec): the decoder must give exactly the samples listed, whatever the chunking.
+// The expected samples: a header of column names and rows of numbers, nothing more (the files
+// are the script's, read here without the product's CSV reader).
+struct GoldenTable {
+  std::vector<std::string> columns;
+  std::vector<std::vector<double>> rows;
+  size_t column(const std::string& name) const {
+    const auto it = std::find(columns.begin(), columns.end(), name);
+    if (it == columns.end()) throw std::runtime_error("no column " + name);
+    return static_cast<size_t>(it - columns.begin());
+  }
+};
+
+GoldenTable read_golden(const std::string& path) {
+  std::ifstream in(path);
+  GoldenTable t;
+  std::string line;
+  auto cells = [](const std::string& l) {
+    std::vector<std::string> out;
+    std::stringstream ss(l);
+    for (std::string c; std::getline(ss, c, ',');) out.push_back(c);
+    return out;
+  };
+  if (std::getline(in, line)) t.columns = cells(line);
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    std::vector<double> row;
+    for (const auto& c : cells(line)) row.push_back(std::stod(c));
+    t.rows.push_back(std::move(row));
+  }
+  return t;
+}
+
 class Hmr2300rGolden : public ::testing::TestWithParam<std::tuple<std::string, size_t>> {};
 
 TEST_P(Hmr2300rGolden, DecodesToTheExpectedSamples) {
@@ -116,7 +151,7 @@ TEST_P(Hmr2300rGolden, DecodesToTheExpectedSamples) {
   std::ifstream in(dir + name + ".bin", std::ios::binary);
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   ASSERT_FALSE(bytes.empty());
-  const auto table = core::read_csv(dir + name + ".csv");
+  const GoldenTable table = read_golden(dir + name + ".csv");
   hmr2300r::Decoder dec(name == "binary" ? hmr2300r::Format::kBinary : hmr2300r::Format::kAscii);
   std::vector<hmr2300r::DecodedSample> got;
   for (size_t at = 0; at < bytes.size(); at += chunk)
@@ -147,7 +182,7 @@ struct Lockstep {
 };
 
 // Sends one raw command line and returns the reply line (for the protocol-level checks).
-std::string raw_command(SerialPort& port, core::Clock& clock, const std::string& cmd,
+std::string raw_command(core::SerialPort& port, core::Clock& clock, const std::string& cmd,
                         double* reply_done_s = nullptr) {
   port.write(cmd + "\r");
   std::string line;
@@ -176,7 +211,7 @@ TEST(Hmr2300rSimulator, AnswersAsTheDatasheetsCommandTableSays) {
   auto& clock = ls.clock;
   hmr2300r::Simulator sim(clock, kField, {});  // factory-fresh: 9600, ASCII, 20/s, ID 00
   sim.start();
-  SerialPort port(sim.device_path(), 9600, &clock);
+  core::SerialPort port(sim.device_path(), 9600, &clock);
   auto cmd = [&](const std::string& c) { return raw_command(port, clock, c); };
   EXPECT_EQ(cmd("*99ID="), "ID= 00");
   EXPECT_EQ(cmd("*00B"), "WE OFF");  // no write enable
@@ -332,7 +367,7 @@ class TranscriptUnit {
     }
   }
   core::Clock& clock_;
-  PtyPair pty_;
+  core::PtyPair pty_;
   std::vector<std::string> script_;
   std::string in_;
   int baud_ = 9600;
@@ -503,7 +538,7 @@ TEST(Hmr2300rDriver, RatesBeyondTheLineAreRefusedOrLost) {
   }
   // A device set up by hand beyond its line: binary 154/s needs 1078 bytes/s, 9600 baud carries
   // 960. The simulator loses what does not fit.
-  SerialPort port(sim.device_path(), 9600, &clock);
+  core::SerialPort port(sim.device_path(), 9600, &clock);
   for (const char* c : {"*00WE", "*00B", "*00WE", "*00R=154"}) raw_command(port, clock, c);
   port.write("*00C\r");
   hmr2300r::Decoder dec(hmr2300r::Format::kBinary);
@@ -538,7 +573,7 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
   // gpsd regression capture (fixtures/gnss, BSD-2-Clause): every fix against gpsd's TPV of the
   // same time of day (gpsd's replay shifts the date). This receiver sends RMC and VTG before GGA
   // in an epoch, so the speed gpsd reports is the same epoch's RMC: a check of the epoch merging.
-  const std::string dir = core::fixtures_dir() + "/gnss/";
+  const std::string dir = std::string(HILBENCH_FIXTURES_DIR) + "/gnss/";
   std::ifstream log(dir + "neo-m8n.log");
   ASSERT_TRUE(log.good());
   bn250::NmeaParser p;
@@ -788,7 +823,8 @@ TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {
 TEST(Ubx, RealNeoM8nCaptureDecodesToGpsdFixes) {
   // gpsd regression capture of a NEO-M8N in UBX (fixtures/gnss, BSD-2-Clause): every NAV-PVT fix
   // against gpsd's TPV of the same UTC time (lat/lon 1e-6 deg, altMSL 0.1 m).
-  std::ifstream log(core::fixtures_dir() + "/gnss/ublox-neo-m8n.log", std::ios::binary);
+  std::ifstream log(std::string(HILBENCH_FIXTURES_DIR) + "/gnss/ublox-neo-m8n.log",
+                    std::ios::binary);
   ASSERT_TRUE(log.good());
   const std::string bytes((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
   bn250::GnssStreamParser p;
@@ -797,7 +833,7 @@ TEST(Ubx, RealNeoM8nCaptureDecodesToGpsdFixes) {
   EXPECT_EQ(p.ubx_stats().bad_checksum, 0u);
   EXPECT_EQ(p.ubx_stats().nav_pvt, 24u);
   std::map<std::string, nlohmann::json> tpv;  // by time of day, to the 10 ms the fixes carry
-  std::ifstream chk(core::fixtures_dir() + "/gnss/ublox-neo-m8n.log.chk");
+  std::ifstream chk(std::string(HILBENCH_FIXTURES_DIR) + "/gnss/ublox-neo-m8n.log.chk");
   std::string line;
   while (std::getline(chk, line))
     if (line.rfind("{\"class\":\"TPV\"", 0) == 0) {
@@ -883,7 +919,7 @@ uint32_t le32(const std::string& p, size_t at) {
 // A raw port on a receiver: sends bytes, collects what comes for a while of simulated time.
 struct RawReceiverPort {
   core::Clock& clock;
-  SerialPort port;
+  core::SerialPort port;
   RawReceiverPort(core::Clock& c, const std::string& path, int baud)
       : clock(c), port(path, baud, &c) {}
   std::string exchange(const std::string& send, double for_s) {
@@ -1199,18 +1235,18 @@ TEST(Ubx, NavSolDecodesEcefAndGpsTime) {
 
 TEST(SerialPort, AVanishedDeviceNodeIsAnErrorNotSilence) {
   // A USB adapter pulled: udev removes its node. Here a symlink stands for /dev/ttyUSB0.
-  PtyPair pty;
+  core::PtyPair pty;
   const std::string link = ::testing::TempDir() + "/hilbench_ttyUSB_" + std::to_string(::getpid());
   std::remove(link.c_str());
   ASSERT_EQ(::symlink(pty.slave_path().c_str(), link.c_str()), 0);
-  SerialPort port(link, 9600);
+  core::SerialPort port(link, 9600);
   uint8_t b[16];
   EXPECT_EQ(port.read(b, sizeof b, 10), 0u);  // silence while the node is there
   std::remove(link.c_str());
   try {
     port.read(b, sizeof b, 10);
-    FAIL() << "expected SerialError";
-  } catch (const SerialError& e) {
+    FAIL() << "expected core::SerialError";
+  } catch (const core::SerialError& e) {
     EXPECT_NE(std::string(e.what()).find("device vanished"), std::string::npos) << e.what();
   }
 }
@@ -1237,7 +1273,7 @@ TEST(Bn250Driver, SilenceToCfgRateIsAClearError) {
 TEST(SharedLine, PolledUnitsAnswerWholeContinuousUnitsCollide) {
   core::LockstepClock clock;
   core::Member main(clock, "test");
-  sensors::SharedLine line(clock, 19200);
+  core::SharedLine line(clock, 19200);
   auto field = [](double) { return std::array<double, 3>{0.2, -0.1, 0.45}; };
   hmr2300r::Simulator a(clock, field, {1, "A-1", hmr2300r::Format::kBinary, 154, 19200}, line);
   hmr2300r::Simulator b(clock, field, {2, "B-2", hmr2300r::Format::kBinary, 154, 19200}, line);
@@ -1245,7 +1281,7 @@ TEST(SharedLine, PolledUnitsAnswerWholeContinuousUnitsCollide) {
   a.start();
   b.start();
   {
-    auto port = std::make_shared<sensors::SerialPort>(line.device_path(), 19200, &clock);
+    auto port = std::make_shared<core::SerialPort>(line.device_path(), 19200, &clock);
     hmr2300r::Driver da(port, 1, clock, nullptr), db(port, 2, clock, nullptr);
     EXPECT_EQ(da.serial_number(), "A-1");
     EXPECT_EQ(db.serial_number(), "B-2");
@@ -1273,267 +1309,4 @@ TEST(SharedLine, PolledUnitsAnswerWholeContinuousUnitsCollide) {
   a.stop();
   b.stop();
   line.stop();
-}
-
-// A column's precision (digits after the point) is what the file holds and what as_written gives;
-// trailing zeros and the sign of a zero are left out; the HMR2300R's counts survive 6 decimals.
-TEST(Csv, ColumnsWrittenAtTheirPrecisionReadBackAsAsWrittenSays) {
-  char b[400];
-  auto cell = [&](double v, int d) { return std::string(b, core::format_cell(b, sizeof b, v, d)); };
-  EXPECT_EQ(cell(0.4, 6), "0.4");
-  EXPECT_EQ(cell(2.0, 6), "2");
-  EXPECT_EQ(cell(-0.0000001, 6), "0");
-  EXPECT_EQ(cell(6064.0 / 15000, 6), "0.404267");
-  EXPECT_EQ(cell(-59.123456789, 5), "-59.12346");
-  EXPECT_EQ(cell(1.0, 0), "1");
-  EXPECT_EQ(cell(0.05649350649350649, -1), "0.05649350649");  // 10 significant digits
-  core::Table t{{"t_s", "x_gauss", "flag"}, {}};
-  for (int i = 0; i < 5000; ++i)
-    t.rows.push_back({28800 + i / 154.0, (i % 30000 - 15000) / 15000.0, double(i % 2)});
-  const std::vector<int> decimals = {6, 6, 0};
-  const std::string path = ::testing::TempDir() + "/csv_decimals_" + std::to_string(::getpid());
-  {
-    core::CsvWriter w(path + ".csv", t.columns, decimals);
-    for (const auto r : t.rows) w.row(r);
-    w.close();
-  }
-  const core::Table back = core::read_csv(path + ".csv");
-  const core::Table want = core::as_written(t, decimals);
-  ASSERT_EQ(back.rows.size(), t.rows.size());
-  for (size_t i = 0; i < t.rows.size(); ++i) {
-    for (size_t j = 0; j < 3; ++j) ASSERT_EQ(back.rows[i][j], want.rows[i][j]) << i << "," << j;
-    EXPECT_EQ(std::lround(back.rows[i][1] * 15000), std::lround(t.rows[i][1] * 15000)) << i;
-    EXPECT_NEAR(back.rows[i][0], t.rows[i][0], 0.5e-6) << i;
-  }
-  EXPECT_THROW(core::CsvWriter(path + "_w.csv", t.columns).row({1.0, 2.0}), std::logic_error);
-  EXPECT_THROW(core::CsvWriter("/nonexistent-dir/x.csv", t.columns), std::runtime_error);
-}
-
-// The CSV reader works a block (1 MiB) at a time: rows cut by a block's end, CRLF line ends, a
-// last line without a newline, NaN cells and blank lines all read back as written.
-TEST(Csv, ReadsBackWhatItWritesAcrossBlocksCrlfAndALastLineWithoutNewline) {
-  core::Table t{{"t_s", "x_gauss", "note"}, {}};
-  for (int i = 0; i < 200000; ++i)  // ~5 MiB: four block boundaries, each inside some row
-    t.rows.push_back({i * 0.01, std::sin(i * 1e-3) * 0.55, i % 97 ? 1.0 / (i + 1) : std::nan("")});
-  const std::string path = ::testing::TempDir() + "/csv_blocks_" + std::to_string(::getpid());
-  core::write_csv(path + ".csv", t);
-  const core::Table back = core::read_csv(path + ".csv");
-  ASSERT_EQ(back.columns, t.columns);
-  ASSERT_EQ(back.rows.size(), t.rows.size());
-  const core::Table want = core::as_written(t);
-  for (size_t i = 0; i < t.rows.size(); ++i)
-    for (size_t j = 0; j < 3; ++j) {
-      if (std::isnan(want.rows[i][j]))
-        EXPECT_TRUE(std::isnan(back.rows[i][j])) << i;
-      else
-        ASSERT_EQ(back.rows[i][j], want.rows[i][j]) << "row " << i << " column " << j;
-    }
-  EXPECT_EQ(back.line_of(199999), 200001);
-  // A row at a time (the long run's passes over mag.csv): the same numbers and lines.
-  size_t k = 0;
-  std::vector<std::string> columns;
-  core::for_each_row(
-      path + ".csv", [&](const std::vector<std::string>& c) { columns = c; },
-      [&](std::span<const double> row, int line) {
-        ASSERT_LT(k, back.rows.size());
-        EXPECT_EQ(line, back.line_of(k));
-        for (size_t j = 0; j < 2; ++j) ASSERT_EQ(row[j], back.rows[k][j]) << "row " << k;
-        EXPECT_EQ(std::isnan(row[2]), std::isnan(back.rows[k][2])) << k;
-        ++k;
-      });
-  EXPECT_EQ(columns, t.columns);
-  EXPECT_EQ(k, back.rows.size());
-  {
-    std::ofstream o(path + "_crlf.csv", std::ios::binary);
-    o << "t_s , x\r\n\r\n0.5, 1\r\n\n1.5,nan\r\n2.5 ,3";  // no newline at the end
-  }
-  const core::Table crlf = core::read_csv(path + "_crlf.csv");
-  ASSERT_EQ(crlf.columns, (std::vector<std::string>{"t_s", "x"}));
-  ASSERT_EQ(crlf.rows.size(), 3u);
-  EXPECT_EQ(crlf.rows[2][1], 3.0);
-  EXPECT_TRUE(std::isnan(crlf.rows[1][1]));
-  EXPECT_EQ(crlf.line_of(2), 6);
-  {
-    std::ofstream o(path + "_bad.csv");
-    o << "t_s,x\n0,1\n1,2,3\n";
-  }
-  try {
-    core::read_csv(path + "_bad.csv");
-    ADD_FAILURE() << "a row with an extra cell was read";
-  } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("_bad.csv:3: 3 cells, header has 2"), std::string::npos)
-        << e.what();
-  }
-}
-
-// A large plain CSV is parsed in parts by several threads (read_csv's default from 16 MiB): the
-// same numbers, NaNs and file lines as one pass, whatever the part count, with blank lines, CRLF
-// and a byte-order mark; a bad cell deep in a later part names its line in the whole file.
-TEST(Csv, APlainFileReadInPartsIsTheOnePassTable) {
-  const std::string path =
-      ::testing::TempDir() + "/csv_parts_" + std::to_string(::getpid()) + ".csv";
-  {
-    std::ofstream o(path, std::ios::binary);
-    o << "\xEF\xBB\xBFt_s,x_gauss,y_gauss\r\n\n";
-    char b[128];
-    for (int i = 0; i < 600000; ++i) {
-      if (i % 9973 == 0) o << (i % 2 ? "\n" : "\r\n");  // blank lines here and there
-      const int n = std::snprintf(b, sizeof b, "%.6f,%.10g,%s%s", i / 154.0, std::sin(i * 1e-3),
-                                  i % 1000 == 7 ? "nan" : std::to_string(i % 97).c_str(),
-                                  i % 3 ? "\n" : "\r\n");
-      o.write(b, n);
-    }
-    o << "1e9,2,3";  // no newline at the end
-  }
-  ASSERT_GT(std::filesystem::file_size(path), size_t{16} << 20);  // the default reads it in parts
-  const core::Table one = core::read_csv(path, 1);
-  ASSERT_EQ(one.columns, (std::vector<std::string>{"t_s", "x_gauss", "y_gauss"}));
-  ASSERT_EQ(one.rows.size(), 600001u);
-  EXPECT_EQ(one.line_of(0), 4);  // the header, a blank line, the first row's blank line
-  for (unsigned parts : {0u, 2u, 3u, 4u, 7u}) {
-    const core::Table t = core::read_csv(path, parts);
-    ASSERT_EQ(t.columns, one.columns) << parts;
-    ASSERT_EQ(t.rows.size(), one.rows.size()) << parts;
-    ASSERT_EQ(t.lines, one.lines) << parts;
-    for (size_t i = 0; i < t.rows.size(); ++i)
-      for (size_t j = 0; j < 3; ++j)
-        if (std::isnan(one.rows[i][j]))
-          ASSERT_TRUE(std::isnan(t.rows[i][j])) << parts << " row " << i;
-        else
-          ASSERT_EQ(t.rows[i][j], one.rows[i][j]) << parts << " row " << i << " col " << j;
-  }
-  // A bad cell at three quarters of the file: the one pass and every part count name it alike.
-  {
-    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
-    f.seekp(static_cast<std::streamoff>(std::filesystem::file_size(path) * 3 / 4));
-    f.write("x", 1);
-  }
-  std::string want;
-  try {
-    core::read_csv(path, 1);
-  } catch (const std::runtime_error& e) {
-    want = e.what();
-  }
-  ASSERT_NE(want.find(path + ":"), std::string::npos) << want;
-  for (unsigned parts : {2u, 4u}) {
-    try {
-      core::read_csv(path, parts);
-      ADD_FAILURE() << parts << " parts read a bad cell";
-    } catch (const std::runtime_error& e) {
-      EXPECT_EQ(std::string(e.what()), want) << parts;
-    }
-  }
-  std::filesystem::remove(path);
-}
-
-// A compressed run folder (hilbench run --compress): X.csv.gz is gzip that gunzip, pandas and
-// MATLAB read; asked for X.csv, the readers find X.csv.gz and read the same numbers, a row at a
-// time too; a file cut short (its writer killed) is an error naming it, never a short table.
-TEST(Csv, GzipFilesReadBackAsTheirPlainTwinAndAFileCutShortIsAnError) {
-  core::Table t{{"t_s", "x_gauss"}, {}};
-  for (int i = 0; i < 300000; ++i) t.rows.push_back({i / 154.0, std::sin(i * 1e-3) * 0.55});
-  const std::string dir = ::testing::TempDir() + "/csv_gz_" + std::to_string(::getpid());
-  std::filesystem::create_directories(dir);
-  core::write_csv(dir + "/plain.csv", t, {6, 6});
-  core::write_csv(dir + "/packed.csv.gz", t, {6, 6});
-  const auto plain_bytes = std::filesystem::file_size(dir + "/plain.csv");
-  const auto gz_bytes = std::filesystem::file_size(dir + "/packed.csv.gz");
-  EXPECT_LT(gz_bytes * 2, plain_bytes);  // it is compressed
-  // Real gzip: the system's gunzip gives the plain file byte for byte.
-  ASSERT_EQ(
-      std::system(("gunzip -c " + dir + "/packed.csv.gz | cmp -s - " + dir + "/plain.csv").c_str()),
-      0);
-  EXPECT_EQ(core::resolve_csv(dir + "/packed.csv"), dir + "/packed.csv.gz");
-  EXPECT_EQ(core::resolve_csv(dir + "/plain.csv"), dir + "/plain.csv");
-  EXPECT_TRUE(core::csv_exists(dir + "/packed.csv"));
-  EXPECT_FALSE(core::csv_exists(dir + "/none.csv"));
-  const core::Table a = core::read_csv(dir + "/plain.csv"), b = core::read_csv(dir + "/packed.csv");
-  ASSERT_EQ(b.columns, a.columns);
-  ASSERT_EQ(b.rows.size(), a.rows.size());
-  EXPECT_TRUE(std::equal(a.rows.values().begin(), a.rows.values().end(), b.rows.values().begin()));
-  EXPECT_EQ(b.line_of(299999), 300001);
-  size_t k = 0;
-  core::for_each_row(
-      dir + "/packed.csv", [](const std::vector<std::string>&) {},
-      [&](std::span<const double> row, int) { ASSERT_EQ(row[1], a.rows[k++][1]); });
-  EXPECT_EQ(k, a.rows.size());
-  // Cut short: the first half of the compressed bytes, as a killed writer leaves them.
-  {
-    std::ifstream in(dir + "/packed.csv.gz", std::ios::binary);
-    std::string bytes((std::istreambuf_iterator<char>(in)), {});
-    std::ofstream(dir + "/cut.csv.gz", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
-    std::ofstream(dir + "/junk.csv.gz", std::ios::binary)
-        << bytes.substr(0, 10) << std::string(5000, '\x55');
-  }
-  for (const char* name : {"cut", "junk"}) {
-    try {
-      core::read_csv(dir + "/" + name + ".csv");
-      ADD_FAILURE() << name << ": read without an error";
-    } catch (const std::runtime_error& e) {
-      EXPECT_NE(std::string(e.what()).find(std::string(name) + ".csv.gz"), std::string::npos)
-          << e.what();
-      EXPECT_NE(std::string(e.what()).find("gzip"), std::string::npos) << e.what();
-    }
-  }
-  std::filesystem::remove_all(dir);
-}
-
-// Bounded inputs (issue 31): a compressed file whose text grows far past what a run writes, a line
-// past 1 MiB or a header of thousands of columns is refused naming the file, soon (never read
-// whole), and every message quotes at most a short excerpt.
-TEST(Csv, ABombALongLineAndAWideHeaderAreRefusedWithShortMessages) {
-  const std::string dir = ::testing::TempDir() + "/csv_bounds_" + std::to_string(::getpid());
-  std::filesystem::create_directories(dir);
-  auto refused = [](const std::string& path) -> std::string {
-    try {
-      core::read_csv(path);
-    } catch (const std::exception& e) {
-      return e.what();
-    }
-    return "(read)";
-  };
-  // 64 MiB of one line, gzip -9: ~64 KB on disk.
-  ASSERT_EQ(
-      std::system(("{ printf 't_s,x\\n'; head -c 67108864 /dev/zero | tr '\\0' 7; } | gzip -9 > " +
-                   dir + "/line.csv.gz")
-                      .c_str()),
-      0);
-  std::string e = refused(dir + "/line.csv.gz");
-  EXPECT_NE(e.find("line.csv.gz:2: a line longer than the 1024 KiB"), std::string::npos) << e;
-  // 128 MiB of short rows that deflate ~1000x (a run's files: 3-20x).
-  ASSERT_EQ(
-      std::system(("{ printf 'a,b,c,d,e,f,g,h\\n'; yes 1,1,1,1,1,1,1,1 | head -c 134217728; } "
-                   "| gzip -9 > " +
-                   dir + "/bomb.csv.gz")
-                      .c_str()),
-      0);
-  e = refused(dir + "/bomb.csv.gz");
-  EXPECT_NE(e.find("bomb.csv.gz: its text grows past 200 times its compressed size"),
-            std::string::npos)
-      << e;
-  // A header of 5000 columns; a cell of 10 kB that is not a number.
-  {
-    std::ofstream f(dir + "/wide.csv");
-    for (int i = 0; i < 5000; ++i) f << (i ? "," : "") << "column_" << i;
-    f << "\n";
-  }
-  e = refused(dir + "/wide.csv");
-  EXPECT_NE(e.find("wide.csv:1: 5000 columns: more than the 4096"), std::string::npos) << e;
-  {
-    std::ofstream f(dir + "/cell.csv");
-    f << "t_s,x\n0," << std::string(10000, 'z') << "\n";
-  }
-  e = refused(dir + "/cell.csv");
-  EXPECT_NE(e.find("cell.csv:2: column 'x': not a number: 'zzzz"), std::string::npos) << e;
-  EXPECT_LT(e.size(), 200u) << e;
-  core::Table t{{"t_s"}, {}};
-  for (int i = 0; i < 3000; ++i) t.columns.push_back(std::string("c").append(std::to_string(i)));
-  try {
-    t.column("nope");
-    ADD_FAILURE();
-  } catch (const std::exception& x) {
-    EXPECT_LT(std::string(x.what()).size(), 400u) << x.what();
-    EXPECT_NE(std::string(x.what()).find("2989 more"), std::string::npos) << x.what();
-  }
-  std::filesystem::remove_all(dir);
 }

@@ -10,7 +10,7 @@
 #include <set>
 #include <thread>
 
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 #include "hilbench/turntable/client.hpp"
 #include "hilbench/turntable/registers.hpp"
 #include "hilbench/turntable/sim.hpp"
@@ -158,7 +158,7 @@ struct RtuTable {
   explicit RtuTable(double time_scale) : clock(time_scale) { server.start(); }
   core::WallClock clock;
   SimulatedTable table{default_table_limits(), clock};
-  sensors::NullModem cable;
+  core::NullModem cable;
   ModbusTableServer server{table, parse_turntable_uri("modbus-rtu://" + cable.path_a() +
                                                       "?baud=115200&parity=E&unit=7")};
 };

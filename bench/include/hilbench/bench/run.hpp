@@ -11,9 +11,9 @@
 #include <string>
 #include <vector>
 
+#include "hilbench/app/csv.hpp"
 #include "hilbench/bench/events.hpp"
 #include "hilbench/bench/profile.hpp"
-#include "hilbench/core/csv.hpp"
 
 namespace hilbench::bench {
 
@@ -136,8 +136,8 @@ struct GnssSite {
 /// site, each as the run folder has them (a live run and a re-analysis give the same numbers), and
 /// its counts (mag_dropped_bytes, mag_samples_sent).
 struct UnitInput {
-  std::string mag_csv;       // the unit's mag.csv: read in passes, never held whole
-  const core::Table& table;  // table.csv's polls
+  std::string mag_csv;      // the unit's mag.csv: read in passes, never held whole
+  const app::Table& table;  // table.csv's polls
   GnssSite site;
   nlohmann::json counts;
   double rate_hz = 0;  // its samples' rate (0: the profile's; a polled unit: its poll rate)
@@ -164,7 +164,7 @@ nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann:
 /// terminal or session closed)", and so on for SIGINT, SIGTERM and SIGQUIT.
 const char* stop_signal_reason(int sig) noexcept;
 
-/// The key that locks a turntable among this host's processes (core::DeviceLock): a Modbus TCP
+/// The key that locks a turntable among this host's processes (app::DeviceLock): a Modbus TCP
 /// controller by host, port and unit, an RTU or CAN one by its line.
 std::string turntable_lock_key(const std::string& uri);
 

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "hilbench/core/csv.hpp"
+#include "hilbench/app/csv.hpp"
 #include "hilbench/sensors/devices.hpp"
 
 namespace hilbench::analysis {
@@ -35,7 +35,7 @@ inline constexpr int kTimeDecimals = 6, kGaussDecimals = 6, kDegDecimals = 4;
 inline constexpr int kEstimateGaussDecimals = 5, kEstimateDegDecimals = 3;
 
 /// A per-sample CSV's path in a run folder: dir/name, or dir/name.gz in a compressed one
-/// (RunOptions::compress; the readers resolve either, core::resolve_csv).
+/// (RunOptions::compress; the readers resolve either, app::resolve_csv).
 std::string derived_csv(const std::string& dir, const std::string& name, bool gzip);
 /// Whether a run's manifest says its per-sample CSVs are compressed.
 bool compressed_csv(const nlohmann::json& manifest);
@@ -47,7 +47,7 @@ bool compressed_csv(const nlohmann::json& manifest);
 class TableTruth {
  public:
   /// Throws naming table.csv's line of an angle that is not a number or a time not after the last.
-  explicit TableTruth(const core::Table& table);
+  explicit TableTruth(const app::Table& table);
   /// The angles (roll, pitch, yaw, deg) at t_s; false outside the polls' span (always, with fewer
   /// than two polls). `hint`: the caller's last interval, for a caller that walks forward in time.
   /// `at_rest`: whether both polls around t_s have every axis still (|rate| <= kRestRateDps).
@@ -72,7 +72,7 @@ double model_field_gauss(const nlohmann::json& calibration_json, const analysis:
 /// truth.csv (the table's angles at each sample, from `table` as table.csv has it) in dir, a row at
 /// a time. Returns the number of samples written.
 size_t write_mag_files(const std::string& dir, const std::vector<sensors::MagSample>& mag,
-                       double rate_hz, const core::Table& table, bool gzip);
+                       double rate_hz, const app::Table& table, bool gzip);
 /// One poll of the table as the bench received it: its receipt time, the controller's time and the
 /// axes' positions, rates and targets.
 struct TablePoll {
@@ -81,7 +81,7 @@ struct TablePoll {
 };
 /// table.csv's table from the polls: controller time moved onto the host's time base by the least
 /// observed link delay, strictly increasing rows only (controller time is quantised to 1 ms).
-core::Table table_of_polls(const std::vector<TablePoll>& polls);
+app::Table table_of_polls(const std::vector<TablePoll>& polls);
 /// raw/table_polls.csv, written a row a poll while the run goes (exact: 17 digits) so that a run
 /// that was killed still has its truth.
 class TablePollLog {
@@ -94,7 +94,7 @@ class TablePollLog {
 };
 std::vector<TablePoll> read_table_polls(const std::string& path);
 /// table_of_polls(read_table_polls(path)) in two passes over the log, without holding the polls.
-core::Table table_of_poll_log(const std::string& path);
+app::Table table_of_poll_log(const std::string& path);
 
 /// gnss.csv: one row per fix.
 void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>& fixes);

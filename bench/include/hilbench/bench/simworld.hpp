@@ -99,7 +99,7 @@ class SimWorld {
   std::unique_ptr<turntable::SimulatedTable> table_;
   std::unique_ptr<turntable::ModbusTableServer> server_;
   std::unique_ptr<turntable::CanTableServer> can_;
-  std::map<std::string, std::unique_ptr<sensors::SharedLine>> lines_;  // by bus name
+  std::map<std::string, std::unique_ptr<core::SharedLine>> lines_;  // by bus name
   std::vector<std::unique_ptr<sensors::SimulatedMagnetometer>> mags_;
   std::unique_ptr<sensors::bn250::Simulator> gnss_;
 };

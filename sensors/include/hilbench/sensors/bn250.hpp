@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 
 namespace hilbench::sensors::bn250 {
 
@@ -234,7 +234,7 @@ class Driver {
   int baud() const { return baud_; }
   /// The port's descriptor: readable when something arrived.
   int fd() const { return port_.fd(); }
-  /// The run reads this port no more (SerialPort::stop_listening).
+  /// The run reads this port no more (core::SerialPort::stop_listening).
   void stop_listening() noexcept { port_.stop_listening(); }
   const ParserStats& stats() const { return parser_.nmea_stats(); }
   const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
@@ -243,7 +243,7 @@ class Driver {
   void send_cfg(uint8_t id, const std::string& payload, const std::string& what,
                 std::vector<Fix>& out);
   core::Clock& clock_;
-  SerialPort port_;
+  core::SerialPort port_;
   RawSink raw_;
   int baud_;
   int opened_baud_;     // the rate the port was opened at (the station's setting)
@@ -360,7 +360,8 @@ struct ReceiverIdentity {
 ///   NAV-TIMELS, NAV-SVINFO, NAV-SAT, NAV-EOE polled or sent every N epochs as CFG-MSG sets them
 ///   (a message it does not send is refused, not acknowledged); outProtoMask and inProtoMask;
 /// - NMEA in: $PUBX,00 and $PUBX,04 polls answered;
-/// - its UART (UartTx): paced at the port's baud rate, a 4 kB buffer (whole messages lost when the
+/// - its UART (core::UartTx): paced at the port's baud rate, a 4 kB buffer (whole messages lost
+/// when the
 ///   output outruns the line), garbage to a port at another rate, nothing to a closed one.
 /// The time is the simulated clock's: site.date + start_utc_s at t = 0.
 class Simulator {
@@ -383,7 +384,7 @@ class Simulator {
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
-  PtyPair pty_;
+  core::PtyPair pty_;
   core::Clock& clock_;
   core::Thread thread_;
   std::atomic<bool> running_{false};

@@ -67,7 +67,7 @@ class Magnetometer {
   /// many units (core::Clock::wait_fds).
   virtual int wait_fd() const = 0;
   /// The run has given this unit up and reads it no more: what it still sends must not hold a
-  /// lockstep clock's time (SerialPort::stop_listening). From the thread that polls.
+  /// lockstep clock's time (core::SerialPort::stop_listening). From the thread that polls.
   virtual void stop_listening() noexcept = 0;
   /// Receipt time of the last sample (or of start()).
   virtual double last_sample_s() const = 0;
@@ -151,7 +151,7 @@ struct MagnetometerModel {
   std::function<double(const MagSettings&, int baud)> poll_time_s;
   /// Its simulator as units on a shared line: each config's device_id, the line's pty and baud.
   std::function<std::unique_ptr<SimulatedMagnetometer>(core::Clock&, const MagSimConfig&,
-                                                       SharedLine& line)>
+                                                       core::SharedLine& line)>
       simulate_on_line;
 };
 

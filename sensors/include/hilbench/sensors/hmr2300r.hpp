@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 
 namespace hilbench::sensors::hmr2300r {
 
@@ -163,7 +163,7 @@ class Driver {
  public:
   Driver(const std::string& device_path, int baud, core::Clock& clock, RawSink raw);
   /// One unit of several on a shared RS-485 line (`port`), answering to `device_id`.
-  Driver(std::shared_ptr<SerialPort> port, int device_id, core::Clock& clock, RawSink raw);
+  Driver(std::shared_ptr<core::SerialPort> port, int device_id, core::Clock& clock, RawSink raw);
 
   /// Stops any output (ESC), lets what was already on the line arrive, and asks for the device
   /// ID, at the port's baud rate and then at the other one the device offers (9600 / 19200);
@@ -213,14 +213,14 @@ class Driver {
   /// Gives the unit back as identify() found it (its stored settings, reloaded: RST) when the
   /// run changed anything; never throws (teardown).
   void release() noexcept;
-  /// Reads what arrived within timeout_ms and appends decoded samples. Throws SerialError when the
-  /// port has gone.
+  /// Reads what arrived within timeout_ms and appends decoded samples. Throws core::SerialError
+  /// when the port has gone.
   void poll(int timeout_ms, std::vector<TimedSample>& out);
   /// The same, waiting until deadline_s of the clock at the latest.
   void poll_until(double deadline_s, std::vector<TimedSample>& out);
   /// The port's descriptor: readable when something arrived.
   int fd() const { return port_->fd(); }
-  /// The run reads this port no more (SerialPort::stop_listening).
+  /// The run reads this port no more (core::SerialPort::stop_listening).
   void stop_listening() noexcept { port_->stop_listening(); }
   const DecoderStats& stats() const { return decoder_.stats(); }
   /// Stream offset (bytes received so far) at which continuous output was started.
@@ -245,7 +245,7 @@ class Driver {
   size_t read_some(uint8_t* buf, size_t n, double deadline_s, double* t_s);
 
   core::Clock& clock_;
-  std::shared_ptr<SerialPort> port_;
+  std::shared_ptr<core::SerialPort> port_;
   RawSink raw_;
   Decoder decoder_{Format::kAscii};
   int id_ = 99;
@@ -272,8 +272,8 @@ class Driver {
 /// The simulator: the datasheet's command table (kCommandTable: write enable, A/B, R=, !BR=, T,
 /// Z, V, Y/N, D, RST, SP, P, C, ESC, set/reset pulses, ID, Q, #, F, H) with its replies, and a
 /// stream of field_gauss(t) (sensor frame, gauss) on its own sample grid on the shared clock. Its
-/// UART (UartTx) sends at the line's baud rate after a 2 ms turnaround: a sample that does not
-/// fit its 128-byte buffer is lost (counted), as from a device configured beyond what its line
+/// UART (core::UartTx) sends at the line's baud rate after a 2 ms turnaround: a sample that does
+/// not fit its 128-byte buffer is lost (counted), as from a device configured beyond what its line
 /// carries; a driver at the wrong baud rate is not heard and receives garbage. A fresh unit is
 /// as from the factory unless its Config says what it stored.
 class Simulator {
@@ -294,7 +294,7 @@ class Simulator {
   static constexpr double kTurnaroundS = 0.002;
   Simulator(core::Clock& clock, FieldFn field, Config config);
   /// One unit on a shared RS-485 line (it answers to config.device_id only, or to 99).
-  Simulator(core::Clock& clock, FieldFn field, Config config, SharedLine& line);
+  Simulator(core::Clock& clock, FieldFn field, Config config, core::SharedLine& line);
   ~Simulator();
   void start();
   void stop();
@@ -315,7 +315,7 @@ class Simulator {
     int baud = kFactoryBaud;
     bool zero = false, averaging = false, auto_set_reset = true;
   };
-  Simulator(core::Clock& clock, FieldFn field, Config config, SharedLine* line);
+  Simulator(core::Clock& clock, FieldFn field, Config config, core::SharedLine* line);
   void run();
   void hear(const uint8_t* b, size_t n, int line_baud);
   void emit();
@@ -331,9 +331,9 @@ class Simulator {
   FieldFn field_;
   Config cfg_;
   Settings cur_, stored_;                // volatile and EEPROM settings
-  std::unique_ptr<PtyPair> pty_;         // its own line, or
-  SharedLine* shared_ = nullptr;         // a multi-drop line it shares with other units
-  std::unique_ptr<UartTx> tx_;           // its transmitter: a 128-byte buffer
+  std::unique_ptr<core::PtyPair> pty_;   // its own line, or
+  core::SharedLine* shared_ = nullptr;   // a multi-drop line it shares with other units
+  std::unique_ptr<core::UartTx> tx_;     // its transmitter: a 128-byte buffer
   std::unique_ptr<core::Timer> output_;  // the next sample of continuous output
   core::Thread thread_;
   std::atomic<bool> running_{false};

@@ -1,4 +1,4 @@
-#include "hilbench/sensors/serial.hpp"
+#include "hilbench/core/serial.hpp"
 
 #include <fcntl.h>
 #include <poll.h>
@@ -11,7 +11,7 @@
 #include <cstdlib>
 #include <cstring>
 
-namespace hilbench::sensors {
+namespace hilbench::core {
 
 namespace {
 std::string errstr() {
@@ -436,4 +436,4 @@ NullModem::~NullModem() {
   if (thread_.joinable()) thread_.join();
 }
 
-}  // namespace hilbench::sensors
+}  // namespace hilbench::core

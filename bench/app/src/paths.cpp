@@ -1,9 +1,9 @@
-#include "hilbench/core/paths.hpp"
+#include "hilbench/app/paths.hpp"
 
 #include <cstdlib>
 #include <filesystem>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 namespace fs = std::filesystem;
 
@@ -42,4 +42,4 @@ std::string web_dir() {
   return env_or("HILBENCH_WEB", installed_or("web", HILBENCH_WEB_DIR));
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

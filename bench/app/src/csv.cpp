@@ -1,4 +1,4 @@
-#include "hilbench/core/csv.hpp"
+#include "hilbench/app/csv.hpp"
 
 #include <cerrno>
 #include <filesystem>
@@ -22,7 +22,9 @@
 #include <string_view>
 #include <thread>
 
-namespace hilbench::core {
+namespace hilbench::app {
+using core::io_error;
+using core::require_regular_file;
 
 namespace {
 // A cell without its surrounding spaces and carriage return.
@@ -591,4 +593,4 @@ void write_csv(const std::string& path, const Table& table, const std::vector<in
   w.close();
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

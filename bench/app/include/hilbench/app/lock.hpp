@@ -7,7 +7,7 @@
 #include <stdexcept>
 #include <string>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 class BusyError : public std::runtime_error {
  public:
@@ -36,4 +36,4 @@ std::string device_key(const std::string& device);
 /// Where the lock files are.
 std::string lock_dir();
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

@@ -4,7 +4,7 @@
 // and build trees.
 #include <string>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 /// The fixtures folder (profiles, simulator configs, stations, tables, WMM coefficients):
 /// $HILBENCH_FIXTURES, PREFIX/share/hilbench, or the source tree's fixtures/.
@@ -17,4 +17,4 @@ std::string magnetic_dir();
 /// PREFIX/share/hilbench/web, or the source tree's station/web/.
 std::string web_dir();
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

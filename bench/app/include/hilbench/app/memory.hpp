@@ -3,7 +3,7 @@
 // runs (tests/bench/bench_calibration.cpp), so that they measure the product as it runs.
 #include <malloc.h>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 /// Large arrays (a CSV's columns, a fit's matrices) come and go in one command: keep freed memory
 /// for the next one instead of handing it back and faulting it in again page by page (on this VM a
@@ -20,4 +20,4 @@ inline void release_freed_memory() {
   malloc_trim(0);
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

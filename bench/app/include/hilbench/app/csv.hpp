@@ -19,7 +19,7 @@
 #include <string_view>
 #include <vector>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 /// At most max_bytes of s (whole UTF-8 characters), then "... (N bytes)": what an error message
 /// quotes of a cell, a name or a line.
@@ -183,4 +183,4 @@ class CsvWriter {
   bool ok_ = true;
 };
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

@@ -1,4 +1,4 @@
-#include "hilbench/core/module.hpp"
+#include "hilbench/app/module.hpp"
 
 #include <dlfcn.h>
 
@@ -8,7 +8,7 @@
 #include <mutex>
 #include <stdexcept>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 void* load_module(const std::string& file_name, const char* env_var, const std::string& what) {
   static std::mutex mutex;
@@ -40,4 +40,4 @@ void* module_entry(void* module, const char* name, const std::string& what) {
   return fn;
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

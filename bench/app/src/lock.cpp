@@ -1,4 +1,4 @@
-#include "hilbench/core/lock.hpp"
+#include "hilbench/app/lock.hpp"
 
 #include <fcntl.h>
 #include <sys/file.h>
@@ -16,7 +16,7 @@
 #include <fstream>
 #include <iterator>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 namespace fs = std::filesystem;
 
@@ -109,4 +109,4 @@ DeviceLock::~DeviceLock() {
   }
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

@@ -4,7 +4,7 @@
 // (cpp-httplib with OpenSSL, zlib and brotli).
 #include <string>
 
-namespace hilbench::core {
+namespace hilbench::app {
 
 /// Loads the module `file_name` from beside the executable (build/bin), or from the path in the
 /// environment variable `env_var` when it is set; throws naming `what` and the loader's reason.
@@ -19,4 +19,4 @@ Fn* module_function(void* module, const char* name, const std::string& what) {
   return reinterpret_cast<Fn*>(module_entry(module, name, what));
 }
 
-}  // namespace hilbench::core
+}  // namespace hilbench::app

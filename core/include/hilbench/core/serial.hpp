@@ -16,7 +16,7 @@
 
 #include "hilbench/core/clock.hpp"
 
-namespace hilbench::sensors {
+namespace hilbench::core {
 
 class SerialError : public std::runtime_error {
  public:
@@ -226,4 +226,4 @@ class NullModem {
 unsigned baud_constant(int baud);
 int baud_from_constant(unsigned speed);
 
-}  // namespace hilbench::sensors
+}  // namespace hilbench::core
