@@ -19,7 +19,8 @@ class AnalyzeCommand final : public Command {
     sub_.add_option("--out", out_,
                     "Folder to write (default RUN_DIR/reanalysis; never overwritten)");
     sub_.add_option("--db", db_,
-                    "Database (a file or a postgresql:// URI) for a recovered run's record (default: the one the run was given)");
+                    "Database (a file or a postgresql:// URI) for a recovered run's record "
+                    "(default: the one the run was given)");
   }
   int run() override {
     const auto man = bench::load_json_file((fs::path(dir_) / "manifest.json").string());
@@ -32,7 +33,8 @@ class AnalyzeCommand final : public Command {
                   res.value("reason", "").c_str(), fs::absolute(dir_).c_str());
       return 2;
     }
-    if (outcome == "INTERRUPTED") {
+    const auto ended = core::parse_outcome(outcome);
+    if (ended == core::Outcome::kInterrupted) {
       std::printf("verdict: INTERRUPTED - %s\n(recovered already; nothing to analyse)\n",
                   man.value("reason", "").c_str());
       return 2;
@@ -43,13 +45,13 @@ class AnalyzeCommand final : public Command {
                 res.at("verdict").get<std::string>().c_str(), res.value("reason", "").c_str(),
                 fs::absolute(out).c_str());
     report(fs::absolute(out).string());
-    if (outcome == "ERROR" || outcome == "ABORTED") {
+    if (ended == core::Outcome::kError || ended == core::Outcome::kAborted) {
       // What was logged is analysed again, but the run's own outcome stands.
       std::printf("the run itself ended %s: %s\n", outcome.c_str(),
                   man.value("reason", "").c_str());
       return 2;
     }
-    return exit_code(res.at("verdict").get<std::string>());
+    return exit_code(core::outcome_or_error(res.at("verdict").get<std::string>()));
   }
 
  private:

@@ -11,6 +11,7 @@
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/outcome.hpp"
 
 namespace hilbench::cli {
 
@@ -103,6 +104,6 @@ void report(const std::string& dir);
 /// Prints the verdict, the folder, the report and the record; returns exit_code(outcome).
 int print_result(const bench::RunResult& r);
 /// Exit status of an outcome: 0 PASS or MARGINAL, 1 FAIL, 2 ERROR, ABORTED or INTERRUPTED.
-int exit_code(const std::string& outcome);
+int exit_code(core::Outcome outcome);
 
 }  // namespace hilbench::cli

@@ -120,13 +120,13 @@ std::string resolve_db(const CLI::Option* db_option, const std::string& db,
 }
 
 int print_result(const bench::RunResult& r) {
-  std::printf("verdict: %s%s%s\n", r.outcome.c_str(), r.reason.empty() ? "" : " - ",
-              r.reason.c_str());
+  std::printf("verdict: %s%s%s\n", core::to_string(r.outcome).c_str(),
+              r.reason.empty() ? "" : " - ", r.reason.c_str());
   std::printf("run folder: %s\n", r.run_dir.c_str());
   report(r.run_dir);
   if (r.units.size() > 1)
     for (const auto& u : r.units)
-      std::printf("  unit %-16s %s%s%s\n", u.serial.c_str(), u.verdict.c_str(),
+      std::printf("  unit %-16s %s%s%s\n", u.serial.c_str(), core::to_string(u.verdict).c_str(),
                   u.reason.empty() ? "" : " - ", u.reason.c_str());
   if (r.db_row > 0)
     std::printf("recorded as run %lld (hilbench history%s)\n", static_cast<long long>(r.db_row),
@@ -139,9 +139,9 @@ int print_result(const bench::RunResult& r) {
   return exit_code(r.outcome);
 }
 
-int exit_code(const std::string& outcome) {
-  if (outcome == "PASS" || outcome == "MARGINAL") return 0;  // accepted; the headline says which
-  return outcome == "FAIL" ? 1 : 2;
+int exit_code(core::Outcome outcome) {
+  if (core::accepted(outcome)) return 0;  // PASS or MARGINAL: the headline says which
+  return outcome == core::Outcome::kFail ? 1 : 2;
 }
 
 }  // namespace hilbench::cli

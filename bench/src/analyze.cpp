@@ -533,7 +533,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   const Judgement judged =
       judge(ms, profile, best, manifest.value("mode", "simulated") != "hardware");
   nlohmann::json res;
-  res["verdict"] = judged.verdict;
+  res["verdict"] = core::name(judged.verdict);
   res["reason"] = judged.reason;
   for (const char* k :
        {"schema_version", "unit", "station", "operator", "code_version", "seed", "profile", "mode"})

@@ -176,7 +176,7 @@ class Run {
   void make_clock();
   void stage(const std::string& name);
   void emit(const std::function<void(RunObserver&)>& f);
-  void end(const std::string& outcome, const std::string& reason);
+  void end(core::Outcome outcome, const std::string& reason);
   void poll_table();
   void poll_line(LineRun& line);
   void fail(const std::string& why);
@@ -207,7 +207,9 @@ class Run {
   RunResult result_;
   std::vector<RunObserver*> observers_;
   std::string typed_id_ = "serial";  // the station file's typed_id
-  std::string outcome_ = "PASS", reason_;
+  // Empty while nothing has decided it: no fault so far, no verdict yet. The first one stays.
+  std::optional<core::Outcome> outcome_;
+  std::string reason_;
 
   // Declared first, destroyed last: everything below waits on the clock.
   std::unique_ptr<core::Clock> clock_;

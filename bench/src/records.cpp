@@ -14,6 +14,7 @@
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/io.hpp"
+#include "hilbench/core/outcome.hpp"
 
 namespace hilbench::bench {
 
@@ -288,13 +289,14 @@ void write_junit(const std::string& path, const nlohmann::json& man,
   for (const auto& su : suites) {
     const nlohmann::json& res = su.results;
     const std::string outcome = str(res, "verdict", str(man, "outcome"));
+    const auto ended = core::parse_outcome(outcome);  // none: a word of no vocabulary, an error
     const std::string reason = str(res, "reason", str(man, "reason"));
     std::vector<Case> cases;
     // The run as a whole: it did not finish (ERROR, ABORTED, INTERRUPTED) is an error, whatever
     // was measured before.
     {
       Case run("run", secs);
-      if (outcome != "PASS" && outcome != "MARGINAL" && outcome != "FAIL")
+      if (!ended || !core::judged(*ended))
         run.error_type = outcome, run.error = outcome + ": " + reason;
       else
         run.out = outcome + ": " + reason;
@@ -345,7 +347,7 @@ void write_junit(const std::string& path, const nlohmann::json& man,
       cases.push_back(c);
     }
     // A FAIL no test case above carries (a reason from elsewhere): the verdict itself fails.
-    if (outcome == "FAIL" && !failed &&
+    if (ended == core::Outcome::kFail && !failed &&
         res.value("unmatched_limits", nlohmann::json::array()).empty()) {
       Case c("verdict");
       c.failure_type = "verdict";

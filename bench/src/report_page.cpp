@@ -3,6 +3,7 @@
 #include "hilbench/bench/report_page.hpp"
 
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/outcome.hpp"
 
 #include <cstdio>
 #include <cstdlib>
@@ -271,7 +272,10 @@ void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlo
                        const std::vector<std::string>& pngs, const std::string& why_no_plots) {
   std::ofstream h(dir / "report.html");
   const std::string verdict = res.value("verdict", man.value("outcome", "?"));
-  const char* colour = verdict == "PASS" ? "#1a7f37" : verdict == "FAIL" ? "#cf222e" : "#9a6700";
+  const auto ended = core::parse_outcome(verdict);
+  const char* colour = ended == core::Outcome::kPass   ? "#1a7f37"
+                       : ended == core::Outcome::kFail ? "#cf222e"
+                                                       : "#9a6700";
   h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run "
     << esc(man.value("unit", "")) << "</title>" << kStyle << "</head><body>\n"
     << "<h1>hilbench run: <span style=\"color:" << colour << "\">" << esc(verdict)

@@ -42,6 +42,7 @@ namespace hilbench::bench {
 
 namespace fs = std::filesystem;
 using core::kNever;
+using core::Outcome;
 using turntable::AxisCommand;
 using turntable::Command;
 
@@ -80,14 +81,6 @@ std::string host_name() {
   char b[256] = "";
   if (::gethostname(b, sizeof b - 1) != 0) return "";
   return b;
-}
-
-// The records' order (PASS < MARGINAL < FAIL < ERROR < ABORTED < INTERRUPTED): a run's verdict is
-// its worst unit's. A word not in it ranks as ERROR: nothing unknown may pass for acceptance.
-int verdict_rank(const std::string& v) {
-  const auto& all = records::outcomes();
-  const auto it = std::find(all.begin(), all.end(), v);
-  return it == all.end() ? 3 : static_cast<int>(it - all.begin());
 }
 
 // The terminal's progress line: one observer among others.
@@ -173,8 +166,8 @@ class Records final : public RunObserver {
         for (size_t i = 0; i < suites.size(); ++i) {
           const bool several = r.units.size() > 1;  // each unit's row has its own outcome
           units.push_back({suites[i].unit, r.units.empty() ? r.run_dir : r.units[i].dir,
-                           several ? r.units[i].verdict : "", several ? r.units[i].reason : "",
-                           suites[i].results});
+                           several ? core::to_string(r.units[i].verdict) : "",
+                           several ? r.units[i].reason : "", suites[i].results});
         }
         const auto rec =
             records::record_or_spool(db_, run_record(man, units), records::outbox_dir());
@@ -381,7 +374,7 @@ RunResult Run::execute() {
       warn(std::string("no run.log: ") + e.what());
     }
   try {
-    if (outcome_ != "PASS") throw Abort(reason_);  // no run folder: nothing may move
+    if (outcome_) throw Abort(reason_);  // no run folder: nothing may move
     check_abort();  // a stop asked before the run began: nothing is even connected
     connect();
     configure_sensors();
@@ -390,13 +383,13 @@ RunResult Run::execute() {
     stage("steps");
     for (size_t i = 0; i < profile_.steps.size(); ++i) execute_step(i);
   } catch (const Abort& e) {
-    end("ABORTED", e.what());
+    end(Outcome::kAborted, e.what());
   } catch (const ProfileError& e) {
-    end("ERROR", e.what());
+    end(Outcome::kError, e.what());
   } catch (const std::exception& e) {
     // A device that could not be set up, or a link lost mid-command.
     const std::string f = failed();
-    end(f.empty() ? "ERROR" : "ABORTED", f.empty() ? e.what() : f);
+    end(f.empty() ? Outcome::kError : Outcome::kAborted, f.empty() ? e.what() : f);
   }
   teardown();
   write_files();
@@ -405,8 +398,8 @@ RunResult Run::execute() {
   return result_;
 }
 
-void Run::end(const std::string& outcome, const std::string& reason) {
-  if (outcome_ != "PASS") return;  // the first reason is the one
+void Run::end(Outcome outcome, const std::string& reason) {
+  if (outcome_) return;  // the first reason is the one
   outcome_ = outcome;
   reason_ = reason;
 }
@@ -478,7 +471,7 @@ void Run::prepare() {
     hold_running_lock();
     write_json(dir_ / "manifest.json", manifest_);
   } catch (const std::exception& e) {
-    end("ERROR", std::string("the run folder cannot be written: ") + e.what());
+    end(Outcome::kError, std::string("the run folder cannot be written: ") + e.what());
   }
 }
 
@@ -1252,7 +1245,7 @@ void Run::write_files() {
     for (const auto& e : errors)
       if (!e.empty()) throw std::runtime_error(e);
   } catch (const std::exception& e) {
-    end("ERROR", std::string("writing the run's files: ") + e.what());
+    end(Outcome::kError, std::string("writing the run's files: ") + e.what());
   }
   manifest_["simulated_seconds"] = simulated_s_;
   // Per unit: its capture and counts; one unit also at the top, where tools have always read them.
@@ -1311,10 +1304,10 @@ void Run::analyse() {
   for_each_unit_in_parallel(units_.size(), [&](size_t i) {
     UnitRun& u = *units_[i];
     if (u.serial.empty()) return;
-    if (outcome_ != "PASS" || !u.failure.empty()) {
-      u.result.verdict = outcome_ != "PASS" ? outcome_ : "ABORTED";
-      u.result.reason = outcome_ != "PASS" ? reason_ : u.failure;
-      u.result.results = {{"verdict", u.result.verdict},
+    if (outcome_ || !u.failure.empty()) {
+      u.result.verdict = outcome_.value_or(Outcome::kAborted);
+      u.result.reason = outcome_ ? reason_ : u.failure;
+      u.result.results = {{"verdict", core::name(u.result.verdict)},
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
       if (!flat_) try {
@@ -1332,13 +1325,13 @@ void Run::analyse() {
       u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
                                                 manifest_["units"][i]["counts"], u.rate_hz},
                                       profile_, ctx, u.dir.string());
-      u.result.verdict = u.result.results.at("verdict").get<std::string>();
+      u.result.verdict = core::outcome_or_error(u.result.results.at("verdict").get<std::string>());
       u.result.reason = u.result.results.value("reason", "");
       analysed[i] = 1;
     } catch (const std::exception& e) {
-      u.result.verdict = "ERROR";
+      u.result.verdict = Outcome::kError;
       u.result.reason = std::string("analysis: ") + e.what();
-      u.result.results = {{"verdict", "ERROR"},
+      u.result.results = {{"verdict", core::name(Outcome::kError)},
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
     }
@@ -1377,18 +1370,18 @@ void Run::analyse() {
   }
   for (const auto& u : units_)
     if (!u->serial.empty()) result_.units.push_back(u->result);
-  if (flat_ && !result_.units.empty() && outcome_ == "PASS" &&
+  if (flat_ && !result_.units.empty() && !outcome_ &&
       result_.units[0].results.value("measurements", nlohmann::json::array()).empty())
     results_ = nullptr;  // one unit that was not analysed: the run's results say why
-  if (outcome_ == "PASS") {
+  if (!outcome_) {
     if (result_.units.empty()) {
-      end("ERROR", "no unit was identified");
+      end(Outcome::kError, "no unit was identified");
     } else if (flat_) {
       outcome_ = result_.units[0].verdict;
       reason_ = result_.units[0].reason;
     } else {
       const nlohmann::json r = run_results(result_.units, manifest_);
-      outcome_ = r.at("verdict").get<std::string>();
+      outcome_ = core::outcome_or_error(r.at("verdict").get<std::string>());
       reason_ = r.at("reason").get<std::string>();
     }
   }
@@ -1397,7 +1390,7 @@ void Run::analyse() {
   } else {
     // Not analysed (ERROR, ABORTED) or several units: results.json says what is known.
     results_ = run_results(result_.units, manifest_);
-    results_["verdict"] = outcome_;
+    results_["verdict"] = core::name(outcome_.value_or(Outcome::kError));
     results_["reason"] = reason_;
   }
   try {
@@ -1411,7 +1404,7 @@ void Run::analyse() {
 
 void Run::record() {
   stage("record");
-  manifest_["outcome"] = outcome_;
+  manifest_["outcome"] = core::name(outcome_.value_or(Outcome::kError));
   manifest_["reason"] = reason_;
   const double wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
@@ -1426,7 +1419,7 @@ void Run::record() {
     warn(e.what());
   }
   release_running_lock();
-  result_.outcome = outcome_;
+  result_.outcome = outcome_.value_or(Outcome::kError);
   result_.reason = reason_;
   result_.simulated = opt_.sim;
   result_.simulated_seconds = simulated_s_;
@@ -1438,19 +1431,22 @@ void Run::record() {
 // ---------------------------------------------------------------- the public face
 
 nlohmann::json run_results(const std::vector<UnitResult>& units, const nlohmann::json& manifest) {
-  std::string verdict = "PASS", reason;
+  Outcome verdict = Outcome::kPass;
+  std::string reason;
   nlohmann::json list = nlohmann::json::array();
   for (const auto& u : units) {
-    list.push_back({{"serial", u.serial}, {"verdict", u.verdict}, {"reason", u.reason}});
-    if (verdict_rank(u.verdict) > verdict_rank(verdict)) verdict = u.verdict;
-    if (u.verdict != "PASS")
-      reason += (reason.empty() ? "" : "; ") + u.serial + " " + u.verdict + ": " + u.reason;
+    list.push_back(
+        {{"serial", u.serial}, {"verdict", core::name(u.verdict)}, {"reason", u.reason}});
+    verdict = core::worse(verdict, u.verdict);
+    if (u.verdict != Outcome::kPass)
+      reason += (reason.empty() ? "" : "; ") + u.serial + " " + core::to_string(u.verdict) + ": " +
+                u.reason;
   }
-  if (units.empty()) verdict = "ERROR", reason = "no unit";
+  if (units.empty()) verdict = Outcome::kError, reason = "no unit";
   if (reason.empty())
     reason = units.size() == 1 ? units[0].reason
                                : "all " + std::to_string(units.size()) + " units within limits";
-  nlohmann::json r = {{"verdict", verdict},
+  nlohmann::json r = {{"verdict", core::name(verdict)},
                       {"reason", reason},
                       {"units", list},
                       {"measurements", nlohmann::json::array()}};

@@ -501,8 +501,8 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
       const auto r = analyze_unit(UnitInput{(out / rel / "mag.csv").string(), table, site, counts,
                                             unit.value("rate_hz", double(profile.mag.rate_hz))},
                                   profile, ctx, (out / rel).string());
-      units.push_back({serial, r.at("verdict").get<std::string>(), r.value("reason", ""),
-                       (out / rel).string(), 0});
+      units.push_back({serial, core::outcome_or_error(r.at("verdict").get<std::string>()),
+                       r.value("reason", ""), (out / rel).string(), 0});
     }
     res = run_results(units, man);
     write_json(out / "results.json", res);
@@ -560,22 +560,22 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
     samples += n_samples;
     unit["counts"] = {{"mag_samples", n_samples}, {"mag_dropped_bytes", hs.dropped_bytes}};
     UnitResult u{serial,
-                 "INTERRUPTED",
+                 core::Outcome::kInterrupted,
                  reason,
                  fs::absolute(dir).string(),
-                 {{"verdict", "INTERRUPTED"},
+                 {{"verdict", core::name(core::Outcome::kInterrupted)},
                   {"reason", reason},
                   {"measurements", nlohmann::json::array()}}};
     if (dir != run_dir) write_json(dir / "results.json", u.results);
     units.push_back(u);
   }
-  man["outcome"] = "INTERRUPTED";
+  man["outcome"] = core::name(core::Outcome::kInterrupted);
   man["reason"] = reason;
   man["counts"] = {
       {"mag_samples", samples}, {"gnss_fixes", fixes.size()}, {"table_polls", polls.size()}};
   man["recovered"] = {{"code_version", kCodeVersion}};
   nlohmann::json res = run_results(units, man);
-  res["verdict"] = "INTERRUPTED";
+  res["verdict"] = core::name(core::Outcome::kInterrupted);
   res["reason"] = reason;
   write_json(run_dir / "results.json", res);
   seal_manifest(run_dir.string(), man);
@@ -587,13 +587,13 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
       !db_path.empty() ? db_path : man.value("host", nlohmann::json::object()).value("db", "");
   if (!db.empty()) {
     if (units.empty())
-      units.push_back({man.value("unit", "unknown"), "INTERRUPTED", reason,
+      units.push_back({man.value("unit", "unknown"), core::Outcome::kInterrupted, reason,
                        fs::absolute(run_dir).string(), res});
     std::vector<RecordedUnit> recorded;
     for (const auto& u : units) {
       const bool named = units.size() == 1 && man.value("unit", "unknown") != "unknown";
-      recorded.push_back(
-          {named ? man.value("unit", u.serial) : u.serial, u.dir, u.verdict, u.reason, u.results});
+      recorded.push_back({named ? man.value("unit", u.serial) : u.serial, u.dir,
+                          core::to_string(u.verdict), u.reason, u.results});
     }
     const auto rec = records::record_or_spool(db, run_record(man, recorded), records::outbox_dir());
     if (!rec.spooled.empty())

@@ -59,16 +59,16 @@ void RunLog::on_measurement(const std::string& unit, const nlohmann::json& m) {
   write(spdlog::level::debug,
         "measurement" + (unit.empty() ? "" : " of " + unit) + ": " + m.dump());
 }
-void RunLog::on_unit_verdict(const std::string& unit, const std::string& verdict,
+void RunLog::on_unit_verdict(const std::string& unit, core::Outcome verdict,
                              const std::string& reason) {
   write(spdlog::level::info,
-        "unit " + unit + ": " + verdict + (reason.empty() ? "" : ": " + reason));
+        "unit " + unit + ": " + core::to_string(verdict) + (reason.empty() ? "" : ": " + reason));
 }
 void RunLog::on_finished(const RunResult& result, const nlohmann::json& /*manifest*/,
                          const nlohmann::json& /*results*/) {
-  write(result.outcome == "PASS" || result.outcome == "MARGINAL" ? spdlog::level::info
-                                                                 : spdlog::level::warn,
-        "run " + result.outcome + (result.reason.empty() ? "" : ": " + result.reason));
+  write(core::accepted(result.outcome) ? spdlog::level::info : spdlog::level::warn,
+        "run " + core::to_string(result.outcome) +
+            (result.reason.empty() ? "" : ": " + result.reason));
   log_->flush();
 }
 

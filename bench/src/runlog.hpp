@@ -28,7 +28,7 @@ class RunLog final : public RunObserver {
   void on_samples(const std::string& unit, size_t samples, uint64_t dropped_bytes) override;
   void on_unit_failed(const std::string& unit, const std::string& why) override;
   void on_measurement(const std::string& unit, const nlohmann::json& m) override;
-  void on_unit_verdict(const std::string& unit, const std::string& verdict,
+  void on_unit_verdict(const std::string& unit, core::Outcome verdict,
                        const std::string& reason) override;
   void on_finished(const RunResult& result, const nlohmann::json& manifest,
                    const nlohmann::json& results) override;

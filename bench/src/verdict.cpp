@@ -171,13 +171,13 @@ Judgement judge(const std::vector<Measurement>& ms, const Profile& profile,
   for (const auto* part : {&gate_fails, &fails})
     if (!part->empty()) reason += (reason.empty() ? "" : "; ") + joined(*part);
   if (!reason.empty()) {
-    j.verdict = "FAIL";
+    j.verdict = core::Outcome::kFail;
     j.reason = reason;
   } else if (!marginals.empty()) {
-    j.verdict = "MARGINAL";
+    j.verdict = core::Outcome::kMarginal;
     j.reason = "within limits, marginal: " + joined(marginals);
   } else {
-    j.verdict = "PASS";
+    j.verdict = core::Outcome::kPass;
     const auto checked = std::count_if(j.measurements.begin(), j.measurements.end(),
                                        [](const auto& e) { return e["outcome"] != "UNCHECKED"; });
     j.reason = "all " + std::to_string(checked) +

@@ -5,12 +5,16 @@
 #include <set>
 #include <stdexcept>
 
+#include "hilbench/core/outcome.hpp"
+
 namespace hilbench::records {
 
 namespace {
 
+// A measurement's outcome: PASS, MARGINAL or FAIL when its limits judged it, else UNCHECKED.
 bool is_checked(const std::string& outcome) {
-  return outcome == "PASS" || outcome == "MARGINAL" || outcome == "FAIL";
+  const auto o = core::parse_outcome(outcome);
+  return o && core::judged(*o);
 }
 
 // The fold of one value into a summary; `first_of_unit`: this unit's first checked value here.
@@ -28,7 +32,7 @@ void add(Summary& s, const MeasuredValue& v, bool first_of_unit) {
   s.high = v.high;
   if (!is_checked(v.outcome)) return;
   ++s.checked;
-  const bool ok = v.outcome != "FAIL";
+  const bool ok = core::parse_outcome(v.outcome) != core::Outcome::kFail;
   s.passed += ok;
   if (first_of_unit) ++s.units, s.units_first_passed += ok;
 }

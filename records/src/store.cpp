@@ -11,6 +11,7 @@
 
 #include <set>
 #include "hilbench/core/io.hpp"
+#include "hilbench/core/outcome.hpp"
 #include "hilbench/version.hpp"
 
 namespace hilbench::records {
@@ -218,6 +219,11 @@ void insert_rows(Connection& c, const std::string& head,
   }
 }
 
+std::string allowed_outcomes() {
+  std::string list;
+  for (const auto& o : outcomes()) list += (list.empty() ? "" : ", ") + o;
+  return list;
+}
 }  // namespace
 
 int schema_version(Connection& c) {
@@ -270,20 +276,19 @@ void check_filter(const Filter& f) {
   }
   if (!f.outcome.empty() && !is_outcome(f.outcome))
     throw std::invalid_argument("--outcome '" + f.outcome +
-                                "': not an outcome (allowed: PASS, MARGINAL, FAIL, ERROR, "
-                                "ABORTED, INTERRUPTED)");
+                                "': not an outcome (allowed: " + allowed_outcomes() + ")");
   if (!f.mode.empty() && f.mode != "simulated" && f.mode != "hardware")
     throw std::invalid_argument("--mode '" + f.mode + "': allowed: simulated, hardware");
 }
 
 const std::vector<std::string>& outcomes() {
-  static const std::vector<std::string> all = {"PASS",  "MARGINAL", "FAIL",
-                                               "ERROR", "ABORTED",  "INTERRUPTED"};
+  static const std::vector<std::string> all(std::begin(core::kOutcomeNames),
+                                            std::end(core::kOutcomeNames));
   return all;
 }
 
 bool is_outcome(const std::string& s) {
-  return std::find(outcomes().begin(), outcomes().end(), s) != outcomes().end();
+  return core::parse_outcome(s).has_value();
 }
 
 bool is_uuid(const std::string& s) {
@@ -300,8 +305,8 @@ void check_record(const RunRecord& r, const std::string& where) {
   static const std::set<std::string> measured = {"PASS", "MARGINAL", "FAIL", "UNCHECKED", ""};
   for (const auto& u : r.units) {
     if (!is_outcome(u.outcome))
-      throw bad("unit " + u.unit + ": outcome '" + u.outcome + "' is not an outcome (allowed: " +
-                "PASS, MARGINAL, FAIL, ERROR, ABORTED, INTERRUPTED)");
+      throw bad("unit " + u.unit + ": outcome '" + u.outcome +
+                "' is not an outcome (allowed: " + allowed_outcomes() + ")");
     for (const auto& m : u.measurements)
       if (!measured.count(m.outcome))
         throw bad("unit " + u.unit + ": measurement " + m.name + ": outcome '" + m.outcome +

@@ -66,11 +66,10 @@ void Hub::begin_run(const std::string& unit, const std::string& profile,
   push("run", status_locked());
 }
 
-void Hub::end_run(const std::string& outcome, const std::string& reason,
-                  const std::string& report_url) {
+void Hub::end_run(core::Outcome outcome, const std::string& reason, const std::string& report_url) {
   std::lock_guard<std::mutex> g(m_);
   run_.state = "done";
-  run_.verdict = outcome;
+  run_.verdict = core::to_string(outcome);
   run_.reason = reason;
   run_.report_url = report_url;
   push("verdict", status_locked());
@@ -295,8 +294,9 @@ void Hub::on_measurement(const std::string& unit, const nlohmann::json& m) {
   push("measurement", e);
 }
 
-void Hub::on_unit_verdict(const std::string& unit, const std::string& verdict,
+void Hub::on_unit_verdict(const std::string& unit, core::Outcome outcome,
                           const std::string& reason) {
+  const std::string verdict = core::to_string(outcome);
   std::lock_guard<std::mutex> g(m_);
   for (auto& u : run_.units)
     if (u["serial"] == unit) u["verdict"] = verdict, u["reason"] = reason;

@@ -390,7 +390,7 @@ struct Server::Impl {
       try {
         r = bench::run_profile(o);
       } catch (const std::exception& e) {  // a profile refused before anything started
-        r.outcome = "ERROR";
+        r.outcome = core::Outcome::kError;
         r.reason = e.what();
       }
       std::string report;
@@ -399,11 +399,11 @@ struct Server::Impl {
         if (fs::exists(fs::path(r.run_dir) / "report.html"))
           report = "/runs/" + run_id + "/report.html";
       }
-      std::printf("station: run %s: %s%s%s\n", run_id.c_str(), r.outcome.c_str(),
+      std::printf("station: run %s: %s%s%s\n", run_id.c_str(), core::to_string(r.outcome).c_str(),
                   r.reason.empty() ? "" : " - ", r.reason.c_str());
-      note(r.outcome == "PASS" || r.outcome == "MARGINAL" ? spdlog::level::info
-                                                          : spdlog::level::warn,
-           "run " + run_id + ": " + r.outcome + (r.reason.empty() ? "" : " - " + r.reason));
+      note(core::accepted(r.outcome) ? spdlog::level::info : spdlog::level::warn,
+           "run " + run_id + ": " + core::to_string(r.outcome) +
+               (r.reason.empty() ? "" : " - " + r.reason));
       std::fflush(stdout);
       update_runs();  // its row is listed by the time a page hears the verdict
       self.hub_.end_run(r.outcome, r.reason, report);

@@ -48,7 +48,7 @@ static void BM_Run(benchmark::State& state) {
     x += r.simulated_seconds / r.wall_seconds;
     x_live += r.simulated_seconds / r.live_wall_seconds;
     lost += man["counts"].value("mag_samples_sent", 0.0) - man["counts"].value("mag_samples", 0.0);
-    passed += r.outcome == "PASS";
+    passed += r.outcome == hilbench::core::Outcome::kPass;
     std::filesystem::remove_all(o.out_dir);
   }
   const double runs = static_cast<double>(n);
@@ -103,7 +103,7 @@ static void BM_Units(benchmark::State& state) {
       lost += u["counts"].value("mag_samples_sent", 0.0) - u["counts"].value("mag_samples", 0.0);
       rate = u.value("rate_hz", 0.0);
     }
-    passed += r.outcome == "PASS";
+    passed += r.outcome == hilbench::core::Outcome::kPass;
     std::filesystem::remove_all(o.out_dir);
   }
   std::filesystem::remove(cfg);

@@ -357,10 +357,10 @@ bench::RunResult run_with_fault(bench::RunOptions o, const std::function<void(Ca
 
 TEST(CanRun, ShortProfilePassesOverCan) {
   const auto r = bench::run_profile(can_run("pass", {40, 41, 42}));
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   // In lockstep over the bus too: the same seed, the same files.
   const auto again = bench::run_profile(can_run("pass_again", {40, 41, 42}));
-  ASSERT_EQ(again.outcome, "PASS") << again.reason;
+  ASSERT_EQ(again.outcome, hilbench::core::Outcome::kPass) << again.reason;
   for (const char* f : {"mag.csv", "table.csv", "truth.csv", "filtered.csv", "raw/hmr2300r.bin"}) {
     std::ifstream x(fs::path(r.run_dir) / f, std::ios::binary),
         y(fs::path(again.run_dir) / f, std::ios::binary);
@@ -379,7 +379,7 @@ TEST(CanRun, NodeFallingSilentAbortsTheRunAndKeepsTheLogs) {
   // (The stop that the engine's teardown sends is StopAllHaltsEveryAxis above.)
   const auto o = can_run("silent", {43, 44, 45});
   const auto r = run_with_fault(o, [](CanFaults& f) { f.silent_node = 45; });
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_NE(r.reason.find("node 45 (yaw)"), std::string::npos) << r.reason;
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
   EXPECT_EQ(man["outcome"], "ABORTED");
@@ -394,7 +394,7 @@ TEST(CanRun, EmcyAbortsTheRunWithTheAxisAndTheCode) {
   auto o = can_run("emcy", {46, 47, 48});
   o.on_sim_started = [](bench::SimWorld& w) { w.can_server()->faults().stuck_axis = 1; };
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_NE(r.reason.find("pitch axis fault: following error"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find("(node 47 EMCY 0x8611 following error"), std::string::npos) << r.reason;
 }
@@ -402,7 +402,7 @@ TEST(CanRun, EmcyAbortsTheRunWithTheAxisAndTheCode) {
 TEST(CanRun, BusOffAbortsTheRun) {
   const auto r =
       run_with_fault(can_run("busoff", {52, 53, 54}), [](CanFaults& f) { f.bus_off = true; });
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_NE(r.reason.find("bus-off"), std::string::npos) << r.reason;
   EXPECT_TRUE(fs::exists(fs::path(r.run_dir) / "table.csv"));
 }

@@ -152,7 +152,7 @@ TEST(FullDisk, AReanalysisThatCannotWriteItsFilesSaysWhich) {
       ::testing::TempDir() + "/hilbench_reanalysis_" + std::to_string(::getpid());
   std::filesystem::remove_all(out);
   const auto r = bench::run_profile(short_sim_run(out, ""));
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const auto profile = bench::load_profile(app::fixtures_dir() + "/profiles/short.yaml");
   const auto man = nlohmann::json::parse(std::ifstream(out + "/manifest.json"));
   for (const std::string file : {"calibration.json", "results.json"}) {
@@ -183,7 +183,7 @@ TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
     if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs here (needs CAP_SYS_ADMIN)";
     disk.fill();
     const auto r = bench::run_profile(short_sim_run(disk.dir() + "/full_at_start", db));
-    EXPECT_EQ(r.outcome, "ERROR");
+    EXPECT_EQ(r.outcome, hilbench::core::Outcome::kError);
     EXPECT_NE(r.reason.find("the run folder cannot be written"), std::string::npos) << r.reason;
     EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
     EXPECT_EQ(r.simulated_seconds, 0) << "the table moved without a place to log";
@@ -192,7 +192,9 @@ TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
     SmallDisk disk("200k");  // room for the start of the captures, not for the run
     ASSERT_TRUE(disk.mounted());
     const auto r = bench::run_profile(short_sim_run(disk.dir() + "/fills_mid_run", db));
-    EXPECT_TRUE(r.outcome == "ABORTED" || r.outcome == "ERROR") << r.outcome;
+    EXPECT_TRUE(r.outcome == hilbench::core::Outcome::kAborted ||
+                r.outcome == hilbench::core::Outcome::kError)
+        << r.outcome;
     EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
     std::ifstream man(disk.dir() + "/fills_mid_run/manifest.json");
     std::stringstream text;
@@ -207,7 +209,9 @@ TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
     auto o = short_sim_run(disk.dir() + "/four_units", "");
     o.sim_config = app::fixtures_dir() + "/sim/four_units.yaml";
     const auto r = bench::run_profile(o);
-    EXPECT_TRUE(r.outcome == "ABORTED" || r.outcome == "ERROR") << r.outcome;
+    EXPECT_TRUE(r.outcome == hilbench::core::Outcome::kAborted ||
+                r.outcome == hilbench::core::Outcome::kError)
+        << r.outcome;
     EXPECT_NE(r.reason.find("No space left on device"), std::string::npos) << r.reason;
   }
   const auto rows = bench::run_history(db, "");
@@ -330,7 +334,7 @@ TEST(DamagedRun, ACutIndexIsFoundAndAFailedAnalyzeLeavesNothing) {
   std::filesystem::remove_all(dir);
   auto o = short_sim_run(dir, "");
   const auto r = bench::run_profile(o);
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const std::string idx = dir + "/raw/hmr2300r.idx.csv";
   std::ifstream in(idx);
   std::vector<std::string> lines;
@@ -575,7 +579,7 @@ TEST(Tools, CalibrateFilterAndDecodeReadARunsOwnFiles) {
   fs::remove_all(base);
   fs::create_directories(base);
   const auto r = bench::run_profile(short_sim_run(base + "/run", ""));
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const std::string dir = r.run_dir;
   const auto truth = app::read_csv(dir + "/truth.csv");
   for (const auto& row : truth.rows)

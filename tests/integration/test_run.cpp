@@ -58,7 +58,7 @@ nlohmann::json load(const fs::path& p) {
 TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   const auto o = short_run("pass");
   const auto r = bench::run_profile(o);
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const fs::path d(r.run_dir);
   for (const char* f : {"manifest.json", "mag.csv", "gnss.csv", "truth.csv", "table.csv",
                         "calibration.json", "results.json", "filtered.csv", "raw/hmr2300r.bin",
@@ -176,7 +176,7 @@ TEST(Report, EveryPlotIsAWholePictureTheRightWayUp) {
   if (!display || !*display) GTEST_SKIP() << "no X display (./hilbench test runs under xvfb-run)";
   const auto o = short_run("plots");
   const auto r = bench::run_profile(o);
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const auto pngs = bench::write_report(r.run_dir);
   ASSERT_EQ(pngs.size(), 17u);
   for (const auto& name : pngs) {
@@ -216,7 +216,7 @@ TEST(EndToEnd, InterruptedRunIsAbortedWithTheTableStoppedAndLogsKept) {
                             stop->request_from_signal("interrupted (test)");
                           }});
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   // Seen within the engine's 0.25 s of simulated time.
   EXPECT_GE(r.simulated_seconds, 5.0);
   EXPECT_LE(r.simulated_seconds, 5.3);
@@ -236,7 +236,7 @@ TEST(EndToEnd, AStopAskedBeforeTheRunBeginsIsKept) {
   o.stop->request("stopped before it began (test)");
   o.stop->request("a second reason, not recorded");
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_EQ(r.reason, "stopped before it began (test)");
   EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["counts"]["table_polls"], 0);
   EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
@@ -254,10 +254,10 @@ TEST(EndToEnd, TwoRunsInOneProcessStopApart) {
   std::thread tb([&] { rb = bench::run_profile(b); });
   ta.join();
   tb.join();
-  EXPECT_EQ(ra.outcome, "ABORTED");
+  EXPECT_EQ(ra.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_EQ(ra.reason, "stop a");
   EXPECT_LE(ra.simulated_seconds, 3.3);
-  EXPECT_EQ(rb.outcome, "PASS") << rb.reason;
+  EXPECT_EQ(rb.outcome, hilbench::core::Outcome::kPass) << rb.reason;
   EXPECT_GT(rb.simulated_seconds, 30.0);
 }
 
@@ -273,7 +273,7 @@ TEST(EndToEnd, ControllerFallingSilentAbortsTheRunAndKeepsTheLogs) {
   auto o = short_run("silent");
   o.sim_events.push_back({5.0, [](bench::SimWorld& w) { w.server().faults().silent = true; }});
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_NE(r.reason.find("turntable link lost"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find("no reply from modbus-tcp://127.0.0.1:"), std::string::npos) << r.reason;
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
@@ -304,7 +304,7 @@ TEST(EndToEnd, ControllerFallingSilentAbortsTheRunAndKeepsTheLogs) {
 TEST(EndToEnd, TheRunLogKeepsEveryLineWithItsUtcAndRunTime) {
   const auto o = short_run("runlog");
   const auto r = bench::run_profile(o);
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   std::ifstream in(fs::path(r.run_dir) / "run.log");
   std::vector<std::string> lines;
   for (std::string l; std::getline(in, l);) lines.push_back(l);
@@ -342,7 +342,7 @@ TEST(EndToEnd, StuckAxisAbortsWithTheAxisAndTheFault) {
   auto o = short_run("stuck");
   o.on_sim_started = [](bench::SimWorld& w) { w.server().faults().stuck_axis = 1; };
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_NE(r.reason.find("pitch axis fault: following error"), std::string::npos) << r.reason;
 }
 
@@ -412,7 +412,7 @@ TEST(HardwareMode, NothingMovesWithoutConfirmation) {
   };
   const auto r = bench::run_profile(o);
   EXPECT_TRUE(asked);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   EXPECT_EQ(r.reason, "motion not confirmed by the operator: nothing moved");
   const auto att = dev.world.server().requests();
   EXPECT_GT(att, 0u);  // it talked to the controller (identity, limits) ...
@@ -536,7 +536,8 @@ TEST(StationView, EventsAreNumberedAndAViewerThatFellBehindStartsAgainFromASnaps
   EXPECT_EQ(snap["status"]["state"], "running");
   EXPECT_TRUE(snap["status"]["verdict"].is_null());
   EXPECT_EQ(snap["sensors"]["2300R-1"]["samples"], 2);
-  hub.end_run("FAIL", "mag_mae_filtered_pct = 3 %", "/runs/run-a/report.html");
+  hub.end_run(hilbench::core::Outcome::kFail, "mag_mae_filtered_pct = 3 %",
+              "/runs/run-a/report.html");
   EXPECT_EQ(hub.status()["verdict"], "FAIL");
   EXPECT_EQ(hub.status()["unit"], "U-1");
 }
@@ -568,12 +569,12 @@ TEST(HardwareMode, NeedsATableConfig) {
 
 TEST(EndToEnd, SecondPassVerifiesACalibrationAgainstTruth) {
   const auto first = bench::run_profile(short_run("cal_first"));
-  ASSERT_EQ(first.outcome, "PASS") << first.reason;
+  ASSERT_EQ(first.outcome, hilbench::core::Outcome::kPass) << first.reason;
   auto o = short_run("cal_verify");
   o.seed = 6;
   o.verify_with = first.run_dir + "/calibration.json";
   const auto second = bench::run_profile(o);
-  ASSERT_EQ(second.outcome, "PASS") << second.reason;
+  ASSERT_EQ(second.outcome, hilbench::core::Outcome::kPass) << second.reason;
   const auto res = load(fs::path(second.run_dir) / "results.json");
   auto value = [&](const nlohmann::json& r, const std::string& name) {
     for (const auto& m : r["measurements"])
@@ -631,7 +632,7 @@ TEST(Lockstep, SameSeedSameFilesBesideTwoBusyProcesses) {
     o.db_path.clear();
     hilbench::testing::CpuBurners burn(2, 120);
     runs.push_back(bench::run_profile(o));
-    ASSERT_EQ(runs.back().outcome, "PASS") << runs.back().reason;
+    ASSERT_EQ(runs.back().outcome, hilbench::core::Outcome::kPass) << runs.back().reason;
   }
   const fs::path a(runs[0].run_dir), b(runs[1].run_dir), c(runs[2].run_dir);
   for (const char* f : kRunFiles) {
@@ -658,8 +659,8 @@ TEST(EndToEnd, ACompressedRunFolderHoldsThePlainRunsFilesInGzip) {
   plain_o.db_path.clear(), gz_o.db_path.clear();
   gz_o.compress = true;
   const auto plain = bench::run_profile(plain_o), gz = bench::run_profile(gz_o);
-  ASSERT_EQ(plain.outcome, "PASS") << plain.reason;
-  ASSERT_EQ(gz.outcome, "PASS") << gz.reason;
+  ASSERT_EQ(plain.outcome, hilbench::core::Outcome::kPass) << plain.reason;
+  ASSERT_EQ(gz.outcome, hilbench::core::Outcome::kPass) << gz.reason;
   const fs::path p(plain.run_dir), z(gz.run_dir);
   auto same_after_gunzip = [](const fs::path& gz_file, const fs::path& plain_file) {
     return std::system(
@@ -697,7 +698,7 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
   auto o = short_run("dead_hmr");
   o.sim_events.push_back({5.0, [](bench::SimWorld& w) { w.magnetometer().inject_dead(true); }});
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ABORTED");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);
   // The simulated unit reports the serial typed for it (short_run's --unit).
   EXPECT_NE(r.reason.find("HMR2300R SN-42 on /dev/pts/"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find(" silent for 1 s"), std::string::npos) << r.reason;
@@ -719,7 +720,7 @@ TEST(Lockstep, MagnetometerDyingMidRunAbortsAfterOneSecondOfSilence) {
 // times moved as a host that slipped would have stamped them.
 TEST(TimingHealth, SlippedTimeBasesFailWithTheirOwnReason) {
   const auto r = bench::run_profile(short_run("timing"));
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const auto profile = bench::load_profile(app::fixtures_dir() + "/profiles/short.yaml");
   const auto man = load(fs::path(r.run_dir) / "manifest.json");
   auto analyse_with = [&](const std::string& name, const std::function<void(app::Table&)>& edit) {
@@ -768,7 +769,7 @@ TEST(Units, FourUnitsOneProfileOneDistortedUnitFailsAlone) {
   o.unit = "unknown";
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
-  EXPECT_EQ(r.outcome, "FAIL") << r.reason;
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kFail) << r.reason;
   // Its 1.4 G of hard iron fails the profile's limit and the fit's offset gate (±1 G an axis).
   EXPECT_NE(r.reason.find("2300R-00923 FAIL: calibration gate offset_in_range failed"),
             std::string::npos)
@@ -808,7 +809,7 @@ TEST(Units, FourUnitsOneProfileOneDistortedUnitFailsAlone) {
   for (const auto& u : r.units) {
     const auto hist = bench::run_history(o.db_path, u.serial);
     ASSERT_FALSE(hist.empty()) << u.serial;
-    EXPECT_EQ(hist.front().outcome, u.verdict);
+    EXPECT_EQ(hist.front().outcome, hilbench::core::to_string(u.verdict));
     EXPECT_EQ(hist.front().id, u.db_row);
   }
   EXPECT_EQ(expect_reanalysis_equal(r)["verdict"], "FAIL");
@@ -820,17 +821,17 @@ TEST(Units, AUnitThatDiesFailsAloneAndTheOthersFinish) {
   o.sim_events.push_back({5.0, [](bench::SimWorld& w) { w.magnetometer(2).inject_dead(true); }});
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
-  EXPECT_EQ(r.outcome, "ABORTED");  // the worst unit's
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kAborted);  // the worst unit's
   for (const auto& u : r.units) {
     if (u.serial == "2300R-00419") {
-      EXPECT_EQ(u.verdict, "ABORTED");
+      EXPECT_EQ(u.verdict, hilbench::core::Outcome::kAborted);
       EXPECT_NE(u.reason.find("HMR2300R 2300R-00419 on /dev/pts/"), std::string::npos) << u.reason;
       EXPECT_NE(u.reason.find("silent for 1 s"), std::string::npos) << u.reason;
     } else if (u.serial == "2300R-00923") {  // the distorted one: its offset fails the gate
-      EXPECT_EQ(u.verdict, "FAIL") << u.reason;
+      EXPECT_EQ(u.verdict, hilbench::core::Outcome::kFail) << u.reason;
       EXPECT_NE(u.reason.find("offset_in_range"), std::string::npos) << u.reason;
     } else {
-      EXPECT_EQ(u.verdict, "PASS") << u.serial << ": " << u.reason;
+      EXPECT_EQ(u.verdict, hilbench::core::Outcome::kPass) << u.serial << ": " << u.reason;
     }
   }
   // The run went on to its end: the other units have their whole profile.
@@ -856,7 +857,7 @@ TEST(Units, BadUnitConfigurationsAreRefusedWithTheirLine) {
   auto o = dev.options("port_twice");
   o.magnetometer_devs = {dev.world.magnetometer_path(), dev.world.magnetometer_path()};
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "ERROR");
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kError);
   EXPECT_NE(r.reason.find("given twice"), std::string::npos) << r.reason;
   EXPECT_EQ(dev.world.server().requests(), 0u);
 }
@@ -941,7 +942,7 @@ TEST(Station, SimulatedUnitsMustFitTheStationsPlaces) {
   o.station = "unknown";
   o.db_path.clear();
   auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "PASS") << r.reason;
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["station"], "line-3");
 
   // The reason a sim config on this station is refused with, nothing having moved.
@@ -993,7 +994,7 @@ TEST(Units, FourUnitsOnOneRs485LineArePolledByDeviceId) {
   o.db_path.clear();
   const auto r = bench::run_profile(o);
   ASSERT_EQ(r.units.size(), 4u);
-  EXPECT_EQ(r.outcome, "PASS") << r.reason;
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const fs::path d(r.run_dir);
   const auto man = load(d / "manifest.json");
   for (const auto& u : man["units"]) {
@@ -1060,7 +1061,7 @@ limits:
   auto o = short_run("spin_gate");
   o.profile_path = write_file("spin.yaml", spin);
   const auto r = bench::run_profile(o);
-  EXPECT_EQ(r.outcome, "FAIL") << r.reason;
+  EXPECT_EQ(r.outcome, hilbench::core::Outcome::kFail) << r.reason;
   EXPECT_NE(r.reason.find("calibration gate sphere_coverage failed"), std::string::npos)
       << r.reason;
   const auto res = load(fs::path(r.run_dir) / "results.json");
@@ -1074,7 +1075,7 @@ limits:
   info.profile_path =
       write_file("spin_info.yaml", spin + "informational_gates: [sphere_coverage]\n");
   const auto ri = bench::run_profile(info);
-  EXPECT_EQ(ri.outcome, "PASS") << ri.reason;
+  EXPECT_EQ(ri.outcome, hilbench::core::Outcome::kPass) << ri.reason;
 }
 
 // Issue 15 item 9: the paper's attitude solution as run measurements. The shipped spin profile on a
@@ -1085,7 +1086,7 @@ TEST(Spin, TheMagnetometerMeasuresTheSpinRateAndTheReceiverItsPath) {
   o.profile_path = app::fixtures_dir() + "/profiles/spin.yaml";
   o.sim_config = app::fixtures_dir() + "/sim/moving_receiver.yaml";
   const auto r = bench::run_profile(o);
-  ASSERT_EQ(r.outcome, "PASS") << r.reason;
+  ASSERT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
   const fs::path d(r.run_dir);
   const auto res = load(d / "results.json");
   const auto& steps = res["spin"]["steps"];

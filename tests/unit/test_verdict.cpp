@@ -49,7 +49,7 @@ TEST(Verdict, LimitsReadAsAnEngineerWritesThem) {
 TEST(Verdict, AFailedCalibrationGateFailsTheRunUnlessInformational) {
   bench::Profile p = profile_with({high("mag_mae_filtered_pct", 1.5)});
   const auto j = bench::judge(kGood, p, calibration(0.67));
-  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_EQ(j.verdict, hilbench::core::Outcome::kFail);
   EXPECT_NE(j.reason.find("calibration gate sphere_coverage failed: 0.67 below 0.7 (truth fit)"),
             std::string::npos)
       << j.reason;
@@ -57,14 +57,14 @@ TEST(Verdict, AFailedCalibrationGateFailsTheRunUnlessInformational) {
   EXPECT_FALSE(j.gates[0]["pass"].get<bool>());
   p.informational_gates = {"sphere_coverage"};
   const auto info = bench::judge(kGood, p, calibration(0.67));
-  EXPECT_EQ(info.verdict, "PASS") << info.reason;
+  EXPECT_EQ(info.verdict, hilbench::core::Outcome::kPass) << info.reason;
   EXPECT_TRUE(info.gates[0]["informational"].get<bool>());
 }
 
 TEST(Verdict, MarginalIsItsOwnHeadlineWithTheMargin) {
   const auto j = bench::judge(kGood, profile_with({high("mag_mae_filtered_pct", 0.65, 0.1)}),
                               calibration(0.9));
-  EXPECT_EQ(j.verdict, "MARGINAL");
+  EXPECT_EQ(j.verdict, hilbench::core::Outcome::kMarginal);
   EXPECT_EQ(j.reason,
             "within limits, marginal: mag_mae_filtered_pct = 0.6 % (limit \u2264 0.65 %, margin "
             "0.05)");
@@ -72,7 +72,7 @@ TEST(Verdict, MarginalIsItsOwnHeadlineWithTheMargin) {
   EXPECT_NEAR(j.measurements[0]["margin"].get<double>(), 0.05, 1e-12);
   const auto pass =
       bench::judge(kGood, profile_with({high("mag_mae_filtered_pct", 1.5)}), calibration(0.9));
-  EXPECT_EQ(pass.verdict, "PASS");
+  EXPECT_EQ(pass.verdict, hilbench::core::Outcome::kPass);
   EXPECT_EQ(pass.reason, "all 3 checked measurements within limits, every calibration gate passed");
 }
 
@@ -83,7 +83,7 @@ TEST(Verdict, TimingFirstThenGatesThenMeasurementsAndUnknownLimitsByLine) {
   const auto j =
       bench::judge(ms, profile_with({high("mag_mae_filtered_pct", 1.5), high("no_such_thing", 1)}),
                    calibration(0.5));
-  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_EQ(j.verdict, hilbench::core::Outcome::kFail);
   EXPECT_EQ(j.reason.rfind("timing: mag_latency_ms = \u221220 ms (limit \u22125 \u2026 50 ms)", 0),
             0u)
       << j.reason;
@@ -99,7 +99,7 @@ TEST(Verdict, ANonFiniteValueFailsItsLimit) {
   ms[0].value = NAN;
   const auto j =
       bench::judge(ms, profile_with({high("mag_mae_filtered_pct", 1.5)}), calibration(0.9));
-  EXPECT_EQ(j.verdict, "FAIL");
+  EXPECT_EQ(j.verdict, hilbench::core::Outcome::kFail);
   EXPECT_EQ(j.measurements[0]["outcome"], "FAIL");
   EXPECT_EQ(j.measurements[2]["description"],
             "spread of receipt times around the sensor's sample grid (timing health)");
@@ -111,21 +111,27 @@ TEST(Verdict, ANonFiniteValueFailsItsLimit) {
 TEST(Verdict, TheRunIsItsWorstUnitOverEveryPairOfOutcomes) {
   const std::vector<std::string> order = {"PASS",  "MARGINAL", "FAIL",
                                           "ERROR", "ABORTED",  "INTERRUPTED"};
+  using hilbench::core::Outcome;
+  const auto outcome = [](const std::string& s) { return hilbench::core::parse_outcome(s); };
+  for (const auto& o : order) ASSERT_TRUE(outcome(o)) << o;
   for (size_t i = 0; i < order.size(); ++i)
     for (size_t j = 0; j < order.size(); ++j) {
       const std::vector<hilbench::bench::UnitResult> units = {
-          {"SN-A", order[i], order[i] == "PASS" ? "" : "a's reason", "/a", {}},
-          {"SN-B", order[j], order[j] == "PASS" ? "" : "b's reason", "/b", {}}};
+          {"SN-A", *outcome(order[i]), order[i] == "PASS" ? "" : "a's reason", "/a", {}},
+          {"SN-B", *outcome(order[j]), order[j] == "PASS" ? "" : "b's reason", "/b", {}}};
       const auto r = hilbench::bench::run_results(units, nlohmann::json::object());
       EXPECT_EQ(r["verdict"], order[std::max(i, j)]) << order[i] << " + " << order[j];
       const std::string reason = r["reason"];
       EXPECT_EQ(reason.find("SN-A " + order[i]) != std::string::npos, order[i] != "PASS") << reason;
       EXPECT_EQ(reason.find("SN-B " + order[j]) != std::string::npos, order[j] != "PASS") << reason;
     }
-  // A word the vocabulary does not have is never taken for acceptance.
-  const auto odd = hilbench::bench::run_results(
-      {{"SN-A", "PASS", "", "/a", {}}, {"SN-B", "BOGUS", "?", "/b", {}}}, nlohmann::json::object());
-  EXPECT_EQ(odd["verdict"], "BOGUS");
+  // A word the vocabulary does not have is never taken for acceptance: read back, it is an ERROR.
+  EXPECT_FALSE(outcome("BOGUS"));
+  EXPECT_FALSE(outcome("pass"));
+  EXPECT_EQ(hilbench::core::outcome_or_error("BOGUS"), Outcome::kError);
+  EXPECT_EQ(hilbench::core::outcome_or_error(""), Outcome::kError);
+  EXPECT_TRUE(hilbench::core::accepted(Outcome::kMarginal));
+  EXPECT_FALSE(hilbench::core::accepted(Outcome::kFail));
 }
 
 // Names from devices and operators (issue 31): one rule for every serial, one way to a folder name.

@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "hilbench/core/outcome.hpp"
 #include "hilbench/sensors/devices.hpp"
 
 namespace hilbench::bench {
@@ -75,7 +76,7 @@ class RunObserver {
   virtual void on_unit_failed(const std::string& /*unit*/, const std::string& /*why*/) {}
   /// One measurement of one unit, with its limits and outcome (results.json's form).
   virtual void on_measurement(const std::string& /*unit*/, const nlohmann::json& /*m*/) {}
-  virtual void on_unit_verdict(const std::string& /*unit*/, const std::string& /*verdict*/,
+  virtual void on_unit_verdict(const std::string& /*unit*/, core::Outcome /*verdict*/,
                                const std::string& /*reason*/) {}
   /// The run is over: its folder is complete (manifest.json, results.json).
   virtual void on_finished(const RunResult& /*result*/, const nlohmann::json& /*manifest*/,

@@ -14,6 +14,7 @@
 #include "hilbench/app/csv.hpp"
 #include "hilbench/bench/events.hpp"
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/core/outcome.hpp"
 
 namespace hilbench::bench {
 
@@ -94,8 +95,8 @@ struct RunOptions {
 
 /// One unit's outcome in a run.
 struct UnitResult {
-  std::string serial;   // as the device reported it
-  std::string verdict;  // PASS, FAIL, ERROR, ABORTED (INTERRUPTED: recovered after a crash)
+  std::string serial;                             // as the device reported it
+  core::Outcome verdict = core::Outcome::kError;  // INTERRUPTED: recovered after a crash
   std::string reason;
   std::string dir;         // its folder (the run folder itself for a one-unit run)
   nlohmann::json results;  // its results.json
@@ -103,7 +104,7 @@ struct UnitResult {
 };
 
 struct RunResult {
-  std::string outcome;  // PASS, FAIL, ERROR, ABORTED: the worst unit's
+  core::Outcome outcome = core::Outcome::kError;  // the worst unit's, or how the run ended early
   std::string reason;
   std::vector<UnitResult> units;
   std::string run_dir;

@@ -10,6 +10,7 @@
 
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/core/outcome.hpp"
 
 namespace hilbench::bench {
 
@@ -20,7 +21,7 @@ struct Measurement {
 };
 
 struct Judgement {
-  std::string verdict;  // PASS, MARGINAL or FAIL
+  core::Outcome verdict = core::Outcome::kFail;  // PASS, MARGINAL or FAIL
   std::string reason;
   nlohmann::json measurements;  // [{name, value, unit, description, low?, high?, limit?, margin?,
                                 //   outcome}]

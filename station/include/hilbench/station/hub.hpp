@@ -39,8 +39,7 @@ class Hub final : public bench::RunObserver {
   /// A run starts (state running): the last run's picture is cleared.
   void begin_run(const std::string& unit, const std::string& profile, const std::string& run_id);
   /// The run is over and its report drawn (or not): state done, the banner stays until the next.
-  void end_run(const std::string& outcome, const std::string& reason,
-               const std::string& report_url);
+  void end_run(core::Outcome outcome, const std::string& reason, const std::string& report_url);
   /// A line for the page's log (also the run's own news).
   void note(const std::string& text);
 
@@ -74,7 +73,7 @@ class Hub final : public bench::RunObserver {
   void on_gnss(const std::vector<sensors::GnssFix>& got) override;
   void on_unit_failed(const std::string& unit, const std::string& why) override;
   void on_measurement(const std::string& unit, const nlohmann::json& m) override;
-  void on_unit_verdict(const std::string& unit, const std::string& verdict,
+  void on_unit_verdict(const std::string& unit, core::Outcome verdict,
                        const std::string& reason) override;
 
  private:
