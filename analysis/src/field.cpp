@@ -1,4 +1,5 @@
 #include "hilbench/analysis/field.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <GeographicLib/MagneticModel.hpp>
 #include <GeographicLib/Utility.hpp>
@@ -31,7 +32,7 @@ ReferenceField::ReferenceField(const std::string& dir, const std::string& name) 
   try {
     model_ = std::make_unique<GeographicLib::MagneticModel>(name, dir);
   } catch (const GeographicLib::GeographicErr& e) {
-    throw std::runtime_error("magnetic model '" + name + "' in " + dir + ": " + e.what());
+    throw Error("magnetic model '" + name + "' in " + dir + ": " + e.what());
   }
 }
 

@@ -4,6 +4,7 @@
 
 #include "command.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -27,7 +28,7 @@ class AnalyzeCommand final : public Command {
     const std::string outcome = man.value("outcome", "");
     if (outcome == "RUNNING") {
       if (!bench::run_was_interrupted(dir_))
-        throw std::runtime_error(dir_ + ": the run is still going (a live hilbench holds it)");
+        throw Error(dir_ + ": the run is still going (a live hilbench holds it)");
       const auto res = bench::recover_interrupted(dir_, db_);
       std::printf("verdict: INTERRUPTED - %s\nrecovered in place: %s\n",
                   res.value("reason", "").c_str(), fs::absolute(dir_).c_str());

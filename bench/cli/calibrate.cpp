@@ -12,6 +12,7 @@
 #include "hilbench/app/csv.hpp"
 #include "hilbench/app/paths.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -75,13 +76,13 @@ Samples read_samples(const Options& o, bool need_angles) {
     const auto row = t.rows[i];
     const Eigen::Vector3d v(row[jx], row[jy], row[jz]);
     if (!v.allFinite())
-      throw std::runtime_error(mag_path + ":" + std::to_string(t.line_of(i)) + ": " + cx + ", " +
-                               cy + " or " + cz + " is empty or not a number");
+      throw Error(mag_path + ":" + std::to_string(t.line_of(i)) + ": " + cx + ", " + cy + " or " +
+                  cz + " is empty or not a number");
     if (need_angles) {
       if (!std::isfinite(r[i]) || !std::isfinite(p[i]) || !std::isfinite(y[i]))
-        throw std::runtime_error(mag_path + ":" + std::to_string(t.line_of(i)) +
-                                 ": roll_deg, pitch_deg or yaw_deg is empty (no attitude for this "
-                                 "sample: --method truth needs one for every row)");
+        throw Error(mag_path + ":" + std::to_string(t.line_of(i)) +
+                    ": roll_deg, pitch_deg or yaw_deg is empty (no attitude for this "
+                    "sample: --method truth needs one for every row)");
       s.angles_deg.push_back({r[i], p[i], y[i]});
     }
     s.m.push_back(v);
@@ -175,10 +176,10 @@ int cmd_calibrate(const Options& o) {
                                               {"from", ref->from}}
                              : nlohmann::json(nullptr);
   std::ofstream out(o.output);
-  if (!out) throw std::runtime_error(o.output + ": cannot write");
+  if (!out) throw Error(o.output + ": cannot write");
   out << j.dump(2) << '\n';
   out.close();
-  if (!out) throw std::runtime_error(o.output + ": write failed");
+  if (!out) throw Error(o.output + ": write failed");
   int failed = 0;
   for (const auto& g : c.quality)
     if (!g.pass) {

@@ -12,6 +12,7 @@
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -77,7 +78,7 @@ std::string fresh_run_dir(const std::string& root) {
 
 void refuse_to_overwrite(const std::string& path, bool force) {
   if (!force && fs::exists(path))
-    throw std::runtime_error(path + ": exists (never overwritten; give --force to replace it)");
+    throw Error(path + ": exists (never overwritten; give --force to replace it)");
 }
 
 // The report never costs a run its result: a failure to draw is a warning.

@@ -10,6 +10,7 @@
 #include "hilbench/analysis/metrics.hpp"
 #include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::cli {
@@ -54,7 +55,7 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
   idx += ".idx.csv";
   const auto chunks = sensors::read_capture_index(fs::exists(idx) ? idx : "");
   std::ofstream o(out);
-  if (!o) throw std::runtime_error(out + ": cannot write");
+  if (!o) throw Error(out + ": cannot write");
   o << std::setprecision(10);
   if (sensor == "hmr2300r") {
     const auto fmt = format.empty() ? sensors::detect_hmr2300r_format(bytes)

@@ -7,6 +7,7 @@
 #include "command.hpp"
 #include "hilbench/app/paths.hpp"
 #include "hilbench/bench/doctor.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -50,7 +51,7 @@ class DoctorCommand final : public Command {
     std::string tmp;
     if (sim_) {
       char dir[] = "/tmp/hilbench-doctor-XXXXXX";
-      if (!::mkdtemp(dir)) throw std::runtime_error("cannot make a folder in /tmp");
+      if (!::mkdtemp(dir)) throw Error("cannot make a folder in /tmp");
       tmp = dir;
       o_.station_config = tmp + "/station.yaml";
       bench = std::make_unique<SimBench>(o_.station_config, sim_config_, 1, false);

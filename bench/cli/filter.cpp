@@ -6,6 +6,7 @@
 #include "hilbench/analysis/filter.hpp"
 #include "hilbench/analysis/timing.hpp"
 #include "hilbench/app/csv.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -28,8 +29,8 @@ int cmd_filter(const Options& o) {
   const auto z = t.values(column);
   for (size_t i = 0; i < ts.size(); ++i)
     if (!std::isfinite(ts[i]) || !std::isfinite(z[i]))
-      throw std::runtime_error(input + ":" + std::to_string(t.line_of(i)) + ": " + tcol + " or " +
-                               column + " is empty or not a number");
+      throw Error(input + ":" + std::to_string(t.line_of(i)) + ": " + tcol + " or " + column +
+                  " is empty or not a number");
   // Stamps a host took on receipt come in the link's bursts; the filter then runs on the
   // sensor's grid (docs/method.md, "Receipt times").
   const analysis::TimingReport timing = analysis::inspect_timing(ts);
@@ -115,8 +116,7 @@ class FilterCommand final : public Command {
     sub_.add_flag("--force", o_.force, "Replace --output if it exists");
   }
   int run() override {
-    if (o_.input.empty() && run_dir_.empty())
-      throw std::runtime_error("give --input CSV or --run DIR");
+    if (o_.input.empty() && run_dir_.empty()) throw Error("give --input CSV or --run DIR");
     Options o = o_;
     o.input = app::resolve_csv(run_dir_.empty() ? o_.input : run_dir_ + "/mag.csv");
     return cmd_filter(o);

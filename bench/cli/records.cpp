@@ -10,6 +10,7 @@
 #include "command.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/records/stats.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
@@ -23,8 +24,7 @@ using nlohmann::json;
 // A database to read: a file that is not there is said so (and not created).
 std::unique_ptr<records::Store> open_store(const std::string& db) {
   if (!records::is_postgres_uri(db) && !fs::exists(db))
-    throw std::runtime_error(db + ": no results database (no run recorded there yet; --db names " +
-                             "another)");
+    throw Error(db + ": no results database (no run recorded there yet; --db names " + "another)");
   return std::make_unique<records::Store>(db);
 }
 
@@ -79,7 +79,7 @@ class RecordsCommand : public Command {
     if (std::find(formats_.begin(), formats_.end(), format_) == formats_.end()) {
       std::string list;
       for (const auto& f : formats_) list += (list.empty() ? "" : ", ") + f;
-      throw std::runtime_error("--format " + format_ + ": one of " + list);
+      throw Error("--format " + format_ + ": one of " + list);
     }
     return open_store(resolve_db(db_, db_path_, station_file_, simulated));
   }
@@ -177,8 +177,7 @@ class StatsCommand final : public RecordsCommand {
                     "mean and ±3 sigma)");
   }
   int run() override {
-    if (!plot_.empty() && measurement_.empty())
-      throw std::runtime_error("--plot needs --measurement NAME");
+    if (!plot_.empty() && measurement_.empty()) throw Error("--plot needs --measurement NAME");
     f_.limit = 0;
     records::check_filter(f_);  // a bad date or outcome before any database is opened
     auto store = open(f_.mode == "simulated");
@@ -362,12 +361,12 @@ class CalibrationCommand final : public RecordsCommand {
   }
   int run() override {
     if (format_ != "c-header" && (c_type_opt_->count() || c_unit_opt_->count()))
-      throw std::runtime_error("--c-type and --c-unit apply to --format c-header only");
+      throw Error("--c-type and --c-unit apply to --format c-header only");
     auto store = open();
     const auto c = store->latest_calibration(unit_);
     if (!c)
-      throw std::runtime_error("no accepted calibration of unit '" + unit_ + "' in " +
-                               store->connection().where());
+      throw Error("no accepted calibration of unit '" + unit_ + "' in " +
+                  store->connection().where());
     const auto& k = c->calibration;
     if (format_ == "json") {
       json m = json::array();

@@ -7,6 +7,7 @@
 
 #include "command.hpp"
 #include "hilbench/app/paths.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
 
@@ -96,7 +97,7 @@ class RunCommand final : public Command {
   int run() override {
     ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config, ro_.sim);
     if (!ro_.sim && st_->empty() && (tt_->empty() || hm_->empty() || bn_->empty()))
-      throw std::runtime_error(
+      throw Error(
           "run: give --sim, --station-config FILE, or all of --turntable, --hmr2300r and --bn250");
     ro_.confirm_motion = [yes = yes_](const bench::Profile& p, const std::string& uri) {
       if (yes) return true;

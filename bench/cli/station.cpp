@@ -6,6 +6,7 @@
 #include "hilbench/app/module.hpp"
 #include "hilbench/app/paths.hpp"
 #include "hilbench/bench/station.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/station/server.hpp"
 
 namespace hilbench::cli {
@@ -58,7 +59,7 @@ class StationCommand final : public Command {
 
   int run() override {
     if (!ro_.sim && st_->empty())
-      throw std::runtime_error("station: give --sim, or --station-config FILE for the hardware");
+      throw Error("station: give --sim, or --station-config FILE for the hardware");
     ro_.db_path = resolve_db(db_, ro_.db_path, ro_.station_config, ro_.sim);
     if (station_id_->count() == 0)
       ro_.station = ro_.station_config.empty()
@@ -67,19 +68,18 @@ class StationCommand final : public Command {
     station::ServerOptions so;
     const auto colon = listen_.rfind(':');
     if (colon == std::string::npos || colon == 0)
-      throw std::runtime_error("--listen " + listen_ + ": give HOST:PORT, e.g. 127.0.0.1:8080");
+      throw Error("--listen " + listen_ + ": give HOST:PORT, e.g. 127.0.0.1:8080");
     so.host = listen_.substr(0, colon);
     try {
       size_t used = 0;
       so.port = std::stoi(listen_.substr(colon + 1), &used);
       if (used != listen_.size() - colon - 1 || so.port < 0 || so.port > 65535) throw 0;
     } catch (...) {
-      throw std::runtime_error("--listen " + listen_ + ": the port is not a number 0..65535");
+      throw Error("--listen " + listen_ + ": the port is not a number 0..65535");
     }
     so.web_dir = app::web_dir();
     if (!fs::exists(fs::path(so.web_dir) / "index.html"))
-      throw std::runtime_error(so.web_dir +
-                               ": no index.html (set HILBENCH_WEB to the page's folder)");
+      throw Error(so.web_dir + ": no index.html (set HILBENCH_WEB to the page's folder)");
     fs::create_directories(runs_dir_);
     so.runs_dir = fs::absolute(runs_dir_).string();
     so.token = token_;

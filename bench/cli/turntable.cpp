@@ -12,6 +12,7 @@
 #include "command.hpp"
 #include "hilbench/app/lock.hpp"
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/turntable/client.hpp"
 
 namespace hilbench::cli {
@@ -170,17 +171,16 @@ int cmd_turntable(const ManualCommand& m) {
   // What the command means is checked before anything connects.
   const auto it = kActions.find(m.action);
   if (m.action != "status" && it == kActions.end())
-    throw std::runtime_error("unknown action '" + m.action + "'");
+    throw Error("unknown action '" + m.action + "'");
   const bool per_axis =
       it != kActions.end() && (it->second == Command::kMove || it->second == Command::kRate ||
                                it->second == Command::kSine);
   if (per_axis && (m.axis.empty() || m.axis == "all"))
-    throw std::runtime_error(m.action + " needs --axis roll|pitch|yaw (one axis at a time)");
+    throw Error(m.action + " needs --axis roll|pitch|yaw (one axis at a time)");
   std::vector<int> axes;
   for (int a = 0; a < turntable::kAxes; ++a)
     if (m.axis.empty() || m.axis == "all" || m.axis == turntable::kAxisNames[a]) axes.push_back(a);
-  if (axes.empty())
-    throw std::runtime_error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
+  if (axes.empty()) throw Error("--axis: '" + m.axis + "' is not roll, pitch, yaw or all");
   auto table = turntable::make_turntable_client(m.uri);
   const bool stops = m.action == "stop" || m.action == "estop";
   if (m.action == "status" || stops) {
@@ -196,7 +196,7 @@ int cmd_turntable(const ManualCommand& m) {
     return 0;
   }
   if (m.for_s > 0 && !(m.action == "rate" || m.action == "sine"))
-    throw std::runtime_error("--for is for rate and sine (" + m.action + " ends by itself)");
+    throw Error("--for is for rate and sine (" + m.action + " ends by itself)");
   // Everything else takes the table: this host's lock on it first (refused while a run or
   // another manual command holds it), then the controller's control.
   const app::DeviceLock lock(bench::turntable_lock_key(m.uri), "the turntable " + m.uri);
@@ -232,8 +232,7 @@ int cmd_turntable(const ManualCommand& m) {
     const auto before = table->poll();
     if (motion)
       for (int a : axes)
-        if (const std::string why = not_ready(before, a); !why.empty())
-          throw std::runtime_error(why);
+        if (const std::string why = not_ready(before, a); !why.empty()) throw Error(why);
     turntable::AxisCommand c;
     for (int a : axes) {
       const auto& lim = table->limits()[a];

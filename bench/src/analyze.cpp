@@ -18,6 +18,7 @@
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/verdict.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::bench {
 
@@ -103,7 +104,7 @@ struct MagColumns {
       try {
         return head.column(name);
       } catch (const std::exception& e) {
-        throw std::runtime_error(path + ": " + e.what());
+        throw Error(path + ": " + e.what());
       }
     };
     t = col("t_s"), x = col("x_gauss"), y = col("y_gauss"), z = col("z_gauss");
@@ -137,8 +138,8 @@ MagSeries read_mag(const std::string& path) {
       [&](std::span<const double> r, int line) {
         const double t = r[c.t];
         if (!std::isfinite(t) || (!s.t_s.empty() && !(t > s.t_s.back())))
-          throw std::runtime_error(path + ":" + std::to_string(line) +
-                                   ": t_s is not a time after the previous row's");
+          throw Error(path + ":" + std::to_string(line) +
+                      ": t_s is not a time after the previous row's");
         s.t_s.push_back(t);
         s.field_gauss.emplace_back(r[c.x], r[c.y], r[c.z]);
         if (c.has_rx) {
@@ -169,14 +170,13 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   const fs::path dir(out_dir);
   const app::Table& tab = in.table;
   if (tab.rows.size() < 10)
-    throw std::runtime_error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
+    throw Error("table.csv: only " + std::to_string(tab.rows.size()) + " table polls");
   const TableTruth table_truth(tab);
   MagSeries mag = read_mag(in.mag_csv);
   if (mag.t_s.size() < 100)
-    throw std::runtime_error("mag.csv: only " + std::to_string(mag.t_s.size()) + " samples");
+    throw Error("mag.csv: only " + std::to_string(mag.t_s.size()) + " samples");
   const GnssSite& site = in.site;
-  if (!site.fixes)
-    throw std::runtime_error("gnss.csv: no valid GNSS fix: the reference field needs the site");
+  if (!site.fixes) throw Error("gnss.csv: no valid GNSS fix: the reference field needs the site");
   const analysis::ReferenceField wmm(app::magnetic_dir());
   const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
   const Vector3d h_n = Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5;  // gauss
@@ -202,8 +202,8 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
     while (r.begin < n && !table_truth.angles_at(t[r.begin] - delay_s, deg)) ++r.begin;
     while (r.end > r.begin && !table_truth.angles_at(t[r.end - 1] - delay_s, deg)) --r.end;
     if (r.size() < 12)
-      throw std::runtime_error("the table's polls span only " + std::to_string(r.size()) +
-                               " of the samples: no truth to fit against");
+      throw Error("the table's polls span only " + std::to_string(r.size()) +
+                  " of the samples: no truth to fit against");
     return r;
   };
 
@@ -387,7 +387,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
         } else if (have_last) {  // no estimate (cannot happen with finite input): the last one
           x[k] = last_x[k], var[k] = last_var[k];
         } else {
-          throw std::runtime_error("filter: no estimate at the first sample");
+          throw Error("filter: no estimate at the first sample");
         }
         rejected[k] = o.rejected;
         er[k].add(c(k), e(k));

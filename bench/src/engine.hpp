@@ -24,14 +24,15 @@
 #include "hilbench/bench/simworld.hpp"
 #include "hilbench/bench/station.hpp"
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "hilbench/turntable/client.hpp"
 
 namespace hilbench::bench {
 
 /// A run that must stop now: the reason becomes the ABORTED record.
-struct Abort : std::runtime_error {
-  using std::runtime_error::runtime_error;
+struct Abort : Error {
+  using Error::Error;
 };
 
 /// Devices' streams read into the run by one thread waiting on all their ports at once (one wake

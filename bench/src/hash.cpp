@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <stdexcept>
 #include <string>
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::bench {
 
@@ -10,7 +11,7 @@ std::string sha256_hex(const std::string& bytes) {
   unsigned char md[EVP_MAX_MD_SIZE];
   unsigned int len = 0;
   if (EVP_Digest(bytes.data(), bytes.size(), md, &len, EVP_sha256(), nullptr) != 1)
-    throw std::runtime_error("sha256 failed");
+    throw Error("sha256 failed");
   std::string hex;
   char b[3];
   for (unsigned i = 0; i < len; ++i) {

@@ -1,4 +1,5 @@
 #include "hilbench/bench/names.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <algorithm>
 #include <cstdint>
@@ -87,9 +88,7 @@ std::string unit_dir_of_manifest(const std::string& dir) {
     ok = part != ".." && (part != "." || dir == ".") && !part.empty();
     start = end + 1;
   }
-  if (!ok)
-    throw std::runtime_error("manifest.json: a unit's dir '" + dir +
-                             "' is not a folder inside the run");
+  if (!ok) throw Error("manifest.json: a unit's dir '" + dir + "' is not a folder inside the run");
   return dir;
 }
 

@@ -58,6 +58,7 @@
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::bench {
 
@@ -123,11 +124,11 @@ void write_png(const fs::path& png, vtkRenderWindow* win) {
   img->GetDimensions(dims);
   const int comps = img->GetNumberOfScalarComponents();
   if (img->GetScalarType() != VTK_UNSIGNED_CHAR || (comps != 3 && comps != 4))
-    throw std::runtime_error(png.string() + ": the window's picture is not 8-bit RGB");
+    throw Error(png.string() + ": the window's picture is not 8-bit RGB");
   const auto* px = static_cast<const unsigned char*>(img->GetScalarPointer());
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(png.string().c_str(), "wb"),
                                                     &std::fclose);
-  if (!f) throw std::runtime_error(png.string() + ": cannot write: " + std::strerror(errno));
+  if (!f) throw Error(png.string() + ": cannot write: " + std::strerror(errno));
   png_structp w = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = w ? png_create_info_struct(w) : nullptr;
   struct Done {
@@ -135,8 +136,8 @@ void write_png(const fs::path& png, vtkRenderWindow* win) {
     png_infop& info;
     ~Done() { png_destroy_write_struct(&w, &info); }
   } done{w, info};
-  if (!info) throw std::runtime_error(png.string() + ": libpng could not start");
-  if (setjmp(png_jmpbuf(w))) throw std::runtime_error(png.string() + ": libpng failed to write it");
+  if (!info) throw Error(png.string() + ": libpng could not start");
+  if (setjmp(png_jmpbuf(w))) throw Error(png.string() + ": libpng failed to write it");
   png_init_io(w, f.get());
   png_set_IHDR(w, info, static_cast<png_uint_32>(dims[0]), static_cast<png_uint_32>(dims[1]), 8,
                comps == 4 ? PNG_COLOR_TYPE_RGBA : PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
@@ -149,7 +150,7 @@ void write_png(const fs::path& png, vtkRenderWindow* win) {
     png_write_row(w, px + stride * static_cast<size_t>(y));
   png_write_end(w, nullptr);
   if (std::fflush(f.get()) != 0 || std::ferror(f.get()))
-    throw std::runtime_error(png.string() + ": cannot write: " + std::strerror(errno));
+    throw Error(png.string() + ": cannot write: " + std::strerror(errno));
 }
 
 // One 2D chart to a PNG (none when `png` is empty); `equal` keeps the axes' scales equal (point
@@ -441,7 +442,7 @@ void draw_in_processes(const std::vector<PlotJob>& jobs) {
     if (error.empty() && (!WIFEXITED(status) || WEXITSTATUS(status) != 0))
       error = theirs.empty() ? "the plotting process died" : theirs;
   }
-  if (!error.empty()) throw std::runtime_error(error);
+  if (!error.empty()) throw Error(error);
 }
 
 // A sine's target register holds its offset; the reference it follows is offset + A sin(2 pi f t)
@@ -629,13 +630,13 @@ std::vector<std::string> render_plots(const fs::path& dir, const fs::path& root,
   }
   const auto f = app::read_csv((dir / "filtered.csv").string());
   const auto t = f.values("t_s");
-  if (t.empty()) throw std::runtime_error((dir / "filtered.csv").string() + ": no rows");
+  if (t.empty()) throw Error((dir / "filtered.csv").string() + ": no rows");
   // The filter's input, the calibrated samples, from mag.csv: filtered.csv's rows are a run of
   // mag.csv's (the samples the table's truth spans), written from the same times.
   const size_t first = static_cast<size_t>(std::find(tm.begin(), tm.end(), t.front()) - tm.begin());
   if (first + t.size() > tm.size() || tm[first + t.size() - 1] != t.back())
-    throw std::runtime_error((dir / "filtered.csv").string() +
-                             ": its times are not a run of mag.csv's (files from different runs?)");
+    throw Error((dir / "filtered.csv").string() +
+                ": its times are not a run of mag.csv's (files from different runs?)");
   auto calibrated = [&](int k) {
     std::vector<double> v(t.size());
     for (size_t i = 0; i < t.size(); ++i) v[i] = cal3[first + i](k);
@@ -795,7 +796,7 @@ void render_control_chart(const nlohmann::json& c, const fs::path& png) {
     ~Queue() { g_jobs = nullptr; }
   } queue(&jobs);
   const auto y = c.at("values").get<std::vector<double>>();
-  if (y.empty()) throw std::runtime_error("no values to draw");
+  if (y.empty()) throw Error("no values to draw");
   std::vector<double> x = c.value("hours", std::vector<double>{});
   if (x.size() != y.size()) {
     x.resize(y.size());

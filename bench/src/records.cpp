@@ -13,6 +13,7 @@
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/outcome.hpp"
 
@@ -85,7 +86,7 @@ std::optional<records::Calibration> calibration_of(const fs::path& dir) {
 
 std::string file_bytes(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
-  if (!in) throw std::runtime_error(p.string() + ": " + std::strerror(errno));
+  if (!in) throw Error(p.string() + ": " + std::strerror(errno));
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
@@ -116,25 +117,24 @@ std::string manifest_digest(nlohmann::json man) {
 void verify_seal(const fs::path& dir, const nlohmann::json& man) {
   const std::string where = dir.string();
   if (!man.contains("record_sha256") || !man["record_sha256"].is_object())
-    throw std::runtime_error(where +
-                             ": manifest.json has no record_sha256 (not written by a finished run "
-                             "of this version); `hilbench analyze` re-derives the folder");
+    throw Error(where +
+                ": manifest.json has no record_sha256 (not written by a finished run "
+                "of this version); `hilbench analyze` re-derives the folder");
   const auto& seal = man["record_sha256"];
   if (str(seal, "manifest.json") != manifest_digest(man))
-    throw std::runtime_error(where +
-                             ": manifest.json was changed after the run (its SHA-256 "
-                             "differs from record_sha256); not stored");
+    throw Error(where +
+                ": manifest.json was changed after the run (its SHA-256 "
+                "differs from record_sha256); not stored");
   const auto files = seal.value("files", nlohmann::json::object());
   for (const auto& f : record_files(dir, man))
     if (!files.contains(f))
-      throw std::runtime_error(where + ": " + f + " was not there when the run ended; not stored");
+      throw Error(where + ": " + f + " was not there when the run ended; not stored");
   for (const auto& [f, sha] : files.items()) {
-    if (!fs::exists(dir / f))
-      throw std::runtime_error(where + ": " + f + " is missing; not stored");
+    if (!fs::exists(dir / f)) throw Error(where + ": " + f + " is missing; not stored");
     if (!sha.is_string() || sha.get<std::string>() != sha256_hex(file_bytes(dir / f)))
-      throw std::runtime_error(where + ": " + f +
-                               " was changed after the run (its SHA-256 differs from the "
-                               "manifest's record_sha256); not stored");
+      throw Error(where + ": " + f +
+                  " was changed after the run (its SHA-256 differs from the "
+                  "manifest's record_sha256); not stored");
   }
 }
 
@@ -191,7 +191,7 @@ records::RunRecord run_record_of_folder(const std::string& run_dir) {
   try {
     return record_of_folder(run_dir);
   } catch (const nlohmann::json::exception& e) {  // a field of the wrong type, with its path
-    throw std::runtime_error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
+    throw Error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
   }
 }
 
@@ -200,17 +200,17 @@ records::RunRecord record_of_folder(const std::string& run_dir) {
   const fs::path dir = fs::absolute(run_dir).lexically_normal();
   const nlohmann::json man = load_json_file((dir / "manifest.json").string());
   if (man.value("outcome", "") == "RUNNING")
-    throw std::runtime_error(run_dir +
-                             ": the run has not ended (a killed run: `hilbench analyze` recovers "
-                             "and records it)");
+    throw Error(run_dir +
+                ": the run has not ended (a killed run: `hilbench analyze` recovers "
+                "and records it)");
   const std::string outcome = str(man, "outcome");
   if (!records::is_outcome(outcome))
-    throw std::runtime_error(run_dir + ": manifest.json: outcome '" + outcome +
-                             "' is not an outcome (PASS, MARGINAL, FAIL, ERROR, ABORTED, "
-                             "INTERRUPTED); not stored");
+    throw Error(run_dir + ": manifest.json: outcome '" + outcome +
+                "' is not an outcome (PASS, MARGINAL, FAIL, ERROR, ABORTED, "
+                "INTERRUPTED); not stored");
   if (!records::is_uuid(str(man, "run_uuid")))
-    throw std::runtime_error(run_dir + ": manifest.json: run_uuid '" + str(man, "run_uuid") +
-                             "' is not a UUID; not stored");
+    throw Error(run_dir + ": manifest.json: run_uuid '" + str(man, "run_uuid") +
+                "' is not a UUID; not stored");
   verify_seal(dir, man);
   const auto list = man.value("units", nlohmann::json::array());
   std::vector<RecordedUnit> units;

@@ -13,6 +13,7 @@
 #include "hilbench/app/module.hpp"
 #include "hilbench/bench/report_page.hpp"
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::bench {
 
@@ -74,7 +75,7 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
              app::csv_exists((dir / "filtered.csv").string())) {
     std::string error;
     plots_module()(dir.string(), root.string(), man, pngs, error);
-    if (!error.empty()) throw std::runtime_error(error);
+    if (!error.empty()) throw Error(error);
   } else {
     why_no_plots = "the run ended before its analysis: nothing to plot";
   }
@@ -84,7 +85,7 @@ std::vector<std::string> write_report(const std::string& run_dir_s) {
 
 std::vector<std::string> draw_control_chart(const std::string& png, const ControlChart& c) {
   if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY"))
-    throw std::runtime_error(
+    throw Error(
         "--plot: no X display; VTK renders through GLX only: run under xvfb-run, as ./hilbench "
         "does");
   std::vector<std::string> beyond;
@@ -106,7 +107,7 @@ std::vector<std::string> draw_control_chart(const std::string& png, const Contro
   if (c.high) j["high"] = *c.high;
   std::string error;
   plots_entry<RenderControlChart>("hilbench_render_control_chart")(j, png, error);
-  if (!error.empty()) throw std::runtime_error(png + ": " + error);
+  if (!error.empty()) throw Error(png + ": " + error);
   return beyond;
 }
 

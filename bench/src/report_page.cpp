@@ -3,6 +3,7 @@
 #include "hilbench/bench/report_page.hpp"
 
 #include "hilbench/bench/runfiles.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/outcome.hpp"
 
 #include <cstdio>
@@ -314,7 +315,7 @@ void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlo
       << esc(plot_caption(p)) << "</figcaption></figure>\n";
   h << "</body></html>\n";
   h.close();
-  if (!h) throw std::runtime_error((dir / "report.html").string() + ": write failed");
+  if (!h) throw Error((dir / "report.html").string() + ": write failed");
 }
 
 }  // namespace hilbench::bench

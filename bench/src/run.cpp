@@ -32,6 +32,7 @@
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/station.hpp"
 #include "hilbench/bench/validate.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/lookup.hpp"
 #include "hilbench/turntable/uri.hpp"
@@ -1243,7 +1244,7 @@ void Run::write_files() {
     });
     app::release_freed_memory();  // the samples: the analysis holds less, in other shapes
     for (const auto& e : errors)
-      if (!e.empty()) throw std::runtime_error(e);
+      if (!e.empty()) throw Error(e);
   } catch (const std::exception& e) {
     end(Outcome::kError, std::string("writing the run's files: ") + e.what());
   }
@@ -1318,7 +1319,7 @@ void Run::analyse() {
       return;
     }
     try {
-      if (!site_error.empty()) throw std::runtime_error(site_error);
+      if (!site_error.empty()) throw Error(site_error);
       nlohmann::json ctx = manifest_;
       ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
       ctx["outcome"] = "ANALYSING";

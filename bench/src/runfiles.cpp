@@ -20,6 +20,7 @@
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/run.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/sensors/capture.hpp"
 #include "hilbench/version.hpp"
@@ -48,13 +49,12 @@ TableTruth::TableTruth(const app::Table& table)
   }
   for (size_t j = 0; j < n_; ++j) {
     if (j && !(at(j, t_) > at(j - 1, t_)))
-      throw std::runtime_error("table.csv:" + std::to_string(table.line_of(j)) +
-                               ": t_s is not after the previous poll's");
+      throw Error("table.csv:" + std::to_string(table.line_of(j)) +
+                  ": t_s is not after the previous poll's");
     for (int a = 0; a < 3; ++a)
       if (!std::isfinite(at(j, ang_[a])))
-        throw std::runtime_error("table.csv:" + std::to_string(table.line_of(j)) + ": " +
-                                 table.columns[ang_[a]] +
-                                 " is not a number: the truth would have a hole");
+        throw Error("table.csv:" + std::to_string(table.line_of(j)) + ": " +
+                    table.columns[ang_[a]] + " is not a number: the truth would have a hole");
   }
 }
 
@@ -283,7 +283,7 @@ std::vector<TablePoll> read_table_polls(const std::string& path) {
       p = r.ptr < stop && *r.ptr == ',' ? r.ptr + 1 : r.ptr;
     }
     if (n != 11 || p != stop)
-      throw std::runtime_error(path + ":" + std::to_string(line) + ": expected " + kPollColumns);
+      throw Error(path + ":" + std::to_string(line) + ": expected " + kPollColumns);
     TablePoll t;
     t.t_rx_s = v[0], t.t_ctrl_s = v[1];
     for (int a = 0; a < 3; ++a)
@@ -311,7 +311,7 @@ GnssTrackPoint track_point(double t_s, double alt_hae_m, double speed_mps, doubl
 
 GnssSite read_gnss_site(const std::string& path) {
   std::ifstream in(path);
-  if (!in) throw std::runtime_error(path + ": cannot open");
+  if (!in) throw Error(path + ": cannot open");
   std::string line;
   std::getline(in, line);
   GnssSite s;
@@ -332,7 +332,7 @@ GnssSite read_gnss_site(const std::string& path) {
     if (s.date.empty() && f[1].size() >= 10 && f[1][4] == '-') s.date = f[1].substr(0, 10);
   }
   if (s.fixes && (s.date.size() != 10 || s.date[4] != '-'))
-    throw std::runtime_error(path + ": the fixes carry no date (no RMC)");
+    throw Error(path + ": the fixes carry no date (no RMC)");
   return s;
 }
 
@@ -359,7 +359,7 @@ GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes) {
       s.date = f.time_utc.substr(0, 10);
   }
   if (s.fixes && (s.date.size() != 10 || s.date[4] != '-'))
-    throw std::runtime_error("gnss: the fixes carry no date (no RMC)");
+    throw Error("gnss: the fixes carry no date (no RMC)");
   return s;
 }
 
@@ -395,12 +395,12 @@ size_t replay_unit(const fs::path& unit_dir, const nlohmann::json& unit, const P
 nlohmann::json load_json_file(const std::string& path) {
   const std::string text = core::read_file(path);
   if (text.find_first_not_of(" \t\r\n") == std::string::npos)
-    throw std::runtime_error(path + ": empty (not written, or cut short)");
+    throw Error(path + ": empty (not written, or cut short)");
   try {
     return nlohmann::json::parse(text);
   } catch (const nlohmann::json::parse_error& e) {
-    throw std::runtime_error(path + ": not valid JSON at byte " + std::to_string(e.byte) +
-                             " (a file cut short, or not one of hilbench's)");
+    throw Error(path + ": not valid JSON at byte " + std::to_string(e.byte) +
+                " (a file cut short, or not one of hilbench's)");
   }
 }
 
@@ -417,7 +417,7 @@ auto naming_manifest(const std::string& run_dir, F&& f) {
   try {
     return f();
   } catch (const nlohmann::json::exception& e) {
-    throw std::runtime_error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
+    throw Error((fs::path(run_dir) / "manifest.json").string() + ": " + e.what());
   }
 }
 nlohmann::json reanalyze_folder(const std::string& run_dir_s, const std::string& out_dir_s);
@@ -436,16 +436,15 @@ namespace {
 nlohmann::json reanalyze_folder(const std::string& run_dir_s, const std::string& out_dir_s) {
   const fs::path run_dir(run_dir_s), out(out_dir_s);
   const fs::path man_path = run_dir / "manifest.json";
-  if (!fs::exists(man_path))
-    throw std::runtime_error(run_dir_s + ": not a run folder (no manifest.json)");
+  if (!fs::exists(man_path)) throw Error(run_dir_s + ": not a run folder (no manifest.json)");
   nlohmann::json man = load_json_file(man_path.string());
   const std::string profile_file = man.at("profile").at("file").get<std::string>();
   const Profile profile = load_profile(profile_file);
   if (profile.sha256 != man["profile"]["sha256"].get<std::string>())
-    throw std::runtime_error(profile_file +
-                             ": the profile changed since the run (SHA-256 differs); its limits "
-                             "would not be the run's");
-  if (fs::exists(out)) throw std::runtime_error(out_dir_s + ": already exists (never overwritten)");
+    throw Error(profile_file +
+                ": the profile changed since the run (SHA-256 differs); its limits "
+                "would not be the run's");
+  if (fs::exists(out)) throw Error(out_dir_s + ": already exists (never overwritten)");
   fs::create_directories(out);
   try {
     return reanalyze_into(run_dir, out, man, profile);
@@ -528,7 +527,7 @@ namespace {
 nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& db_path) {
   const fs::path run_dir(run_dir_s);
   if (!run_was_interrupted(run_dir_s))
-    throw std::runtime_error(run_dir_s + ": not an interrupted run (finished, or still running)");
+    throw Error(run_dir_s + ": not an interrupted run (finished, or still running)");
   nlohmann::json man = load_json_file((run_dir / "manifest.json").string());
   const Profile profile = load_profile(man.at("profile").at("file").get<std::string>());
   // The truth as far as the table was polled, then each capture as far as it was written.
@@ -597,8 +596,8 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
     }
     const auto rec = records::record_or_spool(db, run_record(man, recorded), records::outbox_dir());
     if (!rec.spooled.empty())
-      throw std::runtime_error("the record is not in the results database (" + rec.why +
-                               "): kept in " + rec.spooled + " until `hilbench sync` sends it");
+      throw Error("the record is not in the results database (" + rec.why + "): kept in " +
+                  rec.spooled + " until `hilbench sync` sends it");
   }
   return res;
 }

@@ -1,4 +1,5 @@
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <sys/eventfd.h>
 #include <unistd.h>
@@ -263,7 +264,7 @@ std::shared_ptr<Clock::Party> LockstepClock::join(std::string name) {
   p->clock = this;
   p->name = std::move(name);
   p->efd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-  if (p->efd < 0) throw std::runtime_error("lockstep clock: eventfd failed");
+  if (p->efd < 0) throw Error("lockstep clock: eventfd failed");
   std::lock_guard<std::mutex> g(m_);
   p->order = next_order_++;
   parties_.push_back(p.get());

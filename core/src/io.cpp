@@ -1,4 +1,5 @@
 #include "hilbench/core/io.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <cerrno>
 #include <cstring>
@@ -9,17 +10,16 @@
 
 namespace hilbench::core {
 
-std::runtime_error io_error(const std::string& path, const std::string& what) {
+Error io_error(const std::string& path, const std::string& what) {
   const int e = errno;
-  return std::runtime_error(path + ": " + what +
-                            (e ? std::string(" (") + std::strerror(e) + ")" : ""));
+  return Error(path + ": " + what + (e ? std::string(" (") + std::strerror(e) + ")" : ""));
 }
 
 void require_regular_file(const std::string& path) {
   std::error_code ec;
   const auto st = std::filesystem::status(path, ec);
   if (!ec && std::filesystem::exists(st) && !std::filesystem::is_regular_file(st))
-    throw std::runtime_error(path + ": not a regular file");
+    throw Error(path + ": not a regular file");
 }
 
 std::string read_file(const std::string& path) {

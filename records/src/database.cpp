@@ -1,4 +1,5 @@
 #include "hilbench/records/database.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <cstdio>
 #include <cstdlib>
@@ -53,7 +54,7 @@ std::string redacted(const std::string& where) {
 }
 
 std::unique_ptr<Connection> connect(const std::string& where) {
-  if (where.empty()) throw std::runtime_error("no results database given");
+  if (where.empty()) throw Error("no results database given");
   return is_postgres_uri(where) ? open_postgres(where) : open_sqlite(where);
 }
 

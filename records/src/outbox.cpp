@@ -1,4 +1,5 @@
 #include "hilbench/records/outbox.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -21,7 +22,7 @@ namespace {
 void write_durably(const fs::path& path, const std::string& bytes) {
   const fs::path tmp = path.string() + ".tmp";
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error(tmp.string() + ": " + std::strerror(errno));
+  if (fd < 0) throw Error(tmp.string() + ": " + std::strerror(errno));
   size_t done = 0;
   while (done < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
@@ -29,13 +30,13 @@ void write_durably(const fs::path& path, const std::string& bytes) {
     if (n <= 0) {
       const int e = errno;
       ::close(fd);
-      throw std::runtime_error(tmp.string() + ": " + std::strerror(e));
+      throw Error(tmp.string() + ": " + std::strerror(e));
     }
     done += static_cast<size_t>(n);
   }
   const bool synced = ::fsync(fd) == 0;
   ::close(fd);
-  if (!synced) throw std::runtime_error(tmp.string() + ": fsync: " + std::strerror(errno));
+  if (!synced) throw Error(tmp.string() + ": fsync: " + std::strerror(errno));
   fs::rename(tmp, path);
   // The rename itself made durable: the folder synced too.
   const int dfd = ::open(path.parent_path().c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);

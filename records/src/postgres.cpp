@@ -12,6 +12,7 @@
 #include <cstring>
 
 #include "backends.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::records {
 
@@ -39,12 +40,12 @@ const LibPq& pq() {
   static const LibPq lib = [] {
     void* h = ::dlopen("libpq.so.5", RTLD_NOW | RTLD_LOCAL);  // never closed
     if (!h)
-      throw std::runtime_error(std::string("PostgreSQL's client library is not installed (") +
-                               ::dlerror() + "; Debian package libpq5)");
+      throw Error(std::string("PostgreSQL's client library is not installed (") + ::dlerror() +
+                  "; Debian package libpq5)");
     LibPq l;
 #define HILBENCH_PQ(name)                                          \
   l.name = reinterpret_cast<decltype(&::name)>(::dlsym(h, #name)); \
-  if (!l.name) throw std::runtime_error("libpq.so.5 has no " #name);
+  if (!l.name) throw Error("libpq.so.5 has no " #name);
     HILBENCH_PQ_ALL(HILBENCH_PQ)
 #undef HILBENCH_PQ
     return l;
@@ -86,9 +87,9 @@ class Postgres final : public Connection {
     if (!parsed) {
       const std::string e = first_line(err);
       pq().PQfreemem(err);
-      throw std::runtime_error(shown_ + ": not a PostgreSQL URI (" + e +
-                               "): write postgresql://[user@]host[:port]/dbname or "
-                               "postgresql:///dbname?host=/socket/dir");
+      throw Error(shown_ + ": not a PostgreSQL URI (" + e +
+                  "): write postgresql://[user@]host[:port]/dbname or "
+                  "postgresql:///dbname?host=/socket/dir");
     }
     pq().PQconninfoFree(parsed);
     // connect_timeout first: the URI's own value, if it has one, comes later and wins.
@@ -280,7 +281,7 @@ class Postgres final : public Connection {
                   std::strcmp(state, "57014") == 0 || std::strcmp(state, "55P03") == 0 ||
                   std::strcmp(state, "40001") == 0 || std::strcmp(state, "40P01") == 0))
       throw Unreachable(shown_ + ": " + e);
-    throw std::runtime_error(shown_ + ": " + e);
+    throw Error(shown_ + ": " + e);
   }
 
   std::string shown_;

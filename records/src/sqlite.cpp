@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "backends.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::records {
 
@@ -180,7 +181,7 @@ class Sqlite final : public Connection {
     if (primary == SQLITE_CANTOPEN || primary == SQLITE_IOERR || primary == SQLITE_FULL ||
         primary == SQLITE_READONLY || primary == SQLITE_PERM)
       throw Unreachable(path_ + ": " + what);
-    throw std::runtime_error(path_ + ": " + what);
+    throw Error(path_ + ": " + what);
   }
 
   // What integrity_check says of the file, first lines (it may itself fail on a file that is no

@@ -10,6 +10,7 @@
 #include <regex>
 
 #include <set>
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/outcome.hpp"
 #include "hilbench/version.hpp"
@@ -117,9 +118,9 @@ int migrate(Connection& c) {
   int found = schema_version(c);
   if (found == kSchemaVersion) return found;
   if (found > kSchemaVersion)
-    throw std::runtime_error(c.where() + ": schema version " + std::to_string(found) +
-                             " is newer than this hilbench's (" + std::to_string(kSchemaVersion) +
-                             "): use the hilbench that wrote it or a newer one; nothing changed");
+    throw Error(c.where() + ": schema version " + std::to_string(found) +
+                " is newer than this hilbench's (" + std::to_string(kSchemaVersion) +
+                "): use the hilbench that wrote it or a newer one; nothing changed");
   c.begin_write();
   try {
     // Several stations opening a new server at once: one migrates, the others wait and see.
@@ -143,7 +144,7 @@ int migrate(Connection& c) {
 void sha256(const std::string& bytes, unsigned char* md) {
   unsigned int len = 0;
   if (EVP_Digest(bytes.data(), bytes.size(), md, &len, EVP_sha256(), nullptr) != 1)
-    throw std::runtime_error("sha256 failed");
+    throw Error("sha256 failed");
 }
 
 std::string format_uuid(const unsigned char* b) {
@@ -362,7 +363,7 @@ json to_json(const RunRecord& r) {
 RunRecord run_record_from_json(const json& j) {
   RunRecord r;
   r.run_uuid = s(j, "run_uuid");
-  if (r.run_uuid.empty()) throw std::runtime_error("a run record without run_uuid");
+  if (r.run_uuid.empty()) throw Error("a run record without run_uuid");
   r.station = s(j, "station");
   r.operator_name = s(j, "operator");
   r.profile = s(j, "profile");

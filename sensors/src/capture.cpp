@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 
 namespace hilbench::sensors {
@@ -27,8 +28,8 @@ std::vector<CaptureChunk> read_capture_index(const std::string& path) {
     std::istringstream row(line);
     if (!(row >> c.offset >> comma >> c.t_s) || comma != ',' ||
         (!chunks.empty() && c.offset < chunks.back().offset))
-      throw std::runtime_error(path + ":" + std::to_string(line_no) +
-                               ": expected 'offset,t_s' with offsets increasing");
+      throw Error(path + ":" + std::to_string(line_no) +
+                  ": expected 'offset,t_s' with offsets increasing");
     chunks.push_back(c);
   }
   if (chunks.empty()) chunks.push_back({0, 0.0});
@@ -41,7 +42,7 @@ Capture read_run_capture(const std::string& bin_path) {
   idx += ".idx.csv";
   Capture c{read_capture_bytes(bin_path), {}};
   std::ifstream probe(idx);
-  if (!probe) throw std::runtime_error(idx + ": missing (the index of " + bin_path + ")");
+  if (!probe) throw Error(idx + ": missing (the index of " + bin_path + ")");
   c.chunks = read_capture_index(idx);
   const uint64_t size = c.bytes.size();
   auto bad = [&](const std::string& why) {

@@ -28,6 +28,7 @@
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/version.hpp"
 
 namespace hilbench::station {
@@ -89,7 +90,7 @@ std::vector<ProfileChoice> profiles_in(const std::string& dir) {
       note(spdlog::level::warn, std::string("profile skipped: ") + ex.what());
     }
   }
-  if (ec) throw std::runtime_error(dir + ": " + ec.message());
+  if (ec) throw Error(dir + ": " + ec.message());
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
   return out;
 }
@@ -602,7 +603,7 @@ struct Server::Impl {
       res.set_header("Referrer-Policy", "no-referrer");
     });
     if (!http.set_mount_point("/", self.opt_.web_dir))
-      throw std::runtime_error(self.opt_.web_dir + ": the station page's folder is missing");
+      throw Error(self.opt_.web_dir + ": the station page's folder is missing");
     http.Get("/api/status", [this](const httplib::Request&, httplib::Response& res) {
       reply(res, 200, self.hub_.status());
     });
@@ -673,8 +674,8 @@ int Server::bind() {
                        ? impl_->http.bind_to_any_port(opt_.host)
                        : (impl_->http.bind_to_port(opt_.host, opt_.port) ? opt_.port : -1);
   if (port <= 0)
-    throw std::runtime_error("cannot listen on " + opt_.host + ":" + std::to_string(opt_.port) +
-                             " (in use, or not an address of this machine)");
+    throw Error("cannot listen on " + opt_.host + ":" + std::to_string(opt_.port) +
+                " (in use, or not an address of this machine)");
   impl_->http.raise_backlog();
   impl_->port = port;
   return port;
@@ -710,10 +711,10 @@ void Server::stop() {
 int serve_station(ServerOptions opt, const std::string& profiles_dir,
                   const std::function<bool()>& stop_requested) {
   opt.profiles = profiles_in(profiles_dir);
-  if (opt.profiles.empty()) throw std::runtime_error("station: no profile to offer");
+  if (opt.profiles.empty()) throw Error("station: no profile to offer");
   if (opt.token.empty()) opt.token = random_token();
   if (opt.token.size() < 16)
-    throw std::runtime_error(
+    throw Error(
         "--token: at least 16 characters (a short one is guessed); without "
         "--token the station makes a random one");
   Server server(opt);

@@ -1,4 +1,5 @@
 #include "hilbench/turntable/sim.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <arpa/inet.h>
 #include <modbus/modbus.h>
@@ -146,7 +147,7 @@ struct ModbusTableServer::Controller {
   std::vector<uint16_t> values;
 
   Controller(SimulatedTable& t, ServerFaults& f) : table(t), faults(f) {
-    if (!map) throw std::runtime_error("simulated turntable: cannot allocate the register map");
+    if (!map) throw Error("simulated turntable: cannot allocate the register map");
     cs.last_heartbeat_s = table.clock().now_s();
   }
 
@@ -300,8 +301,8 @@ void ModbusTableServer::start() {
   if (listen_.rtu()) {
     rtu_ = modbus_new_rtu(listen_.device.c_str(), listen_.baud, listen_.parity, 8, 1);
     if (!rtu_ || modbus_set_slave(rtu_, listen_.unit) < 0 || modbus_connect(rtu_) < 0)
-      throw std::runtime_error("simulated turntable: cannot open " + listen_.device + ": " +
-                               modbus_strerror(errno));
+      throw Error("simulated turntable: cannot open " + listen_.device + ": " +
+                  modbus_strerror(errno));
     modbus_set_indication_timeout(rtu_, 0, 5000);  // wall time; the watchdog is checked this often
     running_ = true;
     thread_ =
@@ -310,21 +311,21 @@ void ModbusTableServer::start() {
   }
   // Bind ourselves so port 0 can pick a free port; libmodbus serves the accepted sockets.
   listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-  if (listen_fd_ < 0) throw std::runtime_error(std::string("socket: ") + std::strerror(errno));
+  if (listen_fd_ < 0) throw Error(std::string("socket: ") + std::strerror(errno));
   int yes = 1;
   ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<uint16_t>(listen_.port));
   if (::inet_pton(AF_INET, listen_.host.c_str(), &addr.sin_addr) != 1)
-    throw std::runtime_error("simulated turntable: bad listen address " + listen_.host);
+    throw Error("simulated turntable: bad listen address " + listen_.host);
   if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0 ||
       ::listen(listen_fd_, 4) < 0) {
     const std::string err = std::strerror(errno);
     ::close(listen_fd_);
     listen_fd_ = -1;
-    throw std::runtime_error("simulated turntable: cannot listen on " + listen_.host + ":" +
-                             std::to_string(listen_.port) + ": " + err);
+    throw Error("simulated turntable: cannot listen on " + listen_.host + ":" +
+                std::to_string(listen_.port) + ": " + err);
   }
   socklen_t alen = sizeof addr;
   ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &alen);

@@ -7,6 +7,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
 
 #include <algorithm>
@@ -73,8 +74,7 @@ std::string excerpt(std::string_view s, size_t max_bytes) {
 size_t Table::column(const std::string& name) const {
   for (size_t i = 0; i < columns.size(); ++i)
     if (columns[i] == name) return i;
-  throw std::runtime_error("no column '" + excerpt(name, 40) +
-                           "' (columns: " + names_excerpt(columns) + ")");
+  throw Error("no column '" + excerpt(name, 40) + "' (columns: " + names_excerpt(columns) + ")");
 }
 
 bool Table::has(const std::string& name) const {
@@ -88,7 +88,7 @@ std::string Table::first_of(const std::vector<std::string>& names) const {
     if (has(n)) return n;
   std::string want;
   for (const auto& n : names) want += (want.empty() ? "'" : " or '") + n + "'";
-  throw std::runtime_error("no column " + want + " (columns: " + names_excerpt(columns) + ")");
+  throw Error("no column " + want + " (columns: " + names_excerpt(columns) + ")");
 }
 
 std::vector<double> Table::values(const std::string& name) const {
@@ -266,17 +266,17 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
     text_bytes += got;
     // A run's CSVs deflate 3-20x; a bomb, thousands of times.
     if (gzip && text_bytes > (size_t{16} << 20) && text_bytes / kMaxInflation > packed)
-      throw std::runtime_error(path + ": its text grows past " + std::to_string(kMaxInflation) +
-                               " times its compressed size (" + std::to_string(packed) +
-                               " bytes): not a CSV hilbench wrote; refused");
+      throw Error(path + ": its text grows past " + std::to_string(kMaxInflation) +
+                  " times its compressed size (" + std::to_string(packed) +
+                  " bytes): not a CSV hilbench wrote; refused");
     if (got < n) {
       int code = Z_OK;
       const char* why = gzerror(f, &code);
       // A compressed file cut short (its writer killed) ends without its trailer.
       if (code == Z_BUF_ERROR)
-        throw std::runtime_error(path + ": gzip stream cut short (the file was not finished)");
+        throw Error(path + ": gzip stream cut short (the file was not finished)");
       if (code == Z_ERRNO) throw io_error(path, "read failed");
-      if (code != Z_OK) throw std::runtime_error(path + ": not readable gzip (" + why + ")");
+      if (code != Z_OK) throw Error(path + ": not readable gzip (" + why + ")");
     }
     return got;
   };
@@ -296,7 +296,7 @@ void parse_csv(const std::string& path, Header&& header, Row&& on_row) {
     throw;
   }
   gzclose(f);
-  if (!have_header) throw std::runtime_error(path + ": empty file, no header row");
+  if (!have_header) throw Error(path + ": empty file, no header row");
 }
 
 // A plain file of this size or more is read by several threads, each a part of its lines.

@@ -1,4 +1,5 @@
 #include "hilbench/app/lock.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <fcntl.h>
 #include <sys/file.h>
@@ -78,8 +79,7 @@ DeviceLock::DeviceLock(const std::string& key, const std::string& what) {
   ::chmod(dir.c_str(), 01777);  // one folder for every user of the bench, like /run/lock itself
   const std::string path = dir + "/" + file_name_of(key);
   fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
-  if (fd_ < 0)
-    throw std::runtime_error("cannot lock " + what + ": " + path + ": " + std::strerror(errno));
+  if (fd_ < 0) throw Error("cannot lock " + what + ": " + path + ": " + std::strerror(errno));
   ::fchmod(fd_, 0666);  // whoever made it, every user of the bench can take it next
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
@@ -88,7 +88,7 @@ DeviceLock::DeviceLock(const std::string& key, const std::string& what) {
     ::close(fd_);
     fd_ = -1;
     if (err != EWOULDBLOCK)
-      throw std::runtime_error("cannot lock " + what + ": " + path + ": " + std::strerror(err));
+      throw Error("cannot lock " + what + ": " + path + ": " + std::strerror(err));
     std::string holder = n > 0 ? std::string(b, static_cast<size_t>(n)) : "";
     while (!holder.empty() && (holder.back() == '\n' || holder.back() == ' ')) holder.pop_back();
     throw BusyError(what + " is in use by " +

@@ -1,4 +1,5 @@
 #include "hilbench/app/module.hpp"
+#include "hilbench/core/error.hpp"
 
 #include <dlfcn.h>
 
@@ -29,14 +30,14 @@ void* load_module(const std::string& file_name, const char* env_var, const std::
   // RTLD_NOW: a symbol the module needs and does not find fails here, with its name. Never closed:
   // the plots leave VTK's threads behind.
   void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
-  if (!handle) throw std::runtime_error("cannot load " + what + ": " + ::dlerror());
+  if (!handle) throw Error("cannot load " + what + ": " + ::dlerror());
   loaded[file_name] = handle;
   return handle;
 }
 
 void* module_entry(void* module, const char* name, const std::string& what) {
   void* fn = ::dlsym(module, name);
-  if (!fn) throw std::runtime_error(what + " module has no " + name);
+  if (!fn) throw Error(what + " module has no " + name);
   return fn;
 }
 

@@ -14,12 +14,13 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::analysis {
 
-class CalibrationError : public std::runtime_error {
+class CalibrationError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 struct QualityGate {

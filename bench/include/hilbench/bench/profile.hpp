@@ -7,14 +7,15 @@
 #include <string>
 #include <vector>
 
+#include "hilbench/core/error.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "hilbench/turntable/axis.hpp"
 
 namespace hilbench::bench {
 
-class ProfileError : public std::runtime_error {
+class ProfileError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 /// One acceptance limit on a measurement (OpenHTF-style): pass when low <= value <= high; a value

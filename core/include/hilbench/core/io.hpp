@@ -4,10 +4,12 @@
 #include <stdexcept>
 #include <string>
 
+#include "hilbench/core/error.hpp"
+
 namespace hilbench::core {
 
 /// "PATH: WHAT (the text of errno)", for the failure of a call that set errno.
-std::runtime_error io_error(const std::string& path, const std::string& what);
+Error io_error(const std::string& path, const std::string& what);
 /// Throws unless path names a regular file: a FIFO or a device would block the open (or never
 /// end), and no signal could end that wait. A missing file passes (its open says so).
 void require_regular_file(const std::string& path);

@@ -15,12 +15,13 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::core {
 
-class SerialError : public std::runtime_error {
+class SerialError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 class SerialPort {

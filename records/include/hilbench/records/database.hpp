@@ -10,6 +10,7 @@
 #include <string>
 #include <variant>
 #include <vector>
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::records {
 
@@ -20,9 +21,9 @@ Value maybe(const std::optional<double>& v);
 
 /// The database could not be reached or used: the record of a run goes to the outbox instead
 /// (a server down, a file locked past the wait, a connection lost in the middle).
-class Unreachable : public std::runtime_error {
+class Unreachable : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 /// One result row; columns by position.

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/serial.hpp"
 
 namespace hilbench::sensors::bn250 {
@@ -192,9 +193,9 @@ class GnssStreamParser {
 };
 
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
-class DeviceError : public std::runtime_error {
+class DeviceError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 class Driver {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/core/serial.hpp"
 
 namespace hilbench::sensors::hmr2300r {
@@ -152,9 +153,9 @@ void stamp_chunk(const std::vector<DecodedSample>& dec, double t_s, double rate_
 /// Receives every byte read from the port with its receipt time (raw capture).
 using RawSink = std::function<void(const uint8_t* data, size_t n, double t_s)>;
 
-class DeviceError : public std::runtime_error {
+class DeviceError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 /// The driver: finds the unit wherever the last run (or anyone) left it, configures it, streams

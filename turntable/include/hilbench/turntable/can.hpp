@@ -8,6 +8,7 @@
 #include <string>
 
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::turntable::can {
 
@@ -23,9 +24,9 @@ std::string to_string(const Frame& f);
 /// Parses cansend notation; throws std::invalid_argument naming the text.
 Frame parse_frame(const std::string& text);
 
-class CanError : public std::runtime_error {
+class CanError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 /// What receive() found.

@@ -10,21 +10,22 @@
 #include <thread>
 
 #include "hilbench/core/clock.hpp"
+#include "hilbench/core/error.hpp"
 #include "hilbench/turntable/axis.hpp"
 #include "hilbench/turntable/uri.hpp"
 
 namespace hilbench::turntable {
 
 /// A device or link failure, with the device, the register or object and what was said.
-class TurntableError : public std::runtime_error {
+class TurntableError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 /// A command refused before it was sent, because it is beyond a limit.
-class LimitError : public std::runtime_error {
+class LimitError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 struct AxisState {

@@ -6,12 +6,13 @@
 // file names the holder (PID, command line, since when) for the one refused.
 #include <stdexcept>
 #include <string>
+#include "hilbench/core/error.hpp"
 
 namespace hilbench::app {
 
-class BusyError : public std::runtime_error {
+class BusyError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  using Error::Error;
 };
 
 class DeviceLock {
