@@ -56,7 +56,7 @@ class RunCommand final : public Command {
     hm_ = sub_.add_option("--hmr2300r", ro_.magnetometer_devs,
                           "HMR2300R serial device (repeat for several units, each on its own port)")
               ->excludes(sim);
-    bn_ = sub_.add_option("--bn250", ro_.bn250_dev, "BN-250 serial device")->excludes(sim);
+    bn_ = sub_.add_option("--bn250", ro_.gnss_dev, "BN-250 serial device")->excludes(sim);
     sub_.add_option("--unit", ro_.unit,
                     "Name of the unit under test in the record (default: the serial number the "
                     "magnetometer reports)");

@@ -117,7 +117,7 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
                 ? "  - {port: " + world.magnetometer_path(i) + "}\n"
                 : "  - {bus: " + world.magnetometer_path(i) +
                       ", device_id: " + std::to_string(world.magnetometer_bus_id(i)) + "}\n";
-  yaml += "gnss: {port: " + world.bn250_path() + "}\n";
+  yaml += "gnss: {port: " + world.gnss_path() + "}\n";
   std::ofstream(station_file_) << yaml;
 }
 
@@ -137,7 +137,7 @@ int cmd_sim_bench(const std::string& station_file, const std::string& sim_config
       "simulated bench: turntable %s, %zu magnetometer(s), receiver %s\n"
       "station file: %s; Ctrl-C stops\n",
       sim.world().turntable_uri().c_str(), sim.world().magnetometers(),
-      sim.world().bn250_path().c_str(), station_file.c_str());
+      sim.world().gnss_path().c_str(), station_file.c_str());
   std::fflush(stdout);
   while (stop_signal() == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   return 0;

@@ -417,7 +417,7 @@ void Run::prepare() {
   in.table_config = opt_.table_config;
   in.station_config = opt_.station_config;
   in.devices_given =
-      !opt_.turntable_uri.empty() || !opt_.magnetometer_devs.empty() || !opt_.bn250_dev.empty();
+      !opt_.turntable_uri.empty() || !opt_.magnetometer_devs.empty() || !opt_.gnss_dev.empty();
   in.verify_with = opt_.verify_with;
   in.need_table_limits = !opt_.sim;
   OfflineCheck checked = check_offline(in);
@@ -534,8 +534,8 @@ void Run::make_clock() {
 // ---- connect: simulated world, turntable, heartbeat; limits before anything moves
 
 BenchDevices Run::hardware_devices() const {
-  BenchDevices d{opt_.turntable_uri, opt_.bn250_dev, opt_.magnetometer_devs, {}, {}};
-  d.mag_bauds.assign(d.mag_devs.size(), opt_.hmr2300r_baud);
+  BenchDevices d{opt_.turntable_uri, opt_.gnss_dev, opt_.magnetometer_devs, {}, {}};
+  d.mag_bauds.assign(d.mag_devs.size(), opt_.mag_baud);
   d.mag_ids.assign(d.mag_devs.size(), -1);
   if (station_) {  // the station file names the bench's devices (checked in prepare)
     d.turntable_uri = station_->turntable_uri;
@@ -585,7 +585,7 @@ void Run::connect() {
       mag_bauds.push_back(sim_config_.units[i].baud);
       mag_ids.push_back(world_->magnetometer_bus_id(i));
     }
-    gnss_dev = world_->bn250_path();
+    gnss_dev = world_->gnss_path();
   }
   if (mag_devs.empty()) throw ProfileError("no magnetometer: give --hmr2300r DEV");
   const auto& model = sensors::magnetometer_model(profile_.mag.model);
@@ -602,7 +602,7 @@ void Run::connect() {
   flat_ = mag_devs.size() == 1;
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
-    u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.hmr2300r_baud, mag_ids[i]};
+    u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
     u->rate_hz = profile_.mag.rate_hz;
     if (mag_ids[i] >= 0) {                    // on a shared line: with the other units of that line
       const std::string& port = mag_devs[i];  // clang 14 captures no structured binding
@@ -622,7 +622,7 @@ void Run::connect() {
         flat_ ? dir_ / capture : dir_ / "raw" / ("magnetometer-" + std::to_string(i + 1) + ".bin"));
     units_.push_back(std::move(u));
   }
-  nlohmann::json devs = {{"turntable", turntable_uri}, {"bn250", gnss_dev}};
+  nlohmann::json devs = {{"turntable", turntable_uri}, {profile_.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
   if (flat_) devs[model.name] = mag_devs[0];
   host_["devices"] = devs;
@@ -739,17 +739,17 @@ void Run::configure_sensors() {
     if (!flat_ || typed_id == "fixture") manifest_["fixture_id"] = opt_.unit;
   }
   if (flat_) manifest_["unit"] = units_[0]->serial;
-  gnss_raw_ = std::make_unique<RawRecorder>(dir_ / "raw/bn250.bin");
+  gnss_raw_ = std::make_unique<RawRecorder>(dir_ / gnss_capture_file(profile_));
   RawRecorder& graw = *gnss_raw_;
   gnss_ = sensors::gnss_model(profile_.gnss.model)
-              .open(gnss_dev_, opt_.bn250_baud, clock,
+              .open(gnss_dev_, opt_.gnss_baud, clock,
                     [&graw](const uint8_t* d, size_t n, double t) { graw.write(d, n, t); });
   std::vector<sensors::GnssFix> during;
   gnss_->configure(profile_.gnss, during);
   fixes_.insert(fixes_.end(), during.begin(), during.end());
-  manifest_["bn250"] = {{"rate_hz", profile_.gnss.rate_hz},
-                        {"baud", gnss_->baud()},
-                        {"output", profile_.gnss.output}};
+  manifest_[profile_.gnss.model] = {{"rate_hz", profile_.gnss.rate_hz},
+                                    {"baud", gnss_->baud()},
+                                    {"output", profile_.gnss.output}};
 }
 
 // ---- start logging: the table poller, one stream logger per device
@@ -1280,7 +1280,8 @@ void Run::note_captures() {
                                     {"stream_start_offset", u.stream_start}};
   }
   manifest_["raw"] = {
-      {"bn250", {{"file", "raw/bn250.bin"}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
+      {profile_.gnss.model,
+       {{"file", gnss_capture_file(profile_)}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
       {"table_polls", {{"file", "raw/table_polls.csv"}}}};
   if (flat_ && !manifest_["units"].empty())
     manifest_["raw"][profile_.mag.model] = manifest_["units"][0]["raw"];

@@ -363,11 +363,15 @@ GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes) {
   return s;
 }
 
+std::string gnss_capture_file(const Profile& profile) {
+  return "raw/" + profile.gnss.model + ".bin";
+}
+
 namespace {
 
 // The receiver's fixes again from the run's capture.
 std::vector<sensors::GnssFix> replay_gnss(const fs::path& run_dir, const Profile& profile) {
-  const auto c = sensors::read_run_capture((run_dir / "raw/bn250.bin").string());
+  const auto c = sensors::read_run_capture((run_dir / gnss_capture_file(profile)).string());
   sensors::StreamStats stats;
   return sensors::gnss_model(profile.gnss.model).replay(c.bytes, c.chunks, &stats);
 }
@@ -475,8 +479,8 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
     // One unit: the run folder's own files (this layout since the first version).
     nlohmann::json unit = man.contains("units") && !man["units"].empty()
                               ? man["units"][0]
-                              : nlohmann::json{{"raw", man.at("raw").at("hmr2300r")}};
-    if (!unit.contains("raw")) unit["raw"] = man.at("raw").at("hmr2300r");
+                              : nlohmann::json{{"raw", man.at("raw").at(profile.mag.model)}};
+    if (!unit.contains("raw")) unit["raw"] = man.at("raw").at(profile.mag.model);
     sensors::StreamStats hs;
     man["counts"]["mag_samples"] = replay_unit(run_dir, unit, profile, table, out, gzip, hs);
     man["counts"]["mag_dropped_bytes"] = hs.dropped_bytes;
@@ -538,7 +542,7 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
   app::write_csv(derived_csv(run_dir.string(), "table.csv", compressed_csv(man)), table);
   table = app::as_written(std::move(table));
   std::vector<sensors::GnssFix> fixes;
-  if (fs::exists(run_dir / "raw/bn250.bin")) fixes = replay_gnss(run_dir, profile);
+  if (fs::exists(run_dir / gnss_capture_file(profile))) fixes = replay_gnss(run_dir, profile);
   write_gnss_file(run_dir.string(), fixes);
   const double reached_s = table.rows.empty() ? 0.0 : table.rows.back()[0];
   char when[96];

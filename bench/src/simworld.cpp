@@ -56,7 +56,7 @@ SimWorld::SimWorld(const SimConfig& cfg, core::Clock& clock, const analysis::Ref
       mags_.push_back(model.simulate_on_line(clock, sc, *line));
     }
   }
-  gnss_ = std::make_unique<sensors::bn250::Simulator>(clock, cfg.site, 1, seed);
+  gnss_ = sensors::gnss_model(cfg.gnss_model).simulate(clock, cfg.site, seed);
 }
 
 SimWorld::~SimWorld() {

@@ -233,6 +233,9 @@ const std::vector<GnssModel>& gnss_models() {
          auto out = replay_bn250(bytes, chunks, &p);
          if (stats) *stats = {p.bytes, out.size(), p.dropped_bytes, 0, 0, p.bad_checksum};
          return out;
+       },
+       [](core::Clock& c, const GnssSite& site, uint64_t seed) -> std::unique_ptr<SimulatedGnss> {
+         return std::make_unique<bn250::Simulator>(c, site, 1, seed);
        }},
   };
   return models;

@@ -360,7 +360,7 @@ struct ExternalDevices {
     o.sim = false;
     o.turntable_uri = world.turntable_uri();
     o.magnetometer_devs = {world.magnetometer_path()};
-    o.bn250_dev = world.bn250_path();
+    o.gnss_dev = world.gnss_path();
     o.table_config = app::fixtures_dir() + "/sim/default.yaml";  // the simulated table's own limits
     return o;
   }
@@ -880,8 +880,8 @@ TEST(Station, AStationFileNamesTheDevicesAndTheStation) {
                                     dev.world.magnetometer_path() +
                                     "}\n"
                                     "gnss: {port: " +
-                                    dev.world.bn250_path() + "}\n");
-  o.turntable_uri.clear(), o.magnetometer_devs.clear(), o.bn250_dev.clear(), o.table_config.clear();
+                                    dev.world.gnss_path() + "}\n");
+  o.turntable_uri.clear(), o.magnetometer_devs.clear(), o.gnss_dev.clear(), o.table_config.clear();
   o.station = "unknown";
   bool asked = false;
   o.confirm_motion = [&](const bench::Profile&, const std::string& uri) {

@@ -51,10 +51,13 @@ struct RunOptions {
   /// Sim mode on the host's clock scaled by this factor instead (> 0): the old, load-dependent
   /// way, kept only to measure against (tests/bench/bench_run.cpp).
   double wall_clock_scale = 0;
-  std::string turntable_uri, bn250_dev;
+  /// Hardware: the turntable's URI and the GNSS receiver's serial port (its model: the profile's
+  /// gnss.model, sensors/devices.hpp).
+  std::string turntable_uri, gnss_dev;
   /// Hardware: the magnetometers' serial ports (one unit each; --hmr2300r gives one).
   std::vector<std::string> magnetometer_devs;
-  int hmr2300r_baud = 19200, bn250_baud = 9600;
+  /// The line speeds the ports are opened at (the devices' power-up rates).
+  int mag_baud = 19200, gnss_baud = 9600;
   std::string unit = "unknown", station = "unknown", operator_name = "unknown";
   /// What a typed or scanned `unit` is: "serial" (the unit's own serial: a run whose device reports
   /// another is refused before motion) or "fixture" (a fixture or batch ID, recorded beside the

@@ -23,6 +23,11 @@ namespace hilbench::bench {
 void write_json(const std::filesystem::path& p, const nlohmann::json& j);
 
 struct GnssSite;
+struct Profile;
+
+/// The receiver's raw capture in a run folder, named by its model (the profile's gnss.model):
+/// "raw/bn250.bin".
+std::string gnss_capture_file(const Profile& profile);
 
 /// Digits after the point in the run folder's per-sample CSVs (mag.csv, truth.csv, filtered.csv):
 /// the precision of each quantity rather than of a double. Times to 1 us (samples are 6.5 ms
@@ -102,7 +107,7 @@ void write_gnss_file(const std::string& dir, const std::vector<sensors::GnssFix>
 /// The site of gnss.csv: its first valid fix; throws naming the file when it has no date.
 GnssSite read_gnss_site(const std::string& gnss_csv);
 /// The same from fixes in memory, rounded as gnss.csv writes them (so both give the same field).
-GnssSite site_of_fixes(const std::vector<sensors::bn250::Fix>& fixes);
+GnssSite site_of_fixes(const std::vector<sensors::GnssFix>& fixes);
 
 /// A JSON file's document; throws naming the file and what is wrong with it (cannot open, empty,
 /// not JSON at byte N).

@@ -13,8 +13,8 @@
 
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/core/clock.hpp"
-#include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/devices.hpp"
+#include "hilbench/sensors/gnss.hpp"
 #include "hilbench/turntable/cia402_sim.hpp"
 #include "hilbench/turntable/sim.hpp"
 
@@ -43,7 +43,9 @@ struct MagUnitConfig {
 struct SimConfig {
   /// The simulated magnetometers: the `units:` list, or the `magnetometer:` section as one unit.
   std::vector<MagUnitConfig> units{MagUnitConfig{}};
-  sensors::bn250::Site site;
+  sensors::GnssSite site;
+  /// The simulated receiver's model (the sensors' model table; the profiles' default).
+  std::string gnss_model = sensors::GnssSettings{}.model;
   turntable::TableLimits table = turntable::default_table_limits();
   std::string file;  // where it came from, for the manifest
 };
@@ -72,7 +74,7 @@ class SimWorld {
   int magnetometer_bus_id(size_t i) const {
     return cfg_.units.at(i).bus.empty() ? -1 : cfg_.units.at(i).device_id;
   }
-  std::string bn250_path() const { return gnss_->device_path(); }
+  std::string gnss_path() const { return gnss_->device_path(); }
   turntable::ModbusTableServer& server() { return *server_; }
   /// The CiA 402 drives (null unless the table serves on CAN).
   turntable::CanTableServer* can_server() { return can_.get(); }
@@ -80,7 +82,7 @@ class SimWorld {
   /// The clock every simulated device runs on (tests schedule faults at its instants).
   core::Clock& clock() { return clock_; }
   sensors::SimulatedMagnetometer& magnetometer(size_t i = 0) { return *mags_.at(i); }
-  sensors::bn250::Simulator& gnss() { return *gnss_; }
+  sensors::SimulatedGnss& gnss() { return *gnss_; }
   /// The site's field (NED, gauss) the simulated magnetometers see.
   const Eigen::Vector3d& field_ned_gauss() const { return h_n_gauss_; }
 
@@ -101,7 +103,7 @@ class SimWorld {
   std::unique_ptr<turntable::CanTableServer> can_;
   std::map<std::string, std::unique_ptr<core::SharedLine>> lines_;  // by bus name
   std::vector<std::unique_ptr<sensors::SimulatedMagnetometer>> mags_;
-  std::unique_ptr<sensors::bn250::Simulator> gnss_;
+  std::unique_ptr<sensors::SimulatedGnss> gnss_;
 };
 
 }  // namespace hilbench::bench

@@ -20,6 +20,7 @@
 #include "hilbench/core/clock.hpp"
 #include "hilbench/core/error.hpp"
 #include "hilbench/core/serial.hpp"
+#include "hilbench/sensors/gnss.hpp"
 
 namespace hilbench::sensors::bn250 {
 
@@ -28,32 +29,7 @@ uint8_t nmea_checksum(const std::string& body);
 /// "$" + body + "*HH\r\n".
 std::string nmea_sentence(const std::string& body);
 
-/// A navigation solution, merged from the sentences of one epoch. NaN where the stream is silent.
-struct Fix {
-  std::string time_utc;  // ISO 8601, e.g. 2026-06-01T08:00:01.00Z (date from RMC/ZDA when known)
-  double t_s = 0;        // host receipt time on the shared clock
-  double lat_deg = std::numeric_limits<double>::quiet_NaN();
-  double lon_deg = std::numeric_limits<double>::quiet_NaN();
-  double alt_msl_m = std::numeric_limits<double>::quiet_NaN();
-  double geoid_sep_m = std::numeric_limits<double>::quiet_NaN();
-  double speed_mps = std::numeric_limits<double>::quiet_NaN();
-  double course_deg = std::numeric_limits<double>::quiet_NaN();
-  int fix_quality = 0;  // GGA quality: 0 none, 1 GPS, 2 DGPS, ...
-  int num_sats = 0;
-  double hdop = std::numeric_limits<double>::quiet_NaN();
-  double pdop = std::numeric_limits<double>::quiet_NaN();
-  double vn_mps = std::numeric_limits<double>::quiet_NaN();  // NED velocity (UBX NAV-PVT)
-  double ve_mps = std::numeric_limits<double>::quiet_NaN();
-  double vd_mps = std::numeric_limits<double>::quiet_NaN();
-  double alt_hae_direct_m = std::numeric_limits<double>::quiet_NaN();  // UBX reports HAE itself
-  double vdop = std::numeric_limits<double>::quiet_NaN();
-  int fix_type = 0;      // GSA / UBX: 1 no fix, 2 2D, 3 3D; 0 not said
-  int sats_in_view = 0;  // GSV, summed over the constellations (GP, GL, GA, GB)
-  double alt_hae_m() const {
-    return std::isfinite(alt_hae_direct_m) ? alt_hae_direct_m : alt_msl_m + geoid_sep_m;
-  }
-  bool valid() const { return fix_quality > 0; }
-};
+using Fix = GnssFix;
 
 /// The sentence types the parser reads, in alphabetical order (the order of summary()).
 enum class SentenceType : uint8_t { kGga, kGll, kGsa, kGsv, kRmc, kTxt, kVtg, kZda, kCount };
@@ -253,30 +229,7 @@ class Driver {
   GnssStreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
 };
 
-/// The receiver's errors, as its simulator makes them: the position wanders (first-order
-/// Gauss-Markov per axis, correlation time tau_s), the velocity has white noise, and the
-/// accuracy estimates it reports (NAV-PVT hAcc/vAcc/sAcc, NAV-SOL pAcc/sAcc, NAV-POSLLH,
-/// PUBX,00) are these sigmas.
-struct GnssErrors {
-  double h_sigma_m = 1.2;         // horizontal position, 1 sigma of the error's length
-  double v_sigma_m = 2.0;         // vertical position
-  double speed_sigma_mps = 0.05;  // velocity, 1 sigma of the error's length
-  double tau_s = 60;
-  double t_sigma_ns = 20;  // time (tAcc)
-};
-
-struct Site {
-  double lat_deg = 39.9906;  // default: a lab roof in Beijing
-  double lon_deg = 116.3093;
-  double alt_msl_m = 52.0;
-  double geoid_sep_m = -9.6;
-  std::string date = "2026-06-01";  // UTC date at simulated t = 0
-  double start_utc_s = 8 * 3600.0;  // time of day at simulated t = 0 (may pass midnight)
-  // A moving receiver: constant velocity from the site (a straight line in the site's local
-  // east-north-up frame); all zero for a static site.
-  double vn_mps = 0, ve_mps = 0, vu_mps = 0;
-  GnssErrors errors;
-};
+using Site = GnssSite;
 
 /// Where the receiver of `site` is at simulated time t_s.
 struct Position {
@@ -365,16 +318,16 @@ struct ReceiverIdentity {
 /// when the
 ///   output outruns the line), garbage to a port at another rate, nothing to a closed one.
 /// The time is the simulated clock's: site.date + start_utc_s at t = 0.
-class Simulator {
+class Simulator final : public SimulatedGnss {
  public:
   Simulator(core::Clock& clock, Site site, int rate_hz = 1, uint64_t seed = 1,
             ReceiverIdentity id = {});
-  ~Simulator();
-  void start();
-  void stop();
-  const std::string& device_path() const { return pty_.slave_path(); }
-  void inject_dead(bool dead) { dead_ = dead; }
-  int baud() const;
+  ~Simulator() override;
+  void start() override;
+  void stop() override;
+  const std::string& device_path() const override { return pty_.slave_path(); }
+  void inject_dead(bool dead) override { dead_ = dead; }
+  int baud() const override;
   /// Bytes that did not fit the line (whole messages).
   uint64_t bytes_lost_to_line() const;
   /// Restarts so far (CFG-RST).

@@ -12,6 +12,7 @@
 #include "hilbench/core/clock.hpp"
 #include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/capture.hpp"
+#include "hilbench/sensors/gnss.hpp"
 
 namespace hilbench::sensors {
 
@@ -161,9 +162,6 @@ bool is_magnetometer_model(const std::string& name);
 /// "hmr2300r, bn250": every model's name, for messages.
 std::string sensor_model_names();
 
-/// A GNSS fix (position, velocity, time, quality), as every receiver model reports it.
-using GnssFix = bn250::Fix;
-
 /// How a profile wants the receiver: navigation rate, line speed (0: the model's choice for the
 /// rate) and output ("nmea" or "ubx").
 struct GnssSettings {
@@ -205,6 +203,9 @@ struct GnssModel {
   std::function<std::vector<GnssFix>(const std::string& bytes,
                                      const std::vector<CaptureChunk>& chunks, StreamStats* stats)>
       replay;
+  /// Its simulator at `site` (1 Hz at power-up, its noise from `seed`), serving a pty.
+  std::function<std::unique_ptr<SimulatedGnss>(core::Clock&, const GnssSite& site, uint64_t seed)>
+      simulate;
 };
 
 const GnssModel& gnss_model(const std::string& name);
