@@ -23,7 +23,7 @@ constexpr auto kSdoTimeout = std::chrono::milliseconds(200);  // per try, of the
 constexpr auto kSyncTimeout = std::chrono::milliseconds(30);
 
 double seconds(std::chrono::milliseconds ms) {
-  return static_cast<double>(ms.count()) / 1000.0;
+  return s_from_ms(static_cast<double>(ms.count()));
 }
 constexpr int kTries = 3;
 constexpr uint16_t kProducerMs = 100;  // the drives' heartbeat period (drive time)
@@ -79,10 +79,10 @@ class CanClient final : public TurntableClient {
         throw TurntableError(node_name(a) + ": not a CiA 402 drive (device type " + hex(type, 8) +
                              ")");
       AxisLimits& l = limits_[a];
-      l.min_deg = static_cast<int32_t>(sdo_read(a, od::kSoftwareLimit, 1)) / 1000.0;
-      l.max_deg = static_cast<int32_t>(sdo_read(a, od::kSoftwareLimit, 2)) / 1000.0;
-      l.max_rate_dps = sdo_read(a, od::kMaxProfileVelocity, 0) / 1000.0;
-      l.max_accel_dps2 = sdo_read(a, od::kMaxAcceleration, 0) / 1000.0;
+      l.min_deg = from_inc(static_cast<int32_t>(sdo_read(a, od::kSoftwareLimit, 1)));
+      l.max_deg = from_inc(static_cast<int32_t>(sdo_read(a, od::kSoftwareLimit, 2)));
+      l.max_rate_dps = from_inc(sdo_read(a, od::kMaxProfileVelocity, 0));
+      l.max_accel_dps2 = from_inc(sdo_read(a, od::kMaxAcceleration, 0));
       l.continuous = sdo_read(a, od::kContinuousAxis, 0) != 0;
     }
   }
@@ -116,8 +116,8 @@ class CanClient final : public TurntableClient {
     for (int a = 0; a < kAxes; ++a) {
       const NodeState& n = nodes_[a];
       AxisState& ax = s.axes[a];
-      ax.position_deg = n.position_inc / 1000.0;
-      ax.rate_dps = n.velocity_inc / 1000.0;
+      ax.position_deg = from_inc(n.position_inc);
+      ax.rate_dps = from_inc(n.velocity_inc);
       ax.target_deg = target_deg_[a];
       const DriveState st = drive_state(n.statusword);
       const bool moving = n.statusword & (1u << 14);
@@ -440,7 +440,7 @@ class CanClient final : public TurntableClient {
     // 5 producer periods of drive time; on a scaled wall clock never less than 0.25 s of wall time
     // (a busy host). Virtual time needs no such margin.
     const auto* wall = dynamic_cast<const core::WallClock*>(clock_);
-    const double limit_s = std::max(5 * kProducerMs / 1000.0, wall ? 0.25 * wall->scale() : 0.0);
+    const double limit_s = std::max(s_from_ms(5 * kProducerMs), wall ? 0.25 * wall->scale() : 0.0);
     const double now = clock_->now_s();
     for (int a = 0; a < kAxes; ++a) {
       const double silent_s = now - nodes_[a].last_heartbeat_s;

@@ -99,7 +99,7 @@ void CanTableServer::serve() {
     const AxisFlags st = ax.flags();
     if (st.in_position) s |= sw::kTargetReached;
     if (n.mode == static_cast<int8_t>(OpMode::kProfileVelocity) &&
-        std::abs(ax.rate_dps() * 1000.0 - n.target_velocity) < 1.0)
+        std::abs(ax.rate_dps() * kIncPerDeg - n.target_velocity) < 1.0)
       s |= sw::kTargetReached;  // profile velocity: the velocity is reached
     if (n.set_point_ack) s |= sw::kSetPointAck;
     if (n.internal_limit) s |= sw::kInternalLimit;
@@ -114,22 +114,22 @@ void CanTableServer::serve() {
     AxisCommand c;
     switch (static_cast<OpMode>(n.mode)) {
       case OpMode::kProfilePosition:
-        c = {turntable::Command::kMove, n.target_inc / 1000.0, n.profile_velocity / 1000.0,
-             n.profile_acceleration / 1000.0};
+        c = {turntable::Command::kMove, from_inc(n.target_inc), from_inc(n.profile_velocity),
+             from_inc(n.profile_acceleration)};
         break;
       case OpMode::kHoming:
         c.command = turntable::Command::kHome;
         break;
       case OpMode::kSine:
         c.command = turntable::Command::kSine;
-        c.target_deg = n.target_inc / 1000.0;
-        c.amplitude_deg = n.sine_amplitude / 1000.0;
-        c.frequency_hz = n.sine_frequency / 1000.0;
-        c.phase_deg = n.sine_phase / 1000.0;
+        c.target_deg = from_inc(n.target_inc);
+        c.amplitude_deg = from_inc(n.sine_amplitude);
+        c.frequency_hz = from_inc(n.sine_frequency);
+        c.phase_deg = from_inc(n.sine_phase);
         break;
       case OpMode::kProfileVelocity:
-        c = {turntable::Command::kRate, 0, n.target_velocity / 1000.0,
-             n.profile_acceleration / 1000.0};
+        c = {turntable::Command::kRate, 0, from_inc(n.target_velocity),
+             from_inc(n.profile_acceleration)};
         break;
       default:
         n.internal_limit = true;
@@ -173,7 +173,7 @@ void CanTableServer::serve() {
     n.mode = mode;
     if ((c & cw::kHalt) && !(prev & cw::kHalt)) {
       AxisCommand s{turntable::Command::kStop};
-      s.accel_dps2 = n.profile_deceleration / 1000.0;
+      s.accel_dps2 = from_inc(n.profile_deceleration);
       ax.apply(s, now, n.axis);
       return;
     }
@@ -303,7 +303,9 @@ void CanTableServer::serve() {
       return;
     }
     const uint32_t v = rq->value;
-    const auto too_high = [&](double value, double limit) { return value > limit * 1000.0 + 0.5; };
+    const auto too_high = [&](double value, double limit) {
+      return value > limit * kIncPerDeg + 0.5;
+    };
     uint32_t refuse = 0;
     switch (rq->index) {
       case od::kConsumerHeartbeat:
@@ -387,7 +389,7 @@ void CanTableServer::serve() {
       AxisDynamics& ax = acc.axis(n.axis);
       ax.inject_stuck(n.axis == stuck);
       // Heartbeat consumer: the bench's heartbeat is the drive's watchdog.
-      const double consumer_s = (n.consumer & 0xFFFF) / 1000.0;
+      const double consumer_s = s_from_ms(n.consumer & 0xFFFF);
       if (consumer_s > 0 && !n.watchdog_tripped && now - n.last_master_hb_s > consumer_s) {
         n.watchdog_tripped = true;
         ax.fault_stop(turntable::Fault::kWatchdog);
@@ -404,7 +406,7 @@ void CanTableServer::serve() {
         ax.apply(AxisCommand{turntable::Command::kDisable}, now, n.axis);
       }
       if (n.producer_ms > 0 && now >= n.next_hb_s) {
-        n.next_hb_s = now + n.producer_ms / 1000.0;
+        n.next_hb_s = now + s_from_ms(n.producer_ms);
         send(n, heartbeat(n.id, n.nmt));
       }
     }
@@ -418,7 +420,7 @@ void CanTableServer::serve() {
     for (const auto& np : nodes_) {
       const Node& n = *np;
       if (n.producer_ms > 0) t = std::min(t, n.next_hb_s);
-      const double consumer_s = (n.consumer & 0xFFFF) / 1000.0;
+      const double consumer_s = s_from_ms(n.consumer & 0xFFFF);
       if (consumer_s > 0 && !n.watchdog_tripped)
         t = std::min(t, std::nextafter(n.last_master_hb_s + consumer_s, core::kNever));
     }

@@ -225,12 +225,21 @@ const char* emcy_name(uint16_t code);
 uint16_t emcy_for_fault(turntable::Fault f);
 turntable::Fault fault_for_emcy(uint16_t code);
 
-// ---- Units: 1 increment = 1 mdeg ----
+// ---- Units: 1 increment = 1 mdeg (and 1 mHz for a sine's frequency); times in ms ----
+inline constexpr double kIncPerDeg = 1000.0;
+/// Degrees (deg/s, deg/s^2, Hz) of a value in increments (inc/s, inc/s^2, mHz).
+constexpr double from_inc(double inc) {
+  return inc / kIncPerDeg;
+}
+/// Seconds of a time in ms (heartbeat producer and consumer times, the watchdog).
+constexpr double s_from_ms(double ms) {
+  return ms / 1000.0;
+}
 inline int32_t to_inc(double deg) {
-  return static_cast<int32_t>(std::lround(deg * 1000.0));
+  return static_cast<int32_t>(std::lround(deg * kIncPerDeg));
 }
 inline uint32_t to_uinc(double deg) {  // magnitudes: profile velocity, acceleration, frequency
-  return static_cast<uint32_t>(std::lround(std::abs(deg) * 1000.0));
+  return static_cast<uint32_t>(std::lround(std::abs(deg) * kIncPerDeg));
 }
 /// "0x1A2B" with `digits` hex digits, for messages.
 std::string hex(uint32_t v, int digits);
