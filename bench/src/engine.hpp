@@ -207,7 +207,8 @@ class Run {
   nlohmann::json manifest_, host_, results_;
   RunResult result_;
   std::vector<RunObserver*> observers_;
-  std::string typed_id_ = "serial";  // the station file's typed_id
+  std::vector<std::string> early_warnings_;  // said before there was anyone to tell
+  std::string typed_id_ = "serial";          // the station file's typed_id
   // Empty while nothing has decided it: no fault so far, no verdict yet. The first one stays.
   std::optional<core::Outcome> outcome_;
   std::string reason_;

@@ -345,8 +345,8 @@ void Run::detail(const std::string& text) {
 }
 
 void Run::warn(const std::string& text) {
-  if (observers_.empty()) {  // before the observers (prepare): the terminal alone
-    std::fprintf(stderr, "hilbench: warning: %s\n", text.c_str());
+  if (observers_.empty()) {  // before the observers (prepare): told once they are there
+    early_warnings_.push_back(text);
     return;
   }
   emit([&](RunObserver& o) { o.on_warning(text); });
@@ -361,6 +361,7 @@ RunResult Run::execute() {
   observers_ = {&progress};
   for (RunObserver* o : opt_.observers) observers_.push_back(o);
   observers_.push_back(&records);
+  for (const auto& w : early_warnings_) warn(w);
   // The run's own log, once its folder is there (a folder that could not be made has none).
   std::unique_ptr<RunLog> log;
   if (fs::is_directory(dir_)) try {
