@@ -106,8 +106,8 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
                  static_cast<unsigned long long>(st.lines_skipped));
     return 0;
   }
-  sensors::bn250::ParserStats st;
-  sensors::bn250::UbxStats ust;
+  sensors::nmea::Stats st;
+  sensors::ubx::Stats ust;
   const auto fixes = sensors::replay_bn250(bytes, chunks, &st, &ust);
   o << "t_s,t_rx_s,time_utc,lat_deg,lon_deg,alt_msl_m,alt_hae_m,speed_mps,course_deg,vn_mps,ve_mps,"
        "vd_"

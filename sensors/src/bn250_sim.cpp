@@ -136,7 +136,7 @@ std::string nmea_gsv(const char* talker, uint8_t gnss_id) {
       body += b;
       if (s.cno_dbhz > 0) body += std::to_string(s.cno_dbhz);
     }
-    out += nmea_sentence(body);
+    out += nmea::sentence(body);
   }
   return out;
 }
@@ -158,7 +158,7 @@ std::string nmea_gsa(uint8_t gnss_id, bool fix) {
     std::snprintf(b, sizeof b, ",%.2f,%.2f,%.2f", kPdop, kHdop, kVdop);
   else
     std::snprintf(b, sizeof b, ",99.99,99.99,99.99");
-  return nmea_sentence(body + b);
+  return nmea::sentence(body + b);
 }
 
 std::string dm(double deg, int width) {
@@ -191,14 +191,14 @@ std::string nmea_epoch(const Epoch& e, const NmeaSet& set) {
                     kn, course, ddmmyy);
     else
       std::snprintf(b, sizeof b, "GNRMC,%s,V,,,,,,,%s,,,N", time, ddmmyy);
-    out += nmea_sentence(b);
+    out += nmea::sentence(b);
   }
   if (set.vtg) {
     if (e.fix)
       std::snprintf(b, sizeof b, "GNVTG,%s,T,,M,%.3f,N,%.3f,K,A", course, kn, kmh);
     else
       std::snprintf(b, sizeof b, "GNVTG,,,,,,,,,N");
-    out += nmea_sentence(b);
+    out += nmea::sentence(b);
   }
   if (set.gga) {
     if (e.fix)
@@ -206,7 +206,7 @@ std::string nmea_epoch(const Epoch& e, const NmeaSet& set) {
                     lon.c_str(), e.num_sv, kHdop, e.alt_msl_m, e.geoid_sep_m);
     else
       std::snprintf(b, sizeof b, "GNGGA,%s,,,,,0,00,99.99,,,,,,", time);
-    out += nmea_sentence(b);
+    out += nmea::sentence(b);
   }
   if (set.gsa) {
     out += nmea_gsa(0, e.fix);
@@ -219,11 +219,11 @@ std::string nmea_epoch(const Epoch& e, const NmeaSet& set) {
   if (set.gll) {
     std::snprintf(b, sizeof b, "GNGLL,%s,%s,%s,%s", lat.c_str(), lon.c_str(), time,
                   e.fix ? "A,A" : "V,N");
-    out += nmea_sentence(b);
+    out += nmea::sentence(b);
   }
   if (set.zda) {
     std::snprintf(b, sizeof b, "GNZDA,%s,%02d,%02d,%04d,00,00", time, e.day, e.month, e.year);
-    out += nmea_sentence(b);
+    out += nmea::sentence(b);
   }
   return out;
 }
@@ -245,7 +245,7 @@ std::string pubx_position(const Epoch& e) {
                 e.lon_deg < 0 ? 'W' : 'E', hae, e.fix ? "G3" : "NF", e.fix ? e.h_acc_m : 9999.0,
                 e.fix ? e.v_acc_m : 9999.0, e.speed_mps() * 3.6, e.course_deg(), -e.vd_mps, kHdop,
                 kVdop, kTdop, e.fix ? e.num_sv : 0);
-  return nmea_sentence(b);
+  return nmea::sentence(b);
 }
 
 std::string pubx_time(const Epoch& e) {
@@ -259,7 +259,7 @@ std::string pubx_time(const Epoch& e) {
                 static_cast<int>(tow_s / 3600) >= 24 ? tow_h : static_cast<int>(tow_s / 3600),
                 tow_m, std::fmod(tow_s, 60.0), static_cast<long long>(week), kGpsUtcLeapSeconds,
                 static_cast<int>(std::lround(e.t_acc_ns)));
-  return nmea_sentence(b);
+  return nmea::sentence(b);
 }
 
 // ------------------------------------------------------------------------------------- UBX
@@ -642,7 +642,7 @@ struct Simulator::Impl {
 
   void send(const std::string& bytes, double t_s) { tx->send(bytes, t_s); }
   void send_ubx(uint8_t cls, uint8_t msg, const std::string& payload, double t_s) {
-    if (cur.out_proto & ubx::kProtoUbx) send(ubx_frame(cls, msg, payload), t_s);
+    if (cur.out_proto & ubx::kProtoUbx) send(ubx::frame(cls, msg, payload), t_s);
   }
   void send_nmea(const std::string& sentences, double t_s) {
     if (cur.out_proto & ubx::kProtoNmea) send(sentences, t_s);
@@ -650,18 +650,18 @@ struct Simulator::Impl {
   void ack(uint8_t cls, uint8_t msg, bool ok, double t_s) {
     // ACK/NAK are UBX: sent whatever outProtoMask says (the u-blox manual: always on the port
     // the message came in on).
-    send(ubx_frame(ubx::kClsAck, ok ? ubx::kAckAck : ubx::kAckNak,
-                   std::string{static_cast<char>(cls), static_cast<char>(msg)}),
+    send(ubx::frame(ubx::kClsAck, ok ? ubx::kAckAck : ubx::kAckNak,
+                    std::string{static_cast<char>(cls), static_cast<char>(msg)}),
          t_s);
   }
 
   void banner(double t_s) {
-    std::string out = nmea_sentence("GPTXT,01,01,02,u-blox ag - www.u-blox.com");
-    out += nmea_sentence("GPTXT,01,01,02,HW UBX-M8030 " + id.hardware);
-    out += nmea_sentence("GPTXT,01,01,02," + id.software);
-    for (const auto& x : id.extensions) out += nmea_sentence("GPTXT,01,01,02," + x);
-    out += nmea_sentence("GPTXT,01,01,02,ANTSUPERV=AC SD PDoS SR");
-    out += nmea_sentence("GPTXT,01,01,02,ANTSTATUS=OK");
+    std::string out = nmea::sentence("GPTXT,01,01,02,u-blox ag - www.u-blox.com");
+    out += nmea::sentence("GPTXT,01,01,02,HW UBX-M8030 " + id.hardware);
+    out += nmea::sentence("GPTXT,01,01,02," + id.software);
+    for (const auto& x : id.extensions) out += nmea::sentence("GPTXT,01,01,02," + x);
+    out += nmea::sentence("GPTXT,01,01,02,ANTSUPERV=AC SD PDoS SR");
+    out += nmea::sentence("GPTXT,01,01,02,ANTSTATUS=OK");
     send_nmea(out, t_s);
   }
 
@@ -764,13 +764,13 @@ struct Simulator::Impl {
       bool any = false;
       for (const auto& o : order)
         if (due(ubx::kClsNav, o.msg)) {
-          send(ubx_frame(ubx::kClsNav, o.msg, o.payload(e)), t_s);
+          send(ubx::frame(ubx::kClsNav, o.msg, o.payload(e)), t_s);
           any = true;
         }
       if (any && due(ubx::kClsNav, ubx::kNavEoe)) {
         std::string p(4, '\0');
         put_le<uint32_t>(p, 0, itow(e));
-        send(ubx_frame(ubx::kClsNav, ubx::kNavEoe, p), t_s);
+        send(ubx::frame(ubx::kClsNav, ubx::kNavEoe, p), t_s);
       }
     }
     ++epoch_index;
@@ -1001,7 +1001,7 @@ struct Simulator::Impl {
     const size_t star = s.find('*');
     if (s.size() < 2 || s[0] != '$' || star == std::string::npos || star + 3 > s.size()) return;
     const std::string body = s.substr(1, star - 1);
-    if (std::strtoul(s.substr(star + 1, 2).c_str(), nullptr, 16) != nmea_checksum(body)) return;
+    if (std::strtoul(s.substr(star + 1, 2).c_str(), nullptr, 16) != nmea::checksum(body)) return;
     if (body == "PUBX,00" || body == "PUBX,04") {
       if (last_epoch_t_s < 0) last = solve(t_s), last_epoch_t_s = t_s;
       send_nmea(body == "PUBX,00" ? pubx_position(last) : pubx_time(last), t_s);

@@ -104,11 +104,10 @@ std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
   return out;
 }
 
-std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
-                                     const std::vector<CaptureChunk>& chunks,
-                                     bn250::ParserStats* stats, bn250::UbxStats* ubx) {
-  bn250::GnssStreamParser parser;
-  std::vector<bn250::Fix> out;
+std::vector<GnssFix> replay_bn250(const std::string& bytes, const std::vector<CaptureChunk>& chunks,
+                                  nmea::Stats* stats, ubx::Stats* ubx) {
+  ubx::StreamParser parser;
+  std::vector<GnssFix> out;
   for_each_chunk(bytes, chunks, 0,
                  [&](const uint8_t* p, size_t n, double t_s) { parser.feed(p, n, t_s, out); });
   parser.flush(out);

@@ -229,7 +229,7 @@ const std::vector<GnssModel>& gnss_models() {
          return std::make_unique<Bn250>(dev, baud, c, std::move(raw));
        },
        [](const std::string& bytes, const std::vector<CaptureChunk>& chunks, StreamStats* stats) {
-         bn250::ParserStats p;
+         nmea::Stats p;
          auto out = replay_bn250(bytes, chunks, &p);
          if (stats) *stats = {p.bytes, out.size(), p.dropped_bytes, 0, 0, p.bad_checksum};
          return out;

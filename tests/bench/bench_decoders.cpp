@@ -37,8 +37,7 @@ std::string nmea_stream() {
 std::string ubx_stream() {
   std::string s;
   bn250::Site site;
-  for (int i = 0; i < 5000; ++i)
-    s += bn250::ubx_frame(0x01, 0x07, bn250::nav_pvt_payload(site, i * 0.1));
+  for (int i = 0; i < 5000; ++i) s += ubx::frame(0x01, 0x07, bn250::nav_pvt_payload(site, i * 0.1));
   return s;
 }
 
@@ -81,7 +80,7 @@ BENCHMARK(BM_Hmr2300rAscii);
 void decode_gnss(benchmark::State& st, const std::string& s) {
   std::vector<bn250::Fix> out;
   for (auto _ : st) {
-    bn250::GnssStreamParser p;
+    ubx::StreamParser p;
     out.clear();
     for (size_t at = 0; at < s.size(); at += 256)
       p.feed(reinterpret_cast<const uint8_t*>(s.data()) + at, std::min<size_t>(256, s.size() - at),

@@ -14,6 +14,7 @@ if(HILBENCH_FUZZ_ASAN)
 endif()
 set(FLAGS -g -O1 -fsanitize=fuzzer,${SAN} -fno-sanitize-recover=undefined)
 add_library(sensors_fuzz STATIC ${ROOT}/sensors/src/hmr2300r.cpp ${ROOT}/sensors/src/bn250.cpp
+            ${ROOT}/sensors/src/nmea.cpp ${ROOT}/sensors/src/ubx.cpp
             ${ROOT}/core/src/serial.cpp ${ROOT}/core/src/clock.cpp)
 target_include_directories(sensors_fuzz PUBLIC ${ROOT}/sensors/include ${ROOT}/core/include)
 # UB in the product's own code stops the run like a crash (by default UBSan reports and goes on).

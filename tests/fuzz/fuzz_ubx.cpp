@@ -8,17 +8,17 @@
 #include <string>
 #include <vector>
 
-#include "hilbench/sensors/bn250.hpp"
+#include "hilbench/sensors/ubx.hpp"
 
-using namespace hilbench::sensors::bn250;
+using namespace hilbench::sensors;
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size < 3 || size > 2000) return 0;
   const size_t chunk = 1 + data[0] % 32;
   const std::string frame =
-      ubx_frame(data[1], data[2], std::string(reinterpret_cast<const char*>(data + 3), size - 3));
-  GnssStreamParser p;
-  std::vector<Fix> out;
+      ubx::frame(data[1], data[2], std::string(reinterpret_cast<const char*>(data + 3), size - 3));
+  ubx::StreamParser p;
+  std::vector<GnssFix> out;
   const auto* f = reinterpret_cast<const uint8_t*>(frame.data());
   for (size_t i = 0; i < frame.size(); i += chunk)
     p.feed(f + i, std::min(chunk, frame.size() - i), 0.0, out);

@@ -576,7 +576,7 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
   const std::string dir = std::string(HILBENCH_FIXTURES_DIR) + "/gnss/";
   std::ifstream log(dir + "neo-m8n.log");
   ASSERT_TRUE(log.good());
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   std::string line;
   while (std::getline(log, line)) {
@@ -628,7 +628,7 @@ TEST(Nmea, RealNeoM8nCaptureDecodesToGpsdFixes) {
 TEST(Nmea, Nmea410LayoutsEverySentenceTypeAndTalker) {
   // An NMEA 4.10 epoch as a u-blox M8 with protocol 4.10 sends it (RMC nav status, GSA system ID,
   // GSV signal ID), GGA last; ZDA gives the date, TXT is kept as text.
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   std::string s;
   for (const char* body : {
@@ -646,16 +646,16 @@ TEST(Nmea, Nmea410LayoutsEverySentenceTypeAndTalker) {
            "GNTXT,01,01,02,ANTSTATUS=OK",
            "GNGGA,082710.00,5109.0262,N,11401.8407,W,1,06,1.18,1105.0,M,-17.0,M,,",
        })
-    s += bn250::nmea_sentence(body);
+    s += nmea::sentence(body);
   // A lower-case checksum is accepted; a GSA with a field missing is counted as malformed.
-  std::string lower = bn250::nmea_sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com");
+  std::string lower = nmea::sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com");
   const auto star = lower.find('*');
   for (size_t k = star + 1; k < star + 3; ++k)
     lower[k] = static_cast<char>(std::tolower(static_cast<unsigned char>(lower[k])));
   ASSERT_NE(lower.substr(star),
-            bn250::nmea_sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com").substr(star));
+            nmea::sentence("GNTXT,01,01,02,u-blox AG - www.u-blox.com").substr(star));
   s += lower;
-  s += bn250::nmea_sentence("GNGSA,A,3,10,23,,,,,,,,,,1.94,1.18,1.54");  // 17 fields
+  s += nmea::sentence("GNGSA,A,3,10,23,,,,,,,,,,1.94,1.18,1.54");  // 17 fields
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   p.flush(fixes);
   EXPECT_EQ(p.stats().bad_checksum, 0u);
@@ -683,10 +683,10 @@ TEST(Nmea, Nmea410LayoutsEverySentenceTypeAndTalker) {
 TEST(Nmea, EpochsAreSplitByTimeTagWhateverTheOrder) {
   // RMC/VTG before GGA (a NEO-M8N), and a receiver that sends only GLL: each epoch keeps its own
   // sentences, and from the second epoch on a fix is out as soon as its last sentence is in.
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   auto feed = [&](const std::string& body) {
-    const std::string s = bn250::nmea_sentence(body);
+    const std::string s = nmea::sentence(body);
     p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   };
   feed("GNRMC,100000.00,A,4000.0000,N,11600.0000,E,1.000,90.0,010626,,,A");
@@ -699,11 +699,11 @@ TEST(Nmea, EpochsAreSplitByTimeTagWhateverTheOrder) {
   EXPECT_NEAR(fixes[1].speed_mps, 2.000 * 0.514444, 1e-9);
   EXPECT_NEAR(fixes[1].alt_msl_m, 51.0, 1e-9);
   EXPECT_EQ(fixes[1].time_utc, "2026-06-01T10:00:01.00Z");
-  bn250::NmeaParser gll;
+  nmea::Parser gll;
   std::vector<bn250::Fix> g;
   for (const char* b : {"GPGLL,4000.0000,N,11600.0000,E,100000.00,A,A",
                         "GPGLL,4000.0000,N,11600.0000,E,100001.00,V,N"}) {
-    const std::string s = bn250::nmea_sentence(b);
+    const std::string s = nmea::sentence(b);
     gll.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, g);
   }
   ASSERT_EQ(g.size(), 2u);
@@ -712,7 +712,7 @@ TEST(Nmea, EpochsAreSplitByTimeTagWhateverTheOrder) {
 }
 
 TEST(Nmea, BadChecksumIsCountedAndNotUsed) {
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   std::string s = bn250::epoch_sentences(bn250::Site{}, 0);
   const size_t gga = s.find("GNGGA") + 14;  // a digit of its latitude: corrupt the GGA
@@ -735,7 +735,7 @@ TEST(Nmea, LineEndsAreFramingAndOnlyBytesOutsideSentencesAreDropped) {
   const std::string clean =
       bn250::epoch_sentences(bn250::Site{}, 0) + bn250::epoch_sentences(bn250::Site{}, 1);
   for (size_t chunk : {size_t{1}, size_t{7}, size_t{300}}) {
-    bn250::NmeaParser p;
+    nmea::Parser p;
     std::vector<bn250::Fix> fixes;
     for (size_t at = 0; at < clean.size(); at += chunk)
       p.feed(reinterpret_cast<const uint8_t*>(clean.data()) + at,
@@ -746,7 +746,7 @@ TEST(Nmea, LineEndsAreFramingAndOnlyBytesOutsideSentencesAreDropped) {
   }
   // Garbage between sentences (3 bytes), a torn sentence ("GNGGA,12": 8 bytes, cut by the next
   // '$'), and one longer than any receiver sends (its 300 bytes up to the line end).
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   const std::string body(300, 'A');
   const std::string s = "xyz\r\n$GNGGA,12" + bn250::epoch_sentences(bn250::Site{}, 0) + "$" + body +
@@ -758,14 +758,14 @@ TEST(Nmea, LineEndsAreFramingAndOnlyBytesOutsideSentencesAreDropped) {
 }
 
 TEST(Nmea, AnEpochAfterMidnightHasTheDateItsOwnRmcGives) {
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   std::string s;
   for (const char* body : {"GNRMC,235959.00,A,4000.0000,N,11600.0000,E,0.0,,310526,,,A",
                            "GNGGA,235959.00,4000.0000,N,11600.0000,E,1,10,0.9,50.0,M,-9.6,M,,",
                            "GNRMC,000000.00,A,4000.0000,N,11600.0000,E,0.0,,010626,,,A",
                            "GNGGA,000000.00,4000.0000,N,11600.0000,E,1,10,0.9,50.0,M,-9.6,M,,"})
-    s += bn250::nmea_sentence(body);
+    s += nmea::sentence(body);
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   p.flush(fixes);
   ASSERT_EQ(fixes.size(), 2u);
@@ -777,9 +777,9 @@ TEST(Nmea, AnEpochAfterMidnightHasTheDateItsOwnRmcGives) {
 TEST(Nmea, NumbersReadAsStrtodReadsThem) {
   // The parser's own decimal reader against strtod: short fields on the fast path, a 17-digit
   // one and an exponent through from_chars, junk as no number.
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
-  const std::string s = bn250::nmea_sentence(
+  const std::string s = nmea::sentence(
       "GNGGA,080000.00,3959.43600,N,11618.55800,E,1,12,0.910,1105.0000000000001,M,-1e1,M,,");
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   p.flush(fixes);
@@ -789,7 +789,7 @@ TEST(Nmea, NumbersReadAsStrtodReadsThem) {
   EXPECT_EQ(fixes[0].alt_msl_m, std::strtod("1105.0000000000001", nullptr));
   EXPECT_EQ(fixes[0].geoid_sep_m, -10.0);
   const std::string junk =
-      bn250::nmea_sentence("GNGGA,080001.00,3959.43600,N,11618.55800,E,1,12,0.9x,inf,M,-,M,,");
+      nmea::sentence("GNGGA,080001.00,3959.43600,N,11618.55800,E,1,12,0.9x,inf,M,-,M,,");
   p.feed(reinterpret_cast<const uint8_t*>(junk.data()), junk.size(), 0, fixes);
   p.flush(fixes);
   ASSERT_EQ(fixes.size(), 2u);
@@ -800,18 +800,16 @@ TEST(Nmea, NumbersReadAsStrtodReadsThem) {
 
 TEST(Nmea, AChecksumValidSentenceWithAnImpossiblePositionGivesNoPosition) {
   // Found by the fuzzer: "9959.99" was read as a latitude of 100 deg.
-  bn250::NmeaParser p;
+  nmea::Parser p;
   std::vector<bn250::Fix> fixes;
   std::string s =
-      bn250::nmea_sentence("GNGGA,120000.00,9959.99,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
-  s += bn250::nmea_sentence(
+      nmea::sentence("GNGGA,120000.00,9959.99,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  s += nmea::sentence(
       "GNGGA,120001.00,4404.14063,N,12175.00000,W,1,12,0.91,1147.2,M,-21.3,M,,");  // 75 min
-  s += bn250::nmea_sentence(
-      "GNGGA,120002.00,4404.14063,X,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
-  s += bn250::nmea_sentence(
-      "GNGGA,120003.00,4404.14063,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  s += nmea::sentence("GNGGA,120002.00,4404.14063,X,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
+  s += nmea::sentence("GNGGA,120003.00,4404.14063,N,12118.85478,W,1,12,0.91,1147.2,M,-21.3,M,,");
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
-  s = bn250::nmea_sentence("GNVTG,,T,,M,0.1,N,0.2,K,A");
+  s = nmea::sentence("GNVTG,,T,,M,0.1,N,0.2,K,A");
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   ASSERT_EQ(fixes.size(), 4u);
   EXPECT_TRUE(std::isnan(fixes[0].lat_deg));
@@ -827,7 +825,7 @@ TEST(Ubx, RealNeoM8nCaptureDecodesToGpsdFixes) {
                     std::ios::binary);
   ASSERT_TRUE(log.good());
   const std::string bytes((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-  bn250::GnssStreamParser p;
+  ubx::StreamParser p;
   std::vector<bn250::Fix> fixes;
   p.feed(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), 0, fixes);
   EXPECT_EQ(p.ubx_stats().bad_checksum, 0u);
@@ -860,12 +858,12 @@ TEST(Ubx, MixedStreamGarbageAndBadFramesAreCountedAndNeverStopTheRest) {
   const int32_t lat = 440690105, lon = -1213142463;
   for (int i = 0; i < 4; ++i) payload[8 + i] = static_cast<char>((lat >> (8 * i)) & 0xFF);
   for (int i = 0; i < 4; ++i) payload[4 + i] = static_cast<char>((lon >> (8 * i)) & 0xFF);
-  std::string bad = bn250::ubx_frame(0x01, 0x02, payload);
+  std::string bad = ubx::frame(0x01, 0x02, payload);
   bad[10] ^= 0x55;  // corrupt the payload
   std::string s = "\xB5junk" + bad + bn250::epoch_sentences(bn250::Site{}, 0) +
-                  "\xB5\x62\xFF\xFF\xFF\xFF" + bn250::ubx_frame(0x01, 0x02, payload) +
-                  bn250::ubx_frame(0x05, 0x01, std::string("\x06\x08", 2));
-  bn250::GnssStreamParser p;
+                  "\xB5\x62\xFF\xFF\xFF\xFF" + ubx::frame(0x01, 0x02, payload) +
+                  ubx::frame(0x05, 0x01, std::string("\x06\x08", 2));
+  ubx::StreamParser p;
   std::vector<bn250::Fix> fixes;
   p.feed(reinterpret_cast<const uint8_t*>(s.data()), s.size(), 0, fixes);
   p.flush(fixes);
@@ -1065,7 +1063,7 @@ TEST(Bn250Simulator, AnswersWhatUbloxToolsSendLikeAnM8) {
   sim.start();
   RawReceiverPort rx(clock, sim.device_path(), 9600);
   auto poll = [&](uint8_t cls, uint8_t id, const std::string& payload = "") {
-    return ubx_frames(rx.exchange(bn250::ubx_frame(cls, id, payload), 1.2));
+    return ubx_frames(rx.exchange(ubx::frame(cls, id, payload), 1.2));
   };
   auto acked = [](const std::vector<UbxMessage>& m, uint8_t id) {
     const auto* a = find(m, 0x05, 0x01);
@@ -1125,12 +1123,12 @@ TEST(Bn250Simulator, AnswersWhatUbloxToolsSendLikeAnM8) {
   // NMEA back on, in and out, then $PUBX polls.
   prt[12] = 0x03, prt[14] = 0x03;
   EXPECT_TRUE(acked(poll(0x06, 0x00, prt), 0x00));
-  const std::string pubx = rx.exchange(bn250::nmea_sentence("PUBX,00"), 1.2);
+  const std::string pubx = rx.exchange(nmea::sentence("PUBX,00"), 1.2);
   EXPECT_NE(pubx.find("$PUBX,00,"), std::string::npos) << pubx;
-  EXPECT_NE(rx.exchange(bn250::nmea_sentence("PUBX,04"), 1.2).find("$PUBX,04,"), std::string::npos);
+  EXPECT_NE(rx.exchange(nmea::sentence("PUBX,04"), 1.2).find("$PUBX,04,"), std::string::npos);
   // CFG-RST, hot start by software reset: no ACK, the saved configuration (NMEA, no NAV-SAT), the
   // banner, no fix for the first second, then a fix again.
-  const std::string rst = rx.exchange(bn250::ubx_frame(0x06, 0x04, std::string{0, 0, 1, 0}), 2.0);
+  const std::string rst = rx.exchange(ubx::frame(0x06, 0x04, std::string{0, 0, 1, 0}), 2.0);
   EXPECT_EQ(find(ubx_frames(rst), 0x05, 0x01), nullptr);
   EXPECT_NE(rst.find("$GPTXT,01,01,02,u-blox ag - www.u-blox.com"), std::string::npos) << rst;
   EXPECT_NE(rst.find("PROTVER=18.00"), std::string::npos);
@@ -1148,8 +1146,8 @@ TEST(Ubx, AChecksumValidNavPvtWithImpossibleFieldsGivesNoPositionOrTime) {
   const int32_t lat = 2140000000;
   for (int i = 0; i < 4; ++i) p[28 + i] = static_cast<char>((lat >> (8 * i)) & 0xFF);
   p[6] = 88;
-  const std::string frame = bn250::ubx_frame(0x01, 0x07, p);
-  bn250::GnssStreamParser parser;
+  const std::string frame = ubx::frame(0x01, 0x07, p);
+  ubx::StreamParser parser;
   std::vector<bn250::Fix> fixes;
   parser.feed(reinterpret_cast<const uint8_t*>(frame.data()), frame.size(), 0, fixes);
   ASSERT_EQ(fixes.size(), 1u);
@@ -1169,9 +1167,9 @@ TEST(Bn250Simulator, AMovingReceiverReportsItsTrackInNmeaNavPvtAndNavSol) {
   EXPECT_NEAR((pos.lon_deg - site.lon_deg) * 85'390, 100, 0.5);
   EXPECT_NEAR(pos.alt_msl_m - site.alt_msl_m, 10, 0.05);
   std::string stream = bn250::epoch_sentences(site, t) +
-                       bn250::ubx_frame(0x01, 0x07, bn250::nav_pvt_payload(site, t)) +
-                       bn250::ubx_frame(0x01, 0x06, bn250::nav_sol_payload(site, t));
-  bn250::GnssStreamParser p;
+                       ubx::frame(0x01, 0x07, bn250::nav_pvt_payload(site, t)) +
+                       ubx::frame(0x01, 0x06, bn250::nav_sol_payload(site, t));
+  ubx::StreamParser p;
   std::vector<bn250::Fix> fixes;
   p.feed(reinterpret_cast<const uint8_t*>(stream.data()), stream.size(), 0, fixes);
   p.flush(fixes);
@@ -1214,8 +1212,8 @@ TEST(Ubx, NavSolDecodesEcefAndGpsTime) {
   put(28, 100, 4);  // 1 m/s along ECEF X
   put(44, 152, 2);
   p[47] = 14;
-  const std::string frame = bn250::ubx_frame(0x01, 0x06, p);
-  bn250::GnssStreamParser parser;
+  const std::string frame = ubx::frame(0x01, 0x06, p);
+  ubx::StreamParser parser;
   std::vector<bn250::Fix> fixes;
   parser.feed(reinterpret_cast<const uint8_t*>(frame.data()), frame.size(), 0, fixes);
   ASSERT_EQ(fixes.size(), 1u);

@@ -1,6 +1,7 @@
 #pragma once
-// BN-250 GNSS receiver (a u-blox M8 module): NMEA 0183 framing and parsing, the line reader used by
-// the driver and by replay, and the simulator that serves a static site on a pty.
+// BN-250 GNSS receiver (a u-blox M8 module): the driver (finds the baud rate, configures the
+// receiver over UBX, reads fixes through ubx::StreamParser) and the simulator of a receiver on a
+// pty. The protocols themselves are in nmea.hpp and ubx.hpp.
 #include <array>
 #include <atomic>
 #include <cmath>
@@ -21,152 +22,12 @@
 #include "hilbench/core/error.hpp"
 #include "hilbench/core/serial.hpp"
 #include "hilbench/sensors/gnss.hpp"
+#include "hilbench/sensors/nmea.hpp"
+#include "hilbench/sensors/ubx.hpp"
 
 namespace hilbench::sensors::bn250 {
 
-/// XOR of every byte between '$' and '*'.
-uint8_t nmea_checksum(const std::string& body);
-/// "$" + body + "*HH\r\n".
-std::string nmea_sentence(const std::string& body);
-
 using Fix = GnssFix;
-
-/// The sentence types the parser reads, in alphabetical order (the order of summary()).
-enum class SentenceType : uint8_t { kGga, kGll, kGsa, kGsv, kRmc, kTxt, kVtg, kZda, kCount };
-inline constexpr std::array<std::string_view, 8> kSentenceNames = {"GGA", "GLL", "GSA", "GSV",
-                                                                   "RMC", "TXT", "VTG", "ZDA"};
-
-struct ParserStats {
-  uint64_t bytes = 0;
-  uint64_t sentences = 0;      // with a good checksum
-  uint64_t bad_checksum = 0;   // counted, not used
-  uint64_t unknown = 0;        // good checksum, sentence type not used
-  uint64_t malformed = 0;      // good checksum, known type, fields that make no sense (not used)
-  uint64_t dropped_bytes = 0;  // bytes outside any sentence (line ends between sentences are not)
-  uint64_t fixes = 0;
-  /// Good sentences by type, any talker (indexed by SentenceType).
-  std::array<uint64_t, static_cast<size_t>(SentenceType::kCount)> by_type{};
-  /// Good sentences of one type by name ("GSV"); 0 for a name the parser does not read.
-  uint64_t of_type(std::string_view name) const;
-  std::string summary() const;  // "GGA 23, GLL 23, GSA 44, ..."
-};
-
-/// Line reader + parser for NMEA 0183 4.0 and 4.10/4.11: GGA, RMC, VTG, GSA, GSV, GLL, ZDA, TXT
-/// from any talker (GN, GP, GL, GA, GB, ...). Sentences are merged into one Fix per epoch by their
-/// time tag (GGA, RMC, GLL, ZDA carry one; VTG, GSA, GSV join the epoch they arrive in): receivers
-/// differ in their order (a u-blox M8 sends RMC, VTG, GGA, GSA, GSV, GLL), so an epoch ends when a
-/// new time tag arrives, or at once on the sentence that ended the previous epoch.
-class NmeaParser {
- public:
-  void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
-  /// Ends the epoch being assembled (end of a capture).
-  void flush(std::vector<Fix>& out);
-  const ParserStats& stats() const { return stats_; }
-  /// Date (YYYY-MM-DD) of the last RMC or ZDA, empty before one arrived.
-  const std::string& date() const { return date_; }
-  /// TXT messages received (the last 32), e.g. "02 ANTSTATUS=OK".
-  const std::deque<std::string>& texts() const { return texts_; }
-
-  static constexpr size_t kMaxSentence = 256;  // receivers exceed NMEA's 82, but not by this much
-
- private:
-  // The sentence's text between '$' and the line end, checksum included.
-  void sentence(std::string_view s, double t_s, std::vector<Fix>& out);
-  void close_epoch(std::vector<Fix>& out);
-  std::string line_;  // a sentence torn across two reads (one that arrives whole is read in place)
-  bool in_sentence_ = false;
-  std::string date_;
-  // The epoch being assembled.
-  bool epoch_open_ = false;
-  std::string epoch_time_;  // hhmmss.ss of its time tag, empty before one arrived
-  bool epoch_position_ = false;
-  bool epoch_gga_ = false;
-  uint64_t epoch_last_ = 0;    // key of its last sentence ("GNGLL" as a number), 0: none
-  uint64_t epoch_closer_ = 0;  // key of the sentence that ended the previous epoch
-  std::array<uint16_t, 16> gsv_talkers_{};  // talkers whose GSV counted this epoch
-  size_t n_gsv_talkers_ = 0;
-  Fix fix_;
-  std::deque<std::string> texts_;
-  std::array<std::string_view, 18> fields_;  // the sentence being parsed: the fields read
-  ParserStats stats_;
-};
-
-/// UBX: 0xB5 0x62, class, id, length (LE), payload, CK_A CK_B over class..payload (8-bit Fletcher).
-std::string ubx_frame(uint8_t cls, uint8_t id, const std::string& payload);
-
-/// UBX message classes and ids (u-blox 8 / M8 receiver description), one definition for the
-/// parser, the driver and the simulator.
-namespace ubx {
-inline constexpr uint8_t kClsNav = 0x01, kNavPosecef = 0x01, kNavPosllh = 0x02, kNavStatus = 0x03,
-                         kNavDop = 0x04, kNavSol = 0x06, kNavPvt = 0x07, kNavVelecef = 0x11,
-                         kNavTimeGps = 0x20, kNavTimeUtc = 0x21, kNavTimeLs = 0x26,
-                         kNavSvinfo = 0x30, kNavSat = 0x35, kNavEoe = 0x61;
-inline constexpr uint8_t kClsAck = 0x05, kAckNak = 0x00, kAckAck = 0x01;
-inline constexpr uint8_t kClsCfg = 0x06, kCfgPrt = 0x00, kCfgMsg = 0x01, kCfgInf = 0x02,
-                         kCfgRst = 0x04, kCfgRate = 0x08, kCfgCfg = 0x09, kCfgNmea = 0x17,
-                         kCfgNav5 = 0x24, kCfgGnss = 0x3E;
-inline constexpr uint8_t kClsMon = 0x0A, kMonVer = 0x04, kMonHw = 0x09;
-// NMEA messages switched by CFG-MSG (class 0xF0).
-inline constexpr uint8_t kClsNmea = 0xF0, kNmeaGga = 0x00, kNmeaGll = 0x01, kNmeaGsa = 0x02,
-                         kNmeaGsv = 0x03, kNmeaRmc = 0x04, kNmeaVtg = 0x05, kNmeaZda = 0x08;
-// CFG-PRT: the protocols a port takes in and sends (inProtoMask, outProtoMask).
-inline constexpr uint16_t kProtoUbx = 0x0001, kProtoNmea = 0x0002, kProtoRtcm = 0x0004;
-inline constexpr uint8_t kPortUart1 = 1;
-}  // namespace ubx
-
-struct UbxStats {
-  uint64_t frames = 0;        // good checksum
-  uint64_t bad_checksum = 0;  // counted, not used
-  uint64_t too_long = 0;      // declared length beyond kMaxPayload: a false sync
-  uint64_t nav_pvt = 0, nav_sol = 0, nav_posllh = 0, ack = 0, nak = 0, other = 0;
-};
-
-/// One parser for a mixed stream: UBX frames where the 0xB5 0x62 sync starts one, NMEA elsewhere.
-/// NAV-PVT gives a full fix (UTC time, lat/lon, HAE and MSL, NED velocity, fix type, satellites,
-/// pDOP); NAV-SOL one from ECEF position and velocity (GPS time less 18 leap seconds; no MSL
-/// height); NAV-POSLLH a position; ACK/NAK are counted (last_ack() says for which message).
-class GnssStreamParser {
- public:
-  void feed(const uint8_t* data, size_t n, double t_s, std::vector<Fix>& out);
-  /// Ends the NMEA epoch being assembled (end of a capture).
-  void flush(std::vector<Fix>& out) { nmea_.flush(out); }
-  const ParserStats& nmea_stats() const { return nmea_.stats(); }
-  const NmeaParser& nmea() const { return nmea_; }
-  const UbxStats& ubx_stats() const { return ubx_; }
-  /// The last ACK or NAK seen: the class and id it answers, and which (sequence counts them).
-  struct Ack {
-    uint8_t cls = 0, id = 0;
-    bool ack = false;
-    uint64_t seq = 0;
-  };
-  const Ack& last_ack() const { return last_ack_; }
-  /// The last CFG-PRT seen (the answer to a poll): its port and baud rate.
-  struct Port {
-    uint8_t port_id = 0;
-    uint32_t baud = 0;
-    uint64_t seq = 0;
-  };
-  const Port& last_port() const { return last_port_; }
-  /// The last MON-VER seen: software and hardware versions and the extension strings.
-  struct Version {
-    std::string software, hardware;
-    std::vector<std::string> extensions;
-    uint64_t seq = 0;
-  };
-  const Version& last_version() const { return last_version_; }
-
- private:
-  void frame(uint8_t cls, uint8_t id, const std::vector<uint8_t>& p, double t_s,
-             std::vector<Fix>& out);
-  static constexpr size_t kMaxPayload = 1024;  // NAV-SAT with many satellites stays well under this
-  NmeaParser nmea_;
-  UbxStats ubx_;
-  std::vector<uint8_t> buf_;  // a UBX frame being assembled (from its sync bytes on)
-  bool sync1_ = false;
-  Ack last_ack_;
-  Port last_port_;
-  Version last_version_;
-};
 
 /// Driver: opens the port and returns fixes as they arrive; every byte goes to the raw sink.
 class DeviceError : public Error {
@@ -213,8 +74,8 @@ class Driver {
   int fd() const { return port_.fd(); }
   /// The run reads this port no more (core::SerialPort::stop_listening).
   void stop_listening() noexcept { port_.stop_listening(); }
-  const ParserStats& stats() const { return parser_.nmea_stats(); }
-  const UbxStats& ubx_stats() const { return parser_.ubx_stats(); }
+  const nmea::Stats& stats() const { return parser_.nmea_stats(); }
+  const ubx::Stats& ubx_stats() const { return parser_.ubx_stats(); }
 
  private:
   void send_cfg(uint8_t id, const std::string& payload, const std::string& what,
@@ -226,7 +87,7 @@ class Driver {
   int opened_baud_;     // the rate the port was opened at (the station's setting)
   int found_baud_ = 0;  // where find_baud() first found the receiver
   bool changed_ = false;
-  GnssStreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
+  ubx::StreamParser parser_;  // NMEA by default; UBX where the receiver is configured for it
 };
 
 using Site = GnssSite;

@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "hilbench/sensors/bn250.hpp"
 #include "hilbench/sensors/hmr2300r.hpp"
+#include "hilbench/sensors/ubx.hpp"
 
 namespace hilbench::sensors {
 
@@ -38,9 +38,8 @@ std::vector<hmr2300r::TimedSample> replay_hmr2300r(const std::string& bytes,
                                                    uint64_t from_offset, hmr2300r::Format format,
                                                    double rate_hz, hmr2300r::DecoderStats* stats);
 /// The BN-250 fixes a capture holds (NMEA, UBX or both mixed).
-std::vector<bn250::Fix> replay_bn250(const std::string& bytes,
-                                     const std::vector<CaptureChunk>& chunks,
-                                     bn250::ParserStats* stats, bn250::UbxStats* ubx = nullptr);
+std::vector<GnssFix> replay_bn250(const std::string& bytes, const std::vector<CaptureChunk>& chunks,
+                                  nmea::Stats* stats, ubx::Stats* ubx = nullptr);
 
 /// Guesses an HMR2300R capture's format: binary when the 7-byte CR rhythm decodes more samples.
 hmr2300r::Format detect_hmr2300r_format(const std::string& bytes);
