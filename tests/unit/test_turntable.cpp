@@ -414,6 +414,32 @@ TEST(ModelNames, EveryEnumeratorHasItsNameAndEmcyCodesRoundTrip) {
   EXPECT_STREQ(canopen::emcy_name(0xFF42), "device specific");
 }
 
+// One table maps CiA 402 modes of operation to the model's commands and modes, for the client
+// and the simulated drive alike; the numbers are CiA 402-2's (0x6060: 1 profile position, 3 profile
+// velocity, 6 homing; negative values are manufacturer-specific).
+TEST(CanOpen, ModesOfOperationMapBothWaysThroughOneTable) {
+  using canopen::OpMode;
+  EXPECT_EQ(static_cast<int>(canopen::op_mode_for(Command::kMove)), 1);
+  EXPECT_EQ(static_cast<int>(canopen::op_mode_for(Command::kRate)), 3);
+  EXPECT_EQ(static_cast<int>(canopen::op_mode_for(Command::kHome)), 6);
+  EXPECT_LT(static_cast<int>(canopen::op_mode_for(Command::kSine)), 0);
+  std::set<int> modes;
+  for (const auto& m : canopen::kModeMappings) {
+    const int8_t held = static_cast<int8_t>(m.op_mode);
+    modes.insert(held);
+    ASSERT_NE(canopen::mapping_of(held), nullptr) << canopen::mode_name(held);
+    EXPECT_EQ(canopen::mapping_of(held)->command, m.command);
+    EXPECT_EQ(canopen::op_mode_for(m.command), m.op_mode);
+    EXPECT_EQ(canopen::axis_mode_of(held), m.axis_mode);
+  }
+  EXPECT_EQ(modes.size(), std::size(canopen::kModeMappings));
+  // No mode (0) and an unsupported one (2, velocity mode) start nothing and show the axis idle.
+  EXPECT_EQ(canopen::mapping_of(0), nullptr);
+  EXPECT_EQ(canopen::mapping_of(2), nullptr);
+  EXPECT_EQ(canopen::axis_mode_of(2), Mode::kIdle);
+  EXPECT_THROW(canopen::op_mode_for(Command::kStop), std::logic_error);
+}
+
 // The Modbus map only encodes the model's words: every one goes to its register value and back,
 // and the numbers are REGISTERS.md's.
 TEST(ModbusMap, EncodesTheModelsWordsAndBack) {

@@ -133,23 +133,7 @@ class CanClient final : public TurntableClient {
         ax.flags.fault = true;
         ax.fault = turntable::Fault::kEmergencyStop;
       }
-      switch (static_cast<OpMode>(n.mode)) {
-        case OpMode::kProfilePosition:
-          ax.mode = turntable::Mode::kPosition;
-          break;
-        case OpMode::kProfileVelocity:
-          ax.mode = turntable::Mode::kRate;
-          break;
-        case OpMode::kHoming:
-          ax.mode = turntable::Mode::kHoming;
-          break;
-        case OpMode::kSine:
-          ax.mode = turntable::Mode::kSine;
-          break;
-        default:
-          ax.mode = turntable::Mode::kIdle;
-          break;
-      }
+      ax.mode = axis_mode_of(n.mode);
       if (!moving) ax.mode = turntable::Mode::kIdle;
     }
     return s;
@@ -164,11 +148,11 @@ class CanClient final : public TurntableClient {
       case turntable::Command::kMove:
         send_rpdo3(axis, 0, to_uinc(cmd.accel_dps2));
         send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(cmd.rate_dps));
-        set_point(axis, OpMode::kProfilePosition, kOp, "move");
+        set_point(axis, op_mode_for(cmd.command), kOp, "move");
         set_target(axis, cmd.target_deg);
         break;
       case turntable::Command::kHome:
-        set_point(axis, OpMode::kHoming, kOp, "home");
+        set_point(axis, op_mode_for(cmd.command), kOp, "home");
         set_target(axis, 0);
         break;
       case turntable::Command::kSine:
@@ -176,12 +160,12 @@ class CanClient final : public TurntableClient {
         sdo_write(axis, od::kSineFrequency, 0, to_uinc(cmd.frequency_hz), 4);
         sdo_write(axis, od::kSinePhase, 0, static_cast<uint32_t>(to_inc(cmd.phase_deg)), 4);
         send_rpdo2(axis, to_inc(cmd.target_deg), to_uinc(limits_[axis].max_rate_dps));
-        set_point(axis, OpMode::kSine, kOp, "sine");
+        set_point(axis, op_mode_for(cmd.command), kOp, "sine");
         set_target(axis, cmd.target_deg);
         break;
       case turntable::Command::kRate: {
         send_rpdo3(axis, to_inc(cmd.rate_dps), to_uinc(cmd.accel_dps2));
-        send_rpdo1(axis, kOp, OpMode::kProfileVelocity);
+        send_rpdo1(axis, kOp, op_mode_for(cmd.command));
         sync_round();
         std::lock_guard<std::mutex> g(m_);
         if (nodes_[axis].statusword & sw::kInternalLimit)

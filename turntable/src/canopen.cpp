@@ -2,6 +2,7 @@
 #include "hilbench/core/lookup.hpp"
 
 #include <cstdio>
+#include <stdexcept>
 
 namespace hilbench::turntable::canopen {
 
@@ -137,6 +138,23 @@ constexpr std::pair<OpMode, const char*> kOpModeNames[] = {
 
 const char* mode_name(int8_t mode) {
   return core::lookup(kOpModeNames, static_cast<OpMode>(mode), "unsupported mode");
+}
+
+const ModeMapping* mapping_of(int8_t op_mode) {
+  for (const ModeMapping& m : kModeMappings)
+    if (static_cast<int8_t>(m.op_mode) == op_mode) return &m;
+  return nullptr;
+}
+
+OpMode op_mode_for(turntable::Command command) {
+  for (const ModeMapping& m : kModeMappings)
+    if (m.command == command) return m.op_mode;
+  throw std::logic_error("no CiA 402 mode of operation starts this command");
+}
+
+turntable::Mode axis_mode_of(int8_t op_mode) {
+  const ModeMapping* m = mapping_of(op_mode);
+  return m ? m->axis_mode : turntable::Mode::kIdle;
 }
 
 DriveState drive_state(uint16_t s) {

@@ -11,30 +11,440 @@ namespace hilbench::turntable {
 
 using namespace canopen;
 
-namespace {}  // namespace
+// One drive: its NMT and CiA 402 state, the object dictionary entries it keeps, and what it does
+// with a frame addressed to it; the motion is the shared AxisDynamics of its axis, handed in with
+// the table locked.
+class CanTableServer::Drive {
+ public:
+  Drive(CanTableServer& bus, int id, int axis, double now)
+      : bus_(bus), id_(id), axis_(axis), last_master_hb_s_(now) {}
+  int id() const { return id_; }
+  int axis() const { return axis_; }
+  bool operational() const { return nmt_ == NmtState::kOperational; }
+  bool stopped() const { return nmt_ == NmtState::kStopped; }
 
-// One drive: its NMT and CiA 402 state and the object dictionary entries it keeps; the motion is
-// the shared AxisDynamics of its axis.
-struct CanTableServer::Node {
-  int id = 0;
-  int axis = 0;
-  NmtState nmt = NmtState::kPreOperational;
-  DriveState state = DriveState::kSwitchOnDisabled;
-  uint16_t controlword = 0;
-  int8_t mode = 0;
-  int32_t target_inc = 0;
-  uint32_t profile_velocity = 10'000, profile_acceleration = 10'000, profile_deceleration = 0;
-  int32_t target_velocity = 0;
-  int32_t sine_amplitude = 0, sine_phase = 0;
-  uint32_t sine_frequency = 0;
-  uint16_t producer_ms = 0;
-  uint32_t consumer = 0;  // producer node << 16 | ms
-  double last_master_hb_s = 0, next_hb_s = 0;
-  bool watchdog_tripped = false;
-  bool set_point_ack = false, internal_limit = false;
-  uint16_t error_code = 0;
-  turntable::Fault reported = turntable::Fault::kNone;
+  /// Everything a frame is lost to on this drive's way out (a silent node, a full queue).
+  void send(const can::Frame& f) const;
+  void on_nmt(NmtCommand c);
+  void on_master_heartbeat(double now);
+  void on_sdo(AxisDynamics& ax, const can::Frame& f, double now);
+  void on_rpdo(uint32_t function, AxisDynamics& ax, const can::Frame& f, double now);
+  void send_tpdos(const AxisDynamics& ax) const;
+  /// What the drive does on its own at `now`: its consumer watchdog, a new fault, the end of a
+  /// quick stop, its heartbeat.
+  void tick(AxisDynamics& ax, double now);
+  /// The next instant tick() has something to do (kNever for none).
+  double next_event_s() const;
+
+ private:
+  struct Entry {
+    uint32_t value;
+    uint8_t size;
+    bool writable;
+  };
+  struct Lookup {
+    bool object = false;         // the index exists
+    std::optional<Entry> entry;  // and the subindex
+  };
+  void emcy(uint16_t code);
+  uint16_t statusword(const AxisDynamics& ax) const;
+  bool start_motion(AxisDynamics& ax, double now);
+  void on_controlword(AxisDynamics& ax, uint16_t c, int8_t mode, double now);
+  Lookup entry(uint16_t index, uint8_t sub, const AxisDynamics& ax) const;
+  /// An SDO download's value stored: 0, or the abort code that refuses it.
+  uint32_t store(uint16_t index, uint32_t v, AxisDynamics& ax, double now);
+
+  CanTableServer& bus_;
+  int id_ = 0;
+  int axis_ = 0;
+  NmtState nmt_ = NmtState::kPreOperational;
+  DriveState state_ = DriveState::kSwitchOnDisabled;
+  uint16_t controlword_ = 0;
+  int8_t mode_ = 0;
+  int32_t target_inc_ = 0;
+  uint32_t profile_velocity_ = 10'000, profile_acceleration_ = 10'000, profile_deceleration_ = 0;
+  int32_t target_velocity_ = 0;
+  int32_t sine_amplitude_ = 0, sine_phase_ = 0;
+  uint32_t sine_frequency_ = 0;
+  uint16_t producer_ms_ = 0;
+  uint32_t consumer_ = 0;  // producer node << 16 | ms
+  double last_master_hb_s_ = 0, next_hb_s_ = 0;
+  bool watchdog_tripped_ = false;
+  bool set_point_ack_ = false, internal_limit_ = false;
+  uint16_t error_code_ = 0;
+  turntable::Fault reported_ = turntable::Fault::kNone;
 };
+
+void CanTableServer::Drive::send(const can::Frame& f) const {
+  if (bus_.faults_.silent_node.load() == id_) return;
+  try {
+    bus_.socket_->send(f);
+    ++bus_.frames_tx_;
+  } catch (const can::CanError&) {  // a full queue: the frame is lost, as on a real bus
+  }
+}
+
+void CanTableServer::Drive::emcy(uint16_t code) {
+  error_code_ = code;
+  send(canopen::emcy(id_, Emcy{code, static_cast<uint8_t>(code ? 0x01 : 0x00)}));
+}
+
+// The statusword as the drive shows it now (the state bits plus the motion bits).
+uint16_t CanTableServer::Drive::statusword(const AxisDynamics& ax) const {
+  uint16_t s = state_bits(state_) | sw::kRemote;
+  const AxisFlags st = ax.flags();
+  if (st.in_position) s |= sw::kTargetReached;
+  if (mode_ == static_cast<int8_t>(OpMode::kProfileVelocity) &&
+      std::abs(ax.rate_dps() * kIncPerDeg - target_velocity_) < 1.0)
+    s |= sw::kTargetReached;  // profile velocity: the velocity is reached
+  if (set_point_ack_) s |= sw::kSetPointAck;
+  if (internal_limit_) s |= sw::kInternalLimit;
+  if (ax.fault() == turntable::Fault::kFollowingError) s |= sw::kFollowingError;
+  if (st.moving) s |= 1u << 14;  // manufacturer-specific: moving
+  if (st.homed) s |= sw::kHomed;
+  return s;
+}
+
+// Starts what the mode asks for; a refusal sets "internal limit active" and is not acknowledged.
+bool CanTableServer::Drive::start_motion(AxisDynamics& ax, double now) {
+  const ModeMapping* m = mapping_of(mode_);
+  if (!m) {
+    internal_limit_ = true;
+    return false;
+  }
+  AxisCommand c;
+  c.command = m->command;
+  switch (m->command) {
+    case turntable::Command::kMove:
+      c.target_deg = from_inc(target_inc_);
+      c.rate_dps = from_inc(profile_velocity_);
+      c.accel_dps2 = from_inc(profile_acceleration_);
+      break;
+    case turntable::Command::kSine:
+      c.target_deg = from_inc(target_inc_);
+      c.amplitude_deg = from_inc(sine_amplitude_);
+      c.frequency_hz = from_inc(sine_frequency_);
+      c.phase_deg = from_inc(sine_phase_);
+      break;
+    case turntable::Command::kRate:
+      c.rate_dps = from_inc(target_velocity_);
+      c.accel_dps2 = from_inc(profile_acceleration_);
+      break;
+    default:  // homing takes no parameters
+      break;
+  }
+  const bool ok = !ax.apply(c, now, axis_);
+  internal_limit_ = !ok;
+  return ok;
+}
+
+void CanTableServer::Drive::on_controlword(AxisDynamics& ax, uint16_t c, int8_t mode, double now) {
+  const uint16_t prev = controlword_;
+  controlword_ = c;
+  if (auto next = next_state(state_, c, prev)) {
+    const DriveState from = state_;
+    state_ = *next;
+    if (from == DriveState::kFault) {
+      ax.apply(AxisCommand{turntable::Command::kFaultReset}, now, axis_);
+      if (ax.fault() != turntable::Fault::kNone) {
+        state_ = DriveState::kFault;  // still moving or still faulty: stays in fault
+      } else {
+        reported_ = turntable::Fault::kNone;
+        emcy(0x0000);  // error reset
+      }
+    }
+    if (state_ == DriveState::kOperationEnabled && from != DriveState::kOperationEnabled)
+      ax.apply(AxisCommand{turntable::Command::kEnable}, now, axis_);
+    if (state_ == DriveState::kQuickStopActive) {
+      AxisCommand s{turntable::Command::kStop};
+      ax.apply(s, now, axis_);  // 0: the axis's maximum deceleration
+    } else if (from == DriveState::kOperationEnabled || from == DriveState::kQuickStopActive) {
+      if (state_ != DriveState::kOperationEnabled)
+        ax.apply(AxisCommand{turntable::Command::kDisable}, now, axis_);
+    }
+  }
+  if (state_ != DriveState::kOperationEnabled) {
+    mode_ = mode;
+    return;
+  }
+  const bool mode_changed = mode != mode_;
+  mode_ = mode;
+  if ((c & cw::kHalt) && !(prev & cw::kHalt)) {
+    AxisCommand s{turntable::Command::kStop};
+    s.accel_dps2 = from_inc(profile_deceleration_);
+    ax.apply(s, now, axis_);
+    return;
+  }
+  if (c & cw::kHalt) return;
+  if ((c & cw::kNewSetPoint) && !(prev & cw::kNewSetPoint)) {
+    set_point_ack_ = start_motion(ax, now);
+  } else if (!(c & cw::kNewSetPoint)) {
+    set_point_ack_ = false;
+  }
+  if (mode_changed && mode == static_cast<int8_t>(OpMode::kProfileVelocity))
+    start_motion(ax, now);  // profile velocity follows its target without a set-point
+}
+
+CanTableServer::Drive::Lookup CanTableServer::Drive::entry(uint16_t index, uint8_t sub,
+                                                           const AxisDynamics& ax) const {
+  const AxisLimits& lim = ax.limits();
+  Lookup l;
+  l.object = true;
+  auto at0 = [&](uint32_t value, uint8_t size, bool writable) {
+    if (sub == 0) l.entry = Entry{value, size, writable};
+  };
+  switch (index) {
+    case od::kDeviceType:
+      at0(0x00020192, 4, false);  // CiA 402 servo
+      break;
+    case od::kErrorRegister:
+      at0(error_code_ ? 1u : 0u, 1, false);
+      break;
+    case od::kIdentity:
+      if (sub == 1) l.entry = Entry{0x00000A7B, 4, false};  // vendor: hilbench simulator
+      if (sub == 2) l.entry = Entry{0x00000402, 4, false};
+      if (sub == 4) l.entry = Entry{static_cast<uint32_t>(1000 + id_), 4, false};
+      break;
+    case od::kConsumerHeartbeat:
+      if (sub == 1) l.entry = Entry{consumer_, 4, true};
+      break;
+    case od::kProducerHeartbeat:
+      at0(producer_ms_, 2, true);
+      break;
+    case od::kErrorCode:
+      at0(error_code_, 2, false);
+      break;
+    case od::kControlword:
+      at0(controlword_, 2, true);
+      break;
+    case od::kStatusword:
+      at0(statusword(ax), 2, false);
+      break;
+    case od::kModesOfOperation:
+    case od::kModesDisplay:
+      at0(static_cast<uint8_t>(mode_), 1, index == od::kModesOfOperation);
+      break;
+    case od::kPositionActual:
+      at0(static_cast<uint32_t>(to_inc(ax.position_deg())), 4, false);
+      break;
+    case od::kVelocityActual:
+      at0(static_cast<uint32_t>(to_inc(ax.rate_dps())), 4, false);
+      break;
+    case od::kTargetPosition:
+      at0(static_cast<uint32_t>(target_inc_), 4, true);
+      break;
+    case od::kSoftwareLimit:
+      if (sub == 1) l.entry = Entry{static_cast<uint32_t>(to_inc(lim.min_deg)), 4, false};
+      if (sub == 2) l.entry = Entry{static_cast<uint32_t>(to_inc(lim.max_deg)), 4, false};
+      break;
+    case od::kMaxProfileVelocity:
+      at0(to_uinc(lim.max_rate_dps), 4, false);
+      break;
+    case od::kMaxAcceleration:
+      at0(to_uinc(lim.max_accel_dps2), 4, false);
+      break;
+    case od::kProfileVelocity:
+      at0(profile_velocity_, 4, true);
+      break;
+    case od::kProfileAcceleration:
+      at0(profile_acceleration_, 4, true);
+      break;
+    case od::kProfileDeceleration:
+      at0(profile_deceleration_, 4, true);
+      break;
+    case od::kTargetVelocity:
+      at0(static_cast<uint32_t>(target_velocity_), 4, true);
+      break;
+    case od::kSineAmplitude:
+      at0(static_cast<uint32_t>(sine_amplitude_), 4, true);
+      break;
+    case od::kSineFrequency:
+      at0(sine_frequency_, 4, true);
+      break;
+    case od::kSinePhase:
+      at0(static_cast<uint32_t>(sine_phase_), 4, true);
+      break;
+    case od::kContinuousAxis:
+      at0(lim.continuous ? 1u : 0u, 1, false);
+      break;
+    default:
+      l.object = false;
+      break;
+  }
+  return l;
+}
+
+uint32_t CanTableServer::Drive::store(uint16_t index, uint32_t v, AxisDynamics& ax, double now) {
+  const AxisLimits& lim = ax.limits();
+  const auto too_high = [&](double value, double limit) {
+    return value > limit * kIncPerDeg + 0.5;
+  };
+  switch (index) {
+    case od::kConsumerHeartbeat:
+      consumer_ = v;
+      last_master_hb_s_ = now;
+      break;
+    case od::kProducerHeartbeat:
+      producer_ms_ = static_cast<uint16_t>(v);
+      next_hb_s_ = now;
+      break;
+    case od::kControlword:
+      on_controlword(ax, static_cast<uint16_t>(v), mode_, now);
+      break;
+    case od::kModesOfOperation:
+      mode_ = static_cast<int8_t>(v);
+      break;
+    case od::kTargetPosition:
+      target_inc_ = static_cast<int32_t>(v);
+      break;
+    case od::kProfileVelocity:
+      if (too_high(v, lim.max_rate_dps)) return abort_code::kValueTooHigh;
+      profile_velocity_ = v;
+      break;
+    case od::kProfileAcceleration:
+    case od::kProfileDeceleration:
+      if (too_high(v, lim.max_accel_dps2)) return abort_code::kValueTooHigh;
+      (index == od::kProfileAcceleration ? profile_acceleration_ : profile_deceleration_) = v;
+      break;
+    case od::kTargetVelocity:
+      if (too_high(std::abs(static_cast<double>(static_cast<int32_t>(v))), lim.max_rate_dps))
+        return abort_code::kValueTooHigh;
+      target_velocity_ = static_cast<int32_t>(v);
+      break;
+    case od::kSineAmplitude:
+      if (static_cast<int32_t>(v) < 0) return abort_code::kValueTooLow;
+      sine_amplitude_ = static_cast<int32_t>(v);
+      break;
+    case od::kSineFrequency:
+      if (v == 0) return abort_code::kValueTooLow;
+      sine_frequency_ = v;
+      break;
+    case od::kSinePhase:
+      sine_phase_ = static_cast<int32_t>(v);
+      break;
+    default:
+      break;
+  }
+  return 0;
+}
+
+void CanTableServer::Drive::on_sdo(AxisDynamics& ax, const can::Frame& f, double now) {
+  const auto rq = parse_sdo_request(f);
+  const uint16_t index = canopen::get_u16(&f.data[1]);
+  const uint8_t sub = f.data[3];
+  if (!rq) {
+    send(sdo_abort(id_, index, sub, abort_code::kCommandInvalid));
+    return;
+  }
+  const CanFaults& faults = bus_.faults_;
+  if (faults.sdo_abort_node.load() == id_ && faults.sdo_abort_index.load() == rq->index) {
+    send(sdo_abort(id_, rq->index, rq->sub, faults.sdo_abort_code.load()));
+    return;
+  }
+  const Lookup l = entry(rq->index, sub, ax);
+  uint32_t refuse = 0;
+  if (!l.object)
+    refuse = abort_code::kNoObject;
+  else if (!l.entry)
+    refuse = abort_code::kNoSubindex;
+  else if (rq->upload) {
+    send(sdo_upload_reply(id_, rq->index, rq->sub, l.entry->value, l.entry->size));
+    return;
+  } else if (!l.entry->writable)
+    refuse = abort_code::kReadOnly;
+  else if (rq->size && rq->size != l.entry->size)
+    refuse = abort_code::kLengthMismatch;
+  else
+    refuse = store(rq->index, rq->value, ax, now);
+  send(refuse ? sdo_abort(id_, rq->index, rq->sub, refuse)
+              : sdo_download_reply(id_, rq->index, rq->sub));
+}
+
+void CanTableServer::Drive::on_rpdo(uint32_t function, AxisDynamics& ax, const can::Frame& f,
+                                    double now) {
+  if (function == kRpdo1) {
+    const auto r1 = decode_rpdo1(f);
+    if (!r1) return emcy(0x8210);  // CiA 301: PDO not processed due to length error
+    on_controlword(ax, r1->controlword, r1->mode, now);
+  } else if (function == kRpdo2) {
+    const auto r2 = decode_rpdo2(f);
+    if (!r2) return emcy(0x8210);
+    target_inc_ = r2->target_inc;
+    profile_velocity_ = r2->profile_velocity;
+  } else if (function == kRpdo3) {
+    const auto r3 = decode_rpdo3(f);
+    if (!r3) return emcy(0x8210);
+    target_velocity_ = r3->target_velocity;
+    profile_acceleration_ = r3->profile_acceleration;
+    if (state_ == DriveState::kOperationEnabled &&
+        mode_ == static_cast<int8_t>(OpMode::kProfileVelocity) && !(controlword_ & cw::kHalt))
+      start_motion(ax, now);
+  }
+}
+
+void CanTableServer::Drive::on_nmt(NmtCommand c) {
+  switch (c) {
+    case NmtCommand::kStart:
+      nmt_ = NmtState::kOperational;
+      break;
+    case NmtCommand::kStop:
+      nmt_ = NmtState::kStopped;
+      break;
+    case NmtCommand::kPreOperational:
+      nmt_ = NmtState::kPreOperational;
+      break;
+    case NmtCommand::kResetNode:
+    case NmtCommand::kResetCommunication:
+      nmt_ = NmtState::kPreOperational;
+      send(heartbeat(id_, NmtState::kBootUp));
+      break;
+  }
+}
+
+void CanTableServer::Drive::on_master_heartbeat(double now) {
+  last_master_hb_s_ = now;
+  watchdog_tripped_ = false;  // the link is back; the axis stays faulted until reset
+}
+
+void CanTableServer::Drive::send_tpdos(const AxisDynamics& ax) const {
+  send(encode(id_, Tpdo1{statusword(ax), mode_, error_code_}));
+  can::Frame t2 = encode(id_, Tpdo2{to_inc(ax.position_deg()), to_inc(ax.rate_dps())});
+  if (bus_.faults_.short_tpdo_node.load() == id_) t2.len = 6;  // a fault test: a short TPDO2
+  send(t2);
+}
+
+void CanTableServer::Drive::tick(AxisDynamics& ax, double now) {
+  // Heartbeat consumer: the bench's heartbeat is the drive's watchdog.
+  const double consumer_s = s_from_ms(consumer_ & 0xFFFF);
+  if (consumer_s > 0 && !watchdog_tripped_ && now - last_master_hb_s_ > consumer_s) {
+    watchdog_tripped_ = true;
+    ax.fault_stop(turntable::Fault::kWatchdog);
+  }
+  // A new latched fault: the drive goes to "fault" and says why in an EMCY.
+  if (ax.fault() != turntable::Fault::kNone && reported_ != ax.fault()) {
+    reported_ = ax.fault();
+    state_ = DriveState::kFault;
+    emcy(emcy_for_fault(ax.fault()));
+  }
+  // Quick stop active ends in "switch on disabled" once the axis stands (option code 2).
+  if (state_ == DriveState::kQuickStopActive && ax.rate_dps() == 0) {
+    state_ = DriveState::kSwitchOnDisabled;
+    ax.apply(AxisCommand{turntable::Command::kDisable}, now, axis_);
+  }
+  if (producer_ms_ > 0 && now >= next_hb_s_) {
+    next_hb_s_ = now + s_from_ms(producer_ms_);
+    send(heartbeat(id_, nmt_));
+  }
+}
+
+double CanTableServer::Drive::next_event_s() const {
+  double t = core::kNever;
+  if (producer_ms_ > 0) t = std::min(t, next_hb_s_);
+  const double consumer_s = s_from_ms(consumer_ & 0xFFFF);
+  if (consumer_s > 0 && !watchdog_tripped_)
+    t = std::min(t, std::nextafter(last_master_hb_s_ + consumer_s, core::kNever));
+  return t;
+}
 
 CanTableServer::CanTableServer(SimulatedTable& table, std::string ifname,
                                std::array<int, kAxes> node_ids)
@@ -60,15 +470,12 @@ void CanTableServer::start() {
     SimulatedTable::Access acc(table_);
     const double now = table_.clock().now_s();
     for (int a = 0; a < kAxes; ++a) {
-      nodes_[a] = std::make_unique<Node>();
-      nodes_[a]->id = node_ids_[a];
-      nodes_[a]->axis = a;
-      nodes_[a]->last_master_hb_s = now;
+      nodes_[a] = std::make_unique<Drive>(*this, node_ids_[a], a, now);
       // A drive powers up in "switch on disabled": the axis holds no torque until enabled.
       acc.axis(a).apply(AxisCommand{turntable::Command::kDisable}, now, a);
     }
   }
-  for (auto& n : nodes_) socket_->send(heartbeat(n->id, NmtState::kBootUp));
+  for (auto& n : nodes_) socket_->send(heartbeat(n->id(), NmtState::kBootUp));
   running_ = true;
   thread_ = core::Thread(table_.clock(), "CiA 402 drive simulator", [this] { serve(); });
 }
@@ -79,354 +486,63 @@ void CanTableServer::stop() {
   socket_.reset();
 }
 
-void CanTableServer::serve() {
-  auto send = [&](const Node& n, const can::Frame& f) {
-    if (faults_.silent_node.load() == n.id) return;
+// The bus's own faults a test injects, then each drive's own time (the table locked).
+void CanTableServer::tick(SimulatedTable::Access& acc, double now) {
+  const int stuck = faults_.stuck_axis.load();
+  if (const int a = faults_.fault_axis.exchange(-1); a >= 0 && a < kAxes)
+    acc.axis(a).fault_stop(static_cast<turntable::Fault>(faults_.fault_code.load()));
+  if (faults_.bus_off.exchange(false)) {
     try {
-      socket_->send(f);
-      ++frames_tx_;
-    } catch (const can::CanError&) {  // a full queue: the frame is lost, as on a real bus
+      socket_->send_error_frame(CAN_ERR_BUSOFF);
+    } catch (const can::CanError&) {  // a test fault that could not be injected: nothing else
     }
-  };
-  auto emit_emcy = [&](Node& n, uint16_t code) {
-    n.error_code = code;
-    send(n, emcy(n.id, Emcy{code, static_cast<uint8_t>(code ? 0x01 : 0x00)}));
-  };
+  }
+  for (auto& d : nodes_) {
+    AxisDynamics& ax = acc.axis(d->axis());
+    ax.inject_stuck(d->axis() == stuck);
+    d->tick(ax, now);
+  }
+}
 
-  // The statusword as the drive shows it now (the state bits plus the motion bits).
-  auto statusword = [&](Node& n, const AxisDynamics& ax) {
-    uint16_t s = state_bits(n.state) | sw::kRemote;
-    const AxisFlags st = ax.flags();
-    if (st.in_position) s |= sw::kTargetReached;
-    if (n.mode == static_cast<int8_t>(OpMode::kProfileVelocity) &&
-        std::abs(ax.rate_dps() * kIncPerDeg - n.target_velocity) < 1.0)
-      s |= sw::kTargetReached;  // profile velocity: the velocity is reached
-    if (n.set_point_ack) s |= sw::kSetPointAck;
-    if (n.internal_limit) s |= sw::kInternalLimit;
-    if (ax.fault() == turntable::Fault::kFollowingError) s |= sw::kFollowingError;
-    if (st.moving) s |= 1u << 14;  // manufacturer-specific: moving
-    if (st.homed) s |= sw::kHomed;
-    return s;
-  };
-
-  // Starts what the mode asks for; a refusal sets "internal limit active" and is not acknowledged.
-  auto start_motion = [&](Node& n, AxisDynamics& ax, double now) {
-    AxisCommand c;
-    switch (static_cast<OpMode>(n.mode)) {
-      case OpMode::kProfilePosition:
-        c = {turntable::Command::kMove, from_inc(n.target_inc), from_inc(n.profile_velocity),
-             from_inc(n.profile_acceleration)};
-        break;
-      case OpMode::kHoming:
-        c.command = turntable::Command::kHome;
-        break;
-      case OpMode::kSine:
-        c.command = turntable::Command::kSine;
-        c.target_deg = from_inc(n.target_inc);
-        c.amplitude_deg = from_inc(n.sine_amplitude);
-        c.frequency_hz = from_inc(n.sine_frequency);
-        c.phase_deg = from_inc(n.sine_phase);
-        break;
-      case OpMode::kProfileVelocity:
-        c = {turntable::Command::kRate, 0, from_inc(n.target_velocity),
-             from_inc(n.profile_acceleration)};
-        break;
-      default:
-        n.internal_limit = true;
-        return false;
-    }
-    const bool ok = !ax.apply(c, now, n.axis);
-    n.internal_limit = !ok;
-    return ok;
-  };
-
-  auto on_controlword = [&](Node& n, AxisDynamics& ax, uint16_t c, int8_t mode, double now) {
-    const uint16_t prev = n.controlword;
-    n.controlword = c;
-    if (auto next = next_state(n.state, c, prev)) {
-      const DriveState from = n.state;
-      n.state = *next;
-      if (from == DriveState::kFault) {
-        ax.apply(AxisCommand{turntable::Command::kFaultReset}, now, n.axis);
-        if (ax.fault() != turntable::Fault::kNone) {
-          n.state = DriveState::kFault;  // still moving or still faulty: stays in fault
-        } else {
-          n.reported = turntable::Fault::kNone;
-          emit_emcy(n, 0x0000);  // error reset
-        }
-      }
-      if (n.state == DriveState::kOperationEnabled && from != DriveState::kOperationEnabled)
-        ax.apply(AxisCommand{turntable::Command::kEnable}, now, n.axis);
-      if (n.state == DriveState::kQuickStopActive) {
-        AxisCommand s{turntable::Command::kStop};
-        ax.apply(s, now, n.axis);  // 0: the axis's maximum deceleration
-      } else if (from == DriveState::kOperationEnabled || from == DriveState::kQuickStopActive) {
-        if (n.state != DriveState::kOperationEnabled)
-          ax.apply(AxisCommand{turntable::Command::kDisable}, now, n.axis);
-      }
-    }
-    if (n.state != DriveState::kOperationEnabled) {
-      n.mode = mode;
-      return;
-    }
-    const bool mode_changed = mode != n.mode;
-    n.mode = mode;
-    if ((c & cw::kHalt) && !(prev & cw::kHalt)) {
-      AxisCommand s{turntable::Command::kStop};
-      s.accel_dps2 = from_inc(n.profile_deceleration);
-      ax.apply(s, now, n.axis);
-      return;
-    }
-    if (c & cw::kHalt) return;
-    if ((c & cw::kNewSetPoint) && !(prev & cw::kNewSetPoint)) {
-      n.set_point_ack = start_motion(n, ax, now);
-    } else if (!(c & cw::kNewSetPoint)) {
-      n.set_point_ack = false;
-    }
-    if (mode_changed && mode == static_cast<int8_t>(OpMode::kProfileVelocity))
-      start_motion(n, ax, now);  // profile velocity follows its target without a set-point
-  };
-
-  auto on_sdo = [&](Node& n, AxisDynamics& ax, const can::Frame& f, double now) {
-    const auto rq = parse_sdo_request(f);
-    const uint16_t index = canopen::get_u16(&f.data[1]);
-    const uint8_t sub = f.data[3];
-    if (!rq) {
-      send(n, sdo_abort(n.id, index, sub, abort_code::kCommandInvalid));
-      return;
-    }
-    if (faults_.sdo_abort_node.load() == n.id && faults_.sdo_abort_index.load() == rq->index) {
-      send(n, sdo_abort(n.id, rq->index, rq->sub, faults_.sdo_abort_code.load()));
-      return;
-    }
-    const AxisLimits& lim = ax.limits();
-    struct Entry {
-      uint32_t value;
-      uint8_t size;
-      bool writable;
-    };
-    std::optional<Entry> e;
-    const uint16_t sw_now = statusword(n, ax);
-    switch (rq->index) {
-      case od::kDeviceType:
-        if (sub == 0) e = Entry{0x00020192, 4, false};
-        break;  // CiA 402 servo
-      case od::kErrorRegister:
-        if (sub == 0) e = Entry{n.error_code ? 1u : 0u, 1, false};
-        break;
-      case od::kIdentity:
-        if (sub == 1) e = Entry{0x00000A7B, 4, false};  // vendor: hilbench simulator
-        if (sub == 2) e = Entry{0x00000402, 4, false};
-        if (sub == 4) e = Entry{static_cast<uint32_t>(1000 + n.id), 4, false};
-        break;
-      case od::kConsumerHeartbeat:
-        if (sub == 1) e = Entry{n.consumer, 4, true};
-        break;
-      case od::kProducerHeartbeat:
-        if (sub == 0) e = Entry{n.producer_ms, 2, true};
-        break;
-      case od::kErrorCode:
-        if (sub == 0) e = Entry{n.error_code, 2, false};
-        break;
-      case od::kControlword:
-        if (sub == 0) e = Entry{n.controlword, 2, true};
-        break;
-      case od::kStatusword:
-        if (sub == 0) e = Entry{sw_now, 2, false};
-        break;
-      case od::kModesOfOperation:
-      case od::kModesDisplay:
-        if (sub == 0)
-          e = Entry{static_cast<uint8_t>(n.mode), 1, rq->index == od::kModesOfOperation};
-        break;
-      case od::kPositionActual:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(to_inc(ax.position_deg())), 4, false};
-        break;
-      case od::kVelocityActual:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(to_inc(ax.rate_dps())), 4, false};
-        break;
-      case od::kTargetPosition:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(n.target_inc), 4, true};
-        break;
-      case od::kSoftwareLimit:
-        if (sub == 1) e = Entry{static_cast<uint32_t>(to_inc(lim.min_deg)), 4, false};
-        if (sub == 2) e = Entry{static_cast<uint32_t>(to_inc(lim.max_deg)), 4, false};
-        break;
-      case od::kMaxProfileVelocity:
-        if (sub == 0) e = Entry{to_uinc(lim.max_rate_dps), 4, false};
-        break;
-      case od::kMaxAcceleration:
-        if (sub == 0) e = Entry{to_uinc(lim.max_accel_dps2), 4, false};
-        break;
-      case od::kProfileVelocity:
-        if (sub == 0) e = Entry{n.profile_velocity, 4, true};
-        break;
-      case od::kProfileAcceleration:
-        if (sub == 0) e = Entry{n.profile_acceleration, 4, true};
-        break;
-      case od::kProfileDeceleration:
-        if (sub == 0) e = Entry{n.profile_deceleration, 4, true};
-        break;
-      case od::kTargetVelocity:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(n.target_velocity), 4, true};
-        break;
-      case od::kSineAmplitude:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(n.sine_amplitude), 4, true};
-        break;
-      case od::kSineFrequency:
-        if (sub == 0) e = Entry{n.sine_frequency, 4, true};
-        break;
-      case od::kSinePhase:
-        if (sub == 0) e = Entry{static_cast<uint32_t>(n.sine_phase), 4, true};
-        break;
-      case od::kContinuousAxis:
-        if (sub == 0) e = Entry{lim.continuous ? 1u : 0u, 1, false};
-        break;
-      default:
-        send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kNoObject));
-        return;
-    }
-    if (!e) {
-      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kNoSubindex));
-      return;
-    }
-    if (rq->upload) {
-      send(n, sdo_upload_reply(n.id, rq->index, rq->sub, e->value, e->size));
-      return;
-    }
-    if (!e->writable) {
-      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kReadOnly));
-      return;
-    }
-    if (rq->size && rq->size != e->size) {
-      send(n, sdo_abort(n.id, rq->index, rq->sub, abort_code::kLengthMismatch));
-      return;
-    }
-    const uint32_t v = rq->value;
-    const auto too_high = [&](double value, double limit) {
-      return value > limit * kIncPerDeg + 0.5;
-    };
-    uint32_t refuse = 0;
-    switch (rq->index) {
-      case od::kConsumerHeartbeat:
-        n.consumer = v;
-        n.last_master_hb_s = now;
-        break;
-      case od::kProducerHeartbeat:
-        n.producer_ms = static_cast<uint16_t>(v);
-        n.next_hb_s = now;
-        break;
-      case od::kControlword:
-        on_controlword(n, ax, static_cast<uint16_t>(v), n.mode, now);
-        break;
-      case od::kModesOfOperation:
-        n.mode = static_cast<int8_t>(v);
-        break;
-      case od::kTargetPosition:
-        n.target_inc = static_cast<int32_t>(v);
-        break;
-      case od::kProfileVelocity:
-        if (too_high(v, lim.max_rate_dps))
-          refuse = abort_code::kValueTooHigh;
-        else
-          n.profile_velocity = v;
-        break;
-      case od::kProfileAcceleration:
-      case od::kProfileDeceleration:
-        if (too_high(v, lim.max_accel_dps2))
-          refuse = abort_code::kValueTooHigh;
-        else
-          (rq->index == od::kProfileAcceleration ? n.profile_acceleration
-                                                 : n.profile_deceleration) = v;
-        break;
-      case od::kTargetVelocity:
-        if (too_high(std::abs(static_cast<double>(static_cast<int32_t>(v))), lim.max_rate_dps))
-          refuse = abort_code::kValueTooHigh;
-        else
-          n.target_velocity = static_cast<int32_t>(v);
-        break;
-      case od::kSineAmplitude:
-        if (static_cast<int32_t>(v) < 0)
-          refuse = abort_code::kValueTooLow;
-        else
-          n.sine_amplitude = static_cast<int32_t>(v);
-        break;
-      case od::kSineFrequency:
-        if (v == 0)
-          refuse = abort_code::kValueTooLow;
-        else
-          n.sine_frequency = v;
-        break;
-      case od::kSinePhase:
-        n.sine_phase = static_cast<int32_t>(v);
-        break;
-      default:
-        break;
-    }
-    send(n, refuse ? sdo_abort(n.id, rq->index, rq->sub, refuse)
-                   : sdo_download_reply(n.id, rq->index, rq->sub));
-  };
-
-  auto send_tpdos = [&](Node& n, AxisDynamics& ax) {
-    send(n, encode(n.id, Tpdo1{statusword(n, ax), n.mode, n.error_code}));
-    can::Frame t2 = encode(n.id, Tpdo2{to_inc(ax.position_deg()), to_inc(ax.rate_dps())});
-    if (faults_.short_tpdo_node.load() == n.id) t2.len = 6;  // a fault test: a short TPDO2
-    send(n, t2);
-  };
-
-  auto tick = [&](SimulatedTable::Access& acc, double now) {
-    const int stuck = faults_.stuck_axis.load();
-    if (const int a = faults_.fault_axis.exchange(-1); a >= 0 && a < kAxes)
-      acc.axis(a).fault_stop(static_cast<turntable::Fault>(faults_.fault_code.load()));
-    if (faults_.bus_off.exchange(false)) {
-      try {
-        socket_->send_error_frame(CAN_ERR_BUSOFF);
-      } catch (const can::CanError&) {  // a test fault that could not be injected: nothing else
-      }
-    }
-    for (auto& np : nodes_) {
-      Node& n = *np;
-      AxisDynamics& ax = acc.axis(n.axis);
-      ax.inject_stuck(n.axis == stuck);
-      // Heartbeat consumer: the bench's heartbeat is the drive's watchdog.
-      const double consumer_s = s_from_ms(n.consumer & 0xFFFF);
-      if (consumer_s > 0 && !n.watchdog_tripped && now - n.last_master_hb_s > consumer_s) {
-        n.watchdog_tripped = true;
-        ax.fault_stop(turntable::Fault::kWatchdog);
-      }
-      // A new latched fault: the drive goes to "fault" and says why in an EMCY.
-      if (ax.fault() != turntable::Fault::kNone && n.reported != ax.fault()) {
-        n.reported = ax.fault();
-        n.state = DriveState::kFault;
-        emit_emcy(n, emcy_for_fault(ax.fault()));
-      }
-      // Quick stop active ends in "switch on disabled" once the axis stands (option code 2).
-      if (n.state == DriveState::kQuickStopActive && ax.rate_dps() == 0) {
-        n.state = DriveState::kSwitchOnDisabled;
-        ax.apply(AxisCommand{turntable::Command::kDisable}, now, n.axis);
-      }
-      if (n.producer_ms > 0 && now >= n.next_hb_s) {
-        n.next_hb_s = now + s_from_ms(n.producer_ms);
-        send(n, heartbeat(n.id, n.nmt));
-      }
-    }
-  };
-
-  // The next instant a drive acts on its own: a heartbeat to produce, a consumer watchdog to trip;
-  // on a wall clock at least every millisecond, so motion and fault injection are seen.
+// The next instant a drive acts on its own: a heartbeat to produce, a consumer watchdog to trip;
+// on a wall clock at least every millisecond, so motion and fault injection are seen.
+double CanTableServer::next_event_s() const {
   core::Clock& clock = table_.clock();
-  auto next_event_s = [&] {
-    double t = clock.is_virtual() ? core::kNever : clock.now_s() + 0.001;
-    for (const auto& np : nodes_) {
-      const Node& n = *np;
-      if (n.producer_ms > 0) t = std::min(t, n.next_hb_s);
-      const double consumer_s = s_from_ms(n.consumer & 0xFFFF);
-      if (consumer_s > 0 && !n.watchdog_tripped)
-        t = std::min(t, std::nextafter(n.last_master_hb_s + consumer_s, core::kNever));
-    }
-    return t;
-  };
+  double t = clock.is_virtual() ? core::kNever : clock.now_s() + 0.001;
+  for (const auto& d : nodes_) t = std::min(t, d->next_event_s());
+  return t;
+}
 
+void CanTableServer::dispatch(const can::Frame& f, SimulatedTable::Access& acc, double now) {
+  if (f.id == kNmt) {
+    if (f.len != 2) return;
+    for (auto& d : nodes_)
+      if (f.data[1] == 0 || f.data[1] == d->id()) d->on_nmt(static_cast<NmtCommand>(f.data[0]));
+    return;
+  }
+  if (f.id == kSync) {
+    for (auto& d : nodes_)
+      if (d->operational()) d->send_tpdos(acc.axis(d->axis()));
+    return;
+  }
+  if (f.id == kHeartbeat + kMasterNodeId) {
+    for (auto& d : nodes_) d->on_master_heartbeat(now);
+    return;
+  }
+  const uint32_t fn = function_of(f.id);
+  const int node_id = node_of(f.id);
+  for (auto& d : nodes_) {
+    if (d->id() != node_id || faults_.silent_node.load() == d->id()) continue;
+    AxisDynamics& ax = acc.axis(d->axis());
+    if (fn == kSdoRx) {
+      if (!d->stopped()) d->on_sdo(ax, f, now);
+    } else if (d->operational() && (fn == kRpdo1 || fn == kRpdo2 || fn == kRpdo3)) {
+      d->on_rpdo(fn, ax, f, now);
+    }
+  }
+}
+
+void CanTableServer::serve() {
   while (running_) {
     can::Received r;
     try {
@@ -439,75 +555,7 @@ void CanTableServer::serve() {
     tick(acc, now);
     if (r.kind != can::Received::Kind::kFrame) continue;
     ++frames_rx_;
-    const can::Frame& f = r.frame;
-    const uint32_t fn = function_of(f.id);
-    const int node_id = node_of(f.id);
-    if (f.id == kNmt) {
-      if (f.len != 2) continue;
-      for (auto& np : nodes_) {
-        Node& n = *np;
-        if (f.data[1] != 0 && f.data[1] != n.id) continue;
-        switch (static_cast<NmtCommand>(f.data[0])) {
-          case NmtCommand::kStart:
-            n.nmt = NmtState::kOperational;
-            break;
-          case NmtCommand::kStop:
-            n.nmt = NmtState::kStopped;
-            break;
-          case NmtCommand::kPreOperational:
-            n.nmt = NmtState::kPreOperational;
-            break;
-          case NmtCommand::kResetNode:
-          case NmtCommand::kResetCommunication:
-            n.nmt = NmtState::kPreOperational;
-            send(n, heartbeat(n.id, NmtState::kBootUp));
-            break;
-        }
-      }
-      continue;
-    }
-    if (f.id == kSync) {
-      for (auto& np : nodes_)
-        if (np->nmt == NmtState::kOperational) send_tpdos(*np, acc.axis(np->axis));
-      continue;
-    }
-    if (f.id == kHeartbeat + kMasterNodeId) {
-      for (auto& np : nodes_) {
-        np->last_master_hb_s = now;
-        np->watchdog_tripped = false;  // the link is back; the axis stays faulted until reset
-      }
-      continue;
-    }
-    for (auto& np : nodes_) {
-      Node& n = *np;
-      if (n.id != node_id || faults_.silent_node.load() == n.id) continue;
-      AxisDynamics& ax = acc.axis(n.axis);
-      if (fn == kSdoRx) {
-        if (n.nmt != NmtState::kStopped) on_sdo(n, ax, f, now);
-        continue;
-      }
-      if (n.nmt != NmtState::kOperational) continue;
-      if (fn != kRpdo1 && fn != kRpdo2 && fn != kRpdo3) continue;
-      const auto r1 = decode_rpdo1(f);
-      const auto r2 = decode_rpdo2(f);
-      const auto r3 = decode_rpdo3(f);
-      if (fn == kRpdo1 ? !r1 : fn == kRpdo2 ? !r2 : !r3) {
-        emit_emcy(n, 0x8210);  // CiA 301: PDO not processed due to length error
-        continue;
-      }
-      if (fn == kRpdo1) {
-        on_controlword(n, ax, r1->controlword, r1->mode, now);
-      } else if (fn == kRpdo2) {
-        n.target_inc = r2->target_inc;
-        n.profile_velocity = r2->profile_velocity;
-      } else {
-        n.target_velocity = r3->target_velocity;
-        n.profile_acceleration = r3->profile_acceleration;
-        if (n.state == DriveState::kOperationEnabled &&
-            n.mode == static_cast<int8_t>(OpMode::kProfileVelocity) && !(n.controlword & cw::kHalt))
-          start_motion(n, ax, now);
-      }
-    }
+    dispatch(r.frame, acc, now);
   }
 }
 

@@ -136,6 +136,26 @@ enum class OpMode : int8_t {
 };
 const char* mode_name(int8_t mode);
 
+/// The one mapping between CiA 402 modes of operation and the model's words, for both ends of the
+/// bus: the client picks the mode a command is sent in and reads an axis's mode from its drive's;
+/// the simulated drive starts the command its mode stands for.
+struct ModeMapping {
+  OpMode op_mode;
+  turntable::Command command;
+  turntable::Mode axis_mode;
+};
+inline constexpr ModeMapping kModeMappings[] = {
+    {OpMode::kProfilePosition, turntable::Command::kMove, turntable::Mode::kPosition},
+    {OpMode::kProfileVelocity, turntable::Command::kRate, turntable::Mode::kRate},
+    {OpMode::kHoming, turntable::Command::kHome, turntable::Mode::kHoming},
+    {OpMode::kSine, turntable::Command::kSine, turntable::Mode::kSine}};
+/// The mapping of a mode of operation as the drive holds it (0x6060), null for one none has.
+const ModeMapping* mapping_of(int8_t op_mode);
+/// The mode a motion command is sent in; throws std::logic_error for a command no mode starts.
+OpMode op_mode_for(turntable::Command command);
+/// The model's mode of an axis whose drive is in op_mode (kIdle for one no mapping has).
+turntable::Mode axis_mode_of(int8_t op_mode);
+
 namespace cw {  // controlword bits and device-control commands
 inline constexpr uint16_t kSwitchOn = 1u << 0, kEnableVoltage = 1u << 1, kQuickStop = 1u << 2,
                           kEnableOperation = 1u << 3, kNewSetPoint = 1u << 4,

@@ -44,14 +44,17 @@ class CanTableServer {
   uint64_t frames_sent() const { return frames_tx_.load(); }
 
  private:
-  struct Node;
+  class Drive;
   void serve();
+  void tick(SimulatedTable::Access& acc, double now);
+  double next_event_s() const;
+  void dispatch(const can::Frame& f, SimulatedTable::Access& acc, double now);
 
   SimulatedTable& table_;
   std::string ifname_;
   std::array<int, kAxes> node_ids_;
   std::unique_ptr<can::Socket> socket_;
-  std::array<std::unique_ptr<Node>, kAxes> nodes_;
+  std::array<std::unique_ptr<Drive>, kAxes> nodes_;
   std::atomic<bool> running_{false};
   std::atomic<uint64_t> frames_rx_{0}, frames_tx_{0};
   core::Thread thread_;
