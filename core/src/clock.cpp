@@ -8,6 +8,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <stdexcept>
 
 namespace hilbench::core {
@@ -38,13 +39,15 @@ struct Clock::Party {
   uint64_t order = 0;
   int efd = -1;                // eventfd: wakes a lockstep fd wait
   std::condition_variable cv;  // wakes a lockstep sleep or condition wait
-  // Lockstep state, under the LockstepClock's lock.
-  bool idle = false, woken = false, notified = false, interrupted = false, left = false;
+  // Lockstep state, under the LockstepClock's lock: where it stands (LockstepClock::become_locked
+  // alone changes it), and why its last wait ended.
+  LockstepClock::State state = LockstepClock::State::kNew;
+  bool woken = false, notified = false, interrupted = false;
   double deadline = kNever;
   int kind = kSleep;
   Condition* cond = nullptr;
   Timer* timer = nullptr;  // a timer's party: no thread, fn runs where it is scheduled
-  bool running = false;    // the timer's fn is running
+  bool waiting() const { return state == LockstepClock::State::kWaiting; }
   // Wall clocks.
   std::atomic<bool> wall_interrupt{false};
 
@@ -268,16 +271,14 @@ std::shared_ptr<Clock::Party> LockstepClock::join(std::string name) {
   std::lock_guard<std::mutex> g(m_);
   p->order = next_order_++;
   parties_.push_back(p.get());
-  ++busy_;
+  become_locked(*p, State::kRunning);
   return p;
 }
 
 void LockstepClock::leave(Party& p) {
   std::unique_lock<std::mutex> lk(m_);
-  if (p.left) return;
-  if (!p.idle) --busy_;
-  p.idle = false;
-  p.left = true;
+  if (p.state == State::kLeft) return;
+  become_locked(p, State::kLeft);
   if (p.cond) std::erase(p.cond->waiters_, &p);
   p.cond = nullptr;
   std::erase(parties_, &p);
@@ -287,8 +288,8 @@ void LockstepClock::leave(Party& p) {
 
 void LockstepClock::interrupt(Party& p) {
   std::lock_guard<std::mutex> g(m_);
-  if (p.left) return;
-  if (p.idle && !broken_)
+  if (p.state == State::kLeft) return;
+  if (p.waiting() && !broken_)
     wake_locked(p);
   else
     p.interrupted = true;
@@ -304,8 +305,8 @@ void LockstepClock::timer_add(Timer& t) {
   p->name = t.name_;
   p->kind = kTimer;
   p->timer = &t;
-  p->idle = true;  // a timer never counts as running but while its fn runs
   std::lock_guard<std::mutex> g(m_);
+  become_locked(*p, State::kWaiting);  // a timer holds time only while its fn runs
   p->order = next_order_++;
   parties_.push_back(p.get());
   t.party_ = std::move(p);
@@ -321,16 +322,26 @@ void LockstepClock::timer_remove(Timer& t) {
   std::unique_lock<std::mutex> lk(m_);
   Party& p = *t.party_;
   p.deadline = kNever;
-  time_cv_.wait(lk, [&] { return !p.running; });
+  time_cv_.wait(lk, [&] { return p.state != State::kFiring; });
   std::erase(parties_, &p);
-  p.left = true;
+  become_locked(p, State::kLeft);
+}
+
+void LockstepClock::become_locked(Party& p, State to) {
+  if (!may_become(p.state, to)) {
+    std::fprintf(stderr, "lockstep clock: %s cannot go from state %d to %d\n", p.name.c_str(),
+                 static_cast<int>(p.state), static_cast<int>(to));
+    std::abort();
+  }
+  if (holds_time(p.state)) --busy_;
+  if (holds_time(to)) ++busy_;
+  p.state = to;
 }
 
 void LockstepClock::wake_locked(Party& p) {
-  p.idle = false;
+  become_locked(p, State::kRunning);
   p.woken = true;
   p.deadline = kNever;
-  ++busy_;
   ++wakes_;
   if (p.cond) {
     std::erase(p.cond->waiters_, &p);
@@ -346,10 +357,9 @@ void LockstepClock::wake_locked(Party& p) {
 
 void LockstepClock::busy_again_locked(Party& p) {
   // Woken by its own descriptor (or the clock broke): running again without the clock's say.
-  if (p.idle) {
-    p.idle = false;
+  if (p.waiting()) {
+    become_locked(p, State::kRunning);
     p.deadline = kNever;
-    ++busy_;
     if (p.cond) {
       std::erase(p.cond->waiters_, &p);
       p.cond = nullptr;
@@ -362,10 +372,9 @@ void LockstepClock::idle_locked(Party& p, double deadline_s, int kind,
                                 std::unique_lock<std::mutex>& lk) {
   p.deadline = deadline_s;
   p.kind = kind;
-  p.idle = true;
+  become_locked(p, State::kWaiting);
   p.woken = false;
   p.notified = false;
-  --busy_;
   schedule_locked(lk);
 }
 
@@ -382,7 +391,7 @@ void LockstepClock::schedule_locked(std::unique_lock<std::mutex>& lk) {
     // The earliest deadline; among equal ones the first to have joined (a fixed order).
     Party* next = nullptr;
     for (Party* p : parties_)
-      if (p->idle && (!unread || (p->timer && p->deadline <= now_.load())) &&
+      if (p->waiting() && (!unread || (p->timer && p->deadline <= now_.load())) &&
           p->deadline < (next ? next->deadline : kNever))
         next = p;
     if (!next) return;  // every one waits for something only another can send: the guard reports
@@ -403,18 +412,14 @@ void LockstepClock::schedule_locked(std::unique_lock<std::mutex>& lk) {
     }
     if (next->timer) {
       // Runs here, in this thread, outside the lock; counted as running meanwhile.
-      next->idle = false;
-      next->running = true;
+      become_locked(*next, State::kFiring);
       next->deadline = kNever;
-      ++busy_;
       ++wakes_;
       Timer* timer = next->timer;
       lk.unlock();
       timer->fn_();
       lk.lock();
-      next->running = false;
-      next->idle = true;
-      --busy_;
+      become_locked(*next, State::kWaiting);
       time_cv_.notify_all();  // timer_remove may wait for this run
       continue;
     }
@@ -560,8 +565,8 @@ std::string LockstepClock::describe_locked() const {
   for (const Party* p : parties_) {
     if (!s.empty()) s += "; ";
     s += p->name + ": ";
-    if (!p->idle) {
-      s += "running";
+    if (!p->waiting()) {
+      s += p->state == State::kFiring ? "firing" : "running";
       continue;
     }
     if (p->kind == kTimer && !std::isfinite(p->deadline)) {

@@ -169,6 +169,34 @@ TEST(LockstepClock, TimersRunAtTheirInstantWithoutAThread) {
   EXPECT_EQ(at, (std::vector<double>{1.0, 1.25, 1.5}));
 }
 
+// A participant's state, as docs/lockstep.md gives it: threads run and wait until they leave,
+// timers wait and fire; only running and firing hold time; nothing comes back from leaving.
+TEST(LockstepClock, AParticipantMovesOnlyAlongItsStates) {
+  using S = core::LockstepClock::State;
+  const S all[] = {S::kNew, S::kRunning, S::kWaiting, S::kFiring, S::kLeft};
+  int moves = 0;
+  for (S from : all)
+    for (S to : all) moves += core::LockstepClock::may_become(from, to);
+  EXPECT_EQ(moves, 8);
+  EXPECT_TRUE(core::LockstepClock::may_become(S::kWaiting, S::kFiring));
+  EXPECT_FALSE(core::LockstepClock::may_become(S::kRunning, S::kFiring));  // a thread never fires
+  EXPECT_FALSE(core::LockstepClock::may_become(S::kFiring, S::kLeft));  // removal waits the fn out
+  EXPECT_FALSE(core::LockstepClock::may_become(S::kLeft, S::kRunning));
+  EXPECT_TRUE(core::LockstepClock::holds_time(S::kFiring));
+  EXPECT_FALSE(core::LockstepClock::holds_time(S::kWaiting));
+
+  // Seen from inside: while a timer's fn runs it is firing and the thread it runs in is waiting.
+  core::LockstepClock clock;
+  core::Member main(clock, "test");
+  std::string seen;
+  core::Timer timer(clock, "tick", [&] { seen = clock.describe(); });
+  timer.arm(1.0);
+  clock.sleep_until_s(2.0);
+  EXPECT_NE(seen.find("test: sleeping until 2.000000 s"), std::string::npos) << seen;
+  EXPECT_NE(seen.find("tick: firing"), std::string::npos) << seen;
+  EXPECT_NE(clock.describe().find("tick: not armed"), std::string::npos) << clock.describe();
+}
+
 TEST(LockstepClock, AParticipantThatNeverYieldsIsNamedNotAHang) {
   GuardedClock guarded(0.5, 2);
   auto& clock = guarded.clock;

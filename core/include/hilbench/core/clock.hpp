@@ -172,6 +172,29 @@ class LockstepClock final : public Clock {
   /// Instants scheduled so far (a participant woken by the clock).
   uint64_t wakes() const { return wakes_.load(); }
 
+  /// Where a participant stands. A thread joins running and alternates between running and
+  /// waiting (in one of the clock's waits) until it leaves; a timer is added waiting and fires
+  /// (its function runs, in whichever thread reached its instant) and waits again until it is
+  /// removed. Running and firing hold time still; time moves only when no one does.
+  enum class State : uint8_t { kNew, kRunning, kWaiting, kFiring, kLeft };
+  static constexpr bool holds_time(State s) { return s == State::kRunning || s == State::kFiring; }
+  /// The only moves a participant makes (anything else is a bug in the clock, and aborts).
+  static constexpr bool may_become(State from, State to) {
+    switch (from) {
+      case State::kNew:
+        return to == State::kRunning || to == State::kWaiting;
+      case State::kRunning:
+        return to == State::kWaiting || to == State::kLeft;
+      case State::kWaiting:
+        return to == State::kRunning || to == State::kFiring || to == State::kLeft;
+      case State::kFiring:
+        return to == State::kWaiting;
+      case State::kLeft:
+        return false;
+    }
+    return false;
+  }
+
  protected:
   std::shared_ptr<Party> join(std::string name) override;
   void leave(Party& p) override;
@@ -187,6 +210,9 @@ class LockstepClock final : public Clock {
   void wake_locked(Party& p);
   void idle_locked(Party& p, double deadline_s, int kind, std::unique_lock<std::mutex>& lk);
   void busy_again_locked(Party& p);
+  /// Every state change goes through here: checks the move and keeps busy_, the count of those
+  /// holding time still, equal to the participants running or firing.
+  void become_locked(Party& p, State to);
   std::string describe_locked() const;
   void guard_loop();
   void break_locked(const std::string& why);
@@ -199,7 +225,7 @@ class LockstepClock final : public Clock {
   std::atomic<bool> broken_{false};
   double broken_at_s_ = 0;
   std::chrono::steady_clock::time_point wall0_, broken_wall_;
-  size_t busy_ = 0;
+  size_t busy_ = 0;  // participants whose state holds_time (become_locked alone changes it)
   bool pacing_ = false;
   uint64_t next_order_ = 0;
   std::vector<Party*> parties_;  // in join order
