@@ -1,7 +1,7 @@
 add_subdirectory(app)
 
 find_package(OpenSSL REQUIRED)
-add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/report3d.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station.cpp src/runlog.cpp src/doctor.cpp)
+add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/report3d.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station_file.cpp src/runlog.cpp src/doctor.cpp)
 target_include_directories(hilbench_bench PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_app hilbench_analysis hilbench_turntable hilbench_sensors
   hilbench_records nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE hilbench_version_header yaml-cpp OpenSSL::Crypto spdlog::spdlog)
@@ -30,9 +30,7 @@ add_executable(hilbench cli/main.cpp cli/common.cpp cli/run.cpp cli/records.cpp 
   cli/filter.cpp cli/field.cpp cli/sim.cpp cli/turntable.cpp cli/analyze.cpp cli/decode.cpp cli/validate.cpp
   cli/station.cpp cli/docs.cpp cli/doctor.cpp)
 target_link_libraries(hilbench PRIVATE hilbench_bench hilbench_version_header CLI11::CLI11)
-# The station view's declarations only: its code is the module (station/CMakeLists.txt), which
-# finds the run engine here through the exported hilbench symbols.
+# The station view's declarations only: its code is the module (station/CMakeLists.txt), whole
+# in itself; the executable exports nothing to it.
 target_include_directories(hilbench PRIVATE ${CMAKE_SOURCE_DIR}/station/include)
-target_link_options(hilbench PRIVATE -Wl,--dynamic-list=${CMAKE_CURRENT_SOURCE_DIR}/cli/exports.list)
-set_property(TARGET hilbench APPEND PROPERTY LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/exports.list)
 add_dependencies(hilbench hilbench_plots hilbench_station_view)

@@ -11,7 +11,7 @@
 #include "command.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
@@ -114,7 +114,7 @@ std::string resolve_db(const CLI::Option* db_option, const std::string& db,
   if (db_option && db_option->count() > 0) return db;
   if (simulated) return records::default_simulated_database();
   if (!station_file.empty()) {
-    const auto st = bench::load_station_config(station_file);
+    const auto st = bench::load_station_file(station_file);
     if (!st.database.empty()) return st.database;
   }
   return records::default_database();

@@ -5,7 +5,7 @@
 #include "command.hpp"
 #include "hilbench/app/module.hpp"
 #include "hilbench/app/paths.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/core/error.hpp"
 #include "hilbench/station/server.hpp"
 
@@ -64,7 +64,7 @@ class StationCommand final : public Command {
     if (station_id_->count() == 0)
       ro_.station = ro_.station_config.empty()
                         ? "station-view"
-                        : bench::load_station_config(ro_.station_config).station;
+                        : bench::load_station_file(ro_.station_config).station;
     station::ServerOptions so;
     const auto colon = listen_.rfind(':');
     if (colon == std::string::npos || colon == 0)

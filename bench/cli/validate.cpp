@@ -40,9 +40,9 @@ class ValidateCommand final : public Command {
     in.sim = !sim_config_.empty() || (table_config_.empty() && station_config_.empty());
     in.sim_config = sim_config_;
     const bench::OfflineCheck c = bench::check_offline(in);
-    if (c.station && !in.sim && c.table_config.empty())
+    if (c.station_file && !in.sim && c.table_config.empty())
       std::printf("%s: names no table_config: the steps are checked against no table's limits\n",
-                  c.station->file.c_str());
+                  c.station_file->file.c_str());
     constexpr size_t kShown = 50;  // a sphere of 60 points beyond a limit is 60 lines alike
     for (size_t i = 0; i < c.problems.size() && i < kShown; ++i)
       std::printf("%s\n", c.problems[i].c_str());

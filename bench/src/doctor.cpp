@@ -17,7 +17,7 @@
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/core/clock.hpp"
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/records/store.hpp"
@@ -135,7 +135,7 @@ std::string limit_problem(const turntable::AxisLimits& ctl, const turntable::Axi
   return p;
 }
 
-void check_turntable(Checks& c, const StationConfig& st) {
+void check_turntable(Checks& c, const StationFile& st) {
   const std::string name = "turntable " + st.turntable_uri;
   std::unique_ptr<turntable::TurntableClient> t;
   try {
@@ -194,7 +194,7 @@ void check_turntable(Checks& c, const StationConfig& st) {
   }
 }
 
-void check_magnetometers(Checks& c, const StationConfig& st, const DoctorOptions& o,
+void check_magnetometers(Checks& c, const StationFile& st, const DoctorOptions& o,
                          const std::vector<bool>& usable) {
   core::WallClock clock(1.0);
   const sensors::RawSink none = [](const uint8_t*, size_t, double) {};
@@ -258,7 +258,7 @@ void check_magnetometers(Checks& c, const StationConfig& st, const DoctorOptions
            "give one --unit per magnetometer of the station file");
 }
 
-void check_gnss(Checks& c, const StationConfig& st, double wait_s) {
+void check_gnss(Checks& c, const StationFile& st, double wait_s) {
   const std::string name = "receiver " + st.gnss_port;
   core::WallClock clock(1.0);
   try {
@@ -333,7 +333,7 @@ void check_records(Checks& c, const std::string& db) {
          other ? std::to_string(other) + " record(s) for other databases" : "empty");
 }
 
-void check_disk(Checks& c, const DoctorOptions& o, const StationConfig& st) {
+void check_disk(Checks& c, const DoctorOptions& o, const StationFile& st) {
   double longest_s = 0;
   std::string longest;
   double mag_hz = 154;
@@ -382,9 +382,9 @@ void check_display(Checks& c) {
 
 std::vector<DoctorCheck> run_doctor(const DoctorOptions& o) {
   Checks c;
-  StationConfig st;
+  StationFile st;
   try {
-    st = load_station_config(o.station_config);
+    st = load_station_file(o.station_config);
     c.ok("station file " + o.station_config,
          "station " + st.station + ": " + std::to_string(st.magnetometers.size()) +
              " magnetometer(s), turntable " + st.turntable_uri + ", receiver " + st.gnss_port);

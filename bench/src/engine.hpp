@@ -22,7 +22,7 @@
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/core/clock.hpp"
 #include "hilbench/core/error.hpp"
 #include "hilbench/sensors/devices.hpp"
@@ -201,8 +201,8 @@ class Run {
   const std::chrono::steady_clock::time_point wall_start_;
   Profile profile_;
   SimConfig sim_config_;
-  std::optional<StationConfig> station_;  // --station-config, checked in prepare
-  std::string table_config_;              // the real table's limits file (given or the station's)
+  std::optional<StationFile> station_file_;  // --station-config, checked in prepare
+  std::string table_config_;  // the real table's limits file (given or the station's)
   std::filesystem::path dir_;
   nlohmann::json manifest_, host_, results_;
   RunResult result_;

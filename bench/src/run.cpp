@@ -30,7 +30,7 @@
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/runfiles.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/bench/validate.hpp"
 #include "hilbench/core/error.hpp"
 #include "hilbench/core/io.hpp"
@@ -438,7 +438,7 @@ void Run::prepare() {
   if (opt_.unit != "unknown")
     if (const std::string why = serial_problem(opt_.unit); !why.empty())
       throw ProfileError("--unit '" + opt_.unit + "': " + why);
-  station_ = std::move(checked.station);
+  station_file_ = std::move(checked.station_file);
   table_config_ = checked.table_config;
   dir_ = opt_.out_dir;
   // symlink_status: a dangling link is there too (creating the folder through it would fail).
@@ -538,10 +538,10 @@ BenchDevices Run::hardware_devices() const {
   BenchDevices d{opt_.turntable_uri, opt_.gnss_dev, opt_.magnetometer_devs, {}, {}};
   d.mag_bauds.assign(d.mag_devs.size(), opt_.mag_baud);
   d.mag_ids.assign(d.mag_devs.size(), -1);
-  if (station_) {  // the station file names the bench's devices (checked in prepare)
-    d.turntable_uri = station_->turntable_uri;
-    d.gnss_dev = station_->gnss_port;
-    for (const auto& m : station_->magnetometers) {
+  if (station_file_) {  // the station file names the bench's devices (checked in prepare)
+    d.turntable_uri = station_file_->turntable_uri;
+    d.gnss_dev = station_file_->gnss_port;
+    for (const auto& m : station_file_->magnetometers) {
       d.mag_devs.push_back(m.port.device);
       d.mag_bauds.push_back(m.port.baud);
       d.mag_ids.push_back(m.port.device_id);
@@ -556,10 +556,10 @@ void Run::connect() {
   field_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   // With --sim the devices are the simulated world's, and a station file gives the run its ID.
   BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
-  if (station_) {
-    if (opt_.station == "unknown") manifest_["station"] = station_->station;
-    manifest_["station_config"] = station_->file;
-    typed_id_ = station_->typed_id;
+  if (station_file_) {
+    if (opt_.station == "unknown") manifest_["station"] = station_file_->station;
+    manifest_["station_config"] = station_file_->file;
+    typed_id_ = station_file_->typed_id;
   }
   auto& [turntable_uri, gnss_dev, mag_devs, mag_bauds, mag_ids] = dev;
   if (opt_.sim) {

@@ -17,7 +17,7 @@ namespace hilbench::bench {
 
 namespace fs = std::filesystem;
 
-void check_units_fit_station(const SimConfig& sim, const StationConfig& st) {
+void check_units_fit_station(const SimConfig& sim, const StationFile& st) {
   for (size_t i = 0; i < sim.units.size(); ++i) {
     const auto& u = sim.units[i];
     const std::string where = sim.file + ":" + std::to_string(u.line) + ": unit " +
@@ -48,7 +48,7 @@ struct LineRate {
 };
 
 std::vector<LineRate> line_rates(const Profile& p, const std::optional<SimConfig>& sim,
-                                 const std::optional<StationConfig>& st) {
+                                 const std::optional<StationFile>& st) {
   std::vector<LineRate> lines;
   auto add = [&](const std::string& where, const std::string& device, int baud) {
     for (auto& l : lines)
@@ -98,7 +98,7 @@ constexpr const char* kAxisNames[3] = {"roll", "pitch", "yaw"};
 
 std::vector<std::string> limit_problems(const Profile& p, bool simulated,
                                         const std::optional<SimConfig>& sim,
-                                        const std::optional<StationConfig>& st, bool verify_with) {
+                                        const std::optional<StationFile>& st, bool verify_with) {
   std::vector<std::string> out;
   const std::string kind = simulated ? "a simulated run" : "a hardware run";
   bool spins = false;
@@ -175,20 +175,22 @@ OfflineCheck check_offline(const OfflineInputs& in) {
       c.sim->file = fs::absolute(p).string();
     });
   if (!in.station_config.empty()) {
-    attempt([&] { c.station = load_station_config(in.station_config); });
-    if (c.station && in.devices_given)
+    attempt([&] { c.station_file = load_station_file(in.station_config); });
+    if (c.station_file && in.devices_given)
       c.problems.push_back(in.station_config +
                            ": a station file names the devices; give no --turntable, --hmr2300r "
                            "or --bn250 beside it");
-    if (c.station && c.profile)
-      for (const auto& m : c.station->magnetometers)
+    if (c.station_file && c.profile)
+      for (const auto& m : c.station_file->magnetometers)
         if (m.model != c.profile->mag.model)
-          c.problems.push_back(c.station->file + ":" + std::to_string(m.line) + ": a " + m.model +
-                               " on a station whose profile configures a " + c.profile->mag.model);
-    if (c.station && c.sim) attempt([&] { check_units_fit_station(*c.sim, *c.station); });
+          c.problems.push_back(c.station_file->file + ":" + std::to_string(m.line) + ": a " +
+                               m.model + " on a station whose profile configures a " +
+                               c.profile->mag.model);
+    if (c.station_file && c.sim) attempt([&] { check_units_fit_station(*c.sim, *c.station_file); });
   }
   c.table_config = in.table_config;
-  if (c.table_config.empty() && c.station && !in.sim) c.table_config = c.station->table_config;
+  if (c.table_config.empty() && c.station_file && !in.sim)
+    c.table_config = c.station_file->table_config;
   if (!in.verify_with.empty())
     attempt([&] {
       try {
@@ -199,7 +201,8 @@ OfflineCheck check_offline(const OfflineInputs& in) {
     });
   if (!c.profile) return c;
   attempt([&] {
-    for (auto& p : limit_problems(*c.profile, in.sim, c.sim, c.station, !in.verify_with.empty()))
+    for (auto& p :
+         limit_problems(*c.profile, in.sim, c.sim, c.station_file, !in.verify_with.empty()))
       c.problems.push_back(std::move(p));
   });
   auto against = [&](const turntable::TableLimits& limits, const std::string& from) {

@@ -46,7 +46,7 @@ add_library(config_fuzz STATIC
   ${ROOT}/turntable/src/axis.cpp ${ROOT}/turntable/src/uri.cpp ${ROOT}/turntable/src/sim.cpp
   ${ROOT}/sensors/src/devices.cpp ${ROOT}/sensors/src/capture.cpp ${ROOT}/sensors/src/bn250_sim.cpp
   ${ROOT}/bench/src/profile.cpp ${ROOT}/bench/src/verdict.cpp ${ROOT}/bench/src/measurements.cpp
-  ${ROOT}/bench/src/names.cpp ${ROOT}/bench/src/station.cpp
+  ${ROOT}/bench/src/names.cpp ${ROOT}/bench/src/station_file.cpp
   ${ROOT}/bench/src/simconfig.cpp
   ${ROOT}/bench/src/hash.cpp)
 target_include_directories(config_fuzz PUBLIC ${ROOT}/bench/include ${ROOT}/bench/app/include ${ROOT}/core/include ${ROOT}/bench/src

@@ -25,7 +25,7 @@
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 #include "hilbench/station/server.hpp"
 #include "support/cpu_burners.hpp"
 
@@ -899,7 +899,7 @@ TEST(Station, AStationFileNamesTheDevicesAndTheStation) {
 TEST(Station, MistakesInAStationFileAreRefusedWithTheirLine) {
   const std::string limits = app::fixtures_dir() + "/sim/default.yaml";
   auto error_of = [](const std::string& yaml) {
-    return error_of_loading(bench::load_station_config, yaml);
+    return error_of_loading(bench::load_station_file, yaml);
   };
   const std::string head =
       "station: s\nturntable: modbus-tcp://127.0.0.1:502?unit=1\n"
@@ -1030,7 +1030,7 @@ TEST(Units, BusConfigurationsAreCheckedWithTheirLine) {
       "table_config: " +
       app::fixtures_dir() + "/sim/default.yaml\n";
   auto station_error = [](const std::string& yaml) {
-    return error_of_loading(bench::load_station_config, yaml);
+    return error_of_loading(bench::load_station_file, yaml);
   };
   EXPECT_EQ(
       station_error(head + "magnetometers:\n  - {bus: /dev/ttyUSB0, device_id: 1}\n"

@@ -9,7 +9,7 @@
 
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/simworld.hpp"
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 
 namespace hilbench::bench {
 
@@ -29,7 +29,7 @@ struct OfflineInputs {
 struct OfflineCheck {
   std::optional<Profile> profile;
   std::optional<SimConfig> sim;
-  std::optional<StationConfig> station;
+  std::optional<StationFile> station_file;
   std::string table_config;              // the one used (given, or the station's)
   std::vector<std::string> limits_from;  // which limits the steps were checked against
   std::vector<std::string> problems;     // "file:line: reason", in the order found
@@ -46,11 +46,11 @@ OfflineCheck check_offline(const OfflineInputs& in);
 /// profile whose steps turn the table about fewer than two axes (no calibration).
 std::vector<std::string> limit_problems(const Profile& p, bool simulated,
                                         const std::optional<SimConfig>& sim,
-                                        const std::optional<StationConfig>& st, bool verify_with);
+                                        const std::optional<StationFile>& st, bool verify_with);
 
 /// A simulated run on a station's layout: each simulated unit takes the station's next place, on
 /// its own port or on a shared line as that place is; throws ProfileError for a unit beyond the
 /// last place or on the wrong kind of place.
-void check_units_fit_station(const SimConfig& sim, const StationConfig& st);
+void check_units_fit_station(const SimConfig& sim, const StationFile& st);
 
 }  // namespace hilbench::bench

@@ -81,6 +81,6 @@ int serve_station(ServerOptions opt, const std::string& profiles_dir,
 }  // namespace hilbench::station
 
 /// The station module's entry point (dlsym'd by name): serve_station.
-extern "C" int hilbench_station_serve(hilbench::station::ServerOptions* opt,
-                                      const std::string* profiles_dir,
-                                      const std::function<bool()>* stop_requested);
+extern "C" __attribute__((visibility("default"))) int hilbench_station_serve(
+    hilbench::station::ServerOptions* opt, const std::string* profiles_dir,
+    const std::function<bool()>* stop_requested);

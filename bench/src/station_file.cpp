@@ -1,4 +1,4 @@
-#include "hilbench/bench/station.hpp"
+#include "hilbench/bench/station_file.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -49,13 +49,13 @@ struct Reader : YamlChecker {
 }  // namespace
 
 namespace {
-StationConfig parse_station_file(const std::string& path) {
+StationFile parse_station_file(const std::string& path) {
   const Reader r{{path}};
   const YAML::Node root = load_yaml_file(path);
   if (!root || !root.IsMap()) throw ProfileError(path + ":1: a station file is a mapping");
   r.keys(root, "station file",
          {"station", "turntable", "table_config", "magnetometers", "gnss", "database", "typed_id"});
-  StationConfig s;
+  StationFile s;
   s.file = fs::absolute(path).string();
   auto need = [&](const char* key) {
     if (!root[key]) r.fail(root, std::string("station file: missing '") + key + "'");
@@ -139,7 +139,7 @@ StationConfig parse_station_file(const std::string& path) {
 }
 }  // namespace
 
-StationConfig load_station_config(const std::string& path) {
+StationFile load_station_file(const std::string& path) {
   return yaml_errors_named(path, [&] { return parse_station_file(path); });
 }
 

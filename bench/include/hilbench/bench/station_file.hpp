@@ -25,7 +25,7 @@ struct StationMagnetometer {
   int line = 0;
 };
 
-struct StationConfig {
+struct StationFile {
   std::string file;
   std::string station;
   std::string turntable_uri;
@@ -40,6 +40,6 @@ struct StationConfig {
 };
 
 /// Reads and validates a station file; throws ProfileError("file:line: ...").
-StationConfig load_station_config(const std::string& path);
+StationFile load_station_file(const std::string& path);
 
 }  // namespace hilbench::bench
