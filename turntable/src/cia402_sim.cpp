@@ -185,91 +185,67 @@ void CanTableServer::Drive::on_controlword(AxisDynamics& ax, uint16_t c, int8_t 
     start_motion(ax, now);  // profile velocity follows its target without a set-point
 }
 
+// The object dictionary as the drive answers an upload: index, subindex, size, whether a download
+// may write it, and its value now.
 CanTableServer::Drive::Lookup CanTableServer::Drive::entry(uint16_t index, uint8_t sub,
                                                            const AxisDynamics& ax) const {
-  const AxisLimits& lim = ax.limits();
-  Lookup l;
-  l.object = true;
-  auto at0 = [&](uint32_t value, uint8_t size, bool writable) {
-    if (sub == 0) l.entry = Entry{value, size, writable};
+  using Value = uint32_t (*)(const Drive&, const AxisDynamics&);
+  struct Object {
+    uint16_t index;
+    uint8_t sub, size;
+    bool writable;
+    Value value;
   };
-  switch (index) {
-    case od::kDeviceType:
-      at0(0x00020192, 4, false);  // CiA 402 servo
+  using D = const Drive&;
+  using A = const AxisDynamics&;
+  static const Object kDictionary[] = {
+      {od::kDeviceType, 0, 4, false, [](D, A) { return 0x00020192u; }},  // CiA 402 servo
+      {od::kErrorRegister, 0, 1, false, [](D d, A) { return d.error_code_ ? 1u : 0u; }},
+      {od::kIdentity, 1, 4, false, [](D, A) { return 0x00000A7Bu; }},  // vendor: hilbench sim
+      {od::kIdentity, 2, 4, false, [](D, A) { return 0x00000402u; }},
+      {od::kIdentity, 4, 4, false, [](D d, A) { return static_cast<uint32_t>(1000 + d.id_); }},
+      {od::kConsumerHeartbeat, 1, 4, true, [](D d, A) { return d.consumer_; }},
+      {od::kProducerHeartbeat, 0, 2, true, [](D d, A) { return uint32_t{d.producer_ms_}; }},
+      {od::kErrorCode, 0, 2, false, [](D d, A) { return uint32_t{d.error_code_}; }},
+      {od::kControlword, 0, 2, true, [](D d, A) { return uint32_t{d.controlword_}; }},
+      {od::kStatusword, 0, 2, false, [](D d, A a) { return uint32_t{d.statusword(a)}; }},
+      {od::kModesOfOperation, 0, 1, true,
+       [](D d, A) { return uint32_t{static_cast<uint8_t>(d.mode_)}; }},
+      {od::kModesDisplay, 0, 1, false,
+       [](D d, A) { return uint32_t{static_cast<uint8_t>(d.mode_)}; }},
+      {od::kPositionActual, 0, 4, false,
+       [](D, A a) { return static_cast<uint32_t>(to_inc(a.position_deg())); }},
+      {od::kVelocityActual, 0, 4, false,
+       [](D, A a) { return static_cast<uint32_t>(to_inc(a.rate_dps())); }},
+      {od::kTargetPosition, 0, 4, true,
+       [](D d, A) { return static_cast<uint32_t>(d.target_inc_); }},
+      {od::kSoftwareLimit, 1, 4, false,
+       [](D, A a) { return static_cast<uint32_t>(to_inc(a.limits().min_deg)); }},
+      {od::kSoftwareLimit, 2, 4, false,
+       [](D, A a) { return static_cast<uint32_t>(to_inc(a.limits().max_deg)); }},
+      {od::kMaxProfileVelocity, 0, 4, false,
+       [](D, A a) { return to_uinc(a.limits().max_rate_dps); }},
+      {od::kMaxAcceleration, 0, 4, false,
+       [](D, A a) { return to_uinc(a.limits().max_accel_dps2); }},
+      {od::kProfileVelocity, 0, 4, true, [](D d, A) { return d.profile_velocity_; }},
+      {od::kProfileAcceleration, 0, 4, true, [](D d, A) { return d.profile_acceleration_; }},
+      {od::kProfileDeceleration, 0, 4, true, [](D d, A) { return d.profile_deceleration_; }},
+      {od::kTargetVelocity, 0, 4, true,
+       [](D d, A) { return static_cast<uint32_t>(d.target_velocity_); }},
+      {od::kSineAmplitude, 0, 4, true,
+       [](D d, A) { return static_cast<uint32_t>(d.sine_amplitude_); }},
+      {od::kSineFrequency, 0, 4, true, [](D d, A) { return d.sine_frequency_; }},
+      {od::kSinePhase, 0, 4, true, [](D d, A) { return static_cast<uint32_t>(d.sine_phase_); }},
+      {od::kContinuousAxis, 0, 1, false, [](D, A a) { return a.limits().continuous ? 1u : 0u; }},
+  };
+  Lookup l;
+  for (const Object& o : kDictionary) {
+    if (o.index != index) continue;
+    l.object = true;
+    if (o.sub == sub) {
+      l.entry = Entry{o.value(*this, ax), o.size, o.writable};
       break;
-    case od::kErrorRegister:
-      at0(error_code_ ? 1u : 0u, 1, false);
-      break;
-    case od::kIdentity:
-      if (sub == 1) l.entry = Entry{0x00000A7B, 4, false};  // vendor: hilbench simulator
-      if (sub == 2) l.entry = Entry{0x00000402, 4, false};
-      if (sub == 4) l.entry = Entry{static_cast<uint32_t>(1000 + id_), 4, false};
-      break;
-    case od::kConsumerHeartbeat:
-      if (sub == 1) l.entry = Entry{consumer_, 4, true};
-      break;
-    case od::kProducerHeartbeat:
-      at0(producer_ms_, 2, true);
-      break;
-    case od::kErrorCode:
-      at0(error_code_, 2, false);
-      break;
-    case od::kControlword:
-      at0(controlword_, 2, true);
-      break;
-    case od::kStatusword:
-      at0(statusword(ax), 2, false);
-      break;
-    case od::kModesOfOperation:
-    case od::kModesDisplay:
-      at0(static_cast<uint8_t>(mode_), 1, index == od::kModesOfOperation);
-      break;
-    case od::kPositionActual:
-      at0(static_cast<uint32_t>(to_inc(ax.position_deg())), 4, false);
-      break;
-    case od::kVelocityActual:
-      at0(static_cast<uint32_t>(to_inc(ax.rate_dps())), 4, false);
-      break;
-    case od::kTargetPosition:
-      at0(static_cast<uint32_t>(target_inc_), 4, true);
-      break;
-    case od::kSoftwareLimit:
-      if (sub == 1) l.entry = Entry{static_cast<uint32_t>(to_inc(lim.min_deg)), 4, false};
-      if (sub == 2) l.entry = Entry{static_cast<uint32_t>(to_inc(lim.max_deg)), 4, false};
-      break;
-    case od::kMaxProfileVelocity:
-      at0(to_uinc(lim.max_rate_dps), 4, false);
-      break;
-    case od::kMaxAcceleration:
-      at0(to_uinc(lim.max_accel_dps2), 4, false);
-      break;
-    case od::kProfileVelocity:
-      at0(profile_velocity_, 4, true);
-      break;
-    case od::kProfileAcceleration:
-      at0(profile_acceleration_, 4, true);
-      break;
-    case od::kProfileDeceleration:
-      at0(profile_deceleration_, 4, true);
-      break;
-    case od::kTargetVelocity:
-      at0(static_cast<uint32_t>(target_velocity_), 4, true);
-      break;
-    case od::kSineAmplitude:
-      at0(static_cast<uint32_t>(sine_amplitude_), 4, true);
-      break;
-    case od::kSineFrequency:
-      at0(sine_frequency_, 4, true);
-      break;
-    case od::kSinePhase:
-      at0(static_cast<uint32_t>(sine_phase_), 4, true);
-      break;
-    case od::kContinuousAxis:
-      at0(lim.continuous ? 1u : 0u, 1, false);
-      break;
-    default:
-      l.object = false;
-      break;
+    }
   }
   return l;
 }
