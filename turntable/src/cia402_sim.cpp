@@ -112,27 +112,23 @@ bool CanTableServer::Drive::start_motion(AxisDynamics& ax, double now) {
     internal_limit_ = true;
     return false;
   }
-  AxisCommand c;
-  c.command = m->command;
-  switch (m->command) {
-    case turntable::Command::kMove:
-      c.target_deg = from_inc(target_inc_);
-      c.rate_dps = from_inc(profile_velocity_);
-      c.accel_dps2 = from_inc(profile_acceleration_);
-      break;
-    case turntable::Command::kSine:
-      c.target_deg = from_inc(target_inc_);
-      c.amplitude_deg = from_inc(sine_amplitude_);
-      c.frequency_hz = from_inc(sine_frequency_);
-      c.phase_deg = from_inc(sine_phase_);
-      break;
-    case turntable::Command::kRate:
-      c.rate_dps = from_inc(target_velocity_);
-      c.accel_dps2 = from_inc(profile_acceleration_);
-      break;
-    default:  // homing takes no parameters
-      break;
-  }
+  // The parameters of the command the mode stands for, from the objects it reads (CiA 402-2:
+  // 0x607A target, 0x6081 profile velocity, 0x6083 acceleration, 0x60FF target velocity; the sine
+  // objects are this drive's own); homing takes none.
+  AxisCommand c{m->command};
+  if (m->command == turntable::Command::kMove)
+    c = {m->command, from_inc(target_inc_), from_inc(profile_velocity_),
+         from_inc(profile_acceleration_)};
+  else if (m->command == turntable::Command::kRate)
+    c = {m->command, 0, from_inc(target_velocity_), from_inc(profile_acceleration_)};
+  else if (m->command == turntable::Command::kSine)
+    c = {m->command,
+         from_inc(target_inc_),
+         0,
+         0,
+         from_inc(sine_amplitude_),
+         from_inc(sine_frequency_),
+         from_inc(sine_phase_)};
   const bool ok = !ax.apply(c, now, axis_);
   internal_limit_ = !ok;
   return ok;
