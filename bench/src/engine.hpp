@@ -146,6 +146,18 @@ struct BenchDevices {
   std::vector<int> mag_ids;  // a unit's ID on a shared line, -1: its own port
 };
 
+/// The first stage as a value: what a run is to do, from its options alone, checked before
+/// anything exists (no folder, no device, no database row). Throws ProfileError naming every
+/// problem found (`hilbench validate` reports the same).
+struct Plan {
+  Profile profile;
+  SimConfig sim_config;                     // --sim: the simulated world
+  std::optional<StationFile> station_file;  // --station-config
+  std::string table_config;                 // the real table's limits file (given or the station's)
+  std::filesystem::path dir;                // the run folder, not there yet
+};
+Plan plan_run(const RunOptions& opt);
+
 class Run {
  public:
   explicit Run(const RunOptions& opt);

@@ -406,44 +406,55 @@ void Run::end(Outcome outcome, const std::string& reason) {
   reason_ = reason;
 }
 
-// ---- prepare: the profile, the folder, the manifest (before anything is connected)
+// ---- prepare: the plan, the folder, the manifest (before anything is connected)
 
-void Run::prepare() {
+Plan plan_run(const RunOptions& opt) {
   // Every check that needs no connection, before a folder or a database row exists: a usage
   // mistake leaves nothing behind (validate.hpp; `hilbench validate` makes the same ones).
   OfflineInputs in;
-  in.profile_path = opt_.profile_path;
-  in.sim = opt_.sim;
-  in.sim_config = opt_.sim_config;
-  in.table_config = opt_.table_config;
-  in.station_config = opt_.station_config;
+  in.profile_path = opt.profile_path;
+  in.sim = opt.sim;
+  in.sim_config = opt.sim_config;
+  in.table_config = opt.table_config;
+  in.station_config = opt.station_config;
   in.devices_given =
-      !opt_.turntable_uri.empty() || !opt_.magnetometer_devs.empty() || !opt_.gnss_dev.empty();
-  in.verify_with = opt_.verify_with;
-  in.need_table_limits = !opt_.sim;
+      !opt.turntable_uri.empty() || !opt.magnetometer_devs.empty() || !opt.gnss_dev.empty();
+  in.verify_with = opt.verify_with;
+  in.need_table_limits = !opt.sim;
   OfflineCheck checked = check_offline(in);
   if (!checked.problems.empty()) {
     std::string all;
     for (const auto& p : checked.problems) all += (all.empty() ? "" : "\n") + p;
     throw ProfileError(all);
   }
-  profile_ = std::move(*checked.profile);
+  Plan plan;
+  plan.profile = std::move(*checked.profile);
   if (checked.sim) {
-    sim_config_ = std::move(*checked.sim);
+    plan.sim_config = std::move(*checked.sim);
     // The simulated unit stands for the one on the bench: a serial typed for a one-unit world is
     // the serial it reports (on hardware a unit that reports another is refused).
-    if (opt_.unit != "unknown" && opt_.typed_id != "fixture" && sim_config_.units.size() == 1)
-      sim_config_.units[0].serial_number = opt_.unit;
+    if (opt.unit != "unknown" && opt.typed_id != "fixture" && plan.sim_config.units.size() == 1)
+      plan.sim_config.units[0].serial_number = opt.unit;
   }
-  if (opt_.unit != "unknown")
-    if (const std::string why = serial_problem(opt_.unit); !why.empty())
-      throw ProfileError("--unit '" + opt_.unit + "': " + why);
-  station_file_ = std::move(checked.station_file);
-  table_config_ = checked.table_config;
-  dir_ = opt_.out_dir;
+  if (opt.unit != "unknown")
+    if (const std::string why = serial_problem(opt.unit); !why.empty())
+      throw ProfileError("--unit '" + opt.unit + "': " + why);
+  plan.station_file = std::move(checked.station_file);
+  plan.table_config = checked.table_config;
+  plan.dir = opt.out_dir;
   // symlink_status: a dangling link is there too (creating the folder through it would fail).
-  if (fs::exists(fs::symlink_status(dir_)))
-    throw ProfileError(opt_.out_dir + ": the run folder already exists (never overwritten)");
+  if (fs::exists(fs::symlink_status(plan.dir)))
+    throw ProfileError(opt.out_dir + ": the run folder already exists (never overwritten)");
+  return plan;
+}
+
+void Run::prepare() {
+  Plan plan = plan_run(opt_);
+  profile_ = std::move(plan.profile);
+  sim_config_ = std::move(plan.sim_config);
+  station_file_ = std::move(plan.station_file);
+  table_config_ = std::move(plan.table_config);
+  dir_ = std::move(plan.dir);
   if (!opt_.sim) take_bench_locks();
   result_.run_dir = fs::absolute(dir_).string();
   manifest_["run_uuid"] = records::random_uuid();
