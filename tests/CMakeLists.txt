@@ -137,14 +137,21 @@ add_test(NAME cli_field_loads_no_vtk COMMAND ${CMAKE_COMMAND} -E env LD_DEBUG=fi
          $<TARGET_FILE:hilbench> field --lat 40 --lon 116 --date 2026-06-01)
 set_tests_properties(cli_field_loads_no_vtk PROPERTIES PASS_REGULAR_EXPRESSION "total_nT"
                      FAIL_REGULAR_EXPRESSION "libvtk|libpq|libcpp-httplib|libssl")
-# `station` loads its module, which finds the run engine's symbols in the executable (a missing
-# one would fail the load, naming it): its own error for a folder without profiles proves it ran.
+# `station` loads its module (whole in itself: a symbol it lacked would fail the load, naming it):
+# its own error for a folder without profiles proves it ran.
 add_test(NAME cli_station_loads_its_module COMMAND ${CMAKE_COMMAND} -E env LD_DEBUG=files
          $<TARGET_FILE:hilbench> station --sim --listen 127.0.0.1:0 --db ""
          --profiles ${CMAKE_CURRENT_SOURCE_DIR}/unit --runs ${CMAKE_BINARY_DIR}/test-data/station-runs)
 set_tests_properties(cli_station_loads_its_module PROPERTIES
                      PASS_REGULAR_EXPRESSION "libhilbench_station_view.so.*station: no profile to offer"
                      FAIL_REGULAR_EXPRESSION "cannot load|undefined symbol")
+
+# The modules meet the executable at their entry points alone (docs/station-view.md).
+add_test(NAME cli_modules_export_their_entry_points COMMAND bash
+         ${CMAKE_CURRENT_SOURCE_DIR}/cli/module_exports.sh $<TARGET_FILE:hilbench>
+         $<TARGET_FILE:hilbench_plots> $<TARGET_FILE:hilbench_station_view>)
+set_tests_properties(cli_modules_export_their_entry_points PROPERTIES
+                     PASS_REGULAR_EXPRESSION "one entry point a module, none from the executable")
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)
