@@ -64,8 +64,9 @@ TEST(LockstepClock, JumpsToTheNextDeadlineAndWakesInJoinOrder) {
     });
     const auto wall0 = std::chrono::steady_clock::now();
     clock.sleep_until_s(10.0);
-    // 10 s of virtual time took no wall time to speak of.
-    EXPECT_LT(std::chrono::steady_clock::now() - wall0, std::chrono::seconds(2));
+    // 10 s of virtual time did not wait 10 s of wall time (the bound is wide: a loaded host may
+    // take its time to schedule the three threads; a clock that waited would take 10 s).
+    EXPECT_LT(std::chrono::steady_clock::now() - wall0, std::chrono::seconds(5));
     EXPECT_DOUBLE_EQ(clock.now_s(), 10.0);
   }
   const std::vector<std::string> want = {"a@2.000000", "b@2.000000", "b@2.500000", "a@3.000000"};
