@@ -159,8 +159,10 @@ TEST(FullDisk, AReanalysisThatCannotWriteItsFilesSaysWhich) {
     const std::string dir = out + "_" + file;
     std::filesystem::remove_all(dir);
     std::filesystem::copy(out, dir, std::filesystem::copy_options::recursive);
+    // A document is written beside itself (a hidden .NAME.tmp) and renamed over it: that is
+    // where the full disk must be; and no old version whose space it could take.
     std::filesystem::remove(dir + "/" + file);
-    std::filesystem::create_symlink("/dev/full", dir + "/" + file);
+    std::filesystem::create_symlink("/dev/full", dir + "/." + file + ".tmp");
     try {
       bench::analyze_run_dir(dir, profile, man);
       ADD_FAILURE() << file << " on a full disk: no error";
@@ -172,6 +174,39 @@ TEST(FullDisk, AReanalysisThatCannotWriteItsFilesSaysWhich) {
     std::filesystem::remove_all(dir);
   }
   std::filesystem::remove_all(out);
+}
+
+// A document rewritten when the disk is full (or the process killed mid-write) keeps its last
+// whole version: the manifest is what a recovery starts from. It was truncated first, then
+// written, so a full disk left it empty and a kill at the wrong moment left half a JSON document.
+// On a full disk a new version that fits in the old one's space still replaces it.
+TEST(FullDisk, ADocumentThatCannotBeRewrittenKeepsItsLastWholeVersion) {
+  SmallDisk disk("64k");
+  ASSERT_TRUE(disk.mounted());
+  const std::filesystem::path doc = disk.dir() + "/manifest.json";
+  bench::write_json(doc, {{"outcome", "RUNNING"}, {"units", {"2300R-00917"}}});
+  disk.fill();
+  bench::write_json(doc, {{"outcome", "ABORTED"}, {"units", {"2300R-00917"}}});  // fits
+  EXPECT_EQ(bench::load_json_file(doc.string())["outcome"], "ABORTED");
+  bench::write_json(doc, {{"outcome", "RUNNING"}, {"units", {"2300R-00917"}}});
+  EXPECT_EQ(bench::load_json_file(doc.string())["outcome"], "RUNNING");
+  nlohmann::json bigger = {{"outcome", "PASS"}, {"padding", std::string(30000, 'x')}};
+  try {
+    bench::write_json(doc, bigger);
+    ADD_FAILURE() << "a full disk took 100 kB";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("manifest.json: write failed (No space left on device)"),
+              std::string::npos)
+        << e.what();
+  }
+  const auto kept = bench::load_json_file(doc.string());
+  EXPECT_EQ(kept["outcome"], "RUNNING");
+  EXPECT_EQ(kept["units"][0], "2300R-00917");
+  EXPECT_FALSE(std::filesystem::exists(disk.dir() + "/.manifest.json.tmp"));
+  // With room again the new version replaces it whole.
+  std::filesystem::remove(disk.dir() + "/fill");
+  bench::write_json(doc, bigger);
+  EXPECT_EQ(bench::load_json_file(doc.string())["outcome"], "PASS");
 }
 
 TEST(FullDisk, TheRunEndsWithTheReasonAndTheDatabaseStillGetsItsRow) {
