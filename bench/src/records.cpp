@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 
 #include "hilbench/bench/names.hpp"
@@ -275,9 +276,7 @@ struct Case {
 
 void write_junit(const std::string& path, const nlohmann::json& man,
                  const std::vector<JunitSuite>& suites) {
-  errno = 0;
-  std::ofstream o(path);
-  if (!o) throw core::io_error(path, "cannot write");
+  std::ostringstream o;
   const std::string base =
       "hilbench." + str(man.value("profile", nlohmann::json::object()), "name", "run");
   // time: the bench's seconds of the run (the profile's motion, simulated or not). Measurements
@@ -400,8 +399,8 @@ void write_junit(const std::string& path, const nlohmann::json& man,
     o << "  </testsuite>\n";
   }
   o << "</testsuites>\n";
-  o.close();
-  if (!o) throw core::io_error(path, "write failed");
+  // Whole or not at all: a JUnit reader must never find half a document, nor an empty one.
+  core::write_file(path, o.str());
 }
 
 }  // namespace hilbench::bench

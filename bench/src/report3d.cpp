@@ -8,6 +8,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <fstream>
+#include <sstream>
 
 #include "hilbench/analysis/calibration.hpp"
 #include "hilbench/app/csv.hpp"
@@ -162,20 +163,14 @@ bool write_report3d(const fs::path& dir) {
   }
   char head[64];
   std::snprintf(head, sizeof head, "%.6g", field);
-  {
-    std::ofstream o(dir / "report3d_data.js");
-    o << "window.HILBENCH_3D = {method: \""
-      << (cal.method == "truth" || cal.method == "ellipsoid" || cal.method == "paper" ? cal.method
-                                                                                      : "?")
-      << "\", field: " << head << ", offset: " << js_vec(cal.offset) << ", S: [" << s_rows
-      << "],\n raw: [" << pr << "],\n cal: [" << pc << "]};\n";
-    o.close();
-    if (!o) throw core::io_error((dir / "report3d_data.js").string(), "write failed");
-  }
-  std::ofstream o(dir / "report3d.js");
-  o << kViewer;
-  o.close();
-  if (!o) throw core::io_error((dir / "report3d.js").string(), "write failed");
+  std::ostringstream o;
+  o << "window.HILBENCH_3D = {method: \""
+    << (cal.method == "truth" || cal.method == "ellipsoid" || cal.method == "paper" ? cal.method
+                                                                                    : "?")
+    << "\", field: " << head << ", offset: " << js_vec(cal.offset) << ", S: [" << s_rows
+    << "],\n raw: [" << pr << "],\n cal: [" << pc << "]};\n";
+  core::write_file((dir / "report3d_data.js").string(), o.str());
+  core::write_file((dir / "report3d.js").string(), kViewer);
   return true;
 }
 

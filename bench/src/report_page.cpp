@@ -4,11 +4,13 @@
 
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/error.hpp"
+#include "hilbench/core/io.hpp"
 #include "hilbench/core/outcome.hpp"
 
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <sstream>
 #include <utility>
 
 namespace hilbench::bench {
@@ -250,7 +252,7 @@ std::string plot_caption(const std::string& png) {
 }  // namespace
 
 void write_units_page(const fs::path& dir, const nlohmann::json& man, const nlohmann::json& res) {
-  std::ofstream h(dir / "report.html");
+  std::ostringstream h;
   const std::string verdict = res.value("verdict", man.value("outcome", "?"));
   h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>hilbench run</title>" << kStyle
     << "</head><body>\n<h1>hilbench run: <span class=\"" << esc(verdict) << "\">" << esc(verdict)
@@ -267,11 +269,12 @@ void write_units_page(const fs::path& dir, const nlohmann::json& man, const nloh
       << "</a></td></tr>\n";
   }
   h << "</table>\n</body></html>\n";
+  core::write_file((dir / "report.html").string(), h.str());
 }
 
 void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlohmann::json& res,
                        const std::vector<std::string>& pngs, const std::string& why_no_plots) {
-  std::ofstream h(dir / "report.html");
+  std::ostringstream h;
   const std::string verdict = res.value("verdict", man.value("outcome", "?"));
   const auto ended = core::parse_outcome(verdict);
   const char* colour = ended == core::Outcome::kPass   ? "#1a7f37"
@@ -314,8 +317,7 @@ void write_report_page(const fs::path& dir, const nlohmann::json& man, const nlo
     h << "<figure><img src=\"" << esc(p) << "\" alt=\"" << esc(p) << "\"><figcaption>"
       << esc(plot_caption(p)) << "</figcaption></figure>\n";
   h << "</body></html>\n";
-  h.close();
-  if (!h) throw Error((dir / "report.html").string() + ": write failed");
+  core::write_file((dir / "report.html").string(), h.str());
 }
 
 }  // namespace hilbench::bench

@@ -4,7 +4,6 @@
 
 #include <fcntl.h>
 #include <sys/file.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -28,58 +27,8 @@
 
 namespace hilbench::bench {
 
-namespace {
-// A full disk's one room is the old document's own: the new one is written over it in place when
-// it fits in the space the old one already holds (no block to allocate), else nothing is touched.
-// Not safe against a kill mid-write as the rename is, but only taken when the rename cannot be.
-bool rewrite_in_place(const std::filesystem::path& p, const std::string& text) {
-  struct stat st {};
-  if (::stat(p.c_str(), &st) != 0 || !S_ISREG(st.st_mode) ||
-      static_cast<uint64_t>(st.st_blocks) * 512 < text.size())
-    return false;
-  const int fd = ::open(p.c_str(), O_WRONLY | O_CLOEXEC);
-  if (fd < 0) return false;
-  size_t done = 0;
-  while (done < text.size()) {
-    const ssize_t w =
-        ::pwrite(fd, text.data() + done, text.size() - done, static_cast<off_t>(done));
-    if (w < 0 && errno == EINTR) continue;
-    if (w <= 0) break;
-    done += static_cast<size_t>(w);
-  }
-  const bool ok = done == text.size() && ::ftruncate(fd, static_cast<off_t>(text.size())) == 0;
-  ::close(fd);
-  return ok;
-}
-}  // namespace
-
 void write_json(const std::filesystem::path& p, const nlohmann::json& j) {
-  // Written beside it and renamed over it: a process killed mid-write leaves the old document or
-  // the new one, never a truncated one (the manifest is what a recovery starts from). A hidden
-  // name: no reader of run folders lists it.
-  std::string name = p.filename().string();
-  name.insert(0, 1, '.');
-  name += ".tmp";
-  const std::filesystem::path tmp = p.parent_path() / name;
-  const std::string text = j.dump(2) + "\n";
-  errno = 0;
-  std::ofstream o(tmp);
-  o << text;
-  o.close();
-  std::error_code ec;
-  if (!o) {
-    const int err = errno;
-    std::filesystem::remove(tmp, ec);
-    if ((err == ENOSPC || err == EDQUOT) && rewrite_in_place(p, text)) return;
-    errno = err;
-    throw core::io_error(p.string(), "write failed");
-  }
-  std::filesystem::rename(tmp, p, ec);
-  if (ec) {
-    const std::string why = ec.message();
-    std::filesystem::remove(tmp, ec);
-    throw Error(p.string() + ": write failed (" + why + ")");
-  }
+  core::write_file(p.string(), j.dump(2) + "\n");
 }
 
 namespace fs = std::filesystem;

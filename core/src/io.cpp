@@ -1,7 +1,12 @@
 #include "hilbench/core/io.hpp"
 #include "hilbench/core/error.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <ctime>
 #include <filesystem>
@@ -31,6 +36,57 @@ std::string read_file(const std::string& path) {
   ss << in.rdbuf();
   if (in.bad()) throw io_error(path, "read failed");
   return ss.str();
+}
+
+namespace {
+// A full disk's one room is the old file's own: the new one is written over it in place when it
+// fits in the space the old one already holds (no block to allocate), else nothing is touched.
+// Not safe against a kill mid-write as the rename is, but only taken when the rename cannot be.
+bool rewrite_in_place(const std::string& path, const std::string& bytes) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode) ||
+      static_cast<uint64_t>(st.st_blocks) * 512 < bytes.size())
+    return false;
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t w =
+        ::pwrite(fd, bytes.data() + done, bytes.size() - done, static_cast<off_t>(done));
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) break;
+    done += static_cast<size_t>(w);
+  }
+  const bool ok = done == bytes.size() && ::ftruncate(fd, static_cast<off_t>(bytes.size())) == 0;
+  ::close(fd);
+  return ok;
+}
+}  // namespace
+
+void write_file(const std::string& path, const std::string& bytes) {
+  const std::filesystem::path p(path);
+  std::string name = p.filename().string();
+  name.insert(0, 1, '.');
+  name += ".tmp";
+  const std::filesystem::path tmp = p.parent_path() / name;
+  errno = 0;
+  std::ofstream o(tmp, std::ios::binary);
+  o.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  o.close();
+  std::error_code ec;
+  if (!o) {
+    const int err = errno;
+    std::filesystem::remove(tmp, ec);
+    if ((err == ENOSPC || err == EDQUOT) && rewrite_in_place(path, bytes)) return;
+    errno = err;
+    throw io_error(path, "write failed");
+  }
+  std::filesystem::rename(tmp, p, ec);
+  if (ec) {
+    const std::string why = ec.message();
+    std::filesystem::remove(tmp, ec);
+    throw Error(path + ": write failed (" + why + ")");
+  }
 }
 
 std::string utc_now() {

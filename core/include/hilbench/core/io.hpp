@@ -15,6 +15,11 @@ Error io_error(const std::string& path, const std::string& what);
 void require_regular_file(const std::string& path);
 /// A whole regular file's bytes; throws io_error naming it when it cannot be read.
 std::string read_file(const std::string& path);
+/// Writes `bytes` as the whole of path, checked: written beside it (a hidden .NAME.tmp) and
+/// renamed over it, so a reader or a process killed mid-write finds the old file or the new one,
+/// never a part. On a full disk a new version that fits in the old one's space is written over it
+/// in place (else the old one stays whole). Throws io_error naming path.
+void write_file(const std::string& path, const std::string& bytes);
 /// The host's UTC time now, ISO 8601 to the second: 2026-12-17T05:36:09Z.
 std::string utc_now();
 
