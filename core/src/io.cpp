@@ -63,21 +63,33 @@ bool rewrite_in_place(const std::string& path, const std::string& bytes) {
 }
 }  // namespace
 
-void write_file(const std::string& path, const std::string& bytes) {
+void write_file(const std::string& path, const std::string& bytes, bool durable) {
   const std::filesystem::path p(path);
   std::string name = p.filename().string();
   name.insert(0, 1, '.');
   name += ".tmp";
   const std::filesystem::path tmp = p.parent_path() / name;
-  errno = 0;
-  std::ofstream o(tmp, std::ios::binary);
-  o.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  o.close();
   std::error_code ec;
-  if (!o) {
-    const int err = errno;
+  // The new file whole (and on the disk, when durable), or an errno to say why not.
+  auto write_tmp = [&]() -> int {
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) return errno;
+    size_t done = 0;
+    while (done < bytes.size()) {
+      const ssize_t w = ::write(fd, bytes.data() + done, bytes.size() - done);
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) break;
+      done += static_cast<size_t>(w);
+    }
+    int err = done == bytes.size() ? 0 : (errno ? errno : EIO);
+    if (!err && durable && ::fsync(fd) != 0) err = errno;
+    if (::close(fd) != 0 && !err) err = errno;
+    return err;
+  };
+  errno = 0;
+  if (const int err = write_tmp()) {
     std::filesystem::remove(tmp, ec);
-    if ((err == ENOSPC || err == EDQUOT) && rewrite_in_place(path, bytes)) return;
+    if (!durable && (err == ENOSPC || err == EDQUOT) && rewrite_in_place(path, bytes)) return;
     errno = err;
     throw io_error(path, "write failed");
   }
@@ -86,6 +98,14 @@ void write_file(const std::string& path, const std::string& bytes) {
     const std::string why = ec.message();
     std::filesystem::remove(tmp, ec);
     throw Error(path + ": write failed (" + why + ")");
+  }
+  if (durable) {  // the rename itself made durable: the folder synced too
+    const std::string dir = p.has_parent_path() ? p.parent_path().string() : ".";
+    const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (dfd >= 0) {
+      ::fsync(dfd);
+      ::close(dfd);
+    }
   }
 }
 

@@ -1,5 +1,6 @@
 #include "hilbench/records/outbox.hpp"
 #include "hilbench/core/error.hpp"
+#include "hilbench/core/io.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -18,33 +19,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
-
-void write_durably(const fs::path& path, const std::string& bytes) {
-  const fs::path tmp = path.string() + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw Error(tmp.string() + ": " + std::strerror(errno));
-  size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      const int e = errno;
-      ::close(fd);
-      throw Error(tmp.string() + ": " + std::strerror(e));
-    }
-    done += static_cast<size_t>(n);
-  }
-  const bool synced = ::fsync(fd) == 0;
-  ::close(fd);
-  if (!synced) throw Error(tmp.string() + ": fsync: " + std::strerror(errno));
-  fs::rename(tmp, path);
-  // The rename itself made durable: the folder synced too.
-  const int dfd = ::open(path.parent_path().c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dfd >= 0) {
-    ::fsync(dfd);
-    ::close(dfd);
-  }
-}
 
 struct Entry {
   fs::path file;
@@ -80,7 +54,9 @@ std::string target_name(const std::string& where) {
 std::string spool(const std::string& outbox, const std::string& where, const RunRecord& r) {
   fs::create_directories(outbox);
   const fs::path file = fs::path(outbox) / (r.run_uuid + ".json");
-  write_durably(file, json{{"target", target_name(where)}, {"record", to_json(r)}}.dump() + "\n");
+  core::write_file(file.string(),
+                   json{{"target", target_name(where)}, {"record", to_json(r)}}.dump() + "\n",
+                   /*durable=*/true);
   return file.string();
 }
 

@@ -18,8 +18,10 @@ std::string read_file(const std::string& path);
 /// Writes `bytes` as the whole of path, checked: written beside it (a hidden .NAME.tmp) and
 /// renamed over it, so a reader or a process killed mid-write finds the old file or the new one,
 /// never a part. On a full disk a new version that fits in the old one's space is written over it
-/// in place (else the old one stays whole). Throws io_error naming path.
-void write_file(const std::string& path, const std::string& bytes);
+/// in place (else the old one stays whole). `durable`: on the disk before it returns (the file and
+/// its folder fsync'd; no in-place fallback), for what must outlive a power cut. Throws io_error
+/// naming path.
+void write_file(const std::string& path, const std::string& bytes, bool durable = false);
 /// The host's UTC time now, ISO 8601 to the second: 2026-12-17T05:36:09Z.
 std::string utc_now();
 
