@@ -158,10 +158,16 @@ std::vector<double> grid_sample_times(size_t n, const std::function<double(size_
   std::vector<double>& suffix_min = t;
   suffix_min[n - 1] = r(n - 1);
   for (size_t k = n - 1; k-- > 0;) suffix_min[k] = std::min(r(k), suffix_min[k + 1]);
+  // A rise with fewer than a second of samples after it is the tail of the run read late (a host
+  // held up at the end delivers its last frames in one read): nothing after it shows that the
+  // grid moved, so it is not taken as frames lost.
+  const size_t confirm =
+      std::max<size_t>(4, static_cast<size_t>(std::ceil(rate_hz * kConfirmLossS)));
   size_t seg = 0;
   while (seg < n) {
     size_t end = seg + 1;
-    while (end < n && suffix_min[end] - suffix_min[end - 1] <= 0.5 * period) ++end;
+    while (end < n && (suffix_min[end] - suffix_min[end - 1] <= 0.5 * period || n - end < confirm))
+      ++end;
     double t0 = r(seg);
     for (size_t k = seg; k < end; ++k) t0 = std::min(t0, r(k));
     for (size_t k = seg; k < end; ++k) t[k] = t0 + static_cast<double>(k) * period;

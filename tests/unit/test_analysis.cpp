@@ -313,11 +313,11 @@ TEST(Filter, RefusesTimestampsThatDoNotIncrease) {
 }
 
 TEST(TimeBase, GridSampleTimesUndoReceiptJitterAndSurviveLostFrames) {
-  // 100 Hz device; receipts late by 1..5 ms; frames 50..52 lost on the way.
+  // 100 Hz device; receipts late by 1..5 ms; frames 50..52 lost on the way, 2.5 s before the end.
   std::vector<double> rx, want;
   std::mt19937 rng(2);
   std::uniform_real_distribution<double> late(0.001, 0.005);
-  for (int k = 0; k < 100; ++k) {
+  for (int k = 0; k < 300; ++k) {
     if (k >= 50 && k <= 52) continue;
     want.push_back(3.0 + k * 0.01);
     rx.push_back(want.back() + late(rng));
@@ -340,6 +340,31 @@ TEST(TimeBase, OneLateDeliveryDoesNotShiftTheGrid) {
   rx[40] += 0.05;  // a scheduling hiccup: 5 periods late, then back to normal
   const auto t = grid_sample_times(rx, 100.0);
   for (int k = 0; k < 100; ++k) EXPECT_NEAR(t[k], 1.002 + k * 0.01, 1e-9) << k;
+}
+
+// A reader held up at the end of a run (a busy host) gets the last frames in one read, stamped
+// back from it at the rate (hmr2300r::stamp_chunk): the whole tail is late by the same few ms and
+// nothing after it shows the floor. Measured on the hardware path: a 7-frame read 4.44 ms late
+// ended 1 of 7 samples of acceptance's mag.csv; CI's calibration run counted such a tail as 1
+// lost sample (over half of a 154 Hz period) and FAILED. Late, not lost: the grid stays put.
+TEST(TimeBase, ALateLastReadIsNotALostFrame) {
+  const double rate_hz = 154, period_s = 1 / rate_hz;
+  for (const double late_s : {0.0035, 0.0060}) {
+    SCOPED_TRACE("tail " + std::to_string(late_s * 1000) + " ms late");
+    std::vector<double> rx;
+    for (int k = 0; k < 2000; ++k) rx.push_back(2.0 + k * period_s + 0.0001);
+    const int tail = 7;
+    const double read_s = 2.0 + 1999 * period_s + late_s;
+    for (int i = 0; i < tail; ++i) rx[1999 - i] = read_s - i * period_s;
+    const auto t = grid_sample_times(rx, rate_hz);
+    for (int k = 0; k < 2000; ++k) EXPECT_NEAR(t[k], 2.0001 + k * period_s, 1e-9) << k;
+  }
+  // Frames lost with a second of samples after them still start a segment.
+  std::vector<double> rx;
+  for (int k = 0; k < 2000; ++k)
+    if (k != 1800) rx.push_back(2.0 + k * period_s + 0.0001);
+  const auto t = grid_sample_times(rx, rate_hz);
+  EXPECT_NEAR(t.back() - t.front(), 1999 * period_s, 1e-9);
 }
 
 // The latency estimate goes through the series a block (65,536 samples) at a time, so that a long

@@ -57,8 +57,9 @@ std::vector<double> interpolate_hermite(const std::vector<double>& tx,
 
 /// Sample times of a device that samples on its own clock at rate_hz, from the host's receipt
 /// times: t_k = t0 + k / rate with t0 from the least-delayed sample (receipt carries link and
-/// scheduling delay). A drop of the residual by over half a period means frames were lost: a new
-/// segment starts.
+/// scheduling delay). A rise of the residual by over half a period means frames were lost: a new
+/// segment starts, if kConfirmLossS of samples follow it (a shorter tail is late, not lost).
+inline constexpr double kConfirmLossS = 1.0;
 std::vector<double> grid_sample_times(const std::vector<double>& t_rx_s, double rate_hz);
 /// The same with receipt k given by t_rx_s(k) (the samples need not be copied into a vector).
 std::vector<double> grid_sample_times(size_t n, const std::function<double(size_t)>& t_rx_s,
