@@ -2,9 +2,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <optional>
-#include <sstream>
 
 #include "hilbench/analysis/attitude.hpp"
 #include "hilbench/analysis/calibration.hpp"
@@ -23,7 +21,6 @@
 namespace hilbench::bench {
 
 namespace fs = std::filesystem;
-using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
 namespace {

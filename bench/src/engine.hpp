@@ -211,11 +211,7 @@ class Run {
   std::vector<app::DeviceLock> locks_;
   std::shared_ptr<StopHandle> stop_;  // this run's alone (RunOptions::stop, or its own)
   const std::chrono::steady_clock::time_point wall_start_;
-  Profile profile_;
-  SimConfig sim_config_;
-  std::optional<StationFile> station_file_;  // --station-config, checked in prepare
-  std::string table_config_;  // the real table's limits file (given or the station's)
-  std::filesystem::path dir_;
+  Plan plan_;  // what prepare found the run is to do (plan_run)
   nlohmann::json manifest_, host_, results_;
   RunResult result_;
   std::vector<RunObserver*> observers_;

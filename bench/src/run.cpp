@@ -364,14 +364,14 @@ RunResult Run::execute() {
   for (const auto& w : early_warnings_) warn(w);
   // The run's own log, once its folder is there (a folder that could not be made has none).
   std::unique_ptr<RunLog> log;
-  if (fs::is_directory(dir_)) try {
-      log = std::make_unique<RunLog>(dir_ / "run.log", [this] { return clock_->now_s(); });
+  if (fs::is_directory(plan_.dir)) try {
+      log = std::make_unique<RunLog>(plan_.dir / "run.log", [this] { return clock_->now_s(); });
       observers_.push_back(log.get());
       detail(std::string("hilbench ") + kCodeVersion + ": " +
              manifest_.at("mode").get<std::string>() + " run of " + opt_.profile_path +
-             " (sha256 " + profile_.sha256 + "), seed " + std::to_string(opt_.seed) + ", unit " +
-             opt_.unit + ", station " + opt_.station + ", operator " + opt_.operator_name +
-             ", folder " + result_.run_dir);
+             " (sha256 " + plan_.profile.sha256 + "), seed " + std::to_string(opt_.seed) +
+             ", unit " + opt_.unit + ", station " + opt_.station + ", operator " +
+             opt_.operator_name + ", folder " + result_.run_dir);
     } catch (const std::exception& e) {
       warn(std::string("no run.log: ") + e.what());
     }
@@ -383,7 +383,7 @@ RunResult Run::execute() {
     start_logging();
     home();
     stage("steps");
-    for (size_t i = 0; i < profile_.steps.size(); ++i) execute_step(i);
+    for (size_t i = 0; i < plan_.profile.steps.size(); ++i) execute_step(i);
   } catch (const Abort& e) {
     end(Outcome::kAborted, e.what());
   } catch (const ProfileError& e) {
@@ -449,21 +449,16 @@ Plan plan_run(const RunOptions& opt) {
 }
 
 void Run::prepare() {
-  Plan plan = plan_run(opt_);
-  profile_ = std::move(plan.profile);
-  sim_config_ = std::move(plan.sim_config);
-  station_file_ = std::move(plan.station_file);
-  table_config_ = std::move(plan.table_config);
-  dir_ = std::move(plan.dir);
+  plan_ = plan_run(opt_);
   if (!opt_.sim) take_bench_locks();
-  result_.run_dir = fs::absolute(dir_).string();
+  result_.run_dir = fs::absolute(plan_.dir).string();
   manifest_["run_uuid"] = records::random_uuid();
   manifest_["schema_version"] = records::kSchemaVersion;
   manifest_["hilbench_version"] = kCodeVersion;
   manifest_["code_version"] = kCodeVersion;
   manifest_["profile"] = {{"file", fs::absolute(opt_.profile_path).string()},
-                          {"name", profile_.name},
-                          {"sha256", profile_.sha256}};
+                          {"name", plan_.profile.name},
+                          {"sha256", plan_.profile.sha256}};
   manifest_["mode"] = opt_.sim ? "simulated" : "hardware";
   manifest_["seed"] = opt_.seed;
   manifest_["unit"] = opt_.unit;
@@ -480,9 +475,9 @@ void Run::prepare() {
   // A folder that cannot be written (a full disk, no permission) is the run's ERROR, recorded in
   // the database; nothing moves without a place to keep what it logs.
   try {
-    fs::create_directories(dir_ / "raw");
+    fs::create_directories(plan_.dir / "raw");
     hold_running_lock();
-    write_json(dir_ / "manifest.json", manifest_);
+    write_json(plan_.dir / "manifest.json", manifest_);
   } catch (const std::exception& e) {
     end(Outcome::kError, std::string("the run folder cannot be written: ") + e.what());
   }
@@ -513,7 +508,7 @@ std::string turntable_lock_key(const std::string& uri) {
 // While the run lives it holds an exclusive lock on RUN/.running: a manifest that says RUNNING
 // with that lock free belongs to a process that was killed or crashed (run_was_interrupted).
 void Run::hold_running_lock() {
-  const fs::path p = dir_ / kRunningLockFile;
+  const fs::path p = plan_.dir / kRunningLockFile;
   running_fd_ = ::open(p.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
   if (running_fd_ < 0 || ::flock(running_fd_, LOCK_EX | LOCK_NB) != 0)
     throw core::io_error(p.string(), "cannot hold the run's lock");
@@ -521,7 +516,7 @@ void Run::hold_running_lock() {
 
 void Run::release_running_lock() {
   if (running_fd_ < 0) return;
-  ::unlink((dir_ / kRunningLockFile).c_str());
+  ::unlink((plan_.dir / kRunningLockFile).c_str());
   ::close(running_fd_);
   running_fd_ = -1;
 }
@@ -549,10 +544,10 @@ BenchDevices Run::hardware_devices() const {
   BenchDevices d{opt_.turntable_uri, opt_.gnss_dev, opt_.magnetometer_devs, {}, {}};
   d.mag_bauds.assign(d.mag_devs.size(), opt_.mag_baud);
   d.mag_ids.assign(d.mag_devs.size(), -1);
-  if (station_file_) {  // the station file names the bench's devices (checked in prepare)
-    d.turntable_uri = station_file_->turntable_uri;
-    d.gnss_dev = station_file_->gnss_port;
-    for (const auto& m : station_file_->magnetometers) {
+  if (plan_.station_file) {  // the station file names the bench's devices (checked in prepare)
+    d.turntable_uri = plan_.station_file->turntable_uri;
+    d.gnss_dev = plan_.station_file->gnss_port;
+    for (const auto& m : plan_.station_file->magnetometers) {
       d.mag_devs.push_back(m.port.device);
       d.mag_bauds.push_back(m.port.baud);
       d.mag_ids.push_back(m.port.device_id);
@@ -567,23 +562,24 @@ void Run::connect() {
   field_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   // With --sim the devices are the simulated world's, and a station file gives the run its ID.
   BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
-  if (station_file_) {
-    if (opt_.station == "unknown") manifest_["station"] = station_file_->station;
-    manifest_["station_config"] = station_file_->file;
-    typed_id_ = station_file_->typed_id;
+  if (plan_.station_file) {
+    if (opt_.station == "unknown") manifest_["station"] = plan_.station_file->station;
+    manifest_["station_config"] = plan_.station_file->file;
+    typed_id_ = plan_.station_file->typed_id;
   }
   auto& [turntable_uri, gnss_dev, mag_devs, mag_bauds, mag_ids] = dev;
   if (opt_.sim) {
-    manifest_["sim_config"] = sim_config_.file;
+    manifest_["sim_config"] = plan_.sim_config.file;
     // What the simulated receiver moves at: the truth for eq 2's flight path (analysis).
-    const auto& site = sim_config_.site;
+    const auto& site = plan_.sim_config.site;
     manifest_["gnss_truth"] = {
         {"vn_mps", site.vn_mps}, {"ve_mps", site.ve_mps}, {"vd_mps", -site.vu_mps}};
     manifest_["clock"] = clock.is_virtual()
                              ? nlohmann::json{{"kind", "lockstep"}, {"pace", opt_.time_scale}}
                              : nlohmann::json{{"kind", "wall"}, {"scale", opt_.wall_clock_scale}};
     // --sim with --turntable can://IF: the simulated drives serve on that CAN bus.
-    world_ = std::make_unique<SimWorld>(sim_config_, clock, *field_, opt_.seed, opt_.turntable_uri);
+    world_ =
+        std::make_unique<SimWorld>(plan_.sim_config, clock, *field_, opt_.seed, opt_.turntable_uri);
     world_->start();
     if (opt_.on_sim_started) opt_.on_sim_started(*world_);
     for (const auto& ev : opt_.sim_events) {
@@ -594,13 +590,13 @@ void Run::connect() {
     turntable_uri = world_->turntable_uri();
     for (size_t i = 0; i < world_->magnetometers(); ++i) {
       mag_devs.push_back(world_->magnetometer_path(i));
-      mag_bauds.push_back(sim_config_.units[i].baud);
+      mag_bauds.push_back(plan_.sim_config.units[i].baud);
       mag_ids.push_back(world_->magnetometer_bus_id(i));
     }
     gnss_dev = world_->gnss_path();
   }
   if (mag_devs.empty()) throw ProfileError("no magnetometer: give --hmr2300r DEV");
-  const auto& model = sensors::magnetometer_model(profile_.mag.model);
+  const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
   const std::string capture = "raw/" + model.name + ".bin";
   // A port once, or a shared line whose units each have their own ID.
   std::map<std::string, std::set<int>> on_port;
@@ -615,7 +611,7 @@ void Run::connect() {
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
-    u->rate_hz = profile_.mag.rate_hz;
+    u->rate_hz = plan_.profile.mag.rate_hz;
     if (mag_ids[i] >= 0) {                    // on a shared line: with the other units of that line
       const std::string& port = mag_devs[i];  // clang 14 captures no structured binding
       auto it = std::find_if(lines_.begin(), lines_.end(),
@@ -631,10 +627,11 @@ void Run::connect() {
     }
     // One unit: the run folder's own layout; several: each in units/<serial>/ once known.
     u->raw = std::make_unique<RawRecorder>(
-        flat_ ? dir_ / capture : dir_ / "raw" / ("magnetometer-" + std::to_string(i + 1) + ".bin"));
+        flat_ ? plan_.dir / capture
+              : plan_.dir / "raw" / ("magnetometer-" + std::to_string(i + 1) + ".bin"));
     units_.push_back(std::move(u));
   }
-  nlohmann::json devs = {{"turntable", turntable_uri}, {profile_.gnss.model, gnss_dev}};
+  nlohmann::json devs = {{"turntable", turntable_uri}, {plan_.profile.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
   if (flat_) devs[model.name] = mag_devs[0];
   host_["devices"] = devs;
@@ -643,7 +640,8 @@ void Run::connect() {
   line += "BN-250 " + gnss_dev;
   emit([&](RunObserver& o) { o.on_line(line); });
   // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
-  if (!table_config_.empty()) manifest_["table_config"] = fs::absolute(table_config_).string();
+  if (!plan_.table_config.empty())
+    manifest_["table_config"] = fs::absolute(plan_.table_config).string();
   table_ = turntable::make_turntable_client(turntable_uri, &clock);
   table_->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
   heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);
@@ -660,8 +658,8 @@ void Run::connect() {
     detail(b);
   }
   // Limits are checked before anything moves: a profile beyond them is refused with its step.
-  check_against_limits(profile_, table_->limits());
-  if (!opt_.sim && !opt_.confirm_motion(profile_, turntable_uri))
+  check_against_limits(plan_.profile, table_->limits());
+  if (!opt_.sim && !opt_.confirm_motion(plan_.profile, turntable_uri))
     throw Abort("motion not confirmed by the operator: nothing moved");
   gnss_dev_ = gnss_dev;
 }
@@ -671,7 +669,7 @@ void Run::connect() {
 void Run::configure_sensors() {
   stage("configure sensors");
   core::Clock& clock = *clock_;
-  const auto& model = sensors::magnetometer_model(profile_.mag.model);
+  const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
   std::set<std::string> serials;
   nlohmann::json units = nlohmann::json::array();
   // Units on shared lines: identified and set for polling, one line at a time.
@@ -691,8 +689,9 @@ void Run::configure_sensors() {
     // Continuous output from several units would collide on the pair: each is polled in turn,
     // as often as the line's baud rate allows (and no more often than the profile asks).
     const double round_s = static_cast<double>(line.units.size()) * line.bus->poll_time_s();
-    line.rate_hz = std::max(1, std::min(profile_.mag.rate_hz, static_cast<int>(1.0 / round_s)));
-    line.bus->configure(profile_.mag, line.rate_hz);
+    line.rate_hz =
+        std::max(1, std::min(plan_.profile.mag.rate_hz, static_cast<int>(1.0 / round_s)));
+    line.bus->configure(plan_.profile.mag, line.rate_hz);
     for (size_t k = 0; k < line.units.size(); ++k) {
       line.units[k]->serial = reported[k];
       line.units[k]->rate_hz = line.rate_hz;
@@ -702,7 +701,8 @@ void Run::configure_sensors() {
                   "%s: %zu units polled by device ID, %d samples/s each (%.1f ms of line time a "
                   "poll at %d baud; the profile asks %d)",
                   line.bus->describe().c_str(), line.units.size(), line.rate_hz,
-                  line.bus->poll_time_s() * 1000, line.units[0]->port.baud, profile_.mag.rate_hz);
+                  line.bus->poll_time_s() * 1000, line.units[0]->port.baud,
+                  plan_.profile.mag.rate_hz);
     emit([&](RunObserver& o) { o.on_line(b); });
   }
   for (size_t i = 0; i < units_.size(); ++i) {
@@ -719,9 +719,9 @@ void Run::configure_sensors() {
     if (!serials.insert(u.serial).second)
       throw ProfileError(u.mag->describe() + " reports serial number " + u.serial +
                          ", as another unit on this run does: two units cannot be told apart");
-    u.dir = flat_ ? dir_ : dir_ / "units" / folder_name(u.serial);
+    u.dir = flat_ ? plan_.dir : plan_.dir / "units" / folder_name(u.serial);
     if (!flat_) u.raw->move_to(u.dir / "raw" / (model.name + ".bin"));
-    if (u.mag) u.mag->configure(profile_.mag);
+    if (u.mag) u.mag->configure(plan_.profile.mag);
     u.result.serial = u.serial;
     u.result.dir = fs::absolute(u.dir).string();
     units.push_back({{"serial", u.serial},
@@ -736,7 +736,8 @@ void Run::configure_sensors() {
   manifest_["units"] = units;
   for (const auto& u : units) detail("unit identified: " + u.dump());
   if (flat_)
-    manifest_[model.name] = {{"format", profile_.mag.format}, {"rate_hz", profile_.mag.rate_hz}};
+    manifest_[model.name] = {{"format", plan_.profile.mag.format},
+                             {"rate_hz", plan_.profile.mag.rate_hz}};
   // The unit is what it says it is: a typed or scanned serial that disagrees is refused before
   // anything moves (unless the station declares typed values fixture or batch IDs).
   if (opt_.unit != "unknown") {
@@ -751,17 +752,17 @@ void Run::configure_sensors() {
     if (!flat_ || typed_id == "fixture") manifest_["fixture_id"] = opt_.unit;
   }
   if (flat_) manifest_["unit"] = units_[0]->serial;
-  gnss_raw_ = std::make_unique<RawRecorder>(dir_ / gnss_capture_file(profile_));
+  gnss_raw_ = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
   RawRecorder& graw = *gnss_raw_;
-  gnss_ = sensors::gnss_model(profile_.gnss.model)
+  gnss_ = sensors::gnss_model(plan_.profile.gnss.model)
               .open(gnss_dev_, opt_.gnss_baud, clock,
                     [&graw](const uint8_t* d, size_t n, double t) { graw.write(d, n, t); });
   std::vector<sensors::GnssFix> during;
-  gnss_->configure(profile_.gnss, during);
+  gnss_->configure(plan_.profile.gnss, during);
   fixes_.insert(fixes_.end(), during.begin(), during.end());
-  manifest_[profile_.gnss.model] = {{"rate_hz", profile_.gnss.rate_hz},
-                                    {"baud", gnss_->baud()},
-                                    {"output", profile_.gnss.output}};
+  manifest_[plan_.profile.gnss.model] = {{"rate_hz", plan_.profile.gnss.rate_hz},
+                                         {"baud", gnss_->baud()},
+                                         {"output", plan_.profile.gnss.output}};
 }
 
 // ---- start logging: the table poller, one stream logger per device
@@ -769,11 +770,11 @@ void Run::configure_sensors() {
 void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
-  poll_log_ = std::make_unique<TablePollLog>((dir_ / "raw/table_polls.csv").string());
+  poll_log_ = std::make_unique<TablePollLog>((plan_.dir / "raw/table_polls.csv").string());
   // Samples grow in place, reserved from the profile's nominal length with a margin:
   // pages are touched only as samples come, where a vector that doubles holds both copies at once
   // (an 8 h run's 140 MB of samples twice). Capped: beyond a day the vector grows as before.
-  const double expected_s = 1.25 * profile_.nominal_duration_s() + 60;
+  const double expected_s = 1.25 * plan_.profile.nominal_duration_s() + 60;
   auto expected = [&](double rate_hz) {
     return static_cast<size_t>(std::min(expected_s, 86400.0) * rate_hz);
   };
@@ -794,7 +795,7 @@ void Run::start_logging() {
     u.mag->start();
     u.stream_start = u.mag->stream_start_offset();
     streams.push_back(StreamLogger::of<sensors::Magnetometer, sensors::MagSample>(
-        sensors::magnetometer_model(profile_.mag.model).display + " " + u.serial + " on " +
+        sensors::magnetometer_model(plan_.profile.mag.model).display + " " + u.serial + " on " +
             u.port.device,
         *u.mag, kMagSilence_s,
         [this, &u](std::vector<sensors::MagSample>& got) {
@@ -818,7 +819,7 @@ void Run::start_logging() {
       [this](const std::string& why) { fail(why); }));
   logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
   note_captures();
-  write_json(dir_ / "manifest.json", manifest_);  // still RUNNING; names what to recover from
+  write_json(plan_.dir / "manifest.json", manifest_);  // still RUNNING; names what to recover from
 }
 
 void Run::poll_table() {
@@ -889,7 +890,7 @@ void Run::poll_line(LineRun& line) {
   const double t0 = clock.now_s(), period = 1.0 / line.rate_hz, poll_s = line.bus->poll_time_s();
   std::vector<double> last(line.units.size(), t0);
   std::vector<sensors::MagSample> got;
-  const auto& model = sensors::magnetometer_model(profile_.mag.model);
+  const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
   for (uint64_t round = 0; logging_; ++round) {
     for (size_t k = 0; k < line.units.size() && logging_; ++k) {
       const double t = t0 + static_cast<double>(round) * period + static_cast<double>(k) * poll_s;
@@ -938,7 +939,7 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
   }
   emit([&](RunObserver& o) { o.on_unit_failed(u.serial, why); });
   // One unit alone, every unit, or a profile that says so: the run stops.
-  if (all || profile_.on_unit_failure == "abort") fail(why);
+  if (all || plan_.profile.on_unit_failure == "abort") fail(why);
 }
 
 // ---- waiting on the table
@@ -1060,7 +1061,7 @@ void Run::home() {
 }
 
 void Run::execute_step(size_t i) {
-  const Step& st = profile_.steps[i];
+  const Step& st = plan_.profile.steps[i];
   // Counted under the lock, told after it: an observer never runs with the engine's data locked.
   std::vector<std::pair<size_t, uint64_t>> counts;
   {
@@ -1073,11 +1074,11 @@ void Run::execute_step(size_t i) {
       o.on_samples(units_[k]->serial, counts[k].first, counts[k].second);
     });
   const std::string label = step_label(st);
-  const double t = clock_->now_s(), total = profile_.nominal_duration_s();
-  emit([&](RunObserver& o) { o.on_step(i + 1, profile_.steps.size(), label, t, total); });
+  const double t = clock_->now_s(), total = plan_.profile.nominal_duration_s();
+  emit([&](RunObserver& o) { o.on_step(i + 1, plan_.profile.steps.size(), label, t, total); });
   step_starts_.push_back({i + 1, st.line, label, t, step_kind_name(st.kind)});
   check_abort();
-  const std::string where = profile_.file + ":" + std::to_string(st.line) + ": ";
+  const std::string where = plan_.profile.file + ":" + std::to_string(st.line) + ": ";
   switch (st.kind) {
     case Step::Kind::kMove: {
       double t_move = 0;
@@ -1233,13 +1234,14 @@ void Run::write_files() {
     // From the poll log rather than held polls: a long run's polls (88 bytes each, 25 a second)
     // are not in memory beside the table they become.
     poll_log_.reset();  // closed: the poller has stopped (stop_logging), every poll is written
-    const fs::path poll_log = dir_ / "raw/table_polls.csv";  // none: the run never started logging
+    const fs::path poll_log =
+        plan_.dir / "raw/table_polls.csv";  // none: the run never started logging
     app::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
-    app::write_csv(derived_csv(dir_.string(), "table.csv", opt_.compress), tab);
+    app::write_csv(derived_csv(plan_.dir.string(), "table.csv", opt_.compress), tab);
     table_csv_ = app::as_written(std::move(tab));
-    write_gnss_file(dir_.string(), fixes_);
-    write_steps((dir_ / "steps.csv").string(), step_starts_);  // the report's timeline
+    write_gnss_file(plan_.dir.string(), fixes_);
+    write_steps((plan_.dir / "steps.csv").string(), step_starts_);  // the report's timeline
     std::vector<std::string> errors(units_.size());
     for_each_unit_in_parallel(units_.size(), [&](size_t i) {
       UnitRun& u = *units_[i];
@@ -1287,16 +1289,16 @@ void Run::write_files() {
 void Run::note_captures() {
   for (size_t i = 0; i < units_.size() && i < manifest_["units"].size(); ++i) {
     const UnitRun& u = *units_[i];
-    manifest_["units"][i]["raw"] = {{"file", "raw/" + profile_.mag.model + ".bin"},
+    manifest_["units"][i]["raw"] = {{"file", "raw/" + plan_.profile.mag.model + ".bin"},
                                     {"bytes", u.raw ? u.raw->bytes() : 0},
                                     {"stream_start_offset", u.stream_start}};
   }
   manifest_["raw"] = {
-      {profile_.gnss.model,
-       {{"file", gnss_capture_file(profile_)}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
+      {plan_.profile.gnss.model,
+       {{"file", gnss_capture_file(plan_.profile)}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
       {"table_polls", {{"file", "raw/table_polls.csv"}}}};
   if (flat_ && !manifest_["units"].empty())
-    manifest_["raw"][profile_.mag.model] = manifest_["units"][0]["raw"];
+    manifest_["raw"][plan_.profile.mag.model] = manifest_["units"][0]["raw"];
 }
 
 // ---- analyse: each unit on its own; the run's verdict is the worst unit's
@@ -1338,7 +1340,7 @@ void Run::analyse() {
       ctx["outcome"] = "ANALYSING";
       u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
                                                 manifest_["units"][i]["counts"], u.rate_hz},
-                                      profile_, ctx, u.dir.string());
+                                      plan_.profile, ctx, u.dir.string());
       u.result.verdict = core::outcome_or_error(u.result.results.at("verdict").get<std::string>());
       u.result.reason = u.result.results.value("reason", "");
       analysed[i] = 1;
@@ -1408,7 +1410,7 @@ void Run::analyse() {
     results_["reason"] = reason_;
   }
   try {
-    write_json(dir_ / "results.json", results_);
+    write_json(plan_.dir / "results.json", results_);
   } catch (const std::exception& e) {
     warn(e.what());
   }
@@ -1427,8 +1429,8 @@ void Run::record() {
   host_["wall_seconds_live"] = live_wall_s_;  // up to the end of teardown: without the analysis
   manifest_["host"] = host_;
   try {
-    seal_manifest(dir_.string(), manifest_);
-    write_json(dir_ / "manifest.json", manifest_);
+    seal_manifest(plan_.dir.string(), manifest_);
+    write_json(plan_.dir / "manifest.json", manifest_);
   } catch (const std::exception& e) {
     warn(e.what());
   }

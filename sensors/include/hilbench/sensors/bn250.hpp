@@ -2,20 +2,11 @@
 // BN-250 GNSS receiver (a u-blox M8 module): the driver (finds the baud rate, configures the
 // receiver over UBX, reads fixes through ubx::StreamParser) and the simulator of a receiver on a
 // pty. The protocols themselves are in nmea.hpp and ubx.hpp.
-#include <array>
 #include <atomic>
-#include <cmath>
 #include <cstdint>
-#include <deque>
 #include <functional>
-#include <limits>
 #include <memory>
-#include <mutex>
-#include <optional>
-#include <stdexcept>
 #include <string>
-#include <string_view>
-#include <thread>
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
