@@ -313,13 +313,23 @@ TEST(Crash, ARunKilledAtAnyMomentIsRecoveredWithEverySampleItLogged) {
   std::filesystem::create_directories(base);
   const std::string db = base + "/runs.db";
   std::mt19937 rng(16);
-  std::uniform_real_distribution<double> moment_s(0.02, 1.9);  // the run takes about 2 s here
+  // The moment counts from the run's first manifest, not from the process's start: a program
+  // slow to start (a sanitizer build beside a compiler) must not turn every kill into one before
+  // the run began. The run is paced at 20x real time (about 2 s here): it never ends sooner.
+  std::uniform_real_distribution<double> moment_s(0.0, 1.9);
   int recovered = 0;
   for (int k = 0; k < 20; ++k) {
     const std::string dir = base + "/run" + std::to_string(k);
     Cli run({"run", app::fixtures_dir() + "/profiles/short.yaml", "--sim", "--time-scale", "20",
              "--out", dir, "--db", db, "--quiet"});
     ASSERT_TRUE(run.started());
+    // Every fourth kill lands wherever it falls from the start (before the run began, mostly).
+    if (k % 4 != 0) {
+      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+      while (!std::filesystem::exists(dir + "/manifest.json") &&
+             std::chrono::steady_clock::now() < give_up)
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
     std::this_thread::sleep_for(std::chrono::duration<double>(moment_s(rng)));
     run.signal(SIGKILL);
     run.wait();
