@@ -27,6 +27,7 @@
 #include "hilbench/core/error.hpp"
 #include "hilbench/sensors/devices.hpp"
 #include "hilbench/turntable/client.hpp"
+#include "manifest.hpp"
 
 namespace hilbench::bench {
 
@@ -212,7 +213,8 @@ class Run {
   std::shared_ptr<StopHandle> stop_;  // this run's alone (RunOptions::stop, or its own)
   const std::chrono::steady_clock::time_point wall_start_;
   Plan plan_;  // what prepare found the run is to do (plan_run)
-  nlohmann::json manifest_, host_, results_;
+  Manifest manifest_;
+  nlohmann::json results_;
   RunResult result_;
   std::vector<RunObserver*> observers_;
   std::vector<std::string> early_warnings_;  // said before there was anyone to tell

@@ -368,7 +368,7 @@ RunResult Run::execute() {
       log = std::make_unique<RunLog>(plan_.dir / "run.log", [this] { return clock_->now_s(); });
       observers_.push_back(log.get());
       detail(std::string("hilbench ") + kCodeVersion + ": " +
-             manifest_.at("mode").get<std::string>() + " run of " + opt_.profile_path +
+             (manifest_.simulated ? "simulated" : "hardware") + " run of " + opt_.profile_path +
              " (sha256 " + plan_.profile.sha256 + "), seed " + std::to_string(opt_.seed) +
              ", unit " + opt_.unit + ", station " + opt_.station + ", operator " +
              opt_.operator_name + ", folder " + result_.run_dir);
@@ -452,32 +452,31 @@ void Run::prepare() {
   plan_ = plan_run(opt_);
   if (!opt_.sim) take_bench_locks();
   result_.run_dir = fs::absolute(plan_.dir).string();
-  manifest_["run_uuid"] = records::random_uuid();
-  manifest_["schema_version"] = records::kSchemaVersion;
-  manifest_["hilbench_version"] = kCodeVersion;
-  manifest_["code_version"] = kCodeVersion;
-  manifest_["profile"] = {{"file", fs::absolute(opt_.profile_path).string()},
-                          {"name", plan_.profile.name},
-                          {"sha256", plan_.profile.sha256}};
-  manifest_["mode"] = opt_.sim ? "simulated" : "hardware";
-  manifest_["seed"] = opt_.seed;
-  manifest_["unit"] = opt_.unit;
-  manifest_["station"] = opt_.station;
-  manifest_["operator"] = opt_.operator_name;
-  // What is about the host, not the run, kept apart: it differs between identical runs.
-  host_ = {{"start_utc", core::utc_now()}, {"name", host_name()}};
-  if (!opt_.db_path.empty()) host_["db"] = records::target_name(opt_.db_path);  // no password
-  manifest_["host"] = host_;
-  if (!opt_.verify_with.empty()) manifest_["verify_with"] = fs::absolute(opt_.verify_with).string();
-  manifest_["csv_compression"] = opt_.compress ? "gzip" : "none";
-  manifest_["outcome"] = "RUNNING";
+  Manifest& m = manifest_;
+  m.run_uuid = records::random_uuid();
+  m.schema_version = records::kSchemaVersion;
+  m.code_version = kCodeVersion;
+  m.profile_file = fs::absolute(opt_.profile_path).string();
+  m.profile_name = plan_.profile.name;
+  m.profile_sha256 = plan_.profile.sha256;
+  m.simulated = opt_.sim;
+  m.seed = opt_.seed;
+  m.unit = opt_.unit;
+  m.station = opt_.station;
+  m.operator_name = opt_.operator_name;
+  m.host = {{"start_utc", core::utc_now()}, {"name", host_name()}};
+  if (!opt_.db_path.empty()) m.host["db"] = records::target_name(opt_.db_path);  // no password
+  if (!opt_.verify_with.empty()) m.verify_with = fs::absolute(opt_.verify_with).string();
+  m.gzip = opt_.compress;
+  m.mag_model = plan_.profile.mag.model;
+  m.gnss_model = plan_.profile.gnss.model;
   make_clock();
   // A folder that cannot be written (a full disk, no permission) is the run's ERROR, recorded in
   // the database; nothing moves without a place to keep what it logs.
   try {
     fs::create_directories(plan_.dir / "raw");
     hold_running_lock();
-    write_json(plan_.dir / "manifest.json", manifest_);
+    write_json(plan_.dir / "manifest.json", manifest_.to_json());
   } catch (const std::exception& e) {
     end(Outcome::kError, std::string("the run folder cannot be written: ") + e.what());
   }
@@ -563,20 +562,19 @@ void Run::connect() {
   // With --sim the devices are the simulated world's, and a station file gives the run its ID.
   BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
   if (plan_.station_file) {
-    if (opt_.station == "unknown") manifest_["station"] = plan_.station_file->station;
-    manifest_["station_config"] = plan_.station_file->file;
+    if (opt_.station == "unknown") manifest_.station = plan_.station_file->station;
+    manifest_.station_config = plan_.station_file->file;
     typed_id_ = plan_.station_file->typed_id;
   }
   auto& [turntable_uri, gnss_dev, mag_devs, mag_bauds, mag_ids] = dev;
   if (opt_.sim) {
-    manifest_["sim_config"] = plan_.sim_config.file;
+    manifest_.sim_config = plan_.sim_config.file;
     // What the simulated receiver moves at: the truth for eq 2's flight path (analysis).
     const auto& site = plan_.sim_config.site;
-    manifest_["gnss_truth"] = {
-        {"vn_mps", site.vn_mps}, {"ve_mps", site.ve_mps}, {"vd_mps", -site.vu_mps}};
-    manifest_["clock"] = clock.is_virtual()
-                             ? nlohmann::json{{"kind", "lockstep"}, {"pace", opt_.time_scale}}
-                             : nlohmann::json{{"kind", "wall"}, {"scale", opt_.wall_clock_scale}};
+    manifest_.gnss_truth_ned_mps = {site.vn_mps, site.ve_mps, -site.vu_mps};
+    manifest_.clock = clock.is_virtual()
+                          ? nlohmann::json{{"kind", "lockstep"}, {"pace", opt_.time_scale}}
+                          : nlohmann::json{{"kind", "wall"}, {"scale", opt_.wall_clock_scale}};
     // --sim with --turntable can://IF: the simulated drives serve on that CAN bus.
     world_ =
         std::make_unique<SimWorld>(plan_.sim_config, clock, *field_, opt_.seed, opt_.turntable_uri);
@@ -608,6 +606,7 @@ void Run::connect() {
                          " given twice (one unit a port, or units with their own IDs on a bus)");
   }
   flat_ = mag_devs.size() == 1;
+  manifest_.flat = flat_;
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
@@ -634,14 +633,14 @@ void Run::connect() {
   nlohmann::json devs = {{"turntable", turntable_uri}, {plan_.profile.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
   if (flat_) devs[model.name] = mag_devs[0];
-  host_["devices"] = devs;
+  manifest_.host["devices"] = devs;
   std::string line = "connecting: turntable " + turntable_uri + ", ";
   for (const auto& d : mag_devs) line += model.display + " " + d + ", ";
   line += "BN-250 " + gnss_dev;
   emit([&](RunObserver& o) { o.on_line(line); });
   // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
   if (!plan_.table_config.empty())
-    manifest_["table_config"] = fs::absolute(plan_.table_config).string();
+    manifest_.table_config = fs::absolute(plan_.table_config).string();
   table_ = turntable::make_turntable_client(turntable_uri, &clock);
   table_->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
   heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);
@@ -671,7 +670,7 @@ void Run::configure_sensors() {
   core::Clock& clock = *clock_;
   const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
   std::set<std::string> serials;
-  nlohmann::json units = nlohmann::json::array();
+  std::vector<Manifest::Unit> units;
   // Units on shared lines: identified and set for polling, one line at a time.
   for (auto& lp : lines_) {
     LineRun& line = *lp;
@@ -724,20 +723,21 @@ void Run::configure_sensors() {
     if (u.mag) u.mag->configure(plan_.profile.mag);
     u.result.serial = u.serial;
     u.result.dir = fs::absolute(u.dir).string();
-    units.push_back({{"serial", u.serial},
-                     {"model", model.name},
-                     {"dir", flat_ ? "." : "units/" + folder_name(u.serial)},
-                     {"rate_hz", u.rate_hz}});
-    if (u.line >= 0) units.back()["line"] = {{"device_id", u.port.device_id}, {"polled", true}};
+    Manifest::Unit mu;
+    mu.serial = u.serial;
+    mu.model = model.name;
+    mu.dir = flat_ ? "." : "units/" + folder_name(u.serial);
+    mu.rate_hz = u.rate_hz;
+    if (u.line >= 0) mu.line_device_id = u.port.device_id;
+    units.push_back(std::move(mu));
     const std::string port =
         u.line >= 0 ? u.port.device + " #" + std::to_string(u.port.device_id) : u.port.device;
     emit([&](RunObserver& o) { o.on_unit_identified(i + 1, u.serial, port); });
   }
-  manifest_["units"] = units;
-  for (const auto& u : units) detail("unit identified: " + u.dump());
-  if (flat_)
-    manifest_[model.name] = {{"format", plan_.profile.mag.format},
-                             {"rate_hz", plan_.profile.mag.rate_hz}};
+  manifest_.units = units;
+  for (const auto& u : units) detail("unit identified: " + u.to_json().dump());
+  manifest_.mag_format = plan_.profile.mag.format;
+  manifest_.mag_rate_hz = plan_.profile.mag.rate_hz;
   // The unit is what it says it is: a typed or scanned serial that disagrees is refused before
   // anything moves (unless the station declares typed values fixture or batch IDs).
   if (opt_.unit != "unknown") {
@@ -749,9 +749,8 @@ void Run::configure_sensors() {
                                               "let a station file declare typed values fixture "
                                               "IDs (typed_id: fixture)"
                                         : "the unit's serial number is unknown");
-    if (!flat_ || typed_id == "fixture") manifest_["fixture_id"] = opt_.unit;
+    if (!flat_ || typed_id == "fixture") manifest_.fixture_id = opt_.unit;
   }
-  if (flat_) manifest_["unit"] = units_[0]->serial;
   gnss_raw_ = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
   RawRecorder& graw = *gnss_raw_;
   gnss_ = sensors::gnss_model(plan_.profile.gnss.model)
@@ -760,9 +759,10 @@ void Run::configure_sensors() {
   std::vector<sensors::GnssFix> during;
   gnss_->configure(plan_.profile.gnss, during);
   fixes_.insert(fixes_.end(), during.begin(), during.end());
-  manifest_[plan_.profile.gnss.model] = {{"rate_hz", plan_.profile.gnss.rate_hz},
-                                         {"baud", gnss_->baud()},
-                                         {"output", plan_.profile.gnss.output}};
+  manifest_.gnss_rate_hz = plan_.profile.gnss.rate_hz;
+  manifest_.gnss_baud = gnss_->baud();
+  manifest_.gnss_output = plan_.profile.gnss.output;
+  manifest_.gnss_configured = true;
 }
 
 // ---- start logging: the table poller, one stream logger per device
@@ -819,7 +819,8 @@ void Run::start_logging() {
       [this](const std::string& why) { fail(why); }));
   logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
   note_captures();
-  write_json(plan_.dir / "manifest.json", manifest_);  // still RUNNING; names what to recover from
+  // Still RUNNING; names what to recover from.
+  write_json(plan_.dir / "manifest.json", manifest_.to_json());
 }
 
 void Run::poll_table() {
@@ -1262,43 +1263,36 @@ void Run::write_files() {
   } catch (const std::exception& e) {
     end(Outcome::kError, std::string("writing the run's files: ") + e.what());
   }
-  manifest_["simulated_seconds"] = simulated_s_;
+  manifest_.simulated_seconds = simulated_s_;
   // Per unit: its capture and counts; one unit also at the top, where tools have always read them.
-  for (size_t i = 0; i < units_.size() && i < manifest_["units"].size(); ++i) {
+  for (size_t i = 0; manifest_.units && i < units_.size() && i < manifest_.units->size(); ++i) {
     const UnitRun& u = *units_[i];
     nlohmann::json counts = {{"mag_samples", std::max(u.n_samples, u.samples.size())},
                              {"mag_dropped_bytes", u.stats.dropped_bytes},
                              {"mag_resyncs", u.stats.resyncs},
                              {"mag_lines_skipped", u.stats.lines_skipped}};
     if (world_) counts["mag_samples_sent"] = u.sent;
-    auto& mu = manifest_["units"][i];
-    mu["counts"] = counts;
-    if (!u.failure.empty()) mu["failure"] = u.failure;
+    auto& mu = (*manifest_.units)[i];
+    mu.counts = counts;
+    mu.failure = u.failure;
   }
   note_captures();
-  nlohmann::json counts = {{"gnss_fixes", fixes_.size()},
-                           {"gnss_bad_checksum", gnss_stats_.bad_checksum},
-                           {"table_polls", n_table_polls_}};
-  if (flat_ && !manifest_["units"].empty()) counts.update(manifest_["units"][0]["counts"]);
-  manifest_["counts"] = counts;
-  detail("counts: " + counts.dump());
+  manifest_.counts = {{"gnss_fixes", fixes_.size()},
+                      {"gnss_bad_checksum", gnss_stats_.bad_checksum},
+                      {"table_polls", n_table_polls_}};
+  detail("counts: " + manifest_.counts_json().dump());
 }
 
 // Where each capture is and where its stream starts: in the manifest from the start of logging on,
 // so that a run whose process dies can be recovered from what it names.
 void Run::note_captures() {
-  for (size_t i = 0; i < units_.size() && i < manifest_["units"].size(); ++i) {
+  for (size_t i = 0; manifest_.units && i < units_.size() && i < manifest_.units->size(); ++i) {
     const UnitRun& u = *units_[i];
-    manifest_["units"][i]["raw"] = {{"file", "raw/" + plan_.profile.mag.model + ".bin"},
-                                    {"bytes", u.raw ? u.raw->bytes() : 0},
-                                    {"stream_start_offset", u.stream_start}};
+    (*manifest_.units)[i].raw = Manifest::Capture{"raw/" + plan_.profile.mag.model + ".bin",
+                                                  u.raw ? u.raw->bytes() : 0, u.stream_start};
   }
-  manifest_["raw"] = {
-      {plan_.profile.gnss.model,
-       {{"file", gnss_capture_file(plan_.profile)}, {"bytes", gnss_raw_ ? gnss_raw_->bytes() : 0}}},
-      {"table_polls", {{"file", "raw/table_polls.csv"}}}};
-  if (flat_ && !manifest_["units"].empty())
-    manifest_["raw"][plan_.profile.mag.model] = manifest_["units"][0]["raw"];
+  manifest_.gnss_raw =
+      Manifest::Capture{gnss_capture_file(plan_.profile), gnss_raw_ ? gnss_raw_->bytes() : 0, {}};
 }
 
 // ---- analyse: each unit on its own; the run's verdict is the worst unit's
@@ -1335,11 +1329,11 @@ void Run::analyse() {
     }
     try {
       if (!site_error.empty()) throw Error(site_error);
-      nlohmann::json ctx = manifest_;
-      ctx["unit"] = flat_ ? manifest_["unit"] : nlohmann::json(u.serial);
+      nlohmann::json ctx = manifest_.to_json();
+      if (!flat_) ctx["unit"] = u.serial;
       ctx["outcome"] = "ANALYSING";
       u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
-                                                manifest_["units"][i]["counts"], u.rate_hz},
+                                                manifest_.units.value().at(i).counts, u.rate_hz},
                                       plan_.profile, ctx, u.dir.string());
       u.result.verdict = core::outcome_or_error(u.result.results.at("verdict").get<std::string>());
       u.result.reason = u.result.results.value("reason", "");
@@ -1396,16 +1390,16 @@ void Run::analyse() {
       outcome_ = result_.units[0].verdict;
       reason_ = result_.units[0].reason;
     } else {
-      const nlohmann::json r = run_results(result_.units, manifest_);
+      const nlohmann::json r = run_results(result_.units, manifest_.to_json());
       outcome_ = core::outcome_or_error(r.at("verdict").get<std::string>());
       reason_ = r.at("reason").get<std::string>();
     }
   }
   if (flat_ && !results_.is_null() && !result_.units.empty()) {
-    results_["units"] = run_results(result_.units, manifest_)["units"];
+    results_["units"] = run_results(result_.units, manifest_.to_json())["units"];
   } else {
     // Not analysed (ERROR, ABORTED) or several units: results.json says what is known.
-    results_ = run_results(result_.units, manifest_);
+    results_ = run_results(result_.units, manifest_.to_json());
     results_["verdict"] = core::name(outcome_.value_or(Outcome::kError));
     results_["reason"] = reason_;
   }
@@ -1420,17 +1414,18 @@ void Run::analyse() {
 
 void Run::record() {
   stage("record");
-  manifest_["outcome"] = core::name(outcome_.value_or(Outcome::kError));
-  manifest_["reason"] = reason_;
+  manifest_.outcome = core::name(outcome_.value_or(Outcome::kError));
+  manifest_.reason = reason_;
   const double wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
-  host_["end_utc"] = core::utc_now();
-  host_["wall_seconds"] = wall_s;
-  host_["wall_seconds_live"] = live_wall_s_;  // up to the end of teardown: without the analysis
-  manifest_["host"] = host_;
+  auto& host = manifest_.host;
+  host["end_utc"] = core::utc_now();
+  host["wall_seconds"] = wall_s;
+  host["wall_seconds_live"] = live_wall_s_;       // up to the end of teardown: without the analysis
+  nlohmann::json manifest = manifest_.to_json();  // sealed: with its files' digests
   try {
-    seal_manifest(plan_.dir.string(), manifest_);
-    write_json(plan_.dir / "manifest.json", manifest_);
+    seal_manifest(plan_.dir.string(), manifest);
+    write_json(plan_.dir / "manifest.json", manifest);
   } catch (const std::exception& e) {
     warn(e.what());
   }
@@ -1441,7 +1436,7 @@ void Run::record() {
   result_.simulated_seconds = simulated_s_;
   result_.wall_seconds = wall_s;
   result_.live_wall_seconds = live_wall_s_;
-  emit([&](RunObserver& o) { o.on_finished(result_, manifest_, results_); });
+  emit([&](RunObserver& o) { o.on_finished(result_, manifest, results_); });
 }
 
 // ---------------------------------------------------------------- the public face
