@@ -204,7 +204,9 @@ int cmd_turntable(const ManualCommand& m) {
   const bool motion = per_axis || command == Command::kHome;
   // Motion never outlives its process: the controller's watchdog armed, fed from here while the
   // table moves, the axes stopped when this command ends however it ends. The watchdog counts the
-  // controller's time, which a simulated one may run faster than the host's.
+  // controller's time, which a simulated one may run faster than the host's. (CiA 402 drives carry
+  // no time: on CAN the pace reads 1, and simulated drives faster than real time get a watchdog
+  // too short for a 0.2 s heartbeat; tests/can/cli.sh runs them at real time.)
   double watchdog_s = 0;
   if (motion) {
     const auto t0 = std::chrono::steady_clock::now();

@@ -1,10 +1,13 @@
 # The CLI's CAN paths in the guest: simulated drives served by `hilbench sim turntable --listen
 # can://vcan0`, driven by `hilbench turntable --connect can://vcan0` (one process per command, as a
 # person would).   cli.sh PATH/TO/hilbench
+# The drives at real time: a manual command's watchdog is scaled by the controller's pace, which CAN
+# cannot read (the drives carry no time), so at --time-scale 5 a 1 s watchdog was 0.2 s of the
+# guest's time, one heartbeat period, and a loaded host tripped it (CI, 2026-12-24).
 hb=$1
 uri="can://vcan0?nodes=71,72,73"
 fail=0
-"$hb" sim turntable --listen "$uri" --time-scale 5 >/tmp/cli_sim.out 2>&1 &
+"$hb" sim turntable --listen "$uri" --time-scale 1 >/tmp/cli_sim.out 2>&1 &
 sim=$!
 # It serves once it says so (loading its libraries takes a while in the emulated guest).
 for i in $(seq 100); do grep -q serving /tmp/cli_sim.out 2>/dev/null && break; sleep 0.1; done
