@@ -153,6 +153,11 @@ add_test(NAME cli_modules_export_their_entry_points COMMAND bash
 set_tests_properties(cli_modules_export_their_entry_points PROPERTIES
                      PASS_REGULAR_EXPRESSION "one entry point a module, none from the executable")
 
+# Not under the sanitizers (their own SEGV report replaces this one): no label they run.
+add_test(NAME cli_crash_report COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/crash_report.sh
+         $<TARGET_FILE:hilbench> ${CMAKE_BINARY_DIR}/cli_crash_report)
+set_tests_properties(cli_crash_report PROPERTIES TIMEOUT 60)
+
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)
 target_include_directories(bench_run PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -85,6 +85,11 @@ void note_stop_signal(int sig) noexcept;
 /// it. Made on the first call, which main makes before it installs the handler.
 std::shared_ptr<bench::StopHandle> signal_stop();
 
+/// On a crash (SIGSEGV, SIGBUS, SIGFPE, SIGILL): the signal and the stack as addresses
+/// (`addr2line -f -e hilbench +OFFSET` names them) on stderr, then the signal's own end (a core
+/// where the system keeps them). Not in sanitizer builds: theirs report better.
+void install_crash_report();
+
 /// --db on a command: the results database, a file (SQLite) or a postgresql:// URI.
 CLI::Option* add_db_option(CLI::App& sub, std::string& db, bool empty_means_none);
 /// The database a command uses: --db when given; else, for simulated runs, the database of their

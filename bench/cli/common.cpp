@@ -1,7 +1,9 @@
+#include <execinfo.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
@@ -52,6 +54,48 @@ void note_stop_signal(int sig) noexcept {
   g_stop_signal = sig;
   if (bench::StopHandle* h = g_signal_stop.load())
     h->request_from_signal(bench::stop_signal_reason(sig));
+}
+
+namespace {
+void say(const char* text) {
+  size_t n = 0;
+  while (text[n]) ++n;
+  [[maybe_unused]] const auto w = ::write(STDERR_FILENO, text, n);
+}
+
+void on_crash(int sig) {
+  // Only async-signal-safe calls (backtrace was called once before, so it loads nothing now).
+  say("hilbench: crashed (");
+  say(sig == SIGSEGV ? "SIGSEGV" : sig == SIGBUS ? "SIGBUS" : sig == SIGFPE ? "SIGFPE" : "SIGILL");
+  say("); stack:\n");
+  void* frames[64];
+  ::backtrace_symbols_fd(frames, ::backtrace(frames, 64), STDERR_FILENO);
+  ::raise(sig);  // SA_RESETHAND: the default action now
+}
+}  // namespace
+
+void install_crash_report() {
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  return;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || \
+    __has_feature(undefined_behavior_sanitizer)
+  return;
+#endif
+#endif
+  void* warm[1];
+  ::backtrace(warm, 1);
+  // Its own stack: the main thread's stack overflow is reported too.
+  static char alt[64 * 1024];
+  stack_t ss{};
+  ss.ss_sp = alt;
+  ss.ss_size = sizeof alt;
+  ::sigaltstack(&ss, nullptr);
+  struct sigaction sa {};
+  sa.sa_handler = on_crash;
+  sa.sa_flags = SA_RESETHAND | SA_ONSTACK;
+  ::sigemptyset(&sa.sa_mask);
+  for (const int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL}) ::sigaction(sig, &sa, nullptr);
 }
 
 std::shared_ptr<bench::StopHandle> signal_stop() {

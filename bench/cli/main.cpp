@@ -91,6 +91,7 @@ int main(int argc, char** argv) {
   // A closed terminal or a dropped SSH session (SIGHUP) stops as SIGTERM does: the table brought
   // to rest, the run ABORTED and recorded. A reader gone from a pipe is no reason to stop.
   signal_stop();  // made before a handler can ask it
+  install_crash_report();
   for (const int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) std::signal(sig, on_signal);
   std::signal(SIGPIPE, SIG_IGN);
   try {
