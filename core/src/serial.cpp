@@ -277,7 +277,7 @@ UartTx::~UartTx() {
 void UartTx::stop() {
   {
     std::lock_guard<std::mutex> g(m_);
-    stopped_ = true;
+    stopped_ = true;  // from here on nothing touches timer_ (rearm_locked)
     q_.clear();
   }
   timer_.reset();  // waits for a delivery in progress
@@ -313,7 +313,10 @@ bool UartTx::send(const std::string& bytes, double t_s, int tag) {
 
 // Armed with the lock held, for the queue's first piece: a delivery in progress on another thread
 // (two device timers of one lockstep instant) can never arm it for a queue that has changed since.
+// Never once stopped: stop() destroys the timer through its unique_ptr, which is null by then,
+// while a fire() that began meanwhile still runs (CI's `doctor --sim` SIGSEGV, 2026-12-24).
 void UartTx::rearm_locked() {
+  if (stopped_) return;
   timer_->arm(q_.empty() ? core::kNever : q_.front().done_s);
 }
 

@@ -953,7 +953,9 @@ void Simulator::hear(const uint8_t* b, size_t n, int line_baud) {
 void Simulator::inject_dead(bool dead) {
   std::lock_guard<std::mutex> g(m_);
   dead_ = dead;
-  if (dead || !continuous_ || !output_) return;
+  // running_ (set false under m_ before stop() resets output_), not output_ itself, says it is
+  // there.
+  if (dead || !continuous_ || !running_) return;
   // Back to life: continuous output resumes on its grid, nothing sent for the dead time.
   const double now = clock_.now_s();
   sample_index_ = static_cast<uint64_t>(std::ceil((now - stream_t0_s_) * cur_.rate_hz));

@@ -6,7 +6,9 @@
 #include <atomic>
 #include <chrono>
 #include <mutex>
+#include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "hilbench/core/clock.hpp"
@@ -246,4 +248,27 @@ TEST(LockstepClock, PacedRunsNoFasterThanAsked) {
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   EXPECT_GE(wall_s, 0.19);
   EXPECT_DOUBLE_EQ(clock.now_s(), 2.0);
+}
+
+// A transmitter stopped while its timer delivers: a fire() that began as stop() ran must not arm
+// the timer stop() is destroying (its unique_ptr is null by then). CI's `doctor --sim` died of
+// exactly that, SIGSEGV in Timer::arm from UartTx::fire, when the simulated receiver stopped in
+// the middle of its NMEA burst. Many short lives on the host's clock, each stopped mid-message.
+TEST(UartTx, StoppedWhileDeliveringNeverTouchesItsTimerAgain) {
+  hilbench::core::WallClock clock(1.0);
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> wait_us(0, 600);
+  uint64_t delivered = 0;
+  for (int i = 0; i < 5000; ++i) {
+    std::atomic<uint64_t> pieces{0};
+    hilbench::core::UartTx tx(clock, "test uart", 921600, 4096,
+                              [&](const std::string&, int, double, int) { ++pieces; });
+    ASSERT_TRUE(tx.send(std::string(1024, 'x'), clock.now_s()));
+    std::this_thread::sleep_for(std::chrono::microseconds(wait_us(rng)));
+    tx.stop();
+    delivered += pieces.load();
+  }
+  // Stopped mid-message: some pieces went out, not every message whole (64 pieces each).
+  EXPECT_GT(delivered, 0u);
+  EXPECT_LT(delivered, 5000u * 64);
 }
