@@ -721,8 +721,8 @@ Simulator::~Simulator() {
 }
 
 void Simulator::start() {
-  running_ = true;
   output_ = std::make_unique<core::Timer>(clock_, "hmr2300r output", [this] { emit(); });
+  running_ = true;
   // On a shared line the line's own thread hands each unit what it hears.
   if (!shared_) thread_ = core::Thread(clock_, "hmr2300r simulator", [this] { run(); });
 }
@@ -953,8 +953,8 @@ void Simulator::hear(const uint8_t* b, size_t n, int line_baud) {
 void Simulator::inject_dead(bool dead) {
   std::lock_guard<std::mutex> g(m_);
   dead_ = dead;
-  // running_ (set false under m_ before stop() resets output_), not output_ itself, says it is
-  // there.
+  // running_ says output_ is there: start() sets it after making it, stop() clears it (under m_)
+  // before resetting it.
   if (dead || !continuous_ || !running_) return;
   // Back to life: continuous output resumes on its grid, nothing sent for the dead time.
   const double now = clock_.now_s();
