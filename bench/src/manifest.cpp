@@ -10,7 +10,7 @@ nlohmann::json capture_json(const Manifest::Capture& c) {
 }
 
 const Manifest::Unit* the_one_unit(const Manifest& m) {
-  return m.flat && m.units && !m.units->empty() ? &m.units->front() : nullptr;
+  return m.units && m.units->size() == 1 ? &m.units->front() : nullptr;
 }
 
 }  // namespace
@@ -62,11 +62,11 @@ nlohmann::json Manifest::to_json() const {
     nlohmann::json list = nlohmann::json::array();
     for (const auto& u : *units) list.push_back(u.to_json());
     j["units"] = std::move(list);
-    if (flat) j[mag_model] = {{"format", mag_format}, {"rate_hz", mag_rate_hz}};
+    if (one) j[mag_model] = {{"format", mag_format}, {"rate_hz", mag_rate_hz}};
   }
   if (!fixture_id.empty()) j["fixture_id"] = fixture_id;
-  if (gnss_configured)
-    j[gnss_model] = {{"rate_hz", gnss_rate_hz}, {"baud", gnss_baud}, {"output", gnss_output}};
+  if (gnss)
+    j[gnss_model] = {{"rate_hz", gnss->rate_hz}, {"baud", gnss->baud}, {"output", gnss->output}};
   if (gnss_raw) {
     j["raw"] = {{gnss_model, capture_json(*gnss_raw)},
                 {"table_polls", {{"file", "raw/table_polls.csv"}}}};

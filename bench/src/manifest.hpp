@@ -50,15 +50,17 @@ struct Manifest {
   std::optional<std::string> sim_config;                    // --sim: the simulated world's file
   std::optional<std::array<double, 3>> gnss_truth_ned_mps;  // --sim: the receiver's motion
   nlohmann::json clock;                                     // --sim: lockstep or wall
-  bool flat = false;  // one unit: the run folder is the unit's
   // configure_sensors
-  std::optional<std::vector<Unit>> units;  // absent until the units are identified
+  std::optional<std::vector<Unit>> units;  // absent until the units are identified (all of them)
   std::string mag_model, mag_format;
   int mag_rate_hz = 0;
   std::string fixture_id;  // a typed ID that is not the unit's serial
-  std::string gnss_model, gnss_output;
-  int gnss_rate_hz = 0, gnss_baud = 0;
-  bool gnss_configured = false;
+  struct GnssSettings {
+    int rate_hz = 0, baud = 0;
+    std::string output;
+  };
+  std::string gnss_model;
+  std::optional<GnssSettings> gnss;  // once the receiver is configured
   // logging
   std::optional<Capture> gnss_raw;
   // the files

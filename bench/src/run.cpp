@@ -606,7 +606,6 @@ void Run::connect() {
                          " given twice (one unit a port, or units with their own IDs on a bus)");
   }
   flat_ = mag_devs.size() == 1;
-  manifest_.flat = flat_;
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
@@ -759,10 +758,7 @@ void Run::configure_sensors() {
   std::vector<sensors::GnssFix> during;
   gnss_->configure(plan_.profile.gnss, during);
   fixes_.insert(fixes_.end(), during.begin(), during.end());
-  manifest_.gnss_rate_hz = plan_.profile.gnss.rate_hz;
-  manifest_.gnss_baud = gnss_->baud();
-  manifest_.gnss_output = plan_.profile.gnss.output;
-  manifest_.gnss_configured = true;
+  manifest_.gnss = {plan_.profile.gnss.rate_hz, gnss_->baud(), plan_.profile.gnss.output};
 }
 
 // ---- start logging: the table poller, one stream logger per device
@@ -1308,6 +1304,8 @@ void Run::analyse() {
   } catch (const std::exception& e) {
     site_error = e.what();
   }
+  // As written with the files; the analysis and the run's results read it, it changes no more here.
+  const nlohmann::json manifest = manifest_.to_json();
   // Units are independent: analysed side by side, their events then published in unit order.
   std::vector<char> analysed(units_.size(), 0);
   std::vector<std::string> unwritten(units_.size());  // a stopped unit's results.json that failed
@@ -1329,7 +1327,7 @@ void Run::analyse() {
     }
     try {
       if (!site_error.empty()) throw Error(site_error);
-      nlohmann::json ctx = manifest_.to_json();
+      nlohmann::json ctx = manifest;
       if (!flat_) ctx["unit"] = u.serial;
       ctx["outcome"] = "ANALYSING";
       u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
@@ -1390,16 +1388,16 @@ void Run::analyse() {
       outcome_ = result_.units[0].verdict;
       reason_ = result_.units[0].reason;
     } else {
-      const nlohmann::json r = run_results(result_.units, manifest_.to_json());
+      const nlohmann::json r = run_results(result_.units, manifest);
       outcome_ = core::outcome_or_error(r.at("verdict").get<std::string>());
       reason_ = r.at("reason").get<std::string>();
     }
   }
   if (flat_ && !results_.is_null() && !result_.units.empty()) {
-    results_["units"] = run_results(result_.units, manifest_.to_json())["units"];
+    results_["units"] = run_results(result_.units, manifest)["units"];
   } else {
     // Not analysed (ERROR, ABORTED) or several units: results.json says what is known.
-    results_ = run_results(result_.units, manifest_.to_json());
+    results_ = run_results(result_.units, manifest);
     results_["verdict"] = core::name(outcome_.value_or(Outcome::kError));
     results_["reason"] = reason_;
   }
