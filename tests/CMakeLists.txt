@@ -18,7 +18,7 @@ hilbench_module_tests(sensors_tests SOURCES unit/test_sensors.cpp LINK hilbench_
 # libmodbus itself: the tests also speak to the simulated controller as an outside client does.
 hilbench_module_tests(turntable_tests SOURCES unit/test_turntable.cpp LINK hilbench_turntable PkgConfig::MODBUS)
 hilbench_module_tests(bench_tests SOURCES unit/test_profile.cpp unit/test_verdict.cpp unit/test_runfiles.cpp
-  unit/test_vocabulary.cpp
+  unit/test_vocabulary.cpp unit/test_layout.cpp
   LINK hilbench_bench)
 
 add_executable(integration_tests integration/test_run.cpp integration/test_faults.cpp)

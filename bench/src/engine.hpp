@@ -19,6 +19,7 @@
 #include "hilbench/app/csv.hpp"
 #include "hilbench/app/lock.hpp"
 #include "hilbench/bench/events.hpp"
+#include "hilbench/bench/layout.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/bench/simworld.hpp"
@@ -233,7 +234,7 @@ class Run {
   std::unique_ptr<turntable::TurntableClient> table_;
   std::unique_ptr<turntable::Heartbeat> heartbeat_;
   std::string gnss_dev_;
-  bool flat_ = true;  // one unit: the run folder's own layout
+  std::optional<RunLayout> layout_;  // once the number of units is known (connect)
   std::vector<std::unique_ptr<UnitRun>> units_;
   std::vector<std::unique_ptr<LineRun>> lines_;
   std::unique_ptr<RawRecorder> gnss_raw_;

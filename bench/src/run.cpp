@@ -595,7 +595,6 @@ void Run::connect() {
   }
   if (mag_devs.empty()) throw ProfileError("no magnetometer: give --hmr2300r DEV");
   const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
-  const std::string capture = "raw/" + model.name + ".bin";
   // A port once, or a shared line whose units each have their own ID.
   std::map<std::string, std::set<int>> on_port;
   for (size_t i = 0; i < mag_devs.size(); ++i) {
@@ -605,7 +604,7 @@ void Run::connect() {
       throw ProfileError("magnetometer port " + mag_devs[i] +
                          " given twice (one unit a port, or units with their own IDs on a bus)");
   }
-  flat_ = mag_devs.size() == 1;
+  layout_.emplace(plan_.dir, mag_devs.size());
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
@@ -623,15 +622,12 @@ void Run::connect() {
       u->on_line = (*it)->units.size();
       (*it)->units.push_back(u.get());
     }
-    // One unit: the run folder's own layout; several: each in units/<serial>/ once known.
-    u->raw = std::make_unique<RawRecorder>(
-        flat_ ? plan_.dir / capture
-              : plan_.dir / "raw" / ("magnetometer-" + std::to_string(i + 1) + ".bin"));
+    u->raw = std::make_unique<RawRecorder>(layout_->first_capture(i, model.name));
     units_.push_back(std::move(u));
   }
   nlohmann::json devs = {{"turntable", turntable_uri}, {plan_.profile.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
-  if (flat_) devs[model.name] = mag_devs[0];
+  if (layout_->one_unit()) devs[model.name] = mag_devs[0];
   manifest_.host["devices"] = devs;
   std::string line = "connecting: turntable " + turntable_uri + ", ";
   for (const auto& d : mag_devs) line += model.display + " " + d + ", ";
@@ -717,15 +713,17 @@ void Run::configure_sensors() {
     if (!serials.insert(u.serial).second)
       throw ProfileError(u.mag->describe() + " reports serial number " + u.serial +
                          ", as another unit on this run does: two units cannot be told apart");
-    u.dir = flat_ ? plan_.dir : plan_.dir / "units" / folder_name(u.serial);
-    if (!flat_) u.raw->move_to(u.dir / "raw" / (model.name + ".bin"));
+    u.dir = layout_->unit_dir(u.serial);
+    if (const fs::path to = layout_->unit_capture(u.serial, model.name);
+        to != layout_->first_capture(i, model.name))
+      u.raw->move_to(to);
     if (u.mag) u.mag->configure(plan_.profile.mag);
     u.result.serial = u.serial;
     u.result.dir = fs::absolute(u.dir).string();
     Manifest::Unit mu;
     mu.serial = u.serial;
     mu.model = model.name;
-    mu.dir = flat_ ? "." : "units/" + folder_name(u.serial);
+    mu.dir = layout_->unit_dir_name(u.serial);
     mu.rate_hz = u.rate_hz;
     if (u.line >= 0) mu.line_device_id = u.port.device_id;
     units.push_back(std::move(mu));
@@ -741,14 +739,15 @@ void Run::configure_sensors() {
   // anything moves (unless the station declares typed values fixture or batch IDs).
   if (opt_.unit != "unknown") {
     const std::string typed_id = opt_.typed_id == "fixture" ? "fixture" : typed_id_;
-    if (flat_ && typed_id == "serial" && opt_.unit != units_[0]->serial)
+    const bool one = units_.size() == 1;
+    if (one && typed_id == "serial" && opt_.unit != units_[0]->serial)
       throw ProfileError(units_[0]->mag ? units_[0]->mag->describe() + " reports serial number " +
                                               units_[0]->serial + ", not '" + opt_.unit +
                                               "' as typed: scan or type the unit's own serial, or "
                                               "let a station file declare typed values fixture "
                                               "IDs (typed_id: fixture)"
                                         : "the unit's serial number is unknown");
-    if (!flat_ || typed_id == "fixture") manifest_.fixture_id = opt_.unit;
+    if (!one || typed_id == "fixture") manifest_.fixture_id = opt_.unit;
   }
   gnss_raw_ = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
   RawRecorder& graw = *gnss_raw_;
@@ -1306,8 +1305,9 @@ void Run::analyse() {
   }
   // As written with the files; the analysis and the run's results read it, it changes no more here.
   const nlohmann::json manifest = manifest_.to_json();
+  // A run that ended before its magnetometers were connected has no unit to place.
+  const RunLayout layout = layout_.value_or(RunLayout(plan_.dir, 0));
   // Units are independent: analysed side by side, their events then published in unit order.
-  std::vector<char> analysed(units_.size(), 0);
   std::vector<std::string> unwritten(units_.size());  // a stopped unit's results.json that failed
   for_each_unit_in_parallel(units_.size(), [&](size_t i) {
     UnitRun& u = *units_[i];
@@ -1318,7 +1318,7 @@ void Run::analyse() {
       u.result.results = {{"verdict", core::name(u.result.verdict)},
                           {"reason", u.result.reason},
                           {"measurements", nlohmann::json::array()}};
-      if (!flat_) try {
+      if (layout.unit_results_apart()) try {
           write_json(u.dir / "results.json", u.result.results);
         } catch (const std::exception& e) {
           unwritten[i] = e.what();
@@ -1327,15 +1327,13 @@ void Run::analyse() {
     }
     try {
       if (!site_error.empty()) throw Error(site_error);
-      nlohmann::json ctx = manifest;
-      if (!flat_) ctx["unit"] = u.serial;
+      nlohmann::json ctx = layout.unit_context(manifest, u.serial);
       ctx["outcome"] = "ANALYSING";
       u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
                                                 manifest_.units.value().at(i).counts, u.rate_hz},
                                       plan_.profile, ctx, u.dir.string());
       u.result.verdict = core::outcome_or_error(u.result.results.at("verdict").get<std::string>());
       u.result.reason = u.result.results.value("reason", "");
-      analysed[i] = 1;
     } catch (const std::exception& e) {
       u.result.verdict = Outcome::kError;
       u.result.reason = std::string("analysis: ") + e.what();
@@ -1374,33 +1372,15 @@ void Run::analyse() {
       emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
     }
     emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.result.verdict, u.result.reason); });
-    if (flat_ && analysed[i]) results_ = u.result.results;
   }
   for (const auto& u : units_)
     if (!u->serial.empty()) result_.units.push_back(u->result);
-  if (flat_ && !result_.units.empty() && !outcome_ &&
-      result_.units[0].results.value("measurements", nlohmann::json::array()).empty())
-    results_ = nullptr;  // one unit that was not analysed: the run's results say why
   if (!outcome_) {
-    if (result_.units.empty()) {
-      end(Outcome::kError, "no unit was identified");
-    } else if (flat_) {
-      outcome_ = result_.units[0].verdict;
-      reason_ = result_.units[0].reason;
-    } else {
-      const nlohmann::json r = run_results(result_.units, manifest);
-      outcome_ = core::outcome_or_error(r.at("verdict").get<std::string>());
-      reason_ = r.at("reason").get<std::string>();
-    }
+    const auto [verdict, why] = layout.judge(result_.units, manifest);
+    end(verdict, why);
   }
-  if (flat_ && !results_.is_null() && !result_.units.empty()) {
-    results_["units"] = run_results(result_.units, manifest)["units"];
-  } else {
-    // Not analysed (ERROR, ABORTED) or several units: results.json says what is known.
-    results_ = run_results(result_.units, manifest);
-    results_["verdict"] = core::name(outcome_.value_or(Outcome::kError));
-    results_["reason"] = reason_;
-  }
+  results_ =
+      layout.run_results_file(result_.units, manifest, outcome_.value_or(Outcome::kError), reason_);
   try {
     write_json(plan_.dir / "results.json", results_);
   } catch (const std::exception& e) {

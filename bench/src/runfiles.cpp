@@ -16,6 +16,7 @@
 #include <sstream>
 
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/bench/layout.hpp"
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/records.hpp"
@@ -470,42 +471,34 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
   const GnssSite site = site_of_fixes(fixes);
   man["reanalysis_of"] = fs::absolute(run_dir).string();
   man["counts"]["gnss_fixes"] = fixes.size();
-  nlohmann::json res;
-  if (!man.contains("units") || man["units"].size() <= 1) {
-    // One unit: the run folder's own files (this layout since the first version).
-    nlohmann::json unit = man.contains("units") && !man["units"].empty()
-                              ? man["units"][0]
-                              : nlohmann::json{{"raw", man.at("raw").at(profile.mag.model)}};
-    if (!unit.contains("raw")) unit["raw"] = man.at("raw").at(profile.mag.model);
+  // A manifest from before several units has no units list: its one capture is named at the top.
+  nlohmann::json units = man.value("units", nlohmann::json::array());
+  if (units.empty()) units.push_back({{"dir", "."}});
+  const RunLayout layout(out, units.size());
+  std::vector<UnitResult> results;
+  for (auto& unit : units) {
+    if (layout.one_unit() && !unit.contains("raw"))
+      unit["raw"] = man.at("raw").at(profile.mag.model);
+    const std::string serial = unit.value("serial", man.value("unit", "unknown"));
+    const fs::path to = RunLayout::folder_of(out, unit);
     sensors::StreamStats hs;
-    man["counts"]["mag_samples"] = replay_unit(run_dir, unit, profile, table, out, gzip, hs);
-    man["counts"]["mag_dropped_bytes"] = hs.dropped_bytes;
-    res = analyze_unit(UnitInput{(out / "mag.csv").string(), table, site, man["counts"]}, profile,
-                       man, out.string());
-  } else {
-    // Several units: each in units/<serial>/, the run's verdict the worst of theirs.
-    res = {{"units", nlohmann::json::array()}, {"measurements", nlohmann::json::array()}};
-    std::vector<UnitResult> units;
-    for (auto& unit : man["units"]) {
-      const std::string serial = unit.at("serial").get<std::string>();
-      const fs::path rel = unit_dir_of_manifest(unit.at("dir").get<std::string>());
-      sensors::StreamStats hs;
-      const size_t n_samples =
-          replay_unit(run_dir / rel, unit, profile, table, out / rel, gzip, hs);
-      nlohmann::json counts = unit.value("counts", nlohmann::json::object());
-      counts["mag_samples"] = n_samples;
-      counts["mag_dropped_bytes"] = hs.dropped_bytes;
-      nlohmann::json ctx = man;
-      ctx["unit"] = serial;
-      const auto r = analyze_unit(UnitInput{(out / rel / "mag.csv").string(), table, site, counts,
-                                            unit.value("rate_hz", double(profile.mag.rate_hz))},
-                                  profile, ctx, (out / rel).string());
-      units.push_back({serial, core::outcome_or_error(r.at("verdict").get<std::string>()),
-                       r.value("reason", ""), (out / rel).string(), 0});
-    }
-    res = run_results(units, man);
-    write_json(out / "results.json", res);
+    const size_t n_samples =
+        replay_unit(RunLayout::folder_of(run_dir, unit), unit, profile, table, to, gzip, hs);
+    // The one unit's counts are the run's (manifest.json has them at the top).
+    nlohmann::json counts =
+        layout.one_unit() ? man["counts"] : unit.value("counts", nlohmann::json::object());
+    counts["mag_samples"] = n_samples;
+    counts["mag_dropped_bytes"] = hs.dropped_bytes;
+    if (layout.one_unit()) man["counts"] = counts;
+    const auto r = analyze_unit(UnitInput{(to / "mag.csv").string(), table, site, counts,
+                                          unit.value("rate_hz", double(profile.mag.rate_hz))},
+                                profile, layout.unit_context(man, serial), to.string());
+    results.push_back({serial, core::outcome_or_error(r.at("verdict").get<std::string>()),
+                       r.value("reason", ""), to.string(), r});
   }
+  const auto [verdict, reason] = layout.judge(results, man);
+  const nlohmann::json res = layout.run_results_file(results, man, verdict, reason);
+  write_json(out / "results.json", res);
   seal_manifest(out.string(), man);
   write_json(out / "manifest.json", man);
   return res;
@@ -549,11 +542,11 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
       "; recovered from the raw captures, no verdict";
   std::vector<UnitResult> units;
   size_t samples = 0;
+  const RunLayout layout(run_dir, man["units"].size());
   for (auto& unit : man["units"]) {
     if (!unit.contains("raw")) continue;  // died before its stream started: nothing logged
     const std::string serial = unit.value("serial", man.value("unit", "unknown"));
-    const std::string rel = unit_dir_of_manifest(unit.value("dir", "."));
-    const fs::path dir = rel == "." ? run_dir : run_dir / rel;
+    const fs::path dir = RunLayout::folder_of(run_dir, unit);
     sensors::StreamStats hs;
     const size_t n_samples = replay_unit(dir, unit, profile, table, dir, compressed_csv(man), hs);
     samples += n_samples;
@@ -565,7 +558,7 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
                  {{"verdict", core::name(core::Outcome::kInterrupted)},
                   {"reason", reason},
                   {"measurements", nlohmann::json::array()}}};
-    if (dir != run_dir) write_json(dir / "results.json", u.results);
+    if (layout.unit_results_apart()) write_json(dir / "results.json", u.results);
     units.push_back(u);
   }
   man["outcome"] = core::name(core::Outcome::kInterrupted);
@@ -573,9 +566,8 @@ nlohmann::json recover_folder(const std::string& run_dir_s, const std::string& d
   man["counts"] = {
       {"mag_samples", samples}, {"gnss_fixes", fixes.size()}, {"table_polls", polls.size()}};
   man["recovered"] = {{"code_version", kCodeVersion}};
-  nlohmann::json res = run_results(units, man);
-  res["verdict"] = core::name(core::Outcome::kInterrupted);
-  res["reason"] = reason;
+  const nlohmann::json res =
+      layout.run_results_file(units, man, core::Outcome::kInterrupted, reason);
   write_json(run_dir / "results.json", res);
   seal_manifest(run_dir.string(), man);
   write_json(run_dir / "manifest.json", man);

@@ -145,6 +145,10 @@ TEST(EndToEnd, ShortProfilePassesAndLeavesEveryFile) {
   }
   // Re-analysis from the raw captures alone reproduces the live run's numbers exactly.
   const auto re = bench::reanalyze(r.run_dir, (d / "reanalysis").string());
+  // ... and its results.json in the run's own form (one layout for the run and re-analysis).
+  EXPECT_EQ(re["verdict"], res["verdict"]);
+  EXPECT_EQ(re["units"], res["units"]);
+  EXPECT_EQ(load(d / "reanalysis/results.json"), re);
   ASSERT_EQ(re["measurements"].size(), res["measurements"].size());
   for (size_t i = 0; i < res["measurements"].size(); ++i)
     EXPECT_EQ(re["measurements"][i]["value"], res["measurements"][i]["value"])
