@@ -157,6 +157,9 @@ set_tests_properties(cli_modules_export_their_entry_points PROPERTIES
 add_test(NAME cli_crash_report COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/crash_report.sh
          $<TARGET_FILE:hilbench> ${CMAKE_BINARY_DIR}/cli_crash_report)
 set_tests_properties(cli_crash_report PROPERTIES TIMEOUT 60)
+add_test(NAME cli_duplicate_serial COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/duplicate_serial.sh
+         $<TARGET_FILE:hilbench> ${CMAKE_BINARY_DIR}/cli_duplicate_serial)
+set_tests_properties(cli_duplicate_serial PROPERTIES TIMEOUT 120)
 
 add_executable(bench_run bench/bench_run.cpp)
 target_link_libraries(bench_run PRIVATE hilbench_bench benchmark::benchmark benchmark::benchmark_main)

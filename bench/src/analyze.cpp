@@ -77,9 +77,11 @@ nlohmann::json analyze_run_dir(const std::string& run_dir, const Profile& profil
                                const nlohmann::json& manifest) {
   const fs::path dir(run_dir);
   const app::Table table = app::read_csv((dir / "table.csv").string());
-  return analyze_unit(UnitInput{(dir / "mag.csv").string(), table,
-                                read_gnss_site((dir / "gnss.csv").string()), manifest.at("counts")},
-                      profile, manifest, run_dir);
+  const analysis::ReferenceField wmm(app::magnetic_dir());
+  return analyze_unit(
+      UnitInput{(dir / "mag.csv").string(), table, read_gnss_site((dir / "gnss.csv").string()), wmm,
+                manifest.at("counts")},
+      profile, manifest, run_dir);
 }
 
 namespace {
@@ -189,9 +191,8 @@ struct Reference {
   Vector3d h_n;  // gauss, north-east-down
 };
 
-Reference reference_at(const GnssSite& site) {
+Reference reference_at(const GnssSite& site, const analysis::ReferenceField& wmm) {
   if (!site.fixes) throw Error("gnss.csv: no valid GNSS fix: the reference field needs the site");
-  const analysis::ReferenceField wmm(app::magnetic_dir());
   const auto f = wmm.at(site.lat, site.lon, site.alt_hae, analysis::fractional_year(site.date));
   return {wmm.model_name(), f, Vector3d(f.north_nT, f.east_nT, f.down_nT) * 1e-5};
 }
@@ -554,7 +555,7 @@ nlohmann::json analyze_unit(const UnitInput& in, const Profile& profile,
   if (mag.t_s.size() < 100)
     throw Error("mag.csv: only " + std::to_string(mag.t_s.size()) + " samples");
   const GnssSite& site = in.site;
-  const Reference ref = reference_at(site);
+  const Reference ref = reference_at(site, in.field);
   const Vector3d& h_n = ref.h_n;
   const size_t n = mag.t_s.size();
   const double t_first_s = mag.t_s.front(), t_last_s = mag.t_s.back();

@@ -117,15 +117,15 @@ struct UnitRun {
   size_t on_line = 0;  // its place on that line
   double rate_hz = 0;  // its samples' rate: the profile's, or on a line the poll's
   std::string serial;  // as the device reports it
+  // Its folder, once that serial is accepted (known by, and its own on the run): a unit without
+  // one is no unit of the run, and nothing of it is written, analysed or recorded.
   std::filesystem::path dir;
   std::unique_ptr<RawRecorder> raw;
   std::unique_ptr<sensors::Magnetometer> mag;
   std::vector<sensors::MagSample> samples;  // until mag.csv is written
-  size_t n_samples = 0;                     // how many there were
   sensors::StreamStats stats;
   uint64_t stream_start = 0, sent = 0;
   std::string failure;  // why it stopped sending (the others go on)
-  UnitResult result;
 };
 
 /// Units of one model sharing an RS-485 line, polled in turn by one thread.
@@ -160,6 +160,21 @@ struct Plan {
 };
 Plan plan_run(const RunOptions& opt);
 
+/// What the files stage hands the analysis, and nothing else: the table's truth as table.csv has
+/// it, the receiver's fixes, and each identified unit's folder (its mag.csv), rate and counts.
+struct WrittenRun {
+  struct Unit {
+    std::string serial;
+    std::filesystem::path dir;
+    double rate_hz = 0;
+    nlohmann::json counts;  // as manifest.json has them
+    std::string failure;    // why it stopped sending before the run's end; "" if it did not
+  };
+  app::Table table;
+  std::vector<sensors::GnssFix> fixes;
+  std::vector<Unit> units;  // the accepted units (UnitRun::dir), in the run's order
+};
+
 class Run {
  public:
   explicit Run(const RunOptions& opt);
@@ -181,11 +196,11 @@ class Run {
   void execute_step(size_t i);
   void teardown();
   void release_devices();
-  void write_files();
+  WrittenRun write_files();
   void note_captures();
   void hold_running_lock();
   void release_running_lock();
-  void analyse();
+  void analyse(const WrittenRun& written);
   void record();
 
   void make_clock();
@@ -261,7 +276,6 @@ class Run {
   std::array<double, 3> at_{0, 0, 0};  // where the table stands between steps
   sensors::StreamStats gnss_stats_;
   double simulated_s_ = 0, live_wall_s_ = 0;
-  app::Table table_csv_;  // table.csv as written
 };
 
 }  // namespace hilbench::bench

@@ -153,11 +153,10 @@ class Records final : public RunObserver {
         warn_(std::move(warn)) {}
   void on_finished(const RunResult& r, const nlohmann::json& man,
                    const nlohmann::json& res) override {
-    // One unit: the record names it as the run does (--unit, else the serial number it
-    // reports); several: each by the serial number it reports.
+    // Each unit by the serial number it reports (a one-unit run's manifest names it so too); a
+    // run that identified none by what was typed (--unit).
     std::vector<JunitSuite> suites;
-    for (const auto& u : r.units)
-      suites.push_back({r.units.size() == 1 ? man.value("unit", u.serial) : u.serial, u.results});
+    for (const auto& u : r.units) suites.push_back({u.serial, u.results});
     if (suites.empty()) suites.push_back({man.value("unit", "unknown"), res});
     // The database first and on its own: a run folder that cannot be written still gets its row,
     // and a database that cannot be reached gets it later, from the outbox.
@@ -394,8 +393,7 @@ RunResult Run::execute() {
     end(f.empty() ? Outcome::kError : Outcome::kAborted, f.empty() ? e.what() : f);
   }
   teardown();
-  write_files();
-  analyse();
+  analyse(write_files());
   record();
   return result_;
 }
@@ -718,8 +716,6 @@ void Run::configure_sensors() {
         to != layout_->first_capture(i, model.name))
       u.raw->move_to(to);
     if (u.mag) u.mag->configure(plan_.profile.mag);
-    u.result.serial = u.serial;
-    u.result.dir = fs::absolute(u.dir).string();
     Manifest::Unit mu;
     mu.serial = u.serial;
     mu.model = model.name;
@@ -1223,8 +1219,10 @@ void Run::release_devices() {
 
 // ---- write files: the run's artefacts (replay reads them again)
 
-void Run::write_files() {
+WrittenRun Run::write_files() {
   stage("write files");
+  WrittenRun written;
+  std::vector<size_t> sample_counts(units_.size(), 0);
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
     // From the poll log rather than held polls: a long run's polls (88 bytes each, 25 a second)
@@ -1235,17 +1233,17 @@ void Run::write_files() {
     app::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
     app::write_csv(derived_csv(plan_.dir.string(), "table.csv", opt_.compress), tab);
-    table_csv_ = app::as_written(std::move(tab));
+    written.table = app::as_written(std::move(tab));
     write_gnss_file(plan_.dir.string(), fixes_);
     write_steps((plan_.dir / "steps.csv").string(), step_starts_);  // the report's timeline
     std::vector<std::string> errors(units_.size());
     for_each_unit_in_parallel(units_.size(), [&](size_t i) {
       UnitRun& u = *units_[i];
-      if (u.serial.empty()) return;  // never identified: nothing of it to write
+      if (u.dir.empty()) return;  // not accepted as a unit of the run: nothing of it to write
       try {
         fs::create_directories(u.dir);
-        u.n_samples =
-            write_mag_files(u.dir.string(), u.samples, u.rate_hz, table_csv_, opt_.compress);
+        sample_counts[i] =
+            write_mag_files(u.dir.string(), u.samples, u.rate_hz, written.table, opt_.compress);
         // The analysis reads mag.csv: a long run's samples need not be held beside it.
         std::vector<sensors::MagSample>().swap(u.samples);
       } catch (const std::exception& e) {
@@ -1259,23 +1257,28 @@ void Run::write_files() {
     end(Outcome::kError, std::string("writing the run's files: ") + e.what());
   }
   manifest_.simulated_seconds = simulated_s_;
-  // Per unit: its capture and counts; one unit also at the top, where tools have always read them.
-  for (size_t i = 0; manifest_.units && i < units_.size() && i < manifest_.units->size(); ++i) {
+  for (size_t i = 0; i < units_.size(); ++i) {
     const UnitRun& u = *units_[i];
-    nlohmann::json counts = {{"mag_samples", std::max(u.n_samples, u.samples.size())},
+    if (u.dir.empty()) continue;
+    nlohmann::json counts = {{"mag_samples", std::max(sample_counts[i], u.samples.size())},
                              {"mag_dropped_bytes", u.stats.dropped_bytes},
                              {"mag_resyncs", u.stats.resyncs},
                              {"mag_lines_skipped", u.stats.lines_skipped}};
     if (world_) counts["mag_samples_sent"] = u.sent;
-    auto& mu = (*manifest_.units)[i];
-    mu.counts = counts;
-    mu.failure = u.failure;
+    if (manifest_.units && i < manifest_.units->size()) {
+      auto& mu = (*manifest_.units)[i];
+      mu.counts = counts;
+      mu.failure = u.failure;
+    }
+    written.units.push_back({u.serial, u.dir, u.rate_hz, std::move(counts), u.failure});
   }
   note_captures();
   manifest_.counts = {{"gnss_fixes", fixes_.size()},
                       {"gnss_bad_checksum", gnss_stats_.bad_checksum},
                       {"table_polls", n_table_polls_}};
   detail("counts: " + manifest_.counts_json().dump());
+  written.fixes = std::move(fixes_);
+  return written;
 }
 
 // Where each capture is and where its stream starts: in the manifest from the start of logging on,
@@ -1292,89 +1295,130 @@ void Run::note_captures() {
 
 // ---- analyse: each unit on its own; the run's verdict is the worst unit's
 
-void Run::analyse() {
-  stage("analyse");
-  // The site the reference field is computed at; a run that ended early may have no dated fix,
-  // which is then each unit's analysis error, never one that hides why the run ended.
-  GnssSite site;
+namespace {
+
+/// What every unit's analysis shares.
+struct AnalysisInputs {
+  const Profile& profile;
+  const RunLayout& layout;
+  const nlohmann::json& manifest;         // as written with the files
+  const app::Table& table;                // the truth
+  const analysis::ReferenceField* field;  // loaded in connect, which every unit has passed
+  std::optional<GnssSite> site;           // where the reference field is; none: site_error says why
   std::string site_error;
-  try {
-    site = site_of_fixes(fixes_);
-  } catch (const std::exception& e) {
-    site_error = e.what();
+  std::optional<Outcome> ended;  // the run ended before its verdict (why: ended_why)
+  std::string ended_why;
+};
+
+nlohmann::json unanalysed(Outcome outcome, const std::string& reason) {
+  return {{"verdict", core::name(outcome)},
+          {"reason", reason},
+          {"measurements", nlohmann::json::array()}};
+}
+
+/// One unit's result: its analysis, or why it has none (the run ended early, or the unit stopped
+/// sending before the end). A stopped unit of several gets its own results.json saying so; a
+/// failure to write it is `unwritten`, a warning that ends nothing.
+UnitResult unit_result(const WrittenRun::Unit& u, const AnalysisInputs& in,
+                       std::string& unwritten) {
+  UnitResult r;
+  r.serial = u.serial;
+  r.dir = fs::absolute(u.dir).string();
+  if (in.ended || !u.failure.empty()) {
+    r.verdict = in.ended.value_or(Outcome::kAborted);
+    r.reason = in.ended ? in.ended_why : u.failure;
+    r.results = unanalysed(r.verdict, r.reason);
+    if (in.layout.unit_results_apart()) try {
+        write_json(u.dir / "results.json", r.results);
+      } catch (const std::exception& e) {
+        unwritten = e.what();
+      }
+    return r;
   }
+  try {
+    if (!in.site) throw Error(in.site_error);
+    if (!in.field) throw Error("no reference field model loaded");
+    nlohmann::json ctx = in.layout.unit_context(in.manifest, u.serial);
+    ctx["outcome"] = "ANALYSING";
+    r.results = analyze_unit(
+        UnitInput{(u.dir / "mag.csv").string(), in.table, *in.site, *in.field, u.counts, u.rate_hz},
+        in.profile, ctx, u.dir.string());
+    r.verdict = core::outcome_or_error(r.results.at("verdict").get<std::string>());
+    r.reason = r.results.value("reason", "");
+  } catch (const std::exception& e) {
+    r.verdict = Outcome::kError;
+    r.reason = std::string("analysis: ") + e.what();
+    r.results = unanalysed(r.verdict, r.reason);
+  }
+  return r;
+}
+
+/// The calibration's quality gates in the measurements' form (marked as gates): a page or log
+/// shows what judged the fit beside what judged the unit.
+std::vector<nlohmann::json> gate_measurements(const nlohmann::json& results) {
+  std::vector<nlohmann::json> out;
+  const nlohmann::json& cal =
+      results.contains("calibration") ? results["calibration"] : nlohmann::json::object();
+  for (const auto& g : cal.value("gates", nlohmann::json::array())) {
+    const bool pass = g.value("pass", false), info = g.value("informational", false);
+    char limit[64];
+    std::snprintf(limit, sizeof limit, "%s %.6g", g.value("rule", "").c_str(),
+                  g.value("limit", 0.0));
+    out.push_back({{"name", g.value("name", "")},
+                   {"gate", true},
+                   {"value", g.value("value", 0.0)},
+                   {"unit", g.value("unit", "")},
+                   {"limit", limit},
+                   {"outcome", pass   ? "PASS"
+                               : info ? "INFO"
+                                      : "FAIL"},
+                   {"description", info ? "calibration quality gate (informational)"
+                                        : "calibration quality gate"}});
+  }
+  return out;
+}
+
+}  // namespace
+
+void Run::analyse(const WrittenRun& written) {
+  stage("analyse");
   // As written with the files; the analysis and the run's results read it, it changes no more here.
   const nlohmann::json manifest = manifest_.to_json();
   // A run that ended before its magnetometers were connected has no unit to place.
   const RunLayout layout = layout_.value_or(RunLayout(plan_.dir, 0));
+  AnalysisInputs in{.profile = plan_.profile,
+                    .layout = layout,
+                    .manifest = manifest,
+                    .table = written.table,
+                    .field = field_.get(),
+                    .site = std::nullopt,  // below
+                    .site_error = "",
+                    .ended = outcome_,
+                    .ended_why = reason_};
+  // The site the reference field is computed at; a run that ended early may have no dated fix,
+  // which is then each unit's analysis error, never one that hides why the run ended.
+  try {
+    in.site = site_of_fixes(written.fixes);
+  } catch (const std::exception& e) {
+    in.site_error = e.what();
+  }
   // Units are independent: analysed side by side, their events then published in unit order.
-  std::vector<std::string> unwritten(units_.size());  // a stopped unit's results.json that failed
-  for_each_unit_in_parallel(units_.size(), [&](size_t i) {
-    UnitRun& u = *units_[i];
-    if (u.serial.empty()) return;
-    if (outcome_ || !u.failure.empty()) {
-      u.result.verdict = outcome_.value_or(Outcome::kAborted);
-      u.result.reason = outcome_ ? reason_ : u.failure;
-      u.result.results = {{"verdict", core::name(u.result.verdict)},
-                          {"reason", u.result.reason},
-                          {"measurements", nlohmann::json::array()}};
-      if (layout.unit_results_apart()) try {
-          write_json(u.dir / "results.json", u.result.results);
-        } catch (const std::exception& e) {
-          unwritten[i] = e.what();
-        }
-      return;
-    }
-    try {
-      if (!site_error.empty()) throw Error(site_error);
-      nlohmann::json ctx = layout.unit_context(manifest, u.serial);
-      ctx["outcome"] = "ANALYSING";
-      u.result.results = analyze_unit(UnitInput{(u.dir / "mag.csv").string(), table_csv_, site,
-                                                manifest_.units.value().at(i).counts, u.rate_hz},
-                                      plan_.profile, ctx, u.dir.string());
-      u.result.verdict = core::outcome_or_error(u.result.results.at("verdict").get<std::string>());
-      u.result.reason = u.result.results.value("reason", "");
-    } catch (const std::exception& e) {
-      u.result.verdict = Outcome::kError;
-      u.result.reason = std::string("analysis: ") + e.what();
-      u.result.results = {{"verdict", core::name(Outcome::kError)},
-                          {"reason", u.result.reason},
-                          {"measurements", nlohmann::json::array()}};
-    }
+  std::vector<UnitResult> results(written.units.size());
+  std::vector<std::string> unwritten(written.units.size());
+  for_each_unit_in_parallel(written.units.size(), [&](size_t i) {
+    results[i] = unit_result(written.units[i], in, unwritten[i]);
   });
-  for (size_t i = 0; i < units_.size(); ++i) {
-    UnitRun& u = *units_[i];
-    if (u.serial.empty()) continue;
+  for (size_t i = 0; i < results.size(); ++i) {
+    const UnitResult& u = results[i];
     if (!unwritten[i].empty())
       warn("unit " + u.serial + ": its results.json was not written: " + unwritten[i]);
-    for (const auto& m : u.result.results["measurements"])
+    for (const auto& m : u.results.value("measurements", nlohmann::json::array()))
       emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
-    // The calibration's quality gates, in the measurements' form (marked as gates): a page or log
-    // shows what judged the fit beside what judged the unit.
-    const nlohmann::json& cal = u.result.results.contains("calibration")
-                                    ? u.result.results["calibration"]
-                                    : nlohmann::json::object();
-    for (const auto& g : cal.value("gates", nlohmann::json::array())) {
-      const bool pass = g.value("pass", false), info = g.value("informational", false);
-      char limit[64];
-      std::snprintf(limit, sizeof limit, "%s %.6g", g.value("rule", "").c_str(),
-                    g.value("limit", 0.0));
-      const nlohmann::json m = {{"name", g.value("name", "")},
-                                {"gate", true},
-                                {"value", g.value("value", 0.0)},
-                                {"unit", g.value("unit", "")},
-                                {"limit", limit},
-                                {"outcome", pass   ? "PASS"
-                                            : info ? "INFO"
-                                                   : "FAIL"},
-                                {"description", info ? "calibration quality gate (informational)"
-                                                     : "calibration quality gate"}};
+    for (const auto& m : gate_measurements(u.results))
       emit([&](RunObserver& o) { o.on_measurement(u.serial, m); });
-    }
-    emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.result.verdict, u.result.reason); });
+    emit([&](RunObserver& o) { o.on_unit_verdict(u.serial, u.verdict, u.reason); });
   }
-  for (const auto& u : units_)
-    if (!u->serial.empty()) result_.units.push_back(u->result);
+  result_.units = std::move(results);
   if (!outcome_) {
     const auto [verdict, why] = layout.judge(result_.units, manifest);
     end(verdict, why);

@@ -16,6 +16,7 @@
 #include <sstream>
 
 #include "hilbench/analysis/metrics.hpp"
+#include "hilbench/app/paths.hpp"
 #include "hilbench/bench/layout.hpp"
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
@@ -475,6 +476,7 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
   nlohmann::json units = man.value("units", nlohmann::json::array());
   if (units.empty()) units.push_back({{"dir", "."}});
   const RunLayout layout(out, units.size());
+  const analysis::ReferenceField wmm(app::magnetic_dir());
   std::vector<UnitResult> results;
   for (auto& unit : units) {
     if (layout.one_unit() && !unit.contains("raw"))
@@ -490,7 +492,7 @@ nlohmann::json reanalyze_into(const fs::path& run_dir, const fs::path& out, nloh
     counts["mag_samples"] = n_samples;
     counts["mag_dropped_bytes"] = hs.dropped_bytes;
     if (layout.one_unit()) man["counts"] = counts;
-    const auto r = analyze_unit(UnitInput{(to / "mag.csv").string(), table, site, counts,
+    const auto r = analyze_unit(UnitInput{(to / "mag.csv").string(), table, site, wmm, counts,
                                           unit.value("rate_hz", double(profile.mag.rate_hz))},
                                 profile, layout.unit_context(man, serial), to.string());
     results.push_back({serial, core::outcome_or_error(r.at("verdict").get<std::string>()),

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "hilbench/analysis/field.hpp"
 #include "hilbench/app/csv.hpp"
 #include "hilbench/bench/events.hpp"
 #include "hilbench/bench/profile.hpp"
@@ -137,12 +138,14 @@ struct GnssSite {
 };
 
 /// One unit's data for the analysis, as values: its mag.csv, the table's table.csv and the GNSS
-/// site, each as the run folder has them (a live run and a re-analysis give the same numbers), and
-/// its counts (mag_dropped_bytes, mag_samples_sent).
+/// site, each as the run folder has them (a live run and a re-analysis give the same numbers), the
+/// field model (loaded once for all of a run's units), and its counts (mag_dropped_bytes,
+/// mag_samples_sent).
 struct UnitInput {
   std::string mag_csv;      // the unit's mag.csv: read in passes, never held whole
   const app::Table& table;  // table.csv's polls
   GnssSite site;
+  const analysis::ReferenceField& field;  // the reference field's model (WMM)
   nlohmann::json counts;
   double rate_hz = 0;  // its samples' rate (0: the profile's; a polled unit: its poll rate)
 };
