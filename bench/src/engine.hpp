@@ -1,7 +1,9 @@
 #pragma once
 // The run engine's inside (run.cpp): a Run is its stages in order, prepare -> connect -> configure
-// sensors -> start logging -> home -> steps -> teardown -> write files -> analyse -> record, with
-// what each stage hands the next kept as values in the Run.
+// sensors -> start logging -> home -> steps -> teardown -> write files -> analyse -> record. What
+// a stage hands the next is a value of its own: the Plan (prepare), the Session (connect: what
+// the run talks to, each unit's UnitRun), the Capture (logging), the WrittenRun (the files: all
+// the analysis takes), the Manifest (filled in by each).
 #include <array>
 #include <atomic>
 #include <chrono>
@@ -113,7 +115,7 @@ class RawRecorder {
 /// One magnetometer on the table: where it is, what it says it is, what it sent.
 struct UnitRun {
   sensors::MagPort port;
-  int line = -1;       // its shared RS-485 line (an index into Run::lines_), -1: its own port
+  int line = -1;       // its shared RS-485 line (an index into Session::lines), -1: its own port
   size_t on_line = 0;  // its place on that line
   double rate_hz = 0;  // its samples' rate: the profile's, or on a line the poll's
   std::string serial;  // as the device reports it
@@ -160,6 +162,33 @@ struct Plan {
 };
 Plan plan_run(const RunOptions& opt);
 
+/// What connect opens (and the simulated world it starts) and teardown closes: what the run
+/// talks to, with where its files lie once the number of units is known.
+struct Session {
+  std::unique_ptr<analysis::ReferenceField> field;  // the WMM: the simulated world's and analysis'
+  std::unique_ptr<SimWorld> world;                  // --sim
+  std::vector<std::unique_ptr<core::Timer>> sim_events;
+  std::unique_ptr<turntable::TurntableClient> table;
+  std::unique_ptr<turntable::Heartbeat> heartbeat;
+  std::string gnss_dev;
+  std::optional<RunLayout> layout;
+  std::vector<std::unique_ptr<UnitRun>> units;
+  std::vector<std::unique_ptr<LineRun>> lines;
+  std::unique_ptr<RawRecorder> gnss_raw;
+  std::unique_ptr<sensors::Gnss> gnss;
+};
+
+/// What the loggers collect while the table moves (under Run::m_ while they run), beside each
+/// unit's samples in its UnitRun; write_files makes the run's files of it.
+struct Capture {
+  std::optional<TableSample> last_poll;  // every poll is in raw/table_polls.csv (poll_log)
+  size_t n_table_polls = 0;
+  std::unique_ptr<TablePollLog> poll_log;  // the truth, should the run die
+  std::vector<sensors::GnssFix> fixes;
+  sensors::StreamStats gnss_stats;
+  std::vector<StepStart> step_starts;  // steps.csv: the report's timeline
+};
+
 /// What the files stage hands the analysis, and nothing else: the table's truth as table.csv has
 /// it, the receiver's fixes, and each identified unit's folder (its mag.csv), rate and counts.
 struct WrittenRun {
@@ -196,7 +225,7 @@ class Run {
   void execute_step(size_t i);
   void teardown();
   void release_devices();
-  WrittenRun write_files();
+  WrittenRun write_files(Capture capture);
   void note_captures();
   void hold_running_lock();
   void release_running_lock();
@@ -243,38 +272,21 @@ class Run {
   std::unique_ptr<core::Clock> clock_;
   std::unique_ptr<core::Member> engine_;
   std::unique_ptr<core::Condition> changed_;  // the table's state changed, or a device failed
-  std::unique_ptr<analysis::ReferenceField> field_;
-  std::unique_ptr<SimWorld> world_;
-  std::vector<std::unique_ptr<core::Timer>> sim_events_;
-  std::unique_ptr<turntable::TurntableClient> table_;
-  std::unique_ptr<turntable::Heartbeat> heartbeat_;
-  std::string gnss_dev_;
-  std::optional<RunLayout> layout_;  // once the number of units is known (connect)
-  std::vector<std::unique_ptr<UnitRun>> units_;
-  std::vector<std::unique_ptr<LineRun>> lines_;
-  std::unique_ptr<RawRecorder> gnss_raw_;
-  std::unique_ptr<sensors::Gnss> gnss_;
-  std::unique_ptr<StreamLogger> logger_;  // every streaming device
+  Session session_;                           // connect's: what the run talks to
+  std::unique_ptr<StreamLogger> logger_;      // every streaming device
   core::Thread poller_;
   std::atomic<bool> logging_{true};
 
-  // What the loggers collect, under m_.
-  std::mutex m_;
-  std::optional<TableSample> last_poll_;  // every poll is in raw/table_polls.csv (poll_log_)
-  size_t n_table_polls_ = 0;
-  std::unique_ptr<TablePollLog> poll_log_;
-  int running_fd_ = -1;  // the lock on RUN/.running while the run lives  // raw/table_polls.csv:
-                         // the truth, should the run die
-  std::optional<turntable::TableState> latest_;
-  std::vector<sensors::GnssFix> fixes_;
-  std::vector<StepStart> step_starts_;  // steps.csv: the report's timeline
+  std::mutex m_;     // what the loggers and the engine share
+  Capture capture_;  // what the loggers collect (under m_ while they run)
+  std::optional<turntable::TableState> latest_;  // the table as last polled
   double last_poll_ok_s_ = 0;
   double command_t_s_ = -core::kNever;  // the last command: polls after it show what it did
   bool wake_after_command_ = false;     // wake the engine at the first such poll
   std::string failure_;                 // the first failure: ends the run ABORTED
+  int running_fd_ = -1;                 // the lock on RUN/.running while the run lives
 
   std::array<double, 3> at_{0, 0, 0};  // where the table stands between steps
-  sensors::StreamStats gnss_stats_;
   double simulated_s_ = 0, live_wall_s_ = 0;
 };
 

@@ -393,7 +393,7 @@ RunResult Run::execute() {
     end(f.empty() ? Outcome::kError : Outcome::kAborted, f.empty() ? e.what() : f);
   }
   teardown();
-  analyse(write_files());
+  analyse(write_files(std::move(capture_)));  // the loggers are done with it
   record();
   return result_;
 }
@@ -556,7 +556,7 @@ BenchDevices Run::hardware_devices() const {
 void Run::connect() {
   stage("connect");
   core::Clock& clock = *clock_;
-  field_ = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
+  session_.field = std::make_unique<analysis::ReferenceField>(app::magnetic_dir());
   // With --sim the devices are the simulated world's, and a station file gives the run its ID.
   BenchDevices dev = opt_.sim ? BenchDevices{} : hardware_devices();
   if (plan_.station_file) {
@@ -574,22 +574,22 @@ void Run::connect() {
                           ? nlohmann::json{{"kind", "lockstep"}, {"pace", opt_.time_scale}}
                           : nlohmann::json{{"kind", "wall"}, {"scale", opt_.wall_clock_scale}};
     // --sim with --turntable can://IF: the simulated drives serve on that CAN bus.
-    world_ =
-        std::make_unique<SimWorld>(plan_.sim_config, clock, *field_, opt_.seed, opt_.turntable_uri);
-    world_->start();
-    if (opt_.on_sim_started) opt_.on_sim_started(*world_);
+    session_.world = std::make_unique<SimWorld>(plan_.sim_config, clock, *session_.field, opt_.seed,
+                                                opt_.turntable_uri);
+    session_.world->start();
+    if (opt_.on_sim_started) opt_.on_sim_started(*session_.world);
     for (const auto& ev : opt_.sim_events) {
-      sim_events_.push_back(
-          std::make_unique<core::Timer>(clock, "sim event", [&w = *world_, fn = ev.fn] { fn(w); }));
-      sim_events_.back()->arm(ev.t_s);
+      session_.sim_events.push_back(std::make_unique<core::Timer>(
+          clock, "sim event", [&w = *session_.world, fn = ev.fn] { fn(w); }));
+      session_.sim_events.back()->arm(ev.t_s);
     }
-    turntable_uri = world_->turntable_uri();
-    for (size_t i = 0; i < world_->magnetometers(); ++i) {
-      mag_devs.push_back(world_->magnetometer_path(i));
+    turntable_uri = session_.world->turntable_uri();
+    for (size_t i = 0; i < session_.world->magnetometers(); ++i) {
+      mag_devs.push_back(session_.world->magnetometer_path(i));
       mag_bauds.push_back(plan_.sim_config.units[i].baud);
-      mag_ids.push_back(world_->magnetometer_bus_id(i));
+      mag_ids.push_back(session_.world->magnetometer_bus_id(i));
     }
-    gnss_dev = world_->gnss_path();
+    gnss_dev = session_.world->gnss_path();
   }
   if (mag_devs.empty()) throw ProfileError("no magnetometer: give --hmr2300r DEV");
   const auto& model = sensors::magnetometer_model(plan_.profile.mag.model);
@@ -602,30 +602,30 @@ void Run::connect() {
       throw ProfileError("magnetometer port " + mag_devs[i] +
                          " given twice (one unit a port, or units with their own IDs on a bus)");
   }
-  layout_.emplace(plan_.dir, mag_devs.size());
+  session_.layout.emplace(plan_.dir, mag_devs.size());
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
     u->rate_hz = plan_.profile.mag.rate_hz;
     if (mag_ids[i] >= 0) {                    // on a shared line: with the other units of that line
       const std::string& port = mag_devs[i];  // clang 14 captures no structured binding
-      auto it = std::find_if(lines_.begin(), lines_.end(),
+      auto it = std::find_if(session_.lines.begin(), session_.lines.end(),
                              [&](const auto& l) { return l->device == port; });
-      if (it == lines_.end()) {
-        lines_.push_back(std::make_unique<LineRun>());
-        lines_.back()->device = mag_devs[i];
-        it = lines_.end() - 1;
+      if (it == session_.lines.end()) {
+        session_.lines.push_back(std::make_unique<LineRun>());
+        session_.lines.back()->device = mag_devs[i];
+        it = session_.lines.end() - 1;
       }
-      u->line = static_cast<int>(it - lines_.begin());
+      u->line = static_cast<int>(it - session_.lines.begin());
       u->on_line = (*it)->units.size();
       (*it)->units.push_back(u.get());
     }
-    u->raw = std::make_unique<RawRecorder>(layout_->first_capture(i, model.name));
-    units_.push_back(std::move(u));
+    u->raw = std::make_unique<RawRecorder>(session_.layout->first_capture(i, model.name));
+    session_.units.push_back(std::move(u));
   }
   nlohmann::json devs = {{"turntable", turntable_uri}, {plan_.profile.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
-  if (layout_->one_unit()) devs[model.name] = mag_devs[0];
+  if (session_.layout->one_unit()) devs[model.name] = mag_devs[0];
   manifest_.host["devices"] = devs;
   std::string line = "connecting: turntable " + turntable_uri + ", ";
   for (const auto& d : mag_devs) line += model.display + " " + d + ", ";
@@ -634,11 +634,11 @@ void Run::connect() {
   // Real hardware: the lab's own envelope was checked in prepare, before a folder existed.
   if (!plan_.table_config.empty())
     manifest_.table_config = fs::absolute(plan_.table_config).string();
-  table_ = turntable::make_turntable_client(turntable_uri, &clock);
-  table_->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
-  heartbeat_ = std::make_unique<turntable::Heartbeat>(*table_, clock, 0.2);
+  session_.table = turntable::make_turntable_client(turntable_uri, &clock);
+  session_.table->connect(kWatchdog_s);  // the controller stops the table if the bench is silent
+  session_.heartbeat = std::make_unique<turntable::Heartbeat>(*session_.table, clock, 0.2);
   for (int a = 0; a < 3; ++a) {
-    const auto& l = table_->limits()[a];
+    const auto& l = session_.table->limits()[a];
     char window[64] = "continuous";
     if (!l.continuous)
       std::snprintf(window, sizeof window, "[%.3f, %.3f] deg", l.min_deg, l.max_deg);
@@ -650,10 +650,10 @@ void Run::connect() {
     detail(b);
   }
   // Limits are checked before anything moves: a profile beyond them is refused with its step.
-  check_against_limits(plan_.profile, table_->limits());
+  check_against_limits(plan_.profile, session_.table->limits());
   if (!opt_.sim && !opt_.confirm_motion(plan_.profile, turntable_uri))
     throw Abort("motion not confirmed by the operator: nothing moved");
-  gnss_dev_ = gnss_dev;
+  session_.gnss_dev = gnss_dev;
 }
 
 // ---- configure sensors: each unit identified by the serial number it reports
@@ -665,7 +665,7 @@ void Run::configure_sensors() {
   std::set<std::string> serials;
   std::vector<Manifest::Unit> units;
   // Units on shared lines: identified and set for polling, one line at a time.
-  for (auto& lp : lines_) {
+  for (auto& lp : session_.lines) {
     LineRun& line = *lp;
     if (!model.open_bus)
       throw ProfileError(model.display + " units cannot share a line (" + line.device + ")");
@@ -697,8 +697,8 @@ void Run::configure_sensors() {
                   plan_.profile.mag.rate_hz);
     emit([&](RunObserver& o) { o.on_line(b); });
   }
-  for (size_t i = 0; i < units_.size(); ++i) {
-    UnitRun& u = *units_[i];
+  for (size_t i = 0; i < session_.units.size(); ++i) {
+    UnitRun& u = *session_.units[i];
     RawRecorder& raw = *u.raw;
     if (u.line < 0) {
       u.mag = model.open(u.port, clock,
@@ -711,15 +711,15 @@ void Run::configure_sensors() {
     if (!serials.insert(u.serial).second)
       throw ProfileError(u.mag->describe() + " reports serial number " + u.serial +
                          ", as another unit on this run does: two units cannot be told apart");
-    u.dir = layout_->unit_dir(u.serial);
-    if (const fs::path to = layout_->unit_capture(u.serial, model.name);
-        to != layout_->first_capture(i, model.name))
+    u.dir = session_.layout->unit_dir(u.serial);
+    if (const fs::path to = session_.layout->unit_capture(u.serial, model.name);
+        to != session_.layout->first_capture(i, model.name))
       u.raw->move_to(to);
     if (u.mag) u.mag->configure(plan_.profile.mag);
     Manifest::Unit mu;
     mu.serial = u.serial;
     mu.model = model.name;
-    mu.dir = layout_->unit_dir_name(u.serial);
+    mu.dir = session_.layout->unit_dir_name(u.serial);
     mu.rate_hz = u.rate_hz;
     if (u.line >= 0) mu.line_device_id = u.port.device_id;
     units.push_back(std::move(mu));
@@ -735,25 +735,26 @@ void Run::configure_sensors() {
   // anything moves (unless the station declares typed values fixture or batch IDs).
   if (opt_.unit != "unknown") {
     const std::string typed_id = opt_.typed_id == "fixture" ? "fixture" : typed_id_;
-    const bool one = units_.size() == 1;
-    if (one && typed_id == "serial" && opt_.unit != units_[0]->serial)
-      throw ProfileError(units_[0]->mag ? units_[0]->mag->describe() + " reports serial number " +
-                                              units_[0]->serial + ", not '" + opt_.unit +
-                                              "' as typed: scan or type the unit's own serial, or "
-                                              "let a station file declare typed values fixture "
-                                              "IDs (typed_id: fixture)"
-                                        : "the unit's serial number is unknown");
+    const bool one = session_.units.size() == 1;
+    if (one && typed_id == "serial" && opt_.unit != session_.units[0]->serial)
+      throw ProfileError(session_.units[0]->mag
+                             ? session_.units[0]->mag->describe() + " reports serial number " +
+                                   session_.units[0]->serial + ", not '" + opt_.unit +
+                                   "' as typed: scan or type the unit's own serial, or "
+                                   "let a station file declare typed values fixture "
+                                   "IDs (typed_id: fixture)"
+                             : "the unit's serial number is unknown");
     if (!one || typed_id == "fixture") manifest_.fixture_id = opt_.unit;
   }
-  gnss_raw_ = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
-  RawRecorder& graw = *gnss_raw_;
-  gnss_ = sensors::gnss_model(plan_.profile.gnss.model)
-              .open(gnss_dev_, opt_.gnss_baud, clock,
-                    [&graw](const uint8_t* d, size_t n, double t) { graw.write(d, n, t); });
+  session_.gnss_raw = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
+  RawRecorder& graw = *session_.gnss_raw;
+  session_.gnss = sensors::gnss_model(plan_.profile.gnss.model)
+                      .open(session_.gnss_dev, opt_.gnss_baud, clock,
+                            [&graw](const uint8_t* d, size_t n, double t) { graw.write(d, n, t); });
   std::vector<sensors::GnssFix> during;
-  gnss_->configure(plan_.profile.gnss, during);
-  fixes_.insert(fixes_.end(), during.begin(), during.end());
-  manifest_.gnss = {plan_.profile.gnss.rate_hz, gnss_->baud(), plan_.profile.gnss.output};
+  session_.gnss->configure(plan_.profile.gnss, during);
+  capture_.fixes.insert(capture_.fixes.end(), during.begin(), during.end());
+  manifest_.gnss = {plan_.profile.gnss.rate_hz, session_.gnss->baud(), plan_.profile.gnss.output};
 }
 
 // ---- start logging: the table poller, one stream logger per device
@@ -761,7 +762,7 @@ void Run::configure_sensors() {
 void Run::start_logging() {
   stage("start logging");
   core::Clock& clock = *clock_;
-  poll_log_ = std::make_unique<TablePollLog>((plan_.dir / "raw/table_polls.csv").string());
+  capture_.poll_log = std::make_unique<TablePollLog>((plan_.dir / "raw/table_polls.csv").string());
   // Samples grow in place, reserved from the profile's nominal length with a margin:
   // pages are touched only as samples come, where a vector that doubles holds both copies at once
   // (an 8 h run's 140 MB of samples twice). Capped: beyond a day the vector grows as before.
@@ -769,9 +770,9 @@ void Run::start_logging() {
   auto expected = [&](double rate_hz) {
     return static_cast<size_t>(std::min(expected_s, 86400.0) * rate_hz);
   };
-  for (auto& up : units_) up->samples.reserve(expected(up->rate_hz));
+  for (auto& up : session_.units) up->samples.reserve(expected(up->rate_hz));
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
-  for (auto& lp : lines_) {
+  for (auto& lp : session_.lines) {
     LineRun& line = *lp;
     line.bus->start();
     for (size_t k = 0; k < line.units.size(); ++k)
@@ -780,7 +781,7 @@ void Run::start_logging() {
         core::Thread(clock, "RS-485 poller " + line.device, [this, &line] { poll_line(line); });
   }
   std::vector<StreamLogger::Stream> streams;
-  for (auto& up : units_) {
+  for (auto& up : session_.units) {
     UnitRun& u = *up;
     if (!u.mag) continue;  // polled on its line
     u.mag->start();
@@ -799,11 +800,11 @@ void Run::start_logging() {
         [this, &u](const std::string& why) { unit_failed(u, why); }));
   }
   streams.push_back(StreamLogger::of<sensors::Gnss, sensors::GnssFix>(
-      "BN-250", *gnss_, kGnssSilence_s,
+      "BN-250", *session_.gnss, kGnssSilence_s,
       [this](std::vector<sensors::GnssFix>& got) {
         {
           std::lock_guard<std::mutex> g(m_);
-          fixes_.insert(fixes_.end(), got.begin(), got.end());
+          capture_.fixes.insert(capture_.fixes.end(), got.begin(), got.end());
         }
         emit([&](RunObserver& o) { o.on_gnss(got); });
       },
@@ -820,7 +821,7 @@ void Run::poll_table() {
   uint64_t signature = 0;
   while (logging_) {
     try {
-      const auto s = table_->poll();
+      const auto s = session_.table->poll();
       const double t_rx = clock.now_s();
       TableSample ts{t_rx, s.controller_time_s, {}, {}, {}};
       uint64_t sig = 0;  // what the engine waits on: status, mode, at rest, at the target
@@ -835,7 +836,7 @@ void Run::poll_table() {
         sig = sig * 4 + (s.axes[a].rate_dps == 0) * 2u +
               (std::abs(s.axes[a].position_deg - s.axes[a].target_deg) < 0.01);
         if (s.axes[a].faulted()) {
-          const std::string detail = table_->fault_detail(a);
+          const std::string detail = session_.table->fault_detail(a);
           fail(std::string("turntable ") + turntable::kAxisNames[a] +
                " axis fault: " + turntable::fault_name(s.axes[a].fault) +
                (detail.empty() ? "" : " (" + detail + ")"));
@@ -851,17 +852,18 @@ void Run::poll_table() {
                           ? "off"
                           : (std::to_string(s.table.watchdog_timeout_s) + " s").c_str());
         fail(std::string("turntable: its watchdog was changed behind the run's back (") + b +
-             "): another client wrote to " + table_->describe() + "; the table was stopped");
+             "): another client wrote to " + session_.table->describe() +
+             "; the table was stopped");
       } else if (!s.table.remote) {
         fail(
             "turntable: remote mode was switched off behind the run's back (another client, or "
             "the controller's panel): the table was stopped");
       }
-      if (poll_log_) poll_log_->write(ts);
+      if (capture_.poll_log) capture_.poll_log->write(ts);
       emit([&](RunObserver& o) { o.on_table(t_rx, ts.pos_deg); });
       std::lock_guard<std::mutex> g(m_);
       last_poll_ok_s_ = t_rx;
-      last_poll_ = ts, ++n_table_polls_;  // all of them are in poll_log_
+      capture_.last_poll = ts, ++capture_.n_table_polls;  // all of them are in capture_.poll_log
       latest_ = s;
       const bool after_command = wake_after_command_ && t_rx > command_t_s_;
       if (after_command) wake_after_command_ = false;
@@ -927,7 +929,7 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
   {
     std::lock_guard<std::mutex> g(m_);
     u.failure = why;
-    for (const auto& o : units_) all = all && !o->failure.empty();
+    for (const auto& o : session_.units) all = all && !o->failure.empty();
   }
   emit([&](RunObserver& o) { o.on_unit_failed(u.serial, why); });
   // One unit alone, every unit, or a profile that says so: the run stops.
@@ -939,14 +941,14 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
 void Run::check_abort() {
   if (stop_->requested()) throw Abort(stop_->reason());
   if (auto f = failed(); !f.empty()) throw Abort(f);
-  if (heartbeat_ && heartbeat_->failed())
-    throw Abort("turntable link lost: " + heartbeat_->error());
+  if (session_.heartbeat && session_.heartbeat->failed())
+    throw Abort("turntable link lost: " + session_.heartbeat->error());
   if (const double silent = link_silence_s(); silent > 1.0) {
     // Silence is the link's fault only if the controller does not answer now: a process that was
     // held up (stopped, starved) finds it there, with the cause it latched meanwhile.
     std::optional<turntable::TableState> now;
     try {
-      now = table_->poll();
+      now = session_.table->poll();
     } catch (const std::exception&) {
     }
     if (!now) throw link_lost(silent);
@@ -969,13 +971,14 @@ void Run::check_abort() {
 
 double Run::link_silence_s() {
   std::lock_guard<std::mutex> g(m_);
-  return !last_poll_ ? 0.0 : clock_->now_s() - last_poll_ok_s_;
+  return !capture_.last_poll ? 0.0 : clock_->now_s() - last_poll_ok_s_;
 }
 
 Abort Run::link_lost(double silent_s) const {
   char b[64];
   std::snprintf(b, sizeof b, "%.1f", silent_s);
-  return Abort("turntable link lost: no reply from " + table_->describe() + " for " + b + " s");
+  return Abort("turntable link lost: no reply from " + session_.table->describe() + " for " + b +
+               " s");
 }
 
 void Run::wait_event(double t_end) {
@@ -1001,7 +1004,7 @@ void Run::commanded() {
 
 std::optional<turntable::TableState> Run::fresh_state() {
   std::lock_guard<std::mutex> g(m_);
-  if (!last_poll_ || !(last_poll_->t_rx_s > command_t_s_)) return std::nullopt;
+  if (!capture_.last_poll || !(capture_.last_poll->t_rx_s > command_t_s_)) return std::nullopt;
   return latest_;
 }
 
@@ -1035,7 +1038,7 @@ void Run::home() {
   for (int a = 0; a < 3; ++a) {
     AxisCommand c;
     c.command = Command::kHome;
-    table_->command(a, c);
+    session_.table->command(a, c);
   }
   // Homing runs at half the maximum rate and acceleration of each axis.
   double home_s = 2.0;
@@ -1045,7 +1048,7 @@ void Run::home() {
     s = latest_;
   }
   for (int a = 0; a < 3; ++a) {
-    const auto& l = table_->limits()[a];
+    const auto& l = session_.table->limits()[a];
     const double from = s ? s->axes[a].position_deg : 0.0;
     home_s = std::max(home_s, move_time_s(from, l.max_rate_dps / 2, l.max_accel_dps2 / 2));
   }
@@ -1058,17 +1061,17 @@ void Run::execute_step(size_t i) {
   std::vector<std::pair<size_t, uint64_t>> counts;
   {
     std::lock_guard<std::mutex> g(m_);
-    for (const auto& u : units_)
+    for (const auto& u : session_.units)
       counts.emplace_back(u->samples.size(), u->mag ? u->mag->stats().dropped_bytes : 0);
   }
-  for (size_t k = 0; k < units_.size(); ++k)
+  for (size_t k = 0; k < session_.units.size(); ++k)
     emit([&](RunObserver& o) {
-      o.on_samples(units_[k]->serial, counts[k].first, counts[k].second);
+      o.on_samples(session_.units[k]->serial, counts[k].first, counts[k].second);
     });
   const std::string label = step_label(st);
   const double t = clock_->now_s(), total = plan_.profile.nominal_duration_s();
   emit([&](RunObserver& o) { o.on_step(i + 1, plan_.profile.steps.size(), label, t, total); });
-  step_starts_.push_back({i + 1, st.line, label, t, step_kind_name(st.kind)});
+  capture_.step_starts.push_back({i + 1, st.line, label, t, step_kind_name(st.kind)});
   check_abort();
   const std::string where = plan_.profile.file + ":" + std::to_string(st.line) + ": ";
   switch (st.kind) {
@@ -1081,7 +1084,7 @@ void Run::execute_step(size_t i) {
         c.target_deg = st.target_deg[a];
         c.rate_dps = st.rate_dps;
         c.accel_dps2 = st.accel_dps2;
-        table_->command(a, c);
+        session_.table->command(a, c);
         t_move =
             std::max(t_move, move_time_s(st.target_deg[a] - at_[a], st.rate_dps, st.accel_dps2));
       }
@@ -1093,12 +1096,12 @@ void Run::execute_step(size_t i) {
       wait_until_s(clock_->now_s() + st.duration_s);
       break;
     case Step::Kind::kRate: {
-      table_->command(
+      session_.table->command(
           st.axis,
           {.command = Command::kRate, .rate_dps = st.rate_dps, .accel_dps2 = st.accel_dps2});
       wait_until_s(clock_->now_s() + st.duration_s);
       commanded();
-      table_->command(st.axis, {.command = Command::kStop, .accel_dps2 = st.accel_dps2});
+      session_.table->command(st.axis, {.command = Command::kStop, .accel_dps2 = st.accel_dps2});
       // At rest where it stopped; the next move is absolute.
       const double t_end = clock_->now_s() + std::abs(st.rate_dps) / st.accel_dps2 + 2.0;
       while (true) {
@@ -1115,18 +1118,18 @@ void Run::execute_step(size_t i) {
       break;
     }
     case Step::Kind::kSine: {
-      table_->command(st.axis, {.command = Command::kSine,
-                                .target_deg = st.offset_deg,
-                                .amplitude_deg = st.amplitude_deg,
-                                .frequency_hz = st.frequency_hz});
+      session_.table->command(st.axis, {.command = Command::kSine,
+                                        .target_deg = st.offset_deg,
+                                        .amplitude_deg = st.amplitude_deg,
+                                        .frequency_hz = st.frequency_hz});
       wait_until_s(clock_->now_s() + st.duration_s);
       // Back to the offset so the next step starts from a known place.
-      const auto& lim = table_->limits()[st.axis];
+      const auto& lim = session_.table->limits()[st.axis];
       commanded();
-      table_->command(st.axis, {.command = Command::kMove,
-                                .target_deg = st.offset_deg,
-                                .rate_dps = lim.max_rate_dps,
-                                .accel_dps2 = lim.max_accel_dps2});
+      session_.table->command(st.axis, {.command = Command::kMove,
+                                        .target_deg = st.offset_deg,
+                                        .rate_dps = lim.max_rate_dps,
+                                        .accel_dps2 = lim.max_accel_dps2});
       std::array<double, 3> tgt = at_;
       tgt[st.axis] = st.offset_deg;
       wait_in_position(tgt, 10.0, where + "sine return");
@@ -1140,38 +1143,40 @@ void Run::execute_step(size_t i) {
 
 void Run::teardown() {
   stage("teardown");
-  if (table_) table_->stop_all();
-  for (auto& u : units_)
+  if (session_.table) session_.table->stop_all();
+  for (auto& u : session_.units)
     if (u->mag) u->mag->stop();
   logging_ = false;
   if (logger_) logger_->stop();
-  for (auto& l : lines_) l->poller.join();
+  for (auto& l : session_.lines) l->poller.join();
   poller_.join();
-  heartbeat_.reset();
-  if (table_) table_->release();  // the next run finds the controller as this one found it
-  sim_events_.clear();
-  for (auto& u : units_)
+  session_.heartbeat.reset();
+  if (session_.table)
+    session_.table->release();  // the next run finds the controller as this one found it
+  session_.sim_events.clear();
+  for (auto& u : session_.units)
     if (u->mag) u->stats = u->mag->stats();
-  for (auto& l : lines_)
+  for (auto& l : session_.lines)
     if (l->bus)
       for (size_t k = 0; k < l->units.size(); ++k) l->units[k]->stats = l->bus->stats(k);
-  if (gnss_) {
-    gnss_->flush(fixes_);  // the epoch still open when logging stopped, as replay ends a capture
-    gnss_stats_ = gnss_->stats();
+  if (session_.gnss) {
+    session_.gnss->flush(
+        capture_.fixes);  // the epoch still open when logging stopped, as replay ends a capture
+    capture_.gnss_stats = session_.gnss->stats();
   }
   simulated_s_ = clock_->now_s();
   // What the simulated units had sent when logging stopped (a sample still in a unit's UART at
   // ESC was never sent; one that arrives while the devices are given back is not this run's).
-  if (world_)
-    for (size_t i = 0; i < units_.size() && i < world_->magnetometers(); ++i)
-      units_[i]->sent = world_->magnetometer(i).samples_sent();
+  if (session_.world)
+    for (size_t i = 0; i < session_.units.size() && i < session_.world->magnetometers(); ++i)
+      session_.units[i]->sent = session_.world->magnetometer(i).samples_sent();
   // The devices back as this run found them (stored settings, saved configuration), outside the
   // captures: the next unit of a shift finds the bench as the first did.
-  for (auto& u : units_)
+  for (auto& u : session_.units)
     if (u->raw) u->raw->close();
-  if (gnss_raw_) gnss_raw_->close();
+  if (session_.gnss_raw) session_.gnss_raw->close();
   release_devices();
-  if (world_) world_->stop();
+  if (session_.world) session_.world->stop();
   engine_.reset();
   live_wall_s_ =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start_).count();
@@ -1196,22 +1201,22 @@ void Run::release_devices() {
       done.notify_all();
     });
   };
-  for (auto& u : units_)
+  for (auto& u : session_.units)
     if (u->mag)
       give_back(u->serial, [&u] {
         u->mag->release();
         u->mag.reset();
       });
-  for (auto& l : lines_)
+  for (auto& l : session_.lines)
     if (l->bus)
       give_back(l->device, [&l] {
         l->bus->release();
         l->bus.reset();
       });
-  if (gnss_)
+  if (session_.gnss)
     give_back("receiver", [this] {
-      gnss_->release();
-      gnss_.reset();
+      session_.gnss->release();
+      session_.gnss.reset();
     });
   std::unique_lock<std::mutex> lk(m);
   done.wait_until(lk, core::kNever, [&] { return left == 0; });
@@ -1219,26 +1224,27 @@ void Run::release_devices() {
 
 // ---- write files: the run's artefacts (replay reads them again)
 
-WrittenRun Run::write_files() {
+WrittenRun Run::write_files(Capture capture) {
   stage("write files");
   WrittenRun written;
-  std::vector<size_t> sample_counts(units_.size(), 0);
+  std::vector<size_t> sample_counts(session_.units.size(), 0);
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
     // From the poll log rather than held polls: a long run's polls (88 bytes each, 25 a second)
     // are not in memory beside the table they become.
-    poll_log_.reset();  // closed: the poller has stopped (stop_logging), every poll is written
-    const fs::path poll_log =
-        plan_.dir / "raw/table_polls.csv";  // none: the run never started logging
+    // Closed: the poller has stopped (teardown), every poll is written.
+    capture.poll_log.reset();
+    // None: the run never started logging.
+    const fs::path poll_log = plan_.dir / "raw/table_polls.csv";
     app::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
     app::write_csv(derived_csv(plan_.dir.string(), "table.csv", opt_.compress), tab);
     written.table = app::as_written(std::move(tab));
-    write_gnss_file(plan_.dir.string(), fixes_);
-    write_steps((plan_.dir / "steps.csv").string(), step_starts_);  // the report's timeline
-    std::vector<std::string> errors(units_.size());
-    for_each_unit_in_parallel(units_.size(), [&](size_t i) {
-      UnitRun& u = *units_[i];
+    write_gnss_file(plan_.dir.string(), capture.fixes);
+    write_steps((plan_.dir / "steps.csv").string(), capture.step_starts);  // the report's timeline
+    std::vector<std::string> errors(session_.units.size());
+    for_each_unit_in_parallel(session_.units.size(), [&](size_t i) {
+      UnitRun& u = *session_.units[i];
       if (u.dir.empty()) return;  // not accepted as a unit of the run: nothing of it to write
       try {
         fs::create_directories(u.dir);
@@ -1257,14 +1263,14 @@ WrittenRun Run::write_files() {
     end(Outcome::kError, std::string("writing the run's files: ") + e.what());
   }
   manifest_.simulated_seconds = simulated_s_;
-  for (size_t i = 0; i < units_.size(); ++i) {
-    const UnitRun& u = *units_[i];
+  for (size_t i = 0; i < session_.units.size(); ++i) {
+    const UnitRun& u = *session_.units[i];
     if (u.dir.empty()) continue;
     nlohmann::json counts = {{"mag_samples", std::max(sample_counts[i], u.samples.size())},
                              {"mag_dropped_bytes", u.stats.dropped_bytes},
                              {"mag_resyncs", u.stats.resyncs},
                              {"mag_lines_skipped", u.stats.lines_skipped}};
-    if (world_) counts["mag_samples_sent"] = u.sent;
+    if (session_.world) counts["mag_samples_sent"] = u.sent;
     if (manifest_.units && i < manifest_.units->size()) {
       auto& mu = (*manifest_.units)[i];
       mu.counts = counts;
@@ -1273,24 +1279,25 @@ WrittenRun Run::write_files() {
     written.units.push_back({u.serial, u.dir, u.rate_hz, std::move(counts), u.failure});
   }
   note_captures();
-  manifest_.counts = {{"gnss_fixes", fixes_.size()},
-                      {"gnss_bad_checksum", gnss_stats_.bad_checksum},
-                      {"table_polls", n_table_polls_}};
+  manifest_.counts = {{"gnss_fixes", capture.fixes.size()},
+                      {"gnss_bad_checksum", capture.gnss_stats.bad_checksum},
+                      {"table_polls", capture.n_table_polls}};
   detail("counts: " + manifest_.counts_json().dump());
-  written.fixes = std::move(fixes_);
+  written.fixes = std::move(capture.fixes);
   return written;
 }
 
 // Where each capture is and where its stream starts: in the manifest from the start of logging on,
 // so that a run whose process dies can be recovered from what it names.
 void Run::note_captures() {
-  for (size_t i = 0; manifest_.units && i < units_.size() && i < manifest_.units->size(); ++i) {
-    const UnitRun& u = *units_[i];
+  for (size_t i = 0; manifest_.units && i < session_.units.size() && i < manifest_.units->size();
+       ++i) {
+    const UnitRun& u = *session_.units[i];
     (*manifest_.units)[i].raw = Manifest::Capture{"raw/" + plan_.profile.mag.model + ".bin",
                                                   u.raw ? u.raw->bytes() : 0, u.stream_start};
   }
-  manifest_.gnss_raw =
-      Manifest::Capture{gnss_capture_file(plan_.profile), gnss_raw_ ? gnss_raw_->bytes() : 0, {}};
+  manifest_.gnss_raw = Manifest::Capture{
+      gnss_capture_file(plan_.profile), session_.gnss_raw ? session_.gnss_raw->bytes() : 0, {}};
 }
 
 // ---- analyse: each unit on its own; the run's verdict is the worst unit's
@@ -1385,12 +1392,12 @@ void Run::analyse(const WrittenRun& written) {
   // As written with the files; the analysis and the run's results read it, it changes no more here.
   const nlohmann::json manifest = manifest_.to_json();
   // A run that ended before its magnetometers were connected has no unit to place.
-  const RunLayout layout = layout_.value_or(RunLayout(plan_.dir, 0));
+  const RunLayout layout = session_.layout.value_or(RunLayout(plan_.dir, 0));
   AnalysisInputs in{.profile = plan_.profile,
                     .layout = layout,
                     .manifest = manifest,
                     .table = written.table,
-                    .field = field_.get(),
+                    .field = session_.field.get(),
                     .site = std::nullopt,  // below
                     .site_error = "",
                     .ended = outcome_,
