@@ -1,7 +1,7 @@
 add_subdirectory(app)
 
 find_package(OpenSSL REQUIRED)
-add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/report3d.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station_file.cpp src/runlog.cpp src/manifest.cpp src/layout.cpp src/doctor.cpp)
+add_library(hilbench_bench STATIC src/profile.cpp src/simconfig.cpp src/simworld.cpp src/run.cpp src/analyze.cpp src/verdict.cpp src/measurements.cpp src/names.cpp src/validate.cpp src/report.cpp src/report_page.cpp src/report3d.cpp src/hash.cpp src/records.cpp src/runfiles.cpp src/station_file.cpp src/runlog.cpp src/manifest.cpp src/layout.cpp src/progress.cpp src/doctor.cpp)
 target_include_directories(hilbench_bench PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(hilbench_bench PUBLIC hilbench_core hilbench_app hilbench_analysis hilbench_turntable hilbench_sensors
   hilbench_records nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} PRIVATE hilbench_version_header yaml-cpp OpenSSL::Crypto spdlog::spdlog)

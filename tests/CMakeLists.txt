@@ -199,6 +199,19 @@ foreach(fmt binary ascii)
                    ${CMAKE_BINARY_DIR}/golden_${fmt}.csv ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/${fmt}.csv)
   set_tests_properties(cli_decode_hmr2300r_golden_${fmt}_compare PROPERTIES DEPENDS cli_decode_hmr2300r_golden_${fmt})
 endforeach()
+# A decode onto a full disk (/dev/full) fails naming the file; it once exited 0 with a short CSV.
+foreach(sensor hmr2300r bn250)
+  if(sensor STREQUAL "hmr2300r")
+    set(_capture ${CMAKE_CURRENT_SOURCE_DIR}/data/hmr2300r/binary.bin)
+  else()
+    set(_capture ${HILBENCH_FIXTURES_DIR}/gnss/neo-m8n.log)
+  endif()
+  add_test(NAME cli_decode_${sensor}_full_disk
+           COMMAND bash -c "! \"$0\" decode --sensor ${sensor} --input ${_capture} --output /dev/full --force"
+                   $<TARGET_FILE:hilbench>)
+  set_tests_properties(cli_decode_${sensor}_full_disk PROPERTIES
+                       PASS_REGULAR_EXPRESSION "hilbench: /dev/full: write failed \\(No space left on device\\)")
+endforeach()
 
 # The station stays reachable: slow-loris connections, a per-address cap, Host and token checks.
 add_test(NAME station_guard COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/station/test_station_guard.py

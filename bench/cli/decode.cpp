@@ -11,6 +11,7 @@
 #include "hilbench/app/csv.hpp"
 #include "hilbench/bench/runfiles.hpp"
 #include "hilbench/core/error.hpp"
+#include "hilbench/core/io.hpp"
 #include "hilbench/sensors/capture.hpp"
 
 namespace hilbench::cli {
@@ -44,6 +45,13 @@ Recorded recorded_capture(const fs::path& capture, fs::path& manifest) {
     return r;
   }
   return r;
+}
+
+// The CSV whole, or an error: a full disk must not leave a short file behind an exit status of 0.
+int finish(std::ofstream& o, const std::string& out) {
+  o.close();
+  if (!o) throw core::io_error(out, "write failed");
+  return 0;
 }
 
 int cmd_decode(const std::string& sensor, const std::string& format, const std::string& in,
@@ -104,7 +112,7 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
                  static_cast<unsigned long long>(st.dropped_bytes),
                  static_cast<unsigned long long>(st.resyncs),
                  static_cast<unsigned long long>(st.lines_skipped));
-    return 0;
+    return finish(o, out);
   }
   sensors::nmea::Stats st;
   sensors::ubx::Stats ust;
@@ -155,7 +163,7 @@ int cmd_decode(const std::string& sensor, const std::string& format, const std::
         static_cast<unsigned long long>(ust.nak), static_cast<unsigned long long>(ust.other),
         static_cast<unsigned long long>(ust.bad_checksum),
         static_cast<unsigned long long>(ust.too_long));
-  return 0;
+  return finish(o, out);
 }
 
 class DecodeCommand final : public Command {

@@ -7,6 +7,7 @@
 
 #include "command.hpp"
 #include "hilbench/app/paths.hpp"
+#include "hilbench/bench/progress.hpp"
 #include "hilbench/core/error.hpp"
 
 namespace hilbench::cli {
@@ -63,8 +64,8 @@ class RunCommand final : public Command {
     sub_.add_option("--station", ro_.station,
                     "Test station ID (default: the station file's, else unknown)");
     sub_.add_option("--operator", ro_.operator_name, "Operator name")->default_val("unknown");
-    auto* quiet = sub_.add_flag("--quiet", ro_.quiet, "No progress display (warnings still)");
-    sub_.add_flag("--verbose", ro_.verbose,
+    auto* quiet = sub_.add_flag("--quiet", quiet_, "No progress display (warnings still)");
+    sub_.add_flag("--verbose", verbose_,
                   "Show the detail run.log keeps (limits read, units identified, counts, each "
                   "measurement)")
         ->excludes(quiet);
@@ -116,12 +117,14 @@ class RunCommand final : public Command {
       return answer == "yes";
     };
     ro_.stop = signal_stop();
+    bench::TerminalProgress progress(quiet_, verbose_);
+    ro_.observers.insert(ro_.observers.begin(), &progress);
     return print_result(bench::run_profile(ro_));
   }
 
  private:
   bench::RunOptions ro_;
-  bool yes_ = false;
+  bool yes_ = false, quiet_ = false, verbose_ = false;
   CLI::Option *tt_ = nullptr, *hm_ = nullptr, *bn_ = nullptr, *st_ = nullptr, *db_ = nullptr;
 };
 
@@ -142,6 +145,8 @@ class DemoCommand final : public Command {
     fs::create_directories("runs");
     ro_.out_dir = fresh_run_dir("runs");
     ro_.stop = signal_stop();
+    bench::TerminalProgress progress(false, false);
+    ro_.observers.insert(ro_.observers.begin(), &progress);
     return print_result(bench::run_profile(ro_));
   }
 

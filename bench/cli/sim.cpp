@@ -94,8 +94,7 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
   // The simulated table's limits, as a table config beside the station file (the sim config may
   // leave them at their defaults).
   {
-    std::ofstream t(table_file_);
-    t << "# Written by hilbench sim bench: the simulated table's limits.\nturntable:\n";
+    std::string t = "# Written by hilbench sim bench: the simulated table's limits.\nturntable:\n";
     const char* axes[3] = {"roll", "pitch", "yaw"};
     char b[200];
     for (int a = 0; a < 3; ++a) {
@@ -105,9 +104,9 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
                     "max_accel_dps2: %.17g}\n",
                     axes[a], l.min_deg, l.max_deg, l.continuous ? "true" : "false", l.max_rate_dps,
                     l.max_accel_dps2);
-      t << b;
+      t += b;
     }
-    if (!t) throw core::io_error(table_file_, "cannot write");
+    core::write_file(table_file_, t);
   }
   yaml +=
       "table_config: " + fs::absolute(table_file_).string() + "  # the simulated table's limits\n";
@@ -118,7 +117,8 @@ SimBench::SimBench(const std::string& station_file, const std::string& sim_confi
                 : "  - {bus: " + world.magnetometer_path(i) +
                       ", device_id: " + std::to_string(world.magnetometer_bus_id(i)) + "}\n";
   yaml += "gnss: {port: " + world.gnss_path() + "}\n";
-  std::ofstream(station_file_) << yaml;
+  // Whole or not at all (written beside and renamed): whoever waits for the file reads it whole.
+  core::write_file(station_file_, yaml);
 }
 
 SimBench::~SimBench() {

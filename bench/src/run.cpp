@@ -84,62 +84,6 @@ std::string host_name() {
   return b;
 }
 
-// The terminal's progress line: one observer among others.
-class Progress final : public RunObserver {
- public:
-  Progress(bool quiet, bool verbose)
-      : quiet_(quiet), verbose_(verbose), tty_(isatty(STDERR_FILENO)) {}
-  void on_line(const std::string& s) override {
-    if (quiet_) return;
-    end_line();
-    std::fprintf(stderr, "%s\n", s.c_str());
-  }
-  void on_detail(const std::string& s) override {
-    if (verbose_) on_line(s);
-  }
-  void on_warning(const std::string& s) override {
-    end_line();
-    std::fprintf(stderr, "hilbench: warning: %s\n", s.c_str());
-  }
-  void on_samples(const std::string& unit, size_t n, uint64_t dropped) override {
-    samples_[unit] = {n, dropped};
-  }
-  void on_step(size_t i, size_t count, const std::string& what, double t_s,
-               double total_s) override {
-    if (quiet_) return;
-    size_t n = 0;
-    uint64_t dropped = 0;
-    for (const auto& [unit, s] : samples_) n += s.first, dropped += s.second;
-    char left[32] = "";
-    if (const double left_s = pace_.left_s(t_s, total_s); left_s >= 0)
-      std::snprintf(left, sizeof left, ", ~%.0f s left", left_s);
-    char b[240];
-    std::snprintf(
-        b, sizeof b, "step %zu/%zu %-28s t=%6.1f s%s  mag %zu samples%s, %llu dropped bytes", i,
-        count, what.c_str(), t_s, left, n,
-        samples_.size() > 1 ? (" (" + std::to_string(samples_.size()) + " units)").c_str() : "",
-        static_cast<unsigned long long>(dropped));
-    std::fprintf(stderr, tty_ ? "\r%s\033[K" : "%s\n", b);
-    open_ = tty_;
-  }
-  void on_unit_failed(const std::string& unit, const std::string& why) override {
-    on_line("unit " + unit + " stopped: " + why);
-  }
-  void on_stage(const std::string& stage) override {
-    if (stage == "teardown") end_line();
-  }
-
- private:
-  void end_line() {
-    if (open_) std::fprintf(stderr, "\n");
-    open_ = false;
-  }
-  bool quiet_, verbose_, tty_;
-  bool open_ = false;
-  WallPace pace_;
-  std::map<std::string, std::pair<size_t, uint64_t>> samples_;
-};
-
 // The production record: junit.xml and one database row per unit, whatever the outcome. A record
 // that cannot be written is reported, never a reason to lose the run folder.
 class Records final : public RunObserver {
@@ -353,12 +297,10 @@ void Run::warn(const std::string& text) {
 
 RunResult Run::execute() {
   prepare();
-  Progress progress(opt_.quiet, opt_.verbose);
   Records records(
       opt_.db_path, result_, [this](const std::string& s) { emit([&](auto& o) { o.on_line(s); }); },
       [this](const std::string& s) { detail(s); }, [this](const std::string& s) { warn(s); });
-  observers_ = {&progress};
-  for (RunObserver* o : opt_.observers) observers_.push_back(o);
+  observers_ = opt_.observers;
   observers_.push_back(&records);
   for (const auto& w : early_warnings_) warn(w);
   // The run's own log, once its folder is there (a folder that could not be made has none).
@@ -1305,7 +1247,7 @@ void Run::note_captures() {
 namespace {
 
 /// What every unit's analysis shares.
-struct AnalysisInputs {
+struct SharedInputs {
   const Profile& profile;
   const RunLayout& layout;
   const nlohmann::json& manifest;         // as written with the files
@@ -1326,8 +1268,7 @@ nlohmann::json unanalysed(Outcome outcome, const std::string& reason) {
 /// One unit's result: its analysis, or why it has none (the run ended early, or the unit stopped
 /// sending before the end). A stopped unit of several gets its own results.json saying so; a
 /// failure to write it is `unwritten`, a warning that ends nothing.
-UnitResult unit_result(const WrittenRun::Unit& u, const AnalysisInputs& in,
-                       std::string& unwritten) {
+UnitResult unit_result(const WrittenRun::Unit& u, const SharedInputs& in, std::string& unwritten) {
   UnitResult r;
   r.serial = u.serial;
   r.dir = fs::absolute(u.dir).string();
@@ -1393,15 +1334,15 @@ void Run::analyse(const WrittenRun& written) {
   const nlohmann::json manifest = manifest_.to_json();
   // A run that ended before its magnetometers were connected has no unit to place.
   const RunLayout layout = session_.layout.value_or(RunLayout(plan_.dir, 0));
-  AnalysisInputs in{.profile = plan_.profile,
-                    .layout = layout,
-                    .manifest = manifest,
-                    .table = written.table,
-                    .field = session_.field.get(),
-                    .site = std::nullopt,  // below
-                    .site_error = "",
-                    .ended = outcome_,
-                    .ended_why = reason_};
+  SharedInputs in{.profile = plan_.profile,
+                  .layout = layout,
+                  .manifest = manifest,
+                  .table = written.table,
+                  .field = session_.field.get(),
+                  .site = std::nullopt,  // below
+                  .site_error = "",
+                  .ended = outcome_,
+                  .ended_why = reason_};
   // The site the reference field is computed at; a run that ended early may have no dated fix,
   // which is then each unit's analysis error, never one that hides why the run ended.
   try {

@@ -27,6 +27,7 @@
 
 #include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
+#include "hilbench/bench/progress.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/core/error.hpp"
 #include "hilbench/version.hpp"
@@ -367,7 +368,6 @@ struct Server::Impl {
     o.profile_path = it->path;
     o.unit = unit;
     o.out_dir = self.opt_.new_run_dir();
-    o.quiet = true;
     o.observers = {&self.hub_};
     o.stop = run_stop = std::make_shared<bench::StopHandle>();
     o.confirm_motion = [this](const bench::Profile& p, const std::string& uri) {
@@ -386,8 +386,10 @@ struct Server::Impl {
     note(spdlog::level::info, "run " + run_id + ": unit " + unit + ", profile " + it->id +
                                   ", started from " + req.remote_addr);
     std::fflush(stdout);
-    runner = std::thread([this, o, run_id] {
+    runner = std::thread([this, o, run_id]() mutable {
       bench::RunResult r;
+      bench::TerminalProgress warnings(true, false);  // the page has the rest
+      o.observers.insert(o.observers.begin(), &warnings);
       try {
         r = bench::run_profile(o);
       } catch (const std::exception& e) {  // a profile refused before anything started

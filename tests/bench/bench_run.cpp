@@ -36,7 +36,6 @@ static void BM_Run(benchmark::State& state) {
     o.out_dir = "/tmp/hilbench_bench_run_" + std::to_string(::getpid()) + "_" + std::to_string(n++);
     std::filesystem::remove_all(o.out_dir);
     o.sim = true;
-    o.quiet = true;
     o.db_path.clear();
     o.wall_clock_scale = static_cast<double>(state.range(1));
     bench::RunResult r;
@@ -94,7 +93,6 @@ static void BM_Units(benchmark::State& state) {
         "/tmp/hilbench_bench_units_" + std::to_string(::getpid()) + "_" + std::to_string(n++);
     std::filesystem::remove_all(o.out_dir);
     o.sim = true;
-    o.quiet = true;
     o.db_path.clear();
     const auto r = bench::run_profile(o);
     const auto man = nlohmann::json::parse(std::ifstream(o.out_dir + "/manifest.json"));

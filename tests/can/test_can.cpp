@@ -339,7 +339,6 @@ bench::RunOptions can_run(const std::string& name, std::array<int, 3> nodes) {
   o.sim = true;
   o.turntable_uri = uri_for(nodes);
   o.seed = 5;
-  o.quiet = true;  // lockstep: the emulated guest's speed changes nothing of the run
   o.unit = "SN-CAN";
   o.station = "canvm";
   o.db_path = "/tmp/hilbench_can.db";

@@ -135,7 +135,6 @@ bench::RunOptions short_sim_run(const std::string& out, const std::string& db) {
   o.out_dir = out;
   o.sim = true;
   o.seed = 5;
-  o.quiet = true;
   o.db_path = db;
   return o;
 }

@@ -19,6 +19,7 @@
 #include "hilbench/analysis/field.hpp"
 #include "hilbench/app/csv.hpp"
 #include "hilbench/app/paths.hpp"
+#include "hilbench/bench/progress.hpp"
 #include "hilbench/bench/records.hpp"
 #include "hilbench/bench/report.hpp"
 #include "hilbench/bench/report_page.hpp"
@@ -44,7 +45,6 @@ bench::RunOptions short_run(const std::string& name) {
   fs::remove_all(o.out_dir);
   o.sim = true;
   o.seed = 5;
-  o.quiet = true;
   o.unit = "SN-42";
   o.station = "ci";
   o.db_path = ::testing::TempDir() + "/hilbench_it_" + std::to_string(::getpid()) + ".db";
@@ -246,6 +246,31 @@ TEST(EndToEnd, AStopAskedBeforeTheRunBeginsIsKept) {
   EXPECT_EQ(r.reason, "stopped before it began (test)");
   EXPECT_EQ(load(fs::path(r.run_dir) / "manifest.json")["counts"]["table_polls"], 0);
   EXPECT_EQ(load(fs::path(r.run_dir) / "results.json")["verdict"], "ABORTED");
+}
+
+// The engine prints nothing itself: what reaches the terminal is an observer's (the command line
+// adds a TerminalProgress; the station view one for warnings alone).
+TEST(EndToEnd, TheEngineSaysNothingItselfItsTerminalObserverDoes) {
+  const std::string no_db = "/proc/hilbench-no-such-folder/runs.db";  // a warning: not recorded
+  auto run_capturing_stderr = [&](const std::string& name, bench::RunObserver* terminal) {
+    auto o = short_run(name);
+    o.db_path = no_db;
+    if (terminal) o.observers = {terminal};
+    ::testing::internal::CaptureStderr();
+    const auto r = bench::run_profile(o);
+    const std::string err = ::testing::internal::GetCapturedStderr();
+    EXPECT_EQ(r.outcome, hilbench::core::Outcome::kPass) << r.reason;
+    return err;
+  };
+  EXPECT_EQ(run_capturing_stderr("silent", nullptr), "");
+  bench::TerminalProgress quiet(true, false);
+  const std::string warnings = run_capturing_stderr("quiet", &quiet);
+  EXPECT_NE(warnings.find("hilbench: warning: "), std::string::npos) << warnings;
+  EXPECT_EQ(warnings.find("step 1/34"), std::string::npos) << warnings;
+  bench::TerminalProgress told(false, false);
+  const std::string progress = run_capturing_stderr("told", &told);
+  EXPECT_NE(progress.find("step 1/34 sphere point 1/16"), std::string::npos) << progress;
+  EXPECT_NE(progress.find("hilbench: warning: "), std::string::npos) << progress;
 }
 
 TEST(EndToEnd, TwoRunsInOneProcessStopApart) {

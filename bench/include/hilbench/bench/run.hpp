@@ -64,8 +64,6 @@ struct RunOptions {
   /// another is refused before motion) or "fixture" (a fixture or batch ID, recorded beside the
   /// serial the device reports). A station file's `typed_id:` sets it.
   std::string typed_id = "serial";
-  bool quiet = false;
-  bool verbose = false;                      // the terminal shows run.log's detail too
   std::string db_path = "runs/hilbench.db";  // results database; empty: none
   /// The per-sample CSVs (mag, truth, table, filtered) as .csv.gz (gzip -6; pandas reads them as
   /// they are, MATLAB after gunzip): a long run's folder about 4x smaller. The manifest says which.
