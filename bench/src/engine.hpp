@@ -112,8 +112,10 @@ class RawRecorder {
   bool closed_ = false;
 };
 
-/// One magnetometer on the table: where it is, what it says it is, what it sent.
+/// One magnetometer on the table: where it is, what it says it is (what it sends is its
+/// UnitCapture, at the same index).
 struct UnitRun {
+  size_t index = 0;  // its place in Session::units and Capture::units
   sensors::MagPort port;
   int line = -1;       // its shared RS-485 line (an index into Session::lines), -1: its own port
   size_t on_line = 0;  // its place on that line
@@ -124,10 +126,15 @@ struct UnitRun {
   std::filesystem::path dir;
   std::unique_ptr<RawRecorder> raw;
   std::unique_ptr<sensors::Magnetometer> mag;
+};
+
+/// What one unit sent, as its logger collects it.
+struct UnitCapture {
   std::vector<sensors::MagSample> samples;  // until mag.csv is written
-  sensors::StreamStats stats;
-  uint64_t stream_start = 0, sent = 0;
-  std::string failure;  // why it stopped sending (the others go on)
+  uint64_t stream_start = 0;                // where its sample stream begins in its raw capture
+  sensors::StreamStats stats;               // its decoder's, at teardown
+  uint64_t sent = 0;                        // --sim: what its simulator sent
+  std::string failure;                      // why it stopped sending (the others go on)
 };
 
 /// Units of one model sharing an RS-485 line, polled in turn by one thread.
@@ -178,9 +185,10 @@ struct Session {
   std::unique_ptr<sensors::Gnss> gnss;
 };
 
-/// What the loggers collect while the table moves (under Run::m_ while they run), beside each
-/// unit's samples in its UnitRun; write_files makes the run's files of it.
+/// What the loggers collect while the table moves (under Run::m_ while they run); write_files
+/// makes the run's files of it.
 struct Capture {
+  std::vector<UnitCapture> units;        // one a Session::units entry, made before logging starts
   std::optional<TableSample> last_poll;  // every poll is in raw/table_polls.csv (poll_log)
   size_t n_table_polls = 0;
   std::unique_ptr<TablePollLog> poll_log;  // the truth, should the run die
@@ -226,7 +234,7 @@ class Run {
   void teardown();
   void release_devices();
   WrittenRun write_files(Capture capture);
-  void note_captures();
+  void note_captures(const Capture& capture);
   void hold_running_lock();
   void release_running_lock();
   void analyse(const WrittenRun& written);

@@ -547,6 +547,7 @@ void Run::connect() {
   session_.layout.emplace(plan_.dir, mag_devs.size());
   for (size_t i = 0; i < mag_devs.size(); ++i) {
     auto u = std::make_unique<UnitRun>();
+    u->index = i;
     u->port = {mag_devs[i], i < mag_bauds.size() ? mag_bauds[i] : opt_.mag_baud, mag_ids[i]};
     u->rate_hz = plan_.profile.mag.rate_hz;
     if (mag_ids[i] >= 0) {                    // on a shared line: with the other units of that line
@@ -565,6 +566,7 @@ void Run::connect() {
     u->raw = std::make_unique<RawRecorder>(session_.layout->first_capture(i, model.name));
     session_.units.push_back(std::move(u));
   }
+  capture_.units.resize(session_.units.size());  // what each will send (teardown reads them all)
   nlohmann::json devs = {{"turntable", turntable_uri}, {plan_.profile.gnss.model, gnss_dev}};
   devs["magnetometers"] = mag_devs;
   if (session_.layout->one_unit()) devs[model.name] = mag_devs[0];
@@ -712,13 +714,13 @@ void Run::start_logging() {
   auto expected = [&](double rate_hz) {
     return static_cast<size_t>(std::min(expected_s, 86400.0) * rate_hz);
   };
-  for (auto& up : session_.units) up->samples.reserve(expected(up->rate_hz));
+  for (auto& up : session_.units) capture_.units[up->index].samples.reserve(expected(up->rate_hz));
   poller_ = core::Thread(clock, "turntable poller", [this] { poll_table(); });
   for (auto& lp : session_.lines) {
     LineRun& line = *lp;
     line.bus->start();
     for (size_t k = 0; k < line.units.size(); ++k)
-      line.units[k]->stream_start = line.bus->stream_start_offset(k);
+      capture_.units[line.units[k]->index].stream_start = line.bus->stream_start_offset(k);
     line.poller =
         core::Thread(clock, "RS-485 poller " + line.device, [this, &line] { poll_line(line); });
   }
@@ -727,15 +729,16 @@ void Run::start_logging() {
     UnitRun& u = *up;
     if (!u.mag) continue;  // polled on its line
     u.mag->start();
-    u.stream_start = u.mag->stream_start_offset();
+    UnitCapture& c = capture_.units[u.index];
+    c.stream_start = u.mag->stream_start_offset();
     streams.push_back(StreamLogger::of<sensors::Magnetometer, sensors::MagSample>(
         sensors::magnetometer_model(plan_.profile.mag.model).display + " " + u.serial + " on " +
             u.port.device,
         *u.mag, kMagSilence_s,
-        [this, &u](std::vector<sensors::MagSample>& got) {
+        [this, &u, &c](std::vector<sensors::MagSample>& got) {
           {
             std::lock_guard<std::mutex> g(m_);
-            u.samples.insert(u.samples.end(), got.begin(), got.end());
+            c.samples.insert(c.samples.end(), got.begin(), got.end());
           }
           emit([&](RunObserver& o) { o.on_mag(u.serial, got); });
         },
@@ -752,7 +755,7 @@ void Run::start_logging() {
       },
       [this](const std::string& why) { fail(why); }));
   logger_ = std::make_unique<StreamLogger>(clock, std::move(streams));
-  note_captures();
+  note_captures(capture_);
   // Still RUNNING; names what to recover from.
   write_json(plan_.dir / "manifest.json", manifest_.to_json());
 }
@@ -832,7 +835,8 @@ void Run::poll_line(LineRun& line) {
       const double t = t0 + static_cast<double>(round) * period + static_cast<double>(k) * poll_s;
       clock.sleep_until_s(t);
       UnitRun& u = *line.units[k];
-      if (!logging_ || !u.failure.empty()) continue;
+      UnitCapture& c = capture_.units[u.index];
+      if (!logging_ || !c.failure.empty()) continue;
       got.clear();
       try {
         line.bus->poll(k, t + poll_s, got);
@@ -844,7 +848,7 @@ void Run::poll_line(LineRun& line) {
         last[k] = clock.now_s();
         {
           std::lock_guard<std::mutex> g(m_);
-          u.samples.insert(u.samples.end(), got.begin(), got.end());
+          c.samples.insert(c.samples.end(), got.begin(), got.end());
         }
         emit([&](RunObserver& o) { o.on_mag(u.serial, got); });
       } else if (clock.now_s() - last[k] >= kMagSilence_s) {
@@ -870,8 +874,8 @@ void Run::unit_failed(UnitRun& u, const std::string& why) {
   bool all = true;
   {
     std::lock_guard<std::mutex> g(m_);
-    u.failure = why;
-    for (const auto& o : session_.units) all = all && !o->failure.empty();
+    capture_.units[u.index].failure = why;
+    for (const auto& c : capture_.units) all = all && !c.failure.empty();
   }
   emit([&](RunObserver& o) { o.on_unit_failed(u.serial, why); });
   // One unit alone, every unit, or a profile that says so: the run stops.
@@ -1004,7 +1008,8 @@ void Run::execute_step(size_t i) {
   {
     std::lock_guard<std::mutex> g(m_);
     for (const auto& u : session_.units)
-      counts.emplace_back(u->samples.size(), u->mag ? u->mag->stats().dropped_bytes : 0);
+      counts.emplace_back(capture_.units[u->index].samples.size(),
+                          u->mag ? u->mag->stats().dropped_bytes : 0);
   }
   for (size_t k = 0; k < session_.units.size(); ++k)
     emit([&](RunObserver& o) {
@@ -1097,13 +1102,14 @@ void Run::teardown() {
     session_.table->release();  // the next run finds the controller as this one found it
   session_.sim_events.clear();
   for (auto& u : session_.units)
-    if (u->mag) u->stats = u->mag->stats();
+    if (u->mag) capture_.units[u->index].stats = u->mag->stats();
   for (auto& l : session_.lines)
     if (l->bus)
-      for (size_t k = 0; k < l->units.size(); ++k) l->units[k]->stats = l->bus->stats(k);
+      for (size_t k = 0; k < l->units.size(); ++k)
+        capture_.units[l->units[k]->index].stats = l->bus->stats(k);
   if (session_.gnss) {
-    session_.gnss->flush(
-        capture_.fixes);  // the epoch still open when logging stopped, as replay ends a capture
+    // The epoch still open when logging stopped, as replay ends a capture.
+    session_.gnss->flush(capture_.fixes);
     capture_.gnss_stats = session_.gnss->stats();
   }
   simulated_s_ = clock_->now_s();
@@ -1111,7 +1117,7 @@ void Run::teardown() {
   // ESC was never sent; one that arrives while the devices are given back is not this run's).
   if (session_.world)
     for (size_t i = 0; i < session_.units.size() && i < session_.world->magnetometers(); ++i)
-      session_.units[i]->sent = session_.world->magnetometer(i).samples_sent();
+      capture_.units[i].sent = session_.world->magnetometer(i).samples_sent();
   // The devices back as this run found them (stored settings, saved configuration), outside the
   // captures: the next unit of a shift finds the bench as the first did.
   for (auto& u : session_.units)
@@ -1173,10 +1179,9 @@ WrittenRun Run::write_files(Capture capture) {
   try {
     // Table truth on the host's time base: controller time + the least observed link delay.
     // From the poll log rather than held polls: a long run's polls (88 bytes each, 25 a second)
-    // are not in memory beside the table they become.
-    // Closed: the poller has stopped (teardown), every poll is written.
+    // are not in memory beside the table they become. Closed first: the poller has stopped
+    // (teardown), every poll is in it; there is none if the run never started logging.
     capture.poll_log.reset();
-    // None: the run never started logging.
     const fs::path poll_log = plan_.dir / "raw/table_polls.csv";
     app::Table tab =
         fs::exists(poll_log) ? table_of_poll_log(poll_log.string()) : table_of_polls({});
@@ -1190,10 +1195,11 @@ WrittenRun Run::write_files(Capture capture) {
       if (u.dir.empty()) return;  // not accepted as a unit of the run: nothing of it to write
       try {
         fs::create_directories(u.dir);
+        auto& samples = capture.units[i].samples;
         sample_counts[i] =
-            write_mag_files(u.dir.string(), u.samples, u.rate_hz, written.table, opt_.compress);
+            write_mag_files(u.dir.string(), samples, u.rate_hz, written.table, opt_.compress);
         // The analysis reads mag.csv: a long run's samples need not be held beside it.
-        std::vector<sensors::MagSample>().swap(u.samples);
+        std::vector<sensors::MagSample>().swap(samples);
       } catch (const std::exception& e) {
         errors[i] = e.what();
       }
@@ -1207,20 +1213,21 @@ WrittenRun Run::write_files(Capture capture) {
   manifest_.simulated_seconds = simulated_s_;
   for (size_t i = 0; i < session_.units.size(); ++i) {
     const UnitRun& u = *session_.units[i];
+    const UnitCapture& c = capture.units[i];
     if (u.dir.empty()) continue;
-    nlohmann::json counts = {{"mag_samples", std::max(sample_counts[i], u.samples.size())},
-                             {"mag_dropped_bytes", u.stats.dropped_bytes},
-                             {"mag_resyncs", u.stats.resyncs},
-                             {"mag_lines_skipped", u.stats.lines_skipped}};
-    if (session_.world) counts["mag_samples_sent"] = u.sent;
+    nlohmann::json counts = {{"mag_samples", std::max(sample_counts[i], c.samples.size())},
+                             {"mag_dropped_bytes", c.stats.dropped_bytes},
+                             {"mag_resyncs", c.stats.resyncs},
+                             {"mag_lines_skipped", c.stats.lines_skipped}};
+    if (session_.world) counts["mag_samples_sent"] = c.sent;
     if (manifest_.units && i < manifest_.units->size()) {
       auto& mu = (*manifest_.units)[i];
       mu.counts = counts;
-      mu.failure = u.failure;
+      mu.failure = c.failure;
     }
-    written.units.push_back({u.serial, u.dir, u.rate_hz, std::move(counts), u.failure});
+    written.units.push_back({u.serial, u.dir, u.rate_hz, std::move(counts), c.failure});
   }
-  note_captures();
+  note_captures(capture);
   manifest_.counts = {{"gnss_fixes", capture.fixes.size()},
                       {"gnss_bad_checksum", capture.gnss_stats.bad_checksum},
                       {"table_polls", capture.n_table_polls}};
@@ -1231,12 +1238,13 @@ WrittenRun Run::write_files(Capture capture) {
 
 // Where each capture is and where its stream starts: in the manifest from the start of logging on,
 // so that a run whose process dies can be recovered from what it names.
-void Run::note_captures() {
+void Run::note_captures(const Capture& capture) {
   for (size_t i = 0; manifest_.units && i < session_.units.size() && i < manifest_.units->size();
        ++i) {
     const UnitRun& u = *session_.units[i];
-    (*manifest_.units)[i].raw = Manifest::Capture{"raw/" + plan_.profile.mag.model + ".bin",
-                                                  u.raw ? u.raw->bytes() : 0, u.stream_start};
+    (*manifest_.units)[i].raw =
+        Manifest::Capture{"raw/" + plan_.profile.mag.model + ".bin", u.raw ? u.raw->bytes() : 0,
+                          capture.units[u.index].stream_start};
   }
   manifest_.gnss_raw = Manifest::Capture{
       gnss_capture_file(plan_.profile), session_.gnss_raw ? session_.gnss_raw->bytes() : 0, {}};
