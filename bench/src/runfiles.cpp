@@ -446,6 +446,12 @@ nlohmann::json reanalyze_folder(const std::string& run_dir_s, const std::string&
     throw Error(profile_file +
                 ": the profile changed since the run (SHA-256 differs); its limits "
                 "would not be the run's");
+  // A run refused before it logged (a unit that did not answer, a limit) captured nothing: say
+  // that, not which capture file is missing.
+  if (!fs::exists(run_dir / gnss_capture_file(profile)) && man.value("outcome", "") != "RUNNING")
+    throw Error(run_dir_s + ": the run ended " + man.value("outcome", "?") +
+                " before it logged anything (" + man.value("reason", "no reason recorded") +
+                "): there is nothing to analyse");
   if (fs::exists(out)) throw Error(out_dir_s + ": already exists (never overwritten)");
   fs::create_directories(out);
   try {

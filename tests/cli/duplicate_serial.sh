@@ -4,7 +4,8 @@
 # is refused before anything moves, ERROR naming the pair; the unit accepted first is the run's
 # only unit (results.json, junit.xml, the database) and the refused one is in no record; nothing is
 # written outside the run folder (the refused unit had no folder: its results.json once went to
-# the working directory) and the bytes it sent are kept.   usage: duplicate_serial.sh HILBENCH WORK
+# the working directory) and the bytes it sent are kept; `analyze` on the folder says there is
+# nothing to analyse.   usage: duplicate_serial.sh HILBENCH WORK
 set -euo pipefail
 hb=$(realpath "$1") work=$2 root=$(cd "$(dirname "$0")/../.." && pwd)
 rm -rf "$work" && mkdir -p "$work/cwd"
@@ -48,5 +49,12 @@ PY
 rows=$(python3 -c "import sqlite3,sys; print(sqlite3.connect(sys.argv[1]).execute('select group_concat(serial) from units').fetchone()[0])" "$work/runs.db" 2>&1) || true
 [ "$rows" = "2300R-00417" ] || fail "units in the database: $rows (expected 2300R-00417 alone)"
 [ -s "$work/run/raw/magnetometer-2.bin" ] || fail "the refused unit's bytes are not kept"
+# Re-analysis of a run that never logged says so, rather than naming a missing capture file.
+set +e
+"$hb" analyze "$work/run" >"$work/analyze.out" 2>&1
+arc=$?
+set -e
+[ "$arc" = 2 ] && grep -q "the run ended ERROR before it logged anything (HMR2300R on .* two units cannot be told apart): there is nothing to analyse" "$work/analyze.out" ||
+  fail "analyze (exit $arc): $(cat "$work/analyze.out")"
 [ "$status" = 0 ] && echo "two units with one serial: refused, one unit recorded, nothing outside the run folder"
 exit $status
