@@ -14,6 +14,7 @@
 #include <optional>
 
 #include "hilbench/app/lock.hpp"
+#include "hilbench/bench/names.hpp"
 #include "hilbench/bench/profile.hpp"
 #include "hilbench/bench/run.hpp"
 #include "hilbench/bench/simworld.hpp"
@@ -240,6 +241,28 @@ void check_magnetometers(Checks& c, const StationFile& st, const DoctorOptions& 
       c.fail("magnetometers on " + device, e.what(),
              "check each unit's device ID, the line's termination and the baud rate");
     }
+  }
+  // What a run would refuse before moving (configure_sensors): a serial that cannot name a unit
+  // in the records, or two units that cannot be told apart (two units with one serial, or one
+  // adapter named twice by two paths).
+  auto port_of = [&](size_t i) {
+    const auto& p = st.magnetometers[i].port;
+    return p.device_id >= 0 ? p.device + " #" + std::to_string(p.device_id) : p.device;
+  };
+  std::map<std::string, size_t> first_with;
+  for (size_t i = 0; i < serial.size(); ++i) {
+    if (!identified[i]) continue;
+    if (const std::string why = serial_problem(serial[i]); !why.empty()) {
+      c.fail("magnetometer " + port_of(i), "reports a serial number it cannot be known by: " + why,
+             "a unit whose serial cannot be recorded cannot be tested: check the unit");
+      continue;
+    }
+    const auto [it, first] = first_with.emplace(serial[i], i);
+    if (!first)
+      c.fail("magnetometers " + port_of(it->second) + " and " + port_of(i),
+             "both report serial number " + serial[i] + ": two units cannot be told apart",
+             "name each unit's port once in the station file (one adapter by two paths reads "
+             "the same unit twice), or mount units with serial numbers of their own");
   }
   // The units expected on the bench (--unit, in the station file's order).
   for (size_t i = 0; i < o.units.size() && i < serial.size(); ++i) {

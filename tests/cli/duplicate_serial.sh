@@ -5,7 +5,7 @@
 # only unit (results.json, junit.xml, the database) and the refused one is in no record; nothing is
 # written outside the run folder (the refused unit had no folder: its results.json once went to
 # the working directory) and the bytes it sent are kept; `analyze` on the folder says there is
-# nothing to analyse.   usage: duplicate_serial.sh HILBENCH WORK
+# nothing to analyse; and `doctor` names the pair before any run.   usage: duplicate_serial.sh HILBENCH WORK
 set -euo pipefail
 hb=$(realpath "$1") work=$2 root=$(cd "$(dirname "$0")/../.." && pwd)
 rm -rf "$work" && mkdir -p "$work/cwd"
@@ -23,13 +23,20 @@ done
 second=$(sed -n 's/^  - {port: \(.*\)}$/\1/p' "$work/b.yaml")
 sed "s|^magnetometers:\$|magnetometers:\n  - {port: $second}|" "$work/a.yaml" >"$work/two.yaml"
 [ "$(grep -c '{port: /dev/' "$work/two.yaml")" = 3 ] || { echo "station file:"; cat "$work/two.yaml"; exit 1; }
+status=0
+fail() { echo "$1"; status=1; }
+# doctor finds it before a run is tried.
+set +e
+"$hb" doctor --station-config "$work/two.yaml" --db "$work/doctor.db" >"$work/doctor.out" 2>&1
+drc=$?
+set -e
+[ "$drc" = 1 ] && grep -q "^FAIL  magnetometers /dev/pts/[0-9]* and /dev/pts/[0-9]*: both report serial number 2300R-00417: two units cannot be told apart" "$work/doctor.out" ||
+  fail "doctor (exit $drc) does not name the pair: $(cat "$work/doctor.out")"
 set +e
 (cd "$work/cwd" && "$hb" run "$root/fixtures/profiles/short.yaml" \
   --station-config "$work/two.yaml" --yes --out "$work/run" --db "$work/runs.db") >"$work/out" 2>&1
 rc=$?
 set -e
-status=0
-fail() { echo "$1"; status=1; }
 [ "$rc" = 2 ] || fail "exit $rc, not 2 (ERROR)"
 grep -q 'verdict: ERROR - HMR2300R on .* reports serial number 2300R-00417, as another unit on this run does: two units cannot be told apart' "$work/out" ||
   fail "no ERROR naming the pair"
