@@ -211,7 +211,8 @@ OfflineCheck check_offline(const OfflineInputs& in) {
   };
   if (!c.table_config.empty()) {
     attempt([&] { against(load_table_config(c.table_config), c.table_config); });
-  } else if (in.need_table_limits) {
+  } else if (in.need_table_limits && (in.station_config.empty() || c.station_file)) {
+    // (A station file that did not load has said why: it may well name one.)
     c.problems.push_back(
         "a run on real hardware needs --table-config FILE (the table's limits) or a station file "
         "naming one");

@@ -927,6 +927,25 @@ TEST(Station, AStationFileNamesTheDevicesAndTheStation) {
   EXPECT_EQ(man["host"]["devices"]["hmr2300r"], dev.world.magnetometer_path());
 }
 
+// A station file that does not load is the one problem said: not also "needs --table-config",
+// which the file names (it once followed every broken station file on the hardware path).
+TEST(Station, ABrokenStationFileIsTheOneProblemARunIsToldOf) {
+  auto o = short_run("station_broken");
+  o.sim = false;
+  o.station_config = write_file("broken_station.yaml",
+                                "station: s\nturntable: modbus-tcp://127.0.0.1:502?unit=1\n"
+                                "table_config: " +
+                                    app::fixtures_dir() +
+                                    "/sim/default.yaml\n"
+                                    "magnetometers:\n  - {port: /dev/ttyUSB0}\n"
+                                    "gnss: {port: /dev/ttyUSB0}\n");
+  const std::string why = refused_before_anything(o);
+  EXPECT_NE(why.find("broken_station.yaml:6: port /dev/ttyUSB0 is a magnetometer's"),
+            std::string::npos)
+      << why;
+  EXPECT_EQ(why.find("table-config"), std::string::npos) << why;
+}
+
 TEST(Station, MistakesInAStationFileAreRefusedWithTheirLine) {
   const std::string limits = app::fixtures_dir() + "/sim/default.yaml";
   auto error_of = [](const std::string& yaml) {
