@@ -506,11 +506,13 @@ TEST(Database, ARecordWaitsForALockHeldLongerThanFiveSeconds) {
   sqlite3* other = nullptr;
   ASSERT_EQ(sqlite3_open(db.c_str(), &other), SQLITE_OK);
   ASSERT_EQ(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr), SQLITE_OK);
+  // Taken before the lock's 6.5 s begin: the wait measured is at least theirs, however late this
+  // thread runs on.
+  const auto t0 = std::chrono::steady_clock::now();
   std::thread release([other] {
     std::this_thread::sleep_for(std::chrono::milliseconds(6500));
     sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr);
   });
-  const auto t0 = std::chrono::steady_clock::now();
   EXPECT_NO_THROW(bench::record_run(db, "/runs/second", man, res));
   const double waited_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

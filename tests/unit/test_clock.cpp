@@ -237,16 +237,19 @@ TEST(LockstepClock, EveryoneWaitingWithNoDeadlineIsADeadlockReport) {
   lonely.interrupt();
 }
 
+// The pace counts from the clock's making: the wall time is taken before it, so that the check
+// holds exactly however long the host holds this thread up in between (CI on a loaded host once
+// took 16 ms there, with the wall time taken after: 0.184 s measured, the clock right).
 TEST(LockstepClock, PacedRunsNoFasterThanAsked) {
   core::LockstepClock::Options o;
   o.pace = 10;  // 10 simulated seconds per wall second at most
+  const auto wall0 = std::chrono::steady_clock::now();
   core::LockstepClock clock(o);
   core::Member main(clock, "test");
-  const auto wall0 = std::chrono::steady_clock::now();
   clock.sleep_until_s(2.0);
   const double wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  EXPECT_GE(wall_s, 0.19);
+  EXPECT_GE(wall_s, 0.2);
   EXPECT_DOUBLE_EQ(clock.now_s(), 2.0);
 }
 
