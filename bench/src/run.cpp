@@ -641,6 +641,13 @@ void Run::configure_sensors() {
                   plan_.profile.mag.rate_hz);
     emit([&](RunObserver& o) { o.on_line(b); });
   }
+  // A unit as a refusal names it: its driver's words, or (polled on a line, no driver of its own)
+  // the line's and its ID.
+  auto unit_name = [&](const UnitRun& u) {
+    if (u.mag) return u.mag->describe();
+    return model.display + " #" + std::to_string(u.port.device_id) + " on RS-485 line " +
+           session_.lines.at(static_cast<size_t>(u.line))->device;
+  };
   for (size_t i = 0; i < session_.units.size(); ++i) {
     UnitRun& u = *session_.units[i];
     RawRecorder& raw = *u.raw;
@@ -650,10 +657,9 @@ void Run::configure_sensors() {
       u.serial = u.mag->identify();
     }
     if (const std::string why = serial_problem(u.serial); !why.empty())
-      throw ProfileError(u.mag->describe() +
-                         " reports a serial number it cannot be known by: " + why);
+      throw ProfileError(unit_name(u) + " reports a serial number it cannot be known by: " + why);
     if (!serials.insert(u.serial).second)
-      throw ProfileError(u.mag->describe() + " reports serial number " + u.serial +
+      throw ProfileError(unit_name(u) + " reports serial number " + u.serial +
                          ", as another unit on this run does: two units cannot be told apart");
     u.dir = session_.layout->unit_dir(u.serial);
     if (const fs::path to = session_.layout->unit_capture(u.serial, model.name);
@@ -681,13 +687,10 @@ void Run::configure_sensors() {
     const std::string typed_id = opt_.typed_id == "fixture" ? "fixture" : typed_id_;
     const bool one = session_.units.size() == 1;
     if (one && typed_id == "serial" && opt_.unit != session_.units[0]->serial)
-      throw ProfileError(session_.units[0]->mag
-                             ? session_.units[0]->mag->describe() + " reports serial number " +
-                                   session_.units[0]->serial + ", not '" + opt_.unit +
-                                   "' as typed: scan or type the unit's own serial, or "
-                                   "let a station file declare typed values fixture "
-                                   "IDs (typed_id: fixture)"
-                             : "the unit's serial number is unknown");
+      throw ProfileError(unit_name(*session_.units[0]) + " reports serial number " +
+                         session_.units[0]->serial + ", not '" + opt_.unit +
+                         "' as typed: scan or type the unit's own serial, or let a station file "
+                         "declare typed values fixture IDs (typed_id: fixture)");
     if (!one || typed_id == "fixture") manifest_.fixture_id = opt_.unit;
   }
   session_.gnss_raw = std::make_unique<RawRecorder>(plan_.dir / gnss_capture_file(plan_.profile));
