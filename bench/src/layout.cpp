@@ -6,10 +6,14 @@ namespace hilbench::bench {
 
 namespace fs = std::filesystem;
 
+std::string RunLayout::capture_file(const std::string& model) {
+  return "raw/" + model + ".bin";
+}
+
 fs::path RunLayout::first_capture(size_t i, const std::string& model) const {
   // Several units are told apart by their serial numbers, which come later: a numbered capture
   // until then, moved into the unit's folder once it is known.
-  if (one_unit()) return run_dir_ / "raw" / (model + ".bin");
+  if (one_unit()) return run_dir_ / capture_file(model);
   return run_dir_ / "raw" / ("magnetometer-" + std::to_string(i + 1) + ".bin");
 }
 
@@ -22,7 +26,7 @@ fs::path RunLayout::unit_dir(const std::string& serial) const {
 }
 
 fs::path RunLayout::unit_capture(const std::string& serial, const std::string& model) const {
-  return unit_dir(serial) / "raw" / (model + ".bin");
+  return unit_dir(serial) / capture_file(model);
 }
 
 fs::path RunLayout::folder_of(const fs::path& run_dir, const nlohmann::json& unit_entry) {

@@ -1246,8 +1246,8 @@ void Run::note_captures(const Capture& capture) {
        ++i) {
     const UnitRun& u = *session_.units[i];
     (*manifest_.units)[i].raw =
-        Manifest::Capture{"raw/" + plan_.profile.mag.model + ".bin", u.raw ? u.raw->bytes() : 0,
-                          capture.units[u.index].stream_start};
+        Manifest::Capture{RunLayout::capture_file(plan_.profile.mag.model),
+                          u.raw ? u.raw->bytes() : 0, capture.units[u.index].stream_start};
   }
   manifest_.gnss_raw = Manifest::Capture{
       gnss_capture_file(plan_.profile), session_.gnss_raw ? session_.gnss_raw->bytes() : 0, {}};

@@ -30,6 +30,7 @@ TEST(RunLayout, OneUnitKeepsItsFilesAtTheTopAndItsResultsAreTheRuns) {
   const RunLayout one("/runs/r1", 1);
   EXPECT_TRUE(one.one_unit());
   EXPECT_EQ(one.first_capture(0, "hmr2300r"), fs::path("/runs/r1/raw/hmr2300r.bin"));
+  EXPECT_EQ(RunLayout::capture_file("hmr2300r"), "raw/hmr2300r.bin");  // as the manifest names it
   EXPECT_EQ(one.unit_capture("2300R-00917", "hmr2300r"), one.first_capture(0, "hmr2300r"));
   EXPECT_EQ(one.unit_dir("2300R-00917"), fs::path("/runs/r1"));
   EXPECT_EQ(one.unit_dir_name("2300R-00917"), ".");

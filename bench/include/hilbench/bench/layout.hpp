@@ -20,8 +20,9 @@ class RunLayout {
  public:
   RunLayout(std::filesystem::path run_dir, size_t n_units)
       : run_dir_(std::move(run_dir)), n_units_(n_units) {}
-  const std::filesystem::path& run_dir() const { return run_dir_; }
   bool one_unit() const { return n_units_ == 1; }
+  /// A unit's capture of `model`, relative to the unit's folder: raw/MODEL.bin.
+  static std::string capture_file(const std::string& model);
 
   /// Unit `i`'s (from 0) capture from the start, before its serial number is known.
   std::filesystem::path first_capture(size_t i, const std::string& model) const;
